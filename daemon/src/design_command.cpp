@@ -1,0 +1,441 @@
+#include "nanoloop/daemon/design_command.hpp"
+
+#include <fmt/format.h>
+
+#include <cmath>
+#include <iostream>
+#include <memory>
+#include <sstream>
+#include <stdexcept>
+
+#include "nanoloop/controllers/damping_injection.hpp"
+#include "nanoloop/controllers/pi2d.hpp"
+#include "nanoloop/controllers/pid_alpha.hpp"
+#include "nanoloop/controllers/positive_feedback.hpp"
+#include "nanoloop/daemon/svg_plot.hpp"
+
+namespace nanoloop::daemon {
+
+namespace c = nanoloop::controllers;
+using nlohmann::json;
+
+namespace {
+
+constexpr double kTwoPi = 2.0 * M_PI;
+
+json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
+
+std::vector<double> parse_list(const std::string& text, const std::string& flag, std::size_t n) {
+  std::vector<double> v;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    std::size_t used = 0;
+    double x = 0;
+    try {
+      x = std::stod(item, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    while (used < item.size() && std::isspace(static_cast<unsigned char>(item[used]))) ++used;
+    if (used == 0 || used != item.size() || !std::isfinite(x))
+      throw std::invalid_argument(fmt::format("{} '{}': '{}' is not a finite number", flag, text, item));
+    v.push_back(x);
+  }
+  if (v.size() != n)
+    throw std::invalid_argument(
+        fmt::format("{} '{}': expected {} comma-separated numbers, got {}", flag, text, n, v.size()));
+  return v;
+}
+
+std::vector<c::Mode> parse_modes(const std::vector<std::string>& modes) {
+  std::vector<c::Mode> out;
+  for (const std::string& m : modes) {
+    const auto v = parse_list(m, "--mode SIGMA2,A1,W2", 3);
+    out.push_back({v[0], v[1], v[2]});
+  }
+  if (out.empty()) throw std::invalid_argument("--mode SIGMA2,A1,W2 is required (at least the design mode)");
+  return out;
+}
+
+json poles_json(const std::vector<c::Complex>& p) {
+  json a = json::array();
+  for (const c::Complex& z : p) a.push_back({z.real(), z.imag()});
+  return a;
+}
+
+json modes_json(const std::vector<c::Mode>& modes) {
+  json a = json::array();
+  for (const c::Mode& m : modes)
+    a.push_back({{"sigma2", m.sigma2}, {"a1", m.a1}, {"w2", m.w2}, {"f_hz", m.w_rad_s() / kTwoPi},
+                 {"zeta", m.zeta()}});
+  return a;
+}
+
+struct Common {
+  bool json_out = false;
+  std::string plot;
+  int pade_order = 6;
+};
+
+void add_common(CLI::App* sub, Common& common) {
+  sub->add_flag("--json", common.json_out, "print one JSON object instead of the summary");
+  sub->add_option("--plot", common.plot, "write an SVG: Bode of L, S, T with margins, and the step response");
+  sub->add_option("--pade-order", common.pade_order,
+                  "order of the Pade approximant of the dead time for closed-loop poles and the step")
+      ->check(CLI::Range(1, 12));
+}
+
+[[noreturn]] void fail(int code, const std::string& message) {
+  std::cerr << "nanoloop design: " << message << "\n";
+  throw CLI::RuntimeError(code);
+}
+
+void finish(const std::string& method, json design, const c::TransferFunction& plant,
+            const c::TwoDof& controller, const Common& common) {
+  c::AnalysisOptions opt;
+  opt.pade_order = common.pade_order;
+  c::Loop loop(plant, controller);
+  DesignReport r{method, std::move(design), loop, loop.analyze(opt)};
+  if (!r.analysis.stable) {
+    std::ostringstream os;
+    os << "the closed loop is unstable: poles in the right half plane:";
+    for (const c::Complex& p : r.analysis.closed_loop_poles)
+      if (p.real() >= 0) os << " " << p.real() << (p.imag() >= 0 ? "+" : "") << p.imag() << "j";
+    if (r.analysis.pade_order > 0)
+      os << " (dead time as a Pade [" << r.analysis.pade_order << "/" << r.analysis.pade_order << "])";
+    fail(3, os.str());
+  }
+  if (common.json_out)
+    std::cout << to_json(r).dump(2) << "\n";
+  else
+    std::cout << summary(r);
+  if (!common.plot.empty()) {
+    try {
+      write_design_plot(r, common.plot);
+    } catch (const std::exception& e) {
+      fail(2, e.what());
+    }
+    if (!common.json_out) std::cout << "plot written to " << common.plot << "\n";
+  }
+}
+
+template <class F>
+void guarded(F&& f) {
+  try {
+    f();
+  } catch (const CLI::Error&) {
+    throw;
+  } catch (const std::invalid_argument& e) {
+    fail(2, e.what());
+  }
+}
+
+}  // namespace
+
+json to_json(const DesignReport& r) {
+  const c::LoopAnalysis& a = r.analysis;
+  json j = r.design;
+  j["method"] = r.method;
+  json crossings = json::array();
+  for (double f : a.gain_crossovers_hz) {
+    double m = std::fmod(r.loop.loop_phase_deg(kTwoPi * f) + 180.0, 360.0);
+    if (m > 180) m -= 360;
+    if (m <= -180) m += 360;
+    crossings.push_back({{"hz", f}, {"phase_margin_deg", m}});
+  }
+  j["loop"] = {
+      {"crossover_hz", num(a.crossover_hz)},
+      {"phase_margin_deg", num(a.phase_margin_deg)},
+      {"lower_gain_margin_db", a.lower_gain_margin ? json(a.lower_gain_margin->db) : json(nullptr)},
+      {"lower_gain_margin_hz", a.lower_gain_margin ? json(a.lower_gain_margin->frequency_hz) : json(nullptr)},
+      {"upper_gain_margin_db", a.upper_gain_margin ? json(a.upper_gain_margin->db) : json(nullptr)},
+      {"upper_gain_margin_hz", a.upper_gain_margin ? json(a.upper_gain_margin->frequency_hz) : json(nullptr)},
+      {"gain_crossovers", crossings},
+  };
+  j["closed_loop"] = {
+      {"bandwidth_hz", num(a.bandwidth_hz)},
+      {"band_edge_3db_hz", num(a.band_edge_3db_hz)},
+      {"peak_T_db", a.peak_T_db},
+      {"peak_T_hz", a.peak_T_hz},
+      {"peak_S_db", a.peak_S_db},
+      {"peak_S_hz", a.peak_S_hz},
+      {"peak_E_db", a.peak_E_db},
+      {"peak_E_hz", a.peak_E_hz},
+      {"stable", a.stable},
+      {"pade_order", a.pade_order},
+      {"poles", poles_json(a.closed_loop_poles)},
+  };
+  j["step"] = {
+      {"overshoot_pct", num(a.step.overshoot_pct)},
+      {"settling_time_ms", num(a.step.settling_time_s * 1e3)},
+      {"rise_time_ms", num(a.step.rise_time_s * 1e3)},
+      {"final_value", num(a.step.final_value)},
+      {"settled", a.step.settled},
+      {"simulated_ms", a.step.duration_s * 1e3},
+  };
+  return j;
+}
+
+std::string summary(const DesignReport& r) {
+  const c::LoopAnalysis& a = r.analysis;
+  std::ostringstream os;
+  os << r.method << " design\n";
+  for (const auto& [group, values] : r.design.items()) {
+    if (!values.is_object()) continue;
+    os << fmt::format("  {:<13}", group);
+    bool first = true;
+    for (const auto& [k, v] : values.items()) {
+      if (!v.is_number()) continue;
+      os << (first ? "" : ", ") << k << " = " << fmt::format("{:.5g}", v.get<double>());
+      first = false;
+    }
+    os << "\n";
+  }
+  if (r.design.contains("controller")) os << "  C(s)         " << r.design["controller"].get<std::string>() << "\n";
+  const auto opt_margin = [](const std::optional<c::Margin>& m) {
+    return m ? fmt::format("{:.2f} dB at {:.1f} Hz", m->db, m->frequency_hz) : std::string("none");
+  };
+  os << fmt::format("  loop         crossover {:.1f} Hz, phase margin {:.1f} deg\n", a.crossover_hz,
+                    a.phase_margin_deg);
+  os << "               gain margin down " << opt_margin(a.lower_gain_margin) << ", up "
+     << opt_margin(a.upper_gain_margin) << "\n";
+  os << fmt::format("  closed loop  -3 dB bandwidth {:.1f} Hz, +-3 dB band edge {:.1f} Hz\n",
+                    a.bandwidth_hz, a.band_edge_3db_hz);
+  os << fmt::format("               peak |T| {:.2f} dB at {:.1f} Hz, peak |S| {:.2f} dB at {:.1f} Hz\n",
+                    a.peak_T_db, a.peak_T_hz, a.peak_S_db, a.peak_S_hz);
+  os << fmt::format("               {} poles{}, slowest at {:.4g} rad/s\n",
+                    a.closed_loop_poles.size(),
+                    a.pade_order ? fmt::format(" (dead time as Pade [{0}/{0}])", a.pade_order) : "",
+                    a.closed_loop_poles.empty() ? 0.0 : -a.closed_loop_poles.front().real());
+  os << fmt::format("  step         overshoot {:.1f} %, settling (2 %) {:.2f} ms, rise {:.3f} ms\n",
+                    a.step.overshoot_pct, a.step.settling_time_s * 1e3, a.step.rise_time_s * 1e3);
+  return os.str();
+}
+
+void write_design_plot(const DesignReport& r, const std::string& path) {
+  const c::LoopAnalysis& a = r.analysis;
+  std::vector<double> f, lm, sm, tm, lp;
+  const double wlo = a.w_min_rad_s;
+  // Up to 30x the highest frequency of interest: beyond it a dead time only spins the phase.
+  double f_top = std::max({std::isfinite(a.crossover_hz) ? a.crossover_hz : 0.0, a.peak_T_hz, a.peak_S_hz,
+                           a.upper_gain_margin ? a.upper_gain_margin->frequency_hz : 0.0});
+  const double whi = std::min(a.w_max_rad_s, 30.0 * kTwoPi * f_top);
+  const int n = 1200;
+  for (int i = 0; i <= n; ++i) {
+    const double w = wlo * std::pow(whi / wlo, static_cast<double>(i) / n);
+    f.push_back(w / kTwoPi);
+    lm.push_back(c::db(std::abs(r.loop.L(w))));
+    sm.push_back(c::db(std::abs(r.loop.S(w))));
+    tm.push_back(c::db(std::abs(r.loop.T(w))));
+    double ph = std::fmod(r.loop.loop_phase_deg(w), 360.0);
+    if (ph > 0) ph -= 360.0;  // show in (-360, 0]
+    lp.push_back(ph);
+  }
+  Figure fig;
+  fig.title = "nanoloop design: " + r.method;
+  fig.columns = 1;
+  fig.panel_width = 900;
+  fig.panel_height = 320;
+  fig.notes.push_back(fmt::format("crossover {:.1f} Hz   PM {:.1f} deg   GM down {}   GM up {}",
+                                  a.crossover_hz, a.phase_margin_deg,
+                                  a.lower_gain_margin ? fmt::format("{:.1f} dB", a.lower_gain_margin->db) : "none",
+                                  a.upper_gain_margin ? fmt::format("{:.1f} dB", a.upper_gain_margin->db) : "none"));
+  fig.notes.push_back(fmt::format("-3 dB bandwidth {:.1f} Hz   +-3 dB band edge {:.1f} Hz   peak T {:.2f} dB   peak S {:.2f} dB",
+                                  a.bandwidth_hz, a.band_edge_3db_hz, a.peak_T_db, a.peak_S_db));
+  fig.notes.push_back(fmt::format("step: overshoot {:.1f} %   settling (2 %) {:.2f} ms", a.step.overshoot_pct,
+                                  a.step.settling_time_s * 1e3));
+  Panel mag;
+  mag.title = "Magnitude: loop L, sensitivity S, complementary T";
+  mag.x_label = "frequency [Hz]";
+  mag.y_label = "dB";
+  mag.log_x = true;
+  mag.y_min = -80;
+  mag.y_max = 80;
+  mag.series = {{"|L|", f, lm}, {"|S|", f, sm}, {"|T|", f, tm}};
+  mag.hlines.push_back({0.0, "0 dB", true});
+  mag.hlines.push_back({-3.0, "-3 dB", true});
+  if (std::isfinite(a.crossover_hz)) mag.vlines.push_back({a.crossover_hz, fmt::format("fc {:.0f} Hz", a.crossover_hz)});
+  if (std::isfinite(a.bandwidth_hz)) mag.markers.push_back({a.bandwidth_hz, -3.0, fmt::format("BW {:.0f} Hz", a.bandwidth_hz)});
+  mag.markers.push_back({a.peak_S_hz, a.peak_S_db, fmt::format("S peak {:.1f} dB", a.peak_S_db)});
+  if (a.lower_gain_margin)
+    mag.markers.push_back({a.lower_gain_margin->frequency_hz, a.lower_gain_margin->db,
+                           fmt::format("GM down {:.1f} dB", a.lower_gain_margin->db)});
+  if (a.upper_gain_margin)
+    mag.markers.push_back({a.upper_gain_margin->frequency_hz, -a.upper_gain_margin->db,
+                           fmt::format("GM up {:.1f} dB", a.upper_gain_margin->db)});
+  Panel ph;
+  ph.title = "Phase of L";
+  ph.x_label = "frequency [Hz]";
+  ph.y_label = "deg";
+  ph.log_x = true;
+  ph.y_min = -360;
+  ph.y_max = 0;
+  ph.y_step = 45;
+  ph.series = {{"arg L", f, lp}};
+  ph.hlines.push_back({-180.0, "-180 deg", true});
+  if (std::isfinite(a.crossover_hz)) {
+    ph.vlines.push_back({a.crossover_hz, "", true});
+    ph.markers.push_back({a.crossover_hz, -180.0 + a.phase_margin_deg,
+                          fmt::format("PM {:.1f} deg", a.phase_margin_deg)});
+  }
+  Panel st;
+  st.title = "Step response (continuous model)";
+  st.x_label = "time [ms]";
+  st.y_label = "y / r";
+  std::vector<double> tms;
+  for (double t : a.step.t_s) tms.push_back(t * 1e3);
+  st.series = {{"y", tms, a.step.y}};
+  st.hlines.push_back({a.step.final_value * 1.02, "+2 %", true});
+  st.hlines.push_back({a.step.final_value * 0.98, "-2 %", true});
+  if (a.step.settled)
+    st.vlines.push_back({a.step.settling_time_s * 1e3, fmt::format("ts {:.2f} ms", a.step.settling_time_s * 1e3)});
+  fig.panels = {mag, ph, st};
+  write_svg(fig, path);
+}
+
+void add_design_command(CLI::App& app) {
+  CLI::App* design = app.add_subcommand("design", "design a controller from the papers' rules and analyse the loop");
+  design->require_subcommand(1);
+
+  // ---- pid-alpha (paper 000) ----------------------------------------------------------------
+  {
+    auto spec = std::make_shared<c::PidAlphaSpec>();
+    auto common = std::make_shared<Common>();
+    CLI::App* sub = design->add_subcommand("pid-alpha", "PID-alpha loop shaping (paper 000) for a mass-spring-damper plant");
+    sub->add_option("--plant-gain", spec->plant.K, "K of eq (1)")->required();
+    sub->add_option("--plant-w0", spec->plant.w0_rad_s, "w0 of eq (1) [rad/s]")->required();
+    sub->add_option("--plant-zeta", spec->plant.zeta, "zeta of eq (1)")->required();
+    sub->add_option("--delay", spec->plant.delay_s, "dead time T of eq (8) [s]");
+    sub->add_option("--mass-factor", spec->plant.mass_factor, "analyse with the moving mass scaled (1.5 = +50 %)");
+    sub->add_option("--fc-hz", spec->fc_hz, "target crossover [Hz]")->required();
+    sub->add_option("--alpha", spec->alpha, "the tuning parameter, > 1")->required();
+    sub->add_option("--i-taming-hz", spec->i_taming_hz, "replace the integrator by a pole at this frequency [Hz]");
+    add_common(sub, *common);
+    sub->callback([spec, common] {
+      guarded([&] {
+        const c::PidAlphaDesign d = c::design_pid_alpha(*spec);
+        json j;
+        j["plant"] = {{"K", spec->plant.K}, {"w0_rad_s", spec->plant.w0_rad_s}, {"zeta", spec->plant.zeta},
+                      {"delay_s", spec->plant.delay_s}, {"mass_factor", spec->plant.mass_factor}};
+        j["spec"] = {{"fc_hz", spec->fc_hz}, {"alpha", spec->alpha}, {"i_taming_hz", spec->i_taming_hz}};
+        j["gains"] = {{"kp", d.kp}, {"ki", d.ki}, {"kd", d.kd}};
+        j["corners"] = {{"wi_rad_s", d.wi_rad_s}, {"wd_rad_s", d.wd_rad_s}, {"wt_rad_s", d.wt_rad_s},
+                        {"wti_rad_s", d.wti_rad_s}};
+        j["eq9"] = {{"K", d.eq9_gain}, {"wz_rad_s", d.wz_rad_s}, {"zeta", d.zeta_z},
+                    {"wp1_rad_s", d.wp1_rad_s}, {"wp2_rad_s", d.wp2_rad_s}};
+        j["controller"] = d.controller.to_string();
+        finish("pid-alpha", j, d.plant, d.two_dof(), *common);
+      });
+    });
+  }
+
+  // ---- pi2d (paper 002) ---------------------------------------------------------------------
+  {
+    struct Args {
+      std::vector<std::string> modes, poles;
+      double delay = 0, ratio = 1;
+      bool ignore_delay = false;
+    };
+    auto args = std::make_shared<Args>();
+    auto common = std::make_shared<Common>();
+    CLI::App* sub = design->add_subcommand("pi2d", "2DOF-PI2D pole placement with delay compensation (paper 002)");
+    sub->add_option("--mode", args->modes, "SIGMA2,A1,W2 of a mode of eq (2); repeat; the first is the design mode")
+        ->required()->take_all()->allow_extra_args(false);
+    sub->add_option("--delay", args->delay, "dead time tau of eq (3) [s]");
+    sub->add_option("--radius-ratio", args->ratio, "Butterworth radius R / w1 (default 1)");
+    sub->add_flag("--ignore-delay", args->ignore_delay, "design with eqs (8)-(9), as if tau = 0 (analysis keeps tau)");
+    sub->add_option("--pole", args->poles, "RE,IM of a closed-loop pole [rad/s]; give all 6 instead of the Butterworth set")
+        ->take_all()->allow_extra_args(false);
+    add_common(sub, *common);
+    sub->callback([args, common] {
+      guarded([&] {
+        c::Pi2dSpec spec;
+        spec.modes = parse_modes(args->modes);
+        spec.delay_s = args->delay;
+        spec.radius_ratio = args->ratio;
+        spec.ignore_delay = args->ignore_delay;
+        for (const std::string& p : args->poles) {
+          const auto v = parse_list(p, "--pole RE,IM", 2);
+          spec.poles.emplace_back(v[0], v[1]);
+        }
+        const c::Pi2dDesign d = c::design_pi2d(spec);
+        const c::Pi2dCoefficients& k = d.coefficients;
+        json j;
+        j["plant"] = {{"modes", modes_json(spec.modes)}, {"delay_s", spec.delay_s}};
+        j["spec"] = {{"radius_ratio", spec.radius_ratio}, {"ignore_delay", spec.ignore_delay},
+                     {"design_delay_s", spec.ignore_delay ? 0.0 : spec.delay_s}};
+        j["coefficients"] = {{"N11", k.N11}, {"N10", k.N10}, {"N21", k.N21},
+                             {"N20", k.N20}, {"D21", k.D21}, {"D20", k.D20}};
+        j["characteristic"] = {{"K0", d.K[0]}, {"K1", d.K[1]}, {"K2", d.K[2]},
+                               {"K3", d.K[3]}, {"K4", d.K[4]}, {"K5", d.K[5]}};
+        j["placed_poles"] = poles_json(d.placed_poles);
+        j["controller"] = "c1 = " + k.c1().to_string() + ", c2 = " + k.c2().to_string();
+        finish("pi2d", j, d.plant, d.two_dof(), *common);
+      });
+    });
+  }
+
+  // ---- damping-injection (paper 001) --------------------------------------------------------
+  {
+    auto spec = std::make_shared<c::DampingInjectionSpec>();
+    auto common = std::make_shared<Common>();
+    CLI::App* sub = design->add_subcommand("damping-injection", "damping-injection impedance control tuned by PID rules (paper 001)");
+    sub->add_option("--mass", spec->mass_kg, "plant mass m [kg] (or inertia J [kg m^2])")->required();
+    sub->add_option("--zeta", spec->zeta, "damping ratio (0.7..1 recommended)")->required();
+    sub->add_option("--A", spec->A, "scaling parameter A of eq (16), > 1")->required();
+    sub->add_option("--vmax", spec->vmax, "maximum set-point velocity [m/s]")->required();
+    sub->add_option("--emax", spec->emax, "allowed motion error [m]")->required();
+    add_common(sub, *common);
+    sub->callback([spec, common] {
+      guarded([&] {
+        const c::DampingInjectionDesign d = c::design_damping_injection(*spec);
+        json j;
+        j["plant"] = {{"mass_kg", spec->mass_kg}};
+        j["spec"] = {{"zeta", spec->zeta}, {"A", spec->A}, {"vmax", spec->vmax}, {"emax", spec->emax}};
+        j["coefficients"] = {{"B", d.B}, {"wm_rad_s", d.wm_rad_s}, {"phi_max_deg", d.phi_max_deg},
+                             {"kc", d.kc}, {"k", d.k}, {"b", d.b}, {"mc", d.mc}};
+        j["controller"] = "C = " + d.C.to_string() + ", F = " + d.F.to_string();
+        finish("damping-injection", j, d.plant, d.two_dof(), *common);
+      });
+    });
+  }
+
+  // ---- ppf / pvpf (paper 002 eqs 24-25) -----------------------------------------------------
+  for (const auto kind : {c::PositiveFeedbackKind::kPpf, c::PositiveFeedbackKind::kPvpf}) {
+    const bool ppf = kind == c::PositiveFeedbackKind::kPpf;
+    struct Args {
+      std::vector<std::string> modes;
+      c::PositiveFeedbackSpec spec;
+    };
+    auto args = std::make_shared<Args>();
+    args->spec.kind = kind;
+    auto common = std::make_shared<Common>();
+    CLI::App* sub = design->add_subcommand(
+        ppf ? "ppf" : "pvpf",
+        ppf ? "positive position feedback with integral tracking (paper 002 eq 24)"
+            : "positive velocity and position feedback with integral tracking (paper 002 eq 25)");
+    sub->add_option("--mode", args->modes, "SIGMA2,A1,W2 of a plant mode; repeat")->required()->take_all()->allow_extra_args(false);
+    sub->add_option("--delay", args->spec.delay_s, "plant dead time [s]");
+    sub->add_option("--ct-gain", args->spec.kt, "kt of Ct(s) = kt/s")->required();
+    if (!ppf) sub->add_option("--cd-n1", args->spec.n1, "Cd numerator s coefficient")->required();
+    sub->add_option("--cd-n0", args->spec.n0, "Cd numerator constant")->required();
+    sub->add_option("--cd-d1", args->spec.d1, "Cd denominator s coefficient")->required();
+    sub->add_option("--cd-d0", args->spec.d0, "Cd denominator constant")->required();
+    add_common(sub, *common);
+    sub->callback([args, common, ppf] {
+      guarded([&] {
+        args->spec.modes = parse_modes(args->modes);
+        const c::PositiveFeedbackDesign d = c::design_positive_feedback(args->spec);
+        const c::PositiveFeedbackSpec& s = args->spec;
+        json j;
+        j["plant"] = {{"modes", modes_json(s.modes)}, {"delay_s", s.delay_s}};
+        j["coefficients"] = {{"kt", s.kt}, {"n1", s.n1}, {"n0", s.n0}, {"d1", s.d1}, {"d0", s.d0}};
+        j["controller"] = "Ct = " + d.Ct.to_string() + ", Cd = " + d.Cd.to_string();
+        finish(ppf ? "ppf" : "pvpf", j, d.plant, d.two_dof(), *common);
+      });
+    });
+  }
+}
+
+}  // namespace nanoloop::daemon

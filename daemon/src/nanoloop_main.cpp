@@ -1,0 +1,18 @@
+// nanoloop: the engineer's tool. Design now; simulate, move and record come with later issues.
+#include <CLI/CLI.hpp>
+
+#include "nanoloop/daemon/design_command.hpp"
+
+int main(int argc, char** argv) {
+  CLI::App app{"nanoloop: design, simulate, move and record nanoloop controllers"};
+  app.require_subcommand(1);
+  nanoloop::daemon::add_design_command(app);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::RuntimeError& e) {
+    return e.get_exit_code();  // message already printed by the command
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  }
+  return 0;
+}

@@ -1,0 +1,14 @@
+set(controller_tests
+  test_polynomial.cpp
+  test_state_space.cpp
+  test_pid_alpha.cpp
+  test_pi2d.cpp
+  test_damping_injection.cpp
+  test_positive_feedback.cpp
+  test_analysis.cpp
+  test_discrete.cpp
+)
+foreach(src ${controller_tests})
+  get_filename_component(name ${src} NAME_WE)
+  nanoloop_add_test(controllers_${name} SOURCES ${src} LIBS nanoloop::controllers)
+endforeach()

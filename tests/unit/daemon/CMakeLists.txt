@@ -1,0 +1,1 @@
+nanoloop_add_test(daemon_test_svg_plot SOURCES test_svg_plot.cpp LIBS nanoloop_tool)
