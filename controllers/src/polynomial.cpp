@@ -67,22 +67,24 @@ Polynomial Polynomial::derivative() const {
 }
 
 std::vector<Complex> Polynomial::roots() const {
-  const int n = degree();
-  if (n < 1) return {};
-  // Frequency-scale first so the companion matrix is well conditioned: the papers' polynomials
-  // have coefficients from 1 to 1e22.
-  const double lead = leading();
-  const double tail = c_.front() != 0.0 ? c_.front() : 0.0;
-  double w = 1.0;
-  if (tail != 0.0) w = std::pow(std::abs(tail / lead), 1.0 / n);
-  const Polynomial p = scaled_argument(w);
-  Eigen::MatrixXd companion = Eigen::MatrixXd::Zero(n, n);
-  for (int i = 1; i < n; ++i) companion(i, i - 1) = 1.0;
-  for (int i = 0; i < n; ++i) companion(i, n - 1) = -p[i] / p.leading();
-  Eigen::EigenSolver<Eigen::MatrixXd> es(companion, false);
-  std::vector<Complex> r;
-  r.reserve(static_cast<std::size_t>(n));
-  for (int i = 0; i < n; ++i) r.push_back(es.eigenvalues()(i) * w);
+  // Roots at the origin are exact (integrators): take them out before the eigenvalue solve,
+  // which would return them as +-1e-20 and let a stability test call an integrator unstable.
+  std::size_t zeros = 0;
+  while (zeros + 1 < c_.size() && c_[zeros] == 0.0) ++zeros;
+  const Polynomial p0(std::vector<double>(c_.begin() + static_cast<std::ptrdiff_t>(zeros), c_.end()));
+  std::vector<Complex> r(zeros, Complex(0.0));
+  const int n = p0.degree();
+  if (n >= 1) {
+    // Frequency-scale first so the companion matrix is well conditioned: the papers'
+    // polynomials have coefficients from 1 to 1e22.
+    const double w = std::pow(std::abs(p0[0] / p0.leading()), 1.0 / n);
+    const Polynomial p = p0.scaled_argument(w);
+    Eigen::MatrixXd companion = Eigen::MatrixXd::Zero(n, n);
+    for (int i = 1; i < n; ++i) companion(i, i - 1) = 1.0;
+    for (int i = 0; i < n; ++i) companion(i, n - 1) = -p[i] / p.leading();
+    Eigen::EigenSolver<Eigen::MatrixXd> es(companion, false);
+    for (int i = 0; i < n; ++i) r.push_back(es.eigenvalues()(i) * w);
+  }
   std::sort(r.begin(), r.end(), [](Complex a, Complex b) {
     return a.real() != b.real() ? a.real() > b.real() : a.imag() < b.imag();
   });

@@ -119,7 +119,7 @@ StateSpace realize(const TwoDof& c) {
 
 StateSpace zoh(const StateSpace& sys, double dt_s) {
   if (sys.is_discrete()) throw std::invalid_argument("zoh: model is already discrete");
-  if (!(dt_s > 0.0)) throw std::invalid_argument("zoh: sample period must be > 0");
+  if (!(dt_s > 0.0) || !std::isfinite(dt_s)) throw std::invalid_argument("zoh: sample period must be finite and > 0");
   const int n = sys.order();
   const int m = sys.inputs();
   Eigen::MatrixXd M = Eigen::MatrixXd::Zero(n + m, n + m);
@@ -137,8 +137,8 @@ StateSpace zoh(const StateSpace& sys, double dt_s) {
 
 StateSpace tustin(const StateSpace& sys, double dt_s, double prewarp_rad_s) {
   if (sys.is_discrete()) throw std::invalid_argument("tustin: model is already discrete");
-  if (!(dt_s > 0.0)) throw std::invalid_argument("tustin: sample period must be > 0");
-  if (prewarp_rad_s < 0.0 || prewarp_rad_s * dt_s >= M_PI)
+  if (!(dt_s > 0.0) || !std::isfinite(dt_s)) throw std::invalid_argument("tustin: sample period must be finite and > 0");
+  if (!(prewarp_rad_s >= 0.0) || prewarp_rad_s * dt_s >= M_PI)
     throw std::invalid_argument("tustin: prewarp frequency must lie in [0, Nyquist)");
   // Trapezoidal rule x[k+1] = x[k] + a (f[k+1] + f[k]); a = dt/2, or tan(wp dt/2)/wp prewarped.
   // With xi = (I - aA) x - aB w the update is explicit:

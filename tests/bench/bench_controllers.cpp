@@ -6,6 +6,8 @@
 
 #include <benchmark/benchmark.h>
 
+#include "nanoloop/controllers/damping_injection.hpp"
+
 #include <cmath>
 #include <numbers>
 
@@ -57,19 +59,10 @@ TwoDof pvpf() {
                                              Polynomial::descending({1.0, 1.298e4, 9.687e7})});
 }
 
-// paper 001 (damping injection, Fig. 6): u = C (F r - y), C = k (mc s^2 + b s + kc) /
-// (mc s^2 + b s + k + kc), F = kc / (mc s^2 + b s + kc); m = 1.5 kg (the plant's, not used here),
-// mc = 0.1, b = 120, kc = 2400, k = 36000. C F is kept as the product (order 4, with F's poles
-// cancelling C's zeros), the way a configuration would build it.
+// paper 001 (damping injection, Fig. 6), section V design: m = 1.5 kg, zeta = 1, A = 15,
+// vmax = 2, emax = 0.1. The design's TwoDof shares C's denominator (order 2, one virtual mass).
 TwoDof damping_injection() {
-  constexpr double mc = 0.1;
-  constexpr double b = 120.0;
-  constexpr double kc = 2400.0;
-  constexpr double k = 36000.0;
-  const TransferFunction c(k * Polynomial::descending({mc, b, kc}),
-                           Polynomial::descending({mc, b, k + kc}));
-  const TransferFunction f(Polynomial{kc}, Polynomial::descending({mc, b, kc}));
-  return {c * f, c};
+  return design_damping_injection({1.5, 1.0, 15.0, 2.0, 0.1}).two_dof();
 }
 
 // Inputs that change every call (a 100 Hz reference, a lagging measurement with a little
