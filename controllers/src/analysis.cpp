@@ -281,8 +281,11 @@ LoopAnalysis Loop::analyze(const AnalysisOptions& opt) const {
       double m = std::fmod(phase(wc) + 180.0, 360.0);
       if (m > 180.0) m -= 360.0;
       if (m <= -180.0) m += 360.0;
-      if (m < pm) {
-        pm = m;
+      // With several crossings (the resonant piezo loops), the headline margin is the one
+      // closest to -1: the smallest phase rotation, either way, that would close the loop
+      // through the critical point. Every crossing is listed in gain_crossovers_hz.
+      if (std::abs(m) < pm) {
+        pm = std::abs(m);
         a.crossover_hz = wc / kTwoPi;
         a.phase_margin_deg = m;
       }

@@ -204,10 +204,11 @@ std::string summary(const DesignReport& r) {
                     a.bandwidth_hz, a.band_edge_3db_hz);
   os << fmt::format("               peak |T| {:.2f} dB at {:.1f} Hz, peak |S| {:.2f} dB at {:.1f} Hz\n",
                     a.peak_T_db, a.peak_T_hz, a.peak_S_db, a.peak_S_hz);
-  os << fmt::format("               {} poles{}, slowest at {:.4g} rad/s\n",
+  const c::Complex least = a.closed_loop_poles.empty() ? c::Complex{} : a.closed_loop_poles.front();
+  os << fmt::format("               {} poles{}; nearest the imaginary axis {:.4g} {:+.4g}j rad/s ({:.1f} Hz)\n",
                     a.closed_loop_poles.size(),
                     a.pade_order ? fmt::format(" (dead time as Pade [{0}/{0}])", a.pade_order) : "",
-                    a.closed_loop_poles.empty() ? 0.0 : -a.closed_loop_poles.front().real());
+                    least.real(), std::abs(least.imag()), std::abs(least) / kTwoPi);
   os << fmt::format("  step         overshoot {:.1f} %, settling (2 %) {:.2f} ms, rise {:.3f} ms\n",
                     a.step.overshoot_pct, a.step.settling_time_s * 1e3, a.step.rise_time_s * 1e3);
   return os.str();

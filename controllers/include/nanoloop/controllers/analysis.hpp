@@ -47,6 +47,8 @@ struct StepResponse {
 
 struct LoopAnalysis {
   double crossover_hz = 0.0;            ///< gain crossover that sets the phase margin (NaN: none)
+  /// 180 + arg L at that crossover, wrapped to (-180, 180]. With several crossovers, the one
+  /// with the smallest |margin| is reported (one crossover: the classical phase margin).
   double phase_margin_deg = 0.0;
   std::optional<Margin> lower_gain_margin;  ///< phase -180 where |L| > 1: gain may drop by this
   std::optional<Margin> upper_gain_margin;  ///< phase -180 where |L| < 1: gain may rise by this

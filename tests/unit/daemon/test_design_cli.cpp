@@ -1,0 +1,126 @@
+// `nanoloop design` as a lab engineer (or a script) uses it: the JSON contract, the paper's
+// numbers through the command line, and exit codes with messages for bad input.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <array>
+#include <cstdio>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <string>
+
+namespace {
+
+struct CliRun {
+  int code = -1;
+  std::string out;  // stdout and stderr together
+};
+
+CliRun run(const std::string& args) {
+  const std::string cmd = std::string(NANOLOOP_BIN) + " " + args + " 2>&1";
+  CliRun r;
+  FILE* p = popen(cmd.c_str(), "r");
+  if (p == nullptr) return r;
+  std::array<char, 4096> buf{};
+  std::size_t n = 0;
+  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), n);
+  const int status = pclose(p);
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+nlohmann::json run_json(const std::string& args) {
+  const CliRun r = run(args + " --json");
+  EXPECT_EQ(r.code, 0) << r.out;
+  return nlohmann::json::parse(r.out);
+}
+
+const char* kFsm = "design pid-alpha --plant-gain 12.45 --plant-w0 130.1 --plant-zeta 0.06 --fc-hz 400";
+const char* kG4 =
+    "--mode 1.024e7,99,2.025e7 --mode 1e4,7.76,6.026e7 --mode 62500,13.01,6.61e7 --mode 122500,15.86,9.83e7";
+
+TEST(DesignCli, PidAlphaJsonCarriesTheContractKeysWithPaperValues) {
+  const nlohmann::json j = run_json(std::string(kFsm) + " --alpha 3");
+  for (const char* group : {"gains", "corners", "loop", "closed_loop", "step"}) ASSERT_TRUE(j.contains(group)) << group;
+  for (const char* k : {"kp", "ki", "kd"}) EXPECT_TRUE(j["gains"][k].is_number()) << k;
+  for (const char* k : {"wi_rad_s", "wd_rad_s", "wt_rad_s"}) EXPECT_TRUE(j["corners"][k].is_number()) << k;
+  for (const char* k : {"crossover_hz", "phase_margin_deg", "lower_gain_margin_db"})
+    EXPECT_TRUE(j["loop"][k].is_number()) << k;
+  EXPECT_TRUE(j["loop"]["upper_gain_margin_db"].is_null());  // no dead time: no phase crossing above fc
+  for (const char* k : {"bandwidth_hz", "band_edge_3db_hz", "peak_T_db", "peak_S_db"})
+    EXPECT_TRUE(j["closed_loop"][k].is_number()) << k;
+  // eq (4): kp = 1/(alpha |G(j wc)|), |G(j wc)| = K w0 / |w0^2 - wc^2 + 2 j zeta w0 wc|.
+  const double wc = 2 * M_PI * 400, w0 = 130.1;
+  const double g = 12.45 * w0 / std::hypot(w0 * w0 - wc * wc, 2 * 0.06 * w0 * wc);
+  EXPECT_NEAR(j["gains"]["kp"].get<double>(), 1 / (3 * g), 1e-9 / g);
+  EXPECT_NEAR(j["corners"]["wd_rad_s"].get<double>(), wc / 3, 1e-9);
+  EXPECT_NEAR(j["loop"]["phase_margin_deg"].get<double>(), 53.9, 0.2);       // Table I
+  EXPECT_NEAR(j["loop"]["lower_gain_margin_db"].get<double>(), 20.5, 0.5);   // Table I
+  EXPECT_NEAR(j["closed_loop"]["bandwidth_hz"].get<double>(), 706, 2);       // section II-C
+  EXPECT_NEAR(j["step"]["overshoot_pct"].get<double>(), 25, 3);              // section II-D
+}
+
+TEST(DesignCli, Pi2dWithDelayPrintsEquations20And21) {
+  const nlohmann::json j = run_json(std::string("design pi2d ") + kG4 + " --delay 105e-6 --radius-ratio 0.8");
+  const nlohmann::json& c = j["coefficients"];
+  EXPECT_NEAR(c["N11"].get<double>(), 2480, 0.5);
+  EXPECT_NEAR(c["N10"].get<double>(), 2.41e6, 0.005e6);
+  EXPECT_NEAR(c["D21"].get<double>(), 1.28e4, 0.005e4);
+  EXPECT_NEAR(j["closed_loop"]["band_edge_3db_hz"].get<double>(), 154.4, 1.544);  // Table 2
+}
+
+TEST(DesignCli, DampingInjectionPrintsSectionVValues) {
+  const nlohmann::json j = run_json("design damping-injection --mass 1.5 --zeta 1 --A 15 --vmax 2 --emax 0.1");
+  const nlohmann::json& c = j["coefficients"];
+  EXPECT_NEAR(c["wm_rad_s"].get<double>(), 93.3, 0.05);
+  EXPECT_NEAR(c["kc"].get<double>(), 2400, 0.5);
+  EXPECT_NEAR(c["b"].get<double>(), 120, 0.05);
+  EXPECT_NEAR(c["mc"].get<double>(), 0.1, 1e-12);
+  EXPECT_NEAR(c["k"].get<double>(), 36000, 0.5);
+}
+
+TEST(DesignCli, PpfAndPvpfReRunTable2) {
+  const nlohmann::json p = run_json(std::string("design ppf ") + kG4 +
+                                    " --delay 105e-6 --ct-gain 973.2 --cd-n0 3.689e7 --cd-d1 1.062e4 --cd-d0 3.977e7");
+  EXPECT_NEAR(p["closed_loop"]["band_edge_3db_hz"].get<double>(), 246.6, 2.466);
+  const nlohmann::json v = run_json(std::string("design pvpf ") + kG4 +
+                                    " --delay 105e-6 --ct-gain 1771 --cd-n1 -9450 --cd-n0 7.123e7 --cd-d1 1.298e4 --cd-d0 9.687e7");
+  EXPECT_NEAR(v["closed_loop"]["band_edge_3db_hz"].get<double>(), 712.2, 7.122);
+}
+
+TEST(DesignCli, ImpossibleDesignsExitNonZeroNamingTheProblem) {
+  CliRun r = run(std::string(kFsm) + " --alpha 0.8");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("alpha must be > 1 (got 0.8"), std::string::npos) << r.out;
+  r = run("design pi2d --mode 1.024e7,99");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("expected 3 comma-separated numbers, got 2"), std::string::npos) << r.out;
+  r = run("design pi2d --mode 1.024e7,99,2.025e7 --delay 400e-6 --ignore-delay");  // section 5.1
+  EXPECT_EQ(r.code, 3);
+  EXPECT_NE(r.out.find("unstable"), std::string::npos) << r.out;
+  r = run("design pi2d --mode 1.024e7,99,2.025e7 --pole -1,1 --pole -1,-1");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("must have 6 poles (got 2)"), std::string::npos) << r.out;
+  r = run(std::string(kFsm));  // --alpha missing
+  EXPECT_NE(r.code, 0);
+  EXPECT_NE(r.out.find("--alpha"), std::string::npos) << r.out;
+  r = run("design lqr");
+  EXPECT_NE(r.code, 0);
+}
+
+TEST(DesignCli, PlotIsAnSvgDocument) {
+  const std::string path = ::testing::TempDir() + "nanoloop_design_plot.svg";
+  std::remove(path.c_str());
+  const CliRun r = run(std::string(kFsm) + " --alpha 3 --delay 1e-4 --plot " + path);
+  ASSERT_EQ(r.code, 0) << r.out;
+  std::ifstream f(path);
+  const std::string svg((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  EXPECT_EQ(svg.rfind("<svg", 0), 0u);
+  EXPECT_NE(svg.find("Phase of L"), std::string::npos);
+  EXPECT_NE(svg.find("Step response"), std::string::npos);
+  const CliRun bad = run(std::string(kFsm) + " --alpha 3 --plot /nonexistent-dir/x.svg");
+  EXPECT_EQ(bad.code, 2);
+  EXPECT_NE(bad.out.find("/nonexistent-dir/x.svg"), std::string::npos) << bad.out;
+}
+
+}  // namespace
