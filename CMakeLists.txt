@@ -25,6 +25,7 @@ find_package(nlohmann_json 3.10 REQUIRED)
 find_package(fmt REQUIRED)
 
 add_subdirectory(controllers)
+add_subdirectory(hal)
 add_subdirectory(daemon)
 
 if(NANOLOOP_BUILD_TESTS)

@@ -1,12 +1,14 @@
-// nanoloop: the engineer's tool. Design now; simulate, move and record come with later issues.
+// nanoloop: the engineer's tool. design and simulate now; move, record, status come with the DDS issue.
 #include <CLI/CLI.hpp>
 
 #include "nanoloop/daemon/design_command.hpp"
+#include "nanoloop/daemon/simulate_command.hpp"
 
 int main(int argc, char** argv) {
   CLI::App app{"nanoloop: design, simulate, move and record nanoloop controllers"};
   app.require_subcommand(1);
   nanoloop::daemon::add_design_command(app);
+  nanoloop::daemon::add_simulate_command(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::RuntimeError& e) {

@@ -5,3 +5,8 @@ find_package(benchmark REQUIRED)
 add_executable(bench_controllers bench_controllers.cpp)
 target_link_libraries(bench_controllers PRIVATE nanoloop::controllers benchmark::benchmark
   nanoloop_warnings)
+
+# Wake-up latency of the real PeriodicTimer at 50 kHz, sleep and hybrid (a program, not Google
+# Benchmark: it runs for seconds at SCHED_FIFO and prints a cyclictest-style summary).
+add_executable(bench_rt_latency bench_rt_latency.cpp)
+target_link_libraries(bench_rt_latency PRIVATE nanoloop::rt nanoloop_warnings)

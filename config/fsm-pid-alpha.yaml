@@ -1,0 +1,59 @@
+# Fast steering mirror, two axes, PID-alpha (paper 000) at 50 kHz on the simulated FSM.
+# Plant: eq (1) K = 12.45, w0 = 130.1 rad/s, zeta = 0.06 with the dead time of eq (8),
+# T = 1e-4 s; voice-coil current in [A], mirror angle out [rad]. Controller: alpha = 3,
+# crossover 400 Hz, I action tamed below 1 Hz (section III-B).
+name: fsm-demo
+loop:
+  rate-hz: 50000
+  realtime:
+    priority: 80
+    cpu: 1
+    wait: hybrid          # sleep until 20 us before each deadline, then spin
+    spin-us: 20
+    without-privilege: refuse
+    overrun-policy: catch-up
+    max-consecutive-overruns: 10
+backend:
+  type: sim
+  options:
+    seed: 1
+    plants:
+      - kind: fsm
+        name: fsm
+        delay_s: 1.0e-4
+        sensor:
+          adc_bits: 16          # the internal optical sensor, digitised over +-10 units
+          noise_density: 0      # noise off: the reference runs are deterministic anyway
+axes:
+  - name: x
+    sensor: fsm.x.angle
+    actuator: fsm.x.current
+    controller: &fsm_pid
+      method: pid-alpha
+      plant-gain: 12.45
+      plant-w0: 130.1
+      plant-zeta: 0.06
+      delay: 1.0e-4
+      fc-hz: 400
+      alpha: 3
+      i-taming-hz: 1
+    limits:
+      reference: [-0.0262, 0.0262]   # +-26.2 mrad, the OIM101's range
+      slew: 100                      # rad/s: no limit for the steps of the paper
+      output: [-2.0, 2.0]            # A, the current amplifier
+      following-error: 0.005
+      saturation-time: 0.01
+      stale-cycles: 5
+    safe-output: 0.0
+  - name: y
+    sensor: fsm.y.angle
+    actuator: fsm.y.current
+    controller: *fsm_pid
+    limits:
+      reference: [-0.0262, 0.0262]
+      slew: 100
+      output: [-2.0, 2.0]
+      following-error: 0.005
+      saturation-time: 0.01
+      stale-cycles: 5
+    safe-output: 0.0

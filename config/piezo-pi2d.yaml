@@ -1,0 +1,49 @@
+# Piezo XY nanopositioner of paper 002 (eq 15, section 4) with 2DOF-PI2D at 30 kHz, designed
+# with the delay (eqs 11-14) on the Butterworth circle R = 0.85 w1 as in the paper's experiment.
+#
+# Units: the actuator channel is the DAQ output u [V] (the amplifier makes 20 u + 100 V of it),
+# the sensor channel the position [m]. Eq (15) maps u to the sensor voltage (10 V per 50 um), so
+# in SI every sigma^2 is the paper's times 5e-6 m/V: 1.024e7 -> 51.2.
+# Delay (eq 3): tau = Ts/2 + tau_fix = 16.7 us + 90 us at 30 kHz. The simulator adds tau_fix;
+# the Ts/2 is its zero-order hold.
+name: piezo-pi2d
+loop:
+  rate-hz: 30000
+backend:
+  type: sim
+  options:
+    seed: 1
+    plants:
+      - kind: piezo_xy
+        name: stage
+axes:
+  - name: x
+    sensor: stage.x.position
+    actuator: stage.x.u
+    controller: &pi2d
+      method: pi2d
+      modes:                       # [sigma^2, 2 zeta w, w^2], the first designs
+        - [51.2, 99, 2.025e7]
+        - [0.05, 7.76, 6.026e7]
+        - [0.3125, 13.01, 6.61e7]
+        - [0.6125, 15.86, 9.83e7]
+      delay: 106.667e-6
+      radius-ratio: 0.85
+    limits:
+      reference: [-10.0e-6, 10.0e-6]   # the 20 um stroke about the bias point
+      output: [-5.0, 5.0]              # V, the DAQ range (0..200 V on the stack)
+      following-error: 5.0e-6
+      saturation-time: 0.01
+      stale-cycles: 5
+    safe-output: 0.0                   # 100 V bias: the middle of the stroke
+  - name: y
+    sensor: stage.y.position
+    actuator: stage.y.u
+    controller: *pi2d
+    limits:
+      reference: [-10.0e-6, 10.0e-6]
+      output: [-5.0, 5.0]
+      following-error: 5.0e-6
+      saturation-time: 0.01
+      stale-cycles: 5
+    safe-output: 0.0

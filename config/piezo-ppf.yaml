@@ -1,0 +1,54 @@
+# Piezo XY nanopositioner of paper 002 (eq 15, section 4) with PPF (eq 24) at 30 kHz: the
+# paper's comparison controller, its coefficients scaled to SI (see below).
+#
+# Units: the actuator channel is the DAQ output u [V] (the amplifier makes 20 u + 100 V of it),
+# the sensor channel the position [m]. Eq (15) maps u to the sensor voltage (10 V per 50 um), so
+# in SI every sigma^2 is the paper's times 5e-6 m/V: 1.024e7 -> 51.2.
+# Delay (eq 3): tau = Ts/2 + tau_fix = 16.7 us + 90 us at 30 kHz. The simulator adds tau_fix;
+# the Ts/2 is its zero-order hold.
+name: piezo-ppf
+loop:
+  rate-hz: 30000
+backend:
+  type: sim
+  options:
+    seed: 1
+    plants:
+      - kind: piezo_xy
+        name: stage
+axes:
+  - name: x
+    sensor: stage.x.position
+    actuator: stage.x.u
+    controller: &ppf
+      # u = Ct (r - y) + Cd y with eq (24)'s coefficients; the error is in metres here, volts in
+      # the paper, so every numerator is the paper's times 2e5 V/m: 973.2 -> 1.9464e8.
+      method: ppf
+      modes:
+        - [51.2, 99, 2.025e7]
+        - [0.05, 7.76, 6.026e7]
+        - [0.3125, 13.01, 6.61e7]
+        - [0.6125, 15.86, 9.83e7]
+      delay: 106.667e-6
+      ct-gain: 1.9464e8
+      cd-n0: 7.378e12
+      cd-d1: 1.062e4
+      cd-d0: 3.977e7
+    limits:
+      reference: [-10.0e-6, 10.0e-6]   # the 20 um stroke about the bias point
+      output: [-5.0, 5.0]              # V, the DAQ range (0..200 V on the stack)
+      following-error: 5.0e-6
+      saturation-time: 0.01
+      stale-cycles: 5
+    safe-output: 0.0                   # 100 V bias: the middle of the stroke
+  - name: y
+    sensor: stage.y.position
+    actuator: stage.y.u
+    controller: *ppf
+    limits:
+      reference: [-10.0e-6, 10.0e-6]
+      output: [-5.0, 5.0]
+      following-error: 5.0e-6
+      saturation-time: 0.01
+      stale-cycles: 5
+    safe-output: 0.0

@@ -1,0 +1,77 @@
+#pragma once
+// One axis of the loop, the code the RT thread runs every cycle (DESIGN.md "Data flow"):
+//   setpoint / trajectory generator -> range and slew limits -> controller.step(ref, meas)
+//   (output clamp and anti-windup inside the runtime block).
+// `nanoloop simulate` runs exactly this code. Built outside the RT thread; every member called
+// per cycle is noexcept and allocation-free. Time is counted in cycles, so a run is
+// deterministic.
+
+#include <cstddef>
+#include <cstdint>
+#include <limits>
+
+#include "nanoloop/controllers/discrete.hpp"
+#include "nanoloop/daemon/trajectory.hpp"
+
+namespace nanoloop::daemon {
+
+struct AxisLimits {
+  double ref_min = -std::numeric_limits<double>::infinity();  ///< reference range [SI]
+  double ref_max = std::numeric_limits<double>::infinity();
+  double slew_per_s = std::numeric_limits<double>::infinity();  ///< max |d ref / dt| [SI/s]
+};
+
+struct AxisSample {
+  double reference = 0.0;    ///< after range and slew limits: what the controller sees
+  double measurement = 0.0;
+  double error = 0.0;        ///< reference - measurement
+  double output = 0.0;       ///< clamped actuator command
+  bool saturated = false;
+  bool limited = false;      ///< the reference was range- or slew-limited this cycle
+};
+
+class AxisPipeline {
+ public:
+  AxisPipeline() = default;
+  AxisPipeline(const controllers::RuntimeCoefficients& c, const AxisLimits& limits) noexcept;
+
+  // ---- commands, applied between cycles ----------------------------------------------------
+  /// A new target; it is range-limited here and reached at the slew limit.
+  void set_setpoint(double value) noexcept;
+  /// Starts `t` at the current reference; `component` picks x (0) or y (1) of a two-axis
+  /// trajectory. start_position is the reference of every axis the trajectory spans.
+  void start_trajectory(const Trajectory& t, std::size_t component,
+                        const std::array<double, Trajectory::kMaxAxes>& start_position) noexcept;
+  void stop_trajectory() noexcept;
+  /// Reference := measurement, controller state set so its output is `output`: arming without
+  /// a bump from wherever the axis is.
+  void hold(double measurement, double output) noexcept;
+  void swap_controller(const controllers::RuntimeCoefficients& c) noexcept;
+  void reset_controller() noexcept { controller_.reset(); }
+
+  // ---- the cycle ---------------------------------------------------------------------------
+  [[nodiscard]] AxisSample step(double measurement) noexcept;
+
+  [[nodiscard]] double reference() const noexcept { return reference_; }
+  [[nodiscard]] double target() const noexcept;
+  [[nodiscard]] bool trajectory_active() const noexcept { return trajectory_active_; }
+  /// True once a finite trajectory has ended and the limited reference has reached its end.
+  [[nodiscard]] bool move_done() const noexcept;
+  [[nodiscard]] const controllers::RuntimeController& controller() const noexcept { return controller_; }
+  [[nodiscard]] const AxisLimits& limits() const noexcept { return limits_; }
+
+ private:
+  [[nodiscard]] double clamp_range(double v) const noexcept;
+
+  controllers::RuntimeController controller_{};
+  AxisLimits limits_{};
+  double dt_s_ = 0.0;
+  double setpoint_ = 0.0;
+  double reference_ = 0.0;
+  Trajectory trajectory_{};
+  std::size_t component_ = 0;
+  bool trajectory_active_ = false;
+  std::uint64_t trajectory_cycle_ = 0;
+};
+
+}  // namespace nanoloop::daemon

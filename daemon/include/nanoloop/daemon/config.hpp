@@ -1,0 +1,74 @@
+#pragma once
+// The configuration file (YAML), shared by nanoloopd and `nanoloop simulate`. The one place
+// where things are wired together: loop rate, backend and its options, and per axis the sensor
+// and actuator channels, the controller (a design method with its parameters, as in
+// `nanoloop design`), limits and safe value. See README "Configuration" and config/*.yaml.
+//
+// load_config() validates everything it can without opening hardware: syntax, unknown keys,
+// types, ranges, and that each controller designs and discretizes at the loop rate. Errors are
+// ConfigError "file:line: key.path: problem". Nothing is half-applied: a Config exists only
+// whole and valid.
+
+#include <map>
+#include <string>
+#include <vector>
+
+#include "nanoloop/controllers/discrete.hpp"
+#include "nanoloop/daemon/axis_pipeline.hpp"
+#include "nanoloop/daemon/controller_spec.hpp"
+#include "nanoloop/daemon/yaml_reader.hpp"
+#include "nanoloop/hal/options.hpp"
+
+namespace nanoloop::daemon {
+
+enum class WaitMode { kSleep, kHybrid };
+enum class OverrunPolicy { kCatchUp, kSkip };
+
+struct RealtimeConfig {
+  int priority = 80;            ///< SCHED_FIFO priority, 1..99
+  int cpu = -1;                 ///< CPU to pin the RT thread to; -1: do not pin
+  WaitMode wait = WaitMode::kHybrid;
+  double spin_us = 20.0;        ///< hybrid: spin this long before each deadline
+  bool best_effort = false;     ///< without SCHED_FIFO/mlockall: false refuses to start
+  OverrunPolicy overrun_policy = OverrunPolicy::kCatchUp;
+  int max_consecutive_overruns = 10;  ///< this many in a row trip the safe state
+};
+
+struct AxisConfig {
+  std::string name;
+  std::string sensor;     ///< input channel name of the backend
+  std::string actuator;   ///< output channel name of the backend
+  ControllerSpec controller;
+  AxisLimits limits;
+  controllers::OutputLimits output;
+  double following_error_max = 0.0;   ///< |ref - meas| above this trips (0: off)
+  double saturation_max_s = 0.0;      ///< output saturated longer than this trips (0: off)
+  int stale_max_cycles = 3;           ///< sensor not ok for more cycles than this trips
+  double safe_output = 0.0;           ///< actuator value in DISABLED/ARMED/FAULT
+  // Derived at load time:
+  controllers::RuntimeCoefficients coefficients;  ///< Tustin at the loop rate
+  DesignedController design;
+  int line = 0;                        ///< where the axis is defined, for messages
+};
+
+struct Config {
+  std::string file;
+  std::string name = "nanoloop";   ///< daemon name on DDS
+  double rate_hz = 0.0;
+  RealtimeConfig realtime;
+  std::string backend_type;
+  hal::Options backend_options;
+  std::map<std::string, std::string> backend_option_lines;  ///< option key -> "file:line"
+  std::vector<AxisConfig> axes;
+
+  [[nodiscard]] double period_s() const noexcept { return 1.0 / rate_hz; }
+  [[nodiscard]] const AxisConfig* find_axis(const std::string& name) const noexcept;
+};
+
+[[nodiscard]] Config load_config(const std::string& file);
+[[nodiscard]] Config load_config_text(const std::string& text, const std::string& name);
+
+/// Re-throws a backend OptionError as a ConfigError located at the option's line.
+[[noreturn]] void rethrow_option_error(const Config& c, const hal::OptionError& e);
+
+}  // namespace nanoloop::daemon

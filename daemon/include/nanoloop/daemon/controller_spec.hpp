@@ -1,0 +1,35 @@
+#pragma once
+// A controller as the configuration names it: a method of the design library with its design
+// parameters (the same as `nanoloop design METHOD`), designed outside the RT thread into a
+// continuous TwoDof, then discretized at the loop rate.
+
+#include <string>
+#include <variant>
+
+#include "nanoloop/controllers/damping_injection.hpp"
+#include "nanoloop/controllers/discrete.hpp"
+#include "nanoloop/controllers/pi2d.hpp"
+#include "nanoloop/controllers/pid_alpha.hpp"
+#include "nanoloop/controllers/positive_feedback.hpp"
+
+namespace nanoloop::daemon {
+
+struct ControllerSpec {
+  std::variant<controllers::PidAlphaSpec, controllers::Pi2dSpec, controllers::DampingInjectionSpec,
+               controllers::PositiveFeedbackSpec>
+      spec;
+  double prewarp_hz = 0.0;  ///< Tustin prewarp frequency; 0: plain Tustin
+
+  [[nodiscard]] std::string method() const;
+};
+
+struct DesignedController {
+  std::string method;
+  controllers::TwoDof two_dof;             ///< continuous controller
+  controllers::TransferFunction plant;     ///< the design's plant model (for analysis)
+};
+
+/// Runs the design rule. Throws std::invalid_argument with the design library's message.
+[[nodiscard]] DesignedController design_controller(const ControllerSpec& spec);
+
+}  // namespace nanoloop::daemon

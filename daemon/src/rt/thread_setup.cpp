@@ -1,0 +1,313 @@
+#include "nanoloop/daemon/rt/thread_setup.hpp"
+
+#include <alloca.h>
+#include <fcntl.h>
+#include <malloc.h>
+#include <sched.h>
+#include <sys/mman.h>
+#include <sys/resource.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstdlib>
+#include <cstring>
+#include <utility>
+
+namespace nanoloop::daemon::rt {
+namespace {
+
+std::string errno_text(int err) {
+  const char* name = strerrorname_np(err);
+  const char* desc = strerrordesc_np(err);
+  return std::string(name != nullptr ? name : "errno " + std::to_string(err)) + ", " +
+         (desc != nullptr ? desc : "unknown error");
+}
+
+SetupResult success(std::string step) { return {SetupStatus::ok, 0, std::move(step), {}}; }
+
+SetupResult failure(SetupStatus s, int err, std::string step, std::string what) {
+  std::string msg = std::move(what);
+  if (err != 0) msg += " (" + errno_text(err) + ")";
+  return {s, err, std::move(step), std::move(msg)};
+}
+
+std::string rlimit_text(int resource) {
+  rlimit rl{};
+  if (getrlimit(resource, &rl) != 0) return "unknown";
+  if (rl.rlim_cur == RLIM_INFINITY) return "unlimited";
+  return std::to_string(rl.rlim_cur);
+}
+
+std::size_t page_size() {
+  const long p = sysconf(_SC_PAGESIZE);
+  return p > 0 ? static_cast<std::size_t>(p) : 4096;
+}
+
+std::string cpu_list(const cpu_set_t& set) {
+  std::string out;
+  constexpr std::size_t kMax = CPU_SETSIZE;
+  for (std::size_t c = 0; c < kMax; ++c) {
+    if (!CPU_ISSET(c, &set)) continue;
+    std::size_t last = c;
+    while (last + 1 < kMax && CPU_ISSET(last + 1, &set)) ++last;
+    if (!out.empty()) out += ',';
+    out += std::to_string(c);
+    if (last > c) out += '-' + std::to_string(last);
+    c = last;
+  }
+  return out.empty() ? "none" : out;
+}
+
+// noinline: the alloca'd block must live in a frame below the caller's, not be merged into it.
+[[gnu::noinline]] void touch_stack(std::size_t bytes, std::size_t page) {
+  auto* p = static_cast<volatile unsigned char*>(alloca(bytes));
+  // From the current frame downwards, the order the stack grows in.
+  for (std::size_t off = bytes; off >= page; off -= page) p[off - page] = 0;
+  p[0] = 0;
+}
+
+}  // namespace
+
+std::string_view to_string(SetupStatus s) noexcept {
+  switch (s) {
+    case SetupStatus::ok:
+      return "ok";
+    case SetupStatus::refused:
+      return "refused";
+    case SetupStatus::unavailable:
+      return "unavailable";
+    case SetupStatus::failed:
+      return "failed";
+  }
+  return "?";
+}
+
+std::string SetupResult::describe() const {
+  std::string out = step + ": " + std::string(to_string(status));
+  if (!ok() && !message.empty()) out += ": " + message;
+  return out;
+}
+
+SetupResult set_fifo_priority(int priority) { return set_fifo_priority(pthread_self(), priority); }
+
+SetupResult set_fifo_priority(pthread_t thread, int priority) {
+  std::string step = "SCHED_FIFO priority " + std::to_string(priority);
+  const int lo = sched_get_priority_min(SCHED_FIFO);
+  const int hi = sched_get_priority_max(SCHED_FIFO);
+  if (priority < lo || priority > hi) {
+    return failure(SetupStatus::failed, 0, std::move(step),
+                   "priority out of range: SCHED_FIFO takes " + std::to_string(lo) + ".." +
+                       std::to_string(hi));
+  }
+  sched_param sp{};
+  sp.sched_priority = priority;
+  const int rc = pthread_setschedparam(thread, SCHED_FIFO, &sp);
+  if (rc == 0) return success(std::move(step));
+  if (rc == EPERM) {
+    return failure(SetupStatus::refused, rc, std::move(step),
+                   "the kernel refused real-time scheduling: needs CAP_SYS_NICE or RLIMIT_RTPRIO "
+                   ">= " + std::to_string(priority) + " (now " + rlimit_text(RLIMIT_RTPRIO) +
+                       "; systemd: LimitRTPRIO= / AmbientCapabilities=CAP_SYS_NICE), and a "
+                       "cgroup with real-time runtime if CONFIG_RT_GROUP_SCHED is on");
+  }
+  return failure(SetupStatus::failed, rc, std::move(step), "pthread_setschedparam failed");
+}
+
+SetupResult pin_to_cpu(int cpu) { return pin_to_cpu(pthread_self(), cpu); }
+
+SetupResult pin_to_cpu(pthread_t thread, int cpu) {
+  std::string step = "pin to CPU " + std::to_string(cpu);
+  if (cpu < 0 || cpu >= CPU_SETSIZE) {
+    return failure(SetupStatus::failed, 0, std::move(step),
+                   "CPU number out of range 0.." + std::to_string(CPU_SETSIZE - 1));
+  }
+  cpu_set_t allowed;
+  CPU_ZERO(&allowed);
+  const bool know_allowed = sched_getaffinity(0, sizeof(allowed), &allowed) == 0;
+  cpu_set_t set;
+  CPU_ZERO(&set);
+  CPU_SET(static_cast<std::size_t>(cpu), &set);
+  const int rc = pthread_setaffinity_np(thread, sizeof(set), &set);
+  if (rc == 0) return success(std::move(step));
+  const std::string allowed_text = know_allowed ? cpu_list(allowed) : "unknown";
+  if (rc == EINVAL) {
+    return failure(SetupStatus::unavailable, rc, std::move(step),
+                   "CPU " + std::to_string(cpu) + " is offline, absent, or outside this "
+                   "process's cpuset (allowed: " + allowed_text + ")");
+  }
+  if (rc == EPERM) {
+    return failure(SetupStatus::refused, rc, std::move(step),
+                   "not permitted to change this thread's affinity (needs CAP_SYS_NICE for "
+                   "another user's thread)");
+  }
+  return failure(SetupStatus::failed, rc, std::move(step), "pthread_setaffinity_np failed");
+}
+
+SetupResult lock_memory() {
+  std::string step = "mlockall(MCL_CURRENT|MCL_FUTURE)";
+  if (mlockall(MCL_CURRENT | MCL_FUTURE) == 0) return success(std::move(step));
+  const int err = errno;
+  if (err == EPERM || err == ENOMEM) {
+    // Without CAP_IPC_LOCK, ENOMEM means RLIMIT_MEMLOCK is smaller than the process.
+    return failure(SetupStatus::refused, err, std::move(step),
+                   "memory locking refused: needs CAP_IPC_LOCK or an RLIMIT_MEMLOCK larger than "
+                   "the process (now " + rlimit_text(RLIMIT_MEMLOCK) +
+                       " bytes; systemd: LimitMEMLOCK=infinity or "
+                       "AmbientCapabilities=CAP_IPC_LOCK)");
+  }
+  return failure(SetupStatus::failed, err, std::move(step), "mlockall failed");
+}
+
+SetupResult prefault_stack(std::size_t bytes) {
+  std::string step = "prefault " + std::to_string(bytes / 1024) + " KiB of stack";
+  if (bytes == 0) return success(std::move(step));
+  pthread_attr_t attr;
+  const int rc = pthread_getattr_np(pthread_self(), &attr);
+  if (rc != 0) return failure(SetupStatus::failed, rc, std::move(step), "pthread_getattr_np failed");
+  void* stack_lo = nullptr;
+  std::size_t stack_size = 0;
+  const int rc2 = pthread_attr_getstack(&attr, &stack_lo, &stack_size);
+  pthread_attr_destroy(&attr);
+  if (rc2 != 0) {
+    return failure(SetupStatus::failed, rc2, std::move(step), "pthread_attr_getstack failed");
+  }
+  // The stack grows down from stack_lo + stack_size; what is left lies between here and stack_lo.
+  const unsigned char here = 0;
+  const auto left = static_cast<std::size_t>(reinterpret_cast<std::uintptr_t>(&here) -
+                                             reinterpret_cast<std::uintptr_t>(stack_lo));
+  constexpr std::size_t kMargin = 64 * 1024;  // for touch_stack's own frame and signal frames
+  if (bytes + kMargin > left) {
+    return failure(SetupStatus::failed, 0, std::move(step),
+                   "does not fit: " + std::to_string(left / 1024) +
+                       " KiB of stack left below this frame (thread stack " +
+                       std::to_string(stack_size / 1024) + " KiB, margin " +
+                       std::to_string(kMargin / 1024) + " KiB)");
+  }
+  touch_stack(bytes, page_size());
+  return success(std::move(step));
+}
+
+SetupResult prefault_heap(std::size_t bytes) {
+  std::string step = "heap: no mmap, no trim, prefault " + std::to_string(bytes / 1024) + " KiB";
+  if (mallopt(M_MMAP_MAX, 0) != 1) {
+    return failure(SetupStatus::failed, 0, std::move(step), "mallopt(M_MMAP_MAX, 0) failed");
+  }
+  if (mallopt(M_TRIM_THRESHOLD, -1) != 1) {
+    return failure(SetupStatus::failed, 0, std::move(step), "mallopt(M_TRIM_THRESHOLD, -1) failed");
+  }
+  if (bytes == 0) return success(std::move(step));
+  auto* p = static_cast<volatile unsigned char*>(std::malloc(bytes));
+  if (p == nullptr) {
+    return failure(SetupStatus::failed, ENOMEM, std::move(step),
+                   "could not allocate the prefault block from the arena (a thread arena holds "
+                   "at most 64 MiB once mmap is off)");
+  }
+  const std::size_t page = page_size();
+  for (std::size_t off = 0; off < bytes; off += page) p[off] = 1;
+  p[bytes - 1] = 1;
+  std::free(const_cast<unsigned char*>(p));
+  return success(std::move(step));
+}
+
+SetupResult warm_up_clock() {
+  std::string step = "map the clock's vDSO pages";
+  timespec ts{};
+  if (clock_gettime(CLOCK_MONOTONIC, &ts) != 0) {
+    return failure(SetupStatus::failed, errno, std::move(step), "clock_gettime failed");
+  }
+  const int rc = clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr);  // already past
+  if (rc != 0 && rc != EINTR) {
+    return failure(SetupStatus::failed, rc, std::move(step), "clock_nanosleep failed");
+  }
+  return success(std::move(step));
+}
+
+DmaLatencyGuard DmaLatencyGuard::hold(std::int32_t latency_us, const char* path) {
+  DmaLatencyGuard g;
+  std::string step = std::string("hold ") + path + " at " + std::to_string(latency_us) + " us";
+  const int fd = ::open(path, O_WRONLY | O_CLOEXEC);
+  if (fd < 0) {
+    const int err = errno;
+    if (err == ENOENT || err == ENODEV || err == ENXIO) {
+      g.result_ = failure(SetupStatus::unavailable, err, std::move(step),
+                          "this kernel has no CPU latency QoS device; deep C-states stay allowed");
+    } else if (err == EACCES || err == EPERM) {
+      g.result_ = failure(SetupStatus::refused, err, std::move(step),
+                          "no write access (root-only by default; a udev rule or running as root "
+                          "grants it); deep C-states stay allowed");
+    } else {
+      g.result_ = failure(SetupStatus::failed, err, std::move(step), "open failed");
+    }
+    return g;
+  }
+  const ssize_t n = ::write(fd, &latency_us, sizeof(latency_us));
+  if (n != static_cast<ssize_t>(sizeof(latency_us))) {
+    const int err = n < 0 ? errno : EIO;
+    ::close(fd);
+    g.result_ = failure(SetupStatus::failed, err, std::move(step), "writing the request failed");
+    return g;
+  }
+  g.fd_ = fd;
+  g.result_ = success(std::move(step));
+  return g;
+}
+
+DmaLatencyGuard::DmaLatencyGuard(DmaLatencyGuard&& o) noexcept
+    : fd_(std::exchange(o.fd_, -1)), result_(std::move(o.result_)) {}
+
+DmaLatencyGuard& DmaLatencyGuard::operator=(DmaLatencyGuard&& o) noexcept {
+  if (this != &o) {
+    release();
+    fd_ = std::exchange(o.fd_, -1);
+    result_ = std::move(o.result_);
+  }
+  return *this;
+}
+
+DmaLatencyGuard::~DmaLatencyGuard() { release(); }
+
+void DmaLatencyGuard::release() noexcept {
+  if (fd_ >= 0) {
+    ::close(fd_);
+    fd_ = -1;
+  }
+}
+
+bool RtSetupReport::all_ok() const noexcept {
+  for (const SetupResult& s : steps)
+    if (!s.ok()) return false;
+  return true;
+}
+
+bool RtSetupReport::any_refused() const noexcept {
+  for (const SetupResult& s : steps)
+    if (s.refused()) return true;
+  return false;
+}
+
+std::string RtSetupReport::problems() const {
+  std::string out;
+  for (const SetupResult& s : steps)
+    if (!s.ok()) out += s.describe() + '\n';
+  return out;
+}
+
+std::string RtSetupReport::describe() const {
+  std::string out;
+  for (const SetupResult& s : steps) out += s.describe() + '\n';
+  return out;
+}
+
+RtSetupReport apply_rt_setup(const RtThreadConfig& cfg) {
+  RtSetupReport r;
+  if (cfg.cpu >= 0) r.steps.push_back(pin_to_cpu(cfg.cpu));
+  r.steps.push_back(prefault_heap(cfg.heap_prefault_bytes));
+  if (cfg.lock_memory) r.steps.push_back(lock_memory());
+  if (cfg.stack_prefault_bytes > 0) r.steps.push_back(prefault_stack(cfg.stack_prefault_bytes));
+  r.steps.push_back(warm_up_clock());
+  if (cfg.fifo_priority > 0) r.steps.push_back(set_fifo_priority(cfg.fifo_priority));
+  return r;
+}
+
+}  // namespace nanoloop::daemon::rt

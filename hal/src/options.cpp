@@ -1,0 +1,165 @@
+#include "nanoloop/hal/options.hpp"
+
+#include <charconv>
+#include <cmath>
+#include <sstream>
+
+namespace nanoloop::hal {
+
+namespace {
+
+std::string quote(const std::string& s) { return "\"" + s + "\""; }
+
+std::string number_text(double v) {
+  std::ostringstream o;
+  o << v;
+  return o.str();
+}
+
+}  // namespace
+
+OptionError::OptionError(std::string key, const std::string& problem)
+    : std::invalid_argument(key + ": " + problem), key_(std::move(key)) {}
+
+const std::string* Options::find(const std::string& key) const {
+  const auto it = values_.find(key);
+  return it == values_.end() ? nullptr : &it->second;
+}
+
+OptionReader::OptionReader(const Options& options)
+    : OptionReader(options, "", std::make_shared<std::set<std::string>>()) {}
+
+OptionReader::OptionReader(const Options& options, std::string prefix,
+                           std::shared_ptr<std::set<std::string>> used)
+    : options_(&options), prefix_(std::move(prefix)), used_(std::move(used)) {}
+
+std::string OptionReader::full_key(const std::string& key) const { return prefix_ + key; }
+
+OptionReader OptionReader::child(const std::string& name) const {
+  return OptionReader(*options_, prefix_ + name + ".", used_);
+}
+
+OptionReader OptionReader::element(const std::string& list, std::size_t index) const {
+  return OptionReader(*options_, prefix_ + list + "[" + std::to_string(index) + "].", used_);
+}
+
+std::size_t OptionReader::list_size(const std::string& list) const {
+  std::size_t n = 0;
+  for (;; ++n) {
+    const std::string p = prefix_ + list + "[" + std::to_string(n) + "]";
+    const auto it = options_->values().lower_bound(p);
+    if (it == options_->values().end() || it->first.compare(0, p.size(), p) != 0) break;
+  }
+  return n;
+}
+
+bool OptionReader::has(const std::string& key) const { return options_->contains(full_key(key)); }
+
+bool OptionReader::has_child(const std::string& name) const {
+  const std::string p = prefix_ + name + ".";
+  const auto it = options_->values().lower_bound(p);
+  return it != options_->values().end() && it->first.compare(0, p.size(), p) == 0;
+}
+
+const std::string* OptionReader::raw(const std::string& key) const {
+  const std::string k = full_key(key);
+  const std::string* v = options_->find(k);
+  if (v != nullptr) used_->insert(k);
+  return v;
+}
+
+double OptionReader::number(const std::string& key, double fallback) const {
+  const std::string* v = raw(key);
+  if (v == nullptr) return fallback;
+  double x = 0.0;
+  const char* end = v->data() + v->size();
+  const char* begin = v->data();
+  if (begin != end && *begin == '+') ++begin;  // from_chars does not take a leading '+'
+  const auto [ptr, ec] = std::from_chars(begin, end, x);
+  if (ec != std::errc() || ptr != end || !std::isfinite(x))
+    throw OptionError(full_key(key), quote(*v) + " is not a finite number");
+  return x;
+}
+
+double OptionReader::positive(const std::string& key, double fallback) const {
+  const double x = number(key, fallback);
+  if (!(x > 0.0)) throw OptionError(full_key(key), number_text(x) + " must be > 0");
+  return x;
+}
+
+double OptionReader::non_negative(const std::string& key, double fallback) const {
+  const double x = number(key, fallback);
+  if (!(x >= 0.0)) throw OptionError(full_key(key), number_text(x) + " must be >= 0");
+  return x;
+}
+
+double OptionReader::in_range(const std::string& key, double fallback, double lo, double hi) const {
+  const double x = number(key, fallback);
+  if (!(x >= lo && x <= hi))
+    throw OptionError(full_key(key), number_text(x) + " must lie in [" + number_text(lo) + ", " +
+                                         number_text(hi) + "]");
+  return x;
+}
+
+std::int64_t OptionReader::integer(const std::string& key, std::int64_t fallback, std::int64_t lo,
+                                   std::int64_t hi) const {
+  const std::string* v = raw(key);
+  if (v == nullptr) return fallback;
+  std::int64_t x = 0;
+  const auto [ptr, ec] = std::from_chars(v->data(), v->data() + v->size(), x);
+  if (ec != std::errc() || ptr != v->data() + v->size())
+    throw OptionError(full_key(key), quote(*v) + " is not an integer");
+  if (x < lo || x > hi)
+    throw OptionError(full_key(key), std::to_string(x) + " must lie in [" + std::to_string(lo) +
+                                         ", " + std::to_string(hi) + "]");
+  return x;
+}
+
+std::uint64_t OptionReader::unsigned_integer(const std::string& key, std::uint64_t fallback) const {
+  const std::string* v = raw(key);
+  if (v == nullptr) return fallback;
+  std::uint64_t x = 0;
+  const auto [ptr, ec] = std::from_chars(v->data(), v->data() + v->size(), x);
+  if (ec != std::errc() || ptr != v->data() + v->size())
+    throw OptionError(full_key(key), quote(*v) + " is not an unsigned integer");
+  return x;
+}
+
+bool OptionReader::boolean(const std::string& key, bool fallback) const {
+  const std::string* v = raw(key);
+  if (v == nullptr) return fallback;
+  if (*v == "true" || *v == "1" || *v == "yes" || *v == "on") return true;
+  if (*v == "false" || *v == "0" || *v == "no" || *v == "off") return false;
+  throw OptionError(full_key(key), quote(*v) + " is not a boolean (true or false)");
+}
+
+std::string OptionReader::string(const std::string& key, const std::string& fallback) const {
+  const std::string* v = raw(key);
+  return v == nullptr ? fallback : *v;
+}
+
+std::string OptionReader::required_string(const std::string& key) const {
+  const std::string* v = raw(key);
+  if (v == nullptr) throw OptionError(full_key(key), "missing (required)");
+  return *v;
+}
+
+std::string OptionReader::choice(const std::string& key, const std::string& fallback,
+                                 const std::vector<std::string>& allowed) const {
+  const std::string v = string(key, fallback);
+  for (const std::string& a : allowed) {
+    if (a == v) return v;
+  }
+  std::string list;
+  for (const std::string& a : allowed) list += (list.empty() ? "" : ", ") + a;
+  throw OptionError(full_key(key), quote(v) + " is not one of: " + list);
+}
+
+void OptionReader::finish() const {
+  for (const auto& [k, v] : options_->values()) {
+    if (k.compare(0, prefix_.size(), prefix_) != 0) continue;
+    if (used_->count(k) == 0) throw OptionError(k, "unknown option");
+  }
+}
+
+}  // namespace nanoloop::hal

@@ -1,0 +1,224 @@
+// `nanoloop simulate` on the shipped configurations: the papers' closed-loop behaviour, through
+// the same per-cycle code (LoopCore) the daemon runs, on the simulated plants.
+#include "nanoloop/daemon/simulate_command.hpp"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <fstream>
+#include <sstream>
+
+#include "nanoloop/controllers/analysis.hpp"
+#include "nanoloop/daemon/tracking_metrics.hpp"
+
+namespace nanoloop::daemon {
+namespace {
+
+std::string read_file(const std::string& path) {
+  std::ifstream f(path);
+  std::stringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+std::string config_text(const std::string& name) { return read_file(std::string(NANOLOOP_CONFIG_DIR) + "/" + name); }
+
+std::string replace_all(std::string s, const std::string& from, const std::string& to) {
+  std::size_t pos = 0;
+  bool found = false;
+  while ((pos = s.find(from, pos)) != std::string::npos) {
+    s.replace(pos, from.size(), to);
+    pos += to.size();
+    found = true;
+  }
+  EXPECT_TRUE(found) << from;
+  return s;
+}
+
+nlohmann::json run(const Config& c, const std::string& axis, const std::string& spec, double duration) {
+  return metrics_json(simulate(c, {axis}, parse_trajectory(spec), duration))["axes"][axis];
+}
+
+// FSM with the delay-free plant of Fig. 4 and alpha as given; mass_factor scales the simulated
+// mass only (the controller is designed for the nominal plant, as in the paper).
+Config fsm(double alpha, double plant_mass_factor = 1.0) {
+  std::string t = config_text("fsm-pid-alpha.yaml");
+  t = replace_all(t, "        delay_s: 1.0e-4", "        delay_s: 0\n        mass_factor: " + std::to_string(plant_mass_factor));
+  t = replace_all(t, "      delay: 1.0e-4\n", "");
+  t = replace_all(t, "      alpha: 3", "      alpha: " + std::to_string(alpha));
+  t = replace_all(t, "      i-taming-hz: 1\n", "");
+  // An ideal sensor: the 1e-4 rad step is a few hundred ADC codes, and quantisation would blur
+  // the 2 % band the settling time is measured in.
+  t = replace_all(t, "adc_bits: 16", "adc_bits: 0");
+  return load_config_text(t, "fsm-fig4.yaml");
+}
+
+controllers::LoopAnalysis continuous(const AxisConfig& a, double extra_delay_s) {
+  const controllers::TransferFunction p = a.design.plant.with_delay(a.design.plant.delay_s() + extra_delay_s);
+  return controllers::Loop(p, a.design.two_dof).analyze();
+}
+
+TEST(SimulateFsm, StepResponseHasTheCharacterOfFig4) {
+  // Paper 000 Fig. 4a: about 50 / 25 / 15 % overshoot for alpha 2 / 3 / 4.5, shortest settling
+  // with alpha = 3. Sampled at 50 kHz, the loop differs from the continuous one of
+  // `nanoloop design` by the zero-order hold, which delays the actuation by half a sample on
+  // average (T/2 = 10 us; Tustin keeps the controller's phase within 1.5 deg at the crossover).
+  // So: (1) the simulation is close to the continuous prediction, (2) it is much closer to the
+  // continuous loop with the extra T/2 dead time, which is the explanation.
+  const double step = 1e-4;  // 0.1 mrad: small enough that the 2 A current limit never acts
+  double settling[3];
+  int i = 0;
+  for (double alpha : {2.0, 3.0, 4.5}) {
+    const Config c = fsm(alpha);
+    const nlohmann::json m = run(c, "x", "step:amplitude=" + std::to_string(step), 0.05);
+    const double os = m["overshoot_pct"].get<double>();
+    const controllers::LoopAnalysis plain = continuous(c.axes[0], 0.0);
+    const controllers::LoopAnalysis zoh = continuous(c.axes[0], 0.5 / c.rate_hz);
+    EXPECT_NEAR(os, plain.step.overshoot_pct, 3.0) << "alpha " << alpha;
+    EXPECT_GT(os, plain.step.overshoot_pct) << "the hold's lag can only add overshoot";
+    EXPECT_NEAR(os, zoh.step.overshoot_pct, 0.5) << "alpha " << alpha;
+    settling[i++] = m["settling_time_ms"].get<double>();
+    EXPECT_NEAR(settling[i - 1], zoh.step.settling_time_s * 1e3, 0.1 * zoh.step.settling_time_s * 1e3);
+  }
+  EXPECT_NEAR(run(fsm(2.0), "x", "step:amplitude=1e-4", 0.05)["overshoot_pct"].get<double>(), 50.0, 5.0);
+  EXPECT_NEAR(run(fsm(3.0), "x", "step:amplitude=1e-4", 0.05)["overshoot_pct"].get<double>(), 25.0, 5.0);
+  EXPECT_NEAR(run(fsm(4.5), "x", "step:amplitude=1e-4", 0.05)["overshoot_pct"].get<double>(), 15.0, 5.0);
+  EXPECT_LT(settling[1], settling[0]);
+  EXPECT_LT(settling[1], settling[2]);
+}
+
+TEST(SimulateFsm, FiftyPercentMoreMassHurtsAlphaTwoMost) {
+  // Section II-D / Fig. 4b: with 50 % more mass "the least robust controller (alpha = 2) shows a
+  // significant increase of the oscillating transients, while with the more robust controllers,
+  // apart from a slight increase in settling time and overshoot, the transient behaviour remains
+  // basically unchanged". Overshoot rises by ~5 % points for every alpha (the lower mass line
+  // lowers the crossover for all); the ringing, measured by the undershoot that follows the
+  // first peak, is what grows for alpha = 2 only.
+  struct Ringing {
+    double overshoot_pct, undershoot_pct;
+  };
+  const auto ring = [](double alpha, double mass) {
+    const SimulationResult r = simulate(fsm(alpha, mass), {"x"}, parse_trajectory("step:amplitude=1e-4"), 0.08);
+    const std::vector<double>& y = r.axes[0].measurement;
+    const auto peak = std::max_element(y.begin(), y.end());
+    const double low = *std::min_element(peak, y.end());
+    return Ringing{(*peak / 1e-4 - 1.0) * 100.0, std::max(0.0, (1.0 - low / 1e-4) * 100.0)};
+  };
+  const Ringing n2 = ring(2.0, 1.0), h2 = ring(2.0, 1.5);
+  const Ringing n3 = ring(3.0, 1.0), h3 = ring(3.0, 1.5);
+  const Ringing n45 = ring(4.5, 1.0), h45 = ring(4.5, 1.5);
+  for (const auto& [n, h] : {std::pair{n2, h2}, {n3, h3}, {n45, h45}}) {
+    EXPECT_GT(h.overshoot_pct, n.overshoot_pct);
+    EXPECT_LT(h.overshoot_pct - n.overshoot_pct, 8.0);
+  }
+  const double d2 = h2.undershoot_pct - n2.undershoot_pct;
+  EXPECT_GT(h2.undershoot_pct, 10.0);
+  EXPECT_GT(d2, 3.0 * (h3.undershoot_pct - n3.undershoot_pct));
+  EXPECT_GT(d2, 3.0 * (h45.undershoot_pct - n45.undershoot_pct));
+  EXPECT_LT(h45.undershoot_pct, 3.0);
+}
+
+TEST(SimulateDampingInjection, TwoMetresPerSecondRampKeepsErrorAtEmax) {
+  // Paper 001 section V: vmax = 2 m/s, emax = 0.1 m. At constant velocity the spring kc
+  // balances the damper: kc e = b v, e = 120 * 2 / 2400 = 0.1 m (eq 21).
+  const Config c = load_config(std::string(NANOLOOP_CONFIG_DIR) + "/mass-damping-injection.yaml");
+  const SimulationResult r = simulate(c, {"x"}, parse_trajectory("ramp:velocity=2,distance=1"), 1.5);
+  const nlohmann::json m = metrics_json(r)["axes"]["x"];
+  EXPECT_LE(m["max_error"].get<double>(), 0.1 * 1.02);
+  EXPECT_GE(m["max_error"].get<double>(), 0.1 * 0.95);
+  // Mid-ramp (t = 0.4 s, after the 1/(zeta wn) transients) the error is the balance b v / kc.
+  const std::size_t k = static_cast<std::size_t>(0.4 * c.rate_hz);
+  EXPECT_NEAR(r.axes[0].error[k], 120.0 * 2.0 / 2400.0, 0.002);
+  EXPECT_NEAR(m["final_error"].get<double>(), 0.0, 1e-3);  // the spring pulls it home
+}
+
+struct TriangleResult {
+  double rms = 0.0;
+  double mid_slope_error = 0.0;  // largest |error| at the middle of the slopes, last period
+};
+
+TriangleResult triangle(const std::string& config, double f_hz) {
+  const Config c = load_config(std::string(NANOLOOP_CONFIG_DIR) + "/" + config);
+  const double periods = 4.0;
+  const SimulationResult r = simulate(c, {"x"}, parse_trajectory("triangle:amplitude=10e-6,freq=" + std::to_string(f_hz)),
+                                      periods / f_hz);
+  const AxisTrace& t = r.axes[0];
+  TriangleResult out;
+  out.rms = periodic_metrics(t.t_s, t.reference, t.measurement, 1.0 / f_hz, 1.0 / f_hz).rms_error;
+  // Slopes cross the start position at u = 0 and u = 1/2 of each period (mid-slope).
+  for (double u : {3.0, 3.5}) {
+    const auto k = static_cast<std::size_t>(std::llround(u / f_hz * c.rate_hz));
+    out.mid_slope_error = std::max(out.mid_slope_error, std::abs(t.error[k]));
+  }
+  return out;
+}
+
+TEST(SimulatePiezo, Pi2dHasTheLowestTriangleRmsErrorAtEveryFrequency) {
+  // Paper 002 section 6.1.1 / Fig. 8: +-10 um triangles from 5 to 100 Hz.
+  for (double f : {5.0, 10.0, 20.0, 35.0, 50.0, 75.0, 100.0}) {
+    const TriangleResult pi2d = triangle("piezo-pi2d.yaml", f);
+    const TriangleResult pvpf = triangle("piezo-pvpf.yaml", f);
+    const TriangleResult ppf = triangle("piezo-ppf.yaml", f);
+    EXPECT_LT(pi2d.rms, pvpf.rms) << f << " Hz";
+    EXPECT_LT(pi2d.rms, ppf.rms) << f << " Hz";
+    EXPECT_LT(pvpf.rms, ppf.rms) << f << " Hz";  // Fig. 8's order of the comparison controllers
+  }
+}
+
+TEST(SimulatePiezo, Pi2dErrorOnTheSlopesGoesToZero) {
+  // The double integrator of c1 tracks a ramp with zero steady error; the single integrator of
+  // PVPF leaves a velocity error. With u = Ct (r - y) + Cd y, e/r = (1 - g Cd)/(1 - g Cd + g Ct),
+  // so a ramp of slope v leaves e = v (1 - g(0) Cd(0)) / (kt g(0)) (eq 25, g(0) = sum sigma^2/w^2).
+  const TriangleResult pi2d = triangle("piezo-pi2d.yaml", 5.0);
+  const TriangleResult pvpf = triangle("piezo-pvpf.yaml", 5.0);
+  const double v = 4 * 10e-6 * 5.0;
+  double g0 = 0;
+  for (auto [s2, w2] : {std::pair{51.2, 2.025e7}, {0.05, 6.026e7}, {0.3125, 6.61e7}, {0.6125, 9.83e7}}) g0 += s2 / w2;
+  const double expected = v * (1.0 - g0 * 1.4246e13 / 9.687e7) / (3.542e8 * g0);
+  EXPECT_NEAR(pvpf.mid_slope_error, expected, 0.03 * expected);
+  EXPECT_LT(pi2d.mid_slope_error, 0.01 * pvpf.mid_slope_error);
+}
+
+TEST(Simulate, SameConfigAndSeedGiveBitIdenticalCsv) {
+  std::string t = config_text("piezo-pi2d.yaml");
+  t = replace_all(t, "        name: stage\n", "        name: stage\n        sensor:\n          noise_density: 1.0e-4\n          adc_bits: 16\n");
+  const Config a = load_config_text(t, "noisy.yaml");
+  const Config b = load_config_text(replace_all(t, "seed: 1", "seed: 2"), "noisy2.yaml");
+  const std::string dir = ::testing::TempDir();
+  const Trajectory traj = parse_trajectory("smooth-step:amplitude=5e-6,time=2e-3");
+  write_csv(simulate(a, {"x"}, traj, 0.02), dir + "run1.csv");
+  write_csv(simulate(a, {"x"}, traj, 0.02), dir + "run2.csv");
+  write_csv(simulate(b, {"x"}, traj, 0.02), dir + "run3.csv");
+  const std::string r1 = read_file(dir + "run1.csv");
+  EXPECT_GT(r1.size(), 1000u);
+  EXPECT_EQ(r1, read_file(dir + "run2.csv"));
+  EXPECT_NE(r1, read_file(dir + "run3.csv"));  // the noise is really there, and seeded
+}
+
+TEST(Simulate, UnknownChannelNamesTheAxisAndListsTheChannels) {
+  std::string t = replace_all(config_text("fsm-pid-alpha.yaml"), "sensor: fsm.x.angle", "sensor: fsm.x.angel");
+  const Config c = load_config_text(t, "typo.yaml");
+  try {
+    (void)simulate(c, {"x"}, parse_trajectory("step:amplitude=1e-4"), 0.01);
+    FAIL();
+  } catch (const ConfigError& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("axes.x.sensor: 'fsm.x.angel' is not an input channel of the sim backend (inputs: fsm.x.angle, fsm.y.angle)"),
+              std::string::npos) << m;
+  }
+}
+
+TEST(Simulate, BadBackendOptionIsReportedAtItsLine) {
+  std::string t = replace_all(config_text("fsm-pid-alpha.yaml"), "        delay_s: 1.0e-4", "        delay_s: -1");
+  const Config c = load_config_text(t, "bad.yaml");
+  try {
+    (void)simulate(c, {"x"}, parse_trajectory("step:amplitude=1e-4"), 0.01);
+    FAIL();
+  } catch (const ConfigError& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("bad.yaml:23: backend.options.plants[0].delay_s"), std::string::npos) << m;
+  }
+}
+
+}  // namespace
+}  // namespace nanoloop::daemon

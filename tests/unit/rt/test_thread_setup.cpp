@@ -1,0 +1,271 @@
+// RT thread setup on the real kernel. Runs as root on the lab PC and in CI here; where a
+// facility is missing the test skips and prints why. Nothing here changes a system-wide setting:
+// scheduling, affinity and memory locks are per thread or per process, and the cpu_dma_latency
+// request ends when its file descriptor closes.
+
+#include <gtest/gtest.h>
+
+#include <fcntl.h>
+#include <sched.h>
+#include <sys/mman.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <alloca.h>
+
+#include <atomic>
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <fstream>
+#include <string>
+#include <thread>
+#include <utility>
+
+#include "nanoloop/daemon/rt/page_faults.hpp"
+#include "nanoloop/daemon/rt/thread_setup.hpp"
+
+namespace nanoloop::daemon::rt {
+namespace {
+
+bool contains(const std::string& s, const std::string& needle) {
+  return s.find(needle) != std::string::npos;
+}
+
+// Kilobytes locked by this process, from /proc/self/status (VmLck).
+long locked_kib() {
+  std::ifstream f("/proc/self/status");
+  std::string line;
+  while (std::getline(f, line))
+    if (line.rfind("VmLck:", 0) == 0) return std::strtol(line.c_str() + 6, nullptr, 10);
+  return -1;
+}
+
+TEST(ThreadSetup, SchedFifoOnASpawnedThreadIsWhatTheKernelReports) {
+  SetupResult r;
+  int policy = -1;
+  sched_param sp{};
+  std::thread t([&] {
+    r = set_fifo_priority(10);  // low: this thread does nothing, but be a polite neighbour
+    policy = sched_getscheduler(0);
+    int pol = 0;
+    pthread_getschedparam(pthread_self(), &pol, &sp);
+  });
+  t.join();
+  if (r.refused() && geteuid() != 0) GTEST_SKIP() << "not root and: " << r.describe();
+  ASSERT_TRUE(r.ok()) << r.describe();
+  EXPECT_EQ(policy, SCHED_FIFO);
+  EXPECT_EQ(sp.sched_priority, 10);
+  EXPECT_EQ(r.describe(), "SCHED_FIFO priority 10: ok");
+}
+
+TEST(ThreadSetup, SchedFifoOnAnotherThreadByHandle) {
+  std::atomic<bool> go{false};
+  int policy = -1;
+  std::thread t([&] {
+    while (!go.load()) std::this_thread::yield();
+    policy = sched_getscheduler(0);
+  });
+  const SetupResult r = set_fifo_priority(t.native_handle(), 5);
+  go.store(true);
+  t.join();
+  if (r.refused() && geteuid() != 0) GTEST_SKIP() << "not root and: " << r.describe();
+  ASSERT_TRUE(r.ok()) << r.describe();
+  EXPECT_EQ(policy, SCHED_FIFO);
+}
+
+TEST(ThreadSetup, SchedFifoPriorityOutOfRangeFailsNamingTheRange) {
+  const SetupResult r = set_fifo_priority(100);
+  EXPECT_EQ(r.status, SetupStatus::failed);
+  EXPECT_TRUE(contains(r.message, "SCHED_FIFO takes 1..99")) << r.message;
+  EXPECT_EQ(sched_getscheduler(0), SCHED_OTHER);  // untouched
+}
+
+// As a process without privilege the kernel refuses, and the messages say what would fix it.
+// A forked child drops RLIMIT_RTPRIO and RLIMIT_MEMLOCK to 0 and, if root, becomes nobody (root
+// keeps CAP_SYS_NICE and CAP_IPC_LOCK whatever the limits).
+TEST(ThreadSetup, WithoutPrivilegeFifoAndMlockAreRefusedWithAnActionableMessage) {
+  int fds[2];
+  ASSERT_EQ(pipe(fds), 0);
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    close(fds[0]);
+    const rlimit zero{0, 0};
+    setrlimit(RLIMIT_RTPRIO, &zero);
+    setrlimit(RLIMIT_MEMLOCK, &zero);
+    if (geteuid() == 0 && (setgid(65534) != 0 || setuid(65534) != 0)) _exit(3);
+    const SetupResult fifo = set_fifo_priority(10);
+    const SetupResult lock = lock_memory();
+    char out[4] = {static_cast<char>(fifo.status), static_cast<char>(lock.status),
+                   static_cast<char>(contains(fifo.message, "CAP_SYS_NICE") &&
+                                     contains(fifo.message, "LimitRTPRIO")),
+                   static_cast<char>(contains(lock.message, "CAP_IPC_LOCK") &&
+                                     contains(lock.message, "LimitMEMLOCK"))};
+    _exit(write(fds[1], out, sizeof(out)) == sizeof(out) ? 0 : 4);
+  }
+  close(fds[1]);
+  char in[4] = {};
+  const ssize_t n = read(fds[0], in, sizeof(in));
+  close(fds[0]);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  ASSERT_TRUE(WIFEXITED(status));
+  ASSERT_EQ(WEXITSTATUS(status), 0) << "child could not drop privileges";
+  ASSERT_EQ(n, 4);
+  EXPECT_EQ(static_cast<SetupStatus>(in[0]), SetupStatus::refused);
+  EXPECT_EQ(static_cast<SetupStatus>(in[1]), SetupStatus::refused);
+  EXPECT_EQ(in[2], 1) << "FIFO refusal message should name CAP_SYS_NICE and LimitRTPRIO";
+  EXPECT_EQ(in[3], 1) << "mlockall refusal message should name CAP_IPC_LOCK and LimitMEMLOCK";
+}
+
+TEST(ThreadSetup, PinningMovesTheThreadToThatCpu) {
+  cpu_set_t allowed;
+  ASSERT_EQ(sched_getaffinity(0, sizeof(allowed), &allowed), 0);
+  int target = -1;
+  for (int c = CPU_SETSIZE - 1; c >= 0 && target < 0; --c)
+    if (CPU_ISSET(static_cast<std::size_t>(c), &allowed)) target = c;  // the highest allowed
+  SetupResult r;
+  int ran_on = -1;
+  int mask_count = 0;
+  std::thread t([&] {
+    r = pin_to_cpu(target);
+    sched_yield();
+    ran_on = sched_getcpu();
+    cpu_set_t now;
+    sched_getaffinity(0, sizeof(now), &now);
+    mask_count = CPU_COUNT(&now);
+  });
+  t.join();
+  ASSERT_TRUE(r.ok()) << r.describe();
+  EXPECT_EQ(ran_on, target);
+  EXPECT_EQ(mask_count, 1);
+}
+
+TEST(ThreadSetup, PinningToAnAbsentCpuSaysWhichCpusAreAllowed) {
+  const SetupResult r = pin_to_cpu(CPU_SETSIZE - 1);  // 1023: no such CPU here
+  EXPECT_EQ(r.status, SetupStatus::unavailable) << r.describe();
+  EXPECT_TRUE(contains(r.message, "allowed: ")) << r.message;
+  EXPECT_EQ(pin_to_cpu(-1).status, SetupStatus::failed);
+}
+
+TEST(ThreadSetup, LockMemoryLocksTheProcess) {
+  const SetupResult r = lock_memory();
+  if (r.refused() && geteuid() != 0) GTEST_SKIP() << "not root and: " << r.describe();
+  ASSERT_TRUE(r.ok()) << r.describe();
+  EXPECT_GT(locked_kib(), 0);
+  munlockall();  // the rest of this program does not need it
+  EXPECT_EQ(locked_kib(), 0);
+}
+
+[[gnu::noinline]] void use_stack(std::size_t bytes) {
+  auto* p = static_cast<volatile unsigned char*>(alloca(bytes));
+  for (std::size_t off = 0; off < bytes; off += 1024) p[off] = 2;
+}
+
+// On a fresh thread (an untouched 8 MiB stack mapping), after the prefault, running that deep
+// takes no page fault.
+TEST(ThreadSetup, PrefaultedStackDepthTakesNoFault) {
+  SetupResult r;
+  FaultCounts during{};
+  std::thread t([&] {
+    r = prefault_stack(512 * 1024);
+    const FaultCounts f0 = thread_page_faults();
+    use_stack(448 * 1024);
+    during = thread_page_faults() - f0;
+  });
+  t.join();
+  ASSERT_TRUE(r.ok()) << r.describe();
+  EXPECT_EQ(during.minor, 0U);
+  EXPECT_EQ(during.major, 0U);
+}
+
+TEST(ThreadSetup, PrefaultStackLargerThanTheStackFailsAndSaysSo) {
+  const SetupResult r = prefault_stack(std::size_t{1} << 34);  // 16 GiB
+  EXPECT_EQ(r.status, SetupStatus::failed);
+  EXPECT_TRUE(contains(r.message, "does not fit")) << r.message;
+}
+
+// After the heap prefault (mmap off, trim off), an allocation of up to that size comes from
+// pages that are already present: touching it takes no fault.
+TEST(ThreadSetup, PrefaultedHeapServesALaterAllocationWithoutFaults) {
+  SetupResult r;
+  FaultCounts during{};
+  std::thread t([&] {
+    r = prefault_heap(8 * 1024 * 1024);
+    const FaultCounts f0 = thread_page_faults();
+    auto* p = static_cast<volatile unsigned char*>(std::malloc(4 * 1024 * 1024));
+    for (std::size_t off = 0; off < 4 * 1024 * 1024; off += 4096) p[off] = 3;
+    during = thread_page_faults() - f0;
+    std::free(const_cast<unsigned char*>(p));
+  });
+  t.join();
+  ASSERT_TRUE(r.ok()) << r.describe();
+  EXPECT_EQ(during.minor, 0U);
+  EXPECT_EQ(during.major, 0U);
+}
+
+TEST(ThreadSetup, DmaLatencyIsHeldAtZeroWhileTheGuardLives) {
+  const char* path = DmaLatencyGuard::kDefaultPath;
+  if (access(path, F_OK) != 0)
+    GTEST_SKIP() << path << " is missing: this kernel has no CPU latency QoS (CONFIG_CPU_IDLE "
+                            "or PM QoS off); nothing to hold";
+  DmaLatencyGuard g = DmaLatencyGuard::hold(0);
+  if (g.result().refused()) GTEST_SKIP() << "no write access: " << g.result().describe();
+  ASSERT_TRUE(g.active()) << g.result().describe();
+  // Reading the device gives the current system-wide target as an int32.
+  const int fd = open(path, O_RDONLY | O_CLOEXEC);
+  ASSERT_GE(fd, 0);
+  std::int32_t value = -1;
+  ASSERT_EQ(read(fd, &value, sizeof(value)), static_cast<ssize_t>(sizeof(value)));
+  EXPECT_EQ(value, 0);
+  // Moving keeps the one request alive; release ends it.
+  DmaLatencyGuard moved = std::move(g);
+  EXPECT_FALSE(g.active());  // NOLINT(bugprone-use-after-move): the moved-from state is defined
+  EXPECT_TRUE(moved.active());
+  moved.release();
+  EXPECT_FALSE(moved.active());
+  std::int32_t after = -1;
+  ASSERT_EQ(pread(fd, &after, sizeof(after), 0), static_cast<ssize_t>(sizeof(after)));
+  close(fd);
+  // Not asserted: another process may hold its own request.
+  std::printf("cpu_dma_latency while held: %d us, after release: %d us\n", value, after);
+}
+
+TEST(ThreadSetup, DmaLatencyOnAMissingDeviceIsUnavailableNotFailed) {
+  const DmaLatencyGuard g = DmaLatencyGuard::hold(0, "/nonexistent/cpu_dma_latency");
+  EXPECT_FALSE(g.active());
+  EXPECT_EQ(g.result().status, SetupStatus::unavailable);
+  EXPECT_TRUE(contains(g.result().message, "ENOENT")) << g.result().message;
+}
+
+TEST(ThreadSetup, ApplyRtSetupReportsEveryStepOnASpawnedThread) {
+  RtSetupReport report;
+  int policy = -1;
+  int cpu = -1;
+  std::thread t([&] {
+    report = apply_rt_setup({.fifo_priority = 10,
+                             .cpu = 0,
+                             .lock_memory = true,
+                             .stack_prefault_bytes = 128 * 1024,
+                             .heap_prefault_bytes = 1024 * 1024});
+    policy = sched_getscheduler(0);
+    cpu = sched_getcpu();
+  });
+  t.join();
+  munlockall();
+  if (report.any_refused() && geteuid() != 0) GTEST_SKIP() << "not root:\n" << report.problems();
+  ASSERT_TRUE(report.all_ok()) << report.describe();
+  EXPECT_EQ(report.problems(), "");
+  ASSERT_EQ(report.steps.size(), 6U);  // pin, heap, mlockall, stack, clock, FIFO
+  EXPECT_EQ(report.steps.front().step, "pin to CPU 0");
+  EXPECT_EQ(report.steps.back().step, "SCHED_FIFO priority 10");
+  EXPECT_EQ(policy, SCHED_FIFO);
+  EXPECT_EQ(cpu, 0);
+  std::printf("%s", report.describe().c_str());
+}
+
+}  // namespace
+}  // namespace nanoloop::daemon::rt
