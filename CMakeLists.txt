@@ -9,6 +9,8 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE RelWithDebInfo)
 endif()
 
+include(GNUInstallDirs)
+
 option(NANOLOOP_WERROR "Treat warnings as errors (on in CI)" OFF)
 option(NANOLOOP_BUILD_TESTS "Build the tests" ON)
 option(NANOLOOP_BUILD_BENCH "Build the Google Benchmark programs" ON)
@@ -27,6 +29,7 @@ find_package(fmt REQUIRED)
 add_subdirectory(controllers)
 add_subdirectory(hal)
 add_subdirectory(daemon)
+add_subdirectory(systemd)
 
 if(NANOLOOP_BUILD_TESTS)
   enable_testing()

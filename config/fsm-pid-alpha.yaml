@@ -8,11 +8,17 @@ loop:
   realtime:
     priority: 80
     cpu: 1
-    wait: hybrid          # sleep until 20 us before each deadline, then spin
-    spin-us: 20
+    # hybrid: sleep until spin-us before each deadline, then spin. 12 us of 20 is 60 % of a core:
+    # measured on the development VM (no PREEMPT_RT), 8 us leaves 9 % of cycles late, 12 us 1 %,
+    # 16 us 0.6 % but the kernel's RT throttling (95 % of a core) then freezes the loop for
+    # 50 ms a second. On a tuned PREEMPT_RT PC, sleep or a few us of spin suffice.
+    wait: hybrid
+    spin-us: 12
     without-privilege: refuse
-    overrun-policy: catch-up
-    max-consecutive-overruns: 10
+    overrun-policy: skip  # a missed period is gone; running it late helps no real plant
+    # Missed periods in a row that trip the safe state. 500 = 10 ms without control. The VM this
+    # was developed on stalls up to ~5 ms now and then (hypervisor); on a PREEMPT_RT lab PC use 10.
+    max-consecutive-overruns: 500
 backend:
   type: sim
   options:

@@ -11,6 +11,7 @@ add_library(nanoloop_tool STATIC
   src/axis_pipeline.cpp
   src/loop_core.cpp
   src/simulate_command.cpp
+  src/script.cpp
 )
 target_include_directories(nanoloop_tool PUBLIC include)
 target_link_libraries(nanoloop_tool PUBLIC nanoloop::controllers nanoloop::hal yaml-cpp
@@ -18,7 +19,7 @@ target_link_libraries(nanoloop_tool PUBLIC nanoloop::controllers nanoloop::hal y
 
 add_executable(nanoloop src/nanoloop_main.cpp)
 target_link_libraries(nanoloop PRIVATE nanoloop_tool nanoloop_warnings)
-install(TARGETS nanoloop RUNTIME DESTINATION bin)
+install(TARGETS nanoloop RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 # Real-time infrastructure for the RT thread (rings, seqlock, histograms, timer, thread setup).
 find_package(Threads REQUIRED)
@@ -36,3 +37,13 @@ add_library(nanoloop_alloc_counter OBJECT src/rt/alloc_counter.cpp)
 target_include_directories(nanoloop_alloc_counter PUBLIC include)
 target_link_libraries(nanoloop_alloc_counter PRIVATE nanoloop_warnings)
 add_library(nanoloop::alloc_counter ALIAS nanoloop_alloc_counter)
+
+# nanoloopd: the service. The loop library is separate so tests can run the RT loop in-process.
+find_package(spdlog REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
+add_library(nanoloop_rtloop STATIC src/rt_loop.cpp)
+target_link_libraries(nanoloop_rtloop PUBLIC nanoloop_tool nanoloop::rt PRIVATE nanoloop_warnings)
+add_executable(nanoloopd src/nanoloopd_main.cpp $<TARGET_OBJECTS:nanoloop_alloc_counter>)
+target_link_libraries(nanoloopd PRIVATE nanoloop_rtloop spdlog::spdlog PkgConfig::SYSTEMD nanoloop_warnings)
+install(TARGETS nanoloopd RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

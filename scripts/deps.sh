@@ -3,8 +3,9 @@
 set -euo pipefail
 packages=(
   cmake ninja-build g++ pkg-config
-  libeigen3-dev libcli11-dev nlohmann-json3-dev libfmt-dev libyaml-cpp-dev
+  libeigen3-dev libcli11-dev nlohmann-json3-dev libfmt-dev libspdlog-dev libyaml-cpp-dev libsystemd-dev
   libgtest-dev libgmock-dev libbenchmark-dev
+  systemd rt-tests
 )
 missing=()
 for p in "${packages[@]}"; do

@@ -42,6 +42,12 @@ void AxisPipeline::hold(double measurement, double output) noexcept {
   controller_.reset_to_output(output, reference_, measurement);
 }
 
+void AxisPipeline::set_limits(const AxisLimits& limits) noexcept {
+  limits_ = limits;
+  setpoint_ = clamp_range(setpoint_);
+  reference_ = clamp_range(reference_);
+}
+
 void AxisPipeline::swap_controller(const controllers::RuntimeCoefficients& c) noexcept {
   controller_.swap_coefficients(c);
   dt_s_ = c.dt_s;

@@ -39,7 +39,9 @@ SimulationResult simulate(const Config& config, const std::vector<std::string>& 
     throw ConfigError(fmt::format("{}: backend: {}", config.file, e.what()));
   }
   backend->open();
-  LoopCore core(config, *backend);
+  LoopCore::Options opt;
+  opt.start_running = true;  // offline: no arming sequence
+  LoopCore core(config, *backend, opt);
   std::vector<std::size_t> idx;
   for (const std::string& n : axis_names) idx.push_back(core.axis_index(n));
 

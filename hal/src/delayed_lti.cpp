@@ -25,8 +25,7 @@ DelaySplit split_delay(double delay_s, double dt_s) {
 
 DelayedLti DelayedLti::discretize(const controllers::StateSpace& continuous, double delay_s,
                                   double dt_s) {
-  if (continuous.is_discrete())
-    throw std::invalid_argument("plant model must be continuous-time");
+  if (continuous.is_discrete()) throw std::invalid_argument("plant model must be continuous-time");
   const int n = continuous.order();
   if (n < 1 || n > kMaxPlantOrder)
     throw std::invalid_argument("plant order " + std::to_string(n) + " is outside 1.." +

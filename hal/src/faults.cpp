@@ -9,12 +9,18 @@ namespace nanoloop::hal {
 
 std::string_view to_string(FaultKind k) noexcept {
   switch (k) {
-    case FaultKind::dropout: return "dropout";
-    case FaultKind::stuck: return "stuck";
-    case FaultKind::nan: return "nan";
-    case FaultKind::noise_burst: return "noise_burst";
-    case FaultKind::saturation: return "saturation";
-    case FaultKind::slow_cycle: return "slow_cycle";
+    case FaultKind::dropout:
+      return "dropout";
+    case FaultKind::stuck:
+      return "stuck";
+    case FaultKind::nan:
+      return "nan";
+    case FaultKind::noise_burst:
+      return "noise_burst";
+    case FaultKind::saturation:
+      return "saturation";
+    case FaultKind::slow_cycle:
+      return "slow_cycle";
   }
   return "?";
 }
@@ -41,7 +47,8 @@ std::uint64_t first_cycle_at_or_after(double t_s, double dt_s) {
   return static_cast<std::uint64_t>(k);
 }
 
-std::string channel_list(std::span<const ChannelInfo> inputs, std::span<const ChannelInfo> outputs) {
+std::string channel_list(std::span<const ChannelInfo> inputs,
+                         std::span<const ChannelInfo> outputs) {
   std::string s;
   for (const ChannelInfo& c : inputs) s += (s.empty() ? "" : ", ") + c.name;
   for (const ChannelInfo& c : outputs) s += (s.empty() ? "" : ", ") + c.name;
@@ -64,14 +71,20 @@ FaultInjector::FaultInjector(const std::vector<FaultSpec>& schedule,
     if (!(f.t_end_s > f.t_start_s))
       throw OptionError(key + ".t_end_s", "must be later than t_start_s");
     if (!std::isfinite(f.parameter)) throw OptionError(key + ".parameter", "must be finite");
-    const bool needs_positive = f.kind == FaultKind::noise_burst || f.kind == FaultKind::saturation ||
-                                f.kind == FaultKind::slow_cycle;
+    const bool needs_positive = f.kind == FaultKind::noise_burst ||
+                                f.kind == FaultKind::saturation || f.kind == FaultKind::slow_cycle;
     if (needs_positive && !(f.parameter >= 0.0))
-      throw OptionError(key + ".parameter", std::string("must be >= 0 for ") +
-                                                std::string(to_string(f.kind)));
-    Active a{f.kind, false, 0, first_cycle_at_or_after(f.t_start_s, dt_s),
-             first_cycle_at_or_after(f.t_end_s, dt_s), f.parameter,
-             derive_seed(seed, key), std::mt19937_64{}, {}};
+      throw OptionError(key + ".parameter",
+                        std::string("must be >= 0 for ") + std::string(to_string(f.kind)));
+    Active a{f.kind,
+             false,
+             0,
+             first_cycle_at_or_after(f.t_start_s, dt_s),
+             first_cycle_at_or_after(f.t_end_s, dt_s),
+             f.parameter,
+             derive_seed(seed, key),
+             std::mt19937_64{},
+             {}};
     if (f.kind != FaultKind::slow_cycle) {
       if (const auto in = find_channel(inputs, f.channel)) {
         a.channel = *in;
@@ -82,8 +95,8 @@ FaultInjector::FaultInjector(const std::vector<FaultSpec>& schedule,
         a.channel = *out;
         a.on_output = true;
       } else {
-        throw OptionError(key + ".channel", "no channel \"" + f.channel +
-                                                "\" (channels: " + channel_list(inputs, outputs) + ")");
+        throw OptionError(key + ".channel", "no channel \"" + f.channel + "\" (channels: " +
+                                                channel_list(inputs, outputs) + ")");
       }
     }
     a.rng.seed(a.seed);
@@ -132,7 +145,8 @@ void FaultInjector::apply_inputs(std::uint64_t k, std::span<Sample> samples) noe
           s.status = SampleStatus::out_of_range;
         }
         break;
-      case FaultKind::slow_cycle: break;
+      case FaultKind::slow_cycle:
+        break;
     }
   }
   for (std::size_t i = 0; i < samples.size(); ++i) {
@@ -150,14 +164,21 @@ void FaultInjector::apply_outputs(std::uint64_t k, std::span<double> values,
     if (!a.on_output || !a.active(k)) continue;
     double& v = values[a.channel];
     switch (a.kind) {
-      case FaultKind::dropout: v = previous[a.channel]; break;
-      case FaultKind::stuck: v = a.parameter; break;
-      case FaultKind::noise_burst: v += a.parameter * a.normal(a.rng); break;
+      case FaultKind::dropout:
+        v = previous[a.channel];
+        break;
+      case FaultKind::stuck:
+        v = a.parameter;
+        break;
+      case FaultKind::noise_burst:
+        v += a.parameter * a.normal(a.rng);
+        break;
       case FaultKind::saturation:
         v = v > a.parameter ? a.parameter : (v < -a.parameter ? -a.parameter : v);
         break;
       case FaultKind::nan:
-      case FaultKind::slow_cycle: break;
+      case FaultKind::slow_cycle:
+        break;
     }
   }
 }

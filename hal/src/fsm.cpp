@@ -49,6 +49,8 @@ double Fsm::angle(int axis) const noexcept { return axes_[axis == 0 ? 0U : 1U].o
 
 const DelayedLti& Fsm::axis(int i) const noexcept { return axes_[i == 0 ? 0U : 1U]; }
 
-controllers::TransferFunction Fsm::continuous_model() const { return spec_.axis.transfer_function(); }
+controllers::TransferFunction Fsm::continuous_model() const {
+  return spec_.axis.transfer_function();
+}
 
 }  // namespace nanoloop::hal

@@ -30,8 +30,8 @@ ctl::StateSpace modal_state_space(const std::vector<ctl::Mode>& modes) {
   for (std::size_t i = 0; i < modes.size(); ++i) {
     const ctl::Mode& m = modes[i];
     m.validate(static_cast<int>(i) + 1);
-    const ctl::StateSpace block =
-        ctl::realize(ctl::TransferFunction{ctl::Polynomial{m.sigma2}, ctl::Polynomial{m.w2, m.a1, 1.0}});
+    const ctl::StateSpace block = ctl::realize(
+        ctl::TransferFunction{ctl::Polynomial{m.sigma2}, ctl::Polynomial{m.w2, m.a1, 1.0}});
     const int o = 2 * static_cast<int>(i);
     ss.A.block(o, o, 2, 2) = block.A;
     ss.B.block(o, 0, 2, 1) = block.B;
@@ -42,9 +42,10 @@ ctl::StateSpace modal_state_space(const std::vector<ctl::Mode>& modes) {
 
 void BoucWenSpec::validate(const std::string& where) const {
   if (!enabled) return;
-  if (!(alpha > 0.0) || !std::isfinite(alpha)) throw OptionError(where + ".alpha", "must be finite and > 0");
-  if (!std::isfinite(beta_per_v) || !std::isfinite(gamma_per_v) || !(beta_per_v + gamma_per_v > 0.0) ||
-      !(beta_per_v >= std::abs(gamma_per_v)))
+  if (!(alpha > 0.0) || !std::isfinite(alpha))
+    throw OptionError(where + ".alpha", "must be finite and > 0");
+  if (!std::isfinite(beta_per_v) || !std::isfinite(gamma_per_v) ||
+      !(beta_per_v + gamma_per_v > 0.0) || !(beta_per_v >= std::abs(gamma_per_v)))
     throw OptionError(where + ".beta_per_v",
                       "a bounded Bouc-Wen loop needs beta + gamma > 0 and beta >= |gamma|");
 }
@@ -91,23 +92,27 @@ double BoucWen::update(double v) noexcept {
 
 void CreepSpec::validate(const std::string& where) const {
   if (!enabled) return;
-  if (!(gain >= 0.0) || !std::isfinite(gain)) throw OptionError(where + ".gain", "must be finite and >= 0");
+  if (!(gain >= 0.0) || !std::isfinite(gain))
+    throw OptionError(where + ".gain", "must be finite and >= 0");
   if (!(time_constant_s > 0.0) || !std::isfinite(time_constant_s))
     throw OptionError(where + ".time_constant_s", "must be finite and > 0");
 }
 
 void AmplifierSpec::validate(const std::string& where) const {
-  if (!(gain > 0.0) || !std::isfinite(gain)) throw OptionError(where + ".gain", "must be finite and > 0");
+  if (!(gain > 0.0) || !std::isfinite(gain))
+    throw OptionError(where + ".gain", "must be finite and > 0");
   if (!std::isfinite(bias_v)) throw OptionError(where + ".bias_v", "must be finite");
   if (!std::isfinite(min_v) || !std::isfinite(max_v) || !(min_v < max_v) || !(bias_v >= min_v) ||
       !(bias_v <= max_v))
-    throw OptionError(where + ".min_v", "the rails must satisfy min_v <= bias_v <= max_v, min_v < max_v");
+    throw OptionError(where + ".min_v",
+                      "the rails must satisfy min_v <= bias_v <= max_v, min_v < max_v");
 }
 
 void PiezoStageSpec::validate(const std::string& where) const {
   if (modes.empty()) throw OptionError(where + ".modes", "at least one mode is needed");
   if (2 * static_cast<int>(modes.size()) > kMaxPlantOrder)
-    throw OptionError(where + ".modes", "at most " + std::to_string(kMaxPlantOrder / 2) + " modes are supported");
+    throw OptionError(where + ".modes",
+                      "at most " + std::to_string(kMaxPlantOrder / 2) + " modes are supported");
   for (std::size_t i = 0; i < modes.size(); ++i) {
     try {
       modes[i].validate(static_cast<int>(i) + 1);
@@ -117,7 +122,8 @@ void PiezoStageSpec::validate(const std::string& where) const {
   }
   if (!(tau_fix_s >= 0.0) || !std::isfinite(tau_fix_s))
     throw OptionError(where + ".tau_fix_s", "must be finite and >= 0");
-  if (!(std::abs(coupling) < 1.0)) throw OptionError(where + ".coupling", "must satisfy |coupling| < 1");
+  if (!(std::abs(coupling) < 1.0))
+    throw OptionError(where + ".coupling", "must satisfy |coupling| < 1");
   amplifier.validate(where + ".amplifier");
   if (!(daq_range_v > 0.0) || !std::isfinite(daq_range_v))
     throw OptionError(where + ".daq_range_v", "must be finite and > 0");

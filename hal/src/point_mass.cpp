@@ -27,8 +27,8 @@ void PointMassSpec::validate(const std::string& where) const {
 
 PointMass::PointMass(const PointMassSpec& spec, double dt_s)
     : spec_(validated(spec)),
-      lti_(DelayedLti::discretize(
-          controllers::realize(continuous_model().without_delay()), spec.delay_s, dt_s)) {}
+      lti_(DelayedLti::discretize(controllers::realize(continuous_model().without_delay()),
+                                  spec.delay_s, dt_s)) {}
 
 controllers::TransferFunction PointMass::continuous_model() const {
   return {controllers::Polynomial{1.0 / spec_.mass_kg}, controllers::Polynomial{0.0, 0.0, 1.0},

@@ -39,8 +39,9 @@ void RigidLinkSpec::validate(const std::string& where) const {
   if (!(coulomb_n_m >= 0.0) || !std::isfinite(coulomb_n_m))
     throw OptionError(where + ".coulomb_n_m", "must be finite and >= 0");
   if (!(static_n_m >= coulomb_n_m) || !std::isfinite(static_n_m))
-    throw OptionError(where + ".static_n_m", "must be finite and >= coulomb_n_m (the breakaway "
-                                             "level cannot lie below the sliding friction)");
+    throw OptionError(where + ".static_n_m",
+                      "must be finite and >= coulomb_n_m (the breakaway "
+                      "level cannot lie below the sliding friction)");
   if (!(delay_s >= 0.0) || !std::isfinite(delay_s))
     throw OptionError(where + ".delay_s", "must be finite and >= 0");
   if (!(torque_limit_n_m > 0.0) || !std::isfinite(torque_limit_n_m))
@@ -107,8 +108,8 @@ void RigidLink::integrate(double torque, double h) noexcept {
 }
 
 controllers::TransferFunction RigidLink::continuous_model() const {
-  return {controllers::Polynomial{1.0}, controllers::Polynomial{0.0, spec_.viscous_n_m_s, spec_.J_kg_m2},
-          spec_.delay_s};
+  return {controllers::Polynomial{1.0},
+          controllers::Polynomial{0.0, spec_.viscous_n_m_s, spec_.J_kg_m2}, spec_.delay_s};
 }
 
 }  // namespace nanoloop::hal

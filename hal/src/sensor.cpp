@@ -30,7 +30,8 @@ void SensorSpec::validate(const std::string& where) const {
   if (!std::isfinite(raw_per_si) || raw_per_si == 0.0)
     throw OptionError(where + ".raw_per_si", "must be finite and non-zero");
   if (!std::isfinite(raw_min) || !std::isfinite(raw_max) || !(raw_min < raw_max))
-    throw OptionError(where + ".raw_min", "the range [raw_min, raw_max] must be finite with raw_min < raw_max");
+    throw OptionError(where + ".raw_min",
+                      "the range [raw_min, raw_max] must be finite with raw_min < raw_max");
   if (adc_bits < 0 || adc_bits > 32) throw OptionError(where + ".adc_bits", "must lie in 0..32");
   if (!(noise_density >= 0.0) || !std::isfinite(noise_density))
     throw OptionError(where + ".noise_density", "must be finite and >= 0");

@@ -115,7 +115,9 @@ class LinkDevice final : public Device {
     plant_.reset();
     sensor_.reset();
   }
-  void measure(std::span<RawReading> raw) noexcept override { raw[0] = sensor_.measure(plant_.angle()); }
+  void measure(std::span<RawReading> raw) noexcept override {
+    raw[0] = sensor_.measure(plant_.angle());
+  }
   void advance(std::span<const double> raw) noexcept override { plant_.step(raw[0]); }
 
  private:
@@ -149,7 +151,8 @@ std::unique_ptr<Device> make_device(const SimPlantSpec& p, const std::string& wh
       [&](const auto& spec) -> std::unique_ptr<Device> {
         using T = std::decay_t<decltype(spec)>;
         spec.validate(where);
-        if constexpr (std::is_same_v<T, FsmSpec>) return std::make_unique<FsmDevice>(p.name, spec, sink);
+        if constexpr (std::is_same_v<T, FsmSpec>)
+          return std::make_unique<FsmDevice>(p.name, spec, sink);
         if constexpr (std::is_same_v<T, PiezoStageSpec>)
           return std::make_unique<PiezoDevice>(p.name, spec, sink);
         if constexpr (std::is_same_v<T, RigidLinkSpec>)
@@ -308,9 +311,11 @@ PiezoStageSpec read_piezo(const OptionReader& r) {
     for (std::size_t j = 0; j < nm; ++j) {
       const OptionReader m = r.element("modes", j);
       for (const char* k : {"sigma2", "a1", "w2"}) {
-        if (!m.has(k)) throw OptionError(m.full_key(k), "missing (each mode needs sigma2, a1 and w2)");
+        if (!m.has(k))
+          throw OptionError(m.full_key(k), "missing (each mode needs sigma2, a1 and w2)");
       }
-      o.modes.push_back({m.positive("sigma2", 0.0), m.non_negative("a1", 0.0), m.positive("w2", 0.0)});
+      o.modes.push_back(
+          {m.positive("sigma2", 0.0), m.non_negative("a1", 0.0), m.positive("w2", 0.0)});
     }
   }
   o.tau_fix_s = r.non_negative("tau_fix_s", o.tau_fix_s);
@@ -367,7 +372,8 @@ SimConfig sim_config_from_options(const Options& options) {
   const std::size_t np = r.list_size("plants");
   for (std::size_t i = 0; i < np; ++i) {
     const OptionReader p = r.element("plants", i);
-    if (!p.has("kind")) throw OptionError(p.full_key("kind"), "missing (fsm, piezo_xy, link or mass)");
+    if (!p.has("kind"))
+      throw OptionError(p.full_key("kind"), "missing (fsm, piezo_xy, link or mass)");
     const std::string kind = p.choice("kind", "", {"fsm", "piezo_xy", "link", "mass"});
     SimPlantSpec s;
     if (kind == "fsm") {
@@ -392,7 +398,8 @@ SimConfig sim_config_from_options(const Options& options) {
                                                 "\" is not one of: dropout, stuck, nan, "
                                                 "noise_burst, saturation, slow_cycle");
     s.kind = *k;
-    s.channel = s.kind == FaultKind::slow_cycle ? f.string("channel", "") : f.required_string("channel");
+    s.channel =
+        s.kind == FaultKind::slow_cycle ? f.string("channel", "") : f.required_string("channel");
     s.t_start_s = f.non_negative("t_start_s", 0.0);
     s.t_end_s = f.has("t_end_s") ? f.number("t_end_s", 0.0) : s.t_end_s;
     s.parameter = f.number("parameter", 0.0);

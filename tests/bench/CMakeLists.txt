@@ -10,3 +10,9 @@ target_link_libraries(bench_controllers PRIVATE nanoloop::controllers benchmark:
 # Benchmark: it runs for seconds at SCHED_FIFO and prints a cyclictest-style summary).
 add_executable(bench_rt_latency bench_rt_latency.cpp)
 target_link_libraries(bench_rt_latency PRIVATE nanoloop::rt nanoloop_warnings)
+
+# LoopCore::step() (sim backend read + write included) for 1, 2 and 8 FSM axes and the 2-axis
+# piezo PI2D config: the execution time per cycle of nanoloopd's RT thread, without the wait.
+add_executable(bench_loop_core bench_loop_core.cpp)
+target_link_libraries(bench_loop_core PRIVATE nanoloop_tool benchmark::benchmark nanoloop_warnings)
+target_compile_definitions(bench_loop_core PRIVATE NANOLOOP_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config")

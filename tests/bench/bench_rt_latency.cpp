@@ -96,8 +96,8 @@ std::string read_first_line(const char* path) {
 }
 
 struct Stall {
-  double at_s;         // since the start of the run
-  double latency_us;   // wake latency of the late cycle
+  double at_s;        // since the start of the run
+  double latency_us;  // wake latency of the late cycle
 };
 
 struct RunResult {
@@ -107,6 +107,7 @@ struct RunResult {
   std::uint64_t cycles = 0;
   std::uint64_t overruns = 0;
   std::uint64_t skipped = 0;
+  std::uint32_t max_consecutive = 0;  // what "trip after N consecutive overruns" would have seen
   std::array<Stall, 32> stalls{};
   std::size_t n_stalls = 0;
   std::uint64_t stalls_total = 0;
@@ -136,6 +137,7 @@ RunResult run(const Options& o, rt::WaitMode mode) {
       const rt::Cycle c = timer.wait();
       r.latency->record(c.wake_latency_ns);
       if (!c.first) r.period->record(c.period_ns);
+      if (c.consecutive_overruns > r.max_consecutive) r.max_consecutive = c.consecutive_overruns;
       if (c.wake_latency_ns >= kStallNs) {
         ++r.stalls_total;
         if (r.n_stalls < r.stalls.size())
@@ -153,24 +155,27 @@ RunResult run(const Options& o, rt::WaitMode mode) {
 }
 
 void print(const Options& o, const char* name, const RunResult& r) {
-  if (!r.setup.all_ok()) std::printf("  setup problems (best effort):\n%s", r.setup.problems().c_str());
+  if (!r.setup.all_ok())
+    std::printf("  setup problems (best effort):\n%s", r.setup.problems().c_str());
   const rt::LatencySummary s = r.latency->summary();
   const rt::LatencySummary p = r.period->summary();
   const auto us = [](std::uint64_t ns) { return static_cast<double>(ns) * 1e-3; };
-  std::printf("%-22s cycles %8llu  wake latency us: min %7.2f  p50 %7.2f  p99 %7.2f  "
-              "p99.9 %8.2f  max %9.2f  mean %6.2f\n",
-              name, static_cast<unsigned long long>(r.cycles), us(s.min_ns), us(s.p50_ns),
-              us(s.p99_ns), us(s.p999_ns), us(s.max_ns), s.mean_ns * 1e-3);
-  std::printf("%-22s period us: min %7.2f  p50 %7.2f  p99 %7.2f  max %9.2f | overruns %llu, "
-              "skipped periods %llu, faults in loop %llu minor / %llu major\n",
-              "", us(p.min_ns), us(p.p50_ns), us(p.p99_ns), us(p.max_ns),
-              static_cast<unsigned long long>(r.overruns),
-              static_cast<unsigned long long>(r.skipped),
-              static_cast<unsigned long long>(r.faults.minor),
-              static_cast<unsigned long long>(r.faults.major));
+  std::printf(
+      "%-22s cycles %8llu  wake latency us: min %7.2f  p50 %7.2f  p99 %7.2f  "
+      "p99.9 %8.2f  max %9.2f  mean %6.2f\n",
+      name, static_cast<unsigned long long>(r.cycles), us(s.min_ns), us(s.p50_ns), us(s.p99_ns),
+      us(s.p999_ns), us(s.max_ns), s.mean_ns * 1e-3);
+  std::printf(
+      "%-22s period us: min %7.2f  p50 %7.2f  p99 %7.2f  max %9.2f | overruns %llu "
+      "(at most %u in a row), skipped periods %llu, faults in loop %llu minor / %llu major\n",
+      "", us(p.min_ns), us(p.p50_ns), us(p.p99_ns), us(p.max_ns),
+      static_cast<unsigned long long>(r.overruns), r.max_consecutive,
+      static_cast<unsigned long long>(r.skipped), static_cast<unsigned long long>(r.faults.minor),
+      static_cast<unsigned long long>(r.faults.major));
   std::printf("%-22s stalls >= 1 ms: %llu", "", static_cast<unsigned long long>(r.stalls_total));
   for (std::size_t i = 0; i < r.n_stalls; ++i)
-    std::printf("%s %.3f s: %.0f us", i == 0 ? " (" : ",", r.stalls[i].at_s, r.stalls[i].latency_us);
+    std::printf("%s %.3f s: %.0f us", i == 0 ? " (" : ",", r.stalls[i].at_s,
+                r.stalls[i].latency_us);
   std::printf("%s\n", r.n_stalls > 0 ? ")" : "");
   (void)o;
 }
@@ -181,15 +186,15 @@ int main(int argc, char** argv) {
   const Options o = parse(argc, argv);
   utsname u{};
   uname(&u);
-  std::printf("machine: %s %s %s, %ld CPUs online, sched_rt_runtime_us %s / period %s\n",
-              u.sysname, u.release, u.version, sysconf(_SC_NPROCESSORS_ONLN),
+  std::printf("machine: %s %s %s, %ld CPUs online, sched_rt_runtime_us %s / period %s\n", u.sysname,
+              u.release, u.version, sysconf(_SC_NPROCESSORS_ONLN),
               read_first_line("/proc/sys/kernel/sched_rt_runtime_us").c_str(),
               read_first_line("/proc/sys/kernel/sched_rt_period_us").c_str());
-  std::printf("loop: %lld Hz (period %lld ns), SCHED_FIFO %d on CPU %d, policy %s, %.1f s per "
-              "mode\n",
-              static_cast<long long>(o.rate_hz), static_cast<long long>(1'000'000'000 / o.rate_hz),
-              o.priority, o.cpu, o.policy == rt::OverrunPolicy::skip ? "skip" : "catch_up",
-              o.seconds);
+  std::printf(
+      "loop: %lld Hz (period %lld ns), SCHED_FIFO %d on CPU %d, policy %s, %.1f s per "
+      "mode\n",
+      static_cast<long long>(o.rate_hz), static_cast<long long>(1'000'000'000 / o.rate_hz),
+      o.priority, o.cpu, o.policy == rt::OverrunPolicy::skip ? "skip" : "catch_up", o.seconds);
   const rt::DmaLatencyGuard dma = rt::DmaLatencyGuard::hold(0);
   std::printf("%s\n", dma.result().describe().c_str());
 

@@ -38,8 +38,7 @@ inline void note_alloc(std::size_t n) noexcept {
   ThreadAllocCounter& c = t_counter;
   if (!c.enabled.load(std::memory_order_relaxed)) return;
   // Only the owning thread writes its counter: plain load + store.
-  c.allocations.store(c.allocations.load(std::memory_order_relaxed) + 1,
-                      std::memory_order_relaxed);
+  c.allocations.store(c.allocations.load(std::memory_order_relaxed) + 1, std::memory_order_relaxed);
   c.bytes.store(c.bytes.load(std::memory_order_relaxed) + n, std::memory_order_relaxed);
 }
 

@@ -49,9 +49,9 @@ void Histogram::reset() noexcept {
 
 double Histogram::mean() const noexcept {
   const std::uint64_t n = count();
-  return n == 0 ? 0.0
-                : static_cast<double>(sum_.load(std::memory_order_relaxed)) /
-                      static_cast<double>(n);
+  return n == 0
+             ? 0.0
+             : static_cast<double>(sum_.load(std::memory_order_relaxed)) / static_cast<double>(n);
 }
 
 void Histogram::snapshot_into(HistogramSnapshot& out) const noexcept {

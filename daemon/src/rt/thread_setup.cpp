@@ -107,7 +107,8 @@ SetupResult set_fifo_priority(pthread_t thread, int priority) {
   if (rc == EPERM) {
     return failure(SetupStatus::refused, rc, std::move(step),
                    "the kernel refused real-time scheduling: needs CAP_SYS_NICE or RLIMIT_RTPRIO "
-                   ">= " + std::to_string(priority) + " (now " + rlimit_text(RLIMIT_RTPRIO) +
+                   ">= " +
+                       std::to_string(priority) + " (now " + rlimit_text(RLIMIT_RTPRIO) +
                        "; systemd: LimitRTPRIO= / AmbientCapabilities=CAP_SYS_NICE), and a "
                        "cgroup with real-time runtime if CONFIG_RT_GROUP_SCHED is on");
   }
@@ -133,8 +134,10 @@ SetupResult pin_to_cpu(pthread_t thread, int cpu) {
   const std::string allowed_text = know_allowed ? cpu_list(allowed) : "unknown";
   if (rc == EINVAL) {
     return failure(SetupStatus::unavailable, rc, std::move(step),
-                   "CPU " + std::to_string(cpu) + " is offline, absent, or outside this "
-                   "process's cpuset (allowed: " + allowed_text + ")");
+                   "CPU " + std::to_string(cpu) +
+                       " is offline, absent, or outside this "
+                       "process's cpuset (allowed: " +
+                       allowed_text + ")");
   }
   if (rc == EPERM) {
     return failure(SetupStatus::refused, rc, std::move(step),
@@ -152,7 +155,8 @@ SetupResult lock_memory() {
     // Without CAP_IPC_LOCK, ENOMEM means RLIMIT_MEMLOCK is smaller than the process.
     return failure(SetupStatus::refused, err, std::move(step),
                    "memory locking refused: needs CAP_IPC_LOCK or an RLIMIT_MEMLOCK larger than "
-                   "the process (now " + rlimit_text(RLIMIT_MEMLOCK) +
+                   "the process (now " +
+                       rlimit_text(RLIMIT_MEMLOCK) +
                        " bytes; systemd: LimitMEMLOCK=infinity or "
                        "AmbientCapabilities=CAP_IPC_LOCK)");
   }
@@ -164,7 +168,8 @@ SetupResult prefault_stack(std::size_t bytes) {
   if (bytes == 0) return success(std::move(step));
   pthread_attr_t attr;
   const int rc = pthread_getattr_np(pthread_self(), &attr);
-  if (rc != 0) return failure(SetupStatus::failed, rc, std::move(step), "pthread_getattr_np failed");
+  if (rc != 0)
+    return failure(SetupStatus::failed, rc, std::move(step), "pthread_getattr_np failed");
   void* stack_lo = nullptr;
   std::size_t stack_size = 0;
   const int rc2 = pthread_attr_getstack(&attr, &stack_lo, &stack_size);

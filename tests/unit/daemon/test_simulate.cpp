@@ -209,14 +209,16 @@ TEST(Simulate, UnknownChannelNamesTheAxisAndListsTheChannels) {
 }
 
 TEST(Simulate, BadBackendOptionIsReportedAtItsLine) {
-  std::string t = replace_all(config_text("fsm-pid-alpha.yaml"), "        delay_s: 1.0e-4", "        delay_s: -1");
+  const std::string good = config_text("fsm-pid-alpha.yaml");
+  const std::string t = replace_all(good, "        delay_s: 1.0e-4", "        delay_s: -1");
   const Config c = load_config_text(t, "bad.yaml");
+  const auto line = 1 + std::count(good.begin(), good.begin() + static_cast<std::ptrdiff_t>(good.find("delay_s: 1.0e-4")), '\n');
   try {
     (void)simulate(c, {"x"}, parse_trajectory("step:amplitude=1e-4"), 0.01);
     FAIL();
   } catch (const ConfigError& e) {
     const std::string m = e.what();
-    EXPECT_NE(m.find("bad.yaml:23: backend.options.plants[0].delay_s"), std::string::npos) << m;
+    EXPECT_NE(m.find("bad.yaml:" + std::to_string(line) + ": backend.options.plants[0].delay_s"), std::string::npos) << m;
   }
 }
 

@@ -19,13 +19,15 @@ std::atomic<long> g_malloc_calls{0};
 std::atomic<bool> g_counting{false};
 
 void* counted_new(std::size_t size) {
-  if (g_counting.load(std::memory_order_relaxed)) g_new_calls.fetch_add(1, std::memory_order_relaxed);
+  if (g_counting.load(std::memory_order_relaxed))
+    g_new_calls.fetch_add(1, std::memory_order_relaxed);
   if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
   throw std::bad_alloc();
 }
 
 void* counted_new_aligned(std::size_t size, std::align_val_t align) {
-  if (g_counting.load(std::memory_order_relaxed)) g_new_calls.fetch_add(1, std::memory_order_relaxed);
+  if (g_counting.load(std::memory_order_relaxed))
+    g_new_calls.fetch_add(1, std::memory_order_relaxed);
   const auto a = static_cast<std::size_t>(align);
   const std::size_t rounded = (size + a - 1) / a * a;
   if (void* p = std::aligned_alloc(a, rounded == 0 ? a : rounded)) return p;
@@ -69,15 +71,18 @@ void* __libc_realloc(void*, std::size_t);
 void __libc_free(void*);
 
 void* malloc(std::size_t n) {
-  if (g_counting.load(std::memory_order_relaxed)) g_malloc_calls.fetch_add(1, std::memory_order_relaxed);
+  if (g_counting.load(std::memory_order_relaxed))
+    g_malloc_calls.fetch_add(1, std::memory_order_relaxed);
   return __libc_malloc(n);
 }
 void* calloc(std::size_t n, std::size_t s) {
-  if (g_counting.load(std::memory_order_relaxed)) g_malloc_calls.fetch_add(1, std::memory_order_relaxed);
+  if (g_counting.load(std::memory_order_relaxed))
+    g_malloc_calls.fetch_add(1, std::memory_order_relaxed);
   return __libc_calloc(n, s);
 }
 void* realloc(void* p, std::size_t n) {
-  if (g_counting.load(std::memory_order_relaxed)) g_malloc_calls.fetch_add(1, std::memory_order_relaxed);
+  if (g_counting.load(std::memory_order_relaxed))
+    g_malloc_calls.fetch_add(1, std::memory_order_relaxed);
   return __libc_realloc(p, n);
 }
 void free(void* p) { __libc_free(p); }
@@ -132,7 +137,8 @@ TEST(Allocation, ReadInputsAndWriteOutputsAllocateNothingOver100000Cycles) {
     slow += r.slow_cycle ? 1 : 0;
     for (const Sample& s : in) not_ok += s.status != SampleStatus::ok ? 1 : 0;
     const double t = k / 30e3;
-    for (std::size_t i = 0; i < out.size(); ++i) out[i] = 0.2 * std::sin(2.0 * 3.14159 * (5.0 + static_cast<double>(i)) * t);
+    for (std::size_t i = 0; i < out.size(); ++i)
+      out[i] = 0.2 * std::sin(2.0 * 3.14159 * (5.0 + static_cast<double>(i)) * t);
     out[4] = 0.02 * std::sin(2.0 * 3.14159 * 2.0 * t);  // link torque: through stick and slip
     const CycleStatus w = b.write_outputs(out);
     not_ok += w.ok() ? 0 : 1;

@@ -35,7 +35,8 @@ TEST(SplitDelay, WholeAndFractionalSamples) {
 
 TEST(DelayedLti, SplitZohInputMatricesAddUpToTheFullSampleZoh) {
   // Gamma0 + Gamma1 = Gamma(T) = int_0^T e^{As} ds B: the two parts of the sample share the input.
-  const ctl::StateSpace sys = ctl::realize(ctl::SecondOrderPlant{}.transfer_function().without_delay());
+  const ctl::StateSpace sys =
+      ctl::realize(ctl::SecondOrderPlant{}.transfer_function().without_delay());
   const double T = 1.0 / 50e3;
   const DelayedLti p = DelayedLti::discretize(sys, 3.4 * T, T);
   EXPECT_EQ(p.delay().whole_samples, 3);

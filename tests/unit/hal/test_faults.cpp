@@ -30,7 +30,8 @@ struct Cycle {
 };
 
 // Runs `cycles` cycles, force given per cycle; records what read_inputs returned.
-std::vector<Cycle> run(SimBackend& b, const std::function<double(int)>& force, int cycles = kCycles) {
+std::vector<Cycle> run(SimBackend& b, const std::function<double(int)>& force,
+                       int cycles = kCycles) {
   b.open();
   std::vector<Cycle> log;
   std::vector<Sample> in(b.inputs().size());
@@ -143,11 +144,14 @@ TEST(Faults, SlowCycleIsReportedWithItsLatencyAndTouchesNoSample) {
 TEST(Faults, NoiseBurstAddsNoiseOfTheGivenSigmaInsideTheWindowOnly) {
   const double sigma = 1e-3;  // m
   const int n = 10000;
-  SimBackend faulty(mass_config({{"mass.position", FaultKind::noise_burst, 0.1, 0.1 + n * kT, sigma}}), kT);
+  SimBackend faulty(
+      mass_config({{"mass.position", FaultKind::noise_burst, 0.1, 0.1 + n * kT, sigma}}), kT);
   SimBackend twin(mass_config({}), kT);
   const int cycles = 100 + n + 100;
-  const auto a = run(faulty, [](int) { return 0.0; }, cycles);
-  const auto b = run(twin, [](int) { return 0.0; }, cycles);
+  const auto a = run(
+      faulty, [](int) { return 0.0; }, cycles);
+  const auto b = run(
+      twin, [](int) { return 0.0; }, cycles);
   double sum2 = 0.0;
   for (int k = 0; k < cycles; ++k) {
     const auto i = static_cast<std::size_t>(k);
@@ -167,7 +171,8 @@ TEST(Faults, NoiseBurstAddsNoiseOfTheGivenSigmaInsideTheWindowOnly) {
 
 void expect_same_positions(const std::vector<Cycle>& a, const std::vector<Cycle>& b) {
   ASSERT_EQ(a.size(), b.size());
-  for (std::size_t i = 0; i < a.size(); ++i) EXPECT_EQ(a[i].sample.value, b[i].sample.value) << "k = " << i;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    EXPECT_EQ(a[i].sample.value, b[i].sample.value) << "k = " << i;
 }
 
 TEST(Faults, StuckActuatorAppliesTheParameterInsideTheWindow) {
@@ -203,7 +208,9 @@ TEST(Faults, ActuatorNoiseBurstStartsExactlyAtTheWindow) {
   const auto a = run(faulty, kConstantForce);
   const auto b = run(twin, kConstantForce);
   // The force of cycle 10 shows in the position of cycle 11.
-  for (int k = 0; k <= kStart; ++k) EXPECT_EQ(a[static_cast<std::size_t>(k)].sample.value, b[static_cast<std::size_t>(k)].sample.value);
+  for (int k = 0; k <= kStart; ++k)
+    EXPECT_EQ(a[static_cast<std::size_t>(k)].sample.value,
+              b[static_cast<std::size_t>(k)].sample.value);
   EXPECT_NE(a[kStart + 1].sample.value, b[kStart + 1].sample.value);
 }
 

@@ -103,8 +103,9 @@ TEST(FrequencyResponse, PiezoStageMatchesPaper002Eq15WithDelayAndZoh) {
   // Together with the ZOH's e^{-jwT/2} the loop sees tau = Ts/2 + tau_fix, eq (3).
   const test::Model g = [](double w) {
     const Complex s(0.0, w);
-    const Complex g4 = 1.024e7 / (s * s + 99.0 * s + 2.025e7) + 10000.0 / (s * s + 7.76 * s + 6.026e7) +
-                       62500.0 / (s * s + 13.01 * s + 6.61e7) + 122500.0 / (s * s + 15.86 * s + 9.83e7);
+    const Complex g4 =
+        1.024e7 / (s * s + 99.0 * s + 2.025e7) + 10000.0 / (s * s + 7.76 * s + 6.026e7) +
+        62500.0 / (s * s + 13.01 * s + 6.61e7) + 122500.0 / (s * s + 15.86 * s + 9.83e7);
     return g4 * (50e-6 / 10.0) * std::exp(-s * 90e-6);
   };
   // Frequencies away from the anti-resonances just below modes 2-4 (1235, 1294, 1578 Hz), where
@@ -114,7 +115,8 @@ TEST(FrequencyResponse, PiezoStageMatchesPaper002Eq15WithDelayAndZoh) {
     test::SineRun run;
     run.output = out_index(b, "stage.x.u");
     run.input = in_index(b, "stage.x.position");
-    run.amplitude = 0.02;  // V: 0.46 V of sensor signal (2.3 um) at the first mode, inside the stroke
+    run.amplitude =
+        0.02;  // V: 0.46 V of sensor signal (2.3 um) at the first mode, inside the stroke
     run.f_hz = f;
     run.settle_s = 7.0;
     run.window_s = 1.0;
@@ -147,8 +149,8 @@ TEST(FrequencyResponse, PiezoStageCrossCouplingIsMinus40DbAtEveryFrequency) {
 // --- plain mass, paper 001 section V, 10 kHz -------------------------------------------------
 
 TEST(FrequencyResponse, MassMatchesOneOverMsSquaredWithDelayAndZoh) {
-  PointMassSpec spec;           // 1.5 kg
-  spec.delay_s = 1.35e-4;       // 1.35 samples
+  PointMassSpec spec;      // 1.5 kg
+  spec.delay_s = 1.35e-4;  // 1.35 samples
   const double fs = 10e3;
   SimBackend b({1, {{"mass", spec}}, {}}, 1.0 / fs);
   const test::Model g = [](double w) {
@@ -161,7 +163,7 @@ TEST(FrequencyResponse, MassMatchesOneOverMsSquaredWithDelayAndZoh) {
     run.input = in_index(b, "mass.position");
     run.amplitude = 1.0;  // N
     run.f_hz = f;
-    run.settle_s = 0.01;   // only the delay line's d + 1 samples; the drift is fitted
+    run.settle_s = 0.01;  // only the delay line's d + 1 samples; the drift is fitted
     run.window_s = 1.0;
     run.drift = Drift::ramp;
     check_frequency(b, run, g);

@@ -16,7 +16,8 @@ namespace {
 constexpr double kT = 1.0 / 30e3;
 
 // DC gain of eq (15), sum sigma_i^2 / w_i^2, from the paper's numbers: 0.5080 V/V.
-constexpr double kEq15DcGain = 1.024e7 / 2.025e7 + 10000.0 / 6.026e7 + 62500.0 / 6.61e7 + 122500.0 / 9.83e7;
+constexpr double kEq15DcGain =
+    1.024e7 / 2.025e7 + 10000.0 / 6.026e7 + 62500.0 / 6.61e7 + 122500.0 / 9.83e7;
 constexpr double kMetresPerSensorVolt = 50e-6 / 10.0;
 
 PiezoStageSpec plain() {
@@ -43,7 +44,8 @@ TEST(PiezoStage, AmplifierMapsDaqVoltsToTwentyTimesPlusHundredVoltsOnTheStack) {
   std::vector<double> out(b.outputs().size(), 0.0);
   ASSERT_TRUE(b.read_inputs(in).ok());
   EXPECT_EQ(in[vx].value, 100.0);  // u = 0: the bias (section 4: "biased to +100 V")
-  for (const auto& [u, v] : std::vector<std::pair<double, double>>{{2.5, 150.0}, {-5.0, 0.0}, {5.0, 200.0}, {-1.0, 80.0}}) {
+  for (const auto& [u, v] : std::vector<std::pair<double, double>>{
+           {2.5, 150.0}, {-5.0, 0.0}, {5.0, 200.0}, {-1.0, 80.0}}) {
     out[ux] = u;
     out[uy] = -u;
     const CycleStatus st = b.write_outputs(out);
@@ -116,13 +118,14 @@ TEST(PiezoStage, HysteresisWhenEnabledOpensALoopBetweenRisingAndFallingBranches)
     const double ph = static_cast<double>(k % period) / period;
     const double u = ph < 0.25 ? 12.0 * ph : (ph < 0.75 ? 6.0 - 12.0 * ph : 12.0 * ph - 12.0);
     p.step({u, 0.0});
-    if (k == 2 * period) up = p.own_position(0);       // rising through 0 (3rd cycle)
+    if (k == 2 * period) up = p.own_position(0);                 // rising through 0 (3rd cycle)
     if (k == 2 * period + period / 2) down = p.own_position(0);  // falling through 0
   }
   EXPECT_GT(down - up, 0.1e-6);
   // |h| < alpha / (beta + gamma) on each branch: at most 2 |h|max / 20 V per DAQ volt
   // * 0.508 * 5 um/V apart.
-  const double h_max = spec.hysteresis.alpha / (spec.hysteresis.beta_per_v + spec.hysteresis.gamma_per_v);
+  const double h_max =
+      spec.hysteresis.alpha / (spec.hysteresis.beta_per_v + spec.hysteresis.gamma_per_v);
   EXPECT_LT(down - up, 2.0 * h_max / 20.0 * kEq15DcGain * kMetresPerSensorVolt);
 }
 

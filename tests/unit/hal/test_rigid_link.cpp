@@ -46,7 +46,8 @@ TEST(RigidLink, TorqueAboveTheCoulombLevelAcceleratesAtTheNetTorqueOverJ) {
       l.step(tau);
       const double t = k * kT;
       ASSERT_NEAR(l.velocity(), net * t / kJ, 1e-12 * std::abs(net * t / kJ)) << "k = " << k;
-      ASSERT_NEAR(l.angle(), net * t * t / (2 * kJ), 1e-12 * std::abs(net * t * t / kJ)) << "k = " << k;
+      ASSERT_NEAR(l.angle(), net * t * t / (2 * kJ), 1e-12 * std::abs(net * t * t / kJ))
+          << "k = " << k;
     }
   }
 }
@@ -132,8 +133,8 @@ TEST(RigidLink, WithoutCoulombFrictionItIsTheZohOfItsLinearModelEvenWithFraction
   RigidLinkSpec s = link(1e-3, 0.0, 0.0);
   s.delay_s = 2.3 * kT;
   RigidLink l(s, kT);
-  DelayedLti lin = DelayedLti::discretize(controllers::realize(l.continuous_model().without_delay()),
-                                          s.delay_s, kT);
+  DelayedLti lin = DelayedLti::discretize(
+      controllers::realize(l.continuous_model().without_delay()), s.delay_s, kT);
   for (int k = 0; k < 5000; ++k) {
     ASSERT_NEAR(l.angle(), lin.output(), 1e-12 * (std::abs(lin.output()) + 1e-9)) << "k = " << k;
     const double tau = 0.01 * std::sin(0.003 * k) + 0.004 * std::cos(0.05 * k);

@@ -58,8 +58,8 @@ TEST(Sensor, ConverterClipsAtItsRailsAndSaysSo) {
 
 TEST(Sensor, NoiseStandardDeviationIsDensityTimesRootHalfTheSampleRate) {
   SensorSpec spec = SensorSpec::capacitive();
-  spec.adc_bits = 0;              // the noise alone
-  spec.noise_density = 20e-6;     // V / sqrt(Hz)
+  spec.adc_bits = 0;           // the noise alone
+  spec.noise_density = 20e-6;  // V / sqrt(Hz)
   const double fs = 30e3;
   const double sigma = 20e-6 * std::sqrt(fs / 2.0);  // 2.449 mV: one-sided band 0..fs/2
   Sensor sensor(spec, 1.0 / fs, 42);

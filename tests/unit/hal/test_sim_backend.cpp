@@ -47,8 +47,8 @@ TEST(SimBackend, RegistryCreatesTheSimBackendByNameWithItsChannels) {
   EXPECT_EQ(in, (std::vector<std::string>{"fsm.x.angle", "fsm.y.angle", "stage.x.position",
                                           "stage.y.position", "stage.x.stack_voltage",
                                           "stage.y.stack_voltage", "link.angle", "cart.position"}));
-  EXPECT_EQ(out, (std::vector<std::string>{"fsm.x.current", "fsm.y.current", "stage.x.u", "stage.y.u",
-                                           "link.torque", "cart.force"}));
+  EXPECT_EQ(out, (std::vector<std::string>{"fsm.x.current", "fsm.y.current", "stage.x.u",
+                                           "stage.y.u", "link.torque", "cart.force"}));
   for (const ChannelInfo& c : b->inputs()) EXPECT_EQ(c.direction, Direction::input);
   for (const ChannelInfo& c : b->outputs()) EXPECT_EQ(c.direction, Direction::output);
   // The capacitive sensor channel: raw volts, SI metres, 50 um per 10 V.
@@ -70,12 +70,14 @@ TEST(SimBackend, RegistryRejectsUnknownNamesDuplicatesAndBadPeriods) {
     (void)r.create("comedi", {}, {1e-4});
     FAIL() << "no error";
   } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("unknown backend \"comedi\" (known: sim)"), std::string::npos)
+    EXPECT_NE(std::string(e.what()).find("unknown backend \"comedi\" (known: sim)"),
+              std::string::npos)
         << e.what();
   }
   EXPECT_THROW(r.add("sim", make_sim_backend), std::invalid_argument);
   EXPECT_THROW((void)r.create("sim", {}, {0.0}), std::invalid_argument);
-  EXPECT_THROW((void)r.create("sim", {}, {std::numeric_limits<double>::quiet_NaN()}), std::invalid_argument);
+  EXPECT_THROW((void)r.create("sim", {}, {std::numeric_limits<double>::quiet_NaN()}),
+               std::invalid_argument);
   r.add("other", make_sim_backend);  // drivers/ registers its backends the same way
   EXPECT_EQ(r.names(), (std::vector<std::string>{"sim", "other"}));
 }
@@ -128,7 +130,8 @@ TEST(SimBackend, OptionsFillTheSameConfigAsTheStructsWithThePapersDefaults) {
 
 TEST(SimBackend, OptionErrorsNameTheKey) {
   std::string key;
-  std::string m = option_error({{"plants[0].kind", "piezo_xy"}, {"plants[0].tau_fixs", "1e-4"}}, &key);
+  std::string m =
+      option_error({{"plants[0].kind", "piezo_xy"}, {"plants[0].tau_fixs", "1e-4"}}, &key);
   EXPECT_EQ(key, "plants[0].tau_fixs");
   EXPECT_NE(m.find("unknown option"), std::string::npos) << m;
 
@@ -147,7 +150,8 @@ TEST(SimBackend, OptionErrorsNameTheKey) {
   m = option_error({{"plants[0].kind", "fsm"}, {"plants[0].zeta", "-0.1"}}, &key);
   EXPECT_EQ(key, "plants[0].zeta");
 
-  m = option_error({{"plants[0].kind", "link"}, {"plants[0].coulomb_n_m", "0.01"},
+  m = option_error({{"plants[0].kind", "link"},
+                    {"plants[0].coulomb_n_m", "0.01"},
                     {"plants[0].static_n_m", "0.005"}},
                    &key);
   EXPECT_EQ(key, "plants[0].static_n_m");  // a cross-field check, from SimBackend's validation
@@ -165,7 +169,8 @@ TEST(SimBackend, OptionErrorsNameTheKey) {
   m = option_error({{"faults[0].kind", "gremlin"}, {"faults[0].channel", "mass.position"}}, &key);
   EXPECT_EQ(key, "faults[0].kind");
 
-  m = option_error({{"plants[0].kind", "piezo_xy"}, {"plants[0].hysteresis.enabled", "maybe"}}, &key);
+  m = option_error({{"plants[0].kind", "piezo_xy"}, {"plants[0].hysteresis.enabled", "maybe"}},
+                   &key);
   EXPECT_EQ(key, "plants[0].hysteresis.enabled");
 }
 
@@ -219,7 +224,8 @@ TEST(SimBackend, SameConfigAndSeedGiveIdenticalRunsAndReopeningRepeatsTheRun) {
     for (int k = 0; k < 5000; ++k) {
       EXPECT_TRUE(s.read_inputs(in).ok());
       for (const Sample& x : in) trace.push_back(x.value);
-      for (std::size_t i = 0; i < out.size(); ++i) out[i] = 0.1 * std::sin(0.001 * k * static_cast<double>(i + 1));
+      for (std::size_t i = 0; i < out.size(); ++i)
+        out[i] = 0.1 * std::sin(0.001 * k * static_cast<double>(i + 1));
       EXPECT_TRUE(s.write_outputs(out).ok());
     }
     s.close();

@@ -4,7 +4,6 @@
 // so a zero means something.
 
 #include <gtest/gtest.h>
-
 #include <sys/mman.h>
 #include <unistd.h>
 
@@ -80,9 +79,7 @@ TEST(AllocCounter, DisabledOutsideAScopeAndRestoredAfterIt) {
   EXPECT_EQ(c.read().allocations, before.allocations);  // not counted: not enabled
   {
     ScopedAllocCount outer;
-    {
-      ScopedAllocCount inner;
-    }
+    { ScopedAllocCount inner; }
     EXPECT_TRUE(c.enabled.load());  // inner restored outer's state
   }
   EXPECT_FALSE(c.enabled.load());
@@ -149,11 +146,12 @@ LoopResult run_loop(Rig& rig, int cycles, int allocate_every) {
   });
   std::thread rt([&] {
     while (rig.commands.size_approx() < 16) std::this_thread::yield();
-    out.setup = apply_rt_setup({.fifo_priority = 0,  // the fake clock never sleeps: stay SCHED_OTHER
-                                .cpu = -1,
-                                .lock_memory = true,
-                                .stack_prefault_bytes = 256 * 1024,
-                                .heap_prefault_bytes = 1024 * 1024});
+    out.setup =
+        apply_rt_setup({.fifo_priority = 0,  // the fake clock never sleeps: stay SCHED_OTHER
+                        .cpu = -1,
+                        .lock_memory = true,
+                        .stack_prefault_bytes = 256 * 1024,
+                        .heap_prefault_bytes = 1024 * 1024});
     PeriodicTimer<ManualClock> timer({.period_ns = 20'000, .overrun = OverrunPolicy::skip},
                                      ManualClock(rig.time));
     rig.time.wake_latency_ns = 3'000;

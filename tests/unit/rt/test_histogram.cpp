@@ -147,9 +147,9 @@ TEST(Histogram, RandomSampleMatchesExactPercentilesWithinBinWidth) {
 
 TEST(Histogram, OverflowAndNegativeValuesAreKeptApart) {
   const auto h = std::make_unique<Histogram>();
-  h->record(-5);                 // a clock that went back: counted as 0 and as negative
+  h->record(-5);  // a clock that went back: counted as 0 and as negative
   h->record(10);
-  h->record(6'000'000'000);      // 6 s: past the binned range
+  h->record(6'000'000'000);  // 6 s: past the binned range
   EXPECT_EQ(h->negative(), 1U);
   EXPECT_EQ(h->count(), 3U);
   EXPECT_EQ(h->min(), 0U);

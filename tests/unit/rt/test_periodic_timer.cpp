@@ -202,7 +202,7 @@ TEST(PeriodicTimer, HybridWakingPastTheDeadlineDoesNotSpin) {
   timer.start_at(1000);
   const std::uint64_t reads_before = t.reads;
   const Cycle c = timer.wait();
-  EXPECT_EQ(c.wake_latency_ns, 150);  // 700 + 450 - 1000
+  EXPECT_EQ(c.wake_latency_ns, 150);      // 700 + 450 - 1000
   EXPECT_EQ(t.reads - reads_before, 2U);  // entry, and one read after the sleep
 }
 

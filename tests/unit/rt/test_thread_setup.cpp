@@ -3,16 +3,14 @@
 // scheduling, affinity and memory locks are per thread or per process, and the cpu_dma_latency
 // request ends when its file descriptor closes.
 
-#include <gtest/gtest.h>
-
+#include <alloca.h>
 #include <fcntl.h>
+#include <gtest/gtest.h>
 #include <sched.h>
 #include <sys/mman.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
-
-#include <alloca.h>
 
 #include <atomic>
 #include <cstdint>
@@ -210,8 +208,9 @@ TEST(ThreadSetup, PrefaultedHeapServesALaterAllocationWithoutFaults) {
 TEST(ThreadSetup, DmaLatencyIsHeldAtZeroWhileTheGuardLives) {
   const char* path = DmaLatencyGuard::kDefaultPath;
   if (access(path, F_OK) != 0)
-    GTEST_SKIP() << path << " is missing: this kernel has no CPU latency QoS (CONFIG_CPU_IDLE "
-                            "or PM QoS off); nothing to hold";
+    GTEST_SKIP() << path
+                 << " is missing: this kernel has no CPU latency QoS (CONFIG_CPU_IDLE "
+                    "or PM QoS off); nothing to hold";
   DmaLatencyGuard g = DmaLatencyGuard::hold(0);
   if (g.result().refused()) GTEST_SKIP() << "no write access: " << g.result().describe();
   ASSERT_TRUE(g.active()) << g.result().describe();

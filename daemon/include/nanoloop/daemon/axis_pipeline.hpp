@@ -48,6 +48,8 @@ class AxisPipeline {
   void hold(double measurement, double output) noexcept;
   void swap_controller(const controllers::RuntimeCoefficients& c) noexcept;
   void reset_controller() noexcept { controller_.reset(); }
+  /// New range and slew limits; the current reference is clamped into the new range.
+  void set_limits(const AxisLimits& limits) noexcept;
 
   // ---- the cycle ---------------------------------------------------------------------------
   [[nodiscard]] AxisSample step(double measurement) noexcept;

@@ -46,7 +46,9 @@ class Options {
   void set(const std::string& key, std::string value) { values_[key] = std::move(value); }
   [[nodiscard]] bool contains(const std::string& key) const { return values_.count(key) != 0; }
   [[nodiscard]] const std::string* find(const std::string& key) const;
-  [[nodiscard]] const std::map<std::string, std::string>& values() const noexcept { return values_; }
+  [[nodiscard]] const std::map<std::string, std::string>& values() const noexcept {
+    return values_;
+  }
   [[nodiscard]] bool empty() const noexcept { return values_.empty(); }
 
  private:
@@ -71,11 +73,14 @@ class OptionReader {
   [[nodiscard]] double number(const std::string& key, double fallback) const;  ///< finite
   [[nodiscard]] double positive(const std::string& key, double fallback) const;
   [[nodiscard]] double non_negative(const std::string& key, double fallback) const;
-  [[nodiscard]] double in_range(const std::string& key, double fallback, double lo, double hi) const;
+  [[nodiscard]] double in_range(const std::string& key, double fallback, double lo,
+                                double hi) const;
   [[nodiscard]] std::int64_t integer(const std::string& key, std::int64_t fallback, std::int64_t lo,
                                      std::int64_t hi) const;
-  [[nodiscard]] std::uint64_t unsigned_integer(const std::string& key, std::uint64_t fallback) const;
-  [[nodiscard]] bool boolean(const std::string& key, bool fallback) const;  ///< true/false/1/0/yes/no/on/off
+  [[nodiscard]] std::uint64_t unsigned_integer(const std::string& key,
+                                               std::uint64_t fallback) const;
+  [[nodiscard]] bool boolean(const std::string& key,
+                             bool fallback) const;  ///< true/false/1/0/yes/no/on/off
   [[nodiscard]] std::string string(const std::string& key, const std::string& fallback) const;
   [[nodiscard]] std::string required_string(const std::string& key) const;
   [[nodiscard]] std::string choice(const std::string& key, const std::string& fallback,

@@ -40,7 +40,8 @@ namespace nanoloop::hal {
 /// the delay): one 2x2 block per mode, each from controllers::realize. Much better conditioned
 /// than the canonical form of the summed 8th-order polynomial (modes 2 and 3 are 4 % apart with
 /// zeta ~ 5e-4).
-[[nodiscard]] controllers::StateSpace modal_state_space(const std::vector<controllers::Mode>& modes);
+[[nodiscard]] controllers::StateSpace modal_state_space(
+    const std::vector<controllers::Mode>& modes);
 
 /// Rate-independent Bouc-Wen hysteresis on the stack voltage (Low & Guo 1995 form, in volts):
 ///   dh = alpha dv - beta |dv| h - gamma dv |h|,   v_eff = v - h.
@@ -102,8 +103,8 @@ struct AmplifierSpec {
 
 struct PiezoStageSpec {
   std::vector<controllers::Mode> modes = paper_002_eq15_modes();  ///< same for both axes
-  double tau_fix_s = 90e-6;             ///< paper 002 eq (3) and section 4
-  double coupling = 0.01;               ///< -40 dB, section 4
+  double tau_fix_s = 90e-6;  ///< paper 002 eq (3) and section 4
+  double coupling = 0.01;    ///< -40 dB, section 4
   AmplifierSpec amplifier;
   double daq_range_v = 5.0;             ///< actuator channel range +-daq_range_v
   double model_output_v_per_m = 2.0e5;  ///< eq (15)'s output is the sensor voltage, 10 V / 50 um

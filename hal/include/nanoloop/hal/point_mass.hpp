@@ -9,9 +9,9 @@
 namespace nanoloop::hal {
 
 struct PointMassSpec {
-  double mass_kg = 1.5;        ///< paper 001 section V
+  double mass_kg = 1.5;  ///< paper 001 section V
   double delay_s = 0.0;
-  double force_limit_n = 1000.0;  ///< actuator channel range
+  double force_limit_n = 1000.0;                ///< actuator channel range
   SensorSpec sensor = SensorSpec::ideal(10.0);  ///< position [m]
 
   void validate(const std::string& where) const;

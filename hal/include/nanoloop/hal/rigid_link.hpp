@@ -29,12 +29,12 @@
 namespace nanoloop::hal {
 
 struct RigidLinkSpec {
-  double J_kg_m2 = 0.002;             ///< paper 001 section V
-  double viscous_n_m_s = 1e-3;        ///< b [N m s/rad]: assumed
-  double coulomb_n_m = 5e-3;          ///< Fc [N m]: assumed
-  double static_n_m = 5e-3;           ///< Fs >= Fc [N m]; = Fc: no stiction peak
+  double J_kg_m2 = 0.002;       ///< paper 001 section V
+  double viscous_n_m_s = 1e-3;  ///< b [N m s/rad]: assumed
+  double coulomb_n_m = 5e-3;    ///< Fc [N m]: assumed
+  double static_n_m = 5e-3;     ///< Fs >= Fc [N m]; = Fc: no stiction peak
   double delay_s = 0.0;
-  double torque_limit_n_m = 1.0;      ///< actuator channel range
+  double torque_limit_n_m = 1.0;                ///< actuator channel range
   SensorSpec sensor = SensorSpec::ideal(10.0);  ///< angle [rad]
 
   void validate(const std::string& where) const;

@@ -8,7 +8,8 @@
 // Channels per plant (name prefix = the plant's name):
 //   fsm       out  <n>.x.current, <n>.y.current [A]        in  <n>.x.angle, <n>.y.angle [rad]
 //   piezo_xy  out  <n>.x.u, <n>.y.u [V] (DAQ output)        in  <n>.x.position, <n>.y.position [m]
-//                                                               <n>.x.stack_voltage, <n>.y.stack_voltage [V]
+//                                                               <n>.x.stack_voltage,
+//                                                               <n>.y.stack_voltage [V]
 //   link      out  <n>.torque [N m]                         in  <n>.angle [rad]
 //   mass      out  <n>.force [N]                            in  <n>.position [m]
 // Inputs come from each plant's SensorSpec (raw = sensor units, SI through the channel's

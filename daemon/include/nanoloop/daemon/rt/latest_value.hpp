@@ -90,7 +90,8 @@ class LatestValue {
   }
 
  private:
-  static constexpr std::size_t kWords = (sizeof(T) + sizeof(std::uint64_t) - 1) / sizeof(std::uint64_t);
+  static constexpr std::size_t kWords =
+      (sizeof(T) + sizeof(std::uint64_t) - 1) / sizeof(std::uint64_t);
 
   void write_words(const T& v) noexcept {
     std::array<std::uint64_t, kWords> w{};

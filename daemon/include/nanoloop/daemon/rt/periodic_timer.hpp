@@ -62,11 +62,14 @@ struct MonotonicClock {
   }
 };
 
+// What PeriodicTimer needs of a clock. (clang-format 14 mangles requires-expressions.)
+// clang-format off
 template <class C>
 concept TimerClock = requires(C& c, std::int64_t t) {
   { c.now_ns() } noexcept -> std::same_as<std::int64_t>;
   { c.sleep_until_ns(t) } noexcept;
 };
+// clang-format on
 
 enum class WaitMode : std::uint8_t {
   sleep,   ///< clock_nanosleep to the deadline: costs no CPU, wakes as late as the kernel does
@@ -83,20 +86,19 @@ struct TimerConfig {
 
 /// What wait() reports about the cycle it starts.
 struct Cycle {
-  std::uint64_t index = 0;           ///< position on the timeline: deadline = first + index * period
-  std::int64_t deadline_ns = 0;      ///< planned start
-  std::int64_t wake_ns = 0;          ///< actual start (the clock read after the wait)
+  std::uint64_t index = 0;       ///< position on the timeline: deadline = first + index * period
+  std::int64_t deadline_ns = 0;  ///< planned start
+  std::int64_t wake_ns = 0;      ///< actual start (the clock read after the wait)
   std::int64_t wake_latency_ns = 0;  ///< wake - deadline, the cyclictest figure
   std::int64_t period_ns = 0;        ///< wake - previous wake; 0 for the first cycle
   std::int64_t prev_exec_ns = 0;     ///< previous wake to this wait() call; 0 for the first cycle
   std::uint64_t skipped = 0;         ///< periods jumped before this cycle (skip policy)
   std::uint32_t consecutive_overruns = 0;
-  bool overrun = false;              ///< wait() was called after this cycle's (original) deadline
-  bool first = false;                ///< the first cycle since start(): no period, no prev_exec
+  bool overrun = false;  ///< wait() was called after this cycle's (original) deadline
+  bool first = false;    ///< the first cycle since start(): no period, no prev_exec
 };
 
-template <class Clock = MonotonicClock>
-  requires TimerClock<Clock>
+template <TimerClock Clock = MonotonicClock>
 class PeriodicTimer {
  public:
   /// Throws std::invalid_argument for a period <= 0 or a hybrid spin outside (0, period].
@@ -106,9 +108,9 @@ class PeriodicTimer {
       throw std::invalid_argument("timer period_ns must be > 0, got " +
                                   std::to_string(cfg_.period_ns));
     if (cfg_.wait == WaitMode::hybrid && (cfg_.spin_ns <= 0 || cfg_.spin_ns > cfg_.period_ns))
-      throw std::invalid_argument("hybrid wait: spin_ns must be in (0, period_ns = " +
-                                  std::to_string(cfg_.period_ns) + "], got " +
-                                  std::to_string(cfg_.spin_ns));
+      throw std::invalid_argument(
+          "hybrid wait: spin_ns must be in (0, period_ns = " + std::to_string(cfg_.period_ns) +
+          "], got " + std::to_string(cfg_.spin_ns));
   }
 
   /// The first wait() returns at now + period.

@@ -32,9 +32,9 @@ enum class SetupStatus : std::uint8_t {
 
 struct SetupResult {
   SetupStatus status = SetupStatus::ok;
-  int error = 0;         ///< errno of the failing call, 0 on success
-  std::string step;      ///< what was attempted, e.g. "SCHED_FIFO priority 80"
-  std::string message;   ///< on failure: what happened and what would fix it
+  int error = 0;        ///< errno of the failing call, 0 on success
+  std::string step;     ///< what was attempted, e.g. "SCHED_FIFO priority 80"
+  std::string message;  ///< on failure: what happened and what would fix it
 
   [[nodiscard]] bool ok() const noexcept { return status == SetupStatus::ok; }
   [[nodiscard]] bool refused() const noexcept { return status == SetupStatus::refused; }
@@ -99,8 +99,8 @@ class DmaLatencyGuard {
 
 /// What apply_rt_setup() does. A zero/negative field skips that step.
 struct RtThreadConfig {
-  int fifo_priority = 80;                       ///< 1..99; 0 leaves the scheduler alone
-  int cpu = -1;                                 ///< >= 0 pins; -1 leaves affinity alone
+  int fifo_priority = 80;  ///< 1..99; 0 leaves the scheduler alone
+  int cpu = -1;            ///< >= 0 pins; -1 leaves affinity alone
   bool lock_memory = true;
   std::size_t stack_prefault_bytes = 256 * 1024;
   std::size_t heap_prefault_bytes = 4 * 1024 * 1024;

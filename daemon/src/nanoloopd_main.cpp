@@ -1,0 +1,385 @@
+// nanoloopd: the loop as a service. Threads:
+//   RT thread      RtLoop: timer, commands in, LoopCore, telemetry out (rt_loop.cpp)
+//   command thread the --run script (the DDS reader takes this place with the DDS issue)
+//   telemetry      drains the telemetry ring: records moves (the DDS publisher later)
+//   main           the supervisor: signals, systemd (READY, WATCHDOG, STATUS), shutdown
+#include <fmt/format.h>
+#include <signal.h>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+#include <sys/signalfd.h>
+#include <systemd/sd-daemon.h>
+#include <unistd.h>
+#include <poll.h>
+
+#include <CLI/CLI.hpp>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <thread>
+
+#include "nanoloop/daemon/config.hpp"
+#include "nanoloop/daemon/rt_loop.hpp"
+#include "nanoloop/daemon/script.hpp"
+#include "nanoloop/daemon/tracking_metrics.hpp"
+#include "nanoloop/hal/registry.hpp"
+
+namespace nl = nanoloop::daemon;
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+json summary_json(const nl::rt::LatencySummary& s) {
+  return {{"min", s.min_ns}, {"p50", s.p50_ns}, {"p99", s.p99_ns}, {"p999", s.p999_ns}, {"max", s.max_ns},
+          {"mean", s.mean_ns}, {"count", s.count}};
+}
+
+// Telemetry consumer: keeps the samples of the axes being recorded.
+class Recorder {
+ public:
+  struct Trace {
+    std::vector<double> t, ref, meas;
+  };
+  void begin(const std::vector<std::size_t>& axes) {
+    std::lock_guard lock(mu_);
+    axes_ = axes;
+    traces_.assign(axes.size(), {});
+    recording_ = true;
+  }
+  std::vector<Trace> end() {
+    std::lock_guard lock(mu_);
+    recording_ = false;
+    return std::move(traces_);
+  }
+  void consume(const nl::CycleRecord& r) {
+    std::lock_guard lock(mu_);
+    if (!recording_) return;
+    for (std::size_t k = 0; k < axes_.size(); ++k) {
+      const nl::AxisRecord& a = r.axes[axes_[k]];
+      traces_[k].t.push_back(r.t_s);
+      traces_[k].ref.push_back(a.sample.reference);
+      traces_[k].meas.push_back(a.sample.measurement);
+    }
+  }
+
+ private:
+  std::mutex mu_;
+  bool recording_ = false;
+  std::vector<std::size_t> axes_;
+  std::vector<Trace> traces_;
+};
+
+std::string state_line(const nl::RtLoop& loop) {
+  const nl::CycleRecord r = loop.latest();
+  std::string s;
+  for (std::size_t i = 0; i < r.axis_count; ++i) {
+    s += fmt::format("{}{} {}", s.empty() ? "" : ", ", loop.config().axes[i].name, nl::to_string(r.axes[i].state));
+    if (r.axes[i].state == nl::AxisState::kFault) s += fmt::format(" ({})", nl::to_string(r.axes[i].cause));
+  }
+  return s;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"nanoloopd: runs the configured feedback loops in a real-time thread"};
+  std::string config_file, stats_file, script_text, script_file;
+  double duration_s = 0.0;
+  app.add_option("--config", config_file, "configuration file (YAML)")->required();
+  app.add_option("--stats-json", stats_file, "on exit, write cycles, overruns, faults and loop timing here");
+  app.add_option("--run", script_text, "actions to run once the loop runs, e.g. \"arm all; move x step:amplitude=1e-4\"");
+  app.add_option("--run-file", script_file, "the same, from a file");
+  app.add_option("--duration", duration_s, "stop (as on SIGTERM) after this many seconds; 0: run until signalled")
+      ->check(CLI::NonNegativeNumber);
+  CLI11_PARSE(app, argc, argv);
+
+  auto log = spdlog::stderr_color_mt("nanoloopd");
+  log->set_pattern("%Y-%m-%d %H:%M:%S.%e nanoloopd %l: %v");
+
+  // ---- everything that can fail, before the loop exists -------------------------------------
+  nl::Config config;
+  std::vector<nl::ScriptAction> script;
+  std::unique_ptr<nanoloop::hal::Backend> backend;
+  try {
+    config = nl::load_config(config_file);
+    if (!script_file.empty()) {
+      std::ifstream f(script_file);
+      if (!f) throw std::invalid_argument(fmt::format("--run-file {}: cannot open", script_file));
+      script_text += std::string(";") + std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+    }
+    script = nl::parse_script(script_text, config);
+    try {
+      backend = nanoloop::hal::BackendRegistry::with_builtin_backends().create(
+          config.backend_type, config.backend_options, {config.period_s()});
+    } catch (const nanoloop::hal::OptionError& e) {
+      nl::rethrow_option_error(config, e);
+    }
+  } catch (const std::exception& e) {
+    log->error("{}", e.what());
+    return 78;  // EX_CONFIG: systemd's RestartPreventExitStatus does not retry a bad config
+  }
+
+  // Signals are taken synchronously by the supervisor: block them before any thread exists.
+  sigset_t signals;
+  sigemptyset(&signals);
+  sigaddset(&signals, SIGTERM);
+  sigaddset(&signals, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+  const int sfd = signalfd(-1, &signals, SFD_CLOEXEC);
+
+  std::unique_ptr<nl::RtLoop> loop;
+  try {
+    loop = std::make_unique<nl::RtLoop>(config, *backend);
+    loop->start();
+  } catch (const std::exception& e) {
+    log->error("cannot start the loop: {}", e.what());
+    return 77;  // refused real-time (or the backend would not open): retrying will not help
+  }
+  const nl::RtStats first = loop->stats();
+  if (!first.realtime) {
+    log->warn("running WITHOUT real-time guarantees (loop.realtime.without-privilege: best-effort):\n{}", first.setup);
+  } else {
+    log->info("RT thread: {}", first.setup);
+  }
+  log->info("{}: {} axes at {} Hz on the {} backend", config.file, config.axes.size(), config.rate_hz, config.backend_type);
+
+  // ---- telemetry consumer -------------------------------------------------------------------
+  Recorder recorder;
+  std::atomic<bool> quit{false};
+  std::thread telemetry([&] {
+    nl::CycleRecord r;
+    while (!quit.load()) {
+      bool any = false;
+      while (loop->pop(r)) {
+        recorder.consume(r);
+        any = true;
+      }
+      if (!any) std::this_thread::sleep_for(std::chrono::microseconds(500));
+    }
+  });
+
+  // ---- command source: the script -----------------------------------------------------------
+  json moves = json::array();
+  std::atomic<bool> script_failed{false};
+  std::atomic<bool> script_stop{false};
+  std::uint64_t next_id = 1;
+  std::thread commands([&] {
+    const auto push = [&](nl::Command c) {
+      c.id = next_id++;
+      while (!loop->push(c) && !quit.load()) std::this_thread::sleep_for(std::chrono::microseconds(100));
+    };
+    for (const nl::ScriptAction& a : script) {
+      if (quit.load()) return;
+      using K = nl::ScriptAction::Kind;
+      switch (a.kind) {
+        case K::kArm:
+        case K::kDisarm:
+        case K::kReset:
+          for (std::size_t ax : a.axes) {
+            nl::Command c;
+            c.kind = a.kind == K::kArm ? nl::Command::Kind::kArm
+                     : a.kind == K::kDisarm ? nl::Command::Kind::kDisarm : nl::Command::Kind::kResetFault;
+            c.axis = static_cast<std::uint8_t>(ax);
+            push(c);
+          }
+          if (a.kind == K::kArm) {
+            const auto until = Clock::now() + std::chrono::seconds(1);
+            bool all = false;
+            while (!all && Clock::now() < until && !quit.load()) {
+              std::this_thread::sleep_for(std::chrono::milliseconds(1));
+              const nl::CycleRecord r = loop->latest();
+              all = true;
+              for (std::size_t ax : a.axes) all = all && r.axes[ax].state == nl::AxisState::kRunning;
+            }
+            if (!all) {
+              log->error("'{}': the axes did not reach RUNNING within 1 s: {}", a.text, state_line(*loop));
+              script_failed = true;
+              return;
+            }
+            log->info("'{}': {}", a.text, state_line(*loop));
+          }
+          break;
+        case K::kSetpoint: {
+          nl::Command c;
+          c.kind = nl::Command::Kind::kSetpoint;
+          c.axis = static_cast<std::uint8_t>(a.axes[0]);
+          c.value = a.value;
+          push(c);
+          break;
+        }
+        case K::kMove: {
+          nl::Command c;
+          c.kind = nl::Command::Kind::kTrajectory;
+          c.axis = static_cast<std::uint8_t>(a.axes[0]);
+          if (a.axes.size() > 1) c.axis2 = static_cast<std::uint8_t>(a.axes[1]);
+          c.trajectory = a.trajectory;
+          std::vector<double> start;
+          const nl::CycleRecord before = loop->latest();
+          for (std::size_t ax : a.axes) start.push_back(before.axes[ax].sample.reference);
+          recorder.begin(a.axes);
+          push(c);
+          std::this_thread::sleep_for(std::chrono::duration<double>(a.record_s));
+          const std::vector<Recorder::Trace> traces = recorder.end();
+          json m = {{"action", a.text}};
+          for (std::size_t k = 0; k < a.axes.size(); ++k) {
+            const Recorder::Trace& t = traces[k];
+            const std::string name = config.axes[a.axes[k]].name;
+            try {
+              if (a.trajectory.periodic()) {
+                const double period = 1.0 / a.trajectory.freq_hz();
+                const nl::PeriodicMetrics p = nl::periodic_metrics(t.t, t.ref, t.meas, std::min(period, a.record_s / 2));
+                m[name] = {{"rms_error", p.rms_error}, {"max_error", p.max_error}, {"samples", t.t.size()}};
+                log->info("'{}': axis {}: rms error {:.4g}, max error {:.4g} ({} samples)", a.text, name, p.rms_error,
+                          p.max_error, t.t.size());
+              } else {
+                // The record starts at the first cycle the trajectory ran in.
+                std::size_t k0 = 0;
+                while (k0 + 1 < t.ref.size() && t.ref[k0] == start[k]) ++k0;
+                const std::span<const double> tt(t.t.data() + k0, t.t.size() - k0);
+                const std::span<const double> rr(t.ref.data() + k0, t.ref.size() - k0);
+                const std::span<const double> yy(t.meas.data() + k0, t.meas.size() - k0);
+                const nl::StepMetrics s = nl::step_metrics(tt, rr, yy, start[k]);
+                m[name] = nl::to_json(s);
+                m[name]["samples"] = t.t.size();
+                log->info("'{}': axis {}: overshoot {:.1f} %, settling (2 %) {} ms, final error {:.3g}", a.text, name,
+                          s.overshoot_pct, std::isfinite(s.settling_time_ms) ? fmt::format("{:.2f}", s.settling_time_ms) : "never",
+                          s.final_error);
+              }
+            } catch (const std::exception& e) {
+              log->error("'{}': axis {}: cannot measure the move: {}", a.text, name, e.what());
+              m[name] = {{"error", e.what()}};
+            }
+          }
+          moves.push_back(m);
+          break;
+        }
+        case K::kWait:
+          std::this_thread::sleep_for(std::chrono::duration<double>(a.value));
+          break;
+        case K::kStop:
+          script_stop = true;
+          return;
+      }
+    }
+  });
+
+  // ---- supervisor ---------------------------------------------------------------------------
+  std::uint64_t watchdog_us = 0;
+  const bool watchdog = sd_watchdog_enabled(0, &watchdog_us) > 0;
+  sd_notify(0, "READY=1");
+  log->info("running{}", watchdog ? fmt::format("; systemd watchdog every {} ms", watchdog_us / 1000) : "");
+  const auto t_start = Clock::now();
+  auto last_ping = Clock::now();
+  auto last_status = Clock::now();
+  auto last_beat_change = Clock::now();
+  std::uint64_t last_beat = loop->heartbeat();
+  bool stalled_reported = false;
+  int exit_code = 0;
+  std::string reason = "finished";
+  for (;;) {
+    pollfd p{sfd, POLLIN, 0};
+    if (poll(&p, 1, 20) > 0) {
+      signalfd_siginfo si{};
+      if (read(sfd, &si, sizeof si) == static_cast<ssize_t>(sizeof si)) {
+        reason = si.ssi_signo == SIGTERM ? "SIGTERM" : "SIGINT";
+        break;
+      }
+    }
+    const auto now = Clock::now();
+    const std::uint64_t beat = loop->heartbeat();
+    if (beat != last_beat) {
+      last_beat = beat;
+      last_beat_change = now;
+      if (stalled_reported) log->warn("RT loop moving again at cycle {}", beat);
+      stalled_reported = false;
+    }
+    const bool healthy = now - last_beat_change < std::chrono::milliseconds(200);
+    if (!healthy && !stalled_reported) {
+      log->error("RT loop stalled at cycle {}: systemd watchdog pings stopped", beat);
+      stalled_reported = true;
+    }
+    if (watchdog && healthy && now - last_ping > std::chrono::microseconds(watchdog_us / 4)) {
+      sd_notify(0, "WATCHDOG=1");
+      last_ping = now;
+    }
+    if (now - last_status > std::chrono::seconds(1)) {
+      const nl::RtStats s = loop->stats();
+      sd_notifyf(0, "STATUS=%s | %.0f Hz | cycles %llu | overruns %llu | wake p99 %.1f us", state_line(*loop).c_str(),
+                 config.rate_hz, static_cast<unsigned long long>(s.cycles), static_cast<unsigned long long>(s.overruns),
+                 static_cast<double>(s.wake_latency.p99_ns) / 1e3);
+      last_status = now;
+    }
+    if (script_failed) {
+      reason = "script failed";
+      exit_code = 4;
+      break;
+    }
+    if (script_stop) {
+      reason = "stop in --run";
+      break;
+    }
+    if (duration_s > 0 && now - t_start > std::chrono::duration<double>(duration_s)) {
+      reason = "--duration elapsed";
+      break;
+    }
+    if (loop->finished()) {
+      reason = "the loop ended";
+      break;
+    }
+  }
+  // ---- shutdown: ramp to safe values in the RT thread, then stop --------------------------
+  sd_notify(0, "STOPPING=1");
+  log->info("{}: ramping outputs to their safe values", reason);
+  const auto t_stop = Clock::now();
+  loop->request_stop();
+  quit = true;
+  commands.join();
+  loop->join();
+  telemetry.join();
+  log->info("stopped in {:.1f} ms; {}", std::chrono::duration<double, std::milli>(Clock::now() - t_stop).count(),
+            state_line(*loop));
+  const nl::RtStats s = loop->stats();
+  log->info("cycles {}, overruns {}, wake latency p50 {:.1f} / p99 {:.1f} / max {:.1f} us, exec p99 {:.1f} us",
+            s.cycles, s.overruns, static_cast<double>(s.wake_latency.p50_ns) / 1e3,
+            static_cast<double>(s.wake_latency.p99_ns) / 1e3, static_cast<double>(s.wake_latency.max_ns) / 1e3,
+            static_cast<double>(s.exec_time.p99_ns) / 1e3);
+  if (!stats_file.empty()) {
+    json faults = json::object();
+    for (std::size_t c = 1; c < nl::kFaultCauses; ++c)
+      faults[std::string(nl::to_string(static_cast<nl::FaultCause>(c)))] = s.loop.trips[c];
+    json axes = json::object();
+    const nl::CycleRecord last = loop->latest();
+    for (std::size_t i = 0; i < config.axes.size(); ++i)
+      axes[config.axes[i].name] = {{"state", nl::to_string(last.axes[i].state)}, {"cause", nl::to_string(last.axes[i].cause)}};
+    const json j = {{"rate_hz", config.rate_hz},
+                    {"cycles", s.cycles},
+                    {"overruns", s.overruns},
+                    {"skipped_periods", s.skipped_periods},
+                    {"faults", faults},
+                    {"wake_latency_ns", summary_json(s.wake_latency)},
+                    {"exec_time_ns", summary_json(s.exec_time)},
+                    {"period_ns", summary_json(s.period)},
+                    {"telemetry_dropped", s.telemetry_dropped},
+                    {"commands_applied", s.loop.commands_applied},
+                    {"commands_ignored", s.loop.commands_ignored},
+                    {"realtime", s.realtime},
+                    {"wait", config.realtime.wait == nl::WaitMode::kHybrid ? "hybrid" : "sleep"},
+                    {"rt_thread", {{"allocations", s.rt_allocations.allocations},
+                                   {"minor_page_faults", s.rt_page_faults.minor},
+                                   {"major_page_faults", s.rt_page_faults.major}}},
+                    {"axes", axes},
+                    {"moves", moves},
+                    {"stop_reason", reason}};
+    std::ofstream f(stats_file);
+    f << j.dump(2) << "\n";
+    if (!f) {
+      log->error("cannot write --stats-json {}", stats_file);
+      return 5;
+    }
+  }
+  return exit_code;
+}
