@@ -1,11 +1,17 @@
 include(GoogleTest)
 
-# nanoloop_add_test(NAME source... LIBS lib...)
+# nanoloop_add_test(NAME SOURCES source... LIBS lib... [SERIAL])
+# SERIAL: the tests run a real-time loop (SCHED_FIFO, spinning on one CPU); two at once would
+# share the CPU and measure each other, so ctest runs them alone.
 function(nanoloop_add_test name)
-  cmake_parse_arguments(T "" "" "SOURCES;LIBS" ${ARGN})
+  cmake_parse_arguments(T "SERIAL" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main nanoloop_warnings)
-  gtest_discover_tests(${name} TEST_PREFIX "${name}." DISCOVERY_TIMEOUT 60)
+  if(T_SERIAL)
+    gtest_discover_tests(${name} TEST_PREFIX "${name}." DISCOVERY_TIMEOUT 60 PROPERTIES RUN_SERIAL TRUE)
+  else()
+    gtest_discover_tests(${name} TEST_PREFIX "${name}." DISCOVERY_TIMEOUT 60)
+  endif()
 endfunction()
 
 add_subdirectory(unit/controllers)
@@ -13,6 +19,7 @@ add_subdirectory(unit/hal)
 add_subdirectory(unit/daemon)
 add_subdirectory(unit/rt)
 add_subdirectory(integration/systemd)
+add_subdirectory(integration/daemon)
 if(NANOLOOP_BUILD_BENCH)
   add_subdirectory(bench)
 endif()

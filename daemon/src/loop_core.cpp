@@ -211,16 +211,20 @@ void LoopCore::step() noexcept {
     if (active && overrun_trip && a.state != AxisState::kFault) trip(a, FaultCause::kOverrun);
     const hal::Sample& s = inputs_[a.sensor];
     r.sensor = s.status;
-    double u = run_axis(a, s, r);
-    if (stopping_) {
-      // Ramp from where the output was when the stop came to the safe value, then disable.
+    double u = 0.0;
+    if (!stopping_) {
+      u = run_axis(a, s, r);
+    } else {
+      // Shutting down: the controller is out of the loop (its output is no longer applied, so
+      // its checks would only trip on the ramp itself). The output ramps from where it was when
+      // the stop came to the safe value; then the axis is DISABLED. A FAULT stays a FAULT.
       const double f = std::min(1.0, static_cast<double>(stop_cycle_ + 1) / static_cast<double>(stop_cycles_));
       u = a.stop_from + (a.safe_output - a.stop_from) * f;
       if (a.state == AxisState::kRunning || a.state == AxisState::kArmed) {
         a.pipeline.reset_controller();
         if (f >= 1.0) a.state = AxisState::kDisabled;
       }
-      r.sample.output = u;
+      r.sample = AxisSample{a.pipeline.reference(), s.value, a.pipeline.reference() - s.value, u, false, false};
     }
     a.output = u;
     outputs_[a.actuator] = u;

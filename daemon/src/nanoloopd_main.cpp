@@ -263,6 +263,10 @@ int main(int argc, char** argv) {
         case K::kStop:
           script_stop = true;
           return;
+        case K::kDebugStall:
+          log->warn("'{}': stalling the RT thread on purpose (test hook)", a.text);
+          loop->debug_stall();
+          break;
       }
     }
   });

@@ -105,11 +105,13 @@ std::vector<ScriptAction> parse_script(const std::string& text, const Config& co
         a.kind = ScriptAction::Kind::kWait;
         a.value = number(w[1], "seconds");
         if (!(a.value >= 0 && a.value <= 86400)) throw std::invalid_argument("wait must be 0 .. 86400 s");
+      } else if (verb == "debug-stall") {
+        a.kind = ScriptAction::Kind::kDebugStall;
       } else if (verb == "stop") {
         if (w.size() != 1) throw std::invalid_argument("usage: stop");
         a.kind = ScriptAction::Kind::kStop;
       } else {
-        throw std::invalid_argument("unknown action (arm, disarm, reset, setpoint, move, wait, stop)");
+        throw std::invalid_argument("unknown action (arm, disarm, reset, setpoint, move, wait, stop, debug-stall)");
       }
     } catch (const std::invalid_argument& e) {
       throw std::invalid_argument(fmt::format("--run action {} '{}': {}", n, a.text, e.what()));

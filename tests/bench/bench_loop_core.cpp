@@ -15,7 +15,8 @@
 // plants do real work (a loop at rest on all-zero states would be a best case).
 //
 // Each configuration is measured twice:
-//   BM_Step/...        LoopCore::step(): the cycle           -> counters ns_per_cycle, ns_per_axis
+//   BM_Step/...        LoopCore::step(): the cycle   -> counters ns_per_cycle, ns_per_axis and
+//                      budget_pct (ns_per_cycle as % of the loop period: 20 us at 50 kHz)
 //   BM_BackendOnly/... the sim backend's read_inputs() + write_outputs() alone (same outputs
 //                      every cycle), so step - backend ~ what LoopCore itself costs.
 //
@@ -25,6 +26,7 @@
 #include <benchmark/benchmark.h>
 #include <sys/utsname.h>
 
+#include <chrono>
 #include <cstdio>
 #include <fstream>
 #include <memory>
@@ -144,24 +146,27 @@ struct Rig {
   }
 };
 
-void counters(benchmark::State& state, std::size_t axes, double rate_hz) {
+// ns_per_cycle / ns_per_axis: wall time of the timed loop over its iterations (the Time column;
+// Google Benchmark's inverted rate counters would print them as "seconds").
+void counters(benchmark::State& state, std::size_t axes, double rate_hz, std::chrono::steady_clock::duration elapsed) {
+  const double ns = static_cast<double>(std::chrono::duration_cast<std::chrono::nanoseconds>(elapsed).count());
+  const double it = static_cast<double>(state.iterations());
   state.counters["axes"] = static_cast<double>(axes);
   state.counters["rate_hz"] = rate_hz;
-  // Rate counters divide by the measured (CPU) time; inverted, v = iterations / 1e9 gives ns per
-  // iteration, the same figure as the Time column.
-  const double it = static_cast<double>(state.iterations());
-  constexpr auto kNsPer = benchmark::Counter::kIsRate | benchmark::Counter::kInvert;
-  state.counters["ns_per_cycle"] = benchmark::Counter(it * 1e-9, kNsPer);
-  state.counters["ns_per_axis"] = benchmark::Counter(it * static_cast<double>(axes) * 1e-9, kNsPer);
+  state.counters["ns_per_cycle"] = ns / it;
+  state.counters["ns_per_axis"] = ns / it / static_cast<double>(axes);
+  state.counters["budget_pct"] = 100.0 * ns / it * rate_hz * 1e-9;  // of the loop period
 }
 
 void run_step(benchmark::State& state, Rig& rig) {
+  const auto t0 = std::chrono::steady_clock::now();
   for (auto _ : state) {
     rig.core->step();
     benchmark::ClobberMemory();
   }
+  const auto elapsed = std::chrono::steady_clock::now() - t0;
   if (const std::string f = rig.fault(); !f.empty()) state.SkipWithError(f.c_str());
-  counters(state, rig.core->axis_count(), rig.config.rate_hz);
+  counters(state, rig.core->axis_count(), rig.config.rate_hz, elapsed);
 }
 
 void run_backend(benchmark::State& state, Rig& rig) {
@@ -173,6 +178,7 @@ void run_backend(benchmark::State& state, Rig& rig) {
     const auto k = hal::find_channel(rig.backend->outputs(), a.actuator);
     if (k) out[*k] = rig.core->last().axes[i].sample.output;
   }
+  const auto t0 = std::chrono::steady_clock::now();
   for (auto _ : state) {
     const hal::CycleStatus r = rig.backend->read_inputs(in);
     const hal::CycleStatus w = rig.backend->write_outputs(out);
@@ -180,7 +186,7 @@ void run_backend(benchmark::State& state, Rig& rig) {
     benchmark::DoNotOptimize(w);
     benchmark::ClobberMemory();
   }
-  counters(state, rig.core->axis_count(), rig.config.rate_hz);
+  counters(state, rig.core->axis_count(), rig.config.rate_hz, std::chrono::steady_clock::now() - t0);
 }
 
 Rig& fsm_rig(int axes) {

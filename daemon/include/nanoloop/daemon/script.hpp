@@ -10,6 +10,8 @@
 //                                  prints its metrics; S defaults to the move's duration + 50 ms
 //   wait S
 //   stop                           ramp outputs to their safe values and exit, like SIGTERM
+//   debug-stall                    test only: the RT thread stops its heartbeat (proves that the
+//                                  supervisor then stops the systemd watchdog pings)
 // Actions are separated by ';' or new lines; '#' starts a comment.
 
 #include <string>
@@ -21,7 +23,7 @@
 namespace nanoloop::daemon {
 
 struct ScriptAction {
-  enum class Kind { kArm, kDisarm, kReset, kSetpoint, kMove, kWait, kStop };
+  enum class Kind { kArm, kDisarm, kReset, kSetpoint, kMove, kWait, kStop, kDebugStall };
   Kind kind = Kind::kWait;
   std::vector<std::size_t> axes;   ///< axis indices in the config
   double value = 0.0;              ///< setpoint value or wait seconds

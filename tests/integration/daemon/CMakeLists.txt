@@ -1,0 +1,5 @@
+# nanoloopd as a process (fork/exec of the built binary).
+nanoloop_add_test(integration_test_nanoloopd SOURCES test_nanoloopd.cpp LIBS nlohmann_json::nlohmann_json SERIAL)
+target_compile_definitions(integration_test_nanoloopd PRIVATE NANOLOOPD_BIN="$<TARGET_FILE:nanoloopd>"
+  NANOLOOP_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config")
+add_dependencies(integration_test_nanoloopd nanoloopd)

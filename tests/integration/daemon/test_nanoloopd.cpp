@@ -1,0 +1,194 @@
+// nanoloopd as a process: the demo script, the stats file, the RT thread's promises (no
+// allocation, no page fault), SIGTERM, refusing to run without real-time privileges, and the
+// systemd watchdog stopping when the loop stalls.
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <array>
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace {
+
+const std::string kBin = NANOLOOPD_BIN;
+const std::string kConfig = std::string(NANOLOOP_CONFIG_DIR) + "/fsm-pid-alpha.yaml";
+
+struct Result {
+  int code = -1;
+  std::string out;
+};
+
+Result run(const std::string& cmd) {
+  Result r;
+  FILE* p = popen((cmd + " 2>&1").c_str(), "r");
+  std::array<char, 4096> buf{};
+  std::size_t n = 0;
+  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), n);
+  const int st = pclose(p);
+  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  return r;
+}
+
+nlohmann::json read_json(const std::string& path) {
+  std::ifstream f(path);
+  return nlohmann::json::parse(f);
+}
+
+std::string tmp(const std::string& name) { return ::testing::TempDir() + "nanoloopd_" + name; }
+
+TEST(Nanoloopd, DemoScriptRunsAStepAndWritesTheStatsContract) {
+  const std::string stats = tmp("demo.json");
+  const Result r = run(kBin + " --config " + kConfig + " --stats-json " + stats +
+                       " --run 'arm all; wait 0.3; move x step:amplitude=1e-4 for 0.05; stop'");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const nlohmann::json j = read_json(stats);
+  EXPECT_EQ(j["rate_hz"].get<double>(), 50000.0);
+  EXPECT_GT(j["cycles"].get<std::uint64_t>(), 15000u);
+  for (const char* h : {"wake_latency_ns", "exec_time_ns", "period_ns"})
+    for (const char* k : {"min", "p50", "p99", "p999", "max"}) EXPECT_TRUE(j[h][k].is_number()) << h << "." << k;
+  EXPECT_TRUE(j["overruns"].is_number());
+  EXPECT_LE(j["exec_time_ns"]["p50"].get<double>(), j["exec_time_ns"]["max"].get<double>());
+  // The loop is cycle-driven on the simulated plant, so the step is the one `nanoloop simulate`
+  // predicts for this config (46.3 % overshoot; tests/unit/daemon/test_simulate.cpp derives it).
+  // Skipped periods do not advance the simulated plant, so timing jitter cannot change it.
+  const nlohmann::json& m = j["moves"][0]["x"];
+  EXPECT_NEAR(m["overshoot_pct"].get<double>(), 46.3, 0.5) << j["moves"].dump();
+  EXPECT_EQ(j["stop_reason"], "stop in --run");
+  EXPECT_EQ(j["axes"]["x"]["state"], "DISABLED");  // ramped to safe, then disabled
+}
+
+TEST(Nanoloopd, RtThreadAllocatesNothingAndTakesNoPageFault) {
+  // Counted on the RT thread itself from cycle 1000 to the end (rt_loop.cpp): the allocation
+  // counter replaces malloc/new for the whole program; page faults come from
+  // getrusage(RUSAGE_THREAD). 0.5 s of running, commands and a move included: ~25000 cycles.
+  const std::string stats = tmp("alloc.json");
+  const Result r = run(kBin + " --config " + kConfig + " --stats-json " + stats +
+                       " --run 'arm all; wait 0.1; move x smooth-step:amplitude=1e-4,time=0.01; setpoint y 1e-4; wait 0.3; stop'");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const nlohmann::json j = read_json(stats);
+  ASSERT_GT(j["cycles"].get<std::uint64_t>(), 20000u);
+  EXPECT_EQ(j["rt_thread"]["allocations"].get<std::uint64_t>(), 0u);
+  EXPECT_EQ(j["rt_thread"]["major_page_faults"].get<std::uint64_t>(), 0u);
+  EXPECT_EQ(j["rt_thread"]["minor_page_faults"].get<std::uint64_t>(), 0u);
+  EXPECT_GE(j["commands_applied"].get<std::uint64_t>(), 4u);
+}
+
+TEST(Nanoloopd, SigtermRampsToSafeValuesAndExitsZero) {
+  const std::string stats = tmp("term.json");
+  const pid_t pid = fork();
+  if (pid == 0) {
+    execl(kBin.c_str(), kBin.c_str(), "--config", kConfig.c_str(), "--stats-json", stats.c_str(), "--run",
+          "arm all; setpoint y 1e-4; move x triangle:amplitude=1e-4,freq=20 for 0.2", static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  // SIGTERM while x is still following its triangle: the ramp takes the controller out of the
+  // loop, so the axes end DISABLED, not tripped by the ramp.
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  ASSERT_EQ(kill(pid, SIGTERM), 0);
+  int st = 0;
+  ASSERT_EQ(waitpid(pid, &st, 0), pid);
+  ASSERT_TRUE(WIFEXITED(st));
+  EXPECT_EQ(WEXITSTATUS(st), 0);
+  const nlohmann::json j = read_json(stats);
+  EXPECT_EQ(j["stop_reason"], "SIGTERM");
+  EXPECT_EQ(j["axes"]["x"]["state"], "DISABLED");
+  EXPECT_EQ(j["axes"]["y"]["state"], "DISABLED");
+}
+
+TEST(Nanoloopd, RefusesToRunWithoutRealtimePrivilegeUnlessBestEffort) {
+  if (run("command -v setpriv").code != 0) GTEST_SKIP() << "setpriv (util-linux) is not installed";
+  // An unprivileged user has RLIMIT_RTPRIO 0 and no CAP_SYS_NICE: SCHED_FIFO is refused.
+  const std::string drop = "setpriv --reuid=65534 --regid=65534 --clear-groups --inh-caps=-all --bounding-set=-all ";
+  const Result r = run(drop + kBin + " --config " + kConfig + " --duration 0.2");
+  EXPECT_EQ(r.code, 77) << r.out;
+  EXPECT_NE(r.out.find("without-privilege: refuse"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("SCHED_FIFO"), std::string::npos) << r.out;
+  // The same with best-effort runs, and says so.
+  std::ifstream in(kConfig);
+  std::stringstream text;
+  text << in.rdbuf();
+  std::string cfg = text.str();
+  cfg.replace(cfg.find("without-privilege: refuse"), 25, "without-privilege: best-effort");
+  const std::string path = tmp("best-effort.yaml");
+  std::ofstream(path) << cfg;
+  chmod(path.c_str(), 0644);
+  const Result b = run(drop + kBin + " --config " + path + " --duration 0.2");
+  EXPECT_EQ(b.code, 0) << b.out;
+  EXPECT_NE(b.out.find("WITHOUT real-time guarantees"), std::string::npos) << b.out;
+}
+
+TEST(Nanoloopd, BadConfigExitsWithExConfigAndTheMessage) {
+  const std::string path = tmp("bad.yaml");
+  std::ofstream(path) << "loop:\n  rate-hz: fast\n";
+  const Result r = run(kBin + " --config " + path);
+  EXPECT_EQ(r.code, 78);
+  EXPECT_NE(r.out.find("loop.rate-hz: 'fast' is not a number"), std::string::npos) << r.out;
+  const Result s = run(kBin + " --config " + kConfig + " --run 'move z step:amplitude=1'");
+  EXPECT_EQ(s.code, 78);
+  EXPECT_NE(s.out.find("--run action 1 'move z step:amplitude=1': no axis 'z' (axes: x, y)"), std::string::npos) << s.out;
+}
+
+// Listens like systemd on NOTIFY_SOCKET and timestamps every datagram.
+TEST(Nanoloopd, WatchdogPingsStopWhenTheRtLoopStalls) {
+  const std::string sock = tmp("notify.sock");
+  unlink(sock.c_str());
+  const int fd = socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
+  sockaddr_un addr{};
+  addr.sun_family = AF_UNIX;
+  std::snprintf(addr.sun_path, sizeof addr.sun_path, "%s", sock.c_str());
+  ASSERT_EQ(bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr), 0);
+  timeval tv{0, 50000};
+  setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+  const pid_t pid = fork();
+  if (pid == 0) {
+    setenv("NOTIFY_SOCKET", sock.c_str(), 1);
+    setenv("WATCHDOG_USEC", "200000", 1);
+    unsetenv("WATCHDOG_PID");
+    execl(kBin.c_str(), kBin.c_str(), "--config", kConfig.c_str(), "--run", "arm all; wait 0.8; debug-stall; wait 1.2; stop",
+          static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  using Clock = std::chrono::steady_clock;
+  const auto t0 = Clock::now();
+  std::vector<std::pair<double, std::string>> msgs;
+  while (Clock::now() - t0 < std::chrono::seconds(5)) {
+    std::array<char, 512> buf{};
+    const ssize_t n = recv(fd, buf.data(), buf.size() - 1, 0);
+    if (n > 0) msgs.emplace_back(std::chrono::duration<double>(Clock::now() - t0).count(), std::string(buf.data(), static_cast<std::size_t>(n)));
+    int st = 0;
+    if (waitpid(pid, &st, WNOHANG) == pid) break;
+  }
+  close(fd);
+  ASSERT_FALSE(msgs.empty());
+  EXPECT_EQ(msgs.front().second, "READY=1");
+  double last_ping = -1, ready = -1;
+  int early = 0, late = 0;
+  bool status = false;
+  for (const auto& [t, m] : msgs) {
+    if (m == "READY=1") ready = t;
+    if (m.rfind("STATUS=", 0) == 0) status = true;
+    if (m == "WATCHDOG=1") {
+      last_ping = t;
+      // The stall starts ~0.8 s after READY (plus arming); the supervisor calls the loop stalled
+      // after 200 ms without a heartbeat.
+      if (t < ready + 0.7) ++early;
+      if (t > ready + 1.4 && t < ready + 1.9) ++late;
+    }
+  }
+  EXPECT_TRUE(status);
+  EXPECT_GE(early, 5) << "pings every WATCHDOG_USEC/4 = 50 ms while the loop runs";
+  EXPECT_EQ(late, 0) << "no ping while the RT heartbeat stands still (last ping at " << last_ping << " s)";
+}
+
+}  // namespace
