@@ -8,12 +8,11 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
-#include <atomic>
 #include <cmath>
+#include <cstdint>
 #include <cstdlib>
 #include <functional>
 #include <limits>
-#include <new>
 #include <numbers>
 #include <stdexcept>
 #include <string>
@@ -21,72 +20,7 @@
 
 #include "nanoloop/controllers/discrete.hpp"
 #include "nanoloop/controllers/state_space.hpp"
-
-// --- allocation counter --------------------------------------------------------------------
-// Replaces the global allocation functions for this test program so a test can prove that the
-// RT path never reaches the heap. Counts every call, from any thread.
-namespace {
-std::atomic<long> g_allocations{0};
-
-void* counted_alloc(std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-
-void* counted_alloc_aligned(std::size_t size, std::align_val_t align) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  const auto a = static_cast<std::size_t>(align);
-  const std::size_t rounded = (size + a - 1) / a * a;  // aligned_alloc wants a multiple
-  if (void* p = std::aligned_alloc(a, rounded == 0 ? a : rounded)) return p;
-  throw std::bad_alloc();
-}
-}  // namespace
-
-void* operator new(std::size_t size) { return counted_alloc(size); }
-void* operator new[](std::size_t size) { return counted_alloc(size); }
-void* operator new(std::size_t size, const std::nothrow_t&) noexcept {
-  try {
-    return counted_alloc(size);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new[](std::size_t size, const std::nothrow_t&) noexcept {
-  try {
-    return counted_alloc(size);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new(std::size_t size, std::align_val_t a) { return counted_alloc_aligned(size, a); }
-void* operator new[](std::size_t size, std::align_val_t a) {
-  return counted_alloc_aligned(size, a);
-}
-void* operator new(std::size_t size, std::align_val_t a, const std::nothrow_t&) noexcept {
-  try {
-    return counted_alloc_aligned(size, a);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new[](std::size_t size, std::align_val_t a, const std::nothrow_t&) noexcept {
-  try {
-    return counted_alloc_aligned(size, a);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
-void operator delete(void* p, const std::nothrow_t&) noexcept { std::free(p); }
-void operator delete[](void* p, const std::nothrow_t&) noexcept { std::free(p); }
-void operator delete(void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
+#include "nanoloop/daemon/rt/alloc_counter.hpp"
 
 namespace nanoloop::controllers {
 namespace {
@@ -573,34 +507,52 @@ TEST(Discrete, ResetZeroesStateAndOutput) {
 
 // --- real-time promise ---------------------------------------------------------------------
 
-// Counts calls to the replaced global operator new over 100000 steps and a few swaps; all the
-// coefficient sets are built (and allowed to allocate) before the counter is read.
+// Counts heap allocations (operator new and the C allocator, through nanoloop::alloc_counter)
+// over 100000 steps and a few swaps; all the coefficient sets are built (and allowed to allocate)
+// before counting starts. The steps run on this thread, which the ScopedAllocCount watches; the
+// process-wide count covers any other thread as well.
 TEST(Discrete, StepAndSwapNeverAllocate) {
   const RuntimeCoefficients a = discretize(pid_alpha_3(), kT_s, {-10.0, 10.0});
   const RuntimeCoefficients b = discretize(pi2d(), kT_s, {-10.0, 10.0});
   const RuntimeCoefficients c = discretize(pvpf(), kT_s, {-10.0, 10.0});
   RuntimeController block(a);
   double sum = 0.0;
-  const long before = g_allocations.load();
-  for (int k = 0; k < 100000; ++k) {
-    const double phase = 2.0 * kPi * 100.0 * k * kT_s;
-    sum += block.step(1e-3 * std::sin(phase), 1e-3 * std::cos(phase));
-    if (k % 20000 == 10000) block.swap_coefficients(k % 40000 == 10000 ? b : c);
-    if (k == 50000) block.reset_to_output(0.0, 0.0, 0.0);
-    if (k == 70000) block.reset();
+  daemon::rt::AllocCounts here{};
+  std::uint64_t process = 0;
+  {
+    const std::uint64_t process_before = daemon::rt::process_allocations();
+    const daemon::rt::ScopedAllocCount scope;
+    for (int k = 0; k < 100000; ++k) {
+      const double phase = 2.0 * kPi * 100.0 * k * kT_s;
+      sum += block.step(1e-3 * std::sin(phase), 1e-3 * std::cos(phase));
+      if (k % 20000 == 10000) block.swap_coefficients(k % 40000 == 10000 ? b : c);
+      if (k == 50000) block.reset_to_output(0.0, 0.0, 0.0);
+      if (k == 70000) block.reset();
+    }
+    here = scope.counts();
+    process = daemon::rt::process_allocations() - process_before;
   }
-  const long after = g_allocations.load();
-  EXPECT_EQ(after - before, 0);
+  EXPECT_EQ(here.allocations, 0U);
+  EXPECT_EQ(process, 0U);
   EXPECT_TRUE(std::isfinite(sum));
 }
 
 TEST(Discrete, AllocationCounterSeesHeapUse) {
-  // Guards the test above against a counter that never counts.
-  const long before = g_allocations.load();
-  std::vector<double>* volatile p = new std::vector<double>(16);  // volatile: not elided
-  EXPECT_EQ(p->size(), 16U);
-  delete p;
-  EXPECT_GE(g_allocations.load() - before, 2);
+  // Guards the test above against a counter that never counts: both the per-thread and the
+  // process-wide count see the object and its buffer.
+  daemon::rt::AllocCounts here{};
+  std::uint64_t process = 0;
+  {
+    const std::uint64_t process_before = daemon::rt::process_allocations();
+    const daemon::rt::ScopedAllocCount scope;
+    std::vector<double>* volatile p = new std::vector<double>(16);  // volatile: not elided
+    EXPECT_EQ(p->size(), 16U);
+    delete p;
+    here = scope.counts();
+    process = daemon::rt::process_allocations() - process_before;
+  }
+  EXPECT_GE(here.allocations, 2U);
+  EXPECT_GE(process, 2U);
 }
 
 // --- bad input -----------------------------------------------------------------------------

@@ -2,7 +2,8 @@ nanoloop_add_test(daemon_test_svg_plot SOURCES test_svg_plot.cpp LIBS nanoloop_t
 nanoloop_add_test(daemon_test_design_cli SOURCES test_design_cli.cpp LIBS nlohmann_json::nlohmann_json)
 target_compile_definitions(daemon_test_design_cli PRIVATE NANOLOOP_BIN="$<TARGET_FILE:nanoloop>")
 add_dependencies(daemon_test_design_cli nanoloop)
-nanoloop_add_test(daemon_test_trajectory SOURCES test_trajectory.cpp LIBS nanoloop_tool)
+nanoloop_add_test(daemon_test_trajectory SOURCES test_trajectory.cpp
+  LIBS nanoloop_tool nanoloop::alloc_counter)
 nanoloop_add_test(daemon_test_tracking_metrics SOURCES test_tracking_metrics.cpp LIBS nanoloop_tool)
 foreach(t test_config test_simulate)
   nanoloop_add_test(daemon_${t} SOURCES ${t}.cpp LIBS nanoloop_tool)

@@ -9,84 +9,18 @@
 
 #include <algorithm>
 #include <array>
-#include <atomic>
 #include <cmath>
+#include <cstdint>
 #include <cstdlib>
 #include <cstring>
 #include <limits>
-#include <new>
 #include <numbers>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
+#include "nanoloop/daemon/rt/alloc_counter.hpp"
 #include "nanoloop/daemon/trajectory.hpp"
-
-// --- allocation counter --------------------------------------------------------------------
-// Replaces the global allocation functions for this test program so a test can prove that
-// sample() never reaches the heap. Counts every call, from any thread.
-namespace {
-std::atomic<long> g_allocations{0};
-
-void* counted_alloc(std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-
-void* counted_alloc_aligned(std::size_t size, std::align_val_t align) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  const auto a = static_cast<std::size_t>(align);
-  const std::size_t rounded = (size + a - 1) / a * a;  // aligned_alloc wants a multiple
-  if (void* p = std::aligned_alloc(a, rounded == 0 ? a : rounded)) return p;
-  throw std::bad_alloc();
-}
-}  // namespace
-
-void* operator new(std::size_t size) { return counted_alloc(size); }
-void* operator new[](std::size_t size) { return counted_alloc(size); }
-void* operator new(std::size_t size, const std::nothrow_t&) noexcept {
-  try {
-    return counted_alloc(size);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new[](std::size_t size, const std::nothrow_t&) noexcept {
-  try {
-    return counted_alloc(size);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new(std::size_t size, std::align_val_t a) { return counted_alloc_aligned(size, a); }
-void* operator new[](std::size_t size, std::align_val_t a) {
-  return counted_alloc_aligned(size, a);
-}
-void* operator new(std::size_t size, std::align_val_t a, const std::nothrow_t&) noexcept {
-  try {
-    return counted_alloc_aligned(size, a);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new[](std::size_t size, std::align_val_t a, const std::nothrow_t&) noexcept {
-  try {
-    return counted_alloc_aligned(size, a);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
-void operator delete(void* p, const std::nothrow_t&) noexcept { std::free(p); }
-void operator delete[](void* p, const std::nothrow_t&) noexcept { std::free(p); }
-void operator delete(void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
 
 namespace nanoloop::daemon {
 namespace {
@@ -524,8 +458,10 @@ TEST(TrajectoryFactories, RejectBadParametersNamingThem) {
 
 // --- real-time promise ---------------------------------------------------------------------
 
-// All trajectories are built (and allowed to allocate) before the counter is read; then a
-// million samples and restarts across every kind must not reach the heap.
+// All trajectories are built (and allowed to allocate) before counting starts; then a million
+// samples and restarts across every kind must not reach the heap (operator new or the C
+// allocator, through nanoloop::alloc_counter). The samples run on this thread, which the
+// ScopedAllocCount watches; the process-wide count covers any other thread as well.
 TEST(TrajectoryRealTime, SampleAndStartNeverAllocate) {
   std::array<Trajectory, 6> all = {parse_trajectory("step:amplitude=1e-6"),
                                    parse_trajectory("smooth-step:amplitude=1e-5,time=5e-3"),
@@ -534,26 +470,42 @@ TEST(TrajectoryRealTime, SampleAndStartNeverAllocate) {
                                    parse_trajectory("sine:amplitude=1e-5,freq=200"),
                                    parse_trajectory("circle:radius=5e-6,freq=200")};
   double sum = 0.0;
-  const long before = g_allocations.load();
-  for (int k = 0; k < 1000000; ++k) {
-    Trajectory& tr = all[static_cast<std::size_t>(k) % all.size()];
-    if (k % 100000 == 0) tr.start(1e-6 * k, -1e-6 * k);
-    const TrajectorySample s = tr.sample((k - 10) * kDt_s);
-    sum += s.axis[0].position + s.axis[1].velocity +
-           (tr.periodic() ? 0.0 : tr.duration_s() + tr.final_position());
+  rt::AllocCounts here{};
+  std::uint64_t process = 0;
+  {
+    const std::uint64_t process_before = rt::process_allocations();
+    const rt::ScopedAllocCount scope;
+    for (int k = 0; k < 1000000; ++k) {
+      Trajectory& tr = all[static_cast<std::size_t>(k) % all.size()];
+      if (k % 100000 == 0) tr.start(1e-6 * k, -1e-6 * k);
+      const TrajectorySample s = tr.sample((k - 10) * kDt_s);
+      sum += s.axis[0].position + s.axis[1].velocity +
+             (tr.periodic() ? 0.0 : tr.duration_s() + tr.final_position());
+    }
+    here = scope.counts();
+    process = rt::process_allocations() - process_before;
   }
-  const long after = g_allocations.load();
-  EXPECT_EQ(after - before, 0);
+  EXPECT_EQ(here.allocations, 0U);
+  EXPECT_EQ(process, 0U);
   EXPECT_TRUE(std::isfinite(sum));
 }
 
 TEST(TrajectoryRealTime, AllocationCounterSeesHeapUse) {
-  // Guards the test above against a counter that never counts.
-  const long before = g_allocations.load();
-  std::vector<double>* volatile p = new std::vector<double>(16);  // volatile: not elided
-  EXPECT_EQ(p->size(), 16U);
-  delete p;
-  EXPECT_GE(g_allocations.load() - before, 2);
+  // Guards the test above against a counter that never counts: both the per-thread and the
+  // process-wide count see the object and its buffer.
+  rt::AllocCounts here{};
+  std::uint64_t process = 0;
+  {
+    const std::uint64_t process_before = rt::process_allocations();
+    const rt::ScopedAllocCount scope;
+    std::vector<double>* volatile p = new std::vector<double>(16);  // volatile: not elided
+    EXPECT_EQ(p->size(), 16U);
+    delete p;
+    here = scope.counts();
+    process = rt::process_allocations() - process_before;
+  }
+  EXPECT_GE(here.allocations, 2U);
+  EXPECT_GE(process, 2U);
 }
 
 }  // namespace

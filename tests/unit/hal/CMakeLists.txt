@@ -13,3 +13,5 @@ foreach(src ${hal_tests})
   string(REGEX REPLACE "^test_" "" thing ${name})
   nanoloop_add_test(hal_test_${thing} SOURCES ${src} LIBS nanoloop::hal)
 endforeach()
+# The RT promise counts heap use (operator new and malloc) with the shared counter.
+target_link_libraries(hal_test_allocation PRIVATE nanoloop::alloc_counter)

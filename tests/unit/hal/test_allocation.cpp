@@ -1,92 +1,19 @@
 // The RT promise of the backend: read_inputs and write_outputs never reach the heap. Every plant,
 // every optional model (hysteresis, creep, friction, fractional delays), sensor noise and every
 // fault kind are active while 100000 cycles run, and both the global operator new/delete and the
-// C allocator are counted (Eigen allocates through malloc, not through operator new).
+// C allocator are counted (Eigen allocates through malloc, not through operator new): the counter
+// is nanoloop::alloc_counter, which replaces both. Everything runs on the test's own thread, the
+// one a ScopedAllocCount watches; the process-wide count covers any other thread as well.
 
 #include <gtest/gtest.h>
 
-#include <atomic>
+#include <cmath>
+#include <cstdint>
 #include <cstdlib>
-#include <new>
 #include <vector>
 
+#include "nanoloop/daemon/rt/alloc_counter.hpp"
 #include "nanoloop/hal/sim_backend.hpp"
-
-// --- counting allocators ------------------------------------------------------------------------
-namespace {
-std::atomic<long> g_new_calls{0};
-std::atomic<long> g_malloc_calls{0};
-std::atomic<bool> g_counting{false};
-
-void* counted_new(std::size_t size) {
-  if (g_counting.load(std::memory_order_relaxed))
-    g_new_calls.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-
-void* counted_new_aligned(std::size_t size, std::align_val_t align) {
-  if (g_counting.load(std::memory_order_relaxed))
-    g_new_calls.fetch_add(1, std::memory_order_relaxed);
-  const auto a = static_cast<std::size_t>(align);
-  const std::size_t rounded = (size + a - 1) / a * a;
-  if (void* p = std::aligned_alloc(a, rounded == 0 ? a : rounded)) return p;
-  throw std::bad_alloc();
-}
-}  // namespace
-
-void* operator new(std::size_t size) { return counted_new(size); }
-void* operator new[](std::size_t size) { return counted_new(size); }
-void* operator new(std::size_t size, const std::nothrow_t&) noexcept {
-  try {
-    return counted_new(size);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new[](std::size_t size, const std::nothrow_t&) noexcept {
-  try {
-    return counted_new(size);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new(std::size_t size, std::align_val_t a) { return counted_new_aligned(size, a); }
-void* operator new[](std::size_t size, std::align_val_t a) { return counted_new_aligned(size, a); }
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
-void operator delete(void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
-
-// glibc lets a program replace malloc & co. (glibc manual, "Replacing malloc"); these forward to
-// glibc's own implementation and count.
-extern "C" {
-void* __libc_malloc(std::size_t);
-void* __libc_calloc(std::size_t, std::size_t);
-void* __libc_realloc(void*, std::size_t);
-void __libc_free(void*);
-
-void* malloc(std::size_t n) {
-  if (g_counting.load(std::memory_order_relaxed))
-    g_malloc_calls.fetch_add(1, std::memory_order_relaxed);
-  return __libc_malloc(n);
-}
-void* calloc(std::size_t n, std::size_t s) {
-  if (g_counting.load(std::memory_order_relaxed))
-    g_malloc_calls.fetch_add(1, std::memory_order_relaxed);
-  return __libc_calloc(n, s);
-}
-void* realloc(void* p, std::size_t n) {
-  if (g_counting.load(std::memory_order_relaxed))
-    g_malloc_calls.fetch_add(1, std::memory_order_relaxed);
-  return __libc_realloc(p, n);
-}
-void free(void* p) { __libc_free(p); }
-}
 
 namespace nanoloop::hal {
 namespace {
@@ -129,39 +56,60 @@ TEST(Allocation, ReadInputsAndWriteOutputsAllocateNothingOver100000Cycles) {
   std::vector<double> out(b.outputs().size(), 0.0);
   int slow = 0;
   int not_ok = 0;
-  g_new_calls = 0;
-  g_malloc_calls = 0;
-  g_counting = true;
-  for (int k = 0; k < 100000; ++k) {
-    const CycleStatus r = b.read_inputs(in);
-    slow += r.slow_cycle ? 1 : 0;
-    for (const Sample& s : in) not_ok += s.status != SampleStatus::ok ? 1 : 0;
-    const double t = k / 30e3;
-    for (std::size_t i = 0; i < out.size(); ++i)
-      out[i] = 0.2 * std::sin(2.0 * 3.14159 * (5.0 + static_cast<double>(i)) * t);
-    out[4] = 0.02 * std::sin(2.0 * 3.14159 * 2.0 * t);  // link torque: through stick and slip
-    const CycleStatus w = b.write_outputs(out);
-    not_ok += w.ok() ? 0 : 1;
+  daemon::rt::AllocCounts here{};
+  std::uint64_t process = 0;
+  {
+    const std::uint64_t process_before = daemon::rt::process_allocations();
+    const daemon::rt::ScopedAllocCount scope;
+    for (int k = 0; k < 100000; ++k) {
+      const CycleStatus r = b.read_inputs(in);
+      slow += r.slow_cycle ? 1 : 0;
+      for (const Sample& s : in) not_ok += s.status != SampleStatus::ok ? 1 : 0;
+      const double t = k / 30e3;
+      for (std::size_t i = 0; i < out.size(); ++i)
+        out[i] = 0.2 * std::sin(2.0 * 3.14159 * (5.0 + static_cast<double>(i)) * t);
+      out[4] = 0.02 * std::sin(2.0 * 3.14159 * 2.0 * t);  // link torque: through stick and slip
+      const CycleStatus w = b.write_outputs(out);
+      not_ok += w.ok() ? 0 : 1;
+    }
+    here = scope.counts();
+    process = daemon::rt::process_allocations() - process_before;
   }
-  g_counting = false;
-  EXPECT_EQ(g_new_calls.load(), 0);
-  EXPECT_EQ(g_malloc_calls.load(), 0);
+  EXPECT_EQ(here.allocations, 0U);  // operator new and malloc/calloc/realloc/aligned forms
+  EXPECT_EQ(process, 0U);
   // The faults were live while counting: 0.5 s of slow cycles at 30 kHz, and bad samples.
   EXPECT_EQ(slow, 15000);
   EXPECT_GT(not_ok, 0);
 }
 
 TEST(Allocation, TheCounterSeesAnAllocation) {
-  // The instrument works: a vector growing on the counted path is seen by both counters.
-  g_new_calls = 0;
-  g_malloc_calls = 0;
-  g_counting = true;
-  std::vector<double>* v = new std::vector<double>(100, 1.0);
-  void* p = std::malloc(16);
-  g_counting = false;
-  std::free(p);
-  EXPECT_GE(g_new_calls.load(), 2);
-  EXPECT_GE(g_malloc_calls.load(), 3);
+  // The instrument works, on both paths the test above closes: operator new (a vector and its
+  // buffer) and the C allocator (malloc), each seen by the per-thread and the process-wide count.
+  daemon::rt::AllocCounts by_new{};
+  daemon::rt::AllocCounts by_malloc{};
+  std::uint64_t process_by_new = 0;
+  std::uint64_t process_by_malloc = 0;
+  std::vector<double>* volatile v = nullptr;  // volatile: the pair may not be elided
+  {
+    const std::uint64_t process_before = daemon::rt::process_allocations();
+    const daemon::rt::ScopedAllocCount scope;
+    v = new std::vector<double>(100, 1.0);
+    by_new = scope.counts();
+    process_by_new = daemon::rt::process_allocations() - process_before;
+  }
+  {
+    const std::uint64_t process_before = daemon::rt::process_allocations();
+    const daemon::rt::ScopedAllocCount scope;
+    void* volatile p = std::malloc(16);  // volatile: the pair may not be elided
+    by_malloc = scope.counts();
+    process_by_malloc = daemon::rt::process_allocations() - process_before;
+    std::free(p);
+  }
+  EXPECT_GE(by_new.allocations, 2U);
+  EXPECT_GE(process_by_new, 2U);
+  EXPECT_GE(by_malloc.allocations, 1U);
+  EXPECT_GE(by_malloc.bytes, 16U);
+  EXPECT_GE(process_by_malloc, 1U);
   delete v;
 }
 
