@@ -1,0 +1,63 @@
+// The per-axis pipeline: set-points and trajectories are range- and slew-limited before the
+// controller sees them (issue 4, "Safety").
+#include "nanoloop/daemon/axis_pipeline.hpp"
+
+#include <gtest/gtest.h>
+
+#include "nanoloop/controllers/discrete.hpp"
+
+namespace nanoloop::daemon {
+namespace {
+
+// A pure gain controller u = r - y keeps the arithmetic visible.
+AxisPipeline pipeline(double ref_min, double ref_max, double slew) {
+  const controllers::TwoDof unity = controllers::TwoDof::one_dof(controllers::TransferFunction::gain(1.0));
+  return AxisPipeline(controllers::discretize(unity, 1e-4), AxisLimits{ref_min, ref_max, slew});
+}
+
+TEST(AxisPipeline, SetpointOutsideTheRangeIsClamped) {
+  AxisPipeline p = pipeline(-1.0, 2.0, 1e9);
+  p.set_setpoint(5.0);
+  EXPECT_EQ(p.step(0.0).reference, 2.0);
+  p.set_setpoint(-5.0);
+  EXPECT_EQ(p.step(0.0).reference, -1.0);
+}
+
+TEST(AxisPipeline, ReferenceMovesAtTheSlewLimit) {
+  // 10 units/s at 10 kHz: 1e-3 per cycle, so a step of 0.0105 takes 11 cycles.
+  AxisPipeline p = pipeline(-1.0, 1.0, 10.0);
+  p.set_setpoint(0.0105);
+  for (int k = 1; k <= 10; ++k) {
+    const AxisSample s = p.step(0.0);
+    EXPECT_NEAR(s.reference, 1e-3 * k, 1e-15) << k;
+    EXPECT_TRUE(s.limited);
+    EXPECT_NEAR(s.output, s.reference, 1e-15);  // u = r - y with y = 0: the controller saw the limited r
+  }
+  const AxisSample last = p.step(0.0);
+  EXPECT_DOUBLE_EQ(last.reference, 0.0105);
+  EXPECT_FALSE(last.limited);
+}
+
+TEST(AxisPipeline, TrajectoryIsRangeLimitedToo) {
+  AxisPipeline p = pipeline(-0.5, 0.5, 1e9);
+  p.start_trajectory(Trajectory::sine(1.0, 10.0), 0, {0.0, 0.0});
+  double hi = -1, lo = 1;
+  for (int k = 0; k < 1000; ++k) {  // one 10 Hz period at 10 kHz
+    const double r = p.step(0.0).reference;
+    hi = std::max(hi, r);
+    lo = std::min(lo, r);
+  }
+  EXPECT_EQ(hi, 0.5);
+  EXPECT_EQ(lo, -0.5);
+}
+
+TEST(AxisPipeline, HoldStartsFromTheMeasurementWithTheGivenOutput) {
+  AxisPipeline p = pipeline(-1.0, 1.0, 1e9);
+  p.hold(0.3, 0.0);
+  const AxisSample s = p.step(0.3);
+  EXPECT_DOUBLE_EQ(s.reference, 0.3);
+  EXPECT_NEAR(s.output, 0.0, 1e-15);
+}
+
+}  // namespace
+}  // namespace nanoloop::daemon
