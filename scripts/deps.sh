@@ -4,8 +4,8 @@ set -euo pipefail
 packages=(
   cmake ninja-build g++ pkg-config
   libeigen3-dev libcli11-dev nlohmann-json3-dev libfmt-dev libspdlog-dev libyaml-cpp-dev libsystemd-dev
-  libgtest-dev libgmock-dev libbenchmark-dev
-  systemd rt-tests
+  libgtest-dev libgmock-dev libbenchmark-dev libcomedi-dev
+  systemd rt-tests strace cyclonedds-dev cyclonedds-tools
 )
 missing=()
 for p in "${packages[@]}"; do

@@ -95,20 +95,17 @@ void RtLoop::thread_main() {
   Command cmd;
   Snapshot snap;
   const std::size_t n_axes = core_->axis_count();
+  std::uint64_t missed = 0;
+  // Counted from here to the end of the loop: the loop itself makes no system call but
+  // clock_nanosleep (the clock is the vDSO), so the counts are taken outside it.
+  const rt::FaultCounts faults0 = rt::thread_page_faults();
+  allocs.enabled.store(true, std::memory_order_relaxed);
+  const rt::AllocCounts allocs0 = allocs.read();
   timer.start();
   running_.store(true, std::memory_order_release);
-  std::uint64_t missed = 0;
-  rt::FaultCounts faults0{};
-  rt::AllocCounts allocs0{};
-  constexpr std::uint64_t kWarmup = 1000;  // cycles before the page-fault count starts
   for (;;) {
     const rt::Cycle c = timer.wait();
     timing_->record_wake(c);
-    if (c.index == kWarmup) {
-      faults0 = rt::thread_page_faults();
-      allocs.enabled.store(true, std::memory_order_relaxed);
-      allocs0 = allocs.read();
-    }
     // Missed periods in a row: an overrun counts its skipped periods (a 50 ms RT-throttling
     // freeze is 2500 missed cycles, not one), an on-time cycle resets the count.
     missed = c.overrun ? missed + (c.skipped > 0 ? c.skipped : 1) : 0;
@@ -137,14 +134,12 @@ void RtLoop::thread_main() {
     timing_->record_exec(timer.clock().now_ns() - c.wake_ns);
     if (core_->stopped()) break;
   }
-  if (timer.cycles() > kWarmup) {
-    const rt::AllocCounts a = allocs.read() - allocs0;
-    const rt::FaultCounts f = rt::thread_page_faults();
-    rt_allocations_.store(a.allocations, std::memory_order_relaxed);
-    rt_minor_faults_.store(f.minor - faults0.minor, std::memory_order_relaxed);
-    rt_major_faults_.store(f.major - faults0.major, std::memory_order_relaxed);
-  }
   allocs.enabled.store(false, std::memory_order_relaxed);
+  const rt::AllocCounts a = allocs.read() - allocs0;
+  const rt::FaultCounts f = rt::thread_page_faults();
+  rt_allocations_.store(a.allocations, std::memory_order_relaxed);
+  rt_minor_faults_.store(f.minor - faults0.minor, std::memory_order_relaxed);
+  rt_major_faults_.store(f.major - faults0.major, std::memory_order_relaxed);
   running_.store(false, std::memory_order_release);
   finished_.store(true, std::memory_order_release);
 }

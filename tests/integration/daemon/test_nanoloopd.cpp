@@ -9,7 +9,9 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <array>
+#include <map>
 #include <chrono>
 #include <cstdio>
 #include <fstream>
@@ -69,7 +71,7 @@ TEST(Nanoloopd, DemoScriptRunsAStepAndWritesTheStatsContract) {
 }
 
 TEST(Nanoloopd, RtThreadAllocatesNothingAndTakesNoPageFault) {
-  // Counted on the RT thread itself from cycle 1000 to the end (rt_loop.cpp): the allocation
+  // Counted on the RT thread itself over the whole loop (rt_loop.cpp): the allocation
   // counter replaces malloc/new for the whole program; page faults come from
   // getrusage(RUSAGE_THREAD). 0.5 s of running, commands and a move included: ~25000 cycles.
   const std::string stats = tmp("alloc.json");
@@ -82,6 +84,53 @@ TEST(Nanoloopd, RtThreadAllocatesNothingAndTakesNoPageFault) {
   EXPECT_EQ(j["rt_thread"]["major_page_faults"].get<std::uint64_t>(), 0u);
   EXPECT_EQ(j["rt_thread"]["minor_page_faults"].get<std::uint64_t>(), 0u);
   EXPECT_GE(j["commands_applied"].get<std::uint64_t>(), 4u);
+}
+
+TEST(Nanoloopd, RtThreadMakesNoSystemCallButClockNanosleepInItsLoop) {
+  // strace every thread; the RT thread is the one that sleeps on the clock. Between its last
+  // setup call (SCHED_FIFO) and its first call after the loop (getrusage, reading its page
+  // faults) it may only call clock_nanosleep: clock_gettime is the vDSO, the simulated backend
+  // is memory, the rings are atomics. strace slows every system call, so the loop runs late and
+  // trips on overruns: that changes nothing here.
+  if (run("command -v strace").code != 0) GTEST_SKIP() << "strace is not installed";
+  const std::string trace = tmp("strace.txt");
+  const Result r = run("strace -f -qq -o " + trace + " " + kBin + " --config " + kConfig +
+                       " --duration 0.5 --run 'arm all; setpoint x 1e-4; move y sine:amplitude=1e-4,freq=50 for 0.2'");
+  ASSERT_EQ(r.code, 0) << r.out;
+  std::ifstream in(trace);
+  std::map<std::string, std::vector<std::string>> calls;  // tid -> syscall names in order
+  std::string line;
+  while (std::getline(in, line)) {
+    std::istringstream ls(line);
+    std::string tid, rest;
+    ls >> tid >> rest;
+    if (rest.empty() || rest[0] == '<') continue;  // "<... resumed>"
+    calls[tid].push_back(rest.substr(0, rest.find('(')));
+  }
+  std::string rt;
+  std::size_t most = 0;
+  for (const auto& [tid, v] : calls) {
+    const auto n = static_cast<std::size_t>(std::count(v.begin(), v.end(), "clock_nanosleep"));
+    if (n > most) { most = n; rt = tid; }
+  }
+  ASSERT_GT(most, 1000u) << "no thread sleeping on the clock found in " << trace;
+  const std::vector<std::string>& v = calls[rt];
+  const auto setup_end = std::find(v.begin(), v.end(), "sched_setscheduler");
+  const auto loop_end = std::find(v.begin(), v.end(), "getrusage");
+  ASSERT_NE(setup_end, v.end());
+  ASSERT_NE(loop_end, v.end());
+  // The first getrusage (page-fault baseline) comes before the loop, the second after it.
+  const auto loop_start = std::find(loop_end, v.end(), "clock_nanosleep");
+  const auto after = std::find(loop_start, v.end(), "getrusage");
+  ASSERT_NE(after, v.end());
+  std::map<std::string, int> in_loop;
+  for (auto it = loop_start; it != after; ++it) ++in_loop[*it];
+  ASSERT_EQ(in_loop.size(), 1u) << [&] {
+    std::string s;
+    for (const auto& [name, n] : in_loop) s += name + " x" + std::to_string(n) + " ";
+    return s;
+  }();
+  EXPECT_GT(in_loop["clock_nanosleep"], 1000);
 }
 
 TEST(Nanoloopd, SigtermRampsToSafeValuesAndExitsZero) {
