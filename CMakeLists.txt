@@ -28,6 +28,7 @@ find_package(fmt REQUIRED)
 
 add_subdirectory(controllers)
 add_subdirectory(hal)
+add_subdirectory(drivers)
 add_subdirectory(daemon)
 add_subdirectory(systemd)
 

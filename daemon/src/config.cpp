@@ -163,6 +163,19 @@ Config read(const YamlNode& root) {
     cfg.axes.push_back(std::move(ax));
   }
   if (cfg.axes.empty()) axes.fail("at least one axis is needed");
+  if (auto d = root.optional("dds")) {
+    if (auto p = d->optional("enabled")) cfg.dds.enabled = p->boolean();
+    if (auto p = d->optional("domain")) cfg.dds.domain = static_cast<int>(p->integer(0, 230));
+    if (auto p = d->optional("telemetry-decimation")) cfg.dds.telemetry_decimation = static_cast<int>(p->integer(1, 1000000));
+    if (auto p = d->optional("telemetry-batch")) cfg.dds.telemetry_batch = static_cast<int>(p->integer(0, 100000));
+    if (auto p = d->optional("thread-priority")) {
+      cfg.dds.thread_priority = static_cast<int>(p->integer(0, 98));
+      if (cfg.dds.thread_priority >= cfg.realtime.priority)
+        p->fail(fmt::format("{} is not allowed (below loop.realtime.priority {}: the DDS threads never preempt the loop)",
+                            cfg.dds.thread_priority, cfg.realtime.priority));
+    }
+    d->finish();
+  }
   root.finish();
   return cfg;
 }

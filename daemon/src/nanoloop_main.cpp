@@ -1,6 +1,7 @@
 // nanoloop: the engineer's tool. design and simulate now; move, record, status come with the DDS issue.
 #include <CLI/CLI.hpp>
 
+#include "nanoloop/daemon/client/commands.hpp"
 #include "nanoloop/daemon/design_command.hpp"
 #include "nanoloop/daemon/simulate_command.hpp"
 
@@ -9,6 +10,7 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   nanoloop::daemon::add_design_command(app);
   nanoloop::daemon::add_simulate_command(app);
+  nanoloop::daemon::add_client_commands(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::RuntimeError& e) {

@@ -1,8 +1,13 @@
 // nanoloopd: the loop as a service. Threads:
 //   RT thread      RtLoop: timer, commands in, LoopCore, telemetry out (rt_loop.cpp)
-//   command thread the --run script (the DDS reader takes this place with the DDS issue)
-//   telemetry      drains the telemetry ring: records moves (the DDS publisher later)
+//   command thread the --run script
+//   DDS reader     setpoints, trajectories and commands from the lab: validated, into the command
+//                  ring, each command answered (dds/bridge.hpp); shares the ring's one producer
+//                  slot with the script through a mutex-protected CommandProducer
+//   DDS publisher  the telemetry ring's one consumer: Telemetry batches, Status every 100 ms,
+//                  and the --run move recorder (with dds.enabled: false, a plain drain thread)
 //   main           the supervisor: signals, systemd (READY, WATCHDOG, STATUS), shutdown
+// DDS: domain dds.domain (--domain overrides), Cyclone configured by CYCLONEDDS_URI as usual.
 #include <fmt/format.h>
 #include <signal.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
@@ -22,9 +27,11 @@
 #include <thread>
 
 #include "nanoloop/daemon/config.hpp"
+#include "nanoloop/daemon/dds/bridge.hpp"
 #include "nanoloop/daemon/rt_loop.hpp"
 #include "nanoloop/daemon/script.hpp"
 #include "nanoloop/daemon/tracking_metrics.hpp"
+#include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/hal/registry.hpp"
 
 namespace nl = nanoloop::daemon;
@@ -89,12 +96,14 @@ int main(int argc, char** argv) {
   CLI::App app{"nanoloopd: runs the configured feedback loops in a real-time thread"};
   std::string config_file, stats_file, script_text, script_file;
   double duration_s = 0.0;
+  int domain = -1;
   app.add_option("--config", config_file, "configuration file (YAML)")->required();
   app.add_option("--stats-json", stats_file, "on exit, write cycles, overruns, faults and loop timing here");
   app.add_option("--run", script_text, "actions to run once the loop runs, e.g. \"arm all; move x step:amplitude=1e-4\"");
   app.add_option("--run-file", script_file, "the same, from a file");
   app.add_option("--duration", duration_s, "stop (as on SIGTERM) after this many seconds; 0: run until signalled")
       ->check(CLI::NonNegativeNumber);
+  app.add_option("--domain", domain, "DDS domain id (overrides dds.domain of the config)")->check(CLI::Range(0, 230));
   CLI11_PARSE(app, argc, argv);
 
   auto log = spdlog::stderr_color_mt("nanoloopd");
@@ -113,7 +122,7 @@ int main(int argc, char** argv) {
     }
     script = nl::parse_script(script_text, config);
     try {
-      backend = nanoloop::hal::BackendRegistry::with_builtin_backends().create(
+      backend = nl::backend_registry().create(
           config.backend_type, config.backend_options, {config.period_s()});
     } catch (const nanoloop::hal::OptionError& e) {
       nl::rethrow_option_error(config, e);
@@ -134,10 +143,38 @@ int main(int argc, char** argv) {
   std::unique_ptr<nl::RtLoop> loop;
   try {
     loop = std::make_unique<nl::RtLoop>(config, *backend);
+  } catch (const std::exception& e) {
+    log->error("cannot start the loop: {}", e.what());
+    return 77;  // the backend would not open: retrying will not help
+  }
+  // ---- DDS: participant, readers and writers before the loop runs (a bad CYCLONEDDS_URI or
+  // domain is a configuration error, like a bad YAML file) ------------------------------------
+  Recorder recorder;
+  nl::dds::CommandProducer producer(*loop);
+  std::unique_ptr<nl::dds::Bridge> bridge;
+  if (config.dds.enabled) {
+    nl::dds::BridgeOptions o;
+    o.domain = static_cast<dds_domainid_t>(domain >= 0 ? domain : config.dds.domain);
+    o.telemetry_decimation = config.dds.telemetry_decimation;
+    o.telemetry_batch = config.dds.telemetry_batch;
+    o.thread_priority = std::min(config.dds.thread_priority, config.realtime.priority - 1);
+    o.warn = [log](std::string_view w) { log->warn("{}", w); };
+    try {
+      bridge = std::make_unique<nl::dds::Bridge>(*loop, producer, o, [&recorder](const nl::CycleRecord& r) { recorder.consume(r); });
+    } catch (const std::exception& e) {
+      log->error("DDS: {}", e.what());
+      return 78;
+    }
+    log->info("DDS: domain {} as '{}', telemetry every {} cycle(s) in batches of {}", o.domain, config.name,
+              o.telemetry_decimation, bridge->batch_size());
+  } else {
+    log->info("DDS: off (dds.enabled: false)");
+  }
+  try {
     loop->start();
   } catch (const std::exception& e) {
     log->error("cannot start the loop: {}", e.what());
-    return 77;  // refused real-time (or the backend would not open): retrying will not help
+    return 77;  // refused real-time: retrying will not help
   }
   const nl::RtStats first = loop->stats();
   if (!first.realtime) {
@@ -147,20 +184,30 @@ int main(int argc, char** argv) {
   }
   log->info("{}: {} axes at {} Hz on the {} backend", config.file, config.axes.size(), config.rate_hz, config.backend_type);
 
-  // ---- telemetry consumer -------------------------------------------------------------------
-  Recorder recorder;
+  // ---- telemetry consumer: the DDS publisher, or a plain drain without DDS --------------------
   std::atomic<bool> quit{false};
-  std::thread telemetry([&] {
-    nl::CycleRecord r;
-    while (!quit.load()) {
-      bool any = false;
-      while (loop->pop(r)) {
-        recorder.consume(r);
-        any = true;
+  std::thread telemetry;
+  if (bridge) {
+    bridge->start();
+  } else {
+    telemetry = std::thread([&] {
+      // Like the DDS threads: above ordinary load, below the loop (the ring holds 164 ms).
+      const int priority = std::min(config.dds.thread_priority, config.realtime.priority - 1);
+      if (priority > 0) {
+        const nl::rt::SetupResult res = nl::rt::set_fifo_priority(priority);
+        if (!res.ok()) log->warn("telemetry thread: {} (runs with normal scheduling)", res.describe());
       }
-      if (!any) std::this_thread::sleep_for(std::chrono::microseconds(500));
-    }
-  });
+      nl::CycleRecord r;
+      while (!quit.load()) {
+        bool any = false;
+        while (loop->pop(r)) {
+          recorder.consume(r);
+          any = true;
+        }
+        if (!any) std::this_thread::sleep_for(std::chrono::microseconds(500));
+      }
+    });
+  }
 
   // ---- command source: the script -----------------------------------------------------------
   json moves = json::array();
@@ -170,7 +217,7 @@ int main(int argc, char** argv) {
   std::thread commands([&] {
     const auto push = [&](nl::Command c) {
       c.id = next_id++;
-      while (!loop->push(c) && !quit.load()) std::this_thread::sleep_for(std::chrono::microseconds(100));
+      while (!producer.try_push(c) && !quit.load()) std::this_thread::sleep_for(std::chrono::microseconds(100));
     };
     for (const nl::ScriptAction& a : script) {
       if (quit.load()) return;
@@ -339,11 +386,13 @@ int main(int argc, char** argv) {
   sd_notify(0, "STOPPING=1");
   log->info("{}: ramping outputs to their safe values", reason);
   const auto t_stop = Clock::now();
+  if (bridge) bridge->stop_accepting();
   loop->request_stop();
   quit = true;
   commands.join();
   loop->join();
-  telemetry.join();
+  if (bridge) bridge->stop();  // drains the ring, writes the last batch and Status
+  if (telemetry.joinable()) telemetry.join();
   log->info("stopped in {:.1f} ms; {}", std::chrono::duration<double, std::milli>(Clock::now() - t_stop).count(),
             state_line(*loop));
   const nl::RtStats s = loop->stats();
@@ -355,6 +404,20 @@ int main(int argc, char** argv) {
     json faults = json::object();
     for (std::size_t c = 1; c < nl::kFaultCauses; ++c)
       faults[std::string(nl::to_string(static_cast<nl::FaultCause>(c)))] = s.loop.trips[c];
+    json dds_json = {{"enabled", bridge != nullptr}};
+    if (bridge) {
+      const nl::dds::Bridge::Counters c = bridge->counters();
+      dds_json["domain"] = bridge->participant().domain();
+      dds_json["requests_accepted"] = bridge->handler().accepted();
+      dds_json["requests_rejected"] = bridge->handler().rejected();
+      dds_json["other_daemon_samples"] = bridge->handler().other_daemon();
+      dds_json["replies"] = c.replies;
+      dds_json["telemetry_messages"] = c.telemetry_messages;
+      dds_json["telemetry_samples"] = c.telemetry_samples;
+      dds_json["telemetry_batch"] = bridge->batch_size();
+      dds_json["status_messages"] = c.status_messages;
+      dds_json["write_errors"] = c.write_errors;
+    }
     json axes = json::object();
     const nl::CycleRecord last = loop->latest();
     for (std::size_t i = 0; i < config.axes.size(); ++i)
@@ -377,6 +440,7 @@ int main(int argc, char** argv) {
                                    {"major_page_faults", s.rt_page_faults.major}}},
                     {"axes", axes},
                     {"moves", moves},
+                    {"dds", dds_json},
                     {"stop_reason", reason}};
     std::ofstream f(stats_file);
     f << j.dump(2) << "\n";

@@ -12,6 +12,7 @@
 #include "nanoloop/daemon/loop_core.hpp"
 #include "nanoloop/daemon/svg_plot.hpp"
 #include "nanoloop/daemon/tracking_metrics.hpp"
+#include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/hal/registry.hpp"
 
 namespace nanoloop::daemon {
@@ -31,7 +32,7 @@ SimulationResult simulate(const Config& config, const std::vector<std::string>& 
                                             to_string(trajectory.kind()), trajectory.axis_count(), axis_names.size()));
   std::unique_ptr<hal::Backend> backend;
   try {
-    backend = hal::BackendRegistry::with_builtin_backends().create(config.backend_type, config.backend_options,
+    backend = backend_registry().create(config.backend_type, config.backend_options,
                                                                    {config.period_s()});
   } catch (const hal::OptionError& e) {
     rethrow_option_error(config, e);

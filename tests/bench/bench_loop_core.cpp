@@ -21,12 +21,17 @@
 //                      every cycle), so step - backend ~ what LoopCore itself costs.
 //
 // Run: bench_loop_core [--benchmark_repetitions=5 --benchmark_report_aggregates_only=true]
+// On a busy machine, as the RT thread runs (pinned, SCHED_FIFO, so other work does not preempt
+// it; the CPU-time counters also leave out RT-throttling freezes):
+//   chrt -f 80 taskset -c 1 bench_loop_core
 // The machine (CPU model, kernel) is added to Google Benchmark's context block.
 
 #include <benchmark/benchmark.h>
 #include <sys/utsname.h>
 
-#include <chrono>
+#include <time.h>
+
+#include <cstdint>
 #include <cstdio>
 #include <fstream>
 #include <memory>
@@ -146,10 +151,17 @@ struct Rig {
   }
 };
 
-// ns_per_cycle / ns_per_axis: wall time of the timed loop over its iterations (the Time column;
-// Google Benchmark's inverted rate counters would print them as "seconds").
-void counters(benchmark::State& state, std::size_t axes, double rate_hz, std::chrono::steady_clock::duration elapsed) {
-  const double ns = static_cast<double>(std::chrono::duration_cast<std::chrono::nanoseconds>(elapsed).count());
+// CPU time of this thread in ns: unaffected by preemption or an RT-throttling freeze.
+std::int64_t thread_cpu_ns() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return std::int64_t{ts.tv_sec} * 1'000'000'000 + ts.tv_nsec;
+}
+
+// ns_per_cycle / ns_per_axis: this thread's CPU time over the timed loop's iterations (about the
+// CPU column; Google Benchmark's inverted rate counters would print them as "seconds").
+void counters(benchmark::State& state, std::size_t axes, double rate_hz, std::int64_t cpu_ns) {
+  const double ns = static_cast<double>(cpu_ns);
   const double it = static_cast<double>(state.iterations());
   state.counters["axes"] = static_cast<double>(axes);
   state.counters["rate_hz"] = rate_hz;
@@ -159,12 +171,12 @@ void counters(benchmark::State& state, std::size_t axes, double rate_hz, std::ch
 }
 
 void run_step(benchmark::State& state, Rig& rig) {
-  const auto t0 = std::chrono::steady_clock::now();
+  const std::int64_t t0 = thread_cpu_ns();
   for (auto _ : state) {
     rig.core->step();
     benchmark::ClobberMemory();
   }
-  const auto elapsed = std::chrono::steady_clock::now() - t0;
+  const std::int64_t elapsed = thread_cpu_ns() - t0;
   if (const std::string f = rig.fault(); !f.empty()) state.SkipWithError(f.c_str());
   counters(state, rig.core->axis_count(), rig.config.rate_hz, elapsed);
 }
@@ -178,7 +190,7 @@ void run_backend(benchmark::State& state, Rig& rig) {
     const auto k = hal::find_channel(rig.backend->outputs(), a.actuator);
     if (k) out[*k] = rig.core->last().axes[i].sample.output;
   }
-  const auto t0 = std::chrono::steady_clock::now();
+  const std::int64_t t0 = thread_cpu_ns();
   for (auto _ : state) {
     const hal::CycleStatus r = rig.backend->read_inputs(in);
     const hal::CycleStatus w = rig.backend->write_outputs(out);
@@ -186,7 +198,7 @@ void run_backend(benchmark::State& state, Rig& rig) {
     benchmark::DoNotOptimize(w);
     benchmark::ClobberMemory();
   }
-  counters(state, rig.core->axis_count(), rig.config.rate_hz, std::chrono::steady_clock::now() - t0);
+  counters(state, rig.core->axis_count(), rig.config.rate_hz, thread_cpu_ns() - t0);
 }
 
 Rig& fsm_rig(int axes) {

@@ -11,7 +11,8 @@
 #      both: nanoloopd --config TMP --run "arm all" --duration S --stats-json TMP.json
 #   3. cyclictest -m -p 80 -i 20 -a 1 -l LOOPS -q -h 400
 #      (interval = 1e6 / rate-hz us, priority and CPU from the config's loop.realtime; LOOPS =
-#      rate-hz * S, the number of cycles nanoloopd plans in S seconds)
+#      rate-hz * S, the number of periods in S seconds; nanoloopd's own "loops" are the wake-ups
+#      it measured, fewer when periods were skipped: its stats "cycles" counts those too)
 # and prints one table: wake latency min / p50 / p99 / p99.9 / max in us, nanoloopd's overruns
 # and skipped periods, and the ratios nanoloopd p99 / cyclictest p99 and max / max.
 #
@@ -46,7 +47,7 @@ while [[ $# -gt 0 ]]; do
   case "$1" in
     --duration) DURATION="$2"; shift 2 ;;
     --duration=*) DURATION="${1#*=}"; shift ;;
-    -h|--help) sed -n '2,33p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,34p' "$0"; exit 0 ;;
     *) echo "latency_vs_cyclictest: unknown argument '$1' (use --duration S)" >&2; exit 2 ;;
   esac
 done
@@ -127,6 +128,7 @@ for mode in ("sleep", "hybrid"):
 print(rate, prio, cpu, spin)
 PY
 )
+[[ -n "${RATE:-}" && -s "$TMP/sleep.yaml" ]] || { echo "latency_vs_cyclictest: cannot make the temp configs from $CONFIG" >&2; exit 2; }
 INTERVAL_US="$(python3 -c "r=$RATE; i=1e6/r; print(int(round(i)) if abs(i-round(i))<1e-9 else '')")"
 [[ -n "$INTERVAL_US" ]] || { echo "latency_vs_cyclictest: rate-hz $RATE has no whole-us period for cyclictest -i" >&2; exit 2; }
 [[ "$CPU" -ge 0 ]] || { echo "latency_vs_cyclictest: $CONFIG pins no CPU (loop.realtime.cpu); cyclictest -a needs one" >&2; exit 2; }
@@ -144,9 +146,12 @@ echo
 run_nanoloopd() {
   local mode="$1"
   echo "running nanoloopd, wait: $mode, ${DURATION} s ..."
-  local rc=0
+  local rc=0 t0
+  cut -d' ' -f1 /proc/loadavg >"$TMP/$mode.load0"
+  t0="$(date +%s.%N)"
   "$NANOLOOPD" --config "$TMP/$mode.yaml" --run "arm all" --duration "$DURATION" \
     --stats-json "$TMP/$mode.json" >"$TMP/$mode.log" 2>&1 || rc=$?
+  python3 -c "import sys; print(float(sys.argv[2]) - float(sys.argv[1]))" "$t0" "$(date +%s.%N)" >"$TMP/$mode.time"
   cut -d' ' -f1-3 /proc/loadavg >"$TMP/$mode.load"
   if [[ $rc -ne 0 || ! -s "$TMP/$mode.json" ]]; then
     echo "latency_vs_cyclictest: nanoloopd ($mode) failed with exit code $rc:" >&2
@@ -160,7 +165,10 @@ run_nanoloopd hybrid
 sleep 1
 echo "running ${CT_CMD[*]} ..."
 rc=0
+cut -d' ' -f1 /proc/loadavg >"$TMP/cyclictest.load0"
+t0="$(date +%s.%N)"
 "${CT_CMD[@]}" >"$TMP/cyclictest.txt" 2>"$TMP/cyclictest.err" || rc=$?
+python3 -c "import sys; print(float(sys.argv[2]) - float(sys.argv[1]))" "$t0" "$(date +%s.%N)" >"$TMP/cyclictest.time"
 cut -d' ' -f1-3 /proc/loadavg >"$TMP/cyclictest.load"
 if [[ $rc -ne 0 ]] || ! grep -q '^# Total:' "$TMP/cyclictest.txt"; then
   echo "latency_vs_cyclictest: cyclictest failed with exit code $rc:" >&2
@@ -188,7 +196,10 @@ for mode in ("sleep", "hybrid"):
     us = lambda k: w[k] / 1e3
     faults = {k: v for k, v in s.get("faults", {}).items() if v}
     rows[f"nanoloopd {mode}"] = {
-        "tool": "nanoloopd", "wait": s.get("wait", mode), "loops": s["cycles"],
+        # loops: wake-ups measured (the histogram's count). The stats' "cycles" is the timeline
+        # index (heartbeat), which also counts the skipped periods: cycles = loops + skipped.
+        "tool": "nanoloopd", "wait": s.get("wait", mode), "loops": w["count"], "cycles_key": s["cycles"],
+        "wall_s": float(open(f"{tmp}/{mode}.time").read()),
         "min_us": us("min"), "p50_us": us("p50"), "p99_us": us("p99"), "p999_us": us("p999"),
         "max_us": us("max"), "mean_us": w["mean"] / 1e3, "at_least_us": {},
         "overruns": s["overruns"], "skipped_periods": s["skipped_periods"],
@@ -196,6 +207,7 @@ for mode in ("sleep", "hybrid"):
         "period_max_us": s["period_ns"]["max"] / 1e3,
         "realtime": s["realtime"], "faults": faults, "stop_reason": s.get("stop_reason"),
         "rt_allocations": s.get("rt_thread", {}).get("allocations"),
+        "load_average_before_1min": float(open(f"{tmp}/{mode}.load0").read()),
         "load_average_after": open(f"{tmp}/{mode}.load").read().strip(),
     }
     r = rows[f"nanoloopd {mode}"]
@@ -205,8 +217,9 @@ for mode in ("sleep", "hybrid"):
         notes.append(f"nanoloopd {mode}: trips during the run: {faults}")
     lost_s = s["skipped_periods"] * period_us / 1e6
     if s["skipped_periods"]:
-        notes.append(f"nanoloopd {mode}: {s['skipped_periods']} periods skipped ({lost_s*1e3:.1f} ms without a cycle, "
-                     f"{100*lost_s/duration:.2f} % of the run); longest period {r['period_max_us']/1e3:.2f} ms")
+        periods = w["count"] + s["skipped_periods"]
+        notes.append(f"nanoloopd {mode}: {s['skipped_periods']} of {periods} periods skipped ({lost_s*1e3:.1f} ms without a "
+                     f"cycle, {100*s['skipped_periods']/periods:.2f} %); longest period {r['period_max_us']/1e3:.2f} ms")
     if r["max_us"] >= 10000:
         notes.append(f"nanoloopd {mode}: max wake latency {r['max_us']/1e3:.1f} ms: a freeze of the thread, not a late timer "
                      f"(RT throttling stops a FIFO thread over {machine['sched_rt_runtime_us']} us of RT time per "
@@ -216,7 +229,12 @@ for mode in ("sleep", "hybrid"):
 # cyclictest -h: "NNNNNN CCCCCC" per-us buckets (one thread: one count column), then summary lines.
 buckets = [0] * HIST
 ct = {}
+overflow_at = []
 for line in open(f"{tmp}/cyclictest.txt"):
+    m = re.match(r"^# Thread \d+:\s*([\d\s]*)$", line)
+    if m:
+        overflow_at += [int(x) for x in m.group(1).split()]
+        continue
     m = re.match(r"^(\d+)\s+(\d+)\s*$", line)
     if m:
         buckets[int(m.group(1))] += int(m.group(2))
@@ -242,14 +260,27 @@ def ct_percentile(p):
     return None
 cyc = {"tool": "cyclictest", "loops": n, "min_us": ct.get("Min Latencies"), "max_us": ct.get("Max Latencies"),
        "mean_us": ct.get("Avg Latencies"), "histogram_overflows": overflows, "histogram_limit_us": HIST,
-       "at_least_us": {}, "load_average_after": open(f"{tmp}/cyclictest.load").read().strip()}
+       "at_least_us": {}, "wall_s": float(open(f"{tmp}/cyclictest.time").read()),
+       "load_average_before_1min": float(open(f"{tmp}/cyclictest.load0").read()), "load_average_after": open(f"{tmp}/cyclictest.load").read().strip()}
 for key, p in (("p50_us", 50), ("p99_us", 99), ("p999_us", 99.9)):
     v = ct_percentile(p)
     cyc[key] = v
     if v is None:
         cyc["at_least_us"][key] = HIST
 if overflows:
-    notes.append(f"cyclictest: {overflows} loop(s) at or over {HIST} us (histogram overflow); max {cyc['max_us']} us")
+    where = ""
+    if overflow_at and n:
+        tenths = [0] * 10
+        for k in overflow_at:
+            tenths[min(9, k * 10 // n)] += 1
+        where = "; by tenth of the run: " + " ".join(str(t) for t in tenths)
+    notes.append(f"cyclictest: {overflows} loop(s) at or over {HIST} us (histogram overflow){where}; max {cyc['max_us']} us")
+# cyclictest skips missed periods as overrun-policy skip does, but does not count them: estimate.
+ct_periods = cyc["wall_s"] * rate
+if ct_periods > 1.02 * n:
+    notes.append(f"cyclictest: {n} loops took {cyc['wall_s']:.1f} s = ~{ct_periods:.0f} periods: ~{ct_periods - n:.0f} "
+                 f"(~{100 * (ct_periods - n) / ct_periods:.0f} %) passed without a loop (it skips missed periods, uncounted)")
+cyc["overflow_at_loop"] = overflow_at
 rows["cyclictest"] = cyc
 
 def ratio(a, b, b_at_least):
@@ -276,10 +307,10 @@ def fmt_ratio(r):
     if r is None or r["value"] is None:
         return "-"
     return ("<= " if r["bound"] == "<=" else "") + f"{r['value']:.2f}"
-hdr = ["", "loops", "min", "p50", "p99", "p99.9", "max", "overruns", "skipped", "p99/ct", "max/ct"]
+hdr = ["", "wall s", "loops", "min", "p50", "p99", "p99.9", "max", "overruns", "skipped", "p99/ct", "max/ct"]
 table = [hdr]
 for name, r in rows.items():
-    table.append([name, str(r["loops"]), fmt_us(r, "min_us"), fmt_us(r, "p50_us"), fmt_us(r, "p99_us"),
+    table.append([name, f"{r['wall_s']:.1f}", str(r["loops"]), fmt_us(r, "min_us"), fmt_us(r, "p50_us"), fmt_us(r, "p99_us"),
                   fmt_us(r, "p999_us"), fmt_us(r, "max_us"),
                   str(r.get("overruns", "-")), str(r.get("skipped_periods", "-")),
                   fmt_ratio(r.get("ratio_p99")), fmt_ratio(r.get("ratio_max"))])
@@ -289,12 +320,15 @@ for i, row in enumerate(table):
     print("  ".join(c.ljust(widths[j]) if j == 0 else c.rjust(widths[j]) for j, c in enumerate(row)))
     if i == 0:
         print("  ".join("-" * w for w in widths))
-print("(p99/ct, max/ct: nanoloopd's figure over cyclictest's; cyclictest in whole us, truncated)")
+print("(loops: wake-ups measured; overruns: the loop came back to wait after the next deadline had passed;")
+print(" skipped: periods left without a cycle (overrun-policy skip); p99/ct, max/ct: nanoloopd's figure over")
+print(" cyclictest's; cyclictest in whole us, truncated; wall s: the whole run, nanoloopd's start-up included)")
 for name in ("nanoloopd sleep", "nanoloopd hybrid"):
     r = rows[name]
     print(f"{name}: exec time p99 {r['exec_p99_us']:.2f} us, max {r['exec_max_us']:.2f} us; longest period "
-          f"{r['period_max_us']:.1f} us; RT-thread allocations {r['rt_allocations']}; load average after {r['load_average_after']}")
-print(f"cyclictest: mean {cyc['mean_us']} us; load average after {cyc['load_average_after']}")
+          f"{r['period_max_us']:.1f} us; RT-thread allocations {r['rt_allocations']}; load average {r['load_average_before_1min']} before, {r['load_average_after']} after")
+print(f"cyclictest: mean {cyc['mean_us']} us; load average {cyc['load_average_before_1min']} before, {cyc['load_average_after']} after")
+print("(the runs are sequential: other work on the machine can differ between them; compare the load averages)")
 if notes:
     print("notes:")
     for x in notes:

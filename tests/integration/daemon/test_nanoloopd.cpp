@@ -23,7 +23,14 @@
 
 namespace {
 
-const std::string kBin = NANOLOOPD_BIN;
+// Every nanoloopd here joins DDS on loopback only, on a domain of its own (no other test uses 198).
+const std::string kBin = std::string(NANOLOOPD_BIN) + "";
+struct LoopbackDds : ::testing::Environment {
+  void SetUp() override {
+    setenv("CYCLONEDDS_URI", ("file://" + std::string(NANOLOOP_CONFIG_DIR) + "/cyclonedds-loopback.xml").c_str(), 1);
+  }
+};
+const auto* const kLoopback = ::testing::AddGlobalTestEnvironment(new LoopbackDds);
 const std::string kConfig = std::string(NANOLOOP_CONFIG_DIR) + "/fsm-pid-alpha.yaml";
 
 struct Result {
@@ -51,7 +58,7 @@ std::string tmp(const std::string& name) { return ::testing::TempDir() + "nanolo
 
 TEST(Nanoloopd, DemoScriptRunsAStepAndWritesTheStatsContract) {
   const std::string stats = tmp("demo.json");
-  const Result r = run(kBin + " --config " + kConfig + " --stats-json " + stats +
+  const Result r = run(kBin + " --domain 198 --config " + kConfig + " --stats-json " + stats +
                        " --run 'arm all; wait 0.3; move x step:amplitude=1e-4 for 0.05; stop'");
   ASSERT_EQ(r.code, 0) << r.out;
   const nlohmann::json j = read_json(stats);
@@ -75,7 +82,7 @@ TEST(Nanoloopd, RtThreadAllocatesNothingAndTakesNoPageFault) {
   // counter replaces malloc/new for the whole program; page faults come from
   // getrusage(RUSAGE_THREAD). 0.5 s of running, commands and a move included: ~25000 cycles.
   const std::string stats = tmp("alloc.json");
-  const Result r = run(kBin + " --config " + kConfig + " --stats-json " + stats +
+  const Result r = run(kBin + " --domain 198 --config " + kConfig + " --stats-json " + stats +
                        " --run 'arm all; wait 0.1; move x smooth-step:amplitude=1e-4,time=0.01; setpoint y 1e-4; wait 0.3; stop'");
   ASSERT_EQ(r.code, 0) << r.out;
   const nlohmann::json j = read_json(stats);
@@ -94,7 +101,7 @@ TEST(Nanoloopd, RtThreadMakesNoSystemCallButClockNanosleepInItsLoop) {
   // trips on overruns: that changes nothing here.
   if (run("command -v strace").code != 0) GTEST_SKIP() << "strace is not installed";
   const std::string trace = tmp("strace.txt");
-  const Result r = run("strace -f -qq -o " + trace + " " + kBin + " --config " + kConfig +
+  const Result r = run("strace -f -qq -o " + trace + " " + kBin + " --domain 198 --config " + kConfig +
                        " --duration 0.5 --run 'arm all; setpoint x 1e-4; move y sine:amplitude=1e-4,freq=50 for 0.2'");
   ASSERT_EQ(r.code, 0) << r.out;
   std::ifstream in(trace);
@@ -137,7 +144,7 @@ TEST(Nanoloopd, SigtermRampsToSafeValuesAndExitsZero) {
   const std::string stats = tmp("term.json");
   const pid_t pid = fork();
   if (pid == 0) {
-    execl(kBin.c_str(), kBin.c_str(), "--config", kConfig.c_str(), "--stats-json", stats.c_str(), "--run",
+    execl(kBin.c_str(), kBin.c_str(), "--domain", "198", "--config", kConfig.c_str(), "--stats-json", stats.c_str(), "--run",
           "arm all; setpoint y 1e-4; move x triangle:amplitude=1e-4,freq=20 for 0.2", static_cast<char*>(nullptr));
     _exit(127);
   }
@@ -159,7 +166,7 @@ TEST(Nanoloopd, RefusesToRunWithoutRealtimePrivilegeUnlessBestEffort) {
   if (run("command -v setpriv").code != 0) GTEST_SKIP() << "setpriv (util-linux) is not installed";
   // An unprivileged user has RLIMIT_RTPRIO 0 and no CAP_SYS_NICE: SCHED_FIFO is refused.
   const std::string drop = "setpriv --reuid=65534 --regid=65534 --clear-groups --inh-caps=-all --bounding-set=-all ";
-  const Result r = run(drop + kBin + " --config " + kConfig + " --duration 0.2");
+  const Result r = run(drop + kBin + " --domain 198 --config " + kConfig + " --duration 0.2");
   EXPECT_EQ(r.code, 77) << r.out;
   EXPECT_NE(r.out.find("without-privilege: refuse"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("SCHED_FIFO"), std::string::npos) << r.out;
@@ -172,7 +179,7 @@ TEST(Nanoloopd, RefusesToRunWithoutRealtimePrivilegeUnlessBestEffort) {
   const std::string path = tmp("best-effort.yaml");
   std::ofstream(path) << cfg;
   chmod(path.c_str(), 0644);
-  const Result b = run(drop + kBin + " --config " + path + " --duration 0.2");
+  const Result b = run(drop + kBin + " --domain 198 --config " + path + " --duration 0.2");
   EXPECT_EQ(b.code, 0) << b.out;
   EXPECT_NE(b.out.find("WITHOUT real-time guarantees"), std::string::npos) << b.out;
 }
@@ -180,10 +187,10 @@ TEST(Nanoloopd, RefusesToRunWithoutRealtimePrivilegeUnlessBestEffort) {
 TEST(Nanoloopd, BadConfigExitsWithExConfigAndTheMessage) {
   const std::string path = tmp("bad.yaml");
   std::ofstream(path) << "loop:\n  rate-hz: fast\n";
-  const Result r = run(kBin + " --config " + path);
+  const Result r = run(kBin + " --domain 198 --config " + path);
   EXPECT_EQ(r.code, 78);
   EXPECT_NE(r.out.find("loop.rate-hz: 'fast' is not a number"), std::string::npos) << r.out;
-  const Result s = run(kBin + " --config " + kConfig + " --run 'move z step:amplitude=1'");
+  const Result s = run(kBin + " --domain 198 --config " + kConfig + " --run 'move z step:amplitude=1'");
   EXPECT_EQ(s.code, 78);
   EXPECT_NE(s.out.find("--run action 1 'move z step:amplitude=1': no axis 'z' (axes: x, y)"), std::string::npos) << s.out;
 }
@@ -204,7 +211,7 @@ TEST(Nanoloopd, WatchdogPingsStopWhenTheRtLoopStalls) {
     setenv("NOTIFY_SOCKET", sock.c_str(), 1);
     setenv("WATCHDOG_USEC", "200000", 1);
     unsetenv("WATCHDOG_PID");
-    execl(kBin.c_str(), kBin.c_str(), "--config", kConfig.c_str(), "--run", "arm all; wait 0.8; debug-stall; wait 1.2; stop",
+    execl(kBin.c_str(), kBin.c_str(), "--domain", "198", "--config", kConfig.c_str(), "--run", "arm all; wait 0.8; debug-stall; wait 1.2; stop",
           static_cast<char*>(nullptr));
     _exit(127);
   }

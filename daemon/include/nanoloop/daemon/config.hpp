@@ -34,6 +34,15 @@ struct RealtimeConfig {
   int max_consecutive_overruns = 10;  ///< this many in a row trip the safe state
 };
 
+/// The optional `dds:` section: how nanoloopd appears on DDS (README "DDS topics").
+struct DdsConfig {
+  bool enabled = true;              ///< false: no DDS at all (--run scripts only)
+  int domain = 0;                   ///< DDS domain id, 0..230 (nanoloopd --domain overrides)
+  int telemetry_decimation = 1;     ///< publish every Nth cycle (1: full loop rate)
+  int telemetry_batch = 0;          ///< samples per Telemetry message; 0: about 10 ms of samples
+  int thread_priority = 10;         ///< SCHED_FIFO priority of the DDS threads (0: normal), < the loop's
+};
+
 struct AxisConfig {
   std::string name;
   std::string sensor;     ///< input channel name of the backend
@@ -60,6 +69,7 @@ struct Config {
   hal::Options backend_options;
   std::map<std::string, std::string> backend_option_lines;  ///< option key -> "file:line"
   std::vector<AxisConfig> axes;
+  DdsConfig dds;
 
   [[nodiscard]] double period_s() const noexcept { return 1.0 / rate_hz; }
   [[nodiscard]] const AxisConfig* find_axis(const std::string& name) const noexcept;

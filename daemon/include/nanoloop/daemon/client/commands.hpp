@@ -1,0 +1,58 @@
+#pragma once
+// The `nanoloop` subcommands that drive a running nanoloopd over DDS (README "The client"):
+//
+//   status [--watch]          each daemon's axes, states, faults, counters, loop timing; a daemon
+//                             whose Status deadline passed is shown LOST
+//   arm | disarm | reset [AXIS|all]
+//   setpoint AXIS VALUE
+//   move AXIS SPEC            a trajectory run by the loop; prints the metrics of
+//                             `nanoloop simulate --json` measured on the daemon's telemetry
+//                             (Ctrl-C stops the trajectory; a killed client leaves it running)
+//   stop [AXIS|all]           stop a running trajectory (the axis holds where it is)
+//   limits AXIS reference=MIN,MAX slew=V
+//   tune AXIS key=value...    new design parameters, swapped in bumplessly
+//   record --duration S --csv FILE
+//   scope AXIS                live terminal view of reference, measurement, error
+//
+// Every one takes --daemon NAME (default $NANOLOOP_DAEMON, else the only daemon on the domain),
+// --domain N (default $NANOLOOP_DOMAIN, else 0), --timeout S (2 s) and Cyclone's CYCLONEDDS_URI.
+// Exit codes: see session.hpp (0 ok, 1 rejected, 2 usage, 3 no reply, 4 incomplete).
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "nanoloop/daemon/client/session.hpp"
+#include "nanoloop/daemon/simulate_command.hpp"
+
+namespace nanoloop::daemon {
+
+/// Registers the client subcommands on the `nanoloop` app.
+void add_client_commands(CLI::App& app);
+
+namespace client {
+
+/// The status of every daemon as `status --json` prints it (one object per refresh).
+[[nodiscard]] nlohmann::json status_json(const Session& s, Clock::time_point now);
+/// The same as text, one block per daemon.
+[[nodiscard]] std::string status_text(const Session& s, Clock::time_point now);
+
+/// Where a move begins in a record taken across it: the first sample whose reference of any of
+/// the axes `axes` differs from `start` (from sample `from` on), one sample earlier for kinds
+/// whose reference starts exactly at the start position (all but the step). nullopt: not yet.
+[[nodiscard]] std::optional<std::size_t> find_move_start(const TelemetryRecord& r,
+                                                         const std::vector<std::size_t>& axes,
+                                                         const std::vector<double>& start,
+                                                         std::size_t from, bool starts_at_start);
+
+/// The move's record as a SimulationResult (the samples from k0 within window_s), so that its
+/// metrics are computed by exactly the code `nanoloop simulate` uses (metrics_json).
+[[nodiscard]] SimulationResult to_simulation_result(const TelemetryRecord& r,
+                                                    const std::vector<std::size_t>& axes,
+                                                    const std::vector<double>& start,
+                                                    std::size_t k0, double window_s,
+                                                    double sample_period_s,
+                                                    const Trajectory& trajectory, double rate_hz);
+
+}  // namespace client
+}  // namespace nanoloop::daemon

@@ -1,0 +1,45 @@
+#pragma once
+// Shared plumbing of the client subcommands (commands.cpp, telemetry_commands.cpp).
+
+#include <CLI/CLI.hpp>
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "nanoloop/daemon/client/session.hpp"
+
+namespace nanoloop::daemon::client::detail {
+
+/// The options every client subcommand has.
+struct Common {
+  std::string daemon;
+  std::uint32_t domain = 0;
+  double timeout_s = 2.0;
+  bool json = false;
+};
+
+void add_common(CLI::App* sub, Common& c);
+[[nodiscard]] Endpoint endpoint(const Common& c);
+
+/// Runs a subcommand body: ClientError -> its message on stderr and its exit code; any other
+/// exception -> message and kExitUsage.
+void run(const char* name, const std::function<void()>& f);
+
+/// Prints an accepted reply (or its JSON); throws ClientError kExitRejected for a rejection.
+void report(const Common& c, const Session& s, const std::string& what, const Reply& r);
+[[nodiscard]] std::string code_name(std::int32_t code);
+
+/// Indices into d.axes addressed by axis (a name or "all").
+[[nodiscard]] std::vector<std::size_t> addressed_axes(const DaemonStatus& d,
+                                                      const std::string& axis);
+
+/// SIGINT/SIGTERM set a flag that the long-running commands (status --watch, scope, record)
+/// poll, so they end cleanly (and print their summary) on Ctrl-C.
+void install_interrupt_handler();
+[[nodiscard]] bool interrupted() noexcept;
+
+/// move, record, scope.
+void add_telemetry_commands(CLI::App& app);
+
+}  // namespace nanoloop::daemon::client::detail

@@ -1,0 +1,100 @@
+#pragma once
+// The parts of the nanoloop DDS protocol that are not QoS: reply codes, command kinds and their
+// names, the grammar of Command.args, axis lists. Shared by the daemon (which validates every
+// sample with these) and the client (which can check what a user typed before sending it, and
+// print replies). No Cyclone calls here.
+//
+//   Command.args
+//     TUNE         "key=value key=value ..."   design parameters of the axis's method (the keys of
+//                                               the config file's controller section, e.g.
+//                                               "fc-hz=300 alpha=2.5"); see tune_keys()
+//     SET_LIMITS   "reference=MIN,MAX slew=V"   either or both; inside the configured limits
+//     others       ""                           (anything else is rejected)
+//   Setpoint.axis, Command.axis: an axis name; Command.axis "all" for ARM, DISARM, RESET_FAULT,
+//   STOP_TRAJECTORY. Trajectory.axes: "x", or "x,y" for a circle.
+//
+// Reply.code: 0 accepted, otherwise a ReplyCode below; Reply.message names the field, the value
+// and what is allowed.
+
+#include <cstdint>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "nanoloop.h"
+
+namespace nanoloop::daemon::dds {
+
+enum class ReplyCode : std::int32_t {
+  kOk = 0,
+  kNotFinite = 1,   ///< NaN or Inf in a value
+  kOutOfRange = 2,  ///< outside the axis's limits (or the configured envelope)
+  kUnknownAxis = 3,
+  kWrongState = 4,  ///< e.g. a setpoint to an axis that is not RUNNING, arming an axis in FAULT
+  kMalformed = 5,   ///< a trajectory spec, args, kind or axis list that does not parse
+  kBadTune = 6,     ///< design parameters the design rule refuses
+  kBusy = 7,        ///< the command ring stayed full
+  kStopping = 8,    ///< the daemon is shutting down
+};
+[[nodiscard]] const char* to_string(ReplyCode c) noexcept;
+
+/// A sample that is not applied: the code and the message that the Reply carries.
+class Rejection : public std::runtime_error {
+ public:
+  Rejection(ReplyCode code, const std::string& message)
+      : std::runtime_error(message), code_(code) {}
+  [[nodiscard]] ReplyCode code() const noexcept { return code_; }
+
+ private:
+  ReplyCode code_;
+};
+
+inline constexpr std::string_view kAllAxes = "all";
+
+/// "arm", "disarm", "reset-fault", "tune", "set-limits", "stop-trajectory"; "kind N" otherwise.
+[[nodiscard]] std::string to_string(nanoloop_msg_CommandKind kind);
+/// The names above (and "reset" for reset-fault); nullopt otherwise.
+[[nodiscard]] std::optional<nanoloop_msg_CommandKind> parse_command_kind(
+    std::string_view name) noexcept;
+/// Whether a kind accepts Command.axis "all".
+[[nodiscard]] bool accepts_all_axes(nanoloop_msg_CommandKind kind) noexcept;
+
+/// AxisValues.state / AxisStatus.state: "DISABLED", "ARMED", "RUNNING", "FAULT", "state N".
+[[nodiscard]] std::string state_name(std::uint8_t state);
+
+struct KeyValue {
+  std::string key;
+  std::string value;
+};
+/// "k=v k=v" (spaces or tabs between pairs). Throws Rejection kMalformed naming the token: a
+/// token without '=', an empty key or value, a key given twice.
+[[nodiscard]] std::vector<KeyValue> parse_key_values(std::string_view args, std::string_view what);
+
+/// A decimal number as std::from_chars reads it (a leading '+' accepted). Throws Rejection:
+/// kNotFinite for nan/inf, kMalformed for anything else that is not a number.
+[[nodiscard]] double parse_number(std::string_view text, std::string_view what);
+
+/// Throws Rejection kNotFinite "WHAT: nan is not a finite number".
+void check_finite(double value, std::string_view what);
+
+struct LimitsArgs {
+  std::optional<double> ref_min, ref_max;  ///< both or neither
+  std::optional<double> slew_per_s;
+};
+/// SET_LIMITS args (grammar above): MIN < MAX, finite; V finite and > 0; at least one key.
+/// what prefixes the messages ("set-limits x").
+[[nodiscard]] LimitsArgs parse_limits_args(std::string_view args,
+                                           std::string_view what = "set-limits");
+[[nodiscard]] std::string format_limits_args(const LimitsArgs& limits);
+
+/// Trajectory.axes: "x" or "x,y" (spaces around names ignored). Throws Rejection kMalformed for an
+/// empty name, more than two axes, or an axis given twice.
+[[nodiscard]] std::vector<std::string> split_axes(std::string_view axes);
+
+/// The TUNE keys of a design method ("pid-alpha", "pi2d", "damping-injection", "ppf", "pvpf"), as
+/// in the config file's controller section; empty for an unknown method.
+[[nodiscard]] std::vector<std::string> tune_keys(std::string_view method);
+
+}  // namespace nanoloop::daemon::dds

@@ -1,0 +1,111 @@
+#pragma once
+// The daemon's judgement of every DDS sample, without any DDS in it (the bridge's reader thread
+// calls it; tests call it with a fake loop). A sample addressed to another daemon is ignored
+// (nullopt: no reply, not counted as rejected: the other daemon answers it). Everything else gets
+// an Outcome: code 0 and the Commands pushed into the loop, or a ReplyCode with a message naming
+// the problem and NOTHING pushed (a command over several axes is validated whole first).
+//
+// Rules (README "DDS: validation"):
+//   all     daemon name must be ours, else ignored
+//   setpoint  axis known (unknown-axis); value finite, velocity finite when has_velocity
+//           (not-finite); value inside the axis's current reference limits (out-of-range); axis
+//           RUNNING (wrong-state). The velocity is a hint nanoloopd does not use yet.
+//   trajectory  axes "x" or "x,y" (malformed), known (unknown-axis); spec parses (malformed, the
+//           parser's message); a circle needs two axes, the others one (malformed); every axis
+//           RUNNING (wrong-state); the whole excursion from the axis's current reference inside
+//           its reference limits (out-of-range).
+//   command kind known (malformed); axis known or "all" where the kind takes it (unknown-axis);
+//           arm/disarm/reset-fault/stop-trajectory take no args (malformed).
+//           arm: rejected if any addressed axis is in FAULT (wrong-state: reset-fault first);
+//                DISABLED axes are armed, ARMED/RUNNING ones left as they are.
+//           disarm: ARMED/RUNNING axes are disarmed; DISABLED/FAULT ones are already safe.
+//           reset-fault: FAULT axes go to DISABLED; others are left as they are.
+//           stop-trajectory: any state.
+//           tune AXIS "k=v ...": keys of the axis's design method (bad-tune), values numbers
+//                (malformed / not-finite), the design rule and the discretization at the loop
+//                rate must accept them (bad-tune, the design library's message); the new
+//                coefficients are swapped in bumplessly by the RT thread.
+//           set-limits AXIS "reference=MIN,MAX slew=V": grammar (malformed), MIN < MAX, V > 0
+//                (out-of-range), and inside the configured limits (the config is the envelope a
+//                lab cannot widen over DDS: out-of-range).
+//   ring    full for push_timeout: busy. After stop(): stopping.
+// The state checks use the loop's latest state; the RT thread checks again when it applies a
+// command (a race of one cycle is counted there as commands_ignored).
+
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "nanoloop/daemon/config.hpp"
+#include "nanoloop/daemon/controller_spec.hpp"
+#include "nanoloop/daemon/dds/command_producer.hpp"
+#include "nanoloop/daemon/dds/protocol.hpp"
+#include "nanoloop/daemon/loop_core.hpp"
+
+namespace nanoloop::daemon::dds {
+
+struct Outcome {
+  ReplyCode code = ReplyCode::kOk;
+  std::string message;
+  [[nodiscard]] bool ok() const noexcept { return code == ReplyCode::kOk; }
+};
+
+class RequestHandler {
+ public:
+  using LatestFn = std::function<CycleRecord()>;
+
+  /// latest: the loop's newest state (RtLoop::latest). producer: the way into the command ring.
+  RequestHandler(const Config& config, LatestFn latest, CommandProducer& producer,
+                 std::chrono::milliseconds push_timeout = std::chrono::milliseconds(100));
+
+  [[nodiscard]] std::optional<Outcome> on_setpoint(const nanoloop_msg_Setpoint& s);
+  [[nodiscard]] std::optional<Outcome> on_trajectory(const nanoloop_msg_Trajectory& t);
+  [[nodiscard]] std::optional<Outcome> on_command(const nanoloop_msg_Command& c);
+
+  /// From now on every sample is answered kStopping.
+  void stop() noexcept { stopping_.store(true, std::memory_order_relaxed); }
+
+  [[nodiscard]] const std::string& name() const noexcept { return config_.name; }
+  // Counters, readable from any thread.
+  [[nodiscard]] std::uint64_t rejected() const noexcept {
+    return rejected_.load(std::memory_order_relaxed);
+  }
+  [[nodiscard]] std::uint64_t accepted() const noexcept {
+    return accepted_.load(std::memory_order_relaxed);
+  }
+  [[nodiscard]] std::uint64_t other_daemon() const noexcept {
+    return other_daemon_.load(std::memory_order_relaxed);
+  }
+  /// The axis's limits and controller as changed by set-limits and tune (reader thread only).
+  [[nodiscard]] const AxisLimits& limits(std::size_t axis) const { return limits_.at(axis); }
+  [[nodiscard]] const ControllerSpec& controller(std::size_t axis) const { return specs_.at(axis); }
+
+ private:
+  [[nodiscard]] bool for_me(const char* daemon);
+  Outcome judge(const std::function<Outcome()>& f);
+  [[nodiscard]] std::size_t axis_index(const std::string& name, const char* what) const;
+  [[nodiscard]] std::vector<std::size_t> axes_of(const std::string& name, const char* what) const;
+  void push_all(const std::vector<Command>& cs);
+  Outcome setpoint(const nanoloop_msg_Setpoint& s);
+  Outcome trajectory(const nanoloop_msg_Trajectory& t);
+  Outcome command(const nanoloop_msg_Command& c);
+  Outcome tune(std::size_t axis, const std::string& args, std::uint64_t id);
+  Outcome set_limits(std::size_t axis, const std::string& args, std::uint64_t id);
+
+  Config config_;
+  LatestFn latest_;
+  CommandProducer* producer_;
+  std::chrono::milliseconds push_timeout_;
+  std::vector<AxisLimits> limits_;
+  std::vector<ControllerSpec> specs_;
+  std::atomic<bool> stopping_{false};
+  std::atomic<std::uint64_t> rejected_{0};
+  std::atomic<std::uint64_t> accepted_{0};
+  std::atomic<std::uint64_t> other_daemon_{0};
+};
+
+}  // namespace nanoloop::daemon::dds

@@ -1,0 +1,427 @@
+// The `nanoloop` client subcommands: wiring, and the ones that are one request each.
+// move, record and scope (the telemetry consumers) are in telemetry_commands.cpp.
+#include "nanoloop/daemon/client/commands.hpp"
+
+#include <fmt/format.h>
+#include <unistd.h>
+
+#include <csignal>
+#include <cstdlib>
+#include <iostream>
+#include <memory>
+
+#include "nanoloop/daemon/client/detail.hpp"
+#include "nanoloop/daemon/dds/protocol.hpp"
+
+namespace nanoloop::daemon {
+
+namespace client::detail {
+
+namespace {
+std::atomic<bool> g_interrupted{false};
+void on_sigint(int) { g_interrupted.store(true); }
+}  // namespace
+
+void install_interrupt_handler() {
+  struct sigaction sa {};
+  sa.sa_handler = on_sigint;
+  sigemptyset(&sa.sa_mask);
+  sigaction(SIGINT, &sa, nullptr);
+  sigaction(SIGTERM, &sa, nullptr);
+}
+
+bool interrupted() noexcept { return g_interrupted.load(); }
+
+void add_common(CLI::App* sub, Common& c) {
+  if (const char* d = std::getenv("NANOLOOP_DAEMON")) c.daemon = d;
+  if (const char* d = std::getenv("NANOLOOP_DOMAIN")) {
+    char* end = nullptr;
+    const unsigned long v = std::strtoul(d, &end, 10);
+    if (end != d && *end == '\0') c.domain = static_cast<std::uint32_t>(v);
+  }
+  sub->add_option(
+         "--daemon", c.daemon,
+         "the daemon's name (its config's name:); default $NANOLOOP_DAEMON, else the only one seen")
+      ->capture_default_str();
+  sub->add_option("--domain", c.domain,
+                  "DDS domain id (default $NANOLOOP_DOMAIN, else 0); network setup: CYCLONEDDS_URI")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 230));
+  sub->add_option("--timeout", c.timeout_s, "seconds to wait for the daemon and its reply")
+      ->capture_default_str();
+  sub->add_flag("--json", c.json, "print the result as JSON");
+}
+
+Endpoint endpoint(const Common& c) { return Endpoint{c.daemon, c.domain, c.timeout_s, {}}; }
+
+void run(const char* name, const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const CLI::Error&) {
+    throw;
+  } catch (const ClientError& e) {
+    std::cerr << "nanoloop " << name << ": " << e.what() << "\n";
+    throw CLI::RuntimeError(e.exit_code());
+  } catch (const std::exception& e) {
+    std::cerr << "nanoloop " << name << ": " << e.what() << "\n";
+    throw CLI::RuntimeError(kExitUsage);
+  }
+}
+
+std::string code_name(std::int32_t code) {
+  return dds::to_string(static_cast<dds::ReplyCode>(code));
+}
+
+void report(const Common& c, const Session& s, const std::string& what, const Reply& r) {
+  if (c.json) {
+    std::cout << nlohmann::json{{"daemon", s.daemon()},        {"request", what},
+                                {"request_id", r.request_id},  {"code", r.code},
+                                {"result", code_name(r.code)}, {"message", r.message}}
+                     .dump()
+              << "\n";
+  }
+  if (r.code != 0)
+    throw ClientError(kExitRejected, fmt::format("daemon '{}' rejected {} ({}): {}", s.daemon(),
+                                                 what, code_name(r.code), r.message));
+  if (!c.json)
+    std::cout << fmt::format("{}: {}\n", s.daemon(), r.message.empty() ? "ok" : r.message);
+}
+
+std::vector<std::size_t> addressed_axes(const DaemonStatus& d, const std::string& axis) {
+  std::vector<std::size_t> out;
+  for (std::size_t i = 0; i < d.axes.size(); ++i)
+    if (axis == dds::kAllAxes || d.axes[i].name == axis) out.push_back(i);
+  return out;
+}
+
+}  // namespace client::detail
+
+namespace {
+
+using namespace client;
+using namespace client::detail;
+using nlohmann::json;
+
+constexpr std::uint8_t kDisabled = 0, kArmed = 1, kRunning = 2, kFault = 3;
+
+// After arm/disarm/reset was accepted: wait until Status shows its effect, so that the next
+// command of a script finds the axes where this one left them.
+void wait_for_effect(Session& s, nanoloop_msg_CommandKind kind, const std::string& axis) {
+  const Clock::time_point until = s.deadline();
+  for (;;) {
+    s.poll_status();
+    const DaemonStatus& d = s.daemons().at(s.daemon());
+    bool done = true;
+    std::string pending;
+    for (const std::size_t i : addressed_axes(d, axis)) {
+      const AxisStatus& a = d.axes[i];
+      bool ok = true;
+      if (kind == nanoloop_msg_ARM) {
+        if (a.state == kFault)
+          throw ClientError(kExitRejected,
+                            fmt::format("daemon '{}': axis {} went to FAULT ({}) while arming",
+                                        s.daemon(), a.name, a.fault));
+        ok = a.state == kRunning;
+      } else if (kind == nanoloop_msg_DISARM) {
+        ok = a.state == kDisabled || a.state == kFault;
+      } else if (kind == nanoloop_msg_RESET_FAULT) {
+        ok = a.state != kFault;
+      }
+      if (!ok)
+        pending +=
+            fmt::format("{}{} {}", pending.empty() ? "" : ", ", a.name, dds::state_name(a.state));
+      done = done && ok;
+    }
+    if (done) return;
+    if (Clock::now() >= until)
+      throw ClientError(kExitIncomplete,
+                        fmt::format("daemon '{}' accepted {} {}, but after {:g} s: {}", s.daemon(),
+                                    dds::to_string(kind), axis, s.endpoint().timeout_s, pending));
+    s.wait_status(std::min(until, Clock::now() + std::chrono::milliseconds(20)));
+  }
+}
+
+void add_state_command(CLI::App& app, const char* name, nanoloop_msg_CommandKind kind,
+                       const char* help) {
+  struct Args {
+    Common c;
+    std::string axis = std::string(dds::kAllAxes);
+    bool no_wait = false;
+  };
+  auto a = std::make_shared<Args>();
+  CLI::App* sub = app.add_subcommand(name, help);
+  sub->add_option("axis", a->axis, "axis name, or all")->capture_default_str();
+  sub->add_flag(
+      "--no-wait", a->no_wait,
+      "return on the reply, without waiting for the daemon's status to show the new state");
+  add_common(sub, a->c);
+  sub->callback([a, name, kind] {
+    run(name, [&] {
+      Session s(endpoint(a->c));
+      const Reply r = s.command(kind, a->axis);
+      report(a->c, s, fmt::format("{} {}", dds::to_string(kind), a->axis), r);
+      if (!a->no_wait) wait_for_effect(s, kind, a->axis);
+    });
+  });
+}
+
+void add_stop_command(CLI::App& app) {
+  struct Args {
+    Common c;
+    std::string axis = std::string(dds::kAllAxes);
+  };
+  auto a = std::make_shared<Args>();
+  CLI::App* sub = app.add_subcommand(
+      "stop", "stop a running trajectory: the axis holds its reference where it is");
+  sub->add_option("axis", a->axis, "axis name, or all")->capture_default_str();
+  add_common(sub, a->c);
+  sub->callback([a] {
+    run("stop", [&] {
+      Session s(endpoint(a->c));
+      report(a->c, s, "stop-trajectory " + a->axis,
+             s.command(nanoloop_msg_STOP_TRAJECTORY, a->axis));
+    });
+  });
+}
+
+void add_args_command(CLI::App& app, const char* name, nanoloop_msg_CommandKind kind,
+                      const char* help, const char* args_help) {
+  struct Args {
+    Common c;
+    std::string axis;
+    std::vector<std::string> args;
+  };
+  auto a = std::make_shared<Args>();
+  CLI::App* sub = app.add_subcommand(name, help);
+  sub->add_option("axis", a->axis, "axis name")->required();
+  sub->add_option("args", a->args, args_help)->required();
+  add_common(sub, a->c);
+  sub->callback([a, name, kind] {
+    run(name, [&] {
+      // Sent as typed: the daemon knows the axis's design method and is the one judge of it.
+      std::string args;
+      for (const std::string& kv : a->args) args += (args.empty() ? "" : " ") + kv;
+      Session s(endpoint(a->c));
+      report(a->c, s, fmt::format("{} {} {}", dds::to_string(kind), a->axis, args),
+             s.command(kind, a->axis, args));
+    });
+  });
+}
+
+// Setpoints have no Reply (nanoloop.idl): the client checks what it can against the daemon's
+// Status first (the daemon's own rules and wording), then confirms through Status: the axis's
+// reference reaches the value (accepted), or the daemon's rejected counter goes up (rejected: the
+// remaining rule is the reference range, which only the daemon knows).
+void add_setpoint_command(CLI::App& app) {
+  struct Args {
+    Common c;
+    std::string axis, value_text;
+    bool no_check = false;
+  };
+  auto a = std::make_shared<Args>();
+  CLI::App* sub =
+      app.add_subcommand("setpoint", "set an axis's reference (slew-limited by the daemon)");
+  sub->add_option("axis", a->axis, "axis name")->required();
+  sub->add_option("value", a->value_text, "reference, SI units (m or rad)")->required();
+  sub->add_flag("--no-check", a->no_check,
+                "send without the client's checks (the daemon's validation alone; for tests)");
+  add_common(sub, a->c);
+  sub->callback([a] {
+    run("setpoint", [&] {
+      const std::string what = fmt::format("setpoint {} {}", a->axis, a->value_text);
+      char* end = nullptr;
+      const double value = std::strtod(a->value_text.c_str(), &end);
+      if (a->value_text.empty() || *end != '\0')
+        throw ClientError(kExitUsage, fmt::format("setpoint {} value: '{}' is not a number",
+                                                  a->axis, a->value_text));
+      Session s(endpoint(a->c));
+      const DaemonStatus& before = s.wait_for_daemon(s.deadline());
+      const std::uint64_t rejected_before = before.commands_rejected;
+      // What the client refuses itself is not sent: the daemon would refuse it the same way.
+      const auto refuse = [&](dds::ReplyCode code, const std::string& message) {
+        if (a->c.json)
+          std::cout << json{{"daemon", s.daemon()},
+                            {"request", what},
+                            {"code", static_cast<int>(code)},
+                            {"result", code_name(static_cast<std::int32_t>(code))},
+                            {"message", message},
+                            {"sent", false}}
+                           .dump()
+                    << "\n";
+        throw ClientError(kExitRejected,
+                          fmt::format("{} not sent to daemon '{}' ({}): {}", what, s.daemon(),
+                                      code_name(static_cast<std::int32_t>(code)), message));
+      };
+      const auto reject = [&](dds::ReplyCode code, const std::string& message) {
+        report(a->c, s, what, Reply{0, static_cast<std::int32_t>(code), message});
+      };
+      if (!a->no_check) {
+        try {
+          dds::check_finite(value, fmt::format("setpoint {} value", a->axis));
+        } catch (const dds::Rejection& r) {
+          refuse(r.code(), r.what());
+        }
+        const AxisStatus* ax = before.find_axis(a->axis);
+        if (ax == nullptr) {
+          std::string names;
+          for (const AxisStatus& x : before.axes) names += (names.empty() ? "" : ", ") + x.name;
+          refuse(dds::ReplyCode::kUnknownAxis,
+                 fmt::format("setpoint: axis '{}' is not one of {}", a->axis, names));
+        }
+        if (ax->state != kRunning)
+          refuse(dds::ReplyCode::kWrongState,
+                 fmt::format("setpoint {}: the axis is {}, RUNNING is needed ({})", a->axis,
+                             ax->state == kFault ? fmt::format("in FAULT ({})", ax->fault)
+                                                 : dds::state_name(ax->state),
+                             ax->state == kFault ? "reset-fault, then arm" : "arm it first"));
+      }
+      const Clock::time_point sent = s.write_setpoint(a->axis, value);
+      // A Status published at least one period after the write has seen the setpoint handled.
+      const Clock::time_point settled = sent + dds::kStatusPeriod / 2;
+      const Clock::time_point until = s.deadline();
+      for (;;) {
+        s.wait_status(std::min(until, Clock::now() + std::chrono::milliseconds(20)));
+        const DaemonStatus& d = s.daemons().at(s.daemon());
+        if (d.commands_rejected > rejected_before && d.received > sent) {
+          if (a->no_check)
+            throw ClientError(
+                kExitRejected,
+                fmt::format("daemon '{}' rejected {}: setpoint {} value: {} was refused "
+                            "(Status.commands_rejected {} -> {}; nanoloopd's log names the reason)",
+                            s.daemon(), what, a->axis, value, rejected_before,
+                            d.commands_rejected));
+          reject(dds::ReplyCode::kOutOfRange,
+                 fmt::format("setpoint {} value: {} was refused (Status.commands_rejected {} -> "
+                             "{}); the checks the client "
+                             "can make passed, so it is outside the axis's reference limits "
+                             "(nanoloopd's log names them)",
+                             a->axis, value, rejected_before, d.commands_rejected));
+        }
+        const AxisStatus* ax = d.find_axis(a->axis);
+        if (ax != nullptr && d.received > settled &&
+            std::abs(ax->reference - value) <= 1e-12 * std::max(1.0, std::abs(value))) {
+          report(a->c, s, what, Reply{0, 0, fmt::format("ok: {} -> {}", a->axis, value)});
+          return;
+        }
+        if (Clock::now() >= until) {
+          if (ax == nullptr || (a->no_check && !std::isfinite(value)))
+            throw ClientError(
+                kExitRejected,
+                fmt::format("daemon '{}' did not apply {} (its reference did not change)",
+                            s.daemon(), what));
+          throw ClientError(
+              kExitIncomplete,
+              fmt::format("daemon '{}': {} sent, but after {:g} s the reference of {} is {} ({})",
+                          s.daemon(), what, s.endpoint().timeout_s, a->axis, ax->reference,
+                          dds::state_name(ax->state)));
+        }
+      }
+    });
+  });
+}
+
+void add_status_command(CLI::App& app) {
+  struct Args {
+    Common c;
+    bool watch = false;
+    double interval_s = 0.5;
+    double duration_s = 0.0;
+  };
+  auto a = std::make_shared<Args>();
+  CLI::App* sub = app.add_subcommand(
+      "status", "show each daemon's axes, states, faults, counters and loop timing");
+  sub->add_flag(
+      "--watch", a->watch,
+      "refresh until Ctrl-C (or --duration); a daemon whose status deadline passes shows LOST");
+  sub->add_option("--interval", a->interval_s, "--watch: seconds between refreshes")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  sub->add_option("--duration", a->duration_s,
+                  "--watch: stop after this many seconds (0: until Ctrl-C)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  add_common(sub, a->c);
+  sub->callback([a] {
+    run("status", [&] {
+      Session s(endpoint(a->c));
+      const bool tty = isatty(STDOUT_FILENO) != 0;
+      const auto print = [&] {
+        const Clock::time_point now = Clock::now();
+        if (a->c.json) {
+          std::cout << status_json(s, now).dump() << std::endl;
+        } else {
+          if (a->watch && tty) std::cout << "\x1b[H\x1b[2J";
+          std::cout << fmt::format("nanoloop status: domain {}, {} daemon(s)\n", a->c.domain,
+                                   s.daemons().size())
+                    << status_text(s, now) << std::flush;
+        }
+      };
+      if (!a->watch) {
+        // With --daemon: until that one is seen; without: until the daemons on the domain are.
+        // Every daemon seen is shown: a lab wants to see the others too.
+        const Clock::time_point until = s.deadline();
+        if (a->c.daemon.empty())
+          s.discover(until);
+        else
+          s.wait_for_daemon(until);
+        // The first sample of each is its writer's transient-local last one, which a stuck
+        // daemon also has: wait for a second (alive) or for the deadline to pass (LOST).
+        for (;;) {
+          const Clock::time_point now = Clock::now();
+          bool settled = true;
+          for (const auto& [name, d] : s.daemons())
+            settled = settled && (d.samples >= 2 || d.lost(now));
+          if (settled) break;
+          s.wait_status(now + std::chrono::milliseconds(20));
+        }
+        print();
+        if (!a->c.daemon.empty() && s.daemons().at(a->c.daemon).lost(Clock::now()))
+          throw ClientError(kExitNoReply,
+                            fmt::format("daemon '{}' on domain {} is LOST: its status stopped",
+                                        a->c.daemon, a->c.domain));
+        return;
+      }
+      install_interrupt_handler();
+      const Clock::time_point end =
+          a->duration_s > 0 ? Clock::now() + std::chrono::duration_cast<Clock::duration>(
+                                                 std::chrono::duration<double>(a->duration_s))
+                            : Clock::time_point::max();
+      const auto interval =
+          std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(a->interval_s));
+      Clock::time_point next =
+          Clock::now() + std::min(interval, std::chrono::duration_cast<Clock::duration>(
+                                                std::chrono::milliseconds(300)));
+      while (!interrupted() && Clock::now() < end) {
+        s.wait_status(std::min({next, end, Clock::now() + std::chrono::milliseconds(50)}));
+        if (Clock::now() >= next) {
+          print();
+          next += interval;
+        }
+      }
+    });
+  });
+}
+
+}  // namespace
+
+void add_client_commands(CLI::App& app) {
+  add_status_command(app);
+  add_state_command(app, "arm", nanoloop_msg_ARM,
+                    "arm axes: DISABLED -> ARMED -> RUNNING once the sensors are good");
+  add_state_command(app, "disarm", nanoloop_msg_DISARM,
+                    "disarm axes: outputs to their safe values");
+  add_state_command(app, "reset", nanoloop_msg_RESET_FAULT,
+                    "clear a latched FAULT: FAULT -> DISABLED");
+  add_setpoint_command(app);
+  add_stop_command(app);
+  add_args_command(
+      app, "tune", nanoloop_msg_TUNE,
+      "new design parameters for an axis's controller, swapped in bumplessly",
+      "key=value ... (the keys of the config's controller section, e.g. fc-hz=300 alpha=2.5)");
+  add_args_command(app, "limits", nanoloop_msg_SET_LIMITS,
+                   "narrow an axis's reference range or slew limit (inside the config's)",
+                   "reference=MIN,MAX and/or slew=V");
+  client::detail::add_telemetry_commands(app);
+}
+
+}  // namespace nanoloop::daemon

@@ -1,0 +1,93 @@
+// `nanoloop status`: what each daemon's Status says, as text or JSON.
+#include <fmt/format.h>
+
+#include <chrono>
+#include <cmath>
+
+#include "nanoloop/daemon/client/commands.hpp"
+#include "nanoloop/daemon/dds/protocol.hpp"
+
+namespace nanoloop::daemon::client {
+
+using nlohmann::json;
+
+namespace {
+
+double age_s(const DaemonStatus& d, Clock::time_point now) {
+  return std::chrono::duration<double>(now - d.received).count();
+}
+
+json latency_json(const LatencyNs& l) {
+  return {{"min", l.min}, {"p50", l.p50}, {"p99", l.p99}, {"p999", l.p999}, {"max", l.max}};
+}
+
+std::string why_lost(const DaemonStatus& d, Clock::time_point now) {
+  if (d.writer_gone) return "its status writer is gone (nanoloopd stopped)";
+  return fmt::format("no status for {:.1f} s (deadline {} ms)", age_s(d, now),
+                     dds::kStatusDeadline.count());
+}
+
+std::string us(std::uint64_t ns) { return fmt::format("{:.1f}", static_cast<double>(ns) / 1e3); }
+
+}  // namespace
+
+json status_json(const Session& s, Clock::time_point now) {
+  json daemons = json::array();
+  for (const auto& [name, d] : s.daemons()) {
+    json axes = json::array();
+    for (const AxisStatus& a : d.axes)
+      axes.push_back({{"name", a.name},
+                      {"state", dds::state_name(a.state)},
+                      {"fault", a.fault},
+                      {"reference", a.reference},
+                      {"measurement", a.measurement},
+                      {"output", a.output}});
+    const bool lost = d.lost(now);
+    json j = {{"name", name},
+              {"alive", !lost},
+              {"lost", lost},
+              {"status_age_s", age_s(d, now)},
+              {"rate_hz", d.rate_hz},
+              {"realtime", d.realtime},
+              {"axes", axes},
+              {"cycles", d.cycles},
+              {"overruns", d.overruns},
+              {"trips", d.trips},
+              {"commands_rejected", d.commands_rejected},
+              {"telemetry_dropped", d.telemetry_dropped},
+              {"wake_latency_ns", latency_json(d.wake_latency)},
+              {"exec_time_ns", latency_json(d.exec_time)}};
+    if (lost) j["lost_reason"] = why_lost(d, now);
+    daemons.push_back(j);
+  }
+  return {{"domain", s.endpoint().domain}, {"daemons", daemons}};
+}
+
+std::string status_text(const Session& s, Clock::time_point now) {
+  std::string out;
+  for (const auto& [name, d] : s.daemons()) {
+    if (d.lost(now)) {
+      out += fmt::format("daemon {}  LOST: {}; last seen:\n", name, why_lost(d, now));
+    } else {
+      out += fmt::format("daemon {}  {:g} Hz, {}\n", name, d.rate_hz,
+                         d.realtime ? "real-time" : "NOT real-time (best-effort)");
+    }
+    out += fmt::format("  {:<8} {:<9} {:<16} {:>14} {:>14} {:>12}\n", "axis", "state", "fault",
+                       "reference", "measurement", "output");
+    for (const AxisStatus& a : d.axes)
+      out += fmt::format("  {:<8} {:<9} {:<16} {:>14.6e} {:>14.6e} {:>12.4e}\n", a.name,
+                         dds::state_name(a.state), a.fault, a.reference, a.measurement, a.output);
+    out += fmt::format(
+        "  cycles {}, overruns {}, trips {}, commands rejected {}, telemetry dropped {}\n",
+        d.cycles, d.overruns, d.trips, d.commands_rejected, d.telemetry_dropped);
+    out += fmt::format("  wake latency [us]  min {}  p50 {}  p99 {}  p99.9 {}  max {}\n",
+                       us(d.wake_latency.min), us(d.wake_latency.p50), us(d.wake_latency.p99),
+                       us(d.wake_latency.p999), us(d.wake_latency.max));
+    out += fmt::format("  exec time    [us]  min {}  p50 {}  p99 {}  p99.9 {}  max {}\n",
+                       us(d.exec_time.min), us(d.exec_time.p50), us(d.exec_time.p99),
+                       us(d.exec_time.p999), us(d.exec_time.max));
+  }
+  return out;
+}
+
+}  // namespace nanoloop::daemon::client

@@ -1,0 +1,135 @@
+#include "nanoloop/daemon/client/telemetry.hpp"
+
+#include <fmt/format.h>
+
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <stdexcept>
+
+namespace nanoloop::daemon::client {
+
+void SequenceTracker::observe(std::uint64_t seq) noexcept {
+  ++received_;
+  if (!first_) {
+    first_ = seq;
+    last_ = seq;
+    return;
+  }
+  if (seq > *last_) {
+    if (seq != *last_ + 1) {
+      lost_ += seq - *last_ - 1;
+      ++gaps_;
+    }
+  } else {
+    ++backwards_;  // restarted daemon or reordering: count from here
+  }
+  last_ = seq;
+}
+
+std::optional<std::size_t> TelemetryRecord::axis_index(const std::string& name) const {
+  for (std::size_t i = 0; i < axis_names_.size(); ++i)
+    if (axis_names_[i] == name) return i;
+  return std::nullopt;
+}
+
+bool TelemetryRecord::push(std::uint64_t seq, double t_s, const AxisValues* axes,
+                           std::size_t n_axes) {
+  if (n_axes != axis_count()) return false;
+  seq_.push_back(seq);
+  t_s_.push_back(t_s);
+  for (std::size_t a = 0; a < n_axes; ++a) {
+    values_.insert(values_.end(),
+                   {axes[a].reference, axes[a].measurement, axes[a].error, axes[a].output});
+    state_.push_back(axes[a].state);
+  }
+  return true;
+}
+
+void TelemetryRecord::append(TelemetryRecord&& o) {
+  if (o.empty()) return;
+  if (empty()) {
+    *this = std::move(o);
+    return;
+  }
+  if (o.axis_names_ != axis_names_) return;  // another daemon's layout: not ours to mix in
+  seq_.insert(seq_.end(), o.seq_.begin(), o.seq_.end());
+  t_s_.insert(t_s_.end(), o.t_s_.begin(), o.t_s_.end());
+  values_.insert(values_.end(), o.values_.begin(), o.values_.end());
+  state_.insert(state_.end(), o.state_.begin(), o.state_.end());
+}
+
+void TelemetryRecord::drop_front(std::size_t k) {
+  k = std::min(k, size());
+  const auto n = static_cast<std::ptrdiff_t>(k);
+  const auto na = static_cast<std::ptrdiff_t>(axis_count());
+  seq_.erase(seq_.begin(), seq_.begin() + n);
+  t_s_.erase(t_s_.begin(), t_s_.begin() + n);
+  values_.erase(values_.begin(), values_.begin() + n * na * 4);
+  state_.erase(state_.begin(), state_.begin() + n * na);
+}
+
+void TelemetryRecord::truncate(std::size_t n) {
+  if (n >= size()) return;
+  seq_.resize(n);
+  t_s_.resize(n);
+  values_.resize(n * axis_count() * 4);
+  state_.resize(n * axis_count());
+}
+
+AxisValues TelemetryRecord::axis(std::size_t k, std::size_t a) const noexcept {
+  return {reference(k, a), measurement(k, a), error(k, a), output(k, a), state(k, a)};
+}
+
+SequenceTracker TelemetryRecord::sequence() const noexcept {
+  SequenceTracker s;
+  for (const std::uint64_t q : seq_) s.observe(q);
+  return s;
+}
+
+void write_csv(const TelemetryRecord& r, const std::string& path,
+               const std::vector<std::string>& axes) {
+  std::vector<std::size_t> idx;
+  if (axes.empty()) {
+    for (std::size_t a = 0; a < r.axis_count(); ++a) idx.push_back(a);
+  } else {
+    for (const std::string& n : axes) {
+      const auto i = r.axis_index(n);
+      if (!i)
+        throw std::runtime_error(fmt::format("no axis '{}' in the telemetry (axes: {})", n,
+                                             fmt::join(r.axis_names(), ", ")));
+      idx.push_back(*i);
+    }
+  }
+  std::FILE* f = std::fopen(path.c_str(), "w");
+  if (f == nullptr)
+    throw std::runtime_error(fmt::format("cannot write {}: {}", path, std::strerror(errno)));
+  fmt::memory_buffer buf;
+  fmt::format_to(std::back_inserter(buf), "seq,t_s");
+  for (const std::size_t a : idx)
+    fmt::format_to(std::back_inserter(buf),
+                   ",{0}.reference,{0}.measurement,{0}.error,{0}.output,{0}.state",
+                   r.axis_names()[a]);
+  buf.push_back('\n');
+  bool ok = true;
+  for (std::size_t k = 0; k < r.size() && ok; ++k) {
+    // {} is the shortest representation that reads back exactly (fmt's Dragonbox), and fast.
+    fmt::format_to(std::back_inserter(buf), "{},{}", r.seq(k), r.t_s(k));
+    for (const std::size_t a : idx)
+      fmt::format_to(std::back_inserter(buf), ",{},{},{},{},{}", r.reference(k, a),
+                     r.measurement(k, a), r.error(k, a), r.output(k, a),
+                     static_cast<unsigned>(r.state(k, a)));
+    buf.push_back('\n');
+    if (buf.size() > (1U << 20)) {
+      ok = std::fwrite(buf.data(), 1, buf.size(), f) == buf.size();
+      buf.clear();
+    }
+  }
+  if (ok && buf.size() > 0) ok = std::fwrite(buf.data(), 1, buf.size(), f) == buf.size();
+  int err = ok ? 0 : errno;
+  if (std::fclose(f) != 0 && err == 0) err = errno;
+  if (!ok || err != 0)
+    throw std::runtime_error(fmt::format("cannot write {}: {}", path, std::strerror(err)));
+}
+
+}  // namespace nanoloop::daemon::client

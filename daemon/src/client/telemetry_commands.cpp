@@ -1,0 +1,481 @@
+// The client subcommands that consume telemetry: move (trajectory + metrics), record (CSV),
+// scope (live terminal view).
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <iostream>
+#include <memory>
+#include <thread>
+
+#include "nanoloop/daemon/client/commands.hpp"
+#include "nanoloop/daemon/client/detail.hpp"
+#include "nanoloop/daemon/dds/protocol.hpp"
+#include "nanoloop/daemon/trajectory.hpp"
+
+namespace nanoloop::daemon::client {
+
+using nlohmann::json;
+
+std::optional<std::size_t> find_move_start(const TelemetryRecord& r,
+                                           const std::vector<std::size_t>& axes,
+                                           const std::vector<double>& start, std::size_t from,
+                                           bool starts_at_start) {
+  for (std::size_t k = from; k < r.size(); ++k) {
+    bool moved = false;
+    for (std::size_t i = 0; i < axes.size(); ++i)
+      moved = moved || r.reference(k, axes[i]) != start[i];
+    if (!moved) continue;
+    // A smooth step, ramp, triangle, sine or circle samples its start position at t = 0: that
+    // cycle belongs to the move although its reference did not change yet.
+    if (starts_at_start && k > from) return k - 1;
+    return k;
+  }
+  return std::nullopt;
+}
+
+SimulationResult to_simulation_result(const TelemetryRecord& r,
+                                      const std::vector<std::size_t>& axes,
+                                      const std::vector<double>& start, std::size_t k0,
+                                      double window_s, double sample_period_s,
+                                      const Trajectory& trajectory, double rate_hz) {
+  SimulationResult res;
+  res.trajectory = trajectory;
+  res.duration_s = window_s;
+  res.rate_hz = rate_hz;
+  std::size_t end = k0;
+  // The same number of samples as `nanoloop simulate --duration window_s` (without losses).
+  while (end < r.size() && r.t_s(end) - r.t_s(k0) < window_s - 0.5 * sample_period_s) ++end;
+  res.cycles = end - k0;
+  for (std::size_t i = 0; i < axes.size(); ++i) {
+    AxisTrace t;
+    t.name = r.axis_names()[axes[i]];
+    t.start_reference = start[i];
+    for (std::size_t k = k0; k < end; ++k) {
+      t.t_s.push_back(r.t_s(k));
+      t.reference.push_back(r.reference(k, axes[i]));
+      t.measurement.push_back(r.measurement(k, axes[i]));
+      t.error.push_back(r.error(k, axes[i]));
+      t.output.push_back(r.output(k, axes[i]));
+      t.sensor_status.push_back(r.state(k, axes[i]));  // the CSV's last column: the axis state here
+    }
+    res.axes.push_back(std::move(t));
+  }
+  return res;
+}
+
+namespace detail {
+
+namespace {
+
+Clock::duration seconds(double s) {
+  return std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(s));
+}
+
+// Telemetry's sample period: seq counts published samples, t the loop's time.
+double sample_period(const TelemetryRecord& r, double rate_hz) {
+  if (r.size() >= 2 && r.seq(r.size() - 1) > r.seq(0))
+    return (r.t_s(r.size() - 1) - r.t_s(0)) / static_cast<double>(r.seq(r.size() - 1) - r.seq(0));
+  return rate_hz > 0 ? 1.0 / rate_hz : 0.0;
+}
+
+std::string no_telemetry(const Session& s, const TelemetryRecorder& rec) {
+  return fmt::format(
+      "no telemetry from daemon '{}' on domain {} within {:g} s{}", s.daemon(), s.endpoint().domain,
+      s.endpoint().timeout_s,
+      rec.mismatched_batches() > 0 ? " (batches with an unexpected axis layout)" : "");
+}
+
+std::size_t axis_in(const TelemetryRecord& r, const Session& s, const std::string& name) {
+  const auto i = r.axis_index(name);
+  if (!i)
+    throw ClientError(kExitUsage,
+                      fmt::format("daemon '{}' has no axis '{}' in its telemetry (axes: {})",
+                                  s.daemon(), name, fmt::join(r.axis_names(), ", ")));
+  return *i;
+}
+
+Endpoint telemetry_endpoint(const Common& c) {
+  Endpoint e = endpoint(c);
+  e.telemetry = true;
+  return e;
+}
+
+json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
+
+void print_metrics_text(const json& m, const std::string& daemon, const std::string& axes,
+                        const std::string& spec) {
+  std::cout << fmt::format("{}: {} on {} measured over {} s ({} samples at {} Hz, {} lost)\n",
+                           daemon, spec, axes, m["duration_s"].get<double>(),
+                           m["samples"].get<std::uint64_t>(), m["rate_hz"].get<double>(),
+                           m["lost_samples"].get<std::uint64_t>());
+  for (const auto& [name, a] : m["axes"].items()) {
+    std::cout << fmt::format("  axis {}: rms error {:.6g}, max error {:.6g}, final error {:.6g}",
+                             name, a["rms_error"].get<double>(), a["max_error"].get<double>(),
+                             a["final_error"].get<double>());
+    if (!a["overshoot_pct"].is_null())
+      std::cout << fmt::format(", overshoot {:.2f} %, settling (2 %) {}",
+                               a["overshoot_pct"].get<double>(),
+                               a["settling_time_ms"].is_null()
+                                   ? std::string("never")
+                                   : fmt::format("{:.3f} ms", a["settling_time_ms"].get<double>()));
+    std::cout << "\n";
+  }
+}
+
+void add_move_command(CLI::App& app) {
+  struct Args {
+    Common c;
+    std::string axes, spec, csv, plot;
+    double settle_s = 0.1;
+    double for_s = 0.0;
+    bool keep_running = false;
+  };
+  auto a = std::make_shared<Args>();
+  CLI::App* sub = app.add_subcommand(
+      "move",
+      "run a trajectory in the daemon's loop and print its metrics, as `nanoloop simulate` does");
+  sub->add_option("axis", a->axes, "the axis, or x,y for a circle")->required();
+  sub->add_option("spec", a->spec, trajectory_grammar())->required();
+  sub->add_option("--settle", a->settle_s,
+                  "step-like moves: measure this long after the reference stops moving [s]")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  sub->add_option(
+         "--for", a->for_s,
+         "periodic moves: measure this long [s] (default: 6 periods), then stop the trajectory")
+      ->check(CLI::PositiveNumber);
+  sub->add_flag("--keep-running", a->keep_running,
+                "periodic moves: leave the trajectory running after --for");
+  sub->add_option(
+      "--csv", a->csv,
+      "write the move's samples (as `nanoloop simulate --csv`; last column: axis state)");
+  sub->add_option("--plot", a->plot, "write an SVG of reference, measurement, error and output");
+  add_common(sub, a->c);
+  sub->callback([a] {
+    run("move", [&] {
+      Session s(telemetry_endpoint(a->c));
+      const Clock::time_point until = s.deadline();
+      const double rate_hz = s.wait_for_daemon(until).rate_hz;
+      // The daemon judges the spec (the same parser, the same message); the client needs it only to
+      // know how long to measure. A spec it cannot parse is still sent, to be rejected there.
+      std::optional<Trajectory> traj;
+      std::string parse_error;
+      try {
+        traj = parse_trajectory(a->spec);
+      } catch (const std::exception& e) {
+        parse_error = e.what();
+      }
+      install_interrupt_handler();
+      TelemetryRecorder rec(s, s.daemon());
+      if (!rec.wait_first(until)) throw ClientError(kExitNoReply, no_telemetry(s, rec));
+      TelemetryRecord all = rec.drain();
+      const std::size_t n_before = all.size();
+      const Reply r = s.trajectory(a->axes, a->spec);
+      const std::string what = fmt::format("move {} {}", a->axes, a->spec);
+      if (r.code != 0)
+        throw ClientError(kExitRejected, fmt::format("daemon '{}' rejected {} ({}): {}", s.daemon(),
+                                                     what, code_name(r.code), r.message));
+      if (!traj)
+        throw ClientError(
+            kExitIncomplete,
+            fmt::format("daemon '{}' accepted {}, which this client cannot measure: {}", s.daemon(),
+                        what, parse_error));
+      if (!a->c.json)
+        std::cout << fmt::format("{}: {}\n", s.daemon(), r.message.empty() ? "ok" : r.message);
+      const double window_s = traj->periodic() ? (a->for_s > 0 ? a->for_s : 6.0 / traj->freq_hz())
+                                               : traj->duration_s() + a->settle_s;
+
+      std::vector<std::size_t> idx;
+      std::vector<double> start;
+      for (const std::string& n : dds::split_axes(a->axes)) {
+        idx.push_back(axis_in(all, s, n));
+        start.push_back(all.reference(n_before - 1, idx.back()));
+      }
+      // Collect until the window after the move's first cycle is covered, in loop time (a loop
+      // that skips missed periods runs slower than the wall clock). Give up when the telemetry
+      // stops for --timeout, or the move does not begin within that after the reply.
+      const auto stall = seconds(s.endpoint().timeout_s);
+      const Clock::time_point accepted = Clock::now();
+      Clock::time_point last_data = accepted;
+      std::optional<std::size_t> k0;
+      double dt = 1.0 / rate_hz;
+      for (;;) {
+        TelemetryRecord more = rec.drain();
+        if (!more.empty()) last_data = Clock::now();
+        all.append(std::move(more));
+        dt = sample_period(all, rate_hz);
+        if (!k0)
+          k0 = find_move_start(all, idx, start, n_before, traj->kind() != TrajectoryKind::kStep);
+        if (k0 && all.t_s(all.size() - 1) - all.t_s(*k0) >= window_s - 1.5 * dt) break;
+        if (interrupted()) {
+          // Ctrl-C is a person's "stop": the move stops where it is (a killed client, by
+          // contrast, leaves the loop's trajectory running).
+          for (const std::string& n : dds::split_axes(a->axes))
+            (void)s.command(nanoloop_msg_STOP_TRAJECTORY, n);
+          throw ClientError(kExitIncomplete,
+                            fmt::format("interrupted: {} stopped on daemon '{}'", what, s.daemon()));
+        }
+        const Clock::time_point now = Clock::now();
+        if (!k0 && now - accepted > stall + seconds(std::min(window_s, 1.0)))
+          throw ClientError(
+              kExitIncomplete,
+              fmt::format("daemon '{}' accepted {}, but the reference of {} did not move",
+                          s.daemon(), what, a->axes));
+        if (now - last_data > stall) {
+          if (!k0) throw ClientError(kExitIncomplete, no_telemetry(s, rec) + " (it stopped)");
+          break;  // the telemetry stopped short of the window: measured on what came, reported
+                  // below
+        }
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+      }
+      if (traj->periodic() && !a->keep_running) {
+        for (const std::string& n : dds::split_axes(a->axes)) {
+          const Reply stop = s.command(nanoloop_msg_STOP_TRAJECTORY, n);
+          if (stop.code != 0)
+            std::cerr << fmt::format("nanoloop move: stop-trajectory {}: {}\n", n, stop.message);
+        }
+      }
+      const SimulationResult res =
+          to_simulation_result(all, idx, start, *k0, window_s, dt, *traj, rate_hz);
+      SequenceTracker seq;
+      for (std::size_t k = *k0; k < *k0 + res.cycles; ++k) seq.observe(all.seq(k));
+      json m = metrics_json(res);
+      m.erase("outputs_clamped");
+      m["daemon"] = s.daemon();
+      m["samples"] = res.cycles;
+      m["lost_samples"] = seq.lost();
+      m["sample_period_s"] = num(dt);
+      const double covered =
+          res.cycles > 0 ? res.axes[0].t_s.back() - res.axes[0].t_s.front() + dt : 0.0;
+      const bool short_record = covered < window_s - 1.5 * dt;
+      if (short_record) m["covered_s"] = covered;
+      if (a->c.json)
+        std::cout << m.dump(2) << "\n";
+      else
+        print_metrics_text(m, s.daemon(), a->axes, a->spec);
+      if (!a->csv.empty()) write_csv(res, a->csv);
+      if (!a->plot.empty())
+        write_simulation_plot(res, a->plot,
+                              fmt::format("nanoloop move: {} on daemon {}", a->spec, s.daemon()));
+      if (seq.lost() > 0)
+        std::cerr << fmt::format("nanoloop move: {} telemetry samples lost in the window\n",
+                                 seq.lost());
+      if (short_record)
+        throw ClientError(
+            kExitIncomplete,
+            fmt::format("telemetry covered {:.4g} s of the {:.4g} s window", covered, window_s));
+    });
+  });
+}
+
+void add_record_command(CLI::App& app) {
+  struct Args {
+    Common c;
+    double duration_s = 0.0;
+    std::string csv;
+    std::vector<std::string> axes;
+    bool fail_on_loss = false;
+  };
+  auto a = std::make_shared<Args>();
+  CLI::App* sub =
+      app.add_subcommand("record", "write the daemon's telemetry to CSV and count lost samples");
+  sub->add_option("--duration", a->duration_s, "loop time to record [s]")
+      ->required()
+      ->check(CLI::PositiveNumber);
+  sub->add_option(
+         "--csv", a->csv,
+         "output file: seq, t_s, then per axis reference, measurement, error, output, state")
+      ->required();
+  sub->add_option("--axis", a->axes, "axes to write (comma-separated or repeated); default all")
+      ->delimiter(',');
+  sub->add_flag("--fail-on-loss", a->fail_on_loss, "exit 4 if any sample was lost");
+  add_common(sub, a->c);
+  sub->callback([a] {
+    run("record", [&] {
+      Session s(telemetry_endpoint(a->c));
+      const Clock::time_point until = s.deadline();
+      const DaemonStatus& d0 = s.wait_for_daemon(until);
+      const double rate_hz = d0.rate_hz;
+      const std::uint64_t dropped_before = d0.telemetry_dropped;
+      install_interrupt_handler();
+      TelemetryRecorder rec(s, s.daemon());
+      if (!rec.wait_first(until)) throw ClientError(kExitNoReply, no_telemetry(s, rec));
+      // --duration of loop time (a loop that skips missed periods runs slower than the wall
+      // clock); cut short on Ctrl-C or when the telemetry stops for --timeout.
+      TelemetryRecord all;
+      const auto stall = seconds(s.endpoint().timeout_s);
+      Clock::time_point last_data = Clock::now();
+      bool cut_short = false;
+      double dt = 1.0 / rate_hz;
+      for (;;) {
+        TelemetryRecord more = rec.drain();
+        if (!more.empty()) last_data = Clock::now();
+        all.append(std::move(more));
+        dt = sample_period(all, rate_hz);
+        if (!all.empty() && all.t_s(all.size() - 1) - all.t_s(0) >= a->duration_s - 1.5 * dt) break;
+        if (interrupted() || Clock::now() - last_data > stall) {
+          cut_short = true;
+          break;
+        }
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      }
+      rec.stop();
+      std::size_t n = 0;
+      while (n < all.size() && all.t_s(n) - all.t_s(0) < a->duration_s - 0.5 * dt) ++n;
+      all.truncate(n);
+      for (const std::string& ax : a->axes) (void)axis_in(all, s, ax);
+      s.poll_status();
+      const std::uint64_t dropped_after = s.daemons().at(s.daemon()).telemetry_dropped;
+      const SequenceTracker seq = all.sequence();
+      write_csv(all, a->csv, a->axes);
+      const double span = all.empty() ? 0.0 : all.t_s(all.size() - 1) - all.t_s(0) + dt;
+      if (a->c.json) {
+        std::cout << json{{"daemon", s.daemon()},
+                          {"csv", a->csv},
+                          {"samples", all.size()},
+                          {"duration_s", span},
+                          {"rate_hz", dt > 0 ? 1.0 / dt : 0.0},
+                          {"lost_samples", seq.lost()},
+                          {"gaps", seq.gaps()},
+                          {"seq_backwards", seq.backwards()},
+                          {"first_seq", seq.first().value_or(0)},
+                          {"last_seq", seq.last().value_or(0)},
+                          {"daemon_telemetry_dropped", dropped_after - dropped_before},
+                          {"max_batch_interval_s", rec.max_batch_interval_s()},
+                          {"complete", !cut_short}}
+                         .dump(2)
+                  << "\n";
+      } else {
+        std::cout << fmt::format(
+            "{}: {} samples over {:.6g} s ({:.6g} Hz) to {}; lost {} in {} gap(s){}; daemon "
+            "dropped {} in its ring\n",
+            s.daemon(), all.size(), span, dt > 0 ? 1.0 / dt : 0.0, a->csv, seq.lost(), seq.gaps(),
+            seq.backwards() > 0 ? fmt::format(", {} out of order", seq.backwards()) : "",
+            dropped_after - dropped_before);
+      }
+      if (cut_short)
+        throw ClientError(kExitIncomplete,
+                          fmt::format("recorded {:.4g} s of {:.4g} s ({})", span, a->duration_s,
+                                      interrupted() ? "interrupted" : "the telemetry stopped"));
+      if (a->fail_on_loss && seq.lost() > 0)
+        throw ClientError(kExitIncomplete, fmt::format("{} samples lost", seq.lost()));
+    });
+  });
+}
+
+// A row per refresh: loop time, reference, measurement, error (means over the refresh), the
+// largest |error| in it, the state, and a strip where 'r' is the reference, 'm' the measurement
+// ('*' both), scaled to the range seen so far (a new scale line when it grows).
+void add_scope_command(CLI::App& app) {
+  struct Args {
+    Common c;
+    std::string axis;
+    double duration_s = 0.0;
+    double rows_hz = 10.0;
+    int width = 50;
+  };
+  auto a = std::make_shared<Args>();
+  CLI::App* sub = app.add_subcommand(
+      "scope", "live terminal view of an axis: reference, measurement, error (Ctrl-C ends)");
+  sub->add_option("axis", a->axis, "axis name")->required();
+  sub->add_option("--duration", a->duration_s, "stop after this many seconds (0: until Ctrl-C)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  sub->add_option("--rate", a->rows_hz, "rows per second")
+      ->capture_default_str()
+      ->check(CLI::Range(0.5, 100.0));
+  sub->add_option("--width", a->width, "width of the strip in characters")
+      ->capture_default_str()
+      ->check(CLI::Range(10, 400));
+  add_common(sub, a->c);
+  sub->callback([a] {
+    run("scope", [&] {
+      Session s(telemetry_endpoint(a->c));
+      const Clock::time_point until = s.deadline();
+      s.wait_for_daemon(until);
+      install_interrupt_handler();
+      TelemetryRecorder rec(s, s.daemon());
+      if (!rec.wait_first(until)) throw ClientError(kExitNoReply, no_telemetry(s, rec));
+      const Clock::time_point end =
+          a->duration_s > 0 ? Clock::now() + seconds(a->duration_s) : Clock::time_point::max();
+      const auto row_period = seconds(1.0 / a->rows_hz);
+      std::optional<std::size_t> ax;
+      double lo = 0.0, hi = 0.0;
+      bool scaled = false;
+      std::uint64_t rows = 0;
+      Clock::time_point last_data = Clock::now();
+      const auto w = static_cast<std::size_t>(a->width);
+      for (Clock::time_point next = Clock::now() + row_period; !interrupted() && Clock::now() < end;
+           next += row_period) {
+        std::this_thread::sleep_until(std::min(next, end));
+        TelemetryRecord r = rec.drain();
+        if (r.empty()) {
+          if (Clock::now() - last_data > std::chrono::seconds(1)) {
+            std::cout << fmt::format(
+                             "{:>9}  (no telemetry from {} for {:.1f} s)\n", "", s.daemon(),
+                             std::chrono::duration<double>(Clock::now() - last_data).count())
+                      << std::flush;
+          }
+          continue;
+        }
+        last_data = Clock::now();
+        if (!ax) {
+          ax = axis_in(r, s, a->axis);
+        }
+        double ref = 0, meas = 0, err = 0, emax = 0, vmin = INFINITY, vmax = -INFINITY;
+        for (std::size_t k = 0; k < r.size(); ++k) {
+          ref += r.reference(k, *ax);
+          meas += r.measurement(k, *ax);
+          err += r.error(k, *ax);
+          emax = std::max(emax, std::abs(r.error(k, *ax)));
+          vmin = std::min({vmin, r.reference(k, *ax), r.measurement(k, *ax)});
+          vmax = std::max({vmax, r.reference(k, *ax), r.measurement(k, *ax)});
+        }
+        const auto n = static_cast<double>(r.size());
+        ref /= n;
+        meas /= n;
+        err /= n;
+        if (!scaled || vmin < lo || vmax > hi) {
+          const double span = std::max(
+              {vmax - vmin, hi - lo, 1e-3 * std::max(std::abs(vmin), std::abs(vmax)), 1e-12});
+          lo = scaled ? std::min(lo, vmin - 0.1 * span) : vmin - 0.1 * span;
+          hi = scaled ? std::max(hi, vmax + 0.1 * span) : vmax + 0.1 * span;
+          scaled = true;
+          std::cout << fmt::format("{:>9}  {:>13}  {:>13}  {:>11}  {:>10}  {:<8} |{:<{}}{:>{}}|\n",
+                                   "t [s]", "reference", "measurement", "error", "max|error|",
+                                   "state", fmt::format("{:.3e}", lo), w / 2,
+                                   fmt::format("{:.3e}", hi), w - w / 2);
+        }
+        std::string strip(w, ' ');
+        const auto col = [&](double v) {
+          const double f = (v - lo) / (hi - lo);
+          return static_cast<std::size_t>(std::clamp(std::lround(f * static_cast<double>(w - 1)),
+                                                     0L, static_cast<long>(w - 1)));
+        };
+        strip[col(ref)] = 'r';
+        strip[col(meas)] = strip[col(meas)] == 'r' ? '*' : 'm';
+        std::cout << fmt::format(
+                         "{:>9.3f}  {:>+13.6e}  {:>+13.6e}  {:>+11.3e}  {:>10.3e}  {:<8} |{}|\n",
+                         r.t_s(r.size() - 1), ref, meas, err, emax,
+                         dds::state_name(r.state(r.size() - 1, *ax)), strip)
+                  << std::flush;
+        ++rows;
+      }
+      const SequenceTracker seq = rec.sequence();
+      std::cout << fmt::format("scope {} on {}: {} samples, {} lost in {} gap(s)\n", a->axis,
+                               s.daemon(), seq.received(), seq.lost(), seq.gaps());
+    });
+  });
+}
+
+}  // namespace
+
+void add_telemetry_commands(CLI::App& app) {
+  add_move_command(app);
+  add_record_command(app);
+  add_scope_command(app);
+}
+
+}  // namespace detail
+}  // namespace nanoloop::daemon::client

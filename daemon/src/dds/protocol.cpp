@@ -1,0 +1,211 @@
+#include "nanoloop/daemon/dds/protocol.hpp"
+
+#include <fmt/format.h>
+
+#include <charconv>
+#include <cmath>
+
+namespace nanoloop::daemon::dds {
+
+namespace {
+
+std::string_view trim(std::string_view s) noexcept {
+  while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.remove_prefix(1);
+  while (!s.empty() && (s.back() == ' ' || s.back() == '\t')) s.remove_suffix(1);
+  return s;
+}
+
+}  // namespace
+
+const char* to_string(ReplyCode c) noexcept {
+  switch (c) {
+    case ReplyCode::kOk:
+      return "ok";
+    case ReplyCode::kNotFinite:
+      return "not-finite";
+    case ReplyCode::kOutOfRange:
+      return "out-of-range";
+    case ReplyCode::kUnknownAxis:
+      return "unknown-axis";
+    case ReplyCode::kWrongState:
+      return "wrong-state";
+    case ReplyCode::kMalformed:
+      return "malformed";
+    case ReplyCode::kBadTune:
+      return "bad-tune";
+    case ReplyCode::kBusy:
+      return "busy";
+    case ReplyCode::kStopping:
+      return "stopping";
+  }
+  return "?";
+}
+
+std::string to_string(nanoloop_msg_CommandKind kind) {
+  switch (kind) {
+    case nanoloop_msg_ARM:
+      return "arm";
+    case nanoloop_msg_DISARM:
+      return "disarm";
+    case nanoloop_msg_RESET_FAULT:
+      return "reset-fault";
+    case nanoloop_msg_TUNE:
+      return "tune";
+    case nanoloop_msg_SET_LIMITS:
+      return "set-limits";
+    case nanoloop_msg_STOP_TRAJECTORY:
+      return "stop-trajectory";
+  }
+  return fmt::format("kind {}", static_cast<int>(kind));
+}
+
+std::optional<nanoloop_msg_CommandKind> parse_command_kind(std::string_view n) noexcept {
+  if (n == "arm") return nanoloop_msg_ARM;
+  if (n == "disarm") return nanoloop_msg_DISARM;
+  if (n == "reset-fault" || n == "reset") return nanoloop_msg_RESET_FAULT;
+  if (n == "tune") return nanoloop_msg_TUNE;
+  if (n == "set-limits") return nanoloop_msg_SET_LIMITS;
+  if (n == "stop-trajectory") return nanoloop_msg_STOP_TRAJECTORY;
+  return std::nullopt;
+}
+
+bool accepts_all_axes(nanoloop_msg_CommandKind kind) noexcept {
+  return kind == nanoloop_msg_ARM || kind == nanoloop_msg_DISARM ||
+         kind == nanoloop_msg_RESET_FAULT || kind == nanoloop_msg_STOP_TRAJECTORY;
+}
+
+std::string state_name(std::uint8_t state) {
+  switch (state) {
+    case 0:
+      return "DISABLED";
+    case 1:
+      return "ARMED";
+    case 2:
+      return "RUNNING";
+    case 3:
+      return "FAULT";
+    default:
+      return fmt::format("state {}", state);
+  }
+}
+
+std::vector<KeyValue> parse_key_values(std::string_view args, std::string_view what) {
+  std::vector<KeyValue> out;
+  std::size_t i = 0;
+  while (i < args.size()) {
+    while (i < args.size() && (args[i] == ' ' || args[i] == '\t')) ++i;
+    if (i >= args.size()) break;
+    std::size_t j = i;
+    while (j < args.size() && args[j] != ' ' && args[j] != '\t') ++j;
+    const std::string_view token = args.substr(i, j - i);
+    i = j;
+    const auto eq = token.find('=');
+    if (eq == std::string_view::npos || eq == 0 || eq + 1 == token.size())
+      throw Rejection(ReplyCode::kMalformed, fmt::format("{}: '{}' is not key=value", what, token));
+    KeyValue kv{std::string(token.substr(0, eq)), std::string(token.substr(eq + 1))};
+    for (const KeyValue& o : out)
+      if (o.key == kv.key)
+        throw Rejection(ReplyCode::kMalformed,
+                        fmt::format("{}: '{}' is given twice", what, kv.key));
+    out.push_back(std::move(kv));
+  }
+  return out;
+}
+
+double parse_number(std::string_view text, std::string_view what) {
+  std::string_view t = trim(text);
+  if (!t.empty() && t.front() == '+') t.remove_prefix(1);
+  double v = 0.0;
+  const auto [end, ec] = std::from_chars(t.data(), t.data() + t.size(), v);
+  if (t.empty() || ec != std::errc() || end != t.data() + t.size())
+    throw Rejection(ReplyCode::kMalformed, fmt::format("{}: '{}' is not a number", what, text));
+  check_finite(v, what);
+  return v;
+}
+
+void check_finite(double value, std::string_view what) {
+  if (!std::isfinite(value))
+    throw Rejection(ReplyCode::kNotFinite,
+                    fmt::format("{}: {} is not a finite number", what, value));
+}
+
+LimitsArgs parse_limits_args(std::string_view args, std::string_view what) {
+  LimitsArgs l;
+  const std::vector<KeyValue> kvs = parse_key_values(args, what);
+  if (kvs.empty())
+    throw Rejection(
+        ReplyCode::kMalformed,
+        fmt::format("{}: no limits given (expected \"reference=MIN,MAX slew=V\")", what));
+  for (const KeyValue& kv : kvs) {
+    if (kv.key == "reference") {
+      const auto comma = kv.value.find(',');
+      if (comma == std::string::npos)
+        throw Rejection(ReplyCode::kMalformed,
+                        fmt::format("{}: reference '{}' is not MIN,MAX", what, kv.value));
+      const double lo = parse_number(std::string_view(kv.value).substr(0, comma),
+                                     fmt::format("{}: reference MIN", what));
+      const double hi = parse_number(std::string_view(kv.value).substr(comma + 1),
+                                     fmt::format("{}: reference MAX", what));
+      if (!(lo < hi))
+        throw Rejection(
+            ReplyCode::kOutOfRange,
+            fmt::format("{}: reference [{}, {}] is empty (MIN < MAX needed)", what, lo, hi));
+      l.ref_min = lo;
+      l.ref_max = hi;
+    } else if (kv.key == "slew") {
+      const double s = parse_number(kv.value, fmt::format("{}: slew", what));
+      if (!(s > 0.0))
+        throw Rejection(ReplyCode::kOutOfRange,
+                        fmt::format("{}: slew {} is not allowed (> 0)", what, s));
+      l.slew_per_s = s;
+    } else {
+      throw Rejection(ReplyCode::kMalformed,
+                      fmt::format("{}: unknown key '{}' (allowed: reference, slew)", what, kv.key));
+    }
+  }
+  return l;
+}
+
+std::string format_limits_args(const LimitsArgs& l) {
+  std::string s;
+  if (l.ref_min && l.ref_max) s = fmt::format("reference={},{}", *l.ref_min, *l.ref_max);
+  if (l.slew_per_s) s += fmt::format("{}slew={}", s.empty() ? "" : " ", *l.slew_per_s);
+  return s;
+}
+
+std::vector<std::string> split_axes(std::string_view axes) {
+  std::vector<std::string> out;
+  std::size_t start = 0;
+  for (;;) {
+    const auto comma = axes.find(',', start);
+    const std::string_view name = trim(axes.substr(
+        start, comma == std::string_view::npos ? std::string_view::npos : comma - start));
+    if (name.empty())
+      throw Rejection(ReplyCode::kMalformed, fmt::format("axes '{}': an axis name is empty", axes));
+    for (const std::string& o : out)
+      if (o == name)
+        throw Rejection(ReplyCode::kMalformed,
+                        fmt::format("axes '{}': axis '{}' is given twice", axes, name));
+    out.emplace_back(name);
+    if (comma == std::string_view::npos) break;
+    start = comma + 1;
+  }
+  if (out.size() > 2)
+    throw Rejection(ReplyCode::kMalformed,
+                    fmt::format("axes '{}': at most two axes (x,y for a circle)", axes));
+  return out;
+}
+
+std::vector<std::string> tune_keys(std::string_view method) {
+  if (method == "pid-alpha")
+    return {"plant-gain", "plant-w0", "plant-zeta",  "delay",     "mass-factor",
+            "fc-hz",      "alpha",    "i-taming-hz", "prewarp-hz"};
+  if (method == "pi2d") return {"delay", "radius-ratio", "ignore-delay", "prewarp-hz"};
+  if (method == "damping-injection") return {"mass", "zeta", "A", "vmax", "emax", "prewarp-hz"};
+  if (method == "ppf") return {"delay", "ct-gain", "cd-n0", "cd-d1", "cd-d0", "prewarp-hz"};
+  if (method == "pvpf")
+    return {"delay", "ct-gain", "cd-n1", "cd-n0", "cd-d1", "cd-d0", "prewarp-hz"};
+  return {};
+}
+
+}  // namespace nanoloop::daemon::dds

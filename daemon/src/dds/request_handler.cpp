@@ -1,0 +1,443 @@
+#include "nanoloop/daemon/dds/request_handler.hpp"
+
+#include <fmt/format.h>
+
+#include <cmath>
+#include <cstring>
+
+namespace nanoloop::daemon::dds {
+
+namespace c = nanoloop::controllers;
+
+namespace {
+
+std::string str_of(const char* s) { return s != nullptr ? std::string(s) : std::string(); }
+
+bool blank(const std::string& s) { return s.find_first_not_of(" \t") == std::string::npos; }
+
+std::string state_text(const CycleRecord& r, std::size_t i) {
+  const AxisRecord& a = r.axes[i];
+  if (a.state == AxisState::kFault) return fmt::format("in FAULT ({})", to_string(a.cause));
+  return std::string(to_string(a.state));
+}
+
+[[noreturn]] void reject(ReplyCode code, const std::string& message) {
+  throw Rejection(code, message);
+}
+
+std::string not_running(const char* what, const std::string& axis, const CycleRecord& r,
+                        std::size_t i) {
+  const bool fault = r.axes[i].state == AxisState::kFault;
+  return fmt::format("{} {}: the axis is {}, RUNNING is needed ({})", what, axis, state_text(r, i),
+                     fault ? "reset-fault, then arm" : "arm it first");
+}
+
+std::string limits_text(const AxisLimits& l) {
+  return fmt::format("[{}, {}]", l.ref_min, l.ref_max);
+}
+
+// ---- tune: the config file's controller keys, applied to a copy of the axis's spec ----------
+enum class Constraint { kAny, kPositive, kNonNegative };
+
+void constrain(const std::string& what, const std::string& key, double v, Constraint k) {
+  if (k == Constraint::kPositive && !(v > 0.0))
+    throw Rejection(ReplyCode::kBadTune,
+                    fmt::format("{}: {} {} is not allowed (> 0)", what, key, v));
+  if (k == Constraint::kNonNegative && !(v >= 0.0))
+    throw Rejection(ReplyCode::kBadTune,
+                    fmt::format("{}: {} {} is not allowed (>= 0)", what, key, v));
+}
+
+bool parse_bool(const std::string& what, const std::string& key, const std::string& v) {
+  if (v == "true" || v == "1") return true;
+  if (v == "false" || v == "0") return false;
+  throw Rejection(ReplyCode::kMalformed,
+                  fmt::format("{}: {} '{}' is not true or false", what, key, v));
+}
+
+void apply_tune(ControllerSpec& spec, const std::string& what, const KeyValue& kv) {
+  const std::string method = spec.method();
+  const auto number = [&](Constraint k) {
+    const double v = parse_number(kv.value, fmt::format("{}: {}", what, kv.key));
+    constrain(what, kv.key, v, k);
+    return v;
+  };
+  const auto unknown = [&]() -> void {
+    std::string allowed;
+    for (const std::string& k : tune_keys(method)) allowed += (allowed.empty() ? "" : ", ") + k;
+    throw Rejection(ReplyCode::kBadTune, fmt::format("{}: '{}' is not a {} parameter (allowed: {})",
+                                                     what, kv.key, method, allowed));
+  };
+  const std::string& k = kv.key;
+  if (k == "prewarp-hz") {
+    spec.prewarp_hz = number(Constraint::kNonNegative);
+    return;
+  }
+  if (auto* s = std::get_if<c::PidAlphaSpec>(&spec.spec)) {
+    if (k == "plant-gain")
+      s->plant.K = number(Constraint::kPositive);
+    else if (k == "plant-w0")
+      s->plant.w0_rad_s = number(Constraint::kPositive);
+    else if (k == "plant-zeta")
+      s->plant.zeta = number(Constraint::kNonNegative);
+    else if (k == "delay")
+      s->plant.delay_s = number(Constraint::kNonNegative);
+    else if (k == "mass-factor")
+      s->plant.mass_factor = number(Constraint::kPositive);
+    else if (k == "fc-hz")
+      s->fc_hz = number(Constraint::kPositive);
+    else if (k == "alpha")
+      s->alpha = number(Constraint::kAny);
+    else if (k == "i-taming-hz")
+      s->i_taming_hz = number(Constraint::kNonNegative);
+    else
+      unknown();
+  } else if (auto* p = std::get_if<c::Pi2dSpec>(&spec.spec)) {
+    if (k == "delay")
+      p->delay_s = number(Constraint::kNonNegative);
+    else if (k == "radius-ratio")
+      p->radius_ratio = number(Constraint::kPositive);
+    else if (k == "ignore-delay")
+      p->ignore_delay = parse_bool(what, k, kv.value);
+    else
+      unknown();
+  } else if (auto* d = std::get_if<c::DampingInjectionSpec>(&spec.spec)) {
+    if (k == "mass")
+      d->mass_kg = number(Constraint::kPositive);
+    else if (k == "zeta")
+      d->zeta = number(Constraint::kPositive);
+    else if (k == "A")
+      d->A = number(Constraint::kPositive);
+    else if (k == "vmax")
+      d->vmax = number(Constraint::kPositive);
+    else if (k == "emax")
+      d->emax = number(Constraint::kPositive);
+    else
+      unknown();
+  } else if (auto* f = std::get_if<c::PositiveFeedbackSpec>(&spec.spec)) {
+    if (k == "delay")
+      f->delay_s = number(Constraint::kNonNegative);
+    else if (k == "ct-gain")
+      f->kt = number(Constraint::kPositive);
+    else if (k == "cd-n1" && f->kind == c::PositiveFeedbackKind::kPvpf)
+      f->n1 = number(Constraint::kAny);
+    else if (k == "cd-n0")
+      f->n0 = number(Constraint::kAny);
+    else if (k == "cd-d1")
+      f->d1 = number(Constraint::kPositive);
+    else if (k == "cd-d0")
+      f->d0 = number(Constraint::kPositive);
+    else
+      unknown();
+  }
+}
+
+// The range a trajectory's reference covers, from where the axis is now (trajectory.hpp shapes).
+std::pair<double, double> excursion(const Trajectory& t, std::size_t component, double p0) {
+  const double a = t.amplitude();
+  switch (t.kind()) {
+    case TrajectoryKind::kStep:
+    case TrajectoryKind::kSmoothStep:
+      return {std::min(p0, p0 + a), std::max(p0, p0 + a)};
+    case TrajectoryKind::kRamp:
+      return {std::min(p0, p0 + t.distance()), std::max(p0, p0 + t.distance())};
+    case TrajectoryKind::kTriangle:
+    case TrajectoryKind::kSine:
+      return {p0 - std::abs(a), p0 + std::abs(a)};
+    case TrajectoryKind::kCircle:
+      return component == 0 ? std::pair{p0 - a, p0 + a} : std::pair{p0, p0 + 2.0 * a};
+  }
+  return {p0, p0};
+}
+
+}  // namespace
+
+RequestHandler::RequestHandler(const Config& config, LatestFn latest, CommandProducer& producer,
+                               std::chrono::milliseconds push_timeout)
+    : config_(config),
+      latest_(std::move(latest)),
+      producer_(&producer),
+      push_timeout_(push_timeout) {
+  for (const AxisConfig& a : config_.axes) {
+    limits_.push_back(a.limits);
+    specs_.push_back(a.controller);
+  }
+}
+
+bool RequestHandler::for_me(const char* daemon) {
+  if (daemon != nullptr && config_.name == daemon) return true;
+  other_daemon_.fetch_add(1, std::memory_order_relaxed);
+  return false;
+}
+
+Outcome RequestHandler::judge(const std::function<Outcome()>& f) {
+  Outcome o;
+  if (stopping_.load(std::memory_order_relaxed)) {
+    o = {ReplyCode::kStopping, fmt::format("nanoloopd '{}' is stopping", config_.name)};
+  } else {
+    try {
+      o = f();
+    } catch (const Rejection& r) {
+      o = {r.code(), r.what()};
+    }
+  }
+  (o.ok() ? accepted_ : rejected_).fetch_add(1, std::memory_order_relaxed);
+  return o;
+}
+
+std::optional<Outcome> RequestHandler::on_setpoint(const nanoloop_msg_Setpoint& s) {
+  if (!for_me(s.daemon)) return std::nullopt;
+  return judge([&] { return setpoint(s); });
+}
+std::optional<Outcome> RequestHandler::on_trajectory(const nanoloop_msg_Trajectory& t) {
+  if (!for_me(t.daemon)) return std::nullopt;
+  return judge([&] { return trajectory(t); });
+}
+std::optional<Outcome> RequestHandler::on_command(const nanoloop_msg_Command& c) {
+  if (!for_me(c.daemon)) return std::nullopt;
+  return judge([&] { return command(c); });
+}
+
+std::size_t RequestHandler::axis_index(const std::string& name, const char* what) const {
+  for (std::size_t i = 0; i < config_.axes.size(); ++i)
+    if (config_.axes[i].name == name) return i;
+  std::string names;
+  for (const AxisConfig& a : config_.axes) names += (names.empty() ? "" : ", ") + a.name;
+  throw Rejection(ReplyCode::kUnknownAxis,
+                  fmt::format("{}: axis '{}' is not one of {}", what, name, names));
+}
+
+std::vector<std::size_t> RequestHandler::axes_of(const std::string& name, const char* what) const {
+  std::vector<std::size_t> out;
+  if (name == kAllAxes) {
+    for (std::size_t i = 0; i < config_.axes.size(); ++i) out.push_back(i);
+    return out;
+  }
+  try {
+    out.push_back(axis_index(name, what));
+  } catch (const Rejection& r) {
+    throw Rejection(r.code(), std::string(r.what()) + " (or all)");
+  }
+  return out;
+}
+
+void RequestHandler::push_all(const std::vector<Command>& cs) {
+  for (std::size_t k = 0; k < cs.size(); ++k) {
+    if (!producer_->push(cs[k], push_timeout_)) {
+      throw Rejection(
+          ReplyCode::kBusy,
+          k == 0 ? fmt::format("command ring full for {} ms: try again", push_timeout_.count())
+                 : fmt::format("command ring full for {} ms after {} of {} axes: try again",
+                               push_timeout_.count(), k, cs.size()));
+    }
+  }
+}
+
+Outcome RequestHandler::setpoint(const nanoloop_msg_Setpoint& s) {
+  const std::string axis = str_of(s.axis);
+  const std::size_t i = axis_index(axis, "setpoint");
+  const std::string what = fmt::format("setpoint {} value", axis);
+  check_finite(s.value, what);
+  if (s.has_velocity) check_finite(s.velocity, fmt::format("setpoint {} velocity", axis));
+  const AxisLimits& l = limits_[i];
+  if (s.value < l.ref_min || s.value > l.ref_max)
+    reject(ReplyCode::kOutOfRange,
+           fmt::format("{}: {} is outside the reference limits {}", what, s.value, limits_text(l)));
+  const CycleRecord r = latest_();
+  if (r.axes[i].state != AxisState::kRunning)
+    reject(ReplyCode::kWrongState, not_running("setpoint", axis, r, i));
+  Command cmd;
+  cmd.kind = Command::Kind::kSetpoint;
+  cmd.axis = static_cast<std::uint8_t>(i);
+  cmd.value = s.value;
+  push_all({cmd});
+  return {ReplyCode::kOk, fmt::format("ok: {} -> {}", axis, s.value)};
+}
+
+Outcome RequestHandler::trajectory(const nanoloop_msg_Trajectory& t) {
+  const std::string spec = str_of(t.spec);
+  const std::string axes_text = str_of(t.axes);
+  std::vector<std::string> names;
+  try {
+    names = split_axes(axes_text);
+  } catch (const Rejection& r) {
+    reject(r.code(), fmt::format("trajectory: {}", r.what()));
+  }
+  std::vector<std::size_t> axes;
+  for (const std::string& n : names) axes.push_back(axis_index(n, "trajectory"));
+  Trajectory traj;
+  try {
+    traj = parse_trajectory(spec);
+  } catch (const std::exception& e) {
+    reject(ReplyCode::kMalformed, fmt::format("trajectory: {}", e.what()));
+  }
+  if (traj.axis_count() != axes.size()) {
+    reject(ReplyCode::kMalformed,
+           traj.axis_count() == 2
+               ? fmt::format("trajectory '{}': a circle moves two axes (axes \"x,y\"), got '{}'",
+                             spec, axes_text)
+               : fmt::format("trajectory '{}': a {} moves one axis, got '{}'", spec,
+                             to_string(traj.kind()), axes_text));
+  }
+  const CycleRecord r = latest_();
+  for (std::size_t k = 0; k < axes.size(); ++k)
+    if (r.axes[axes[k]].state != AxisState::kRunning)
+      reject(ReplyCode::kWrongState, not_running("trajectory", names[k], r, axes[k]));
+  for (std::size_t k = 0; k < axes.size(); ++k) {
+    const AxisLimits& l = limits_[axes[k]];
+    const auto [lo, hi] = excursion(traj, k, r.axes[axes[k]].sample.reference);
+    if (lo < l.ref_min || hi > l.ref_max)
+      reject(ReplyCode::kOutOfRange, fmt::format("trajectory {} '{}': the reference would span "
+                                                 "[{}, {}], outside the reference limits {}",
+                                                 names[k], spec, lo, hi, limits_text(l)));
+  }
+  Command cmd;
+  cmd.kind = Command::Kind::kTrajectory;
+  cmd.axis = static_cast<std::uint8_t>(axes[0]);
+  if (axes.size() > 1) cmd.axis2 = static_cast<std::uint8_t>(axes[1]);
+  cmd.id = t.request_id;
+  cmd.trajectory = traj;
+  push_all({cmd});
+  return {ReplyCode::kOk, fmt::format("ok: {} {}", axes_text, spec)};
+}
+
+Outcome RequestHandler::command(const nanoloop_msg_Command& m) {
+  const int kind = static_cast<int>(m.kind);
+  if (kind < static_cast<int>(nanoloop_msg_ARM) ||
+      kind > static_cast<int>(nanoloop_msg_STOP_TRAJECTORY))
+    reject(ReplyCode::kMalformed, fmt::format("command: kind {} is not one of arm, disarm, "
+                                              "reset-fault, tune, set-limits, stop-trajectory",
+                                              kind));
+  const std::string name = to_string(m.kind);
+  const std::string axis = str_of(m.axis);
+  const std::string args = str_of(m.args);
+  if (m.kind == nanoloop_msg_TUNE || m.kind == nanoloop_msg_SET_LIMITS) {
+    if (axis == kAllAxes) {
+      std::string names;
+      for (const AxisConfig& a : config_.axes) names += (names.empty() ? "" : ", ") + a.name;
+      reject(ReplyCode::kUnknownAxis,
+             fmt::format("{}: axis 'all' is not allowed (one axis: {})", name, names));
+    }
+    const std::size_t i = axis_index(axis, name.c_str());
+    return m.kind == nanoloop_msg_TUNE ? tune(i, args, m.request_id)
+                                       : set_limits(i, args, m.request_id);
+  }
+  const std::vector<std::size_t> axes = axes_of(axis, name.c_str());
+  if (!blank(args))
+    reject(ReplyCode::kMalformed, fmt::format("{}: takes no args, got '{}'", name, args));
+  const CycleRecord r = latest_();
+  std::vector<Command> cs;
+  std::string done;
+  const auto note = [&](std::size_t i, const std::string& what) {
+    done += fmt::format("{}{} {}", done.empty() ? "" : ", ", config_.axes[i].name, what);
+  };
+  for (std::size_t i : axes) {
+    const AxisState st = r.axes[i].state;
+    Command cmd;
+    cmd.axis = static_cast<std::uint8_t>(i);
+    cmd.id = m.request_id;
+    switch (m.kind) {
+      case nanoloop_msg_ARM:
+        if (st == AxisState::kFault)
+          reject(ReplyCode::kWrongState, fmt::format("arm {}: the axis is {}: reset-fault first",
+                                                     config_.axes[i].name, state_text(r, i)));
+        if (st == AxisState::kDisabled) {
+          cmd.kind = Command::Kind::kArm;
+          cs.push_back(cmd);
+          note(i, "arming");
+        } else {
+          note(i, fmt::format("already {}", to_string(st)));
+        }
+        break;
+      case nanoloop_msg_DISARM:
+        if (st == AxisState::kArmed || st == AxisState::kRunning) {
+          cmd.kind = Command::Kind::kDisarm;
+          cs.push_back(cmd);
+          note(i, "disarmed");
+        } else {
+          note(i, fmt::format("already {}", state_text(r, i)));
+        }
+        break;
+      case nanoloop_msg_RESET_FAULT:
+        if (st == AxisState::kFault) {
+          cmd.kind = Command::Kind::kResetFault;
+          cs.push_back(cmd);
+          note(i, fmt::format("reset from {}", to_string(r.axes[i].cause)));
+        } else {
+          note(i, fmt::format("not in FAULT ({})", to_string(st)));
+        }
+        break;
+      case nanoloop_msg_STOP_TRAJECTORY:
+        cmd.kind = Command::Kind::kStopTrajectory;
+        cs.push_back(cmd);
+        note(i, "stopped");
+        break;
+      default:
+        break;
+    }
+  }
+  push_all(cs);
+  return {ReplyCode::kOk, fmt::format("ok: {}", done)};
+}
+
+Outcome RequestHandler::tune(std::size_t i, const std::string& args, std::uint64_t id) {
+  const AxisConfig& a = config_.axes[i];
+  const std::string what = fmt::format("tune {}", a.name);
+  ControllerSpec spec = specs_[i];
+  const std::vector<KeyValue> kvs = parse_key_values(args, what);
+  if (kvs.empty()) {
+    std::string allowed;
+    for (const std::string& k : tune_keys(spec.method()))
+      allowed += (allowed.empty() ? "" : ", ") + k;
+    reject(ReplyCode::kMalformed,
+           fmt::format("{}: no parameters given ({} takes {})", what, spec.method(), allowed));
+  }
+  for (const KeyValue& kv : kvs) apply_tune(spec, what, kv);
+  Command cmd;
+  try {
+    const DesignedController d = design_controller(spec);
+    cmd.coefficients =
+        c::discretize(d.two_dof, config_.period_s(), a.output, 2.0 * M_PI * spec.prewarp_hz);
+  } catch (const std::exception& e) {
+    reject(ReplyCode::kBadTune, fmt::format("{}: {} design: {}", what, spec.method(), e.what()));
+  }
+  cmd.kind = Command::Kind::kSwapController;
+  cmd.axis = static_cast<std::uint8_t>(i);
+  cmd.id = id;
+  push_all({cmd});
+  specs_[i] = spec;
+  return {ReplyCode::kOk,
+          fmt::format("ok: {} {} {}: new coefficients swapped in", a.name, spec.method(), args)};
+}
+
+Outcome RequestHandler::set_limits(std::size_t i, const std::string& args, std::uint64_t id) {
+  const AxisConfig& a = config_.axes[i];
+  const std::string what = fmt::format("set-limits {}", a.name);
+  const LimitsArgs l = parse_limits_args(args, what);
+  AxisLimits next = limits_[i];
+  if (l.ref_min && l.ref_max) {
+    if (*l.ref_min < a.limits.ref_min || *l.ref_max > a.limits.ref_max)
+      reject(ReplyCode::kOutOfRange,
+             fmt::format("{}: reference [{}, {}] is outside the configured range {}", what,
+                         *l.ref_min, *l.ref_max, limits_text(a.limits)));
+    next.ref_min = *l.ref_min;
+    next.ref_max = *l.ref_max;
+  }
+  if (l.slew_per_s) {
+    if (*l.slew_per_s > a.limits.slew_per_s)
+      reject(ReplyCode::kOutOfRange, fmt::format("{}: slew {} is above the configured {}", what,
+                                                 *l.slew_per_s, a.limits.slew_per_s));
+    next.slew_per_s = *l.slew_per_s;
+  }
+  Command cmd;
+  cmd.kind = Command::Kind::kSetLimits;
+  cmd.axis = static_cast<std::uint8_t>(i);
+  cmd.id = id;
+  cmd.limits = next;
+  push_all({cmd});
+  limits_[i] = next;
+  return {ReplyCode::kOk,
+          fmt::format("ok: {} reference {} slew {}", a.name, limits_text(next), next.slew_per_s)};
+}
+
+}  // namespace nanoloop::daemon::dds

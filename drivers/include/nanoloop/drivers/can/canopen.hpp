@@ -1,0 +1,81 @@
+#pragma once
+// The CANopen (CiA 301) pieces the socketcan backend speaks: the predefined connection set's
+// default COB-IDs, NMT states as the heartbeat reports them, and the EMCY record.
+//
+//   NMT                 0x000          (not produced: nanoloop is no NMT master)
+//   SYNC                0x080          produced by the backend, once per cycle or per divisor
+//   EMCY                0x080 + node   consumed: error code != 0 is a node fault
+//   TPDO1..4            0x180/0x280/0x380/0x480 + node   node -> nanoloop: inputs
+//   RPDO1..4            0x200/0x300/0x400/0x500 + node   nanoloop -> node: outputs
+//   heartbeat           0x700 + node   consumed: missing longer than its time is a node fault
+//
+// Node ids are 1..127 (CiA 301 7.2.2.1); 0 is the broadcast address and not a node.
+
+#include <array>
+#include <cstdint>
+#include <optional>
+#include <string_view>
+
+namespace nanoloop::drivers::can::canopen {
+
+inline constexpr std::uint32_t kSyncCobId = 0x080;
+inline constexpr std::uint32_t kEmcyBase = 0x080;
+inline constexpr std::uint32_t kHeartbeatBase = 0x700;
+inline constexpr std::uint8_t kMinNode = 1;
+inline constexpr std::uint8_t kMaxNode = 127;
+/// SYNC counter (CiA 301 7.2.5.2): overflow value 2..240, counter runs 1..overflow.
+inline constexpr std::uint8_t kMinSyncOverflow = 2;
+inline constexpr std::uint8_t kMaxSyncOverflow = 240;
+
+/// Default COB-ID of TPDO n (1..4) of a node: 0x180, 0x280, 0x380, 0x480 + node.
+[[nodiscard]] constexpr std::uint32_t tpdo_cob_id(int n, std::uint8_t node) noexcept {
+  return 0x080u + 0x100u * static_cast<std::uint32_t>(n) + node;
+}
+/// Default COB-ID of RPDO n (1..4) of a node: 0x200, 0x300, 0x400, 0x500 + node.
+[[nodiscard]] constexpr std::uint32_t rpdo_cob_id(int n, std::uint8_t node) noexcept {
+  return 0x100u + 0x100u * static_cast<std::uint32_t>(n) + node;
+}
+[[nodiscard]] constexpr std::uint32_t emcy_cob_id(std::uint8_t node) noexcept {
+  return kEmcyBase + node;
+}
+[[nodiscard]] constexpr std::uint32_t heartbeat_cob_id(std::uint8_t node) noexcept {
+  return kHeartbeatBase + node;
+}
+
+/// The NMT state byte of a heartbeat (CiA 301 7.2.8.3.2.2); bit 7 is reserved and ignored.
+enum class NmtState : std::uint8_t {
+  boot_up = 0x00,
+  stopped = 0x04,
+  operational = 0x05,
+  pre_operational = 0x7F,
+  unknown = 0xFF,  ///< no heartbeat seen yet, or a state byte CiA 301 does not define
+};
+
+[[nodiscard]] constexpr NmtState nmt_state_from_byte(std::uint8_t b) noexcept {
+  switch (b & 0x7Fu) {
+    case 0x00:
+      return NmtState::boot_up;
+    case 0x04:
+      return NmtState::stopped;
+    case 0x05:
+      return NmtState::operational;
+    case 0x7F:
+      return NmtState::pre_operational;
+    default:
+      return NmtState::unknown;
+  }
+}
+
+[[nodiscard]] std::string_view to_string(NmtState s) noexcept;
+
+/// One EMCY message (CiA 301 7.2.7.3.1): error code (little endian, bytes 0-1), error register
+/// (object 1001h, byte 2), manufacturer-specific bytes 3-7. Code 0x0000 is "error reset or no
+/// error": with an empty error register it clears the node's EMCY fault.
+struct EmcyRecord {
+  std::uint16_t code = 0;
+  std::uint8_t error_register = 0;
+  std::array<std::uint8_t, 5> manufacturer{};
+  std::int64_t time_ns = 0;  ///< receive time, the backend's monotonic clock
+};
+
+}  // namespace nanoloop::drivers::can::canopen

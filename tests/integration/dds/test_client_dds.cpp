@@ -1,0 +1,561 @@
+// The `nanoloop` client driving nanoloopd over DDS, both as built, on loopback: what a lab checks.
+// Every process uses config/cyclonedds-loopback.xml (CYCLONEDDS_URI, set once for the test
+// program and inherited); each test has its own domain id, so a daemon left over by one test
+// cannot answer another.
+//
+//   211 step on the FSM at 50 kHz: the overshoot and settling time `nanoloop simulate` predicts
+//   212 35 Hz triangle on the piezo stage with 2DOF-PI2D: the RMS error `nanoloop simulate`
+//   predicts 213 telemetry at full rate: no sequence gap on loopback 214 bad commands,
+//   table-driven: each rejected with its message, nothing changed 215 two daemons on one domain:
+//   each obeys only its own setpoints 216 a client killed mid-trajectory does not disturb the loop
+//   217 a killed daemon is seen LOST by `nanoloop status` through the Status deadline
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <array>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <functional>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace {
+
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+const std::string kDaemonBin = NANOLOOPD_BIN;
+const std::string kClientBin = NANOLOOP_BIN;
+const std::string kConfigDir = NANOLOOP_CONFIG_DIR;
+
+// Every participant of this program and its children on loopback only.
+const bool kLoopback = [] {
+  const std::string uri = "file://" + kConfigDir + "/cyclonedds-loopback.xml";
+  setenv("CYCLONEDDS_URI", uri.c_str(), 1);
+  unsetenv("NANOLOOP_DAEMON");
+  unsetenv("NANOLOOP_DOMAIN");
+  return true;
+}();
+
+std::string tmp(const std::string& name) { return ::testing::TempDir() + "nanoloop_dds_" + name; }
+
+std::string slurp(const std::string& path) {
+  std::ifstream f(path);
+  std::stringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+struct Result {
+  int code = -1;
+  std::string out;  ///< stdout
+  std::string err;  ///< stderr
+  [[nodiscard]] std::string all() const { return "stdout:\n" + out + "\nstderr:\n" + err; }
+};
+
+Result run(const std::string& cmd) {
+  static int n = 0;
+  const std::string err = tmp("stderr_" + std::to_string(getpid()) + "_" + std::to_string(++n));
+  Result r;
+  FILE* p = popen((cmd + " 2>" + err).c_str(), "r");
+  std::array<char, 4096> buf{};
+  std::size_t got = 0;
+  while ((got = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), got);
+  const int st = pclose(p);
+  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  r.err = slurp(err);
+  unlink(err.c_str());
+  return r;
+}
+
+json parse(const Result& r) {
+  try {
+    return json::parse(r.out);
+  } catch (const std::exception& e) {
+    ADD_FAILURE() << "not JSON (" << e.what() << "): " << r.all();
+    return json::object();
+  }
+}
+
+/// A copy of config/NAME with its daemon name (and any other text) replaced. The overrun trip
+/// is moved from 10 ms to 100 ms without control: these tests are about the DDS side, and a
+/// loaded CI VM stalls the RT thread for 10 ms now and then (the trip itself is tested in
+/// tests/integration/daemon).
+std::string config_copy(const std::string& name, const std::string& daemon,
+                        const std::vector<std::pair<std::string, std::string>>& edits = {}) {
+  std::string text = slurp(kConfigDir + "/" + name);
+  const auto line = text.find("\nname: ");
+  EXPECT_NE(line, std::string::npos) << name << " has no name:";
+  text.replace(line + 1, text.find('\n', line + 1) - line - 1, "name: " + daemon);
+  std::vector<std::pair<std::string, std::string>> all = edits;
+  if (text.find("max-consecutive-overruns: 500\n") != std::string::npos)
+    all.emplace_back("max-consecutive-overruns: 500\n", "max-consecutive-overruns: 5000\n");
+  for (const auto& [from, to] : all) {
+    const auto at = text.find(from);
+    EXPECT_NE(at, std::string::npos) << name << ": '" << from << "'";
+    if (at != std::string::npos) text.replace(at, from.size(), to);
+  }
+  const std::string path = tmp(daemon + ".yaml");
+  std::ofstream(path) << text;
+  return path;
+}
+
+/// nanoloopd in the background; stopped with SIGTERM (SIGKILL if it hangs) when destroyed.
+class Daemon {
+ public:
+  Daemon(const std::string& config, int domain, const std::string& name)
+      : name_(name), domain_(domain) {
+    log_ = tmp(name + ".log");
+    pid_ = fork();
+    if (pid_ == 0) {
+      const int fd = open(log_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+      dup2(fd, 1);
+      dup2(fd, 2);
+      const std::string d = std::to_string(domain);
+      execl(kDaemonBin.c_str(), kDaemonBin.c_str(), "--config", config.c_str(), "--domain",
+            d.c_str(), static_cast<char*>(nullptr));
+      _exit(127);
+    }
+  }
+  ~Daemon() { stop(); }
+  Daemon(const Daemon&) = delete;
+  Daemon& operator=(const Daemon&) = delete;
+
+  /// Until `nanoloop status` sees it (the loop runs and its Status is published).
+  [[nodiscard]] bool ready() const {
+    const auto until = Clock::now() + std::chrono::seconds(15);
+    while (Clock::now() < until) {
+      if (!alive()) return false;
+      if (run(kClientBin + " status --json --timeout 1 --domain " + std::to_string(domain_) +
+              " --daemon " + name_)
+              .code == 0)
+        return true;
+    }
+    return false;
+  }
+  [[nodiscard]] bool alive() const { return pid_ > 0 && waitpid(pid_, nullptr, WNOHANG) == 0; }
+  void stop() {
+    if (pid_ <= 0) return;
+    kill(pid_, SIGTERM);
+    for (int i = 0; i < 100 && waitpid(pid_, nullptr, WNOHANG) == 0; ++i)
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    if (waitpid(pid_, nullptr, WNOHANG) == 0) {
+      kill(pid_, SIGKILL);
+      waitpid(pid_, nullptr, 0);
+    }
+    pid_ = -1;
+  }
+  void kill_hard() {
+    kill(pid_, SIGKILL);
+    waitpid(pid_, nullptr, 0);
+    pid_ = -1;
+  }
+  [[nodiscard]] std::string log() const { return slurp(log_); }
+  [[nodiscard]] const std::string& name() const { return name_; }
+
+  /// `nanoloop ARGS --domain N --daemon NAME`, with a timeout of 5 s unless ARGS has one: the
+  /// default 2 s is plenty on an idle machine, and CI machines are not always idle.
+  [[nodiscard]] Result client(const std::string& args) const {
+    const std::string timeout = args.find("--timeout") == std::string::npos ? " --timeout 5" : "";
+    return run(kClientBin + " " + args + timeout + " --domain " + std::to_string(domain_) +
+               " --daemon " + name_);
+  }
+  /// This daemon's entry of `nanoloop status --json`.
+  [[nodiscard]] json status() const {
+    const Result r = client("status --json");
+    EXPECT_EQ(r.code, 0) << r.all();
+    const json j = parse(r);
+    for (const json& d : j.value("daemons", json::array()))
+      if (d["name"] == name_) return d;
+    ADD_FAILURE() << "daemon " << name_ << " not in " << r.out;
+    return json::object();
+  }
+
+ private:
+  std::string name_;
+  int domain_;
+  std::string log_;
+  pid_t pid_ = -1;
+};
+
+/// A client process in the background (to kill it), stdout to a file.
+pid_t spawn(const std::vector<std::string>& args, const std::string& out) {
+  unlink(out.c_str());  // not a previous run's: the child creates it when it gets to it
+  const pid_t pid = fork();
+  if (pid == 0) {
+    const int fd = open(out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    dup2(fd, 1);
+    std::vector<char*> argv;
+    argv.push_back(const_cast<char*>(kClientBin.c_str()));
+    for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    execv(kClientBin.c_str(), argv.data());
+    _exit(127);
+  }
+  return pid;
+}
+
+std::string fmt(double v) {
+  std::array<char, 32> b{};
+  std::snprintf(b.data(), b.size(), "%.6g", v);
+  return b.data();
+}
+
+/// Printed (and in the XML report): the numbers a reader of the test log wants to see.
+void measured(const std::string& what, const std::string& value) {
+  ::testing::Test::RecordProperty(what, value);
+  std::printf("[ measured ] %s: %s\n", what.c_str(), value.c_str());
+}
+
+const json& axis_of(const json& status, const std::string& axis) {
+  for (const json& a : status["axes"])
+    if (a["name"] == axis) return a;
+  static const json none = json::object();
+  ADD_FAILURE() << "no axis " << axis << " in " << status.dump();
+  return none;
+}
+
+// ---------------------------------------------------------------------------------------------
+
+TEST(ClientDds, FsmStepOverDdsGivesTheOvershootAndSettlingTimeSimulatePredicts) {
+  const std::string cfg = config_copy("fsm-pid-alpha.yaml", "fsm-step");
+  Daemon d(cfg, 211, "fsm-step");
+  ASSERT_TRUE(d.ready()) << d.log();
+  const Result arm = d.client("arm");
+  ASSERT_EQ(arm.code, 0) << arm.all();
+  const Result mv = d.client("move x step:amplitude=1e-4 --settle 0.1 --json");
+  ASSERT_EQ(mv.code, 0) << mv.all() << d.log();
+  const json m = parse(mv);
+  const Result sim = run(kClientBin + " simulate --config " + cfg +
+                         " --trajectory step:amplitude=1e-4 --duration 0.1 --json");
+  ASSERT_EQ(sim.code, 0) << sim.all();
+  const json s = parse(sim);
+  const json& mx = m["axes"]["x"];
+  const json& sx = s["axes"]["x"];
+  // The loop is cycle-driven on the simulated plant (a skipped period does not advance it), so
+  // the daemon's step is the simulator's, sample for sample: 46.3 % overshoot for this config
+  // (tests/unit/daemon/test_simulate.cpp). What differs is where each starts: simulate from a
+  // plant at rest, the daemon from a loop that has held 0 for a while (quantised by the 16-bit
+  // sensor). Allowed: 0.2 % of the step in overshoot (the 16-bit sensor's quantum is 0.3 urad,
+  // 0.3 % of the step), one sample (20 us) in settling time.
+  measured("overshoot_pct daemon / simulate",
+           mx["overshoot_pct"].dump() + " / " + sx["overshoot_pct"].dump());
+  measured("settling_time_ms daemon / simulate",
+           mx["settling_time_ms"].dump() + " / " + sx["settling_time_ms"].dump());
+  EXPECT_EQ(m["samples"], 5000) << mv.out;
+  EXPECT_EQ(m["lost_samples"], 0) << mv.out;
+  EXPECT_NEAR(mx["overshoot_pct"].get<double>(), sx["overshoot_pct"].get<double>(), 0.2)
+      << mv.out << sim.out;
+  EXPECT_NEAR(mx["settling_time_ms"].get<double>(), sx["settling_time_ms"].get<double>(), 0.02)
+      << mv.out << sim.out;
+  EXPECT_NEAR(mx["overshoot_pct"].get<double>(), 46.3, 1.0);
+  // The same keys as `nanoloop simulate --json`.
+  for (const char* k :
+       {"overshoot_pct", "settling_time_ms", "rms_error", "max_error", "final_error"})
+    EXPECT_TRUE(mx.contains(k)) << k;
+  EXPECT_NEAR(mx["rms_error"].get<double>(), sx["rms_error"].get<double>(),
+              0.02 * sx["rms_error"].get<double>());
+}
+
+TEST(ClientDds, PiezoPi2dTriangleAt35HzHasTheRmsErrorSimulatePredicts) {
+  // The config as the lab runs it, with the RT settings of the FSM config for this VM (pinned,
+  // missed periods skipped) and, as config_copy() does for the others, a trip only after 100 ms
+  // without control: the config's defaults (10 missed periods) trip on the hypervisor's stalls.
+  const std::string cfg =
+      config_copy("piezo-pi2d.yaml", "piezo-tri",
+                  {{"  rate-hz: 30000\n",
+                    "  rate-hz: 30000\n  realtime:\n    cpu: 1\n    wait: hybrid\n    spin-us: 12\n"
+                    "    overrun-policy: skip\n    max-consecutive-overruns: 3000\n"}});
+  Daemon d(cfg, 212, "piezo-tri");
+  ASSERT_TRUE(d.ready()) << d.log();
+  ASSERT_EQ(d.client("arm x").code, 0);
+  // 7 periods: the first is the transient both leave out, then 6 whole periods.
+  const std::string spec = "triangle:amplitude=5e-6,freq=35";
+  const double duration = 0.2;
+  const Result mv = d.client("move x " + spec + " --for 0.2 --json");
+  ASSERT_EQ(mv.code, 0) << mv.all() << d.log();
+  const Result sim = run(kClientBin + " simulate --config " + cfg + " --trajectory " + spec +
+                         " --duration 0.2 --json");
+  ASSERT_EQ(sim.code, 0) << sim.all();
+  const json m = parse(mv);
+  const json s = parse(sim);
+  EXPECT_EQ(m["samples"], static_cast<int>(duration * 30000)) << mv.out;
+  EXPECT_EQ(m["lost_samples"], 0);
+  const double rms = m["axes"]["x"]["rms_error"].get<double>();
+  const double rms_sim = s["axes"]["x"]["rms_error"].get<double>();
+  // Cycle-driven too; the start state differs (a loop holding 0 vs a plant at rest), but the
+  // first period, where that shows, is left out of both: 1 % covers it.
+  measured("triangle 35 Hz rms_error daemon / simulate [m]", fmt(rms) + " / " + fmt(rms_sim));
+  EXPECT_NEAR(rms, rms_sim, 0.01 * rms_sim) << mv.out << sim.out;
+  EXPECT_GT(rms, 0.0);
+  // `move` stopped the periodic trajectory after --for: the axis holds still.
+  const json st = d.status();
+  EXPECT_EQ(axis_of(st, "x")["state"], "RUNNING");
+}
+
+TEST(ClientDds, TelemetryAtFullRateHasNoSequenceGapOnLoopback) {
+  const std::string cfg = config_copy("fsm-pid-alpha.yaml", "fsm-rec");
+  Daemon d(cfg, 213, "fsm-rec");
+  ASSERT_TRUE(d.ready()) << d.log();
+  ASSERT_EQ(d.client("arm").code, 0);
+  const std::string csv = tmp("record.csv");
+  const double seconds = 5.0;  // 250 000 samples; 10 s only doubles the run time
+  const Result r = d.client("record --duration 5 --csv " + csv + " --json");
+  ASSERT_EQ(r.code, 0) << r.all() << d.log();
+  const json j = parse(r);
+  measured("record 5 s at 50 kHz: samples, lost, gaps, lost in the daemon's ring",
+           j["samples"].dump() + ", " + j["lost_samples"].dump() + ", " + j["gaps"].dump() + ", " +
+               j["daemon_telemetry_dropped"].dump());
+  EXPECT_EQ(j["samples"], static_cast<int>(seconds * 50000)) << r.out;
+  // A loss here is either on the wire or in the daemon's telemetry ring (a publisher thread
+  // starved of CPU); daemon_telemetry_dropped tells which.
+  EXPECT_EQ(j["lost_samples"], 0) << r.out;
+  EXPECT_EQ(j["gaps"], 0) << r.out;
+  EXPECT_EQ(j["seq_backwards"], 0) << r.out;
+  EXPECT_NEAR(j["rate_hz"].get<double>(), 50000.0, 1.0) << r.out;
+  EXPECT_EQ(j["last_seq"].get<std::uint64_t>() - j["first_seq"].get<std::uint64_t>() + 1,
+            j["samples"].get<std::uint64_t>());
+  std::ifstream f(csv);
+  std::string header, line;
+  std::getline(f, header);
+  EXPECT_EQ(header,
+            "seq,t_s,x.reference,x.measurement,x.error,x.output,x.state,y.reference,y.measurement,"
+            "y.error,y.output,y.state");
+  std::size_t lines = 0;
+  while (std::getline(f, line)) ++lines;
+  EXPECT_EQ(lines, j["samples"].get<std::size_t>());
+}
+
+TEST(ClientDds, EveryKindOfBadCommandIsRejectedWithItsMessageAndChangesNothing) {
+  const std::string cfg = config_copy("fsm-pid-alpha.yaml", "fsm-bad");
+  Daemon d(cfg, 214, "fsm-bad");
+  ASSERT_TRUE(d.ready()) << d.log();
+  ASSERT_EQ(d.client("arm x").code, 0);  // y stays DISABLED: the wrong-state cases use it
+  const json before = d.status();
+  ASSERT_EQ(axis_of(before, "x")["state"], "RUNNING");
+  ASSERT_EQ(axis_of(before, "y")["state"], "DISABLED");
+
+  struct Case {
+    const char* what;
+    std::string args;
+    int exit_code;
+    std::string message;
+    bool judged_by_daemon;    ///< counted in Status.commands_rejected
+    std::string daemon = {};  ///< --daemon; empty: the one under test
+  };
+  const std::vector<Case> cases = {
+      {"NaN setpoint", "setpoint x nan", 1, "setpoint x value: nan is not a finite number", false},
+      {"Inf setpoint", "setpoint x inf", 1, "setpoint x value: inf is not a finite number", false},
+      {"NaN setpoint past the client's checks", "setpoint x nan --no-check", 1, "refused", true},
+      {"out-of-range setpoint", "setpoint x 0.5", 1, "outside the axis's reference limits", true},
+      {"setpoint on an unknown axis", "setpoint z 0", 1, "axis 'z' is not one of x, y", false},
+      {"setpoint on a DISABLED axis", "setpoint y 1e-5", 1,
+       "the axis is DISABLED, RUNNING is needed", false},
+      {"trajectory on an unknown axis", "move z step:amplitude=1e-4", 1,
+       "axis 'z' is not one of x, y", true},
+      {"trajectory on a DISABLED axis", "move y step:amplitude=1e-4", 1,
+       "the axis is DISABLED, RUNNING is needed", true},
+      {"out-of-range trajectory", "move x step:amplitude=0.1", 1, "outside the reference limits",
+       true},
+      {"malformed trajectory kind", "move x wobble:amplitude=1e-4", 1, "wobble", true},
+      {"trajectory with a NaN", "move x sine:amplitude=1e-4,freq=nan", 1, "freq", true},
+      {"circle on one axis", "move x circle:radius=1e-4,freq=10", 1, "a circle moves two axes",
+       true},
+      {"unknown tune key", "tune x bogus=1", 1, "'bogus' is not a pid-alpha parameter", true},
+      {"tune value not allowed", "tune x fc-hz=-400", 1, "fc-hz -400 is not allowed", true},
+      {"tune value not a number", "tune x alpha=three", 1, "'three' is not a number", true},
+      {"empty reference limits", "limits x reference=1e-3,-1e-3", 1, "is empty", true},
+      {"limits wider than the config", "limits x reference=-1,1", 1, "out-of-range", true},
+      {"arm an unknown axis", "arm q", 1, "axis 'q' is not one of x, y", true},
+      {"unknown daemon", "arm --timeout 0.5", 3,
+       "no reply from daemon 'nosuch' on domain 214 within 0.5 s — is nanoloopd running? (status "
+       "shows the daemons it can see)",
+       false, "nosuch"},
+  };
+  std::uint64_t judged = 0;
+  for (const Case& c : cases) {
+    const Result r = run(kClientBin + " " + c.args + " --domain 214 --daemon " +
+                         (c.daemon.empty() ? d.name() : c.daemon));
+    EXPECT_EQ(r.code, c.exit_code) << c.what << ": " << r.all();
+    EXPECT_NE(r.err.find(c.message), std::string::npos)
+        << c.what << ": expected '" << c.message << "' in " << r.all();
+    if (c.judged_by_daemon) ++judged;
+  }
+  const json after = d.status();
+  for (const char* axis : {"x", "y"}) {
+    const json& a = axis_of(before, axis);
+    const json& b = axis_of(after, axis);
+    EXPECT_EQ(b["state"], a["state"]) << axis;
+    EXPECT_EQ(b["fault"], a["fault"]) << axis;
+    EXPECT_EQ(b["reference"].get<double>(), a["reference"].get<double>()) << axis;
+  }
+  EXPECT_EQ(after["trips"], before["trips"]);
+  EXPECT_EQ(after["commands_rejected"].get<std::uint64_t>() -
+                before["commands_rejected"].get<std::uint64_t>(),
+            judged);
+  EXPECT_TRUE(after["alive"].get<bool>());
+}
+
+TEST(ClientDds, TwoDaemonsOnOneDomainEachObeyOnlyTheirOwnSetpoints) {
+  // Two loops on one PC: 10 kHz, sleeping waits, so that they share the RT CPU without overruns.
+  const std::vector<std::pair<std::string, std::string>> edits = {
+      {"rate-hz: 50000", "rate-hz: 10000"}, {"wait: hybrid", "wait: sleep"}};
+  Daemon a(config_copy("fsm-pid-alpha.yaml", "alpha", edits), 215, "alpha");
+  Daemon b(config_copy("fsm-pid-alpha.yaml", "beta", edits), 215, "beta");
+  ASSERT_TRUE(a.ready()) << a.log();
+  ASSERT_TRUE(b.ready()) << b.log();
+  // Without --daemon the client will not guess between two.
+  const Result guess = run(kClientBin + " arm --domain 215");
+  EXPECT_EQ(guess.code, 2) << guess.all();
+  EXPECT_NE(guess.err.find("2 daemons on domain 215 (alpha, beta): say which with --daemon NAME"),
+            std::string::npos)
+      << guess.all();
+  ASSERT_EQ(a.client("arm").code, 0);
+  ASSERT_EQ(b.client("arm").code, 0);
+  const Result sa = a.client("setpoint x 1e-4");
+  ASSERT_EQ(sa.code, 0) << sa.all();
+  const Result sb = b.client("setpoint x -2e-4");
+  ASSERT_EQ(sb.code, 0) << sb.all();
+  const Result sy = b.client("setpoint y 3e-4");
+  ASSERT_EQ(sy.code, 0) << sy.all();
+  const json ja = a.status();
+  const json jb = b.status();
+  EXPECT_EQ(axis_of(ja, "x")["reference"].get<double>(), 1e-4);
+  EXPECT_EQ(axis_of(ja, "y")["reference"].get<double>(), 0.0);
+  EXPECT_EQ(axis_of(jb, "x")["reference"].get<double>(), -2e-4);
+  EXPECT_EQ(axis_of(jb, "y")["reference"].get<double>(), 3e-4);
+  // The loops follow them.
+  EXPECT_NEAR(axis_of(ja, "x")["measurement"].get<double>(), 1e-4, 5e-6);
+  EXPECT_NEAR(axis_of(jb, "x")["measurement"].get<double>(), -2e-4, 5e-6);
+  // Both seen by one status.
+  const Result all = run(kClientBin + " status --json --domain 215");
+  ASSERT_EQ(all.code, 0) << all.all();
+  EXPECT_EQ(parse(all)["daemons"].size(), 2u) << all.out;
+}
+
+TEST(ClientDds, AClientKilledMidTrajectoryDoesNotDisturbTheLoop) {
+  const std::string cfg = config_copy("fsm-pid-alpha.yaml", "fsm-kill-client");
+  Daemon d(cfg, 216, "fsm-kill-client");
+  ASSERT_TRUE(d.ready()) << d.log();
+  ASSERT_EQ(d.client("arm").code, 0);
+  const json before = d.status();
+  const pid_t c = spawn({"move", "x", "triangle:amplitude=1e-4,freq=20", "--for", "5", "--domain",
+                         "216", "--daemon", d.name()},
+                        tmp("killed_client.out"));
+  std::this_thread::sleep_for(
+      std::chrono::milliseconds(1500));  // discovery, the reply, then mid-move
+  ASSERT_EQ(waitpid(c, nullptr, WNOHANG), 0)
+      << "the client ended early: " << slurp(tmp("killed_client.out"));
+  kill(c, SIGKILL);
+  waitpid(c, nullptr, 0);
+  // The trajectory is the loop's, not the client's: it goes on, and the loop keeps its period.
+  const std::string csv = tmp("after_kill.csv");
+  const Result r = d.client("record --duration 0.5 --axis x --csv " + csv + " --json");
+  ASSERT_EQ(r.code, 0) << r.all();
+  EXPECT_EQ(parse(r)["lost_samples"], 0) << r.out;
+  std::ifstream f(csv);
+  std::string line;
+  std::getline(f, line);
+  double lo = 1, hi = -1, emax = 0;
+  while (std::getline(f, line)) {
+    std::stringstream ss(line);
+    std::string cell;
+    std::vector<double> v;
+    while (std::getline(ss, cell, ',')) v.push_back(std::strtod(cell.c_str(), nullptr));
+    lo = std::min(lo, v[2]);
+    hi = std::max(hi, v[2]);
+    emax = std::max(emax, std::abs(v[4]));
+  }
+  EXPECT_NEAR(hi - lo, 2e-4, 1e-5) << "the triangle's full swing in 0.5 s (10 periods)";
+  EXPECT_LT(emax, 0.1e-4) << "and the loop still tracks it";
+  const json after = d.status();
+  measured("overruns before / after the killed client",
+           before["overruns"].dump() + " / " + after["overruns"].dump());
+  measured("triangle swing / max |error| after the kill [rad]", fmt(hi - lo) + " / " + fmt(emax));
+  EXPECT_EQ(axis_of(after, "x")["state"], "RUNNING");
+  EXPECT_EQ(axis_of(after, "x")["fault"], "none");
+  EXPECT_EQ(after["trips"], before["trips"]);
+  EXPECT_TRUE(after["alive"].get<bool>());
+  // Another client takes over: stops it.
+  const Result stop = d.client("stop x");
+  EXPECT_EQ(stop.code, 0) << stop.all();
+}
+
+TEST(ClientDds, AKilledDaemonIsSeenLostByStatusThroughTheDeadline) {
+  const std::string cfg = config_copy("fsm-pid-alpha.yaml", "fsm-dies");
+  Daemon d(cfg, 217, "fsm-dies");
+  ASSERT_TRUE(d.ready()) << d.log();
+  const std::string out = tmp("watch.jsonl");
+  const pid_t w = spawn(
+      {"status", "--watch", "--json", "--interval", "0.1", "--domain", "217", "--daemon", d.name()},
+      out);
+  // One JSON line per refresh; this daemon's `lost` in each.
+  const auto states = [&] {
+    std::vector<std::pair<bool, double>> v;  // lost, status_age_s
+    std::ifstream f(out);
+    std::string line;
+    while (std::getline(f, line)) {
+      json j;
+      try {
+        j = json::parse(line);
+      } catch (const std::exception&) {
+        break;  // a line being written
+      }
+      for (const json& x : j["daemons"])
+        if (x["name"] == d.name())
+          v.emplace_back(x["lost"].get<bool>(), x["status_age_s"].get<double>());
+    }
+    return v;
+  };
+  const auto wait_for =
+      [&](const std::function<bool(const std::vector<std::pair<bool, double>>&)>& f) {
+        for (const auto until = Clock::now() + std::chrono::seconds(10); Clock::now() < until;) {
+          if (f(states())) return true;
+          std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        }
+        return false;
+      };
+  // Seen alive for a few refreshes...
+  ASSERT_TRUE(wait_for([](const auto& v) { return v.size() >= 5; })) << slurp(out);
+  d.kill_hard();
+  const auto killed = Clock::now();
+  const std::size_t alive_lines = states().size();
+  // ...then LOST once the 500 ms Status deadline has passed without a sample, and LOST after.
+  EXPECT_TRUE(wait_for([](const auto& v) { return !v.empty() && v.back().first; })) << slurp(out);
+  const double detected_s = std::chrono::duration<double>(Clock::now() - killed).count();
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  kill(w, SIGINT);
+  int st = 0;
+  ASSERT_EQ(waitpid(w, &st, 0), w);
+  EXPECT_TRUE(WIFEXITED(st) && WEXITSTATUS(st) == 0) << "Ctrl-C ends --watch cleanly: " << st;
+  const auto v = states();
+  ASSERT_GT(v.size(), alive_lines + 3) << slurp(out);
+  for (std::size_t k = 0; k < alive_lines; ++k)
+    EXPECT_FALSE(v[k].first) << "line " << k << " (before the kill)";
+  std::size_t first_lost = 0;
+  while (first_lost < v.size() && !v[first_lost].first) ++first_lost;
+  ASSERT_LT(first_lost, v.size()) << slurp(out);
+  for (std::size_t k = first_lost; k < v.size(); ++k)
+    EXPECT_TRUE(v[k].first) << "line " << k << " (after the first LOST)";
+  measured("kill to LOST seen by status --watch [s]", fmt(detected_s));
+  measured("status age when first shown LOST [s]", fmt(v[first_lost].second));
+  EXPECT_GE(v[first_lost].second, 0.4);  // not before the 500 ms deadline (less a refresh's slack)
+  EXPECT_LT(detected_s, 1.5);            // the deadline, a refresh, and the test's polling
+  // A later one-shot status cannot find it.
+  const Result r = d.client("status --timeout 0.5");
+  EXPECT_EQ(r.code, 3) << r.all();
+  EXPECT_NE(r.err.find("no reply from daemon 'fsm-dies' on domain 217 within 0.5 s"),
+            std::string::npos)
+      << r.all();
+}
+
+}  // namespace

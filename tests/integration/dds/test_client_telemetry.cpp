@@ -1,0 +1,140 @@
+// The client's telemetry bookkeeping, without DDS: loss from sequence numbers, records, where a
+// move begins in a record, the CSV of `nanoloop record`, and a Session that finds no daemon.
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include "nanoloop/daemon/client/commands.hpp"
+#include "nanoloop/daemon/client/session.hpp"
+#include "nanoloop/daemon/client/telemetry.hpp"
+
+namespace {
+
+using namespace nanoloop::daemon;
+using namespace nanoloop::daemon::client;
+
+TelemetryRecord ramp_record(std::uint64_t first_seq, std::size_t n, double ref_from_k,
+                            std::size_t k_move) {
+  TelemetryRecord r({"x", "y"});
+  for (std::size_t k = 0; k < n; ++k) {
+    const double ref = k >= k_move ? ref_from_k : 0.0;
+    const AxisValues a[2] = {{ref, 0.5 * ref, 0.5 * ref, 1.0, 2}, {0.0, 0.0, 0.0, 0.0, 2}};
+    EXPECT_TRUE(r.push(first_seq + k, static_cast<double>(first_seq + k) * 2e-5, a, 2));
+  }
+  return r;
+}
+
+TEST(SequenceTracker, CountsEveryMissingNumberAndEachRunOfThem) {
+  SequenceTracker s;
+  for (std::uint64_t q : {10u, 11u, 12u, 15u, 16u, 20u}) s.observe(q);
+  EXPECT_EQ(s.received(), 6u);
+  EXPECT_EQ(s.lost(), 2u + 3u);  // 13, 14 and 17, 18, 19
+  EXPECT_EQ(s.gaps(), 2u);
+  EXPECT_EQ(s.backwards(), 0u);
+  EXPECT_EQ(*s.first(), 10u);
+  EXPECT_EQ(*s.last(), 20u);
+}
+
+TEST(SequenceTracker, ARestartedDaemonIsCountedApartNotAsLoss) {
+  SequenceTracker s;
+  for (std::uint64_t q : {1000u, 1001u, 0u, 1u, 2u}) s.observe(q);
+  EXPECT_EQ(s.lost(), 0u);
+  EXPECT_EQ(s.backwards(), 1u);
+  EXPECT_EQ(*s.last(), 2u);
+}
+
+TEST(TelemetryRecord, RefusesASampleWithAnotherAxisCountAndAppendsInOrder) {
+  TelemetryRecord r({"x"});
+  const AxisValues two[2] = {};
+  EXPECT_FALSE(r.push(0, 0.0, two, 2));
+  EXPECT_TRUE(r.empty());
+  TelemetryRecord a = ramp_record(0, 5, 1.0, 2);
+  a.append(ramp_record(5, 5, 1.0, 0));
+  ASSERT_EQ(a.size(), 10u);
+  EXPECT_EQ(a.seq(9), 9u);
+  EXPECT_EQ(a.sequence().lost(), 0u);
+  EXPECT_DOUBLE_EQ(a.measurement(3, 0), 0.5);
+  EXPECT_EQ(a.state(3, 1), 2);
+  a.drop_front(4);
+  EXPECT_EQ(a.seq(0), 4u);
+  a.truncate(3);
+  EXPECT_EQ(a.size(), 3u);
+  EXPECT_EQ(a.seq(2), 6u);
+}
+
+TEST(FindMoveStart, AStepStartsAtItsJumpOtherKindsOneSampleBefore) {
+  const TelemetryRecord r = ramp_record(100, 20, 1e-4, 7);
+  // A step's first cycle already has the new reference.
+  EXPECT_EQ(find_move_start(r, {0}, {0.0}, 3, false), std::optional<std::size_t>(7));
+  // A smooth step (ramp, ...) samples its start position at t = 0: the cycle before belongs to it.
+  EXPECT_EQ(find_move_start(r, {0}, {0.0}, 3, true), std::optional<std::size_t>(6));
+  // Not moved (yet): nothing.
+  EXPECT_EQ(find_move_start(r, {1}, {0.0}, 0, false), std::nullopt);
+}
+
+TEST(ToSimulationResult, TakesAsManySamplesAsSimulateWouldForTheWindow) {
+  const TelemetryRecord r = ramp_record(0, 10000, 1e-4, 100);
+  const SimulationResult s =
+      to_simulation_result(r, {0}, {0.0}, 100, 0.1, 2e-5, Trajectory::step(1e-4), 50000);
+  ASSERT_EQ(s.axes.size(), 1u);
+  EXPECT_EQ(s.cycles, 5000u);  // llround(0.1 s * 50 kHz), as `nanoloop simulate --duration 0.1`
+  EXPECT_EQ(s.axes[0].t_s.size(), 5000u);
+  EXPECT_DOUBLE_EQ(s.axes[0].reference.front(), 1e-4);
+  EXPECT_DOUBLE_EQ(s.axes[0].start_reference, 0.0);
+  EXPECT_EQ(s.axes[0].name, "x");
+}
+
+TEST(RecordCsv, HasOneHeaderAndOneExactLinePerSample) {
+  TelemetryRecord r({"x", "y"});
+  const AxisValues a[2] = {{0.1, 1.0 / 3.0, -2e-7, 1.5, 2}, {0.0, 0.0, 0.0, 0.0, 3}};
+  ASSERT_TRUE(r.push(41, 0.00082, a, 2));
+  ASSERT_TRUE(r.push(42, 0.00084, a, 2));
+  const std::string path = ::testing::TempDir() + "client_record.csv";
+  write_csv(r, path);
+  std::ifstream f(path);
+  std::string header, l1, l2, extra;
+  std::getline(f, header);
+  std::getline(f, l1);
+  std::getline(f, l2);
+  EXPECT_FALSE(std::getline(f, extra));
+  EXPECT_EQ(header,
+            "seq,t_s,x.reference,x.measurement,x.error,x.output,x.state,y.reference,y.measurement,"
+            "y.error,y.output,y.state");
+  EXPECT_EQ(l1.substr(0, 8), "41,0.000");
+  // The doubles read back bit for bit.
+  std::stringstream ss(l1);
+  std::string cell;
+  std::vector<std::string> cells;
+  while (std::getline(ss, cell, ',')) cells.push_back(cell);
+  ASSERT_EQ(cells.size(), 12u);
+  EXPECT_EQ(std::strtod(cells[3].c_str(), nullptr), 1.0 / 3.0);
+  EXPECT_EQ(cells[6], "2");
+  EXPECT_EQ(cells[11], "3");
+  write_csv(r, path, {"y"});
+  std::ifstream g(path);
+  std::getline(g, header);
+  EXPECT_EQ(header, "seq,t_s,y.reference,y.measurement,y.error,y.output,y.state");
+  EXPECT_THROW(write_csv(r, path, {"z"}), std::runtime_error);
+}
+
+TEST(Session, NamesTheDaemonAndDomainThatDidNotAnswer) {
+  const std::string uri = std::string("file://") + NANOLOOP_CONFIG_DIR + "/cyclonedds-loopback.xml";
+  setenv("CYCLONEDDS_URI", uri.c_str(), 1);
+  Session s(Endpoint{"ghost", 229, 0.3, {}});
+  try {
+    (void)s.command(nanoloop_msg_ARM, "all");
+    FAIL() << "a command to nobody returned";
+  } catch (const ClientError& e) {
+    EXPECT_EQ(e.exit_code(), kExitNoReply);
+    EXPECT_NE(std::string(e.what()).find(
+                  "no reply from daemon 'ghost' on domain 229 within 0.3 s — is nanoloopd running? "
+                  "(status shows the daemons it can see)"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
+}  // namespace

@@ -1,0 +1,91 @@
+// The optional `dds:` section of the configuration (config.hpp DdsConfig): defaults, each key,
+// and the strict reading every other section has (unknown keys, ranges, where and what).
+#include <gtest/gtest.h>
+
+#include "nanoloop/daemon/config.hpp"
+#include "nanoloop/daemon/dds/bridge.hpp"
+
+namespace nanoloop::daemon {
+namespace {
+
+const std::string kBase = R"(name: t
+loop:
+  rate-hz: 50000
+  realtime:
+    priority: 80
+backend:
+  type: sim
+  options:
+    plants:
+      - kind: fsm
+axes:
+  - name: x
+    sensor: fsm.x.angle
+    actuator: fsm.x.current
+    controller:
+      method: pid-alpha
+      plant-gain: 12.45
+      plant-w0: 130.1
+      plant-zeta: 0.06
+      fc-hz: 400
+      alpha: 3
+    limits:
+      reference: [-0.02, 0.02]
+      output: [-2, 2]
+    safe-output: 0
+)";
+
+std::string error_of(const std::string& dds) {
+  try {
+    (void)load_config_text(kBase + dds, "test.yaml");
+  } catch (const ConfigError& e) {
+    return e.what();
+  }
+  return "(no error)";
+}
+
+TEST(DdsConfig, WithoutTheSectionDdsIsOnAtDomainZeroAndFullRate) {
+  const Config c = load_config_text(kBase, "test.yaml");
+  EXPECT_TRUE(c.dds.enabled);
+  EXPECT_EQ(c.dds.domain, 0);
+  EXPECT_EQ(c.dds.telemetry_decimation, 1);
+  EXPECT_EQ(c.dds.telemetry_batch, 0);
+  EXPECT_EQ(c.dds.thread_priority, 10);
+  // 0: about 10 ms of samples per message.
+  EXPECT_EQ(dds::default_telemetry_batch(c.rate_hz, c.dds.telemetry_decimation), 500);
+  EXPECT_EQ(dds::default_telemetry_batch(c.rate_hz, 10), 50);
+  EXPECT_EQ(dds::default_telemetry_batch(c.rate_hz, 100000), 1);
+}
+
+TEST(DdsConfig, EveryKeyIsRead) {
+  const Config c = load_config_text(kBase + R"(dds:
+  enabled: false
+  domain: 42
+  telemetry-decimation: 10
+  telemetry-batch: 100
+  thread-priority: 5
+)",
+                                    "test.yaml");
+  EXPECT_FALSE(c.dds.enabled);
+  EXPECT_EQ(c.dds.domain, 42);
+  EXPECT_EQ(c.dds.telemetry_decimation, 10);
+  EXPECT_EQ(c.dds.telemetry_batch, 100);
+  EXPECT_EQ(c.dds.thread_priority, 5);
+}
+
+TEST(DdsConfig, MistakesNameTheLineTheKeyAndWhatIsAllowed) {
+  EXPECT_EQ(error_of("dds:\n  domian: 3\n"),
+            "test.yaml:27: dds.domian: unknown key 'domian' (allowed here: domain, enabled, "
+            "telemetry-batch, telemetry-decimation, thread-priority)");
+  EXPECT_EQ(error_of("dds:\n  domain: 231\n"),
+            "test.yaml:27: dds.domain: '231' is not allowed (0 .. 230)");
+  EXPECT_EQ(error_of("dds:\n  telemetry-decimation: 0\n"),
+            "test.yaml:27: dds.telemetry-decimation: '0' is not allowed (1 .. 1000000)");
+  EXPECT_EQ(
+      error_of("dds:\n  thread-priority: 80\n"),
+      "test.yaml:27: dds.thread-priority: 80 is not allowed (below loop.realtime.priority 80: "
+      "the DDS threads never preempt the loop)");
+}
+
+}  // namespace
+}  // namespace nanoloop::daemon

@@ -1,0 +1,104 @@
+// The protocol helpers both sides use (dds/protocol.hpp): command kinds, Command.args grammars,
+// axis lists, numbers. The messages are the ones a Reply carries.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cstring>
+
+#include "nanoloop/daemon/dds/protocol.hpp"
+
+namespace nanoloop::daemon::dds {
+namespace {
+
+template <class F>
+std::pair<ReplyCode, std::string> rejection(F&& f) {
+  try {
+    f();
+  } catch (const Rejection& r) {
+    return {r.code(), r.what()};
+  }
+  return {ReplyCode::kOk, "(accepted)"};
+}
+
+TEST(Protocol, CommandKindNamesRoundTrip) {
+  for (int k = nanoloop_msg_ARM; k <= nanoloop_msg_STOP_TRAJECTORY; ++k) {
+    const auto kind = static_cast<nanoloop_msg_CommandKind>(k);
+    EXPECT_EQ(parse_command_kind(to_string(kind)), kind) << to_string(kind);
+  }
+  EXPECT_EQ(parse_command_kind("reset"), nanoloop_msg_RESET_FAULT);
+  EXPECT_FALSE(parse_command_kind("launch").has_value());
+  const std::int32_t nine = 9;  // outside the enum, as a malformed sample carries it
+  nanoloop_msg_CommandKind bad{};
+  std::memcpy(&bad, &nine, sizeof bad);
+  EXPECT_EQ(to_string(bad), "kind 9");
+  EXPECT_TRUE(accepts_all_axes(nanoloop_msg_ARM));
+  EXPECT_FALSE(accepts_all_axes(nanoloop_msg_TUNE));
+  EXPECT_FALSE(accepts_all_axes(nanoloop_msg_SET_LIMITS));
+}
+
+TEST(Protocol, StateNamesMatchTheLoop) {
+  EXPECT_EQ(state_name(0), "DISABLED");
+  EXPECT_EQ(state_name(1), "ARMED");
+  EXPECT_EQ(state_name(2), "RUNNING");
+  EXPECT_EQ(state_name(3), "FAULT");
+  EXPECT_EQ(state_name(7), "state 7");
+}
+
+TEST(Protocol, NumbersAreFiniteDecimals) {
+  EXPECT_EQ(parse_number("+2e-6", "v"), 2e-6);
+  EXPECT_EQ(parse_number(" -1.5 ", "v"), -1.5);
+  EXPECT_EQ(
+      rejection([] { (void)parse_number("nan", "tune x: alpha"); }),
+      std::pair(ReplyCode::kNotFinite, std::string("tune x: alpha: nan is not a finite number")));
+  EXPECT_EQ(rejection([] { (void)parse_number("inf", "v"); }).first, ReplyCode::kNotFinite);
+  EXPECT_EQ(rejection([] { (void)parse_number("1e999", "v"); }).first,
+            ReplyCode::kMalformed);  // out of double range
+  EXPECT_EQ(rejection([] { (void)parse_number("3 Hz", "v"); }),
+            std::pair(ReplyCode::kMalformed, std::string("v: '3 Hz' is not a number")));
+  EXPECT_EQ(rejection([] { (void)parse_number("", "v"); }).first, ReplyCode::kMalformed);
+}
+
+TEST(Protocol, KeyValuesAreSpaceSeparatedAndUnique) {
+  const std::vector<KeyValue> kv = parse_key_values("  fc-hz=300\talpha=2.5 ", "tune x");
+  ASSERT_EQ(kv.size(), 2U);
+  EXPECT_EQ(kv[0].key, "fc-hz");
+  EXPECT_EQ(kv[0].value, "300");
+  EXPECT_EQ(kv[1].key, "alpha");
+  EXPECT_TRUE(parse_key_values("", "tune x").empty());
+  EXPECT_EQ(rejection([] { (void)parse_key_values("=3", "tune x"); }).second,
+            "tune x: '=3' is not key=value");
+  EXPECT_EQ(rejection([] { (void)parse_key_values("a=", "tune x"); }).second,
+            "tune x: 'a=' is not key=value");
+}
+
+TEST(Protocol, LimitsArgsParseAndFormatBack) {
+  const LimitsArgs l = parse_limits_args("reference=-0.01,0.02 slew=5");
+  EXPECT_EQ(l.ref_min, -0.01);
+  EXPECT_EQ(l.ref_max, 0.02);
+  EXPECT_EQ(l.slew_per_s, 5.0);
+  EXPECT_EQ(format_limits_args(l), "reference=-0.01,0.02 slew=5");
+  const LimitsArgs only_slew = parse_limits_args("slew=2");
+  EXPECT_FALSE(only_slew.ref_min.has_value());
+  EXPECT_EQ(format_limits_args(only_slew), "slew=2");
+  EXPECT_EQ(parse_limits_args(format_limits_args(l)).ref_max, l.ref_max);
+}
+
+TEST(Protocol, AxisListsAreOneOrTwoNames) {
+  EXPECT_EQ(split_axes("x"), std::vector<std::string>{"x"});
+  EXPECT_EQ(split_axes(" x , y "), (std::vector<std::string>{"x", "y"}));
+  EXPECT_EQ(rejection([] { (void)split_axes("x,"); }).second, "axes 'x,': an axis name is empty");
+}
+
+TEST(Protocol, TuneKeysAreTheConfigKeysOfEachMethod) {
+  for (const char* m : {"pid-alpha", "pi2d", "damping-injection", "ppf", "pvpf"}) {
+    const std::vector<std::string> k = tune_keys(m);
+    EXPECT_FALSE(k.empty()) << m;
+    EXPECT_EQ(k.back(), "prewarp-hz") << m;
+  }
+  EXPECT_TRUE(tune_keys("lqr").empty());
+  const std::vector<std::string> ppf = tune_keys("ppf");
+  EXPECT_EQ(std::count(ppf.begin(), ppf.end(), "cd-n1"), 0);  // PPF's Cd has no s term
+}
+
+}  // namespace
+}  // namespace nanoloop::daemon::dds

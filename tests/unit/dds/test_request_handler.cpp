@@ -1,0 +1,592 @@
+// The daemon's judgement of DDS samples (dds/request_handler.hpp), without DDS: one row per kind
+// of bad Setpoint, Trajectory and Command, each with the exact message the Reply carries, the
+// code, and the proof that nothing reached the command ring. Then what is accepted, and what it
+// pushes. The config is config/fsm-pid-alpha.yaml: daemon "fsm-demo", axes x and y, reference
+// [-0.0262, 0.0262] rad, slew 100 rad/s, PID-alpha.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+#include <functional>
+#include <limits>
+
+#include "nanoloop/daemon/dds/request_handler.hpp"
+
+namespace nanoloop::daemon::dds {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+// A kind outside the enum, as a malformed sample carries it (the enum's range ends at 7).
+nanoloop_msg_CommandKind raw_kind(std::int32_t k) {
+  nanoloop_msg_CommandKind kind{};
+  static_assert(sizeof kind == sizeof k);
+  std::memcpy(&kind, &k, sizeof kind);
+  return kind;
+}
+
+struct Fake {
+  CycleRecord latest{};
+  std::vector<Command> pushed;
+  bool full = false;
+};
+
+class RequestHandlerTest : public ::testing::Test {
+ public:  // the table's lambdas call these through a RequestHandlerTest&
+  RequestHandlerTest()
+      : config_(load_config(NANOLOOP_CONFIG_DIR "/fsm-pid-alpha.yaml")),
+        producer_([this](const Command& c) {
+          if (fake_.full) return false;
+          fake_.pushed.push_back(c);
+          return true;
+        }),
+        handler_(
+            config_, [this] { return fake_.latest; }, producer_, std::chrono::milliseconds(1)) {
+    fake_.latest.axis_count = 2;
+    set_state(AxisState::kRunning, AxisState::kRunning);
+  }
+  void set_state(AxisState x, AxisState y, FaultCause cause = FaultCause::kNone) {
+    fake_.latest.axes[0].state = x;
+    fake_.latest.axes[1].state = y;
+    fake_.latest.axes[0].cause = x == AxisState::kFault ? cause : FaultCause::kNone;
+    fake_.latest.axes[1].cause = y == AxisState::kFault ? cause : FaultCause::kNone;
+  }
+
+  std::optional<Outcome> setpoint(const std::string& axis, double value,
+                                  std::string daemon = "fsm-demo", bool has_velocity = false,
+                                  double velocity = 0.0) {
+    nanoloop_msg_Setpoint s{};
+    s.daemon = daemon.data();
+    s.axis = const_cast<char*>(axis.c_str());
+    s.value = value;
+    s.has_velocity = has_velocity;
+    s.velocity = velocity;
+    return handler_.on_setpoint(s);
+  }
+  std::optional<Outcome> trajectory(const std::string& axes, const std::string& spec,
+                                    std::string daemon = "fsm-demo") {
+    std::string client = "test";
+    nanoloop_msg_Trajectory t{};
+    t.daemon = daemon.data();
+    t.client = client.data();
+    t.request_id = 17;
+    t.axes = const_cast<char*>(axes.c_str());
+    t.spec = const_cast<char*>(spec.c_str());
+    return handler_.on_trajectory(t);
+  }
+  std::optional<Outcome> command(nanoloop_msg_CommandKind kind, const std::string& axis,
+                                 const std::string& args = "", std::string daemon = "fsm-demo") {
+    std::string client = "test";
+    nanoloop_msg_Command c{};
+    c.daemon = daemon.data();
+    c.client = client.data();
+    c.request_id = 42;
+    c.kind = kind;
+    c.axis = const_cast<char*>(axis.c_str());
+    c.args = const_cast<char*>(args.c_str());
+    return handler_.on_command(c);
+  }
+
+  Config config_;
+  Fake fake_;
+  CommandProducer producer_;
+  RequestHandler handler_;
+};
+
+// ---- the rejection table -------------------------------------------------------------------
+
+struct BadCase {
+  const char* name;
+  AxisState x = AxisState::kRunning;
+  AxisState y = AxisState::kRunning;
+  FaultCause cause = FaultCause::kNone;
+  std::function<std::optional<Outcome>(RequestHandlerTest&)> send;
+  ReplyCode code;
+  std::string message;
+};
+
+std::string pid_keys() {
+  return "plant-gain, plant-w0, plant-zeta, delay, mass-factor, fc-hz, alpha, i-taming-hz, "
+         "prewarp-hz";
+}
+
+std::string design_error(const Config& config, double alpha) {
+  ControllerSpec spec = config.axes[0].controller;
+  std::get<controllers::PidAlphaSpec>(spec.spec).alpha = alpha;
+  try {
+    (void)design_controller(spec);
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+  return "(the design accepted it)";
+}
+
+std::string parse_error(const std::string& spec) {
+  try {
+    (void)parse_trajectory(spec);
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+  return "(the parser accepted it)";
+}
+
+TEST_F(RequestHandlerTest, EveryKindOfBadSampleIsRejectedWithItsMessageAndPushesNothing) {
+  using R = RequestHandlerTest;
+  const AxisState kD = AxisState::kDisabled, kA = AxisState::kArmed, kR = AxisState::kRunning,
+                  kF = AxisState::kFault;
+  const std::vector<BadCase> cases = {
+      // setpoints
+      {"setpoint unknown axis",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.setpoint("z", 1e-3); },
+       ReplyCode::kUnknownAxis,
+       "setpoint: axis 'z' is not one of x, y"},
+      {"setpoint NaN",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.setpoint("x", kNaN); },
+       ReplyCode::kNotFinite,
+       "setpoint x value: nan is not a finite number"},
+      {"setpoint Inf",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.setpoint("x", -kInf); },
+       ReplyCode::kNotFinite,
+       "setpoint x value: -inf is not a finite number"},
+      {"setpoint NaN velocity",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.setpoint("x", 1e-3, "fsm-demo", true, kNaN); },
+       ReplyCode::kNotFinite,
+       "setpoint x velocity: nan is not a finite number"},
+      {"setpoint out of range",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.setpoint("y", 0.03); },
+       ReplyCode::kOutOfRange,
+       "setpoint y value: 0.03 is outside the reference limits [-0.0262, 0.0262]"},
+      {"setpoint to an ARMED axis",
+       kA,
+       kR,
+       {},
+       [](R& t) { return t.setpoint("x", 1e-3); },
+       ReplyCode::kWrongState,
+       "setpoint x: the axis is ARMED, RUNNING is needed (arm it first)"},
+      {"setpoint to a FAULT axis", kF, kR, FaultCause::kSensor,
+       [](R& t) { return t.setpoint("x", 1e-3); }, ReplyCode::kWrongState,
+       "setpoint x: the axis is in FAULT (sensor), RUNNING is needed (reset-fault, then arm)"},
+      // trajectories
+      {"trajectory without axis",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.trajectory("", "step:amplitude=1e-3"); },
+       ReplyCode::kMalformed,
+       "trajectory: axes '': an axis name is empty"},
+      {"trajectory on three axes",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.trajectory("x,y,z", "step:amplitude=1e-3"); },
+       ReplyCode::kMalformed,
+       "trajectory: axes 'x,y,z': at most two axes (x,y for a circle)"},
+      {"trajectory axis twice",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.trajectory("x,x", "circle:radius=1e-3,freq=10"); },
+       ReplyCode::kMalformed,
+       "trajectory: axes 'x,x': axis 'x' is given twice"},
+      {"trajectory unknown axis",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.trajectory("z", "step:amplitude=1e-3"); },
+       ReplyCode::kUnknownAxis,
+       "trajectory: axis 'z' is not one of x, y"},
+      {"trajectory unknown kind",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.trajectory("x", "stpe:amplitude=1e-3"); },
+       ReplyCode::kMalformed,
+       "trajectory: " + parse_error("stpe:amplitude=1e-3")},
+      {"trajectory NaN parameter",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.trajectory("x", "sine:amplitude=nan,freq=10"); },
+       ReplyCode::kMalformed,
+       "trajectory: " + parse_error("sine:amplitude=nan,freq=10")},
+      {"trajectory missing key",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.trajectory("x", "smooth-step:amplitude=1e-3"); },
+       ReplyCode::kMalformed,
+       "trajectory: " + parse_error("smooth-step:amplitude=1e-3")},
+      {"circle on one axis",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.trajectory("x", "circle:radius=1e-3,freq=10"); },
+       ReplyCode::kMalformed,
+       "trajectory 'circle:radius=1e-3,freq=10': a circle moves two axes (axes \"x,y\"), got 'x'"},
+      {"step on two axes",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.trajectory("x,y", "step:amplitude=1e-3"); },
+       ReplyCode::kMalformed,
+       "trajectory 'step:amplitude=1e-3': a step moves one axis, got 'x,y'"},
+      {"trajectory on a DISABLED axis",
+       kR,
+       kD,
+       {},
+       [](R& t) { return t.trajectory("x,y", "circle:radius=1e-3,freq=10"); },
+       ReplyCode::kWrongState,
+       "trajectory y: the axis is DISABLED, RUNNING is needed (arm it first)"},
+      {"step beyond the limits",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.trajectory("x", "step:amplitude=0.03"); },
+       ReplyCode::kOutOfRange,
+       "trajectory x 'step:amplitude=0.03': the reference would span [0, 0.03], outside the "
+       "reference limits [-0.0262, 0.0262]"},
+      {"sine beyond the limits",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.trajectory("x", "sine:amplitude=0.03,freq=5"); },
+       ReplyCode::kOutOfRange,
+       "trajectory x 'sine:amplitude=0.03,freq=5': the reference would span [-0.03, 0.03], outside "
+       "the reference limits "
+       "[-0.0262, 0.0262]"},
+      {"circle beyond the limits in y",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.trajectory("x,y", "circle:radius=0.02,freq=5"); },
+       ReplyCode::kOutOfRange,
+       "trajectory y 'circle:radius=0.02,freq=5': the reference would span [0, 0.04], outside the "
+       "reference limits "
+       "[-0.0262, 0.0262]"},
+      // commands
+      {"unknown command kind",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(raw_kind(42), "x"); },
+       ReplyCode::kMalformed,
+       "command: kind 42 is not one of arm, disarm, reset-fault, tune, set-limits, "
+       "stop-trajectory"},
+      {"arm unknown axis",
+       kD,
+       kD,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_ARM, "z"); },
+       ReplyCode::kUnknownAxis,
+       "arm: axis 'z' is not one of x, y (or all)"},
+      {"arm with args",
+       kD,
+       kD,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_ARM, "x", "now"); },
+       ReplyCode::kMalformed,
+       "arm: takes no args, got 'now'"},
+      {"arm a FAULT axis", kF, kD, FaultCause::kFollowingError,
+       [](R& t) { return t.command(nanoloop_msg_ARM, "x"); }, ReplyCode::kWrongState,
+       "arm x: the axis is in FAULT (following_error): reset-fault first"},
+      {"arm all with one axis in FAULT", kD, kF, FaultCause::kSaturation,
+       [](R& t) { return t.command(nanoloop_msg_ARM, "all"); }, ReplyCode::kWrongState,
+       "arm y: the axis is in FAULT (saturation): reset-fault first"},
+      {"tune all",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_TUNE, "all", "fc-hz=300"); },
+       ReplyCode::kUnknownAxis,
+       "tune: axis 'all' is not allowed (one axis: x, y)"},
+      {"tune unknown axis",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_TUNE, "z", "fc-hz=300"); },
+       ReplyCode::kUnknownAxis,
+       "tune: axis 'z' is not one of x, y"},
+      {"tune without parameters",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_TUNE, "x", " "); },
+       ReplyCode::kMalformed,
+       "tune x: no parameters given (pid-alpha takes " + pid_keys() + ")"},
+      {"tune without '='",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_TUNE, "x", "fc-hz 300"); },
+       ReplyCode::kMalformed,
+       "tune x: 'fc-hz' is not key=value"},
+      {"tune key twice",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_TUNE, "x", "alpha=2 alpha=3"); },
+       ReplyCode::kMalformed,
+       "tune x: 'alpha' is given twice"},
+      {"tune unknown key",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_TUNE, "x", "kp=3"); },
+       ReplyCode::kBadTune,
+       "tune x: 'kp' is not a pid-alpha parameter (allowed: " + pid_keys() + ")"},
+      {"tune NaN",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_TUNE, "x", "fc-hz=nan"); },
+       ReplyCode::kNotFinite,
+       "tune x: fc-hz: nan is not a finite number"},
+      {"tune not a number",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_TUNE, "x", "fc-hz=fast"); },
+       ReplyCode::kMalformed,
+       "tune x: fc-hz: 'fast' is not a number"},
+      {"tune negative crossover",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_TUNE, "x", "fc-hz=-300"); },
+       ReplyCode::kBadTune,
+       "tune x: fc-hz -300 is not allowed (> 0)"},
+      {"tune the design refuses",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_TUNE, "x", "alpha=0.8"); },
+       ReplyCode::kBadTune,
+       ""},  // message filled below from the design library
+      {"set-limits all",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_SET_LIMITS, "all", "slew=10"); },
+       ReplyCode::kUnknownAxis,
+       "set-limits: axis 'all' is not allowed (one axis: x, y)"},
+      {"set-limits nothing",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_SET_LIMITS, "x", ""); },
+       ReplyCode::kMalformed,
+       "set-limits x: no limits given (expected \"reference=MIN,MAX slew=V\")"},
+      {"set-limits unknown key",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_SET_LIMITS, "x", "speed=3"); },
+       ReplyCode::kMalformed,
+       "set-limits x: unknown key 'speed' (allowed: reference, slew)"},
+      {"set-limits one number",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_SET_LIMITS, "x", "reference=0.01"); },
+       ReplyCode::kMalformed,
+       "set-limits x: reference '0.01' is not MIN,MAX"},
+      {"set-limits NaN",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_SET_LIMITS, "x", "reference=nan,0.01"); },
+       ReplyCode::kNotFinite,
+       "set-limits x: reference MIN: nan is not a finite number"},
+      {"set-limits empty range",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_SET_LIMITS, "x", "reference=0.01,-0.01"); },
+       ReplyCode::kOutOfRange,
+       "set-limits x: reference [0.01, -0.01] is empty (MIN < MAX needed)"},
+      {"set-limits zero slew",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_SET_LIMITS, "x", "slew=0"); },
+       ReplyCode::kOutOfRange,
+       "set-limits x: slew 0 is not allowed (> 0)"},
+      {"set-limits wider than the config",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_SET_LIMITS, "x", "reference=-0.1,0.1"); },
+       ReplyCode::kOutOfRange,
+       "set-limits x: reference [-0.1, 0.1] is outside the configured range [-0.0262, 0.0262]"},
+      {"set-limits faster than the config",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_SET_LIMITS, "x", "slew=1000"); },
+       ReplyCode::kOutOfRange,
+       "set-limits x: slew 1000 is above the configured 100"},
+      {"stop-trajectory with args",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_STOP_TRAJECTORY, "x", "now"); },
+       ReplyCode::kMalformed,
+       "stop-trajectory: takes no args, got 'now'"},
+  };
+  std::uint64_t rejected = 0;
+  for (BadCase c : cases) {
+    SCOPED_TRACE(c.name);
+    if (c.message.empty()) c.message = "tune x: pid-alpha design: " + design_error(config_, 0.8);
+    set_state(c.x, c.y, c.cause);
+    fake_.pushed.clear();
+    const std::optional<Outcome> o = c.send(*this);
+    ASSERT_TRUE(o.has_value());
+    EXPECT_EQ(o->code, c.code) << to_string(o->code) << ": " << o->message;
+    EXPECT_EQ(o->message, c.message);
+    EXPECT_TRUE(fake_.pushed.empty()) << fake_.pushed.size() << " command(s) pushed";
+    EXPECT_EQ(handler_.rejected(), ++rejected);
+  }
+  EXPECT_EQ(handler_.accepted(), 0U);
+  // A rejected tune or set-limits leaves the axis as it was.
+  EXPECT_EQ(std::get<controllers::PidAlphaSpec>(handler_.controller(0).spec).fc_hz, 400.0);
+  EXPECT_EQ(handler_.limits(0).ref_max, 0.0262);
+}
+
+TEST_F(RequestHandlerTest, SamplesForAnotherDaemonAreIgnoredNotRejected) {
+  EXPECT_FALSE(setpoint("x", 1e-3, "other").has_value());
+  EXPECT_FALSE(trajectory("x", "step:amplitude=1e-3", "other").has_value());
+  EXPECT_FALSE(command(nanoloop_msg_ARM, "all", "", "other").has_value());
+  EXPECT_FALSE(command(nanoloop_msg_ARM, "all", "", "").has_value());
+  EXPECT_TRUE(fake_.pushed.empty());
+  EXPECT_EQ(handler_.other_daemon(), 4U);
+  EXPECT_EQ(handler_.rejected(), 0U);
+}
+
+TEST_F(RequestHandlerTest, AFullRingIsBusyAndAStoppingDaemonSaysSo) {
+  fake_.full = true;
+  std::optional<Outcome> o = setpoint("x", 1e-3);
+  EXPECT_EQ(o->code, ReplyCode::kBusy);
+  EXPECT_EQ(o->message, "command ring full for 1 ms: try again");
+  fake_.full = false;
+  handler_.stop();
+  o = command(nanoloop_msg_ARM, "x");
+  EXPECT_EQ(o->code, ReplyCode::kStopping);
+  EXPECT_EQ(o->message, "nanoloopd 'fsm-demo' is stopping");
+  EXPECT_TRUE(fake_.pushed.empty());
+  EXPECT_EQ(handler_.rejected(), 2U);
+}
+
+// ---- what is accepted, and what reaches the loop ---------------------------------------------
+
+TEST_F(RequestHandlerTest, ASetpointInsideTheLimitsOfARunningAxisIsPushed) {
+  const std::optional<Outcome> o = setpoint("y", -0.01, "fsm-demo", true, 0.5);
+  ASSERT_TRUE(o && o->ok()) << o->message;
+  ASSERT_EQ(fake_.pushed.size(), 1U);
+  EXPECT_EQ(fake_.pushed[0].kind, Command::Kind::kSetpoint);
+  EXPECT_EQ(fake_.pushed[0].axis, 1);
+  EXPECT_EQ(fake_.pushed[0].value, -0.01);
+}
+
+TEST_F(RequestHandlerTest, ACircleIsOneCommandOverBothAxesWithTheRequestId) {
+  const std::optional<Outcome> o = trajectory("x,y", "circle:radius=1e-3,freq=10");
+  ASSERT_TRUE(o && o->ok()) << o->message;
+  ASSERT_EQ(fake_.pushed.size(), 1U);
+  const Command& c = fake_.pushed[0];
+  EXPECT_EQ(c.kind, Command::Kind::kTrajectory);
+  EXPECT_EQ(c.axis, 0);
+  EXPECT_EQ(c.axis2, 1);
+  EXPECT_EQ(c.id, 17U);
+  EXPECT_EQ(c.trajectory.kind(), TrajectoryKind::kCircle);
+  EXPECT_EQ(c.trajectory.amplitude(), 1e-3);
+}
+
+TEST_F(RequestHandlerTest, ArmAllArmsTheDisabledAxesAndLeavesTheRunningOne) {
+  set_state(AxisState::kDisabled, AxisState::kRunning);
+  const std::optional<Outcome> o = command(nanoloop_msg_ARM, "all");
+  ASSERT_TRUE(o && o->ok()) << o->message;
+  EXPECT_EQ(o->message, "ok: x arming, y already RUNNING");
+  ASSERT_EQ(fake_.pushed.size(), 1U);
+  EXPECT_EQ(fake_.pushed[0].kind, Command::Kind::kArm);
+  EXPECT_EQ(fake_.pushed[0].axis, 0);
+  EXPECT_EQ(fake_.pushed[0].id, 42U);
+}
+
+TEST_F(RequestHandlerTest, DisarmAndResetActOnlyWhereTheyMeanSomething) {
+  set_state(AxisState::kFault, AxisState::kRunning, FaultCause::kSensor);
+  std::optional<Outcome> o = command(nanoloop_msg_DISARM, "all");
+  ASSERT_TRUE(o && o->ok()) << o->message;
+  EXPECT_EQ(o->message, "ok: x already in FAULT (sensor), y disarmed");
+  ASSERT_EQ(fake_.pushed.size(), 1U);
+  EXPECT_EQ(fake_.pushed[0].kind, Command::Kind::kDisarm);
+  EXPECT_EQ(fake_.pushed[0].axis, 1);
+  fake_.pushed.clear();
+  o = command(nanoloop_msg_RESET_FAULT, "all");
+  ASSERT_TRUE(o && o->ok()) << o->message;
+  EXPECT_EQ(o->message, "ok: x reset from sensor, y not in FAULT (RUNNING)");
+  ASSERT_EQ(fake_.pushed.size(), 1U);
+  EXPECT_EQ(fake_.pushed[0].kind, Command::Kind::kResetFault);
+  EXPECT_EQ(fake_.pushed[0].axis, 0);
+}
+
+TEST_F(RequestHandlerTest, TuneDesignsOutsideTheLoopAndSwapsTheDiscretizedController) {
+  const std::optional<Outcome> o = command(nanoloop_msg_TUNE, "x", "fc-hz=300 alpha=2.5");
+  ASSERT_TRUE(o && o->ok()) << o->message;
+  ASSERT_EQ(fake_.pushed.size(), 1U);
+  EXPECT_EQ(fake_.pushed[0].kind, Command::Kind::kSwapController);
+  EXPECT_EQ(fake_.pushed[0].axis, 0);
+  // The same coefficients as a config with fc-hz: 300, alpha: 2.5 would give (Tustin at 50 kHz).
+  ControllerSpec spec = config_.axes[0].controller;
+  auto& pid = std::get<controllers::PidAlphaSpec>(spec.spec);
+  pid.fc_hz = 300;
+  pid.alpha = 2.5;
+  const controllers::RuntimeCoefficients want = controllers::discretize(
+      design_controller(spec).two_dof, config_.period_s(), config_.axes[0].output);
+  const controllers::RuntimeCoefficients& got = fake_.pushed[0].coefficients;
+  EXPECT_EQ(got.n, want.n);
+  EXPECT_EQ(got.A, want.A);
+  EXPECT_EQ(got.B, want.B);
+  EXPECT_EQ(got.C, want.C);
+  EXPECT_EQ(got.D, want.D);
+  EXPECT_EQ(got.dt_s, want.dt_s);
+  EXPECT_EQ(got.limits.max, want.limits.max);
+  // ...and not the coefficients it had.
+  EXPECT_NE(got.A, config_.axes[0].coefficients.A);
+  EXPECT_EQ(std::get<controllers::PidAlphaSpec>(handler_.controller(0).spec).fc_hz, 300.0);
+  // y keeps its controller.
+  EXPECT_EQ(std::get<controllers::PidAlphaSpec>(handler_.controller(1).spec).fc_hz, 400.0);
+}
+
+TEST_F(RequestHandlerTest, SetLimitsNarrowsTheRangeThatLaterSetpointsAreCheckedAgainst) {
+  std::optional<Outcome> o = command(nanoloop_msg_SET_LIMITS, "x", "reference=-0.01,0.01 slew=5");
+  ASSERT_TRUE(o && o->ok()) << o->message;
+  ASSERT_EQ(fake_.pushed.size(), 1U);
+  EXPECT_EQ(fake_.pushed[0].kind, Command::Kind::kSetLimits);
+  EXPECT_EQ(fake_.pushed[0].limits.ref_min, -0.01);
+  EXPECT_EQ(fake_.pushed[0].limits.ref_max, 0.01);
+  EXPECT_EQ(fake_.pushed[0].limits.slew_per_s, 5.0);
+  fake_.pushed.clear();
+  o = setpoint("x", 0.02);
+  EXPECT_EQ(o->code, ReplyCode::kOutOfRange);
+  EXPECT_EQ(o->message, "setpoint x value: 0.02 is outside the reference limits [-0.01, 0.01]");
+  EXPECT_TRUE(fake_.pushed.empty());
+  EXPECT_TRUE(setpoint("y", 0.02)->ok());  // y keeps the configured range
+}
+
+}  // namespace
+}  // namespace nanoloop::daemon::dds
