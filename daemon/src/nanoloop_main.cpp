@@ -1,4 +1,4 @@
-// nanoloop: the engineer's tool. design and simulate now; move, record, status come with the DDS issue.
+// nanoloop: the engineer's tool: design, simulate, and the DDS client verbs (status, arm, move, record, ...).
 #include <CLI/CLI.hpp>
 
 #include "nanoloop/daemon/client/commands.hpp"

@@ -84,7 +84,8 @@ void report(const Common& c, const Session& s, const std::string& what, const Re
     throw ClientError(kExitRejected, fmt::format("daemon '{}' rejected {} ({}): {}", s.daemon(),
                                                  what, code_name(r.code), r.message));
   if (!c.json)
-    std::cout << fmt::format("{}: {}\n", s.daemon(), r.message.empty() ? "ok" : r.message);
+    std::cout << fmt::format("{}: {}\n", s.daemon(), r.message.empty() ? "ok" : r.message)
+              << std::flush;
 }
 
 std::vector<std::size_t> addressed_axes(const DaemonStatus& d, const std::string& axis) {

@@ -371,7 +371,8 @@ void TelemetryRecorder::run() {
               pending_ = TelemetryRecord(axis_names_);
             }
             const Clock::time_point now = Clock::now();
-            if (batches_ > 0) max_batch_interval_ = std::max(max_batch_interval_, now - last_batch_);
+            if (batches_ > 0)
+              max_batch_interval_ = std::max(max_batch_interval_, now - last_batch_);
             last_batch_ = now;
             ++batches_;
             if (t.axis_names._length != axis_names_.size()) {

@@ -182,7 +182,8 @@ void add_move_command(CLI::App& app) {
             fmt::format("daemon '{}' accepted {}, which this client cannot measure: {}", s.daemon(),
                         what, parse_error));
       if (!a->c.json)
-        std::cout << fmt::format("{}: {}\n", s.daemon(), r.message.empty() ? "ok" : r.message);
+        std::cout << fmt::format("{}: {}\n", s.daemon(), r.message.empty() ? "ok" : r.message)
+                  << std::flush;  // a script (or a test) waits for this line
       const double window_s = traj->periodic() ? (a->for_s > 0 ? a->for_s : 6.0 / traj->freq_hz())
                                                : traj->duration_s() + a->settle_s;
 
@@ -213,8 +214,8 @@ void add_move_command(CLI::App& app) {
           // contrast, leaves the loop's trajectory running).
           for (const std::string& n : dds::split_axes(a->axes))
             (void)s.command(nanoloop_msg_STOP_TRAJECTORY, n);
-          throw ClientError(kExitIncomplete,
-                            fmt::format("interrupted: {} stopped on daemon '{}'", what, s.daemon()));
+          throw ClientError(kExitIncomplete, fmt::format("interrupted: {} stopped on daemon '{}'",
+                                                         what, s.daemon()));
         }
         const Clock::time_point now = Clock::now();
         if (!k0 && now - accepted > stall + seconds(std::min(window_s, 1.0)))

@@ -3,12 +3,15 @@
 // program and inherited); each test has its own domain id, so a daemon left over by one test
 // cannot answer another.
 //
-//   211 step on the FSM at 50 kHz: the overshoot and settling time `nanoloop simulate` predicts
-//   212 35 Hz triangle on the piezo stage with 2DOF-PI2D: the RMS error `nanoloop simulate`
-//   predicts 213 telemetry at full rate: no sequence gap on loopback 214 bad commands,
-//   table-driven: each rejected with its message, nothing changed 215 two daemons on one domain:
-//   each obeys only its own setpoints 216 a client killed mid-trajectory does not disturb the loop
-//   217 a killed daemon is seen LOST by `nanoloop status` through the Status deadline
+// Domain ids:
+// - 211: step on the FSM at 50 kHz, the overshoot and settling time `nanoloop simulate` predicts
+// - 212: 35 Hz triangle on the piezo stage with 2DOF-PI2D, the RMS error simulate predicts
+// - 213: telemetry at full rate, no sequence gap on loopback
+// - 214: bad commands, table-driven, each rejected with its message, nothing changed
+// - 215: two daemons on one domain, each obeys only its own setpoints
+// - 216: a client killed mid-trajectory does not disturb the loop
+// - 217: a killed daemon is seen LOST by `nanoloop status` through the Status deadline
+// (229: tests/integration/dds/test_client_telemetry.cpp, a domain with no daemon.)
 #include <fcntl.h>
 #include <gtest/gtest.h>
 #include <signal.h>
@@ -18,6 +21,7 @@
 
 #include <array>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
@@ -194,6 +198,8 @@ pid_t spawn(const std::vector<std::string>& args, const std::string& out) {
   if (pid == 0) {
     const int fd = open(out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
     dup2(fd, 1);
+    const int efd = open((out + ".err").c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    dup2(efd, 2);
     std::vector<char*> argv;
     argv.push_back(const_cast<char*>(kClientBin.c_str()));
     for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
@@ -277,7 +283,10 @@ TEST(ClientDds, PiezoPi2dTriangleAt35HzHasTheRmsErrorSimulatePredicts) {
                     "    overrun-policy: skip\n    max-consecutive-overruns: 3000\n"}});
   Daemon d(cfg, 212, "piezo-tri");
   ASSERT_TRUE(d.ready()) << d.log();
-  ASSERT_EQ(d.client("arm x").code, 0);
+  {
+    const Result r = d.client("arm x");
+    ASSERT_EQ(r.code, 0) << r.all() << d.log();
+  }
   // 7 periods: the first is the transient both leave out, then 6 whole periods.
   const std::string spec = "triangle:amplitude=5e-6,freq=35";
   const double duration = 0.2;
@@ -306,7 +315,10 @@ TEST(ClientDds, TelemetryAtFullRateHasNoSequenceGapOnLoopback) {
   const std::string cfg = config_copy("fsm-pid-alpha.yaml", "fsm-rec");
   Daemon d(cfg, 213, "fsm-rec");
   ASSERT_TRUE(d.ready()) << d.log();
-  ASSERT_EQ(d.client("arm").code, 0);
+  {
+    const Result r = d.client("arm");
+    ASSERT_EQ(r.code, 0) << r.all() << d.log();
+  }
   const std::string csv = tmp("record.csv");
   const double seconds = 5.0;  // 250 000 samples; 10 s only doubles the run time
   const Result r = d.client("record --duration 5 --csv " + csv + " --json");
@@ -339,7 +351,10 @@ TEST(ClientDds, EveryKindOfBadCommandIsRejectedWithItsMessageAndChangesNothing) 
   const std::string cfg = config_copy("fsm-pid-alpha.yaml", "fsm-bad");
   Daemon d(cfg, 214, "fsm-bad");
   ASSERT_TRUE(d.ready()) << d.log();
-  ASSERT_EQ(d.client("arm x").code, 0);  // y stays DISABLED: the wrong-state cases use it
+  {
+    const Result r = d.client("arm x");
+    ASSERT_EQ(r.code, 0) << r.all() << d.log();
+  }  // y stays DISABLED: the wrong-state cases use it
   const json before = d.status();
   ASSERT_EQ(axis_of(before, "x")["state"], "RUNNING");
   ASSERT_EQ(axis_of(before, "y")["state"], "DISABLED");
@@ -419,8 +434,14 @@ TEST(ClientDds, TwoDaemonsOnOneDomainEachObeyOnlyTheirOwnSetpoints) {
   EXPECT_NE(guess.err.find("2 daemons on domain 215 (alpha, beta): say which with --daemon NAME"),
             std::string::npos)
       << guess.all();
-  ASSERT_EQ(a.client("arm").code, 0);
-  ASSERT_EQ(b.client("arm").code, 0);
+  {
+    const Result r = a.client("arm");
+    ASSERT_EQ(r.code, 0) << r.all() << a.log();
+  }
+  {
+    const Result r = b.client("arm");
+    ASSERT_EQ(r.code, 0) << r.all() << b.log();
+  }
   const Result sa = a.client("setpoint x 1e-4");
   ASSERT_EQ(sa.code, 0) << sa.all();
   const Result sb = b.client("setpoint x -2e-4");
@@ -433,9 +454,18 @@ TEST(ClientDds, TwoDaemonsOnOneDomainEachObeyOnlyTheirOwnSetpoints) {
   EXPECT_EQ(axis_of(ja, "y")["reference"].get<double>(), 0.0);
   EXPECT_EQ(axis_of(jb, "x")["reference"].get<double>(), -2e-4);
   EXPECT_EQ(axis_of(jb, "y")["reference"].get<double>(), 3e-4);
-  // The loops follow them.
-  EXPECT_NEAR(axis_of(ja, "x")["measurement"].get<double>(), 1e-4, 5e-6);
-  EXPECT_NEAR(axis_of(jb, "x")["measurement"].get<double>(), -2e-4, 5e-6);
+  // The loops follow them (within a few settling times: a skipped period does not advance the
+  // loop, so on a busy machine its time runs behind the wall clock).
+  const auto settles = [](const Daemon& d, double target) {
+    double y = NAN;
+    for (const auto until = Clock::now() + std::chrono::seconds(3); Clock::now() < until;) {
+      y = axis_of(d.status(), "x")["measurement"].get<double>();
+      if (std::abs(y - target) < 5e-6) break;
+    }
+    return y;
+  };
+  EXPECT_NEAR(settles(a, 1e-4), 1e-4, 5e-6);
+  EXPECT_NEAR(settles(b, -2e-4), -2e-4, 5e-6);
   // Both seen by one status.
   const Result all = run(kClientBin + " status --json --domain 215");
   ASSERT_EQ(all.code, 0) << all.all();
@@ -446,13 +476,22 @@ TEST(ClientDds, AClientKilledMidTrajectoryDoesNotDisturbTheLoop) {
   const std::string cfg = config_copy("fsm-pid-alpha.yaml", "fsm-kill-client");
   Daemon d(cfg, 216, "fsm-kill-client");
   ASSERT_TRUE(d.ready()) << d.log();
-  ASSERT_EQ(d.client("arm").code, 0);
+  {
+    const Result r = d.client("arm");
+    ASSERT_EQ(r.code, 0) << r.all() << d.log();
+  }
   const json before = d.status();
   const pid_t c = spawn({"move", "x", "triangle:amplitude=1e-4,freq=20", "--for", "5", "--domain",
                          "216", "--daemon", d.name()},
                         tmp("killed_client.out"));
-  std::this_thread::sleep_for(
-      std::chrono::milliseconds(1500));  // discovery, the reply, then mid-move
+  // Killed mid-move: after the daemon accepted the trajectory (the client prints the reply).
+  for (const auto until = Clock::now() + std::chrono::seconds(10);
+       Clock::now() < until &&
+       slurp(tmp("killed_client.out")).find(": ok: x triangle") == std::string::npos;)
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  ASSERT_NE(slurp(tmp("killed_client.out")).find(": ok: x triangle"), std::string::npos)
+      << slurp(tmp("killed_client.out")) << slurp(tmp("killed_client.out.err")) << d.log();
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
   ASSERT_EQ(waitpid(c, nullptr, WNOHANG), 0)
       << "the client ended early: " << slurp(tmp("killed_client.out"));
   kill(c, SIGKILL);
@@ -524,13 +563,19 @@ TEST(ClientDds, AKilledDaemonIsSeenLostByStatusThroughTheDeadline) {
         }
         return false;
       };
-  // Seen alive for a few refreshes...
-  ASSERT_TRUE(wait_for([](const auto& v) { return v.size() >= 5; })) << slurp(out);
+  // Seen alive for a few refreshes (the last one before the kill alive: a machine busy enough
+  // to hold the watcher off the CPU for the deadline makes it flicker LOST, which is right)...
+  ASSERT_TRUE(wait_for([](const auto& v) {
+    std::size_t alive = 0;
+    for (const auto& [lost, age] : v) alive += lost ? 0 : 1;
+    return alive >= 5 && !v.back().first;
+  })) << slurp(out);
   d.kill_hard();
   const auto killed = Clock::now();
-  const std::size_t alive_lines = states().size();
+  const std::size_t before_kill = states().size();
   // ...then LOST once the 500 ms Status deadline has passed without a sample, and LOST after.
-  EXPECT_TRUE(wait_for([](const auto& v) { return !v.empty() && v.back().first; })) << slurp(out);
+  EXPECT_TRUE(wait_for([&](const auto& v) { return v.size() > before_kill && v.back().first; }))
+      << slurp(out);
   const double detected_s = std::chrono::duration<double>(Clock::now() - killed).count();
   std::this_thread::sleep_for(std::chrono::milliseconds(500));
   kill(w, SIGINT);
@@ -538,14 +583,13 @@ TEST(ClientDds, AKilledDaemonIsSeenLostByStatusThroughTheDeadline) {
   ASSERT_EQ(waitpid(w, &st, 0), w);
   EXPECT_TRUE(WIFEXITED(st) && WEXITSTATUS(st) == 0) << "Ctrl-C ends --watch cleanly: " << st;
   const auto v = states();
-  ASSERT_GT(v.size(), alive_lines + 3) << slurp(out);
-  for (std::size_t k = 0; k < alive_lines; ++k)
-    EXPECT_FALSE(v[k].first) << "line " << k << " (before the kill)";
-  std::size_t first_lost = 0;
+  ASSERT_GT(v.size(), before_kill + 3) << slurp(out);
+  EXPECT_FALSE(v[before_kill - 1].first) << "the last line before the kill";
+  std::size_t first_lost = before_kill;
   while (first_lost < v.size() && !v[first_lost].first) ++first_lost;
   ASSERT_LT(first_lost, v.size()) << slurp(out);
   for (std::size_t k = first_lost; k < v.size(); ++k)
-    EXPECT_TRUE(v[k].first) << "line " << k << " (after the first LOST)";
+    EXPECT_TRUE(v[k].first) << "line " << k << " (after the first LOST since the kill)";
   measured("kill to LOST seen by status --watch [s]", fmt(detected_s));
   measured("status age when first shown LOST [s]", fmt(v[first_lost].second));
   EXPECT_GE(v[first_lost].second, 0.4);  // not before the 500 ms deadline (less a refresh's slack)

@@ -12,7 +12,8 @@
 // domain did not answer and what was seen instead.
 //
 // Setpoints carry no request id (nanoloop.idl: keyed per daemon and axis, keep-last 1), so the
-// daemon cannot answer them one by one; see write_setpoint() for how the client confirms them.
+// daemon cannot answer them one by one: `nanoloop setpoint` (commands.cpp) checks what it can
+// against the daemon's Status, then confirms through Status.
 //
 // Exit codes of every client command (README "The client"):
 //   0 accepted / done, 1 rejected by the daemon (its message printed), 2 usage or local error,
@@ -165,7 +166,7 @@ class Session {
   [[nodiscard]] Reply trajectory(const std::string& axes, const std::string& spec);
 
   /// Writes a Setpoint once the daemon's setpoint reader is matched (ClientError kExitNoReply
-  /// otherwise). Returns the write time; confirm through Status (see setpoint_command()).
+  /// otherwise). Returns the write time; confirm through Status (commands.cpp).
   Clock::time_point write_setpoint(const std::string& axis, double value);
 
  private:
