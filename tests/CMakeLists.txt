@@ -14,6 +14,11 @@ function(nanoloop_add_test name)
   endif()
 endfunction()
 
+# Helpers shared by tests of different folders (tests/support/): include them as
+# "support/<name>.hpp". Header-only; a test links what the helper uses itself.
+add_library(nanoloop_test_support INTERFACE)
+target_include_directories(nanoloop_test_support INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
+
 add_subdirectory(unit/controllers)
 add_subdirectory(unit/hal)
 add_subdirectory(unit/daemon)

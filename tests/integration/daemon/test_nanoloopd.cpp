@@ -11,15 +11,19 @@
 
 #include <algorithm>
 #include <array>
-#include <map>
 #include <chrono>
 #include <cstdio>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
+
+#include "nanoloop/daemon/config.hpp"
+#include "nanoloop/hal/fsm.hpp"
+#include "support/loop_prediction.hpp"
 
 namespace {
 
@@ -27,7 +31,8 @@ namespace {
 const std::string kBin = std::string(NANOLOOPD_BIN) + "";
 struct LoopbackDds : ::testing::Environment {
   void SetUp() override {
-    setenv("CYCLONEDDS_URI", ("file://" + std::string(NANOLOOP_CONFIG_DIR) + "/cyclonedds-loopback.xml").c_str(), 1);
+    setenv("CYCLONEDDS_URI",
+           ("file://" + std::string(NANOLOOP_CONFIG_DIR) + "/cyclonedds-loopback.xml").c_str(), 1);
   }
 };
 const auto* const kLoopback = ::testing::AddGlobalTestEnvironment(new LoopbackDds);
@@ -58,21 +63,41 @@ std::string tmp(const std::string& name) { return ::testing::TempDir() + "nanolo
 
 TEST(Nanoloopd, DemoScriptRunsAStepAndWritesTheStatsContract) {
   const std::string stats = tmp("demo.json");
+  const double step = 1e-4;  // rad
   const Result r = run(kBin + " --domain 198 --config " + kConfig + " --stats-json " + stats +
-                       " --run 'arm all; wait 0.3; move x step:amplitude=1e-4 for 0.05; stop'");
+                       " --run 'arm all; wait 0.3; move x step:amplitude=" + std::to_string(step) +
+                       " for 0.05; stop'");
   ASSERT_EQ(r.code, 0) << r.out;
   const nlohmann::json j = read_json(stats);
   EXPECT_EQ(j["rate_hz"].get<double>(), 50000.0);
   EXPECT_GT(j["cycles"].get<std::uint64_t>(), 15000u);
   for (const char* h : {"wake_latency_ns", "exec_time_ns", "period_ns"})
-    for (const char* k : {"min", "p50", "p99", "p999", "max"}) EXPECT_TRUE(j[h][k].is_number()) << h << "." << k;
+    for (const char* k : {"min", "p50", "p99", "p999", "max"})
+      EXPECT_TRUE(j[h][k].is_number()) << h << "." << k;
   EXPECT_TRUE(j["overruns"].is_number());
   EXPECT_LE(j["exec_time_ns"]["p50"].get<double>(), j["exec_time_ns"]["max"].get<double>());
-  // The loop is cycle-driven on the simulated plant, so the step is the one `nanoloop simulate`
-  // predicts for this config (46.3 % overshoot; tests/unit/daemon/test_simulate.cpp derives it).
-  // Skipped periods do not advance the simulated plant, so timing jitter cannot change it.
+  // The loop is cycle-driven on the simulated plant: skipped periods do not advance it, so
+  // timing jitter cannot change the step, and it is the sampled loop's. Predicted from the
+  // config's own design (its plant model is the simulated FSM's): the continuous loop with the
+  // hold's T/2 added to the dead time (support/loop_prediction.hpp). Tolerance: 0.5 point for the
+  // hold as a dead time, as in tests/unit/daemon/test_simulate.cpp, plus the shipped sensor's
+  // quantisation, which that test turns off: the FSM sensor's range (the OIM101's +-26.2 mrad) in
+  // 2^adc_bits codes reads the peak to half an LSB (16 bits: 0.4 urad, 0.4 point of the 0.1 mrad
+  // step).
+  const nanoloop::daemon::Config c = nanoloop::daemon::load_config(kConfig);
+  const nanoloop::daemon::AxisConfig* x = c.find_axis("x");
+  ASSERT_NE(x, nullptr);
+  const double predicted_pct =
+      nanoloop::daemon::test::continuous_loop(*x, nanoloop::daemon::test::hold_delay_s(c.rate_hz))
+          .step.overshoot_pct;
+  nanoloop::hal::SensorSpec sensor = nanoloop::hal::FsmSpec{}.sensor;
+  const std::string* adc_bits = c.backend_options.find("plants[0].sensor.adc_bits");
+  ASSERT_NE(adc_bits, nullptr);
+  sensor.adc_bits = std::stoi(*adc_bits);
+  const double half_lsb_pct = 0.5 * sensor.lsb_raw() / sensor.raw_per_si / step * 100.0;
   const nlohmann::json& m = j["moves"][0]["x"];
-  EXPECT_NEAR(m["overshoot_pct"].get<double>(), 46.3, 0.5) << j["moves"].dump();
+  EXPECT_NEAR(m["overshoot_pct"].get<double>(), predicted_pct, 0.5 + half_lsb_pct)
+      << j["moves"].dump();
   EXPECT_EQ(j["stop_reason"], "stop in --run");
   EXPECT_EQ(j["axes"]["x"]["state"], "DISABLED");  // ramped to safe, then disabled
 }
@@ -83,7 +108,8 @@ TEST(Nanoloopd, RtThreadAllocatesNothingAndTakesNoPageFault) {
   // getrusage(RUSAGE_THREAD). 0.5 s of running, commands and a move included: ~25000 cycles.
   const std::string stats = tmp("alloc.json");
   const Result r = run(kBin + " --domain 198 --config " + kConfig + " --stats-json " + stats +
-                       " --run 'arm all; wait 0.1; move x smooth-step:amplitude=1e-4,time=0.01; setpoint y 1e-4; wait 0.3; stop'");
+                       " --run 'arm all; wait 0.1; move x smooth-step:amplitude=1e-4,time=0.01; "
+                       "setpoint y 1e-4; wait 0.3; stop'");
   ASSERT_EQ(r.code, 0) << r.out;
   const nlohmann::json j = read_json(stats);
   ASSERT_GT(j["cycles"].get<std::uint64_t>(), 20000u);
@@ -101,8 +127,10 @@ TEST(Nanoloopd, RtThreadMakesNoSystemCallButClockNanosleepInItsLoop) {
   // trips on overruns: that changes nothing here.
   if (run("command -v strace").code != 0) GTEST_SKIP() << "strace is not installed";
   const std::string trace = tmp("strace.txt");
-  const Result r = run("strace -f -qq -o " + trace + " " + kBin + " --domain 198 --config " + kConfig +
-                       " --duration 0.5 --run 'arm all; setpoint x 1e-4; move y sine:amplitude=1e-4,freq=50 for 0.2'");
+  const Result r =
+      run("strace -f -qq -o " + trace + " " + kBin + " --domain 198 --config " + kConfig +
+          " --duration 0.5 --run 'arm all; setpoint x 1e-4; move y sine:amplitude=1e-4,freq=50 for "
+          "0.2'");
   ASSERT_EQ(r.code, 0) << r.out;
   std::ifstream in(trace);
   std::map<std::string, std::vector<std::string>> calls;  // tid -> syscall names in order
@@ -118,7 +146,10 @@ TEST(Nanoloopd, RtThreadMakesNoSystemCallButClockNanosleepInItsLoop) {
   std::size_t most = 0;
   for (const auto& [tid, v] : calls) {
     const auto n = static_cast<std::size_t>(std::count(v.begin(), v.end(), "clock_nanosleep"));
-    if (n > most) { most = n; rt = tid; }
+    if (n > most) {
+      most = n;
+      rt = tid;
+    }
   }
   ASSERT_GT(most, 1000u) << "no thread sleeping on the clock found in " << trace;
   const std::vector<std::string>& v = calls[rt];
@@ -144,8 +175,10 @@ TEST(Nanoloopd, SigtermRampsToSafeValuesAndExitsZero) {
   const std::string stats = tmp("term.json");
   const pid_t pid = fork();
   if (pid == 0) {
-    execl(kBin.c_str(), kBin.c_str(), "--domain", "198", "--config", kConfig.c_str(), "--stats-json", stats.c_str(), "--run",
-          "arm all; setpoint y 1e-4; move x triangle:amplitude=1e-4,freq=20 for 0.2", static_cast<char*>(nullptr));
+    execl(kBin.c_str(), kBin.c_str(), "--domain", "198", "--config", kConfig.c_str(),
+          "--stats-json", stats.c_str(), "--run",
+          "arm all; setpoint y 1e-4; move x triangle:amplitude=1e-4,freq=20 for 0.2",
+          static_cast<char*>(nullptr));
     _exit(127);
   }
   // SIGTERM while x is still following its triangle: the ramp takes the controller out of the
@@ -165,7 +198,8 @@ TEST(Nanoloopd, SigtermRampsToSafeValuesAndExitsZero) {
 TEST(Nanoloopd, RefusesToRunWithoutRealtimePrivilegeUnlessBestEffort) {
   if (run("command -v setpriv").code != 0) GTEST_SKIP() << "setpriv (util-linux) is not installed";
   // An unprivileged user has RLIMIT_RTPRIO 0 and no CAP_SYS_NICE: SCHED_FIFO is refused.
-  const std::string drop = "setpriv --reuid=65534 --regid=65534 --clear-groups --inh-caps=-all --bounding-set=-all ";
+  const std::string drop =
+      "setpriv --reuid=65534 --regid=65534 --clear-groups --inh-caps=-all --bounding-set=-all ";
   const Result r = run(drop + kBin + " --domain 198 --config " + kConfig + " --duration 0.2");
   EXPECT_EQ(r.code, 77) << r.out;
   EXPECT_NE(r.out.find("without-privilege: refuse"), std::string::npos) << r.out;
@@ -190,9 +224,12 @@ TEST(Nanoloopd, BadConfigExitsWithExConfigAndTheMessage) {
   const Result r = run(kBin + " --domain 198 --config " + path);
   EXPECT_EQ(r.code, 78);
   EXPECT_NE(r.out.find("loop.rate-hz: 'fast' is not a number"), std::string::npos) << r.out;
-  const Result s = run(kBin + " --domain 198 --config " + kConfig + " --run 'move z step:amplitude=1'");
+  const Result s =
+      run(kBin + " --domain 198 --config " + kConfig + " --run 'move z step:amplitude=1'");
   EXPECT_EQ(s.code, 78);
-  EXPECT_NE(s.out.find("--run action 1 'move z step:amplitude=1': no axis 'z' (axes: x, y)"), std::string::npos) << s.out;
+  EXPECT_NE(s.out.find("--run action 1 'move z step:amplitude=1': no axis 'z' (axes: x, y)"),
+            std::string::npos)
+      << s.out;
 }
 
 // Listens like systemd on NOTIFY_SOCKET and timestamps every datagram.
@@ -211,8 +248,8 @@ TEST(Nanoloopd, WatchdogPingsStopWhenTheRtLoopStalls) {
     setenv("NOTIFY_SOCKET", sock.c_str(), 1);
     setenv("WATCHDOG_USEC", "200000", 1);
     unsetenv("WATCHDOG_PID");
-    execl(kBin.c_str(), kBin.c_str(), "--domain", "198", "--config", kConfig.c_str(), "--run", "arm all; wait 0.8; debug-stall; wait 1.2; stop",
-          static_cast<char*>(nullptr));
+    execl(kBin.c_str(), kBin.c_str(), "--domain", "198", "--config", kConfig.c_str(), "--run",
+          "arm all; wait 0.8; debug-stall; wait 1.2; stop", static_cast<char*>(nullptr));
     _exit(127);
   }
   using Clock = std::chrono::steady_clock;
@@ -221,7 +258,9 @@ TEST(Nanoloopd, WatchdogPingsStopWhenTheRtLoopStalls) {
   while (Clock::now() - t0 < std::chrono::seconds(5)) {
     std::array<char, 512> buf{};
     const ssize_t n = recv(fd, buf.data(), buf.size() - 1, 0);
-    if (n > 0) msgs.emplace_back(std::chrono::duration<double>(Clock::now() - t0).count(), std::string(buf.data(), static_cast<std::size_t>(n)));
+    if (n > 0)
+      msgs.emplace_back(std::chrono::duration<double>(Clock::now() - t0).count(),
+                        std::string(buf.data(), static_cast<std::size_t>(n)));
     int st = 0;
     if (waitpid(pid, &st, WNOHANG) == pid) break;
   }
@@ -244,7 +283,8 @@ TEST(Nanoloopd, WatchdogPingsStopWhenTheRtLoopStalls) {
   }
   EXPECT_TRUE(status);
   EXPECT_GE(early, 5) << "pings every WATCHDOG_USEC/4 = 50 ms while the loop runs";
-  EXPECT_EQ(late, 0) << "no ping while the RT heartbeat stands still (last ping at " << last_ping << " s)";
+  EXPECT_EQ(late, 0) << "no ping while the RT heartbeat stands still (last ping at " << last_ping
+                     << " s)";
 }
 
 }  // namespace

@@ -4,35 +4,14 @@
 
 #include <gtest/gtest.h>
 
+#include "support/fsm_test_config.hpp"
 
 namespace nanoloop::daemon {
 namespace {
 
-// A valid config; each test breaks one thing in it.
-const std::string kGood = R"(name: t
-loop:
-  rate-hz: 50000
-backend:
-  type: sim
-  options:
-    plants:
-      - kind: fsm
-axes:
-  - name: x
-    sensor: fsm.x.angle
-    actuator: fsm.x.current
-    controller:
-      method: pid-alpha
-      plant-gain: 12.45
-      plant-w0: 130.1
-      plant-zeta: 0.06
-      fc-hz: 400
-      alpha: 3
-    limits:
-      reference: [-0.02, 0.02]
-      output: [-2, 2]
-    safe-output: 0
-)";
+// A valid config; each test breaks one thing in it. The messages below name its lines
+// (tests/support/fsm_test_config.hpp lists them).
+const std::string kGood = test::fsm_test_config();
 
 std::string replace(std::string s, const std::string& from, const std::string& to) {
   const auto pos = s.find(from);

@@ -7,6 +7,7 @@
 
 #include "nanoloop/daemon/loop_core.hpp"
 #include "nanoloop/hal/registry.hpp"
+#include "support/fsm_test_config.hpp"
 
 namespace nanoloop::daemon {
 namespace {
@@ -15,37 +16,18 @@ constexpr double kRate = 50000;
 constexpr std::uint64_t kFaultCycle = 2500;  // t_start = 50 ms
 constexpr double kSafe = 0.01;               // A: a non-zero safe value, so "safe" is visible
 
+// The FSM axis with what the trips need: a dead time in the design, following-error,
+// saturation and staleness limits, ten overruns in a row allowed, and the non-zero kSafe.
 std::string config(const std::string& faults, const std::string& output = "[-2, 2]") {
-  return R"(loop:
-  rate-hz: 50000
-  realtime:
-    max-consecutive-overruns: 10
-backend:
-  type: sim
-  options:
-    plants:
-      - kind: fsm
-)" + faults + R"(
-axes:
-  - name: x
-    sensor: fsm.x.angle
-    actuator: fsm.x.current
-    controller:
-      method: pid-alpha
-      plant-gain: 12.45
-      plant-w0: 130.1
-      plant-zeta: 0.06
-      delay: 1.0e-4
-      fc-hz: 400
-      alpha: 3
-    limits:
-      reference: [-0.02, 0.02]
-      output: )" + output + R"(
-      following-error: 0.005
-      saturation-time: 0.01
-      stale-cycles: 5
-    safe-output: 0.01
-)";
+  return test::fsm_test_config({.name = "",
+                                .realtime = "    max-consecutive-overruns: 10\n",
+                                .backend_options = faults,
+                                .controller = "      delay: 1.0e-4\n",
+                                .output = output,
+                                .limits = "      following-error: 0.005\n"
+                                          "      saturation-time: 0.01\n"
+                                          "      stale-cycles: 5\n",
+                                .safe_output = "0.01"});
 }
 
 std::string fault(const std::string& kind, double parameter, const std::string& channel = "fsm.x.angle") {

@@ -10,6 +10,7 @@
 
 #include "nanoloop/controllers/analysis.hpp"
 #include "nanoloop/daemon/tracking_metrics.hpp"
+#include "support/loop_prediction.hpp"
 
 namespace nanoloop::daemon {
 namespace {
@@ -53,11 +54,6 @@ Config fsm(double alpha, double plant_mass_factor = 1.0) {
   return load_config_text(t, "fsm-fig4.yaml");
 }
 
-controllers::LoopAnalysis continuous(const AxisConfig& a, double extra_delay_s) {
-  const controllers::TransferFunction p = a.design.plant.with_delay(a.design.plant.delay_s() + extra_delay_s);
-  return controllers::Loop(p, a.design.two_dof).analyze();
-}
-
 TEST(SimulateFsm, StepResponseHasTheCharacterOfFig4) {
   // Paper 000 Fig. 4a: about 50 / 25 / 15 % overshoot for alpha 2 / 3 / 4.5, shortest settling
   // with alpha = 3. Sampled at 50 kHz, the loop differs from the continuous one of
@@ -72,8 +68,8 @@ TEST(SimulateFsm, StepResponseHasTheCharacterOfFig4) {
     const Config c = fsm(alpha);
     const nlohmann::json m = run(c, "x", "step:amplitude=" + std::to_string(step), 0.05);
     const double os = m["overshoot_pct"].get<double>();
-    const controllers::LoopAnalysis plain = continuous(c.axes[0], 0.0);
-    const controllers::LoopAnalysis zoh = continuous(c.axes[0], 0.5 / c.rate_hz);
+    const controllers::LoopAnalysis plain = test::continuous_loop(c.axes[0]);
+    const controllers::LoopAnalysis zoh = test::continuous_loop(c.axes[0], test::hold_delay_s(c.rate_hz));
     EXPECT_NEAR(os, plain.step.overshoot_pct, 3.0) << "alpha " << alpha;
     EXPECT_GT(os, plain.step.overshoot_pct) << "the hold's lag can only add overshoot";
     EXPECT_NEAR(os, zoh.step.overshoot_pct, 0.5) << "alpha " << alpha;

@@ -4,36 +4,14 @@
 
 #include "nanoloop/daemon/config.hpp"
 #include "nanoloop/daemon/dds/bridge.hpp"
+#include "support/fsm_test_config.hpp"
 
 namespace nanoloop::daemon {
 namespace {
 
-const std::string kBase = R"(name: t
-loop:
-  rate-hz: 50000
-  realtime:
-    priority: 80
-backend:
-  type: sim
-  options:
-    plants:
-      - kind: fsm
-axes:
-  - name: x
-    sensor: fsm.x.angle
-    actuator: fsm.x.current
-    controller:
-      method: pid-alpha
-      plant-gain: 12.45
-      plant-w0: 130.1
-      plant-zeta: 0.06
-      fc-hz: 400
-      alpha: 3
-    limits:
-      reference: [-0.02, 0.02]
-      output: [-2, 2]
-    safe-output: 0
-)";
+// loop.realtime.priority is set for the thread-priority check; the `dds:` section under test is
+// appended at line 26, so its first key is line 27.
+const std::string kBase = test::fsm_test_config({.realtime = "    priority: 80\n"});
 
 std::string error_of(const std::string& dds) {
   try {
