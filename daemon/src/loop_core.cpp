@@ -196,7 +196,7 @@ double LoopCore::run_axis(Axis& a, const hal::Sample& s, AxisRecord& r) noexcept
   return out.output;
 }
 
-void LoopCore::step() noexcept {
+void LoopCore::step(std::int64_t due_ns) noexcept {
   record_.read = backend_->read_inputs(inputs_);
   // A backend that reports a slow cycle (a late DAQ, an injected slow_cycle fault) counts like
   // an overrun of the timer: either, N times in a row, trips.
@@ -238,6 +238,7 @@ void LoopCore::step() noexcept {
   }
   if (stopping_ && ++stop_cycle_ >= stop_cycles_) stopped_ = true;
   record_.t_s = static_cast<double>(record_.cycle) * period_s_;
+  record_.due_ns = due_ns;
   ++record_.cycle;
 }
 

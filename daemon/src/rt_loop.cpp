@@ -112,7 +112,7 @@ void RtLoop::thread_main() {
     for (int i = 0; i < 8 && commands_->try_pop(cmd); ++i) core_->apply(cmd);
     if (stop_requested_.load(std::memory_order_relaxed)) core_->request_stop();
     core_->note_overruns(missed);
-    core_->step();
+    core_->step(c.deadline_ns);
     const CycleRecord& rec = core_->last();
     (void)telemetry_->try_push(rec);
     snap.cycle = rec.cycle;

@@ -209,114 +209,30 @@ void add_args_command(CLI::App& app, const char* name, nanoloop_msg_CommandKind 
   });
 }
 
-// Setpoints have no Reply (nanoloop.idl): the client checks what it can against the daemon's
-// Status first (the daemon's own rules and wording), then confirms through Status: the axis's
-// reference reaches the value (accepted), or the daemon's rejected counter goes up (rejected: the
-// remaining rule is the reference range, which only the daemon knows).
+// The daemon is the one judge of a setpoint (axis, finite value, reference limits, state) and
+// answers it on Reply like a command. The value is sent as parsed: "nan" or "inf" reaches the
+// daemon, which refuses it and says so.
 void add_setpoint_command(CLI::App& app) {
   struct Args {
     Common c;
     std::string axis, value_text;
-    bool no_check = false;
   };
   auto a = std::make_shared<Args>();
   CLI::App* sub =
       app.add_subcommand("setpoint", "set an axis's reference (slew-limited by the daemon)");
   sub->add_option("axis", a->axis, "axis name")->required();
   sub->add_option("value", a->value_text, "reference, SI units (m or rad)")->required();
-  sub->add_flag("--no-check", a->no_check,
-                "send without the client's checks (the daemon's validation alone; for tests)");
   add_common(sub, a->c);
   sub->callback([a] {
     run("setpoint", [&] {
-      const std::string what = fmt::format("setpoint {} {}", a->axis, a->value_text);
       char* end = nullptr;
       const double value = std::strtod(a->value_text.c_str(), &end);
       if (a->value_text.empty() || *end != '\0')
         throw ClientError(kExitUsage, fmt::format("setpoint {} value: '{}' is not a number",
                                                   a->axis, a->value_text));
       Session s(endpoint(a->c));
-      const DaemonStatus& before = s.wait_for_daemon(s.deadline());
-      const std::uint64_t rejected_before = before.commands_rejected;
-      // What the client refuses itself is not sent: the daemon would refuse it the same way.
-      const auto refuse = [&](dds::ReplyCode code, const std::string& message) {
-        if (a->c.json)
-          std::cout << json{{"daemon", s.daemon()},
-                            {"request", what},
-                            {"code", static_cast<int>(code)},
-                            {"result", code_name(static_cast<std::int32_t>(code))},
-                            {"message", message},
-                            {"sent", false}}
-                           .dump()
-                    << "\n";
-        throw ClientError(kExitRejected,
-                          fmt::format("{} not sent to daemon '{}' ({}): {}", what, s.daemon(),
-                                      code_name(static_cast<std::int32_t>(code)), message));
-      };
-      const auto reject = [&](dds::ReplyCode code, const std::string& message) {
-        report(a->c, s, what, Reply{0, static_cast<std::int32_t>(code), message});
-      };
-      if (!a->no_check) {
-        try {
-          dds::check_finite(value, fmt::format("setpoint {} value", a->axis));
-        } catch (const dds::Rejection& r) {
-          refuse(r.code(), r.what());
-        }
-        const AxisStatus* ax = before.find_axis(a->axis);
-        if (ax == nullptr) {
-          std::string names;
-          for (const AxisStatus& x : before.axes) names += (names.empty() ? "" : ", ") + x.name;
-          refuse(dds::ReplyCode::kUnknownAxis,
-                 fmt::format("setpoint: axis '{}' is not one of {}", a->axis, names));
-        }
-        if (ax->state != kRunning)
-          refuse(dds::ReplyCode::kWrongState,
-                 fmt::format("setpoint {}: the axis is {}, RUNNING is needed ({})", a->axis,
-                             ax->state == kFault ? fmt::format("in FAULT ({})", ax->fault)
-                                                 : dds::state_name(ax->state),
-                             ax->state == kFault ? "reset-fault, then arm" : "arm it first"));
-      }
-      const Clock::time_point sent = s.write_setpoint(a->axis, value);
-      // A Status published at least one period after the write has seen the setpoint handled.
-      const Clock::time_point settled = sent + dds::kStatusPeriod / 2;
-      const Clock::time_point until = s.deadline();
-      for (;;) {
-        s.wait_status(std::min(until, Clock::now() + std::chrono::milliseconds(20)));
-        const DaemonStatus& d = s.daemons().at(s.daemon());
-        if (d.commands_rejected > rejected_before && d.received > sent) {
-          if (a->no_check)
-            throw ClientError(
-                kExitRejected,
-                fmt::format("daemon '{}' rejected {}: setpoint {} value: {} was refused "
-                            "(Status.commands_rejected {} -> {}; nanoloopd's log names the reason)",
-                            s.daemon(), what, a->axis, value, rejected_before,
-                            d.commands_rejected));
-          reject(dds::ReplyCode::kOutOfRange,
-                 fmt::format("setpoint {} value: {} was refused (Status.commands_rejected {} -> "
-                             "{}); the checks the client "
-                             "can make passed, so it is outside the axis's reference limits "
-                             "(nanoloopd's log names them)",
-                             a->axis, value, rejected_before, d.commands_rejected));
-        }
-        const AxisStatus* ax = d.find_axis(a->axis);
-        if (ax != nullptr && d.received > settled &&
-            std::abs(ax->reference - value) <= 1e-12 * std::max(1.0, std::abs(value))) {
-          report(a->c, s, what, Reply{0, 0, fmt::format("ok: {} -> {}", a->axis, value)});
-          return;
-        }
-        if (Clock::now() >= until) {
-          if (ax == nullptr || (a->no_check && !std::isfinite(value)))
-            throw ClientError(
-                kExitRejected,
-                fmt::format("daemon '{}' did not apply {} (its reference did not change)",
-                            s.daemon(), what));
-          throw ClientError(
-              kExitIncomplete,
-              fmt::format("daemon '{}': {} sent, but after {:g} s the reference of {} is {} ({})",
-                          s.daemon(), what, s.endpoint().timeout_s, a->axis, ax->reference,
-                          dds::state_name(ax->state)));
-        }
-      }
+      report(a->c, s, fmt::format("setpoint {} {}", a->axis, a->value_text),
+             s.setpoint(a->axis, value));
     });
   });
 }

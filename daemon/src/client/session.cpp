@@ -253,6 +253,7 @@ Reply Session::request(const dds::Writer<T>& writer, T& sample, std::uint64_t id
   wait_matched(writer.get(), true, writer.name(), until);
   wait_matched(reply_reader_.get(), false, dds::topic::kReply, until);
   try {
+    last_sent_ = Clock::now();
     writer.write(sample);
   } catch (const dds::DdsError& e) {
     throw ClientError(kExitNoReply,
@@ -303,24 +304,19 @@ Reply Session::trajectory(const std::string& axes, const std::string& spec) {
   return request(trajectory_writer_, t, id, until);
 }
 
-Clock::time_point Session::write_setpoint(const std::string& axis, double value) {
+Reply Session::setpoint(const std::string& axis, double value) {
   const Clock::time_point until = deadline();
   wait_for_daemon(until);
-  wait_matched(setpoint_writer_.get(), true, dds::topic::kSetpoint, until);
-  nanoloop_msg_Setpoint s{};
-  s.daemon = dds::str(daemon_);
-  s.axis = dds::str(axis);
-  s.value = value;
-  s.has_velocity = false;
-  s.velocity = 0.0;
-  const Clock::time_point t = Clock::now();
-  try {
-    setpoint_writer_.write(s);
-  } catch (const dds::DdsError& e) {
-    throw ClientError(kExitNoReply,
-                      fmt::format("cannot send to daemon '{}': {}", daemon_, e.what()));
-  }
-  return t;
+  const std::uint64_t id = next_request_id();
+  nanoloop_msg_Setpoint sp{};
+  sp.daemon = dds::str(daemon_);
+  sp.axis = dds::str(axis);
+  sp.value = value;
+  sp.has_velocity = false;
+  sp.velocity = 0.0;
+  sp.client = dds::str(client_id_);
+  sp.request_id = id;
+  return request(setpoint_writer_, sp, id, until);
 }
 
 // ---- TelemetryRecorder

@@ -73,6 +73,7 @@ struct Bridge::Telemetry {
     nanoloop_msg_Sample& s = samples[count++];
     s.seq = seq;
     s.t = r.t_s;
+    s.due_ns = static_cast<std::uint64_t>(r.due_ns);
     for (std::size_t i = 0; i < axes; ++i) {
       const AxisRecord& a = r.axes[i];
       s.axes._buffer[i] = {a.sample.reference, a.sample.measurement, a.sample.error,
@@ -181,7 +182,9 @@ void Bridge::reader_main() {
       // Take from all three whatever woke us: cheap, and no sample waits for the next wake-up.
       setpoints_.take([&](const nanoloop_msg_Setpoint& s) {
         const std::optional<Outcome> o = handler_.on_setpoint(s);
-        if (o && !o->ok()) {
+        if (!o) return;
+        if (s.client != nullptr && s.client[0] != '\0') reply(s.client, s.request_id, *o);
+        if (!o->ok()) {  // in the log too (a streaming program asks no reply): once a second
           ++rejected_setpoints;
           last_rejection = o->message;
         }

@@ -368,13 +368,16 @@ TEST(ClientDds, EveryKindOfBadCommandIsRejectedWithItsMessageAndChangesNothing) 
     std::string daemon = {};  ///< --daemon; empty: the one under test
   };
   const std::vector<Case> cases = {
-      {"NaN setpoint", "setpoint x nan", 1, "setpoint x value: nan is not a finite number", false},
-      {"Inf setpoint", "setpoint x inf", 1, "setpoint x value: inf is not a finite number", false},
-      {"NaN setpoint past the client's checks", "setpoint x nan --no-check", 1, "refused", true},
-      {"out-of-range setpoint", "setpoint x 0.5", 1, "outside the axis's reference limits", true},
-      {"setpoint on an unknown axis", "setpoint z 0", 1, "axis 'z' is not one of x, y", false},
+      // The daemon is the one judge of a setpoint and answers it (nanoloop.idl, Setpoint).
+      {"NaN setpoint", "setpoint x nan", 1, "setpoint x value: nan is not a finite number", true},
+      {"Inf setpoint", "setpoint x inf", 1, "setpoint x value: inf is not a finite number", true},
+      {"out-of-range setpoint", "setpoint x 0.5", 1,
+       "setpoint x value: 0.5 is outside the reference limits", true},
+      {"setpoint on an unknown axis", "setpoint z 0", 1, "axis 'z' is not one of x, y", true},
       {"setpoint on a DISABLED axis", "setpoint y 1e-5", 1,
-       "the axis is DISABLED, RUNNING is needed", false},
+       "setpoint y: the axis is DISABLED, RUNNING is needed (arm it first)", true},
+      {"setpoint value not a number", "setpoint x 1e-4m", 2,
+       "setpoint x value: '1e-4m' is not a number", false},
       {"trajectory on an unknown axis", "move z step:amplitude=1e-4", 1,
        "axis 'z' is not one of x, y", true},
       {"trajectory on a DISABLED axis", "move y step:amplitude=1e-4", 1,

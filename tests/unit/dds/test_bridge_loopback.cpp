@@ -5,8 +5,14 @@
 #include <gtest/gtest.h>
 #include <stdlib.h>
 
+#include <time.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
 #include <map>
 #include <thread>
+#include <vector>
 
 #include "nanoloop/daemon/dds/bridge.hpp"
 #include "nanoloop/hal/registry.hpp"
@@ -34,8 +40,13 @@ class Daemon {
     o.warn = [](std::string_view w) {
       std::printf("bridge: %.*s\n", static_cast<int>(w.size()), w.data());
     };
-    bridge_ =
-        std::make_unique<Bridge>(*loop_, *producer_, o, [this](const CycleRecord&) { ++records_; });
+    bridge_ = std::make_unique<Bridge>(*loop_, *producer_, o, [this](const CycleRecord&) {
+      ++records_;
+      // The record sink runs on the publisher thread: a slow one (a CSV on a slow disk) stalls
+      // the telemetry ring's one consumer.
+      if (const int ms = stall_ms_.exchange(0); ms > 0)
+        std::this_thread::sleep_for(std::chrono::milliseconds(ms));
+    });
     loop_->start();
     bridge_->start();
   }
@@ -59,6 +70,8 @@ class Daemon {
   RtLoop& loop() { return *loop_; }
   Bridge& bridge() { return *bridge_; }
   std::uint64_t records() const { return records_.load(); }
+  /// The publisher thread stops for `d` at its next record.
+  void stall_publisher(std::chrono::milliseconds d) { stall_ms_ = static_cast<int>(d.count()); }
 
  private:
   Config config_;
@@ -67,6 +80,7 @@ class Daemon {
   std::unique_ptr<CommandProducer> producer_;
   std::unique_ptr<Bridge> bridge_;
   std::atomic<std::uint64_t> records_{0};
+  std::atomic<int> stall_ms_{0};
   bool stopped_ = false;
 };
 
@@ -120,8 +134,16 @@ class Client {
     trajectories_.write(t);
     return id_;
   }
+  /// A setpoint as a streaming program sends it: no client id, so no reply.
   void setpoint(std::string axis, double value, std::string daemon = "fsm-demo") {
-    setpoints_.write({str(daemon), str(axis), value, false, 0.0});
+    std::string none;
+    setpoints_.write({str(daemon), str(axis), value, false, 0.0, str(none), 0});
+  }
+  /// A setpoint that asks for a reply (as `nanoloop setpoint`): returns its request id.
+  std::uint64_t setpoint_with_reply(std::string axis, double value) {
+    std::string daemon = "fsm-demo";
+    setpoints_.write({str(daemon), str(axis), value, false, 0.0, str(client_), ++id_});
+    return id_;
   }
   struct Reply {
     std::int32_t code = -1;
@@ -195,8 +217,11 @@ TEST_F(BridgeLoopback, ArmIsAnsweredWithCodeZeroAndTheAxesRun) {
   arm_all(c);
   EXPECT_EQ(daemon_.loop().latest().axes[0].state, AxisState::kRunning);
   EXPECT_EQ(daemon_.loop().latest().axes[1].state, AxisState::kRunning);
-  // A valid setpoint then moves x's reference (slew 100 rad/s: 1 mrad in 10 us).
-  c.setpoint("x", 1e-3);
+  // A valid setpoint is answered, then moves x's reference (slew 100 rad/s: 1 mrad in 10 us).
+  const std::optional<Client::Reply> r = c.reply(c.setpoint_with_reply("x", 1e-3), 2s);
+  ASSERT_TRUE(r.has_value()) << "no reply to a setpoint with a client id";
+  EXPECT_EQ(r->code, 0) << r->message;
+  EXPECT_EQ(r->message, "ok: x -> 0.001");
   const auto until = Clock::now() + 2s;
   while (Clock::now() < until && daemon_.loop().latest().axes[0].sample.reference != 1e-3)
     std::this_thread::sleep_for(2ms);
@@ -216,15 +241,20 @@ TEST_F(BridgeLoopback, ASetpointToAnUnknownAxisIsCountedAndChangesNothing) {
     std::this_thread::sleep_for(2ms);
   EXPECT_EQ(daemon_.bridge().handler().rejected(), 1U);
   EXPECT_EQ(daemon_.bridge().handler().other_daemon(), 1U);
+  // The same mistake with a client id is answered with the problem.
+  const std::optional<Client::Reply> r = c.reply(c.setpoint_with_reply("z", 1e-3), 2s);
+  ASSERT_TRUE(r.has_value()) << "no reply to a rejected setpoint with a client id";
+  EXPECT_EQ(r->code, static_cast<std::int32_t>(ReplyCode::kUnknownAxis));
+  EXPECT_EQ(r->message, "setpoint: axis 'z' is not one of x, y");
   std::this_thread::sleep_for(50ms);
   EXPECT_EQ(daemon_.loop().latest().axes[0].sample.reference, x0);
-  // The count reaches the lab through Status; a setpoint gets no reply.
+  // Both counted; they reach the lab through Status. The streamed one got no reply.
   std::optional<Client::Status> s;
   const auto until2 = Clock::now() + 2s;
-  while (Clock::now() < until2 && (!s || s->commands_rejected < 1)) s = c.status(200ms);
+  while (Clock::now() < until2 && (!s || s->commands_rejected < 2)) s = c.status(200ms);
   ASSERT_TRUE(s.has_value());
-  EXPECT_EQ(s->commands_rejected, 1U);
-  EXPECT_EQ(c.replies_seen(), 1U);  // the arm's
+  EXPECT_EQ(s->commands_rejected, 2U);
+  EXPECT_EQ(c.replies_seen(), 2U);  // the arm's and the answered setpoint's
 }
 
 TEST_F(BridgeLoopback, ABadTrajectoryIsAnsweredWithTheProblem) {
@@ -291,6 +321,111 @@ TEST_F(BridgeLoopback, TelemetrySequenceHasNoGapsOverOneSecond) {
   if (dropped_in_ring == 0) {
     EXPECT_EQ(gaps, 0U);
   }
+}
+
+std::int64_t monotonic_ns() {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<std::int64_t>(ts.tv_sec) * 1000000000 + ts.tv_nsec;
+}
+
+TEST_F(BridgeLoopback, EverySampleCarriesWhenItsCycleWasDueOnTheHostsMonotonicClock) {
+  Client c;
+  // Causality: a sample arrives after its cycle was due, and not much later (a batch is at most
+  // 50 ms old when written; 1 s leaves room for a loaded machine). Consecutive cycles were due
+  // whole periods apart, one or more (a skipped period makes it more), while loop time t moves
+  // on by exactly one period.
+  std::size_t checked = 0;
+  std::uint64_t prev_seq = 0, prev_due = 0;
+  double prev_t = 0.0;
+  const auto until = Clock::now() + 300ms;
+  while (Clock::now() < until) {
+    (void)c.telemetry().take([&](const nanoloop_msg_Telemetry& t) {
+      const std::int64_t now = monotonic_ns();
+      for (std::uint32_t k = 0; k < t.samples._length; ++k) {
+        const nanoloop_msg_Sample& x = t.samples._buffer[k];
+        const auto due = static_cast<std::int64_t>(x.due_ns);
+        EXPECT_LE(due, now) << "seq " << x.seq;
+        EXPECT_LT(now - due, 1'000'000'000) << "seq " << x.seq;
+        if (checked > 0 && x.seq == prev_seq + 1) {
+          const std::uint64_t d = x.due_ns - prev_due;
+          EXPECT_GE(d, 20'000U) << "seq " << x.seq;
+          EXPECT_EQ(d % 20'000U, 0U) << "seq " << x.seq << ": off the 20 us grid";
+          EXPECT_NEAR(x.t - prev_t, 20e-6, 1e-12) << "seq " << x.seq;
+        }
+        prev_seq = x.seq;
+        prev_due = x.due_ns;
+        prev_t = x.t;
+        ++checked;
+      }
+    });
+    std::this_thread::sleep_for(5ms);
+  }
+  EXPECT_GT(checked, 1000U);
+}
+
+// The publisher thread is the telemetry ring's one consumer. Stalled, the ring (8192 records,
+// 164 ms at 50 kHz) fills; the RT loop then drops each record it cannot push, counts it, and runs
+// on at its period: it never waits for a consumer.
+TEST_F(BridgeLoopback, AStalledPublisherLeavesTheLoopItsPeriodAndEveryDroppedSampleIsCounted) {
+  Client c;
+  std::atomic<bool> quit{false};
+  std::vector<std::uint64_t> seqs;
+  seqs.reserve(200000);
+  std::thread reader([&] {
+    while (!quit.load()) {
+      (void)c.telemetry().take([&](const nanoloop_msg_Telemetry& t) {
+        for (std::uint32_t k = 0; k < t.samples._length; ++k)
+          seqs.push_back(t.samples._buffer[k].seq);
+      });
+      std::this_thread::sleep_for(2ms);
+    }
+  });
+  // Executed cycles per second over a window of the loop.
+  const auto cycle_rate = [&](std::chrono::milliseconds window) {
+    const std::uint64_t n0 = daemon_.loop().latest().cycle;
+    const auto t0 = Clock::now();
+    std::this_thread::sleep_for(window);
+    const std::uint64_t n1 = daemon_.loop().latest().cycle;
+    return static_cast<double>(n1 - n0) / std::chrono::duration<double>(Clock::now() - t0).count();
+  };
+  std::this_thread::sleep_for(200ms);
+  const double before = cycle_rate(400ms);
+  const std::uint64_t dropped0 = daemon_.loop().stats().telemetry_dropped;
+  daemon_.stall_publisher(700ms);
+  std::this_thread::sleep_for(50ms);
+  const double during = cycle_rate(500ms);  // the publisher is asleep the whole window
+  std::this_thread::sleep_for(500ms);       // it wakes, drains the ring, catches up
+  daemon_.stop();                           // drains and flushes what is left
+  std::this_thread::sleep_for(200ms);
+  quit = true;
+  reader.join();
+  const RtStats s = daemon_.loop().stats();
+  const std::uint64_t dropped = s.telemetry_dropped - dropped0;
+  std::uint64_t missing = 0, longest_gap = 0;
+  for (std::size_t k = 1; k < seqs.size(); ++k) {
+    const std::uint64_t gap = seqs[k] > seqs[k - 1] ? seqs[k] - seqs[k - 1] - 1 : 0;
+    missing += gap;
+    longest_gap = std::max(longest_gap, gap);
+  }
+  std::printf("loop: %.0f cycles/s before, %.0f during the stall; %llu dropped in the ring, %llu "
+              "missing at the reader (longest gap %llu)\n",
+              before, during, static_cast<unsigned long long>(dropped),
+              static_cast<unsigned long long>(missing),
+              static_cast<unsigned long long>(longest_gap));
+  // 700 ms at the loop's rate is more than the ring holds.
+  EXPECT_GT(static_cast<double>(dropped), 0.8 * 0.7 * before - 8192.0);
+  // The loop kept its pace while nobody consumed (10 %: what scheduling noise on a VM explains).
+  EXPECT_GE(during, 0.9 * before);
+  // Every record went to the publisher or was counted as dropped: none vanished unseen.
+  EXPECT_EQ(daemon_.records() + s.telemetry_dropped, daemon_.loop().latest().cycle);
+  // The drop is one run of consecutive sequence numbers, exactly as long as the count, so the
+  // lab sees each lost sample (a wire loss elsewhere would be a separate, shorter gap).
+  ASSERT_FALSE(seqs.empty());
+  if (dropped0 == 0) {
+    EXPECT_EQ(longest_gap, dropped);
+  }
+  EXPECT_GE(missing, dropped);
 }
 
 TEST_F(BridgeLoopback, TheRtThreadStaysFreeOfDdsAndTheRecorderSeesEveryRecord) {

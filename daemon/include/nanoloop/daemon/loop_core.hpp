@@ -58,7 +58,8 @@ struct AxisRecord {
 /// What one cycle produced: the telemetry record.
 struct CycleRecord {
   std::uint64_t cycle = 0;
-  double t_s = 0.0;
+  double t_s = 0.0;          ///< loop time: cycle * period (a skipped period does not advance it)
+  std::int64_t due_ns = 0;   ///< CLOCK_MONOTONIC deadline of this cycle (nanoloopd; 0 in simulate)
   std::array<AxisRecord, kMaxAxes> axes{};
   std::uint8_t axis_count = 0;
   hal::CycleStatus read{};
@@ -93,7 +94,8 @@ class LoopCore {
   void request_stop() noexcept;
   [[nodiscard]] bool stopped() const noexcept { return stopped_; }
 
-  void step() noexcept;
+  /// One cycle. due_ns: when the RT loop's timer planned it (CLOCK_MONOTONIC), for the record.
+  void step(std::int64_t due_ns = 0) noexcept;
 
   [[nodiscard]] std::size_t axis_count() const noexcept { return axes_.size(); }
   [[nodiscard]] AxisPipeline& axis(std::size_t i) noexcept { return axes_[i].pipeline; }

@@ -11,9 +11,8 @@
 // within one timeout (--timeout, 2 s by default), after which the message says which daemon and
 // domain did not answer and what was seen instead.
 //
-// Setpoints carry no request id (nanoloop.idl: keyed per daemon and axis, keep-last 1), so the
-// daemon cannot answer them one by one: `nanoloop setpoint` (commands.cpp) checks what it can
-// against the daemon's Status, then confirms through Status.
+// A Setpoint is a request too: it carries this client's id and a request id, and the daemon
+// answers it on Reply (a program streaming set-points leaves the client id empty and gets none).
 //
 // Exit codes of every client command (README "The client"):
 //   0 accepted / done, 1 rejected by the daemon (its message printed), 2 usage or local error,
@@ -165,9 +164,10 @@ class Session {
                               const std::string& args = {});
   [[nodiscard]] Reply trajectory(const std::string& axes, const std::string& spec);
 
-  /// Writes a Setpoint once the daemon's setpoint reader is matched (ClientError kExitNoReply
-  /// otherwise). Returns the write time; confirm through Status (commands.cpp).
-  Clock::time_point write_setpoint(const std::string& axis, double value);
+  /// Sends a Setpoint and waits for its Reply, as command().
+  [[nodiscard]] Reply setpoint(const std::string& axis, double value);
+  /// When the last request was written (just before dds_write): the start of a latency.
+  [[nodiscard]] Clock::time_point last_sent() const noexcept { return last_sent_; }
 
  private:
   template <class T>
@@ -188,6 +188,7 @@ class Session {
   std::unique_ptr<dds::Waitset> status_waitset_;
   std::map<std::string, DaemonStatus> daemons_;
   std::uint64_t last_request_id_ = 0;
+  Clock::time_point last_sent_{};
 };
 
 /// Takes one daemon's Telemetry on its own thread (from construction to destruction) so that a

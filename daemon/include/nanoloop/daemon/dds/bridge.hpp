@@ -3,9 +3,11 @@
 //
 //   reader     a waitset on the setpoint, trajectory and command readers; every sample goes
 //              through the RequestHandler (validation, then the command ring through the shared
-//              CommandProducer); every Trajectory and Command addressed to this daemon gets one
-//              Reply (request_id, code, message). Setpoints get none; a rejected one is counted
-//              (Status.commands_rejected) and logged (at most once a second).
+//              CommandProducer); every Trajectory and Command addressed to this daemon, and
+//              every Setpoint that names its client, gets one Reply (request_id, code,
+//              message). Every rejection is counted (Status.commands_rejected); rejected
+//              setpoints are also logged (at most once a second: a streaming program asks no
+//              reply).
 //   publisher  drains the RT loop's telemetry ring (the loop's one consumer): every record goes
 //              to the sink (nanoloopd's --run move recorder), every decimation-th into a
 //              Telemetry batch; a batch is written when full or 50 ms old. Sample.seq =
