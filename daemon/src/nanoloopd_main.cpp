@@ -417,12 +417,15 @@ int main(int argc, char** argv) {
       dds_json["telemetry_batch"] = bridge->batch_size();
       dds_json["status_messages"] = c.status_messages;
       dds_json["write_errors"] = c.write_errors;
+      dds_json["publisher_cpu_s"] = c.publisher_cpu_s;  // CPU time of the threads, whole run
+      dds_json["reader_cpu_s"] = c.reader_cpu_s;
     }
     json axes = json::object();
     const nl::CycleRecord last = loop->latest();
     for (std::size_t i = 0; i < config.axes.size(); ++i)
       axes[config.axes[i].name] = {{"state", nl::to_string(last.axes[i].state)}, {"cause", nl::to_string(last.axes[i].cause)}};
     const json j = {{"rate_hz", config.rate_hz},
+                    {"run_time_s", std::chrono::duration<double>(t_stop - t_start).count()},
                     {"cycles", s.cycles},
                     {"overruns", s.overruns},
                     {"skipped_periods", s.skipped_periods},
