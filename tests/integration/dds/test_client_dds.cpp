@@ -11,6 +11,7 @@
 // - 215: two daemons on one domain, each obeys only its own setpoints
 // - 216: a client killed mid-trajectory does not disturb the loop
 // - 217: a killed daemon is seen LOST by `nanoloop status` through the Status deadline
+// - 218: a stalled client (SIGSTOP) costs the daemon nothing and counts what it lost
 // (229: tests/integration/dds/test_client_telemetry.cpp, a domain with no daemon.)
 #include <fcntl.h>
 #include <gtest/gtest.h>
@@ -320,11 +321,11 @@ TEST(ClientDds, TelemetryAtFullRateHasNoSequenceGapOnLoopback) {
     ASSERT_EQ(r.code, 0) << r.all() << d.log();
   }
   const std::string csv = tmp("record.csv");
-  const double seconds = 5.0;  // 250 000 samples; 10 s only doubles the run time
-  const Result r = d.client("record --duration 5 --csv " + csv + " --json");
+  const double seconds = 10.0;  // 500 000 samples
+  const Result r = d.client("record --duration 10 --timeout 5 --csv " + csv + " --json");
   ASSERT_EQ(r.code, 0) << r.all() << d.log();
   const json j = parse(r);
-  measured("record 5 s at 50 kHz: samples, lost, gaps, lost in the daemon's ring",
+  measured("record 10 s at 50 kHz: samples, lost, gaps, lost in the daemon's ring",
            j["samples"].dump() + ", " + j["lost_samples"].dump() + ", " + j["gaps"].dump() + ", " +
                j["daemon_telemetry_dropped"].dump());
   EXPECT_EQ(j["samples"], static_cast<int>(seconds * 50000)) << r.out;
@@ -530,6 +531,59 @@ TEST(ClientDds, AClientKilledMidTrajectoryDoesNotDisturbTheLoop) {
   // Another client takes over: stops it.
   const Result stop = d.client("stop x");
   EXPECT_EQ(stop.code, 0) << stop.all();
+}
+
+// Telemetry is best-effort: a consumer that stops reading (here SIGSTOP for 1.5 s: a laptop
+// that sleeps, a debugger, a swapping analysis script) loses samples in its own socket and
+// history, never holds up the daemon's publisher, and the sequence numbers say exactly how many
+// it lost.
+TEST(ClientDds, AStalledClientCostsTheDaemonNothingAndCountsWhatItLost) {
+  const std::string cfg = config_copy("fsm-pid-alpha.yaml", "fsm-stall");
+  Daemon d(cfg, 218, "fsm-stall");
+  ASSERT_TRUE(d.ready()) << d.log();
+  {
+    const Result r = d.client("arm");
+    ASSERT_EQ(r.code, 0) << r.all() << d.log();
+  }
+  const json before = d.status();
+  const std::string out = tmp("stalled_record.out");
+  const pid_t c = spawn({"record", "--duration", "3", "--csv", tmp("stalled.csv"), "--json",
+                         "--domain", "218", "--daemon", d.name(), "--timeout", "5"},
+                        out);
+  std::this_thread::sleep_for(std::chrono::milliseconds(700));
+  ASSERT_EQ(kill(c, SIGSTOP), 0);
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+  const json during = d.status();  // another client, while this one is stopped
+  ASSERT_EQ(kill(c, SIGCONT), 0);
+  int st = 0;
+  pid_t done = 0;
+  for (const auto until = Clock::now() + std::chrono::seconds(20);
+       Clock::now() < until && (done = waitpid(c, &st, WNOHANG)) == 0;)
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  if (done == 0) {
+    kill(c, SIGKILL);
+    waitpid(c, nullptr, 0);
+    FAIL() << "record did not finish after SIGCONT: " << slurp(out) << slurp(out + ".err");
+  }
+  ASSERT_TRUE(WIFEXITED(st)) << slurp(out + ".err");
+  EXPECT_EQ(WEXITSTATUS(st), 0) << slurp(out) << slurp(out + ".err");  // 4 only with --fail-on-loss
+  const json j = json::parse(slurp(out));
+  measured("stalled client: samples, lost, gaps; daemon ring drops",
+           j["samples"].dump() + ", " + j["lost_samples"].dump() + ", " + j["gaps"].dump() + "; " +
+               j["daemon_telemetry_dropped"].dump());
+  // What it got and what it lost add up to every sample the daemon sent in the span.
+  EXPECT_EQ(j["samples"].get<std::uint64_t>() + j["lost_samples"].get<std::uint64_t>(),
+            j["last_seq"].get<std::uint64_t>() - j["first_seq"].get<std::uint64_t>() + 1)
+      << slurp(out);
+  // The daemon never waited: its ring never filled, no trip, its Status kept coming meanwhile.
+  EXPECT_EQ(j["daemon_telemetry_dropped"], 0) << slurp(out);
+  EXPECT_EQ(during["telemetry_dropped"], before["telemetry_dropped"]);
+  EXPECT_TRUE(during["alive"].get<bool>());
+  EXPECT_GT(during["cycles"].get<std::uint64_t>(), before["cycles"].get<std::uint64_t>() + 50000);
+  const json after = d.status();
+  EXPECT_EQ(after["trips"], before["trips"]);
+  EXPECT_EQ(axis_of(after, "x")["state"], "RUNNING");
+  EXPECT_EQ(axis_of(after, "y")["state"], "RUNNING");
 }
 
 TEST(ClientDds, AKilledDaemonIsSeenLostByStatusThroughTheDeadline) {
