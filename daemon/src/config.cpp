@@ -190,6 +190,18 @@ const AxisConfig* Config::find_axis(const std::string& n) const noexcept {
 
 Config load_config(const std::string& file) { return read(YamlNode::load_file(file)); }
 
+ControllerSpec read_controller_text(const std::string& text, const std::string& name) {
+  const YamlNode n = YamlNode::load_string(text, name);
+  if (!n.is_map()) n.fail("a controller is a mapping with method: and its design keys");
+  ControllerSpec spec = read_controller(n);
+  try {
+    (void)design_controller(spec);
+  } catch (const std::invalid_argument& e) {
+    n.fail(fmt::format("{} design: {}", spec.method(), e.what()));
+  }
+  return spec;
+}
+
 Config load_config_text(const std::string& text, const std::string& name) {
   return read(YamlNode::load_string(text, name));
 }

@@ -2,6 +2,9 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
+#include <vector>
+
 #include <charconv>
 #include <utility>
 #include <cmath>
@@ -50,17 +53,38 @@ bool YamlNode::has(const std::string& key) const {
   return static_cast<bool>(std::as_const(node_)[key]);
 }
 
+namespace {
+
+// Levenshtein distance: how many single-letter edits turn a into b.
+std::size_t edit_distance(const std::string& a, const std::string& b) {
+  std::vector<std::size_t> row(b.size() + 1);
+  for (std::size_t j = 0; j <= b.size(); ++j) row[j] = j;
+  for (std::size_t i = 1; i <= a.size(); ++i) {
+    std::size_t diag = row[0];
+    row[0] = i;
+    for (std::size_t j = 1; j <= b.size(); ++j) {
+      const std::size_t up = row[j];
+      row[j] = std::min({row[j] + 1, row[j - 1] + 1, diag + (a[i - 1] == b[j - 1] ? 0 : 1)});
+      diag = up;
+    }
+  }
+  return row[b.size()];
+}
+
+}  // namespace
+
 YamlNode YamlNode::required(const std::string& key) const {
   expect_map();
   asked_->insert(key);
   const YAML::Node child = std::as_const(node_)[key];
   const std::string child_path = path_.empty() ? key : path_ + "." + key;
   if (!child) {
-    // Most missing keys are typos: name what is here that nobody asked for.
+    // Most missing keys are typos: name what is here, not asked for yet, and spelled like it
+    // (a key merely not read yet, 'delay' when 'modes' is missing, is no hint: left out).
     std::string unknown;
     for (const auto& kv : node_) {
       const std::string k = kv.first.as<std::string>();
-      if (asked_->count(k) == 0)
+      if (asked_->count(k) == 0 && edit_distance(k, key) <= std::max<std::size_t>(2, key.size() / 3))
         unknown += fmt::format("{}'{}' at line {}", unknown.empty() ? "" : ", ", k, kv.first.Mark().line + 1);
     }
     fail(fmt::format("missing required key '{}'{}", key, unknown.empty() ? "" : " (not recognised here: " + unknown + ")"));

@@ -5,7 +5,13 @@
 #include <fmt/format.h>
 #include <unistd.h>
 
+#include <yaml-cpp/yaml.h>
+
+#include <cerrno>
 #include <csignal>
+#include <cstring>
+#include <fstream>
+#include <sstream>
 #include <cstdlib>
 #include <iostream>
 #include <memory>
@@ -102,6 +108,42 @@ namespace {
 using namespace client;
 using namespace client::detail;
 using nlohmann::json;
+
+std::string read_text_file(const std::string& path) {
+  std::ifstream f(path);
+  if (!f) throw ClientError(kExitUsage, fmt::format("cannot read '{}': {}", path, std::strerror(errno)));
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+// The YAML of axes[name == axis].controller in a config file, aliases resolved.
+std::string controller_yaml_of(const std::string& config, const std::string& axis) {
+  YAML::Node root;
+  try {
+    root = YAML::LoadFile(config);
+  } catch (const YAML::Exception& e) {
+    throw ClientError(kExitUsage, fmt::format("--from-config {}: {}", config, e.what()));
+  }
+  std::string names;
+  if (root.IsMap() && root["axes"] && root["axes"].IsSequence()) {
+    for (const YAML::Node& a : root["axes"]) {
+      if (!a.IsMap() || !a["name"]) continue;
+      const std::string n = a["name"].as<std::string>();
+      if (n == axis) {
+        if (!a["controller"])
+          throw ClientError(kExitUsage,
+                            fmt::format("--from-config {}: axis '{}' has no controller", config, axis));
+        YAML::Emitter out;
+        out << a["controller"];
+        return out.c_str();
+      }
+      names += (names.empty() ? "" : ", ") + n;
+    }
+  }
+  throw ClientError(kExitUsage, fmt::format("--from-config {}: no axis '{}' (axes: {})", config,
+                                            axis, names.empty() ? "none" : names));
+}
 
 constexpr std::uint8_t kDisabled = 0, kArmed = 1, kRunning = 2, kFault = 3;
 
@@ -237,6 +279,49 @@ void add_setpoint_command(CLI::App& app) {
   });
 }
 
+// The controller is sent as YAML text and judged by the daemon with the config reader itself;
+// the client only finds it: a file holding the mapping, or an axis's controller in a config file.
+void add_select_command(CLI::App& app) {
+  struct Args {
+    Common c;
+    std::string axis, file, from_config, from_axis;
+  };
+  auto a = std::make_shared<Args>();
+  CLI::App* sub = app.add_subcommand(
+      "select", "replace an axis's controller (any method), designed by the daemon and swapped "
+                "in bumplessly");
+  sub->add_option("axis", a->axis, "axis name")->required();
+  CLI::Option* file = sub->add_option(
+      "file", a->file,
+      "YAML file with the controller mapping (method: ... and its keys, as under axes[].controller)");
+  CLI::Option* from = sub->add_option("--from-config", a->from_config,
+                                      "take the controller of an axis of this config file");
+  sub->add_option("--from-axis", a->from_axis,
+                  "with --from-config: the axis whose controller to take (default: AXIS)");
+  file->excludes(from);
+  from->excludes(file);
+  add_common(sub, a->c);
+  sub->callback([a] {
+    run("select", [&] {
+      std::string yaml, source;
+      if (!a->from_config.empty()) {
+        const std::string axis = a->from_axis.empty() ? a->axis : a->from_axis;
+        yaml = controller_yaml_of(a->from_config, axis);
+        source = fmt::format("{} axis {}", a->from_config, axis);
+      } else if (!a->file.empty()) {
+        yaml = read_text_file(a->file);
+        source = a->file;
+      } else {
+        throw ClientError(kExitUsage,
+                          "select: give a controller file, or --from-config CONFIG [--from-axis A]");
+      }
+      Session s(endpoint(a->c));
+      report(a->c, s, fmt::format("select-controller {} from {}", a->axis, source),
+             s.command(nanoloop_msg_SELECT_CONTROLLER, a->axis, yaml));
+    });
+  });
+}
+
 void add_status_command(CLI::App& app) {
   struct Args {
     Common c;
@@ -335,6 +420,7 @@ void add_client_commands(CLI::App& app) {
       app, "tune", nanoloop_msg_TUNE,
       "new design parameters for an axis's controller, swapped in bumplessly",
       "key=value ... (the keys of the config's controller section, e.g. fc-hz=300 alpha=2.5)");
+  add_select_command(app);
   add_args_command(app, "limits", nanoloop_msg_SET_LIMITS,
                    "narrow an axis's reference range or slew limit (inside the config's)",
                    "reference=MIN,MAX and/or slew=V");

@@ -139,7 +139,8 @@ void Session::poll_status() {
       for (std::uint32_t a = 0; a < s.axes._length; ++a) {
         const nanoloop_msg_AxisStatus& x = s.axes._buffer[a];
         d.axes.push_back(
-            {dds::from(x.name), x.state, dds::from(x.fault), x.reference, x.measurement, x.output});
+            {dds::from(x.name), x.state, dds::from(x.fault), dds::from(x.controller), x.reference,
+             x.measurement, x.output});
       }
       d.cycles = s.cycles;
       d.overruns = s.overruns;

@@ -39,6 +39,7 @@ json status_json(const Session& s, Clock::time_point now) {
       axes.push_back({{"name", a.name},
                       {"state", dds::state_name(a.state)},
                       {"fault", a.fault},
+                      {"controller", a.controller},
                       {"reference", a.reference},
                       {"measurement", a.measurement},
                       {"output", a.output}});
@@ -72,11 +73,12 @@ std::string status_text(const Session& s, Clock::time_point now) {
       out += fmt::format("daemon {}  {:g} Hz, {}\n", name, d.rate_hz,
                          d.realtime ? "real-time" : "NOT real-time (best-effort)");
     }
-    out += fmt::format("  {:<8} {:<9} {:<16} {:>14} {:>14} {:>12}\n", "axis", "state", "fault",
-                       "reference", "measurement", "output");
+    out += fmt::format("  {:<8} {:<9} {:<16} {:<17} {:>14} {:>14} {:>12}\n", "axis", "state",
+                       "fault", "controller", "reference", "measurement", "output");
     for (const AxisStatus& a : d.axes)
-      out += fmt::format("  {:<8} {:<9} {:<16} {:>14.6e} {:>14.6e} {:>12.4e}\n", a.name,
-                         dds::state_name(a.state), a.fault, a.reference, a.measurement, a.output);
+      out += fmt::format("  {:<8} {:<9} {:<16} {:<17} {:>14.6e} {:>14.6e} {:>12.4e}\n", a.name,
+                         dds::state_name(a.state), a.fault, a.controller, a.reference,
+                         a.measurement, a.output);
     out += fmt::format(
         "  cycles {}, overruns {}, trips {}, commands rejected {}, telemetry dropped {}\n",
         d.cycles, d.overruns, d.trips, d.commands_rejected, d.telemetry_dropped);

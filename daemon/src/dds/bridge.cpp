@@ -216,12 +216,14 @@ void Bridge::publish_status() {
   const CycleRecord r = loop_->latest();
   const Config& cfg = loop_->config();
   std::vector<nanoloop_msg_AxisStatus> axes(cfg.axes.size());
-  std::vector<std::string> faults(cfg.axes.size());
+  std::vector<std::string> faults(cfg.axes.size()), methods(cfg.axes.size());
   for (std::size_t i = 0; i < cfg.axes.size(); ++i) {
     faults[i] = std::string(to_string(r.axes[i].cause));
     axes[i].name = str(cfg.axes[i].name);
     axes[i].state = static_cast<std::uint8_t>(r.axes[i].state);
     axes[i].fault = str(faults[i]);
+    methods[i] = handler_.method(i);
+    axes[i].controller = str(methods[i]);
     axes[i].reference = r.axes[i].sample.reference;
     axes[i].measurement = r.axes[i].sample.measurement;
     axes[i].output = r.axes[i].sample.output;

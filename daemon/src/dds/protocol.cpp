@@ -55,6 +55,8 @@ std::string to_string(nanoloop_msg_CommandKind kind) {
       return "set-limits";
     case nanoloop_msg_STOP_TRAJECTORY:
       return "stop-trajectory";
+    case nanoloop_msg_SELECT_CONTROLLER:
+      return "select-controller";
   }
   return fmt::format("kind {}", static_cast<int>(kind));
 }
@@ -66,6 +68,7 @@ std::optional<nanoloop_msg_CommandKind> parse_command_kind(std::string_view n) n
   if (n == "tune") return nanoloop_msg_TUNE;
   if (n == "set-limits") return nanoloop_msg_SET_LIMITS;
   if (n == "stop-trajectory") return nanoloop_msg_STOP_TRAJECTORY;
+  if (n == "select-controller" || n == "select") return nanoloop_msg_SELECT_CONTROLLER;
   return std::nullopt;
 }
 

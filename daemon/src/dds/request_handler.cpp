@@ -161,6 +161,7 @@ RequestHandler::RequestHandler(const Config& config, LatestFn latest, CommandPro
   for (const AxisConfig& a : config_.axes) {
     limits_.push_back(a.limits);
     specs_.push_back(a.controller);
+    methods_.push_back(a.controller.method());
   }
 }
 
@@ -304,14 +305,16 @@ Outcome RequestHandler::trajectory(const nanoloop_msg_Trajectory& t) {
 Outcome RequestHandler::command(const nanoloop_msg_Command& m) {
   const int kind = static_cast<int>(m.kind);
   if (kind < static_cast<int>(nanoloop_msg_ARM) ||
-      kind > static_cast<int>(nanoloop_msg_STOP_TRAJECTORY))
-    reject(ReplyCode::kMalformed, fmt::format("command: kind {} is not one of arm, disarm, "
-                                              "reset-fault, tune, set-limits, stop-trajectory",
-                                              kind));
+      kind > static_cast<int>(nanoloop_msg_SELECT_CONTROLLER))
+    reject(ReplyCode::kMalformed,
+           fmt::format("command: kind {} is not one of arm, disarm, reset-fault, tune, set-limits, "
+                       "stop-trajectory, select-controller",
+                       kind));
   const std::string name = to_string(m.kind);
   const std::string axis = str_of(m.axis);
   const std::string args = str_of(m.args);
-  if (m.kind == nanoloop_msg_TUNE || m.kind == nanoloop_msg_SET_LIMITS) {
+  if (m.kind == nanoloop_msg_TUNE || m.kind == nanoloop_msg_SET_LIMITS ||
+      m.kind == nanoloop_msg_SELECT_CONTROLLER) {
     if (axis == kAllAxes) {
       std::string names;
       for (const AxisConfig& a : config_.axes) names += (names.empty() ? "" : ", ") + a.name;
@@ -319,8 +322,9 @@ Outcome RequestHandler::command(const nanoloop_msg_Command& m) {
              fmt::format("{}: axis 'all' is not allowed (one axis: {})", name, names));
     }
     const std::size_t i = axis_index(axis, name.c_str());
-    return m.kind == nanoloop_msg_TUNE ? tune(i, args, m.request_id)
-                                       : set_limits(i, args, m.request_id);
+    if (m.kind == nanoloop_msg_TUNE) return tune(i, args, m.request_id);
+    if (m.kind == nanoloop_msg_SELECT_CONTROLLER) return select_controller(i, args, m.request_id);
+    return set_limits(i, args, m.request_id);
   }
   const std::vector<std::size_t> axes = axes_of(axis, name.c_str());
   if (!blank(args))
@@ -380,19 +384,9 @@ Outcome RequestHandler::command(const nanoloop_msg_Command& m) {
   return {ReplyCode::kOk, fmt::format("ok: {}", done)};
 }
 
-Outcome RequestHandler::tune(std::size_t i, const std::string& args, std::uint64_t id) {
+void RequestHandler::swap_in(std::size_t i, const ControllerSpec& spec, const std::string& what,
+                             std::uint64_t id) {
   const AxisConfig& a = config_.axes[i];
-  const std::string what = fmt::format("tune {}", a.name);
-  ControllerSpec spec = specs_[i];
-  const std::vector<KeyValue> kvs = parse_key_values(args, what);
-  if (kvs.empty()) {
-    std::string allowed;
-    for (const std::string& k : tune_keys(spec.method()))
-      allowed += (allowed.empty() ? "" : ", ") + k;
-    reject(ReplyCode::kMalformed,
-           fmt::format("{}: no parameters given ({} takes {})", what, spec.method(), allowed));
-  }
-  for (const KeyValue& kv : kvs) apply_tune(spec, what, kv);
   Command cmd;
   try {
     const DesignedController d = design_controller(spec);
@@ -406,8 +400,50 @@ Outcome RequestHandler::tune(std::size_t i, const std::string& args, std::uint64
   cmd.id = id;
   push_all({cmd});
   specs_[i] = spec;
+  const std::lock_guard lock(methods_mu_);
+  methods_[i] = spec.method();
+}
+
+std::string RequestHandler::method(std::size_t i) const {
+  const std::lock_guard lock(methods_mu_);
+  return methods_.at(i);
+}
+
+Outcome RequestHandler::tune(std::size_t i, const std::string& args, std::uint64_t id) {
+  const AxisConfig& a = config_.axes[i];
+  const std::string what = fmt::format("tune {}", a.name);
+  ControllerSpec spec = specs_[i];
+  const std::vector<KeyValue> kvs = parse_key_values(args, what);
+  if (kvs.empty()) {
+    std::string allowed;
+    for (const std::string& k : tune_keys(spec.method()))
+      allowed += (allowed.empty() ? "" : ", ") + k;
+    reject(ReplyCode::kMalformed,
+           fmt::format("{}: no parameters given ({} takes {})", what, spec.method(), allowed));
+  }
+  for (const KeyValue& kv : kvs) apply_tune(spec, what, kv);
+  swap_in(i, spec, what, id);
   return {ReplyCode::kOk,
           fmt::format("ok: {} {} {}: new coefficients swapped in", a.name, spec.method(), args)};
+}
+
+Outcome RequestHandler::select_controller(std::size_t i, const std::string& yaml,
+                                          std::uint64_t id) {
+  const AxisConfig& a = config_.axes[i];
+  const std::string what = fmt::format("select-controller {}", a.name);
+  if (blank(yaml))
+    reject(ReplyCode::kMalformed,
+           fmt::format("{}: no controller given (the YAML of a config's axes[].controller)", what));
+  ControllerSpec spec;
+  try {
+    spec = read_controller_text(yaml, what);
+  } catch (const ConfigError& e) {
+    reject(ReplyCode::kBadTune, e.what());
+  }
+  const std::string before = specs_[i].method();
+  swap_in(i, spec, what, id);
+  return {ReplyCode::kOk, fmt::format("ok: {} {} -> {}: new controller swapped in", a.name, before,
+                                      spec.method())};
 }
 
 Outcome RequestHandler::set_limits(std::size_t i, const std::string& args, std::uint64_t id) {

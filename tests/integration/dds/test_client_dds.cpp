@@ -12,6 +12,7 @@
 // - 216: a client killed mid-trajectory does not disturb the loop
 // - 217: a killed daemon is seen LOST by `nanoloop status` through the Status deadline
 // - 218: a stalled client (SIGSTOP) costs the daemon nothing and counts what it lost
+// - 219: `select` replaces the piezo's 2DOF-PI2D by PVPF in the running daemon
 // (229: tests/integration/dds/test_client_telemetry.cpp, a domain with no daemon.)
 #include <fcntl.h>
 #include <gtest/gtest.h>
@@ -310,6 +311,57 @@ TEST(ClientDds, PiezoPi2dTriangleAt35HzHasTheRmsErrorSimulatePredicts) {
   // `move` stopped the periodic trajectory after --for: the axis holds still.
   const json st = d.status();
   EXPECT_EQ(axis_of(st, "x")["state"], "RUNNING");
+}
+
+// Paper 002's comparison, live: the daemon runs 2DOF-PI2D, `select` swaps PVPF in from its
+// config, and the same 35 Hz triangle then tracks as simulate predicts for the PVPF config
+// (both configs drive the same simulated stage), worse than PI2D as the paper measured.
+TEST(ClientDds, SelectSwapsInAnotherMethodAndTheLoopTracksAsThatConfigPredicts) {
+  const std::string rt =
+      "  rate-hz: 30000\n  realtime:\n    cpu: 1\n    wait: hybrid\n    spin-us: 12\n"
+      "    overrun-policy: skip\n    max-consecutive-overruns: 3000\n";
+  const std::string cfg = config_copy("piezo-pi2d.yaml", "piezo-select", {{"  rate-hz: 30000\n", rt}});
+  const std::string pvpf = config_copy("piezo-pvpf.yaml", "piezo-select-pvpf", {{"  rate-hz: 30000\n", rt}});
+  Daemon d(cfg, 219, "piezo-select");
+  ASSERT_TRUE(d.ready()) << d.log();
+  {
+    const Result r = d.client("arm x");
+    ASSERT_EQ(r.code, 0) << r.all() << d.log();
+  }
+  EXPECT_EQ(axis_of(d.status(), "x")["controller"], "pi2d");
+  const Result sel = d.client("select x --from-config " + pvpf);
+  ASSERT_EQ(sel.code, 0) << sel.all() << d.log();
+  EXPECT_NE(sel.out.find("ok: x pi2d -> pvpf: new controller swapped in"), std::string::npos)
+      << sel.all();
+  {
+    const json st = d.status();
+    EXPECT_EQ(axis_of(st, "x")["controller"], "pvpf");
+    EXPECT_EQ(axis_of(st, "y")["controller"], "pi2d");
+    EXPECT_EQ(axis_of(st, "x")["state"], "RUNNING");  // bumpless: no trip on the swap
+  }
+  const std::string spec = "triangle:amplitude=5e-6,freq=35";
+  const Result mv = d.client("move x " + spec + " --for 0.2 --json");
+  ASSERT_EQ(mv.code, 0) << mv.all() << d.log();
+  const auto sim_rms = [&](const std::string& config) {
+    const Result r = run(kClientBin + " simulate --config " + config + " --trajectory " + spec +
+                         " --duration 0.2 --json");
+    EXPECT_EQ(r.code, 0) << r.all();
+    return parse(r)["axes"]["x"]["rms_error"].get<double>();
+  };
+  const double rms = parse(mv)["axes"]["x"]["rms_error"].get<double>();
+  const double rms_pvpf = sim_rms(pvpf);
+  const double rms_pi2d = sim_rms(cfg);
+  measured("triangle 35 Hz rms_error after select: daemon / simulate pvpf / simulate pi2d [m]",
+           fmt(rms) + " / " + fmt(rms_pvpf) + " / " + fmt(rms_pi2d));
+  EXPECT_NEAR(rms, rms_pvpf, 0.01 * rms_pvpf) << mv.out;
+  EXPECT_GT(rms, 2.0 * rms_pi2d);  // paper 002 Table 1 at 35 Hz: 0.73 vs 0.27 um
+  // A controller the config reader refuses changes nothing, and says why.
+  const std::string bad = tmp("bad-controller.yaml");
+  std::ofstream(bad) << "method: pvpf\ndelay: 1e-4\n";
+  const Result r = d.client("select x " + bad);
+  EXPECT_EQ(r.code, 1) << r.all();
+  EXPECT_NE(r.err.find("missing required key 'modes'"), std::string::npos) << r.all();
+  EXPECT_EQ(axis_of(d.status(), "x")["controller"], "pvpf");
 }
 
 TEST(ClientDds, TelemetryAtFullRateHasNoSequenceGapOnLoopback) {

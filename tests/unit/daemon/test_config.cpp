@@ -131,3 +131,37 @@ TEST(Config, ShippedConfigsLoad) {
 
 }  // namespace
 }  // namespace nanoloop::daemon
+
+namespace nanoloop::daemon {
+namespace {
+
+// A controller alone, as `nanoloop select` sends it: the config reader's keys and messages.
+std::string controller_error_of(const std::string& yaml) {
+  try {
+    (void)read_controller_text(yaml, "select x");
+  } catch (const ConfigError& e) {
+    return e.what();
+  }
+  return "(accepted)";
+}
+
+TEST(ControllerText, AMissingKeyHintsOnlyAtKeysSpelledLikeIt) {
+  // 'delay' is a pvpf key not read yet when 'modes' is found missing: no hint.
+  EXPECT_EQ(controller_error_of("method: pvpf\ndelay: 1e-4\n"), "select x:1: missing required key 'modes'");
+  // 'mdoes' is the typo the hint is for.
+  EXPECT_EQ(controller_error_of("method: pvpf\nmdoes: [[51.2, 99, 2.025e7]]\n"),
+            "select x:1: missing required key 'modes' (not recognised here: 'mdoes' at line 2)");
+}
+
+TEST(ControllerText, IsValidatedAndDesignedLikeAConfigsController) {
+  const ControllerSpec s =
+      read_controller_text("method: damping-injection\nmass: 1.5\nzeta: 1\nA: 15\nvmax: 2\nemax: 0.1\n", "select x");
+  EXPECT_EQ(s.method(), "damping-injection");
+  EXPECT_CONTAINS(controller_error_of("method: damping-injection\nmass: -1\nzeta: 1\nA: 15\nvmax: 2\nemax: 0.1\n"),
+                  "select x:2: mass");
+  EXPECT_CONTAINS(controller_error_of("method: pid-alpha\n"), "select x:1: missing required key 'plant-gain'");
+  EXPECT_CONTAINS(controller_error_of("[1, 2]"), "a controller is a mapping");
+}
+
+}  // namespace
+}  // namespace nanoloop::daemon

@@ -122,6 +122,16 @@ std::string design_error(const Config& config, double alpha) {
   return "(the design accepted it)";
 }
 
+// What the config reader says of a controller mapping: the Reply carries it as it is.
+std::string controller_error(const std::string& yaml) {
+  try {
+    (void)read_controller_text(yaml, "select-controller x");
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+  return "(the config reader accepted it)";
+}
+
 std::string parse_error(const std::string& spec) {
   try {
     (void)parse_trajectory(spec);
@@ -287,7 +297,7 @@ TEST_F(RequestHandlerTest, EveryKindOfBadSampleIsRejectedWithItsMessageAndPushes
        [](R& t) { return t.command(raw_kind(42), "x"); },
        ReplyCode::kMalformed,
        "command: kind 42 is not one of arm, disarm, reset-fault, tune, set-limits, "
-       "stop-trajectory"},
+       "stop-trajectory, select-controller"},
       {"arm unknown axis",
        kD,
        kD,
@@ -441,6 +451,51 @@ TEST_F(RequestHandlerTest, EveryKindOfBadSampleIsRejectedWithItsMessageAndPushes
        [](R& t) { return t.command(nanoloop_msg_SET_LIMITS, "x", "slew=1000"); },
        ReplyCode::kOutOfRange,
        "set-limits x: slew 1000 is above the configured 100"},
+      {"select-controller all",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_SELECT_CONTROLLER, "all", "method: pi2d"); },
+       ReplyCode::kUnknownAxis,
+       "select-controller: axis 'all' is not allowed (one axis: x, y)"},
+      {"select-controller without a controller",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_SELECT_CONTROLLER, "x", "  "); },
+       ReplyCode::kMalformed,
+       "select-controller x: no controller given (the YAML of a config's axes[].controller)"},
+      {"select-controller unknown method",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_SELECT_CONTROLLER, "x", "method: lqr"); },
+       ReplyCode::kBadTune,
+       controller_error("method: lqr")},
+      {"select-controller missing key",
+       kR,
+       kR,
+       {},
+       [](R& t) {
+         return t.command(nanoloop_msg_SELECT_CONTROLLER, "x",
+                          "method: damping-injection\nmass: 1.5\nzeta: 1\nA: 15\nvmax: 2\n");
+       },
+       ReplyCode::kBadTune,
+       controller_error("method: damping-injection\nmass: 1.5\nzeta: 1\nA: 15\nvmax: 2\n")},
+      {"select-controller YAML syntax",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_SELECT_CONTROLLER, "x", "method: [pi2d"); },
+       ReplyCode::kBadTune,
+       controller_error("method: [pi2d")},
+      {"select-controller not a mapping",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.command(nanoloop_msg_SELECT_CONTROLLER, "x", "pvpf"); },
+       ReplyCode::kBadTune,
+       "select-controller x:1: a controller is a mapping with method: and its design keys"},
       {"stop-trajectory with args",
        kR,
        kR,
@@ -570,6 +625,39 @@ TEST_F(RequestHandlerTest, TuneDesignsOutsideTheLoopAndSwapsTheDiscretizedContro
   EXPECT_EQ(std::get<controllers::PidAlphaSpec>(handler_.controller(0).spec).fc_hz, 300.0);
   // y keeps its controller.
   EXPECT_EQ(std::get<controllers::PidAlphaSpec>(handler_.controller(1).spec).fc_hz, 400.0);
+}
+
+TEST_F(RequestHandlerTest, SelectReplacesTheMethodAndLaterTunesTakeTheNewMethodsKeys) {
+  // Paper 001's damping-injection controller (section V numbers) in place of PID-alpha on x.
+  const std::string yaml = "method: damping-injection\nmass: 1.5\nzeta: 1\nA: 15\nvmax: 2\nemax: 0.1\n";
+  const std::optional<Outcome> o = command(nanoloop_msg_SELECT_CONTROLLER, "x", yaml);
+  ASSERT_TRUE(o && o->ok()) << o->message;
+  EXPECT_EQ(o->message, "ok: x pid-alpha -> damping-injection: new controller swapped in");
+  ASSERT_EQ(fake_.pushed.size(), 1U);
+  EXPECT_EQ(fake_.pushed[0].kind, Command::Kind::kSwapController);
+  EXPECT_EQ(fake_.pushed[0].axis, 0);
+  // The coefficients are that design's, discretized at the loop rate within x's output limits.
+  ControllerSpec spec;
+  spec.spec = controllers::DampingInjectionSpec{1.5, 1.0, 15.0, 2.0, 0.1};
+  const controllers::RuntimeCoefficients want = controllers::discretize(
+      design_controller(spec).two_dof, config_.period_s(), config_.axes[0].output);
+  const controllers::RuntimeCoefficients& got = fake_.pushed[0].coefficients;
+  EXPECT_EQ(got.n, want.n);
+  EXPECT_EQ(got.A, want.A);
+  EXPECT_EQ(got.B, want.B);
+  EXPECT_EQ(got.C, want.C);
+  EXPECT_EQ(got.D, want.D);
+  EXPECT_EQ(handler_.method(0), "damping-injection");
+  EXPECT_EQ(handler_.method(1), "pid-alpha");
+  // Tunes now speak damping-injection.
+  const std::optional<Outcome> bad = command(nanoloop_msg_TUNE, "x", "alpha=3");
+  ASSERT_TRUE(bad.has_value());
+  EXPECT_EQ(bad->message,
+            "tune x: 'alpha' is not a damping-injection parameter (allowed: mass, zeta, A, vmax, "
+            "emax, prewarp-hz)");
+  const std::optional<Outcome> good = command(nanoloop_msg_TUNE, "x", "zeta=0.7");
+  ASSERT_TRUE(good && good->ok()) << good->message;
+  EXPECT_EQ(std::get<controllers::DampingInjectionSpec>(handler_.controller(0).spec).zeta, 0.7);
 }
 
 TEST_F(RequestHandlerTest, SetLimitsNarrowsTheRangeThatLaterSetpointsAreCheckedAgainst) {

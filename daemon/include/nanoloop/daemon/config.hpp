@@ -77,6 +77,10 @@ struct Config {
 
 [[nodiscard]] Config load_config(const std::string& file);
 [[nodiscard]] Config load_config_text(const std::string& text, const std::string& name);
+/// A controller alone, as YAML text of the mapping under an axis's `controller:` (the same keys
+/// and checks as in a config file; `name` stands for the file in messages). Validated and
+/// designed; not discretized. Throws ConfigError.
+[[nodiscard]] ControllerSpec read_controller_text(const std::string& text, const std::string& name);
 
 /// Re-throws a backend OptionError as a ConfigError located at the option's line.
 [[noreturn]] void rethrow_option_error(const Config& c, const hal::OptionError& e);

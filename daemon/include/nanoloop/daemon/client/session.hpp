@@ -84,6 +84,7 @@ struct AxisStatus {
   std::string name;
   std::uint8_t state = 0;
   std::string fault;
+  std::string controller;  ///< the method the axis runs
   double reference = 0.0;
   double measurement = 0.0;
   double output = 0.0;

@@ -53,7 +53,8 @@ class Rejection : public std::runtime_error {
 
 inline constexpr std::string_view kAllAxes = "all";
 
-/// "arm", "disarm", "reset-fault", "tune", "set-limits", "stop-trajectory"; "kind N" otherwise.
+/// "arm", "disarm", "reset-fault", "tune", "set-limits", "stop-trajectory", "select-controller";
+/// "kind N" otherwise.
 [[nodiscard]] std::string to_string(nanoloop_msg_CommandKind kind);
 /// The names above (and "reset" for reset-fault); nullopt otherwise.
 [[nodiscard]] std::optional<nanoloop_msg_CommandKind> parse_command_kind(

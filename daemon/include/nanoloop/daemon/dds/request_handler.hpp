@@ -25,6 +25,10 @@
 //                (malformed / not-finite), the design rule and the discretization at the loop
 //                rate must accept them (bad-tune, the design library's message); the new
 //                coefficients are swapped in bumplessly by the RT thread.
+//           select-controller AXIS "YAML": a whole controller, any method, as the mapping of a
+//                config's axes[].controller (the config reader's checks and messages: bad-tune,
+//                naming the key, the value and what is allowed); designed, discretized,
+//                swapped in like a tune. Later tunes take the new method's keys.
 //           set-limits AXIS "reference=MIN,MAX slew=V": grammar (malformed), MIN < MAX, V > 0
 //                (out-of-range), and inside the configured limits (the config is the envelope a
 //                lab cannot widen over DDS: out-of-range).
@@ -36,6 +40,7 @@
 #include <chrono>
 #include <cstdint>
 #include <functional>
+#include <mutex>
 #include <optional>
 #include <string>
 #include <vector>
@@ -83,6 +88,8 @@ class RequestHandler {
   /// The axis's limits and controller as changed by set-limits and tune (reader thread only).
   [[nodiscard]] const AxisLimits& limits(std::size_t axis) const { return limits_.at(axis); }
   [[nodiscard]] const ControllerSpec& controller(std::size_t axis) const { return specs_.at(axis); }
+  /// The method the axis runs ("pid-alpha", ...): any thread (Status).
+  [[nodiscard]] std::string method(std::size_t axis) const;
 
  private:
   [[nodiscard]] bool for_me(const char* daemon);
@@ -94,6 +101,10 @@ class RequestHandler {
   Outcome trajectory(const nanoloop_msg_Trajectory& t);
   Outcome command(const nanoloop_msg_Command& c);
   Outcome tune(std::size_t axis, const std::string& args, std::uint64_t id);
+  Outcome select_controller(std::size_t axis, const std::string& yaml, std::uint64_t id);
+  /// Discretizes spec at the loop rate and pushes the swap; the axis's spec becomes spec.
+  void swap_in(std::size_t axis, const ControllerSpec& spec, const std::string& what,
+               std::uint64_t id);
   Outcome set_limits(std::size_t axis, const std::string& args, std::uint64_t id);
 
   Config config_;
@@ -102,6 +113,8 @@ class RequestHandler {
   std::chrono::milliseconds push_timeout_;
   std::vector<AxisLimits> limits_;
   std::vector<ControllerSpec> specs_;
+  mutable std::mutex methods_mu_;  // not the RT thread's: reader and publisher threads only
+  std::vector<std::string> methods_;
   std::atomic<bool> stopping_{false};
   std::atomic<std::uint64_t> rejected_{0};
   std::atomic<std::uint64_t> accepted_{0};
