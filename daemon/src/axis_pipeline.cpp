@@ -15,9 +15,10 @@ double AxisPipeline::clamp_range(double v) const noexcept {
   return std::clamp(v, limits_.ref_min, limits_.ref_max);
 }
 
-void AxisPipeline::set_setpoint(double value) noexcept {
+void AxisPipeline::set_setpoint(double value, double velocity) noexcept {
   trajectory_active_ = false;
   setpoint_ = clamp_range(value);
+  setpoint_velocity_ = velocity > 0.0 ? velocity : std::numeric_limits<double>::infinity();
 }
 
 void AxisPipeline::start_trajectory(const Trajectory& t, std::size_t component,
@@ -27,17 +28,20 @@ void AxisPipeline::start_trajectory(const Trajectory& t, std::size_t component,
   component_ = std::min(component, Trajectory::kMaxAxes - 1);
   trajectory_active_ = true;
   trajectory_cycle_ = 0;
+  setpoint_velocity_ = std::numeric_limits<double>::infinity();
 }
 
 void AxisPipeline::stop_trajectory() noexcept {
   if (!trajectory_active_) return;
   setpoint_ = clamp_range(reference_);
+  setpoint_velocity_ = std::numeric_limits<double>::infinity();
   trajectory_active_ = false;
 }
 
 void AxisPipeline::hold(double measurement, double output) noexcept {
   trajectory_active_ = false;
   setpoint_ = clamp_range(measurement);
+  setpoint_velocity_ = std::numeric_limits<double>::infinity();
   reference_ = setpoint_;
   controller_.reset_to_output(output, reference_, measurement);
 }
@@ -70,8 +74,10 @@ bool AxisPipeline::move_done() const noexcept {
 AxisSample AxisPipeline::step(double measurement) noexcept {
   const double wanted = target();
   if (trajectory_active_) ++trajectory_cycle_;
-  // Slew limit: the reference moves toward the target by at most slew * dt per cycle.
-  const double max_step = limits_.slew_per_s * dt_s_;
+  // Slew limit: the reference moves toward the target by at most slew * dt per cycle (a
+  // set-point's own velocity when that is lower; a trajectory has its own profile).
+  const double speed = trajectory_active_ ? limits_.slew_per_s : std::min(limits_.slew_per_s, setpoint_velocity_);
+  const double max_step = speed * dt_s_;
   const double next = std::clamp(wanted, reference_ - max_step, reference_ + max_step);
   AxisSample s;
   s.limited = next != wanted;

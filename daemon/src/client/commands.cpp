@@ -258,12 +258,15 @@ void add_setpoint_command(CLI::App& app) {
   struct Args {
     Common c;
     std::string axis, value_text;
+    std::optional<double> velocity;
   };
   auto a = std::make_shared<Args>();
   CLI::App* sub =
       app.add_subcommand("setpoint", "set an axis's reference (slew-limited by the daemon)");
   sub->add_option("axis", a->axis, "axis name")->required();
   sub->add_option("value", a->value_text, "reference, SI units (m or rad)")->required();
+  sub->add_option("--velocity", a->velocity,
+                  "move the reference there at this speed [SI/s] (default: the axis's slew limit)");
   add_common(sub, a->c);
   sub->callback([a] {
     run("setpoint", [&] {
@@ -274,7 +277,7 @@ void add_setpoint_command(CLI::App& app) {
                                                   a->axis, a->value_text));
       Session s(endpoint(a->c));
       report(a->c, s, fmt::format("setpoint {} {}", a->axis, a->value_text),
-             s.setpoint(a->axis, value));
+             s.setpoint(a->axis, value, a->velocity));
     });
   });
 }

@@ -305,7 +305,7 @@ Reply Session::trajectory(const std::string& axes, const std::string& spec) {
   return request(trajectory_writer_, t, id, until);
 }
 
-Reply Session::setpoint(const std::string& axis, double value) {
+Reply Session::setpoint(const std::string& axis, double value, std::optional<double> velocity) {
   const Clock::time_point until = deadline();
   wait_for_daemon(until);
   const std::uint64_t id = next_request_id();
@@ -313,8 +313,8 @@ Reply Session::setpoint(const std::string& axis, double value) {
   sp.daemon = dds::str(daemon_);
   sp.axis = dds::str(axis);
   sp.value = value;
-  sp.has_velocity = false;
-  sp.velocity = 0.0;
+  sp.has_velocity = velocity.has_value();
+  sp.velocity = velocity.value_or(0.0);
   sp.client = dds::str(client_id_);
   sp.request_id = id;
   return request(setpoint_writer_, sp, id, until);

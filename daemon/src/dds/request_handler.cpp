@@ -244,6 +244,15 @@ Outcome RequestHandler::setpoint(const nanoloop_msg_Setpoint& s) {
   if (s.value < l.ref_min || s.value > l.ref_max)
     reject(ReplyCode::kOutOfRange,
            fmt::format("{}: {} is outside the reference limits {}", what, s.value, limits_text(l)));
+  if (s.has_velocity && !(s.velocity > 0.0))
+    reject(ReplyCode::kOutOfRange,
+           fmt::format("setpoint {} velocity: {} is not allowed (> 0: the speed of the move; "
+                       "without a velocity it moves at the slew limit)",
+                       axis, s.velocity));
+  if (s.has_velocity && s.velocity > l.slew_per_s)
+    reject(ReplyCode::kOutOfRange,
+           fmt::format("setpoint {} velocity: {} is above the axis's slew limit {}", axis,
+                       s.velocity, l.slew_per_s));
   const CycleRecord r = latest_();
   if (r.axes[i].state != AxisState::kRunning)
     reject(ReplyCode::kWrongState, not_running("setpoint", axis, r, i));
@@ -251,7 +260,10 @@ Outcome RequestHandler::setpoint(const nanoloop_msg_Setpoint& s) {
   cmd.kind = Command::Kind::kSetpoint;
   cmd.axis = static_cast<std::uint8_t>(i);
   cmd.value = s.value;
+  cmd.velocity = s.has_velocity ? s.velocity : 0.0;
   push_all({cmd});
+  if (s.has_velocity)
+    return {ReplyCode::kOk, fmt::format("ok: {} -> {} at {}/s", axis, s.value, s.velocity)};
   return {ReplyCode::kOk, fmt::format("ok: {} -> {}", axis, s.value)};
 }
 

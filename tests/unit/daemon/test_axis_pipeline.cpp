@@ -38,6 +38,21 @@ TEST(AxisPipeline, ReferenceMovesAtTheSlewLimit) {
   EXPECT_FALSE(last.limited);
 }
 
+TEST(AxisPipeline, ASetpointWithAVelocityMovesThereAtThatSpeedThenTheNextOneAtTheSlewLimit) {
+  // 2 units/s at 10 kHz under a 10 units/s slew limit: 2e-4 per cycle, 0.0021 in 11 cycles.
+  AxisPipeline p = pipeline(-1.0, 1.0, 10.0);
+  p.set_setpoint(0.0021, 2.0);
+  for (int k = 1; k <= 10; ++k) EXPECT_NEAR(p.step(0.0).reference, 2e-4 * k, 1e-15) << k;
+  EXPECT_DOUBLE_EQ(p.step(0.0).reference, 0.0021);
+  // A velocity above the slew limit is held to it (the daemon refuses one; the loop is safe
+  // anyway): 1e-3 per cycle.
+  p.set_setpoint(0.0, 50.0);
+  EXPECT_NEAR(p.step(0.0).reference, 0.0011, 1e-15);
+  // The next set-point without a velocity moves at the slew limit again.
+  p.set_setpoint(0.0021);
+  EXPECT_NEAR(p.step(0.0).reference, 0.0021, 1e-15);
+}
+
 TEST(AxisPipeline, TrajectoryIsRangeLimitedToo) {
   AxisPipeline p = pipeline(-0.5, 0.5, 1e9);
   p.start_trajectory(Trajectory::sine(1.0, 10.0), 0, {0.0, 0.0});

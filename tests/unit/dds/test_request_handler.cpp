@@ -175,6 +175,29 @@ TEST_F(RequestHandlerTest, EveryKindOfBadSampleIsRejectedWithItsMessageAndPushes
        [](R& t) { return t.setpoint("x", 1e-3, "fsm-demo", true, kNaN); },
        ReplyCode::kNotFinite,
        "setpoint x velocity: nan is not a finite number"},
+      {"setpoint zero velocity",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.setpoint("x", 1e-3, "fsm-demo", true, 0.0); },
+       ReplyCode::kOutOfRange,
+       "setpoint x velocity: 0 is not allowed (> 0: the speed of the move; without a velocity it "
+       "moves at the slew limit)"},
+      {"setpoint negative velocity",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.setpoint("x", 1e-3, "fsm-demo", true, -0.5); },
+       ReplyCode::kOutOfRange,
+       "setpoint x velocity: -0.5 is not allowed (> 0: the speed of the move; without a velocity "
+       "it moves at the slew limit)"},
+      {"setpoint velocity above the slew limit",
+       kR,
+       kR,
+       {},
+       [](R& t) { return t.setpoint("x", 1e-3, "fsm-demo", true, 150.0); },
+       ReplyCode::kOutOfRange,
+       "setpoint x velocity: 150 is above the axis's slew limit 100"},
       {"setpoint out of range",
        kR,
        kR,
@@ -556,6 +579,11 @@ TEST_F(RequestHandlerTest, ASetpointInsideTheLimitsOfARunningAxisIsPushed) {
   EXPECT_EQ(fake_.pushed[0].kind, Command::Kind::kSetpoint);
   EXPECT_EQ(fake_.pushed[0].axis, 1);
   EXPECT_EQ(fake_.pushed[0].value, -0.01);
+  EXPECT_EQ(fake_.pushed[0].velocity, 0.5);
+  EXPECT_EQ(o->message, "ok: y -> -0.01 at 0.5/s");
+  // Without a velocity: 0, the slew limit's speed.
+  ASSERT_TRUE(setpoint("x", 0.01)->ok());
+  EXPECT_EQ(fake_.pushed[1].velocity, 0.0);
 }
 
 TEST_F(RequestHandlerTest, ACircleIsOneCommandOverBothAxesWithTheRequestId) {

@@ -36,8 +36,10 @@ class AxisPipeline {
   AxisPipeline(const controllers::RuntimeCoefficients& c, const AxisLimits& limits) noexcept;
 
   // ---- commands, applied between cycles ----------------------------------------------------
-  /// A new target; it is range-limited here and reached at the slew limit.
-  void set_setpoint(double value) noexcept;
+  /// A new target; it is range-limited here and reached at the slew limit, or at `velocity`
+  /// (> 0, SI/s) when that is lower: a move to this set-point at that speed. A later set-point,
+  /// trajectory or hold ends it.
+  void set_setpoint(double value, double velocity = std::numeric_limits<double>::infinity()) noexcept;
   /// Starts `t` at the current reference; `component` picks x (0) or y (1) of a two-axis
   /// trajectory. start_position is the reference of every axis the trajectory spans.
   void start_trajectory(const Trajectory& t, std::size_t component,
@@ -69,6 +71,7 @@ class AxisPipeline {
   AxisLimits limits_{};
   double dt_s_ = 0.0;
   double setpoint_ = 0.0;
+  double setpoint_velocity_ = std::numeric_limits<double>::infinity();  ///< of the last set-point
   double reference_ = 0.0;
   Trajectory trajectory_{};
   std::size_t component_ = 0;

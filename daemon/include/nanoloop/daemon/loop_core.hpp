@@ -43,6 +43,7 @@ struct Command {
   std::uint8_t axis2 = 0xff;          ///< second axis of a two-axis trajectory
   std::uint64_t id = 0;               ///< request id, echoed in the telemetry
   double value = 0.0;                 ///< setpoint
+  double velocity = 0.0;              ///< setpoint: its speed (> 0), or 0 for the slew limit
   Trajectory trajectory{};
   controllers::RuntimeCoefficients coefficients{};
   AxisLimits limits{};

@@ -166,7 +166,9 @@ class Session {
   [[nodiscard]] Reply trajectory(const std::string& axes, const std::string& spec);
 
   /// Sends a Setpoint and waits for its Reply, as command().
-  [[nodiscard]] Reply setpoint(const std::string& axis, double value);
+  /// velocity > 0: the reference moves to value at that speed (else at the slew limit).
+  [[nodiscard]] Reply setpoint(const std::string& axis, double value,
+                               std::optional<double> velocity = std::nullopt);
   /// When the last request was written (just before dds_write): the start of a latency.
   [[nodiscard]] Clock::time_point last_sent() const noexcept { return last_sent_; }
 

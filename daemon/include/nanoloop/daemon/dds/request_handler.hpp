@@ -8,8 +8,9 @@
 // Rules (README "DDS: validation"):
 //   all     daemon name must be ours, else ignored
 //   setpoint  axis known (unknown-axis); value finite, velocity finite when has_velocity
-//           (not-finite); value inside the axis's current reference limits (out-of-range); axis
-//           RUNNING (wrong-state). The velocity is a hint nanoloopd does not use yet.
+//           (not-finite); value inside the axis's current reference limits (out-of-range);
+//           velocity > 0 and at most the axis's slew limit (out-of-range): the reference moves
+//           to the value at that speed; axis RUNNING (wrong-state).
 //   trajectory  axes "x" or "x,y" (malformed), known (unknown-axis); spec parses (malformed, the
 //           parser's message); a circle needs two axes, the others one (malformed); every axis
 //           RUNNING (wrong-state); the whole excursion from the axis's current reference inside
