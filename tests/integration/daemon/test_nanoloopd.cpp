@@ -75,6 +75,12 @@ TEST(Nanoloopd, DemoScriptRunsAStepAndWritesTheStatsContract) {
     for (const char* k : {"min", "p50", "p99", "p999", "max"})
       EXPECT_TRUE(j[h][k].is_number()) << h << "." << k;
   EXPECT_TRUE(j["overruns"].is_number());
+  // 0.3 s of waiting and a 0.05 s move at least; the DDS threads' CPU time is within it.
+  EXPECT_GT(j["run_time_s"].get<double>(), 0.35);
+  for (const char* k : {"publisher_cpu_s", "reader_cpu_s"}) {
+    EXPECT_GE(j["dds"][k].get<double>(), 0.0) << k;
+    EXPECT_LT(j["dds"][k].get<double>(), j["run_time_s"].get<double>()) << k;
+  }
   EXPECT_LE(j["exec_time_ns"]["p50"].get<double>(), j["exec_time_ns"]["max"].get<double>());
   // The loop is cycle-driven on the simulated plant: skipped periods do not advance it, so
   // timing jitter cannot change the step, and it is the sampled loop's. Predicted from the
