@@ -139,6 +139,13 @@ int main(int argc, char** argv) {
   sigaddset(&signals, SIGINT);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
   const int sfd = signalfd(-1, &signals, SFD_CLOEXEC);
+  // Likewise before any thread exists: every thread but the RT one (DDS, Cyclone's own, the
+  // supervisor) leaves the loop's CPU to it; they inherit this mask, the RT thread pins itself.
+  if (config.realtime.cpu >= 0) {
+    const nl::rt::SetupResult off = nl::rt::keep_off_cpu(config.realtime.cpu);
+    if (off.ok()) log->info("{}", off.describe());
+    else log->warn("{}", off.describe());
+  }
 
   std::unique_ptr<nl::RtLoop> loop;
   try {
@@ -191,6 +198,7 @@ int main(int argc, char** argv) {
     bridge->start();
   } else {
     telemetry = std::thread([&] {
+      pthread_setname_np(pthread_self(), "nanoloop-drain");
       // Like the DDS threads: above ordinary load, below the loop (the ring holds 164 ms).
       const int priority = std::min(config.dds.thread_priority, config.realtime.priority - 1);
       if (priority > 0) {
@@ -215,6 +223,7 @@ int main(int argc, char** argv) {
   std::atomic<bool> script_stop{false};
   std::uint64_t next_id = 1;
   std::thread commands([&] {
+    pthread_setname_np(pthread_self(), "nanoloop-script");
     const auto push = [&](nl::Command c) {
       c.id = next_id++;
       while (!producer.try_push(c) && !quit.load()) std::this_thread::sleep_for(std::chrono::microseconds(100));

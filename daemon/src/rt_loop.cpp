@@ -63,6 +63,7 @@ void RtLoop::join() {
 void RtLoop::thread_main() {
   // ---- setup, outside the loop: may allocate, make system calls, fail ----------------------
   const RealtimeConfig& rc = config_.realtime;
+  pthread_setname_np(pthread_self(), "nanoloop-rt");  // for top -H, ps -L, perf
   rt::RtThreadConfig tc;
   tc.fifo_priority = rc.priority;
   tc.cpu = rc.cpu;

@@ -123,10 +123,12 @@ void Bridge::start() {
       warn(fmt::format("DDS {} thread: {} (runs with normal scheduling)", which, r.describe()));
   };
   reader_ = std::thread([this, prioritize] {
+    pthread_setname_np(pthread_self(), "nanoloop-dds-rx");
     prioritize("reader");
     reader_main();
   });
   publisher_ = std::thread([this, prioritize] {
+    pthread_setname_np(pthread_self(), "nanoloop-dds-tx");
     prioritize("publisher");
     publisher_main();
   });

@@ -147,6 +147,31 @@ SetupResult pin_to_cpu(pthread_t thread, int cpu) {
   return failure(SetupStatus::failed, rc, std::move(step), "pthread_setaffinity_np failed");
 }
 
+SetupResult keep_off_cpu(int cpu) {
+  std::string step = "other threads off CPU " + std::to_string(cpu);
+  if (cpu < 0 || cpu >= CPU_SETSIZE) {
+    return failure(SetupStatus::failed, 0, std::move(step),
+                   "CPU number out of range 0.." + std::to_string(CPU_SETSIZE - 1));
+  }
+  cpu_set_t allowed;
+  CPU_ZERO(&allowed);
+  if (sched_getaffinity(0, sizeof(allowed), &allowed) != 0)
+    return failure(SetupStatus::failed, errno, std::move(step), "sched_getaffinity failed");
+  const auto c = static_cast<std::size_t>(cpu);
+  if (!CPU_ISSET(c, &allowed))
+    return failure(SetupStatus::unavailable, 0, std::move(step),
+                   "CPU " + std::to_string(cpu) + " is not among this thread's CPUs (" +
+                       cpu_list(allowed) + ")");
+  if (CPU_COUNT(&allowed) < 2)
+    return failure(SetupStatus::unavailable, 0, std::move(step),
+                   "it is the only CPU allowed (" + cpu_list(allowed) + "): everything shares it");
+  CPU_CLR(c, &allowed);
+  if (sched_setaffinity(0, sizeof(allowed), &allowed) != 0)
+    return failure(SetupStatus::failed, errno, std::move(step), "sched_setaffinity failed");
+  step += " (on " + cpu_list(allowed) + ")";
+  return success(std::move(step));
+}
+
 SetupResult lock_memory() {
   std::string step = "mlockall(MCL_CURRENT|MCL_FUTURE)";
   if (mlockall(MCL_CURRENT | MCL_FUTURE) == 0) return success(std::move(step));

@@ -19,6 +19,7 @@
 #include <sstream>
 #include <string>
 #include <thread>
+#include <filesystem>
 #include <vector>
 
 #include "nanoloop/daemon/config.hpp"
@@ -199,6 +200,55 @@ TEST(Nanoloopd, SigtermRampsToSafeValuesAndExitsZero) {
   EXPECT_EQ(j["stop_reason"], "SIGTERM");
   EXPECT_EQ(j["axes"]["x"]["state"], "DISABLED");
   EXPECT_EQ(j["axes"]["y"]["state"], "DISABLED");
+}
+
+// "0,2-5" -> is `cpu` in it?
+bool in_cpu_list(const std::string& list, int cpu) {
+  std::stringstream ss(list);
+  std::string part;
+  while (std::getline(ss, part, ',')) {
+    const std::size_t dash = part.find('-');
+    const int lo = std::stoi(part.substr(0, dash));
+    const int hi = dash == std::string::npos ? lo : std::stoi(part.substr(dash + 1));
+    if (cpu >= lo && cpu <= hi) return true;
+  }
+  return false;
+}
+
+// The config pins the loop to CPU 1 (loop.realtime.cpu); every other thread of the process
+// (DDS bridge, Cyclone's own, supervisor) must stay off it, or the scheduler may queue one
+// behind the spinning loop.
+TEST(Nanoloopd, OnlyTheRtThreadRunsOnTheLoopsCpu) {
+  if (std::thread::hardware_concurrency() < 2) GTEST_SKIP() << "one CPU: nothing to keep off";
+  const pid_t pid = fork();
+  if (pid == 0) {
+    execl(kBin.c_str(), kBin.c_str(), "--domain", "198", "--config", kConfig.c_str(), "--duration",
+          "1.5", static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(800));
+  std::map<std::string, std::string> cpus;  // "tid comm" -> Cpus_allowed_list
+  for (const auto& t : std::filesystem::directory_iterator("/proc/" + std::to_string(pid) + "/task")) {
+    std::ifstream comm(t.path() / "comm"), status(t.path() / "status");
+    std::string name, line;
+    std::getline(comm, name);
+    while (std::getline(status, line))
+      if (line.rfind("Cpus_allowed_list:", 0) == 0) cpus[t.path().filename().string() + " " + name] = line.substr(line.find_first_not_of(" \t", 18));
+  }
+  int st = 0;
+  ASSERT_EQ(waitpid(pid, &st, 0), pid);
+  EXPECT_TRUE(WIFEXITED(st) && WEXITSTATUS(st) == 0);
+  ASSERT_GT(cpus.size(), 3U) << "threads not read";
+  int rt_threads = 0;
+  for (const auto& [thread, list] : cpus) {
+    if (thread.ends_with(" nanoloop-rt")) {
+      ++rt_threads;
+      EXPECT_EQ(list, "1") << thread;
+    } else {
+      EXPECT_FALSE(in_cpu_list(list, 1)) << thread << " may run on the loop's CPU: " << list;
+    }
+  }
+  EXPECT_EQ(rt_threads, 1);
 }
 
 TEST(Nanoloopd, RefusesToRunWithoutRealtimePrivilegeUnlessBestEffort) {

@@ -142,6 +142,41 @@ TEST(ThreadSetup, PinningMovesTheThreadToThatCpu) {
   EXPECT_EQ(mask_count, 1);
 }
 
+TEST(ThreadSetup, KeepOffCpuLeavesItToTheRtThreadAndIsInheritedByNewThreads) {
+  cpu_set_t allowed;
+  ASSERT_EQ(sched_getaffinity(0, sizeof(allowed), &allowed), 0);
+  if (CPU_COUNT(&allowed) < 2) GTEST_SKIP() << "one CPU: nothing to keep off";
+  int rt_cpu = -1;
+  for (int c = CPU_SETSIZE - 1; c >= 0 && rt_cpu < 0; --c)
+    if (CPU_ISSET(static_cast<std::size_t>(c), &allowed)) rt_cpu = c;
+  SetupResult off, pin, again;
+  bool child_on_rt_cpu = true, rt_thread_pinned = false;
+  std::thread supervisor([&] {  // a thread of its own: the test process keeps its mask
+    off = keep_off_cpu(rt_cpu);
+    std::thread other([&] {  // created after: inherits the mask
+      cpu_set_t m;
+      sched_getaffinity(0, sizeof(m), &m);
+      child_on_rt_cpu = CPU_ISSET(static_cast<std::size_t>(rt_cpu), &m);
+    });
+    other.join();
+    std::thread rt([&] {  // the RT thread still pins itself to the CPU its parent left
+      pin = pin_to_cpu(rt_cpu);
+      sched_yield();
+      rt_thread_pinned = sched_getcpu() == rt_cpu;
+    });
+    rt.join();
+    // Now rt_cpu is the only one not allowed... and keeping off it again finds it absent.
+    again = keep_off_cpu(rt_cpu);
+  });
+  supervisor.join();
+  ASSERT_TRUE(off.ok()) << off.describe();
+  EXPECT_FALSE(child_on_rt_cpu);
+  ASSERT_TRUE(pin.ok()) << pin.describe();
+  EXPECT_TRUE(rt_thread_pinned);
+  EXPECT_EQ(again.status, SetupStatus::unavailable) << again.describe();
+  EXPECT_TRUE(contains(again.message, "is not among this thread's CPUs")) << again.message;
+}
+
 TEST(ThreadSetup, PinningToAnAbsentCpuSaysWhichCpusAreAllowed) {
   const SetupResult r = pin_to_cpu(CPU_SETSIZE - 1);  // 1023: no such CPU here
   EXPECT_EQ(r.status, SetupStatus::unavailable) << r.describe();

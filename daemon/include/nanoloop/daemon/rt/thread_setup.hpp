@@ -50,6 +50,14 @@ struct SetupResult {
 [[nodiscard]] SetupResult pin_to_cpu(int cpu);
 [[nodiscard]] SetupResult pin_to_cpu(pthread_t thread, int cpu);
 
+/// Takes `cpu` out of the calling thread's CPUs, so that it and every thread it creates later
+/// (DDS, supervisor: they inherit the mask) leave that CPU to the RT thread, which pins itself
+/// there. Without this, on a machine whose CPUs are not isolated, the scheduler can queue a
+/// normal thread on the RT CPU behind the spinning loop until load balancing moves it (~1 ms:
+/// measured as the DDS reply tail, README Benchmarks). Unavailable (nothing changed) when `cpu`
+/// is the only CPU allowed, or is not allowed anyway.
+[[nodiscard]] SetupResult keep_off_cpu(int cpu);
+
 /// mlockall(MCL_CURRENT | MCL_FUTURE): no page of the process is paged out, and new mappings
 /// (thread stacks, heap growth) are populated when they are made rather than on first touch.
 [[nodiscard]] SetupResult lock_memory();
