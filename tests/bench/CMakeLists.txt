@@ -16,3 +16,9 @@ target_link_libraries(bench_rt_latency PRIVATE nanoloop::rt nanoloop_warnings)
 add_executable(bench_loop_core bench_loop_core.cpp)
 target_link_libraries(bench_loop_core PRIVATE nanoloop_tool benchmark::benchmark nanoloop_warnings)
 target_compile_definitions(bench_loop_core PRIVATE NANOLOOP_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config")
+
+# nanoloopd over DDS from a client on the same host: set-point latency (write to the cycle that
+# applies it, and the Reply's round trip) and telemetry throughput; a program that needs a running
+# daemon (tests/bench/dds_vs_ddsperf.sh starts one and puts ddsperf next to it).
+add_executable(bench_dds bench_dds.cpp)
+target_link_libraries(bench_dds PRIVATE nanoloop_client nanoloop_warnings)

@@ -323,19 +323,22 @@ Reply Session::setpoint(const std::string& axis, double value, std::optional<dou
 // ---- TelemetryRecorder
 // ----------------------------------------------------------------------------
 
+dds::Reader<nanoloop_msg_Telemetry> deep_telemetry_reader(const dds::Participant& p,
+                                                          std::int32_t depth) {
+  dds::Entity topic = dds::create_topic(p, &nanoloop_msg_Telemetry_desc, dds::topic::kTelemetry);
+  dds::Qos q = dds::make_qos(dds::QosKind::kTelemetry);
+  dds_qset_history(q.get(), DDS_HISTORY_KEEP_LAST, depth);
+  dds::Entity r(dds::check(dds_create_reader(p.get(), topic.get(), q.get(), nullptr),
+                           "dds_create_reader (telemetry)"));
+  return dds::Reader<nanoloop_msg_Telemetry>(std::move(topic), std::move(r),
+                                             dds::topic::kTelemetry);
+}
+
 TelemetryRecorder::TelemetryRecorder(const Session& session, std::string daemon)
     : daemon_(std::move(daemon)) {
   try {
     const dds::Participant& p = session.participant();
-    dds::Entity topic = dds::create_topic(p, &nanoloop_msg_Telemetry_desc, dds::topic::kTelemetry);
-    dds::Qos q = dds::make_qos(dds::QosKind::kTelemetry);
-    // Same reliability and durability as the writer (so they match); a deeper history than the
-    // writer's so a consumer that falls behind for a moment loses nothing.
-    dds_qset_history(q.get(), DDS_HISTORY_KEEP_LAST, kClientTelemetryDepth);
-    dds::Entity r(dds::check(dds_create_reader(p.get(), topic.get(), q.get(), nullptr),
-                             "dds_create_reader (telemetry)"));
-    reader_ =
-        dds::Reader<nanoloop_msg_Telemetry>(std::move(topic), std::move(r), dds::topic::kTelemetry);
+    reader_ = deep_telemetry_reader(p, kClientTelemetryDepth);
     waitset_ = std::make_unique<dds::Waitset>(p);
     waitset_->attach(reader_.get());
   } catch (const dds::DdsError& e) {

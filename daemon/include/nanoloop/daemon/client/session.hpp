@@ -194,6 +194,12 @@ class Session {
   Clock::time_point last_sent_{};
 };
 
+/// A Telemetry reader that matches the daemon's writer (same reliability and durability) with a
+/// deeper history, `depth` batches, so a consumer that falls behind for a moment loses nothing.
+/// Throws dds::DdsError.
+[[nodiscard]] dds::Reader<nanoloop_msg_Telemetry> deep_telemetry_reader(const dds::Participant& p,
+                                                                        std::int32_t depth);
+
 /// Takes one daemon's Telemetry on its own thread (from construction to destruction) so that a
 /// slow consumer (writing a CSV, drawing) cannot make the best-effort reader drop batches; the
 /// reader's history is deep (kClientTelemetryDepth batches) for the same reason.
