@@ -627,6 +627,19 @@ TEST_F(RequestHandlerTest, DisarmAndResetActOnlyWhereTheyMeanSomething) {
   EXPECT_EQ(fake_.pushed[0].axis, 0);
 }
 
+// The swap carries exactly the coefficients the design discretizes to (same code path as a
+// config file's controller): state-space matrices, sample time and output limits.
+void expect_same_coefficients(const controllers::RuntimeCoefficients& got,
+                              const controllers::RuntimeCoefficients& want) {
+  EXPECT_EQ(got.n, want.n);
+  EXPECT_EQ(got.A, want.A);
+  EXPECT_EQ(got.B, want.B);
+  EXPECT_EQ(got.C, want.C);
+  EXPECT_EQ(got.D, want.D);
+  EXPECT_EQ(got.dt_s, want.dt_s);
+  EXPECT_EQ(got.limits.max, want.limits.max);
+}
+
 TEST_F(RequestHandlerTest, TuneDesignsOutsideTheLoopAndSwapsTheDiscretizedController) {
   const std::optional<Outcome> o = command(nanoloop_msg_TUNE, "x", "fc-hz=300 alpha=2.5");
   ASSERT_TRUE(o && o->ok()) << o->message;
@@ -641,13 +654,7 @@ TEST_F(RequestHandlerTest, TuneDesignsOutsideTheLoopAndSwapsTheDiscretizedContro
   const controllers::RuntimeCoefficients want = controllers::discretize(
       design_controller(spec).two_dof, config_.period_s(), config_.axes[0].output);
   const controllers::RuntimeCoefficients& got = fake_.pushed[0].coefficients;
-  EXPECT_EQ(got.n, want.n);
-  EXPECT_EQ(got.A, want.A);
-  EXPECT_EQ(got.B, want.B);
-  EXPECT_EQ(got.C, want.C);
-  EXPECT_EQ(got.D, want.D);
-  EXPECT_EQ(got.dt_s, want.dt_s);
-  EXPECT_EQ(got.limits.max, want.limits.max);
+  expect_same_coefficients(got, want);
   // ...and not the coefficients it had.
   EXPECT_NE(got.A, config_.axes[0].coefficients.A);
   EXPECT_EQ(std::get<controllers::PidAlphaSpec>(handler_.controller(0).spec).fc_hz, 300.0);
@@ -669,12 +676,7 @@ TEST_F(RequestHandlerTest, SelectReplacesTheMethodAndLaterTunesTakeTheNewMethods
   spec.spec = controllers::DampingInjectionSpec{1.5, 1.0, 15.0, 2.0, 0.1};
   const controllers::RuntimeCoefficients want = controllers::discretize(
       design_controller(spec).two_dof, config_.period_s(), config_.axes[0].output);
-  const controllers::RuntimeCoefficients& got = fake_.pushed[0].coefficients;
-  EXPECT_EQ(got.n, want.n);
-  EXPECT_EQ(got.A, want.A);
-  EXPECT_EQ(got.B, want.B);
-  EXPECT_EQ(got.C, want.C);
-  EXPECT_EQ(got.D, want.D);
+  expect_same_coefficients(fake_.pushed[0].coefficients, want);
   EXPECT_EQ(handler_.method(0), "damping-injection");
   EXPECT_EQ(handler_.method(1), "pid-alpha");
   // Tunes now speak damping-injection.
