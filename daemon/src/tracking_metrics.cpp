@@ -196,12 +196,6 @@ PeriodicMetrics periodic_metrics(std::span<const double> t_s, std::span<const do
   return m;
 }
 
-double periodic_rms_error(std::span<const double> t_s, std::span<const double> reference,
-                          std::span<const double> measurement, double transient_s,
-                          std::optional<double> period_s) {
-  return periodic_metrics(t_s, reference, measurement, transient_s, period_s).rms_error;
-}
-
 nlohmann::json to_json(const StepMetrics& m) {
   return {{"overshoot_pct", m.overshoot_pct},
           {"settling_time_ms", number_or_null(m.settling_time_ms)},

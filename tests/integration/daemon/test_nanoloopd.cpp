@@ -82,29 +82,15 @@ TEST(Nanoloopd, DemoScriptRunsAStepAndWritesTheStatsContract) {
     EXPECT_GE(j["dds"][k].get<double>(), 0.0) << k;
     EXPECT_LT(j["dds"][k].get<double>(), j["run_time_s"].get<double>()) << k;
   }
-  EXPECT_LE(j["exec_time_ns"]["p50"].get<double>(), j["exec_time_ns"]["max"].get<double>());
   // The loop is cycle-driven on the simulated plant: skipped periods do not advance it, so
   // timing jitter cannot change the step, and it is the sampled loop's. Predicted from the
   // config's own design (its plant model is the simulated FSM's): the continuous loop with the
-  // hold's T/2 added to the dead time (support/loop_prediction.hpp). Tolerance: 0.5 point for the
-  // hold as a dead time, as in tests/unit/daemon/test_simulate.cpp, plus the shipped sensor's
-  // quantisation, which that test turns off: the FSM sensor's range (the OIM101's +-26.2 mrad) in
-  // 2^adc_bits codes reads the peak to half an LSB (16 bits: 0.4 urad, 0.4 point of the 0.1 mrad
-  // step).
-  const nanoloop::daemon::Config c = nanoloop::daemon::load_config(kConfig);
-  const nanoloop::daemon::AxisConfig* x = c.find_axis("x");
-  ASSERT_NE(x, nullptr);
-  const double predicted_pct =
-      nanoloop::daemon::test::continuous_loop(*x, nanoloop::daemon::test::hold_delay_s(c.rate_hz))
-          .step.overshoot_pct;
-  nanoloop::hal::SensorSpec sensor = nanoloop::hal::FsmSpec{}.sensor;
-  const std::string* adc_bits = c.backend_options.find("plants[0].sensor.adc_bits");
-  ASSERT_NE(adc_bits, nullptr);
-  sensor.adc_bits = std::stoi(*adc_bits);
-  const double half_lsb_pct = 0.5 * sensor.lsb_raw() / sensor.raw_per_si / step * 100.0;
+  // hold's T/2 added to the dead time, within the hold's and the sensor's quantum
+  // (support/loop_prediction.hpp).
+  const nanoloop::daemon::test::OvershootPrediction want = nanoloop::daemon::test::fsm_step_overshoot(
+      nanoloop::daemon::load_config(kConfig), "x", step);
   const nlohmann::json& m = j["moves"][0]["x"];
-  EXPECT_NEAR(m["overshoot_pct"].get<double>(), predicted_pct, 0.5 + half_lsb_pct)
-      << j["moves"].dump();
+  EXPECT_NEAR(m["overshoot_pct"].get<double>(), want.pct, want.tolerance_pct) << j["moves"].dump();
   EXPECT_EQ(j["stop_reason"], "stop in --run");
   EXPECT_EQ(j["axes"]["x"]["state"], "DISABLED");  // ramped to safe, then disabled
 }

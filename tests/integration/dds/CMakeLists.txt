@@ -6,7 +6,9 @@ nanoloop_add_test(integration_test_client_telemetry SOURCES test_client_telemetr
 target_compile_definitions(integration_test_client_telemetry PRIVATE NANOLOOP_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config")
 
 # nanoloopd runs its RT loop (SCHED_FIFO, spinning on its CPU): alone.
-nanoloop_add_test(integration_test_client_dds SOURCES test_client_dds.cpp LIBS nlohmann_json::nlohmann_json SERIAL)
+# (nanoloop_tool and the test support: the analytic step prediction, support/loop_prediction.hpp)
+nanoloop_add_test(integration_test_client_dds SOURCES test_client_dds.cpp
+  LIBS nlohmann_json::nlohmann_json nanoloop_tool nanoloop_test_support SERIAL)
 target_compile_definitions(integration_test_client_dds PRIVATE
   NANOLOOPD_BIN="$<TARGET_FILE:nanoloopd>"
   NANOLOOP_BIN="$<TARGET_FILE:nanoloop>"

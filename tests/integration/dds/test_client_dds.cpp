@@ -34,6 +34,9 @@
 #include <thread>
 #include <vector>
 
+
+#include "nanoloop/daemon/config.hpp"
+#include "support/loop_prediction.hpp"
 namespace {
 
 using nlohmann::json;
@@ -250,8 +253,7 @@ TEST(ClientDds, FsmStepOverDdsGivesTheOvershootAndSettlingTimeSimulatePredicts) 
   const json& mx = m["axes"]["x"];
   const json& sx = s["axes"]["x"];
   // The loop is cycle-driven on the simulated plant (a skipped period does not advance it), so
-  // the daemon's step is the simulator's, sample for sample: 46.3 % overshoot for this config
-  // (tests/unit/daemon/test_simulate.cpp). What differs is where each starts: simulate from a
+  // the daemon's step is the simulator's, sample for sample. What differs is where each starts: simulate from a
   // plant at rest, the daemon from a loop that has held 0 for a while (quantised by the 16-bit
   // sensor). Allowed: 0.2 % of the step in overshoot (the 16-bit sensor's quantum is 0.3 urad,
   // 0.3 % of the step), one sample (20 us) in settling time.
@@ -265,7 +267,10 @@ TEST(ClientDds, FsmStepOverDdsGivesTheOvershootAndSettlingTimeSimulatePredicts) 
       << mv.out << sim.out;
   EXPECT_NEAR(mx["settling_time_ms"].get<double>(), sx["settling_time_ms"].get<double>(), 0.02)
       << mv.out << sim.out;
-  EXPECT_NEAR(mx["overshoot_pct"].get<double>(), 46.3, 1.0);
+  // And both are the step analysis predicts for the config (support/loop_prediction.hpp).
+  const nanoloop::daemon::test::OvershootPrediction want =
+      nanoloop::daemon::test::fsm_step_overshoot(nanoloop::daemon::load_config(cfg), "x", 1e-4);
+  EXPECT_NEAR(mx["overshoot_pct"].get<double>(), want.pct, want.tolerance_pct);
   // The same keys as `nanoloop simulate --json`.
   for (const char* k :
        {"overshoot_pct", "settling_time_ms", "rms_error", "max_error", "final_error"})

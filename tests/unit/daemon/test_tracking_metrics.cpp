@@ -195,7 +195,6 @@ TEST(TrackingMetrics, SineErrorHasRmsAmplitudeOverSqrt2AfterTheTransient) {
   EXPECT_GE(m.max_error, E * std::cos(kPi / 500.0) * (1.0 - 1e-9));
   EXPECT_EQ(m.samples, 4000U);  // 8 whole periods after 20 ms of a 100 ms record
   EXPECT_NEAR(m.window_start_s, transient_s, 1e-12);
-  EXPECT_EQ(periodic_rms_error(rec.t, rec.r, rec.y, transient_s, 1.0 / F), m.rms_error);
 
   // A transient that is not a whole number of periods: the window is cut to 7 whole periods
   // (floor((100 - 23.7) ms / 10 ms)), and the RMS is still exactly E / sqrt 2.

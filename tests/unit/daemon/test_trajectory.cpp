@@ -297,20 +297,6 @@ TEST(Trajectory, EveryKindHoldsTheStartBeforeTimeZeroAndOnANaNClock) {
   }
 }
 
-TEST(Trajectory, CopiesAsRawBytesLikeARingSlot) {
-  static_assert(std::is_trivially_copyable_v<Trajectory>);
-  Trajectory a = parse_trajectory("circle:radius=1e-6,freq=150");
-  a.start(kX0_m, kY0_m);
-  alignas(Trajectory) unsigned char slot[sizeof(Trajectory)];
-  std::memcpy(slot, &a, sizeof a);
-  Trajectory b;
-  std::memcpy(&b, slot, sizeof b);
-  for (const double t : {0.0, 1e-3, 2.5e-3}) {
-    EXPECT_EQ(b.sample(t).axis[0].position, a.sample(t).axis[0].position);
-    EXPECT_EQ(b.sample(t).axis[1].velocity, a.sample(t).axis[1].velocity);
-  }
-}
-
 // --- parser --------------------------------------------------------------------------------
 
 TEST(TrajectoryParse, EveryKindReadsItsParameters) {

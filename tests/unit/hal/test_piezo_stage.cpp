@@ -110,23 +110,33 @@ TEST(PiezoStage, HysteresisWhenEnabledOpensALoopBetweenRisingAndFallingBranches)
   spec.hysteresis.enabled = true;
   PiezoStage p(spec, kT);
   // A 1 Hz triangle of +-3 V (quasi-static: the first mode is at 716 Hz). At u = 0 the rising
-  // branch lags (v_eff = v - h, h > 0) and the falling one leads.
+  // branch lags (v_eff = v - h, h > 0) and the falling one leads. Ten periods: the start-up
+  // transient decays as exp(-beta * 480 V) per period (0.15), gone by the tenth.
   const int period = 30000;
+  const int periods = 10;
   double up = 0.0;
   double down = 0.0;
-  for (int k = 0; k < 3 * period; ++k) {
+  for (int k = 0; k < periods * period; ++k) {
     const double ph = static_cast<double>(k % period) / period;
     const double u = ph < 0.25 ? 12.0 * ph : (ph < 0.75 ? 6.0 - 12.0 * ph : 12.0 * ph - 12.0);
     p.step({u, 0.0});
-    if (k == 2 * period) up = p.own_position(0);                 // rising through 0 (3rd cycle)
-    if (k == 2 * period + period / 2) down = p.own_position(0);  // falling through 0
+    if (k == (periods - 1) * period) up = p.own_position(0);                 // rising through 0
+    if (k == (periods - 1) * period + period / 2) down = p.own_position(0);  // falling through 0
   }
-  EXPECT_GT(down - up, 0.1e-6);
-  // |h| < alpha / (beta + gamma) on each branch: at most 2 |h|max / 20 V per DAQ volt
-  // * 0.508 * 5 um/V apart.
-  const double h_max =
-      spec.hysteresis.alpha / (spec.hysteresis.beta_per_v + spec.hysteresis.gamma_per_v);
-  EXPECT_LT(down - up, 2.0 * h_max / 20.0 * kEq15DcGain * kMetresPerSensorVolt);
+  // The periodic loop in closed form (gamma = 0): on a branch dh/dv = alpha - beta h (rising) and
+  // its mirror (falling). The stack sweeps P = 20 V/V * 6 V = 120 V per branch; the turning
+  // points are +-H with H = (alpha / beta) tanh(beta P / 2), and at the bias point, half way up
+  // from -H, h_b = alpha / beta - (H + alpha / beta) exp(-beta P / 2). The branches are 2 h_b
+  // apart in stack volts: / 20 V per DAQ volt, * eq 15's DC gain * 5 um per sensor volt.
+  ASSERT_EQ(spec.hysteresis.gamma_per_v, 0.0);
+  const double a = spec.hysteresis.alpha;
+  const double b = spec.hysteresis.beta_per_v;
+  const double P = 120.0;
+  const double H = a / b * std::tanh(b * P / 2.0);
+  const double h_b = a / b - (H + a / b) * std::exp(-b * P / 2.0);
+  const double width = 2.0 * h_b / 20.0 * kEq15DcGain * kMetresPerSensorVolt;
+  // 2 %: the plant's lag behind the 12 V/s ramp (its modes, ~0.1 ms) shifts both samples.
+  EXPECT_NEAR(down - up, width, 0.02 * width) << "closed form " << width;
 }
 
 TEST(PiezoStage, CreepWhenEnabledAddsItsGainWithItsTimeConstant) {

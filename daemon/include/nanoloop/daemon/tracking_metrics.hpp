@@ -92,11 +92,6 @@ struct PeriodicMetrics {
                                                double transient_s,
                                                std::optional<double> period_s = std::nullopt);
 
-/// periodic_metrics(...).rms_error.
-[[nodiscard]] double periodic_rms_error(std::span<const double> t_s,
-                                        std::span<const double> reference,
-                                        std::span<const double> measurement, double transient_s,
-                                        std::optional<double> period_s = std::nullopt);
 
 /// The JSON --json prints: the keys above; a NaN (never settled) becomes null.
 [[nodiscard]] nlohmann::json to_json(const StepMetrics& m);

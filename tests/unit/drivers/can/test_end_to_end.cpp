@@ -25,7 +25,7 @@ using daemon::AxisState;
 using daemon::Command;
 using daemon::FaultCause;
 
-constexpr double kRate = 2000.0;  // a CANopen drive's SYNC rate; 1 Mbit/s carries it at 13 %
+constexpr double kRate = 2000.0;  // a CANopen drive's SYNC rate
 constexpr double kPeriod = 1.0 / kRate;
 constexpr double kPositionPerLsb = 1e-7;  // TPDO1: int32, 0.1 um
 constexpr double kForcePerLsb = 0.05;     // RPDO1: int16, 50 mN

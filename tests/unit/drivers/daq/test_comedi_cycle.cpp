@@ -144,13 +144,18 @@ TEST_F(ComediCycle, WriteListHasOneInsnWritePerAnalogOutputAndOneMaskedInsnBits)
 }
 
 TEST_F(ComediCycle, KnownCodesConvertByComedisLinearMapWithEveryConverter) {
-  for (const char* mode :
-       {"auto", "hard", "none"}) {  // no calibration file: hardcal, hardcal, range
+  // No calibration file: auto and hard take hardcal, none the range map. Both are linear for
+  // these codes, so the conversion chosen is checked too: a silent fallback would pass otherwise.
+  const std::vector<std::pair<const char*, Conversion>> modes = {
+      {"auto", Conversion::hardcal}, {"hard", Conversion::hardcal}, {"none", Conversion::range}};
+  for (const auto& [mode, conversion] : modes) {
     SCOPED_TRACE(mode);
     hal::Options o = daqtest::stage_options();
     o.set("calibration", mode);
     auto b = fake_backend(o);
     b->open();
+    ASSERT_EQ(b->channel_reports()[0].conversion, conversion);
+    ASSERT_EQ(b->channel_reports()[1].conversion, conversion);
     std::vector<hal::Sample> in(2);
     for (const lsampl_t code : {1U, 16384U, 32768U, 49151U, 65534U}) {
       dev.code[0][0] = code;
@@ -312,11 +317,14 @@ TEST_F(ComediCycle, OutputsBeyondTheDeviceRangeAreClampedToItsRail) {
   hal::Options o;
   add_channel(o, 0,
               {{"name", "u"}, {"direction", "analog_out"}, {"subdevice", "1"}, {"channel", "0"}});
-  for (const char* mode : {"auto", "none"}) {
+  const std::vector<std::pair<const char*, Conversion>> modes = {{"auto", Conversion::hardcal},
+                                                                  {"none", Conversion::range}};
+  for (const auto& [mode, conversion] : modes) {
     SCOPED_TRACE(mode);
     o.set("calibration", mode);
     auto b = fake_backend(o);  // no SI limits: the +-10 V of the DAC are the limit
     b->open();
+    ASSERT_EQ(b->channel_reports()[0].conversion, conversion);
     hal::CycleStatus st = b->write_outputs(std::vector<double>{12.0});
     EXPECT_EQ(st.outputs_clamped, 1U);
     EXPECT_EQ(dev.code[1][0], 65535U);
