@@ -242,6 +242,20 @@ void validate_config(const SocketCanConfig& c) {
       rx_ids.emplace_back(canopen::heartbeat_cob_id(n.id), key + " heartbeat");
     if (n.emcy) rx_ids.emplace_back(canopen::emcy_cob_id(n.id), key + " EMCY");
   }
+  // A frame's node that is not listed under nodes is watched for EMCY only (FrameCodec): its EMCY
+  // id is received too, and conflicts like any other.
+  for (std::size_t i = 0; i < c.frames.size(); ++i) {
+    const std::uint8_t node = c.frames[i].node;
+    if (node < canopen::kMinNode || node > canopen::kMaxNode) continue;  // 0, or refused below
+    bool known = false;
+    for (const NodeConfig& n : c.nodes) known = known || n.id == node;
+    for (std::size_t j = 0; j < i; ++j) known = known || c.frames[j].node == node;
+    if (!known) rx_ids.emplace_back(canopen::emcy_cob_id(node), frame_key(i) + ".node EMCY");
+  }
+  for (const auto& [id, what] : rx_ids)
+    if (c.sync.enabled && id == c.sync.id)
+      throw OptionError("sync.id", hex(id) + " is already used by " + what +
+                                       " (an id is either received or sent)");
   std::vector<std::string> names;
   for (std::size_t i = 0; i < c.frames.size(); ++i) {
     const FrameConfig& f = c.frames[i];

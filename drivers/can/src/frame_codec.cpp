@@ -142,13 +142,7 @@ FrameCodec::FrameCodec(const SocketCanConfig& config) : config_(config) {
   }
   std::sort(index_.begin(), index_.end(),
             [](const RxEntry& a, const RxEntry& b) { return a.key < b.key; });
-  for (std::size_t k = 1; k < index_.size(); ++k) {
-    if (index_[k].key == index_[k - 1].key)
-      // Only possible through a node implied by a frame (validate_config checks the listed ones).
-      throw hal::OptionError("frames", "CAN id " + std::to_string(index_[k].key & CAN_EFF_MASK) +
-                                           " (decimal) is both an input frame and the EMCY id "
-                                           "of a frame's node");
-  }
+  // Receive ids are unique: validate_config() refused every conflict, implied EMCY ids included.
   sync_.size = kClassicRecord;
   put_u32(sync_.bytes, config_.sync.id);
   sync_.bytes[4] = config_.sync.counter_overflow != 0 ? 1 : 0;

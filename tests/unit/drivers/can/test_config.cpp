@@ -210,6 +210,33 @@ TEST(CanConfig, IdsMustNotCollideWithSyncEmcyHeartbeatOrEachOther) {
   EXPECT_EQ(error_key(two, &msg), "frames[1].channels[0].name") << msg;  // duplicate channel
 }
 
+// A frame's node not listed under nodes is still watched for EMCY (0x80 + node, CiA 301): that
+// id is received, so no frame may use it and SYNC may not be sent on it.
+TEST(CanConfig, TheEmcyIdOfAFramesUnlistedNodeConflictsLikeAListedOne) {
+  hal::Options o = minimal();
+  o.set("frames[0].id", "0x185");  // TPDO1 of node 5
+  o.set("frames[0].node", "5");
+  o.set("frames[1].id", "0x85");   // node 5's EMCY
+  o.set("frames[1].direction", "input");
+  o.set("frames[1].deadline_s", "0.1");
+  o.set("frames[1].channels[0].name", "y");
+  o.set("frames[1].channels[0].bits", "8");
+  std::string msg;
+  EXPECT_EQ(error_key(o, &msg), "frames[1].id") << msg;
+  EXPECT_NE(msg.find("frames[0].node EMCY"), std::string::npos) << msg;
+  const hal::Options out = without(with(o, "frames[1].direction", "output"), "frames[1].deadline_s");
+  EXPECT_EQ(error_key(out, &msg), "frames[1].id") << msg;
+  EXPECT_NE(msg.find("either received or sent"), std::string::npos) << msg;
+  hal::Options sync = without(without(without(without(without(o, "frames[1].id"), "frames[1].direction"),
+                                              "frames[1].deadline_s"),
+                                      "frames[1].channels[0].name"),
+                              "frames[1].channels[0].bits");
+  sync.set("sync.enabled", "true");
+  sync.set("sync.id", "0x85");
+  EXPECT_EQ(error_key(sync, &msg), "sync.id") << msg;
+  EXPECT_EQ(error_key(with(sync, "sync.id", "0x80")), "");  // the default SYNC id is free
+}
+
 TEST(CanConfig, OutputFieldsMustNotOverlapButInputFieldsMay) {
   hal::Options o{{"frames[0].id", "0x201"},           {"frames[0].direction", "output"},
                  {"frames[0].channels[0].name", "a"}, {"frames[0].channels[0].bits", "16"},
