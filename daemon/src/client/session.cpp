@@ -248,9 +248,16 @@ void Session::wait_matched(dds_entity_t endpoint, bool writer, const char* what,
   }
 }
 
+// Every request names the daemon (resolved here), this client and a fresh request id, and is
+// answered by the Reply with that id; the whole within --timeout from now.
 template <class T>
-Reply Session::request(const dds::Writer<T>& writer, T& sample, std::uint64_t id,
-                       Clock::time_point until) {
+Reply Session::request(const dds::Writer<T>& writer, T& sample) {
+  const Clock::time_point until = deadline();
+  wait_for_daemon(until);
+  const std::uint64_t id = next_request_id();
+  sample.daemon = dds::str(daemon_);
+  sample.client = dds::str(client_id_);
+  sample.request_id = id;
   wait_matched(writer.get(), true, writer.name(), until);
   wait_matched(reply_reader_.get(), false, dds::topic::kReply, until);
   try {
@@ -279,45 +286,27 @@ Reply Session::request(const dds::Writer<T>& writer, T& sample, std::uint64_t id
 
 Reply Session::command(nanoloop_msg_CommandKind kind, const std::string& axis,
                        const std::string& args) {
-  const Clock::time_point until = deadline();
-  wait_for_daemon(until);
-  const std::uint64_t id = next_request_id();
   nanoloop_msg_Command c{};
-  c.daemon = dds::str(daemon_);
-  c.client = dds::str(client_id_);
-  c.request_id = id;
   c.kind = kind;
   c.axis = dds::str(axis);
   c.args = dds::str(args);
-  return request(command_writer_, c, id, until);
+  return request(command_writer_, c);
 }
 
 Reply Session::trajectory(const std::string& axes, const std::string& spec) {
-  const Clock::time_point until = deadline();
-  wait_for_daemon(until);
-  const std::uint64_t id = next_request_id();
   nanoloop_msg_Trajectory t{};
-  t.daemon = dds::str(daemon_);
-  t.client = dds::str(client_id_);
-  t.request_id = id;
   t.axes = dds::str(axes);
   t.spec = dds::str(spec);
-  return request(trajectory_writer_, t, id, until);
+  return request(trajectory_writer_, t);
 }
 
 Reply Session::setpoint(const std::string& axis, double value, std::optional<double> velocity) {
-  const Clock::time_point until = deadline();
-  wait_for_daemon(until);
-  const std::uint64_t id = next_request_id();
   nanoloop_msg_Setpoint sp{};
-  sp.daemon = dds::str(daemon_);
   sp.axis = dds::str(axis);
   sp.value = value;
   sp.has_velocity = velocity.has_value();
   sp.velocity = velocity.value_or(0.0);
-  sp.client = dds::str(client_id_);
-  sp.request_id = id;
-  return request(setpoint_writer_, sp, id, until);
+  return request(setpoint_writer_, sp);
 }
 
 // ---- TelemetryRecorder

@@ -174,7 +174,7 @@ class Session {
 
  private:
   template <class T>
-  Reply request(const dds::Writer<T>& writer, T& sample, std::uint64_t id, Clock::time_point until);
+  Reply request(const dds::Writer<T>& writer, T& sample);
   void wait_matched(dds_entity_t endpoint, bool writer, const char* what, Clock::time_point until);
   [[nodiscard]] std::uint64_t next_request_id() noexcept { return ++last_request_id_; }
 
