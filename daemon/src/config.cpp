@@ -119,7 +119,7 @@ AxisConfig read_axis(const YamlNode& n, double rate_hz) {
   // Design and discretize now, so a config that loads is a config that runs.
   try {
     a.design = design_controller(a.controller);
-    a.coefficients = c::discretize(a.design.two_dof, 1.0 / rate_hz, a.output, 2.0 * M_PI * a.controller.prewarp_hz);
+    a.coefficients = discretize_controller(a.controller, a.design, 1.0 / rate_hz, a.output);
   } catch (const std::invalid_argument& e) {
     ctl.fail(fmt::format("{} design: {}", a.controller.method(), e.what()));
   }

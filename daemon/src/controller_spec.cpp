@@ -1,5 +1,7 @@
 #include "nanoloop/daemon/controller_spec.hpp"
 
+#include <cmath>
+
 namespace nanoloop::daemon {
 
 namespace c = nanoloop::controllers;
@@ -36,6 +38,12 @@ DesignedController design_controller(const ControllerSpec& spec) {
     }
   };
   return std::visit(Design{}, spec.spec);
+}
+
+c::RuntimeCoefficients discretize_controller(const ControllerSpec& spec,
+                                             const DesignedController& designed, double dt_s,
+                                             c::OutputLimits limits) {
+  return c::discretize(designed.two_dof, dt_s, limits, 2.0 * M_PI * spec.prewarp_hz);
 }
 
 }  // namespace nanoloop::daemon

@@ -120,7 +120,7 @@ void LoopCore::apply(const Command& c) noexcept {
       break;
     case Command::Kind::kSetpoint:
       ok = running;
-      if (ok) a.pipeline.set_setpoint(c.value, c.velocity > 0.0 ? c.velocity : std::numeric_limits<double>::infinity());
+      if (ok) a.pipeline.set_setpoint(c.value, c.velocity);  // 0: at the slew limit
       break;
     case Command::Kind::kTrajectory: {
       const bool two = c.trajectory.axis_count() == 2;

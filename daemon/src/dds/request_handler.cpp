@@ -161,7 +161,6 @@ RequestHandler::RequestHandler(const Config& config, LatestFn latest, CommandPro
   for (const AxisConfig& a : config_.axes) {
     limits_.push_back(a.limits);
     specs_.push_back(a.controller);
-    methods_.push_back(a.controller.method());
   }
 }
 
@@ -325,8 +324,7 @@ Outcome RequestHandler::command(const nanoloop_msg_Command& m) {
   const std::string name = to_string(m.kind);
   const std::string axis = str_of(m.axis);
   const std::string args = str_of(m.args);
-  if (m.kind == nanoloop_msg_TUNE || m.kind == nanoloop_msg_SET_LIMITS ||
-      m.kind == nanoloop_msg_SELECT_CONTROLLER) {
+  if (!accepts_all_axes(m.kind)) {  // tune, set-limits, select-controller: one axis
     if (axis == kAllAxes) {
       std::string names;
       for (const AxisConfig& a : config_.axes) names += (names.empty() ? "" : ", ") + a.name;
@@ -401,9 +399,8 @@ void RequestHandler::swap_in(std::size_t i, const ControllerSpec& spec, const st
   const AxisConfig& a = config_.axes[i];
   Command cmd;
   try {
-    const DesignedController d = design_controller(spec);
     cmd.coefficients =
-        c::discretize(d.two_dof, config_.period_s(), a.output, 2.0 * M_PI * spec.prewarp_hz);
+        discretize_controller(spec, design_controller(spec), config_.period_s(), a.output);
   } catch (const std::exception& e) {
     reject(ReplyCode::kBadTune, fmt::format("{}: {} design: {}", what, spec.method(), e.what()));
   }
@@ -411,14 +408,13 @@ void RequestHandler::swap_in(std::size_t i, const ControllerSpec& spec, const st
   cmd.axis = static_cast<std::uint8_t>(i);
   cmd.id = id;
   push_all({cmd});
+  const std::lock_guard lock(specs_mu_);
   specs_[i] = spec;
-  const std::lock_guard lock(methods_mu_);
-  methods_[i] = spec.method();
 }
 
 std::string RequestHandler::method(std::size_t i) const {
-  const std::lock_guard lock(methods_mu_);
-  return methods_.at(i);
+  const std::lock_guard lock(specs_mu_);
+  return specs_.at(i).method();
 }
 
 Outcome RequestHandler::tune(std::size_t i, const std::string& args, std::uint64_t id) {

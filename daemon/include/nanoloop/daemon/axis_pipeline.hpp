@@ -37,7 +37,7 @@ class AxisPipeline {
 
   // ---- commands, applied between cycles ----------------------------------------------------
   /// A new target; it is range-limited here and reached at the slew limit, or at `velocity`
-  /// (> 0, SI/s) when that is lower: a move to this set-point at that speed. A later set-point,
+  /// (> 0, SI/s; 0 or less: the slew limit) when that is lower: a move to this set-point at that speed. A later set-point,
   /// trajectory or hold ends it.
   void set_setpoint(double value, double velocity = std::numeric_limits<double>::infinity()) noexcept;
   /// Starts `t` at the current reference; `component` picks x (0) or y (1) of a two-axis

@@ -32,4 +32,10 @@ struct DesignedController {
 /// Runs the design rule. Throws std::invalid_argument with the design library's message.
 [[nodiscard]] DesignedController design_controller(const ControllerSpec& spec);
 
+/// The designed controller as the RT loop runs it: Tustin at dt_s (prewarped at the spec's
+/// prewarp_hz), within the output limits. Throws std::invalid_argument.
+[[nodiscard]] controllers::RuntimeCoefficients discretize_controller(
+    const ControllerSpec& spec, const DesignedController& designed, double dt_s,
+    controllers::OutputLimits limits);
+
 }  // namespace nanoloop::daemon

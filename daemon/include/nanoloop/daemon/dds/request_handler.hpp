@@ -113,9 +113,10 @@ class RequestHandler {
   CommandProducer* producer_;
   std::chrono::milliseconds push_timeout_;
   std::vector<AxisLimits> limits_;
+  // Written by the reader thread under specs_mu_, read there without it; method() reads it
+  // from the publisher thread (Status) under the lock. Never the RT thread's.
   std::vector<ControllerSpec> specs_;
-  mutable std::mutex methods_mu_;  // not the RT thread's: reader and publisher threads only
-  std::vector<std::string> methods_;
+  mutable std::mutex specs_mu_;
   std::atomic<bool> stopping_{false};
   std::atomic<std::uint64_t> rejected_{0};
   std::atomic<std::uint64_t> accepted_{0};
