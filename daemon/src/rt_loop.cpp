@@ -96,7 +96,6 @@ void RtLoop::thread_main() {
   Command cmd;
   Snapshot snap;
   const std::size_t n_axes = core_->axis_count();
-  std::uint64_t missed = 0;
   // Counted from here to the end of the loop: the loop itself makes no system call but
   // clock_nanosleep (the clock is the vDSO), so the counts are taken outside it.
   const rt::FaultCounts faults0 = rt::thread_page_faults();
@@ -107,12 +106,9 @@ void RtLoop::thread_main() {
   for (;;) {
     const rt::Cycle c = timer.wait();
     timing_->record_wake(c);
-    // Missed periods in a row: an overrun counts its skipped periods (a 50 ms RT-throttling
-    // freeze is 2500 missed cycles, not one), an on-time cycle resets the count.
-    missed = c.overrun ? missed + (c.skipped > 0 ? c.skipped : 1) : 0;
     for (int i = 0; i < 8 && commands_->try_pop(cmd); ++i) core_->apply(cmd);
     if (stop_requested_.load(std::memory_order_relaxed)) core_->request_stop();
-    core_->note_overruns(missed);
+    core_->note_overruns(c.consecutive_overruns);  // missed periods in a row (periodic_timer.hpp)
     core_->step(c.deadline_ns);
     const CycleRecord& rec = core_->last();
     (void)telemetry_->try_push(rec);

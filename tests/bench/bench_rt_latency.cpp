@@ -107,7 +107,7 @@ struct RunResult {
   std::uint64_t cycles = 0;
   std::uint64_t overruns = 0;
   std::uint64_t skipped = 0;
-  std::uint32_t max_consecutive = 0;  // what "trip after N consecutive overruns" would have seen
+  std::uint64_t max_consecutive = 0;  // what "trip after N consecutive overruns" would have seen
   std::array<Stall, 32> stalls{};
   std::size_t n_stalls = 0;
   std::uint64_t stalls_total = 0;
@@ -167,9 +167,9 @@ void print(const Options& o, const char* name, const RunResult& r) {
       us(s.p999_ns), us(s.max_ns), s.mean_ns * 1e-3);
   std::printf(
       "%-22s period us: min %7.2f  p50 %7.2f  p99 %7.2f  max %9.2f | overruns %llu "
-      "(at most %u in a row), skipped periods %llu, faults in loop %llu minor / %llu major\n",
+      "(at most %llu missed in a row), skipped periods %llu, faults in loop %llu minor / %llu major\n",
       "", us(p.min_ns), us(p.p50_ns), us(p.p99_ns), us(p.max_ns),
-      static_cast<unsigned long long>(r.overruns), r.max_consecutive,
+      static_cast<unsigned long long>(r.overruns), static_cast<unsigned long long>(r.max_consecutive),
       static_cast<unsigned long long>(r.skipped), static_cast<unsigned long long>(r.faults.minor),
       static_cast<unsigned long long>(r.faults.major));
   std::printf("%-22s stalls >= 1 ms: %llu", "", static_cast<unsigned long long>(r.stalls_total));

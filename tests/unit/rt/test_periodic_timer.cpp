@@ -109,7 +109,7 @@ TEST(PeriodicTimer, SkipAfterA35PeriodStallCountsThreeSkippedPeriods) {
   EXPECT_EQ(c.deadline_ns, 5000);
   EXPECT_EQ(c.wake_ns, 5000);
   EXPECT_EQ(c.wake_latency_ns, 0);
-  EXPECT_EQ(c.consecutive_overruns, 1U);
+  EXPECT_EQ(c.consecutive_overruns, 3U);  // the periods it missed, as catch_up would count them
   EXPECT_EQ(timer.skipped_periods(), 3U);
   EXPECT_EQ(timer.overruns(), 1U);
   const Cycle next = timer.wait();
@@ -143,7 +143,7 @@ TEST(PeriodicTimer, ConsecutiveOverrunCounterResetsOnAnOnTimeCycle) {
     Timer timer = make_timer(t, policy);
     timer.start_at(1000);
     (void)timer.wait();
-    std::vector<std::uint32_t> seen;
+    std::vector<std::uint64_t> seen;
     const std::vector<std::int64_t> work = {1200, 1200, 1200, 100, 100, 100, 1200, 100};
     for (const std::int64_t w : work) {
       t.advance(w);
@@ -152,13 +152,11 @@ TEST(PeriodicTimer, ConsecutiveOverrunCounterResetsOnAnOnTimeCycle) {
       // The published copy matches what the cycle reports.
       EXPECT_EQ(timer.consecutive_overruns(), c.consecutive_overruns);
     }
-    if (policy == OverrunPolicy::catch_up) {
-      // Late by 200, 400, 600; the 100-ns cycles then catch up: wait() at 4700 + 100 = 4800 for
-      // the 5000 deadline is on time.
-      EXPECT_EQ(seen, (std::vector<std::uint32_t>{1, 2, 3, 0, 0, 0, 1, 0}));
-    } else {
-      // Each 1200-ns cycle jumps one deadline and lands on the grid: overrun, 1 skipped.
-      EXPECT_EQ(seen, (std::vector<std::uint32_t>{1, 2, 3, 0, 0, 0, 1, 0}));
+    // The same missed periods under either policy. catch_up: late by 200, 400, 600; the 100-ns
+    // cycles then catch up (wait() at 4700 + 100 = 4800 for the 5000 deadline is on time). skip:
+    // each 1200-ns cycle jumps one deadline and lands on the grid, one period missed each.
+    EXPECT_EQ(seen, (std::vector<std::uint64_t>{1, 2, 3, 0, 0, 0, 1, 0}));
+    if (policy == OverrunPolicy::skip) {
       EXPECT_EQ(timer.skipped_periods(), 4U);
     }
     EXPECT_EQ(timer.overruns(), 4U);

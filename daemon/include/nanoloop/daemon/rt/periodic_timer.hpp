@@ -23,8 +23,10 @@
 //   skip      move the deadline forward by whole periods to the first one not yet passed and
 //             wait for it; the periods jumped are counted in skipped. A 3.5-period stall gives
 //             one overrun with skipped = 3, and the next cycle starts on the old timeline's grid.
-// consecutive_overruns counts overruns in a row and returns to 0 on the first on-time cycle:
-// what "trip the safe state after N consecutive overruns" compares against.
+// consecutive_overruns counts the periods missed in a row and returns to 0 on the first on-time
+// cycle: one per late cycle under catch_up, the periods jumped under skip (a 50 ms freeze at
+// 50 kHz is 2500, not 1). It is what "trip the safe state after N consecutive overruns" compares
+// against, the same count under either policy.
 //
 // A deadline equal to now is on time (clock_nanosleep returns at once, latency 0).
 //
@@ -93,7 +95,7 @@ struct Cycle {
   std::int64_t period_ns = 0;        ///< wake - previous wake; 0 for the first cycle
   std::int64_t prev_exec_ns = 0;     ///< previous wake to this wait() call; 0 for the first cycle
   std::uint64_t skipped = 0;         ///< periods jumped before this cycle (skip policy)
-  std::uint32_t consecutive_overruns = 0;
+  std::uint64_t consecutive_overruns = 0;  ///< periods missed in a row, this one included
   bool overrun = false;  ///< wait() was called after this cycle's (original) deadline
   bool first = false;    ///< the first cycle since start(): no period, no prev_exec
 };
@@ -134,7 +136,7 @@ class PeriodicTimer {
     if (started_) c.prev_exec_ns = entry - last_wake_;
     c.overrun = entry > next_deadline_;
     if (c.overrun) {
-      ++consecutive_;
+      if (cfg_.overrun == OverrunPolicy::catch_up) ++consecutive_;
       store(overruns_, overruns_.load(std::memory_order_relaxed) + 1);
       if (cfg_.overrun == OverrunPolicy::skip) {
         // First deadline on the grid that is not yet past.
@@ -143,6 +145,7 @@ class PeriodicTimer {
         next_deadline_ += static_cast<std::int64_t>(k) * cfg_.period_ns;
         next_index_ += k;
         c.skipped = k;
+        consecutive_ += k;
         store(skipped_, skipped_.load(std::memory_order_relaxed) + k);
       }
     } else {
@@ -205,7 +208,7 @@ class PeriodicTimer {
   std::int64_t next_deadline_ = 0;
   std::uint64_t next_index_ = 0;
   std::int64_t last_wake_ = 0;
-  std::uint32_t consecutive_ = 0;
+  std::uint64_t consecutive_ = 0;
   bool started_ = false;
   // Published counters, on their own line so a reader does not disturb the state above.
   alignas(kCacheLineBytes) std::atomic<std::uint64_t> cycles_{0};
