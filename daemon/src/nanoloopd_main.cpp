@@ -30,6 +30,7 @@
 #include "nanoloop/daemon/dds/bridge.hpp"
 #include "nanoloop/daemon/rt_loop.hpp"
 #include "nanoloop/daemon/script.hpp"
+#include "nanoloop/daemon/simulate_command.hpp"
 #include "nanoloop/daemon/tracking_metrics.hpp"
 #include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/hal/registry.hpp"
@@ -280,35 +281,40 @@ int main(int argc, char** argv) {
           push(c);
           std::this_thread::sleep_for(std::chrono::duration<double>(a.record_s));
           const std::vector<Recorder::Trace> traces = recorder.end();
+          // Measured as `nanoloop simulate` and `nanoloop move` do (simulate_command.hpp,
+          // tracking_metrics.hpp): from the cycle the move starts in, for the recorded window.
           json m = {{"action", a.text}};
-          for (std::size_t k = 0; k < a.axes.size(); ++k) {
-            const Recorder::Trace& t = traces[k];
-            const std::string name = config.axes[a.axes[k]].name;
-            try {
-              if (a.trajectory.periodic()) {
-                const double period = 1.0 / a.trajectory.freq_hz();
-                const nl::PeriodicMetrics p = nl::periodic_metrics(t.t, t.ref, t.meas, std::min(period, a.record_s / 2));
-                m[name] = {{"rms_error", p.rms_error}, {"max_error", p.max_error}, {"samples", t.t.size()}};
-                log->info("'{}': axis {}: rms error {:.4g}, max error {:.4g} ({} samples)", a.text, name, p.rms_error,
-                          p.max_error, t.t.size());
-              } else {
-                // The record starts at the first cycle the trajectory ran in.
-                std::size_t k0 = 0;
-                while (k0 + 1 < t.ref.size() && t.ref[k0] == start[k]) ++k0;
-                const std::span<const double> tt(t.t.data() + k0, t.t.size() - k0);
-                const std::span<const double> rr(t.ref.data() + k0, t.ref.size() - k0);
-                const std::span<const double> yy(t.meas.data() + k0, t.meas.size() - k0);
-                const nl::StepMetrics s = nl::step_metrics(tt, rr, yy, start[k]);
-                m[name] = nl::to_json(s);
-                m[name]["samples"] = t.t.size();
-                log->info("'{}': axis {}: overshoot {:.1f} %, settling (2 %) {} ms, final error {:.3g}", a.text, name,
-                          s.overshoot_pct, std::isfinite(s.settling_time_ms) ? fmt::format("{:.2f}", s.settling_time_ms) : "never",
-                          s.final_error);
-              }
-            } catch (const std::exception& e) {
-              log->error("'{}': axis {}: cannot measure the move: {}", a.text, name, e.what());
-              m[name] = {{"error", e.what()}};
+          try {
+            const std::size_t n = traces.empty() ? 0 : traces[0].t.size();
+            const std::optional<std::size_t> k0 = nl::move_start(
+                n, [&](std::size_t k, std::size_t i) { return traces[i].ref[k]; }, start, 0,
+                a.trajectory.kind() != nl::TrajectoryKind::kStep);
+            if (!k0) throw std::invalid_argument("the reference never moved");
+            nl::SimulationResult res;
+            res.trajectory = a.trajectory;
+            res.duration_s = a.record_s;
+            res.rate_hz = config.rate_hz;
+            res.cycles = n - *k0;
+            for (std::size_t k = 0; k < a.axes.size(); ++k) {
+              const Recorder::Trace& t = traces[k];
+              nl::AxisTrace x;
+              x.name = config.axes[a.axes[k]].name;
+              x.start_reference = start[k];
+              x.t_s.assign(t.t.begin() + static_cast<std::ptrdiff_t>(*k0), t.t.end());
+              x.reference.assign(t.ref.begin() + static_cast<std::ptrdiff_t>(*k0), t.ref.end());
+              x.measurement.assign(t.meas.begin() + static_cast<std::ptrdiff_t>(*k0), t.meas.end());
+              res.axes.push_back(std::move(x));
             }
+            const json axes = nl::metrics_json(res)["axes"];
+            for (const nl::AxisTrace& x : res.axes) {
+              m[x.name] = axes[x.name];
+              m[x.name]["samples"] = x.t_s.size();
+              log->info("'{}': {} ({} samples)", a.text, nl::axis_metrics_text(x.name, m[x.name]),
+                        x.t_s.size());
+            }
+          } catch (const std::exception& e) {
+            log->error("'{}': cannot measure the move: {}", a.text, e.what());
+            for (std::size_t ax : a.axes) m[config.axes[ax].name] = {{"error", e.what()}};
           }
           moves.push_back(m);
           break;

@@ -114,6 +114,16 @@ json metrics_json(const SimulationResult& r) {
           {"axes", axes}};
 }
 
+std::string axis_metrics_text(const std::string& axis, const json& a) {
+  std::string s = fmt::format("axis {}: rms error {:.6g}, max error {:.6g}, final error {:.6g}", axis,
+                              a["rms_error"].get<double>(), a["max_error"].get<double>(), a["final_error"].get<double>());
+  if (!a["overshoot_pct"].is_null())
+    s += fmt::format(", overshoot {:.2f} %, settling (2 %) {}", a["overshoot_pct"].get<double>(),
+                     a["settling_time_ms"].is_null() ? std::string("never")
+                                                     : fmt::format("{:.3f} ms", a["settling_time_ms"].get<double>()));
+  return s;
+}
+
 void write_csv(const SimulationResult& r, const std::string& path) {
   std::FILE* f = std::fopen(path.c_str(), "w");
   if (f == nullptr) throw std::runtime_error(fmt::format("cannot write {}: {}", path, std::strerror(errno)));
@@ -202,15 +212,7 @@ void add_simulate_command(CLI::App& app) {
       } else {
         std::cout << fmt::format("{}: {} on {} for {} s ({} cycles at {} Hz)\n", cfg.file, args->trajectory,
                                  fmt::join(axes, ","), r.duration_s, r.cycles, r.rate_hz);
-        for (const auto& [name, a] : m["axes"].items()) {
-          std::cout << fmt::format("  axis {}: rms error {:.6g}, max error {:.6g}, final error {:.6g}", name,
-                                   a["rms_error"].get<double>(), a["max_error"].get<double>(), a["final_error"].get<double>());
-          if (!a["overshoot_pct"].is_null())
-            std::cout << fmt::format(", overshoot {:.2f} %, settling (2 %) {}", a["overshoot_pct"].get<double>(),
-                                     a["settling_time_ms"].is_null() ? std::string("never")
-                                                                     : fmt::format("{:.3f} ms", a["settling_time_ms"].get<double>()));
-          std::cout << "\n";
-        }
+        for (const auto& [name, a] : m["axes"].items()) std::cout << "  " << axis_metrics_text(name, a) << "\n";
       }
       if (!args->csv.empty()) write_csv(r, args->csv);
       if (!args->plot.empty()) write_simulation_plot(r, args->plot, fmt::format("nanoloop simulate: {} ({})", args->trajectory, cfg.file));

@@ -212,4 +212,17 @@ nlohmann::json to_json(const PeriodicMetrics& m) {
           {"samples", m.samples}};
 }
 
+std::optional<std::size_t> move_start(
+    std::size_t samples, const std::function<double(std::size_t k, std::size_t axis)>& reference,
+    std::span<const double> start, std::size_t from, bool starts_at_start) {
+  for (std::size_t k = from; k < samples; ++k) {
+    bool moved = false;
+    for (std::size_t i = 0; i < start.size(); ++i) moved = moved || reference(k, i) != start[i];
+    if (!moved) continue;
+    if (starts_at_start && k > from) return k - 1;
+    return k;
+  }
+  return std::nullopt;
+}
+
 }  // namespace nanoloop::daemon

@@ -11,6 +11,7 @@
 #include "nanoloop/daemon/client/commands.hpp"
 #include "nanoloop/daemon/client/detail.hpp"
 #include "nanoloop/daemon/dds/protocol.hpp"
+#include "nanoloop/daemon/tracking_metrics.hpp"
 #include "nanoloop/daemon/trajectory.hpp"
 
 namespace nanoloop::daemon::client {
@@ -21,17 +22,9 @@ std::optional<std::size_t> find_move_start(const TelemetryRecord& r,
                                            const std::vector<std::size_t>& axes,
                                            const std::vector<double>& start, std::size_t from,
                                            bool starts_at_start) {
-  for (std::size_t k = from; k < r.size(); ++k) {
-    bool moved = false;
-    for (std::size_t i = 0; i < axes.size(); ++i)
-      moved = moved || r.reference(k, axes[i]) != start[i];
-    if (!moved) continue;
-    // A smooth step, ramp, triangle, sine or circle samples its start position at t = 0: that
-    // cycle belongs to the move although its reference did not change yet.
-    if (starts_at_start && k > from) return k - 1;
-    return k;
-  }
-  return std::nullopt;
+  return move_start(
+      r.size(), [&](std::size_t k, std::size_t i) { return r.reference(k, axes[i]); }, start,
+      from, starts_at_start);
 }
 
 SimulationResult to_simulation_result(const TelemetryRecord& r,
@@ -109,18 +102,8 @@ void print_metrics_text(const json& m, const std::string& daemon, const std::str
                            daemon, spec, axes, m["duration_s"].get<double>(),
                            m["samples"].get<std::uint64_t>(), m["rate_hz"].get<double>(),
                            m["lost_samples"].get<std::uint64_t>());
-  for (const auto& [name, a] : m["axes"].items()) {
-    std::cout << fmt::format("  axis {}: rms error {:.6g}, max error {:.6g}, final error {:.6g}",
-                             name, a["rms_error"].get<double>(), a["max_error"].get<double>(),
-                             a["final_error"].get<double>());
-    if (!a["overshoot_pct"].is_null())
-      std::cout << fmt::format(", overshoot {:.2f} %, settling (2 %) {}",
-                               a["overshoot_pct"].get<double>(),
-                               a["settling_time_ms"].is_null()
-                                   ? std::string("never")
-                                   : fmt::format("{:.3f} ms", a["settling_time_ms"].get<double>()));
-    std::cout << "\n";
-  }
+  for (const auto& [name, a] : m["axes"].items())
+    std::cout << "  " << axis_metrics_text(name, a) << "\n";
 }
 
 void add_move_command(CLI::App& app) {

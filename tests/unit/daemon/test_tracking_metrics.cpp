@@ -258,3 +258,26 @@ TEST(TrackingMetrics, RejectsRecordsItCannotMeasureSayingWhy) {
 
 }  // namespace
 }  // namespace nanoloop::daemon
+
+namespace nanoloop::daemon {
+namespace {
+
+TEST(MoveStart, AStepStartsAtItsJumpOtherKindsOneSampleBeforeAndAnyAxisCounts) {
+  // Axis 0 holds 0 until sample 5; axis 1 holds 2 until sample 7.
+  const auto ref = [](std::size_t k, std::size_t i) {
+    return i == 0 ? (k < 5 ? 0.0 : 1e-4) : (k < 7 ? 2.0 : 2.5);
+  };
+  const std::vector<double> start0 = {0.0};
+  EXPECT_EQ(move_start(10, ref, start0, 0, false), std::optional<std::size_t>(5));
+  EXPECT_EQ(move_start(10, ref, start0, 0, true), std::optional<std::size_t>(4));
+  EXPECT_EQ(move_start(10, ref, start0, 5, true), std::optional<std::size_t>(5));  // not before from
+  // Two axes: the first to move.
+  const std::vector<double> start2 = {1e-4, 2.0};
+  EXPECT_EQ(move_start(10, ref, start2, 0, false), std::optional<std::size_t>(0));  // axis 0 differs at once
+  const std::vector<double> start_y = {0.0, 2.0};
+  EXPECT_EQ(move_start(10, ref, start_y, 0, false), std::optional<std::size_t>(5));
+  EXPECT_EQ(move_start(5, ref, start0, 0, false), std::nullopt);  // never moves in the record
+}
+
+}  // namespace
+}  // namespace nanoloop::daemon

@@ -39,6 +39,9 @@ struct SimulationResult {
 /// Per axis: overshoot_pct, settling_time_ms, rms_error, max_error, final_error (null where a
 /// value does not apply, e.g. overshoot of a sine).
 [[nodiscard]] nlohmann::json metrics_json(const SimulationResult& r);
+/// One axis of metrics_json() as a line: "axis x: rms error .., max error .., final error ..[,
+/// overshoot .. %, settling (2 %) .. ms]" (simulate, `nanoloop move`, nanoloopd's --run log).
+[[nodiscard]] std::string axis_metrics_text(const std::string& axis, const nlohmann::json& m);
 void write_csv(const SimulationResult& r, const std::string& path);
 void write_simulation_plot(const SimulationResult& r, const std::string& path, const std::string& title);
 

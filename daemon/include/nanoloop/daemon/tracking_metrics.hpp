@@ -35,6 +35,7 @@
 
 #include <cstddef>
 #include <nlohmann/json.hpp>
+#include <functional>
 #include <optional>
 #include <span>
 
@@ -96,5 +97,15 @@ struct PeriodicMetrics {
 /// The JSON --json prints: the keys above; a NaN (never settled) becomes null.
 [[nodiscard]] nlohmann::json to_json(const StepMetrics& m);
 [[nodiscard]] nlohmann::json to_json(const PeriodicMetrics& m);
+
+/// Where a move starts in a record taken from before it: the first sample at or after `from`
+/// whose reference (reference(k, i) for axis i) differs from the axis's start reference, or the
+/// one before it when the trajectory samples its start position at t = 0 (every kind but a
+/// step: that cycle belongs to the move although its reference has not changed yet). nullopt if
+/// the reference never moves. Used by `nanoloop move` and nanoloopd's --run move, so both
+/// measure from the cycle `nanoloop simulate` starts at.
+[[nodiscard]] std::optional<std::size_t> move_start(
+    std::size_t samples, const std::function<double(std::size_t k, std::size_t axis)>& reference,
+    std::span<const double> start, std::size_t from, bool starts_at_start);
 
 }  // namespace nanoloop::daemon
