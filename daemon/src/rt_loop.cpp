@@ -30,13 +30,12 @@ struct RtLoop::Latest {
 RtLoop::RtLoop(const Config& config, hal::Backend& backend, LoopCore::Options options)
     : config_(config),
       backend_(&backend),
-      options_(options),
       commands_(std::make_unique<CommandRing>()),
       telemetry_(std::make_unique<TelemetryRing>()),
       timing_(std::make_unique<rt::LoopTiming>()),
       latest_(std::make_unique<Latest>()) {
   backend_->open();
-  core_ = std::make_unique<LoopCore>(config_, *backend_, options_);
+  core_ = std::make_unique<LoopCore>(config_, *backend_, options);
 }
 
 RtLoop::~RtLoop() {
@@ -88,7 +87,8 @@ void RtLoop::thread_main() {
   timer_cfg.spin_ns = static_cast<std::int64_t>(rc.spin_us * 1e3);
   if (timer_cfg.wait == rt::WaitMode::hybrid && timer_cfg.spin_ns <= 0) timer_cfg.wait = rt::WaitMode::sleep;
   timer_cfg.overrun = rc.overrun_policy == OverrunPolicy::kSkip ? rt::OverrunPolicy::skip : rt::OverrunPolicy::catch_up;
-  rt::PeriodicTimer<> timer(timer_cfg);
+  timer_.emplace(timer_cfg);  // before setup_state_ is released: stats() reads it after that
+  rt::PeriodicTimer<>& timer = *timer_;
   rt::ThreadAllocCounter& allocs = rt::this_thread_alloc_counter();
   setup_state_.store(1, std::memory_order_release);
 
@@ -122,8 +122,6 @@ void RtLoop::thread_main() {
     }
     snap.counters = core_->counters();
     latest_->value.store(snap);
-    overruns_.store(timer.overruns(), std::memory_order_relaxed);
-    skipped_.store(timer.skipped_periods(), std::memory_order_relaxed);
     if (stall_.load(std::memory_order_relaxed)) {
       while (!stop_requested_.load(std::memory_order_relaxed)) rt::cpu_relax();  // test hook only
     }
@@ -159,8 +157,10 @@ CycleRecord RtLoop::latest() const noexcept {
 RtStats RtLoop::stats() const {
   RtStats s;
   s.cycles = heartbeat();
-  s.overruns = overruns_.load(std::memory_order_relaxed);
-  s.skipped_periods = skipped_.load(std::memory_order_relaxed);
+  if (setup_state_.load(std::memory_order_acquire) == 1) {  // the timer exists; its counters are atomics
+    s.overruns = timer_->overruns();
+    s.skipped_periods = timer_->skipped_periods();
+  }
   s.telemetry_dropped = telemetry_->dropped();
   s.commands_dropped = commands_->dropped();
   s.loop = latest_->value.load().counters;

@@ -11,6 +11,7 @@
 #include <atomic>
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 #include <thread>
 
@@ -19,6 +20,7 @@
 #include "nanoloop/daemon/rt/histogram.hpp"
 #include "nanoloop/daemon/rt/loop_timing.hpp"
 #include "nanoloop/daemon/rt/page_faults.hpp"
+#include "nanoloop/daemon/rt/periodic_timer.hpp"
 #include "nanoloop/daemon/rt/spsc_ring.hpp"
 #include "nanoloop/daemon/rt/thread_setup.hpp"
 
@@ -81,11 +83,11 @@ class RtLoop {
 
   Config config_;
   hal::Backend* backend_;
-  LoopCore::Options options_;
   std::unique_ptr<LoopCore> core_;
   std::unique_ptr<CommandRing> commands_;
   std::unique_ptr<TelemetryRing> telemetry_;
   std::unique_ptr<rt::LoopTiming> timing_;
+  std::optional<rt::PeriodicTimer<>> timer_;  ///< made on the RT thread; counters read by stats()
   std::thread thread_;
   std::atomic<bool> stop_requested_{false};
   std::atomic<bool> stall_{false};
@@ -93,8 +95,6 @@ class RtLoop {
   std::atomic<bool> finished_{false};
   std::atomic<int> setup_state_{0};  // 0 pending, 1 ok, -1 refused
   std::atomic<std::uint64_t> heartbeat_{0};
-  std::atomic<std::uint64_t> overruns_{0};
-  std::atomic<std::uint64_t> skipped_{0};
   std::string setup_report_;          // written before setup_state_ is released
   bool realtime_ = false;
   std::atomic<std::uint64_t> rt_allocations_{0};
