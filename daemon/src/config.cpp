@@ -176,6 +176,8 @@ Config read(const YamlNode& root) {
     }
     d->finish();
   }
+  // The default stays below a loop configured at a low priority (10 under priority 5 is 4).
+  if (cfg.dds.thread_priority >= cfg.realtime.priority) cfg.dds.thread_priority = cfg.realtime.priority - 1;
   root.finish();
   return cfg;
 }

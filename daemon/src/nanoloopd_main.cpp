@@ -165,7 +165,7 @@ int main(int argc, char** argv) {
     o.domain = static_cast<dds_domainid_t>(domain >= 0 ? domain : config.dds.domain);
     o.telemetry_decimation = config.dds.telemetry_decimation;
     o.telemetry_batch = config.dds.telemetry_batch;
-    o.thread_priority = std::min(config.dds.thread_priority, config.realtime.priority - 1);
+    o.thread_priority = config.dds.thread_priority;  // below the loop's (config.cpp)
     o.warn = [log](std::string_view w) { log->warn("{}", w); };
     try {
       bridge = std::make_unique<nl::dds::Bridge>(*loop, producer, o, [&recorder](const nl::CycleRecord& r) { recorder.consume(r); });
@@ -201,7 +201,7 @@ int main(int argc, char** argv) {
     telemetry = std::thread([&] {
       pthread_setname_np(pthread_self(), "nanoloop-drain");
       // Like the DDS threads: above ordinary load, below the loop (the ring holds 164 ms).
-      const int priority = std::min(config.dds.thread_priority, config.realtime.priority - 1);
+      const int priority = config.dds.thread_priority;
       if (priority > 0) {
         const nl::rt::SetupResult res = nl::rt::set_fifo_priority(priority);
         if (!res.ok()) log->warn("telemetry thread: {} (runs with normal scheduling)", res.describe());

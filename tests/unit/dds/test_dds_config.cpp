@@ -51,6 +51,13 @@ TEST(DdsConfig, EveryKeyIsRead) {
   EXPECT_EQ(c.dds.thread_priority, 5);
 }
 
+TEST(DdsConfig, TheDefaultThreadPriorityStaysBelowALowLoopPriority) {
+  // The DDS threads never preempt the loop: under a loop at priority 5 the default 10 becomes 4.
+  const Config low = load_config_text(test::fsm_test_config({.realtime = "    priority: 5\n"}), "test.yaml");
+  EXPECT_EQ(low.realtime.priority, 5);
+  EXPECT_EQ(low.dds.thread_priority, 4);
+}
+
 TEST(DdsConfig, MistakesNameTheLineTheKeyAndWhatIsAllowed) {
   EXPECT_EQ(error_of("dds:\n  domian: 3\n"),
             "test.yaml:27: dds.domian: unknown key 'domian' (allowed here: domain, enabled, "

@@ -41,6 +41,7 @@ struct DdsConfig {
   int telemetry_decimation = 1;     ///< publish every Nth cycle (1: full loop rate)
   int telemetry_batch = 0;          ///< samples per Telemetry message; 0: about 10 ms of samples
   int thread_priority = 10;         ///< SCHED_FIFO priority of the DDS threads (0: normal), < the loop's
+                                    ///< (the default is lowered to loop priority - 1 when needed)
 };
 
 struct AxisConfig {
