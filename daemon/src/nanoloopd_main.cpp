@@ -452,7 +452,7 @@ int main(int argc, char** argv) {
                     {"commands_applied", s.loop.commands_applied},
                     {"commands_ignored", s.loop.commands_ignored},
                     {"realtime", s.realtime},
-                    {"wait", config.realtime.wait == nl::WaitMode::kHybrid ? "hybrid" : "sleep"},
+                    {"wait", config.realtime.wait == nl::rt::WaitMode::hybrid ? "hybrid" : "sleep"},
                     {"rt_thread", {{"allocations", s.rt_allocations.allocations},
                                    {"minor_page_faults", s.rt_page_faults.minor},
                                    {"major_page_faults", s.rt_page_faults.major}}},

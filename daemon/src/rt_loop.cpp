@@ -83,10 +83,9 @@ void RtLoop::thread_main() {
   setup_report_ = text;
   rt::TimerConfig timer_cfg;
   timer_cfg.period_ns = static_cast<std::int64_t>(std::llround(1e9 / config_.rate_hz));
-  timer_cfg.wait = rc.wait == WaitMode::kHybrid ? rt::WaitMode::hybrid : rt::WaitMode::sleep;
-  timer_cfg.spin_ns = static_cast<std::int64_t>(rc.spin_us * 1e3);
-  if (timer_cfg.wait == rt::WaitMode::hybrid && timer_cfg.spin_ns <= 0) timer_cfg.wait = rt::WaitMode::sleep;
-  timer_cfg.overrun = rc.overrun_policy == OverrunPolicy::kSkip ? rt::OverrunPolicy::skip : rt::OverrunPolicy::catch_up;
+  timer_cfg.wait = rc.wait;
+  timer_cfg.spin_ns = std::min(static_cast<std::int64_t>(rc.spin_us * 1e3), timer_cfg.period_ns);
+  timer_cfg.overrun = rc.overrun_policy;
   timer_.emplace(timer_cfg);  // before setup_state_ is released: stats() reads it after that
   rt::PeriodicTimer<>& timer = *timer_;
   rt::ThreadAllocCounter& allocs = rt::this_thread_alloc_counter();

@@ -114,6 +114,16 @@ TEST(Config, DuplicateAxisName) {
   EXPECT_CONTAINS(m, "axis 'x' is defined twice (also at line 10)");
 }
 
+TEST(Config, TheDefaultSpinFitsTheRateAndAHybridWaitWithoutSpinIsASleep) {
+  // 100 kHz: a 10 us period, shorter than the 20 us default spin (the timer refuses a spin
+  // longer than its period, on the RT thread: the config has to get it right).
+  const Config fast = load_config_text(replace(kGood, "  rate-hz: 50000", "  rate-hz: 100000"), "test.yaml");
+  EXPECT_EQ(fast.realtime.wait, rt::WaitMode::hybrid);
+  EXPECT_DOUBLE_EQ(fast.realtime.spin_us, 10.0);
+  const Config none = load_config_text(test::fsm_test_config({.realtime = "    wait: hybrid\n    spin-us: 0\n"}), "test.yaml");
+  EXPECT_EQ(none.realtime.wait, rt::WaitMode::sleep);
+}
+
 TEST(Config, MissingFileIsNamed) {
   try {
     (void)load_config("/nonexistent/nanoloop.yaml");

@@ -63,7 +63,7 @@ class Daemon {
     Config c = load_config(NANOLOOP_CONFIG_DIR "/fsm-pid-alpha.yaml");
     // A test, not a lab: run without privileges too, sleep instead of spinning, no pinning.
     c.realtime.best_effort = true;
-    c.realtime.wait = WaitMode::kSleep;
+    c.realtime.wait = rt::WaitMode::sleep;
     c.realtime.cpu = -1;
     return c;
   }

@@ -16,21 +16,19 @@
 #include "nanoloop/controllers/discrete.hpp"
 #include "nanoloop/daemon/axis_pipeline.hpp"
 #include "nanoloop/daemon/controller_spec.hpp"
+#include "nanoloop/daemon/rt/periodic_timer.hpp"
 #include "nanoloop/daemon/yaml_reader.hpp"
 #include "nanoloop/hal/options.hpp"
 
 namespace nanoloop::daemon {
 
-enum class WaitMode { kSleep, kHybrid };
-enum class OverrunPolicy { kCatchUp, kSkip };
-
 struct RealtimeConfig {
   int priority = 80;            ///< SCHED_FIFO priority, 1..99
   int cpu = -1;                 ///< CPU to pin the RT thread to; -1: do not pin
-  WaitMode wait = WaitMode::kHybrid;
-  double spin_us = 20.0;        ///< hybrid: spin this long before each deadline
+  rt::WaitMode wait = rt::WaitMode::hybrid;  ///< hybrid with spin_us 0 is read as sleep
+  double spin_us = 20.0;        ///< hybrid: spin this long before each deadline (default: at most a period)
   bool best_effort = false;     ///< without SCHED_FIFO/mlockall: false refuses to start
-  OverrunPolicy overrun_policy = OverrunPolicy::kCatchUp;
+  rt::OverrunPolicy overrun_policy = rt::OverrunPolicy::catch_up;
   int max_consecutive_overruns = 10;  ///< this many in a row trip the safe state
 };
 
