@@ -109,9 +109,20 @@ std::string resolve_config(const std::string& config_uri) {
   const auto first = uri.find_first_not_of(" \t\r\n");
   if (first == std::string::npos) return {};
   uri = uri.substr(first);
+  // A list ("file://a.xml,<inline/>") goes to Cyclone as it is, once every file in it is known
+  // to open: a missing one is named here, not lost in Cyclone's log.
+  if (uri.find(',') != std::string::npos) {
+    std::size_t from = 0;
+    while (from <= uri.size()) {
+      const std::size_t comma = std::min(uri.find(',', from), uri.size());
+      std::string item = uri.substr(from, comma - from);
+      item.erase(0, std::min(item.size(), item.find_first_not_of(" \t\r\n")));
+      if (item.rfind("file://", 0) == 0) (void)read_file(item.substr(7), item);
+      from = comma + 1;
+    }
+    return uri;
+  }
   if (uri.front() == '<') return uri;  // inline XML
-  // A list ("a.xml,b.xml") is Cyclone's business; one file we read ourselves to name it if missing.
-  if (uri.find(',') != std::string::npos) return uri;
   const std::string path = uri.rfind("file://", 0) == 0 ? uri.substr(7) : uri;
   return read_file(path, uri);
 }

@@ -143,6 +143,20 @@ TEST(DdsParticipant, ConfigComesFromTheArgumentThenCycloneddsUri) {
   }
 }
 
+TEST(DdsParticipant, AListGoesToCycloneAsItIsOnceEveryFileInItOpens) {
+  // The client's telemetry sessions prepend an inline buffer setting to $CYCLONEDDS_URI.
+  const std::string list = std::string("<CycloneDDS/>,") + kLoopback;
+  EXPECT_EQ(resolve_config(list), list);
+  try {
+    (void)resolve_config("<CycloneDDS/>, file:///nonexistent/cyclone.xml");
+    FAIL() << "no error for a missing file in a list";
+  } catch (const DdsError& e) {
+    EXPECT_STREQ(
+        e.what(),
+        "Cyclone DDS config file:///nonexistent/cyclone.xml: cannot open /nonexistent/cyclone.xml");
+  }
+}
+
 TEST(DdsParticipant, AnInvalidDomainIdIsRefusedWithItsRange) {
   try {
     (void)make_participant(231);
