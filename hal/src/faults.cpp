@@ -113,11 +113,6 @@ void FaultInjector::reset() noexcept {
   for (std::uint8_t& d : in_dropout_) d = 0;
 }
 
-SampleStatus FaultInjector::check(std::size_t input, double v) const noexcept {
-  if (!std::isfinite(v)) return SampleStatus::fault;
-  return input_ranges_[input].contains(v) ? SampleStatus::ok : SampleStatus::out_of_range;
-}
-
 void FaultInjector::apply_inputs(std::uint64_t k, std::span<Sample> samples) noexcept {
   for (std::uint8_t& d : in_dropout_) d = 0;
   for (Active& a : faults_) {
@@ -129,7 +124,7 @@ void FaultInjector::apply_inputs(std::uint64_t k, std::span<Sample> samples) noe
         break;
       case FaultKind::stuck:
         s.value = a.parameter;
-        s.status = check(a.channel, s.value);
+        s.status = classify(input_ranges_[a.channel], s.value);
         break;
       case FaultKind::nan:
         s.value = std::numeric_limits<double>::quiet_NaN();
@@ -137,7 +132,7 @@ void FaultInjector::apply_inputs(std::uint64_t k, std::span<Sample> samples) noe
         break;
       case FaultKind::noise_burst:
         s.value += a.parameter * a.normal(a.rng);
-        if (s.status == SampleStatus::ok) s.status = check(a.channel, s.value);
+        if (s.status == SampleStatus::ok) s.status = classify(input_ranges_[a.channel], s.value);
         break;
       case FaultKind::saturation:
         if (s.value > a.parameter || s.value < -a.parameter) {

@@ -70,10 +70,13 @@ struct Sample {
 
 /// The status the channel's own checks give an SI value: fault if not finite, out_of_range if
 /// outside the range, ok otherwise.
-[[nodiscard]] inline SampleStatus classify(const ChannelInfo& ch, double si) noexcept {
+[[nodiscard]] inline SampleStatus classify(const Range& range, double si) noexcept {
   if (!std::isfinite(si)) return SampleStatus::fault;
-  if (!ch.range.contains(si)) return SampleStatus::out_of_range;
+  if (!range.contains(si)) return SampleStatus::out_of_range;
   return SampleStatus::ok;
+}
+[[nodiscard]] inline SampleStatus classify(const ChannelInfo& ch, double si) noexcept {
+  return classify(ch.range, si);
 }
 
 /// Index of the channel called `name`, if any.

@@ -84,7 +84,6 @@ class FaultInjector {
 
     [[nodiscard]] bool active(std::uint64_t k) const noexcept { return k >= k_start && k < k_end; }
   };
-  [[nodiscard]] SampleStatus check(std::size_t input, double v) const noexcept;
 
   std::vector<Active> faults_;
   std::vector<Range> input_ranges_;
