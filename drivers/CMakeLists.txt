@@ -1,4 +1,4 @@
-# Real I/O backends. Each registers itself with hal's BackendRegistry through
-# nanoloop::drivers::add_driver_backends() (drivers/include/nanoloop/drivers/registry.hpp).
+# Real I/O backends. They know no DDS and no controller; daemon/src/backends.cpp registers them
+# with hal's BackendRegistry (add_can_backend, add_comedi_backend).
 add_subdirectory(can)
 add_subdirectory(daq)

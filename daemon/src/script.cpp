@@ -87,7 +87,6 @@ std::vector<ScriptAction> parse_script(const std::string& text, const Config& co
         std::istringstream names(w[1]);
         std::string nm;
         while (std::getline(names, nm, ',')) a.axes.push_back(axis(config, nm));
-        a.spec = w[2];
         a.trajectory = parse_trajectory(w[2]);
         if (a.axes.size() != a.trajectory.axis_count())
           throw std::invalid_argument(fmt::format("the {} trajectory drives {} axis(es), {} given",

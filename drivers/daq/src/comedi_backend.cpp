@@ -554,7 +554,6 @@ void ComediBackend::build(comedi_t* dev) {
   }
   read_data_.assign(read_data, 0);
   write_data_.assign(write_data, 0);
-  for (std::size_t k = 0; k < read_insns_.size(); ++k) read_insns_[k].data = nullptr;
   for (const AnalogIn& a : ai_) read_insns_[a.insn].data = &read_data_[a.data];
   for (const BitsBlock& b : di_blocks_) read_insns_[b.insn].data = &read_data_[b.data];
   for (const AnalogOut& a : ao_) write_insns_[a.insn].data = &write_data_[a.data];

@@ -28,7 +28,6 @@ struct ScriptAction {
   std::vector<std::size_t> axes;   ///< axis indices in the config
   double value = 0.0;              ///< setpoint value or wait seconds
   Trajectory trajectory{};
-  std::string spec;                ///< as written, for messages
   double record_s = 0.0;           ///< move: how long to record
   std::string text;                ///< the action as written
 };
