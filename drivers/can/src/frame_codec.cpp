@@ -74,6 +74,7 @@ FrameCodec::FrameCodec(const SocketCanConfig& config) : config_(config) {
     NodeStatus s;
     s.id = n.id;
     s.heartbeat_s = n.heartbeat_s;
+    s.heartbeat_ns = to_ns(n.heartbeat_s);
     s.emcy_watched = n.emcy;
     nodes_.push_back(s);
   }
@@ -348,7 +349,7 @@ void FrameCodec::evaluate(std::int64_t now_ns, std::span<hal::Sample> samples) n
     }
     const bool seen = n.last_heartbeat_ns != kNever;
     const bool in_time = seen && (now_ns <= n.last_heartbeat_ns ||
-                                  now_ns - n.last_heartbeat_ns <= to_ns(n.heartbeat_s));
+                                  now_ns - n.last_heartbeat_ns <= n.heartbeat_ns);
     n.heartbeat_ok = in_time && n.state == canopen::NmtState::operational;
   }
   for (std::size_t i = 0; i < in_.size() && i < samples.size(); ++i) {
