@@ -129,7 +129,7 @@ void write_csv(const SimulationResult& r, const std::string& path) {
   if (f == nullptr) throw std::runtime_error(fmt::format("cannot write {}: {}", path, std::strerror(errno)));
   std::string header = "t_s";
   for (const AxisTrace& t : r.axes)
-    header += fmt::format(",{0}.reference,{0}.measurement,{0}.error,{0}.output,{0}.sensor", t.name);
+    header += fmt::format(",{0}.reference,{0}.measurement,{0}.error,{0}.output,{0}.{1}", t.name, r.status_column);
   std::fprintf(f, "%s\n", header.c_str());
   const std::size_t n = r.axes.empty() ? 0 : r.axes[0].t_s.size();
   for (std::size_t k = 0; k < n; ++k) {

@@ -36,6 +36,7 @@ SimulationResult to_simulation_result(const TelemetryRecord& r,
   res.trajectory = trajectory;
   res.duration_s = window_s;
   res.rate_hz = rate_hz;
+  res.status_column = "state";
   std::size_t end = k0;
   // The same number of samples as `nanoloop simulate --duration window_s` (without losses).
   while (end < r.size() && r.t_s(end) - r.t_s(k0) < window_s - 0.5 * sample_period_s) ++end;

@@ -85,6 +85,13 @@ TEST(ToSimulationResult, TakesAsManySamplesAsSimulateWouldForTheWindow) {
   EXPECT_DOUBLE_EQ(s.axes[0].reference.front(), 1e-4);
   EXPECT_DOUBLE_EQ(s.axes[0].start_reference, 0.0);
   EXPECT_EQ(s.axes[0].name, "x");
+  // `move --csv` writes simulate's CSV; its last column per axis is the axis state here.
+  const std::string csv = ::testing::TempDir() + "move_result.csv";
+  write_csv(s, csv);
+  std::ifstream f(csv);
+  std::string header;
+  std::getline(f, header);
+  EXPECT_EQ(header, "t_s,x.reference,x.measurement,x.error,x.output,x.state");
 }
 
 TEST(RecordCsv, HasOneHeaderAndOneExactLinePerSample) {

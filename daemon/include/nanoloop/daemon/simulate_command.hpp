@@ -29,6 +29,9 @@ struct SimulationResult {
   double rate_hz = 0.0;
   std::uint64_t cycles = 0;
   std::uint64_t outputs_clamped = 0;
+  /// What AxisTrace::sensor_status holds, the CSV's last column per axis: the sensor's status
+  /// (simulate), or the axis state (`nanoloop move`, from telemetry).
+  std::string status_column = "sensor";
 };
 
 /// Runs `trajectory` on the named axes (one, or two for a circle) for duration_s. Throws
