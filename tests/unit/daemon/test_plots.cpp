@@ -368,5 +368,15 @@ TEST(Plots, ATripIsMarkedWhereItHappened) {
   EXPECT_TRUE(collisions(svg).empty()) << ::testing::PrintToString(collisions(svg));
 }
 
+
+TEST(Plots, AMoveThatNeverSettlesSaysSoWithoutAUnit) {
+  SimulationResult r = move_record(false);
+  for (double& y : r.axes[0].measurement) y = 0.0;  // stuck: never inside the 2 % band
+  const Figure f = simulation_figure(r, "stuck");
+  ASSERT_FALSE(f.notes.empty());
+  EXPECT_NE(f.notes[0].find("settling (2 %) never"), std::string::npos) << f.notes[0];
+  EXPECT_EQ(f.notes[0].find("never ms"), std::string::npos) << f.notes[0];
+}
+
 }  // namespace
 }  // namespace nanoloop::daemon
