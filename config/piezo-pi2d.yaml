@@ -74,6 +74,9 @@ axes:
 # The stability gate (README "The stability gate") finds only 2.2 dB of upper gain margin in the
 # sampled loop, at the fourth mode (1.58 kHz, zeta 8e-4), which the design (on the first mode)
 # does not shape: below the default 3 dB floor. This config accepts it at a 2 dB floor, and says
-# so here rather than with allow-low-margin (which would accept any stable loop).
+# so here rather than with allow-low-margin (which would accept any stable loop). With
+# `filters: [{notch: auto}]` under each axis (README "Notch and low-pass filters") modes 2-4 are
+# notched and the margin is the PI2D loop's own, 3.0 dB at its 482 Hz phase crossover, for 2.1 deg
+# of phase margin (26.4 -> 24.3 deg): the paper's design at R = 0.85 w1 has no more to give there.
 safety-gate:
   upper-gain-margin-db: 2

@@ -11,6 +11,7 @@ add_library(nanoloop_controllers STATIC
   src/discrete.cpp
   src/runtime_controller.cpp
   src/sampled_loop.cpp
+  src/filters.cpp
 )
 target_include_directories(nanoloop_controllers PUBLIC include)
 target_link_libraries(nanoloop_controllers PUBLIC Eigen3::Eigen PRIVATE nanoloop_warnings)

@@ -98,11 +98,10 @@ RuntimeCoefficients to_runtime(const StateSpace& discrete, OutputLimits limits) 
   return c;
 }
 
-Complex frequency_response(const RuntimeCoefficients& c, double w_rad_s, int in) {
-  if (in != 0 && in != 1) fail("frequency_response: in must be 0 (ref) or 1 (meas), got ", in);
-  if (!(c.dt_s > 0.0)) fail("frequency_response: dt_s must be > 0 (got ", c.dt_s, ")");
+StateSpace to_state_space(const RuntimeCoefficients& c) {
+  if (!(c.dt_s > 0.0)) fail("to_state_space: dt_s must be > 0 (got ", c.dt_s, ")");
   if (c.n < 0 || c.n > kMaxRuntimeOrder)
-    fail("frequency_response: order ", c.n, " outside [0, ", kMaxRuntimeOrder, "]");
+    fail("to_state_space: order ", c.n, " outside [0, ", kMaxRuntimeOrder, "]");
   const int n = c.n;
   const auto un = static_cast<std::size_t>(n);
   StateSpace ss;
@@ -120,7 +119,12 @@ Complex frequency_response(const RuntimeCoefficients& c, double w_rad_s, int in)
   ss.D(0, 0) = c.D[0];
   ss.D(0, 1) = c.D[1];
   ss.dt_s = c.dt_s;
-  return ss.frequency_response(w_rad_s, in, 0);
+  return ss;
+}
+
+Complex frequency_response(const RuntimeCoefficients& c, double w_rad_s, int in) {
+  if (in != 0 && in != 1) fail("frequency_response: in must be 0 (ref) or 1 (meas), got ", in);
+  return to_state_space(c).frequency_response(w_rad_s, in, 0);
 }
 
 }  // namespace nanoloop::controllers

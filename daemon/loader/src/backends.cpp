@@ -1,7 +1,9 @@
 #include "nanoloop/daemon/backends.hpp"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
+#include <algorithm>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -58,6 +60,16 @@ void gate_axes(Config& cfg, const hal::Backend& backend) {
                                     a.line, a.name, a.controller.method(), v.text));
     a.gate_plant = std::move(plant);
     a.gate_text = std::move(v.text);
+    if (!a.filters.empty()) {
+      std::vector<std::string> d;
+      for (const controllers::FilterSection& f : a.filter_sections) d.push_back(f.describe());
+      const bool has_auto = std::any_of(a.filters.begin(), a.filters.end(),
+                                        [](const FilterEntry& f) { return f.auto_notch; });
+      a.gate_text += fmt::format("; filters: {}{}", d.empty() ? "none" : fmt::format("{}", fmt::join(d, "; ")),
+                                 has_auto ? " (notch: auto places one per lightly damped plant mode above "
+                                            "the first gain crossover)"
+                                          : "");
+    }
   }
 }
 

@@ -119,6 +119,51 @@ void flatten(const YamlNode& n, const YAML::Node& y, const std::string& key, Con
   }
 }
 
+// `filters:` a list of {notch: {f-hz, depth-db, width-hz}}, {notch: auto} and
+// {low-pass: {f-hz, zeta}} (README "Notch and low-pass filters").
+std::vector<FilterEntry> read_filters(const YamlNode& n, double rate_hz) {
+  constexpr std::size_t kMaxFilters = 5;  // each adds order 2; the runtime holds 12
+  const std::vector<YamlNode> items = n.sequence();
+  if (items.size() > kMaxFilters)
+    n.fail(fmt::format("{} sections is not allowed (at most {})", items.size(), kMaxFilters));
+  std::vector<FilterEntry> out;
+  for (const YamlNode& item : items) {
+    if (!item.is_map())
+      item.fail("must be a mapping with one key: notch: {f-hz, depth-db, width-hz}, notch: auto, or "
+                "low-pass: {f-hz, zeta}");
+    const std::optional<YamlNode> notch = item.optional("notch");
+    const std::optional<YamlNode> low_pass = item.optional("low-pass");
+    item.finish();
+    if (notch.has_value() == low_pass.has_value())
+      item.fail("must have exactly one of notch or low-pass");
+    FilterEntry e;
+    if (notch && !notch->is_map()) {
+      if (notch->string() != "auto")
+        notch->fail(fmt::format("'{}' is not allowed (auto, or a mapping {{f-hz, depth-db, width-hz}})",
+                                notch->string()));
+      e.auto_notch = true;
+    } else if (notch) {
+      e.section = controllers::FilterSection::notch(notch->required("f-hz").number(),
+                                                   notch->required("depth-db").number(),
+                                                   notch->required("width-hz").number());
+      notch->finish();
+    } else {
+      e.section = controllers::FilterSection::low_pass(low_pass->required("f-hz").number());
+      if (auto z = low_pass->optional("zeta")) e.section.zeta = z->number();
+      low_pass->finish();
+    }
+    if (!e.auto_notch) {
+      try {
+        controllers::validate(e.section, 1.0 / rate_hz, notch ? "notch" : "low-pass");
+      } catch (const std::invalid_argument& err) {
+        item.fail(err.what());
+      }
+    }
+    out.push_back(e);
+  }
+  return out;
+}
+
 AxisConfig read_axis(const YamlNode& n, double rate_hz) {
   AxisConfig a;
   a.line = n.line();
@@ -164,12 +209,25 @@ AxisConfig read_axis(const YamlNode& n, double rate_hz) {
   a.safe_output = safe.number();
   if (a.safe_output < omin || a.safe_output > omax)
     safe.fail(fmt::format("{} is not allowed (inside limits.output [{}, {}])", a.safe_output, omin, omax));
+  const std::optional<YamlNode> filters = n.optional("filters");
+  if (filters) a.filters = read_filters(*filters, rate_hz);
   n.finish();
   // Design and discretize now, so a config that loads is a config that runs.
   try {
     a.design = design_controller(a.controller);
-    a.coefficients = discretize_controller(a.controller, a.design, 1.0 / rate_hz, a.output);
   } catch (const std::invalid_argument& e) {
+    ctl.fail(fmt::format("{} design: {}", a.controller.method(), e.what()));
+  }
+  try {
+    a.filter_sections = resolve_filters(a.filters, a.design, 1.0 / rate_hz);
+  } catch (const std::invalid_argument& e) {
+    if (filters) filters->fail(e.what());
+    throw;
+  }
+  try {
+    a.coefficients = discretize_controller(a.controller, a.design, 1.0 / rate_hz, a.output, a.filters);
+  } catch (const std::invalid_argument& e) {
+    if (filters) filters->fail(fmt::format("with the {} controller: {}", a.controller.method(), e.what()));
     ctl.fail(fmt::format("{} design: {}", a.controller.method(), e.what()));
   }
   return a;

@@ -1,6 +1,9 @@
 #include "nanoloop/daemon/controller_spec.hpp"
 
+#include <algorithm>
 #include <cmath>
+
+#include "nanoloop/controllers/analysis.hpp"
 
 namespace nanoloop::daemon {
 
@@ -40,10 +43,34 @@ DesignedController design_controller(const ControllerSpec& spec) {
   return std::visit(Design{}, spec.spec);
 }
 
+std::vector<c::FilterSection> resolve_filters(const std::vector<FilterEntry>& filters,
+                                              const DesignedController& designed, double dt_s) {
+  std::vector<c::FilterSection> out;
+  for (const FilterEntry& f : filters) {
+    if (!f.auto_notch) {
+      out.push_back(f.section);
+      continue;
+    }
+    // Modes above the first gain crossover are the ones the design does not shape.
+    const c::LoopAnalysis la = c::Loop(designed.plant, designed.two_dof).analyze();
+    const double first_crossover_hz =
+        la.gain_crossovers_hz.empty()
+            ? 0.0
+            : *std::min_element(la.gain_crossovers_hz.begin(), la.gain_crossovers_hz.end());
+    for (const c::FilterSection& n : c::auto_notches(designed.plant, first_crossover_hz, dt_s))
+      out.push_back(n);
+  }
+  return out;
+}
+
 c::RuntimeCoefficients discretize_controller(const ControllerSpec& spec,
                                              const DesignedController& designed, double dt_s,
-                                             c::OutputLimits limits) {
-  return c::discretize(designed.two_dof, dt_s, limits, 2.0 * M_PI * spec.prewarp_hz);
+                                             c::OutputLimits limits,
+                                             const std::vector<FilterEntry>& filters) {
+  const c::RuntimeCoefficients controller =
+      c::discretize(designed.two_dof, dt_s, limits, 2.0 * M_PI * spec.prewarp_hz);
+  if (filters.empty()) return controller;
+  return c::with_filters(controller, resolve_filters(filters, designed, dt_s));
 }
 
 }  // namespace nanoloop::daemon

@@ -8,6 +8,7 @@ set(controller_tests
   test_analysis.cpp
   test_discrete.cpp
   test_sampled_loop.cpp
+  test_filters.cpp
 )
 foreach(src ${controller_tests})
   get_filename_component(name ${src} NAME_WE)

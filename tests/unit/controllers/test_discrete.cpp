@@ -607,11 +607,11 @@ TEST(Discrete, DiscretizeRejectsBadInputNamingTheField) {
   expect_rejected([&] { (void)discretize(delayed_cy, kT_s); },
                   {"controller.cy", "dead time", "0.0001"});
 
-  // 1 / (s + 1000)^9: order 9, one above what the runtime holds.
-  const TransferFunction ninth(Polynomial{1.0},
-                               Polynomial::from_roots(std::vector<Complex>(9, Complex(-1000.0))));
-  expect_rejected([&] { (void)discretize(TwoDof::one_dof(ninth), kT_s); },
-                  {"order 9", "kMaxRuntimeOrder = 8"});
+  // 1 / (s + 1000)^13: order 13, one above what the runtime holds (12).
+  const TransferFunction too_high(
+      Polynomial{1.0}, Polynomial::from_roots(std::vector<Complex>(13, Complex(-1000.0))));
+  expect_rejected([&] { (void)discretize(TwoDof::one_dof(too_high), kT_s); },
+                  {"order 13", "kMaxRuntimeOrder = 12"});
 }
 
 TEST(Discrete, ToRuntimeRejectsModelsOfTheWrongShape) {

@@ -12,6 +12,7 @@ endforeach()
 nanoloop_add_test(daemon_test_safety SOURCES test_safety.cpp LIBS nanoloop::tools nanoloop_test_support)
 nanoloop_add_test(daemon_test_axis_pipeline SOURCES test_axis_pipeline.cpp LIBS nanoloop::tools)
 nanoloop_add_test(daemon_test_safety_gate SOURCES test_safety_gate.cpp LIBS nanoloop::tools nanoloop_test_support)
+target_compile_definitions(daemon_test_safety_gate PRIVATE NANOLOOP_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config")
 # simulate's command line (exit codes, the trip report on stderr, --csv -) from the built tool.
 target_compile_definitions(daemon_test_simulate PRIVATE NANOLOOP_BIN="$<TARGET_FILE:nanoloop>")
 add_dependencies(daemon_test_simulate nanoloop)

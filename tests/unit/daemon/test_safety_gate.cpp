@@ -13,9 +13,12 @@
 #include <cmath>
 #include <fmt/format.h>
 
+#include <fstream>
 #include <numbers>
+#include <sstream>
 
 #include "nanoloop/controllers/analysis.hpp"
+#include "nanoloop/controllers/filters.hpp"
 #include "nanoloop/daemon/config.hpp"
 #include "support/fsm_test_config.hpp"
 
@@ -135,6 +138,109 @@ TEST(SafetyGate, AnAxisOnAChannelTheBackendDoesNotHaveIsAConfigError) {
   const std::string e = gate_error(replace(fsm(50000, 400), "sensor: fsm.x.angle", "sensor: fsm.z.angle"));
   EXPECT_CONTAINS(e, "axes[0].sensor: 'fsm.z.angle' is not allowed (an input channel of the sim backend: "
                      "fsm.x.angle, fsm.y.angle)");
+}
+
+
+// ---- filters: part of the loop the gate judges ---------------------------------------------
+
+std::string shipped(const std::string& name) {
+  std::ifstream in(std::string(NANOLOOP_CONFIG_DIR) + "/" + name);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  EXPECT_FALSE(ss.str().empty()) << name;
+  return ss.str();
+}
+
+// Every axis of `text` gets `filters` (YAML list items, indented for an axis key).
+std::string with_axis_filters(std::string text, const std::string& filters) {
+  std::size_t pos = 0;
+  while ((pos = text.find("\n    safe-output:", pos)) != std::string::npos) {
+    const std::string block = "\n    filters:\n" + filters;
+    text.insert(pos, block);
+    pos += block.size() + 1;
+  }
+  return text;
+}
+
+TEST(SafetyGate, AutoNotchesTakeThePiezoStagesResonancesOutOfItsGainMargin) {
+  // config/piezo-pi2d.yaml: the PI2D design shapes the first mode; the sampled loop's upper gain
+  // margin sits at the fourth (1578 Hz = sqrt(9.83e7) / 2 pi, zeta 8e-4), which the design does
+  // not see. `notch: auto` notches modes 2-4 (above the crossover, the first left alone): the
+  // margin then no longer sits on a resonance, and the phase margin pays the notches' lag at the
+  // crossover, computed here from the three sections themselves.
+  const std::string text = shipped("piezo-pi2d.yaml");
+  Config plain = load_config_text(text, "piezo.yaml");
+  (void)make_backend(plain);
+  Config notched = load_config_text(with_axis_filters(text, "      - notch: auto\n"), "piezo.yaml");
+  (void)make_backend(notched);
+  const double f4 = std::sqrt(9.83e7) / (2.0 * kPi), f2 = std::sqrt(6.026e7) / (2.0 * kPi);
+  for (std::size_t i = 0; i < 2; ++i) {
+    const AxisConfig& a = plain.axes[i];
+    const AxisConfig& b = notched.axes[i];
+    ASSERT_EQ(b.filter_sections.size(), 3u) << b.name;
+    EXPECT_EQ(b.coefficients.n, a.coefficients.n + 6);
+    EXPECT_CONTAINS(b.gate_text, "filters: notch 1235 Hz, 40 dB deep");
+    const GateVerdict va = judge_controller(a.gate_plant, a.coefficients, GateFloors{}, true);
+    const GateVerdict vb = judge_controller(b.gate_plant, b.coefficients, GateFloors{}, true);
+    ASSERT_TRUE(va.analysis.upper_gain_margin && vb.analysis.upper_gain_margin);
+    EXPECT_NEAR(va.analysis.upper_gain_margin->frequency_hz, f4, 0.01 * f4) << va.text;
+    EXPECT_LT(vb.analysis.upper_gain_margin->frequency_hz, 0.5 * f2) << vb.text;
+    EXPECT_GT(vb.analysis.upper_gain_margin->db, va.analysis.upper_gain_margin->db) << vb.text;
+    const double fc = va.analysis.crossover_hz;
+    double lag_deg = 0.0;
+    for (const controllers::FilterSection& f : b.filter_sections)
+      lag_deg -= std::arg(controllers::discretize(f, plain.period_s()).frequency_response(2.0 * kPi * fc)) *
+                 180.0 / kPi;
+    EXPECT_GT(lag_deg, 1.0);
+    EXPECT_NEAR(va.analysis.phase_margin_deg - vb.analysis.phase_margin_deg, lag_deg, 0.2) << vb.text;
+  }
+}
+
+TEST(SafetyGate, ALowPassCostsThePhaseMarginItsPhaseLagAtTheCrossover) {
+  // A maximally flat low-pass at 5 kHz has |H| = 1 / sqrt(1 + (f/fc)^4) ~ 1 - 3e-5 at the FSM
+  // loop's 425 Hz crossover, so the crossover stays put and the phase margin drops by the
+  // filter's lag there, arg H(e^{jwT}) (the prewarped Tustin section's own value).
+  Config plain = load_config_text(fsm(50000, 400), "test.yaml");
+  (void)make_backend(plain);
+  const std::string lp = replace(fsm(50000, 400), "\n    safe-output:",
+                                 "\n    filters:\n      - low-pass: {f-hz: 5000}\n    safe-output:");
+  Config filtered = load_config_text(lp, "test.yaml");
+  (void)make_backend(filtered);
+  const GatePlant& plant = plain.axes[0].gate_plant;
+  const GateVerdict a = judge_controller(plant, plain.axes[0].coefficients, GateFloors{}, false);
+  const GateVerdict b = judge_controller(plant, filtered.axes[0].coefficients, GateFloors{}, false);
+  const double fc = a.analysis.crossover_hz;
+  const controllers::StateSpace h =
+      controllers::discretize(controllers::FilterSection::low_pass(5000.0), plain.period_s());
+  const double lag_deg = -std::arg(h.frequency_response(2.0 * kPi * fc)) * 180.0 / kPi;
+  EXPECT_GT(lag_deg, 6.0);  // 2 zeta r / (1 - r^2) = 0.121 rad = 6.9 deg at r = 0.085
+  EXPECT_NEAR(b.analysis.crossover_hz, fc, 0.01 * fc);
+  EXPECT_NEAR(a.analysis.phase_margin_deg - b.analysis.phase_margin_deg, lag_deg, 0.1);
+}
+
+TEST(SafetyGate, BadFiltersAreConfigErrorsNamingTheEntry) {
+  const std::string base = fsm(50000, 400);
+  auto with = [&](const std::string& f) {
+    return replace(base, "\n    safe-output:", "\n    filters:\n" + f + "    safe-output:");
+  };
+  auto err = [&](const std::string& f) {
+    try {
+      (void)load_config_text(with(f), "test.yaml");
+    } catch (const ConfigError& e) {
+      return std::string(e.what());
+    }
+    return std::string("(accepted)");
+  };
+  EXPECT_CONTAINS(err("      - notch: {f-hz: 30000, depth-db: 20, width-hz: 100}\n"), "filters[0]: notch.f-hz = 30000");
+  EXPECT_CONTAINS(err("      - notch: {f-hz: 30000, depth-db: 20, width-hz: 100}\n"), "25000");
+  EXPECT_CONTAINS(err("      - notch: sometimes\n"), "'sometimes' is not allowed (auto, or a mapping");
+  EXPECT_CONTAINS(err("      - notch: {f-hz: 800, depth-db: 20}\n"), "missing required key 'width-hz'");
+  EXPECT_CONTAINS(err("      - band-stop: {f-hz: 800}\n"), "band-stop");
+  EXPECT_CONTAINS(err("      - {notch: auto, low-pass: {f-hz: 5000}}\n"), "exactly one of notch or low-pass");
+  EXPECT_CONTAINS(err("      - low-pass: {f-hz: 5000, zeta: 0}\n"), "low-pass.zeta = 0");
+  std::string six;
+  for (int i = 0; i < 6; ++i) six += "      - low-pass: {f-hz: 5000}\n";
+  EXPECT_CONTAINS(err(six), "6 sections is not allowed (at most 5)");
 }
 
 }  // namespace

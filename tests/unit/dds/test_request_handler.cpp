@@ -671,6 +671,34 @@ TEST_F(RequestHandlerTest, TuneDesignsOutsideTheLoopAndSwapsTheDiscretizedContro
   EXPECT_EQ(std::get<controllers::PidAlphaSpec>(handler_.controller(1).spec).fc_hz, 400.0);
 }
 
+TEST_F(RequestHandlerTest, TuneKeepsTheAxisFiltersInTheSwappedBlock) {
+  // The axis's filters follow the controller through a tune: the pushed block is the new design
+  // followed by the same low-pass (order 2 + 2), as with_filters composes them.
+  Config cfg = config_;
+  FilterEntry lp;
+  lp.section = controllers::FilterSection::low_pass(5000.0);
+  cfg.axes[0].filters = {lp};
+  RequestHandler handler(cfg, [this] { return fake_.latest; }, producer_, std::chrono::milliseconds(1));
+  std::string client = "test", axis = "x", args = "fc-hz=300";
+  nanoloop_msg_Command c{};
+  c.daemon = const_cast<char*>("fsm-demo");
+  c.client = client.data();
+  c.request_id = 5;
+  c.kind = nanoloop_msg_TUNE;
+  c.axis = axis.data();
+  c.args = args.data();
+  const std::optional<Outcome> o = handler.on_command(c);
+  ASSERT_TRUE(o && o->ok()) << o->message;
+  ASSERT_EQ(fake_.pushed.size(), 1U);
+  ControllerSpec spec = cfg.axes[0].controller;
+  std::get<controllers::PidAlphaSpec>(spec.spec).fc_hz = 300;
+  const controllers::RuntimeCoefficients bare =
+      controllers::discretize(design_controller(spec).two_dof, cfg.period_s(), cfg.axes[0].output);
+  const controllers::RuntimeCoefficients want = controllers::with_filters(bare, {lp.section});
+  EXPECT_EQ(fake_.pushed[0].coefficients.n, bare.n + 2);
+  expect_same_coefficients(fake_.pushed[0].coefficients, want);
+}
+
 TEST_F(RequestHandlerTest, SelectReplacesTheMethodAndLaterTunesTakeTheNewMethodsKeys) {
   // Paper 001's damping-injection controller in place of PID-alpha on x, sized for the mirror:
   // its mass is the FSM's high-frequency equivalent 1 / (K w0) = 1 / (12.45 * 130.1) kg. (With

@@ -13,8 +13,9 @@
 
 namespace nanoloop::controllers {
 
-/// Largest controller order the runtime holds (2DOF-PI2D is 4; PID-alpha with I taming is 2).
-inline constexpr int kMaxRuntimeOrder = 8;
+/// Largest controller order the runtime holds, filters included (2DOF-PI2D is 4, PID-alpha with
+/// I taming 2; each notch or low-pass section adds 2: PI2D with four sections is 12).
+inline constexpr int kMaxRuntimeOrder = 12;
 
 struct OutputLimits {
   double min = -std::numeric_limits<double>::infinity();
@@ -39,6 +40,8 @@ struct RuntimeCoefficients {
                                              OutputLimits limits = {}, double prewarp_rad_s = 0.0);
 /// From an already discrete two-input, one-output state-space model.
 [[nodiscard]] RuntimeCoefficients to_runtime(const StateSpace& discrete, OutputLimits limits = {});
+/// The block as a discrete state-space model (inputs ref, meas; output before the clamp).
+[[nodiscard]] StateSpace to_state_space(const RuntimeCoefficients& c);
 /// The block's frequency response from ref (in = 0) or meas (in = 1) at w [rad/s].
 [[nodiscard]] Complex frequency_response(const RuntimeCoefficients& c, double w_rad_s, int in);
 

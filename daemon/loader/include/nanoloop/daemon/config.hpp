@@ -48,7 +48,9 @@ struct AxisConfig {
   double saturation_max_s = 0.0;      ///< output saturated longer than this trips (0: off)
   int stale_max_cycles = 3;           ///< sensor not ok for more cycles than this trips
   double safe_output = 0.0;           ///< actuator value in DISABLED/ARMED/FAULT
+  std::vector<FilterEntry> filters;   ///< `filters:`, in series with the controller's output
   // Derived at load time:
+  std::vector<controllers::FilterSection> filter_sections;  ///< filters as resolved for the design
   controllers::RuntimeCoefficients coefficients;  ///< Tustin at the loop rate
   DesignedController design;
   int line = 0;                        ///< where the axis is defined, for messages
