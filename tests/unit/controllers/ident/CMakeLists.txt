@@ -4,6 +4,7 @@ set(ident_tests
   test_excitation.cpp
   test_frf.cpp
   test_fit.cpp
+  test_learning.cpp
 )
 foreach(src ${ident_tests})
   get_filename_component(name ${src} NAME_WE)
