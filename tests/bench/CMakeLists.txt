@@ -22,3 +22,9 @@ target_compile_definitions(bench_loop_core PRIVATE NANOLOOP_CONFIG_DIR="${PROJEC
 # daemon (tests/bench/dds_vs_ddsperf.sh starts one and puts ddsperf next to it).
 add_executable(bench_dds bench_dds.cpp)
 target_link_libraries(bench_dds PRIVATE nanoloop_client nanoloop_warnings)
+
+# Identification maths: periodic estimation and the four-mode fit for 200 lines (the piezo stage
+# of paper 002), the FSM fit, the multisine design, and one next() of each RT generator.
+add_executable(bench_ident bench_ident.cpp)
+target_link_libraries(bench_ident PRIVATE nanoloop::ident nanoloop::hal benchmark::benchmark
+  nanoloop_warnings)

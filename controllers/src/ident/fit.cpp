@@ -523,6 +523,7 @@ FitResult fit(const Frf& frf, const Model& model, const FitOptions& opt, const c
         std::min_element(grid_cost.begin(), grid_cost.end()) - grid_cost.begin());
     if (std::isfinite(grid_cost[best_i])) {
       refine_peaks(model, lines, peaks, static_cast<double>(best_i) * dT);
+
       scan();
     }
   }
@@ -542,6 +543,11 @@ FitResult fit(const Frf& frf, const Model& model, const FitOptions& opt, const c
   std::sort(minima.begin(), minima.end(),
             [&](std::size_t a, std::size_t b) { return grid_cost[a] < grid_cost[b]; });
   minima.resize(std::min<std::size_t>(minima.size(), 3U));
+  // A start 1000 times worse than the best one is not worth a Levenberg-Marquardt run.
+  const double worst_start = 1e3 * grid_cost[minima.front()];
+  minima.erase(std::remove_if(minima.begin() + 1, minima.end(),
+                              [&](std::size_t i) { return grid_cost[i] > worst_start; }),
+               minima.end());
 
   Solution best;
   int evaluations = 0;

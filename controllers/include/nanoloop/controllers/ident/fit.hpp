@@ -19,16 +19,23 @@
 // continuous controller that will run in the same sampled loop. The hold's sinc magnitude
 // (-0.06 dB at fs/15) and the aliased images are not modelled; they are small below fs/10.
 //
-// Method. (1) A linear initial estimate for each delay on a grid 0 .. max_delay_s (the delay
-// removed from the phase, e^{+jwT} H): second order by Sanathanan-Koerner iterations of Levy's
-// linear least squares on the rational part; modes by peak picking (the most prominent local
-// maxima of |H|: frequency from the peak, damping from the half-power width) and the sigma2 by
-// linear least squares; mass by linear least squares in 1/m. The grid point with the smallest
-// weighted residual starts (2) a weighted nonlinear least-squares fit of all parameters, the
-// delay included, with Eigen's Levenberg-Marquardt (analytic Jacobian):
+// Method. (1) A linear initial estimate for each delay on a grid 0 .. max_delay_s (steps of
+// 0.05 rad of phase at the highest line; the delay removed from the phase, e^{+jwT} H): second
+// order by Sanathanan-Koerner iterations of Levy's linear least squares on the rational part;
+// modes by peak picking (the most prominent local maxima of |H|: frequency from the peak,
+// damping from the half-power width), each mode's (w, zeta) then refined by a grid search
+// with the sigma2 solved by linear least squares (variable projection: a weak mode on a strong
+// background shows as a dip-peak pair whose maximum and width are off by half a width), and the
+// delay grid scanned again; mass by linear least squares in 1/m. (2) From the best local minima
+// of the grid (at most three, none 1000 times worse than the best), weighted nonlinear least
+// squares of all parameters, the delay included, with Eigen's Levenberg-Marquardt (analytic
+// Jacobian); the lowest chi-square wins:
 //     r_k = [Re(H_model - H_meas) / std_re, Im(H_model - H_meas) / std_im]  per line k.
 // Standard errors: cov = (J^T J)^-1 s^2 at the solution, s^2 = chi^2 / (2 lines - parameters)
 // the reduced chi-square (so they are right even when the line variances are only relative).
+// They describe the noise only: a model error (the hold's sinc and images, unmodelled
+// dynamics) shows as chi2_reduced >> 1 and as a bias the standard errors do not cover (the
+// piezo test: sigma2_1 off by 0.1 % with a standard error of 0.002 %).
 
 #include <limits>
 #include <string>

@@ -1,0 +1,176 @@
+// Identification maths (controllers/ident): what a design-time run costs.
+//  - EstimatePeriodic: 200 lines from 6 periods of 60000 samples (the piezo stage at 30 kHz,
+//    2 s periods), u and y transformed by FFTW per period.
+//  - FitModal4: the four-mode fit of paper 002 eq (15) to those 200 lines (peak picking,
+//    delay scan, variable-projection refinement, Levenberg-Marquardt).
+//  - EstimateAndFit: both, the time from a recorded experiment to a model.
+//  - FitSecondOrder: the FSM model (paper 000 eq 1) to 150 lines.
+//  - DesignMultisine: the 200-line table of 60000 samples with its crest-factor minimization.
+//  - the RT side: one next() of each generator.
+//
+// Run: bench_ident (the data are simulated once, outside the timed loops).
+
+#include <benchmark/benchmark.h>
+
+#include <cmath>
+#include <numbers>
+#include <random>
+#include <vector>
+
+#include "nanoloop/controllers/ident/excitation.hpp"
+#include "nanoloop/controllers/ident/fit.hpp"
+#include "nanoloop/controllers/ident/frf.hpp"
+#include "nanoloop/hal/fsm.hpp"
+#include "nanoloop/hal/piezo_stage.hpp"
+
+namespace nanoloop::controllers::ident {
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+
+MultisineSpec piezo_multisine_spec() {
+  MultisineSpec ms;
+  ms.sample_rate_hz = 30e3;
+  ms.period_samples = 60000;  // 0.5 Hz lines
+  ms.f_min_hz = 10.0;
+  ms.f_max_hz = 2000.0;
+  ms.lines = 100;
+  // 25 bins (12.5 Hz) around each mode of eq (15): 100 log-spaced + 100 dense = 200 lines.
+  for (const Mode& m : hal::paper_002_eq15_modes()) {
+    const int k = static_cast<int>(std::lround(std::sqrt(m.w2) / (2.0 * kPi) * 2.0));
+    for (int j = -12; j <= 12; ++j) ms.extra_bins.push_back(k + j);
+  }
+  // V rms, open loop: mode 1 (23 V/V of sensor voltage at resonance, 115 um/V) must stay well
+  // inside the +-10 um stroke the stage clips at.
+  ms.amplitude = 0.05;
+  return ms;
+}
+
+struct PiezoData {
+  Multisine m;
+  std::vector<double> d, u, y;
+  PeriodicOptions opt;
+  PiezoData() : m(design_multisine(piezo_multisine_spec())) {
+    hal::PiezoStage stage(hal::PiezoStageSpec{}, 1.0 / 30e3);
+    std::mt19937_64 rng(1);
+    std::normal_distribution<double> noise(0.0, 1e-9);  // 1 nm rms sensor noise
+    const long n = 60000L * 6L;
+    for (long k = 0; k < n; ++k) {
+      const double dk = m.table[static_cast<std::size_t>(k % 60000)];
+      y.push_back(stage.position(0) + noise(rng));
+      d.push_back(dk);
+      u.push_back(dk);
+      stage.step({dk, 0.0});
+    }
+    opt.sample_rate_hz = 30e3;
+    opt.period_samples = 60000;
+    opt.bins = m.bins;
+    opt.transient_periods = 2;
+  }
+};
+
+const PiezoData& piezo() {
+  static const PiezoData data;
+  return data;
+}
+
+void BM_EstimatePeriodic(benchmark::State& state) {
+  const PiezoData& p = piezo();
+  for (auto _ : state) benchmark::DoNotOptimize(estimate_periodic(p.d, p.u, p.y, p.opt));
+  state.counters["lines"] = static_cast<double>(p.m.bins.size());
+}
+BENCHMARK(BM_EstimatePeriodic)->Unit(benchmark::kMillisecond);
+
+
+void BM_FitModal4(benchmark::State& state) {
+  const PiezoData& p = piezo();
+  const Frf frf = estimate_periodic(p.d, p.u, p.y, p.opt);
+  FitResult fit;
+  for (auto _ : state) {
+    fit = fit_modal(frf, 4);
+    benchmark::DoNotOptimize(fit);
+  }
+  state.counters["lines"] = static_cast<double>(frf.lines.size());
+  state.counters["f1_hz"] = fit.mode_estimates[0].f_hz;
+  state.counters["rms_db"] = fit.rms_error_db;
+  state.counters["fev"] = fit.function_evaluations;
+}
+BENCHMARK(BM_FitModal4)->Unit(benchmark::kMillisecond);
+
+void BM_EstimateAndFit(benchmark::State& state) {
+  const PiezoData& p = piezo();
+  for (auto _ : state) {
+    const Frf frf = estimate_periodic(p.d, p.u, p.y, p.opt);
+    benchmark::DoNotOptimize(fit_modal(frf, 4));
+  }
+}
+BENCHMARK(BM_EstimateAndFit)->Unit(benchmark::kMillisecond);
+
+void BM_FitSecondOrder(benchmark::State& state) {
+  // FSM (K = 15, w0 = 200 rad/s, zeta = 0.04, 50 us) open loop at 20 kHz, 150 lines.
+  MultisineSpec ms;
+  ms.sample_rate_hz = 20e3;
+  ms.period_samples = 40000;
+  ms.f_min_hz = 2.0;
+  ms.f_max_hz = 2000.0;
+  ms.lines = 150;
+  ms.amplitude = 0.02;
+  ms.minimize_crest = false;
+  const Multisine m = design_multisine(ms);
+  hal::FsmSpec spec;
+  spec.axis = SecondOrderPlant{15.0, 200.0, 0.04, 50e-6, 1.0};
+  hal::Fsm fsm(spec, 1.0 / 20e3);
+  std::mt19937_64 rng(2);
+  std::normal_distribution<double> noise(0.0, 1e-6);
+  std::vector<double> d, y;
+  for (long k = 0; k < 40000L * 6L; ++k) {
+    const double dk = m.table[static_cast<std::size_t>(k % 40000)];
+    y.push_back(fsm.angle(0) + noise(rng));
+    d.push_back(dk);
+    fsm.step({dk, 0.0});
+  }
+  PeriodicOptions o;
+  o.sample_rate_hz = 20e3;
+  o.period_samples = 40000;
+  o.bins = m.bins;
+  o.transient_periods = 3;
+  const Frf frf = estimate_periodic(d, d, y, o);
+  for (auto _ : state) benchmark::DoNotOptimize(fit_second_order(frf));
+}
+BENCHMARK(BM_FitSecondOrder)->Unit(benchmark::kMillisecond);
+
+void BM_DesignMultisine(benchmark::State& state) {
+  const MultisineSpec ms = piezo_multisine_spec();
+  double crest = 0.0;
+  for (auto _ : state) crest = design_multisine(ms).crest_factor;
+  state.counters["crest"] = crest;
+}
+BENCHMARK(BM_DesignMultisine)->Unit(benchmark::kMillisecond);
+
+void BM_PrbsNext(benchmark::State& state) {
+  PrbsGenerator g = design_prbs({16, 1.0, 1});
+  for (auto _ : state) benchmark::DoNotOptimize(g.next());
+}
+BENCHMARK(BM_PrbsNext);
+
+void BM_LogChirpNext(benchmark::State& state) {
+  LogChirpGenerator g = design_log_chirp({30e3, 1.0, 2000.0, 1e4, 1.0});
+  for (auto _ : state) benchmark::DoNotOptimize(g.next());
+}
+BENCHMARK(BM_LogChirpNext);
+
+void BM_SteppedSineNext(benchmark::State& state) {
+  SteppedSineSpec s;
+  s.sample_rate_hz = 30e3;
+  s.frequencies_hz = {10.0};
+  s.amplitude = 1.0;
+  s.measure_cycles = 100000;  // long enough not to finish during the run
+  SteppedSineGenerator g = design_stepped_sine(s).generator;
+  for (auto _ : state) benchmark::DoNotOptimize(g.next());
+}
+BENCHMARK(BM_SteppedSineNext);
+
+}  // namespace
+}  // namespace nanoloop::controllers::ident
+
+BENCHMARK_MAIN();
