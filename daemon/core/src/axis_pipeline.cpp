@@ -73,7 +73,7 @@ bool AxisPipeline::move_done() const noexcept {
   return reference_ == target();
 }
 
-AxisSample AxisPipeline::step(double measurement) noexcept {
+AxisSample AxisPipeline::step(double measurement, double reference_offset) noexcept {
   const double wanted = target();
   if (trajectory_active_) ++trajectory_cycle_;
   // Slew limit: the reference moves toward the target by at most slew * dt per cycle (a
@@ -84,10 +84,15 @@ AxisSample AxisPipeline::step(double measurement) noexcept {
   AxisSample s;
   s.limited = next != wanted;
   reference_ = next;
-  s.reference = reference_;
+  double seen = reference_;
+  if (reference_offset != 0.0) {
+    seen = clamp_range(reference_ + reference_offset);
+    s.limited = s.limited || seen != reference_ + reference_offset;
+  }
+  s.reference = seen;
   s.measurement = measurement;
-  s.error = reference_ - measurement;
-  s.output = controller_.step(reference_, measurement);
+  s.error = seen - measurement;
+  s.output = controller_.step(seen, measurement);
   s.saturated = controller_.saturated();
   return s;
 }

@@ -109,6 +109,7 @@ void LoopCore::apply(const Command& c) noexcept {
       if (ok) {
         a.state = AxisState::kDisabled;
         a.pipeline.reset_controller();
+        a.excitation.abort();
       }
       break;
     case Command::Kind::kResetFault:
@@ -137,11 +138,24 @@ void LoopCore::apply(const Command& c) noexcept {
       a.pipeline.stop_trajectory();
       break;
     case Command::Kind::kSwapController:
-      // Bumpless whatever the state: outside RUNNING the controller is idle anyway.
-      a.pipeline.swap_controller(c.coefficients);
+      // Bumpless whatever the state: outside RUNNING the controller is idle anyway. Not during an
+      // open-loop excitation, which re-holds the controller at its end.
+      ok = !(a.excitation.engaged() && a.excitation.point() == ExcitationPoint::kOpenLoop);
+      if (ok) a.pipeline.swap_controller(c.coefficients);
       break;
     case Command::Kind::kSetLimits:
       a.pipeline.set_limits(c.limits);
+      break;
+    case Command::Kind::kStartExcitation: {
+      const controllers::OutputLimits& lim = a.pipeline.controller().coefficients().limits;
+      const bool bounded = std::isfinite(lim.min) && std::isfinite(lim.max);
+      ok = running && (c.excitation.point != ExcitationPoint::kOpenLoop || bounded) && a.excitation.start(c.excitation);
+      if (ok) a.open_loop_hold = a.output;
+      break;
+    }
+    case Command::Kind::kStopExcitation:
+      ok = a.excitation.engaged();
+      a.excitation.stop();
       break;
   }
   if (ok) ++counters_.commands_applied;
@@ -169,6 +183,7 @@ void LoopCore::trip(Axis& a, FaultCause cause, double value, double limit) noexc
   a.trip.output = a.output;
   a.trip.sensor = inputs_[a.sensor].status;
   a.pipeline.reset_controller();
+  a.excitation.abort();
   ++counters_.trips[static_cast<std::size_t>(cause)];
 }
 
@@ -195,13 +210,35 @@ double LoopCore::run_axis(Axis& a, const hal::Sample& s, AxisRecord& r) noexcept
     // The error as the loop would see it, also while it does not act on it (after a trip it
     // shows how far the axis is from where it was meant to be).
     r.sample = AxisSample{a.pipeline.reference(), s.value, a.pipeline.reference() - a.last_good_measurement,
-                          a.safe_output, false, false};
+                          a.safe_output, false, false, 0.0};
     return a.safe_output;
   }
   // A bad sample (within the stale allowance) never reaches the controller: it sees the last
   // good one.
-  AxisSample out = a.pipeline.step(a.last_good_measurement);
+  const bool exciting = a.excitation.engaged();
+  const ExcitationPoint point = a.excitation.point();
+  const double d = exciting ? a.excitation.next() : 0.0;
+  AxisSample out;
+  const controllers::OutputLimits& lim = a.pipeline.controller().coefficients().limits;
+  if (exciting && point == ExcitationPoint::kOpenLoop) {
+    // The controller is out of the loop: u = [u_hold + d]; the reference stays.
+    const double raw = a.open_loop_hold + d;
+    out.reference = a.pipeline.reference();
+    out.error = out.reference - a.last_good_measurement;
+    out.output = std::clamp(raw, lim.min, lim.max);
+    out.saturated = out.output != raw;
+  } else {
+    out = a.pipeline.step(a.last_good_measurement, exciting && point == ExcitationPoint::kReference ? d : 0.0);
+    if (exciting && point == ExcitationPoint::kPlantInput) {
+      const double raw = out.output + d;
+      out.output = std::clamp(raw, lim.min, lim.max);
+      out.saturated = out.saturated || out.output != raw;
+    }
+  }
+  out.excitation = d;
   out.measurement = s.value;
+  r.excitation_active = a.excitation.last_active();
+  r.excitation_index = a.excitation.last_index();
   a.saturated_cycles = out.saturated ? a.saturated_cycles + 1 : 0;
   // Strictly above: `following-error: 0.005` is the largest error allowed, so an error of exactly
   // 0.005 runs (Safety.FollowingErrorEqualToTheLimitIsAllowedAndTheNextDoubleAboveTrips).
@@ -215,6 +252,10 @@ double LoopCore::run_axis(Axis& a, const hal::Sample& s, AxisRecord& r) noexcept
     a.trip.reference = out.reference;
     a.trip.output = out.output;
     out.output = a.safe_output;
+    r.excitation_active = false;  // not applied: the safe value was
+  } else if (exciting && point == ExcitationPoint::kOpenLoop && !a.excitation.engaged()) {
+    // The open-loop run's fade is over: the controller continues from this output.
+    a.pipeline.rehold(a.last_good_measurement, out.output);
   }
   r.sample = out;
   return out.output;
@@ -240,6 +281,7 @@ void LoopCore::step(std::int64_t due_ns) noexcept {
            static_cast<double>(max_consecutive_overruns_));
     const hal::Sample& s = inputs_[a.sensor];
     r.sensor = s.status;
+    r.excitation_active = false;
     double u = 0.0;
     if (!stopping_) {
       u = run_axis(a, s, r);
@@ -247,6 +289,7 @@ void LoopCore::step(std::int64_t due_ns) noexcept {
       // Shutting down: the controller is out of the loop (its output is no longer applied, so
       // its checks would only trip on the ramp itself). The output ramps from where it was when
       // the stop came to the safe value; then the axis is DISABLED. A FAULT stays a FAULT.
+      a.excitation.abort();
       const double f = std::min(1.0, static_cast<double>(stop_cycle_ + 1) / static_cast<double>(stop_cycles_));
       u = a.stop_from + (a.safe_output - a.stop_from) * f;
       if (a.state == AxisState::kRunning || a.state == AxisState::kArmed) {
@@ -254,10 +297,11 @@ void LoopCore::step(std::int64_t due_ns) noexcept {
         if (f >= 1.0) a.state = AxisState::kDisabled;
       }
       const double used = s.status == hal::SampleStatus::ok ? s.value : a.last_good_measurement;
-      r.sample = AxisSample{a.pipeline.reference(), s.value, a.pipeline.reference() - used, u, false, false};
+      r.sample = AxisSample{a.pipeline.reference(), s.value, a.pipeline.reference() - used, u, false, false, 0.0};
     }
     a.output = u;
     outputs_[a.actuator] = u;
+    r.excitation_engaged = a.excitation.engaged();
     r.state = a.state;
     r.cause = a.cause;
   }
@@ -271,6 +315,8 @@ void LoopCore::step(std::int64_t due_ns) noexcept {
       a.trip.in_write = true;
       record_.axes[i].state = a.state;  // the record of this cycle shows the trip
       record_.axes[i].cause = a.cause;
+      record_.axes[i].excitation_active = false;
+      record_.axes[i].excitation_engaged = false;
     }
   }
   if (stopping_ && ++stop_cycle_ >= stop_cycles_) stopped_ = true;

@@ -28,6 +28,10 @@ struct AxisSample {
   double output = 0.0;       ///< clamped actuator command
   bool saturated = false;
   bool limited = false;      ///< the reference was range- or slew-limited this cycle
+  /// The identification excitation d injected this cycle (excitation.hpp; 0 without one): at the
+  /// plant input or in open loop `output` includes it (before the clamp), at the reference
+  /// `reference` does (before the range clamp).
+  double excitation = 0.0;
 };
 
 class AxisPipeline {
@@ -48,6 +52,11 @@ class AxisPipeline {
   /// Reference := measurement, controller state set so its output is `output`: arming without
   /// a bump from wherever the axis is.
   void hold(double measurement, double output) noexcept;
+  /// Controller state set so its next output is `output` for the current reference and this
+  /// measurement; the reference and target stay (the end of an open-loop excitation).
+  void rehold(double measurement, double output) noexcept {
+    controller_.reset_to_output(output, reference_, measurement);
+  }
   void swap_controller(const controllers::RuntimeCoefficients& c) noexcept;
   void reset_controller() noexcept { controller_.reset(); }
   /// New range and slew limits. The target is clamped into the new range; a reference outside
@@ -55,7 +64,10 @@ class AxisPipeline {
   void set_limits(const AxisLimits& limits) noexcept;
 
   // ---- the cycle ---------------------------------------------------------------------------
-  [[nodiscard]] AxisSample step(double measurement) noexcept;
+  /// reference_offset: added to the limited reference (then clamped to the reference range) for
+  /// this cycle only: what the controller sees, not where the reference moves (an excitation at
+  /// the reference, excitation.hpp).
+  [[nodiscard]] AxisSample step(double measurement, double reference_offset = 0.0) noexcept;
 
   [[nodiscard]] double reference() const noexcept { return reference_; }
   [[nodiscard]] double target() const noexcept;

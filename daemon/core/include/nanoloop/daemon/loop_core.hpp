@@ -21,6 +21,7 @@
 
 #include "nanoloop/controllers/discrete.hpp"
 #include "nanoloop/daemon/axis_pipeline.hpp"
+#include "nanoloop/daemon/excitation.hpp"
 #include "nanoloop/hal/backend.hpp"
 
 namespace nanoloop::daemon {
@@ -58,9 +59,15 @@ inline constexpr std::size_t kFaultCauses = 6;
 [[nodiscard]] std::string_view to_string(FaultCause c) noexcept;
 
 /// What reaches the loop through the command ring: plain data, validated before it is pushed.
+///   kStartExcitation  starts `excitation` on `axis` (excitation.hpp): only in RUNNING, only when
+///                     no run is engaged there, only a valid() one, and kOpenLoop only on an axis
+///                     with finite output limits; otherwise ignored (commands_ignored).
+///   kStopExcitation   fades the axis's run out (bumpless); ignored when none is playing.
+/// During an open-loop run kSwapController is ignored (the controller is out of the loop).
 struct Command {
   enum class Kind : std::uint8_t {
     kArm, kDisarm, kResetFault, kSetpoint, kTrajectory, kStopTrajectory, kSwapController, kSetLimits,
+    kStartExcitation, kStopExcitation,
   };
   Kind kind = Kind::kArm;
   std::uint8_t axis = 0;
@@ -71,6 +78,7 @@ struct Command {
   Trajectory trajectory{};
   controllers::RuntimeCoefficients coefficients{};
   AxisLimits limits{};
+  Excitation excitation{};            ///< kStartExcitation
 };
 
 /// What a trip saw, kept by LoopCore for the axis's latest trip: plain data, filled in the cycle
@@ -105,6 +113,12 @@ struct AxisRecord {
   hal::SampleStatus sensor = hal::SampleStatus::ok;
   AxisState state = AxisState::kDisabled;
   FaultCause cause = FaultCause::kNone;
+  /// Identification (excitation.hpp): sample.excitation is the d injected this cycle;
+  /// excitation_active: this cycle is sample excitation_index of the run (the source played; a
+  /// recorder keeps exactly these); excitation_engaged: a run is playing or fading out.
+  bool excitation_active = false;
+  bool excitation_engaged = false;
+  std::uint64_t excitation_index = 0;
 };
 
 /// What one cycle produced: the telemetry record.
@@ -162,6 +176,8 @@ class LoopCore {
   [[nodiscard]] const CycleRecord& last() const noexcept { return record_; }
   [[nodiscard]] const LoopCounters& counters() const noexcept { return counters_; }
   [[nodiscard]] double period_s() const noexcept { return period_s_; }
+  /// An excitation run is playing or fading on axis i (excitation.hpp).
+  [[nodiscard]] bool excitation_engaged(std::size_t i) const noexcept { return axes_[i].excitation.engaged(); }
   /// The last value read from each axis's sensor.
   [[nodiscard]] double measurement(std::size_t i) const noexcept;
 
@@ -184,6 +200,8 @@ class LoopCore {
     double output = 0.0;
     double stop_from = 0.0;
     TripDetail trip{};
+    ExcitationPlayer excitation;
+    double open_loop_hold = 0.0;   ///< u_hold of an open-loop run
   };
   /// Trips `a` with `cause`; the detail's value and limit as TripDetail says for the cause.
   void trip(Axis& a, FaultCause cause, double value = 0.0, double limit = 0.0) noexcept;
