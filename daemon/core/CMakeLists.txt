@@ -8,6 +8,7 @@ add_library(nanoloop_core STATIC
   src/trajectory.cpp
   src/trajectory_spec.cpp
   src/excitation.cpp
+  src/excitation_spec.cpp
 )
 target_include_directories(nanoloop_core PUBLIC include)
 target_link_libraries(nanoloop_core PUBLIC nanoloop::controllers nanoloop::ident nanoloop::hal PRIVATE fmt::fmt nanoloop_warnings)

@@ -1,10 +1,13 @@
-# The engineer's offline tools: design, simulate, tracking metrics, SVG plots.
+# The engineer's offline tools: design, simulate, identify (and the model file), tracking metrics, SVG plots.
 add_library(nanoloop_tools STATIC
   src/svg_plot.cpp
   src/design_command.cpp
   src/tracking_metrics.cpp
   src/simulate_command.cpp
   src/trip_report.cpp
+  src/model_file.cpp
+  src/identify.cpp
+  src/identify_command.cpp
 )
 target_include_directories(nanoloop_tools PUBLIC include)
 target_link_libraries(nanoloop_tools PUBLIC nanoloop::loader nlohmann_json::nlohmann_json fmt::fmt CLI11::CLI11

@@ -3,6 +3,7 @@
 
 #include "nanoloop/daemon/client/commands.hpp"
 #include "nanoloop/daemon/design_command.hpp"
+#include "nanoloop/daemon/identify_command.hpp"
 #include "nanoloop/daemon/simulate_command.hpp"
 #include "nanoloop/daemon/version.hpp"
 
@@ -12,6 +13,7 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", nanoloop::daemon::version_text("nanoloop"), "print the version and git revision, and exit");
   nanoloop::daemon::add_design_command(app);
   nanoloop::daemon::add_simulate_command(app);
+  nanoloop::daemon::add_identify_command(app);
   nanoloop::daemon::add_client_commands(app);
   try {
     app.parse(argc, argv);
