@@ -5,8 +5,9 @@ add_library(nanoloop_tools STATIC
   src/tracking_metrics.cpp
   src/simulate_command.cpp
   src/trip_report.cpp
+  src/model_file.cpp
 )
 target_include_directories(nanoloop_tools PUBLIC include)
-target_link_libraries(nanoloop_tools PUBLIC nanoloop::loader nlohmann_json::nlohmann_json fmt::fmt CLI11::CLI11
+target_link_libraries(nanoloop_tools PUBLIC nanoloop::loader nanoloop::ident nlohmann_json::nlohmann_json fmt::fmt CLI11::CLI11
   PRIVATE nanoloop_warnings)
 add_library(nanoloop::tools ALIAS nanoloop_tools)

@@ -13,6 +13,7 @@
 #include "nanoloop/controllers/pi2d.hpp"
 #include "nanoloop/controllers/pid_alpha.hpp"
 #include "nanoloop/controllers/positive_feedback.hpp"
+#include "nanoloop/daemon/model_file.hpp"
 #include "nanoloop/daemon/safety_gate.hpp"
 #include "nanoloop/daemon/svg_plot.hpp"
 
@@ -56,7 +57,7 @@ std::vector<c::Mode> parse_modes(const std::vector<std::string>& modes) {
     const auto v = parse_list(m, "--mode SIGMA2,A1,W2", 3);
     out.push_back({v[0], v[1], v[2]});
   }
-  if (out.empty()) throw std::invalid_argument("--mode SIGMA2,A1,W2 is required (at least the design mode)");
+  if (out.empty()) throw std::invalid_argument("--mode SIGMA2,A1,W2 is required (at least the design mode), or --from-model MODEL.json");
   return out;
 }
 
@@ -142,6 +143,36 @@ void finish(const std::string& method, json design, const c::TransferFunction& p
     }
     if (!common.json_out) std::cout << "plot written to " << common.plot << "\n";
   }
+}
+
+namespace ci = nanoloop::controllers::ident;
+
+// --from-model MODEL.json: the model file of `nanoloop identify --save`, checked against the
+// kind the method designs from.
+PlantModel model_for(const std::string& path, const std::string& method, ci::ModelKind wanted) {
+  PlantModel m = read_model_file(path);
+  if (m.kind != wanted)
+    throw std::invalid_argument(fmt::format(
+        "{}: the model is of kind '{}', but {} designs from a '{}' model (fit one with `nanoloop "
+        "identify ... --model {}`)",
+        path, model_kind_name(m.kind), method, model_kind_name(wanted),
+        wanted == ci::ModelKind::kModal ? "modal:N" : std::string(model_kind_name(wanted))));
+  return m;
+}
+
+CLI::Option* add_from_model(CLI::App* sub, std::string& path, std::initializer_list<CLI::Option*> plant) {
+  CLI::Option* o = sub->add_option("--from-model", path,
+                                   "take the plant from a model file (`nanoloop identify --save`) instead of "
+                                   "the plant flags");
+  for (CLI::Option* p : plant) o->excludes(p);
+  return o;
+}
+
+// Without --from-model the plant flags are required.
+void require_plant(std::initializer_list<const CLI::Option*> plant) {
+  for (const CLI::Option* p : plant)
+    if (p->count() == 0)
+      throw std::invalid_argument(fmt::format("{} is required (or --from-model MODEL.json)", p->get_name()));
 }
 
 template <class F>
@@ -493,17 +524,27 @@ void add_design_command(CLI::App& app) {
     auto spec = std::make_shared<c::PidAlphaSpec>();
     auto common = std::make_shared<Common>();
     CLI::App* sub = design->add_subcommand("pid-alpha", "PID-alpha loop shaping (paper 000) for a mass-spring-damper plant");
-    sub->add_option("--plant-gain", spec->plant.K, "K of eq (1)")->required();
-    sub->add_option("--plant-w0", spec->plant.w0_rad_s, "w0 of eq (1) [rad/s]")->required();
-    sub->add_option("--plant-zeta", spec->plant.zeta, "zeta of eq (1)")->required();
-    sub->add_option("--delay", spec->plant.delay_s, "dead time T of eq (8) [s]");
+    auto from_model = std::make_shared<std::string>();
+    CLI::Option* gain = sub->add_option("--plant-gain", spec->plant.K, "K of eq (1) (required without --from-model)");
+    CLI::Option* w0 = sub->add_option("--plant-w0", spec->plant.w0_rad_s, "w0 of eq (1) [rad/s] (required without --from-model)");
+    CLI::Option* zeta = sub->add_option("--plant-zeta", spec->plant.zeta, "zeta of eq (1) (required without --from-model)");
+    CLI::Option* delay = sub->add_option("--delay", spec->plant.delay_s, "dead time T of eq (8) [s]");
+    add_from_model(sub, *from_model, {gain, w0, zeta, delay});
     sub->add_option("--mass-factor", spec->plant.mass_factor, "analyse with the moving mass scaled (1.5 = +50 %)");
     sub->add_option("--fc-hz", spec->fc_hz, "target crossover [Hz]")->required();
     sub->add_option("--alpha", spec->alpha, "the tuning parameter, > 1")->required();
     sub->add_option("--i-taming-hz", spec->i_taming_hz, "replace the integrator by a pole at this frequency [Hz]");
     add_common(sub, *common);
-    sub->callback([spec, common] {
+    sub->callback([spec, common, from_model, gain, w0, zeta] {
       guarded([&] {
+        if (from_model->empty()) {
+          require_plant({gain, w0, zeta});
+        } else {
+          const PlantModel m = model_for(*from_model, "pid-alpha", ci::ModelKind::kSecondOrder);
+          const double mass_factor = spec->plant.mass_factor;
+          spec->plant = m.second_order;
+          spec->plant.mass_factor = mass_factor;
+        }
         const c::PidAlphaDesign d = c::design_pid_alpha(*spec);
         json j;
         j["plant"] = {{"K", spec->plant.K}, {"w0_rad_s", spec->plant.w0_rad_s}, {"zeta", spec->plant.zeta},
@@ -515,6 +556,7 @@ void add_design_command(CLI::App& app) {
         j["eq9"] = {{"K", d.eq9_gain}, {"wz_rad_s", d.wz_rad_s}, {"zeta", d.zeta_z},
                     {"wp1_rad_s", d.wp1_rad_s}, {"wp2_rad_s", d.wp2_rad_s}};
         j["controller"] = d.controller.to_string();
+        if (!from_model->empty()) j["from_model"] = *from_model;
         finish("pid-alpha", j, d.plant, d.two_dof(), *common);
       });
     });
@@ -524,15 +566,19 @@ void add_design_command(CLI::App& app) {
   {
     struct Args {
       std::vector<std::string> modes, poles;
+      std::string from_model;
       double delay = 0, ratio = 1;
       bool ignore_delay = false;
     };
     auto args = std::make_shared<Args>();
     auto common = std::make_shared<Common>();
     CLI::App* sub = design->add_subcommand("pi2d", "2DOF-PI2D pole placement with delay compensation (paper 002)");
-    sub->add_option("--mode", args->modes, "SIGMA2,A1,W2 of a mode of eq (2); repeat; the first is the design mode")
-        ->required()->take_all()->allow_extra_args(false);
-    sub->add_option("--delay", args->delay, "dead time tau of eq (3) [s]");
+    CLI::Option* mode = sub->add_option("--mode", args->modes,
+                                        "SIGMA2,A1,W2 of a mode of eq (2); repeat; the first is the design mode "
+                                        "(required without --from-model)")
+                            ->take_all()->allow_extra_args(false);
+    CLI::Option* delay = sub->add_option("--delay", args->delay, "dead time tau of eq (3) [s]");
+    add_from_model(sub, args->from_model, {mode, delay});
     sub->add_option("--radius-ratio", args->ratio, "Butterworth radius R / w1 (default 1)");
     sub->add_flag("--ignore-delay", args->ignore_delay, "design with eqs (8)-(9), as if tau = 0 (analysis keeps tau)");
     sub->add_option("--pole", args->poles, "RE,IM of a closed-loop pole [rad/s]; give all 6 instead of the Butterworth set")
@@ -541,8 +587,14 @@ void add_design_command(CLI::App& app) {
     sub->callback([args, common] {
       guarded([&] {
         c::Pi2dSpec spec;
-        spec.modes = parse_modes(args->modes);
-        spec.delay_s = args->delay;
+        if (args->from_model.empty()) {
+          spec.modes = parse_modes(args->modes);
+          spec.delay_s = args->delay;
+        } else {
+          const PlantModel m = model_for(args->from_model, "pi2d", ci::ModelKind::kModal);
+          spec.modes = m.modes;
+          spec.delay_s = m.delay_s;
+        }
         spec.radius_ratio = args->ratio;
         spec.ignore_delay = args->ignore_delay;
         for (const std::string& p : args->poles) {
@@ -561,6 +613,7 @@ void add_design_command(CLI::App& app) {
                                {"K3", d.K[3]}, {"K4", d.K[4]}, {"K5", d.K[5]}};
         j["placed_poles"] = poles_json(d.placed_poles);
         j["controller"] = "c1 = " + k.c1().to_string() + ", c2 = " + k.c2().to_string();
+        if (!args->from_model.empty()) j["from_model"] = args->from_model;
         finish("pi2d", j, d.plant, d.two_dof(), *common);
       });
     });
@@ -571,14 +624,26 @@ void add_design_command(CLI::App& app) {
     auto spec = std::make_shared<c::DampingInjectionSpec>();
     auto common = std::make_shared<Common>();
     CLI::App* sub = design->add_subcommand("damping-injection", "damping-injection impedance control tuned by PID rules (paper 001)");
-    sub->add_option("--mass", spec->mass_kg, "plant mass m [kg] (or inertia J [kg m^2])")->required();
+    auto from_model = std::make_shared<std::string>();
+    CLI::Option* mass = sub->add_option("--mass", spec->mass_kg,
+                                        "plant mass m [kg] (or inertia J [kg m^2]) (required without --from-model)");
+    add_from_model(sub, *from_model, {mass});
     sub->add_option("--zeta", spec->zeta, "damping ratio (0.7..1 recommended)")->required();
     sub->add_option("--A", spec->A, "scaling parameter A of eq (16), > 1")->required();
     sub->add_option("--vmax", spec->vmax, "maximum set-point velocity [m/s]")->required();
     sub->add_option("--emax", spec->emax, "allowed motion error [m]")->required();
     add_common(sub, *common);
-    sub->callback([spec, common] {
+    sub->callback([spec, common, from_model, mass] {
       guarded([&] {
+        // The design rule has no delay; a mass model's delay is reported, not used.
+        double model_delay = std::nan("");
+        if (from_model->empty()) {
+          require_plant({mass});
+        } else {
+          const PlantModel m = model_for(*from_model, "damping-injection", ci::ModelKind::kMass);
+          spec->mass_kg = m.mass_kg;
+          model_delay = m.delay_s;
+        }
         const c::DampingInjectionDesign d = c::design_damping_injection(*spec);
         json j;
         j["plant"] = {{"mass_kg", spec->mass_kg}};
@@ -586,6 +651,10 @@ void add_design_command(CLI::App& app) {
         j["coefficients"] = {{"B", d.B}, {"wm_rad_s", d.wm_rad_s}, {"phi_max_deg", d.phi_max_deg},
                              {"kc", d.kc}, {"k", d.k}, {"b", d.b}, {"mc", d.mc}};
         j["controller"] = "C = " + d.C.to_string() + ", F = " + d.F.to_string();
+        if (!from_model->empty()) {
+          j["from_model"] = *from_model;
+          j["model_delay_unused_s"] = model_delay;
+        }
         finish("damping-injection", j, d.plant, d.two_dof(), *common);
       });
     });
@@ -596,6 +665,7 @@ void add_design_command(CLI::App& app) {
     const bool ppf = kind == c::PositiveFeedbackKind::kPpf;
     struct Args {
       std::vector<std::string> modes;
+      std::string from_model;
       c::PositiveFeedbackSpec spec;
     };
     auto args = std::make_shared<Args>();
@@ -605,8 +675,10 @@ void add_design_command(CLI::App& app) {
         ppf ? "ppf" : "pvpf",
         ppf ? "positive position feedback with integral tracking (paper 002 eq 24)"
             : "positive velocity and position feedback with integral tracking (paper 002 eq 25)");
-    sub->add_option("--mode", args->modes, "SIGMA2,A1,W2 of a plant mode; repeat")->required()->take_all()->allow_extra_args(false);
-    sub->add_option("--delay", args->spec.delay_s, "plant dead time [s]");
+    CLI::Option* mode = sub->add_option("--mode", args->modes, "SIGMA2,A1,W2 of a plant mode; repeat (required without --from-model)")
+                            ->take_all()->allow_extra_args(false);
+    CLI::Option* delay = sub->add_option("--delay", args->spec.delay_s, "plant dead time [s]");
+    add_from_model(sub, args->from_model, {mode, delay});
     sub->add_option("--ct-gain", args->spec.kt, "kt of Ct(s) = kt/s")->required();
     if (!ppf) sub->add_option("--cd-n1", args->spec.n1, "Cd numerator s coefficient")->required();
     sub->add_option("--cd-n0", args->spec.n0, "Cd numerator constant")->required();
@@ -615,13 +687,20 @@ void add_design_command(CLI::App& app) {
     add_common(sub, *common);
     sub->callback([args, common, ppf] {
       guarded([&] {
-        args->spec.modes = parse_modes(args->modes);
+        if (args->from_model.empty()) {
+          args->spec.modes = parse_modes(args->modes);
+        } else {
+          const PlantModel m = model_for(args->from_model, ppf ? "ppf" : "pvpf", ci::ModelKind::kModal);
+          args->spec.modes = m.modes;
+          args->spec.delay_s = m.delay_s;
+        }
         const c::PositiveFeedbackDesign d = c::design_positive_feedback(args->spec);
         const c::PositiveFeedbackSpec& s = args->spec;
         json j;
         j["plant"] = {{"modes", modes_json(s.modes)}, {"delay_s", s.delay_s}};
         j["coefficients"] = {{"kt", s.kt}, {"n1", s.n1}, {"n0", s.n0}, {"d1", s.d1}, {"d0", s.d0}};
         j["controller"] = "Ct = " + d.Ct.to_string() + ", Cd = " + d.Cd.to_string();
+        if (!args->from_model.empty()) j["from_model"] = args->from_model;
         finish(ppf ? "ppf" : "pvpf", j, d.plant, d.two_dof(), *common);
       });
     });

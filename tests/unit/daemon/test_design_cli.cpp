@@ -209,3 +209,98 @@ TEST(DesignCli, SummaryFormatsItsNumbersAndSaysWhatTheyAre) {
 }
 
 }  // namespace
+
+// ---- design --from-model: the plant from a model file (nanoloop identify --save) --------------
+
+std::string write_model(const std::string& name, const nlohmann::json& model) {
+  const std::string path = ::testing::TempDir() + name;
+  std::ofstream(path) << nlohmann::json{{"model", model}}.dump(2);
+  return path;
+}
+
+// The design's JSON without the key that names the file.
+nlohmann::json without_source(nlohmann::json j) {
+  j.erase("from_model");
+  j.erase("model_delay_unused_s");
+  return j;
+}
+
+// A model file holding the papers' plants gives exactly the design from the papers' flags.
+TEST(DesignCli, FromModelGivesTheDesignOfThePapersFlags) {
+  const std::string so = write_model("nanoloop_fsm_model.json",
+                                     {{"kind", "second-order"}, {"plant-gain", 12.45}, {"plant-w0", 130.1},
+                                      {"plant-zeta", 0.06}, {"delay", 1e-4}, {"rate_hz", 20000}});
+  const nlohmann::json fsm = run_json("design pid-alpha --from-model " + so + " --fc-hz 400 --alpha 3");
+  EXPECT_EQ(fsm["from_model"].get<std::string>(), so);
+  EXPECT_EQ(without_source(fsm), run_json(std::string(kFsm) + " --delay 1e-4 --alpha 3"));
+  EXPECT_NEAR(fsm["plant"]["K"].get<double>(), 12.45, 0.0);
+
+  const nlohmann::json g4 = {{"kind", "modal"},
+                             {"modes", {{1.024e7, 99, 2.025e7}, {1e4, 7.76, 6.026e7}, {62500, 13.01, 6.61e7},
+                                        {122500, 15.86, 9.83e7}}},
+                             {"delay", 105e-6}};
+  const std::string modal = write_model("nanoloop_g4_model.json", g4);
+  const nlohmann::json pi2d = run_json("design pi2d --from-model " + modal + " --radius-ratio 0.8");
+  EXPECT_EQ(without_source(pi2d), run_json(std::string("design pi2d ") + kG4 + " --delay 105e-6 --radius-ratio 0.8"));
+  EXPECT_NEAR(pi2d["coefficients"]["N11"].get<double>(), 2480, 0.5);  // paper 002 eq (20)
+  const std::string ppf = " --ct-gain 973.2 --cd-n0 3.689e7 --cd-d1 1.062e4 --cd-d0 3.977e7";
+  EXPECT_EQ(without_source(run_json("design ppf --from-model " + modal + ppf)),
+            run_json(std::string("design ppf ") + kG4 + " --delay 105e-6" + ppf));
+  const std::string pvpf = " --ct-gain 1771 --cd-n1 -9450 --cd-n0 7.123e7 --cd-d1 1.298e4 --cd-d0 9.687e7";
+  EXPECT_EQ(without_source(run_json("design pvpf --from-model " + modal + pvpf)),
+            run_json(std::string("design pvpf ") + kG4 + " --delay 105e-6" + pvpf));
+
+  const std::string mass = write_model("nanoloop_mass_model.json", {{"kind", "mass"}, {"mass", 1.5}, {"delay", 5e-5}});
+  const std::string di = " --zeta 1 --A 15 --vmax 2 --emax 0.1";
+  const nlohmann::json dij = run_json("design damping-injection --from-model " + mass + di);
+  EXPECT_EQ(without_source(dij), run_json("design damping-injection --mass 1.5" + di));
+  EXPECT_EQ(dij["model_delay_unused_s"].get<double>(), 5e-5);  // the rule has no delay: said, not used
+}
+
+TEST(DesignCli, FromModelRefusesAWrongKindAMissingOrNonFiniteField) {
+  const std::string modal =
+      write_model("nanoloop_modal1.json", {{"kind", "modal"}, {"modes", {{1.024e7, 99, 2.025e7}}}, {"delay", 1e-4}});
+  CliRun r = run("design pid-alpha --from-model " + modal + " --fc-hz 400 --alpha 3");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("the model is of kind 'modal', but pid-alpha designs from a 'second-order' model"),
+            std::string::npos) << r.out;
+  const std::string so = write_model("nanoloop_so1.json", {{"kind", "second-order"}, {"plant-gain", 12.45},
+                                                            {"plant-w0", 130.1}, {"plant-zeta", 0.06}, {"delay", 0}});
+  r = run("design pi2d --from-model " + so);
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("the model is of kind 'second-order', but pi2d designs from a 'modal' model"), std::string::npos)
+      << r.out;
+  r = run("design damping-injection --from-model " + so + " --zeta 1 --A 15 --vmax 2 --emax 0.1");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("damping-injection designs from a 'mass' model"), std::string::npos) << r.out;
+
+  const std::string missing = write_model("nanoloop_so2.json", {{"kind", "second-order"}, {"plant-gain", 12.45},
+                                                                 {"plant-w0", 130.1}, {"delay", 0}});
+  r = run("design pid-alpha --from-model " + missing + " --fc-hz 400 --alpha 3");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find(missing + ": model.plant-zeta is missing"), std::string::npos) << r.out;
+  const std::string nonfinite = write_model("nanoloop_so3.json", {{"kind", "second-order"}, {"plant-gain", 12.45},
+                                                                   {"plant-w0", nullptr}, {"plant-zeta", 0.06}, {"delay", 0}});
+  r = run("design pid-alpha --from-model " + nonfinite + " --fc-hz 400 --alpha 3");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("model.plant-w0 = null is not a finite number"), std::string::npos) << r.out;
+  const std::string badmode = write_model("nanoloop_modal2.json", {{"kind", "modal"}, {"modes", {{1.0, 2.0}}}, {"delay", 0}});
+  r = run("design pi2d --from-model " + badmode);
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("model.modes[0] = [1.0,2.0] must be three finite numbers"), std::string::npos) << r.out;
+  const std::string kind = write_model("nanoloop_kind.json", {{"kind", "fourth-order"}, {"delay", 0}});
+  r = run("design pid-alpha --from-model " + kind + " --fc-hz 400 --alpha 3");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("model.kind 'fourth-order' is not one of second-order, modal, mass"), std::string::npos) << r.out;
+  r = run("design pid-alpha --from-model /nonexistent/m.json --fc-hz 400 --alpha 3");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("cannot read the model file '/nonexistent/m.json'"), std::string::npos) << r.out;
+
+  // The model or the flags, not both; without the model the flags are required.
+  r = run("design pid-alpha --from-model " + so + " --plant-gain 10 --fc-hz 400 --alpha 3");
+  EXPECT_NE(r.code, 0);
+  EXPECT_NE(r.out.find("excludes"), std::string::npos) << r.out;
+  r = run("design pid-alpha --plant-gain 12.45 --plant-w0 130.1 --fc-hz 400 --alpha 3");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("--plant-zeta is required (or --from-model MODEL.json)"), std::string::npos) << r.out;
+}
