@@ -6,6 +6,8 @@ add_library(nanoloop_tools STATIC
   src/simulate_command.cpp
   src/trip_report.cpp
   src/model_file.cpp
+  src/measured_loop.cpp
+  src/autotune.cpp
 )
 target_include_directories(nanoloop_tools PUBLIC include)
 target_link_libraries(nanoloop_tools PUBLIC nanoloop::loader nanoloop::ident nlohmann_json::nlohmann_json fmt::fmt CLI11::CLI11

@@ -1,0 +1,74 @@
+#include "nanoloop/daemon/autotune.hpp"
+
+#include <fmt/format.h>
+
+#include <stdexcept>
+
+namespace nanoloop::daemon {
+
+namespace ci = nanoloop::controllers::ident;
+
+ci::ModelKind autotune_model_kind(const std::string& method) {
+  if (method == "pid-alpha") return ci::ModelKind::kSecondOrder;
+  if (method == "pi2d") return ci::ModelKind::kModal;
+  if (method == "damping-injection") return ci::ModelKind::kMass;
+  if (method == "ppf" || method == "pvpf")
+    throw std::invalid_argument(fmt::format(
+        "--method {}: its coefficients are given, not designed from targets; identify with --save "
+        "MODEL.json and use `nanoloop design {} --from-model MODEL.json` with the coefficients",
+        method, method));
+  throw std::invalid_argument(
+      fmt::format("--method '{}' is not one of pid-alpha, pi2d, damping-injection", method));
+}
+
+namespace {
+
+double need(const std::optional<double>& v, const char* flag, const std::string& method) {
+  if (!v) throw std::invalid_argument(fmt::format("--method {} needs {}", method, flag));
+  return *v;
+}
+
+}  // namespace
+
+std::string autotune_controller_yaml(const std::string& method, const PlantModel& m, const AutotuneTargets& t) {
+  const ci::ModelKind kind = autotune_model_kind(method);
+  if (m.kind != kind)
+    throw std::invalid_argument(fmt::format("the model is of kind '{}', but {} designs from a '{}' model",
+                                            model_kind_name(m.kind), method, model_kind_name(kind)));
+  std::string y = fmt::format("method: {}\n", method);
+  switch (kind) {
+    case ci::ModelKind::kSecondOrder:
+      y += fmt::format("plant-gain: {}\nplant-w0: {}\nplant-zeta: {}\ndelay: {}\n", m.second_order.K,
+                       m.second_order.w0_rad_s, m.second_order.zeta, m.delay_s);
+      y += fmt::format("fc-hz: {}\nalpha: {}\n", need(t.fc_hz, "--fc-hz", method), need(t.alpha, "--alpha", method));
+      if (t.i_taming_hz) y += fmt::format("i-taming-hz: {}\n", *t.i_taming_hz);
+      break;
+    case ci::ModelKind::kModal: {
+      y += "modes:\n";
+      for (const controllers::Mode& mode : m.modes) y += fmt::format("  - [{}, {}, {}]\n", mode.sigma2, mode.a1, mode.w2);
+      y += fmt::format("delay: {}\n", m.delay_s);
+      if (t.radius_ratio) y += fmt::format("radius-ratio: {}\n", *t.radius_ratio);
+      break;
+    }
+    case ci::ModelKind::kMass:
+      y += fmt::format("mass: {}\nzeta: {}\nA: {}\nvmax: {}\nemax: {}\n", m.mass_kg, need(t.zeta, "--zeta", method),
+                       need(t.A, "--A", method), need(t.vmax, "--vmax", method), need(t.emax, "--emax", method));
+      break;
+  }
+  return y;
+}
+
+AutotuneCheck check_on_measurement(const std::string& yaml, double dt_s, controllers::OutputLimits output,
+                                   const std::vector<double>& freq_hz,
+                                   const std::vector<std::complex<double>>& plant, const GateFloors& floors) {
+  AutotuneCheck c;
+  c.yaml = yaml;
+  c.spec = read_controller_text(yaml, "the autotuned controller");
+  const DesignedController designed = design_controller(c.spec);
+  c.coefficients = discretize_controller(c.spec, designed, dt_s, output);
+  c.loop_gain = measured_loop_gain(freq_hz, plant, c.coefficients);
+  c.verdict = judge_measured(measured_margins(freq_hz, c.loop_gain), floors);
+  return c;
+}
+
+}  // namespace nanoloop::daemon
