@@ -19,3 +19,4 @@ nanoloop_add_test(daemon_test_log_limiter SOURCES test_log_limiter.cpp LIBS nano
 target_include_directories(daemon_test_log_limiter PRIVATE ${PROJECT_SOURCE_DIR}/daemon/service/include)
 nanoloop_add_test(daemon_test_plots SOURCES test_plots.cpp LIBS nanoloop::tools)
 nanoloop_add_test(daemon_test_measured_loop SOURCES test_measured_loop.cpp LIBS nanoloop::tools)
+nanoloop_add_test(daemon_test_excitation SOURCES test_excitation.cpp LIBS nanoloop::core nanoloop::ident nanoloop::alloc_counter)
