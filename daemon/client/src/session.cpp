@@ -379,7 +379,7 @@ void TelemetryRecorder::run() {
               axes.clear();
               for (std::uint32_t a = 0; a < s.axes._length; ++a) {
                 const nanoloop_msg_AxisValues& v = s.axes._buffer[a];
-                axes.push_back({v.reference, v.measurement, v.error, v.output, v.state});
+                axes.push_back({v.reference, v.measurement, v.error, v.output, v.state, v.excitation, v.excitation_active});
               }
               sequence_.observe(s.seq);
               (void)pending_.push(s.seq, s.t, axes.data(), axes.size());

@@ -40,8 +40,10 @@ bool TelemetryRecord::push(std::uint64_t seq, double t_s, const AxisValues* axes
   t_s_.push_back(t_s);
   for (std::size_t a = 0; a < n_axes; ++a) {
     values_.insert(values_.end(),
-                   {axes[a].reference, axes[a].measurement, axes[a].error, axes[a].output});
+                   {axes[a].reference, axes[a].measurement, axes[a].error, axes[a].output,
+                    axes[a].excitation});
     state_.push_back(axes[a].state);
+    active_.push_back(axes[a].excitation_active ? 1 : 0);
   }
   return true;
 }
@@ -57,6 +59,7 @@ void TelemetryRecord::append(TelemetryRecord&& o) {
   t_s_.insert(t_s_.end(), o.t_s_.begin(), o.t_s_.end());
   values_.insert(values_.end(), o.values_.begin(), o.values_.end());
   state_.insert(state_.end(), o.state_.begin(), o.state_.end());
+  active_.insert(active_.end(), o.active_.begin(), o.active_.end());
 }
 
 void TelemetryRecord::drop_front(std::size_t k) {
@@ -65,20 +68,23 @@ void TelemetryRecord::drop_front(std::size_t k) {
   const auto na = static_cast<std::ptrdiff_t>(axis_count());
   seq_.erase(seq_.begin(), seq_.begin() + n);
   t_s_.erase(t_s_.begin(), t_s_.begin() + n);
-  values_.erase(values_.begin(), values_.begin() + n * na * 4);
+  values_.erase(values_.begin(), values_.begin() + n * na * static_cast<std::ptrdiff_t>(kFields));
   state_.erase(state_.begin(), state_.begin() + n * na);
+  active_.erase(active_.begin(), active_.begin() + n * na);
 }
 
 void TelemetryRecord::truncate(std::size_t n) {
   if (n >= size()) return;
   seq_.resize(n);
   t_s_.resize(n);
-  values_.resize(n * axis_count() * 4);
+  values_.resize(n * axis_count() * kFields);
   state_.resize(n * axis_count());
+  active_.resize(n * axis_count());
 }
 
 AxisValues TelemetryRecord::axis(std::size_t k, std::size_t a) const noexcept {
-  return {reference(k, a), measurement(k, a), error(k, a), output(k, a), state(k, a)};
+  return {reference(k, a), measurement(k, a), error(k, a), output(k, a), state(k, a), excitation(k, a),
+          excitation_active(k, a)};
 }
 
 SequenceTracker TelemetryRecord::sequence() const noexcept {

@@ -77,7 +77,8 @@ struct Bridge::Telemetry {
     for (std::size_t i = 0; i < axes; ++i) {
       const AxisRecord& a = r.axes[i];
       s.axes._buffer[i] = {a.sample.reference, a.sample.measurement, a.sample.error,
-                           a.sample.output, static_cast<std::uint8_t>(a.state)};
+                           a.sample.output, static_cast<std::uint8_t>(a.state),
+                           a.sample.excitation, a.excitation_active};
     }
   }
 };

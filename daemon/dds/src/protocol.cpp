@@ -61,6 +61,10 @@ std::string to_string(nanoloop_msg_CommandKind kind) {
       return "stop-trajectory";
     case nanoloop_msg_SELECT_CONTROLLER:
       return "select-controller";
+    case nanoloop_msg_START_EXCITATION:
+      return "start-excitation";
+    case nanoloop_msg_STOP_EXCITATION:
+      return "stop-excitation";
   }
   return fmt::format("kind {}", static_cast<int>(kind));
 }
@@ -73,6 +77,8 @@ std::optional<nanoloop_msg_CommandKind> parse_command_kind(std::string_view n) n
   if (n == "set-limits") return nanoloop_msg_SET_LIMITS;
   if (n == "stop-trajectory") return nanoloop_msg_STOP_TRAJECTORY;
   if (n == "select-controller" || n == "select") return nanoloop_msg_SELECT_CONTROLLER;
+  if (n == "start-excitation") return nanoloop_msg_START_EXCITATION;
+  if (n == "stop-excitation") return nanoloop_msg_STOP_EXCITATION;
   return std::nullopt;
 }
 

@@ -6,12 +6,10 @@
 
 namespace nanoloop::daemon {
 
-namespace ci = nanoloop::controllers::ident;
-
-ci::ModelKind autotune_model_kind(const std::string& method) {
-  if (method == "pid-alpha") return ci::ModelKind::kSecondOrder;
-  if (method == "pi2d") return ci::ModelKind::kModal;
-  if (method == "damping-injection") return ci::ModelKind::kMass;
+PlantModelKind autotune_model_kind(const std::string& method) {
+  if (method == "pid-alpha") return PlantModelKind::kSecondOrder;
+  if (method == "pi2d") return PlantModelKind::kModal;
+  if (method == "damping-injection") return PlantModelKind::kMass;
   if (method == "ppf" || method == "pvpf")
     throw std::invalid_argument(fmt::format(
         "--method {}: its coefficients are given, not designed from targets; identify with --save "
@@ -30,28 +28,28 @@ double need(const std::optional<double>& v, const char* flag, const std::string&
 
 }  // namespace
 
-std::string autotune_controller_yaml(const std::string& method, const PlantModel& m, const AutotuneTargets& t) {
-  const ci::ModelKind kind = autotune_model_kind(method);
+std::string autotune_controller_yaml(const std::string& method, const ModelFile& m, const AutotuneTargets& t) {
+  const PlantModelKind kind = autotune_model_kind(method);
   if (m.kind != kind)
     throw std::invalid_argument(fmt::format("the model is of kind '{}', but {} designs from a '{}' model",
-                                            model_kind_name(m.kind), method, model_kind_name(kind)));
+                                            to_string(m.kind), method, to_string(kind)));
   std::string y = fmt::format("method: {}\n", method);
   switch (kind) {
-    case ci::ModelKind::kSecondOrder:
-      y += fmt::format("plant-gain: {}\nplant-w0: {}\nplant-zeta: {}\ndelay: {}\n", m.second_order.K,
-                       m.second_order.w0_rad_s, m.second_order.zeta, m.delay_s);
+    case PlantModelKind::kSecondOrder:
+      y += fmt::format("plant-gain: {}\nplant-w0: {}\nplant-zeta: {}\ndelay: {}\n", m.plant_gain, m.plant_w0,
+                       m.plant_zeta, m.delay);
       y += fmt::format("fc-hz: {}\nalpha: {}\n", need(t.fc_hz, "--fc-hz", method), need(t.alpha, "--alpha", method));
       if (t.i_taming_hz) y += fmt::format("i-taming-hz: {}\n", *t.i_taming_hz);
       break;
-    case ci::ModelKind::kModal: {
+    case PlantModelKind::kModal: {
       y += "modes:\n";
-      for (const controllers::Mode& mode : m.modes) y += fmt::format("  - [{}, {}, {}]\n", mode.sigma2, mode.a1, mode.w2);
-      y += fmt::format("delay: {}\n", m.delay_s);
+      for (const auto& mode : m.modes) y += fmt::format("  - [{}, {}, {}]\n", mode[0], mode[1], mode[2]);
+      y += fmt::format("delay: {}\n", m.delay);
       if (t.radius_ratio) y += fmt::format("radius-ratio: {}\n", *t.radius_ratio);
       break;
     }
-    case ci::ModelKind::kMass:
-      y += fmt::format("mass: {}\nzeta: {}\nA: {}\nvmax: {}\nemax: {}\n", m.mass_kg, need(t.zeta, "--zeta", method),
+    case PlantModelKind::kMass:
+      y += fmt::format("mass: {}\nzeta: {}\nA: {}\nvmax: {}\nemax: {}\n", m.mass, need(t.zeta, "--zeta", method),
                        need(t.A, "--A", method), need(t.vmax, "--vmax", method), need(t.emax, "--emax", method));
       break;
   }

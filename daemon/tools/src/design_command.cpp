@@ -145,19 +145,28 @@ void finish(const std::string& method, json design, const c::TransferFunction& p
   }
 }
 
-namespace ci = nanoloop::controllers::ident;
-
 // --from-model MODEL.json: the model file of `nanoloop identify --save`, checked against the
 // kind the method designs from.
-PlantModel model_for(const std::string& path, const std::string& method, ci::ModelKind wanted) {
-  PlantModel m = read_model_file(path);
+ModelFile model_for(const std::string& path, const std::string& method, PlantModelKind wanted) {
+  ModelFile m;
+  try {
+    m = read_model_file(path);
+  } catch (const std::runtime_error& e) {
+    throw std::invalid_argument(e.what());
+  }
   if (m.kind != wanted)
     throw std::invalid_argument(fmt::format(
         "{}: the model is of kind '{}', but {} designs from a '{}' model (fit one with `nanoloop "
         "identify ... --model {}`)",
-        path, model_kind_name(m.kind), method, model_kind_name(wanted),
-        wanted == ci::ModelKind::kModal ? "modal:N" : std::string(model_kind_name(wanted))));
+        path, to_string(m.kind), method, to_string(wanted),
+        wanted == PlantModelKind::kModal ? "modal:N" : to_string(wanted)));
   return m;
+}
+
+std::vector<c::Mode> modes_of(const ModelFile& m) {
+  std::vector<c::Mode> out;
+  for (const auto& r : m.modes) out.push_back({r[0], r[1], r[2]});
+  return out;
 }
 
 CLI::Option* add_from_model(CLI::App* sub, std::string& path, std::initializer_list<CLI::Option*> plant) {
@@ -540,10 +549,11 @@ void add_design_command(CLI::App& app) {
         if (from_model->empty()) {
           require_plant({gain, w0, zeta});
         } else {
-          const PlantModel m = model_for(*from_model, "pid-alpha", ci::ModelKind::kSecondOrder);
-          const double mass_factor = spec->plant.mass_factor;
-          spec->plant = m.second_order;
-          spec->plant.mass_factor = mass_factor;
+          const ModelFile m = model_for(*from_model, "pid-alpha", PlantModelKind::kSecondOrder);
+          spec->plant.K = m.plant_gain;
+          spec->plant.w0_rad_s = m.plant_w0;
+          spec->plant.zeta = m.plant_zeta;
+          spec->plant.delay_s = m.delay;
         }
         const c::PidAlphaDesign d = c::design_pid_alpha(*spec);
         json j;
@@ -591,9 +601,9 @@ void add_design_command(CLI::App& app) {
           spec.modes = parse_modes(args->modes);
           spec.delay_s = args->delay;
         } else {
-          const PlantModel m = model_for(args->from_model, "pi2d", ci::ModelKind::kModal);
-          spec.modes = m.modes;
-          spec.delay_s = m.delay_s;
+          const ModelFile m = model_for(args->from_model, "pi2d", PlantModelKind::kModal);
+          spec.modes = modes_of(m);
+          spec.delay_s = m.delay;
         }
         spec.radius_ratio = args->ratio;
         spec.ignore_delay = args->ignore_delay;
@@ -640,9 +650,9 @@ void add_design_command(CLI::App& app) {
         if (from_model->empty()) {
           require_plant({mass});
         } else {
-          const PlantModel m = model_for(*from_model, "damping-injection", ci::ModelKind::kMass);
-          spec->mass_kg = m.mass_kg;
-          model_delay = m.delay_s;
+          const ModelFile m = model_for(*from_model, "damping-injection", PlantModelKind::kMass);
+          spec->mass_kg = m.mass;
+          model_delay = m.delay;
         }
         const c::DampingInjectionDesign d = c::design_damping_injection(*spec);
         json j;
@@ -690,9 +700,9 @@ void add_design_command(CLI::App& app) {
         if (args->from_model.empty()) {
           args->spec.modes = parse_modes(args->modes);
         } else {
-          const PlantModel m = model_for(args->from_model, ppf ? "ppf" : "pvpf", ci::ModelKind::kModal);
-          args->spec.modes = m.modes;
-          args->spec.delay_s = m.delay_s;
+          const ModelFile m = model_for(args->from_model, ppf ? "ppf" : "pvpf", PlantModelKind::kModal);
+          args->spec.modes = modes_of(m);
+          args->spec.delay_s = m.delay;
         }
         const c::PositiveFeedbackDesign d = c::design_positive_feedback(args->spec);
         const c::PositiveFeedbackSpec& s = args->spec;

@@ -8,76 +8,130 @@
 
 namespace nanoloop::daemon {
 
-namespace ci = nanoloop::controllers::ident;
 using nlohmann::json;
 
-std::string_view model_kind_name(ci::ModelKind kind) {
-  switch (kind) {
-    case ci::ModelKind::kSecondOrder: return "second-order";
-    case ci::ModelKind::kModal: return "modal";
-    case ci::ModelKind::kMass: return "mass";
+std::string to_string(PlantModelKind k) {
+  switch (k) {
+    case PlantModelKind::kSecondOrder: return "second-order";
+    case PlantModelKind::kModal: return "modal";
+    case PlantModelKind::kMass: return "mass";
   }
   return "?";
 }
 
 namespace {
 
-double finite(const json& model, const char* key, const std::string& source) {
-  if (!model.contains(key)) throw std::invalid_argument(fmt::format("{}: model.{} is missing", source, key));
-  const json& v = model[key];
+double finite(const json& m, const char* key, const std::string& source) {
+  if (!m.contains(key)) throw std::invalid_argument(fmt::format("{}: model.{} is missing", source, key));
+  const json& v = m[key];
   if (!v.is_number() || !std::isfinite(v.get<double>()))
-    throw std::invalid_argument(
-        fmt::format("{}: model.{} = {} is not a finite number", source, key, v.dump()));
+    throw std::invalid_argument(fmt::format("{}: model.{} = {} is not a finite number", source, key, v.dump()));
   return v.get<double>();
+}
+
+double optional_finite(const json& m, const char* key) {
+  return m.contains(key) && m[key].is_number() ? m[key].get<double>() : 0.0;
+}
+
+std::vector<std::array<double, 3>> rows(const json& m, const char* key, const std::string& source, bool required) {
+  std::vector<std::array<double, 3>> out;
+  if (!m.contains(key)) {
+    if (required) throw std::invalid_argument(fmt::format("{}: model.{} is missing", source, key));
+    return out;
+  }
+  const json& a = m[key];
+  if (!a.is_array() || (required && a.empty()))
+    throw std::invalid_argument(
+        fmt::format("{}: model.{} = {} must be a non-empty list of [sigma2, a1, w2]", source, key, a.dump()));
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    const json& row = a[i];
+    bool ok = row.is_array() && row.size() == 3;
+    for (std::size_t k = 0; ok && k < 3; ++k) ok = row[k].is_number() && std::isfinite(row[k].get<double>());
+    if (!ok)
+      throw std::invalid_argument(fmt::format("{}: model.{}[{}] = {} must be three finite numbers [sigma2, a1, w2]",
+                                              source, key, i, row.dump()));
+    out.push_back({row[0].get<double>(), row[1].get<double>(), row[2].get<double>()});
+  }
+  return out;
 }
 
 }  // namespace
 
-PlantModel model_from_json(const json& file, const std::string& source) {
-  if (!file.is_object() || !file.contains("model") || !file["model"].is_object())
-    throw std::invalid_argument(fmt::format("{}: no \"model\" object (a file written by nanoloop identify --save)", source));
-  const json& m = file["model"];
-  if (!m.contains("kind") || !m["kind"].is_string())
-    throw std::invalid_argument(
-        fmt::format("{}: model.kind is missing (one of second-order, modal, mass)", source));
-  const std::string kind = m["kind"].get<std::string>();
-  PlantModel p;
-  if (kind == "second-order") {
-    p.kind = ci::ModelKind::kSecondOrder;
-    p.second_order.K = finite(m, "plant-gain", source);
-    p.second_order.w0_rad_s = finite(m, "plant-w0", source);
-    p.second_order.zeta = finite(m, "plant-zeta", source);
-  } else if (kind == "modal") {
-    p.kind = ci::ModelKind::kModal;
-    if (!m.contains("modes")) throw std::invalid_argument(fmt::format("{}: model.modes is missing", source));
-    const json& modes = m["modes"];
-    if (!modes.is_array() || modes.empty())
-      throw std::invalid_argument(fmt::format(
-          "{}: model.modes = {} must be a non-empty list of [sigma2, a1, w2]", source, modes.dump()));
-    for (std::size_t i = 0; i < modes.size(); ++i) {
-      const json& row = modes[i];
-      bool ok = row.is_array() && row.size() == 3;
-      for (std::size_t k = 0; ok && k < 3; ++k) ok = row[k].is_number() && std::isfinite(row[k].get<double>());
-      if (!ok)
-        throw std::invalid_argument(fmt::format(
-            "{}: model.modes[{}] = {} must be three finite numbers [sigma2, a1, w2]", source, i, row.dump()));
-      p.modes.push_back({row[0].get<double>(), row[1].get<double>(), row[2].get<double>()});
-    }
-  } else if (kind == "mass") {
-    p.kind = ci::ModelKind::kMass;
-    p.mass_kg = finite(m, "mass", source);
-  } else {
-    throw std::invalid_argument(
-        fmt::format("{}: model.kind '{}' is not one of second-order, modal, mass", source, kind));
+json to_json(const ModelFile& m) {
+  json j, se;
+  j["kind"] = to_string(m.kind);
+  switch (m.kind) {
+    case PlantModelKind::kSecondOrder:
+      j["plant-gain"] = m.plant_gain, j["plant-w0"] = m.plant_w0, j["plant-zeta"] = m.plant_zeta;
+      se["plant-gain"] = m.plant_gain_std, se["plant-w0"] = m.plant_w0_std, se["plant-zeta"] = m.plant_zeta_std;
+      break;
+    case PlantModelKind::kModal:
+      j["modes"] = m.modes;
+      se["modes"] = m.modes_std;
+      break;
+    case PlantModelKind::kMass:
+      j["mass"] = m.mass;
+      se["mass"] = m.mass_std;
+      break;
   }
-  p.delay_s = finite(m, "delay", source);
-  p.second_order.delay_s = p.delay_s;
+  j["delay"] = m.delay;
+  se["delay"] = m.delay_std;
+  j["std_error"] = se;
+  if (!m.axis.empty()) j["axis"] = m.axis;
+  if (m.rate_hz > 0) j["rate_hz"] = m.rate_hz;
+  if (!m.input_unit.empty() || !m.output_unit.empty()) j["units"] = {{"input", m.input_unit}, {"output", m.output_unit}};
+  j["delay_includes_hold"] = m.delay_includes_hold;
+  return j;
+}
+
+ModelFile model_from_json(const json& file, const std::string& source) {
+  const json& m = file.is_object() && file.contains("model") && file["model"].is_object() ? file["model"] : file;
+  if (!m.is_object()) throw std::invalid_argument(fmt::format("{}: not a model object", source));
+  if (!m.contains("kind") || !m["kind"].is_string())
+    throw std::invalid_argument(fmt::format("{}: model.kind is missing (one of second-order, modal, mass)", source));
+  const std::string kind = m["kind"].get<std::string>();
+  ModelFile p;
+  const json se = m.contains("std_error") && m["std_error"].is_object() ? m["std_error"] : json::object();
+  if (kind == "second-order") {
+    p.kind = PlantModelKind::kSecondOrder;
+    p.plant_gain = finite(m, "plant-gain", source);
+    p.plant_w0 = finite(m, "plant-w0", source);
+    p.plant_zeta = finite(m, "plant-zeta", source);
+    p.plant_gain_std = optional_finite(se, "plant-gain");
+    p.plant_w0_std = optional_finite(se, "plant-w0");
+    p.plant_zeta_std = optional_finite(se, "plant-zeta");
+  } else if (kind == "modal") {
+    p.kind = PlantModelKind::kModal;
+    p.modes = rows(m, "modes", source, true);
+    p.modes_std = rows(se, "modes", source, false);
+  } else if (kind == "mass") {
+    p.kind = PlantModelKind::kMass;
+    p.mass = finite(m, "mass", source);
+    p.mass_std = optional_finite(se, "mass");
+  } else {
+    throw std::invalid_argument(fmt::format("{}: model.kind '{}' is not one of second-order, modal, mass", source, kind));
+  }
+  p.delay = finite(m, "delay", source);
+  p.delay_std = optional_finite(se, "delay");
   if (m.contains("rate_hz")) p.rate_hz = finite(m, "rate_hz", source);
   if (m.contains("axis") && m["axis"].is_string()) p.axis = m["axis"].get<std::string>();
+  if (m.contains("units") && m["units"].is_object()) {
+    p.input_unit = m["units"].value("input", "");
+    p.output_unit = m["units"].value("output", "");
+  }
+  if (m.contains("delay_includes_hold") && m["delay_includes_hold"].is_boolean())
+    p.delay_includes_hold = m["delay_includes_hold"].get<bool>();
   return p;
 }
 
-PlantModel read_model_file(const std::string& path) {
+void write_model_file(const ModelFile& m, const std::string& path) {
+  std::ofstream out(path);
+  if (!out) throw std::runtime_error(fmt::format("cannot write the model file '{}'", path));
+  out << json{{"model", to_json(m)}}.dump(2) << "\n";
+  if (!out) throw std::runtime_error(fmt::format("cannot write the model file '{}'", path));
+}
+
+ModelFile read_model_file(const std::string& path) {
   std::ifstream in(path);
   if (!in) throw std::invalid_argument(fmt::format("cannot read the model file '{}'", path));
   json j;
@@ -87,41 +141,6 @@ PlantModel read_model_file(const std::string& path) {
     throw std::invalid_argument(fmt::format("{}: not JSON: {}", path, e.what()));
   }
   return model_from_json(j, path);
-}
-
-json model_json(const ci::FitResult& fit, double rate_hz, const std::string& axis) {
-  json m, se;
-  m["kind"] = std::string(model_kind_name(fit.kind));
-  const auto value = [&](std::size_t i) { return fit.parameters.at(i).value; };
-  const auto err = [&](std::size_t i) { return fit.parameters.at(i).std_error; };
-  switch (fit.kind) {
-    case ci::ModelKind::kSecondOrder:
-      m["plant-gain"] = value(0), se["plant-gain"] = err(0);
-      m["plant-w0"] = value(1), se["plant-w0"] = err(1);
-      m["plant-zeta"] = value(2), se["plant-zeta"] = err(2);
-      break;
-    case ci::ModelKind::kModal: {
-      // parameters: sigma2_i, a1_i, w2_i per mode, in the order of fit.modes, then the delay.
-      json modes = json::array(), modes_se = json::array();
-      for (std::size_t i = 0; i < fit.modes.size(); ++i) {
-        const controllers::Mode& mode = fit.modes[i];
-        modes.push_back({mode.sigma2, mode.a1, mode.w2});
-        modes_se.push_back({err(3 * i), err(3 * i + 1), err(3 * i + 2)});
-      }
-      m["modes"] = modes;
-      se["modes"] = modes_se;
-      break;
-    }
-    case ci::ModelKind::kMass:
-      m["mass"] = value(0), se["mass"] = err(0);
-      break;
-  }
-  m["delay"] = fit.delay_s;
-  se["delay"] = fit.parameters.back().std_error;
-  m["std_error"] = se;
-  if (rate_hz > 0) m["rate_hz"] = rate_hz;
-  if (!axis.empty()) m["axis"] = axis;
-  return m;
 }
 
 }  // namespace nanoloop::daemon

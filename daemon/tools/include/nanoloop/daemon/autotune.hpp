@@ -29,12 +29,12 @@ struct AutotuneTargets {
 
 /// The model kind `method` designs from; throws std::invalid_argument for a method autotune
 /// cannot design (ppf/pvpf take their coefficients, not targets).
-[[nodiscard]] controllers::ident::ModelKind autotune_model_kind(const std::string& method);
+[[nodiscard]] PlantModelKind autotune_model_kind(const std::string& method);
 
 /// The controller mapping, as YAML text for an axis's `controller:` (the keys of the config and
 /// of `nanoloop design`), from the fitted model and the targets. Throws std::invalid_argument
 /// naming a missing target or a model of the wrong kind.
-[[nodiscard]] std::string autotune_controller_yaml(const std::string& method, const PlantModel& model,
+[[nodiscard]] std::string autotune_controller_yaml(const std::string& method, const ModelFile& model,
                                                    const AutotuneTargets& targets);
 
 /// The design checked on the measured plant response.

@@ -1,48 +1,63 @@
 #pragma once
-// The plant model file `nanoloop identify --save MODEL.json` writes and `nanoloop design
-// --from-model` / `nanoloop autotune` read. One JSON object:
-//   {"model": {"kind": "second-order", "plant-gain": K, "plant-w0": w0, "plant-zeta": zeta,
-//              "delay": T,                                   (second-order, paper 000)
-//              | "kind": "modal", "modes": [[sigma2, a1, w2], ...], "delay": tau   (paper 002)
-//              | "kind": "mass", "mass": m, "delay": T,      (paper 001)
-//              "std_error": {the same keys}, "rate_hz": fs, "axis": "x", ...},
-//    "frf": {"freq_hz": [...], "re": [...], "im": [...], "std" or "coherence": [...]},
-//    "fit": {...}, "excitation": {...}}
-// The keys are the `nanoloop design` flags without their dashes. The delay includes the hold's
-// T/2 of the sampled loop the model was measured in (controllers/ident/fit.hpp).
-// Reading checks every field the kind needs (present, a finite number; modes: non-empty rows of
-// three) and throws std::invalid_argument naming the file, the field and the value.
+// The plant model file: what `nanoloop identify --save MODEL.json` writes and `nanoloop design
+// --from-model MODEL.json` reads (README "Identify the plant"). JSON, one object:
+//
+//   {
+//     "kind": "second-order" | "modal" | "mass",
+//     second-order:  "plant-gain": K, "plant-w0": w0 [rad/s], "plant-zeta": zeta, "delay": T [s]
+//                    (paper 000: P(s) = K w0 / (s^2 + 2 zeta w0 s + w0^2) e^{-T s})
+//     modal:         "modes": [[sigma2, a1, w2], ...], "delay": tau [s]
+//                    (paper 002 eq (15): P(s) = e^{-tau s} sum sigma2 / (s^2 + a1 s + w2))
+//     mass:          "mass": m [kg or the unit of output/(input s^2)], "delay": T [s]
+//                    (paper 001: P(s) = e^{-T s} / (m s^2))
+//     "std_error": {the same keys, each parameter's standard error},
+//     "axis": "x", "rate_hz": 20000,
+//     "units": {"input": "A", "output": "rad"},
+//     "delay_includes_hold": true, "note": "..."   (the fitted delay includes the hold's T/2)
+//   }
+//
+// The keys are the design flags' and config keys' names, so the numbers can be typed into a
+// config as they are. model_from_json() also takes the whole `nanoloop identify --json` output
+// (it reads its "model" member).
 
+#include <array>
 #include <nlohmann/json.hpp>
 #include <string>
-#include <string_view>
 #include <vector>
-
-#include "nanoloop/controllers/ident/fit.hpp"
-#include "nanoloop/controllers/pi2d.hpp"
-#include "nanoloop/controllers/pid_alpha.hpp"
 
 namespace nanoloop::daemon {
 
-/// "second-order", "modal", "mass".
-[[nodiscard]] std::string_view model_kind_name(controllers::ident::ModelKind kind);
+enum class PlantModelKind { kSecondOrder, kModal, kMass };
 
-struct PlantModel {
-  controllers::ident::ModelKind kind = controllers::ident::ModelKind::kSecondOrder;
-  controllers::SecondOrderPlant second_order;  ///< kSecondOrder (delay_s = delay_s below)
-  std::vector<controllers::Mode> modes;        ///< kModal
-  double mass_kg = 0.0;                        ///< kMass
-  double delay_s = 0.0;                        ///< every kind
-  double rate_hz = 0.0;                        ///< the loop rate it was measured at; 0 if absent
-  std::string axis;                            ///< empty if absent
+/// "second-order", "modal", "mass".
+[[nodiscard]] std::string to_string(PlantModelKind k);
+
+struct ModelFile {
+  PlantModelKind kind = PlantModelKind::kSecondOrder;
+  // second-order
+  double plant_gain = 0.0, plant_w0 = 0.0, plant_zeta = 0.0;
+  // modal: {sigma2, a1, w2} per mode, ascending w2
+  std::vector<std::array<double, 3>> modes;
+  // mass
+  double mass = 0.0;
+  double delay = 0.0;  ///< [s], every kind; includes the sampled loop's hold T/2 when measured
+  /// Standard errors of the same parameters (0 where not known).
+  double plant_gain_std = 0.0, plant_w0_std = 0.0, plant_zeta_std = 0.0;
+  std::vector<std::array<double, 3>> modes_std;
+  double mass_std = 0.0;
+  double delay_std = 0.0;
+  // where it came from
+  std::string axis;
+  double rate_hz = 0.0;          ///< the loop rate of the measurement (0: unknown)
+  std::string input_unit, output_unit;
+  bool delay_includes_hold = true;
 };
 
-/// The "model" object of a file; `source` names it in errors (the path).
-[[nodiscard]] PlantModel model_from_json(const nlohmann::json& file, const std::string& source);
-/// Reads and checks MODEL.json.
-[[nodiscard]] PlantModel read_model_file(const std::string& path);
-/// The "model" object for a fit (parameters, std_error, rate_hz, axis).
-[[nodiscard]] nlohmann::json model_json(const controllers::ident::FitResult& fit, double rate_hz,
-                                        const std::string& axis);
+[[nodiscard]] nlohmann::json to_json(const ModelFile& m);
+/// Throws std::invalid_argument naming `source`, the key, the value and what is allowed.
+[[nodiscard]] ModelFile model_from_json(const nlohmann::json& j, const std::string& source = "model");
+void write_model_file(const ModelFile& m, const std::string& path);
+/// Reads and checks the file (std::invalid_argument / std::runtime_error naming the path).
+[[nodiscard]] ModelFile read_model_file(const std::string& path);
 
 }  // namespace nanoloop::daemon

@@ -48,6 +48,8 @@ struct AxisValues {
   double error = 0.0;
   double output = 0.0;
   std::uint8_t state = 0;
+  double excitation = 0.0;         ///< the identification excitation d injected (0: none)
+  bool excitation_active = false;  ///< a sample of an excitation run (not its fade-out)
 };
 
 /// Samples of one daemon, column-wise (a 10 s record at 50 kHz is 500 000 samples).
@@ -86,19 +88,25 @@ class TelemetryRecord {
   [[nodiscard]] std::uint8_t state(std::size_t k, std::size_t a) const noexcept {
     return state_[k * axis_count() + a];
   }
+  [[nodiscard]] double excitation(std::size_t k, std::size_t a) const noexcept { return v(k, a, 4); }
+  [[nodiscard]] bool excitation_active(std::size_t k, std::size_t a) const noexcept {
+    return active_[k * axis_count() + a] != 0;
+  }
 
   /// Loss within this record, from its sequence numbers.
   [[nodiscard]] SequenceTracker sequence() const noexcept;
 
  private:
   [[nodiscard]] double v(std::size_t k, std::size_t a, std::size_t field) const noexcept {
-    return values_[(k * axis_count() + a) * 4 + field];
+    return values_[(k * axis_count() + a) * kFields + field];
   }
   std::vector<std::string> axis_names_;
   std::vector<std::uint64_t> seq_;
   std::vector<double> t_s_;
-  std::vector<double> values_;       // per sample, per axis: reference, measurement, error, output
-  std::vector<std::uint8_t> state_;  // per sample, per axis
+  static constexpr std::size_t kFields = 5;
+  std::vector<double> values_;  // per sample, per axis: reference, measurement, error, output, excitation
+  std::vector<std::uint8_t> state_;   // per sample, per axis
+  std::vector<std::uint8_t> active_;  // per sample, per axis: excitation_active
 };
 
 /// The CSV of `nanoloop record`: the column names "seq,t_s,x_reference,x_measurement,x_error,
