@@ -86,8 +86,8 @@ SignalConfig read_signal(const OptionReader& c) {
                           : (is_signed ? FieldType::signed_integer : FieldType::unsigned_integer);
   s.field.endian =
       c.choice("endian", "little", {"little", "big"}) == "big" ? Endian::big : Endian::little;
-  s.scale = c.number("scale", 1.0);
-  s.offset = c.number("offset", 0.0);
+  s.scaling.si_per_raw = c.number("scale", 1.0);
+  s.scaling.si_offset = c.number("offset", 0.0);
   s.raw_min = read_code(c, "raw-min");
   s.raw_max = read_code(c, "raw-max");
   if (c.has("min")) s.min = c.number("min", 0.0);
@@ -208,7 +208,14 @@ std::size_t round_up_fd_length(std::size_t n) noexcept {
   return 64;
 }
 
-void validate_config(const SocketCanConfig& c) {
+namespace {
+
+// The ids the receive side listens to (rx) and the ones nanoloop sends (tx), each with what it
+// is, for the conflict messages.
+using IdList = std::vector<std::pair<std::uint32_t, std::string>>;
+
+// The backend-wide keys: interface, rates, receive bounds, SYNC.
+void validate_bus(const SocketCanConfig& c) {
   if (c.interface.empty() || c.interface.size() >= IFNAMSIZ)
     throw OptionError("interface", "\"" + c.interface + "\" must be 1.." +
                                        std::to_string(IFNAMSIZ - 1) + " characters");
@@ -223,10 +230,10 @@ void validate_config(const SocketCanConfig& c) {
   if (c.sync.counter_overflow != 0 && (c.sync.counter_overflow < canopen::kMinSyncOverflow ||
                                        c.sync.counter_overflow > canopen::kMaxSyncOverflow))
     throw OptionError("sync.counter", "must be 0 (no counter) or 2..240 (CiA 301)");
-  // Every id the receive side listens to, and what it is, for the conflict messages.
-  std::vector<std::pair<std::uint32_t, std::string>> rx_ids;
-  std::vector<std::pair<std::uint32_t, std::string>> tx_ids;
-  if (c.sync.enabled) tx_ids.emplace_back(c.sync.id, "sync.id");
+}
+
+// nodes[i]: ids unique and valid, heartbeat time; their heartbeat and EMCY ids are received.
+void validate_nodes(const SocketCanConfig& c, IdList& rx_ids) {
   for (std::size_t i = 0; i < c.nodes.size(); ++i) {
     const NodeConfig& n = c.nodes[i];
     const std::string key = "nodes[" + std::to_string(i) + "]";
@@ -246,105 +253,141 @@ void validate_config(const SocketCanConfig& c) {
   // id is received too, and conflicts like any other.
   for (std::size_t i = 0; i < c.frames.size(); ++i) {
     const std::uint8_t node = c.frames[i].node;
-    if (node < canopen::kMinNode || node > canopen::kMaxNode) continue;  // 0, or refused below
+    if (node < canopen::kMinNode || node > canopen::kMaxNode) continue;  // 0, or refused later
     bool known = false;
     for (const NodeConfig& n : c.nodes) known = known || n.id == node;
     for (std::size_t j = 0; j < i; ++j) known = known || c.frames[j].node == node;
     if (!known) rx_ids.emplace_back(canopen::emcy_cob_id(node), frame_key(i) + ".node EMCY");
   }
+}
+
+// A frame's own keys (id width, node, FD settings, deadline/divisor, length); returns the
+// longest payload the frame may have.
+std::size_t validate_frame(const SocketCanConfig& c, const FrameConfig& f, const std::string& fk) {
+  const bool in = f.direction == hal::Direction::input;
+  if (f.id > (f.extended ? CAN_EFF_MASK : CAN_SFF_MASK))
+    throw OptionError(fk + ".id", hex(f.id) + (f.extended ? " is not a 29-bit id"
+                                                          : " is not an 11-bit id (extended: true?)"));
+  if (f.node != 0 && (f.node < canopen::kMinNode || f.node > canopen::kMaxNode))
+    throw OptionError(fk + ".node", std::to_string(f.node) + " is not a CANopen node id (1..127)");
+  if (f.fd && !c.fd) throw OptionError(fk + ".fd", "needs fd: true for the backend");
+  if (f.brs && !f.fd) throw OptionError(fk + ".brs", "bit rate switch is a CAN FD frame setting");
+  if (in && !(f.deadline_s > 0.0 && std::isfinite(f.deadline_s)))
+    throw OptionError(fk + ".deadline-s", "must be finite and > 0");
+  if (!in && f.divisor < 1) throw OptionError(fk + ".divisor", "must be >= 1");
+  if (f.signals.empty()) throw OptionError(fk + ".channels", "a frame maps one or more channels");
+  const std::size_t max_len = f.fd || (in && c.fd) ? 64u : 8u;
+  if (f.length) {
+    if (*f.length > max_len)
+      throw OptionError(fk + ".length",
+                        std::to_string(*f.length) + " bytes do not fit a " +
+                            (max_len == 8 ? "classic CAN frame (0..8)" : "CAN FD frame (0..64)"));
+    if (!in && f.fd && !is_fd_length(*f.length))
+      throw OptionError(fk + ".length", std::to_string(*f.length) +
+                                            " is not a CAN FD length (0..8, 12, 16, 20, 24, 32, "
+                                            "48, 64)");
+  }
+  return max_len;
+}
+
+// The field's geometry: width, shift, float rules, inside a frame of frame_len bytes.
+void validate_field(const Field& fl, std::size_t frame_len, const std::string& sk) {
+  if (fl.bits < 1 || fl.bits > 64) throw OptionError(sk + ".bits", "must lie in [1, 64]");
+  if (fl.bit > 7) throw OptionError(sk + ".bit", "must lie in [0, 7]");
+  if (fl.type == FieldType::ieee_float && !(fl.bits == 32 || fl.bits == 64))
+    throw OptionError(sk + ".bits", "a float field is 32 or 64 bits wide");
+  if (fl.type == FieldType::ieee_float && fl.bit != 0)
+    throw OptionError(sk + ".bit", "a float field starts at bit 0 of its byte");
+  if (fl.container_bytes() > 8)
+    throw OptionError(sk + ".bits", "bit + bits = " + std::to_string(fl.bit + fl.bits) +
+                                        ": a field spans at most 8 bytes");
+  if (fl.end() > frame_len)
+    throw OptionError(sk + ".byte", "the field ends at byte " + std::to_string(fl.end()) +
+                                        ", beyond the frame's " + std::to_string(frame_len) +
+                                        " bytes");
+}
+
+// The conversion and the ranges: scale/offset, raw codes fitting the field, SI min/max.
+void validate_conversion(const SignalConfig& s, const std::string& sk) {
+  const Field& fl = s.field;
+  if (!(std::isfinite(s.scaling.si_per_raw) && s.scaling.si_per_raw != 0.0))
+    throw OptionError(sk + ".scale", "must be finite and non-zero");
+  if (!std::isfinite(s.scaling.si_offset)) throw OptionError(sk + ".offset", "must be finite");
+  if (fl.type == FieldType::ieee_float && (s.raw_min || s.raw_max))
+    throw OptionError(sk + (s.raw_min ? ".raw-min" : ".raw-max"),
+                      "a float field has no raw code range (use min/max)");
+  const bool sg = fl.is_signed();
+  const auto check_fits = [&](const std::optional<std::uint64_t>& code, const char* name) {
+    if (code && (code_less(*code, min_code(fl), sg) || code_less(max_code(fl), *code, sg)))
+      throw OptionError(sk + "." + name, "does not fit a " +
+                                             std::string(sg ? "signed " : "unsigned ") +
+                                             std::to_string(fl.bits) + "-bit field");
+  };
+  check_fits(s.raw_min, "raw-min");
+  check_fits(s.raw_max, "raw-max");
+  if (s.raw_min && s.raw_max && code_less(*s.raw_max, *s.raw_min, sg))
+    throw OptionError(sk + ".raw-max", "must be >= raw-min");
+  if (s.min && !std::isfinite(*s.min)) throw OptionError(sk + ".min", "must be finite");
+  if (s.max && !std::isfinite(*s.max)) throw OptionError(sk + ".max", "must be finite");
+  if (s.min && s.max && *s.max < *s.min) throw OptionError(sk + ".max", "must be >= min");
+}
+
+// Frame i's channels: names unique across the backend, fields, conversions, and for outputs
+// no two fields sharing a bit.
+void validate_signals(const SocketCanConfig& c, std::size_t i, std::size_t max_len,
+                      std::vector<std::string>& names) {
+  const FrameConfig& f = c.frames[i];
+  std::array<std::uint64_t, 8> used{};
+  for (std::size_t j = 0; j < f.signals.size(); ++j) {
+    const SignalConfig& s = f.signals[j];
+    const std::string sk = signal_key(i, j);
+    if (s.name.empty()) throw OptionError(sk + ".name", "must not be empty");
+    for (const std::string& n : names)
+      if (n == s.name) throw OptionError(sk + ".name", "\"" + s.name + "\" is already a channel");
+    names.push_back(s.name);
+    validate_field(s.field, f.length ? *f.length : max_len, sk);
+    validate_conversion(s, sk);
+    if (f.direction == hal::Direction::output) {
+      bool overlap = false;
+      mark_bits(s.field, used, overlap);
+      if (overlap) throw OptionError(sk + ".byte", "overlaps another channel of this output frame");
+    }
+  }
+}
+
+// An id is used once: by one frame, and either received or sent.
+void claim_id(const FrameConfig& f, const std::string& fk, IdList& rx_ids, IdList& tx_ids) {
+  const bool in = f.direction == hal::Direction::input;
+  const std::uint32_t key = rx_key(f.id, f.extended);
+  auto& list = in ? rx_ids : tx_ids;
+  auto& other = in ? tx_ids : rx_ids;
+  for (const auto& [k, what] : list)
+    if (k == key) throw OptionError(fk + ".id", id_text(key) + " is already used by " + what);
+  for (const auto& [k, what] : other)
+    if (k == key)
+      throw OptionError(fk + ".id", id_text(key) + " is already used by " + what +
+                                        " (an id is either received or sent)");
+  list.emplace_back(key, fk);
+}
+
+}  // namespace
+
+void validate_config(const SocketCanConfig& c) {
+  validate_bus(c);
+  IdList rx_ids;
+  IdList tx_ids;
+  if (c.sync.enabled) tx_ids.emplace_back(c.sync.id, "sync.id");
+  validate_nodes(c, rx_ids);
   for (const auto& [id, what] : rx_ids)
     if (c.sync.enabled && id == c.sync.id)
       throw OptionError("sync.id", hex(id) + " is already used by " + what +
                                        " (an id is either received or sent)");
   std::vector<std::string> names;
   for (std::size_t i = 0; i < c.frames.size(); ++i) {
-    const FrameConfig& f = c.frames[i];
     const std::string fk = frame_key(i);
-    const bool in = f.direction == hal::Direction::input;
-    if (f.id > (f.extended ? CAN_EFF_MASK : CAN_SFF_MASK))
-      throw OptionError(fk + ".id",
-                        hex(f.id) + (f.extended ? " is not a 29-bit id"
-                                                : " is not an 11-bit id (extended: true?)"));
-    if (f.node != 0 && (f.node < canopen::kMinNode || f.node > canopen::kMaxNode))
-      throw OptionError(fk + ".node",
-                        std::to_string(f.node) + " is not a CANopen node id (1..127)");
-    if (f.fd && !c.fd) throw OptionError(fk + ".fd", "needs fd: true for the backend");
-    if (f.brs && !f.fd) throw OptionError(fk + ".brs", "bit rate switch is a CAN FD frame setting");
-    if (in && !(f.deadline_s > 0.0 && std::isfinite(f.deadline_s)))
-      throw OptionError(fk + ".deadline-s", "must be finite and > 0");
-    if (!in && f.divisor < 1) throw OptionError(fk + ".divisor", "must be >= 1");
-    if (f.signals.empty()) throw OptionError(fk + ".channels", "a frame maps one or more channels");
-    const std::size_t max_len = f.fd || (in && c.fd) ? 64u : 8u;
-    if (f.length) {
-      if (*f.length > max_len)
-        throw OptionError(fk + ".length",
-                          std::to_string(*f.length) + " bytes do not fit a " +
-                              (max_len == 8 ? "classic CAN frame (0..8)" : "CAN FD frame (0..64)"));
-      if (!in && f.fd && !is_fd_length(*f.length))
-        throw OptionError(fk + ".length", std::to_string(*f.length) +
-                                              " is not a CAN FD length (0..8, 12, 16, 20, 24, 32, "
-                                              "48, 64)");
-    }
-    std::array<std::uint64_t, 8> used{};
-    for (std::size_t j = 0; j < f.signals.size(); ++j) {
-      const SignalConfig& s = f.signals[j];
-      const std::string sk = signal_key(i, j);
-      if (s.name.empty()) throw OptionError(sk + ".name", "must not be empty");
-      for (const std::string& n : names)
-        if (n == s.name) throw OptionError(sk + ".name", "\"" + s.name + "\" is already a channel");
-      names.push_back(s.name);
-      const Field& fl = s.field;
-      if (fl.bits < 1 || fl.bits > 64) throw OptionError(sk + ".bits", "must lie in [1, 64]");
-      if (fl.bit > 7) throw OptionError(sk + ".bit", "must lie in [0, 7]");
-      if (fl.type == FieldType::ieee_float && !(fl.bits == 32 || fl.bits == 64))
-        throw OptionError(sk + ".bits", "a float field is 32 or 64 bits wide");
-      if (fl.type == FieldType::ieee_float && fl.bit != 0)
-        throw OptionError(sk + ".bit", "a float field starts at bit 0 of its byte");
-      if (fl.container_bytes() > 8)
-        throw OptionError(sk + ".bits", "bit + bits = " + std::to_string(fl.bit + fl.bits) +
-                                            ": a field spans at most 8 bytes");
-      const std::size_t frame_len = f.length ? *f.length : max_len;
-      if (fl.end() > frame_len)
-        throw OptionError(sk + ".byte", "the field ends at byte " + std::to_string(fl.end()) +
-                                            ", beyond the frame's " + std::to_string(frame_len) +
-                                            " bytes");
-      if (!(std::isfinite(s.scale) && s.scale != 0.0))
-        throw OptionError(sk + ".scale", "must be finite and non-zero");
-      if (!std::isfinite(s.offset)) throw OptionError(sk + ".offset", "must be finite");
-      if (fl.type == FieldType::ieee_float && (s.raw_min || s.raw_max))
-        throw OptionError(sk + (s.raw_min ? ".raw-min" : ".raw-max"),
-                          "a float field has no raw code range (use min/max)");
-      const bool sg = fl.is_signed();
-      const auto check_fits = [&](const std::optional<std::uint64_t>& code, const char* name) {
-        if (code && (code_less(*code, min_code(fl), sg) || code_less(max_code(fl), *code, sg)))
-          throw OptionError(sk + "." + name, "does not fit a " +
-                                                 std::string(sg ? "signed " : "unsigned ") +
-                                                 std::to_string(fl.bits) + "-bit field");
-      };
-      check_fits(s.raw_min, "raw-min");
-      check_fits(s.raw_max, "raw-max");
-      if (s.raw_min && s.raw_max && code_less(*s.raw_max, *s.raw_min, sg))
-        throw OptionError(sk + ".raw-max", "must be >= raw-min");
-      if (s.min && !std::isfinite(*s.min)) throw OptionError(sk + ".min", "must be finite");
-      if (s.max && !std::isfinite(*s.max)) throw OptionError(sk + ".max", "must be finite");
-      if (s.min && s.max && *s.max < *s.min) throw OptionError(sk + ".max", "must be >= min");
-      if (!in) {
-        bool overlap = false;
-        mark_bits(fl, used, overlap);
-        if (overlap)
-          throw OptionError(sk + ".byte", "overlaps another channel of this output frame");
-      }
-    }
-    const std::uint32_t key = rx_key(f.id, f.extended);
-    auto& list = in ? rx_ids : tx_ids;
-    auto& other = in ? tx_ids : rx_ids;
-    for (const auto& [k, what] : list)
-      if (k == key) throw OptionError(fk + ".id", id_text(key) + " is already used by " + what);
-    for (const auto& [k, what] : other)
-      if (k == key)
-        throw OptionError(fk + ".id", id_text(key) + " is already used by " + what +
-                                          " (an id is either received or sent)");
-    list.emplace_back(key, fk);
+    const std::size_t max_len = validate_frame(c, c.frames[i], fk);
+    validate_signals(c, i, max_len, names);
+    claim_id(c.frames[i], fk, rx_ids, tx_ids);
   }
   if (names.empty()) throw OptionError("frames", "missing: at least one frame with a channel");
   if (rx_ids.size() > kMaxKernelFilters)

@@ -52,11 +52,11 @@ hal::Range default_range(const SignalConfig& s, hal::Direction dir, std::uint64_
   if (s.field.type == FieldType::ieee_float) {
     if (dir == hal::Direction::input || s.field.bits == 64) return {};
     // An output binary32 field holds up to FLT_MAX; beyond it the value would be infinite.
-    a = s.scale * -static_cast<double>(std::numeric_limits<float>::max()) + s.offset;
-    b = s.scale * static_cast<double>(std::numeric_limits<float>::max()) + s.offset;
+    a = s.scaling.to_si(-static_cast<double>(std::numeric_limits<float>::max()));
+    b = s.scaling.to_si(static_cast<double>(std::numeric_limits<float>::max()));
   } else {
-    a = s.scale * code_value(lo, s.field) + s.offset;
-    b = s.scale * code_value(hi, s.field) + s.offset;
+    a = s.scaling.to_si(code_value(lo, s.field));
+    b = s.scaling.to_si(code_value(hi, s.field));
   }
   hal::Range r{std::min(a, b), std::max(a, b)};
   if (!std::isfinite(r.min)) r.min = -std::numeric_limits<double>::infinity();
@@ -116,14 +116,13 @@ FrameCodec::FrameCodec(const SocketCanConfig& config) : config_(config) {
     for (const SignalConfig& s : f.signals) {
       Conversion c;
       c.field = s.field;
-      c.scale = s.scale;
-      c.offset = s.offset;
+      c.scaling = s.scaling;
       c.raw_min = s.raw_min.value_or(min_code(s.field));
       c.raw_max = s.raw_max.value_or(max_code(s.field));
       c.range = default_range(s, f.direction, c.raw_min, c.raw_max);
       if (s.min) c.range.min = *s.min;
       if (s.max) c.range.max = *s.max;
-      const hal::ChannelInfo info{s.name, f.direction, s.unit, hal::Scaling{s.scale, s.offset},
+      const hal::ChannelInfo info{s.name, f.direction, s.unit, s.scaling,
                                   c.range};
       if (f.direction == hal::Direction::input) {
         in_.push_back({c, static_cast<std::uint16_t>(in_frames_.size() - 1)});
@@ -187,7 +186,7 @@ void FrameCodec::reset_outputs() noexcept {
   // before the first pack() carries it, not whatever zero bytes would mean.
   for (OutChannel& c : out_) {
     c.applied = c.conv.range.clamp(0.0);
-    const double raw = (c.applied - c.conv.offset) / c.conv.scale;
+    const double raw = c.conv.scaling.to_raw(c.applied);
     const std::uint64_t code =
         c.conv.field.type == FieldType::ieee_float
             ? float_code(raw, c.conv.field)
@@ -265,7 +264,7 @@ void FrameCodec::on_input(InFrame& f, std::span<const std::uint8_t> data,
     const Conversion& cv = c.conv;
     const std::uint64_t code = extract_code(data, cv.field);
     const double raw = code_value(code, cv.field);
-    c.value = cv.scale * raw + cv.offset;
+    c.value = cv.scaling.to_si(raw);
     if (cv.field.type == FieldType::ieee_float) {
       c.value_status =
           std::isfinite(raw) ? hal::classify(in_info_[i], c.value) : hal::SampleStatus::fault;
@@ -399,7 +398,7 @@ void FrameCodec::pack(std::span<const double> values, hal::CycleStatus& status) 
       v = cv.range.clamp(v);
     }
     c.applied = v;
-    const double raw = (v - cv.offset) / cv.scale;
+    const double raw = cv.scaling.to_raw(v);
     std::uint64_t code = 0;
     if (cv.field.type == FieldType::ieee_float) {
       code = float_code(raw, cv.field);

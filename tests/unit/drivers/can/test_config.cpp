@@ -143,8 +143,8 @@ TEST(CanConfig, EveryFieldKeyIsRead) {
   EXPECT_EQ(s.field.bit, 3);
   EXPECT_EQ(s.field.type, FieldType::signed_integer);
   EXPECT_EQ(s.field.endian, Endian::big);
-  EXPECT_DOUBLE_EQ(s.scale, -0.5);
-  EXPECT_DOUBLE_EQ(s.offset, 7.0);
+  EXPECT_DOUBLE_EQ(s.scaling.si_per_raw, -0.5);
+  EXPECT_DOUBLE_EQ(s.scaling.si_offset, 7.0);
   EXPECT_EQ(static_cast<std::int64_t>(*s.raw_min), -0x7FFF);
   EXPECT_EQ(static_cast<std::int64_t>(*s.raw_max), 32000);
   EXPECT_EQ(*s.min, -100.0);

@@ -72,8 +72,7 @@ struct SignalConfig {
   std::string name;
   std::string unit;
   Field field;
-  double scale = 1.0;  ///< SI = scale * raw + offset
-  double offset = 0.0;
+  hal::Scaling scaling;  ///< SI = scale * raw + offset (keys scale, offset)
   std::optional<std::uint64_t> raw_min;  ///< code patterns (field.hpp); integer fields only
   std::optional<std::uint64_t> raw_max;
   std::optional<double> min;  ///< SI range

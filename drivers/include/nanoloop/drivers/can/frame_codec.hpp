@@ -154,8 +154,7 @@ class FrameCodec {
  private:
   struct Conversion {
     Field field;
-    double scale = 1.0;
-    double offset = 0.0;
+    hal::Scaling scaling;  ///< SI = scaling.to_si(raw), as the channel's ChannelInfo says
     std::uint64_t raw_min = 0;
     std::uint64_t raw_max = 0;
     hal::Range range;
