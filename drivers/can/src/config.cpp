@@ -230,6 +230,60 @@ void validate_bus(const SocketCanConfig& c) {
   if (c.sync.counter_overflow != 0 && (c.sync.counter_overflow < canopen::kMinSyncOverflow ||
                                        c.sync.counter_overflow > canopen::kMaxSyncOverflow))
     throw OptionError("sync.counter", "must be 0 (no counter) or 2..240 (CiA 301)");
+  if (!(c.sdo_timeout_s > 0.0) || !std::isfinite(c.sdo_timeout_s))
+    throw OptionError("sdo-timeout-s", "must be finite and > 0");
+}
+
+// nanoloop's own heartbeat, and the consumer times the nodes are given for it: the producer id
+// is nobody else's, its COB-ID is sent; each node written by SDO sends and receives its SDO ids.
+void validate_heartbeat(const SocketCanConfig& c, IdList& rx_ids, IdList& tx_ids) {
+  const HeartbeatConfig& h = c.heartbeat;
+  if (h.node_id != 0) {
+    if (h.node_id < canopen::kMinNode || h.node_id > canopen::kMaxNode)
+      throw OptionError("heartbeat.node-id",
+                        std::to_string(h.node_id) + " is not a CANopen node id (1..127)");
+    for (std::size_t i = 0; i < c.nodes.size(); ++i)
+      if (c.nodes[i].id == h.node_id)
+        throw OptionError("heartbeat.node-id", std::to_string(h.node_id) + " is nodes[" +
+                                                   std::to_string(i) +
+                                                   "]: nanoloop needs a node id of its own");
+    for (std::size_t i = 0; i < c.frames.size(); ++i)
+      if (c.frames[i].node == h.node_id)
+        throw OptionError("heartbeat.node-id", std::to_string(h.node_id) + " is the node of " +
+                                                   frame_key(i) +
+                                                   ": nanoloop needs a node id of its own");
+    if (!(h.period_s > 0.0) || !std::isfinite(h.period_s))
+      throw OptionError("heartbeat.period-s", "must be finite and > 0");
+    if (h.period_s * 1000.0 > 65535.0)
+      throw OptionError("heartbeat.period-s", "must be at most 65.535 s (CiA 301 1017h, ms)");
+    tx_ids.emplace_back(canopen::heartbeat_cob_id(h.node_id), "heartbeat.node-id");
+  }
+  for (std::size_t i = 0; i < c.nodes.size(); ++i) {
+    const NodeConfig& n = c.nodes[i];
+    const std::string key = "nodes[" + std::to_string(i) + "]";
+    const double t = n.consumer_heartbeat_s;
+    if (!(t >= 0.0) || !std::isfinite(t))
+      throw OptionError(key + ".consumer-heartbeat-s", "must be finite and >= 0");
+    if (n.consumer_subindex < 1 || n.consumer_subindex > 127)
+      throw OptionError(key + ".consumer-subindex",
+                        std::to_string(n.consumer_subindex) + " must lie in [1, 127]");
+    if (t == 0.0) continue;
+    if (h.node_id == 0)
+      throw OptionError(key + ".consumer-heartbeat-s",
+                        "needs heartbeat.node-id: the node would watch a heartbeat nobody sends");
+    const double ms = t * 1000.0;
+    if (std::abs(ms - std::round(ms)) > 1e-6 || std::round(ms) < 1.0 || std::round(ms) > 65535.0)
+      throw OptionError(key + ".consumer-heartbeat-s",
+                        std::to_string(t) +
+                            " s: must be whole milliseconds, 0.001..65.535 s (CiA 301 1016h)");
+    if (t < 2.0 * h.period_s)
+      throw OptionError(key + ".consumer-heartbeat-s",
+                        std::to_string(t) + " s must be at least twice heartbeat.period-s (" +
+                            std::to_string(h.period_s) +
+                            " s), so one late heartbeat does not disable the drive");
+    tx_ids.emplace_back(canopen::sdo_request_cob_id(n.id), key + " SDO request");
+    rx_ids.emplace_back(canopen::sdo_response_cob_id(n.id), key + " SDO response");
+  }
 }
 
 // nodes[i]: ids unique and valid, heartbeat time; their heartbeat and EMCY ids are received.
@@ -378,6 +432,7 @@ void validate_config(const SocketCanConfig& c) {
   IdList tx_ids;
   if (c.sync.enabled) tx_ids.emplace_back(c.sync.id, "sync.id");
   validate_nodes(c, rx_ids);
+  validate_heartbeat(c, rx_ids, tx_ids);
   for (const auto& [id, what] : rx_ids)
     if (c.sync.enabled && id == c.sync.id)
       throw OptionError("sync.id", hex(id) + " is already used by " + what +
@@ -412,6 +467,14 @@ SocketCanConfig socketcan_config_from_options(const hal::Options& options) {
     c.sync.id = static_cast<std::uint32_t>(*id);
   c.sync.divisor = static_cast<std::uint32_t>(s.integer("divisor", 1, 1, 1000000));
   c.sync.counter_overflow = static_cast<std::uint8_t>(s.integer("counter", 0, 0, 240));
+  c.sdo_timeout_s = r.positive("sdo-timeout-s", c.sdo_timeout_s);
+  const OptionReader h = r.child("heartbeat");
+  if (const auto id = read_int(h, "node-id", canopen::kMinNode, canopen::kMaxNode))
+    c.heartbeat.node_id = static_cast<std::uint8_t>(*id);
+  if (h.has("period-s") && c.heartbeat.node_id == 0)
+    throw OptionError(h.full_key("period-s"),
+                      "needs heartbeat.node-id (nanoloop's own node id, 1..127)");
+  c.heartbeat.period_s = h.positive("period-s", c.heartbeat.period_s);
   const std::size_t nn = r.list_size("nodes");
   for (std::size_t i = 0; i < nn; ++i) {
     const OptionReader n = r.element("nodes", i);
@@ -421,6 +484,8 @@ SocketCanConfig socketcan_config_from_options(const hal::Options& options) {
     node.id = static_cast<std::uint8_t>(*id);
     node.heartbeat_s = n.non_negative("heartbeat-s", 0.0);
     node.emcy = n.boolean("emcy", true);
+    node.consumer_heartbeat_s = n.non_negative("consumer-heartbeat-s", 0.0);
+    node.consumer_subindex = static_cast<std::uint8_t>(n.integer("consumer-subindex", 1, 1, 127));
     c.nodes.push_back(node);
   }
   const std::size_t nf = r.list_size("frames");

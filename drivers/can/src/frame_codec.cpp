@@ -27,6 +27,29 @@ std::string_view canopen::to_string(NmtState s) noexcept {
   return "?";
 }
 
+std::string_view canopen::sdo_abort_text(std::uint32_t code) noexcept {
+  switch (code) {
+    case 0x05040000:
+      return "SDO protocol timed out";
+    case 0x06010002:
+      return "attempt to write a read-only object";
+    case 0x06020000:
+      return "object does not exist in the object dictionary";
+    case 0x06090011:
+      return "sub-index does not exist";
+    case 0x06090030:
+      return "invalid value for parameter (download only)";
+    case 0x06040043:
+      return "general parameter incompatibility";
+    case 0x08000020:
+      return "data cannot be transferred or stored to the application";
+    case 0x08000022:
+      return "data cannot be transferred or stored because of the present device state";
+    default:
+      return "";
+  }
+}
+
 namespace {
 
 constexpr std::size_t kDataOffset = 8;  // offsetof(can_frame, data) == offsetof(canfd_frame, data)
@@ -146,12 +169,20 @@ FrameCodec::FrameCodec(const SocketCanConfig& config) : config_(config) {
   sync_.size = kClassicRecord;
   put_u32(sync_.bytes, config_.sync.id);
   sync_.bytes[4] = config_.sync.counter_overflow != 0 ? 1 : 0;
+  heartbeat_.size = kClassicRecord;
+  put_u32(heartbeat_.bytes, canopen::heartbeat_cob_id(config_.heartbeat.node_id));
+  heartbeat_.bytes[4] = 1;
+  heartbeat_.bytes[kDataOffset] = static_cast<std::uint8_t>(canopen::NmtState::operational);
+  set_heartbeat_divisor(1);
   reset();
 }
 
 std::vector<std::uint32_t> FrameCodec::receive_ids() const {
   std::vector<std::uint32_t> ids;
   for (const RxEntry& e : index_) ids.push_back(e.key);
+  // open() waits for the SDO answers of the nodes it gives a consumer heartbeat time.
+  for (const NodeConfig& n : config_.nodes)
+    if (n.consumer_heartbeat_s > 0.0) ids.push_back(canopen::sdo_response_cob_id(n.id));
   return ids;
 }
 
@@ -427,6 +458,8 @@ std::size_t FrameCodec::collect_due(std::uint64_t cycle, std::span<const TxRecor
     }
     out[n++] = &sync_;
   }
+  if (heartbeat_divisor_ != 0 && cycle % heartbeat_divisor_ == 0 && n < out.size())
+    out[n++] = &heartbeat_;
   return n;
 }
 

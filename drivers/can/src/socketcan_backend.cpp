@@ -5,6 +5,7 @@
 #include <linux/can/error.h>
 #include <linux/can/raw.h>
 #include <net/if.h>
+#include <poll.h>
 #include <sys/ioctl.h>
 #include <sys/socket.h>
 #include <unistd.h>
@@ -13,6 +14,7 @@
 #include <array>
 #include <cerrno>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <ctime>
 #include <stdexcept>
@@ -68,6 +70,9 @@ SocketCanBackend::SocketCanBackend(const SocketCanConfig& config, double sample_
                        std::to_string(static_cast<int>(std::lround(load * 100.0))) + " % of " +
                        std::to_string(c.bitrate) + " bit/s at " + std::to_string(1.0 / period_s_) +
                        " Hz: lower the loop rate, raise the divisors, or pack the outputs tighter");
+  // The heartbeat never comes later than heartbeat.period-s: floor, at least every cycle.
+  codec_.set_heartbeat_divisor(static_cast<std::uint32_t>(
+      std::clamp(std::floor(c.heartbeat.period_s / period_s_ + 1e-9), 1.0, 4.0e9)));
   const double budget_s = c.rx_budget_s > 0.0 ? c.rx_budget_s : 0.25 * period_s_;
   rx_budget_ns_ = static_cast<std::int64_t>(std::llround(budget_s * 1e9));
   buf_ = std::make_unique<Buffers>();
@@ -167,9 +172,82 @@ void SocketCanBackend::open() {
   }
   // Records queued before the filter was set, or before this open, say nothing about now.
   discard_queued();
+  try {
+    write_consumer_times();
+  } catch (...) {
+    close();
+    throw;
+  }
   codec_.reset();
   tx_cycle_ = 0;
   tx_drop_run_ = 0;
+}
+
+void SocketCanBackend::write_consumer_times() {
+  const SocketCanConfig& c = codec_.config();
+  for (std::size_t i = 0; i < c.nodes.size(); ++i) {
+    const NodeConfig& n = c.nodes[i];
+    if (!(n.consumer_heartbeat_s > 0.0)) continue;
+    const auto ms = static_cast<std::uint16_t>(std::lround(n.consumer_heartbeat_s * 1000.0));
+    const std::array<std::uint8_t, 8> request = canopen::sdo_download_u32(
+        canopen::kConsumerHeartbeatObject, n.consumer_subindex,
+        canopen::consumer_heartbeat_entry(c.heartbeat.node_id, ms));
+    const std::string what = "socketcan backend on " + c.interface + ": node " +
+                             std::to_string(n.id) + ", writing its heartbeat consumer time " +
+                             "(object 0x1016 sub " + std::to_string(n.consumer_subindex) + " = " +
+                             std::to_string(ms) + " ms for node " +
+                             std::to_string(c.heartbeat.node_id) + ", nodes[" +
+                             std::to_string(i) + "].consumer-heartbeat-s) by SDO: ";
+    can_frame f{};
+    f.can_id = canopen::sdo_request_cob_id(n.id);
+    f.len = 8;
+    std::memcpy(f.data, request.data(), request.size());
+    if (::send(fd_, &f, sizeof f, MSG_DONTWAIT | MSG_NOSIGNAL) != static_cast<ssize_t>(sizeof f))
+      throw std::runtime_error(what + "send: " + errno_text(errno));
+    // Not the seam's clock: open() waits in real time, whatever clock the cycle runs on.
+    const std::int64_t deadline =
+        clock_ns(CLOCK_MONOTONIC) + static_cast<std::int64_t>(std::llround(c.sdo_timeout_s * 1e9));
+    for (;;) {
+      const std::int64_t left = deadline - clock_ns(CLOCK_MONOTONIC);
+      if (left <= 0) {
+        char t[32];
+        std::snprintf(t, sizeof t, "%g", c.sdo_timeout_s);
+        throw std::runtime_error(what + "no answer within sdo-timeout-s = " + t +
+                                 " s (is the node on the bus and powered? A drive without object "
+                                 "0x1016: set consumer-heartbeat-s: 0 and configure its heartbeat "
+                                 "watch by hand, see drivers/can/README.md)");
+      }
+      pollfd p{fd_, POLLIN, 0};
+      const int r = ::poll(&p, 1, static_cast<int>(std::max<std::int64_t>(1, left / 1000000)));
+      if (r < 0 && errno != EINTR) throw std::runtime_error(what + "poll: " + errno_text(errno));
+      if (r <= 0) continue;
+      alignas(8) std::array<std::uint8_t, kRxRecord> b{};
+      const ssize_t got = ::recv(fd_, b.data(), b.size(), MSG_DONTWAIT);
+      if (got == 0) throw std::runtime_error(what + "the bus closed (the peer is gone)");
+      if (got < 0) {
+        if (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR) continue;
+        throw std::runtime_error(what + "recv: " + errno_text(errno));
+      }
+      if (static_cast<std::size_t>(got) < kClassicRecord) continue;
+      can_frame a{};
+      std::memcpy(&a, b.data(), sizeof a);
+      if ((a.can_id & (CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_ERR_FLAG)) != 0 ||
+          a.can_id != canopen::sdo_response_cob_id(n.id))
+        continue;  // anything else on the bus meanwhile: not the answer
+      const canopen::SdoAnswer ans = canopen::parse_sdo_answer(
+          a.data, a.len, canopen::kConsumerHeartbeatObject, n.consumer_subindex);
+      if (ans.kind == canopen::SdoAnswer::Kind::done) break;
+      if (ans.kind == canopen::SdoAnswer::Kind::abort) {
+        char code[16];
+        std::snprintf(code, sizeof code, "0x%08X", ans.abort_code);
+        const std::string_view text = canopen::sdo_abort_text(ans.abort_code);
+        throw std::runtime_error(what + "refused, SDO abort " + code +
+                                 (text.empty() ? std::string() : " (" + std::string(text) + ")") +
+                                 "; a drive that cannot take it: consumer-heartbeat-s: 0, and "
+                                 "configure its heartbeat watch by hand");
+      }
+    }
+  }
 }
 
 void SocketCanBackend::close() noexcept {
@@ -323,6 +401,7 @@ hal::CycleStatus SocketCanBackend::write_outputs(std::span<const double> values)
     for (std::size_t k = sent; k < sent + static_cast<std::size_t>(r); ++k) {
       ++bs.tx_frames;
       if (codec_.is_sync(b.due[k])) ++bs.sync_sent;
+      if (codec_.is_heartbeat(b.due[k])) ++bs.heartbeats_sent;
     }
     sent += static_cast<std::size_t>(r);
   }

@@ -13,3 +13,7 @@ nanoloop_add_test(can_test_rt_allocation SOURCES test_rt_allocation.cpp
   LIBS nanoloop::drivers_can nanoloop::hal_sim nanoloop::alloc_counter)
 # Opt-in: the kernel's CAN_RAW on a vcan interface; skips, saying why, where there is none.
 nanoloop_add_test(can_test_vcan SOURCES test_vcan.cpp LIBS nanoloop::drivers_can nanoloop::hal_sim)
+# nanoloop's heartbeat and the drives' consumer time by SDO; a loop process killed -9 (fork), the
+# simulated drive on the other end of the socketpair disables within its consumer time.
+nanoloop_add_test(can_test_heartbeat SOURCES test_heartbeat.cpp
+  LIBS nanoloop::drivers_can nanoloop::hal_sim nanoloop::tools)

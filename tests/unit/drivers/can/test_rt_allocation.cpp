@@ -22,6 +22,8 @@ hal::Options everything() {
   return {{"fd", "true"},
           {"sync.enabled", "true"},
           {"sync.counter", "7"},
+          {"heartbeat.node-id", "16"},  // nanoloop's own heartbeat, every 3rd cycle at 1 kHz
+          {"heartbeat.period-s", "0.003"},
           {"nodes[0].id", "5"},
           {"nodes[0].heartbeat-s", "0.005"},
           {"frames[0].pdo", "tpdo1"},
@@ -153,6 +155,7 @@ TEST(CanRtAllocation, ReadInputsAndWriteOutputsAllocateNothingOver20000Cycles) {
   EXPECT_GT(s.short_frames, 100u);
   EXPECT_GT(s.tx_dropped, 0u);
   EXPECT_GT(s.sync_sent, 10000u);
+  EXPECT_GT(s.heartbeats_sent, 3000u);
   EXPECT_GT(not_ok_samples, 1000u);
   EXPECT_GT(io_errors, 100u);
 }

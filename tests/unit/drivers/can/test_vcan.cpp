@@ -16,6 +16,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <string>
+#include <thread>
 
 #include "can_seam.hpp"
 #include "nanoloop/drivers/can/socketcan_backend.hpp"
@@ -103,6 +104,52 @@ TEST(CanVcan, BackendOnVcanFiltersInTheKernelDecodesAndSends) {
   EXPECT_EQ(rx[0].can_id, 0x205u);
   EXPECT_EQ(rx[0].data, (std::vector<std::uint8_t>{0x34, 0x12}));
   EXPECT_EQ(rx[1].can_id, 0x080u);
+  ::close(node);
+}
+
+TEST(CanVcan, HeartbeatAndConsumerTimeGoOutOnTheKernelSocket) {
+  if (const std::string why = can_family_missing(); !why.empty())
+    GTEST_SKIP() << why << ": nanoloop's heartbeat and the 0x1016 SDO on a real CAN_RAW socket are "
+                 << "NOT tested here; only the socketpair seam is";
+  const std::string ifname = vcan_name();
+  if (::if_nametoindex(ifname.c_str()) == 0)
+    GTEST_SKIP() << "no interface " << ifname << " (ip link add dev " << ifname
+                 << " type vcan && ip link set up " << ifname << "; or set NANOLOOP_VCAN): the "
+                 << "heartbeat on the kernel path is NOT tested here";
+  const hal::Options o{{"interface", ifname},
+                       {"heartbeat.node-id", "16"},
+                       {"heartbeat.period-s", "0.001"},
+                       {"nodes[0].id", "5"},
+                       {"nodes[0].consumer-heartbeat-s", "0.1"},
+                       {"sdo-timeout-s", "1"},
+                       {"frames[0].pdo", "rpdo1"},
+                       {"frames[0].node", "5"},
+                       {"frames[0].channels[0].name", "u"},
+                       {"frames[0].channels[0].bits", "16"}};
+  SocketCanBackend b(socketcan_config_from_options(o), 1e-3);  // the kernel seam
+  const int node = open_can_raw_socket(ifname);  // node 5: answers the SDO, watches 0x710
+  std::thread drive([node] {
+    for (int tries = 0; tries < 1000; ++tries) {
+      for (const auto& r : test::receive_all(node)) {
+        if (r.can_id != 0x605u || r.data.size() != 8) continue;
+        test::send_record(node, test::classic(0x585, {0x60, r.data[1], r.data[2], r.data[3], 0, 0, 0, 0}));
+        return;
+      }
+      ::usleep(1000);
+    }
+  });
+  ASSERT_NO_THROW(b.open());  // the kernel filter lets the 0x585 answer through
+  drive.join();
+  std::vector<double> out{0.0};
+  ASSERT_TRUE(b.write_outputs(out).ok());
+  std::vector<test::Received> rx;
+  for (int tries = 0; tries < 100 && rx.size() < 2; ++tries) {
+    for (auto& r : test::receive_all(node)) rx.push_back(std::move(r));
+    ::usleep(1000);
+  }
+  ASSERT_EQ(rx.size(), 2u);
+  EXPECT_EQ(rx[1].can_id, 0x710u);
+  EXPECT_EQ(rx[1].data, (std::vector<std::uint8_t>{0x05}));
   ::close(node);
 }
 

@@ -18,9 +18,20 @@
 //   sync.id              0x80       its COB-ID (CiA 301 default)
 //   sync.divisor         1          one SYNC every N cycles
 //   sync.counter         0          0: no counter byte; 2..240: CiA 301 SYNC counter overflow
+//   heartbeat.node-id    0          nanoloop's own node id (1..127): it then produces a CiA 301
+//                                   heartbeat, COB-ID 0x700 + node-id, state operational (0x05),
+//                                   from write_outputs, so it stops when the loop stops; 0: none
+//   heartbeat.period-s   0.01       its producer time: sent every floor(period-s / T) cycles
+//                                   (at least every cycle); needs node-id
+//   sdo-timeout-s        0.5        open(): how long to wait for a node's SDO answer
 //   nodes[i].id          1..127     a CANopen node
 //   nodes[i].heartbeat-s 0          consumer heartbeat time [s]; 0: heartbeat not watched
 //   nodes[i].emcy        true       watch its EMCY (0x80 + id)
+//   nodes[i].consumer-heartbeat-s 0 the node's heartbeat consumer time for nanoloop's heartbeat,
+//                                   written by SDO to object 0x1016 at open() (whole ms, 1..65535
+//                                   ms, at least twice heartbeat.period-s; needs heartbeat.node-id);
+//                                   0: not written (a drive without 0x1016, or configured by hand)
+//   nodes[i].consumer-subindex 1    the 0x1016 sub-index written (1..127)
 //   frames[i].id         0x181      CAN id (decimal or 0x hex) ...
 //   frames[i].pdo        tpdo1      ... or a PDO with its CiA 301 default COB-ID: tpdo1..tpdo4
 //                                   (0x180/0x280/0x380/0x480 + node, an input) or rpdo1..rpdo4
@@ -96,6 +107,14 @@ struct NodeConfig {
   std::uint8_t id = 0;
   double heartbeat_s = 0.0;  ///< 0: not watched
   bool emcy = true;
+  double consumer_heartbeat_s = 0.0;  ///< written to the node's 0x1016 at open (0: not written)
+  std::uint8_t consumer_subindex = 1;
+};
+
+/// nanoloop's own heartbeat (CiA 301 heartbeat producer), consumed by the drives.
+struct HeartbeatConfig {
+  std::uint8_t node_id = 0;  ///< 0: no heartbeat produced
+  double period_s = 0.01;
 };
 
 struct SyncConfig {
@@ -114,6 +133,8 @@ struct SocketCanConfig {
   std::uint32_t rx_max_frames = 256;
   std::uint32_t tx_drop_cycles = 2;
   SyncConfig sync;
+  HeartbeatConfig heartbeat;
+  double sdo_timeout_s = 0.5;
   std::vector<NodeConfig> nodes;
   std::vector<FrameConfig> frames;
 };

@@ -35,6 +35,7 @@
 //
 // Construction validates and allocates; everything else is noexcept and allocation-free.
 
+#include <algorithm>
 #include <array>
 #include <cstdint>
 #include <limits>
@@ -73,6 +74,7 @@ struct BusStats {
   std::uint64_t rx_errors = 0;            ///< failed receive calls other than EAGAIN
   std::uint64_t tx_frames = 0;            ///< records queued to the kernel, SYNC included
   std::uint64_t sync_sent = 0;
+  std::uint64_t heartbeats_sent = 0;  ///< nanoloop's own heartbeats queued (heartbeat.node-id)
   std::uint64_t tx_dropped =
       0;                        ///< records not queued because the queue was full (EAGAIN, ENOBUFS)
   std::uint64_t tx_errors = 0;  ///< failed sends for any other reason
@@ -136,10 +138,20 @@ class FrameCodec {
   void pack(std::span<const double> values, hal::CycleStatus& status) noexcept;
   /// Writes the records due in `cycle` into out (size >= max_due()); returns how many. The SYNC
   /// counter advances with each SYNC listed.
+  /// After the SYNC comes nanoloop's heartbeat (0x700 + heartbeat.node-id, state operational)
+  /// every heartbeat_divisor() cycles, when heartbeat.node-id is set.
   std::size_t collect_due(std::uint64_t cycle, std::span<const TxRecord*> out) noexcept;
-  [[nodiscard]] std::size_t max_due() const noexcept { return out_frames_.size() + 1; }
+  [[nodiscard]] std::size_t max_due() const noexcept { return out_frames_.size() + 2; }
   /// Is this record (from collect_due) the SYNC?
   [[nodiscard]] bool is_sync(const TxRecord* r) const noexcept { return r == &sync_; }
+  /// Is this record (from collect_due) nanoloop's heartbeat?
+  [[nodiscard]] bool is_heartbeat(const TxRecord* r) const noexcept { return r == &heartbeat_; }
+  /// Cycles between two heartbeats (0: none produced). The backend sets it from the sample
+  /// period: floor(heartbeat.period-s / T), at least 1.
+  void set_heartbeat_divisor(std::uint32_t cycles) noexcept {
+    heartbeat_divisor_ = config_.heartbeat.node_id != 0 ? std::max<std::uint32_t>(cycles, 1) : 0;
+  }
+  [[nodiscard]] std::uint32_t heartbeat_divisor() const noexcept { return heartbeat_divisor_; }
 
   // ---- inspection ----------------------------------------------------------------------------
   [[nodiscard]] BusStats& stats() noexcept { return stats_; }
@@ -211,6 +223,8 @@ class FrameCodec {
   std::vector<RxEntry> index_;  ///< sorted by key
   TxRecord sync_;
   std::uint8_t sync_counter_ = 0;
+  TxRecord heartbeat_;
+  std::uint32_t heartbeat_divisor_ = 0;
   bool cycle_bus_fault_ = false;
   BusStats stats_;
 };

@@ -84,7 +84,8 @@ class SocketCanBackend final : public hal::Backend {
   [[nodiscard]] double sample_period_s() const noexcept override { return period_s_; }
 
   /// Opens the socket through the seam, applies the seam's socket options, discards whatever
-  /// was queued before, forgets all received state. Throws std::runtime_error naming the
+  /// was queued before, writes the drives' heartbeat consumer times (write_consumer_times),
+  /// forgets all received state. Throws std::runtime_error naming the
   /// interface and the option that failed.
   void open() override;
   void close() noexcept override;
@@ -111,6 +112,10 @@ class SocketCanBackend final : public hal::Backend {
   [[nodiscard]] std::int64_t realtime_now() const noexcept;
   void apply_socket_options();
   void discard_queued() noexcept;
+  /// open(): each node with consumer-heartbeat-s gets it by an expedited SDO download to
+  /// 0x1016, and must confirm within sdo-timeout-s; throws std::runtime_error naming the node,
+  /// the object, the value and the abort code or the timeout.
+  void write_consumer_times();
 
   FrameCodec codec_;
   double period_s_;
