@@ -303,193 +303,239 @@ void ComediBackend::close() noexcept {
   dev_ = nullptr;
 }
 
+// The calibration file, loaded on the first analog channel that may use it and released when
+// open() is done: only the polynomials are kept.
+struct ComediBackend::CalibrationFile {
+  explicit CalibrationFile(const ComediCalls& c) : calls(c) {}
+  CalibrationFile(const CalibrationFile&) = delete;
+  CalibrationFile& operator=(const CalibrationFile&) = delete;
+  ~CalibrationFile() {
+    if (parsed != nullptr) calls.cleanup_calibration(parsed);
+  }
+  const ComediCalls& calls;
+  comedi_calibration_t* parsed = nullptr;
+  bool tried = false;
+  std::string path;
+};
+
 void ComediBackend::build(comedi_t* dev) {
   release();
   reports_.clear();
   notes_.clear();
-  {
-    const char* driver = calls_.get_driver_name(dev);
-    const char* board = calls_.get_board_name(dev);
-    notes_.push_back(config_.device + ": driver " + (driver != nullptr ? driver : "?") +
-                     ", board " + (board != nullptr ? board : "?"));
-  }
-  const int n_subdevices = calls_.get_n_subdevices(dev);
-  if (n_subdevices < 0)
-    fail(config_.device +
-         ": cannot read the subdevice count: " + calls_.strerror(calls_.last_error()));
-
-  // The calibration file, loaded on the first analog channel that may use it and released when
-  // open() is done: only the polynomials are kept.
-  struct Calibration {
-    explicit Calibration(const ComediCalls& c) : calls(c) {}
-    Calibration(const Calibration&) = delete;
-    Calibration& operator=(const Calibration&) = delete;
-    ~Calibration() {
-      if (parsed != nullptr) calls.cleanup_calibration(parsed);
-    }
-    const ComediCalls& calls;
-    comedi_calibration_t* parsed = nullptr;
-    bool tried = false;
-    std::string path;
-  } cal(calls_);
-  const bool use_file = config_.calibration == CalibrationMode::automatic ||
-                        config_.calibration == CalibrationMode::soft;
-  auto load_calibration = [&] {
-    if (cal.tried) return;
-    cal.tried = true;
-    cal.path = config_.calibration_file;
-    if (cal.path.empty()) {
-      char* p = calls_.get_default_calibration_path(dev);
-      if (p != nullptr) {
-        cal.path = p;
-        std::free(p);  // comedilib malloc()s it
-      }
-    }
-    if (cal.path.empty()) {
-      notes_.push_back("calibration: comedilib gives no default calibration file path");
-      return;
-    }
-    cal.parsed = calls_.parse_calibration_file(cal.path.c_str());
-    if (cal.parsed == nullptr) {
-      if (!config_.calibration_file.empty())
-        fail("calibration-file " + cal.path +
-             ": cannot be read or parsed (comedi_parse_calibration_file failed)");
-      notes_.push_back("calibration: no calibration file at " + cal.path);
-    } else {
-      notes_.push_back("calibration: using " + cal.path);
-    }
-  };
-
+  const int n_subdevices = describe_device(dev);
+  CalibrationFile cal(calls_);
   std::size_t n_in = 0;
   std::size_t n_out = 0;
   for (const ComediChannelSpec& c : config_.channels) {
     const std::string where = describe(c);
-    if (c.subdevice >= static_cast<unsigned>(n_subdevices))
-      fail(where + ": the device has " + std::to_string(n_subdevices) + " subdevices (0.." +
-           std::to_string(n_subdevices - 1) + ")");
-    const int type = calls_.get_subdevice_type(dev, c.subdevice);
-    if (!type_fits(c.kind, type))
-      fail(where + ": subdevice " + std::to_string(c.subdevice) + " is " +
-           subdevice_type_name(type) + ", expected " + expected_types(c.kind));
-    const int n_channels = calls_.get_n_channels(dev, c.subdevice);
-    if (n_channels < 0 || c.channel >= static_cast<unsigned>(n_channels))
-      fail(where + ": channel " + std::to_string(c.channel) + " out of range: subdevice " +
-           std::to_string(c.subdevice) + " has " + std::to_string(std::max(n_channels, 0)) +
-           " channels" +
-           (n_channels > 0 ? " (0.." + std::to_string(n_channels - 1) + ")" : std::string()));
-    const lsampl_t maxdata = calls_.get_maxdata(dev, c.subdevice, c.channel);
-    const int flags = calls_.get_subdevice_flags(dev, c.subdevice);
-    ChannelReport report{c.name, Conversion::digital, {}, maxdata};
+    const LineFacts facts = check_line(dev, n_subdevices, c.kind, c.subdevice, c.channel, where);
+    if (is_analog(c.kind))
+      add_analog(dev, c, facts, cal, n_in, n_out);
+    else
+      add_digital(dev, c, facts, n_in, n_out);
+  }
+  if (config_.watchdog.enabled) {
+    const WatchdogSpec& w = config_.watchdog;
+    const std::string where = "watchdog line (watchdog.subdevice " + std::to_string(w.subdevice) +
+                              " channel " + std::to_string(w.channel) + ")";
+    const LineFacts facts =
+        check_line(dev, n_subdevices, ChannelKind::digital_out, w.subdevice, w.channel, where);
+    configure_digital(dev, ChannelKind::digital_out, w.subdevice, w.channel, facts, where);
+    notes_.push_back(where + ": toggled every cycle, a " + number(0.5 / dt_s_) +
+                     " Hz square wave while the loop runs");
+  }
+  build_instruction_lists();
+  set_initial_codes();
+}
 
-    if (!is_analog(c.kind)) {
-      if (maxdata != 1)
-        fail(where + ": maxdata " + std::to_string(maxdata) +
-             ", a digital line has 1 (is this subdevice really digital?)");
-      if (type == COMEDI_SUBD_DIO) {
-        const unsigned dir = c.kind == ChannelKind::digital_in ? COMEDI_INPUT : COMEDI_OUTPUT;
-        if (calls_.dio_config(dev, c.subdevice, c.channel, dir) < 0)
-          fail(where + ": cannot configure the line as " +
-               (dir == COMEDI_INPUT ? "input" : "output") + ": " +
-               calls_.strerror(calls_.last_error()));
-      }
-      reports_.push_back(std::move(report));
-      if (c.kind == ChannelKind::digital_in)
-        di_.push_back({n_in++, 0, c.channel % 32});
-      else
-        do_.push_back({n_out++, 0, c.channel % 32});
-      continue;
-    }
+int ComediBackend::describe_device(comedi_t* dev) {
+  const char* driver = calls_.get_driver_name(dev);
+  const char* board = calls_.get_board_name(dev);
+  notes_.push_back(config_.device + ": driver " + (driver != nullptr ? driver : "?") + ", board " +
+                   (board != nullptr ? board : "?"));
+  const int n_subdevices = calls_.get_n_subdevices(dev);
+  if (n_subdevices < 0)
+    fail(config_.device +
+         ": cannot read the subdevice count: " + calls_.strerror(calls_.last_error()));
+  return n_subdevices;
+}
 
-    const int n_ranges = calls_.get_n_ranges(dev, c.subdevice, c.channel);
-    if (n_ranges < 0 || c.range >= static_cast<unsigned>(n_ranges)) {
-      std::string list;
-      for (int i = 0; i < n_ranges; ++i) {
-        const comedi_range* r =
-            calls_.get_range(dev, c.subdevice, c.channel, static_cast<unsigned>(i));
-        list += (list.empty() ? "" : ", ") + std::to_string(i) + ": " +
-                (r != nullptr ? range_text(*r) : "?");
-      }
-      fail(where + ": range index " + std::to_string(c.range) + " out of range: the channel has " +
-           std::to_string(std::max(n_ranges, 0)) + " ranges" +
-           (list.empty() ? std::string() : " (" + list + ")"));
-    }
-    const comedi_range* rp = calls_.get_range(dev, c.subdevice, c.channel, c.range);
-    if (rp == nullptr || !(rp->min < rp->max) || !std::isfinite(rp->min) || !std::isfinite(rp->max))
-      fail(where + ": the device reports no usable range " + std::to_string(c.range));
-    const comedi_range range = *rp;  // comedilib's pointer lives until close; keep a copy
-    if (maxdata < 2)
-      fail(where + ": maxdata " + std::to_string(maxdata) +
-           ", an analog channel has at least 2 (is this subdevice really analog?)");
-    constexpr int kArefFlags = SDF_GROUND | SDF_COMMON | SDF_DIFF | SDF_OTHER;
-    if (flags != -1 && (flags & kArefFlags) != 0 && (flags & aref_flag(c.aref)) == 0)
-      fail(where + ": aref " + std::string(to_string(c.aref)) + " is not supported by subdevice " +
-           std::to_string(c.subdevice) + " (it supports: " + supported_arefs(flags) + ")");
+ComediBackend::LineFacts ComediBackend::check_line(comedi_t* dev, int n_subdevices,
+                                                   ChannelKind kind, unsigned subdevice,
+                                                   unsigned channel, const std::string& where) {
+  if (subdevice >= static_cast<unsigned>(n_subdevices))
+    fail(where + ": the device has " + std::to_string(n_subdevices) + " subdevices (0.." +
+         std::to_string(n_subdevices - 1) + ")");
+  const int type = calls_.get_subdevice_type(dev, subdevice);
+  if (!type_fits(kind, type))
+    fail(where + ": subdevice " + std::to_string(subdevice) + " is " + subdevice_type_name(type) +
+         ", expected " + expected_types(kind));
+  const int n_channels = calls_.get_n_channels(dev, subdevice);
+  if (n_channels < 0 || channel >= static_cast<unsigned>(n_channels))
+    fail(where + ": channel " + std::to_string(channel) + " out of range: subdevice " +
+         std::to_string(subdevice) + " has " + std::to_string(std::max(n_channels, 0)) +
+         " channels" +
+         (n_channels > 0 ? " (0.." + std::to_string(n_channels - 1) + ")" : std::string()));
+  return {type, calls_.get_subdevice_flags(dev, subdevice),
+          calls_.get_maxdata(dev, subdevice, channel)};
+}
 
-    // Calibration order: softcal, hardcal, the range map.
-    const bool input = c.kind == ChannelKind::analog_in;
-    const comedi_conversion_direction direction = input ? COMEDI_TO_PHYSICAL : COMEDI_FROM_PHYSICAL;
-    // The interval the polynomial sees: codes for an input, volts for an output.
-    const double lo = input ? 0.0 : range.min;
-    const double hi = input ? static_cast<double>(maxdata) : range.max;
-    const bool soft_calibrated = flags != -1 && (flags & SDF_SOFT_CALIBRATED) != 0;
-    comedi_polynomial_t poly{};
-    Conversion conversion = Conversion::range;
-    if (use_file) {
-      load_calibration();
-      if (cal.parsed != nullptr &&
-          calls_.get_softcal_converter(c.subdevice, c.channel, c.range, direction, cal.parsed,
-                                       &poly) == 0) {
-        if (!usable(poly, lo, hi))
-          fail(where + ": the softcal polynomial in " + cal.path + " is not usable (order " +
-               std::to_string(poly.order) + ", or non-finite coefficients)");
-        conversion = Conversion::softcal;
-      }
+void ComediBackend::configure_digital(comedi_t* dev, ChannelKind kind, unsigned subdevice,
+                                      unsigned channel, const LineFacts& facts,
+                                      const std::string& where) {
+  if (facts.maxdata != 1)
+    fail(where + ": maxdata " + std::to_string(facts.maxdata) +
+         ", a digital line has 1 (is this subdevice really digital?)");
+  if (facts.type != COMEDI_SUBD_DIO) return;
+  const unsigned dir = kind == ChannelKind::digital_in ? COMEDI_INPUT : COMEDI_OUTPUT;
+  if (calls_.dio_config(dev, subdevice, channel, dir) < 0)
+    fail(where + ": cannot configure the line as " + (dir == COMEDI_INPUT ? "input" : "output") +
+         ": " + calls_.strerror(calls_.last_error()));
+}
+
+void ComediBackend::add_digital(comedi_t* dev, const ComediChannelSpec& c, const LineFacts& facts,
+                                std::size_t& n_in, std::size_t& n_out) {
+  configure_digital(dev, c.kind, c.subdevice, c.channel, facts, describe(c));
+  reports_.push_back({c.name, Conversion::digital, {}, facts.maxdata});
+  if (c.kind == ChannelKind::digital_in)
+    di_.push_back({n_in++, 0, c.channel % 32});
+  else
+    do_.push_back({n_out++, 0, c.channel % 32});
+}
+
+comedi_range ComediBackend::check_analog(comedi_t* dev, const ComediChannelSpec& c,
+                                         const LineFacts& facts) {
+  const std::string where = describe(c);
+  const int n_ranges = calls_.get_n_ranges(dev, c.subdevice, c.channel);
+  if (n_ranges < 0 || c.range >= static_cast<unsigned>(n_ranges)) {
+    std::string list;
+    for (int i = 0; i < n_ranges; ++i) {
+      const comedi_range* r =
+          calls_.get_range(dev, c.subdevice, c.channel, static_cast<unsigned>(i));
+      list += (list.empty() ? "" : ", ") + std::to_string(i) + ": " +
+              (r != nullptr ? range_text(*r) : "?");
     }
-    if (conversion != Conversion::softcal && soft_calibrated && use_file) {
-      const std::string missing =
-          cal.parsed == nullptr
-              ? "there is no calibration file (" +
-                    (cal.path.empty() ? std::string("no path") : cal.path) + ")"
-              : cal.path + " has no " + (input ? "to-physical" : "from-physical") +
-                    " polynomial for channel " + std::to_string(c.channel) + " range " +
-                    std::to_string(c.range);
-      if (config_.calibration == CalibrationMode::soft)
-        fail(where + ": subdevice " + std::to_string(c.subdevice) + " calibrates in software and " +
-             missing +
-             " (run comedi_soft_calibrate, or set calibration: auto for the nominal conversion)");
-      notes_.push_back(where + ": subdevice calibrates in software but " + missing +
-                       ": nominal (uncalibrated) conversion");
-    }
-    if (conversion != Conversion::softcal && config_.calibration != CalibrationMode::none &&
-        calls_.get_hardcal_converter(dev, c.subdevice, c.channel, c.range, direction, &poly) == 0 &&
-        usable(poly, lo, hi))
-      conversion = Conversion::hardcal;
-    if (conversion == Conversion::range) poly = {};
-    notes_.push_back(where + ": " + std::string(to_string(conversion)) + ", range " +
-                     std::to_string(c.range) + " " + range_text(range) + ", maxdata " +
-                     std::to_string(maxdata) + ", aref " + std::string(to_string(c.aref)));
-    report.conversion = conversion;
-    report.range = range;
-    reports_.push_back(std::move(report));
-    if (input) {
-      AnalogIn a;
-      a.input = n_in++;
-      a.maxdata = maxdata;
-      a.conversion = conversion;
-      a.poly = poly;
-      a.range = range;
-      ai_.push_back(a);
-    } else {
-      AnalogOut a;
-      a.output = n_out++;
-      a.maxdata = maxdata;
-      a.conversion = conversion;
-      a.poly = poly;
-      a.range = range;
-      ao_.push_back(a);
+    fail(where + ": range index " + std::to_string(c.range) + " out of range: the channel has " +
+         std::to_string(std::max(n_ranges, 0)) + " ranges" +
+         (list.empty() ? std::string() : " (" + list + ")"));
+  }
+  const comedi_range* rp = calls_.get_range(dev, c.subdevice, c.channel, c.range);
+  if (rp == nullptr || !(rp->min < rp->max) || !std::isfinite(rp->min) || !std::isfinite(rp->max))
+    fail(where + ": the device reports no usable range " + std::to_string(c.range));
+  if (facts.maxdata < 2)
+    fail(where + ": maxdata " + std::to_string(facts.maxdata) +
+         ", an analog channel has at least 2 (is this subdevice really analog?)");
+  constexpr int kArefFlags = SDF_GROUND | SDF_COMMON | SDF_DIFF | SDF_OTHER;
+  if (facts.flags != -1 && (facts.flags & kArefFlags) != 0 &&
+      (facts.flags & aref_flag(c.aref)) == 0)
+    fail(where + ": aref " + std::string(to_string(c.aref)) + " is not supported by subdevice " +
+         std::to_string(c.subdevice) + " (it supports: " + supported_arefs(facts.flags) + ")");
+  return *rp;  // comedilib's pointer lives until close; keep a copy
+}
+
+void ComediBackend::load_calibration(comedi_t* dev, CalibrationFile& cal) {
+  if (cal.tried) return;
+  cal.tried = true;
+  cal.path = config_.calibration_file;
+  if (cal.path.empty()) {
+    char* p = calls_.get_default_calibration_path(dev);
+    if (p != nullptr) {
+      cal.path = p;
+      std::free(p);  // comedilib malloc()s it
     }
   }
+  if (cal.path.empty()) {
+    notes_.push_back("calibration: comedilib gives no default calibration file path");
+    return;
+  }
+  cal.parsed = calls_.parse_calibration_file(cal.path.c_str());
+  if (cal.parsed == nullptr) {
+    if (!config_.calibration_file.empty())
+      fail("calibration-file " + cal.path +
+           ": cannot be read or parsed (comedi_parse_calibration_file failed)");
+    notes_.push_back("calibration: no calibration file at " + cal.path);
+  } else {
+    notes_.push_back("calibration: using " + cal.path);
+  }
+}
 
+Conversion ComediBackend::choose_conversion(comedi_t* dev, const ComediChannelSpec& c,
+                                            const comedi_range& range, const LineFacts& facts,
+                                            CalibrationFile& cal, comedi_polynomial_t& poly) {
+  // Calibration order: softcal, hardcal, the range map.
+  const std::string where = describe(c);
+  const bool input = c.kind == ChannelKind::analog_in;
+  const comedi_conversion_direction direction = input ? COMEDI_TO_PHYSICAL : COMEDI_FROM_PHYSICAL;
+  // The interval the polynomial sees: codes for an input, volts for an output.
+  const double lo = input ? 0.0 : range.min;
+  const double hi = input ? static_cast<double>(facts.maxdata) : range.max;
+  const bool soft_calibrated = facts.flags != -1 && (facts.flags & SDF_SOFT_CALIBRATED) != 0;
+  const bool use_file = config_.calibration == CalibrationMode::automatic ||
+                        config_.calibration == CalibrationMode::soft;
+  poly = {};
+  Conversion conversion = Conversion::range;
+  if (use_file) {
+    load_calibration(dev, cal);
+    if (cal.parsed != nullptr && calls_.get_softcal_converter(c.subdevice, c.channel, c.range,
+                                                              direction, cal.parsed, &poly) == 0) {
+      if (!usable(poly, lo, hi))
+        fail(where + ": the softcal polynomial in " + cal.path + " is not usable (order " +
+             std::to_string(poly.order) + ", or non-finite coefficients)");
+      conversion = Conversion::softcal;
+    }
+  }
+  if (conversion != Conversion::softcal && soft_calibrated && use_file) {
+    const std::string missing =
+        cal.parsed == nullptr
+            ? "there is no calibration file (" +
+                  (cal.path.empty() ? std::string("no path") : cal.path) + ")"
+            : cal.path + " has no " + (input ? "to-physical" : "from-physical") +
+                  " polynomial for channel " + std::to_string(c.channel) + " range " +
+                  std::to_string(c.range);
+    if (config_.calibration == CalibrationMode::soft)
+      fail(where + ": subdevice " + std::to_string(c.subdevice) + " calibrates in software and " +
+           missing +
+           " (run comedi_soft_calibrate, or set calibration: auto for the nominal conversion)");
+    notes_.push_back(where + ": subdevice calibrates in software but " + missing +
+                     ": nominal (uncalibrated) conversion");
+  }
+  if (conversion != Conversion::softcal && config_.calibration != CalibrationMode::none &&
+      calls_.get_hardcal_converter(dev, c.subdevice, c.channel, c.range, direction, &poly) == 0 &&
+      usable(poly, lo, hi))
+    conversion = Conversion::hardcal;
+  if (conversion == Conversion::range) poly = {};
+  return conversion;
+}
+
+void ComediBackend::add_analog(comedi_t* dev, const ComediChannelSpec& c, const LineFacts& facts,
+                               CalibrationFile& cal, std::size_t& n_in, std::size_t& n_out) {
+  const comedi_range range = check_analog(dev, c, facts);
+  comedi_polynomial_t poly{};
+  const Conversion conversion = choose_conversion(dev, c, range, facts, cal, poly);
+  notes_.push_back(describe(c) + ": " + std::string(to_string(conversion)) + ", range " +
+                   std::to_string(c.range) + " " + range_text(range) + ", maxdata " +
+                   std::to_string(facts.maxdata) + ", aref " + std::string(to_string(c.aref)));
+  reports_.push_back({c.name, conversion, range, facts.maxdata});
+  if (c.kind == ChannelKind::analog_in) {
+    AnalogIn a;
+    a.input = n_in++;
+    a.maxdata = facts.maxdata;
+    a.conversion = conversion;
+    a.poly = poly;
+    a.range = range;
+    ai_.push_back(a);
+  } else {
+    AnalogOut a;
+    a.output = n_out++;
+    a.maxdata = facts.maxdata;
+    a.conversion = conversion;
+    a.poly = poly;
+    a.range = range;
+    ao_.push_back(a);
+  }
+}
+
+void ComediBackend::build_instruction_lists() {
   // The instruction lists, in config order; a digital block goes where its first line is.
   auto block_for = [](std::vector<BitsBlock>& blocks, std::vector<comedi_insn>& insns,
                       std::size_t& data, unsigned subdevice, unsigned channel) -> std::size_t {
@@ -552,6 +598,13 @@ void ComediBackend::build(comedi_t* dev) {
       }
     }
   }
+  // The watchdog line comes last: it shares a block with other lines of its 32, or has its own.
+  if (config_.watchdog.enabled) {
+    const WatchdogSpec& w = config_.watchdog;
+    watchdog_block_ = block_for(do_blocks_, write_insns_, write_data, w.subdevice, w.channel);
+    watchdog_bit_ = lsampl_t{1} << (w.channel % 32);
+    do_blocks_[watchdog_block_].mask |= watchdog_bit_;
+  }
   read_data_.assign(read_data, 0);
   write_data_.assign(write_data, 0);
   for (const AnalogIn& a : ai_) read_insns_[a.insn].data = &read_data_[a.data];
@@ -562,7 +615,9 @@ void ComediBackend::build(comedi_t* dev) {
   read_list_.insns = read_insns_.empty() ? nullptr : read_insns_.data();
   write_list_.n_insns = static_cast<unsigned>(write_insns_.size());
   write_list_.insns = write_insns_.empty() ? nullptr : write_insns_.data();
+}
 
+void ComediBackend::set_initial_codes() noexcept {
   // Before the first write an output holds the code of the SI value nearest 0 in its range.
   for (AnalogOut& a : ao_) {
     const ChannelInfo& ch = outputs_[a.output];
@@ -571,6 +626,7 @@ void ComediBackend::build(comedi_t* dev) {
     bool clamped = false;
     a.code = a.code_for(phys, clamped);
   }
+  watchdog_level_ = false;
   reads_.store(0, std::memory_order_relaxed);
   read_errors_.store(0, std::memory_order_relaxed);
   writes_.store(0, std::memory_order_relaxed);
@@ -669,6 +725,12 @@ CycleStatus ComediBackend::write_outputs(std::span<const double> values) noexcep
     if (v < 0.0 || v > 1.0) saturating_increment(st.outputs_clamped);
     const lsampl_t bit = lsampl_t{1} << d.bit;
     b.bits = v >= 0.5 ? (b.bits | bit) : (b.bits & ~bit);
+  }
+  if (config_.watchdog.enabled) {
+    // The charge pump: the opposite level of the last write, every write.
+    watchdog_level_ = !watchdog_level_;
+    BitsBlock& b = do_blocks_[watchdog_block_];
+    b.bits = watchdog_level_ ? (b.bits | watchdog_bit_) : (b.bits & ~watchdog_bit_);
   }
   for (const BitsBlock& b : do_blocks_) {
     write_data_[b.data] = b.mask;

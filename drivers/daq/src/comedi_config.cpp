@@ -173,6 +173,25 @@ ComediConfig comedi_config_from_options(const hal::Options& options) {
     }
     c.channels.push_back(std::move(s));
   }
+  const OptionReader w = r.child("watchdog");
+  if (w.has("subdevice") || w.has("channel")) {
+    for (const char* k : {"subdevice", "channel"})
+      if (!w.has(k))
+        throw OptionError(w.full_key(k), "missing: the watchdog line needs subdevice and channel");
+    c.watchdog.enabled = true;
+    c.watchdog.subdevice = static_cast<unsigned>(w.integer("subdevice", 0, 0, kMaxSubdevice));
+    c.watchdog.channel = static_cast<unsigned>(w.integer("channel", 0, 0, kMaxChannel));
+    const Line line{c.watchdog.subdevice, c.watchdog.channel};
+    for (const auto* used : {&written, &digital_read}) {
+      if (const auto it = used->find(line); it != used->end())
+        throw OptionError(w.full_key("channel"),
+                          "subdevice " + std::to_string(line.first) + " channel " +
+                              std::to_string(line.second) + " is already channels[" +
+                              std::to_string(it->second) + "] (\"" +
+                              c.channels[it->second].name +
+                              "\"): the watchdog needs a line of its own");
+    }
+  }
   r.finish();
   return c;
 }

@@ -5,6 +5,7 @@ set(daq_tests
   test_comedi_open.cpp
   test_comedi_cycle.cpp
   test_comedi_test_driver.cpp
+  test_comedi_watchdog.cpp
 )
 foreach(src ${daq_tests})
   get_filename_component(name ${src} NAME_WE)

@@ -92,6 +92,8 @@ TEST(ComediAllocation, ReadInputsAndWriteOutputsAllocateNothingOver100000Cycles)
   add_channel(
       o, 8,
       {{"name", "unlimited"}, {"direction", "analog-out"}, {"subdevice", "1"}, {"channel", "1"}});
+  o.set("watchdog.subdevice", "2");  // the charge pump toggles on the write path too
+  o.set("watchdog.channel", "7");
 
   ComediBackend b(comedi_config_from_options(o), daqtest::kDt30kHz, daqtest::fake_calls());
   b.open();  // design time: allocates freely

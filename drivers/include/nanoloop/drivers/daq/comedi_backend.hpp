@@ -16,6 +16,9 @@
 //   channels[i].scale            SI per physical unit (per V; per mA on a current range), default 1
 //   channels[i].offset           SI at 0 V, default 0              (si = scale * volts + offset)
 //   channels[i].min, .max        valid SI range (analog), default unbounded
+//   watchdog.subdevice, .channel optional: a digital output line (DO or DIO subdevice, not used
+//                                by a channel) that write_outputs toggles every cycle, a charge
+//                                pump for a safety relay (README "Watchdog output")
 // Inputs and outputs are numbered in config order among the channels of their direction.
 //
 // Example, the paper 002 stage on a PCI-6221, x axis (y is AI 1 / AO 1; the full block is in
@@ -152,7 +155,39 @@ class ComediBackend final : public hal::Backend {
   struct DigitalLine;
   struct BitsBlock;
 
+  struct CalibrationFile;
+  /// What the device says about one line.
+  struct LineFacts {
+    int type = 0;
+    int flags = -1;
+    lsampl_t maxdata = 0;
+  };
+
+  // open(), in this order: the device, every channel checked and added, the watchdog line, the
+  // instruction lists, the outputs' initial codes.
   void build(comedi_t* dev);
+  [[nodiscard]] int describe_device(comedi_t* dev);  ///< notes the board; the subdevice count
+  /// Subdevice exists and has the kind's type, the channel exists.
+  [[nodiscard]] LineFacts check_line(comedi_t* dev, int n_subdevices, ChannelKind kind,
+                                     unsigned subdevice, unsigned channel,
+                                     const std::string& where);
+  /// maxdata 1; a DIO line gets its direction.
+  void configure_digital(comedi_t* dev, ChannelKind kind, unsigned subdevice, unsigned channel,
+                         const LineFacts& facts, const std::string& where);
+  void add_digital(comedi_t* dev, const ComediChannelSpec& c, const LineFacts& facts,
+                   std::size_t& n_in, std::size_t& n_out);
+  /// Range index, range, maxdata, aref.
+  [[nodiscard]] comedi_range check_analog(comedi_t* dev, const ComediChannelSpec& c,
+                                          const LineFacts& facts);
+  void load_calibration(comedi_t* dev, CalibrationFile& cal);
+  /// softcal, else hardcal, else the range map (comedi's order), as `calibration` allows.
+  [[nodiscard]] Conversion choose_conversion(comedi_t* dev, const ComediChannelSpec& c,
+                                             const comedi_range& range, const LineFacts& facts,
+                                             CalibrationFile& cal, comedi_polynomial_t& poly);
+  void add_analog(comedi_t* dev, const ComediChannelSpec& c, const LineFacts& facts,
+                  CalibrationFile& cal, std::size_t& n_in, std::size_t& n_out);
+  void build_instruction_lists();
+  void set_initial_codes() noexcept;
   void release() noexcept;
 
   ComediConfig config_;
@@ -178,6 +213,9 @@ class ComediBackend final : public hal::Backend {
   std::vector<lsampl_t> write_data_;
   comedi_insnlist read_list_{};
   comedi_insnlist write_list_{};
+  std::size_t watchdog_block_ = 0;  ///< its BitsBlock in do_blocks_
+  lsampl_t watchdog_bit_ = 0;
+  bool watchdog_level_ = false;  ///< the level of the last write
 
   std::atomic<std::uint64_t> reads_{0};
   std::atomic<std::uint64_t> read_errors_{0};

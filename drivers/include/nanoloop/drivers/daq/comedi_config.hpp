@@ -65,6 +65,16 @@ struct ComediChannelSpec {
   std::size_t index = 0;  ///< position in channels[], for messages
 };
 
+/// The watchdog output: one digital line, not a channel the loop sees, that write_outputs
+/// toggles every cycle (a square wave at half the loop rate, LinuxCNC's "charge pump"). A safety
+/// relay behind a charge-pump detector holds only while the line keeps toggling: a dead process,
+/// a stalled loop or a closed backend leave it at a steady level, and the relay drops.
+struct WatchdogSpec {
+  bool enabled = false;
+  unsigned subdevice = 0;  ///< a DO or DIO subdevice
+  unsigned channel = 0;
+};
+
 struct ComediConfig {
   std::string device = "/dev/comedi0";
   CalibrationMode calibration = CalibrationMode::automatic;
@@ -72,6 +82,7 @@ struct ComediConfig {
   /// (comedi_get_default_calibration_path, where comedi_soft_calibrate writes).
   std::string calibration_file;
   std::vector<ComediChannelSpec> channels;  ///< in config order
+  WatchdogSpec watchdog;                    ///< keys watchdog.subdevice, watchdog.channel
 };
 
 /// Reads and validates a ComediConfig, rejecting unknown keys. Throws hal::OptionError naming the
