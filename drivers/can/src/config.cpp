@@ -86,8 +86,8 @@ SignalConfig read_signal(const OptionReader& c) {
                           : (is_signed ? FieldType::signed_integer : FieldType::unsigned_integer);
   s.field.endian =
       c.choice("endian", "little", {"little", "big"}) == "big" ? Endian::big : Endian::little;
-  s.scale = c.number("scale", 1.0);
-  s.offset = c.number("offset", 0.0);
+  s.scaling.si_per_raw = c.number("scale", 1.0);
+  s.scaling.si_offset = c.number("offset", 0.0);
   s.raw_min = read_code(c, "raw-min");
   s.raw_max = read_code(c, "raw-max");
   if (c.has("min")) s.min = c.number("min", 0.0);
@@ -208,7 +208,14 @@ std::size_t round_up_fd_length(std::size_t n) noexcept {
   return 64;
 }
 
-void validate_config(const SocketCanConfig& c) {
+namespace {
+
+// The ids the receive side listens to (rx) and the ones nanoloop sends (tx), each with what it
+// is, for the conflict messages.
+using IdList = std::vector<std::pair<std::uint32_t, std::string>>;
+
+// The backend-wide keys: interface, rates, receive bounds, SYNC.
+void validate_bus(const SocketCanConfig& c) {
   if (c.interface.empty() || c.interface.size() >= IFNAMSIZ)
     throw OptionError("interface", "\"" + c.interface + "\" must be 1.." +
                                        std::to_string(IFNAMSIZ - 1) + " characters");
@@ -223,10 +230,64 @@ void validate_config(const SocketCanConfig& c) {
   if (c.sync.counter_overflow != 0 && (c.sync.counter_overflow < canopen::kMinSyncOverflow ||
                                        c.sync.counter_overflow > canopen::kMaxSyncOverflow))
     throw OptionError("sync.counter", "must be 0 (no counter) or 2..240 (CiA 301)");
-  // Every id the receive side listens to, and what it is, for the conflict messages.
-  std::vector<std::pair<std::uint32_t, std::string>> rx_ids;
-  std::vector<std::pair<std::uint32_t, std::string>> tx_ids;
-  if (c.sync.enabled) tx_ids.emplace_back(c.sync.id, "sync.id");
+  if (!(c.sdo_timeout_s > 0.0) || !std::isfinite(c.sdo_timeout_s))
+    throw OptionError("sdo-timeout-s", "must be finite and > 0");
+}
+
+// nanoloop's own heartbeat, and the consumer times the nodes are given for it: the producer id
+// is nobody else's, its COB-ID is sent; each node written by SDO sends and receives its SDO ids.
+void validate_heartbeat(const SocketCanConfig& c, IdList& rx_ids, IdList& tx_ids) {
+  const HeartbeatConfig& h = c.heartbeat;
+  if (h.node_id != 0) {
+    if (h.node_id < canopen::kMinNode || h.node_id > canopen::kMaxNode)
+      throw OptionError("heartbeat.node-id",
+                        std::to_string(h.node_id) + " is not a CANopen node id (1..127)");
+    for (std::size_t i = 0; i < c.nodes.size(); ++i)
+      if (c.nodes[i].id == h.node_id)
+        throw OptionError("heartbeat.node-id", std::to_string(h.node_id) + " is nodes[" +
+                                                   std::to_string(i) +
+                                                   "]: nanoloop needs a node id of its own");
+    for (std::size_t i = 0; i < c.frames.size(); ++i)
+      if (c.frames[i].node == h.node_id)
+        throw OptionError("heartbeat.node-id", std::to_string(h.node_id) + " is the node of " +
+                                                   frame_key(i) +
+                                                   ": nanoloop needs a node id of its own");
+    if (!(h.period_s > 0.0) || !std::isfinite(h.period_s))
+      throw OptionError("heartbeat.period-s", "must be finite and > 0");
+    if (h.period_s * 1000.0 > 65535.0)
+      throw OptionError("heartbeat.period-s", "must be at most 65.535 s (CiA 301 1017h, ms)");
+    tx_ids.emplace_back(canopen::heartbeat_cob_id(h.node_id), "heartbeat.node-id");
+  }
+  for (std::size_t i = 0; i < c.nodes.size(); ++i) {
+    const NodeConfig& n = c.nodes[i];
+    const std::string key = "nodes[" + std::to_string(i) + "]";
+    const double t = n.consumer_heartbeat_s;
+    if (!(t >= 0.0) || !std::isfinite(t))
+      throw OptionError(key + ".consumer-heartbeat-s", "must be finite and >= 0");
+    if (n.consumer_subindex < 1 || n.consumer_subindex > 127)
+      throw OptionError(key + ".consumer-subindex",
+                        std::to_string(n.consumer_subindex) + " must lie in [1, 127]");
+    if (t == 0.0) continue;
+    if (h.node_id == 0)
+      throw OptionError(key + ".consumer-heartbeat-s",
+                        "needs heartbeat.node-id: the node would watch a heartbeat nobody sends");
+    const double ms = t * 1000.0;
+    if (std::abs(ms - std::round(ms)) > 1e-6 || std::round(ms) < 1.0 || std::round(ms) > 65535.0)
+      throw OptionError(key + ".consumer-heartbeat-s",
+                        std::to_string(t) +
+                            " s: must be whole milliseconds, 0.001..65.535 s (CiA 301 1016h)");
+    if (t < 2.0 * h.period_s)
+      throw OptionError(key + ".consumer-heartbeat-s",
+                        std::to_string(t) + " s must be at least twice heartbeat.period-s (" +
+                            std::to_string(h.period_s) +
+                            " s), so one late heartbeat does not disable the drive");
+    tx_ids.emplace_back(canopen::sdo_request_cob_id(n.id), key + " SDO request");
+    rx_ids.emplace_back(canopen::sdo_response_cob_id(n.id), key + " SDO response");
+  }
+}
+
+// nodes[i]: ids unique and valid, heartbeat time; their heartbeat and EMCY ids are received.
+void validate_nodes(const SocketCanConfig& c, IdList& rx_ids) {
   for (std::size_t i = 0; i < c.nodes.size(); ++i) {
     const NodeConfig& n = c.nodes[i];
     const std::string key = "nodes[" + std::to_string(i) + "]";
@@ -246,105 +307,142 @@ void validate_config(const SocketCanConfig& c) {
   // id is received too, and conflicts like any other.
   for (std::size_t i = 0; i < c.frames.size(); ++i) {
     const std::uint8_t node = c.frames[i].node;
-    if (node < canopen::kMinNode || node > canopen::kMaxNode) continue;  // 0, or refused below
+    if (node < canopen::kMinNode || node > canopen::kMaxNode) continue;  // 0, or refused later
     bool known = false;
     for (const NodeConfig& n : c.nodes) known = known || n.id == node;
     for (std::size_t j = 0; j < i; ++j) known = known || c.frames[j].node == node;
     if (!known) rx_ids.emplace_back(canopen::emcy_cob_id(node), frame_key(i) + ".node EMCY");
   }
+}
+
+// A frame's own keys (id width, node, FD settings, deadline/divisor, length); returns the
+// longest payload the frame may have.
+std::size_t validate_frame(const SocketCanConfig& c, const FrameConfig& f, const std::string& fk) {
+  const bool in = f.direction == hal::Direction::input;
+  if (f.id > (f.extended ? CAN_EFF_MASK : CAN_SFF_MASK))
+    throw OptionError(fk + ".id", hex(f.id) + (f.extended ? " is not a 29-bit id"
+                                                          : " is not an 11-bit id (extended: true?)"));
+  if (f.node != 0 && (f.node < canopen::kMinNode || f.node > canopen::kMaxNode))
+    throw OptionError(fk + ".node", std::to_string(f.node) + " is not a CANopen node id (1..127)");
+  if (f.fd && !c.fd) throw OptionError(fk + ".fd", "needs fd: true for the backend");
+  if (f.brs && !f.fd) throw OptionError(fk + ".brs", "bit rate switch is a CAN FD frame setting");
+  if (in && !(f.deadline_s > 0.0 && std::isfinite(f.deadline_s)))
+    throw OptionError(fk + ".deadline-s", "must be finite and > 0");
+  if (!in && f.divisor < 1) throw OptionError(fk + ".divisor", "must be >= 1");
+  if (f.signals.empty()) throw OptionError(fk + ".channels", "a frame maps one or more channels");
+  const std::size_t max_len = f.fd || (in && c.fd) ? 64u : 8u;
+  if (f.length) {
+    if (*f.length > max_len)
+      throw OptionError(fk + ".length",
+                        std::to_string(*f.length) + " bytes do not fit a " +
+                            (max_len == 8 ? "classic CAN frame (0..8)" : "CAN FD frame (0..64)"));
+    if (!in && f.fd && !is_fd_length(*f.length))
+      throw OptionError(fk + ".length", std::to_string(*f.length) +
+                                            " is not a CAN FD length (0..8, 12, 16, 20, 24, 32, "
+                                            "48, 64)");
+  }
+  return max_len;
+}
+
+// The field's geometry: width, shift, float rules, inside a frame of frame_len bytes.
+void validate_field(const Field& fl, std::size_t frame_len, const std::string& sk) {
+  if (fl.bits < 1 || fl.bits > 64) throw OptionError(sk + ".bits", "must lie in [1, 64]");
+  if (fl.bit > 7) throw OptionError(sk + ".bit", "must lie in [0, 7]");
+  if (fl.type == FieldType::ieee_float && !(fl.bits == 32 || fl.bits == 64))
+    throw OptionError(sk + ".bits", "a float field is 32 or 64 bits wide");
+  if (fl.type == FieldType::ieee_float && fl.bit != 0)
+    throw OptionError(sk + ".bit", "a float field starts at bit 0 of its byte");
+  if (fl.container_bytes() > 8)
+    throw OptionError(sk + ".bits", "bit + bits = " + std::to_string(fl.bit + fl.bits) +
+                                        ": a field spans at most 8 bytes");
+  if (fl.end() > frame_len)
+    throw OptionError(sk + ".byte", "the field ends at byte " + std::to_string(fl.end()) +
+                                        ", beyond the frame's " + std::to_string(frame_len) +
+                                        " bytes");
+}
+
+// The conversion and the ranges: scale/offset, raw codes fitting the field, SI min/max.
+void validate_conversion(const SignalConfig& s, const std::string& sk) {
+  const Field& fl = s.field;
+  if (!(std::isfinite(s.scaling.si_per_raw) && s.scaling.si_per_raw != 0.0))
+    throw OptionError(sk + ".scale", "must be finite and non-zero");
+  if (!std::isfinite(s.scaling.si_offset)) throw OptionError(sk + ".offset", "must be finite");
+  if (fl.type == FieldType::ieee_float && (s.raw_min || s.raw_max))
+    throw OptionError(sk + (s.raw_min ? ".raw-min" : ".raw-max"),
+                      "a float field has no raw code range (use min/max)");
+  const bool sg = fl.is_signed();
+  const auto check_fits = [&](const std::optional<std::uint64_t>& code, const char* name) {
+    if (code && (code_less(*code, min_code(fl), sg) || code_less(max_code(fl), *code, sg)))
+      throw OptionError(sk + "." + name, "does not fit a " +
+                                             std::string(sg ? "signed " : "unsigned ") +
+                                             std::to_string(fl.bits) + "-bit field");
+  };
+  check_fits(s.raw_min, "raw-min");
+  check_fits(s.raw_max, "raw-max");
+  if (s.raw_min && s.raw_max && code_less(*s.raw_max, *s.raw_min, sg))
+    throw OptionError(sk + ".raw-max", "must be >= raw-min");
+  if (s.min && !std::isfinite(*s.min)) throw OptionError(sk + ".min", "must be finite");
+  if (s.max && !std::isfinite(*s.max)) throw OptionError(sk + ".max", "must be finite");
+  if (s.min && s.max && *s.max < *s.min) throw OptionError(sk + ".max", "must be >= min");
+}
+
+// Frame i's channels: names unique across the backend, fields, conversions, and for outputs
+// no two fields sharing a bit.
+void validate_signals(const SocketCanConfig& c, std::size_t i, std::size_t max_len,
+                      std::vector<std::string>& names) {
+  const FrameConfig& f = c.frames[i];
+  std::array<std::uint64_t, 8> used{};
+  for (std::size_t j = 0; j < f.signals.size(); ++j) {
+    const SignalConfig& s = f.signals[j];
+    const std::string sk = signal_key(i, j);
+    if (s.name.empty()) throw OptionError(sk + ".name", "must not be empty");
+    for (const std::string& n : names)
+      if (n == s.name) throw OptionError(sk + ".name", "\"" + s.name + "\" is already a channel");
+    names.push_back(s.name);
+    validate_field(s.field, f.length ? *f.length : max_len, sk);
+    validate_conversion(s, sk);
+    if (f.direction == hal::Direction::output) {
+      bool overlap = false;
+      mark_bits(s.field, used, overlap);
+      if (overlap) throw OptionError(sk + ".byte", "overlaps another channel of this output frame");
+    }
+  }
+}
+
+// An id is used once: by one frame, and either received or sent.
+void claim_id(const FrameConfig& f, const std::string& fk, IdList& rx_ids, IdList& tx_ids) {
+  const bool in = f.direction == hal::Direction::input;
+  const std::uint32_t key = rx_key(f.id, f.extended);
+  auto& list = in ? rx_ids : tx_ids;
+  auto& other = in ? tx_ids : rx_ids;
+  for (const auto& [k, what] : list)
+    if (k == key) throw OptionError(fk + ".id", id_text(key) + " is already used by " + what);
+  for (const auto& [k, what] : other)
+    if (k == key)
+      throw OptionError(fk + ".id", id_text(key) + " is already used by " + what +
+                                        " (an id is either received or sent)");
+  list.emplace_back(key, fk);
+}
+
+}  // namespace
+
+void validate_config(const SocketCanConfig& c) {
+  validate_bus(c);
+  IdList rx_ids;
+  IdList tx_ids;
+  if (c.sync.enabled) tx_ids.emplace_back(c.sync.id, "sync.id");
+  validate_nodes(c, rx_ids);
+  validate_heartbeat(c, rx_ids, tx_ids);
   for (const auto& [id, what] : rx_ids)
     if (c.sync.enabled && id == c.sync.id)
       throw OptionError("sync.id", hex(id) + " is already used by " + what +
                                        " (an id is either received or sent)");
   std::vector<std::string> names;
   for (std::size_t i = 0; i < c.frames.size(); ++i) {
-    const FrameConfig& f = c.frames[i];
     const std::string fk = frame_key(i);
-    const bool in = f.direction == hal::Direction::input;
-    if (f.id > (f.extended ? CAN_EFF_MASK : CAN_SFF_MASK))
-      throw OptionError(fk + ".id",
-                        hex(f.id) + (f.extended ? " is not a 29-bit id"
-                                                : " is not an 11-bit id (extended: true?)"));
-    if (f.node != 0 && (f.node < canopen::kMinNode || f.node > canopen::kMaxNode))
-      throw OptionError(fk + ".node",
-                        std::to_string(f.node) + " is not a CANopen node id (1..127)");
-    if (f.fd && !c.fd) throw OptionError(fk + ".fd", "needs fd: true for the backend");
-    if (f.brs && !f.fd) throw OptionError(fk + ".brs", "bit rate switch is a CAN FD frame setting");
-    if (in && !(f.deadline_s > 0.0 && std::isfinite(f.deadline_s)))
-      throw OptionError(fk + ".deadline-s", "must be finite and > 0");
-    if (!in && f.divisor < 1) throw OptionError(fk + ".divisor", "must be >= 1");
-    if (f.signals.empty()) throw OptionError(fk + ".channels", "a frame maps one or more channels");
-    const std::size_t max_len = f.fd || (in && c.fd) ? 64u : 8u;
-    if (f.length) {
-      if (*f.length > max_len)
-        throw OptionError(fk + ".length",
-                          std::to_string(*f.length) + " bytes do not fit a " +
-                              (max_len == 8 ? "classic CAN frame (0..8)" : "CAN FD frame (0..64)"));
-      if (!in && f.fd && !is_fd_length(*f.length))
-        throw OptionError(fk + ".length", std::to_string(*f.length) +
-                                              " is not a CAN FD length (0..8, 12, 16, 20, 24, 32, "
-                                              "48, 64)");
-    }
-    std::array<std::uint64_t, 8> used{};
-    for (std::size_t j = 0; j < f.signals.size(); ++j) {
-      const SignalConfig& s = f.signals[j];
-      const std::string sk = signal_key(i, j);
-      if (s.name.empty()) throw OptionError(sk + ".name", "must not be empty");
-      for (const std::string& n : names)
-        if (n == s.name) throw OptionError(sk + ".name", "\"" + s.name + "\" is already a channel");
-      names.push_back(s.name);
-      const Field& fl = s.field;
-      if (fl.bits < 1 || fl.bits > 64) throw OptionError(sk + ".bits", "must lie in [1, 64]");
-      if (fl.bit > 7) throw OptionError(sk + ".bit", "must lie in [0, 7]");
-      if (fl.type == FieldType::ieee_float && !(fl.bits == 32 || fl.bits == 64))
-        throw OptionError(sk + ".bits", "a float field is 32 or 64 bits wide");
-      if (fl.type == FieldType::ieee_float && fl.bit != 0)
-        throw OptionError(sk + ".bit", "a float field starts at bit 0 of its byte");
-      if (fl.container_bytes() > 8)
-        throw OptionError(sk + ".bits", "bit + bits = " + std::to_string(fl.bit + fl.bits) +
-                                            ": a field spans at most 8 bytes");
-      const std::size_t frame_len = f.length ? *f.length : max_len;
-      if (fl.end() > frame_len)
-        throw OptionError(sk + ".byte", "the field ends at byte " + std::to_string(fl.end()) +
-                                            ", beyond the frame's " + std::to_string(frame_len) +
-                                            " bytes");
-      if (!(std::isfinite(s.scale) && s.scale != 0.0))
-        throw OptionError(sk + ".scale", "must be finite and non-zero");
-      if (!std::isfinite(s.offset)) throw OptionError(sk + ".offset", "must be finite");
-      if (fl.type == FieldType::ieee_float && (s.raw_min || s.raw_max))
-        throw OptionError(sk + (s.raw_min ? ".raw-min" : ".raw-max"),
-                          "a float field has no raw code range (use min/max)");
-      const bool sg = fl.is_signed();
-      const auto check_fits = [&](const std::optional<std::uint64_t>& code, const char* name) {
-        if (code && (code_less(*code, min_code(fl), sg) || code_less(max_code(fl), *code, sg)))
-          throw OptionError(sk + "." + name, "does not fit a " +
-                                                 std::string(sg ? "signed " : "unsigned ") +
-                                                 std::to_string(fl.bits) + "-bit field");
-      };
-      check_fits(s.raw_min, "raw-min");
-      check_fits(s.raw_max, "raw-max");
-      if (s.raw_min && s.raw_max && code_less(*s.raw_max, *s.raw_min, sg))
-        throw OptionError(sk + ".raw-max", "must be >= raw-min");
-      if (s.min && !std::isfinite(*s.min)) throw OptionError(sk + ".min", "must be finite");
-      if (s.max && !std::isfinite(*s.max)) throw OptionError(sk + ".max", "must be finite");
-      if (s.min && s.max && *s.max < *s.min) throw OptionError(sk + ".max", "must be >= min");
-      if (!in) {
-        bool overlap = false;
-        mark_bits(fl, used, overlap);
-        if (overlap)
-          throw OptionError(sk + ".byte", "overlaps another channel of this output frame");
-      }
-    }
-    const std::uint32_t key = rx_key(f.id, f.extended);
-    auto& list = in ? rx_ids : tx_ids;
-    auto& other = in ? tx_ids : rx_ids;
-    for (const auto& [k, what] : list)
-      if (k == key) throw OptionError(fk + ".id", id_text(key) + " is already used by " + what);
-    for (const auto& [k, what] : other)
-      if (k == key)
-        throw OptionError(fk + ".id", id_text(key) + " is already used by " + what +
-                                          " (an id is either received or sent)");
-    list.emplace_back(key, fk);
+    const std::size_t max_len = validate_frame(c, c.frames[i], fk);
+    validate_signals(c, i, max_len, names);
+    claim_id(c.frames[i], fk, rx_ids, tx_ids);
   }
   if (names.empty()) throw OptionError("frames", "missing: at least one frame with a channel");
   if (rx_ids.size() > kMaxKernelFilters)
@@ -369,6 +467,14 @@ SocketCanConfig socketcan_config_from_options(const hal::Options& options) {
     c.sync.id = static_cast<std::uint32_t>(*id);
   c.sync.divisor = static_cast<std::uint32_t>(s.integer("divisor", 1, 1, 1000000));
   c.sync.counter_overflow = static_cast<std::uint8_t>(s.integer("counter", 0, 0, 240));
+  c.sdo_timeout_s = r.positive("sdo-timeout-s", c.sdo_timeout_s);
+  const OptionReader h = r.child("heartbeat");
+  if (const auto id = read_int(h, "node-id", canopen::kMinNode, canopen::kMaxNode))
+    c.heartbeat.node_id = static_cast<std::uint8_t>(*id);
+  if (h.has("period-s") && c.heartbeat.node_id == 0)
+    throw OptionError(h.full_key("period-s"),
+                      "needs heartbeat.node-id (nanoloop's own node id, 1..127)");
+  c.heartbeat.period_s = h.positive("period-s", c.heartbeat.period_s);
   const std::size_t nn = r.list_size("nodes");
   for (std::size_t i = 0; i < nn; ++i) {
     const OptionReader n = r.element("nodes", i);
@@ -378,6 +484,8 @@ SocketCanConfig socketcan_config_from_options(const hal::Options& options) {
     node.id = static_cast<std::uint8_t>(*id);
     node.heartbeat_s = n.non_negative("heartbeat-s", 0.0);
     node.emcy = n.boolean("emcy", true);
+    node.consumer_heartbeat_s = n.non_negative("consumer-heartbeat-s", 0.0);
+    node.consumer_subindex = static_cast<std::uint8_t>(n.integer("consumer-subindex", 1, 1, 127));
     c.nodes.push_back(node);
   }
   const std::size_t nf = r.list_size("frames");
