@@ -5,6 +5,7 @@ add_library(nanoloop_loader STATIC
   src/yaml_reader.cpp
   src/config.cpp
   src/controller_spec.cpp
+  src/controller_params.cpp
   src/safety_gate.cpp
   src/script.cpp
   src/backends.cpp

@@ -2,20 +2,13 @@
 
 #include <fmt/format.h>
 
-#include <charconv>
 #include <cmath>
+
+#include "nanoloop/hal/parse.hpp"
 
 namespace nanoloop::daemon::dds {
 
-namespace {
-
-std::string_view trim(std::string_view s) noexcept {
-  while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.remove_prefix(1);
-  while (!s.empty() && (s.back() == ' ' || s.back() == '\t')) s.remove_suffix(1);
-  return s;
-}
-
-}  // namespace
+using hal::trim;
 
 const char* to_string(ReplyCode c) noexcept {
   switch (c) {
@@ -120,14 +113,11 @@ std::vector<KeyValue> parse_key_values(std::string_view args, std::string_view w
 }
 
 double parse_number(std::string_view text, std::string_view what) {
-  std::string_view t = trim(text);
-  if (!t.empty() && t.front() == '+') t.remove_prefix(1);
-  double v = 0.0;
-  const auto [end, ec] = std::from_chars(t.data(), t.data() + t.size(), v);
-  if (t.empty() || ec != std::errc() || end != t.data() + t.size())
+  const hal::ParsedNumber v = hal::parse_decimal(hal::trim(text));
+  if (v.status == hal::NumberStatus::kMalformed || v.status == hal::NumberStatus::kOutOfRange)
     throw Rejection(ReplyCode::kMalformed, fmt::format("{}: '{}' is not a number", what, text));
-  check_finite(v, what);
-  return v;
+  check_finite(v.value, what);
+  return v.value;
 }
 
 void check_finite(double value, std::string_view what) {
@@ -201,18 +191,6 @@ std::vector<std::string> split_axes(std::string_view axes) {
     throw Rejection(ReplyCode::kMalformed,
                     fmt::format("axes '{}': at most two axes (x,y for a circle)", axes));
   return out;
-}
-
-std::vector<std::string> tune_keys(std::string_view method) {
-  if (method == "pid-alpha")
-    return {"plant-gain", "plant-w0", "plant-zeta",  "delay",     "mass-factor",
-            "fc-hz",      "alpha",    "i-taming-hz", "prewarp-hz"};
-  if (method == "pi2d") return {"delay", "radius-ratio", "ignore-delay", "prewarp-hz"};
-  if (method == "damping-injection") return {"mass", "zeta", "A", "vmax", "emax", "prewarp-hz"};
-  if (method == "ppf") return {"delay", "ct-gain", "cd-n0", "cd-d1", "cd-d0", "prewarp-hz"};
-  if (method == "pvpf")
-    return {"delay", "ct-gain", "cd-n1", "cd-n0", "cd-d1", "cd-d0", "prewarp-hz"};
-  return {};
 }
 
 }  // namespace nanoloop::daemon::dds

@@ -1,11 +1,14 @@
 #include "nanoloop/daemon/dds/request_handler.hpp"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
 #include <cmath>
 #include <cstring>
 
 #include "nanoloop/daemon/backends.hpp"
+#include "nanoloop/daemon/controller_params.hpp"
+#include "nanoloop/hal/parse.hpp"
 
 namespace nanoloop::daemon::dds {
 
@@ -38,100 +41,28 @@ std::string limits_text(const AxisLimits& l) {
   return fmt::format("[{}, {}]", l.ref_min, l.ref_max);
 }
 
-// ---- tune: the config file's controller keys, applied to a copy of the axis's spec ----------
-enum class Constraint { kAny, kPositive, kNonNegative };
-
-void constrain(const std::string& what, const std::string& key, double v, Constraint k) {
-  if (k == Constraint::kPositive && !(v > 0.0))
-    throw Rejection(ReplyCode::kBadTune,
-                    fmt::format("{}: {} {} is not allowed (> 0)", what, key, v));
-  if (k == Constraint::kNonNegative && !(v >= 0.0))
-    throw Rejection(ReplyCode::kBadTune,
-                    fmt::format("{}: {} {} is not allowed (>= 0)", what, key, v));
-}
-
-bool parse_bool(const std::string& what, const std::string& key, const std::string& v) {
-  if (v == "true" || v == "1") return true;
-  if (v == "false" || v == "0") return false;
-  throw Rejection(ReplyCode::kMalformed,
-                  fmt::format("{}: {} '{}' is not true or false", what, key, v));
-}
-
+// ---- tune: the config file's controller keys (controller_params.hpp), applied to a copy of the
+// axis's spec ----------------------------------------------------------------------------------
 void apply_tune(ControllerSpec& spec, const std::string& what, const KeyValue& kv) {
   const std::string method = spec.method();
-  const auto number = [&](Constraint k) {
-    const double v = parse_number(kv.value, fmt::format("{}: {}", what, kv.key));
-    constrain(what, kv.key, v, k);
-    return v;
-  };
-  const auto unknown = [&]() -> void {
-    std::string allowed;
-    for (const std::string& k : tune_keys(method)) allowed += (allowed.empty() ? "" : ", ") + k;
-    throw Rejection(ReplyCode::kBadTune, fmt::format("{}: '{}' is not a {} parameter (allowed: {})",
-                                                     what, kv.key, method, allowed));
-  };
-  const std::string& k = kv.key;
-  if (k == "prewarp-hz") {
-    spec.prewarp_hz = number(Constraint::kNonNegative);
+  const ControllerParam* p = find_tune_param(method, kv.key);
+  if (p == nullptr)
+    throw Rejection(ReplyCode::kBadTune, fmt::format("{}: '{}' is not a {} parameter (allowed: {})", what, kv.key,
+                                                     method, fmt::join(tune_keys(method), ", ")));
+  const ParamRef ref = p->ref(spec);
+  if (p->kind == ParamKind::kFlag) {
+    const std::optional<bool> b = hal::parse_bool(kv.value);
+    if (!b)
+      throw Rejection(ReplyCode::kMalformed,
+                      fmt::format("{}: {} '{}' is not allowed (true or false)", what, kv.key, kv.value));
+    *std::get<bool*>(ref) = *b;
     return;
   }
-  if (auto* s = std::get_if<c::PidAlphaSpec>(&spec.spec)) {
-    if (k == "plant-gain")
-      s->plant.K = number(Constraint::kPositive);
-    else if (k == "plant-w0")
-      s->plant.w0_rad_s = number(Constraint::kPositive);
-    else if (k == "plant-zeta")
-      s->plant.zeta = number(Constraint::kNonNegative);
-    else if (k == "delay")
-      s->plant.delay_s = number(Constraint::kNonNegative);
-    else if (k == "mass-factor")
-      s->plant.mass_factor = number(Constraint::kPositive);
-    else if (k == "fc-hz")
-      s->fc_hz = number(Constraint::kPositive);
-    else if (k == "alpha")
-      s->alpha = number(Constraint::kAny);
-    else if (k == "i-taming-hz")
-      s->i_taming_hz = number(Constraint::kNonNegative);
-    else
-      unknown();
-  } else if (auto* p = std::get_if<c::Pi2dSpec>(&spec.spec)) {
-    if (k == "delay")
-      p->delay_s = number(Constraint::kNonNegative);
-    else if (k == "radius-ratio")
-      p->radius_ratio = number(Constraint::kPositive);
-    else if (k == "ignore-delay")
-      p->ignore_delay = parse_bool(what, k, kv.value);
-    else
-      unknown();
-  } else if (auto* d = std::get_if<c::DampingInjectionSpec>(&spec.spec)) {
-    if (k == "mass")
-      d->mass_kg = number(Constraint::kPositive);
-    else if (k == "zeta")
-      d->zeta = number(Constraint::kPositive);
-    else if (k == "A")
-      d->A = number(Constraint::kPositive);
-    else if (k == "vmax")
-      d->vmax = number(Constraint::kPositive);
-    else if (k == "emax")
-      d->emax = number(Constraint::kPositive);
-    else
-      unknown();
-  } else if (auto* f = std::get_if<c::PositiveFeedbackSpec>(&spec.spec)) {
-    if (k == "delay")
-      f->delay_s = number(Constraint::kNonNegative);
-    else if (k == "ct-gain")
-      f->kt = number(Constraint::kPositive);
-    else if (k == "cd-n1" && f->kind == c::PositiveFeedbackKind::kPvpf)
-      f->n1 = number(Constraint::kAny);
-    else if (k == "cd-n0")
-      f->n0 = number(Constraint::kAny);
-    else if (k == "cd-d1")
-      f->d1 = number(Constraint::kPositive);
-    else if (k == "cd-d0")
-      f->d0 = number(Constraint::kPositive);
-    else
-      unknown();
-  }
+  const double v = parse_number(kv.value, fmt::format("{}: {}", what, kv.key));
+  if (!satisfies(p->constraint, v))
+    throw Rejection(ReplyCode::kBadTune,
+                    fmt::format("{}: {} {} is not allowed ({})", what, kv.key, v, allowed_text(p->constraint)));
+  *std::get<double*>(ref) = v;
 }
 
 // The range a trajectory's reference covers, from where the axis is now (trajectory.hpp shapes).
@@ -437,11 +368,8 @@ Outcome RequestHandler::tune(std::size_t i, const std::string& args, std::uint64
   ControllerSpec spec = specs_[i];
   const std::vector<KeyValue> kvs = parse_key_values(args, what);
   if (kvs.empty()) {
-    std::string allowed;
-    for (const std::string& k : tune_keys(spec.method()))
-      allowed += (allowed.empty() ? "" : ", ") + k;
-    reject(ReplyCode::kMalformed,
-           fmt::format("{}: no parameters given ({} takes {})", what, spec.method(), allowed));
+    reject(ReplyCode::kMalformed, fmt::format("{}: no parameters given ({} takes {})", what,
+                                              spec.method(), fmt::join(tune_keys(spec.method()), ", ")));
   }
   for (const KeyValue& kv : kvs) apply_tune(spec, what, kv);
   const std::string verdict = swap_in(i, spec, what, id, force);

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "nanoloop/daemon/controller_params.hpp"
 #include "nanoloop/daemon/loop_core.hpp"
 #include "nanoloop/hal/sim_backend.hpp"
 
@@ -49,56 +50,54 @@ std::string read_name(const YamlNode& n) {
   return s;
 }
 
-ControllerSpec read_controller(const YamlNode& n) {
-  ControllerSpec spec;
-  const std::string method = n.required("method").choice({"pid-alpha", "pi2d", "damping-injection", "ppf", "pvpf"});
-  if (auto p = n.optional("prewarp-hz")) spec.prewarp_hz = p->non_negative();
-  if (auto p = n.optional("allow-low-margin")) spec.allow_low_margin = p->boolean();
-  if (method == "pid-alpha") {
-    c::PidAlphaSpec s;
-    s.plant.K = n.required("plant-gain").positive();
-    s.plant.w0_rad_s = n.required("plant-w0").positive();
-    s.plant.zeta = n.required("plant-zeta").non_negative();
-    if (auto d = n.optional("delay")) s.plant.delay_s = d->non_negative();
-    if (auto m = n.optional("mass-factor")) s.plant.mass_factor = m->positive();
-    s.fc_hz = n.required("fc-hz").positive();
-    s.alpha = n.required("alpha").number();
-    if (auto t = n.optional("i-taming-hz")) s.i_taming_hz = t->non_negative();
-    spec.spec = s;
-  } else if (method == "pi2d") {
-    c::Pi2dSpec s;
-    s.modes = read_modes(n.required("modes"));
-    if (auto d = n.optional("delay")) s.delay_s = d->non_negative();
-    if (auto r = n.optional("radius-ratio")) s.radius_ratio = r->positive();
-    if (auto i = n.optional("ignore-delay")) s.ignore_delay = i->boolean();
-    if (auto p = n.optional("poles")) {
-      for (const YamlNode& q : p->sequence()) {
-        const std::vector<YamlNode> v = q.sequence();
-        if (v.size() != 2) q.fail("a pole is [re, im] in rad/s");
-        s.poles.emplace_back(v[0].number(), v[1].number());
-      }
-    }
-    spec.spec = s;
-  } else if (method == "damping-injection") {
-    c::DampingInjectionSpec s;
-    s.mass_kg = n.required("mass").positive();
-    s.zeta = n.required("zeta").positive();
-    s.A = n.required("A").positive();
-    s.vmax = n.required("vmax").positive();
-    s.emax = n.required("emax").positive();
-    spec.spec = s;
-  } else {
-    c::PositiveFeedbackSpec s;
-    s.kind = method == "ppf" ? c::PositiveFeedbackKind::kPpf : c::PositiveFeedbackKind::kPvpf;
-    s.modes = read_modes(n.required("modes"));
-    if (auto d = n.optional("delay")) s.delay_s = d->non_negative();
-    s.kt = n.required("ct-gain").positive();
-    if (s.kind == c::PositiveFeedbackKind::kPvpf) s.n1 = n.required("cd-n1").number();
-    s.n0 = n.required("cd-n0").number();
-    s.d1 = n.required("cd-d1").positive();
-    s.d0 = n.required("cd-d0").positive();
-    spec.spec = s;
+std::vector<c::Complex> read_poles(const YamlNode& n) {
+  std::vector<c::Complex> poles;
+  for (const YamlNode& q : n.sequence()) {
+    const std::vector<YamlNode> v = q.sequence();
+    if (v.size() != 2) q.fail("a pole is [re, im] in rad/s");
+    poles.emplace_back(v[0].number(), v[1].number());
   }
+  return poles;
+}
+
+double read_number(const YamlNode& n, Constraint k) {
+  switch (k) {
+    case Constraint::kPositive:
+      return n.positive();
+    case Constraint::kNonNegative:
+      return n.non_negative();
+    case Constraint::kAny:
+      break;
+  }
+  return n.number();
+}
+
+// One row of the parameter table (controller_params.hpp) read into the spec.
+void read_param(const YamlNode& n, const ControllerParam& p, ControllerSpec& spec) {
+  const std::optional<YamlNode> v = p.required ? std::optional(n.required(std::string(p.key))) : n.optional(std::string(p.key));
+  if (!v) return;
+  const ParamRef ref = p.ref(spec);
+  switch (p.kind) {
+    case ParamKind::kNumber:
+      *std::get<double*>(ref) = read_number(*v, p.constraint);
+      break;
+    case ParamKind::kFlag:
+      *std::get<bool*>(ref) = v->boolean();
+      break;
+    case ParamKind::kModes:
+      *std::get<std::vector<c::Mode>*>(ref) = read_modes(*v);
+      break;
+    case ParamKind::kPoles:
+      *std::get<std::vector<c::Complex>*>(ref) = read_poles(*v);
+      break;
+  }
+}
+
+ControllerSpec read_controller(const YamlNode& n) {
+  const ControllerMethod& method = *find_method(n.required("method").choice(method_names()));
+  ControllerSpec spec = method.make();
+  for (const ControllerParam& p : common_params()) read_param(n, p, spec);
+  for (const ControllerParam& p : method.params) read_param(n, p, spec);
   n.finish();
   return spec;
 }

@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <iostream>
+#include <map>
 #include <memory>
 #include <optional>
 #include <sstream>
@@ -13,7 +14,9 @@
 #include "nanoloop/controllers/pi2d.hpp"
 #include "nanoloop/controllers/pid_alpha.hpp"
 #include "nanoloop/controllers/positive_feedback.hpp"
+#include "nanoloop/daemon/controller_params.hpp"
 #include "nanoloop/daemon/safety_gate.hpp"
+#include "nanoloop/hal/parse.hpp"
 #include "nanoloop/daemon/svg_plot.hpp"
 
 namespace nanoloop::daemon {
@@ -27,37 +30,18 @@ constexpr double kTwoPi = 2.0 * M_PI;
 
 json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
+// "--mode SIGMA2,A1,W2 '1,2': expected 3 comma-separated numbers, got 2".
 std::vector<double> parse_list(const std::string& text, const std::string& flag, std::size_t n) {
   std::vector<double> v;
-  std::stringstream ss(text);
-  std::string item;
-  while (std::getline(ss, item, ',')) {
-    std::size_t used = 0;
-    double x = 0;
-    try {
-      x = std::stod(item, &used);
-    } catch (const std::exception&) {
-      used = 0;
-    }
-    while (used < item.size() && std::isspace(static_cast<unsigned char>(item[used]))) ++used;
-    if (used == 0 || used != item.size() || !std::isfinite(x))
-      throw std::invalid_argument(fmt::format("{} '{}': '{}' is not a finite number", flag, text, item));
-    v.push_back(x);
+  for (const std::string_view item : hal::split(text, ',')) {
+    const std::optional<double> x = hal::parse_finite(item);
+    if (!x) throw std::invalid_argument(fmt::format("{} '{}': '{}' is not a finite number", flag, text, item));
+    v.push_back(*x);
   }
   if (v.size() != n)
     throw std::invalid_argument(
         fmt::format("{} '{}': expected {} comma-separated numbers, got {}", flag, text, n, v.size()));
   return v;
-}
-
-std::vector<c::Mode> parse_modes(const std::vector<std::string>& modes) {
-  std::vector<c::Mode> out;
-  for (const std::string& m : modes) {
-    const auto v = parse_list(m, "--mode SIGMA2,A1,W2", 3);
-    out.push_back({v[0], v[1], v[2]});
-  }
-  if (out.empty()) throw std::invalid_argument("--mode SIGMA2,A1,W2 is required (at least the design mode)");
-  return out;
 }
 
 json poles_json(const std::vector<c::Complex>& p) {
@@ -484,145 +468,129 @@ Figure design_figure(const DesignReport& r) {
 
 void write_design_plot(const DesignReport& r, const std::string& path) { write_svg(design_figure(r), path); }
 
+namespace {
+
+// What a method's design gives: its JSON groups (README "--json"), the plant and the controller.
+struct Designed {
+  json report;
+  c::TransferFunction plant;
+  c::TwoDof two_dof;
+};
+
+Designed run_design(const ControllerSpec& cs) {
+  struct Visit {
+    Designed operator()(const c::PidAlphaSpec& spec) const {
+      const c::PidAlphaDesign d = c::design_pid_alpha(spec);
+      json j;
+      j["plant"] = {{"K", spec.plant.K}, {"w0_rad_s", spec.plant.w0_rad_s}, {"zeta", spec.plant.zeta},
+                    {"delay_s", spec.plant.delay_s}, {"mass_factor", spec.plant.mass_factor}};
+      j["spec"] = {{"fc_hz", spec.fc_hz}, {"alpha", spec.alpha}, {"i_taming_hz", spec.i_taming_hz}};
+      j["gains"] = {{"kp", d.kp}, {"ki", d.ki}, {"kd", d.kd}};
+      j["corners"] = {{"wi_rad_s", d.wi_rad_s}, {"wd_rad_s", d.wd_rad_s}, {"wt_rad_s", d.wt_rad_s},
+                      {"wti_rad_s", d.wti_rad_s}};
+      j["eq9"] = {{"K", d.eq9_gain}, {"wz_rad_s", d.wz_rad_s}, {"zeta", d.zeta_z},
+                  {"wp1_rad_s", d.wp1_rad_s}, {"wp2_rad_s", d.wp2_rad_s}};
+      j["controller"] = d.controller.to_string();
+      return {j, d.plant, d.two_dof()};
+    }
+    Designed operator()(const c::Pi2dSpec& spec) const {
+      const c::Pi2dDesign d = c::design_pi2d(spec);
+      const c::Pi2dCoefficients& k = d.coefficients;
+      json j;
+      j["plant"] = {{"modes", modes_json(spec.modes)}, {"delay_s", spec.delay_s}};
+      j["spec"] = {{"radius_ratio", spec.radius_ratio}, {"ignore_delay", spec.ignore_delay},
+                   {"design_delay_s", spec.ignore_delay ? 0.0 : spec.delay_s}};
+      j["coefficients"] = {{"N11", k.N11}, {"N10", k.N10}, {"N21", k.N21},
+                           {"N20", k.N20}, {"D21", k.D21}, {"D20", k.D20}};
+      j["characteristic"] = {{"K0", d.K[0]}, {"K1", d.K[1]}, {"K2", d.K[2]},
+                             {"K3", d.K[3]}, {"K4", d.K[4]}, {"K5", d.K[5]}};
+      j["placed_poles"] = poles_json(d.placed_poles);
+      j["controller"] = "c1 = " + k.c1().to_string() + ", c2 = " + k.c2().to_string();
+      return {j, d.plant, d.two_dof()};
+    }
+    Designed operator()(const c::DampingInjectionSpec& spec) const {
+      const c::DampingInjectionDesign d = c::design_damping_injection(spec);
+      json j;
+      j["plant"] = {{"mass_kg", spec.mass_kg}};
+      j["spec"] = {{"zeta", spec.zeta}, {"A", spec.A}, {"vmax", spec.vmax}, {"emax", spec.emax}};
+      j["coefficients"] = {{"B", d.B}, {"wm_rad_s", d.wm_rad_s}, {"phi_max_deg", d.phi_max_deg},
+                           {"kc", d.kc}, {"k", d.k}, {"b", d.b}, {"mc", d.mc}};
+      j["controller"] = "C = " + d.C.to_string() + ", F = " + d.F.to_string();
+      return {j, d.plant, d.two_dof()};
+    }
+    Designed operator()(const c::PositiveFeedbackSpec& s) const {
+      const c::PositiveFeedbackDesign d = c::design_positive_feedback(s);
+      json j;
+      j["plant"] = {{"modes", modes_json(s.modes)}, {"delay_s", s.delay_s}};
+      j["coefficients"] = {{"kt", s.kt}, {"n1", s.n1}, {"n0", s.n0}, {"d1", s.d1}, {"d0", s.d0}};
+      j["controller"] = "Ct = " + d.Ct.to_string() + ", Cd = " + d.Cd.to_string();
+      return {j, d.plant, d.two_dof()};
+    }
+  };
+  return std::visit(Visit{}, cs.spec);
+}
+
+}  // namespace
+
 void add_design_command(CLI::App& app) {
   CLI::App* design = app.add_subcommand("design", "design a controller from the papers' rules and analyse the loop");
   design->require_subcommand(1);
 
-  // ---- pid-alpha (paper 000) ----------------------------------------------------------------
-  {
-    auto spec = std::make_shared<c::PidAlphaSpec>();
-    auto common = std::make_shared<Common>();
-    CLI::App* sub = design->add_subcommand("pid-alpha", "PID-alpha loop shaping (paper 000) for a mass-spring-damper plant");
-    sub->add_option("--plant-gain", spec->plant.K, "K of eq (1)")->required();
-    sub->add_option("--plant-w0", spec->plant.w0_rad_s, "w0 of eq (1) [rad/s]")->required();
-    sub->add_option("--plant-zeta", spec->plant.zeta, "zeta of eq (1)")->required();
-    sub->add_option("--delay", spec->plant.delay_s, "dead time T of eq (8) [s]");
-    sub->add_option("--mass-factor", spec->plant.mass_factor, "analyse with the moving mass scaled (1.5 = +50 %)");
-    sub->add_option("--fc-hz", spec->fc_hz, "target crossover [Hz]")->required();
-    sub->add_option("--alpha", spec->alpha, "the tuning parameter, > 1")->required();
-    sub->add_option("--i-taming-hz", spec->i_taming_hz, "replace the integrator by a pole at this frequency [Hz]");
-    add_common(sub, *common);
-    sub->callback([spec, common] {
-      guarded([&] {
-        const c::PidAlphaDesign d = c::design_pid_alpha(*spec);
-        json j;
-        j["plant"] = {{"K", spec->plant.K}, {"w0_rad_s", spec->plant.w0_rad_s}, {"zeta", spec->plant.zeta},
-                      {"delay_s", spec->plant.delay_s}, {"mass_factor", spec->plant.mass_factor}};
-        j["spec"] = {{"fc_hz", spec->fc_hz}, {"alpha", spec->alpha}, {"i_taming_hz", spec->i_taming_hz}};
-        j["gains"] = {{"kp", d.kp}, {"ki", d.ki}, {"kd", d.kd}};
-        j["corners"] = {{"wi_rad_s", d.wi_rad_s}, {"wd_rad_s", d.wd_rad_s}, {"wt_rad_s", d.wt_rad_s},
-                        {"wti_rad_s", d.wti_rad_s}};
-        j["eq9"] = {{"K", d.eq9_gain}, {"wz_rad_s", d.wz_rad_s}, {"zeta", d.zeta_z},
-                    {"wp1_rad_s", d.wp1_rad_s}, {"wp2_rad_s", d.wp2_rad_s}};
-        j["controller"] = d.controller.to_string();
-        finish("pid-alpha", j, d.plant, d.two_dof(), *common);
-      });
-    });
-  }
-
-  // ---- pi2d (paper 002) ---------------------------------------------------------------------
-  {
+  // One subcommand per method of the parameter table (controller_params.hpp): its flags are the
+  // table's rows, with their help, unit and required-ness; the values are checked against the
+  // table's constraints as the config file and tune check them.
+  for (const ControllerMethod& m : controller_methods()) {
     struct Args {
-      std::vector<std::string> modes, poles;
-      double delay = 0, ratio = 1;
-      bool ignore_delay = false;
+      ControllerSpec spec;
+      std::map<std::string_view, std::vector<std::string>> lists;  // --mode, --pole as given
     };
-    auto args = std::make_shared<Args>();
+    auto args = std::make_shared<Args>(Args{m.make(), {}});
     auto common = std::make_shared<Common>();
-    CLI::App* sub = design->add_subcommand("pi2d", "2DOF-PI2D pole placement with delay compensation (paper 002)");
-    sub->add_option("--mode", args->modes, "SIGMA2,A1,W2 of a mode of eq (2); repeat; the first is the design mode")
-        ->required()->take_all()->allow_extra_args(false);
-    sub->add_option("--delay", args->delay, "dead time tau of eq (3) [s]");
-    sub->add_option("--radius-ratio", args->ratio, "Butterworth radius R / w1 (default 1)");
-    sub->add_flag("--ignore-delay", args->ignore_delay, "design with eqs (8)-(9), as if tau = 0 (analysis keeps tau)");
-    sub->add_option("--pole", args->poles, "RE,IM of a closed-loop pole [rad/s]; give all 6 instead of the Butterworth set")
-        ->take_all()->allow_extra_args(false);
+    CLI::App* sub = design->add_subcommand(std::string(m.name), std::string(m.summary));
+    for (const ControllerParam& p : m.params) {
+      const std::string flag = "--" + std::string(p.flag);
+      CLI::Option* o = nullptr;
+      switch (p.kind) {
+        case ParamKind::kNumber:
+          o = sub->add_option(flag, *std::get<double*>(p.ref(args->spec)), help_text(p));
+          break;
+        case ParamKind::kFlag:
+          o = sub->add_flag(flag, *std::get<bool*>(p.ref(args->spec)), help_text(p));
+          break;
+        case ParamKind::kModes:
+        case ParamKind::kPoles:
+          o = sub->add_option(flag, args->lists[p.key], help_text(p))->take_all()->allow_extra_args(false);
+          break;
+      }
+      if (p.required) o->required();
+    }
     add_common(sub, *common);
-    sub->callback([args, common] {
+    sub->callback([args, common, &m] {
       guarded([&] {
-        c::Pi2dSpec spec;
-        spec.modes = parse_modes(args->modes);
-        spec.delay_s = args->delay;
-        spec.radius_ratio = args->ratio;
-        spec.ignore_delay = args->ignore_delay;
-        for (const std::string& p : args->poles) {
-          const auto v = parse_list(p, "--pole RE,IM", 2);
-          spec.poles.emplace_back(v[0], v[1]);
+        ControllerSpec spec = args->spec;
+        for (const ControllerParam& p : m.params) {
+          const ParamRef ref = p.ref(spec);
+          if (p.kind == ParamKind::kNumber && !satisfies(p.constraint, *std::get<double*>(ref)))
+            throw std::invalid_argument(fmt::format("--{} {} is not allowed ({})", p.flag, *std::get<double*>(ref),
+                                                    allowed_text(p.constraint)));
+          if (p.kind == ParamKind::kModes) {
+            std::vector<c::Mode>& modes = *std::get<std::vector<c::Mode>*>(ref);
+            for (const std::string& t : args->lists[p.key]) {
+              const auto v = parse_list(t, fmt::format("--{} SIGMA2,A1,W2", p.flag), 3);
+              modes.push_back({v[0], v[1], v[2]});
+            }
+            if (modes.empty())
+              throw std::invalid_argument(fmt::format("--{} SIGMA2,A1,W2 is required (at least the design mode)", p.flag));
+          }
+          if (p.kind == ParamKind::kPoles) {
+            for (const std::string& t : args->lists[p.key]) {
+              const auto v = parse_list(t, fmt::format("--{} RE,IM", p.flag), 2);
+              std::get<std::vector<c::Complex>*>(ref)->emplace_back(v[0], v[1]);
+            }
+          }
         }
-        const c::Pi2dDesign d = c::design_pi2d(spec);
-        const c::Pi2dCoefficients& k = d.coefficients;
-        json j;
-        j["plant"] = {{"modes", modes_json(spec.modes)}, {"delay_s", spec.delay_s}};
-        j["spec"] = {{"radius_ratio", spec.radius_ratio}, {"ignore_delay", spec.ignore_delay},
-                     {"design_delay_s", spec.ignore_delay ? 0.0 : spec.delay_s}};
-        j["coefficients"] = {{"N11", k.N11}, {"N10", k.N10}, {"N21", k.N21},
-                             {"N20", k.N20}, {"D21", k.D21}, {"D20", k.D20}};
-        j["characteristic"] = {{"K0", d.K[0]}, {"K1", d.K[1]}, {"K2", d.K[2]},
-                               {"K3", d.K[3]}, {"K4", d.K[4]}, {"K5", d.K[5]}};
-        j["placed_poles"] = poles_json(d.placed_poles);
-        j["controller"] = "c1 = " + k.c1().to_string() + ", c2 = " + k.c2().to_string();
-        finish("pi2d", j, d.plant, d.two_dof(), *common);
-      });
-    });
-  }
-
-  // ---- damping-injection (paper 001) --------------------------------------------------------
-  {
-    auto spec = std::make_shared<c::DampingInjectionSpec>();
-    auto common = std::make_shared<Common>();
-    CLI::App* sub = design->add_subcommand("damping-injection", "damping-injection impedance control tuned by PID rules (paper 001)");
-    sub->add_option("--mass", spec->mass_kg, "plant mass m [kg] (or inertia J [kg m^2])")->required();
-    sub->add_option("--zeta", spec->zeta, "damping ratio (0.7..1 recommended)")->required();
-    sub->add_option("--A", spec->A, "scaling parameter A of eq (16), > 1")->required();
-    sub->add_option("--vmax", spec->vmax, "maximum set-point velocity [m/s]")->required();
-    sub->add_option("--emax", spec->emax, "allowed motion error [m]")->required();
-    add_common(sub, *common);
-    sub->callback([spec, common] {
-      guarded([&] {
-        const c::DampingInjectionDesign d = c::design_damping_injection(*spec);
-        json j;
-        j["plant"] = {{"mass_kg", spec->mass_kg}};
-        j["spec"] = {{"zeta", spec->zeta}, {"A", spec->A}, {"vmax", spec->vmax}, {"emax", spec->emax}};
-        j["coefficients"] = {{"B", d.B}, {"wm_rad_s", d.wm_rad_s}, {"phi_max_deg", d.phi_max_deg},
-                             {"kc", d.kc}, {"k", d.k}, {"b", d.b}, {"mc", d.mc}};
-        j["controller"] = "C = " + d.C.to_string() + ", F = " + d.F.to_string();
-        finish("damping-injection", j, d.plant, d.two_dof(), *common);
-      });
-    });
-  }
-
-  // ---- ppf / pvpf (paper 002 eqs 24-25) -----------------------------------------------------
-  for (const auto kind : {c::PositiveFeedbackKind::kPpf, c::PositiveFeedbackKind::kPvpf}) {
-    const bool ppf = kind == c::PositiveFeedbackKind::kPpf;
-    struct Args {
-      std::vector<std::string> modes;
-      c::PositiveFeedbackSpec spec;
-    };
-    auto args = std::make_shared<Args>();
-    args->spec.kind = kind;
-    auto common = std::make_shared<Common>();
-    CLI::App* sub = design->add_subcommand(
-        ppf ? "ppf" : "pvpf",
-        ppf ? "positive position feedback with integral tracking (paper 002 eq 24)"
-            : "positive velocity and position feedback with integral tracking (paper 002 eq 25)");
-    sub->add_option("--mode", args->modes, "SIGMA2,A1,W2 of a plant mode; repeat")->required()->take_all()->allow_extra_args(false);
-    sub->add_option("--delay", args->spec.delay_s, "plant dead time [s]");
-    sub->add_option("--ct-gain", args->spec.kt, "kt of Ct(s) = kt/s")->required();
-    if (!ppf) sub->add_option("--cd-n1", args->spec.n1, "Cd numerator s coefficient")->required();
-    sub->add_option("--cd-n0", args->spec.n0, "Cd numerator constant")->required();
-    sub->add_option("--cd-d1", args->spec.d1, "Cd denominator s coefficient")->required();
-    sub->add_option("--cd-d0", args->spec.d0, "Cd denominator constant")->required();
-    add_common(sub, *common);
-    sub->callback([args, common, ppf] {
-      guarded([&] {
-        args->spec.modes = parse_modes(args->modes);
-        const c::PositiveFeedbackDesign d = c::design_positive_feedback(args->spec);
-        const c::PositiveFeedbackSpec& s = args->spec;
-        json j;
-        j["plant"] = {{"modes", modes_json(s.modes)}, {"delay_s", s.delay_s}};
-        j["coefficients"] = {{"kt", s.kt}, {"n1", s.n1}, {"n0", s.n0}, {"d1", s.d1}, {"d0", s.d0}};
-        j["controller"] = "Ct = " + d.Ct.to_string() + ", Cd = " + d.Cd.to_string();
-        finish(ppf ? "ppf" : "pvpf", j, d.plant, d.two_dof(), *common);
+        const Designed d = run_design(spec);
+        finish(std::string(m.name), d.report, d.plant, d.two_dof, *common);
       });
     });
   }

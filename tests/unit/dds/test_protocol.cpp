@@ -89,16 +89,5 @@ TEST(Protocol, AxisListsAreOneOrTwoNames) {
   EXPECT_EQ(rejection([] { (void)split_axes("x,"); }).second, "axes 'x,': an axis name is empty");
 }
 
-TEST(Protocol, TuneKeysAreTheConfigKeysOfEachMethod) {
-  for (const char* m : {"pid-alpha", "pi2d", "damping-injection", "ppf", "pvpf"}) {
-    const std::vector<std::string> k = tune_keys(m);
-    EXPECT_FALSE(k.empty()) << m;
-    EXPECT_EQ(k.back(), "prewarp-hz") << m;
-  }
-  EXPECT_TRUE(tune_keys("lqr").empty());
-  const std::vector<std::string> ppf = tune_keys("ppf");
-  EXPECT_EQ(std::count(ppf.begin(), ppf.end(), "cd-n1"), 0);  // PPF's Cd has no s term
-}
-
 }  // namespace
 }  // namespace nanoloop::daemon::dds

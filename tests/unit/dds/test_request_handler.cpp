@@ -767,5 +767,41 @@ TEST_F(RequestHandlerTest, SetLimitsNarrowsTheRangeThatLaterSetpointsAreCheckedA
   EXPECT_TRUE(setpoint("y", 0.02)->ok());  // y keeps the configured range
 }
 
+// A flag is true or false in tune as in the config file (controller_params.hpp): tune took 1 and
+// 0 once, where the config file refused them.
+TEST(RequestHandlerFlags, TuneTakesAFlagAsTheConfigFileDoes) {
+  const Config config = load_config(NANOLOOP_CONFIG_DIR "/piezo-pi2d.yaml");
+  std::vector<Command> pushed;
+  CommandProducer producer([&](const Command& c) {
+    pushed.push_back(c);
+    return true;
+  });
+  CycleRecord latest{};
+  latest.axis_count = static_cast<std::uint8_t>(config.axes.size());
+  for (std::size_t i = 0; i < config.axes.size(); ++i) latest.axes[i].state = AxisState::kRunning;
+  RequestHandler handler(config, [&] { return latest; }, producer, std::chrono::milliseconds(1));
+  const auto tune = [&](std::string args) {
+    std::string daemon = config.name, client = "test", axis = "x";
+    nanoloop_msg_Command c{};
+    c.daemon = daemon.data();
+    c.client = client.data();
+    c.kind = nanoloop_msg_TUNE;
+    c.axis = axis.data();
+    c.args = args.data();
+    c.force = true;  // the design plant's margins are below this config's floors
+    return handler.on_command(c);
+  };
+  for (const char* v : {"1", "0", "yes", "on"}) {
+    const std::optional<Outcome> o = tune(std::string("ignore-delay=") + v);
+    ASSERT_TRUE(o.has_value());
+    EXPECT_EQ(o->code, ReplyCode::kMalformed) << v;
+    EXPECT_EQ(o->message, std::string("tune x: ignore-delay '") + v + "' is not allowed (true or false)");
+  }
+  EXPECT_TRUE(pushed.empty());
+  const std::optional<Outcome> o = tune("ignore-delay=false");
+  ASSERT_TRUE(o && o->ok()) << o->message;
+  EXPECT_EQ(pushed.size(), 1U);
+}
+
 }  // namespace
 }  // namespace nanoloop::daemon::dds

@@ -7,7 +7,8 @@
 //   Command.args
 //     TUNE         "key=value key=value ..."   design parameters of the axis's method (the keys of
 //                                               the config file's controller section, e.g.
-//                                               "fc-hz=300 alpha=2.5"); see tune_keys()
+//                                               "fc-hz=300 alpha=2.5"); see tune_keys() in
+//                                               nanoloop/daemon/controller_params.hpp
 //     SET_LIMITS   "reference=MIN,MAX slew=V"   either or both; inside the configured limits
 //     others       ""                           (anything else is rejected)
 //   Setpoint.axis, Command.axis: an axis name; Command.axis "all" for ARM, DISARM, RESET_FAULT,
@@ -95,9 +96,5 @@ struct LimitsArgs {
 /// Trajectory.axes: "x" or "x,y" (spaces around names ignored). Throws Rejection kMalformed for an
 /// empty name, more than two axes, or an axis given twice.
 [[nodiscard]] std::vector<std::string> split_axes(std::string_view axes);
-
-/// The TUNE keys of a design method ("pid-alpha", "pi2d", "damping-injection", "ppf", "pvpf"), as
-/// in the config file's controller section; empty for an unknown method.
-[[nodiscard]] std::vector<std::string> tune_keys(std::string_view method);
 
 }  // namespace nanoloop::daemon::dds
