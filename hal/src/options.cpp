@@ -1,5 +1,7 @@
 #include "nanoloop/hal/options.hpp"
 
+#include "nanoloop/hal/parse.hpp"
+
 #include <charconv>
 #include <cmath>
 #include <sstream>
@@ -85,14 +87,9 @@ const std::string* OptionReader::raw(const std::string& key) const {
 double OptionReader::number(const std::string& key, double fallback) const {
   const std::string* v = raw(key);
   if (v == nullptr) return fallback;
-  double x = 0.0;
-  const char* end = v->data() + v->size();
-  const char* begin = v->data();
-  if (begin != end && *begin == '+') ++begin;  // from_chars does not take a leading '+'
-  const auto [ptr, ec] = std::from_chars(begin, end, x);
-  if (ec != std::errc() || ptr != end || !std::isfinite(x))
-    throw OptionError(full_key(key), quote(*v) + " is not a finite number");
-  return x;
+  const std::optional<double> x = parse_finite(*v);
+  if (!x) throw OptionError(full_key(key), quote(*v) + " is not a finite number");
+  return *x;
 }
 
 double OptionReader::positive(const std::string& key, double fallback) const {
@@ -142,8 +139,7 @@ std::uint64_t OptionReader::unsigned_integer(const std::string& key, std::uint64
 bool OptionReader::boolean(const std::string& key, bool fallback) const {
   const std::string* v = raw(key);
   if (v == nullptr) return fallback;
-  if (*v == "true" || *v == "1" || *v == "yes" || *v == "on") return true;
-  if (*v == "false" || *v == "0" || *v == "no" || *v == "off") return false;
+  if (const std::optional<bool> b = parse_bool(*v)) return *b;
   throw OptionError(full_key(key), quote(*v) + " is not a boolean (true or false)");
 }
 

@@ -19,6 +19,7 @@
 
 #include "nanoloop/daemon/client/detail.hpp"
 #include "nanoloop/daemon/dds/protocol.hpp"
+#include "nanoloop/hal/parse.hpp"
 
 namespace nanoloop::daemon {
 
@@ -297,9 +298,10 @@ void add_setpoint_command(CLI::App& app) {
   add_common(sub, a->c);
   sub->callback([a] {
     run("setpoint", [&] {
-      char* end = nullptr;
-      const double value = std::strtod(a->value_text.c_str(), &end);
-      if (a->value_text.empty() || *end != '\0')
+      // NaN and Inf go to the daemon, which refuses them with its own message.
+      const hal::ParsedNumber parsed = hal::parse_decimal(a->value_text);
+      const double value = parsed.value;
+      if (parsed.status == hal::NumberStatus::kMalformed || parsed.status == hal::NumberStatus::kOutOfRange)
         throw ClientError(kExitUsage, fmt::format("setpoint {} value: '{}' is not a number",
                                                   a->axis, a->value_text));
       Session s(endpoint(a->c));

@@ -5,6 +5,8 @@
 
 #include <fmt/format.h>
 
+#include "nanoloop/hal/parse.hpp"
+
 #include <algorithm>
 #include <charconv>
 #include <cmath>
@@ -266,19 +268,16 @@ Trajectory parse_trajectory(const std::string& spec) {
       if (values[index])
         fail(fmt::format("duplicate key \"{}\"; give each of {} once", key, key_list(*kind)));
 
-      std::string_view text = trim(item.substr(eq + 1));
-      const std::string_view shown = text;
-      if (text.size() > 1 && text.front() == '+') text.remove_prefix(1);
-      double value = 0.0;
-      const auto [end, ec] = std::from_chars(text.data(), text.data() + text.size(), value);
-      if (text.empty() || end != text.data() + text.size() ||
-          (ec != std::errc() && ec != std::errc::result_out_of_range))
+      const std::string_view text = trim(item.substr(eq + 1));
+      const hal::ParsedNumber parsed = hal::parse_decimal(text);
+      if (parsed.status == hal::NumberStatus::kMalformed)
         fail(
             fmt::format("value \"{}\" of key \"{}\" is not a number; expected a decimal such "
                         "as 1e-5 ({})",
-                        shown, key, kind->keys[index].meaning));
-      if (ec == std::errc::result_out_of_range)
-        fail(fmt::format("value \"{}\" of key \"{}\" is out of the range of a double", shown, key));
+                        text, key, kind->keys[index].meaning));
+      if (parsed.status == hal::NumberStatus::kOutOfRange)
+        fail(fmt::format("value \"{}\" of key \"{}\" is out of the range of a double", text, key));
+      const double value = parsed.value;  // finite, or nan/inf for violation() to name
       if (auto why = violation(kind->keys[index], value))
         fail(fmt::format("key \"{}\" {}", key, *why));
       values[index] = value;

@@ -2,6 +2,8 @@
 
 #include <fmt/format.h>
 
+#include "nanoloop/hal/parse.hpp"
+
 #include <charconv>
 #include <cmath>
 #include <sstream>
@@ -20,11 +22,9 @@ std::vector<std::string> words(const std::string& s) {
 }
 
 double number(const std::string& s, const std::string& what) {
-  double v = 0;
-  const auto [p, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
-  if (ec != std::errc() || p != s.data() + s.size() || !std::isfinite(v))
-    throw std::invalid_argument(fmt::format("{} '{}' is not a finite number", what, s));
-  return v;
+  const std::optional<double> v = hal::parse_finite(s);
+  if (!v) throw std::invalid_argument(fmt::format("{} '{}' is not a finite number", what, s));
+  return *v;
 }
 
 std::size_t axis(const Config& c, const std::string& name) {

@@ -13,6 +13,8 @@
 #include <utility>
 #include <vector>
 
+#include "nanoloop/hal/parse.hpp"
+
 namespace nanoloop::daemon {
 
 YamlNode::YamlNode(std::string file, YAML::Node node, std::string path)
@@ -229,15 +231,11 @@ std::string YamlNode::text() const {
 
 double YamlNode::number() const {
   if (!node_.IsScalar()) fail(fmt::format("{} is not a number", text()));
-  const std::string& s = node_.Scalar();
-  double v = 0.0;
-  const char* begin = s.data();
-  const char* end = s.data() + s.size();
-  if (begin != end && *begin == '+') ++begin;
-  const auto [ptr, ec] = std::from_chars(begin, end, v);
-  if (ec != std::errc() || ptr != end) fail(fmt::format("{} is not a number", text()));
-  if (!std::isfinite(v)) fail(fmt::format("{} is not allowed (a finite number)", text()));
-  return v;
+  const hal::ParsedNumber v = hal::parse_decimal(node_.Scalar());
+  if (v.status == hal::NumberStatus::kMalformed || v.status == hal::NumberStatus::kOutOfRange)
+    fail(fmt::format("{} is not a number", text()));
+  if (v.status == hal::NumberStatus::kNotFinite) fail(fmt::format("{} is not allowed (a finite number)", text()));
+  return v.value;
 }
 
 double YamlNode::positive() const {
@@ -269,11 +267,8 @@ long YamlNode::integer(long lo, long hi) const {
 }
 
 bool YamlNode::boolean() const {
-  if (node_.IsScalar()) {
-    const std::string& s = node_.Scalar();
-    if (s == "true") return true;
-    if (s == "false") return false;
-  }
+  if (node_.IsScalar())
+    if (const std::optional<bool> b = hal::parse_bool(node_.Scalar())) return *b;
   fail(fmt::format("{} is not allowed (true or false)", text()));
 }
 

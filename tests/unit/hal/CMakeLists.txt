@@ -7,6 +7,7 @@ set(hal_tests
   test_piezo_stage.cpp
   test_sim_backend.cpp
   test_allocation.cpp
+  test_parse.cpp
 )
 foreach(src ${hal_tests})
   get_filename_component(name ${src} NAME_WE)

@@ -105,7 +105,7 @@ TEST(SimBackend, OptionsFillTheSameConfigAsTheStructsWithThePapersDefaults) {
       {"plants[0].modes[0][1]", "99"},
       {"plants[0].modes[0][2]", "2.025e7"},
       {"plants[0].hysteresis.enabled", "true"},
-      {"plants[0].creep.enabled", "on"},
+      {"plants[0].creep.enabled", "true"},
       {"plants[0].creep.time-constant-s", "+2.5"},
       {"plants[1].kind", "fsm"},
       {"plants[1].mass-factor", "1.5"},

@@ -83,7 +83,7 @@ class OptionReader {
   [[nodiscard]] std::uint64_t unsigned_integer(const std::string& key,
                                                std::uint64_t fallback) const;
   [[nodiscard]] bool boolean(const std::string& key,
-                             bool fallback) const;  ///< true/false/1/0/yes/no/on/off
+                             bool fallback) const;  ///< true or false (parse.hpp)
   [[nodiscard]] std::string string(const std::string& key, const std::string& fallback) const;
   [[nodiscard]] std::string required_string(const std::string& key) const;
   [[nodiscard]] std::string choice(const std::string& key, const std::string& fallback,
