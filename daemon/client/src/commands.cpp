@@ -70,6 +70,10 @@ void add_global_options(CLI::App& app) {
          "--timeout", [](const double& v) { for (Common* c : registered()) c->timeout_s = v; },
          "seconds to wait for the daemon and its reply (default 2)")
       ->check(CLI::PositiveNumber);
+  app.add_option_function<std::string>(
+      "--steal", [](const std::string& v) { for (Common* c : registered()) c->steal = v; },
+      "take the daemon's control lease over from the client that holds it; REASON is logged "
+      "by the daemon (README \"One operator at a time\")");
 }
 
 void add_common(CLI::App* sub, Common& c) {
@@ -77,11 +81,15 @@ void add_common(CLI::App* sub, Common& c) {
   // --daemon, --domain and --timeout are the app's: before the verb or, passed up, after it.
   sub->fallthrough();
   sub->footer("Also, before or after the verb: --daemon NAME ($NANOLOOP_DAEMON), --domain N "
-              "($NANOLOOP_DOMAIN), --timeout S.\n");
+              "($NANOLOOP_DOMAIN), --timeout S, --steal REASON.\n");
   sub->add_flag("--json", c.json, "print the result as JSON");
 }
 
-Endpoint endpoint(const Common& c) { return Endpoint{c.daemon, c.domain, c.timeout_s, {}}; }
+Endpoint endpoint(const Common& c) {
+  Endpoint e{c.daemon, c.domain, c.timeout_s, {}};
+  e.steal_reason = c.steal;
+  return e;
+}
 
 void run(const char* name, const std::function<void()>& f) {
   try {

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
+#include <memory>
 #include <random>
 
 namespace nanoloop::daemon::client {
@@ -17,7 +18,8 @@ std::string make_client_id() {
   if (gethostname(host.data(), host.size() - 1) != 0)
     std::snprintf(host.data(), host.size(), "host");
   std::random_device rd;
-  return fmt::format("{}:{}:{:08x}", host.data(), static_cast<long>(getpid()), rd());
+  // At most 64 bytes (the IDL's bound): the host name is cut to 40.
+  return fmt::format("{:.40}:{}:{:08x}", host.data(), static_cast<long>(getpid()), rd());
 }
 
 bool same(const dds_guid_t& a, const dds_guid_t& b) noexcept {
@@ -50,6 +52,16 @@ std::chrono::milliseconds until_ms(Clock::time_point until) {
 
 // After the first daemon is discovered, how long to wait for the others of the domain.
 constexpr std::chrono::milliseconds kDiscoveryGrace{250};
+
+// A bounded field of a request (the IDL's bounds, protocol.hpp): too long is a usage error.
+template <std::size_t N>
+void field(char (&dst)[N], std::string_view s, std::string_view what) {
+  try {
+    dds::put(dst, s, what);
+  } catch (const std::length_error& e) {
+    throw ClientError(kExitUsage, e.what());
+  }
+}
 
 LatencyNs latency(const nanoloop_msg_Latency& l) {
   return {l.min_ns, l.p50_ns, l.p99_ns, l.p999_ns, l.max_ns};
@@ -101,7 +113,67 @@ Session::Session(Endpoint endpoint)
   }
 }
 
-Session::~Session() = default;
+Session::~Session() {
+  if (renew_.joinable()) {
+    {
+      const std::lock_guard lock(renew_mu_);
+      renew_quit_ = true;
+    }
+    renew_cv_.notify_all();
+    renew_.join();
+  }
+  if (!lease_held_) return;
+  // Released at once rather than left to expire; not waited for beyond its delivery.
+  try {
+    nanoloop_msg_Command c{};
+    c.kind = nanoloop_msg_RELEASE_LEASE;
+    dds::put(c.daemon, daemon_, "daemon");
+    dds::put(c.client, client_id_, "client");
+    dds::put(c.axis, dds::kAllAxes, "axis");
+    c.request_id = next_request_id();
+    const std::lock_guard lock(write_mu_);
+    command_writer_.write(c);
+    (void)dds_wait_for_acks(command_writer_.get(), DDS_MSECS(200));
+  } catch (const std::exception&) {
+    // the lease expires on its own
+  }
+}
+
+std::optional<Reply> Session::ensure_lease() {
+  if (lease_held_) return std::nullopt;
+  std::array<char, 256> host{};
+  if (gethostname(host.data(), host.size() - 1) != 0) std::snprintf(host.data(), host.size(), "?");
+  std::string args = fmt::format("host={:.64}", host.data());
+  if (!endpoint_.steal_reason.empty()) args += " reason=" + endpoint_.steal_reason;
+  nanoloop_msg_Command c{};
+  c.kind = nanoloop_msg_ACQUIRE_LEASE;
+  c.force = !endpoint_.steal_reason.empty();
+  field(c.axis, dds::kAllAxes, "axis");
+  field(c.args, args, "--steal reason");
+  const Reply r = request(command_writer_, c, false);
+  if (r.code != 0) return r;
+  lease_held_ = true;
+  renew_ = std::thread([this] { renew_main(); });
+  return std::nullopt;
+}
+
+void Session::renew_main() {
+  nanoloop_msg_Command c{};
+  c.kind = nanoloop_msg_RENEW_LEASE;
+  try {
+    dds::put(c.daemon, daemon_, "daemon");
+    dds::put(c.client, client_id_, "client");
+    dds::put(c.axis, dds::kAllAxes, "axis");
+  } catch (const std::exception&) {
+    return;
+  }
+  std::unique_lock lock(renew_mu_);
+  while (!renew_cv_.wait_for(lock, dds::kLeaseRenew, [&] { return renew_quit_; })) {
+    c.request_id = next_request_id();  // its Reply is read by nobody: a late reply, dropped
+    const std::lock_guard w(write_mu_);
+    (void)command_writer_.try_write(c);
+  }
+}
 
 Clock::time_point Session::deadline() const {
   return Clock::now() + std::chrono::duration_cast<Clock::duration>(
@@ -252,17 +324,22 @@ void Session::wait_matched(dds_entity_t endpoint, bool writer, const char* what,
 // Every request names the daemon (resolved here), this client and a fresh request id, and is
 // answered by the Reply with that id; the whole within --timeout from now.
 template <class T>
-Reply Session::request(const dds::Writer<T>& writer, T& sample) {
+Reply Session::request(const dds::Writer<T>& writer, T& sample, bool lease) {
+  if (lease) {
+    wait_for_daemon(deadline());
+    if (std::optional<Reply> refused = ensure_lease()) return *refused;
+  }
   const Clock::time_point until = deadline();
   wait_for_daemon(until);
   const std::uint64_t id = next_request_id();
-  sample.daemon = dds::str(daemon_);
-  sample.client = dds::str(client_id_);
+  field(sample.daemon, daemon_, "--daemon");
+  field(sample.client, client_id_, "client id");
   sample.request_id = id;
   wait_matched(writer.get(), true, writer.name(), until);
   wait_matched(reply_reader_.get(), false, dds::topic::kReply, until);
   try {
     last_sent_ = Clock::now();
+    const std::lock_guard lock(write_mu_);
     writer.write(sample);
   } catch (const dds::DdsError& e) {
     throw ClientError(kExitNoReply,
@@ -274,7 +351,7 @@ Reply Session::request(const dds::Writer<T>& writer, T& sample) {
       if (dds::from(r.client) != client_id_) return;
       // Others are late replies to this client's earlier requests: nobody waits for them.
       if (dds::from(r.daemon) == daemon_ && r.request_id == id && !got)
-        got = Reply{r.request_id, r.code, dds::from(r.message)};
+        got = Reply{r.request_id, r.code, dds::sanitize(dds::from(r.message), dds::kMaxMessage)};
     });
     if (got) return *got;
     if (Clock::now() >= until)
@@ -287,24 +364,26 @@ Reply Session::request(const dds::Writer<T>& writer, T& sample) {
 
 Reply Session::command(nanoloop_msg_CommandKind kind, const std::string& axis,
                        const std::string& args, bool force) {
-  nanoloop_msg_Command c{};
-  c.kind = kind;
-  c.force = force;
-  c.axis = dds::str(axis);
-  c.args = dds::str(args);
-  return request(command_writer_, c);
+  // 64 KiB of args: on the heap, not the stack
+  const auto c = std::make_unique<nanoloop_msg_Command>();
+  c->kind = kind;
+  c->force = force;
+  field(c->axis, axis, "axis");
+  field(c->args, args, fmt::format("{} args", dds::to_string(kind)));
+  // Anyone may disarm (make the hardware safe): no lease taken for it.
+  return request(command_writer_, *c, kind != nanoloop_msg_DISARM);
 }
 
 Reply Session::trajectory(const std::string& axes, const std::string& spec) {
   nanoloop_msg_Trajectory t{};
-  t.axes = dds::str(axes);
-  t.spec = dds::str(spec);
+  field(t.axes, axes, "axes");
+  field(t.spec, spec, "trajectory");
   return request(trajectory_writer_, t);
 }
 
 Reply Session::setpoint(const std::string& axis, double value, std::optional<double> velocity) {
   nanoloop_msg_Setpoint sp{};
-  sp.axis = dds::str(axis);
+  field(sp.axis, axis, "axis");
   sp.value = value;
   sp.has_velocity = velocity.has_value();
   sp.velocity = velocity.value_or(0.0);
@@ -319,6 +398,8 @@ dds::Reader<nanoloop_msg_Telemetry> deep_telemetry_reader(const dds::Participant
   dds::Entity topic = dds::create_topic(p, &nanoloop_msg_Telemetry_desc, dds::topic::kTelemetry);
   dds::Qos q = dds::make_qos(dds::QosKind::kTelemetry);
   dds_qset_history(q.get(), DDS_HISTORY_KEEP_LAST, depth);
+  const dds::ReaderLimits l = dds::reader_limits(dds::QosKind::kTelemetry);
+  dds_qset_resource_limits(q.get(), 4 * depth, l.max_instances, depth);
   dds::Entity r(dds::check(dds_create_reader(p.get(), topic.get(), q.get(), nullptr),
                            "dds_create_reader (telemetry)"));
   return dds::Reader<nanoloop_msg_Telemetry>(std::move(topic), std::move(r),

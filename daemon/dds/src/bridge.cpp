@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <ctime>
 #include <vector>
@@ -37,9 +38,7 @@ nanoloop_msg_Latency latency(const rt::LatencySummary& s) noexcept {
 
 // The Telemetry message and its buffers, sized once: a batch is filled in place, no allocation.
 struct Bridge::Telemetry {
-  std::string daemon;
-  std::vector<std::string> names;
-  std::vector<char*> name_ptrs;
+  std::vector<std::array<char, kMaxName + 1>> names;
   std::vector<nanoloop_msg_Sample> samples;
   std::vector<nanoloop_msg_AxisValues> values;
   std::size_t axes = 0;
@@ -47,10 +46,10 @@ struct Bridge::Telemetry {
   Clock::time_point first{};
   nanoloop_msg_Telemetry msg{};
 
-  Telemetry(const Config& config, std::size_t batch)
-      : daemon(config.name), axes(config.axes.size()) {
-    for (const AxisConfig& a : config.axes) names.push_back(a.name);
-    for (std::string& n : names) name_ptrs.push_back(n.data());
+  Telemetry(const Config& config, std::size_t batch) : axes(config.axes.size()) {
+    names.resize(config.axes.size());
+    for (std::size_t i = 0; i < names.size(); ++i)
+      put_cut(names[i].data(), names[i].size(), config.axes[i].name);
     samples.resize(batch);
     values.resize(batch * axes);
     for (std::size_t k = 0; k < batch; ++k) {
@@ -59,9 +58,10 @@ struct Bridge::Telemetry {
       samples[k].axes._buffer = values.data() + k * axes;
       samples[k].axes._release = false;
     }
-    msg.daemon = daemon.data();
+    put_cut(msg.daemon, config.name);
     msg.axis_names._maximum = msg.axis_names._length = static_cast<std::uint32_t>(names.size());
-    msg.axis_names._buffer = name_ptrs.data();
+    static_assert(sizeof(names[0]) == sizeof(*msg.axis_names._buffer));
+    msg.axis_names._buffer = reinterpret_cast<decltype(msg.axis_names._buffer)>(names.data());
     msg.axis_names._release = false;
     msg.samples._maximum = static_cast<std::uint32_t>(batch);
     msg.samples._buffer = samples.data();
@@ -93,12 +93,14 @@ Bridge::Bridge(const Config& config, RtLoop& loop, CommandProducer& producer, Br
   if (options_.telemetry_decimation < 1)
     throw std::invalid_argument(fmt::format("telemetry decimation {} is not allowed (>= 1)",
                                             options_.telemetry_decimation));
-  if (options_.telemetry_batch < 0)
-    throw std::invalid_argument(fmt::format("telemetry batch {} is not allowed (>= 0, 0: 10 ms)",
-                                            options_.telemetry_batch));
+  if (options_.telemetry_batch < 0 ||
+      static_cast<std::size_t>(options_.telemetry_batch) > kMaxBatch)
+    throw std::invalid_argument(fmt::format(
+        "telemetry batch {} is not allowed (0..{}, 0: 10 ms)", options_.telemetry_batch, kMaxBatch));
   batch_ = options_.telemetry_batch > 0
                ? options_.telemetry_batch
-               : default_telemetry_batch(config.rate_hz, options_.telemetry_decimation);
+               : std::min(static_cast<int>(kMaxBatch),
+                          default_telemetry_batch(config.rate_hz, options_.telemetry_decimation));
   participant_ = make_participant(options_.domain, options_.config_uri);
   setpoints_ = create_reader<nanoloop_msg_Setpoint>(participant_);
   trajectories_ = create_reader<nanoloop_msg_Trajectory>(participant_);
@@ -111,6 +113,7 @@ Bridge::Bridge(const Config& config, RtLoop& loop, CommandProducer& producer, Br
   waitset_->attach(trajectories_.get());
   waitset_->attach(commands_.get());
   telemetry_ = std::make_unique<Telemetry>(config, static_cast<std::size_t>(batch_));
+  if (options_.lease_log) handler_.set_lease_log(options_.lease_log);
 }
 
 Bridge::~Bridge() { stop(); }
@@ -134,6 +137,11 @@ void Bridge::start() {
     prioritize("publisher");
     publisher_main();
   });
+  // Normal scheduling: a design may take a while and must never hold the reader off its CPU.
+  worker_ = std::thread([this] {
+    pthread_setname_np(pthread_self(), "nanoloop-design");
+    worker_main();
+  });
 }
 
 void Bridge::stop() {
@@ -141,6 +149,11 @@ void Bridge::stop() {
   quit_ = true;
   if (waitset_) waitset_->wake();
   if (reader_.joinable()) reader_.join();
+  {
+    const std::lock_guard lock(work_mu_);  // the worker is waiting, or sees quit_ before it does
+    work_cv_.notify_all();
+  }
+  if (worker_.joinable()) worker_.join();
   if (publisher_.joinable()) publisher_.join();
 }
 
@@ -151,7 +164,14 @@ Bridge::Counters Bridge::counters() const noexcept {
           replies_sent_.load(),
           write_errors_.load(),
           static_cast<double>(publisher_cpu_ns_.load()) * 1e-9,
-          static_cast<double>(reader_cpu_ns_.load()) * 1e-9};
+          static_cast<double>(reader_cpu_ns_.load()) * 1e-9,
+          clients_remembered(),
+          clients_evicted_.load()};
+}
+
+std::uint64_t Bridge::clients_remembered() const {
+  const std::lock_guard lock(clients_mu_);
+  return clients_.size();
 }
 
 void Bridge::warn(std::string_view what) const {
@@ -159,24 +179,50 @@ void Bridge::warn(std::string_view what) const {
 }
 
 void Bridge::reply(const char* client, std::uint64_t request_id, const Outcome& o) {
-  nanoloop_msg_Reply r{};
-  r.daemon = str(handler_.name());
-  std::string c = from(client);
-  r.client = str(c);
+  // ~4 KB: one per reader thread, not on its stack
+  static thread_local nanoloop_msg_Reply r;
+  r = {};
+  put_cut(r.daemon, handler_.name());
+  const std::string c = from(client);
+  put_cut(r.client, c);
   r.request_id = request_id;
   r.code = static_cast<std::int32_t>(o.code);
-  r.message = str(o.message);
+  // The handler sanitized what it repeats; this is the net under it (and the bound).
+  put_cut(r.message, sanitize(o.message, kMaxMessage - 64));
+  remember_client(c);
   try {
     replies_.write(r);
     ++replies_sent_;
   } catch (const DdsError& e) {
     ++write_errors_;
-    warn(fmt::format("reply {} to '{}': {}", request_id, c, e.what()));
+    warn(fmt::format("reply {} to '{}': {}", request_id, sanitize(c, kMaxName), e.what()));
+  }
+}
+
+// The Reply writer keeps an instance per (daemon, client) registered, and so does every reader
+// of it: bounded here, the client that asked longest ago is unregistered (forgotten) first.
+void Bridge::remember_client(const std::string& client) {
+  const std::lock_guard lock(clients_mu_);
+  const auto it = std::find(clients_.begin(), clients_.end(), client);
+  if (it != clients_.end()) {
+    clients_.erase(it);
+    clients_.push_back(client);
+    return;
+  }
+  clients_.push_back(client);
+  while (clients_.size() > kMaxRememberedClients) {
+    nanoloop_msg_Reply key{};
+    put_cut(key.daemon, handler_.name());
+    put_cut(key.client, clients_.front());
+    (void)dds_unregister_instance(replies_.get(), &key);
+    clients_.pop_front();
+    ++clients_evicted_;
   }
 }
 
 void Bridge::judged(const JudgedRequest& r) const {
   if (!options_.on_request) return;
+  const std::lock_guard lock(judged_mu_);  // the reader and the worker
   try {
     options_.on_request(r);
   } catch (const std::exception& e) {
@@ -196,7 +242,7 @@ void Bridge::reader_main() {
       setpoints_.take([&](const nanoloop_msg_Setpoint& s) {
         const std::optional<Outcome> o = handler_.on_setpoint(s);
         if (!o) return;
-        if (s.client != nullptr && s.client[0] != '\0') reply(s.client, s.request_id, *o);
+        if (s.client[0] != '\0') reply(s.client, s.request_id, *o);
         if (!o->ok()) {  // in the log too (a streaming program asks no reply): once a second
           ++rejected_setpoints;
           last_rejection = o->message;
@@ -209,11 +255,27 @@ void Bridge::reader_main() {
         }
       });
       commands_.take([&](const nanoloop_msg_Command& c) {
-        if (const std::optional<Outcome> o = handler_.on_command(c)) {
+        std::optional<DeferredCommand> d;
+        std::optional<Outcome> o = handler_.on_command(c, &d);
+        if (d) {  // tune / select-controller: to the worker, or refused at once
+          {
+            const std::lock_guard lock(work_mu_);
+            if (work_.size() < options_.worker_queue) {
+              work_.push_back(std::move(*d));
+              work_cv_.notify_one();
+              return;
+            }
+          }
+          o = handler_.refuse(ReplyCode::kBusy,
+                              fmt::format("{} {}: busy, {} tune/select requests are waiting for "
+                                          "the design worker: try again",
+                                          to_string(c.kind), from(c.axis), options_.worker_queue));
+        }
+        if (o) {
           reply(c.client, c.request_id, *o);
           const int k = static_cast<int>(c.kind);
           const bool known = k >= static_cast<int>(nanoloop_msg_ARM) &&
-                             k <= static_cast<int>(nanoloop_msg_SELECT_CONTROLLER);
+                             k <= static_cast<int>(nanoloop_msg_RELEASE_LEASE);
           judged({known ? to_string(c.kind) : fmt::format("kind {}", k), from(c.client),
                   c.request_id, from(c.axis), from(c.args), *o});
         }
@@ -222,6 +284,7 @@ void Bridge::reader_main() {
       warn(fmt::format("DDS reader: {}", e.what()));
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
     }
+    handler_.expire_lease();
     if (rejected_setpoints > 0 && Clock::now() - last_warn > std::chrono::seconds(1)) {
       warn(
           fmt::format("{} setpoint(s) rejected, the last: {}", rejected_setpoints, last_rejection));
@@ -232,12 +295,33 @@ void Bridge::reader_main() {
   }
 }
 
+void Bridge::worker_main() {
+  for (;;) {
+    DeferredCommand d;
+    {
+      std::unique_lock lock(work_mu_);
+      work_cv_.wait(lock, [&] { return quit_.load() || !work_.empty(); });
+      if (work_.empty()) return;  // quit with nothing left: done
+      d = std::move(work_.front());
+      work_.pop_front();
+    }
+    if (options_.before_deferred) options_.before_deferred();
+    try {
+      const Outcome o = handler_.run_deferred(d);  // kStopping once stop() began
+      reply(d.client.c_str(), d.request_id, o);
+      judged({to_string(d.kind), d.client, d.request_id, config_.axes[d.axis].name, d.args, o});
+    } catch (const std::exception& e) {
+      warn(fmt::format("design worker: {}", e.what()));
+    }
+  }
+}
+
 void Bridge::publish_status() {
   const RtStats s = loop_->stats();
   const CycleRecord r = loop_->latest();
   const Config& cfg = config_;
   std::vector<nanoloop_msg_AxisStatus> axes(cfg.axes.size());
-  std::vector<std::string> faults(cfg.axes.size()), methods(cfg.axes.size());
+  std::string method;
   const hal::Backend& backend = loop_->backend();
   static const std::string kNoUnit;
   const auto unit_of = [](std::span<const hal::ChannelInfo> channels,
@@ -246,22 +330,21 @@ void Bridge::publish_status() {
     return i ? channels[*i].unit : kNoUnit;
   };
   for (std::size_t i = 0; i < cfg.axes.size(); ++i) {
-    faults[i] = std::string(to_string(r.axes[i].cause));
-    axes[i].name = str(cfg.axes[i].name);
+    put_cut(axes[i].name, cfg.axes[i].name);
     axes[i].state = static_cast<std::uint8_t>(r.axes[i].state);
-    axes[i].fault = str(faults[i]);
-    methods[i] = handler_.method(i);
-    axes[i].controller = str(methods[i]);
-    axes[i].sensor = str(cfg.axes[i].sensor);
-    axes[i].sensor_unit = str(unit_of(backend.inputs(), cfg.axes[i].sensor));
-    axes[i].actuator = str(cfg.axes[i].actuator);
-    axes[i].actuator_unit = str(unit_of(backend.outputs(), cfg.axes[i].actuator));
+    put_cut(axes[i].fault, to_string(r.axes[i].cause));
+    method = handler_.method(i);
+    put_cut(axes[i].controller, method);
+    put_cut(axes[i].sensor, cfg.axes[i].sensor);
+    put_cut(axes[i].sensor_unit, unit_of(backend.inputs(), cfg.axes[i].sensor));
+    put_cut(axes[i].actuator, cfg.axes[i].actuator);
+    put_cut(axes[i].actuator_unit, unit_of(backend.outputs(), cfg.axes[i].actuator));
     axes[i].reference = r.axes[i].sample.reference;
     axes[i].measurement = r.axes[i].sample.measurement;
     axes[i].output = r.axes[i].sample.output;
   }
   nanoloop_msg_Status m{};
-  m.daemon = str(cfg.name);
+  put_cut(m.daemon, cfg.name);
   m.rate_hz = cfg.rate_hz;
   m.realtime = s.realtime;
   m.axes._maximum = m.axes._length = static_cast<std::uint32_t>(axes.size());

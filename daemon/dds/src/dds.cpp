@@ -100,6 +100,22 @@ Qos make_qos(QosKind kind) {
   return q;
 }
 
+ReaderLimits reader_limits(QosKind kind) noexcept {
+  switch (kind) {
+    case QosKind::kSetpoint:  // (daemon, axis): the daemons of a domain times their axes
+      return {1024, 1024, 1};
+    case QosKind::kRequest:  // keep-all: at most 64 samples (64 KiB of args each) waiting
+      return {64, 64, 64};
+    case QosKind::kReply:  // (daemon, client): the daemon keeps 64 clients registered
+      return {1024, 1024, 256};
+    case QosKind::kTelemetry:
+      return {4 * kTelemetryDepth, 64, kTelemetryDepth};
+    case QosKind::kStatus:
+      return {256, 256, 1};
+  }
+  return {256, 256, 256};
+}
+
 std::string resolve_config(const std::string& config_uri) {
   std::string uri = config_uri;
   if (uri.empty()) {
@@ -172,6 +188,8 @@ Entity create_writer(const Participant& p, dds_entity_t topic, QosKind kind) {
 
 Entity create_reader(const Participant& p, dds_entity_t topic, QosKind kind) {
   const Qos q = make_qos(kind);
+  const ReaderLimits l = reader_limits(kind);
+  dds_qset_resource_limits(q.get(), l.max_samples, l.max_instances, l.max_samples_per_instance);
   return Entity(check(dds_create_reader(p.get(), topic, q.get(), nullptr),
                       fmt::format("dds_create_reader ({} QoS)", to_string(kind))));
 }

@@ -2,7 +2,9 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <charconv>
+#include <cstring>
 #include <cmath>
 
 namespace nanoloop::daemon::dds {
@@ -16,6 +18,63 @@ std::string_view trim(std::string_view s) noexcept {
 }
 
 }  // namespace
+
+std::string sanitize(std::string_view text, std::size_t max) {
+  const std::string_view in = text.substr(0, std::min(text.size(), max));
+  std::string out;
+  out.reserve(in.size() + 16);
+  const auto hex = [&](unsigned char c) { out += fmt::format("\\x{:02x}", c); };
+  for (std::size_t i = 0; i < in.size();) {
+    const auto c = static_cast<unsigned char>(in[i]);
+    if (c < 0x80) {
+      if (c == '\n') out += "\\n";
+      else if (c == '\t') out += "\\t";
+      else if (c == '\r') out += "\\r";
+      else if (c == 0x1b) out += "\\e";
+      else if (c < 0x20 || c == 0x7f) hex(c);
+      else out += static_cast<char>(c);
+      ++i;
+      continue;
+    }
+    // A UTF-8 sequence: kept when well formed (shortest form, no surrogates, <= U+10FFFF) and
+    // not a C1 control (U+0080..U+009F: 8-bit CSI and friends); each byte escaped otherwise.
+    const std::size_t len = c >= 0xf0 ? 4 : c >= 0xe0 ? 3 : c >= 0xc0 ? 2 : 0;
+    bool ok = len >= 2 && c <= 0xf4 && i + len <= in.size();
+    std::uint32_t cp = ok ? (c & (0x7fu >> len)) : 0;
+    for (std::size_t k = 1; ok && k < len; ++k) {
+      const auto d = static_cast<unsigned char>(in[i + k]);
+      ok = (d & 0xc0) == 0x80;
+      cp = (cp << 6) | (d & 0x3fu);
+    }
+    static constexpr std::uint32_t kMin[] = {0, 0, 0x80, 0x800, 0x10000};
+    ok = ok && cp >= kMin[len] && cp <= 0x10ffff && !(cp >= 0xd800 && cp <= 0xdfff) &&
+         !(cp >= 0x80 && cp <= 0x9f);
+    if (ok) {
+      out.append(in.substr(i, len));
+      i += len;
+    } else {
+      hex(c);
+      ++i;
+    }
+  }
+  if (text.size() > max) out += fmt::format("... ({} bytes)", text.size());
+  return out;
+}
+
+void put(char* dst, std::size_t capacity, std::string_view s, std::string_view what) {
+  if (s.size() + 1 > capacity)
+    throw std::length_error(fmt::format("{}: {} bytes is too long (at most {})", what, s.size(),
+                                        capacity - 1));
+  std::memcpy(dst, s.data(), s.size());
+  dst[s.size()] = '\0';
+}
+
+void put_cut(char* dst, std::size_t capacity, std::string_view s) noexcept {
+  if (capacity == 0) return;
+  const std::size_t n = std::min(s.size(), capacity - 1);
+  std::memcpy(dst, s.data(), n);
+  dst[n] = '\0';
+}
 
 const char* to_string(ReplyCode c) noexcept {
   switch (c) {
@@ -41,6 +100,8 @@ const char* to_string(ReplyCode c) noexcept {
       return "unstable";
     case ReplyCode::kLowMargin:
       return "low-margin";
+    case ReplyCode::kLeased:
+      return "leased";
   }
   return "?";
 }
@@ -61,6 +122,12 @@ std::string to_string(nanoloop_msg_CommandKind kind) {
       return "stop-trajectory";
     case nanoloop_msg_SELECT_CONTROLLER:
       return "select-controller";
+    case nanoloop_msg_ACQUIRE_LEASE:
+      return "acquire-lease";
+    case nanoloop_msg_RENEW_LEASE:
+      return "renew-lease";
+    case nanoloop_msg_RELEASE_LEASE:
+      return "release-lease";
   }
   return fmt::format("kind {}", static_cast<int>(kind));
 }
@@ -73,6 +140,9 @@ std::optional<nanoloop_msg_CommandKind> parse_command_kind(std::string_view n) n
   if (n == "set-limits") return nanoloop_msg_SET_LIMITS;
   if (n == "stop-trajectory") return nanoloop_msg_STOP_TRAJECTORY;
   if (n == "select-controller" || n == "select") return nanoloop_msg_SELECT_CONTROLLER;
+  if (n == "acquire-lease") return nanoloop_msg_ACQUIRE_LEASE;
+  if (n == "renew-lease") return nanoloop_msg_RENEW_LEASE;
+  if (n == "release-lease") return nanoloop_msg_RELEASE_LEASE;
   return std::nullopt;
 }
 
@@ -108,12 +178,12 @@ std::vector<KeyValue> parse_key_values(std::string_view args, std::string_view w
     i = j;
     const auto eq = token.find('=');
     if (eq == std::string_view::npos || eq == 0 || eq + 1 == token.size())
-      throw Rejection(ReplyCode::kMalformed, fmt::format("{}: '{}' is not key=value", what, token));
+      throw Rejection(ReplyCode::kMalformed, fmt::format("{}: '{}' is not key=value", what, sanitize(token)));
     KeyValue kv{std::string(token.substr(0, eq)), std::string(token.substr(eq + 1))};
     for (const KeyValue& o : out)
       if (o.key == kv.key)
         throw Rejection(ReplyCode::kMalformed,
-                        fmt::format("{}: '{}' is given twice", what, kv.key));
+                        fmt::format("{}: '{}' is given twice", what, sanitize(kv.key)));
     out.push_back(std::move(kv));
   }
   return out;
@@ -125,7 +195,7 @@ double parse_number(std::string_view text, std::string_view what) {
   double v = 0.0;
   const auto [end, ec] = std::from_chars(t.data(), t.data() + t.size(), v);
   if (t.empty() || ec != std::errc() || end != t.data() + t.size())
-    throw Rejection(ReplyCode::kMalformed, fmt::format("{}: '{}' is not a number", what, text));
+    throw Rejection(ReplyCode::kMalformed, fmt::format("{}: '{}' is not a number", what, sanitize(text)));
   check_finite(v, what);
   return v;
 }
@@ -148,7 +218,7 @@ LimitsArgs parse_limits_args(std::string_view args, std::string_view what) {
       const auto comma = kv.value.find(',');
       if (comma == std::string::npos)
         throw Rejection(ReplyCode::kMalformed,
-                        fmt::format("{}: reference '{}' is not MIN,MAX", what, kv.value));
+                        fmt::format("{}: reference '{}' is not MIN,MAX", what, sanitize(kv.value)));
       const double lo = parse_number(std::string_view(kv.value).substr(0, comma),
                                      fmt::format("{}: reference MIN", what));
       const double hi = parse_number(std::string_view(kv.value).substr(comma + 1),
@@ -167,7 +237,7 @@ LimitsArgs parse_limits_args(std::string_view args, std::string_view what) {
       l.slew_per_s = s;
     } else {
       throw Rejection(ReplyCode::kMalformed,
-                      fmt::format("{}: unknown key '{}' (allowed: reference, slew)", what, kv.key));
+                      fmt::format("{}: unknown key '{}' (allowed: reference, slew)", what, sanitize(kv.key)));
     }
   }
   return l;
@@ -188,18 +258,18 @@ std::vector<std::string> split_axes(std::string_view axes) {
     const std::string_view name = trim(axes.substr(
         start, comma == std::string_view::npos ? std::string_view::npos : comma - start));
     if (name.empty())
-      throw Rejection(ReplyCode::kMalformed, fmt::format("axes '{}': an axis name is empty", axes));
+      throw Rejection(ReplyCode::kMalformed, fmt::format("axes '{}': an axis name is empty", sanitize(axes)));
     for (const std::string& o : out)
       if (o == name)
         throw Rejection(ReplyCode::kMalformed,
-                        fmt::format("axes '{}': axis '{}' is given twice", axes, name));
+                        fmt::format("axes '{}': axis '{}' is given twice", sanitize(axes), sanitize(name)));
     out.emplace_back(name);
     if (comma == std::string_view::npos) break;
     start = comma + 1;
   }
   if (out.size() > 2)
     throw Rejection(ReplyCode::kMalformed,
-                    fmt::format("axes '{}': at most two axes (x,y for a circle)", axes));
+                    fmt::format("axes '{}': at most two axes (x,y for a circle)", sanitize(axes)));
   return out;
 }
 

@@ -4,6 +4,8 @@
 
 #include <cmath>
 #include <cstring>
+#include <ctime>
+#include <utility>
 
 #include "nanoloop/daemon/backends.hpp"
 
@@ -196,8 +198,170 @@ std::optional<Outcome> RequestHandler::on_trajectory(const nanoloop_msg_Trajecto
   return judge([&] { return trajectory(t); });
 }
 std::optional<Outcome> RequestHandler::on_command(const nanoloop_msg_Command& c) {
+  return on_command(c, nullptr);
+}
+
+std::optional<Outcome> RequestHandler::on_command(const nanoloop_msg_Command& c,
+                                                  std::optional<DeferredCommand>* deferred) {
   if (!for_me(c.daemon)) return std::nullopt;
-  return judge([&] { return command(c); });
+  if (deferred != nullptr) deferred->reset();
+  Outcome o;
+  if (stopping_.load(std::memory_order_relaxed)) return judge([&]() -> Outcome { return {}; });
+  try {
+    o = command(c, deferred);
+  } catch (const Rejection& r) {
+    o = {r.code(), r.what()};
+  }
+  if (deferred != nullptr && deferred->has_value()) return std::nullopt;  // counted when run
+  (o.ok() ? accepted_ : rejected_).fetch_add(1, std::memory_order_relaxed);
+  return o;
+}
+
+Outcome RequestHandler::run_deferred(const DeferredCommand& d) {
+  return judge([&] {
+    return d.kind == nanoloop_msg_TUNE ? tune(d.axis, d.args, d.request_id, d.force)
+                                       : select_controller(d.axis, d.args, d.request_id, d.force);
+  });
+}
+
+Outcome RequestHandler::refuse(ReplyCode code, std::string message) {
+  rejected_.fetch_add(1, std::memory_order_relaxed);
+  return {code, std::move(message)};
+}
+
+// ---- the control lease -------------------------------------------------------------------
+
+namespace {
+std::string wall_text(std::chrono::system_clock::time_point t) {
+  const std::time_t tt = std::chrono::system_clock::to_time_t(t);
+  std::tm tm{};
+  gmtime_r(&tt, &tm);
+  return fmt::format("{:04}-{:02}-{:02} {:02}:{:02}:{:02} UTC", tm.tm_year + 1900, tm.tm_mon + 1,
+                     tm.tm_mday, tm.tm_hour, tm.tm_min, tm.tm_sec);
+}
+std::string holder_text(const LeaseHolder& h) {
+  return fmt::format("{} on host {} since {}", sanitize(h.client, kMaxName),
+                     sanitize(h.host, kMaxName), wall_text(h.since));
+}
+}  // namespace
+
+void RequestHandler::lease_log(const std::string& line) const {
+  if (lease_log_) lease_log_(line);
+}
+
+void RequestHandler::expire_lease() {
+  std::optional<LeaseHolder> gone;
+  {
+    const std::lock_guard lock(lease_mu_);
+    if (lease_ && now_() >= lease_->expires) gone = std::exchange(lease_, std::nullopt);
+  }
+  if (gone)
+    lease_log(fmt::format("control lease of {} expired: not renewed for {} ms (its client died or "
+                          "lost the network); nothing in the loop changed",
+                          holder_text(*gone), kLeaseDuration.count()));
+}
+
+std::optional<LeaseHolder> RequestHandler::lease() const {
+  const std::lock_guard lock(lease_mu_);
+  return lease_;
+}
+
+void RequestHandler::require_lease(const std::string& client, const std::string& what,
+                                   bool even_if_free) {
+  expire_lease();
+  const std::lock_guard lock(lease_mu_);
+  if (lease_ && !client.empty() && lease_->client == client) return;
+  if (lease_)
+    reject(ReplyCode::kLeased,
+           fmt::format("{}: refused, controlled by {} (`--steal REASON` takes the lease over)",
+                       what, holder_text(*lease_)));
+  if (even_if_free)
+    reject(ReplyCode::kLeased,
+           fmt::format("{}: needs the control lease, and this client ({}) does not hold it: "
+                       "acquire it first (the nanoloop client does)",
+                       what, client.empty() ? std::string("no client id") : sanitize(client, kMaxName)));
+}
+
+Outcome RequestHandler::lease_command(const nanoloop_msg_Command& m) {
+  const std::string name = to_string(m.kind);
+  const std::string client = str_of(m.client);
+  const std::string args = str_of(m.args);
+  if (client.empty())
+    reject(ReplyCode::kMalformed, fmt::format("{}: the command has no client id", name));
+  expire_lease();
+  const SteadyClock::time_point now = now_();
+  if (m.kind != nanoloop_msg_ACQUIRE_LEASE) {
+    if (!blank(args))
+      reject(ReplyCode::kMalformed, fmt::format("{}: takes no args, got '{}'", name, sanitize(args)));
+    std::optional<LeaseHolder> released;
+    {
+      const std::lock_guard lock(lease_mu_);
+      const bool mine = lease_ && lease_->client == client;
+      if (!mine && m.kind == nanoloop_msg_RELEASE_LEASE && !lease_)
+        return {ReplyCode::kOk, "ok: the control lease was not held"};
+      if (!mine)
+        reject(ReplyCode::kLeased,
+               lease_ ? fmt::format("{}: refused, controlled by {}", name, holder_text(*lease_))
+                      : fmt::format("{}: this client does not hold the control lease (it expired "
+                                    "or was never acquired): acquire it again",
+                                    name));
+      if (m.kind == nanoloop_msg_RENEW_LEASE) {
+        lease_->expires = now + kLeaseDuration;
+        return {ReplyCode::kOk, fmt::format("ok: lease renewed for {} ms", kLeaseDuration.count())};
+      }
+      released = std::exchange(lease_, std::nullopt);
+    }
+    lease_log(fmt::format("control lease of {} released", holder_text(*released)));
+    return {ReplyCode::kOk, "ok: control lease released"};
+  }
+  // acquire-lease "host=H [reason=TEXT]": the reason is the rest of args, spaces and all.
+  std::string host, reason;
+  std::string_view rest(args);
+  const std::size_t r = rest.find("reason=");
+  if (r != std::string_view::npos) {
+    reason = std::string(rest.substr(r + 7));
+    rest = rest.substr(0, r);
+  }
+  for (const KeyValue& kv : parse_key_values(rest, name)) {
+    if (kv.key != "host")
+      reject(ReplyCode::kMalformed,
+             fmt::format("{}: unknown key '{}' (allowed: host, reason)", name, sanitize(kv.key)));
+    host = kv.value;
+  }
+  if (host.empty() || host.size() > kMaxName)
+    reject(ReplyCode::kMalformed,
+           fmt::format("{}: host '{}' is not allowed (1 to {} bytes: host=NAME)", name,
+                       sanitize(host, kMaxName), kMaxName));
+  std::optional<LeaseHolder> stolen;
+  LeaseHolder now_held;
+  {
+    const std::lock_guard lock(lease_mu_);
+    if (lease_ && lease_->client == client) {
+      lease_->expires = now + kLeaseDuration;
+      return {ReplyCode::kOk, fmt::format("ok: control lease held (renewed for {} ms)",
+                                          kLeaseDuration.count())};
+    }
+    if (lease_ && !m.force)
+      reject(ReplyCode::kLeased,
+             fmt::format("{}: refused, controlled by {} (`--steal REASON` takes it over)", name,
+                         holder_text(*lease_)));
+    if (lease_ && blank(reason))
+      reject(ReplyCode::kMalformed,
+             fmt::format("{}: taking the lease over from {} needs a reason (--steal REASON)", name,
+                         holder_text(*lease_)));
+    stolen = lease_;
+    lease_ = LeaseHolder{client, host, std::chrono::system_clock::now(), now + kLeaseDuration};
+    now_held = *lease_;
+  }
+  if (stolen) {
+    lease_log(fmt::format("control lease taken over by {} from {}: reason: {}",
+                          holder_text(now_held), holder_text(*stolen), sanitize(reason)));
+    return {ReplyCode::kOk, fmt::format("ok: control lease taken over from {} (reason: {})",
+                                        holder_text(*stolen), sanitize(reason))};
+  }
+  lease_log(fmt::format("control lease acquired by {}", holder_text(now_held)));
+  return {ReplyCode::kOk, fmt::format("ok: control lease acquired for {} ms (renew it every {} ms)",
+                                      kLeaseDuration.count(), kLeaseRenew.count())};
 }
 
 std::size_t RequestHandler::axis_index(const std::string& name, const char* what) const {
@@ -206,7 +370,8 @@ std::size_t RequestHandler::axis_index(const std::string& name, const char* what
   std::string names;
   for (const AxisConfig& a : config_.axes) names += (names.empty() ? "" : ", ") + a.name;
   throw Rejection(ReplyCode::kUnknownAxis,
-                  fmt::format("{}: axis '{}' is not one of {}", what, name, names));
+                  fmt::format("{}: axis '{}' is not one of {}", what, sanitize(name, kMaxName),
+                              names));
 }
 
 std::vector<std::size_t> RequestHandler::axes_of(const std::string& name, const char* what) const {
@@ -238,6 +403,7 @@ void RequestHandler::push_all(const std::vector<Command>& cs) {
 Outcome RequestHandler::setpoint(const nanoloop_msg_Setpoint& s) {
   const std::string axis = str_of(s.axis);
   const std::size_t i = axis_index(axis, "setpoint");
+  require_lease(str_of(s.client), fmt::format("setpoint {}", axis), false);
   const std::string what = fmt::format("setpoint {} value", axis);
   check_finite(s.value, what);
   if (s.has_velocity) check_finite(s.velocity, fmt::format("setpoint {} velocity", axis));
@@ -269,21 +435,24 @@ Outcome RequestHandler::setpoint(const nanoloop_msg_Setpoint& s) {
 }
 
 Outcome RequestHandler::trajectory(const nanoloop_msg_Trajectory& t) {
-  const std::string spec = str_of(t.spec);
-  const std::string axes_text = str_of(t.axes);
+  const std::string spec_raw = str_of(t.spec);
+  const std::string axes_raw = str_of(t.axes);
+  const std::string spec = sanitize(spec_raw);  // what the messages repeat
+  const std::string axes_text = sanitize(axes_raw);
   std::vector<std::string> names;
   try {
-    names = split_axes(axes_text);
+    names = split_axes(axes_raw);
   } catch (const Rejection& r) {
     reject(r.code(), fmt::format("trajectory: {}", r.what()));
   }
   std::vector<std::size_t> axes;
   for (const std::string& n : names) axes.push_back(axis_index(n, "trajectory"));
+  require_lease(str_of(t.client), fmt::format("trajectory {}", axes_text), false);
   Trajectory traj;
   try {
-    traj = parse_trajectory(spec);
+    traj = parse_trajectory(spec_raw);
   } catch (const std::exception& e) {
-    reject(ReplyCode::kMalformed, fmt::format("trajectory: {}", e.what()));
+    reject(ReplyCode::kMalformed, fmt::format("trajectory: {}", sanitize(e.what(), kMaxMessage)));
   }
   if (traj.axis_count() != axes.size()) {
     reject(ReplyCode::kMalformed,
@@ -315,17 +484,23 @@ Outcome RequestHandler::trajectory(const nanoloop_msg_Trajectory& t) {
   return {ReplyCode::kOk, fmt::format("ok: {} {}", axes_text, spec)};
 }
 
-Outcome RequestHandler::command(const nanoloop_msg_Command& m) {
+Outcome RequestHandler::command(const nanoloop_msg_Command& m,
+                                std::optional<DeferredCommand>* deferred) {
   const int kind = static_cast<int>(m.kind);
   if (kind < static_cast<int>(nanoloop_msg_ARM) ||
-      kind > static_cast<int>(nanoloop_msg_SELECT_CONTROLLER))
+      kind > static_cast<int>(nanoloop_msg_RELEASE_LEASE))
     reject(ReplyCode::kMalformed,
            fmt::format("command: kind {} is not one of arm, disarm, reset-fault, tune, set-limits, "
-                       "stop-trajectory, select-controller",
+                       "stop-trajectory, select-controller, acquire-lease, renew-lease, "
+                       "release-lease",
                        kind));
+  if (m.kind == nanoloop_msg_ACQUIRE_LEASE || m.kind == nanoloop_msg_RENEW_LEASE ||
+      m.kind == nanoloop_msg_RELEASE_LEASE)
+    return lease_command(m);
   const std::string name = to_string(m.kind);
   const std::string axis = str_of(m.axis);
   const std::string args = str_of(m.args);
+  const std::string client = str_of(m.client);
   if (!accepts_all_axes(m.kind)) {  // tune, set-limits, select-controller: one axis
     if (axis == kAllAxes) {
       std::string names;
@@ -334,14 +509,24 @@ Outcome RequestHandler::command(const nanoloop_msg_Command& m) {
              fmt::format("{}: axis 'all' is not allowed (one axis: {})", name, names));
     }
     const std::size_t i = axis_index(axis, name.c_str());
+    require_lease(client, fmt::format("{} {}", name, axis), false);
+    if (heavy(m.kind) && deferred != nullptr) {
+      *deferred = DeferredCommand{client, m.request_id, m.kind, i, args, m.force};
+      return {};
+    }
     if (m.kind == nanoloop_msg_TUNE) return tune(i, args, m.request_id, m.force);
     if (m.kind == nanoloop_msg_SELECT_CONTROLLER)
       return select_controller(i, args, m.request_id, m.force);
     return set_limits(i, args, m.request_id);
   }
   const std::vector<std::size_t> axes = axes_of(axis, name.c_str());
+  // Anyone may make the hardware safe; a FAULT is reset only by the lease's holder.
+  if (m.kind != nanoloop_msg_DISARM)
+    require_lease(client, fmt::format("{} {}", name, sanitize(axis, kMaxName)),
+                  m.kind == nanoloop_msg_RESET_FAULT);
   if (!blank(args))
-    reject(ReplyCode::kMalformed, fmt::format("{}: takes no args, got '{}'", name, args));
+    reject(ReplyCode::kMalformed,
+           fmt::format("{}: takes no args, got '{}'", name, sanitize(args)));
   const CycleRecord r = latest_();
   std::vector<Command> cs;
   std::string done;
@@ -446,7 +631,7 @@ Outcome RequestHandler::tune(std::size_t i, const std::string& args, std::uint64
   for (const KeyValue& kv : kvs) apply_tune(spec, what, kv);
   const std::string verdict = swap_in(i, spec, what, id, force);
   return {ReplyCode::kOk, fmt::format("ok: {} {} {}: new coefficients swapped in; {}", a.name,
-                                      spec.method(), args, verdict)};
+                                      spec.method(), sanitize(args), verdict)};
 }
 
 Outcome RequestHandler::select_controller(std::size_t i, const std::string& yaml,
@@ -460,7 +645,7 @@ Outcome RequestHandler::select_controller(std::size_t i, const std::string& yaml
   try {
     spec = read_controller_text(yaml, what);
   } catch (const ConfigError& e) {
-    reject(ReplyCode::kBadTune, e.what());
+    reject(ReplyCode::kBadTune, sanitize(e.what(), kMaxMessage));
   }
   const std::string before = specs_[i].method();
   const std::string verdict = swap_in(i, spec, what, id, force);

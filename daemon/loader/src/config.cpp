@@ -227,7 +227,7 @@ Config read(const YamlNode& root) {
     if (auto p = d->optional("enabled")) cfg.dds.enabled = p->boolean();
     if (auto p = d->optional("domain")) cfg.dds.domain = static_cast<int>(p->integer(0, 230));
     if (auto p = d->optional("telemetry-decimation")) cfg.dds.telemetry_decimation = static_cast<int>(p->integer(1, 1000000));
-    if (auto p = d->optional("telemetry-batch")) cfg.dds.telemetry_batch = static_cast<int>(p->integer(0, 100000));
+    if (auto p = d->optional("telemetry-batch")) cfg.dds.telemetry_batch = static_cast<int>(p->integer(0, 4096));
     if (auto p = d->optional("thread-priority")) {
       cfg.dds.thread_priority = static_cast<int>(p->integer(0, 98));
       if (cfg.dds.thread_priority >= cfg.realtime.priority)

@@ -90,12 +90,6 @@ class Recorder {
   std::vector<Trace> traces_;
 };
 
-// A select-controller's YAML on one log line.
-std::string one_line(std::string s) {
-  std::replace(s.begin(), s.end(), '\n', ';');
-  return s;
-}
-
 std::string state_line(const nl::RtLoop& loop) {
   const nl::CycleRecord r = loop.latest();
   std::string s;
@@ -225,6 +219,8 @@ int main(int argc, char** argv) {
     o.telemetry_batch = config.dds.telemetry_batch;
     o.thread_priority = config.dds.thread_priority;  // below the loop's (config.cpp)
     o.warn = [log](std::string_view w) { log->warn("{}", w); };
+    // Every lease change, never rate-limited: who took the hardware over, and why.
+    o.lease_log = [log](std::string_view w) { log->warn("{}", w); };
     // Every accepted change, with the client that asked (rate-limited); moves into the stats.
     o.on_request = [log, &moves, &moves_mu, &loop, limiter = std::make_shared<nl::LogLimiter>()](
                        const nl::dds::JudgedRequest& q) {
@@ -232,15 +228,17 @@ int main(int argc, char** argv) {
       if (q.kind == "trajectory") {
         const nl::CycleRecord now = loop->latest();
         const std::lock_guard lock(moves_mu);
-        moves.push_back({{"source", "dds"}, {"client", q.client}, {"request_id", q.request_id},
+        moves.push_back({{"source", "dds"}, {"client", nl::dds::sanitize(q.client)}, {"request_id", q.request_id},
                          {"action", fmt::format("move {} {}", q.axes, q.args)},
                          {"axes", q.axes}, {"spec", q.args}, {"accepted_cycle", now.cycle},
                          {"accepted_loop_time_s", static_cast<double>(now.cycle) / loop->rt_setup().loop.rate_hz}});
       }
       if (!limiter->allow(Clock::now())) return;
       const std::uint64_t left_out = limiter->suppressed();
-      log->info("request {} from client '{}': {} {}{} -> {}{}", q.request_id, q.client, q.kind, q.axes,
-                q.args.empty() ? "" : " " + one_line(q.args), one_line(q.outcome.message),
+      // What a peer sent, escaped and cut (a newline in it would forge a log line).
+      log->info("request {} from client '{}': {} {}{} -> {}{}", q.request_id, nl::dds::sanitize(q.client),
+                q.kind, nl::dds::sanitize(q.axes), q.args.empty() ? "" : " " + nl::dds::sanitize(q.args),
+                nl::dds::sanitize(q.outcome.message, nl::dds::kMaxMessage),
                 left_out > 0 ? fmt::format(" ({} earlier request lines left out by the rate limit)", left_out) : "");
     };
     try {
@@ -628,6 +626,8 @@ int main(int argc, char** argv) {
       dds_json["write_errors"] = c.write_errors;
       dds_json["publisher_cpu_s"] = c.publisher_cpu_s;  // CPU time of the threads, whole run
       dds_json["reader_cpu_s"] = c.reader_cpu_s;
+      dds_json["clients_remembered"] = c.clients_remembered;
+      dds_json["clients_evicted"] = c.clients_evicted;
     }
     json axes = json::object();
     const nl::CycleRecord last = loop->latest();

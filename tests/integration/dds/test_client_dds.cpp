@@ -15,6 +15,7 @@
 // - 219: `select` replaces the piezo's 2DOF-PI2D by PVPF in the running daemon
 // - 227: --daemon, --domain, --timeout before the verb as after it, and from the environment
 // - 220: a move that trips: reported by the client, logged by the daemon, in its stats
+// - 224: the control lease: refused while another works, expiry of a killed holder, --steal
 // (229: tests/integration/dds/test_client_telemetry.cpp, a domain with no daemon.)
 #include <fcntl.h>
 #include <gtest/gtest.h>
@@ -609,9 +610,58 @@ TEST(ClientDds, AClientKilledMidTrajectoryDoesNotDisturbTheLoop) {
   EXPECT_EQ(axis_of(after, "x")["fault"], "none");
   EXPECT_EQ(after["trips"], before["trips"]);
   EXPECT_TRUE(after["alive"].get<bool>());
-  // Another client takes over: stops it.
-  const Result stop = d.client("stop x");
+  // Another client takes over: the killed one's lease has not expired yet (2 s), so it steals
+  // it, with the reason, and stops the trajectory.
+  const Result stop = d.client("stop x --steal 'the client that moved x was killed'");
   EXPECT_EQ(stop.code, 0) << stop.all();
+}
+
+// One operator at a time: while a client works (a move holds the control lease and renews it),
+// another is refused with who holds it; a holder killed with -9 loses it after 2 s, logged, with
+// the loop unchanged; --steal takes a held lease over, logged with the reason.
+TEST(ClientDds, TheControlLeaseLetsOneOperatorWorkAndStealAndExpiryAreLogged) {
+  const std::string cfg = config_copy("fsm-pid-alpha.yaml", "fsm-lease");
+  Daemon d(cfg, 224, "fsm-lease");
+  ASSERT_TRUE(d.ready()) << d.log();
+  ASSERT_EQ(d.client("arm").code, 0) << d.log();  // acquired, released when it ended
+  std::array<char, 256> host{};
+  ASSERT_EQ(gethostname(host.data(), host.size() - 1), 0);
+  const auto holder = [&](const std::string& out) {
+    const pid_t c = spawn({"move", "x", "triangle:amplitude=1e-4,freq=20", "--for", "5",
+                           "--domain", "224", "--daemon", d.name()},
+                          out);
+    for (const auto until = Clock::now() + std::chrono::seconds(10);
+         Clock::now() < until && slurp(out).find(": ok: x triangle") == std::string::npos;)
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    EXPECT_NE(slurp(out).find(": ok: x triangle"), std::string::npos) << slurp(out + ".err");
+    return c;
+  };
+  const pid_t first = holder(tmp("lease_holder.out"));
+  const Result refused = d.client("stop x");
+  EXPECT_EQ(refused.code, 1) << refused.all();
+  EXPECT_NE(refused.all().find(std::string("controlled by ") + host.data()), std::string::npos)
+      << refused.all();
+  EXPECT_NE(refused.all().find(std::string(" on host ") + host.data() + " since "),
+            std::string::npos)
+      << refused.all();
+  // Killed: nobody renews its lease; 2 s later it expires and nothing in the loop changes.
+  kill(first, SIGKILL);
+  waitpid(first, nullptr, 0);
+  for (const auto until = Clock::now() + std::chrono::seconds(5);
+       Clock::now() < until && d.log().find(" expired: not renewed for 2000 ms") == std::string::npos;)
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  EXPECT_NE(d.log().find(" expired: not renewed for 2000 ms"), std::string::npos) << d.log();
+  const json after = d.status();
+  EXPECT_EQ(axis_of(after, "x")["state"], "RUNNING");
+  EXPECT_EQ(after["trips"], 0);
+  // A held lease taken over: refused without a reason-carrying --steal, then logged with it.
+  const pid_t second = holder(tmp("lease_holder2.out"));
+  const Result stolen = d.client("stop x --steal 'holder left the lab'");
+  EXPECT_EQ(stolen.code, 0) << stolen.all();
+  EXPECT_NE(d.log().find("control lease taken over by "), std::string::npos) << d.log();
+  EXPECT_NE(d.log().find(": reason: holder left the lab"), std::string::npos) << d.log();
+  kill(second, SIGKILL);
+  waitpid(second, nullptr, 0);
 }
 
 // Telemetry is best-effort: a consumer that stops reading (here SIGSTOP for 1.5 s: a laptop

@@ -10,11 +10,16 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <condition_variable>
+#include <functional>
 #include <map>
+#include <mutex>
+#include <memory>
 #include <thread>
 #include <vector>
 
 #include "nanoloop/daemon/dds/bridge.hpp"
+#include "attack_writer.hpp"
 #include "nanoloop/hal/registry.hpp"
 
 namespace nanoloop::daemon::dds {
@@ -28,7 +33,8 @@ constexpr dds_domainid_t kDomain = 201;
 // The daemon side: what nanoloopd_main wires together.
 class Daemon {
  public:
-  explicit Daemon(int decimation = 1) : config_(make_config()) {
+  explicit Daemon(int decimation = 1, const std::function<void(BridgeOptions&)>& tweak = {})
+      : config_(make_config()) {
     backend_ = hal::BackendRegistry::with_builtin_backends().create(
         config_.backend_type, config_.backend_options, {config_.period_s()});
     loop_ = std::make_unique<RtLoop>(RtSetup{loop_setup(config_), config_.realtime}, *backend_);
@@ -37,9 +43,17 @@ class Daemon {
     o.domain = kDomain;
     o.thread_priority = 10;  // as nanoloopd's default: not starved by a parallel build
     o.telemetry_decimation = decimation;
-    o.warn = [](std::string_view w) {
+    o.warn = [this](std::string_view w) {
       std::printf("bridge: %.*s\n", static_cast<int>(w.size()), w.data());
+      const std::lock_guard lock(log_mu_);
+      log_.emplace_back(w);
     };
+    o.lease_log = [this](std::string_view w) {
+      std::printf("lease: %.*s\n", static_cast<int>(w.size()), w.data());
+      const std::lock_guard lock(log_mu_);
+      log_.emplace_back(w);
+    };
+    if (tweak) tweak(o);
     bridge_ = std::make_unique<Bridge>(config_, *loop_, *producer_, o, [this](const CycleRecord&) {
       ++records_;
       // The record sink runs on the publisher thread: a slow one (a CSV on a slow disk) stalls
@@ -70,6 +84,11 @@ class Daemon {
   RtLoop& loop() { return *loop_; }
   Bridge& bridge() { return *bridge_; }
   std::uint64_t records() const { return records_.load(); }
+  /// Every line the bridge logged (warnings, lease changes).
+  std::vector<std::string> log() const {
+    const std::lock_guard lock(log_mu_);
+    return log_;
+  }
   /// The publisher thread stops for `d` at its next record.
   void stall_publisher(std::chrono::milliseconds d) { stall_ms_ = static_cast<int>(d.count()); }
 
@@ -82,6 +101,8 @@ class Daemon {
   std::atomic<std::uint64_t> records_{0};
   std::atomic<int> stall_ms_{0};
   bool stopped_ = false;
+  mutable std::mutex log_mu_;
+  std::vector<std::string> log_;
 };
 
 // A raw client: the same readers and writers the `nanoloop` client uses.
@@ -122,29 +143,53 @@ class Client {
     }
     return out;
   }
-  std::uint64_t command(nanoloop_msg_CommandKind kind, std::string axis, std::string args = "",
-                        std::string daemon = "fsm-demo") {
-    nanoloop_msg_Command c{str(daemon), str(client_), ++id_, kind, str(axis), str(args), false};
-    commands_.write(c);
+  std::uint64_t command(nanoloop_msg_CommandKind kind, const std::string& axis,
+                        const std::string& args = "", const std::string& daemon = "fsm-demo",
+                        bool force = false) {
+    const auto c = std::make_unique<nanoloop_msg_Command>();
+    put(c->daemon, daemon, "daemon");
+    put(c->client, client_, "client");
+    c->request_id = ++id_;
+    c->kind = kind;
+    put(c->axis, axis, "axis");
+    put(c->args, args, "args");
+    c->force = force;
+    commands_.write(*c);
     return id_;
   }
-  std::uint64_t trajectory(std::string axes, std::string spec) {
-    std::string daemon = "fsm-demo";
-    nanoloop_msg_Trajectory t{str(daemon), str(client_), ++id_, str(axes), str(spec)};
+  std::uint64_t trajectory(const std::string& axes, const std::string& spec) {
+    nanoloop_msg_Trajectory t{};
+    put(t.daemon, "fsm-demo", "daemon");
+    put(t.client, client_, "client");
+    t.request_id = ++id_;
+    put(t.axes, axes, "axes");
+    put(t.spec, spec, "spec");
     trajectories_.write(t);
     return id_;
   }
   /// A setpoint as a streaming program sends it: no client id, so no reply.
-  void setpoint(std::string axis, double value, std::string daemon = "fsm-demo") {
-    std::string none;
-    setpoints_.write({str(daemon), str(axis), value, false, 0.0, str(none), 0});
+  void setpoint(const std::string& axis, double value, const std::string& daemon = "fsm-demo") {
+    nanoloop_msg_Setpoint sp{};
+    put(sp.daemon, daemon, "daemon");
+    put(sp.axis, axis, "axis");
+    sp.value = value;
+    setpoints_.write(sp);
   }
   /// A setpoint that asks for a reply (as `nanoloop setpoint`): returns its request id.
-  std::uint64_t setpoint_with_reply(std::string axis, double value) {
-    std::string daemon = "fsm-demo";
-    setpoints_.write({str(daemon), str(axis), value, false, 0.0, str(client_), ++id_});
+  std::uint64_t setpoint_with_reply(const std::string& axis, double value) {
+    nanoloop_msg_Setpoint sp{};
+    put(sp.daemon, "fsm-demo", "daemon");
+    put(sp.axis, axis, "axis");
+    sp.value = value;
+    put(sp.client, client_, "client");
+    sp.request_id = ++id_;
+    setpoints_.write(sp);
     return id_;
   }
+  /// This client as another one: a different client id from now on.
+  void set_client(std::string id) { client_ = std::move(id); }
+  [[nodiscard]] const std::string& client_id() const { return client_; }
+  [[nodiscard]] const Participant& participant() const { return p_; }
   struct Reply {
     std::int32_t code = -1;
     std::string message;
@@ -457,6 +502,170 @@ TEST_F(BridgeLoopback, ADaemonThatStopsPublishingIsSeenThroughTheStatusDeadline)
     std::this_thread::sleep_for(10ms);
   EXPECT_GE(c.status_reader().deadline_missed_total(), 1U)
       << "no deadline missed 2 s after the last Status";
+}
+
+// ---- hostile peers: what an attacker on the network sends, with the IDL's bounds removed ------
+
+// A 16 MB SELECT_CONTROLLER (the IDL bounds Command.args at 64 KiB) is dropped where Cyclone
+// deserializes it: the daemon never sees it, answers nothing to it, and answers the attacker's
+// next, small command (same writer, reliable: delivered in order) at once.
+TEST_F(BridgeLoopback, ASixteenMegabyteControllerIsDroppedBeforeTheDaemonSeesIt) {
+  Client c;
+  test::AttackWriter attacker(kDomain);
+  ASSERT_TRUE(attacker.wait_matched(5s));
+  const std::string huge(16u << 20, '#');  // a YAML comment of 16 MiB
+  ASSERT_EQ(attacker.command("fsm-demo", c.client_id(), 900, nanoloop_msg_SELECT_CONTROLLER, "x",
+                             "method: pid-alpha\n" + huge),
+            DDS_RETCODE_OK);
+  ASSERT_EQ(attacker.command("fsm-demo", c.client_id(), 901, nanoloop_msg_DISARM, "all", ""),
+            DDS_RETCODE_OK);
+  const std::optional<Client::Reply> r = c.reply(901, 5s);
+  ASSERT_TRUE(r.has_value()) << "the command after the 16 MB one was not answered";
+  EXPECT_EQ(r->code, 0) << r->message;
+  EXPECT_FALSE(c.reply(900, 100ms).has_value()) << "the 16 MB controller reached the daemon";
+  EXPECT_EQ(daemon_.bridge().handler().accepted(), 1U);  // the disarm only
+  EXPECT_EQ(daemon_.bridge().handler().rejected(), 0U);
+}
+
+// A 32 MB axis name (the IDL bounds it at 64 bytes) never comes back as a 32 MB Reply: it never
+// arrives. An axis name that fits but carries a newline and an ANSI escape is repeated escaped:
+// no forged log line, no terminal colours, in the Reply or in the daemon's log.
+TEST_F(BridgeLoopback, AnOversizeAxisNameIsDroppedAndControlCharactersAreEscaped) {
+  Client c;
+  arm_all(c);
+  test::AttackWriter attacker(kDomain);
+  ASSERT_TRUE(attacker.wait_matched(5s));
+  ASSERT_EQ(attacker.setpoint("fsm-demo", std::string(32u << 20, 'x'), c.client_id(), 910, 0.0),
+            DDS_RETCODE_OK);
+  const std::string forged = "x\nnanoloopd error: RT loop stalled\x1b[31m";
+  ASSERT_EQ(attacker.setpoint("fsm-demo", forged, c.client_id(), 911, 0.0), DDS_RETCODE_OK);
+  const std::optional<Client::Reply> r = c.reply(911, 5s);
+  ASSERT_TRUE(r.has_value());
+  EXPECT_EQ(r->code, static_cast<std::int32_t>(ReplyCode::kUnknownAxis));
+  EXPECT_EQ(r->message,
+            "setpoint: axis 'x\\nnanoloopd error: RT loop stalled\\e[31m' is not one of x, y");
+  EXPECT_FALSE(c.reply(910, 100ms).has_value()) << "the 32 MB axis name reached the daemon";
+  // The rejected setpoint is logged once a second: wait for that line, then look at all of them.
+  const auto until = Clock::now() + 3s;
+  const auto logged = [&] {
+    for (const std::string& l : daemon_.log())
+      if (l.find("RT loop stalled") != std::string::npos) return true;
+    return false;
+  };
+  while (Clock::now() < until && !logged()) std::this_thread::sleep_for(10ms);
+  EXPECT_TRUE(logged());
+  for (const std::string& l : daemon_.log()) {
+    EXPECT_EQ(l.find('\n'), std::string::npos) << l;
+    EXPECT_EQ(l.find('\x1b'), std::string::npos) << l;
+  }
+}
+
+// Every client id the daemon answers is a Reply instance its writer keeps registered (and every
+// reader of it with it): 100 unique ids leave the newest 64 (kMaxRememberedClients), the 36
+// oldest unregistered; each was answered, and a forgotten one that asks again is answered again.
+TEST_F(BridgeLoopback, ManyUniqueClientIdsAreForgottenOldestFirst) {
+  Client c;
+  for (int k = 0; k < 100; ++k) {
+    c.set_client("flood-" + std::to_string(k));
+    const std::uint64_t id = c.command(nanoloop_msg_DISARM, "all");
+    ASSERT_TRUE(c.reply(id, 2s).has_value()) << "client " << k;
+  }
+  Bridge::Counters k = daemon_.bridge().counters();
+  EXPECT_EQ(k.clients_remembered, kMaxRememberedClients);
+  EXPECT_EQ(k.clients_evicted, 100U - kMaxRememberedClients);
+  c.set_client("flood-0");
+  const std::uint64_t again = c.command(nanoloop_msg_DISARM, "all");
+  ASSERT_TRUE(c.reply(again, 2s).has_value());
+  k = daemon_.bridge().counters();
+  EXPECT_EQ(k.clients_remembered, kMaxRememberedClients);
+  EXPECT_EQ(k.clients_evicted, 101U - kMaxRememberedClients);
+}
+
+// ---- the design worker: tune/select never hold the reader (and disarm) up -------------------
+
+// The worker is held inside its first design (before_deferred) for as long as the test likes:
+// what a slow design, or a flood of 64 KiB controllers, looks like to the reader.
+class BridgeWorker : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() { BridgeLoopback::SetUpTestSuite(); }
+  void TearDown() override { release(); }
+  void release() {
+    {
+      const std::lock_guard lock(mu_);
+      open_ = true;
+    }
+    cv_.notify_all();
+  }
+  bool wait_entered(std::chrono::milliseconds timeout) {
+    std::unique_lock lock(mu_);
+    return cv_.wait_for(lock, timeout, [&] { return entered_ > 0; });
+  }
+  std::mutex mu_;
+  std::condition_variable cv_;
+  bool open_ = false;
+  int entered_ = 0;
+  Daemon daemon_{1, [this](BridgeOptions& o) {
+                   o.worker_queue = 4;
+                   o.before_deferred = [this] {
+                     std::unique_lock lock(mu_);
+                     ++entered_;
+                     cv_.notify_all();
+                     cv_.wait(lock, [&] { return open_; });
+                   };
+                 }};
+};
+
+// The config's own controller for x, padded with a YAML comment to 64 KiB (the IDL's bound).
+std::string padded_controller() {
+  std::string yaml =
+      "method: pid-alpha\nplant-gain: 12.45\nplant-w0: 130.1\nplant-zeta: 0.06\ndelay: 1.0e-4\n"
+      "fc-hz: 400\nalpha: 3\ni-taming-hz: 1\n# ";
+  yaml.resize(kMaxArgs - 1, 'p');
+  return yaml;
+}
+
+TEST_F(BridgeWorker, AFloodOfControllersIsQueuedOrRefusedAndDisarmIsAnsweredMeanwhile) {
+  Client c;
+  const std::uint64_t arm = c.command(nanoloop_msg_ARM, "all");
+  ASSERT_TRUE(c.reply(arm, 2s).has_value());
+  const std::string yaml = padded_controller();
+  // The first goes to the worker, which holds it.
+  const std::uint64_t first = c.command(nanoloop_msg_SELECT_CONTROLLER, "x", yaml);
+  ASSERT_TRUE(wait_entered(5s)) << "the select was not handed to the worker";
+  // 19 more: 4 wait in the worker's queue, 15 are refused at once. Then a disarm.
+  std::vector<std::uint64_t> flood;
+  for (int k = 0; k < 19; ++k) flood.push_back(c.command(nanoloop_msg_SELECT_CONTROLLER, "x", yaml));
+  const std::uint64_t disarm = c.command(nanoloop_msg_DISARM, "all");
+  // Answered while the worker is still held: the reader never waited for a design.
+  const std::optional<Client::Reply> d = c.reply(disarm, 5s);
+  ASSERT_TRUE(d.has_value()) << "disarm waited for the worker";
+  EXPECT_EQ(d->code, 0) << d->message;
+  // The reader handles one writer's samples in order: every refusal was written before the
+  // disarm's reply, so all 15 are here now, and nothing of the queued ones.
+  int busy = 0;
+  for (std::size_t k = 0; k < flood.size(); ++k) {
+    const std::optional<Client::Reply> r = c.reply(flood[k], 0ms);
+    if (k < 4) {
+      EXPECT_FALSE(r.has_value()) << "queued select " << k << " answered while the worker is held";
+      continue;
+    }
+    ASSERT_TRUE(r.has_value()) << "select " << k << " beyond the queue was not refused at once";
+    EXPECT_EQ(r->code, static_cast<std::int32_t>(ReplyCode::kBusy));
+    EXPECT_EQ(r->message,
+              "select-controller x: busy, 4 tune/select requests are waiting for the design "
+              "worker: try again");
+    ++busy;
+  }
+  EXPECT_EQ(busy, 15);
+  EXPECT_EQ(entered_, 1);
+  // Released, the worker designs the held one and the 4 queued: each answered (the axis is
+  // disarmed now; a swap into a DISABLED axis is accepted like one into a running one).
+  release();
+  for (const std::uint64_t id : {first, flood[0], flood[1], flood[2], flood[3]}) {
+    const std::optional<Client::Reply> r = c.reply(id, 10s);
+    ASSERT_TRUE(r.has_value()) << "queued select " << id << " never answered";
+    EXPECT_EQ(r->code, 0) << r->message;
+  }
 }
 
 class BridgeLoopbackDecimated : public ::testing::Test {

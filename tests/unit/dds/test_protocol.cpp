@@ -21,16 +21,16 @@ std::pair<ReplyCode, std::string> rejection(F&& f) {
 }
 
 TEST(Protocol, CommandKindNamesRoundTrip) {
-  for (int k = nanoloop_msg_ARM; k <= nanoloop_msg_STOP_TRAJECTORY; ++k) {
+  for (int k = nanoloop_msg_ARM; k <= nanoloop_msg_RELEASE_LEASE; ++k) {
     const auto kind = static_cast<nanoloop_msg_CommandKind>(k);
     EXPECT_EQ(parse_command_kind(to_string(kind)), kind) << to_string(kind);
   }
   EXPECT_EQ(parse_command_kind("reset"), nanoloop_msg_RESET_FAULT);
   EXPECT_FALSE(parse_command_kind("launch").has_value());
-  const std::int32_t nine = 9;  // outside the enum, as a malformed sample carries it
+  const std::int32_t ten = 10;  // outside the enum (it ends at 9), as a malformed sample carries it
   nanoloop_msg_CommandKind bad{};
-  std::memcpy(&bad, &nine, sizeof bad);
-  EXPECT_EQ(to_string(bad), "kind 9");
+  std::memcpy(&bad, &ten, sizeof bad);
+  EXPECT_EQ(to_string(bad), "kind 10");
   EXPECT_TRUE(accepts_all_axes(nanoloop_msg_ARM));
   EXPECT_FALSE(accepts_all_axes(nanoloop_msg_TUNE));
   EXPECT_FALSE(accepts_all_axes(nanoloop_msg_SET_LIMITS));
@@ -98,6 +98,48 @@ TEST(Protocol, TuneKeysAreTheConfigKeysOfEachMethod) {
   EXPECT_TRUE(tune_keys("lqr").empty());
   const std::vector<std::string> ppf = tune_keys("ppf");
   EXPECT_EQ(std::count(ppf.begin(), ppf.end(), "cd-n1"), 0);  // PPF's Cd has no s term
+}
+
+// What a peer sends, made safe to log and echo: every C0 control (newline, ESC, ...), DEL and C1
+// control escaped, malformed UTF-8 escaped byte by byte, well-formed UTF-8 kept; cut at max.
+TEST(Protocol, SanitizeEscapesControlCharactersAndCuts) {
+  EXPECT_EQ(sanitize("plain x-axis_1.0"), "plain x-axis_1.0");
+  EXPECT_EQ(sanitize("a\nb\tc\rd"), "a\\nb\\tc\\rd");
+  EXPECT_EQ(sanitize("\x1b[31mred"), "\\e[31mred");
+  EXPECT_EQ(sanitize(std::string("\0\x07\x7f", 3)), "\\x00\\x07\\x7f");
+  EXPECT_EQ(sanitize("\xc2\xb5m"), "\xc2\xb5m");           // U+00B5 MICRO SIGN: kept
+  EXPECT_EQ(sanitize("\xc2\x9b" "2J"), "\\xc2\\x9b2J");    // U+009B, the 8-bit CSI: escaped
+  EXPECT_EQ(sanitize("\xff\xfe"), "\\xff\\xfe");           // not UTF-8
+  EXPECT_EQ(sanitize("\xc0\xaf"), "\\xc0\\xaf");           // overlong '/'
+  EXPECT_EQ(sanitize("\xe2\x82"), "\\xe2\\x82");           // cut short
+  EXPECT_EQ(sanitize(std::string(10, 'a'), 4), "aaaa... (10 bytes)");
+  EXPECT_EQ(sanitize(std::string(4, 'a'), 4), "aaaa");
+  // Its output is left as it is: safe to apply again to a whole reply or log line.
+  const std::string once = sanitize("x\n\x1b[2J\xff");
+  EXPECT_EQ(sanitize(once, 1000), once);
+}
+
+TEST(Protocol, BoundedFieldsTakeWhatFitsAndNameWhatDoesNot) {
+  char field[kMaxName + 1];
+  put(field, std::string(kMaxName, 'n'), "axis");
+  EXPECT_EQ(std::string(field), std::string(kMaxName, 'n'));
+  try {
+    put(field, std::string(kMaxName + 1, 'n'), "axis");
+    ADD_FAILURE() << "no error";
+  } catch (const std::length_error& e) {
+    EXPECT_STREQ(e.what(), "axis: 65 bytes is too long (at most 64)");
+  }
+  put_cut(field, std::string(100, 'c'));
+  EXPECT_EQ(std::string(field), std::string(kMaxName, 'c'));
+  // The IDL's bounds are the ones here.
+  nanoloop_msg_Command c{};
+  EXPECT_EQ(sizeof c.args, kMaxArgs + 1);
+  EXPECT_EQ(sizeof c.axis, kMaxName + 1);
+  nanoloop_msg_Reply r{};
+  EXPECT_EQ(sizeof r.message, kMaxMessage + 1);
+  nanoloop_msg_Trajectory t{};
+  EXPECT_EQ(sizeof t.spec, kMaxSpec + 1);
+  EXPECT_EQ(sizeof t.axes, kMaxAxesText + 1);
 }
 
 }  // namespace

@@ -106,10 +106,18 @@ TEST(DdsQos, ASetpointKeepsOnlyTheNewestValuePerAxis) {
   const Reader<nanoloop_msg_Setpoint> r =
       create_reader<nanoloop_msg_Setpoint>(p, "nanoloop/test_setpoint_keys");
   ASSERT_TRUE(w.wait_for_readers(1, std::chrono::seconds(5)));
-  std::string d = "fsm", x = "x", y = "y", client = "qos-test";
   std::uint64_t id = 0;
-  for (double v : {1.0, 2.0, 3.0}) w.write({str(d), str(x), v, false, 0.0, str(client), ++id});
-  w.write({str(d), str(y), 9.0, false, 0.0, str(client), ++id});
+  const auto send = [&](const char* axis, double v) {
+    nanoloop_msg_Setpoint s{};
+    put(s.daemon, "fsm", "daemon");
+    put(s.axis, axis, "axis");
+    put(s.client, "qos-test", "client");
+    s.value = v;
+    s.request_id = ++id;
+    w.write(s);
+  };
+  for (double v : {1.0, 2.0, 3.0}) send("x", v);
+  send("y", 9.0);
   std::map<std::string, double> got;
   for (int i = 0; i < 200 && got.size() < 2; ++i) {
     (void)r.take([&](const nanoloop_msg_Setpoint& s) { got[from(s.axis)] = s.value; });

@@ -9,6 +9,8 @@
 #include <cstring>
 #include <functional>
 #include <limits>
+#include <regex>
+#include <memory>
 
 #include "nanoloop/daemon/dds/request_handler.hpp"
 
@@ -57,8 +59,9 @@ class RequestHandlerTest : public ::testing::Test {
                                   std::string daemon = "fsm-demo", bool has_velocity = false,
                                   double velocity = 0.0) {
     nanoloop_msg_Setpoint s{};
-    s.daemon = daemon.data();
-    s.axis = const_cast<char*>(axis.c_str());
+    put(s.daemon, daemon, "daemon");
+    put(s.axis, axis, "axis");
+    put(s.client, setpoint_client_, "client");
     s.value = value;
     s.has_velocity = has_velocity;
     s.velocity = velocity;
@@ -66,27 +69,25 @@ class RequestHandlerTest : public ::testing::Test {
   }
   std::optional<Outcome> trajectory(const std::string& axes, const std::string& spec,
                                     std::string daemon = "fsm-demo") {
-    std::string client = "test";
     nanoloop_msg_Trajectory t{};
-    t.daemon = daemon.data();
-    t.client = client.data();
+    put(t.daemon, daemon, "daemon");
+    put(t.client, client_, "client");
     t.request_id = 17;
-    t.axes = const_cast<char*>(axes.c_str());
-    t.spec = const_cast<char*>(spec.c_str());
+    put(t.axes, axes, "axes");
+    put(t.spec, spec, "spec");
     return handler_.on_trajectory(t);
   }
   std::optional<Outcome> command(nanoloop_msg_CommandKind kind, const std::string& axis,
                                  const std::string& args = "", std::string daemon = "fsm-demo") {
-    std::string client = "test";
-    nanoloop_msg_Command c{};
-    c.daemon = daemon.data();
-    c.client = client.data();
-    c.request_id = 42;
-    c.kind = kind;
-    c.axis = const_cast<char*>(axis.c_str());
-    c.args = const_cast<char*>(args.c_str());
-    c.force = force_;
-    return handler_.on_command(c);
+    const auto c = std::make_unique<nanoloop_msg_Command>();  // 64 KiB of args
+    put(c->daemon, daemon, "daemon");
+    put(c->client, client_, "client");
+    c->request_id = 42;
+    c->kind = kind;
+    put(c->axis, axis, "axis");
+    put(c->args, args, "args");
+    c->force = force_;
+    return handler_.on_command(*c);
   }
   std::optional<Outcome> force_command(nanoloop_msg_CommandKind kind, const std::string& axis,
                                        const std::string& args) {
@@ -96,6 +97,26 @@ class RequestHandlerTest : public ::testing::Test {
     return o;
   }
   bool force_ = false;
+  std::string client_ = "test";
+  std::string setpoint_client_;  // a streaming program's: none
+  /// Lease commands as client `who`.
+  std::optional<Outcome> lease(nanoloop_msg_CommandKind kind, const std::string& who,
+                               const std::string& args = "", bool steal = false) {
+    const std::string before = client_;
+    client_ = who;
+    force_ = steal;
+    std::optional<Outcome> o = command(kind, "all", args);
+    force_ = false;
+    client_ = before;
+    return o;
+  }
+  // The handler's clock, moved by the test.
+  RequestHandler::SteadyClock::time_point now_ = RequestHandler::SteadyClock::now();
+  std::vector<std::string> lease_log_;
+  void use_test_clock() {
+    handler_.set_clock([this] { return now_; });
+    handler_.set_lease_log([this](std::string_view l) { lease_log_.emplace_back(l); });
+  }
 
   Config config_;
   Fake fake_;
@@ -329,7 +350,7 @@ TEST_F(RequestHandlerTest, EveryKindOfBadSampleIsRejectedWithItsMessageAndPushes
        [](R& t) { return t.command(raw_kind(42), "x"); },
        ReplyCode::kMalformed,
        "command: kind 42 is not one of arm, disarm, reset-fault, tune, set-limits, "
-       "stop-trajectory, select-controller"},
+       "stop-trajectory, select-controller, acquire-lease, renew-lease, release-lease"},
       {"arm unknown axis",
        kD,
        kD,
@@ -628,6 +649,7 @@ TEST_F(RequestHandlerTest, DisarmAndResetActOnlyWhereTheyMeanSomething) {
   EXPECT_EQ(fake_.pushed[0].kind, Command::Kind::kDisarm);
   EXPECT_EQ(fake_.pushed[0].axis, 1);
   fake_.pushed.clear();
+  ASSERT_TRUE(lease(nanoloop_msg_ACQUIRE_LEASE, "test", "host=lab1")->ok());  // reset needs it
   o = command(nanoloop_msg_RESET_FAULT, "all");
   ASSERT_TRUE(o && o->ok()) << o->message;
   EXPECT_EQ(o->message, "ok: x reset from sensor, y not in FAULT (RUNNING)");
@@ -765,6 +787,156 @@ TEST_F(RequestHandlerTest, SetLimitsNarrowsTheRangeThatLaterSetpointsAreCheckedA
   EXPECT_EQ(o->message, "setpoint x value: 0.02 is outside the reference limits [-0.01, 0.01]");
   EXPECT_TRUE(fake_.pushed.empty());
   EXPECT_TRUE(setpoint("y", 0.02)->ok());  // y keeps the configured range
+}
+
+// ---- the control lease (README "One operator at a time") ------------------------------------
+
+// "controlled by C on host H since T": T is when the lease was acquired, in UTC.
+bool full_match(const std::string& text, const std::string& pattern) {
+  return std::regex_match(text, std::regex(pattern));
+}
+std::string matches(std::string p) { return p; }
+std::string since_pattern() { return "since [0-9]{4}-[0-9]{2}-[0-9]{2} [0-9]{2}:[0-9]{2}:[0-9]{2} UTC"; }
+
+TEST_F(RequestHandlerTest, WhileOneClientHoldsTheLeaseAnotherIsRefusedAndNothingIsPushed) {
+  use_test_clock();
+  std::optional<Outcome> o = lease(nanoloop_msg_ACQUIRE_LEASE, "alice", "host=lab1");
+  ASSERT_TRUE(o && o->ok()) << o->message;
+  EXPECT_EQ(o->message, "ok: control lease acquired for 2000 ms (renew it every 500 ms)");
+  client_ = "bob";
+  set_state(AxisState::kDisabled, AxisState::kDisabled);
+  o = command(nanoloop_msg_ARM, "all");
+  ASSERT_TRUE(o.has_value());
+  EXPECT_EQ(o->code, ReplyCode::kLeased);
+  EXPECT_PRED2(full_match, o->message, matches("arm all: refused, controlled by alice on host "
+                                                  "lab1 " + since_pattern() +
+                                                  " \\(`--steal REASON` takes the lease over\\)"));
+  set_state(AxisState::kRunning, AxisState::kRunning);
+  EXPECT_EQ(trajectory("x", "step:amplitude=1e-3")->code, ReplyCode::kLeased);
+  EXPECT_EQ(command(nanoloop_msg_TUNE, "x", "alpha=2.5")->code, ReplyCode::kLeased);
+  EXPECT_EQ(setpoint("x", 1e-3)->code, ReplyCode::kLeased);  // a streaming program too
+  EXPECT_EQ(lease(nanoloop_msg_ACQUIRE_LEASE, "bob", "host=lab2")->code, ReplyCode::kLeased);
+  EXPECT_EQ(lease(nanoloop_msg_RENEW_LEASE, "bob")->code, ReplyCode::kLeased);
+  EXPECT_EQ(lease(nanoloop_msg_RELEASE_LEASE, "bob")->code, ReplyCode::kLeased);
+  EXPECT_TRUE(fake_.pushed.empty());
+  // Anyone may make the hardware safe.
+  o = command(nanoloop_msg_DISARM, "all");
+  ASSERT_TRUE(o && o->ok()) << o->message;
+  EXPECT_EQ(fake_.pushed.size(), 2U);
+  // The holder works as before.
+  client_ = "alice";
+  fake_.pushed.clear();
+  EXPECT_TRUE(trajectory("x", "step:amplitude=1e-3")->ok());
+  EXPECT_EQ(fake_.pushed.size(), 1U);
+}
+
+TEST_F(RequestHandlerTest, StealTakesTheLeaseOverWithAReasonAndLogsIt) {
+  use_test_clock();
+  ASSERT_TRUE(lease(nanoloop_msg_ACQUIRE_LEASE, "alice", "host=lab1")->ok());
+  // --steal without a reason is refused: the log must say why.
+  std::optional<Outcome> o = lease(nanoloop_msg_ACQUIRE_LEASE, "bob", "host=lab2", true);
+  EXPECT_EQ(o->code, ReplyCode::kMalformed);
+  o = lease(nanoloop_msg_ACQUIRE_LEASE, "bob", "host=lab2 reason=alice left for lunch", true);
+  ASSERT_TRUE(o && o->ok()) << o->message;
+  EXPECT_PRED2(full_match, o->message, matches("ok: control lease taken over from alice on host "
+                                                  "lab1 " + since_pattern() +
+                                                  " \\(reason: alice left for lunch\\)"));
+  ASSERT_EQ(lease_log_.size(), 2U);
+  EXPECT_PRED2(full_match, lease_log_[1], matches(
+                                 "control lease taken over by bob on host lab2 " + since_pattern() +
+                                 " from alice on host lab1 " + since_pattern() +
+                                 ": reason: alice left for lunch"));
+  // Now alice is the other client.
+  client_ = "alice";
+  EXPECT_EQ(command(nanoloop_msg_STOP_TRAJECTORY, "x")->code, ReplyCode::kLeased);
+  EXPECT_EQ(lease(nanoloop_msg_RENEW_LEASE, "alice")->code, ReplyCode::kLeased);
+}
+
+TEST_F(RequestHandlerTest, ALeaseNotRenewedExpiresChangingNothingInTheLoop) {
+  use_test_clock();
+  ASSERT_TRUE(lease(nanoloop_msg_ACQUIRE_LEASE, "alice", "host=lab1")->ok());
+  // Renewed every 500 ms it lasts: 10 renewals, 5 s.
+  for (int k = 0; k < 10; ++k) {
+    now_ += kLeaseRenew;
+    ASSERT_TRUE(lease(nanoloop_msg_RENEW_LEASE, "alice")->ok()) << k;
+  }
+  ASSERT_TRUE(handler_.lease().has_value());
+  EXPECT_EQ(handler_.lease()->client, "alice");
+  // Not renewed: still held 1 ms before kLeaseDuration, gone at it.
+  now_ += kLeaseDuration - std::chrono::milliseconds(1);
+  handler_.expire_lease();
+  EXPECT_TRUE(handler_.lease().has_value());
+  now_ += std::chrono::milliseconds(1);
+  handler_.expire_lease();
+  EXPECT_FALSE(handler_.lease().has_value());
+  EXPECT_TRUE(fake_.pushed.empty());  // nothing went to the loop
+  ASSERT_EQ(lease_log_.size(), 2U);
+  EXPECT_PRED2(full_match, lease_log_[1], matches(
+                                 "control lease of alice on host lab1 " + since_pattern() +
+                                 " expired: not renewed for 2000 ms .*nothing in the loop changed"));
+  // Its holder must acquire it again; anyone else may now.
+  EXPECT_EQ(lease(nanoloop_msg_RENEW_LEASE, "alice")->code, ReplyCode::kLeased);
+  EXPECT_TRUE(lease(nanoloop_msg_ACQUIRE_LEASE, "bob", "host=lab2")->ok());
+}
+
+TEST_F(RequestHandlerTest, ResettingAFaultNeedsTheLeaseEvenWhenNobodyHoldsIt) {
+  set_state(AxisState::kFault, AxisState::kDisabled, FaultCause::kSensor);
+  std::optional<Outcome> o = command(nanoloop_msg_RESET_FAULT, "x");
+  EXPECT_EQ(o->code, ReplyCode::kLeased);
+  EXPECT_EQ(o->message,
+            "reset-fault x: needs the control lease, and this client (test) does not hold it: "
+            "acquire it first (the nanoloop client does)");
+  EXPECT_TRUE(fake_.pushed.empty());
+  ASSERT_TRUE(lease(nanoloop_msg_ACQUIRE_LEASE, "test", "host=lab1")->ok());
+  EXPECT_TRUE(command(nanoloop_msg_RESET_FAULT, "x")->ok());
+  ASSERT_EQ(fake_.pushed.size(), 1U);
+  EXPECT_EQ(fake_.pushed[0].kind, Command::Kind::kResetFault);
+  EXPECT_TRUE(lease(nanoloop_msg_RELEASE_LEASE, "test")->ok());
+  EXPECT_FALSE(handler_.lease().has_value());
+}
+
+// ---- bounds and sanitizing ---------------------------------------------------------------------
+
+TEST_F(RequestHandlerTest, WhatARejectionRepeatsIsEscapedAndCut) {
+  // An axis name with a newline and ESC: escaped, so no forged log line and no terminal codes.
+  std::optional<Outcome> o = command(nanoloop_msg_ARM, "x\nnanoloopd error: RT loop stalled\x1b[2J");
+  EXPECT_EQ(o->code, ReplyCode::kUnknownAxis);
+  EXPECT_EQ(o->message,
+            "arm: axis 'x\\nnanoloopd error: RT loop stalled\\e[2J' is not one of x, y (or all)");
+  // 64 KiB of args (the IDL's bound) repeated: cut to kEchoMax bytes and the length.
+  const std::string args(kMaxArgs - 1, 'a');
+  o = command(nanoloop_msg_ARM, "x", args);
+  EXPECT_EQ(o->code, ReplyCode::kMalformed);
+  EXPECT_EQ(o->message, "arm: takes no args, got '" + std::string(kEchoMax, 'a') + "... (" +
+                            std::to_string(kMaxArgs - 1) + " bytes)'");
+}
+
+TEST_F(RequestHandlerTest, ADeferredSelectIsAdmittedOnTheReaderAndDesignedWhenRun) {
+  const std::string yaml = "method: pid-alpha\nplant-gain: 12.45\nplant-w0: 130.1\n"
+                           "plant-zeta: 0.06\ndelay: 1e-4\nfc-hz: 400\nalpha: 3\n";
+  const auto c = std::make_unique<nanoloop_msg_Command>();
+  put(c->daemon, "fsm-demo", "daemon");
+  put(c->client, "test", "client");
+  c->request_id = 77;
+  c->kind = nanoloop_msg_SELECT_CONTROLLER;
+  put(c->axis, "x", "axis");
+  put(c->args, yaml, "args");
+  std::optional<DeferredCommand> d;
+  EXPECT_FALSE(handler_.on_command(*c, &d).has_value());
+  ASSERT_TRUE(d.has_value());
+  EXPECT_TRUE(fake_.pushed.empty());  // nothing designed or pushed on the reader
+  EXPECT_EQ(handler_.accepted() + handler_.rejected(), 0U);
+  const Outcome o = handler_.run_deferred(*d);
+  EXPECT_TRUE(o.ok()) << o.message;
+  ASSERT_EQ(fake_.pushed.size(), 1U);
+  EXPECT_EQ(fake_.pushed[0].kind, Command::Kind::kSwapController);
+  EXPECT_EQ(fake_.pushed[0].id, 77U);
+  // The reader's checks stay on the reader: an unknown axis is answered there, not deferred.
+  put(c->axis, "z", "axis");
+  const std::optional<Outcome> r = handler_.on_command(*c, &d);
+  ASSERT_TRUE(r.has_value());
+  EXPECT_FALSE(d.has_value());
+  EXPECT_EQ(r->code, ReplyCode::kUnknownAxis);
 }
 
 }  // namespace

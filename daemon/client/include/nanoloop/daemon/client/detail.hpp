@@ -17,6 +17,7 @@ struct Common {
   std::uint32_t domain = 0;
   double timeout_s = 2.0;
   bool json = false;
+  std::string steal;  ///< --steal REASON
 };
 
 /// --daemon (or $NANOLOOP_DAEMON), --domain (or $NANOLOOP_DOMAIN, 0..230) and --timeout, on the

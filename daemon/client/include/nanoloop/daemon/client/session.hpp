@@ -11,6 +11,12 @@
 // within one timeout (--timeout, 2 s by default), after which the message says which daemon and
 // domain did not answer and what was seen instead.
 //
+// The control lease (README "One operator at a time"): the first request that changes anything
+// (every one but disarm) first acquires the daemon's lease (acquire-lease, host=this host; with
+// --steal, force and the reason); a thread renews it every 500 ms while the session lives, and
+// the destructor releases it. A refused acquire is the Reply of the request ("controlled by C on
+// host H since T"), not an exception.
+//
 // A Setpoint is a request too: it carries this client's id and a request id, and the daemon
 // answers it on Reply (a program streaming set-points leaves the client id empty and gets none).
 //
@@ -22,6 +28,7 @@
 #include <array>
 #include <atomic>
 #include <chrono>
+#include <condition_variable>
 #include <cstdint>
 #include <map>
 #include <mutex>
@@ -66,6 +73,9 @@ struct Endpoint {
   /// The session takes telemetry (move, record, scope): ask for a large socket receive buffer
   /// (kTelemetryReceiveBuffer) under the user's config.
   bool telemetry = false;
+  /// --steal REASON: take the control lease over from the client that holds it (logged by the
+  /// daemon with the reason). Empty: a lease held by another client refuses this one's commands.
+  std::string steal_reason{};
 };
 
 /// Best-effort telemetry at 50 kHz is about 4 MB/s; Cyclone's default socket receive buffer
@@ -177,7 +187,10 @@ class Session {
 
  private:
   template <class T>
-  Reply request(const dds::Writer<T>& writer, T& sample);
+  Reply request(const dds::Writer<T>& writer, T& sample, bool lease = true);
+  /// Acquires the lease unless held; the refusal's Reply when it is not granted.
+  std::optional<Reply> ensure_lease();
+  void renew_main();
   void wait_matched(dds_entity_t endpoint, bool writer, const char* what, Clock::time_point until);
   [[nodiscard]] std::uint64_t next_request_id() noexcept { return ++last_request_id_; }
 
@@ -193,7 +206,13 @@ class Session {
   std::unique_ptr<dds::Waitset> reply_waitset_;
   std::unique_ptr<dds::Waitset> status_waitset_;
   std::map<std::string, DaemonStatus> daemons_;
-  std::uint64_t last_request_id_ = 0;
+  std::atomic<std::uint64_t> last_request_id_{0};
+  bool lease_held_ = false;
+  std::mutex write_mu_;  // the command writer: the command and the renewing thread
+  std::mutex renew_mu_;
+  std::condition_variable renew_cv_;
+  bool renew_quit_ = false;
+  std::thread renew_;
   Clock::time_point last_sent_{};
 };
 

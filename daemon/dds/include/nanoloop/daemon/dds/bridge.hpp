@@ -15,10 +15,19 @@
 //              cycle / decimation (the cycle number at full rate): consecutive, so a gap is a
 //              lost sample, whether lost in the ring or on the wire. Status every status_period.
 //
+//   worker     tune and select-controller (YAML, design, discretization, the stability gate):
+//              the reader admits them (daemon, axis, lease) and queues them here, at most
+//              worker_queue waiting; a full queue is answered at once (busy, "N tune/select
+//              requests are waiting"). So the reader, and with it disarm, stop-trajectory and
+//              the lease, never waits for a design however many are sent.
+//
 // The RT thread makes no DDS call; these threads never touch the loop except through its
 // lock-free rings and latest()/stats().
 
 #include <atomic>
+#include <condition_variable>
+#include <deque>
+#include <mutex>
 #include <chrono>
 #include <cstdint>
 #include <functional>
@@ -59,8 +68,15 @@ struct BridgeOptions {
   int thread_priority = 0;
   /// Warnings (rejected setpoints, failed writes); nothing is logged when empty.
   std::function<void(std::string_view)> warn;
-  /// Called on the reader thread after each judged Trajectory and Command (after its Reply).
+  /// Called on the reader thread after each judged Trajectory and Command (after its Reply);
+  /// on the worker thread for tune and select-controller.
   std::function<void(const JudgedRequest&)> on_request;
+  /// Tune/select requests waiting for the worker; one more is refused (busy).
+  std::size_t worker_queue = 4;
+  /// Lease changes (acquired, stolen and why, released, expired): the daemon logs them all.
+  std::function<void(std::string_view)> lease_log;
+  /// Tests: called on the worker thread before each tune/select is designed.
+  std::function<void()> before_deferred;
 };
 
 /// Samples per Telemetry message for options.telemetry_batch == 0: 10 ms at the published rate.
@@ -97,6 +113,8 @@ class Bridge {
     std::uint64_t write_errors = 0;
     double publisher_cpu_s = 0.0;  ///< CPU time of the publisher thread so far
     double reader_cpu_s = 0.0;     ///< CPU time of the reader thread so far
+    std::uint64_t clients_remembered = 0;  ///< Reply instances registered (<= 64)
+    std::uint64_t clients_evicted = 0;     ///< ... unregistered to keep that bound
   };
   [[nodiscard]] Counters counters() const noexcept;
 
@@ -108,6 +126,9 @@ class Bridge {
   void reply(const char* client, std::uint64_t request_id, const Outcome& o);
   void warn(std::string_view what) const;
   void judged(const JudgedRequest& r) const;
+  void worker_main();
+  void remember_client(const std::string& client);
+  [[nodiscard]] std::uint64_t clients_remembered() const;
 
   RtLoop* loop_;
   Config config_;
@@ -126,6 +147,14 @@ class Bridge {
   std::unique_ptr<Telemetry> telemetry_;
   std::thread reader_;
   std::thread publisher_;
+  std::thread worker_;
+  std::mutex work_mu_;
+  std::condition_variable work_cv_;
+  std::deque<DeferredCommand> work_;  // at most options_.worker_queue
+  mutable std::mutex judged_mu_;
+  mutable std::mutex clients_mu_;
+  std::deque<std::string> clients_;  // Reply instances registered, oldest first
+  std::atomic<std::uint64_t> clients_evicted_{0};
   std::atomic<bool> quit_{false};
   std::atomic<std::uint64_t> telemetry_messages_{0}, telemetry_samples_{0}, status_messages_{0},
       replies_sent_{0}, write_errors_{0};

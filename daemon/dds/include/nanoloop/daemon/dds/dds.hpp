@@ -79,6 +79,18 @@ using Qos = std::unique_ptr<dds_qos_t, QosDeleter>;
 
 /// The QoS of a topic kind (table above), for both its readers and its writers.
 [[nodiscard]] Qos make_qos(QosKind kind);
+
+/// Every reader's resource limits (samples, instances, samples per instance), added to
+/// make_qos(kind) by create_reader: what a peer flooding samples or unique keys can make a
+/// reader hold. A reliable sample beyond them is not acknowledged (its writer waits, then
+/// retries); a new key beyond max_instances is dropped.
+struct ReaderLimits {
+  std::int32_t max_samples, max_instances, max_samples_per_instance;
+};
+[[nodiscard]] ReaderLimits reader_limits(QosKind kind) noexcept;
+/// Clients whose Reply instance the daemon keeps registered; the oldest is unregistered
+/// (readers forget it) when one more asks.
+inline constexpr std::size_t kMaxRememberedClients = 64;
 [[nodiscard]] const char* to_string(QosKind kind) noexcept;
 
 // ---- errors -----------------------------------------------------------------------------------

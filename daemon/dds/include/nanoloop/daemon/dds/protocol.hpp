@@ -16,6 +16,8 @@
 // Reply.code: 0 accepted, otherwise a ReplyCode below; Reply.message names the field, the value
 // and what is allowed.
 
+#include <chrono>
+#include <cstddef>
 #include <cstdint>
 #include <optional>
 #include <stdexcept>
@@ -39,6 +41,7 @@ enum class ReplyCode : std::int32_t {
   kStopping = 8,    ///< the daemon is shutting down
   kUnstable = 9,    ///< the stability gate: the sampled loop would be unstable
   kLowMargin = 10,  ///< the stability gate: margins below the floors (accepted with force)
+  kLeased = 11,     ///< another client holds the control lease (or this one does not)
 };
 [[nodiscard]] const char* to_string(ReplyCode c) noexcept;
 
@@ -54,6 +57,42 @@ class Rejection : public std::runtime_error {
 };
 
 inline constexpr std::string_view kAllAxes = "all";
+
+/// The control lease (README "One operator at a time"): held this long after the last acquire
+/// or renew; the client renews it every kLeaseRenew while it works.
+inline constexpr std::chrono::milliseconds kLeaseDuration{2000};
+inline constexpr std::chrono::milliseconds kLeaseRenew{500};
+
+// ---- bounds (the IDL's: a longer string or sequence is dropped by Cyclone on deserialization) --
+inline constexpr std::size_t kMaxName = 64;         ///< daemon, axis, client, channel, unit
+inline constexpr std::size_t kMaxAxesText = 129;    ///< Trajectory.axes ("x,y")
+inline constexpr std::size_t kMaxSpec = 1024;       ///< Trajectory.spec
+inline constexpr std::size_t kMaxArgs = 65536;      ///< Command.args (a controller's YAML)
+inline constexpr std::size_t kMaxMessage = 4096;    ///< Reply.message
+inline constexpr std::size_t kMaxBatch = 4096;      ///< Telemetry.samples per message
+/// How much of a string from the network is echoed in a reply or a log line.
+inline constexpr std::size_t kEchoMax = 200;
+
+/// Text from the network made safe to log or echo: control characters (newline, ESC, ... C1
+/// controls and DEL included) and bytes that are not UTF-8 escaped (\n, \t, \r, \e, \xNN),
+/// and cut after max bytes of the input with "... (N bytes)" appended. Its own output passes
+/// through it unchanged (it is applied again to whole replies and log lines). The one function
+/// every log line and reply that repeats a peer's text goes through.
+[[nodiscard]] std::string sanitize(std::string_view text, std::size_t max = kEchoMax);
+
+/// Copies s into a bounded string field of a sample (char[N], N - 1 bytes at most). Throws
+/// std::length_error naming what, the length and the bound when it does not fit.
+void put(char* dst, std::size_t capacity, std::string_view s, std::string_view what);
+template <std::size_t N>
+void put(char (&dst)[N], std::string_view s, std::string_view what) {
+  put(dst, N, s, what);
+}
+/// The same, cut to fit instead (the daemon's own text, already sanitized).
+void put_cut(char* dst, std::size_t capacity, std::string_view s) noexcept;
+template <std::size_t N>
+void put_cut(char (&dst)[N], std::string_view s) noexcept {
+  put_cut(dst, N, s);
+}
 
 /// "arm", "disarm", "reset-fault", "tune", "set-limits", "stop-trajectory", "select-controller";
 /// "kind N" otherwise.

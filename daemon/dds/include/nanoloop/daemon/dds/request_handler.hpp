@@ -34,6 +34,15 @@
 //                (out-of-range), and inside the configured limits (the config is the envelope a
 //                lab cannot widen over DDS: out-of-range).
 //   ring    full for push_timeout: busy. After stop(): stopping.
+//   lease   (README "One operator at a time") while a client holds the control lease, every
+//           setpoint, trajectory and command of another client is refused (leased: "controlled
+//           by C on host H since T"), except disarm: anyone may make the hardware safe.
+//           reset-fault needs the lease even when nobody holds it. acquire-lease "host=H
+//           [reason=TEXT]": granted when free, renewed when the caller holds it; held by
+//           another: refused, or with force (--steal) taken over, reason required and logged.
+//           renew-lease, release-lease: the holder only. A lease not renewed for
+//           kLeaseDuration expires: logged, nothing in the loop changes.
+//   bounds  strings a message repeats are sanitize()d and cut (protocol.hpp).
 // The state checks use the loop's latest state; the RT thread checks again when it applies a
 // command (a race of one cycle is counted there as commands_ignored).
 
@@ -44,6 +53,7 @@
 #include <mutex>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "nanoloop/daemon/config.hpp"
@@ -60,9 +70,29 @@ struct Outcome {
   [[nodiscard]] bool ok() const noexcept { return code == ReplyCode::kOk; }
 };
 
+/// A tune or select-controller admitted on the reader thread (daemon, kind, axis and lease
+/// checked) and to be designed on the worker (run_deferred()).
+struct DeferredCommand {
+  std::string client;
+  std::uint64_t request_id = 0;
+  nanoloop_msg_CommandKind kind = nanoloop_msg_TUNE;
+  std::size_t axis = 0;
+  std::string args;
+  bool force = false;
+};
+
+/// The holder of the control lease.
+struct LeaseHolder {
+  std::string client;
+  std::string host;
+  std::chrono::system_clock::time_point since;  ///< when it was acquired (wall clock, for people)
+  std::chrono::steady_clock::time_point expires;
+};
+
 class RequestHandler {
  public:
   using LatestFn = std::function<CycleRecord()>;
+  using SteadyClock = std::chrono::steady_clock;
 
   /// latest: the loop's newest state (RtLoop::latest). producer: the way into the command ring.
   RequestHandler(const Config& config, LatestFn latest, CommandProducer& producer,
@@ -71,6 +101,29 @@ class RequestHandler {
   [[nodiscard]] std::optional<Outcome> on_setpoint(const nanoloop_msg_Setpoint& s);
   [[nodiscard]] std::optional<Outcome> on_trajectory(const nanoloop_msg_Trajectory& t);
   [[nodiscard]] std::optional<Outcome> on_command(const nanoloop_msg_Command& c);
+  /// The same, but a tune or select-controller that passes the reader-side checks is not
+  /// designed here: it is copied into *deferred and nullopt returned with *deferred set (the
+  /// caller runs it with run_deferred(), on another thread). Other kinds as on_command().
+  [[nodiscard]] std::optional<Outcome> on_command(const nanoloop_msg_Command& c,
+                                                  std::optional<DeferredCommand>* deferred);
+  /// Designs, judges and swaps in a deferred command (any one thread at a time).
+  [[nodiscard]] Outcome run_deferred(const DeferredCommand& d);
+  /// A request refused before it was judged (the worker's queue full): counted as rejected.
+  [[nodiscard]] Outcome refuse(ReplyCode code, std::string message);
+  /// Tune and select-controller: the heavy kinds (YAML, design, discretization, the gate).
+  [[nodiscard]] static bool heavy(nanoloop_msg_CommandKind kind) noexcept {
+    return kind == nanoloop_msg_TUNE || kind == nanoloop_msg_SELECT_CONTROLLER;
+  }
+
+  // ---- the control lease (thread-safe) ----
+  /// Expires a lease not renewed in time (logged through the lease log). Called before every
+  /// request and by the bridge every 100 ms.
+  void expire_lease();
+  [[nodiscard]] std::optional<LeaseHolder> lease() const;
+  /// Where lease changes are logged (acquired, stolen with the reason, released, expired).
+  void set_lease_log(std::function<void(std::string_view)> log) { lease_log_ = std::move(log); }
+  /// Tests: a clock of their own (steady time) and the lease duration.
+  void set_clock(std::function<SteadyClock::time_point()> now) { now_ = std::move(now); }
 
   /// From now on every sample is answered kStopping.
   void stop() noexcept { stopping_.store(true, std::memory_order_relaxed); }
@@ -100,7 +153,11 @@ class RequestHandler {
   void push_all(const std::vector<Command>& cs);
   Outcome setpoint(const nanoloop_msg_Setpoint& s);
   Outcome trajectory(const nanoloop_msg_Trajectory& t);
-  Outcome command(const nanoloop_msg_Command& c);
+  Outcome command(const nanoloop_msg_Command& c, std::optional<DeferredCommand>* deferred);
+  Outcome lease_command(const nanoloop_msg_Command& c);
+  /// Throws Rejection kLeased unless client may change things now (module comment).
+  void require_lease(const std::string& client, const std::string& what, bool even_if_free);
+  void lease_log(const std::string& line) const;
   Outcome tune(std::size_t axis, const std::string& args, std::uint64_t id, bool force);
   Outcome select_controller(std::size_t axis, const std::string& yaml, std::uint64_t id,
                             bool force);
@@ -124,6 +181,10 @@ class RequestHandler {
   std::atomic<std::uint64_t> rejected_{0};
   std::atomic<std::uint64_t> accepted_{0};
   std::atomic<std::uint64_t> other_daemon_{0};
+  mutable std::mutex lease_mu_;
+  std::optional<LeaseHolder> lease_;
+  std::function<SteadyClock::time_point()> now_ = [] { return SteadyClock::now(); };
+  std::function<void(std::string_view)> lease_log_;
 };
 
 }  // namespace nanoloop::daemon::dds
