@@ -128,10 +128,12 @@ int main(int argc, char** argv) {
   // Signals are taken synchronously (signalfd): by the start-up below while it waits, then by
   // the supervisor. Blocked before any thread exists, so that every thread inherits the mask and
   // a SIGTERM at any moment is seen within the supervisor's next poll.
+  // Every terminating signal a person or the system sends goes through the same safe ramp and
+  // stats file: SIGTERM (systemd, kill), SIGINT (Ctrl-C), SIGHUP (the SSH session or terminal
+  // closed), SIGQUIT (Ctrl-\). Not SIGABRT: systemd's watchdog sends it for a core dump.
   sigset_t signals;
   sigemptyset(&signals);
-  sigaddset(&signals, SIGTERM);
-  sigaddset(&signals, SIGINT);
+  for (const int sig : {SIGTERM, SIGINT, SIGHUP, SIGQUIT}) sigaddset(&signals, sig);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
   const int sfd = signalfd(-1, &signals, SFD_CLOEXEC);
   const auto take_signal = [sfd](int timeout_ms) -> const char* {
@@ -139,7 +141,13 @@ int main(int argc, char** argv) {
     if (poll(&p, 1, timeout_ms) <= 0) return nullptr;
     signalfd_siginfo si{};
     if (read(sfd, &si, sizeof si) != static_cast<ssize_t>(sizeof si)) return nullptr;
-    return si.ssi_signo == SIGTERM ? "SIGTERM" : "SIGINT";
+    switch (si.ssi_signo) {
+      case SIGTERM: return "SIGTERM";
+      case SIGINT: return "SIGINT";
+      case SIGHUP: return "SIGHUP";
+      case SIGQUIT: return "SIGQUIT";
+      default: return "signal";
+    }
   };
 
   // ---- everything that can fail, before the loop exists -------------------------------------

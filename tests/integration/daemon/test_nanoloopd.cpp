@@ -246,6 +246,34 @@ TEST(Nanoloopd, SigtermRampsToSafeValuesAndExitsZero) {
   EXPECT_EQ(j["axes"]["y"]["state"], "DISABLED");
 }
 
+// SIGHUP (the SSH session that started it closed), SIGQUIT (Ctrl-\) and SIGINT (Ctrl-C) stop
+// the daemon exactly as SIGTERM does: the safe ramp, exit 0, the stats file naming the signal.
+TEST(Nanoloopd, EveryTerminatingSignalRampsToSafeValuesAndWritesTheStats) {
+  const std::string cfg = calm_config();
+  for (const auto& [sig, name] : std::vector<std::pair<int, std::string>>{
+           {SIGHUP, "SIGHUP"}, {SIGQUIT, "SIGQUIT"}, {SIGINT, "SIGINT"}}) {
+    const std::string stats = tmp("signal-" + name + ".json");
+    std::remove(stats.c_str());
+    const pid_t pid = fork();
+    if (pid == 0) {
+      execl(kBin.c_str(), kBin.c_str(), "--domain", "198", "--config", cfg.c_str(),
+            "--stats-json", stats.c_str(), "--run", "arm all; setpoint y 1e-4",
+            static_cast<char*>(nullptr));
+      _exit(127);
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    ASSERT_EQ(kill(pid, sig), 0);
+    int st = 0;
+    ASSERT_EQ(waitpid(pid, &st, 0), pid);
+    ASSERT_TRUE(WIFEXITED(st)) << name << " killed the daemon (signal " << WTERMSIG(st) << ")";
+    EXPECT_EQ(WEXITSTATUS(st), 0) << name;
+    const nlohmann::json j = read_json(stats);
+    EXPECT_EQ(j["stop_reason"], name);
+    EXPECT_EQ(j["axes"]["x"]["state"], "DISABLED") << name;
+    EXPECT_EQ(j["axes"]["y"]["state"], "DISABLED") << name;
+  }
+}
+
 // "0,2-5" -> is `cpu` in it?
 bool in_cpu_list(const std::string& list, int cpu) {
   std::stringstream ss(list);
