@@ -1,7 +1,8 @@
 # nanoloopd (the service) and nanoloop (the client and engineer's tool), one library per role.
 # The arrows point one way (README "Layout"):
 #   rt, core            the RT path: no YAML, no DDS, no CLI; built alone by nanoloop_rt_path_check
-#   loader -> core, rt  the YAML config, controller specs, backends, the stability gate
+#   security           DDS Security files: checks, Cyclone XML, the lab CA tool (OpenSSL)
+#   loader -> core, rt, security  the YAML config, controller specs, backends, the stability gate
 #   tools  -> loader    design, simulate, tracking metrics, plots
 #   dds    -> loader, rt   the DDS API (IDL, topics, QoS) and the daemon's bridge
 #   client -> dds api, tools   the nanoloop verbs
@@ -22,6 +23,7 @@ add_dependencies(nanoloop_version nanoloop_version_header)
 
 add_subdirectory(rt)
 add_subdirectory(core)
+add_subdirectory(security)
 add_subdirectory(loader)
 add_subdirectory(tools)
 add_subdirectory(dds)

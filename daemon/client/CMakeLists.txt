@@ -6,9 +6,10 @@ add_library(nanoloop_client STATIC
   src/status_view.cpp
   src/commands.cpp
   src/telemetry_commands.cpp
+  src/security_commands.cpp
 )
 target_include_directories(nanoloop_client PUBLIC include)
-target_link_libraries(nanoloop_client PUBLIC nanoloop::dds_api nanoloop::tools PRIVATE nanoloop_warnings)
+target_link_libraries(nanoloop_client PUBLIC nanoloop::dds_api nanoloop::tools nanoloop::security PRIVATE nanoloop_warnings)
 add_library(nanoloop::client ALIAS nanoloop_client)
 
 add_executable(nanoloop src/nanoloop_main.cpp)

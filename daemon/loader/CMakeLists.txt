@@ -10,6 +10,6 @@ add_library(nanoloop_loader STATIC
   src/backends.cpp
 )
 target_include_directories(nanoloop_loader PUBLIC include)
-target_link_libraries(nanoloop_loader PUBLIC nanoloop::core nanoloop::rt nanoloop::controllers nanoloop::hal_sim
+target_link_libraries(nanoloop_loader PUBLIC nanoloop::security nanoloop::core nanoloop::rt nanoloop::controllers nanoloop::hal_sim
   nanoloop::drivers_can nanoloop::drivers_daq yaml-cpp nlohmann_json::nlohmann_json fmt::fmt PRIVATE nanoloop_warnings)
 add_library(nanoloop::loader ALIAS nanoloop_loader)

@@ -2,7 +2,7 @@
 // the loop, and what telemetry arrives. Reported, not asserted (README "Design": testing).
 //
 //   bench_dds [--daemon NAME] [--domain D] [--axis x] [--setpoints 400] [--rate-hz 40]
-//             [--step 1e-6] [--duration 10] [--timeout 2] [--json FILE]
+//             [--step 1e-6] [--duration 10] [--timeout 2] [--json FILE] [--security DIR]
 //
 // Needs a running nanoloopd with the axis RUNNING (`nanoloop arm`), and the same CYCLONEDDS_URI.
 // tests/bench/dds_vs_ddsperf.sh runs it next to ddsperf.
@@ -409,6 +409,7 @@ struct Options {
   double duration_s = 10.0;
   double timeout_s = 2.0;
   std::string json_file;
+  std::string security;  ///< an identity directory (DDS Security), "" none
 };
 
 const client::AxisStatus* axis_status(const client::Session& s, const std::string& axis) {
@@ -417,7 +418,7 @@ const client::AxisStatus* axis_status(const client::Session& s, const std::strin
 }
 
 int run(const Options& o) {
-  client::Session session(client::Endpoint{o.daemon, o.domain, o.timeout_s, {}, true});
+  client::Session session(client::Endpoint{o.daemon, o.domain, o.timeout_s, {}, true, o.security});
   const client::DaemonStatus& d0 = session.wait_for_daemon(session.deadline());
   const std::string daemon = d0.name;
   const double rate_hz = d0.rate_hz;
@@ -707,6 +708,8 @@ int main(int argc, char** argv) {
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
   app.add_option("--json", o.json_file, "write the results here");
+  app.add_option("--security", o.security,
+                 "DDS Security: an operator's identity directory (README \"Securing the lab network\")");
   CLI11_PARSE(app, argc, argv);
   try {
     return run(o);

@@ -66,6 +66,11 @@ void add_global_options(CLI::App& app) {
          "DDS domain id (default 0); network setup: CYCLONEDDS_URI")
       ->envname("NANOLOOP_DOMAIN")
       ->check(domain_id);
+  app.add_option_function<std::string>(
+         "--security", [](const std::string& v) { for (Common* c : registered()) c->security = v; },
+         "DDS Security: this client's identity directory (from `nanoloop security add`); "
+         "README \"Securing the lab network\"")
+      ->envname("NANOLOOP_SECURITY");
   app.add_option_function<double>(
          "--timeout", [](const double& v) { for (Common* c : registered()) c->timeout_s = v; },
          "seconds to wait for the daemon and its reply (default 2)")
@@ -77,11 +82,15 @@ void add_common(CLI::App* sub, Common& c) {
   // --daemon, --domain and --timeout are the app's: before the verb or, passed up, after it.
   sub->fallthrough();
   sub->footer("Also, before or after the verb: --daemon NAME ($NANOLOOP_DAEMON), --domain N "
-              "($NANOLOOP_DOMAIN), --timeout S.\n");
+              "($NANOLOOP_DOMAIN), --timeout S, --security DIR ($NANOLOOP_SECURITY).\n");
   sub->add_flag("--json", c.json, "print the result as JSON");
 }
 
-Endpoint endpoint(const Common& c) { return Endpoint{c.daemon, c.domain, c.timeout_s, {}}; }
+Endpoint endpoint(const Common& c) {
+  Endpoint e{c.daemon, c.domain, c.timeout_s, {}};
+  e.security_dir = c.security;
+  return e;
+}
 
 void run(const char* name, const std::function<void()>& f) {
   try {
@@ -459,6 +468,7 @@ void add_client_commands(CLI::App& app) {
                    "narrow an axis's reference range or slew limit (inside the config's)",
                    "reference=MIN,MAX and/or slew=V");
   client::detail::add_telemetry_commands(app);
+  client::detail::add_security_commands(app);
 }
 
 }  // namespace nanoloop::daemon

@@ -1,5 +1,7 @@
 #include "nanoloop/daemon/client/session.hpp"
 
+#include "nanoloop/daemon/security/files.hpp"
+
 #include <fmt/format.h>
 #include <unistd.h>
 
@@ -85,13 +87,24 @@ Session::Session(Endpoint endpoint)
       config = kTelemetryReceiveBuffer;
       if (env != nullptr && env[0] != '\0') config += std::string(",") + env;
     }
+    if (!endpoint_.security_dir.empty()) {
+      const security::SecurityFiles files = security::files_in(endpoint_.security_dir);
+      const std::vector<security::FileProblem> problems = security::check_files(files);
+      if (!problems.empty())
+        throw ClientError(kExitUsage, fmt::format("--security {}: {} {}: {}", endpoint_.security_dir,
+                                                  problems.front().key, problems.front().path,
+                                                  problems.front().problem));
+      if (config.empty()) {
+        const char* env = std::getenv("CYCLONEDDS_URI");
+        if (env != nullptr) config = env;
+      }
+      const auto text = config.find_first_not_of(" \t\r\n");
+      config = (text == std::string::npos ? std::string() : config + ",") + security::cyclone_security_xml(files);
+    }
     participant_ = dds::make_participant(static_cast<dds_domainid_t>(endpoint_.domain), config);
     // Readers first: a daemon's reply can only reach a reply reader it has already discovered.
     reply_reader_ = dds::create_reader<nanoloop_msg_Reply>(participant_);
     status_reader_ = dds::create_reader<nanoloop_msg_Status>(participant_);
-    command_writer_ = dds::create_writer<nanoloop_msg_Command>(participant_);
-    trajectory_writer_ = dds::create_writer<nanoloop_msg_Trajectory>(participant_);
-    setpoint_writer_ = dds::create_writer<nanoloop_msg_Setpoint>(participant_);
     reply_waitset_ = std::make_unique<dds::Waitset>(participant_);
     reply_waitset_->attach(reply_reader_.get());
     status_waitset_ = std::make_unique<dds::Waitset>(participant_);
@@ -255,6 +268,7 @@ template <class T>
 Reply Session::request(const dds::Writer<T>& writer, T& sample) {
   const Clock::time_point until = deadline();
   wait_for_daemon(until);
+  ensure_writers();
   const std::uint64_t id = next_request_id();
   sample.daemon = dds::str(daemon_);
   sample.client = dds::str(client_id_);
@@ -282,6 +296,26 @@ Reply Session::request(const dds::Writer<T>& writer, T& sample) {
                                           "request {} was sent, the reply did not come", id)));
     dds_entity_t ready[1];
     (void)reply_waitset_->wait(until_ms(until), ready, 1);
+  }
+}
+
+void Session::ensure_writers() {
+  if (writers_daemon_ == daemon_ && command_writer_.get() > 0) return;
+  try {
+    command_writer_ = dds::create_request_writer<nanoloop_msg_Command>(participant_, daemon_);
+    trajectory_writer_ = dds::create_request_writer<nanoloop_msg_Trajectory>(participant_, daemon_);
+    setpoint_writer_ = dds::create_request_writer<nanoloop_msg_Setpoint>(participant_, daemon_);
+    writers_daemon_ = daemon_;
+  } catch (const dds::DdsError& e) {
+    if (e.code() == DDS_RETCODE_NOT_ALLOWED_BY_SECURITY)
+      throw ClientError(kExitRejected,
+                        fmt::format("refused by access control: the permissions of {} ({}) do not let "
+                                    "this identity send requests to daemon '{}' (an observer, or an "
+                                    "operator of other daemons: `nanoloop security add --role operator "
+                                    "--daemons PATTERN`)",
+                                    endpoint_.security_dir,
+                                    security::files_in(endpoint_.security_dir).permissions, daemon_));
+    throw ClientError(kExitUsage, fmt::format("DDS: {}", e.what()));
   }
 }
 

@@ -100,9 +100,9 @@ Bridge::Bridge(const Config& config, RtLoop& loop, CommandProducer& producer, Br
                ? options_.telemetry_batch
                : default_telemetry_batch(config.rate_hz, options_.telemetry_decimation);
   participant_ = make_participant(options_.domain, options_.config_uri);
-  setpoints_ = create_reader<nanoloop_msg_Setpoint>(participant_);
-  trajectories_ = create_reader<nanoloop_msg_Trajectory>(participant_);
-  commands_ = create_reader<nanoloop_msg_Command>(participant_);
+  setpoints_ = create_request_reader<nanoloop_msg_Setpoint>(participant_, config_.name);
+  trajectories_ = create_request_reader<nanoloop_msg_Trajectory>(participant_, config_.name);
+  commands_ = create_request_reader<nanoloop_msg_Command>(participant_, config_.name);
   replies_ = create_writer<nanoloop_msg_Reply>(participant_);
   telemetry_writer_ = create_writer<nanoloop_msg_Telemetry>(participant_);
   status_writer_ = create_writer<nanoloop_msg_Status>(participant_);

@@ -164,14 +164,27 @@ Entity create_topic(const Participant& p, const dds_topic_descriptor_t* descript
 
 namespace detail {
 
-Entity create_writer(const Participant& p, dds_entity_t topic, QosKind kind) {
+namespace {
+void set_partitions(dds_qos_t* q, const std::vector<std::string>& partitions) {
+  if (partitions.empty()) return;
+  std::vector<const char*> ps;
+  for (const std::string& s : partitions) ps.push_back(s.c_str());
+  dds_qset_partition(q, static_cast<uint32_t>(ps.size()), ps.data());
+}
+}  // namespace
+
+Entity create_writer(const Participant& p, dds_entity_t topic, QosKind kind,
+                     const std::vector<std::string>& partitions) {
   const Qos q = make_qos(kind);
+  set_partitions(q.get(), partitions);
   return Entity(check(dds_create_writer(p.get(), topic, q.get(), nullptr),
                       fmt::format("dds_create_writer ({} QoS)", to_string(kind))));
 }
 
-Entity create_reader(const Participant& p, dds_entity_t topic, QosKind kind) {
+Entity create_reader(const Participant& p, dds_entity_t topic, QosKind kind,
+                     const std::vector<std::string>& partitions) {
   const Qos q = make_qos(kind);
+  set_partitions(q.get(), partitions);
   return Entity(check(dds_create_reader(p.get(), topic, q.get(), nullptr),
                       fmt::format("dds_create_reader ({} QoS)", to_string(kind))));
 }

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 
 #include "nanoloop/daemon/loop_core.hpp"
 #include "nanoloop/hal/sim_backend.hpp"
@@ -175,6 +176,47 @@ AxisConfig read_axis(const YamlNode& n, double rate_hz) {
   return a;
 }
 
+// `dds: security:` either `dir: D` (an identity directory of `nanoloop security add`) or the six
+// files by name; relative paths are relative to the config file's folder.
+void read_security(const YamlNode& n, DdsConfig& dds) {
+  namespace fs = std::filesystem;
+  if (!n.is_map()) n.fail("expected a map: {dir: DIR} or identity-ca, certificate, private-key, permissions-ca, governance, permissions");
+  const fs::path base = fs::path(n.file()).parent_path();
+  auto path = [&](const YamlNode& v) {
+    const fs::path p(v.string());
+    return (p.is_absolute() || base.empty() ? p : base / p).lexically_normal().string();
+  };
+  struct Key {
+    const char* key;
+    std::string security::SecurityFiles::*field;
+  };
+  static constexpr Key kKeys[] = {{"identity-ca", &security::SecurityFiles::identity_ca},
+                                  {"certificate", &security::SecurityFiles::certificate},
+                                  {"private-key", &security::SecurityFiles::private_key},
+                                  {"permissions-ca", &security::SecurityFiles::permissions_ca},
+                                  {"governance", &security::SecurityFiles::governance},
+                                  {"permissions", &security::SecurityFiles::permissions}};
+  std::map<std::string, YamlNode> where;
+  if (auto d = n.optional("dir")) {
+    dds.security = security::files_in(path(*d));
+    for (const Key& k : kKeys) where.emplace(k.key, *d);
+    for (const Key& k : kKeys)
+      if (n.has(k.key)) n.required(k.key).fail("is not allowed with dir: (dir names all six files)");
+  } else {
+    for (const Key& k : kKeys) {
+      const YamlNode v = n.required(k.key);
+      dds.security.*k.field = path(v);
+      where.emplace(k.key, v);
+    }
+  }
+  n.finish();
+  for (const security::FileProblem& p : security::check_files(dds.security)) {
+    const YamlNode& at = where.at(p.key);
+    at.fail(fmt::format("{}{}: {}", at.path().ends_with(".dir") ? p.key + " " : std::string(), p.path, p.problem));
+  }
+  dds.secure = true;
+}
+
 Config read(const YamlNode& root) {
   Config cfg;
   cfg.file = root.file();
@@ -234,6 +276,8 @@ Config read(const YamlNode& root) {
         p->fail(fmt::format("{} is not allowed (below loop.realtime.priority {}: the DDS threads never preempt the loop)",
                             cfg.dds.thread_priority, cfg.realtime.priority));
     }
+    if (auto p = d->optional("security")) read_security(*p, cfg.dds);
+    if (auto p = d->optional("allow-insecure")) cfg.dds.allow_insecure = p->boolean();
     d->finish();
   }
   if (auto g = root.optional("safety-gate")) {

@@ -7,7 +7,9 @@
 //   DDS publisher  the telemetry ring's one consumer: Telemetry batches, Status every 100 ms,
 //                  and the --run move recorder (with dds.enabled: false, a plain drain thread)
 //   main           the supervisor: signals, systemd (READY, WATCHDOG, STATUS), shutdown
-// DDS: domain dds.domain (--domain overrides), Cyclone configured by CYCLONEDDS_URI as usual.
+// DDS: domain dds.domain (--domain overrides), Cyclone configured by CYCLONEDDS_URI as usual, plus
+// the dds.security files; without them only a loopback-only network is accepted (or
+// dds.allow-insecure: true).
 #include <fmt/format.h>
 #include <signal.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
@@ -22,6 +24,7 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <fstream>
 #include <mutex>
 #include <nlohmann/json.hpp>
@@ -170,6 +173,32 @@ int main(int argc, char** argv) {
   for (const nl::AxisConfig& a : config.axes)
     log->info("axis {}: {} controller accepted by the stability gate: {}", a.name, a.controller.method(),
               a.gate_text);
+  // ---- DDS Security, safe by default (README "Securing the lab network"): the network config is
+  // $CYCLONEDDS_URI; with dds.security its files are added to it; without, only loopback runs
+  // unless dds.allow-insecure says so -------------------------------------------------------------
+  std::string dds_config_uri;
+  if (config.dds.enabled) {
+    const char* env = std::getenv("CYCLONEDDS_URI");
+    const std::string network = env != nullptr ? env : "";
+    std::string why;
+    if (config.dds.secure) {
+      dds_config_uri = (network.find_first_not_of(" \t\r\n") == std::string::npos ? std::string() : network + ",") +
+                       nl::security::cyclone_security_xml(config.dds.security);
+      log->info("DDS Security: identity {} ({}), permissions {}", config.dds.security.certificate,
+                nl::security::certificate_subject(config.dds.security.certificate), config.dds.security.permissions);
+    } else if (!nl::security::loopback_only(network, &why)) {
+      if (!config.dds.allow_insecure) {
+        log->error("{}: DDS without security on a network that is not loopback-only ({}): anyone who reaches this "
+                   "host could arm, move, retune and reset a latched fault, and forge this daemon's Status and "
+                   "Replies. Configure dds.security (README \"Securing the lab network\"), use a loopback-only "
+                   "CYCLONEDDS_URI, or accept the risk with dds.allow-insecure: true",
+                   config.file, why);
+        return 78;
+      }
+      log->warn("DDS without security on a network that is not loopback-only ({}): dds.allow-insecure: true lets "
+                "anyone who reaches this host command the hardware and forge its Status", why);
+    }
+  }
   if (check_only) {
     fmt::print("{}: {} axes at {} Hz on the {} backend: would run\n", config.file, config.axes.size(),
                config.rate_hz, config.backend_type);
@@ -221,6 +250,7 @@ int main(int argc, char** argv) {
   if (config.dds.enabled) {
     nl::dds::BridgeOptions o;
     o.domain = static_cast<dds_domainid_t>(domain >= 0 ? domain : config.dds.domain);
+    o.config_uri = dds_config_uri;  // "" : $CYCLONEDDS_URI as it is
     o.telemetry_decimation = config.dds.telemetry_decimation;
     o.telemetry_batch = config.dds.telemetry_batch;
     o.thread_priority = config.dds.thread_priority;  // below the loop's (config.cpp)

@@ -18,3 +18,8 @@ add_dependencies(daemon_test_simulate nanoloop)
 nanoloop_add_test(daemon_test_log_limiter SOURCES test_log_limiter.cpp LIBS nanoloop::tools)
 target_include_directories(daemon_test_log_limiter PRIVATE ${PROJECT_SOURCE_DIR}/daemon/service/include)
 nanoloop_add_test(daemon_test_plots SOURCES test_plots.cpp LIBS nanoloop::tools)
+# DDS Security files, the lab CA tool and the daemon's safe default (nanoloopd --check).
+nanoloop_add_test(daemon_test_security_files SOURCES test_security_files.cpp LIBS nanoloop::loader)
+target_compile_definitions(daemon_test_security_files PRIVATE NANOLOOP_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config"
+  NANOLOOP_SOURCE_DIR="${PROJECT_SOURCE_DIR}" NANOLOOPD_BIN="$<TARGET_FILE:nanoloopd>")
+add_dependencies(daemon_test_security_files nanoloopd)

@@ -19,6 +19,7 @@
 #include "nanoloop/daemon/loop_core.hpp"
 #include "nanoloop/daemon/rt/realtime_config.hpp"
 #include "nanoloop/daemon/safety_gate.hpp"
+#include "nanoloop/daemon/security/files.hpp"
 #include "nanoloop/daemon/yaml_reader.hpp"
 #include "nanoloop/hal/backend.hpp"
 #include "nanoloop/hal/options.hpp"
@@ -35,6 +36,12 @@ struct DdsConfig {
   int telemetry_batch = 0;          ///< samples per Telemetry message; 0: about 10 ms of samples
   int thread_priority = 10;         ///< SCHED_FIFO priority of the DDS threads (0: normal), < the loop's
                                     ///< (the default is lowered to loop priority - 1 when needed)
+  /// `security:` (README "Securing the lab network"): the DDS Security files, checked at load
+  /// time (missing, unreadable, not PEM, expired, wrong CA, permissions of another subject).
+  bool secure = false;
+  security::SecurityFiles security;
+  /// `allow-insecure: true`: run without security on a network that is not loopback-only.
+  bool allow_insecure = false;
 };
 
 struct AxisConfig {

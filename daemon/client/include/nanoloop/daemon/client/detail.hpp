@@ -17,6 +17,7 @@ struct Common {
   std::uint32_t domain = 0;
   double timeout_s = 2.0;
   bool json = false;
+  std::string security;  ///< --security DIR or $NANOLOOP_SECURITY: an identity directory
 };
 
 /// --daemon (or $NANOLOOP_DAEMON), --domain (or $NANOLOOP_DOMAIN, 0..230) and --timeout, on the
@@ -45,5 +46,7 @@ void install_interrupt_handler();
 
 /// move, record, scope.
 void add_telemetry_commands(CLI::App& app);
+/// security init, security add (the lab CA: daemon/security/lab_ca.hpp).
+void add_security_commands(CLI::App& app);
 
 }  // namespace nanoloop::daemon::client::detail

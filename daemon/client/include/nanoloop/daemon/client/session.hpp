@@ -66,6 +66,9 @@ struct Endpoint {
   /// The session takes telemetry (move, record, scope): ask for a large socket receive buffer
   /// (kTelemetryReceiveBuffer) under the user's config.
   bool telemetry = false;
+  /// DDS Security: an identity directory of `nanoloop security add` (--security DIR or
+  /// $NANOLOOP_SECURITY); empty: none. Its files are checked before the domain is joined.
+  std::string security_dir = {};
 };
 
 /// Best-effort telemetry at 50 kHz is about 4 MB/s; Cyclone's default socket receive buffer
@@ -178,6 +181,11 @@ class Session {
  private:
   template <class T>
   Reply request(const dds::Writer<T>& writer, T& sample);
+  /// The request writers, in the partition of the resolved daemon (dds::request_partition),
+  /// made on the first request; an identity whose permissions grant no publish of them gets
+  /// ClientError kExitRejected naming its permissions file.
+  void ensure_writers();
+  std::string writers_daemon_;
   void wait_matched(dds_entity_t endpoint, bool writer, const char* what, Clock::time_point until);
   [[nodiscard]] std::uint64_t next_request_id() noexcept { return ++last_request_id_; }
 

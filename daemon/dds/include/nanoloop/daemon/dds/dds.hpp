@@ -168,8 +168,11 @@ NANOLOOP_DDS_TOPIC(nanoloop_msg_Status, topic::kStatus, QosKind::kStatus)
                                   const char* name);
 
 namespace detail {
-[[nodiscard]] Entity create_writer(const Participant& p, dds_entity_t topic, QosKind kind);
-[[nodiscard]] Entity create_reader(const Participant& p, dds_entity_t topic, QosKind kind);
+/// partitions: the DDS partitions of the endpoint (empty: the default partition).
+[[nodiscard]] Entity create_writer(const Participant& p, dds_entity_t topic, QosKind kind,
+                                   const std::vector<std::string>& partitions = {});
+[[nodiscard]] Entity create_reader(const Participant& p, dds_entity_t topic, QosKind kind,
+                                   const std::vector<std::string>& partitions = {});
 void write(dds_entity_t writer, const void* sample, bool flush, const char* topic_name);
 [[nodiscard]] std::uint32_t matched(dds_entity_t entity, bool writer);
 [[nodiscard]] bool wait_matched(dds_entity_t entity, bool writer, std::uint32_t n,
@@ -289,6 +292,28 @@ template <class T>
   Entity t = create_topic(p, TopicTraits<T>::descriptor(), topic_name);
   Entity w = detail::create_writer(p, t.get(), kind);
   return Writer<T>(std::move(t), std::move(w), kind, topic_name);
+}
+
+/// Requests (Setpoint, Trajectory, Command) to one daemon are written in the partition
+/// request_partition(daemon) ("nanoloop.<name>"), so that DDS Security permissions can grant an
+/// operator the daemons it may drive (README "Securing the lab network"); the daemon reads them
+/// there and in the default partition. Status, Reply and Telemetry stay in the default partition.
+[[nodiscard]] inline std::string request_partition(const std::string& daemon) {
+  return "nanoloop." + daemon;
+}
+
+template <class T>
+[[nodiscard]] Writer<T> create_request_writer(const Participant& p, const std::string& daemon) {
+  Entity t = create_topic(p, TopicTraits<T>::descriptor(), TopicTraits<T>::name);
+  Entity w = detail::create_writer(p, t.get(), TopicTraits<T>::qos, {request_partition(daemon)});
+  return Writer<T>(std::move(t), std::move(w), TopicTraits<T>::qos, TopicTraits<T>::name);
+}
+
+template <class T>
+[[nodiscard]] Reader<T> create_request_reader(const Participant& p, const std::string& daemon) {
+  Entity t = create_topic(p, TopicTraits<T>::descriptor(), TopicTraits<T>::name);
+  Entity r = detail::create_reader(p, t.get(), TopicTraits<T>::qos, {"", request_partition(daemon)});
+  return Reader<T>(std::move(t), std::move(r), TopicTraits<T>::name);
 }
 
 template <class T>
