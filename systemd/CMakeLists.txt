@@ -33,7 +33,7 @@ install(FILES 60-nanoloop.rules DESTINATION ${NANOLOOP_UDEV_RULES_DIR})
 # Examples only: an install must not overwrite a lab's edited /etc/nanoloop/nanoloopd.yaml.
 install(FILES ${PROJECT_SOURCE_DIR}/config/fsm-pid-alpha.yaml
   DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/nanoloop RENAME nanoloopd.yaml.example)
-install(FILES cyclonedds.xml.example DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/nanoloop)
+install(FILES cyclonedds.xml.example dds-security.yaml.example DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/nanoloop)
 # A directory install matches at install time, so configs added to config/ later are included
 # without re-running CMake.
 install(DIRECTORY ${PROJECT_SOURCE_DIR}/config/

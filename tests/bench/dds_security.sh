@@ -12,7 +12,7 @@
 #
 # Environment: NANOLOOPD, NANOLOOP, BENCH_DDS (default build/daemon/..., build/tests/bench/...),
 # CONFIG (config/fsm-pid-alpha.yaml), DURATION (5), SETPOINTS (200), DOMAIN_DAEMON (224),
-# OUT (default /tmp/nanoloop-dds-security.json). Stops every process it started; the CA lives in
+# OUT (default /tmp/nanoloop-dds-security.json), MODES ("plain auth encrypt"). Stops every process it started; the CA lives in
 # a temporary directory removed at the end.
 set -euo pipefail
 
@@ -52,7 +52,7 @@ for lab in auth encrypt; do
   "$NANOLOOP" security add op --role operator --dir "$TMP/$lab" >/dev/null
 done
 
-for mode in plain auth encrypt; do
+for mode in ${MODES:-plain auth encrypt}; do
   cfg="$TMP/$mode.yaml"
   sed "s/^name: .*/name: $NAME/" "$CONFIG" > "$cfg"
   id=()
@@ -65,7 +65,11 @@ for mode in plain auth encrypt; do
   for _ in $(seq 1 30); do
     "$NANOLOOP" "${id[@]}" status --domain "$DOMAIN_DAEMON" --daemon "$NAME" --timeout 1 >/dev/null 2>&1 && break
   done
-  "$NANOLOOP" "${id[@]}" arm --domain "$DOMAIN_DAEMON" --daemon "$NAME" --timeout 5 >/dev/null
+  if ! "$NANOLOOP" "${id[@]}" arm --domain "$DOMAIN_DAEMON" --daemon "$NAME" --timeout 10 >/dev/null; then
+    echo "dds_security: $mode: the daemon did not answer; its log:" >&2
+    cat "$TMP/$mode.log" >&2
+    exit 3
+  fi
   read -r load _ < /proc/loadavg
   echo "== $mode (load average $load)"
   "$BENCH_DDS" "${id[@]}" --domain "$DOMAIN_DAEMON" --daemon "$NAME" --setpoints "$SETPOINTS" \
@@ -82,7 +86,8 @@ done
 python3 - "$TMP" "$OUT" <<'PY'
 import json, sys
 tmp, out = sys.argv[1], sys.argv[2]
-rows = {m: json.loads(open(f"{tmp}/{m}.row").read()) for m in ("plain", "auth", "encrypt")}
+import os
+rows = {m: json.loads(open(f"{tmp}/{m}.row").read()) for m in ("plain", "auth", "encrypt") if os.path.exists(f"{tmp}/{m}.row")}
 json.dump(rows, open(out, "w"), indent=1)
 f = lambda v: "-" if v is None else f"{v:.0f}"
 print(f"\n{'':<10} {'write->cycle p50':>16} {'p99':>6} {'reply p50':>10} {'p99':>6} {'samples/s':>10} {'lost':>6} {'load':>5}  (us)")
