@@ -22,3 +22,8 @@ nanoloop_add_test(daemon_test_plots SOURCES test_plots.cpp LIBS nanoloop::tools)
 nanoloop_add_test(daemon_test_measured_loop SOURCES test_measured_loop.cpp LIBS nanoloop::tools)
 nanoloop_add_test(daemon_test_excitation SOURCES test_excitation.cpp LIBS nanoloop::core nanoloop::ident nanoloop::alloc_counter)
 nanoloop_add_test(daemon_test_controller_params SOURCES test_controller_params.cpp LIBS nanoloop::tools)
+# DDS Security files, the lab CA tool and the daemon's safe default (nanoloopd --check).
+nanoloop_add_test(daemon_test_security_files SOURCES test_security_files.cpp LIBS nanoloop::loader)
+target_compile_definitions(daemon_test_security_files PRIVATE NANOLOOP_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config"
+  NANOLOOP_SOURCE_DIR="${PROJECT_SOURCE_DIR}" NANOLOOPD_BIN="$<TARGET_FILE:nanoloopd>")
+add_dependencies(daemon_test_security_files nanoloopd)

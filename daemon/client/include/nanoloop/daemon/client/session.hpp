@@ -76,6 +76,9 @@ struct Endpoint {
   /// --steal REASON: take the control lease over from the client that holds it (logged by the
   /// daemon with the reason). Empty: a lease held by another client refuses this one's commands.
   std::string steal_reason{};
+  /// DDS Security: an identity directory of `nanoloop security add` (--security DIR or
+  /// $NANOLOOP_SECURITY); empty: none. Its files are checked before the domain is joined.
+  std::string security_dir = {};
 };
 
 /// Best-effort telemetry at 50 kHz is about 4 MB/s; Cyclone's default socket receive buffer
@@ -191,6 +194,11 @@ class Session {
   /// Acquires the lease unless held; the refusal's Reply when it is not granted.
   std::optional<Reply> ensure_lease();
   void renew_main();
+  /// The request writers, in the partition of the resolved daemon (dds::request_partition),
+  /// made on the first request; an identity whose permissions grant no publish of them gets
+  /// ClientError kExitRejected naming its permissions file.
+  void ensure_writers();
+  std::string writers_daemon_;
   void wait_matched(dds_entity_t endpoint, bool writer, const char* what, Clock::time_point until);
   [[nodiscard]] std::uint64_t next_request_id() noexcept { return ++last_request_id_; }
 
