@@ -215,7 +215,7 @@ IdentifyResult analyse_identification(const ExcitationPlan& plan, const IdentRec
   // A sweep's H1 std per line comes from segments that mostly did not see the line's frequency
   // (the sweep passed it in one or two of them): too unreliable to weight by; relative error.
   if (plan.source == ExcitationSource::kLogChirp) fo.weighting = id::Weighting::kRelative;
-  // A dense estimate (PRBS, chirp: thousands of bins) is fitted on at most max_fit_lines of its
+  // A dense estimate (PRBS, chirp: thousands of uniform bins) is fitted on at most max_fit_lines of its
   // lines, the ones nearest to log-spaced frequencies over the range: the fit's cost grows with
   // the lines, its information on a smooth response much less.
   // Lines whose coherence says the noise dominates (SNR < 1 at 0.5) stay out of the fit.
@@ -228,7 +228,8 @@ IdentifyResult analyse_identification(const ExcitationPlan& plan, const IdentRec
   if (in_range == 0)
     throw std::invalid_argument(fmt::format("no line in the fit range {} .. {} Hz has a coherence of {} or more",
                                             fo.f_min_hz, fo.f_max_hz, opt.min_fit_coherence));
-  if (opt.max_fit_lines > 0 && in_range > opt.max_fit_lines) {
+  const bool dense = plan.source == ExcitationSource::kPrbs || plan.source == ExcitationSource::kLogChirp;
+  if (dense && opt.max_fit_lines > 0 && in_range > opt.max_fit_lines) {
     std::vector<id::FrfLine> lines;
     for (const id::FrfLine& l : fitted.lines)
       if (l.freq_hz >= fo.f_min_hz && l.freq_hz <= fo.f_max_hz) lines.push_back(l);

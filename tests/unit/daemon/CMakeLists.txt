@@ -19,3 +19,6 @@ nanoloop_add_test(daemon_test_log_limiter SOURCES test_log_limiter.cpp LIBS nano
 target_include_directories(daemon_test_log_limiter PRIVATE ${PROJECT_SOURCE_DIR}/daemon/service/include)
 nanoloop_add_test(daemon_test_plots SOURCES test_plots.cpp LIBS nanoloop::tools)
 nanoloop_add_test(daemon_test_excitation SOURCES test_excitation.cpp LIBS nanoloop::core nanoloop::ident nanoloop::alloc_counter)
+nanoloop_add_test(daemon_test_identify SOURCES test_identify.cpp LIBS nanoloop::tools)
+target_compile_definitions(daemon_test_identify PRIVATE NANOLOOP_BIN="$<TARGET_FILE:nanoloop>")
+add_dependencies(daemon_test_identify nanoloop)

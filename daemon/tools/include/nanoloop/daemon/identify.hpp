@@ -58,7 +58,8 @@ struct IdentifyOptions {
   double fit_f_min_hz = 0.0;
   double fit_f_max_hz = std::numeric_limits<double>::infinity();
   int validation_every = 5;
-  /// Lines fitted at most: more (a PRBS's or a chirp's thousands of bins) are thinned to the
+  /// PRBS and chirp only (a multisine's lines are the ones chosen): lines fitted at most; more
+  /// (their thousands of uniform bins) are thinned to the
   /// ones nearest log-spaced frequencies over the range (0: all). The frf output keeps them all.
   std::size_t max_fit_lines = 400;
   /// Lines with a coherence of d with y below this stay out of the fit (0.5: SNR 1).
