@@ -27,3 +27,6 @@ nanoloop_add_test(daemon_test_security_files SOURCES test_security_files.cpp LIB
 target_compile_definitions(daemon_test_security_files PRIVATE NANOLOOP_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config"
   NANOLOOP_SOURCE_DIR="${PROJECT_SOURCE_DIR}" NANOLOOPD_BIN="$<TARGET_FILE:nanoloopd>")
 add_dependencies(daemon_test_security_files nanoloopd)
+nanoloop_add_test(daemon_test_identify SOURCES test_identify.cpp LIBS nanoloop::tools)
+target_compile_definitions(daemon_test_identify PRIVATE NANOLOOP_BIN="$<TARGET_FILE:nanoloop>")
+add_dependencies(daemon_test_identify nanoloop)
