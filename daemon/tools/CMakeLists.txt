@@ -8,6 +8,7 @@ add_library(nanoloop_tools STATIC
   src/model_file.cpp
   src/measured_loop.cpp
   src/autotune.cpp
+  src/autotune_command.cpp
   src/identify.cpp
   src/identify_command.cpp
 )

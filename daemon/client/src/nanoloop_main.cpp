@@ -1,6 +1,7 @@
 // nanoloop: the engineer's tool: design, simulate, and the DDS client verbs (status, arm, move, record, ...).
 #include <CLI/CLI.hpp>
 
+#include "nanoloop/daemon/autotune_command.hpp"
 #include "nanoloop/daemon/client/commands.hpp"
 #include "nanoloop/daemon/design_command.hpp"
 #include "nanoloop/daemon/identify_command.hpp"
@@ -14,6 +15,7 @@ int main(int argc, char** argv) {
   nanoloop::daemon::add_design_command(app);
   nanoloop::daemon::add_simulate_command(app);
   nanoloop::daemon::add_identify_command(app);
+  nanoloop::daemon::add_autotune_command(app);
   nanoloop::daemon::add_client_commands(app);
   try {
     app.parse(argc, argv);

@@ -106,9 +106,13 @@ MeasuredVerdict judge_measured(const MeasuredMargins& m, const GateFloors& floor
     parts.push_back("no gain crossover in the measured band");
     low.push_back("no gain crossover in the measured band (the margins cannot be judged)");
   } else {
-    parts.push_back(fmt::format("phase margin {:.1f} deg at {:.1f} Hz", std::abs(m.phase_margin_deg), m.crossover_hz));
-    if (std::abs(m.phase_margin_deg) < floors.phase_margin_deg)
-      low.push_back(fmt::format("phase margin {:.1f} deg < {:.1f}", std::abs(m.phase_margin_deg), floors.phase_margin_deg));
+    // Signed: a negative margin is arg L past -180 deg at the crossover (with one crossover, an
+    // unstable loop). Without the closed-loop poles a measurement cannot tell more, so it is
+    // judged as it reads: below any floor.
+    parts.push_back(fmt::format("phase margin {:.1f} deg at {:.1f} Hz{}", m.phase_margin_deg, m.crossover_hz,
+                                m.phase_margin_deg < 0 ? " (arg L is past -180 deg there)" : ""));
+    if (m.phase_margin_deg < floors.phase_margin_deg)
+      low.push_back(fmt::format("phase margin {:.1f} deg < {:.1f}", m.phase_margin_deg, floors.phase_margin_deg));
   }
   parts.push_back(m.lower_gain_margin ? fmt::format("lower gain margin {:.1f} dB at {:.1f} Hz", m.lower_gain_margin->db,
                                                     m.lower_gain_margin->frequency_hz)

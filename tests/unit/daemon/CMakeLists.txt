@@ -20,3 +20,6 @@ target_include_directories(daemon_test_log_limiter PRIVATE ${PROJECT_SOURCE_DIR}
 nanoloop_add_test(daemon_test_plots SOURCES test_plots.cpp LIBS nanoloop::tools)
 nanoloop_add_test(daemon_test_measured_loop SOURCES test_measured_loop.cpp LIBS nanoloop::tools)
 nanoloop_add_test(daemon_test_excitation SOURCES test_excitation.cpp LIBS nanoloop::core nanoloop::ident nanoloop::alloc_counter)
+nanoloop_add_test(daemon_test_autotune SOURCES test_autotune.cpp LIBS nlohmann_json::nlohmann_json)
+target_compile_definitions(daemon_test_autotune PRIVATE NANOLOOP_BIN="$<TARGET_FILE:nanoloop>")
+add_dependencies(daemon_test_autotune nanoloop)

@@ -278,23 +278,23 @@ TEST(DesignCli, FromModelRefusesAWrongKindAMissingOrNonFiniteField) {
                                                                  {"plant-w0", 130.1}, {"delay", 0}});
   r = run("design pid-alpha --from-model " + missing + " --fc-hz 400 --alpha 3");
   EXPECT_EQ(r.code, 2);
-  EXPECT_NE(r.out.find(missing + ": model.plant-zeta is missing"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find(missing + ": plant-zeta: missing"), std::string::npos) << r.out;
   const std::string nonfinite = write_model("nanoloop_so3.json", {{"kind", "second-order"}, {"plant-gain", 12.45},
                                                                    {"plant-w0", nullptr}, {"plant-zeta", 0.06}, {"delay", 0}});
   r = run("design pid-alpha --from-model " + nonfinite + " --fc-hz 400 --alpha 3");
   EXPECT_EQ(r.code, 2);
-  EXPECT_NE(r.out.find("model.plant-w0 = null is not a finite number"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find(nonfinite + ": plant-w0: null is not a number"), std::string::npos) << r.out;
   const std::string badmode = write_model("nanoloop_modal2.json", {{"kind", "modal"}, {"modes", {{1.0, 2.0}}}, {"delay", 0}});
   r = run("design pi2d --from-model " + badmode);
   EXPECT_EQ(r.code, 2);
-  EXPECT_NE(r.out.find("model.modes[0] = [1.0,2.0] must be three finite numbers"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find(badmode + ": modes[0]: [1.0,2.0] is not [sigma2, a1, w2]"), std::string::npos) << r.out;
   const std::string kind = write_model("nanoloop_kind.json", {{"kind", "fourth-order"}, {"delay", 0}});
   r = run("design pid-alpha --from-model " + kind + " --fc-hz 400 --alpha 3");
   EXPECT_EQ(r.code, 2);
-  EXPECT_NE(r.out.find("model.kind 'fourth-order' is not one of second-order, modal, mass"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("kind: \"fourth-order\" is not one of \"second-order\", \"modal\", \"mass\""), std::string::npos) << r.out;
   r = run("design pid-alpha --from-model /nonexistent/m.json --fc-hz 400 --alpha 3");
   EXPECT_EQ(r.code, 2);
-  EXPECT_NE(r.out.find("cannot read the model file '/nonexistent/m.json'"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("cannot read /nonexistent/m.json"), std::string::npos) << r.out;
 
   // The model or the flags, not both; without the model the flags are required.
   r = run("design pid-alpha --from-model " + so + " --plant-gain 10 --fc-hz 400 --alpha 3");
