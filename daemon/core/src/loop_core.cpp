@@ -26,6 +26,7 @@ std::string_view to_string(FaultCause c) noexcept {
     case FaultCause::kSaturation: return "saturation";
     case FaultCause::kOverrun: return "overrun";
     case FaultCause::kBackend: return "backend";
+    case FaultCause::kPlausibility: return "plausibility";
   }
   return "?";
 }
@@ -65,6 +66,7 @@ LoopCore::LoopCore(const LoopSetup& setup, hal::Backend& backend, const Options&
     ax.saturation_max_cycles = a.saturation_max_s > 0 ? static_cast<std::uint64_t>(std::ceil(a.saturation_max_s * setup.rate_hz)) : 0;
     ax.stale_max_cycles = static_cast<std::uint64_t>(a.stale_max_cycles);
     ax.state = options.start_running ? AxisState::kRunning : AxisState::kDisabled;
+    if (a.plausibility.enabled()) ax.monitor = InnovationMonitor(a.plausibility, a.safe_output);
     axes_.push_back(std::move(ax));
   }
   max_consecutive_overruns_ = static_cast<std::uint64_t>(setup.max_consecutive_overruns);
@@ -174,6 +176,11 @@ void LoopCore::trip(Axis& a, FaultCause cause, double value, double limit) noexc
 
 double LoopCore::run_axis(Axis& a, const hal::Sample& s, AxisRecord& r) noexcept {
   const bool sensor_ok = s.status == hal::SampleStatus::ok;
+  const bool plausible = a.monitor.model().enabled();
+  if (plausible) {
+    if (sensor_ok) (void)a.monitor.measure(s.value);
+    else a.monitor.bad();
+  }
   if (sensor_ok) {
     a.last_good_measurement = s.value;
     a.bad_sensor_cycles = 0;
@@ -189,6 +196,7 @@ double LoopCore::run_axis(Axis& a, const hal::Sample& s, AxisRecord& r) noexcept
     // Bumpless start: the reference is where the axis is, the controller outputs the safe value.
     a.pipeline.hold(a.last_good_measurement, a.safe_output);
     a.saturated_cycles = 0;
+    a.monitor.restart_count();
     a.state = AxisState::kRunning;
   }
   if (a.state != AxisState::kRunning) {
@@ -210,6 +218,8 @@ double LoopCore::run_axis(Axis& a, const hal::Sample& s, AxisRecord& r) noexcept
   } else if (a.saturation_max_cycles > 0 && a.saturated_cycles > a.saturation_max_cycles) {
     trip(a, FaultCause::kSaturation, static_cast<double>(a.saturated_cycles) * period_s_,
          static_cast<double>(a.saturation_max_cycles) * period_s_);
+  } else if (plausible && a.monitor.tripped()) {
+    trip(a, FaultCause::kPlausibility, a.monitor.innovation(), a.monitor.model().bound);
   }
   if (a.state == AxisState::kFault) {  // the trip acts in this cycle
     a.trip.reference = out.reference;
@@ -258,6 +268,7 @@ void LoopCore::step(std::int64_t due_ns) noexcept {
     }
     a.output = u;
     outputs_[a.actuator] = u;
+    if (a.monitor.model().enabled()) a.monitor.advance(u);  // the output actually written
     r.state = a.state;
     r.cause = a.cause;
   }

@@ -5,7 +5,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <stdexcept>
 
+#include "nanoloop/controllers/state_space.hpp"
 #include "nanoloop/daemon/loop_core.hpp"
 #include "nanoloop/hal/sim_backend.hpp"
 
@@ -159,6 +161,15 @@ AxisConfig read_axis(const YamlNode& n, double rate_hz) {
   // A sensor that is not read for longer than 0.1 s leaves the loop without feedback.
   const long max_stale = std::max(1L, static_cast<long>(std::floor(kMaxStaleTime_s * rate_hz)));
   if (auto s = lim.optional("stale-cycles")) a.stale_max_cycles = static_cast<int>(s->integer(0, max_stale));
+  if (auto p = lim.optional("plausibility")) {
+    if (!p->is_map()) p->fail("expected a map: {bound: <innovation limit in the sensor's unit>, cycles: <N>}");
+    a.plausibility_line = p->line();
+    a.plausibility_bound = p->required("bound").positive();
+    if (a.plausibility_bound > kMaxLimit)
+      p->required("bound").fail(fmt::format("{} is not allowed (0 < bound <= {:g})", a.plausibility_bound, kMaxLimit));
+    a.plausibility_cycles = static_cast<int>(p->required("cycles").integer(1, 10000));
+    p->finish();
+  }
   lim.finish();
   const YamlNode safe = n.required("safe-output");
   a.safe_output = safe.number();
@@ -312,10 +323,74 @@ LoopSetup loop_setup(const Config& cfg) {
   s.source = cfg.file;
   s.rate_hz = cfg.rate_hz;
   s.max_consecutive_overruns = cfg.realtime.max_consecutive_overruns;
-  for (const AxisConfig& a : cfg.axes)
+  for (const AxisConfig& a : cfg.axes) {
     s.axes.push_back({a.name, a.sensor, a.actuator, a.coefficients, a.limits, a.safe_output, a.following_error_max,
                       a.saturation_max_s, a.stale_max_cycles});
+    if (a.plausibility_cycles <= 0) continue;
+    const bool gated = !a.gate_plant.source.empty();
+    try {
+      s.axes.back().plausibility =
+          plausibility_model(gated ? a.gate_plant.model : a.design.plant, cfg.period_s(), a.plausibility_bound,
+                             static_cast<std::uint32_t>(a.plausibility_cycles));
+    } catch (const std::invalid_argument& e) {
+      throw ConfigError(fmt::format("{}:{}: axes.{}.limits.plausibility: {} cannot be monitored: {}", cfg.file,
+                                    a.plausibility_line, a.name,
+                                    gated ? a.gate_plant.source : std::string("the controller's design plant"), e.what()));
+    }
+  }
   return s;
+}
+
+PlausibilityModel plausibility_model(const c::TransferFunction& plant, double dt_s, double bound, std::uint32_t cycles) {
+  const c::StateSpace ss = c::realize(plant.without_delay());
+  if (ss.order() < 1) throw std::invalid_argument("a static gain has no dynamics to predict");
+  if (static_cast<std::size_t>(ss.order()) > kMaxPlausibilityOrder)
+    throw std::invalid_argument(fmt::format("{} states, at most {} are supported", ss.order(), kMaxPlausibilityOrder));
+  if (ss.D.size() > 0 && ss.D.cwiseAbs().maxCoeff() != 0.0)
+    throw std::invalid_argument("the plant is not strictly proper (a direct feedthrough from output to measurement)");
+  const c::DelayedZoh z = c::zoh_with_delay(ss, plant.delay_s(), dt_s);
+  if (static_cast<std::size_t>(z.delay.whole_samples) > kMaxPlausibilityDelay)
+    throw std::invalid_argument(fmt::format("a dead time of {} samples, at most {} are supported", z.delay.whole_samples,
+                                            kMaxPlausibilityDelay));
+  const Eigen::Index n = z.phi.rows();
+  // Deadbeat observer, Ackermann: L = Phi^n O^-1 e_n, O = [c; c Phi; ...; c Phi^(n-1)].
+  Eigen::MatrixXd obs(n, n);
+  Eigen::RowVectorXd row = z.c;
+  for (Eigen::Index i = 0; i < n; ++i) {
+    obs.row(i) = row;
+    row = row * z.phi;
+  }
+  const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(obs);
+  if (qr.rank() < n) throw std::invalid_argument("its discretization is not observable from the measurement");
+  Eigen::VectorXd en = Eigen::VectorXd::Zero(n);
+  en(n - 1) = 1.0;
+  Eigen::MatrixXd phin = Eigen::MatrixXd::Identity(n, n);
+  for (Eigen::Index i = 0; i < n; ++i) phin = phin * z.phi;
+  const Eigen::VectorXd l = phin * qr.solve(en);
+  const Eigen::MatrixXd f = z.phi - l * z.c;
+  PlausibilityModel m;
+  m.order = static_cast<std::size_t>(n);
+  m.delay = static_cast<std::size_t>(z.delay.whole_samples);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const auto iu = static_cast<std::size_t>(i);
+    m.l[iu] = l(i);
+    m.gamma0[iu] = z.gamma0(i);
+    m.gamma1[iu] = z.gamma1(i);
+    m.c[iu] = z.c(i);
+    for (Eigen::Index j = 0; j < n; ++j) m.f[iu * kMaxPlausibilityOrder + static_cast<std::size_t>(j)] = f(i, j);
+  }
+  // e[k] = v[k] - sum_j h_j v[k-j], h_j = c F^(j-1) L (plausibility.hpp).
+  double sum = 1.0;
+  Eigen::VectorXd fl = l;
+  for (Eigen::Index j = 0; j < n; ++j) {
+    const double h = z.c.dot(fl);
+    sum += h * h;
+    fl = f * fl;
+  }
+  m.noise_gain = std::sqrt(sum);
+  m.bound = bound;
+  m.cycles = cycles;
+  return m;
 }
 
 void rethrow_option_error(const Config& cfg, const hal::OptionError& e) {

@@ -57,6 +57,11 @@ std::string detail_text(const TripDetail& d, const AxisUnits& u) {
     case FaultCause::kBackend:
       return fmt::format("the backend's {} failed: {}", d.in_write ? "write" : "read",
                          hal::to_string(d.backend));
+    case FaultCause::kPlausibility:
+      return fmt::format("measurement {} is {} off the plant model's prediction (innovation), beyond "
+                         "limits.plausibility.bound {} for limits.plausibility.cycles in a row (output {})",
+                         with_unit(d.measurement, u.unit), with_unit(d.value, u.unit), with_unit(d.limit, u.unit),
+                         with_unit(d.output, u.output_unit));
     case FaultCause::kNone:
       break;
   }

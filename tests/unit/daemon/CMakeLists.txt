@@ -18,3 +18,5 @@ add_dependencies(daemon_test_simulate nanoloop)
 nanoloop_add_test(daemon_test_log_limiter SOURCES test_log_limiter.cpp LIBS nanoloop::tools)
 target_include_directories(daemon_test_log_limiter PRIVATE ${PROJECT_SOURCE_DIR}/daemon/service/include)
 nanoloop_add_test(daemon_test_plots SOURCES test_plots.cpp LIBS nanoloop::tools)
+# limits.plausibility on the simulated FSM's fault injection; counts heap use on the RT path.
+nanoloop_add_test(daemon_test_plausibility SOURCES test_plausibility.cpp LIBS nanoloop::tools nanoloop::alloc_counter)

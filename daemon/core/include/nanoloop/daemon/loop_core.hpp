@@ -21,6 +21,7 @@
 
 #include "nanoloop/controllers/discrete.hpp"
 #include "nanoloop/daemon/axis_pipeline.hpp"
+#include "nanoloop/daemon/plausibility.hpp"
 #include "nanoloop/hal/backend.hpp"
 
 namespace nanoloop::daemon {
@@ -39,6 +40,7 @@ struct AxisSetup {
   double following_error_max = 0.0;   ///< |ref - meas| above this trips (0: off)
   double saturation_max_s = 0.0;      ///< output saturated longer than this trips (0: off)
   int stale_max_cycles = 3;           ///< sensor not ok for more cycles than this trips
+  PlausibilityModel plausibility{};   ///< innovation check (plausibility.hpp); order 0: off
 };
 
 struct LoopSetup {
@@ -51,8 +53,8 @@ struct LoopSetup {
 };
 
 enum class AxisState : std::uint8_t { kDisabled, kArmed, kRunning, kFault };
-enum class FaultCause : std::uint8_t { kNone, kSensor, kFollowingError, kSaturation, kOverrun, kBackend };
-inline constexpr std::size_t kFaultCauses = 6;
+enum class FaultCause : std::uint8_t { kNone, kSensor, kFollowingError, kSaturation, kOverrun, kBackend, kPlausibility };
+inline constexpr std::size_t kFaultCauses = 7;
 
 [[nodiscard]] std::string_view to_string(AxisState s) noexcept;
 [[nodiscard]] std::string_view to_string(FaultCause c) noexcept;
@@ -83,6 +85,8 @@ struct Command {
 ///   overrun          value = missed periods (or slow backend cycles) in a row, limit =
 ///                    loop.realtime.max-consecutive-overruns
 ///   backend          `backend` is the read's or the write's error (`in_write` says which)
+///   plausibility     value = the innovation (measurement - the model's prediction), limit =
+///                    limits.plausibility.bound, exceeded limits.plausibility.cycles in a row
 struct TripDetail {
   FaultCause cause = FaultCause::kNone;
   std::uint64_t cycle = 0;   ///< the cycle the trip acted in, counted from 0 (t_s = cycle x period;
@@ -164,6 +168,9 @@ class LoopCore {
   [[nodiscard]] double period_s() const noexcept { return period_s_; }
   /// The last value read from each axis's sensor.
   [[nodiscard]] double measurement(std::size_t i) const noexcept;
+  /// The axis's last innovation (measurement - the model's prediction; 0 without
+  /// limits.plausibility).
+  [[nodiscard]] double innovation(std::size_t i) const noexcept { return axes_[i].monitor.innovation(); }
 
  private:
   struct Axis {
@@ -181,6 +188,7 @@ class LoopCore {
     std::uint64_t saturated_cycles = 0;
     std::uint64_t good_sensor_cycles = 0;
     double last_good_measurement = 0.0;
+    InnovationMonitor monitor{};
     double output = 0.0;
     double stop_from = 0.0;
     TripDetail trip{};

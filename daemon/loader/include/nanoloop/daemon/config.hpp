@@ -48,6 +48,11 @@ struct AxisConfig {
   double saturation_max_s = 0.0;      ///< output saturated longer than this trips (0: off)
   int stale_max_cycles = 3;           ///< sensor not ok for more cycles than this trips
   double safe_output = 0.0;           ///< actuator value in DISABLED/ARMED/FAULT
+  /// limits.plausibility: |measurement - model prediction| above bound [sensor unit] for
+  /// cycles in a row trips (README "Sensor plausibility"); cycles 0: off (the default).
+  double plausibility_bound = 0.0;
+  int plausibility_cycles = 0;
+  int plausibility_line = 0;
   // Derived at load time:
   controllers::RuntimeCoefficients coefficients;  ///< Tustin at the loop rate
   DesignedController design;
@@ -90,8 +95,18 @@ struct Config {
 /// (nanoloopd exit 78) like one that fails load_config. Returns warnings, "file:line: ..." each,
 /// for the caller to log (nanoloopd) or print (simulate).
 [[nodiscard]] std::vector<std::string> check_backend(const Config& config, const hal::Backend& backend);
-/// What the loop core runs: the axes as plain data (no YAML, no design specs).
+/// What the loop core runs: the axes as plain data (no YAML, no design specs). An axis with
+/// limits.plausibility gets its model from the plant the stability gate used (the backend's model
+/// after make_backend, else the controller's design plant); ConfigError if that plant cannot be
+/// monitored (plausibility_model).
 [[nodiscard]] LoopSetup loop_setup(const Config& config);
+
+/// The innovation monitor's model (plausibility.hpp) of `plant` at period dt_s: exact ZOH with
+/// dead time, deadbeat observer gain, noise gain. Throws std::invalid_argument for a plant of
+/// more than kMaxPlausibilityOrder states, a dead time of more than kMaxPlausibilityDelay
+/// samples, a plant that is not strictly proper or whose discretization is not observable.
+[[nodiscard]] PlausibilityModel plausibility_model(const controllers::TransferFunction& plant, double dt_s,
+                                                   double bound, std::uint32_t cycles);
 
 /// Re-throws a backend OptionError as a ConfigError located at the option's line.
 [[noreturn]] void rethrow_option_error(const Config& c, const hal::OptionError& e);
