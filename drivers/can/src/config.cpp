@@ -273,9 +273,9 @@ void validate_heartbeat(const SocketCanConfig& c, IdList& rx_ids, IdList& tx_ids
                         "needs heartbeat.node-id: the node would watch a heartbeat nobody sends");
     const double ms = t * 1000.0;
     if (std::abs(ms - std::round(ms)) > 1e-6 || std::round(ms) < 1.0 || std::round(ms) > 65535.0)
-      throw OptionError(key + ".consumer-heartbeat-s",
-                        std::to_string(t) +
-                            " s: must be whole milliseconds, 0.001..65.535 s (CiA 301 1016h)");
+      throw OptionError(
+          key + ".consumer-heartbeat-s",
+          std::to_string(t) + " s: must be whole milliseconds, 0.001..65.535 s (CiA 301 1016h)");
     if (t < 2.0 * h.period_s)
       throw OptionError(key + ".consumer-heartbeat-s",
                         std::to_string(t) + " s must be at least twice heartbeat.period-s (" +
@@ -320,8 +320,9 @@ void validate_nodes(const SocketCanConfig& c, IdList& rx_ids) {
 std::size_t validate_frame(const SocketCanConfig& c, const FrameConfig& f, const std::string& fk) {
   const bool in = f.direction == hal::Direction::input;
   if (f.id > (f.extended ? CAN_EFF_MASK : CAN_SFF_MASK))
-    throw OptionError(fk + ".id", hex(f.id) + (f.extended ? " is not a 29-bit id"
-                                                          : " is not an 11-bit id (extended: true?)"));
+    throw OptionError(fk + ".id",
+                      hex(f.id) + (f.extended ? " is not a 29-bit id"
+                                              : " is not an 11-bit id (extended: true?)"));
   if (f.node != 0 && (f.node < canopen::kMinNode || f.node > canopen::kMaxNode))
     throw OptionError(fk + ".node", std::to_string(f.node) + " is not a CANopen node id (1..127)");
   if (f.fd && !c.fd) throw OptionError(fk + ".fd", "needs fd: true for the backend");

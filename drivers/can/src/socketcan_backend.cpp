@@ -189,15 +189,15 @@ void SocketCanBackend::write_consumer_times() {
     const NodeConfig& n = c.nodes[i];
     if (!(n.consumer_heartbeat_s > 0.0)) continue;
     const auto ms = static_cast<std::uint16_t>(std::lround(n.consumer_heartbeat_s * 1000.0));
-    const std::array<std::uint8_t, 8> request = canopen::sdo_download_u32(
-        canopen::kConsumerHeartbeatObject, n.consumer_subindex,
-        canopen::consumer_heartbeat_entry(c.heartbeat.node_id, ms));
+    const std::array<std::uint8_t, 8> request =
+        canopen::sdo_download_u32(canopen::kConsumerHeartbeatObject, n.consumer_subindex,
+                                  canopen::consumer_heartbeat_entry(c.heartbeat.node_id, ms));
     const std::string what = "socketcan backend on " + c.interface + ": node " +
                              std::to_string(n.id) + ", writing its heartbeat consumer time " +
                              "(object 0x1016 sub " + std::to_string(n.consumer_subindex) + " = " +
                              std::to_string(ms) + " ms for node " +
-                             std::to_string(c.heartbeat.node_id) + ", nodes[" +
-                             std::to_string(i) + "].consumer-heartbeat-s) by SDO: ";
+                             std::to_string(c.heartbeat.node_id) + ", nodes[" + std::to_string(i) +
+                             "].consumer-heartbeat-s) by SDO: ";
     can_frame f{};
     f.can_id = canopen::sdo_request_cob_id(n.id);
     f.len = 8;

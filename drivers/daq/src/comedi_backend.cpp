@@ -486,12 +486,11 @@ Conversion ComediBackend::choose_conversion(comedi_t* dev, const ComediChannelSp
   }
   if (conversion != Conversion::softcal && soft_calibrated && use_file) {
     const std::string missing =
-        cal.parsed == nullptr
-            ? "there is no calibration file (" +
-                  (cal.path.empty() ? std::string("no path") : cal.path) + ")"
-            : cal.path + " has no " + (input ? "to-physical" : "from-physical") +
-                  " polynomial for channel " + std::to_string(c.channel) + " range " +
-                  std::to_string(c.range);
+        cal.parsed == nullptr ? "there is no calibration file (" +
+                                    (cal.path.empty() ? std::string("no path") : cal.path) + ")"
+                              : cal.path + " has no " + (input ? "to-physical" : "from-physical") +
+                                    " polynomial for channel " + std::to_string(c.channel) +
+                                    " range " + std::to_string(c.range);
     if (config_.calibration == CalibrationMode::soft)
       fail(where + ": subdevice " + std::to_string(c.subdevice) + " calibrates in software and " +
            missing +

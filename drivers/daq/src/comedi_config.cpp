@@ -187,8 +187,7 @@ ComediConfig comedi_config_from_options(const hal::Options& options) {
         throw OptionError(w.full_key("channel"),
                           "subdevice " + std::to_string(line.first) + " channel " +
                               std::to_string(line.second) + " is already channels[" +
-                              std::to_string(it->second) + "] (\"" +
-                              c.channels[it->second].name +
+                              std::to_string(it->second) + "] (\"" + c.channels[it->second].name +
                               "\"): the watchdog needs a line of its own");
     }
   }

@@ -129,8 +129,9 @@ Outcome run(const std::string& text, std::uint64_t cycles) {
     }
   }
   std::printf("trip: cycle %llu, cause %s, innovation %.3g, bound %.3g, innovation rms %.3g\n",
-              static_cast<unsigned long long>(r.trip_cycle), std::string(to_string(r.cause)).c_str(),
-              r.detail.value, r.detail.limit, r.innovation_rms);
+              static_cast<unsigned long long>(r.trip_cycle),
+              std::string(to_string(r.cause)).c_str(), r.detail.value, r.detail.limit,
+              r.innovation_rms);
   return r;
 }
 

@@ -14,18 +14,18 @@
 
 #include <atomic>
 #include <chrono>
-#include <functional>
 #include <cstdio>
 #include <cstring>
 #include <ctime>
+#include <functional>
 #include <thread>
 
 #include "can_seam.hpp"
-#include "rig.hpp"
 #include "nanoloop/daemon/config.hpp"
 #include "nanoloop/daemon/loop_core.hpp"
 #include "nanoloop/drivers/can/socketcan_backend.hpp"
 #include "nanoloop/hal/registry.hpp"
+#include "rig.hpp"
 
 namespace nanoloop::drivers::can {
 namespace {
@@ -69,9 +69,8 @@ std::int64_t mono_ns() {
 // ---- configuration -----------------------------------------------------------------------------
 
 TEST(CanHeartbeat, KeysAreReadAndEveryBadValueNamesItsKey) {
-  const SocketCanConfig c = socketcan_config_from_options(
-      with(with(base(), "nodes[0].consumer-heartbeat-s", "0.1"), "nodes[0].consumer-subindex",
-           "3"));
+  const SocketCanConfig c = socketcan_config_from_options(with(
+      with(base(), "nodes[0].consumer-heartbeat-s", "0.1"), "nodes[0].consumer-subindex", "3"));
   EXPECT_EQ(c.heartbeat.node_id, kOwnNode);
   EXPECT_DOUBLE_EQ(c.heartbeat.period_s, 0.005);
   EXPECT_DOUBLE_EQ(c.nodes[0].consumer_heartbeat_s, 0.1);
@@ -196,11 +195,11 @@ struct SdoServer {
 };
 
 can_frame answer(std::uint8_t command, const can_frame& req, std::uint32_t code = 0) {
-  can_frame a = test::classic(0x580u + kDrive, {command, req.data[1], req.data[2], req.data[3],
-                                                static_cast<std::uint8_t>(code & 0xFF),
-                                                static_cast<std::uint8_t>((code >> 8) & 0xFF),
-                                                static_cast<std::uint8_t>((code >> 16) & 0xFF),
-                                                static_cast<std::uint8_t>(code >> 24)});
+  can_frame a = test::classic(
+      0x580u + kDrive,
+      {command, req.data[1], req.data[2], req.data[3], static_cast<std::uint8_t>(code & 0xFF),
+       static_cast<std::uint8_t>((code >> 8) & 0xFF),
+       static_cast<std::uint8_t>((code >> 16) & 0xFF), static_cast<std::uint8_t>(code >> 24)});
   return a;
 }
 
@@ -251,10 +250,10 @@ TEST(CanHeartbeat, AnAbortOrNoAnswerFailsOpenNamingTheNodeAndTheObject) {
   {
     test::SeamPair pair;
     test::ManualClock clock;
-    SocketCanBackend b(socketcan_config_from_options(with(
-                           with(base(), "nodes[0].consumer-heartbeat-s", "0.1"), "sdo-timeout-s",
-                           "0.05")),
-                       1e-3, pair.seam(&clock, SocketSetup::nonblocking));
+    SocketCanBackend b(
+        socketcan_config_from_options(
+            with(with(base(), "nodes[0].consumer-heartbeat-s", "0.1"), "sdo-timeout-s", "0.05")),
+        1e-3, pair.seam(&clock, SocketSetup::nonblocking));
     const std::int64_t t0 = mono_ns();
     try {
       b.open();

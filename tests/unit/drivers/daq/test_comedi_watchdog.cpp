@@ -59,15 +59,16 @@ TEST(ComediWatchdog, KeysAreReadAndCheckedNamingTheKey) {
   EXPECT_EQ(key, "watchdog.channel");
   // A line of its own: not a channel's, input or output.
   hal::Options taken = daqtest::stage_options();
-  add_channel(taken, 4,
-              {{"name", "amp.enable"}, {"direction", "digital-out"}, {"subdevice", "2"},
-               {"channel", "7"}});
+  add_channel(
+      taken, 4,
+      {{"name", "amp.enable"}, {"direction", "digital-out"}, {"subdevice", "2"}, {"channel", "7"}});
   const std::string m = option_error(with_watchdog(taken), &key);
   EXPECT_EQ(key, "watchdog.channel");
   EXPECT_NE(m.find("amp.enable"), std::string::npos) << m;
   hal::Options read = daqtest::stage_options();
-  add_channel(read, 4,
-              {{"name", "door"}, {"direction", "digital-in"}, {"subdevice", "2"}, {"channel", "7"}});
+  add_channel(
+      read, 4,
+      {{"name", "door"}, {"direction", "digital-in"}, {"subdevice", "2"}, {"channel", "7"}});
   EXPECT_NE(option_error(with_watchdog(read), &key).find("door"), std::string::npos);
   EXPECT_EQ(key, "watchdog.channel");
 }
@@ -80,9 +81,9 @@ class ComediWatchdogCycle : public ::testing::Test {
 
 TEST_F(ComediWatchdogCycle, TheLineTogglesEveryWriteInTheSameInsnBits) {
   hal::Options o = daqtest::stage_options();
-  add_channel(o, 4,
-              {{"name", "amp.enable"}, {"direction", "digital-out"}, {"subdevice", "2"},
-               {"channel", "4"}});
+  add_channel(
+      o, 4,
+      {{"name", "amp.enable"}, {"direction", "digital-out"}, {"subdevice", "2"}, {"channel", "4"}});
   auto b = fake_backend(with_watchdog(o));
   b->open();
   // Not a channel: the loop's outputs are the stage's two and the enable.
@@ -90,8 +91,8 @@ TEST_F(ComediWatchdogCycle, TheLineTogglesEveryWriteInTheSameInsnBits) {
   // A DIO line is made an output at open.
   bool configured = false;
   for (const auto& d : dev.dio_configs)
-    configured = configured || (d.subdevice == kDio && d.channel == kLine &&
-                                d.direction == COMEDI_OUTPUT);
+    configured =
+        configured || (d.subdevice == kDio && d.channel == kLine && d.direction == COMEDI_OUTPUT);
   EXPECT_TRUE(configured);
   const std::uint64_t bit = std::uint64_t{1} << kLine;
   std::vector<double> out{0.0, 0.0, 1.0};

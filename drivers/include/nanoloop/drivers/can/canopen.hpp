@@ -85,8 +85,7 @@ struct SdoAnswer {
   std::uint32_t abort_code = 0;
 };
 [[nodiscard]] constexpr SdoAnswer parse_sdo_answer(const std::uint8_t* d, std::size_t len,
-                                                   std::uint16_t index,
-                                                   std::uint8_t sub) noexcept {
+                                                   std::uint16_t index, std::uint8_t sub) noexcept {
   if (len < 8 || d[1] != (index & 0xFFu) || d[2] != (index >> 8) || d[3] != sub) return {};
   if (d[0] == 0x60) return {SdoAnswer::Kind::done, 0};
   if (d[0] == 0x80)
