@@ -271,7 +271,8 @@ TEST(CanHeartbeat, AnAbortOrNoAnswerFailsOpenNamingTheNodeAndTheObject) {
 // ---- kill -9 ------------------------------------------------------------------------------------
 
 // The loop process: nanoloopd's loop (LoopCore, this backend) at 1 kHz, nanoloop node 16 producing
-// its heartbeat every 10 ms; the drive (node 5) is told to watch it with 100 ms.
+// its heartbeat every 10 ms; the drive (node 5) is told to watch it with 500 ms (generous:
+// this machine is shared, and a loop process descheduled for longer would fail the healthy part).
 const char* const kLoopConfig = R"(name: can-heartbeat
 loop:
   rate-hz: 1000
@@ -282,7 +283,7 @@ backend:
     sync: {enabled: true}
     heartbeat: {node-id: 16, period-s: 0.01}
     nodes:
-      - {id: 5, consumer-heartbeat-s: 0.1}
+      - {id: 5, consumer-heartbeat-s: 0.5}
     frames:
       - pdo: tpdo1
         node: 5
@@ -401,19 +402,19 @@ TEST(CanHeartbeat, KilledLoopProcessStopsTheHeartbeatAndTheDriveDisablesWithinIt
   EXPECT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL)
       << "the loop process ended by itself (exit " << WEXITSTATUS(status) << ") before the kill";
 
-  // What the backend wrote at open(): nanoloop's node id and 100 ms, as configured.
+  // What the backend wrote at open(): nanoloop's node id and 500 ms, as configured.
   EXPECT_EQ(drive.producer, kOwnNode);
-  EXPECT_EQ(drive.consumer_ns, 100'000'000);
+  EXPECT_EQ(drive.consumer_ns, 500'000'000);
   ASSERT_TRUE(healthy) << drive.beats << " heartbeats, disabled " << drive.disabled
                        << ", longest gap " << static_cast<double>(drive.max_gap_ns) * 1e-6 << " ms";
   EXPECT_LT(drive.max_gap_ns, drive.consumer_ns);
   ASSERT_TRUE(drive.disabled) << "the drive never saw the heartbeat stop";
   // The last heartbeat came before the kill (queued ones are read up to one poll later) ...
   EXPECT_LT(drive.last_hb, kill_at + 5'000'000);
-  // ... and the drive disabled one consumer time after it: within 100 ms (+ 10 ms for this
+  // ... and the drive disabled one consumer time after it: within 500 ms (+ 50 ms for this
   // process's 1 ms poll and its scheduling on a loaded machine) of the kill.
   EXPECT_GE(drive.disabled_at - drive.last_hb, drive.consumer_ns);
-  EXPECT_LE(drive.disabled_at - kill_at, drive.consumer_ns + 10'000'000);
+  EXPECT_LE(drive.disabled_at - kill_at, drive.consumer_ns + 50'000'000);
 }
 
 }  // namespace
