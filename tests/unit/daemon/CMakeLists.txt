@@ -33,3 +33,5 @@ add_dependencies(daemon_test_identify nanoloop)
 nanoloop_add_test(daemon_test_autotune SOURCES test_autotune.cpp LIBS nlohmann_json::nlohmann_json)
 target_compile_definitions(daemon_test_autotune PRIVATE NANOLOOP_BIN="$<TARGET_FILE:nanoloop>")
 add_dependencies(daemon_test_autotune nanoloop)
+# limits.plausibility on the simulated FSM's fault injection; counts heap use on the RT path.
+nanoloop_add_test(daemon_test_plausibility SOURCES test_plausibility.cpp LIBS nanoloop::tools nanoloop::alloc_counter)

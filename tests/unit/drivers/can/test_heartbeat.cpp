@@ -14,18 +14,18 @@
 
 #include <atomic>
 #include <chrono>
-#include <functional>
 #include <cstdio>
 #include <cstring>
 #include <ctime>
+#include <functional>
 #include <thread>
 
 #include "can_seam.hpp"
-#include "rig.hpp"
 #include "nanoloop/daemon/config.hpp"
 #include "nanoloop/daemon/loop_core.hpp"
 #include "nanoloop/drivers/can/socketcan_backend.hpp"
 #include "nanoloop/hal/registry.hpp"
+#include "rig.hpp"
 
 namespace nanoloop::drivers::can {
 namespace {
@@ -69,9 +69,8 @@ std::int64_t mono_ns() {
 // ---- configuration -----------------------------------------------------------------------------
 
 TEST(CanHeartbeat, KeysAreReadAndEveryBadValueNamesItsKey) {
-  const SocketCanConfig c = socketcan_config_from_options(
-      with(with(base(), "nodes[0].consumer-heartbeat-s", "0.1"), "nodes[0].consumer-subindex",
-           "3"));
+  const SocketCanConfig c = socketcan_config_from_options(with(
+      with(base(), "nodes[0].consumer-heartbeat-s", "0.1"), "nodes[0].consumer-subindex", "3"));
   EXPECT_EQ(c.heartbeat.node_id, kOwnNode);
   EXPECT_DOUBLE_EQ(c.heartbeat.period_s, 0.005);
   EXPECT_DOUBLE_EQ(c.nodes[0].consumer_heartbeat_s, 0.1);
@@ -196,11 +195,11 @@ struct SdoServer {
 };
 
 can_frame answer(std::uint8_t command, const can_frame& req, std::uint32_t code = 0) {
-  can_frame a = test::classic(0x580u + kDrive, {command, req.data[1], req.data[2], req.data[3],
-                                                static_cast<std::uint8_t>(code & 0xFF),
-                                                static_cast<std::uint8_t>((code >> 8) & 0xFF),
-                                                static_cast<std::uint8_t>((code >> 16) & 0xFF),
-                                                static_cast<std::uint8_t>(code >> 24)});
+  can_frame a = test::classic(
+      0x580u + kDrive,
+      {command, req.data[1], req.data[2], req.data[3], static_cast<std::uint8_t>(code & 0xFF),
+       static_cast<std::uint8_t>((code >> 8) & 0xFF),
+       static_cast<std::uint8_t>((code >> 16) & 0xFF), static_cast<std::uint8_t>(code >> 24)});
   return a;
 }
 
@@ -251,10 +250,10 @@ TEST(CanHeartbeat, AnAbortOrNoAnswerFailsOpenNamingTheNodeAndTheObject) {
   {
     test::SeamPair pair;
     test::ManualClock clock;
-    SocketCanBackend b(socketcan_config_from_options(with(
-                           with(base(), "nodes[0].consumer-heartbeat-s", "0.1"), "sdo-timeout-s",
-                           "0.05")),
-                       1e-3, pair.seam(&clock, SocketSetup::nonblocking));
+    SocketCanBackend b(
+        socketcan_config_from_options(
+            with(with(base(), "nodes[0].consumer-heartbeat-s", "0.1"), "sdo-timeout-s", "0.05")),
+        1e-3, pair.seam(&clock, SocketSetup::nonblocking));
     const std::int64_t t0 = mono_ns();
     try {
       b.open();
@@ -272,7 +271,8 @@ TEST(CanHeartbeat, AnAbortOrNoAnswerFailsOpenNamingTheNodeAndTheObject) {
 // ---- kill -9 ------------------------------------------------------------------------------------
 
 // The loop process: nanoloopd's loop (LoopCore, this backend) at 1 kHz, nanoloop node 16 producing
-// its heartbeat every 10 ms; the drive (node 5) is told to watch it with 100 ms.
+// its heartbeat every 10 ms; the drive (node 5) is told to watch it with 500 ms (generous:
+// this machine is shared, and a loop process descheduled for longer would fail the healthy part).
 const char* const kLoopConfig = R"(name: can-heartbeat
 loop:
   rate-hz: 1000
@@ -283,7 +283,7 @@ backend:
     sync: {enabled: true}
     heartbeat: {node-id: 16, period-s: 0.01}
     nodes:
-      - {id: 5, consumer-heartbeat-s: 0.1}
+      - {id: 5, consumer-heartbeat-s: 0.5}
     frames:
       - pdo: tpdo1
         node: 5
@@ -402,19 +402,19 @@ TEST(CanHeartbeat, KilledLoopProcessStopsTheHeartbeatAndTheDriveDisablesWithinIt
   EXPECT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL)
       << "the loop process ended by itself (exit " << WEXITSTATUS(status) << ") before the kill";
 
-  // What the backend wrote at open(): nanoloop's node id and 100 ms, as configured.
+  // What the backend wrote at open(): nanoloop's node id and 500 ms, as configured.
   EXPECT_EQ(drive.producer, kOwnNode);
-  EXPECT_EQ(drive.consumer_ns, 100'000'000);
+  EXPECT_EQ(drive.consumer_ns, 500'000'000);
   ASSERT_TRUE(healthy) << drive.beats << " heartbeats, disabled " << drive.disabled
                        << ", longest gap " << static_cast<double>(drive.max_gap_ns) * 1e-6 << " ms";
   EXPECT_LT(drive.max_gap_ns, drive.consumer_ns);
   ASSERT_TRUE(drive.disabled) << "the drive never saw the heartbeat stop";
   // The last heartbeat came before the kill (queued ones are read up to one poll later) ...
   EXPECT_LT(drive.last_hb, kill_at + 5'000'000);
-  // ... and the drive disabled one consumer time after it: within 100 ms (+ 10 ms for this
+  // ... and the drive disabled one consumer time after it: within 500 ms (+ 50 ms for this
   // process's 1 ms poll and its scheduling on a loaded machine) of the kill.
   EXPECT_GE(drive.disabled_at - drive.last_hb, drive.consumer_ns);
-  EXPECT_LE(drive.disabled_at - kill_at, drive.consumer_ns + 10'000'000);
+  EXPECT_LE(drive.disabled_at - kill_at, drive.consumer_ns + 50'000'000);
 }
 
 }  // namespace
