@@ -2,7 +2,8 @@
 find_package(spdlog REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
-add_executable(nanoloopd src/nanoloopd_main.cpp $<TARGET_OBJECTS:nanoloop_alloc_counter>)
+add_executable(nanoloopd src/nanoloopd_main.cpp src/script_runner.cpp src/supervisor.cpp src/stats_json.cpp
+  $<TARGET_OBJECTS:nanoloop_alloc_counter>)
 target_include_directories(nanoloopd PRIVATE include)
 target_link_libraries(nanoloopd PRIVATE nanoloop::dds nanoloop::rt_loop nanoloop::loader nanoloop::tools spdlog::spdlog
   PkgConfig::SYSTEMD nanoloop_version nanoloop_warnings)
