@@ -139,22 +139,22 @@ Session::~Session() {
   }
 }
 
-std::optional<Reply> Session::ensure_lease() {
-  if (lease_held_) return std::nullopt;
+std::uint64_t Session::send_acquire() {
   std::array<char, 256> host{};
   if (gethostname(host.data(), host.size() - 1) != 0) std::snprintf(host.data(), host.size(), "?");
   std::string args = fmt::format("host={:.64}", host.data());
   if (!endpoint_.steal_reason.empty()) args += " reason=" + endpoint_.steal_reason;
-  nanoloop_msg_Command c{};
-  c.kind = nanoloop_msg_ACQUIRE_LEASE;
-  c.force = !endpoint_.steal_reason.empty();
-  field(c.axis, dds::kAllAxes, "axis");
-  field(c.args, args, "--steal reason");
-  const Reply r = request(command_writer_, c, false);
-  if (r.code != 0) return r;
-  lease_held_ = true;
-  renew_ = std::thread([this] { renew_main(); });
-  return std::nullopt;
+  const auto c = std::make_unique<nanoloop_msg_Command>();
+  c->kind = nanoloop_msg_ACQUIRE_LEASE;
+  c->force = !endpoint_.steal_reason.empty();
+  field(c->daemon, daemon_, "--daemon");
+  field(c->client, client_id_, "client id");
+  field(c->axis, dds::kAllAxes, "axis");
+  field(c->args, args, "--steal reason");
+  c->request_id = next_request_id();
+  const std::lock_guard lock(write_mu_);
+  command_writer_.write(*c);
+  return c->request_id;
 }
 
 void Session::renew_main() {
@@ -325,10 +325,6 @@ void Session::wait_matched(dds_entity_t endpoint, bool writer, const char* what,
 // answered by the Reply with that id; the whole within --timeout from now.
 template <class T>
 Reply Session::request(const dds::Writer<T>& writer, T& sample, bool lease) {
-  if (lease) {
-    wait_for_daemon(deadline());
-    if (std::optional<Reply> refused = ensure_lease()) return *refused;
-  }
   const Clock::time_point until = deadline();
   wait_for_daemon(until);
   const std::uint64_t id = next_request_id();
@@ -337,7 +333,17 @@ Reply Session::request(const dds::Writer<T>& writer, T& sample, bool lease) {
   sample.request_id = id;
   wait_matched(writer.get(), true, writer.name(), until);
   wait_matched(reply_reader_.get(), false, dds::topic::kReply, until);
+  // The lease is acquired on the way, not in a round trip of its own: the acquire is written
+  // just before the request (on the command topic: a command is judged after it; a trajectory
+  // or set-point may be judged first, which matters only when nobody holds the lease, and then
+  // it is allowed anyway). A refused acquire shows in the request's own refusal.
+  std::uint64_t acquire_id = 0;
+  std::optional<std::int32_t> acquire_code;
   try {
+    if (lease && !lease_held_) {
+      wait_matched(command_writer_.get(), true, dds::topic::kCommand, until);
+      acquire_id = send_acquire();
+    }
     last_sent_ = Clock::now();
     const std::lock_guard lock(write_mu_);
     writer.write(sample);
@@ -350,10 +356,19 @@ Reply Session::request(const dds::Writer<T>& writer, T& sample, bool lease) {
     (void)reply_reader_.take([&](const nanoloop_msg_Reply& r) {
       if (dds::from(r.client) != client_id_) return;
       // Others are late replies to this client's earlier requests: nobody waits for them.
-      if (dds::from(r.daemon) == daemon_ && r.request_id == id && !got)
+      if (dds::from(r.daemon) != daemon_) return;
+      if (acquire_id != 0 && r.request_id == acquire_id) acquire_code = r.code;
+      if (r.request_id == id && !got)
         got = Reply{r.request_id, r.code, dds::sanitize(dds::from(r.message), dds::kMaxMessage)};
     });
-    if (got) return *got;
+    if (got) {
+      // Held unless refused; a renewal or release of a lease not held is refused harmlessly.
+      if (acquire_id != 0 && (!acquire_code || *acquire_code == 0)) {
+        lease_held_ = true;
+        renew_ = std::thread([this] { renew_main(); });
+      }
+      return *got;
+    }
     if (Clock::now() >= until)
       throw ClientError(kExitNoReply, no_reply_message(fmt::format(
                                           "request {} was sent, the reply did not come", id)));

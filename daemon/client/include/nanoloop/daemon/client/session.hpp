@@ -12,10 +12,10 @@
 // domain did not answer and what was seen instead.
 //
 // The control lease (README "One operator at a time"): the first request that changes anything
-// (every one but disarm) first acquires the daemon's lease (acquire-lease, host=this host; with
-// --steal, force and the reason); a thread renews it every 500 ms while the session lives, and
-// the destructor releases it. A refused acquire is the Reply of the request ("controlled by C on
-// host H since T"), not an exception.
+// (every one but disarm) is preceded by an acquire-lease (host=this host; with --steal, force
+// and the reason), written just before it, without waiting for its reply; a thread renews the
+// lease every 500 ms while the session lives, and the destructor releases it. A refused acquire
+// shows as the request's own refusal ("controlled by C on host H since T").
 //
 // A Setpoint is a request too: it carries this client's id and a request id, and the daemon
 // answers it on Reply (a program streaming set-points leaves the client id empty and gets none).
@@ -188,8 +188,8 @@ class Session {
  private:
   template <class T>
   Reply request(const dds::Writer<T>& writer, T& sample, bool lease = true);
-  /// Acquires the lease unless held; the refusal's Reply when it is not granted.
-  std::optional<Reply> ensure_lease();
+  /// Writes an acquire-lease (with --steal's reason and force); returns its request id.
+  std::uint64_t send_acquire();
   void renew_main();
   void wait_matched(dds_entity_t endpoint, bool writer, const char* what, Clock::time_point until);
   [[nodiscard]] std::uint64_t next_request_id() noexcept { return ++last_request_id_; }
