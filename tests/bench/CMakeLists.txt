@@ -22,3 +22,9 @@ target_compile_definitions(bench_loop_core PRIVATE NANOLOOP_CONFIG_DIR="${PROJEC
 # daemon (tests/bench/dds_vs_ddsperf.sh starts one and puts ddsperf next to it).
 add_executable(bench_dds bench_dds.cpp)
 target_link_libraries(bench_dds PRIVATE nanoloop::client nanoloop_warnings)
+
+# A DISARM's Reply time while a flood of 64 KiB select-controllers arrives (in-process bridge on
+# loopback DDS): the command path the design worker keeps free.
+add_executable(bench_disarm_flood bench_disarm_flood.cpp)
+target_link_libraries(bench_disarm_flood PRIVATE nanoloop::dds nanoloop::alloc_counter nanoloop_warnings)
+target_compile_definitions(bench_disarm_flood PRIVATE NANOLOOP_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config")
