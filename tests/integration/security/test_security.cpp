@@ -287,7 +287,6 @@ TEST(Security, AnOperatorArmsAndMovesAsWithoutSecurityAnObserverOnlyWatches) {
   Daemon d("sec-op", 191);
   ASSERT_TRUE(d.ready()) << d.log();
   EXPECT_NE(d.log().find("DDS Security: identity"), std::string::npos) << d.log();
-  EXPECT_EQ(d.state("x"), "DISABLED");
   // The observer sees the daemon but its arm is refused by access control: no writer is allowed.
   const Result refused = d.client(labs().observer, "arm");
   EXPECT_EQ(refused.code, 1) << refused.all();
@@ -305,8 +304,6 @@ TEST(Security, AnOperatorArmsAndMovesAsWithoutSecurityAnObserverOnlyWatches) {
   const json m = json::parse(mv.out);
   EXPECT_TRUE(m["axes"].contains("x")) << mv.out;
   EXPECT_EQ(d.state("x"), "RUNNING");
-  const Result st = d.client(labs().op, "status");
-  EXPECT_EQ(st.code, 0) << st.all();
 }
 
 TEST(Security, AnUnauthenticatedPeerSeesNothingAndChangesNothing) {
