@@ -105,6 +105,15 @@ Session::Session(Endpoint endpoint)
     // Readers first: a daemon's reply can only reach a reply reader it has already discovered.
     reply_reader_ = dds::create_reader<nanoloop_msg_Reply>(participant_);
     status_reader_ = dds::create_reader<nanoloop_msg_Status>(participant_);
+    // With --daemon the request writers exist from the start, so discovery runs while the
+    // command prepares (an identity that may not write them learns it at its first request).
+    if (!daemon_.empty()) {
+      try {
+        ensure_writers();
+      } catch (const ClientError& e) {
+        if (e.exit_code() != kExitRejected) throw;
+      }
+    }
     reply_waitset_ = std::make_unique<dds::Waitset>(participant_);
     reply_waitset_->attach(reply_reader_.get());
     status_waitset_ = std::make_unique<dds::Waitset>(participant_);
