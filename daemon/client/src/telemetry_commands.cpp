@@ -97,6 +97,56 @@ Endpoint telemetry_endpoint(const Common& c) {
 
 json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
+// The telemetry side of move, record and scope: one Session opened for telemetry, the daemon
+// found (its Status as it was then), Ctrl-C caught, and the recorder running with a first sample
+// in (ClientError kExitNoReply otherwise), all within --timeout.
+class TelemetrySession {
+ public:
+  explicit TelemetrySession(const Common& c) : session_(telemetry_endpoint(c)) {
+    const Clock::time_point until = session_.deadline();
+    status_ = session_.wait_for_daemon(until);
+    dt_ = status_.rate_hz > 0 ? 1.0 / status_.rate_hz : 0.0;
+    install_interrupt_handler();
+    recorder_ = std::make_unique<TelemetryRecorder>(session_, session_.daemon());
+    if (!recorder_->wait_first(until)) throw ClientError(kExitNoReply, no_telemetry());
+  }
+
+  [[nodiscard]] Session& session() noexcept { return session_; }
+  [[nodiscard]] TelemetryRecorder& recorder() noexcept { return *recorder_; }
+  /// The daemon's Status when the session opened.
+  [[nodiscard]] const DaemonStatus& status() const noexcept { return status_; }
+  [[nodiscard]] double rate_hz() const noexcept { return status_.rate_hz; }
+  /// The telemetry's sample period, from what collect() gathered (1/rate before).
+  [[nodiscard]] double sample_period_s() const noexcept { return dt_; }
+  [[nodiscard]] std::string no_telemetry() const { return detail::no_telemetry(session_, *recorder_); }
+
+  enum class End { kDone, kInterrupted, kStalled };
+  /// Appends what arrives to `all`, every `poll`, until done(all) (kDone), Ctrl-C
+  /// (kInterrupted) or no telemetry for --timeout (kStalled). done may throw.
+  template <class Done>
+  End collect(TelemetryRecord& all, Done&& done, Clock::duration poll) {
+    const auto stall = seconds(session_.endpoint().timeout_s);
+    Clock::time_point last_data = Clock::now();
+    for (;;) {
+      TelemetryRecord more = recorder_->drain();
+      if (!more.empty()) last_data = Clock::now();
+      all.append(std::move(more));
+      dt_ = sample_period(all, status_.rate_hz);
+      if (done(all)) return End::kDone;
+      if (interrupted()) return End::kInterrupted;
+      if (Clock::now() - last_data > stall) return End::kStalled;
+      std::this_thread::sleep_for(poll);
+    }
+  }
+
+ private:
+  Session session_;
+  DaemonStatus status_;
+  double dt_ = 0.0;
+  std::unique_ptr<TelemetryRecorder> recorder_;
+};
+
+
 // The axis's quantities and units as its daemon's Status names them.
 AxisUnits units_of(const DaemonStatus& d, const std::string& axis) {
   AxisUnits u;
@@ -151,9 +201,9 @@ void add_move_command(CLI::App& app) {
   add_common(sub, a->c);
   sub->callback([a] {
     run("move", [&] {
-      Session s(telemetry_endpoint(a->c));
-      const Clock::time_point until = s.deadline();
-      const double rate_hz = s.wait_for_daemon(until).rate_hz;
+      TelemetrySession ts(a->c);
+      Session& s = ts.session();
+      const double rate_hz = ts.rate_hz();
       // The daemon judges the spec (the same parser, the same message); the client needs it only to
       // know how long to measure. A spec it cannot parse is still sent, to be rejected there.
       std::optional<Trajectory> traj;
@@ -163,10 +213,7 @@ void add_move_command(CLI::App& app) {
       } catch (const std::exception& e) {
         parse_error = e.what();
       }
-      install_interrupt_handler();
-      TelemetryRecorder rec(s, s.daemon());
-      if (!rec.wait_first(until)) throw ClientError(kExitNoReply, no_telemetry(s, rec));
-      TelemetryRecord all = rec.drain();
+      TelemetryRecord all = ts.recorder().drain();
       const std::size_t n_before = all.size();
       const Reply r = s.trajectory(a->axes, a->spec);
       const std::string what = fmt::format("move {} {}", a->axes, a->spec);
@@ -195,38 +242,28 @@ void add_move_command(CLI::App& app) {
       // stops for --timeout, or the move does not begin within that after the reply.
       const auto stall = seconds(s.endpoint().timeout_s);
       const Clock::time_point accepted = Clock::now();
-      Clock::time_point last_data = accepted;
       std::optional<std::size_t> k0;
-      double dt = 1.0 / rate_hz;
-      for (;;) {
-        TelemetryRecord more = rec.drain();
-        if (!more.empty()) last_data = Clock::now();
-        all.append(std::move(more));
-        dt = sample_period(all, rate_hz);
-        if (!k0)
-          k0 = find_move_start(all, idx, start, n_before, traj->kind() != TrajectoryKind::kStep);
-        if (k0 && all.t_s(all.size() - 1) - all.t_s(*k0) >= window_s - 1.5 * dt) break;
-        if (interrupted()) {
-          // Ctrl-C is a person's "stop": the move stops where it is (a killed client, by
-          // contrast, leaves the loop's trajectory running).
-          for (const std::string& n : dds::split_axes(a->axes))
-            (void)s.command(nanoloop_msg_STOP_TRAJECTORY, n);
-          throw ClientError(kExitIncomplete, fmt::format("interrupted: {} stopped on daemon '{}'",
-                                                         what, s.daemon()));
-        }
-        const Clock::time_point now = Clock::now();
-        if (!k0 && now - accepted > stall + seconds(std::min(window_s, 1.0)))
-          throw ClientError(
-              kExitIncomplete,
-              fmt::format("daemon '{}' accepted {}, but the reference of {} did not move",
-                          s.daemon(), what, a->axes));
-        if (now - last_data > stall) {
-          if (!k0) throw ClientError(kExitIncomplete, no_telemetry(s, rec) + " (it stopped)");
-          break;  // the telemetry stopped short of the window: measured on what came, reported
-                  // below
-        }
-        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+      const TelemetrySession::End end = ts.collect(
+          all,
+          [&](const TelemetryRecord& got) {
+            if (!k0) k0 = find_move_start(got, idx, start, n_before, traj->kind() != TrajectoryKind::kStep);
+            if (k0 && got.t_s(got.size() - 1) - got.t_s(*k0) >= window_s - 1.5 * ts.sample_period_s()) return true;
+            if (!k0 && Clock::now() - accepted > stall + seconds(std::min(window_s, 1.0)))
+              throw ClientError(kExitIncomplete, fmt::format("daemon '{}' accepted {}, but the reference of {} did not move",
+                                                             s.daemon(), what, a->axes));
+            return false;
+          },
+          std::chrono::milliseconds(10));
+      if (end == TelemetrySession::End::kInterrupted) {
+        // Ctrl-C is a person's "stop": the move stops where it is (a killed client, by
+        // contrast, leaves the loop's trajectory running).
+        for (const std::string& n : dds::split_axes(a->axes)) (void)s.command(nanoloop_msg_STOP_TRAJECTORY, n);
+        throw ClientError(kExitIncomplete, fmt::format("interrupted: {} stopped on daemon '{}'", what, s.daemon()));
       }
+      // The telemetry stopped short of the window: measured on what came, reported below.
+      if (end == TelemetrySession::End::kStalled && !k0)
+        throw ClientError(kExitIncomplete, ts.no_telemetry() + " (it stopped)");
+      const double dt = ts.sample_period_s();
       if (traj->periodic() && !a->keep_running) {
         for (const std::string& n : dds::split_axes(a->axes)) {
           const Reply stop = s.command(nanoloop_msg_STOP_TRAJECTORY, n);
@@ -305,33 +342,23 @@ void add_record_command(CLI::App& app) {
   add_common(sub, a->c);
   sub->callback([a] {
     run("record", [&] {
-      Session s(telemetry_endpoint(a->c));
-      const Clock::time_point until = s.deadline();
-      const DaemonStatus& d0 = s.wait_for_daemon(until);
-      const double rate_hz = d0.rate_hz;
+      TelemetrySession ts(a->c);
+      Session& s = ts.session();
+      TelemetryRecorder& rec = ts.recorder();
+      const DaemonStatus& d0 = ts.status();
       const std::uint64_t dropped_before = d0.telemetry_dropped;
-      install_interrupt_handler();
-      TelemetryRecorder rec(s, s.daemon());
-      if (!rec.wait_first(until)) throw ClientError(kExitNoReply, no_telemetry(s, rec));
       // --duration of loop time (a loop that skips missed periods runs slower than the wall
       // clock); cut short on Ctrl-C or when the telemetry stops for --timeout.
       TelemetryRecord all;
-      const auto stall = seconds(s.endpoint().timeout_s);
-      Clock::time_point last_data = Clock::now();
-      bool cut_short = false;
-      double dt = 1.0 / rate_hz;
-      for (;;) {
-        TelemetryRecord more = rec.drain();
-        if (!more.empty()) last_data = Clock::now();
-        all.append(std::move(more));
-        dt = sample_period(all, rate_hz);
-        if (!all.empty() && all.t_s(all.size() - 1) - all.t_s(0) >= a->duration_s - 1.5 * dt) break;
-        if (interrupted() || Clock::now() - last_data > stall) {
-          cut_short = true;
-          break;
-        }
-        std::this_thread::sleep_for(std::chrono::milliseconds(20));
-      }
+      const bool cut_short =
+          ts.collect(
+              all,
+              [&](const TelemetryRecord& got) {
+                return !got.empty() &&
+                       got.t_s(got.size() - 1) - got.t_s(0) >= a->duration_s - 1.5 * ts.sample_period_s();
+              },
+              std::chrono::milliseconds(20)) != TelemetrySession::End::kDone;
+      const double dt = ts.sample_period_s();
       rec.stop();
       std::size_t n = 0;
       while (n < all.size() && all.t_s(n) - all.t_s(0) < a->duration_s - 0.5 * dt) ++n;
@@ -422,12 +449,9 @@ void add_scope_command(CLI::App& app) {
   add_common(sub, a->c);
   sub->callback([a] {
     run("scope", [&] {
-      Session s(telemetry_endpoint(a->c));
-      const Clock::time_point until = s.deadline();
-      s.wait_for_daemon(until);
-      install_interrupt_handler();
-      TelemetryRecorder rec(s, s.daemon());
-      if (!rec.wait_first(until)) throw ClientError(kExitNoReply, no_telemetry(s, rec));
+      TelemetrySession ts(a->c);
+      Session& s = ts.session();
+      TelemetryRecorder& rec = ts.recorder();
       const Clock::time_point end =
           a->duration_s > 0 ? Clock::now() + seconds(a->duration_s) : Clock::time_point::max();
       const auto row_period = seconds(1.0 / a->rows_hz);
