@@ -3,8 +3,8 @@
 #include "nanoloop/daemon/client/commands.hpp"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <unistd.h>
-
 #include <yaml-cpp/yaml.h>
 
 #include <cerrno>
@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "nanoloop/daemon/client/detail.hpp"
+#include "nanoloop/daemon/config.hpp"
 #include "nanoloop/daemon/dds/protocol.hpp"
 #include "nanoloop/hal/parse.hpp"
 
@@ -141,32 +142,25 @@ std::string read_text_file(const std::string& path) {
   return ss.str();
 }
 
-// The YAML of axes[name == axis].controller in a config file, aliases resolved.
+// The YAML of axes[name == axis].controller in a config file, aliases resolved: the file read
+// and validated by the same loader as nanoloopd's (bounds, unknown keys, each controller designed).
 std::string controller_yaml_of(const std::string& config, const std::string& axis) {
-  YAML::Node root;
+  Config cfg;
   try {
-    root = YAML::LoadFile(config);
-  } catch (const YAML::Exception& e) {
-    throw ClientError(kExitUsage, fmt::format("--from-config {}: {}", config, e.what()));
+    cfg = load_config(config);
+  } catch (const ConfigError& e) {
+    throw ClientError(kExitUsage, fmt::format("--from-config {}", e.what()));
   }
-  std::string names;
-  if (root.IsMap() && root["axes"] && root["axes"].IsSequence()) {
-    for (const YAML::Node& a : root["axes"]) {
-      if (!a.IsMap() || !a["name"]) continue;
-      const std::string n = a["name"].as<std::string>();
-      if (n == axis) {
-        if (!a["controller"])
-          throw ClientError(kExitUsage,
-                            fmt::format("--from-config {}: axis '{}' has no controller", config, axis));
-        YAML::Emitter out;
-        out << a["controller"];
-        return out.c_str();
-      }
-      names += (names.empty() ? "" : ", ") + n;
-    }
+  if (const AxisConfig* a = cfg.find_axis(axis)) {
+    // The file is valid; its axes[i].controller as the loader read it, aliases resolved.
+    const auto i = static_cast<std::size_t>(a - cfg.axes.data());
+    YAML::Emitter out;
+    out << YamlNode::load_file(config).required("axes").sequence().at(i).required("controller").raw();
+    return out.c_str();
   }
-  throw ClientError(kExitUsage, fmt::format("--from-config {}: no axis '{}' (axes: {})", config,
-                                            axis, names.empty() ? "none" : names));
+  std::vector<std::string_view> names;
+  for (const AxisConfig& x : cfg.axes) names.emplace_back(x.name);
+  throw ClientError(kExitUsage, fmt::format("--from-config {}: no axis '{}' (axes: {})", config, axis, fmt::join(names, ", ")));
 }
 
 constexpr std::uint8_t kDisabled = 0, kArmed = 1, kRunning = 2, kFault = 3;

@@ -37,6 +37,12 @@ std::string not_running(const char* what, const std::string& axis, const CycleRe
                      fault ? "reset, then arm" : "arm it first");
 }
 
+std::string axis_names(const Config& c) {
+  std::vector<std::string_view> names;
+  for (const AxisConfig& a : c.axes) names.emplace_back(a.name);
+  return fmt::format("{}", fmt::join(names, ", "));
+}
+
 std::string limits_text(const AxisLimits& l) {
   return fmt::format("[{}, {}]", l.ref_min, l.ref_max);
 }
@@ -132,12 +138,9 @@ std::optional<Outcome> RequestHandler::on_command(const nanoloop_msg_Command& c)
 }
 
 std::size_t RequestHandler::axis_index(const std::string& name, const char* what) const {
-  for (std::size_t i = 0; i < config_.axes.size(); ++i)
-    if (config_.axes[i].name == name) return i;
-  std::string names;
-  for (const AxisConfig& a : config_.axes) names += (names.empty() ? "" : ", ") + a.name;
+  if (const AxisConfig* a = config_.find_axis(name)) return static_cast<std::size_t>(a - config_.axes.data());
   throw Rejection(ReplyCode::kUnknownAxis,
-                  fmt::format("{}: axis '{}' is not one of {}", what, name, names));
+                  fmt::format("{}: axis '{}' is not one of {}", what, name, axis_names(config_)));
 }
 
 std::vector<std::size_t> RequestHandler::axes_of(const std::string& name, const char* what) const {
@@ -258,12 +261,9 @@ Outcome RequestHandler::command(const nanoloop_msg_Command& m) {
   const std::string axis = str_of(m.axis);
   const std::string args = str_of(m.args);
   if (!accepts_all_axes(m.kind)) {  // tune, set-limits, select-controller: one axis
-    if (axis == kAllAxes) {
-      std::string names;
-      for (const AxisConfig& a : config_.axes) names += (names.empty() ? "" : ", ") + a.name;
+    if (axis == kAllAxes)
       reject(ReplyCode::kUnknownAxis,
-             fmt::format("{}: axis 'all' is not allowed (one axis: {})", name, names));
-    }
+             fmt::format("{}: axis 'all' is not allowed (one axis: {})", name, axis_names(config_)));
     const std::size_t i = axis_index(axis, name.c_str());
     if (m.kind == nanoloop_msg_TUNE) return tune(i, args, m.request_id, m.force);
     if (m.kind == nanoloop_msg_SELECT_CONTROLLER)

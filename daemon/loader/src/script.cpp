@@ -1,6 +1,7 @@
 #include "nanoloop/daemon/script.hpp"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
 #include "nanoloop/hal/parse.hpp"
 
@@ -28,11 +29,10 @@ double number(const std::string& s, const std::string& what) {
 }
 
 std::size_t axis(const Config& c, const std::string& name) {
-  for (std::size_t i = 0; i < c.axes.size(); ++i)
-    if (c.axes[i].name == name) return i;
-  std::string names;
-  for (const AxisConfig& a : c.axes) names += (names.empty() ? "" : ", ") + a.name;
-  throw std::invalid_argument(fmt::format("no axis '{}' (axes: {})", name, names));
+  if (const AxisConfig* a = c.find_axis(name)) return static_cast<std::size_t>(a - c.axes.data());
+  std::vector<std::string_view> names;
+  for (const AxisConfig& a : c.axes) names.emplace_back(a.name);
+  throw std::invalid_argument(fmt::format("no axis '{}' (axes: {})", name, fmt::join(names, ", ")));
 }
 
 std::vector<std::size_t> axes_or_all(const Config& c, const std::vector<std::string>& w) {

@@ -19,3 +19,7 @@ nanoloop_add_test(daemon_test_log_limiter SOURCES test_log_limiter.cpp LIBS nano
 target_include_directories(daemon_test_log_limiter PRIVATE ${PROJECT_SOURCE_DIR}/daemon/service/include)
 nanoloop_add_test(daemon_test_plots SOURCES test_plots.cpp LIBS nanoloop::tools)
 nanoloop_add_test(daemon_test_controller_params SOURCES test_controller_params.cpp LIBS nanoloop::tools)
+nanoloop_add_test(daemon_test_axis_lookup SOURCES test_axis_lookup.cpp LIBS nanoloop::tools)
+target_compile_definitions(daemon_test_axis_lookup PRIVATE NANOLOOP_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config"
+  NANOLOOP_BIN="$<TARGET_FILE:nanoloop>")
+add_dependencies(daemon_test_axis_lookup nanoloop)
