@@ -35,3 +35,7 @@ target_compile_definitions(daemon_test_autotune PRIVATE NANOLOOP_BIN="$<TARGET_F
 add_dependencies(daemon_test_autotune nanoloop)
 # limits.plausibility on the simulated FSM's fault injection; counts heap use on the RT path.
 nanoloop_add_test(daemon_test_plausibility SOURCES test_plausibility.cpp LIBS nanoloop::tools nanoloop::alloc_counter)
+nanoloop_add_test(daemon_test_axis_lookup SOURCES test_axis_lookup.cpp LIBS nanoloop::tools)
+target_compile_definitions(daemon_test_axis_lookup PRIVATE NANOLOOP_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config"
+  NANOLOOP_BIN="$<TARGET_FILE:nanoloop>")
+add_dependencies(daemon_test_axis_lookup nanoloop)
