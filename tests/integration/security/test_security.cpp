@@ -18,6 +18,7 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <memory>
 #include <optional>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -26,6 +27,7 @@
 #include <vector>
 
 #include "nanoloop/daemon/dds/dds.hpp"
+#include "nanoloop/daemon/dds/protocol.hpp"
 #include "nanoloop/daemon/security/files.hpp"
 #include "nanoloop/daemon/security/lab_ca.hpp"
 
@@ -254,29 +256,26 @@ void write_for(const dds::Participant& p, const std::string& daemon, std::chrono
   auto cmd_part = writer_or_none<nanoloop_msg_Command>([&] { return dds::create_request_writer<nanoloop_msg_Command>(p, daemon); });
   auto status = writer_or_none<nanoloop_msg_Status>([&] { return dds::create_writer<nanoloop_msg_Status>(p); });
   auto reply = writer_or_none<nanoloop_msg_Reply>([&] { return dds::create_writer<nanoloop_msg_Reply>(p); });
-  // dds::str keeps a pointer: the strings must outlive the writes.
-  const std::string attacker = "attacker", all = "all", empty, ghost = "ghost", victim = "victim", forged = "forged";
-  nanoloop_msg_Command c{};
-  c.daemon = dds::str(daemon);
-  c.client = dds::str(attacker);
-  c.kind = nanoloop_msg_ARM;
-  c.axis = dds::str(all);
-  c.args = dds::str(empty);
-  nanoloop_msg_Status s{};
-  s.daemon = dds::str(ghost);
-  s.rate_hz = 50000;
-  nanoloop_msg_Reply r{};
-  r.daemon = dds::str(daemon);
-  r.client = dds::str(victim);
-  r.message = dds::str(forged);
+  const auto c = std::make_unique<nanoloop_msg_Command>();  // 64 KiB of args
+  dds::put(c->daemon, daemon, "daemon");
+  dds::put(c->client, "attacker", "client");
+  c->kind = nanoloop_msg_ARM;
+  dds::put(c->axis, "all", "axis");
+  const auto s = std::make_unique<nanoloop_msg_Status>();
+  dds::put(s->daemon, "ghost", "daemon");
+  s->rate_hz = 50000;
+  const auto r = std::make_unique<nanoloop_msg_Reply>();
+  dds::put(r->daemon, daemon, "daemon");
+  dds::put(r->client, "victim", "client");
+  dds::put(r->message, "forged", "message");
   const auto until = Clock::now() + how_long;
   for (std::uint64_t id = 1; Clock::now() < until; ++id) {
-    c.request_id = id;
-    r.request_id = id;
-    if (cmd) cmd->write(c);
-    if (cmd_part) cmd_part->write(c);
-    if (status) status->write(s);
-    if (reply) reply->write(r);
+    c->request_id = id;
+    r->request_id = id;
+    if (cmd) cmd->write(*c);
+    if (cmd_part) cmd_part->write(*c);
+    if (status) status->write(*s);
+    if (reply) reply->write(*r);
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
 }
