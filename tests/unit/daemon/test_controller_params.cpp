@@ -59,17 +59,21 @@ TEST(ControllerParams, TheConfigFileTakesExactlyTheTableKeys) {
 }
 
 // Each row with a design flag is a flag of `nanoloop design METHOD`, required when the config
-// requires the key.
+// requires the key. The plant's flags are the ones --from-model replaces (it excludes them): those
+// are checked in the callback instead, "--plant-w0 is required (or --from-model MODEL.json)"
+// (DesignCli.FromModel*).
 TEST(ControllerParams, DesignFlagsAreTheTableRows) {
   CLI::App app;
   add_design_command(app);
   CLI::App* design = app.get_subcommand("design");
   for (const ControllerMethod& m : controller_methods()) {
     CLI::App* sub = design->get_subcommand(std::string(m.name));
+    const CLI::Option* from_model = sub->get_option("--from-model");
     for (const ControllerParam& p : m.params) {
       ASSERT_FALSE(p.flag.empty()) << m.name << " " << p.key;
-      const CLI::Option* o = sub->get_option("--" + std::string(p.flag));
-      EXPECT_EQ(o->get_required(), p.required) << m.name << " --" << p.flag;
+      CLI::Option* o = sub->get_option("--" + std::string(p.flag));
+      const bool plant = from_model->get_excludes().count(o) > 0;
+      EXPECT_EQ(o->get_required(), p.required && !plant) << m.name << " --" << p.flag;
       EXPECT_NE(o->get_description().find(p.help), std::string::npos) << m.name << " --" << p.flag;
     }
   }

@@ -27,10 +27,11 @@ TEST(Protocol, CommandKindNamesRoundTrip) {
   }
   EXPECT_EQ(parse_command_kind("reset"), nanoloop_msg_RESET_FAULT);
   EXPECT_FALSE(parse_command_kind("launch").has_value());
-  const std::int32_t ten = 10;  // outside the enum (it ends at 9), as a malformed sample carries it
+  // Outside the enum (its last kind is RELEASE_LEASE), as a malformed sample carries it.
+  const std::int32_t past = static_cast<std::int32_t>(nanoloop_msg_RELEASE_LEASE) + 1;
   nanoloop_msg_CommandKind bad{};
-  std::memcpy(&bad, &ten, sizeof bad);
-  EXPECT_EQ(to_string(bad), "kind 10");
+  std::memcpy(&bad, &past, sizeof bad);
+  EXPECT_EQ(to_string(bad), "kind " + std::to_string(past));
   EXPECT_TRUE(accepts_all_axes(nanoloop_msg_ARM));
   EXPECT_FALSE(accepts_all_axes(nanoloop_msg_TUNE));
   EXPECT_FALSE(accepts_all_axes(nanoloop_msg_SET_LIMITS));
