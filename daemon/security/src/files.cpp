@@ -19,6 +19,7 @@
 #include <memory>
 #include <regex>
 #include <sstream>
+#include "xml_escape.hpp"
 
 namespace nanoloop::daemon::security {
 
@@ -161,19 +162,7 @@ std::string file_uri(const std::string& path) {
   return "file:" + (ec ? path : abs.lexically_normal().string());
 }
 
-std::string xml_escape(const std::string& s) {
-  std::string out;
-  for (char c : s) {
-    switch (c) {
-      case '&': out += "&amp;"; break;
-      case '<': out += "&lt;"; break;
-      case '>': out += "&gt;"; break;
-      case '"': out += "&quot;"; break;
-      default: out += c;
-    }
-  }
-  return out;
-}
+using detail::xml_escape;
 
 }  // namespace
 

@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "nanoloop/daemon/security/files.hpp"
+#include "xml_escape.hpp"
 
 extern char** environ;
 
@@ -152,19 +153,7 @@ std::string check_pattern(const std::string& s) {
   return s;
 }
 
-std::string xml_escape(const std::string& s) {
-  std::string out;
-  for (char c : s) {
-    switch (c) {
-      case '&': out += "&amp;"; break;
-      case '<': out += "&lt;"; break;
-      case '>': out += "&gt;"; break;
-      case '"': out += "&quot;"; break;
-      default: out += c;
-    }
-  }
-  return out;
-}
+using detail::xml_escape;
 
 constexpr const char* kDomains = "<domains><id_range><min>0</min><max>230</max></id_range></domains>";
 

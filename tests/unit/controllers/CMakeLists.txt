@@ -12,7 +12,7 @@ set(controller_tests
 )
 foreach(src ${controller_tests})
   get_filename_component(name ${src} NAME_WE)
-  nanoloop_add_test(controllers_${name} SOURCES ${src} LIBS nanoloop::controllers)
+  nanoloop_add_test(controllers_${name} SOURCES ${src} LIBS nanoloop::controllers nanoloop_test_support)
 endforeach()
 # The RT promise (StepAndSwapNeverAllocate) counts heap use with the shared counter.
 target_link_libraries(controllers_test_discrete PRIVATE nanoloop::alloc_counter)

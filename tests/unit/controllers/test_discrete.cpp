@@ -21,6 +21,7 @@
 #include "nanoloop/controllers/discrete.hpp"
 #include "nanoloop/controllers/state_space.hpp"
 #include "nanoloop/daemon/rt/alloc_counter.hpp"
+#include "support/expect_rejected.hpp"
 
 namespace nanoloop::controllers {
 namespace {
@@ -557,16 +558,7 @@ TEST(Discrete, AllocationCounterSeesHeapUse) {
 
 // --- bad input -----------------------------------------------------------------------------
 
-void expect_rejected(const std::function<void()>& f, const std::vector<std::string>& needles) {
-  try {
-    f();
-    ADD_FAILURE() << "no exception; expected one mentioning " << needles.front();
-  } catch (const std::invalid_argument& e) {
-    for (const std::string& n : needles)
-      EXPECT_NE(std::string(e.what()).find(n), std::string::npos)
-          << "message \"" << e.what() << "\" lacks \"" << n << "\"";
-  }
-}
+using test::expect_rejected;
 
 TEST(Discrete, DiscretizeRejectsBadInputNamingTheField) {
   const TwoDof ok = pid_alpha_3();

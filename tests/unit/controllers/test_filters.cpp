@@ -2,6 +2,7 @@
 // forms, and the series connection checked against the product of responses and against a
 // cycle-by-cycle cascade of the two blocks.
 #include "nanoloop/controllers/filters.hpp"
+#include "support/expect_rejected.hpp"
 
 #include <gtest/gtest.h>
 
@@ -20,16 +21,7 @@ constexpr double kT_s = 1.0 / 30000.0;
 
 Complex at_z(const StateSpace& d, double f_hz) { return d.frequency_response(2.0 * kPi * f_hz); }
 
-void expect_rejected(const std::function<void()>& f, const std::vector<std::string>& needles) {
-  try {
-    f();
-    ADD_FAILURE() << "no exception; expected one mentioning " << needles.front();
-  } catch (const std::invalid_argument& e) {
-    for (const std::string& n : needles)
-      EXPECT_NE(std::string(e.what()).find(n), std::string::npos)
-          << "message \"" << e.what() << "\" lacks \"" << n << "\"";
-  }
-}
+using test::expect_rejected;
 
 TEST(Filters, NotchCentreAndDepthAreExactInTheDiscreteLoop) {
   // Prewarped at its centre, the discrete notch has the prototype's |N(j w0)| = zeta_z / zeta_p
