@@ -37,7 +37,8 @@ std::string FilterSection::describe() const {
 }
 
 void validate(const FilterSection& f, double dt_s, const std::string& name) {
-  if (!std::isfinite(dt_s) || !(dt_s > 0.0)) fail(name, ": loop period must be > 0 (got ", dt_s, ")");
+  if (!std::isfinite(dt_s) || !(dt_s > 0.0))
+    fail(name, ": loop period must be > 0 (got ", dt_s, ")");
   const double nyquist_hz = 0.5 / dt_s;
   if (!std::isfinite(f.f_hz) || !(f.f_hz > 0.0) || !(f.f_hz < nyquist_hz))
     fail(name, ".f-hz = ", f.f_hz, ": must lie in (0, ", nyquist_hz,
@@ -108,8 +109,7 @@ std::vector<FilterSection> auto_notches(const TransferFunction& plant, double ab
   const Polynomial& den = plant.den();
   const int n = den.degree();
   if (n < 2) return {};
-  const double scale =
-      den[0] != 0.0 ? std::pow(std::abs(den[0] / den.leading()), 1.0 / n) : 1.0;
+  const double scale = den[0] != 0.0 ? std::pow(std::abs(den[0] / den.leading()), 1.0 / n) : 1.0;
   struct Mode {
     double f_hz, zeta;
   };
@@ -120,7 +120,8 @@ std::vector<FilterSection> auto_notches(const TransferFunction& plant, double ab
     const double w = std::abs(p);
     pairs.push_back({w / kTwoPi, -p.real() / w});
   }
-  std::sort(pairs.begin(), pairs.end(), [](const Mode& a, const Mode& b) { return a.f_hz < b.f_hz; });
+  std::sort(pairs.begin(), pairs.end(),
+            [](const Mode& a, const Mode& b) { return a.f_hz < b.f_hz; });
   std::vector<Mode> modes;
   for (std::size_t k = opt.skip_first_mode ? 1 : 0; k < pairs.size(); ++k) {
     const Mode& m = pairs[k];
@@ -133,7 +134,8 @@ std::vector<FilterSection> auto_notches(const TransferFunction& plant, double ab
     // Group the modes within half a width of the group's first one.
     std::size_t j = i + 1;
     double zeta_min = modes[i].zeta;
-    while (j < modes.size() && modes[j].f_hz - modes[i].f_hz < 0.5 * opt.width_ratio * modes[i].f_hz) {
+    while (j < modes.size() &&
+           modes[j].f_hz - modes[i].f_hz < 0.5 * opt.width_ratio * modes[i].f_hz) {
       zeta_min = std::min(zeta_min, modes[j].zeta);
       ++j;
     }

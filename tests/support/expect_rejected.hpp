@@ -11,7 +11,8 @@
 
 namespace nanoloop::test {
 
-inline void expect_rejected(const std::function<void()>& f, const std::vector<std::string>& needles) {
+inline void expect_rejected(const std::function<void()>& f,
+                            const std::vector<std::string>& needles) {
   try {
     f();
     ADD_FAILURE() << "no exception; expected one mentioning " << needles.front();

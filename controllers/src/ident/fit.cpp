@@ -67,8 +67,8 @@ Lines select_lines(const Frf& frf, const FitOptions& opt, int parameters, const 
                  ? (all_std ? Weighting::kMeasured : Weighting::kRelative)
                  : opt.weighting;
   if (out.used == Weighting::kMeasured && !all_std) {
-    const auto i = static_cast<std::size_t>(
-        std::find(has_std.begin(), has_std.end(), false) - has_std.begin());
+    const auto i = static_cast<std::size_t>(std::find(has_std.begin(), has_std.end(), false) -
+                                            has_std.begin());
     std::ostringstream os;
     os << where << ": weighting kMeasured, but the line at " << in_range[i].freq_hz
        << " Hz has no finite std > 0 (use kRelative or kAuto)";
@@ -80,14 +80,14 @@ Lines select_lines(const Frf& frf, const FitOptions& opt, int parameters, const 
       const double a = std::abs(x.h);
       x.wre = x.wim = a > 0.0 ? 1.0 / a : 1.0;
     }
-    const bool hold = opt.validation_every >= 2 &&
-                      (j + 1) % static_cast<std::size_t>(opt.validation_every) == 0;
+    const bool hold =
+        opt.validation_every >= 2 && (j + 1) % static_cast<std::size_t>(opt.validation_every) == 0;
     (hold ? out.held : out.fit).push_back(x);
   }
   if (2 * static_cast<int>(out.fit.size()) <= parameters) {
     std::ostringstream os;
-    os << where << ": " << out.fit.size() << " lines to fit (of " << frf.lines.size()
-       << ", in " << opt.f_min_hz << " .. " << opt.f_max_hz << " Hz, validation lines removed) "
+    os << where << ": " << out.fit.size() << " lines to fit (of " << frf.lines.size() << ", in "
+       << opt.f_min_hz << " .. " << opt.f_max_hz << " Hz, validation lines removed) "
        << "are too few for " << parameters << " parameters";
     throw std::invalid_argument(os.str());
   }
@@ -103,9 +103,12 @@ struct Model {
   int modes = 0;
   [[nodiscard]] int parameters() const {
     switch (kind) {
-      case ModelKind::kSecondOrder: return 4;
-      case ModelKind::kModal: return 3 * modes + 1;
-      case ModelKind::kMass: return 2;
+      case ModelKind::kSecondOrder:
+        return 4;
+      case ModelKind::kModal:
+        return 3 * modes + 1;
+      case ModelKind::kMass:
+        return 2;
     }
     return 0;
   }
@@ -323,8 +326,7 @@ std::vector<Peak> pick_peaks(const std::vector<Line>& lines, int count) {
     }
     for (std::size_t j = i + 1; j < n && m[j] <= m[i]; ++j) {
       if (m[j] < half) {
-        wr = lines[j - 1].w +
-             (m[j - 1] - half) / (m[j - 1] - m[j]) * (lines[j].w - lines[j - 1].w);
+        wr = lines[j - 1].w + (m[j - 1] - half) / (m[j - 1] - m[j]) * (lines[j].w - lines[j - 1].w);
         break;
       }
     }
@@ -413,17 +415,28 @@ void refine_peaks(const Model& model, const std::vector<Line>& lines, std::vecto
 std::string lm_status(Eigen::LevenbergMarquardtSpace::Status s) {
   using namespace Eigen::LevenbergMarquardtSpace;
   switch (s) {
-    case RelativeReductionTooSmall: return "converged: relative reduction of the cost below ftol";
-    case RelativeErrorTooSmall: return "converged: relative change of the parameters below xtol";
-    case RelativeErrorAndReductionTooSmall: return "converged: cost and parameters below tolerance";
-    case CosinusTooSmall: return "converged: residual orthogonal to the Jacobian";
-    case TooManyFunctionEvaluation: return "stopped: too many function evaluations";
-    case FtolTooSmall: return "stopped: ftol too small";
-    case XtolTooSmall: return "stopped: xtol too small";
-    case GtolTooSmall: return "stopped: gtol too small";
-    case ImproperInputParameters: return "failed: improper input parameters";
-    case UserAsked: return "stopped by the functor";
-    default: return "not finished";
+    case RelativeReductionTooSmall:
+      return "converged: relative reduction of the cost below ftol";
+    case RelativeErrorTooSmall:
+      return "converged: relative change of the parameters below xtol";
+    case RelativeErrorAndReductionTooSmall:
+      return "converged: cost and parameters below tolerance";
+    case CosinusTooSmall:
+      return "converged: residual orthogonal to the Jacobian";
+    case TooManyFunctionEvaluation:
+      return "stopped: too many function evaluations";
+    case FtolTooSmall:
+      return "stopped: ftol too small";
+    case XtolTooSmall:
+      return "stopped: xtol too small";
+    case GtolTooSmall:
+      return "stopped: gtol too small";
+    case ImproperInputParameters:
+      return "failed: improper input parameters";
+    case UserAsked:
+      return "stopped by the functor";
+    default:
+      return "not finished";
   }
 }
 
@@ -472,7 +485,8 @@ Complex eval_result(const FitResult& r, double w) {
       for (const Mode& m : r.modes) h += m.sigma2 / Complex(m.w2 - w * w, m.a1 * w);
       return h * E;
     }
-    case ModelKind::kMass: return -1.0 / (r.mass_kg * w * w) * E;
+    case ModelKind::kMass:
+      return -1.0 / (r.mass_kg * w * w) * E;
   }
   return kNaN;
 }
@@ -492,17 +506,20 @@ FitResult fit(const Frf& frf, const Model& model, const FitOptions& opt, const c
     peaks = pick_peaks(lines, model.modes);
     if (static_cast<int>(peaks.size()) < model.modes) {
       std::ostringstream os;
-      os << where << ": modes = " << model.modes << " requested, but |H| has only "
-         << peaks.size() << " resonance peaks (local maxima) between " << lines.front().freq_hz
-         << " and " << lines.back().freq_hz << " Hz";
+      os << where << ": modes = " << model.modes << " requested, but |H| has only " << peaks.size()
+         << " resonance peaks (local maxima) between " << lines.front().freq_hz << " and "
+         << lines.back().freq_hz << " Hz";
       throw std::invalid_argument(os.str());
     }
   }
   const auto initial = [&](double T) -> Eigen::VectorXd {
     switch (model.kind) {
-      case ModelKind::kSecondOrder: return init_second_order(lines, T);
-      case ModelKind::kModal: return init_modal(lines, peaks, T);
-      case ModelKind::kMass: return init_mass(lines, T);
+      case ModelKind::kSecondOrder:
+        return init_second_order(lines, T);
+      case ModelKind::kModal:
+        return init_modal(lines, peaks, T);
+      case ModelKind::kMass:
+        return init_mass(lines, T);
     }
     return {};
   };
@@ -639,9 +656,9 @@ FitResult fit(const Frf& frf, const Model& model, const FitOptions& opt, const c
         e.zeta = m.a1 / (2.0 * w);
         const double dz_da1 = 1.0 / (2.0 * w);
         const double dz_dw2 = -m.a1 / (4.0 * w * w * w);
-        e.zeta_std = std::sqrt(std::max(
-            0.0, dz_da1 * dz_da1 * cov(b + 1, b + 1) + 2.0 * dz_da1 * dz_dw2 * cov(b + 1, b + 2) +
-                     dz_dw2 * dz_dw2 * cov(b + 2, b + 2)));
+        e.zeta_std = std::sqrt(std::max(0.0, dz_da1 * dz_da1 * cov(b + 1, b + 1) +
+                                                 2.0 * dz_da1 * dz_dw2 * cov(b + 1, b + 2) +
+                                                 dz_dw2 * dz_dw2 * cov(b + 2, b + 2)));
         r.mode_estimates.push_back(e);
       }
       r.parameters.push_back({"delay_s", th(p - 1), sd(p - 1)});
@@ -709,8 +726,10 @@ Complex FitResult::response(double w_rad_s) const { return eval_result(*this, w_
 
 TransferFunction FitResult::transfer_function() const {
   switch (kind) {
-    case ModelKind::kSecondOrder: return second_order.transfer_function();
-    case ModelKind::kModal: return modal_plant(modes, delay_s);
+    case ModelKind::kSecondOrder:
+      return second_order.transfer_function();
+    case ModelKind::kModal:
+      return modal_plant(modes, delay_s);
     case ModelKind::kMass:
       return TransferFunction(Polynomial{1.0}, Polynomial{0.0, 0.0, mass_kg}, delay_s);
   }

@@ -1,9 +1,6 @@
 // Notch and low-pass sections (filters.hpp): every expected value from the prototypes' closed
 // forms, and the series connection checked against the product of responses and against a
 // cycle-by-cycle cascade of the two blocks.
-#include "nanoloop/controllers/filters.hpp"
-#include "support/expect_rejected.hpp"
-
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -12,6 +9,9 @@
 #include <random>
 #include <string>
 #include <vector>
+
+#include "nanoloop/controllers/filters.hpp"
+#include "support/expect_rejected.hpp"
 
 namespace nanoloop::controllers {
 namespace {
@@ -65,8 +65,10 @@ TEST(Filters, LowPassHasUnitDcGainAndOneOverTwoZetaAtItsCorner) {
 
 // A lead-lag block with two different inputs, so the composition must carry both through.
 RuntimeCoefficients sample_controller() {
-  const TransferFunction cy(Polynomial::descending({2.0, 2000.0}), Polynomial::descending({1.0, 8000.0}));
-  const TransferFunction cr(Polynomial::descending({1.0, 1000.0}), Polynomial::descending({1.0, 8000.0}));
+  const TransferFunction cy(Polynomial::descending({2.0, 2000.0}),
+                            Polynomial::descending({1.0, 8000.0}));
+  const TransferFunction cr(Polynomial::descending({1.0, 1000.0}),
+                            Polynomial::descending({1.0, 8000.0}));
   return discretize(TwoDof{cr, cy}, kT_s);
 }
 
@@ -118,7 +120,8 @@ TEST(Filters, RejectBadSectionsNamingTheField) {
                   {"width-hz = 2000", "2 f-hz = 2000"});
   expect_rejected([] { (void)discretize(FilterSection::low_pass(1000.0, -1.0), kT_s); },
                   {"zeta = -1", "(0, 10]"});
-  expect_rejected([] { (void)discretize(FilterSection::notch(NAN, 20.0, 100.0), kT_s); }, {"f-hz = nan"});
+  expect_rejected([] { (void)discretize(FilterSection::notch(NAN, 20.0, 100.0), kT_s); },
+                  {"f-hz = nan"});
 }
 
 TEST(Filters, TooManySectionsForTheRuntimeAreRefusedWithTheOrder) {
@@ -133,7 +136,10 @@ TEST(Filters, TooManySectionsForTheRuntimeAreRefusedWithTheOrder) {
 
 // Paper 002's stage, eq (15): four modes sigma2 / (s^2 + a1 s + w2), in m/V as the shipped config.
 TransferFunction piezo_plant(std::vector<std::array<double, 3>>& modes) {
-  modes = {{51.2, 99.0, 2.025e7}, {0.05, 7.76, 6.026e7}, {0.3125, 13.01, 6.61e7}, {0.6125, 15.86, 9.83e7}};
+  modes = {{51.2, 99.0, 2.025e7},
+           {0.05, 7.76, 6.026e7},
+           {0.3125, 13.01, 6.61e7},
+           {0.6125, 15.86, 9.83e7}};
   TransferFunction g(Polynomial{0.0}, Polynomial{1.0});
   for (const auto& m : modes)
     g = g + TransferFunction(Polynomial{m[0]}, Polynomial::descending({1.0, m[1], m[2]}));
@@ -174,11 +180,13 @@ TEST(Filters, AutoNotchesSitOnThePiezoStagesLightlyDampedModesAboveCrossover) {
 }
 
 TEST(Filters, AutoNotchesLeaveWellDampedAndLowModesAlone) {
-  const TransferFunction damped(Polynomial{1e6}, Polynomial::descending({1.0, 2.0 * 0.3 * 6000.0, 3.6e7}));
+  const TransferFunction damped(Polynomial{1e6},
+                                Polynomial::descending({1.0, 2.0 * 0.3 * 6000.0, 3.6e7}));
   AutoNotchOptions all;
   all.skip_first_mode = false;
   EXPECT_TRUE(auto_notches(damped, 0.0, kT_s, all).empty());
-  const TransferFunction light(Polynomial{1e6}, Polynomial::descending({1.0, 2.0 * 0.01 * 6000.0, 3.6e7}));
+  const TransferFunction light(Polynomial{1e6},
+                               Polynomial::descending({1.0, 2.0 * 0.01 * 6000.0, 3.6e7}));
   // Its only mode is the one a design rule shapes (the FSM's w0): never notched by default.
   EXPECT_TRUE(auto_notches(light, 0.0, kT_s).empty());
   AutoNotchOptions every;

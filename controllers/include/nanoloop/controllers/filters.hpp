@@ -9,9 +9,9 @@
 // Prototypes (w = 2 pi f):
 //   notch     N(s) = (s^2 + 2 zeta_z w s + w^2) / (s^2 + 2 zeta_p w s + w^2)
 //             zeta_p = width / (2 f): for a deep notch the -3 dB band of N is 2 zeta_p w wide
-//             (|N(jw')| = 1/sqrt(2) where |w'^2 - w^2| = 2 zeta_p w w'), so `width` is that band in Hz;
-//             zeta_z = zeta_p 10^(-depth/20): |N(jw)| = zeta_z / zeta_p, the depth exactly;
-//             |N| -> 1 far from w on both sides (unit DC and high-frequency gain).
+//             (|N(jw')| = 1/sqrt(2) where |w'^2 - w^2| = 2 zeta_p w w'), so `width` is that band in
+//             Hz; zeta_z = zeta_p 10^(-depth/20): |N(jw)| = zeta_z / zeta_p, the depth exactly; |N|
+//             -> 1 far from w on both sides (unit DC and high-frequency gain).
 //   low-pass  H(s) = w^2 / (s^2 + 2 zeta w s + w^2): unit DC gain, |H(jw)| = 1 / (2 zeta).
 // A filter adds phase lag below its frequency (a notch at w_n with pole damping zeta_p costs about
 // 2 zeta_p (w/w_n) / (1 - (w/w_n)^2) rad at w << w_n); the gate's margins include it.
@@ -28,9 +28,9 @@ namespace nanoloop::controllers {
 struct FilterSection {
   enum class Kind { kNotch, kLowPass };
   Kind kind = Kind::kNotch;
-  double f_hz = 0.0;       ///< notch centre / low-pass corner, 0 < f < fs/2
-  double depth_db = 0.0;   ///< notch: attenuation at f_hz, > 0
-  double width_hz = 0.0;   ///< notch: -3 dB bandwidth, 0 < width < 2 f
+  double f_hz = 0.0;                 ///< notch centre / low-pass corner, 0 < f < fs/2
+  double depth_db = 0.0;             ///< notch: attenuation at f_hz, > 0
+  double width_hz = 0.0;             ///< notch: -3 dB bandwidth, 0 < width < 2 f
   double zeta = 0.7071067811865476;  ///< low-pass damping, > 0
 
   [[nodiscard]] static FilterSection notch(double f_hz, double depth_db, double width_hz) {
@@ -77,7 +77,8 @@ struct AutoNotchOptions {
   double max_depth_db = 40.0;
   bool skip_first_mode = true;
 };
-[[nodiscard]] std::vector<FilterSection> auto_notches(const TransferFunction& plant, double above_hz,
-                                                      double dt_s, const AutoNotchOptions& opt = {});
+[[nodiscard]] std::vector<FilterSection> auto_notches(const TransferFunction& plant,
+                                                      double above_hz, double dt_s,
+                                                      const AutoNotchOptions& opt = {});
 
 }  // namespace nanoloop::controllers

@@ -1,8 +1,6 @@
 // Iterative learning control (learning.hpp): the law's fixed point and its convergence factor
 // from the frequency-domain analysis, checked against trials run cycle by cycle on paper 002's
 // piezo stage with its 2DOF-PI2D loop (the exact discrete plant with hold and dead time).
-#include "nanoloop/controllers/ident/learning.hpp"
-
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -10,6 +8,7 @@
 #include <vector>
 
 #include "nanoloop/controllers/discrete.hpp"
+#include "nanoloop/controllers/ident/learning.hpp"
 #include "nanoloop/controllers/pi2d.hpp"
 #include "nanoloop/controllers/sampled_loop.hpp"
 
@@ -49,13 +48,16 @@ TEST(Learning, OneStepOnAStaticGainInvertsTheLearnedLinesAndDropsTheRest) {
   const LearningLaw law = design_learning({n, dt, 400.0, 1.0}, [](double) { return C(4.0, 0.0); });
   std::vector<double> e(n);
   for (int i = 0; i < n; ++i)
-    e[static_cast<std::size_t>(i)] = std::sin(2 * kPi * 50.0 * i * dt) + 0.3 * std::cos(2 * kPi * 1200.0 * i * dt);
+    e[static_cast<std::size_t>(i)] =
+        std::sin(2 * kPi * 50.0 * i * dt) + 0.3 * std::cos(2 * kPi * 1200.0 * i * dt);
   const std::vector<double> u = learn(law, {}, e);
   for (int i = 0; i < n; ++i)
-    EXPECT_NEAR(u[static_cast<std::size_t>(i)], std::sin(2 * kPi * 50.0 * i * dt) / 4.0, 1e-12) << i;
+    EXPECT_NEAR(u[static_cast<std::size_t>(i)], std::sin(2 * kPi * 50.0 * i * dt) / 4.0, 1e-12)
+        << i;
   // u + L e accumulates: a second step with the same error adds the same again.
   const std::vector<double> u2 = learn(law, u, e);
-  for (int i = 0; i < n; i += 97) EXPECT_NEAR(u2[static_cast<std::size_t>(i)], 2.0 * u[static_cast<std::size_t>(i)], 1e-12);
+  for (int i = 0; i < n; i += 97)
+    EXPECT_NEAR(u2[static_cast<std::size_t>(i)], 2.0 * u[static_cast<std::size_t>(i)], 1e-12);
 }
 
 TEST(Learning, BadSpecsAndModelsAreRefusedNamingTheField) {
@@ -69,10 +71,12 @@ TEST(Learning, BadSpecsAndModelsAreRefusedNamingTheField) {
   };
   EXPECT_NE(msg({2, 1e-4, 100.0, 1.0}).find("period_samples = 2"), std::string::npos);
   EXPECT_NE(msg({1000, 1e-4, 6000.0, 1.0}).find("cutoff-hz = 6000"), std::string::npos);
-  EXPECT_NE(msg({1000, 1e-4, 5.0, 1.0}).find("below the period's first harmonic (10 Hz)"), std::string::npos);
+  EXPECT_NE(msg({1000, 1e-4, 5.0, 1.0}).find("below the period's first harmonic (10 Hz)"),
+            std::string::npos);
   EXPECT_NE(msg({1000, 1e-4, 100.0, 1.5}).find("gain = 1.5"), std::string::npos);
   try {
-    (void)design_learning({1000, 1e-4, 100.0, 1.0}, [](double w) { return w > 400.0 ? C(0.0, 0.0) : C(1.0, 0.0); });
+    (void)design_learning({1000, 1e-4, 100.0, 1.0},
+                          [](double w) { return w > 400.0 ? C(0.0, 0.0) : C(1.0, 0.0); });
     ADD_FAILURE() << "a model that is zero on a learned line was accepted";
   } catch (const std::invalid_argument& e) {
     EXPECT_NE(std::string(e.what()).find("finite and non-zero"), std::string::npos) << e.what();
@@ -87,7 +91,10 @@ struct PiezoLoop {
   SampledLoop loop;
   static PiezoLoop make() {
     Pi2dSpec s;
-    s.modes = {{51.2, 99.0, 2.025e7}, {0.05, 7.76, 6.026e7}, {0.3125, 13.01, 6.61e7}, {0.6125, 15.86, 9.83e7}};
+    s.modes = {{51.2, 99.0, 2.025e7},
+               {0.05, 7.76, 6.026e7},
+               {0.3125, 13.01, 6.61e7},
+               {0.6125, 15.86, 9.83e7}};
     s.delay_s = 106.667e-6;
     s.radius_ratio = 0.85;
     Pi2dDesign d = design_pi2d(s);
@@ -151,14 +158,17 @@ TEST(Learning, ThePiezoScanConvergesMonotonicallyToTheLawsFixedPoint) {
     std::vector<C> ek(bins);
     for (std::size_t k = 0; k < bins; ++k) {
       C s = 0.0;
-      for (int i = 0; i < n; ++i) s += e0[static_cast<std::size_t>(i)] * std::polar(1.0, -2 * kPi * static_cast<double>(k) * i / n);
+      for (int i = 0; i < n; ++i)
+        s += e0[static_cast<std::size_t>(i)] *
+             std::polar(1.0, -2 * kPi * static_cast<double>(k) * i / n);
       const double q = law.q[k];
       ek[k] = s * (1.0 - q) / (1.0 - q + q * 0.5);
     }
     e_star.assign(n, 0.0);
     for (int i = 0; i < n; ++i) {
       double v = ek[0].real();
-      for (std::size_t k = 1; k < bins; ++k) v += 2.0 * (ek[k] * std::polar(1.0, 2 * kPi * static_cast<double>(k) * i / n)).real();
+      for (std::size_t k = 1; k < bins; ++k)
+        v += 2.0 * (ek[k] * std::polar(1.0, 2 * kPi * static_cast<double>(k) * i / n)).real();
       e_star[static_cast<std::size_t>(i)] = v / n;  // n odd: no Nyquist bin
     }
   }

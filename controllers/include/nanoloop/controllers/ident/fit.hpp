@@ -37,11 +37,10 @@
 // dynamics) shows as chi2_reduced >> 1 and as a bias the standard errors do not cover (the
 // piezo test: sigma2_1 off by 0.1 % with a standard error of 0.002 %).
 
+#include <Eigen/Dense>
 #include <limits>
 #include <string>
 #include <vector>
-
-#include <Eigen/Dense>
 
 #include "nanoloop/controllers/ident/frf.hpp"
 #include "nanoloop/controllers/pi2d.hpp"
@@ -73,7 +72,8 @@ struct FitOptions {
 };
 
 struct Parameter {
-  std::string name;  ///< "K", "w0_rad_s", "zeta", "delay_s"; "sigma2_1", "a1_1", "w2_1", ...; "mass_kg"
+  std::string
+      name;  ///< "K", "w0_rad_s", "zeta", "delay_s"; "sigma2_1", "a1_1", "w2_1", ...; "mass_kg"
   double value = 0.0;
   double std_error = 0.0;
 };
@@ -90,8 +90,8 @@ struct LineResidual {
   double freq_hz = 0.0;
   Complex measured;
   Complex model;
-  Complex weighted;  ///< ((model - measured).re / std_re, (model - measured).im / std_im)
-  double error_db = 0.0;         ///< 20 log10 |model / measured|
+  Complex weighted;       ///< ((model - measured).re / std_re, (model - measured).im / std_im)
+  double error_db = 0.0;  ///< 20 log10 |model / measured|
   double phase_error_deg = 0.0;  ///< arg(model / measured)
   bool held_out = false;         ///< a validation line, not fitted
 };
@@ -101,11 +101,11 @@ struct FitResult {
   std::vector<Parameter> parameters;  ///< fitted, in the order named above, delay last
   Eigen::MatrixXd covariance;         ///< of the parameters, same order
   // The same parameters in the design rules' types:
-  SecondOrderPlant second_order;  ///< kSecondOrder (mass_factor 1)
-  std::vector<Mode> modes;        ///< kModal, ascending natural frequency
+  SecondOrderPlant second_order;             ///< kSecondOrder (mass_factor 1)
+  std::vector<Mode> modes;                   ///< kModal, ascending natural frequency
   std::vector<ModeEstimate> mode_estimates;  ///< kModal, same order
-  double mass_kg = 0.0;           ///< kMass
-  double delay_s = 0.0;           ///< every kind; includes the hold's T/2 (header)
+  double mass_kg = 0.0;                      ///< kMass
+  double delay_s = 0.0;                      ///< every kind; includes the hold's T/2 (header)
 
   std::vector<LineResidual> residuals;  ///< fitted and held-out lines, ascending frequency
   int fitted_lines = 0;

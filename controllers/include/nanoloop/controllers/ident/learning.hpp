@@ -22,9 +22,9 @@
 // iteration (Parseval over the period), when
 //     rho = max_k |Q(k)| |1 - L(k) G_true(k)| < 1,
 // i.e. |1 - alpha G_true / G_model| < 1 on every learned line: the model's phase error below
-// 90 deg (and, with no phase error, its gain error below a factor 2/alpha). check_convergence() evaluates rho
-// against a second response (the simulator's plant, a measured FRF) before learning starts.
-// Without Q the lines above f_c would be learned with a wrong model and diverge.
+// 90 deg (and, with no phase error, its gain error below a factor 2/alpha). check_convergence()
+// evaluates rho against a second response (the simulator's plant, a measured FRF) before learning
+// starts. Without Q the lines above f_c would be learned with a wrong model and diverge.
 //
 // Reference: Bristow, Tharayil & Alleyne, "A survey of iterative learning control", IEEE Control
 // Systems Magazine 26(3), 96-114, 2006 (the Q-filtered law and its frequency-domain condition).
@@ -37,10 +37,10 @@
 namespace nanoloop::controllers::ident {
 
 struct LearningSpec {
-  int period_samples = 0;   ///< N: one period of the trajectory, 4 .. 2^22
-  double dt_s = 0.0;        ///< the loop period
-  double cutoff_hz = 0.0;   ///< f_c of Q, 0 < f_c <= fs/2
-  double gain = 1.0;        ///< alpha, 0 < alpha <= 1
+  int period_samples = 0;  ///< N: one period of the trajectory, 4 .. 2^22
+  double dt_s = 0.0;       ///< the loop period
+  double cutoff_hz = 0.0;  ///< f_c of Q, 0 < f_c <= fs/2
+  double gain = 1.0;       ///< alpha, 0 < alpha <= 1
 
   void validate() const;
 };
@@ -61,8 +61,8 @@ struct LearningLaw {
 [[nodiscard]] LearningLaw design_learning(const LearningSpec& spec, const Response& g_model);
 
 struct Convergence {
-  double rho = 0.0;        ///< max_k |Q(k)| |1 - L(k) G(k)|
-  double worst_hz = 0.0;   ///< where it is reached
+  double rho = 0.0;       ///< max_k |Q(k)| |1 - L(k) G(k)|
+  double worst_hz = 0.0;  ///< where it is reached
   [[nodiscard]] bool monotonic() const noexcept { return rho < 1.0; }
 };
 /// rho against `g` (the model itself gives 1 - alpha on the flat part of Q).
