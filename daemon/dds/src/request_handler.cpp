@@ -519,8 +519,9 @@ std::string RequestHandler::swap_in(std::size_t i, const ControllerSpec& spec,
   Command cmd;
   GateVerdict v;
   try {
-    cmd.coefficients =
-        discretize_controller(spec, design_controller(spec), config_.period_s(), a.output, a.filters);
+    const DesignedController d = design_controller(spec);
+    cmd.coefficients = discretize_controller(spec, d, config_.period_s(), a.output,
+                                             resolve_filters(a.filters, d, config_.period_s()));
     // A config that never met a backend (tests, tools) is judged on the design plant.
     const GatePlant plant =
         a.gate_plant.source.empty() ? design_gate_plant(a, "no backend model was recorded") : a.gate_plant;

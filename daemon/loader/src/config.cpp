@@ -236,7 +236,7 @@ AxisConfig read_axis(const YamlNode& n, double rate_hz) {
     throw;
   }
   try {
-    a.coefficients = discretize_controller(a.controller, a.design, 1.0 / rate_hz, a.output, a.filters);
+    a.coefficients = discretize_controller(a.controller, a.design, 1.0 / rate_hz, a.output, a.filter_sections);
   } catch (const std::invalid_argument& e) {
     if (filters) filters->fail(fmt::format("with the {} controller: {}", a.controller.method(), e.what()));
     ctl.fail(fmt::format("{} design: {}", a.controller.method(), e.what()));

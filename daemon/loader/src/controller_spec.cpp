@@ -66,11 +66,9 @@ std::vector<c::FilterSection> resolve_filters(const std::vector<FilterEntry>& fi
 c::RuntimeCoefficients discretize_controller(const ControllerSpec& spec,
                                              const DesignedController& designed, double dt_s,
                                              c::OutputLimits limits,
-                                             const std::vector<FilterEntry>& filters) {
-  const c::RuntimeCoefficients controller =
-      c::discretize(designed.two_dof, dt_s, limits, 2.0 * M_PI * spec.prewarp_hz);
-  if (filters.empty()) return controller;
-  return c::with_filters(controller, resolve_filters(filters, designed, dt_s));
+                                             const std::vector<c::FilterSection>& filters) {
+  return c::with_filters(c::discretize(designed.two_dof, dt_s, limits, 2.0 * M_PI * spec.prewarp_hz),
+                         filters);
 }
 
 }  // namespace nanoloop::daemon

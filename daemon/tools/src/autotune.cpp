@@ -58,12 +58,14 @@ std::string autotune_controller_yaml(const std::string& method, const ModelFile&
 
 AutotuneCheck check_on_measurement(const std::string& yaml, double dt_s, controllers::OutputLimits output,
                                    const std::vector<double>& freq_hz,
-                                   const std::vector<std::complex<double>>& plant, const GateFloors& floors) {
+                                   const std::vector<std::complex<double>>& plant, const GateFloors& floors,
+                                   const std::vector<FilterEntry>& filters) {
   AutotuneCheck c;
   c.yaml = yaml;
   c.spec = read_controller_text(yaml, "the autotuned controller");
   const DesignedController designed = design_controller(c.spec);
-  c.coefficients = discretize_controller(c.spec, designed, dt_s, output);
+  c.coefficients =
+      discretize_controller(c.spec, designed, dt_s, output, resolve_filters(filters, designed, dt_s));
   c.loop_gain = measured_loop_gain(freq_hz, plant, c.coefficients);
   c.verdict = judge_measured(measured_margins(freq_hz, c.loop_gain), floors);
   return c;

@@ -78,7 +78,7 @@ void add_autotune_command(CLI::App& app) {
         f.push_back(l.freq_hz);
         p.push_back(l.value);
       }
-      const AutotuneCheck check = check_on_measurement(yaml, cfg.period_s(), axis->output, f, p, cfg.gate);
+      const AutotuneCheck check = check_on_measurement(yaml, cfg.period_s(), axis->output, f, p, cfg.gate, axis->filters);
       if (a->json_out) {
         json j = identify_json(r);
         j["controller_yaml"] = yaml;

@@ -50,10 +50,10 @@ struct FilterEntry {
     const std::vector<FilterEntry>& filters, const DesignedController& designed, double dt_s);
 
 /// The designed controller as the RT loop runs it: Tustin at dt_s (prewarped at the spec's
-/// prewarp_hz), followed by the axis's filters (resolve_filters), within the output limits.
-/// Throws std::invalid_argument.
+/// prewarp_hz), followed by the filter sections (resolve_filters() of the axis's entries for this
+/// design), within the output limits. Throws std::invalid_argument.
 [[nodiscard]] controllers::RuntimeCoefficients discretize_controller(
     const ControllerSpec& spec, const DesignedController& designed, double dt_s,
-    controllers::OutputLimits limits, const std::vector<FilterEntry>& filters = {});
+    controllers::OutputLimits limits, const std::vector<controllers::FilterSection>& filters = {});
 
 }  // namespace nanoloop::daemon

@@ -46,12 +46,14 @@ struct AutotuneCheck {
   MeasuredVerdict verdict;
 };
 
-/// Designs `yaml` (read_controller_text), discretizes it at 1/dt_s within `output`, and judges
-/// the margins of L = P_measured Cy on the measured lines against `floors`.
+/// Designs `yaml` (read_controller_text), discretizes it at 1/dt_s within `output` followed by
+/// the axis's `filters` (as the daemon will run it after a select), and judges the margins of
+/// L = P_measured Cy on the measured lines against `floors`.
 [[nodiscard]] AutotuneCheck check_on_measurement(const std::string& yaml, double dt_s,
                                                  controllers::OutputLimits output,
                                                  const std::vector<double>& freq_hz,
                                                  const std::vector<std::complex<double>>& plant,
-                                                 const GateFloors& floors);
+                                                 const GateFloors& floors,
+                                                 const std::vector<FilterEntry>& filters = {});
 
 }  // namespace nanoloop::daemon
