@@ -33,6 +33,7 @@
 #include "nanoloop/daemon/config.hpp"
 #include "nanoloop/hal/fsm.hpp"
 #include "support/loop_prediction.hpp"
+#include "support/version_check.hpp"
 
 namespace {
 
@@ -681,24 +682,7 @@ TEST(Nanoloopd, WatchdogPingsStopWhenTheRtLoopStalls) {
 }
 
 TEST(Nanoloopd, VersionIsTheProjectVersionAndTheGitRevisionItWasBuiltFrom) {
-  const Result r = run(kBin + " --version");
-  ASSERT_EQ(r.code, 0) << r.out;
-  const std::string prefix = std::string("nanoloopd ") + NANOLOOP_PROJECT_VERSION + " (git ";
-  ASSERT_EQ(r.out.rfind(prefix, 0), 0u) << r.out;
-  const std::size_t end = r.out.find(')', prefix.size());
-  ASSERT_NE(end, std::string::npos) << r.out;
-  std::string rev = r.out.substr(prefix.size(), end - prefix.size());
-  const std::string git = "git -C " + std::string(NANOLOOP_SOURCE_DIR) + " ";
-  const Result head = run(git + "rev-parse --verify -q HEAD");
-  if (head.code != 0) {
-    EXPECT_EQ(rev, "unknown") << "not a git checkout";
-    return;
-  }
-  if (rev.ends_with("-dirty")) rev.resize(rev.size() - 6);
-  // `git describe` output names a commit: the one checked out when it was built.
-  const Result named = run(git + "rev-parse --verify -q '" + rev + "^{commit}'");
-  EXPECT_EQ(named.code, 0) << rev;
-  EXPECT_EQ(named.out, head.out) << "built from " << rev << ", checked out now " << head.out;
+  nanoloop::test::expect_version_names_the_checkout(run, kBin, "nanoloopd", NANOLOOP_PROJECT_VERSION, NANOLOOP_SOURCE_DIR);
 }
 
 // A sensor dropout from t = 0.5 s on axis x: the sample is stale from cycle 25000 (0.5 s at

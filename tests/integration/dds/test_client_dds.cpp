@@ -40,6 +40,7 @@
 
 #include "nanoloop/daemon/config.hpp"
 #include "support/loop_prediction.hpp"
+#include "support/version_check.hpp"
 namespace {
 
 using nlohmann::json;
@@ -827,24 +828,7 @@ TEST(ClientDds, GlobalOptionsWorkBeforeTheVerbAsAfterItAndFromTheEnvironment) {
 }
 
 TEST(Client, VersionIsTheProjectVersionAndTheGitRevisionItWasBuiltFrom) {
-  const Result r = run(kClientBin + " --version");
-  ASSERT_EQ(r.code, 0) << r.all();
-  const std::string prefix = std::string("nanoloop ") + NANOLOOP_PROJECT_VERSION + " (git ";
-  ASSERT_EQ(r.out.rfind(prefix, 0), 0u) << r.all();
-  const std::size_t end = r.out.find(')', prefix.size());
-  ASSERT_NE(end, std::string::npos) << r.out;
-  std::string rev = r.out.substr(prefix.size(), end - prefix.size());
-  const std::string git = "git -C " + std::string(NANOLOOP_SOURCE_DIR) + " ";
-  const Result head = run(git + "rev-parse --verify -q HEAD");
-  if (head.code != 0) {
-    EXPECT_EQ(rev, "unknown") << "not a git checkout";
-    return;
-  }
-  if (rev.ends_with("-dirty")) rev.resize(rev.size() - 6);
-  // `git describe` output names a commit: the one checked out when it was built.
-  const Result named = run(git + "rev-parse --verify -q '" + rev + "^{commit}'");
-  EXPECT_EQ(named.code, 0) << rev;
-  EXPECT_EQ(named.out, head.out) << "built from " << rev << ", checked out now " << head.out;
+  nanoloop::test::expect_version_names_the_checkout(run, kClientBin, "nanoloop", NANOLOOP_PROJECT_VERSION, NANOLOOP_SOURCE_DIR);
 }
 
 // A 20 mrad step on the FSM: the reference slews at limits.slew (2 mrad per 20 us cycle) while
