@@ -2,6 +2,7 @@
 // (paper 000 section III-C): identify, fit, design PID-alpha from the fit, check the margins on
 // the measured response. Truth from the simulator's configuration and the paper's design rule.
 #include <gtest/gtest.h>
+#include <unistd.h>
 #include <sys/wait.h>
 
 #include <array>
@@ -22,7 +23,9 @@ struct CliRun {
 };
 
 CliRun run(const std::string& args) {
-  const std::string errfile = ::testing::TempDir() + "nanoloop_autotune_stderr.txt";
+  // One file per test process: ctest runs the tests of this binary in parallel.
+  const std::string errfile = ::testing::TempDir() + "nanoloop_autotune_stderr_" + std::to_string(getpid()) + "_" +
+                            ::testing::UnitTest::GetInstance()->current_test_info()->name() + ".txt";
   const std::string cmd = std::string(NANOLOOP_BIN) + " " + args + " 2>" + errfile;
   CliRun r;
   FILE* p = popen(cmd.c_str(), "r");

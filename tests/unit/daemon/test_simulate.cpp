@@ -3,6 +3,7 @@
 #include "nanoloop/daemon/simulate_command.hpp"
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 #include <sys/wait.h>
 
 #include <algorithm>
@@ -291,7 +292,9 @@ struct CliRun {
 };
 
 CliRun run_cli(const std::string& args) {
-  const std::string err = ::testing::TempDir() + "nanoloop_simulate_stderr.txt";
+  // One file per test process: ctest runs the tests of this binary in parallel.
+  const std::string err = ::testing::TempDir() + "nanoloop_simulate_stderr_" + std::to_string(getpid()) + "_" +
+                            ::testing::UnitTest::GetInstance()->current_test_info()->name() + ".txt";
   CliRun r;
   FILE* p = popen((std::string(NANOLOOP_BIN) + " " + args + " 2>" + err).c_str(), "r");
   std::array<char, 4096> buf{};
