@@ -23,5 +23,13 @@
         <Peer Address="127.0.0.1"/>
       </Peers>
     </Discovery>
+    <Internal>
+      <!-- The largest sample Cyclone reassembles and forwards, either direction. nanoloop's
+           largest legitimate sample is a full Telemetry batch (4096 samples of 8 axes, 1.97 MB
+           serialized); everything else is below 70 kB. Without this bound a peer could make
+           every participant reassemble samples of up to 2 GB before the typed (bounded)
+           deserialization drops them. -->
+      <MaxSampleSize>4MiB</MaxSampleSize>
+    </Internal>
   </Domain>
 </CycloneDDS>

@@ -16,3 +16,10 @@ target_compile_definitions(integration_test_client_dds PRIVATE
   NANOLOOP_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   NANOLOOP_PROJECT_VERSION="${PROJECT_VERSION}")
 add_dependencies(integration_test_client_dds nanoloopd nanoloop)
+
+# The loopback config's MaxSampleSize bounds what a peer can make Cyclone reassemble.
+add_test(NAME dds.MaxSampleSizeDropsOversizeSamplesFromAPeer
+  COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/max_sample_size.sh ${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml
+    ${CMAKE_CURRENT_BINARY_DIR}/max-sample-size)
+set_tests_properties(dds.MaxSampleSizeDropsOversizeSamplesFromAPeer PROPERTIES
+  SKIP_RETURN_CODE 77 LABELS "integration;dds" TIMEOUT 60)
