@@ -15,10 +15,29 @@ set(NANOLOOP_UDEV_RULES_DIR "lib/udev/rules.d" CACHE STRING
   "Where the udev rule for the RT devices is installed (relative: below CMAKE_INSTALL_PREFIX)")
 
 set(NANOLOOPD_EXECUTABLE "${CMAKE_INSTALL_FULL_BINDIR}/nanoloopd")
-set(units nanoloopd.service nanoloopd@.service)
+# One template, two units: nanoloopd.service (one setup, /etc/nanoloop/nanoloopd.yaml) and the
+# instance template nanoloopd@.service (nanoloopd@NAME: /etc/nanoloop/NAME.yaml). Only these
+# lines differ between them; every other setting is written once.
 set(generated_units "")
-foreach(unit IN LISTS units)
-  configure_file(${unit}.in ${CMAKE_CURRENT_BINARY_DIR}/${unit} @ONLY)
+foreach(unit IN ITEMS nanoloopd.service nanoloopd@.service)
+  if(unit STREQUAL "nanoloopd.service")
+    set(NANOLOOP_UNIT_HEADER "# nanoloopd: nanoloop's real-time feedback loop (one SCHED_FIFO thread at 30-50 kHz).
+# Several setups on one PC: use the instance template nanoloopd@.service instead.")
+    set(NANOLOOP_UNIT_NAME "nanoloopd.service")
+    set(NANOLOOP_UNIT_DESCRIPTION "")
+    set(NANOLOOP_UNIT_CONFIG "nanoloopd")
+    set(NANOLOOP_UNIT_STATE "nanoloop")
+    set(NANOLOOP_UNIT_RUNTIME "nanoloop")
+  else()
+    set(NANOLOOP_UNIT_HEADER "# nanoloopd@NAME: one nanoloop setup of several on this PC, configured by /etc/nanoloop/NAME.yaml
+# (systemctl enable --now nanoloopd@NAME). Each config must pin its loop to its own CPU.")
+    set(NANOLOOP_UNIT_NAME "nanoloopd@NAME.service")
+    set(NANOLOOP_UNIT_DESCRIPTION " (%i)")
+    set(NANOLOOP_UNIT_CONFIG "%i")
+    set(NANOLOOP_UNIT_STATE "nanoloop/%i")
+    set(NANOLOOP_UNIT_RUNTIME "nanoloop-%i")
+  endif()
+  configure_file(nanoloopd.service.in ${CMAKE_CURRENT_BINARY_DIR}/${unit} @ONLY)
   list(APPEND generated_units ${CMAKE_CURRENT_BINARY_DIR}/${unit})
 endforeach()
 # For tests/integration/systemd, which verifies the generated units.

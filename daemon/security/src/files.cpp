@@ -19,6 +19,7 @@
 #include <memory>
 #include <regex>
 #include <sstream>
+#include "nanoloop/daemon/security/network.hpp"
 #include "xml_escape.hpp"
 
 namespace nanoloop::daemon::security {
@@ -274,89 +275,24 @@ std::string cyclone_security_xml(const SecurityFiles& f) {
       uri(f.identity_ca), uri(f.certificate), uri(f.private_key), uri(f.permissions_ca), uri(f.governance), uri(f.permissions));
 }
 
-namespace {
-
-bool loopback_address(std::string a) {
-  if (a == "lo" || a == "localhost" || a == "::1" || a == "[::1]") return true;
-  const std::size_t colon = a.rfind(':');
-  if (colon != std::string::npos && a.find('.') != std::string::npos) a = a.substr(0, colon);  // 127.0.0.1:7400
-  return a.rfind("127.", 0) == 0;
-}
-
-// The XML texts of a CYCLONEDDS_URI value: files read, inline XML as it is.
-std::vector<std::string> config_texts(const std::string& uri, std::string* why) {
-  std::vector<std::string> out;
-  std::size_t from = 0;
-  while (from <= uri.size()) {
-    std::size_t end = uri.size();
-    std::string rest = uri.substr(from);
-    const std::size_t lead = rest.find_first_not_of(" \t\r\n");
-    if (lead == std::string::npos) break;
-    rest = rest.substr(lead);
-    std::string item;
-    if (rest.front() == '<') {
-      // Inline XML runs to the comma after its closing tag.
-      const std::size_t close = rest.find("</CycloneDDS>");
-      const std::size_t stop = close == std::string::npos ? rest.find(',') : rest.find(',', close);
-      item = rest.substr(0, stop);
-      end = stop == std::string::npos ? uri.size() : from + lead + stop;
-      out.push_back(item);
-    } else {
-      const std::size_t stop = rest.find(',');
-      item = rest.substr(0, stop);
-      end = stop == std::string::npos ? uri.size() : from + lead + stop;
-      const std::string path = item.rfind("file://", 0) == 0 ? item.substr(7) : item;
-      std::ifstream f(path);
-      if (!f) {
-        if (why != nullptr) *why = fmt::format("{} cannot be read", path);
-        return {};
-      }
-      std::ostringstream s;
-      s << f.rdbuf();
-      out.push_back(s.str());
-    }
-    from = end + 1;
-  }
-  return out;
-}
-
-}  // namespace
-
 bool loopback_only(const std::string& cyclonedds_uri, std::string* why) {
   auto no = [why](const std::string& reason) {
     if (why != nullptr) *why = reason;
     return false;
   };
-  std::string read_problem;
-  const std::vector<std::string> texts = config_texts(cyclonedds_uri, &read_problem);
-  if (!read_problem.empty()) return no(read_problem);
-  if (texts.empty()) return no("no network config (CYCLONEDDS_URI unset): Cyclone picks a LAN interface and multicasts");
-  static const std::regex comment("<!--[\\s\\S]*?-->");
-  static const std::regex iface("<NetworkInterface\\b([^>]*)/?>");
-  static const std::regex attr("\\b(name|address)\\s*=\\s*\"([^\"]*)\"");
-  static const std::regex old_iface("<NetworkInterfaceAddress>\\s*([^<]*?)\\s*</NetworkInterfaceAddress>");
-  static const std::regex peer("<Peer\\b[^>]*\\bAddress\\s*=\\s*\"([^\"]*)\"");
-  int interfaces = 0;
-  for (const std::string& raw : texts) {
-    const std::string t = std::regex_replace(raw, comment, "");
-    for (auto it = std::sregex_iterator(t.begin(), t.end(), iface); it != std::sregex_iterator(); ++it) {
-      const std::string attrs = (*it)[1].str();
-      bool named = false;
-      for (auto a = std::sregex_iterator(attrs.begin(), attrs.end(), attr); a != std::sregex_iterator(); ++a) {
-        named = true;
-        if (!loopback_address((*a)[2].str())) return no(fmt::format("it uses the interface {}", (*a)[2].str()));
-      }
-      if (!named) return no("a NetworkInterface without name or address (autodetermine) picks a LAN interface");
-      ++interfaces;
-    }
-    for (auto it = std::sregex_iterator(t.begin(), t.end(), old_iface); it != std::sregex_iterator(); ++it) {
-      if (!loopback_address((*it)[1].str())) return no(fmt::format("it uses the interface {}", (*it)[1].str()));
-      ++interfaces;
-    }
-    for (auto it = std::sregex_iterator(t.begin(), t.end(), peer); it != std::sregex_iterator(); ++it)
-      if (!loopback_address((*it)[1].str())) return no(fmt::format("it has the discovery peer {}", (*it)[1].str()));
+  NetworkConfig net;
+  try {
+    net = read_network_config(cyclonedds_uri);
+  } catch (const SecurityError& e) {
+    return no(e.what());
   }
-  if (interfaces == 0) return no("it names no network interface: Cyclone picks a LAN interface");
+  if (net.empty) return no("no network config (CYCLONEDDS_URI unset): Cyclone picks a LAN interface and multicasts");
+  if (net.autodetermine) return no("a NetworkInterface without name or address (autodetermine) picks a LAN interface");
+  for (const std::string& i : net.interfaces)
+    if (!loopback_address(i)) return no(fmt::format("it uses the interface {}", i));
+  for (const std::string& p : net.peers)
+    if (!loopback_address(p)) return no(fmt::format("it has the discovery peer {}", p));
+  if (net.interfaces.empty()) return no("it names no network interface: Cyclone picks a LAN interface");
   return true;
 }
 

@@ -39,6 +39,7 @@
 #include "nanoloop/daemon/supervisor.hpp"
 #include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/version.hpp"
+#include "nanoloop/daemon/security/network.hpp"
 #include "nanoloop/daemon/log_limiter.hpp"
 #include "nanoloop/hal/registry.hpp"
 
@@ -52,7 +53,16 @@ int main(int argc, char** argv) {
   double duration_s = 0.0;
   int domain = -1;
   bool check_only = false;
-  app.add_option("--config", config_file, "configuration file (YAML)")->required();
+  std::string ip_policy_file;
+  std::vector<std::string> ip_allow;
+  auto* config_opt = app.add_option("--config", config_file, "configuration file (YAML)");
+  auto* policy_opt = app.add_option(
+      "--ip-policy", ip_policy_file,
+      "print the systemd drop-in (IPAddressAllow=) that lets the unit reach exactly the peers of this Cyclone "
+      "DDS config file, and exit (README \"Running as a service\")");
+  app.add_option("--allow", ip_allow, "with --ip-policy: also allow this address prefix (e.g. 10.0.0.0/24)")
+      ->needs(policy_opt);
+  policy_opt->excludes(config_opt);
   app.add_option("--stats-json", stats_file, "on exit, write cycles, overruns, faults and loop timing here");
   app.add_option("--run", script_text, "actions to run once the loop runs, e.g. \"arm all; move x step:amplitude=1e-4\"");
   app.add_option("--run-file", script_file, "the same, from a file");
@@ -64,6 +74,21 @@ int main(int argc, char** argv) {
                "verdicts and exit: 0 if it would run, 78 if not; no hardware is opened");
   app.set_version_flag("--version", nl::version_text("nanoloopd"), "print the version and git revision, and exit");
   CLI11_PARSE(app, argc, argv);
+  if (!ip_policy_file.empty()) {
+    try {
+      const std::string uri = ip_policy_file.rfind("file://", 0) == 0 ? ip_policy_file : "file://" + ip_policy_file;
+      fmt::print("{}", nl::security::ip_policy_dropin(nl::security::read_network_config(uri), ip_allow,
+                                                      ip_policy_file));
+      return 0;
+    } catch (const std::exception& e) {
+      fmt::print(stderr, "nanoloopd --ip-policy: {}\n", e.what());
+      return 78;
+    }
+  }
+  if (config_file.empty()) {
+    fmt::print(stderr, "nanoloopd: --config is required (or --ip-policy FILE, --version, --help)\n");
+    return 64;
+  }
   const auto t_main = Clock::now();
 
   auto log = spdlog::stderr_color_mt("nanoloopd");

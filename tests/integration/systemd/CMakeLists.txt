@@ -14,3 +14,11 @@ set_tests_properties(systemd.UnitsPassVerifyAndSecurityIsReported PROPERTIES
   SKIP_RETURN_CODE 77
   LABELS "integration;systemd"
   TIMEOUT 60)
+
+# nanoloopd --ip-policy: the IPAddressAllow= drop-in from a Cyclone config's peers.
+add_test(NAME systemd.IpPolicyAllowsExactlyTheConfiguredPeers
+  COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/ip_policy.sh $<TARGET_FILE:nanoloopd>
+    ${CMAKE_CURRENT_BINARY_DIR}/ip-policy ${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml ${units})
+set_tests_properties(systemd.IpPolicyAllowsExactlyTheConfiguredPeers PROPERTIES
+  LABELS "integration;systemd"
+  TIMEOUT 60)
