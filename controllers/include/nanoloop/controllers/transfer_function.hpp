@@ -29,7 +29,6 @@ class TransferFunction {
   /// The dead time replaced by its [n/n] Pade approximant (paper 002 eqs 16-17).
   [[nodiscard]] TransferFunction pade(int order) const;
   [[nodiscard]] std::vector<Complex> poles() const { return den_.roots(); }
-  [[nodiscard]] std::vector<Complex> zeros() const { return num_.roots(); }
   [[nodiscard]] double dc_gain() const noexcept;
 
   /// Series and parallel connection; dead times add in series and must agree in parallel.

@@ -72,7 +72,6 @@ class YamlNode {
 
   // --- sequences ----------------------------------------------------------------------------
   [[nodiscard]] std::vector<YamlNode> sequence() const;
-  [[nodiscard]] bool is_sequence() const { return node_.IsSequence(); }
   [[nodiscard]] bool is_map() const { return node_.IsMap(); }
 
   [[nodiscard]] const std::string& path() const noexcept { return path_; }

@@ -27,7 +27,6 @@ class PointMass {
 
   [[nodiscard]] controllers::TransferFunction continuous_model() const;
   [[nodiscard]] const PointMassSpec& spec() const noexcept { return spec_; }
-  [[nodiscard]] const DelayedLti& lti() const noexcept { return lti_; }
 
  private:
   PointMassSpec spec_;

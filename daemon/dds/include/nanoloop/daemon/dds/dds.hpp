@@ -208,10 +208,6 @@ class Writer {
   [[nodiscard]] dds_return_t try_write(const T& sample) const noexcept {
     return dds_write(writer_.get(), &sample);
   }
-  /// Readers currently matched (discovered, QoS compatible).
-  [[nodiscard]] std::uint32_t matched_readers() const {
-    return detail::matched(writer_.get(), true);
-  }
   /// Waits until at least n readers are matched; false on timeout.
   [[nodiscard]] bool wait_for_readers(std::uint32_t n, std::chrono::milliseconds timeout) const {
     return detail::wait_matched(writer_.get(), true, n, timeout);
@@ -270,10 +266,6 @@ class Reader {
       if (static_cast<std::size_t>(n) < want) break;
     }
     return handed;
-  }
-  /// Writers currently matched.
-  [[nodiscard]] std::uint32_t matched_writers() const {
-    return detail::matched(reader_.get(), false);
   }
   [[nodiscard]] bool wait_for_writers(std::uint32_t n, std::chrono::milliseconds timeout) const {
     return detail::wait_matched(reader_.get(), false, n, timeout);
