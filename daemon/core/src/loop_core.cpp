@@ -90,6 +90,7 @@ double LoopCore::measurement(std::size_t i) const noexcept { return inputs_[axes
 
 void LoopCore::apply(const Command& c) noexcept {
   record_.last_command_id = c.id;
+  if (c.kind == Command::Kind::kStartExcitation && c.axis < axes_.size()) ++axes_[c.axis].excitation_starts;
   if (c.axis >= axes_.size() || stopping_) {
     ++counters_.commands_ignored;
     return;
@@ -312,6 +313,7 @@ void LoopCore::step(std::int64_t due_ns) noexcept {
     a.output = u;
     outputs_[a.actuator] = u;
     r.excitation_engaged = a.excitation.engaged();
+    r.excitation_starts = a.excitation_starts;
     if (a.monitor.model().enabled()) a.monitor.advance(u);  // the output actually written
     r.state = a.state;
     r.cause = a.cause;

@@ -103,6 +103,7 @@ RequestHandler::RequestHandler(const Config& config, LatestFn latest, CommandPro
     limits_.push_back(a.limits);
     specs_.push_back(a.controller);
   }
+  excitations_.resize(config_.axes.size());
 }
 
 bool RequestHandler::for_me(const char* daemon) {
@@ -156,6 +157,7 @@ std::optional<Outcome> RequestHandler::on_command(const nanoloop_msg_Command& c,
 
 Outcome RequestHandler::run_deferred(const DeferredCommand& d) {
   return judge([&] {
+    if (d.kind == nanoloop_msg_START_EXCITATION) return start_excitation(d.axis, d.args, d.request_id);
     return d.kind == nanoloop_msg_TUNE ? tune(d.axis, d.args, d.request_id, d.force)
                                        : select_controller(d.axis, d.args, d.request_id, d.force);
   });
@@ -425,8 +427,8 @@ Outcome RequestHandler::command(const nanoloop_msg_Command& m,
       kind > static_cast<int>(nanoloop_msg_RELEASE_LEASE))
     reject(ReplyCode::kMalformed,
            fmt::format("command: kind {} is not one of arm, disarm, reset-fault, tune, set-limits, "
-                       "stop-trajectory, select-controller, acquire-lease, renew-lease, "
-                       "release-lease",
+                       "stop-trajectory, select-controller, start-excitation, stop-excitation, "
+                       "acquire-lease, renew-lease, release-lease",
                        kind));
   if (m.kind == nanoloop_msg_ACQUIRE_LEASE || m.kind == nanoloop_msg_RENEW_LEASE ||
       m.kind == nanoloop_msg_RELEASE_LEASE)
@@ -435,7 +437,7 @@ Outcome RequestHandler::command(const nanoloop_msg_Command& m,
   const std::string axis = str_of(m.axis);
   const std::string args = str_of(m.args);
   const std::string client = str_of(m.client);
-  if (!accepts_all_axes(m.kind)) {  // tune, set-limits, select-controller: one axis
+  if (!accepts_all_axes(m.kind)) {  // tune, set-limits, select-controller, *-excitation: one axis
     if (axis == kAllAxes)
       reject(ReplyCode::kUnknownAxis,
              fmt::format("{}: axis 'all' is not allowed (one axis: {})", name, axis_names(config_)));
@@ -448,6 +450,8 @@ Outcome RequestHandler::command(const nanoloop_msg_Command& m,
     if (m.kind == nanoloop_msg_TUNE) return tune(i, args, m.request_id, m.force);
     if (m.kind == nanoloop_msg_SELECT_CONTROLLER)
       return select_controller(i, args, m.request_id, m.force);
+    if (m.kind == nanoloop_msg_START_EXCITATION) return start_excitation(i, args, m.request_id);
+    if (m.kind == nanoloop_msg_STOP_EXCITATION) return stop_excitation(i, args, m.request_id);
     return set_limits(i, args, m.request_id);
   }
   const std::vector<std::size_t> axes = axes_of(axis, name.c_str());
@@ -610,6 +614,119 @@ Outcome RequestHandler::set_limits(std::size_t i, const std::string& args, std::
   limits_[i] = next;
   return {ReplyCode::kOk,
           fmt::format("ok: {} reference {} slew {}", a.name, limits_text(next), next.slew_per_s)};
+}
+
+// ---- identification excitation ----------------------------------------------------------
+
+const ExcitationPlan* RequestHandler::excitation_plan(std::size_t axis) const {
+  const std::lock_guard lock(excitation_mu_);
+  return excitations_.at(axis).plan.get();
+}
+
+Outcome RequestHandler::start_excitation(std::size_t i, const std::string& args, std::uint64_t id) {
+  const AxisConfig& a = config_.axes[i];
+  const std::string what = fmt::format("start-excitation {}", a.name);
+  // "SPEC [point=P]": the spec is the first word (its grammar has no spaces), then key=value.
+  const std::size_t b = args.find_first_not_of(" \t");
+  if (b == std::string::npos)
+    reject(ReplyCode::kMalformed,
+           fmt::format("{}: no excitation given (args: SPEC [point=plant-input|reference|open-loop], SPEC one of: "
+                       "{})",
+                       what, excitation_grammar()));
+  const std::size_t e = std::min(args.find_first_of(" \t", b), args.size());
+  const std::string spec = args.substr(b, e - b);
+  ExcitationPoint point = ExcitationPoint::kPlantInput;
+  for (const KeyValue& kv : parse_key_values(std::string_view(args).substr(e), what)) {
+    if (kv.key != "point")
+      reject(ReplyCode::kMalformed,
+             fmt::format("{}: unknown key '{}' after the spec (allowed: point)", what, sanitize(kv.key)));
+    try {
+      point = parse_excitation_point(kv.value);
+    } catch (const std::invalid_argument& ex) {
+      reject(ReplyCode::kMalformed, fmt::format("{}: {}", what, sanitize(ex.what(), kMaxMessage)));
+    }
+  }
+  const CycleRecord r = latest_();
+  if (r.axes[i].state != AxisState::kRunning)
+    reject(ReplyCode::kWrongState, not_running("start-excitation", a.name, r, i));
+  const std::lock_guard lock(excitation_mu_);
+  ExcitationRun& run = excitations_[i];
+  // The loop may still point into the previous plan: until it has taken every start pushed and
+  // has no run engaged, that plan stays and no new one is started.
+  if (r.axes[i].excitation_engaged || r.axes[i].excitation_starts < run.pushed)
+    reject(ReplyCode::kWrongState,
+           fmt::format("{}: an excitation run is already engaged on the axis ({}): stop-excitation {} first, or "
+                       "wait for it to end",
+                       what, run.plan ? sanitize(run.plan->spec) : std::string("started before"), a.name));
+  std::unique_ptr<ExcitationPlan> plan;
+  try {
+    plan = std::make_unique<ExcitationPlan>(parse_excitation(spec, config_.rate_hz));
+  } catch (const std::exception& ex) {
+    reject(ReplyCode::kMalformed, fmt::format("{}: {}", what, sanitize(ex.what(), kMaxMessage)));
+  }
+  const controllers::OutputLimits& out = a.output;
+  const bool bounded = std::isfinite(out.min) && std::isfinite(out.max);
+  if (point == ExcitationPoint::kOpenLoop && !bounded)
+    reject(ReplyCode::kOutOfRange,
+           fmt::format("{}: point=open-loop needs finite output limits (limits.output), and the axis has [{}, {}] "
+                       "(allowed without them: point=plant-input or point=reference)",
+                       what, out.min, out.max));
+  // d is symmetric about 0 (every kind): from where the axis is now, +-peak must stay inside
+  // the range it is added in, or the run is clamped (and trips on saturation) from its start.
+  const double peak = plan->amplitude_peak;
+  if (point == ExcitationPoint::kReference) {
+    const AxisLimits& l = limits_[i];
+    const double ref = r.axes[i].sample.reference;
+    if (ref - peak < l.ref_min || ref + peak > l.ref_max)
+      reject(ReplyCode::kOutOfRange,
+             fmt::format("{}: amplitude: the peak {} of d around the reference {} spans [{}, {}], outside the "
+                         "reference limits {} (allowed: a peak of at most {})",
+                         what, peak, ref, ref - peak, ref + peak, limits_text(l),
+                         std::max(0.0, std::min(ref - l.ref_min, l.ref_max - ref))));
+  } else if (bounded) {
+    const double u = r.axes[i].sample.output;
+    if (u - peak < out.min || u + peak > out.max)
+      reject(ReplyCode::kOutOfRange,
+             fmt::format("{}: amplitude: the peak {} of d around the output {} spans [{}, {}], outside the output "
+                         "limits [{}, {}] (allowed: a peak of at most {})",
+                         what, peak, u, u - peak, u + peak, out.min, out.max,
+                         std::max(0.0, std::min(u - out.min, out.max - u))));
+  }
+  const auto fade = static_cast<std::uint32_t>(std::max(1L, std::lround(kExcitationFadeS * config_.rate_hz)));
+  Command cmd;
+  cmd.kind = Command::Kind::kStartExcitation;
+  cmd.axis = static_cast<std::uint8_t>(i);
+  cmd.id = id;
+  cmd.excitation = plan->excitation(point, fade);
+  // The old plan goes only now: the loop took its start and has ended its run (checked above).
+  run.plan = std::move(plan);
+  try {
+    push_all({cmd});
+  } catch (const Rejection&) {
+    run.plan.reset();  // not pushed: the loop never saw it
+    throw;
+  }
+  ++run.pushed;
+  const ExcitationPlan& p = *run.plan;
+  return {ReplyCode::kOk,
+          fmt::format("ok: {} excitation at the {}: {}; {} samples, {:.6g} s", a.name, to_string(point),
+                      sanitize(p.describe(), kMaxMessage / 2), p.cycles(), p.duration_s())};
+}
+
+Outcome RequestHandler::stop_excitation(std::size_t i, const std::string& args, std::uint64_t id) {
+  const AxisConfig& a = config_.axes[i];
+  if (!blank(args))
+    reject(ReplyCode::kMalformed,
+           fmt::format("stop-excitation {}: takes no args, got '{}'", a.name, sanitize(args)));
+  const CycleRecord r = latest_();
+  Command cmd;
+  cmd.kind = Command::Kind::kStopExcitation;
+  cmd.axis = static_cast<std::uint8_t>(i);
+  cmd.id = id;
+  push_all({cmd});
+  return {ReplyCode::kOk, r.axes[i].excitation_engaged
+                              ? fmt::format("ok: {} excitation fading out", a.name)
+                              : fmt::format("ok: {} had no excitation playing", a.name)};
 }
 
 }  // namespace nanoloop::daemon::dds

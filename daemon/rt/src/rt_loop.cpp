@@ -19,6 +19,8 @@ struct Snapshot {
   std::array<double, kMaxAxes> reference{};
   std::array<double, kMaxAxes> measurement{};
   std::array<double, kMaxAxes> output{};
+  std::array<bool, kMaxAxes> excitation_engaged{};
+  std::array<std::uint64_t, kMaxAxes> excitation_starts{};
   LoopCounters counters{};
 };
 }  // namespace
@@ -174,6 +176,8 @@ void RtLoop::thread_main() {
       snap.reference[i] = rec.axes[i].sample.reference;
       snap.measurement[i] = rec.axes[i].sample.measurement;
       snap.output[i] = rec.axes[i].sample.output;
+      snap.excitation_engaged[i] = rec.axes[i].excitation_engaged;
+      snap.excitation_starts[i] = rec.axes[i].excitation_starts;
     }
     snap.counters = core_->counters();
     latest_->value.store(snap);
@@ -205,6 +209,8 @@ CycleRecord RtLoop::latest() const noexcept {
     r.axes[i].sample.reference = s.reference[i];
     r.axes[i].sample.measurement = s.measurement[i];
     r.axes[i].sample.output = s.output[i];
+    r.axes[i].excitation_engaged = s.excitation_engaged[i];
+    r.axes[i].excitation_starts = s.excitation_starts[i];
   }
   return r;
 }

@@ -12,7 +12,9 @@
 #include <regex>
 #include <memory>
 
+#include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/dds/request_handler.hpp"
+#include "nanoloop/daemon/excitation_spec.hpp"
 
 namespace nanoloop::daemon::dds {
 namespace {
@@ -350,7 +352,8 @@ TEST_F(RequestHandlerTest, EveryKindOfBadSampleIsRejectedWithItsMessageAndPushes
        [](R& t) { return t.command(raw_kind(42), "x"); },
        ReplyCode::kMalformed,
        "command: kind 42 is not one of arm, disarm, reset-fault, tune, set-limits, "
-       "stop-trajectory, select-controller, acquire-lease, renew-lease, release-lease"},
+       "stop-trajectory, select-controller, start-excitation, stop-excitation, acquire-lease, "
+       "renew-lease, release-lease"},
       {"arm unknown axis",
        kD,
        kD,
@@ -999,6 +1002,223 @@ TEST_F(RequestHandlerTest, ADeferredSelectIsAdmittedOnTheReaderAndDesignedWhenRu
   ASSERT_TRUE(r.has_value());
   EXPECT_FALSE(d.has_value());
   EXPECT_EQ(r->code, ReplyCode::kUnknownAxis);
+}
+
+// ---- start-excitation / stop-excitation ----------------------------------------------------
+
+// What the excitation parser says of a spec at the config's 50 kHz: the Reply carries it.
+std::string excitation_error(const std::string& spec) {
+  try {
+    (void)parse_excitation(spec, 50000.0);
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+  return "(the parser accepted it)";
+}
+
+// A multisine of 20 lines 100..5000 Hz, 0.02 A peak, 3 periods of 0.01 s at 50 kHz: 1500 samples.
+const std::string kSpec = "multisine:f-min=100,f-max=5000,lines=20,amplitude=0.02,periods=3,period-s=0.01,transient=1";
+
+TEST_F(RequestHandlerTest, StartExcitationArgsAreParsedAndEveryBadOneIsRefusedByName) {
+  using K = nanoloop_msg_CommandKind;
+  const K start = nanoloop_msg_START_EXCITATION;
+  struct Case {
+    std::string args;
+    ReplyCode code;
+    std::string message;
+  };
+  const std::vector<Case> cases = {
+      {"", ReplyCode::kMalformed,
+       "start-excitation x: no excitation given (args: SPEC [point=plant-input|reference|open-loop], SPEC one of: " +
+           excitation_grammar() + ")"},
+      {"multisine:f-min=10", ReplyCode::kMalformed, "start-excitation x: " + excitation_error("multisine:f-min=10")},
+      {"wobble:amplitude=1", ReplyCode::kMalformed, "start-excitation x: " + excitation_error("wobble:amplitude=1")},
+      {kSpec + " point=sideways", ReplyCode::kMalformed,
+       "start-excitation x: " + [] {
+         try {
+           (void)parse_excitation_point("sideways");
+         } catch (const std::exception& e) {
+           return std::string(e.what());
+         }
+         return std::string("(accepted)");
+       }()},
+      {kSpec + " place=reference", ReplyCode::kMalformed,
+       "start-excitation x: unknown key 'place' after the spec (allowed: point)"},
+      // 3 A of peak on a +-2 A amplifier, from an output of 0
+      {"multisine:f-min=100,f-max=5000,lines=20,amplitude=3,periods=3,period-s=0.01", ReplyCode::kOutOfRange,
+       "start-excitation x: amplitude: the peak 3 of d around the output 0 spans [-3, 3], outside the output limits "
+       "[-2, 2] (allowed: a peak of at most 2)"},
+      // 0.03 rad of peak at the reference, inside +-0.0262 rad
+      {"multisine:f-min=100,f-max=5000,lines=20,amplitude=0.03,periods=3,period-s=0.01 point=reference",
+       ReplyCode::kOutOfRange,
+       "start-excitation x: amplitude: the peak 0.03 of d around the reference 0 spans [-0.03, 0.03], outside the "
+       "reference limits [-0.0262, 0.0262] (allowed: a peak of at most 0.0262)"},
+      {"", ReplyCode::kMalformed, "stop-excitation x: takes no args, got 'now'"},
+  };
+  for (std::size_t k = 0; k < cases.size(); ++k) {
+    const Case& c = cases[k];
+    const bool stop = k + 1 == cases.size();
+    const std::optional<Outcome> o = stop ? command(nanoloop_msg_STOP_EXCITATION, "x", "now") : command(start, "x", c.args);
+    ASSERT_TRUE(o.has_value()) << c.args;
+    EXPECT_EQ(o->code, c.code) << c.args << ": " << o->message;
+    EXPECT_EQ(o->message, c.message) << c.args;
+  }
+  EXPECT_TRUE(fake_.pushed.empty());
+  EXPECT_EQ(handler_.excitation_plan(0), nullptr);
+  // Not RUNNING: the state, and what to do.
+  set_state(AxisState::kDisabled, AxisState::kRunning);
+  std::optional<Outcome> o = command(start, "x", kSpec);
+  EXPECT_EQ(o->code, ReplyCode::kWrongState);
+  EXPECT_EQ(o->message, "start-excitation x: the axis is DISABLED, RUNNING is needed (arm it first)");
+  set_state(AxisState::kFault, AxisState::kRunning, FaultCause::kSaturation);
+  o = command(start, "x", kSpec);
+  EXPECT_EQ(o->message, "start-excitation x: the axis is in FAULT (saturation), RUNNING is needed (reset, then arm)");
+  EXPECT_EQ(command(start, "all", kSpec)->code, ReplyCode::kUnknownAxis);
+  EXPECT_TRUE(fake_.pushed.empty());
+  // Another client's lease refuses it, as every motion command.
+  set_state(AxisState::kRunning, AxisState::kRunning);
+  use_test_clock();
+  ASSERT_TRUE(lease(nanoloop_msg_ACQUIRE_LEASE, "alice", "host=lab1")->ok());
+  o = command(start, "x", kSpec);
+  EXPECT_EQ(o->code, ReplyCode::kLeased);
+  EXPECT_EQ(o->message.rfind("start-excitation x: refused, controlled by alice on host lab1", 0), 0U) << o->message;
+  EXPECT_EQ(command(nanoloop_msg_STOP_EXCITATION, "x")->code, ReplyCode::kLeased);
+  EXPECT_TRUE(fake_.pushed.empty());
+  ASSERT_TRUE(lease(nanoloop_msg_RELEASE_LEASE, "alice")->ok());
+  // Accepted: the reply names the run; the command points into the plan the handler keeps.
+  o = command(start, "x", kSpec + " point=reference");
+  ASSERT_TRUE(o && o->ok()) << o->message;
+  const ExcitationPlan* plan = handler_.excitation_plan(0);
+  ASSERT_NE(plan, nullptr);
+  EXPECT_EQ(o->message, "ok: x excitation at the reference: " + plan->describe() + "; 1500 samples, 0.03 s");
+  ASSERT_EQ(fake_.pushed.size(), 1U);
+  const Command& c = fake_.pushed[0];
+  EXPECT_EQ(c.kind, Command::Kind::kStartExcitation);
+  EXPECT_EQ(c.id, 42U);
+  EXPECT_EQ(c.excitation.point, ExcitationPoint::kReference);
+  EXPECT_EQ(c.excitation.source, ExcitationSource::kTable);
+  EXPECT_EQ(c.excitation.table, plan->multisine.table.data());
+  EXPECT_EQ(c.excitation.cycles, 1500U);                     // 3 periods of 500 samples
+  EXPECT_EQ(c.excitation.fade_cycles, 500U);                 // 10 ms at 50 kHz
+  EXPECT_EQ(command(nanoloop_msg_STOP_EXCITATION, "x")->message, "ok: x had no excitation playing");
+}
+
+TEST(RequestHandlerExcitation, OpenLoopNeedsFiniteOutputLimits) {
+  Config config = load_config(NANOLOOP_CONFIG_DIR "/fsm-pid-alpha.yaml");
+  config.axes[0].output.min = -std::numeric_limits<double>::infinity();
+  std::vector<Command> pushed;
+  CommandProducer producer([&](const Command& c) {
+    pushed.push_back(c);
+    return true;
+  });
+  CycleRecord latest{};
+  latest.axis_count = 2;
+  latest.axes[0].state = AxisState::kRunning;
+  RequestHandler h(config, [&] { return latest; }, producer, std::chrono::milliseconds(1));
+  const auto c = std::make_unique<nanoloop_msg_Command>();
+  put(c->daemon, "fsm-demo", "daemon");
+  put(c->client, "test", "client");
+  c->kind = nanoloop_msg_START_EXCITATION;
+  put(c->axis, "x", "axis");
+  put(c->args, kSpec + " point=open-loop", "args");
+  const std::optional<Outcome> o = h.on_command(*c);
+  ASSERT_TRUE(o.has_value());
+  EXPECT_EQ(o->code, ReplyCode::kOutOfRange);
+  EXPECT_EQ(o->message,
+            "start-excitation x: point=open-loop needs finite output limits (limits.output), and the axis has [-inf, "
+            "2] (allowed without them: point=plant-input or point=reference)");
+  EXPECT_TRUE(pushed.empty());
+}
+
+// The plan's lifetime against a real loop: the handler's commands go into a ring the test drains
+// into a LoopCore on the simulated FSM, stepped by the test, whose last record is "latest".
+TEST(RequestHandlerExcitation, ThePlanOutlivesTheRunAndASecondStartWaitsForTheLoopToLetGo) {
+  Config config = load_config(NANOLOOP_CONFIG_DIR "/fsm-pid-alpha.yaml");
+  const std::unique_ptr<hal::Backend> backend = make_backend(config);
+  backend->open();
+  LoopCore::Options opt;
+  opt.start_running = true;
+  LoopCore core(loop_setup(config), *backend, opt);
+  std::vector<Command> ring;
+  CommandProducer producer([&](const Command& c) {
+    ring.push_back(c);
+    return true;
+  });
+  RequestHandler h(config, [&] { return core.last(); }, producer, std::chrono::milliseconds(1));
+  const auto drain = [&] {
+    for (const Command& c : ring) core.apply(c);
+    ring.clear();
+  };
+  const auto start = [&](std::uint64_t id) {
+    const auto c = std::make_unique<nanoloop_msg_Command>();
+    put(c->daemon, "fsm-demo", "daemon");
+    put(c->client, "test", "client");
+    c->request_id = id;
+    c->kind = nanoloop_msg_START_EXCITATION;
+    put(c->axis, "x", "axis");
+    put(c->args, kSpec, "args");
+    return *h.on_command(*c);
+  };
+  core.step();
+  ASSERT_EQ(core.state(0), AxisState::kRunning);
+  ASSERT_TRUE(start(1).ok());
+  const ExcitationPlan* first = h.excitation_plan(0);
+  ASSERT_NE(first, nullptr);
+  const std::vector<double> table = first->multisine.table;  // what the loop must play
+  // Still in the ring (the loop has not taken it): the record says no run is engaged, but a
+  // second start would replace the plan the ring's command points into. Refused.
+  core.step();
+  Outcome o = start(2);
+  EXPECT_EQ(o.code, ReplyCode::kWrongState);
+  EXPECT_EQ(o.message,
+            "start-excitation x: an excitation run is already engaged on the axis (" + kSpec +
+                "): stop-excitation x first, or wait for it to end");
+  EXPECT_EQ(ring.size(), 1U);
+  EXPECT_EQ(h.excitation_plan(0), first);
+  drain();
+  // Playing: refused, and the plan stays; the loop plays the plan's table sample for sample.
+  std::uint64_t n = 0;
+  bool refused_while_playing = false;
+  while (core.excitation_engaged(0)) {
+    core.step();
+    const AxisRecord& r = core.last().axes[0];
+    if (r.excitation_active) {
+      ASSERT_EQ(r.sample.excitation, table[n % table.size()]) << n;
+      ASSERT_EQ(h.excitation_plan(0), first);
+      ++n;
+    }
+    if (n == 700 && !refused_while_playing) {
+      refused_while_playing = true;
+      EXPECT_EQ(start(3).code, ReplyCode::kWrongState);
+      EXPECT_TRUE(ring.empty());
+    }
+  }
+  EXPECT_TRUE(refused_while_playing);
+  EXPECT_EQ(n, 1500U);
+  EXPECT_EQ(h.excitation_plan(0), first);  // kept until the next start
+  // Over (the fade included): a second start is accepted and runs; the first plan is replaced.
+  core.step();
+  o = start(4);
+  ASSERT_TRUE(o.ok()) << o.message;
+  ASSERT_EQ(ring.size(), 1U);
+  EXPECT_EQ(ring[0].excitation.table, h.excitation_plan(0)->multisine.table.data());
+  drain();
+  core.step();
+  EXPECT_TRUE(core.excitation_engaged(0));
+  EXPECT_TRUE(core.last().axes[0].excitation_active);
+  EXPECT_EQ(core.last().axes[0].excitation_starts, 2U);
+  // A stop fades it out; the axis stays RUNNING.
+  const auto stop = std::make_unique<nanoloop_msg_Command>();
+  put(stop->daemon, "fsm-demo", "daemon");
+  put(stop->client, "test", "client");
+  stop->kind = nanoloop_msg_STOP_EXCITATION;
+  put(stop->axis, "x", "axis");
+  EXPECT_EQ(h.on_command(*stop)->message, "ok: x excitation fading out");
+  drain();
+  for (int k = 0; k < 600 && core.excitation_engaged(0); ++k) core.step();
+  EXPECT_FALSE(core.excitation_engaged(0));
+  EXPECT_EQ(core.state(0), AxisState::kRunning);
+  backend->close();
 }
 
 }  // namespace

@@ -123,6 +123,10 @@ struct AxisRecord {
   bool excitation_active = false;
   bool excitation_engaged = false;
   std::uint64_t excitation_index = 0;
+  /// kStartExcitation commands for this axis the loop has taken from its ring so far, applied or
+  /// ignored: a caller that pushed N of them knows the loop holds no pointer into the N-th's
+  /// storage once this is N and excitation_engaged is false (excitation.hpp's ownership rule).
+  std::uint64_t excitation_starts = 0;
 };
 
 /// What one cycle produced: the telemetry record.
@@ -210,6 +214,7 @@ class LoopCore {
     TripDetail trip{};
     ExcitationPlayer excitation;
     double open_loop_hold = 0.0;   ///< u_hold of an open-loop run
+    std::uint64_t excitation_starts = 0;  ///< AxisRecord::excitation_starts
   };
   /// Trips `a` with `cause`; the detail's value and limit as TripDetail says for the cause.
   void trip(Axis& a, FaultCause cause, double value = 0.0, double limit = 0.0) noexcept;

@@ -33,6 +33,18 @@
 //           set-limits AXIS "reference=MIN,MAX slew=V": grammar (malformed), MIN < MAX, V > 0
 //                (out-of-range), and inside the configured limits (the config is the envelope a
 //                lab cannot widen over DDS: out-of-range).
+//           start-excitation AXIS "SPEC [point=plant-input|reference|open-loop]": SPEC the
+//                excitation grammar (excitation_spec.hpp; malformed, the parser's message),
+//                designed here at the loop rate (off the RT thread: a heavy kind); axis RUNNING
+//                and no run engaged or still in the ring (wrong-state); open-loop only with
+//                finite output limits (out-of-range); the peak of d from where the axis is now
+//                (output at the plant input and open loop, reference at the reference) inside
+//                the output limits, resp. the reference limits (out-of-range). The plan (its
+//                table) is kept here, unchanged, until the loop has taken the start and no
+//                longer has the run engaged (AxisRecord::excitation_starts, excitation_engaged);
+//                only then may the next start replace it. The reply names the run (kind,
+//                samples, seconds, lines and band).
+//           stop-excitation AXIS: no args; fades the run out (bumpless); any state.
 //   ring    full for push_timeout: busy. After stop(): stopping.
 //   lease   (README "One operator at a time") while a client holds the control lease, every
 //           setpoint, trajectory and command of another client is refused (leased: "controlled
@@ -50,6 +62,7 @@
 #include <chrono>
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -60,9 +73,14 @@
 #include "nanoloop/daemon/controller_spec.hpp"
 #include "nanoloop/daemon/dds/command_producer.hpp"
 #include "nanoloop/daemon/dds/protocol.hpp"
+#include "nanoloop/daemon/excitation_spec.hpp"
 #include "nanoloop/daemon/loop_core.hpp"
 
 namespace nanoloop::daemon::dds {
+
+/// start-excitation: the run's fade-out (at its end, or on stop-excitation) lasts this long, as
+/// `nanoloop identify --config` offline.
+inline constexpr double kExcitationFadeS = 0.01;
 
 struct Outcome {
   ReplyCode code = ReplyCode::kOk;
@@ -111,8 +129,10 @@ class RequestHandler {
   /// A request refused before it was judged (the worker's queue full): counted as rejected.
   [[nodiscard]] Outcome refuse(ReplyCode code, std::string message);
   /// Tune and select-controller: the heavy kinds (YAML, design, discretization, the gate).
+  /// And start-excitation (a multisine's design is an inverse FFT, its crest-factor search more).
   [[nodiscard]] static bool heavy(nanoloop_msg_CommandKind kind) noexcept {
-    return kind == nanoloop_msg_TUNE || kind == nanoloop_msg_SELECT_CONTROLLER;
+    return kind == nanoloop_msg_TUNE || kind == nanoloop_msg_SELECT_CONTROLLER ||
+           kind == nanoloop_msg_START_EXCITATION;
   }
 
   // ---- the control lease (thread-safe) ----
@@ -144,6 +164,9 @@ class RequestHandler {
   [[nodiscard]] const ControllerSpec& controller(std::size_t axis) const { return specs_.at(axis); }
   /// The method the axis runs ("pid-alpha", ...): any thread (Status).
   [[nodiscard]] std::string method(std::size_t axis) const;
+  /// The plan of the axis's latest accepted start-excitation, kept while the loop may point into
+  /// it (and until the next start replaces it); nullptr before the first. Tests.
+  [[nodiscard]] const ExcitationPlan* excitation_plan(std::size_t axis) const;
 
  private:
   [[nodiscard]] bool for_me(const char* daemon);
@@ -167,6 +190,8 @@ class RequestHandler {
   std::string swap_in(std::size_t axis, const ControllerSpec& spec, const std::string& what,
                       std::uint64_t id, bool force);
   Outcome set_limits(std::size_t axis, const std::string& args, std::uint64_t id);
+  Outcome start_excitation(std::size_t axis, const std::string& args, std::uint64_t id);
+  Outcome stop_excitation(std::size_t axis, const std::string& args, std::uint64_t id);
 
   Config config_;
   LatestFn latest_;
@@ -185,6 +210,14 @@ class RequestHandler {
   std::optional<LeaseHolder> lease_;
   std::function<SteadyClock::time_point()> now_ = [] { return SteadyClock::now(); };
   std::function<void(std::string_view)> lease_log_;
+  // start-excitation: per axis the plan the loop may point into, and the starts pushed for the
+  // axis (compared with AxisRecord::excitation_starts). The worker and the reader thread.
+  struct ExcitationRun {
+    std::unique_ptr<ExcitationPlan> plan;
+    std::uint64_t pushed = 0;
+  };
+  std::vector<ExcitationRun> excitations_;
+  mutable std::mutex excitation_mu_;
 };
 
 }  // namespace nanoloop::daemon::dds
