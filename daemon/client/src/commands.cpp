@@ -83,6 +83,8 @@ void add_global_options(CLI::App& app) {
       "by the daemon (README \"One operator at a time\")");
 }
 
+void registered_common(Common& c) { registered().push_back(&c); }
+
 void add_common(CLI::App* sub, Common& c) {
   registered().push_back(&c);
   // --daemon, --domain and --timeout are the app's: before the verb or, passed up, after it.

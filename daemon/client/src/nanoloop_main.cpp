@@ -14,8 +14,10 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", nanoloop::daemon::version_text("nanoloop"), "print the version and git revision, and exit");
   nanoloop::daemon::add_design_command(app);
   nanoloop::daemon::add_simulate_command(app);
-  nanoloop::daemon::add_identify_command(app);
-  nanoloop::daemon::add_autotune_command(app);
+  // identify and autotune: offline with --config, on the daemon over DDS without it
+  const auto daemon = nanoloop::daemon::client::daemon_runner();
+  nanoloop::daemon::add_identify_command(app, daemon);
+  nanoloop::daemon::add_autotune_command(app, daemon);
   nanoloop::daemon::add_client_commands(app);
   try {
     app.parse(argc, argv);

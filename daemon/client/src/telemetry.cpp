@@ -2,7 +2,9 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <cerrno>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <stdexcept>
@@ -141,6 +143,122 @@ void write_csv(const TelemetryRecord& r, const std::string& path,
     throw std::runtime_error(fmt::format("cannot write {}: {}",
                                          to_stdout ? std::string("standard output") : path,
                                          std::strerror(err)));
+}
+
+// ---- ExcitationCapture ------------------------------------------------------------------------
+
+namespace {
+constexpr std::uint8_t kRunning = 2;  // AxisValues.state (nanoloop.idl)
+constexpr std::uint8_t kFault = 3;
+constexpr std::size_t kAlignSamples = 64;  // active samples compared when the start was lost
+}  // namespace
+
+ExcitationCapture::ExcitationCapture(std::size_t axis, std::vector<double> expected)
+    : axis_(axis), expected_(std::move(expected)) {
+  d_.assign(expected_.size(), 0.0);
+  u_.assign(expected_.size(), 0.0);
+  y_.assign(expected_.size(), 0.0);
+  valid_.assign(expected_.size(), 0);
+  if (expected_.empty()) done_ = true;
+}
+
+std::uint64_t ExcitationCapture::lost() const noexcept {
+  std::uint64_t n = 0;
+  for (std::uint64_t k = 0; k < length_; ++k) if (valid_[k] == 0) ++n;
+  return n;
+}
+
+void ExcitationCapture::add(const TelemetryRecord& r) {
+  if (axis_ >= r.axis_count()) return;
+  for (std::size_t k = 0; k < r.size() && !done_; ++k) {
+    const std::uint64_t seq = r.seq(k);
+    const AxisValues v = r.axis(k, axis_);
+    if (s0_) {
+      place(seq, r.t_s(k), v);
+      continue;
+    }
+    if (pending_.empty() && !v.excitation_active) {
+      prev_ = seq;
+      prev_inactive_ = true;
+      continue;
+    }
+    pending_.push_back({seq, r.t_s(k), v});
+    if (prev_ && prev_inactive_ && *prev_ + 1 == pending_.front().seq) s0_ = pending_.front().seq;
+    else if (pending_.size() >= kAlignSamples || !v.excitation_active) align();
+    if (s0_) {
+      std::vector<Pending> p = std::move(pending_);
+      pending_.clear();
+      for (const Pending& q : p) place(q.seq, q.t_s, q.v);
+    }
+  }
+}
+
+// The run's first samples were lost: sample 0 is at most (first active seq - the newest seq seen
+// before it) earlier. The offsets k at which every pending d equals the run's own.
+void ExcitationCapture::align() {
+  const std::uint64_t first = pending_.front().seq;
+  const std::uint64_t max_k =
+      std::min<std::uint64_t>(prev_ && *prev_ < first ? first - *prev_ - 1 : first, expected_.size() - 1);
+  double peak = 0.0;
+  for (double e : expected_) peak = std::max(peak, std::abs(e));
+  const double tol = 1e-9 * peak;
+  std::vector<std::uint64_t> fits;
+  for (std::uint64_t k = 0; k <= max_k; ++k) {
+    bool ok = true;
+    for (const Pending& p : pending_) {
+      if (!p.v.excitation_active) break;  // the run ended in the pending samples
+      const std::uint64_t n = k + (p.seq - first);
+      if (n >= expected_.size() || std::abs(expected_[n] - p.v.excitation) > tol) {
+        ok = false;
+        break;
+      }
+    }
+    if (ok) fits.push_back(k);
+  }
+  if (fits.size() == 1) {
+    s0_ = first - fits[0];
+  } else {
+    ambiguous_ = true;  // none (not this run's signal) or several: cannot place it
+    done_ = true;
+    ended_early_ = true;
+  }
+}
+
+void ExcitationCapture::place(std::uint64_t seq, double t_s, const AxisValues& v) {
+  if (seq < *s0_) return;  // before the run (reordered)
+  const std::uint64_t n = seq - *s0_;
+  const std::uint64_t size = expected_.size();
+  if (n >= size) {  // past the run: everything in it is decided
+    length_ = size;
+    done_ = true;
+    return;
+  }
+  if (v.state == kFault || !v.excitation_active) {  // a trip, or a stop's fade: the run ended
+    tripped_ = v.state == kFault;
+    ended_early_ = true;
+    done_ = true;
+    length_ = n;
+    end_t_s_ = t_s;
+    return;
+  }
+  d_[n] = v.excitation;
+  u_[n] = v.output;
+  y_[n] = v.measurement;
+  valid_[n] = v.state == kRunning ? 1 : 0;
+  length_ = std::max(length_, n + 1);
+  end_t_s_ = t_s;
+  if (length_ == size) done_ = true;
+}
+
+IdentRecord ExcitationCapture::record(double rate_hz) const {
+  IdentRecord r;
+  r.rate_hz = rate_hz;
+  const auto n = static_cast<std::ptrdiff_t>(length_);
+  r.d.assign(d_.begin(), d_.begin() + n);
+  r.u.assign(u_.begin(), u_.begin() + n);
+  r.y.assign(y_.begin(), y_.begin() + n);
+  r.valid.assign(valid_.begin(), valid_.begin() + n);
+  return r;
 }
 
 }  // namespace nanoloop::daemon::client

@@ -11,6 +11,8 @@
 #include "nanoloop/daemon/client/commands.hpp"
 #include "nanoloop/daemon/client/detail.hpp"
 #include "nanoloop/daemon/dds/protocol.hpp"
+#include "nanoloop/daemon/excitation.hpp"
+#include "nanoloop/daemon/identify_command.hpp"
 #include "nanoloop/daemon/tracking_metrics.hpp"
 #include "nanoloop/daemon/trajectory.hpp"
 
@@ -524,7 +526,128 @@ void add_scope_command(CLI::App& app) {
   });
 }
 
+// ---- identify / autotune on the daemon (the tools' DaemonRunner) ----------------------------
+
+// The run's d as the loop plays it: the plan through an ExcitationPlayer, sample for sample.
+std::vector<double> played(const ExcitationPlan& plan, ExcitationPoint point) {
+  ExcitationPlayer p;
+  std::vector<double> d;
+  if (!p.start(plan.excitation(point, 1))) return d;
+  const std::uint64_t n = plan.cycles();
+  d.reserve(n);
+  for (std::uint64_t k = 0; k < n; ++k) d.push_back(p.next());
+  return d;
+}
+
+DaemonIdentifyRun identify_on_daemon(const Common& c, const std::string& verb, const std::string& axis,
+                                     const std::string& spec, ExcitationPoint point,
+                                     const std::function<IdentifyProgress(const ExcitationPlan&)>& progress) {
+  TelemetrySession ts(c);
+  Session& s = ts.session();
+  TelemetryRecord first = ts.recorder().drain();
+  const std::size_t a = axis_in(first, s, axis);
+  const double rate_hz = ts.rate_hz();
+  if (first.size() >= 2 && first.seq(first.size() - 1) > first.seq(0) && rate_hz > 0) {
+    const double dt = sample_period(first, rate_hz);
+    if (dt > 1.5 / rate_hz)
+      throw ClientError(kExitUsage,
+                        fmt::format("daemon '{}' publishes every {:.0f}th cycle (dds.telemetry-decimation); "
+                                    "identification needs every cycle's sample (decimation 1)",
+                                    s.daemon(), dt * rate_hz));
+  }
+  // The daemon designs the run from the same spec at its rate; the client designs it too, for
+  // its analysis and to place the samples (a spec it cannot parse is the daemon's to refuse).
+  const std::string what = fmt::format("start-excitation {}", axis);
+  const Reply r = s.command(nanoloop_msg_START_EXCITATION, axis, fmt::format("{} point={}", spec, to_string(point)));
+  if (r.code != 0)
+    throw ClientError(kExitRejected,
+                      fmt::format("daemon '{}' rejected {} ({}): {}", s.daemon(), what, code_name(r.code), r.message));
+  std::cerr << fmt::format("nanoloop {}: {}: {}\n", verb, s.daemon(), r.message) << std::flush;
+  DaemonIdentifyRun out{parse_excitation(spec, rate_hz), {}, fmt::format("daemon '{}'", s.daemon())};
+  const ExcitationPlan& plan = out.plan;
+  ExcitationCapture capture(a, played(plan, point));
+  const IdentifyProgress show = progress ? progress(plan) : IdentifyProgress{};
+  capture.add(first);
+  const auto stall = seconds(s.endpoint().timeout_s);
+  const Clock::time_point accepted = Clock::now();
+  Clock::time_point last_data = accepted;
+  std::uint64_t shown = 0;
+  while (!capture.done()) {
+    TelemetryRecord more = ts.recorder().drain();
+    if (!more.empty()) last_data = Clock::now();
+    capture.add(more);
+    if (show && capture.samples() != shown) show(shown = capture.samples());
+    if (capture.done()) break;
+    if (interrupted()) {
+      // Ctrl-C: the run fades out (bumpless); the axis stays RUNNING at its reference.
+      const Reply stop = s.command(nanoloop_msg_STOP_EXCITATION, axis);
+      if (stop.code != 0)
+        std::cerr << fmt::format("nanoloop {}: stop-excitation {}: {}\n", verb, axis, stop.message);
+      std::cerr << fmt::format("\nnanoloop {}: interrupted: the excitation on {} was stopped ({}: {}) after {} of {} "
+                               "samples; nothing saved\n",
+                               verb, axis, s.daemon(), stop.message, capture.samples(), plan.cycles());
+      throw CLI::RuntimeError(kExitInterrupted);
+    }
+    if (Clock::now() - last_data > stall) throw ClientError(kExitIncomplete, ts.no_telemetry() + " (it stopped)");
+    if (!capture.started() && Clock::now() - accepted > stall + seconds(1.0))
+      throw ClientError(kExitIncomplete, fmt::format("daemon '{}' accepted {}, but no sample of the run arrived",
+                                                     s.daemon(), what));
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  if (show && capture.samples() != shown) show(capture.samples());
+  if (capture.ambiguous())
+    throw ClientError(kExitIncomplete,
+                      fmt::format("the telemetry lost the first samples of the run on {}, and which of the run's "
+                                  "samples came first cannot be told from the rest: run it again",
+                                  axis));
+  s.poll_status();
+  const DaemonStatus& status = s.daemons().at(s.daemon());
+  IdentifyRun& run = out.run;
+  run.units = units_of(status, axis);
+  run.record = capture.record(rate_hz);
+  run.cycles = capture.samples();
+  if (capture.tripped()) {
+    TripReport tr;
+    tr.axis = axis;
+    const AxisStatus* st = status.find_axis(axis);
+    tr.cause = st != nullptr ? fault_cause_from(st->fault) : FaultCause::kNone;
+    tr.t_s = capture.end_t_s();
+    tr.cycle = static_cast<std::uint64_t>(std::llround(tr.t_s * rate_hz));
+    tr.into_move_s = static_cast<double>(capture.samples()) / rate_hz;
+    tr.sample = capture.samples();
+    tr.units = run.units;
+    run.trips.push_back(std::move(tr));
+  } else if (capture.ended_early()) {
+    throw ClientError(kExitIncomplete,
+                      fmt::format("the excitation on {} ended after {} of {} samples (stopped by another client?)",
+                                  axis, capture.samples(), plan.cycles()));
+  }
+  if (capture.lost() > 0)
+    run.warnings.push_back(fmt::format("{} telemetry samples of the run were lost: the periods holding them are "
+                                       "left out",
+                                       capture.lost()));
+  return out;
+}
+
+std::string select_on_daemon(const Common& c, const std::string& axis, const std::string& yaml) {
+  Session s(endpoint(c));
+  (void)s.wait_for_daemon(s.deadline());
+  const Reply r = s.command(nanoloop_msg_SELECT_CONTROLLER, axis, yaml);
+  if (r.code != 0)
+    throw ClientError(kExitRejected, fmt::format("daemon '{}' rejected select-controller {} ({}): {}", s.daemon(),
+                                                 axis, code_name(r.code), r.message));
+  return fmt::format("{}: {}", s.daemon(), r.message);
+}
+
 }  // namespace
+
+void add_daemon_options(CLI::App& sub, Common& c) {
+  registered_common(c);
+  sub.fallthrough();
+  sub.footer("Without --config: on the running daemon; before or after the verb: --daemon NAME ($NANOLOOP_DAEMON), "
+             "--domain N ($NANOLOOP_DOMAIN), --timeout S, --steal REASON, --security DIR ($NANOLOOP_SECURITY). "
+             "Ctrl-C stops the excitation (bumpless) and saves nothing (exit 130).\n");
+}
 
 void add_telemetry_commands(CLI::App& app) {
   add_move_command(app);
@@ -533,4 +656,23 @@ void add_telemetry_commands(CLI::App& app) {
 }
 
 }  // namespace detail
+
+std::shared_ptr<const DaemonRunner> daemon_runner() {
+  auto c = std::make_shared<detail::Common>();
+  auto r = std::make_shared<DaemonRunner>();
+  r->add_options = [c](CLI::App& sub) { detail::add_daemon_options(sub, *c); };
+  r->identify = [c](const std::string& verb, const std::string& axis, const std::string& spec, ExcitationPoint point,
+                    const std::function<IdentifyProgress(const ExcitationPlan&)>& progress) {
+    std::optional<DaemonIdentifyRun> out;
+    detail::run(verb.c_str(), [&] { out = detail::identify_on_daemon(*c, verb, axis, spec, point, progress); });
+    return std::move(*out);
+  };
+  r->select = [c](const std::string& verb, const std::string& axis, const std::string& yaml) {
+    std::string reply;
+    detail::run(verb.c_str(), [&] { reply = detail::select_on_daemon(*c, axis, yaml); });
+    return reply;
+  };
+  return r;
+}
+
 }  // namespace nanoloop::daemon::client

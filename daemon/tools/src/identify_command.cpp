@@ -7,6 +7,7 @@
 #include <cmath>
 #include <iostream>
 #include <memory>
+#include <optional>
 
 #include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/loop_core.hpp"
@@ -78,7 +79,31 @@ IdentifyRun run_identification(const Config& config, const std::string& axis, co
   return run;
 }
 
-void add_identify_command(CLI::App& app) {
+IdentifyProgress progress_printer(const std::string& verb, const std::string& axis, const ExcitationPlan& plan,
+                                  bool force) {
+  const bool tty = isatty(STDERR_FILENO) == 1;
+  if (!force && !tty) return {};
+  struct State {
+    std::chrono::steady_clock::time_point t0 = std::chrono::steady_clock::now();
+    std::chrono::steady_clock::time_point last = t0 - std::chrono::seconds(1);
+  };
+  auto st = std::make_shared<State>();
+  const std::uint64_t total = plan.cycles();
+  return [st, tty, total, verb, axis, plan](std::uint64_t done) {
+    const auto now = std::chrono::steady_clock::now();
+    // A terminal: one line rewritten 5 times a second; a log: a line a second.
+    if (done < total && now - st->last < std::chrono::milliseconds(tty ? 200 : 1000)) return;
+    st->last = now;
+    const double wall = std::chrono::duration<double>(now - st->t0).count();
+    const double left =
+        done > 0 ? wall * static_cast<double>(total - std::min(done, total)) / static_cast<double>(done) : 0.0;
+    std::cerr << fmt::format("{}nanoloop {} {}: {}, {:.1f} s left{}", tty ? "\r" : "", verb, axis, plan.progress(done),
+                             left, tty ? (done >= total ? "   \n" : "   ") : "\n")
+              << std::flush;
+  };
+}
+
+void add_identify_command(CLI::App& app, std::shared_ptr<const DaemonRunner> daemon) {
   struct Args {
     std::string axis, config, excitation, point = "plant-input", model = "second-order", save, csv, plot;
     double fit_f_min = 0.0, fit_f_max = std::numeric_limits<double>::infinity();
@@ -87,10 +112,16 @@ void add_identify_command(CLI::App& app) {
   auto args = std::make_shared<Args>();
   CLI::App* sub = app.add_subcommand(
       "identify",
-      "measure the plant of an axis with an excitation in the loop, fit its model (offline on the configured "
-      "simulated backend with --config)");
+      daemon ? "measure the plant of an axis with an excitation in the loop, fit its model: on the running daemon "
+               "over DDS, or offline on the configured simulated backend with --config"
+             : "measure the plant of an axis with an excitation in the loop, fit its model (offline on the "
+               "configured simulated backend with --config)");
   sub->add_option("axis", args->axis, "the axis to identify")->required();
-  sub->add_option("--config", args->config, "configuration file (YAML): run offline on its backend")->required();
+  CLI::Option* config =
+      sub->add_option("--config", args->config,
+                      daemon ? "configuration file (YAML): run offline on its backend (without it: on the daemon)"
+                             : "configuration file (YAML): run offline on its backend");
+  if (!daemon) config->required();
   sub->add_option("--excitation", args->excitation, "the excitation, one of:\n" + excitation_grammar())->required();
   sub->add_option("--point", args->point,
                   "where d is injected: plant-input (u = C(r - y) + d, the default), reference (r + d), or "
@@ -103,36 +134,35 @@ void add_identify_command(CLI::App& app) {
   sub->add_option("--csv", args->csv, "write the measured frequency response ('-': standard output)");
   sub->add_option("--plot", args->plot, "write a Bode plot (SVG): measured with +-2 std, fitted, residual");
   sub->add_flag("--progress", args->progress, "print the progress line on stderr even when it is not a terminal");
-  sub->callback([args] {
+  if (daemon && daemon->add_options) daemon->add_options(*sub);
+  sub->callback([args, daemon] {
     try {
-      const Config cfg = load_config(args->config);
       const ExcitationPoint point = parse_excitation_point(args->point);
       const ModelChoice model = parse_model_choice(args->model);
-      const ExcitationPlan plan = parse_excitation(args->excitation, cfg.rate_hz);
-      const bool tty = isatty(STDERR_FILENO) == 1;
-      const bool show = args->progress || tty;
-      const auto t0 = std::chrono::steady_clock::now();
-      auto last = t0 - std::chrono::seconds(1);
-      const std::uint64_t total = plan.cycles();
-      const IdentifyProgress progress = [&](std::uint64_t done) {
-        const auto now = std::chrono::steady_clock::now();
-        // A terminal: one line rewritten 5 times a second; a log: a line a second.
-        if (done < total && now - last < std::chrono::milliseconds(tty ? 200 : 1000)) return;
-        last = now;
-        const double wall = std::chrono::duration<double>(now - t0).count();
-        const double left = done > 0 ? wall * static_cast<double>(total - std::min(done, total)) / static_cast<double>(done) : 0.0;
-        std::cerr << fmt::format("{}nanoloop identify {}: {}, {:.1f} s left{}", tty ? "\r" : "", args->axis,
-                                 plan.progress(done), left, tty ? "   " : "\n")
-                  << std::flush;
-      };
-      const IdentifyRun run = run_identification(cfg, args->axis, plan, point, show ? progress : IdentifyProgress{},
-                                                 std::max<std::uint64_t>(1, static_cast<std::uint64_t>(cfg.rate_hz / 20)));
-      if (show && tty) std::cerr << "\n";
+      std::optional<ExcitationPlan> offline_plan;
+      std::optional<DaemonIdentifyRun> remote;
+      IdentifyRun offline_run;
+      std::string source;
+      if (!args->config.empty() || !daemon) {
+        const Config cfg = load_config(args->config);
+        offline_plan = parse_excitation(args->excitation, cfg.rate_hz);
+        offline_run = run_identification(cfg, args->axis, *offline_plan, point,
+                                         progress_printer("identify", args->axis, *offline_plan, args->progress),
+                                         std::max<std::uint64_t>(1, static_cast<std::uint64_t>(cfg.rate_hz / 20)));
+        source = cfg.file;
+      } else {
+        remote = daemon->identify("identify", args->axis, args->excitation, point, [&](const ExcitationPlan& p) {
+          return progress_printer("identify", args->axis, p, args->progress);
+        });
+        source = remote->source;
+      }
+      const ExcitationPlan& plan = remote ? remote->plan : *offline_plan;
+      const IdentifyRun& run = remote ? remote->run : offline_run;
       for (const std::string& w : run.warnings) std::cerr << "nanoloop identify: warning: " << w << "\n";
       if (!run.trips.empty()) {
         for (const TripReport& t : run.trips)
           std::cerr << "nanoloop identify: the excitation tripped the axis to its safe output after "
-                    << fmt::format("{:.6g} s of {:.6g}: ", static_cast<double>(run.record.d.size()) / cfg.rate_hz,
+                    << fmt::format("{:.6g} s of {:.6g}: ", static_cast<double>(run.record.d.size()) / plan.rate_hz,
                                    plan.duration_s())
                     << trip_text(t) << "\n";
         std::cerr << "nanoloop identify: no model; lower the excitation's amplitude (" << plan.describe() << ")\n";
@@ -145,7 +175,7 @@ void add_identify_command(CLI::App& app) {
       io.units = run.units;
       io.fit_f_min_hz = args->fit_f_min;
       io.fit_f_max_hz = args->fit_f_max;
-      io.source = fmt::format("nanoloop identify ({})", cfg.file);
+      io.source = fmt::format("nanoloop identify ({})", source);
       const IdentifyResult r = analyse_identification(plan, run.record, io);
       std::ostream& report = args->csv == "-" ? std::cerr : std::cout;
       if (args->json_out) {
@@ -156,7 +186,7 @@ void add_identify_command(CLI::App& app) {
       if (!args->save.empty()) write_model_file(r.model, args->save);
       if (!args->csv.empty()) write_frf_csv(r, args->csv);
       if (!args->plot.empty())
-        write_bode_plot(r, args->plot, fmt::format("nanoloop identify {}: {} ({})", args->axis, args->excitation, cfg.file));
+        write_bode_plot(r, args->plot, fmt::format("nanoloop identify {}: {} ({})", args->axis, args->excitation, source));
     } catch (const CLI::Error&) {
       throw;
     } catch (const std::exception& e) {

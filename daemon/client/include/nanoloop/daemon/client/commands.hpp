@@ -24,6 +24,7 @@
 #include <string>
 
 #include "nanoloop/daemon/client/session.hpp"
+#include "nanoloop/daemon/identify_command.hpp"
 #include "nanoloop/daemon/simulate_command.hpp"
 
 namespace nanoloop::daemon {
@@ -54,6 +55,12 @@ namespace client {
                                                     std::size_t k0, double window_s,
                                                     double sample_period_s,
                                                     const Trajectory& trajectory, double rate_hz);
+
+/// `identify` and `autotune` without --config, on the daemon over DDS (README "Identify the
+/// plant"): START_EXCITATION, the run's telemetry recorded into an IdentRecord
+/// (ExcitationCapture), Ctrl-C a STOP_EXCITATION; autotune --apply a SELECT_CONTROLLER. Takes
+/// the global --daemon, --domain, --timeout, --steal, --security.
+[[nodiscard]] std::shared_ptr<const DaemonRunner> daemon_runner();
 
 }  // namespace client
 }  // namespace nanoloop::daemon

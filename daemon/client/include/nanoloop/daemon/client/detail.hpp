@@ -26,6 +26,11 @@ struct Common {
 void add_global_options(CLI::App& app);
 /// Registers c for those, lets the subcommand pass them up (fallthrough) and adds its --json.
 void add_common(CLI::App* sub, Common& c);
+/// Registers c for the app's options only (a verb of the tools, identify and autotune, that has
+/// its own --json).
+void registered_common(Common& c);
+/// registered_common, fallthrough, and the footer saying so (identify, autotune).
+void add_daemon_options(CLI::App& sub, Common& c);
 [[nodiscard]] Endpoint endpoint(const Common& c);
 
 /// Runs a subcommand body: ClientError -> its message on stderr and its exit code; any other

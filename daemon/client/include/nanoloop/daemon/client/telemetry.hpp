@@ -16,6 +16,8 @@
 #include <string>
 #include <vector>
 
+#include "nanoloop/daemon/identify.hpp"
+
 namespace nanoloop::daemon::client {
 
 /// Counts what a stream of sequence numbers says about loss.
@@ -116,5 +118,63 @@ class TelemetryRecord {
 void write_csv(const TelemetryRecord& r, const std::string& path,
                const std::vector<std::string>& axes = {},
                const std::vector<std::string>& comments = {});
+
+/// One excitation run on one axis, out of the daemon's telemetry: the IdentRecord
+/// `nanoloop identify` analyses, as the offline runner records it from the loop.
+///
+/// Sample.seq counts the loop's cycles (telemetry-decimation 1), so the run's sample n is seq
+/// s0 + n, s0 the cycle of its sample 0. s0 is the first excitation_active sample's seq when the
+/// sample before it arrived (and was not active). When the telemetry lost the run's first samples,
+/// s0 is the offset that makes the d received equal the run's own d (`expected`: the plan played
+/// as the loop plays it); more than one such offset (a periodic signal lost for a whole period)
+/// cannot be told apart: ambiguous(). A sample lost inside the run is a slot with valid 0, so its
+/// period is left out and reported, exactly as the offline runner does for a bad sensor sample.
+/// The run ends at sample expected.size() - 1, or early: a sample in its window that is not
+/// active (a stop: the fade) or in FAULT (a trip).
+class ExcitationCapture {
+ public:
+  ExcitationCapture(std::size_t axis, std::vector<double> expected);
+
+  /// Samples in arrival order (the recorder's drains, one after the other).
+  void add(const TelemetryRecord& r);
+  /// The run's first sample is placed.
+  [[nodiscard]] bool started() const noexcept { return s0_.has_value(); }
+  /// Every sample of the run is decided (received or lost), or it ended early.
+  [[nodiscard]] bool done() const noexcept { return done_; }
+  [[nodiscard]] bool ended_early() const noexcept { return ended_early_; }
+  /// The axis was in FAULT inside the run's window (then ended_early()).
+  [[nodiscard]] bool tripped() const noexcept { return tripped_; }
+  [[nodiscard]] bool ambiguous() const noexcept { return ambiguous_; }
+  /// Samples of the run decided so far (for a progress line), and the lost ones among them.
+  [[nodiscard]] std::uint64_t samples() const noexcept { return length_; }
+  [[nodiscard]] std::uint64_t lost() const noexcept;
+  /// The seq of the run's sample 0 (started() only).
+  [[nodiscard]] std::uint64_t first_seq() const noexcept { return s0_.value_or(0); }
+  /// Loop time of the sample where the run ended early (or of the last one placed).
+  [[nodiscard]] double end_t_s() const noexcept { return end_t_s_; }
+  /// samples() samples: d, u = output, y = measurement, valid (received and RUNNING).
+  [[nodiscard]] IdentRecord record(double rate_hz) const;
+
+ private:
+  struct Pending {
+    std::uint64_t seq;
+    double t_s;
+    AxisValues v;
+  };
+  void place(std::uint64_t seq, double t_s, const AxisValues& v);
+  void align();
+
+  std::size_t axis_;
+  std::vector<double> expected_;
+  std::optional<std::uint64_t> s0_;
+  std::optional<std::uint64_t> prev_;  ///< the newest seq seen before the run's first active one
+  bool prev_inactive_ = false;
+  std::vector<Pending> pending_;       ///< active samples waiting for the alignment
+  std::vector<double> d_, u_, y_;
+  std::vector<std::uint8_t> valid_;
+  std::uint64_t length_ = 0;           ///< slots decided: [0, length_)
+  bool done_ = false, ended_early_ = false, tripped_ = false, ambiguous_ = false;
+  double end_t_s_ = 0.0;
+};
 
 }  // namespace nanoloop::daemon::client
