@@ -16,6 +16,9 @@
 // - 227: --daemon, --domain, --timeout before the verb as after it, and from the environment
 // - 220: a move that trips: reported by the client, logged by the daemon, in its stats
 // - 224: the control lease: refused while another works, expiry of a killed holder, --steal
+// - 226: `identify` over DDS recovers the simulated FSM's plant, as offline does
+// - 228: `identify` refusals, and Ctrl-C stops the run bumplessly
+// - 230: `autotune --apply` swaps the measured design in; refused below the floors, nothing sent
 // (229: tests/integration/dds/test_client_telemetry.cpp, a domain with no daemon.)
 #include <fcntl.h>
 #include <gtest/gtest.h>
@@ -867,6 +870,205 @@ TEST(ClientDds, AMoveThatTripsIsReportedLoggedAndInTheStats) {
   EXPECT_EQ(st["moves"][0]["axes"], "x");
   EXPECT_FALSE(st["moves"][0]["client"].get<std::string>().empty());
   EXPECT_EQ(st["trips"][0]["cause"], "following_error");
+}
+
+// ---- identify and autotune on the daemon ----------------------------------------------------
+
+// The identify tests' FSM (tests/unit/daemon/test_identify.cpp), unlike paper 000's: K = 15,
+// w0 = 200 rad/s, zeta = 0.04, 50 us dead time, 1 urad rms sensor noise, at 20 kHz under
+// PID-alpha, with the shipped config's real-time block.
+constexpr double kIdK = 15, kIdW0 = 200, kIdZeta = 0.04, kIdDead = 50e-6, kIdRate = 20000;
+
+std::string ident_config(const std::string& daemon, const std::string& plant_extra = "",
+                         const std::string& controller = "") {
+  const std::string path = tmp(daemon + ".yaml");
+  std::ofstream(path) << "name: " << daemon << R"(
+loop:
+  rate-hz: 20000
+  realtime:
+    priority: 80
+    cpu: 1
+    wait: hybrid
+    spin-us: 12
+    without-privilege: refuse
+    overrun-policy: skip
+    max-consecutive-overruns: 10000
+backend:
+  type: sim
+  options:
+    seed: 3
+    plants:
+      - kind: fsm
+        gain: 15
+        w0-rad-s: 200
+        zeta: 0.04
+        delay-s: 50.0e-6
+)" << plant_extra << R"(        sensor:
+          noise-density: 1.0e-8
+axes:
+  - name: x
+    sensor: fsm.x.angle
+    actuator: fsm.x.current
+    controller:
+)" << (controller.empty() ? R"(      method: pid-alpha
+      plant-gain: 15
+      plant-w0: 200
+      plant-zeta: 0.04
+      delay: 75.0e-6
+      fc-hz: 200
+      alpha: 3
+)"
+                          : controller)
+                      << R"(    limits:
+      reference: [-0.0262, 0.0262]
+      output: [-2.0, 2.0]
+      following-error: 0.005
+      saturation-time: 0.01
+    safe-output: 0.0
+)";
+  return path;
+}
+
+// 100 lines 2 Hz..2 kHz, 20 mA rms, 3 periods of 0.5 s (the first discarded): 1.5 s of run.
+const std::string kIdSpec = "multisine:f-min=2,f-max=2000,lines=100,rms=0.02,periods=3,period-s=0.5";
+
+// The issue's tolerances, on the simulator's configured plant (the fitted delay is that of the
+// sampled loop: the dead time plus the hold's T/2).
+void expect_fsm_plant(const json& m, const std::string& where) {
+  EXPECT_EQ(m["kind"], "second-order") << where;
+  EXPECT_NEAR(m["plant-w0"].get<double>(), kIdW0, 0.01 * kIdW0) << where;
+  EXPECT_NEAR(m["plant-zeta"].get<double>(), kIdZeta, 0.10 * kIdZeta) << where;
+  EXPECT_NEAR(m["plant-gain"].get<double>(), kIdK, 0.02 * kIdK) << where;
+  EXPECT_NEAR(m["delay"].get<double>(), kIdDead + 0.5 / kIdRate, 5e-6) << where;
+}
+
+TEST(ClientDds, IdentifyOnTheDaemonRecoversTheSimulatedPlantAsOfflineDoes) {
+  const std::string cfg = ident_config("fsm-ident");
+  Daemon d(cfg, 226, "fsm-ident");
+  ASSERT_TRUE(d.ready()) << d.log();
+  ASSERT_EQ(d.client("arm").code, 0);
+  const std::string model = tmp("fsm-ident-model.json");
+  unlink(model.c_str());
+  const Result id = d.client("identify x --excitation " + kIdSpec + " --json --save " + model);
+  ASSERT_EQ(id.code, 0) << id.all() << d.log();
+  const json j = parse(id);
+  expect_fsm_plant(j["model"], "over DDS");
+  EXPECT_EQ(j["excitation"]["periods_used"], 2) << j["excitation"];
+  EXPECT_DOUBLE_EQ(j["excitation"]["seconds"].get<double>(), 1.5);
+  EXPECT_NE(id.err.find("fsm-ident: ok: x excitation at the plant-input: multisine, 100 lines 2..2000 Hz"),
+            std::string::npos)
+      << id.err;
+  EXPECT_EQ(json::parse(slurp(model))["plant-w0"], j["model"]["plant-w0"]);
+  // The same config offline: the two agree within the same tolerances.
+  const Result off = run(kClientBin + " identify x --config " + cfg + " --excitation " + kIdSpec + " --json");
+  ASSERT_EQ(off.code, 0) << off.all();
+  const json o = parse(off)["model"];
+  expect_fsm_plant(o, "offline");
+  const json& m = j["model"];
+  EXPECT_NEAR(m["plant-w0"].get<double>(), o["plant-w0"].get<double>(), 0.01 * kIdW0);
+  EXPECT_NEAR(m["plant-zeta"].get<double>(), o["plant-zeta"].get<double>(), 0.10 * kIdZeta);
+  EXPECT_NEAR(m["plant-gain"].get<double>(), o["plant-gain"].get<double>(), 0.02 * kIdK);
+  EXPECT_NEAR(m["delay"].get<double>(), o["delay"].get<double>(), 5e-6);
+  measured("identify over DDS w0 [rad/s]", fmt(m["plant-w0"].get<double>()));
+  measured("identify offline w0 [rad/s]", fmt(o["plant-w0"].get<double>()));
+  // Logged like every accepted change; the axis is RUNNING after the run.
+  d.stop();
+  EXPECT_NE(d.log().find("': start-excitation x " + kIdSpec + " point=plant-input -> ok: x excitation at the "
+                         "plant-input: multisine"),
+            std::string::npos)
+      << d.log();
+}
+
+TEST(ClientDds, IdentifyRefusalsNameTheFieldAndCtrlCStopsTheRunBumplessly) {
+  const std::string cfg = ident_config("fsm-ident-stop");
+  Daemon d(cfg, 228, "fsm-ident-stop");
+  ASSERT_TRUE(d.ready()) << d.log();
+  Result r = d.client("identify x --excitation " + kIdSpec);
+  EXPECT_EQ(r.code, 1) << r.all();
+  EXPECT_NE(r.err.find("rejected start-excitation x (wrong-state): start-excitation x: the axis is DISABLED, "
+                       "RUNNING is needed (arm it first)"),
+            std::string::npos)
+      << r.err;
+  ASSERT_EQ(d.client("arm").code, 0);
+  r = d.client("identify x --excitation multisine:f-min=2,lines=10,rms=0.02,periods=3,period-s=0.5");
+  EXPECT_EQ(r.code, 1) << r.all();
+  EXPECT_NE(r.err.find("(malformed): start-excitation x: excitation \"multisine:f-min=2,lines=10,rms=0.02,periods=3,"
+                       "period-s=0.5\": missing key \"f-max\""),
+            std::string::npos)
+      << r.err;
+  r = d.client("identify x --excitation " + kIdSpec + " --point sideways");
+  EXPECT_EQ(r.code, 2) << r.all();
+  EXPECT_NE(r.err.find("sideways"), std::string::npos) << r.err;
+  const json before = d.status();
+  const double reference = axis_of(before, "x")["reference"].get<double>();
+  // 20 periods of 0.5 s: stopped after about a second by Ctrl-C.
+  const std::string model = tmp("fsm-ident-stop-model.json");
+  unlink(model.c_str());
+  const std::string out = tmp("fsm-ident-stop.out");
+  unlink((out + ".err").c_str());  // spawn() removes out only: no earlier run's progress lines
+  const pid_t c = spawn({"identify", "x", "--excitation",
+                         "multisine:f-min=2,f-max=2000,lines=100,rms=0.02,periods=20,period-s=0.5", "--save", model,
+                         "--progress", "--domain", "228", "--daemon", "fsm-ident-stop", "--timeout", "5"},
+                        out);
+  const auto until = Clock::now() + std::chrono::seconds(8);
+  while (Clock::now() < until && slurp(out + ".err").find(" of 20, ") == std::string::npos)
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  ASSERT_NE(slurp(out + ".err").find(" of 20, "), std::string::npos) << slurp(out + ".err");
+  kill(c, SIGINT);
+  int st = 0;
+  ASSERT_EQ(waitpid(c, &st, 0), c);
+  EXPECT_TRUE(WIFEXITED(st)) << "status " << st << ": " << slurp(out + ".err");
+  EXPECT_EQ(WEXITSTATUS(st), 130) << slurp(out + ".err");
+  EXPECT_NE(slurp(out + ".err").find("interrupted: the excitation on x was stopped"), std::string::npos)
+      << slurp(out + ".err");
+  EXPECT_NE(access(model.c_str(), F_OK), 0) << "nothing saved";
+  // The axis RUNNING at the reference it had before the run (the excitation never moves it),
+  // the output back near the controller's own (the fade is 10 ms): a new run is accepted.
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  const json status = d.status();
+  const json& x = axis_of(status, "x");
+  EXPECT_EQ(x["state"], "RUNNING") << x;
+  EXPECT_EQ(x["reference"].get<double>(), reference) << x;
+  EXPECT_LT(std::abs(x["output"].get<double>()), 0.01) << x;
+  r = d.client("identify x --excitation multisine:f-min=10,f-max=2000,lines=20,rms=0.02,periods=2,period-s=0.1");
+  EXPECT_EQ(r.code, 0) << r.all();
+}
+
+// The mirror 50 % heavier than its controller was designed for (mass x 1.5, as in
+// tests/unit/daemon/test_autotune.cpp): autotune --apply swaps in the PID-alpha designed on the
+// measurement (the daemon's reply and its log show the new controller's keys).
+TEST(ClientDds, AutotuneApplySwapsTheMeasuredDesignInAndRefusesBelowTheFloors) {
+  const std::string controller = "      method: pid-alpha\n      plant-gain: 15\n      plant-w0: 200\n"
+                                 "      plant-zeta: 0.04\n      delay: 75.0e-6\n      fc-hz: 150\n      alpha: 3\n";
+  const std::string cfg = ident_config("fsm-autotune", "        mass-factor: 1.5\n", controller);
+  Daemon d(cfg, 230, "fsm-autotune");
+  ASSERT_TRUE(d.ready()) << d.log();
+  ASSERT_EQ(d.client("arm").code, 0);
+  // A target the rule cannot meet (alpha just above 1 against 75 us of delay at 1.5 kHz):
+  // refused on the measurement, exit 3, no select sent.
+  Result r = d.client("autotune x --method pid-alpha --fc-hz 1500 --alpha 1.2 --apply --excitation " + kIdSpec);
+  EXPECT_EQ(r.code, 3) << r.all();
+  EXPECT_NE(r.err.find("refused: measured margins below the floors: phase margin"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("(nothing sent to the daemon)"), std::string::npos) << r.err;
+  r = d.client("autotune x --method pid-alpha --fc-hz 250 --alpha 3 --apply --excitation " + kIdSpec + " --json");
+  ASSERT_EQ(r.code, 0) << r.all() << d.log();
+  const json j = parse(r);
+  EXPECT_TRUE(j["measured_loop"]["accepted"].get<bool>()) << j["measured_loop"];
+  EXPECT_TRUE(j["applied"]["accepted"].get<bool>()) << j["applied"];
+  EXPECT_NE(j["applied"]["reply"].get<std::string>().find("fsm-autotune: ok: x pid-alpha -> pid-alpha: new "
+                                                          "controller swapped in"),
+            std::string::npos)
+      << j["applied"];
+  // +50 % mass: w0 / sqrt(1.5) in the fit the applied design carries.
+  EXPECT_NEAR(j["model"]["plant-w0"].get<double>(), kIdW0 / std::sqrt(1.5), 0.01 * kIdW0 / std::sqrt(1.5));
+  d.stop();
+  const std::string log = d.log();
+  const std::size_t sel = log.find("': select-controller x method: pid-alpha");
+  EXPECT_NE(log.find("-> ok: x pid-alpha -> pid-alpha: new controller swapped in", sel), std::string::npos) << log;
+  ASSERT_NE(sel, std::string::npos) << log;
+  EXPECT_NE(log.find("fc-hz: 250", sel), std::string::npos) << log.substr(sel, 400);
+  EXPECT_EQ(log.find("': select-controller x", sel + 1), std::string::npos) << "one select only: " << log;
+  EXPECT_EQ(log.find("fc-hz: 1500"), std::string::npos) << log;
 }
 
 }  // namespace
