@@ -2,6 +2,8 @@
 // move begins in a record, the CSV of `nanoloop record`, and a Session that finds no daemon.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <cstdlib>
 #include <fstream>
 #include <sstream>
@@ -151,6 +153,99 @@ TEST(Session, NamesTheDaemonAndDomainThatDidNotAnswer) {
               std::string::npos)
         << e.what();
   }
+}
+
+// ---- ExcitationCapture: a run's samples out of telemetry ----------------------------------
+
+// A run of `d` (one value per cycle) on axis x starting at seq `s0`, 3 idle samples before it and
+// 2 fade samples after it; `drop` lists the seqs the network lost.
+TelemetryRecord excitation_record(const std::vector<double>& d, std::uint64_t s0,
+                                  const std::vector<std::uint64_t>& drop) {
+  TelemetryRecord r({"x"});
+  const auto push = [&](std::uint64_t seq, double e, bool active) {
+    if (std::find(drop.begin(), drop.end(), seq) != drop.end()) return;
+    const AxisValues a[1] = {{0.0, 10.0 * e + 1.0, 0.0, e + 2.0, 2, e, active}};
+    EXPECT_TRUE(r.push(seq, static_cast<double>(seq) * 1e-4, a, 1));
+  };
+  for (std::uint64_t k = 3; k > 0; --k) push(s0 - k, 0.0, false);
+  for (std::size_t n = 0; n < d.size(); ++n) push(s0 + n, d[n], true);
+  push(s0 + d.size(), 0.5 * d.back(), false);
+  push(s0 + d.size() + 1, 0.0, false);
+  return r;
+}
+
+std::vector<double> test_signal(std::size_t n) {
+  std::vector<double> d;
+  for (std::size_t k = 0; k < n; ++k) d.push_back(std::sin(0.37 * static_cast<double>(k) + 0.1 * static_cast<double>(k * k)));
+  return d;
+}
+
+TEST(ExcitationCapture, ALostSampleIsAnInvalidSlotAtItsIndexAndTheRestKeepTheirPlace) {
+  const std::vector<double> d = test_signal(200);
+  ExcitationCapture c(0, d);
+  const TelemetryRecord r = excitation_record(d, 1000, {1050, 1051, 1120});
+  // In two drains, split inside the run.
+  TelemetryRecord a({"x"}), b({"x"});
+  for (std::size_t k = 0; k < r.size(); ++k) {
+    const AxisValues v = r.axis(k, 0);
+    (k < 80 ? a : b).push(r.seq(k), r.t_s(k), &v, 1);
+  }
+  c.add(a);
+  EXPECT_TRUE(c.started());
+  EXPECT_FALSE(c.done());
+  c.add(b);
+  ASSERT_TRUE(c.done());
+  EXPECT_FALSE(c.ended_early());
+  EXPECT_EQ(c.first_seq(), 1000u);
+  const IdentRecord rec = c.record(10000.0);
+  ASSERT_EQ(rec.d.size(), 200u);
+  EXPECT_EQ(c.lost(), 3u);
+  for (std::size_t n = 0; n < 200; ++n) {
+    const bool lost = n == 50 || n == 51 || n == 120;
+    EXPECT_EQ(rec.valid[n], lost ? 0 : 1) << n;
+    if (lost) continue;
+    EXPECT_EQ(rec.d[n], d[n]) << n;
+    EXPECT_EQ(rec.y[n], 10.0 * d[n] + 1.0) << n;
+    EXPECT_EQ(rec.u[n], d[n] + 2.0) << n;
+  }
+}
+
+TEST(ExcitationCapture, LostFirstSamplesArePlacedByTheRunsOwnSignal) {
+  const std::vector<double> d = test_signal(300);
+  ExcitationCapture c(0, d);
+  c.add(excitation_record(d, 500, {498, 499, 500, 501, 502}));  // the start and 4 more lost
+  ASSERT_TRUE(c.done());
+  EXPECT_FALSE(c.ambiguous());
+  EXPECT_EQ(c.first_seq(), 500u);
+  const IdentRecord rec = c.record(10000.0);
+  ASSERT_EQ(rec.d.size(), 300u);
+  for (std::size_t n = 0; n < 3; ++n) EXPECT_EQ(rec.valid[n], 0) << n;
+  EXPECT_EQ(rec.valid[3], 1);
+  EXPECT_EQ(rec.d[3], d[3]);
+  // A periodic signal whose whole first period was lost (and whose end is not yet in) cannot be
+  // placed: said so.
+  std::vector<double> periodic;
+  for (int k = 0; k < 400; ++k) periodic.push_back(d[static_cast<std::size_t>(k % 10)]);
+  ExcitationCapture p(0, periodic);
+  p.add(excitation_record(periodic, 500, {497, 498, 499, 500, 501, 502, 503, 504, 505, 506, 507, 508}));
+  EXPECT_TRUE(p.ambiguous());
+}
+
+TEST(ExcitationCapture, ATripOrAStopEndsTheRunEarly) {
+  const std::vector<double> d = test_signal(100);
+  TelemetryRecord r({"x"});
+  for (std::uint64_t k = 0; k < 60; ++k) {
+    const bool run = k >= 10;
+    const AxisValues v = {0.0, 0.0, 0.0, 0.0, static_cast<std::uint8_t>(k < 40 ? 2 : 3), run && k < 40 ? d[k - 10] : 0.0,
+                          run && k < 40};
+    r.push(k, 0.0, &v, 1);
+  }
+  ExcitationCapture c(0, d);
+  c.add(r);
+  EXPECT_TRUE(c.done());
+  EXPECT_TRUE(c.ended_early());
+  EXPECT_TRUE(c.tripped());
+  EXPECT_EQ(c.samples(), 30u);
 }
 
 }  // namespace
