@@ -24,10 +24,11 @@ add_executable(bench_dds bench_dds.cpp)
 target_link_libraries(bench_dds PRIVATE nanoloop::client nanoloop_warnings)
 
 # Identification maths: periodic estimation and the four-mode fit for 200 lines (the piezo stage
-# of paper 002), the FSM fit, the multisine design, and one next() of each RT generator.
+# of paper 002), the FSM fit, the multisine design, and one next() of each RT generator; per
+# excitation kind, the seconds its plan plays and the whole analysis of a run (nanoloop::tools).
 add_executable(bench_ident bench_ident.cpp)
-target_link_libraries(bench_ident PRIVATE nanoloop::ident nanoloop::hal_sim benchmark::benchmark
-  nanoloop_warnings)
+target_link_libraries(bench_ident PRIVATE nanoloop::ident nanoloop::hal_sim nanoloop::tools nanoloop::alloc_counter
+  benchmark::benchmark nanoloop_warnings)
 
 # A DISARM's Reply time while a flood of 64 KiB select-controllers arrives (in-process bridge on
 # loopback DDS): the command path the design worker keeps free.

@@ -7,6 +7,10 @@
 //  - FitSecondOrder: the FSM model (paper 000 eq 1) to 150 lines.
 //  - DesignMultisine: the 200-line table of 60000 samples with its crest-factor minimization.
 //  - the RT side: one next() of each generator.
+//  - Identify/<kind>: per excitation kind (multisine, PRBS, chirp, stepped sine), the seconds of
+//    excitation its plan plays (counter excitation_s, from the plan: what a run on the daemon
+//    takes) and the time of the whole analysis (estimate, fit, validation: analyse_identification)
+//    of one offline run on the FSM of the identify tests; w0_err_pct against the configured 200.
 //
 // Run: bench_ident (the data are simulated once, outside the timed loops).
 
@@ -20,6 +24,10 @@
 #include "nanoloop/controllers/ident/excitation.hpp"
 #include "nanoloop/controllers/ident/fit.hpp"
 #include "nanoloop/controllers/ident/frf.hpp"
+#include "nanoloop/daemon/config.hpp"
+#include "nanoloop/daemon/excitation_spec.hpp"
+#include "nanoloop/daemon/identify.hpp"
+#include "nanoloop/daemon/identify_command.hpp"
 #include "nanoloop/hal/fsm.hpp"
 #include "nanoloop/hal/piezo_stage.hpp"
 
@@ -169,6 +177,66 @@ void BM_SteppedSineNext(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(g.next());
 }
 BENCHMARK(BM_SteppedSineNext);
+
+// The identify tests' FSM: K = 15, w0 = 200 rad/s, zeta = 0.04, 50 us, 1 urad noise, 20 kHz.
+const char* kFsmConfig = R"(name: fsm-bench
+loop:
+  rate-hz: 20000
+backend:
+  type: sim
+  options:
+    seed: 3
+    plants:
+      - kind: fsm
+        gain: 15
+        w0-rad-s: 200
+        zeta: 0.04
+        delay-s: 50.0e-6
+        sensor:
+          noise-density: 1.0e-8
+axes:
+  - name: x
+    sensor: fsm.x.angle
+    actuator: fsm.x.current
+    controller:
+      method: pid-alpha
+      plant-gain: 15
+      plant-w0: 200
+      plant-zeta: 0.04
+      delay: 75.0e-6
+      fc-hz: 200
+      alpha: 3
+    limits:
+      reference: [-0.0262, 0.0262]
+      output: [-2.0, 2.0]
+      following-error: 0.005
+      saturation-time: 0.01
+    safe-output: 0.0
+)";
+
+void BM_Identify(benchmark::State& state, const char* spec) {
+  namespace d = nanoloop::daemon;
+  const d::Config c = d::load_config_text(kFsmConfig, "fsm-bench.yaml");
+  const d::ExcitationPlan plan = d::parse_excitation(spec, c.rate_hz);
+  const d::IdentifyRun run = d::run_identification(c, "x", plan, d::ExcitationPoint::kPlantInput);
+  d::IdentifyOptions o;
+  o.axis = "x";
+  d::IdentifyResult r;
+  for (auto _ : state) {
+    r = d::analyse_identification(plan, run.record, o);
+    benchmark::DoNotOptimize(r);
+  }
+  state.counters["excitation_s"] = plan.duration_s();
+  state.counters["lines"] = static_cast<double>(r.plant.lines.size());
+  state.counters["w0_err_pct"] = 100.0 * std::abs(r.model.plant_w0 - 200.0) / 200.0;
+}
+BENCHMARK_CAPTURE(BM_Identify, multisine, "multisine:f-min=5,f-max=2000,lines=60,rms=0.02,periods=3,period-s=0.2")
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(BM_Identify, prbs, "prbs:order=10,amplitude=0.03,periods=3,divider=4")->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(BM_Identify, chirp, "chirp:f0=5,f1=2000,duration=1,amplitude=0.03")->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(BM_Identify, stepped_sine,
+                  "stepped-sine:f=20;28;32;36;50,amplitude=0.02,settle-cycles=3,measure-cycles=3,blocks=2")
+    ->Unit(benchmark::kMillisecond);
 
 }  // namespace
 }  // namespace nanoloop::controllers::ident
