@@ -112,6 +112,7 @@ void LoopCore::apply(const Command& c) noexcept {
         a.state = AxisState::kDisabled;
         a.pipeline.reset_controller();
         a.excitation.abort();
+        a.feedforward.clear();
       }
       break;
     case Command::Kind::kResetFault:
@@ -123,7 +124,10 @@ void LoopCore::apply(const Command& c) noexcept {
       break;
     case Command::Kind::kSetpoint:
       ok = running;
-      if (ok) a.pipeline.set_setpoint(c.value, c.velocity);  // 0: at the slew limit
+      if (ok) {
+        a.pipeline.set_setpoint(c.value, c.velocity);  // 0: at the slew limit
+        a.feedforward.clear();                         // the trajectory has ended
+      }
       break;
     case Command::Kind::kTrajectory: {
       const bool two = c.trajectory.axis_count() == 2;
@@ -132,12 +136,17 @@ void LoopCore::apply(const Command& c) noexcept {
         std::array<double, Trajectory::kMaxAxes> start{a.pipeline.reference(), 0.0};
         if (two) start[1] = axes_[c.axis2].pipeline.reference();
         a.pipeline.start_trajectory(c.trajectory, 0, start);
-        if (two) axes_[c.axis2].pipeline.start_trajectory(c.trajectory, 1, start);
+        a.feedforward.clear();  // a table belongs to the trajectory it was made for
+        if (two) {
+          axes_[c.axis2].pipeline.start_trajectory(c.trajectory, 1, start);
+          axes_[c.axis2].feedforward.clear();
+        }
       }
       break;
     }
     case Command::Kind::kStopTrajectory:
       a.pipeline.stop_trajectory();
+      a.feedforward.clear();
       break;
     case Command::Kind::kSwapController:
       // Bumpless whatever the state: outside RUNNING the controller is idle anyway. Not during an
@@ -159,6 +168,18 @@ void LoopCore::apply(const Command& c) noexcept {
       ok = a.excitation.engaged();
       a.excitation.stop();
       break;
+    case Command::Kind::kSetFeedforward: {
+      // Only for the periodic trajectory running now, and only a table of exactly its period.
+      const Trajectory& t = a.pipeline.trajectory();
+      const double periods = static_cast<double>(c.feedforward.size) * t.freq_hz() * period_s_;
+      ok = running && a.pipeline.trajectory_active() && t.periodic() && std::abs(periods - 1.0) <= 1e-9 &&
+           a.feedforward.set(c.feedforward);
+      break;
+    }
+    case Command::Kind::kClearFeedforward:
+      ok = a.feedforward.engaged();
+      a.feedforward.clear();
+      break;
   }
   if (ok) ++counters_.commands_applied;
   else ++counters_.commands_ignored;
@@ -168,7 +189,10 @@ void LoopCore::request_stop() noexcept {
   if (stopping_) return;
   stopping_ = true;
   stop_cycle_ = 0;
-  for (Axis& a : axes_) a.stop_from = a.output;
+  for (Axis& a : axes_) {
+    a.stop_from = a.output;
+    a.feedforward.clear();
+  }
 }
 
 void LoopCore::trip(Axis& a, FaultCause cause, double value, double limit) noexcept {
@@ -186,6 +210,8 @@ void LoopCore::trip(Axis& a, FaultCause cause, double value, double limit) noexc
   a.trip.sensor = inputs_[a.sensor].status;
   a.pipeline.reset_controller();
   a.excitation.abort();
+  // A trip ends the move: the table is dropped (feedforward.hpp), the safe value has the output.
+  a.feedforward.clear();
   ++counters_.trips[static_cast<std::size_t>(cause)];
 }
 
@@ -237,11 +263,16 @@ double LoopCore::run_axis(Axis& a, const hal::Sample& s, AxisRecord& r) noexcept
     out.saturated = out.output != raw;
   } else {
     out = a.pipeline.step(a.last_good_measurement, exciting && point == ExcitationPoint::kReference ? d : 0.0);
-    if (exciting && point == ExcitationPoint::kPlantInput) {
-      const double raw = out.output + d;
+    // The feedforward table's sample for this trajectory sample (feedforward.hpp): u = [C(r - y) + ff[k]].
+    if (a.feedforward.engaged() && !a.pipeline.trajectory_active()) a.feedforward.clear();
+    const double ff = a.feedforward.engaged() ? a.feedforward.next(a.pipeline.last_trajectory_index()) : 0.0;
+    const double dp = exciting && point == ExcitationPoint::kPlantInput ? d : 0.0;
+    if ((exciting && point == ExcitationPoint::kPlantInput) || a.feedforward.active_id() != 0) {
+      const double raw = out.output + dp + ff;
       out.output = std::clamp(raw, lim.min, lim.max);
       out.saturated = out.saturated || out.output != raw;
     }
+    out.feedforward = ff;
   }
   out.excitation = d;
   out.measurement = s.value;
@@ -312,6 +343,10 @@ void LoopCore::step(std::int64_t due_ns) noexcept {
     a.output = u;
     outputs_[a.actuator] = u;
     r.excitation_engaged = a.excitation.engaged();
+    r.feedforward_active_id = a.feedforward.active_id();
+    r.feedforward_pending_id = a.feedforward.pending_id();
+    r.feedforward_period = a.feedforward.last_period();
+    r.feedforward_index = a.feedforward.last_index();
     if (a.monitor.model().enabled()) a.monitor.advance(u);  // the output actually written
     r.state = a.state;
     r.cause = a.cause;

@@ -39,3 +39,6 @@ nanoloop_add_test(daemon_test_axis_lookup SOURCES test_axis_lookup.cpp LIBS nano
 target_compile_definitions(daemon_test_axis_lookup PRIVATE NANOLOOP_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config"
   NANOLOOP_BIN="$<TARGET_FILE:nanoloop>")
 add_dependencies(daemon_test_axis_lookup nanoloop)
+# The feedforward table in the loop (feedforward.hpp): sample sync, the swap at a period boundary,
+# limits and trips, no allocation on the RT path.
+nanoloop_add_test(daemon_test_feedforward SOURCES test_feedforward.cpp LIBS nanoloop::core nanoloop::alloc_counter)

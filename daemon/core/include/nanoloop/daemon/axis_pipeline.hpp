@@ -32,6 +32,9 @@ struct AxisSample {
   /// plant input or in open loop `output` includes it (before the clamp), at the reference
   /// `reference` does (before the range clamp).
   double excitation = 0.0;
+  /// The feedforward table's sample added to the controller's output this cycle (feedforward.hpp;
+  /// 0 without a table), before the clamp: `output` includes it.
+  double feedforward = 0.0;
 };
 
 class AxisPipeline {
@@ -72,6 +75,12 @@ class AxisPipeline {
   [[nodiscard]] double reference() const noexcept { return reference_; }
   [[nodiscard]] double target() const noexcept;
   [[nodiscard]] bool trajectory_active() const noexcept { return trajectory_active_; }
+  /// The trajectory running (or last run) and the index of the sample the last step() used
+  /// (t = index x dt; meaningful while trajectory_active()).
+  [[nodiscard]] const Trajectory& trajectory() const noexcept { return trajectory_; }
+  [[nodiscard]] std::uint64_t last_trajectory_index() const noexcept {
+    return trajectory_cycle_ > 0 ? trajectory_cycle_ - 1 : 0;
+  }
   /// True once a finite trajectory has ended and the limited reference has reached its end.
   [[nodiscard]] bool move_done() const noexcept;
   [[nodiscard]] const controllers::RuntimeController& controller() const noexcept { return controller_; }

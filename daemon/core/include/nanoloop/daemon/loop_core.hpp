@@ -22,6 +22,7 @@
 #include "nanoloop/controllers/discrete.hpp"
 #include "nanoloop/daemon/axis_pipeline.hpp"
 #include "nanoloop/daemon/excitation.hpp"
+#include "nanoloop/daemon/feedforward.hpp"
 #include "nanoloop/daemon/plausibility.hpp"
 #include "nanoloop/hal/backend.hpp"
 
@@ -66,10 +67,14 @@ inline constexpr std::size_t kFaultCauses = 7;
 ///                     with finite output limits; otherwise ignored (commands_ignored).
 ///   kStopExcitation   fades the axis's run out (bumpless); ignored when none is playing.
 /// During an open-loop run kSwapController is ignored (the controller is out of the loop).
+///   kSetFeedforward   makes `feedforward` the axis's pending table, swapped in at the next period
+///                     boundary of its running periodic trajectory (feedforward.hpp: when it is
+///                     accepted, when the tables are dropped, who owns the samples).
+///   kClearFeedforward drops the axis's tables; ignored when it has none.
 struct Command {
   enum class Kind : std::uint8_t {
     kArm, kDisarm, kResetFault, kSetpoint, kTrajectory, kStopTrajectory, kSwapController, kSetLimits,
-    kStartExcitation, kStopExcitation,
+    kStartExcitation, kStopExcitation, kSetFeedforward, kClearFeedforward,
   };
   Kind kind = Kind::kArm;
   std::uint8_t axis = 0;
@@ -81,6 +86,7 @@ struct Command {
   controllers::RuntimeCoefficients coefficients{};
   AxisLimits limits{};
   Excitation excitation{};            ///< kStartExcitation
+  FeedforwardTable feedforward{};     ///< kSetFeedforward
 };
 
 /// What a trip saw, kept by LoopCore for the axis's latest trip: plain data, filled in the cycle
@@ -123,6 +129,13 @@ struct AxisRecord {
   bool excitation_active = false;
   bool excitation_engaged = false;
   std::uint64_t excitation_index = 0;
+  /// Feedforward (feedforward.hpp): the ids of the table in use and of the one waiting for the
+  /// next period boundary (0: none), and the period count and index (trajectory sample index =
+  /// feedforward_period x N + feedforward_index) of the active table's sample played this cycle.
+  std::uint64_t feedforward_active_id = 0;
+  std::uint64_t feedforward_pending_id = 0;
+  std::uint64_t feedforward_period = 0;
+  std::uint32_t feedforward_index = 0;
 };
 
 /// What one cycle produced: the telemetry record.
@@ -182,6 +195,8 @@ class LoopCore {
   [[nodiscard]] double period_s() const noexcept { return period_s_; }
   /// An excitation run is playing or fading on axis i (excitation.hpp).
   [[nodiscard]] bool excitation_engaged(std::size_t i) const noexcept { return axes_[i].excitation.engaged(); }
+  /// Axis i's feedforward tables (feedforward.hpp), for the loop's own thread.
+  [[nodiscard]] const FeedforwardPlayer& feedforward(std::size_t i) const noexcept { return axes_[i].feedforward; }
   /// The last value read from each axis's sensor.
   [[nodiscard]] double measurement(std::size_t i) const noexcept;
   /// The axis's last innovation (measurement - the model's prediction; 0 without
@@ -210,6 +225,7 @@ class LoopCore {
     TripDetail trip{};
     ExcitationPlayer excitation;
     double open_loop_hold = 0.0;   ///< u_hold of an open-loop run
+    FeedforwardPlayer feedforward;
   };
   /// Trips `a` with `cause`; the detail's value and limit as TripDetail says for the cause.
   void trip(Axis& a, FaultCause cause, double value = 0.0, double limit = 0.0) noexcept;

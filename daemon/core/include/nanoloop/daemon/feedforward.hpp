@@ -1,0 +1,105 @@
+#pragma once
+// Feedforward in the running loop (README "Learning feedforward"): a table of one period of the
+// axis's running periodic trajectory, added to the controller's output,
+//     u = [C(r - y) + ff[k]],   k = (trajectory sample index) mod N,
+// with [.] the clamp to the controller's output limits. The limits and trips stay in force: a
+// table that drives the output to its clamp longer than limits.saturation-time trips the axis
+// like any other output. The tables are designed off the RT thread (the learning law of
+// controllers/ident/learning.hpp, from the error the record shows for a period); this header is
+// the RT side: a FeedforwardTable is a small, trivially copyable description that travels in a
+// Command (kSetFeedforward, kClearFeedforward); a FeedforwardPlayer in each axis plays it.
+// Everything here is noexcept and allocates nothing.
+//
+// Double buffer. The player holds the table in use (`active`) and at most one waiting
+// (`pending`). kSetFeedforward makes the table pending (replacing a pending one that never
+// played); it becomes active at the next period boundary of the trajectory, the cycle whose
+// trajectory sample index is a multiple of N, so a table always plays whole periods from its
+// first sample. Sample index 0 is a boundary: a table set in the same break between cycles as
+// the trajectory's start command plays from the trajectory's first sample.
+//
+// LoopCore accepts kSetFeedforward only on a RUNNING axis with a periodic trajectory active whose
+// period is exactly N cycles (N F T = 1 to 1e-9) and a table of N > 0 samples; otherwise it is
+// ignored (commands_ignored). The tables are dropped (no feedforward from the next cycle on) by
+// kClearFeedforward, by the end of the trajectory (a stop, a set-point, a new trajectory), by a
+// disarm, by the loop's stop request and by a trip: a trip ends the move (the safe value
+// replaces the output in the trip's own cycle, the controller is reset, and a new move starts
+// only after reset-fault and arm), so a table that belongs to a phase of that move has nothing
+// left to play; dropping it is not a bump, the safe value is already there. It also freezes the
+// learning: the learner sees the table leave the record and stops.
+//
+// The record (AxisRecord) says per cycle the feedforward added (AxisSample::feedforward, before
+// the clamp), the ids of the active and the pending table, the period count p and the index k
+// (trajectory sample index = p N + k) of the table's sample played: the learner gathers the error
+// of one whole period played by one table from it, off the RT thread.
+//
+// Ownership rule: the samples are owned by the caller, outside the RT thread; a table must stay
+// alive and unchanged from the moment its command is pushed until a record with
+// last_command_id at or past that command's id shows neither feedforward_active_id nor
+// feedforward_pending_id equal to the table's id (or the LoopCore is destroyed). Ids are the
+// caller's, non-zero, distinct for distinct tables; 0 means none.
+
+#include <cstddef>
+#include <cstdint>
+#include <type_traits>
+
+namespace nanoloop::daemon {
+
+struct FeedforwardTable {
+  const double* samples = nullptr;  ///< N samples of one period, caller-owned (rule above)
+  std::uint32_t size = 0;           ///< N
+  std::uint64_t id = 0;             ///< caller's, non-zero
+
+  [[nodiscard]] bool valid() const noexcept { return samples != nullptr && size > 0 && id != 0; }
+};
+
+static_assert(std::is_trivially_copyable_v<FeedforwardTable>, "a FeedforwardTable travels through rings");
+
+/// One axis's feedforward state (inside LoopCore; usable alone by tests).
+class FeedforwardPlayer {
+ public:
+  /// Makes t pending (swapped in at the next period boundary). False when t is not valid().
+  bool set(const FeedforwardTable& t) noexcept {
+    if (!t.valid()) return false;
+    pending_ = t;
+    return true;
+  }
+  /// Drops both tables: no feedforward from the next cycle on.
+  void clear() noexcept {
+    active_ = {};
+    pending_ = {};
+    last_period_ = 0;
+    last_index_ = 0;
+  }
+  /// The feedforward for trajectory sample `index`: swaps the pending table in when index is a
+  /// period boundary (a multiple of the pending table's N), then plays active[index mod N]; 0
+  /// without an active table.
+  double next(std::uint64_t index) noexcept {
+    if (pending_.valid() && index % pending_.size == 0) {
+      active_ = pending_;
+      pending_ = {};
+    }
+    if (!active_.valid()) {
+      last_period_ = 0;
+      last_index_ = 0;
+      return 0.0;
+    }
+    last_period_ = index / active_.size;
+    last_index_ = static_cast<std::uint32_t>(index % active_.size);
+    return active_.samples[last_index_];
+  }
+
+  [[nodiscard]] std::uint64_t active_id() const noexcept { return active_.id; }
+  [[nodiscard]] std::uint64_t pending_id() const noexcept { return pending_.id; }
+  [[nodiscard]] bool engaged() const noexcept { return active_.valid() || pending_.valid(); }
+  /// Period count and index of the sample the last next() played (0 when none did).
+  [[nodiscard]] std::uint64_t last_period() const noexcept { return last_period_; }
+  [[nodiscard]] std::uint32_t last_index() const noexcept { return last_index_; }
+
+ private:
+  FeedforwardTable active_{};
+  FeedforwardTable pending_{};
+  std::uint64_t last_period_ = 0;
+  std::uint32_t last_index_ = 0;
+};
+
+}  // namespace nanoloop::daemon
