@@ -11,6 +11,7 @@ add_library(nanoloop_tools STATIC
   src/autotune_command.cpp
   src/identify.cpp
   src/identify_command.cpp
+  src/feedforward_learning.cpp
 )
 target_include_directories(nanoloop_tools PUBLIC include)
 target_link_libraries(nanoloop_tools PUBLIC nanoloop::loader nanoloop::ident nlohmann_json::nlohmann_json fmt::fmt CLI11::CLI11

@@ -166,6 +166,32 @@ std::vector<FilterEntry> read_filters(const YamlNode& n, double rate_hz) {
   return out;
 }
 
+// `feedforward: {kind: learning|inversion|none, cutoff-hz, gain}` (config.hpp, FeedforwardConfig).
+FeedforwardConfig read_feedforward(const YamlNode& n, double rate_hz) {
+  if (!n.is_map()) n.fail("expected a map: {kind: learning|inversion|none, cutoff-hz: F, gain: A}");
+  FeedforwardConfig f;
+  f.line = n.line();
+  const YamlNode kind = n.required("kind");
+  const std::string k = kind.choice({"learning", "inversion", "none"});
+  if (k == "inversion")
+    kind.fail("'inversion' is not allowed yet (the model-inversion feedforward is not there yet; one of: learning, none)");
+  f.kind = k == "learning" ? FeedforwardConfig::Kind::kLearning : FeedforwardConfig::Kind::kNone;
+  // Checked whatever the kind, so `kind: none` can keep a learning's settings switched off.
+  const std::optional<YamlNode> fc =
+      f.kind == FeedforwardConfig::Kind::kLearning ? std::optional<YamlNode>(n.required("cutoff-hz")) : n.optional("cutoff-hz");
+  if (fc) {
+    f.cutoff_hz = fc->number();
+    if (!(f.cutoff_hz > 0.0 && f.cutoff_hz <= 0.5 * rate_hz))
+      fc->fail(fmt::format("{} is not allowed (0 < cutoff-hz <= {:g}, half the loop rate)", f.cutoff_hz, 0.5 * rate_hz));
+  }
+  if (auto g = n.optional("gain")) {
+    f.gain = g->number();
+    if (!(f.gain > 0.0 && f.gain <= 1.0)) g->fail(fmt::format("{} is not allowed (0 < gain <= 1)", f.gain));
+  }
+  n.finish();
+  return f;
+}
+
 AxisConfig read_axis(const YamlNode& n, double rate_hz) {
   AxisConfig a;
   a.line = n.line();
@@ -222,6 +248,7 @@ AxisConfig read_axis(const YamlNode& n, double rate_hz) {
     safe.fail(fmt::format("{} is not allowed (inside limits.output [{}, {}])", a.safe_output, omin, omax));
   const std::optional<YamlNode> filters = n.optional("filters");
   if (filters) a.filters = read_filters(*filters, rate_hz);
+  if (auto ff = n.optional("feedforward")) a.feedforward = read_feedforward(*ff, rate_hz);
   n.finish();
   // Design and discretize now, so a config that loads is a config that runs.
   try {

@@ -9,6 +9,7 @@
 #include <iostream>
 #include <memory>
 
+#include "nanoloop/daemon/feedforward_learning.hpp"
 #include "nanoloop/daemon/loop_core.hpp"
 #include "nanoloop/daemon/svg_plot.hpp"
 #include "nanoloop/daemon/tracking_metrics.hpp"
@@ -304,12 +305,54 @@ Figure simulation_figure(const SimulationResult& r, const std::string& title) {
   return fig;
 }
 
+namespace {
+// simulate --learn: the learning run (feedforward_learning.hpp), its report, --save.
+template <class Args>
+void run_learning(const Config& cfg, const Args& a) {
+  LearnOptions opt;
+  opt.iterations = a.learn;
+  if (a.cutoff_hz != 0.0) opt.cutoff_hz = a.cutoff_hz;
+  if (a.learn_gain != 0.0) {
+    if (!(a.learn_gain > 0.0 && a.learn_gain <= 1.0))
+      throw std::invalid_argument(fmt::format("--learn-gain {} is not allowed (0 < gain <= 1)", a.learn_gain));
+    opt.gain = a.learn_gain;
+  }
+  if (a.cutoff_hz != 0.0 && !(a.cutoff_hz > 0.0 && a.cutoff_hz <= 0.5 * cfg.rate_hz))
+    throw std::invalid_argument(fmt::format("--cutoff-hz {} is not allowed (0 < cutoff-hz <= {:g}, half the loop rate)",
+                                            a.cutoff_hz, 0.5 * cfg.rate_hz));
+  if (!a.load.empty()) {
+    opt.start = read_feedforward_file(a.load);
+    opt.start_source = a.load;
+  }
+  if (a.axes.size() > 1) throw std::invalid_argument("--learn drives one axis: give one --axis");
+  const std::string axis = a.axes.empty() ? (cfg.axes.empty() ? std::string() : cfg.axes[0].name) : a.axes[0];
+  const LearnResult r = learn_feedforward(cfg, axis, a.trajectory, opt);
+  if (a.json_out) {
+    std::cout << learn_json(r).dump(2) << "\n";
+  } else {
+    std::cout << cfg.file << ": ";
+    for (const std::string& line : learn_text(r)) std::cout << line << "\n";
+  }
+  if (!a.save.empty()) {
+    if (r.table.empty()) throw std::invalid_argument(fmt::format("--save {}: nothing learned to save ({})", a.save, r.stopped));
+    write_feedforward_file(to_file(r), a.save);
+  }
+  if (!r.trips.empty()) {
+    for (const TripReport& t : r.trips) std::cerr << "nanoloop simulate: " << trip_text(t) << "\n";
+    throw CLI::RuntimeError(kExitTripped);
+  }
+}
+}  // namespace
+
 void add_simulate_command(CLI::App& app) {
   struct Args {
     std::string config, trajectory, csv, plot;
     std::vector<std::string> axes;
     double duration = 0.0;
     bool json_out = false;
+    int learn = -1;  // --learn N; -1: not learning
+    std::string save, load;
+    double cutoff_hz = 0.0, learn_gain = 0.0;
   };
   auto args = std::make_shared<Args>();
   CLI::App* sub = app.add_subcommand("simulate", "run the configured loop offline, cycle by cycle, on its backend");
@@ -317,13 +360,27 @@ void add_simulate_command(CLI::App& app) {
   sub->add_option("--axis", args->axes, "axis to drive (two, comma-separated or repeated, for circle); default: the first")
       ->delimiter(',');
   sub->add_option("--trajectory", args->trajectory, trajectory_grammar())->required();
-  sub->add_option("--duration", args->duration, "simulated time [s]")->required();
+  sub->add_option("--duration", args->duration, "simulated time [s] (required without --learn)");
+  sub->add_option("--learn", args->learn,
+                  "learning feedforward: at most N iterations of the learning law on the periodic trajectory (README "
+                  "\"Learning feedforward\"); 0 plays a --load table");
+  sub->add_option("--save", args->save, "with --learn: write the learned table (JSON) with its trajectory, rate and axis");
+  sub->add_option("--load", args->load, "with --learn: start from this table (refused for another trajectory, rate or axis)");
+  sub->add_option("--cutoff-hz", args->cutoff_hz, "with --learn: Q's cut-off (overrides the axis's feedforward.cutoff-hz)");
+  sub->add_option("--learn-gain", args->learn_gain, "with --learn: the law's gain alpha, 0 < alpha <= 1 (overrides feedforward.gain)");
   sub->add_option("--csv", args->csv, "write time, reference, measurement, error, output and sensor status per axis ('-': standard output)");
   sub->add_flag("--json", args->json_out, "print the metrics as JSON");
   sub->add_option("--plot", args->plot, "write an SVG of reference, measurement, error and output");
   sub->callback([args] {
     try {
       const Config cfg = load_config(args->config);
+      if (args->learn >= 0) {
+        run_learning(cfg, *args);
+        return;
+      }
+      if (!args->save.empty() || !args->load.empty() || args->cutoff_hz != 0.0 || args->learn_gain != 0.0)
+        throw std::invalid_argument("--save, --load, --cutoff-hz and --learn-gain go with --learn N");
+      if (args->duration == 0.0) throw std::invalid_argument("--duration is required (simulated time [s])");
       const Trajectory traj = parse_trajectory(args->trajectory);
       std::vector<std::string> axes = args->axes;
       if (axes.empty()) {

@@ -42,3 +42,8 @@ add_dependencies(daemon_test_axis_lookup nanoloop)
 # The feedforward table in the loop (feedforward.hpp): sample sync, the swap at a period boundary,
 # limits and trips, no allocation on the RT path.
 nanoloop_add_test(daemon_test_feedforward SOURCES test_feedforward.cpp LIBS nanoloop::core nanoloop::alloc_counter)
+# simulate --learn on the simulated piezo stage: the law's fixed point, hysteresis, PVPF/PPF, tables.
+nanoloop_add_test(daemon_test_feedforward_learning SOURCES test_feedforward_learning.cpp LIBS nanoloop::tools)
+target_compile_definitions(daemon_test_feedforward_learning PRIVATE NANOLOOP_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config"
+  NANOLOOP_BIN="$<TARGET_FILE:nanoloop>")
+add_dependencies(daemon_test_feedforward_learning nanoloop)

@@ -44,6 +44,20 @@ struct DdsConfig {
   bool allow_insecure = false;
 };
 
+/// An axis's `feedforward:` (README "Learning feedforward"): what is added to the controller's
+/// output along a trajectory. kind learning: a table of one period of a periodic trajectory,
+/// learned from the error of the previous period (`simulate --learn`); its law's Q cut-off
+/// `cutoff-hz` (0 < f <= rate/2, required) and gain `gain` (alpha, 0 < alpha <= 1, default 0.5).
+/// kind inversion: reserved for the model-inversion feedforward of non-periodic moves (refused
+/// until it exists). kind none, or no key: no feedforward.
+struct FeedforwardConfig {
+  enum class Kind : std::uint8_t { kNone, kLearning, kInversion };
+  Kind kind = Kind::kNone;
+  double cutoff_hz = 0.0;
+  double gain = 0.5;
+  int line = 0;
+};
+
 struct AxisConfig {
   std::string name;
   std::string sensor;     ///< input channel name of the backend
@@ -56,6 +70,7 @@ struct AxisConfig {
   int stale_max_cycles = 3;           ///< sensor not ok for more cycles than this trips
   double safe_output = 0.0;           ///< actuator value in DISABLED/ARMED/FAULT
   std::vector<FilterEntry> filters;   ///< `filters:`, in series with the controller's output
+  FeedforwardConfig feedforward;      ///< `feedforward:` (kind none without the key)
   /// limits.plausibility: |measurement - model prediction| above bound [sensor unit] for
   /// cycles in a row trips (README "Sensor plausibility"); cycles 0: off (the default).
   double plausibility_bound = 0.0;

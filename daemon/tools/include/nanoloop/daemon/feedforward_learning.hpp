@@ -1,0 +1,107 @@
+#pragma once
+// `nanoloop simulate --learn N`: learning feedforward for a periodic trajectory, offline, through
+// LoopCore on the configured backend (README "Learning feedforward"). The loop runs the
+// trajectory; after each trial (a table swapped in at a period boundary, `settle` periods for the
+// lightly damped modes to ring out, then one period whose error is taken from the cycle record)
+// the next table u_{j+1} = Q (u_j + L e_j) is computed off the cycle path
+// (controllers/ident/learning.hpp) and handed to the loop with kSetFeedforward; the core swaps it
+// in at the next period boundary.
+//
+// L from the axis's plant model: G = P S of the sampled loop (the axis's runtime controller, its
+// filters included) on the controller's design plant, or on a MODEL.json of `nanoloop identify`
+// (--from-model). Before the first trial the law's convergence factor rho = max |Q (1 - L G)| is
+// checked against the plant the stability gate judges with (the simulator's own plant): rho >= 1
+// refuses, naming the frequency. Learning stops after N iterations, or when the error stops
+// falling (an iteration that lowers the RMS error by less than 1 %; one that raises it is undone:
+// the previous table is kept), or at a trip (the table is dropped by the core, learning freezes).
+// A table sample beyond the output limits is clipped to them and the result says how many were.
+//
+// The trajectory's period must be a whole number of loop cycles for a table to follow it: a
+// frequency F with rate/F not whole is moved to rate/round(rate/F), and the result says so.
+
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "nanoloop/controllers/ident/learning.hpp"
+#include "nanoloop/daemon/config.hpp"
+#include "nanoloop/daemon/trajectory.hpp"
+#include "nanoloop/daemon/trip_report.hpp"
+
+namespace nanoloop::daemon {
+
+/// A learned table as --save writes it and --load reads it (JSON, versioned):
+///   {"format": "nanoloop-feedforward", "version": 1, "axis": "x", "rate_hz": 30000,
+///    "trajectory": {"kind": "triangle", "amplitude": 1e-5, "freq_hz": 35.0058}, "spec": "...",
+///    "period_samples": 857, "config": "piezo-pi2d", "table": [...]}
+struct FeedforwardFile {
+  std::string axis;
+  double rate_hz = 0.0;
+  TrajectoryKind kind = TrajectoryKind::kTriangle;
+  double amplitude = 0.0;
+  double freq_hz = 0.0;
+  std::string spec;
+  std::string config;
+  std::vector<double> table;
+};
+
+void write_feedforward_file(const FeedforwardFile& f, const std::string& path);
+/// Reads and checks the file; throws std::invalid_argument naming the path, the key and what is
+/// allowed.
+[[nodiscard]] FeedforwardFile read_feedforward_file(const std::string& path);
+
+struct LearnOptions {
+  int iterations = 0;                 ///< --learn N: at most N updates (0: play a --load table)
+  int settle_periods = 2;             ///< periods after a swap before the period that is measured
+  std::optional<double> cutoff_hz;    ///< overrides the axis's feedforward.cutoff-hz
+  std::optional<double> gain;         ///< overrides feedforward.gain
+  std::optional<controllers::TransferFunction> model;  ///< --from-model: L from this plant
+  std::string model_source;
+  std::optional<FeedforwardFile> start;  ///< --load: the first table
+  std::string start_source;
+};
+
+struct LearnIteration {
+  int iteration = 0;       ///< 0: before learning (feedback alone, or the --load table)
+  double rms_error = 0.0;  ///< over the measured period
+  double max_error = 0.0;
+  double feedforward_peak = 0.0;  ///< max |table| of the table that played
+  std::size_t clipped = 0;        ///< samples of that table clipped to the output limits
+};
+
+struct LearnResult {
+  std::string axis;
+  std::string spec;           ///< as given
+  Trajectory trajectory;      ///< as run (its frequency moved to a whole period)
+  double freq_hz_requested = 0.0;
+  double rate_hz = 0.0;
+  int period_samples = 0;
+  double cutoff_hz = 0.0, gain = 0.0;
+  controllers::ident::Convergence convergence;
+  std::string model_source, check_source;
+  std::vector<LearnIteration> iterations;  ///< [0] before learning
+  std::size_t best = 0;                    ///< the iteration whose table is kept
+  std::vector<double> table;               ///< the kept table
+  std::string stopped;                     ///< why learning ended
+  std::vector<std::string> notes;          ///< frequency moved, samples clipped, ...
+  std::vector<TripReport> trips;
+  std::string config_name;
+  std::uint64_t cycles = 0;
+};
+
+/// Runs the learning (header comment). Throws std::invalid_argument (bad trajectory, no
+/// cut-off, a --load table for another axis/rate/trajectory, a law that does not converge on the
+/// gate's plant) or ConfigError.
+[[nodiscard]] LearnResult learn_feedforward(const Config& config, const std::string& axis, const std::string& spec,
+                                            const LearnOptions& options);
+
+/// --json: per iteration rms_error, max_error, feedforward_peak, clipped; feedback_alone,
+/// converged_error, feedforward_peak, the law (cutoff, gain, rho, worst_hz), stopped, notes.
+[[nodiscard]] nlohmann::json learn_json(const LearnResult& r);
+/// The same as lines of text.
+[[nodiscard]] std::vector<std::string> learn_text(const LearnResult& r);
+/// The kept table as --save writes it.
+[[nodiscard]] FeedforwardFile to_file(const LearnResult& r);
+
+}  // namespace nanoloop::daemon

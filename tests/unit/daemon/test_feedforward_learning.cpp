@@ -1,0 +1,260 @@
+// `nanoloop simulate --learn` (feedforward_learning.hpp) on paper 002's simulated piezo stage:
+// the RMS error falls monotonically to the learning law's fixed point, computed here from the
+// model alone (the sampled loop's T on the simulator's plant gives feedback alone's error e0 =
+// (1 - T) r per DFT bin of the trajectory; the law's Q gives e* = e0 (1 - Q) / (1 - Q + alpha Q));
+// with Bouc-Wen hysteresis and creep on, learning still cuts the error by 10x and more; PVPF and
+// PPF learn as well; the tables are saved and loaded for their own trajectory only; the config
+// key is validated; a law that cannot converge is refused before learning starts.
+#include "nanoloop/daemon/feedforward_learning.hpp"
+
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <numbers>
+#include <sstream>
+
+#include "nanoloop/controllers/sampled_loop.hpp"
+#include "nanoloop/daemon/backends.hpp"
+
+namespace nanoloop::daemon {
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+using C = std::complex<double>;
+const std::string kTriangle = "triangle:amplitude=10e-6,freq=35";  // paper 002's tracking test
+
+std::string read_file(const std::string& path) {
+  std::ifstream f(path);
+  std::stringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+std::string config_path(const std::string& name) { return std::string(NANOLOOP_CONFIG_DIR) + "/" + name; }
+std::string replace_once(std::string s, const std::string& from, const std::string& to) {
+  const std::size_t pos = s.find(from);
+  EXPECT_NE(pos, std::string::npos) << from;
+  if (pos != std::string::npos) s.replace(pos, from.size(), to);
+  return s;
+}
+
+// The RMS of the fixed point e* over one period, from the model: the simulator's linear plant
+// (the stability gate's) in the sampled loop of the axis's controller.
+struct Prediction {
+  double e0_rms = 0.0, e_star_rms = 0.0;
+};
+Prediction predict(const Config& config, const std::string& axis, int n, double cutoff_hz, double alpha) {
+  Config gated = config;
+  (void)make_backend(gated);
+  const AxisConfig& a = *gated.find_axis(axis);
+  const controllers::SampledLoop loop(a.gate_plant.model, a.coefficients, a.gate_plant.computation_delay_s);
+  const double dt = config.period_s();
+  const controllers::ident::LearningLaw law = controllers::ident::design_learning({n, dt, cutoff_hz, alpha},
+                                                                                   [&](double w) { return loop.P(w) * loop.S(w); });
+  // The triangle as Trajectory samples it (starts at 0 going up), amplitude 10 um.
+  std::vector<double> r(static_cast<std::size_t>(n));
+  for (int k = 0; k < n; ++k) {
+    const double u = static_cast<double>(k) / n;
+    r[static_cast<std::size_t>(k)] = 10e-6 * (u < 0.25 ? 4.0 * u : u < 0.75 ? 2.0 - 4.0 * u : 4.0 * u - 4.0);
+  }
+  Prediction p;
+  double s0 = 0.0, ss = 0.0;
+  // From bin 1: the loop's integral action leaves no mean error (T(0) = 1), and Q does not learn DC.
+  for (std::size_t k = 1; k < law.q.size(); ++k) {
+    C rk = 0.0;
+    for (int i = 0; i < n; ++i)
+      rk += r[static_cast<std::size_t>(i)] * std::polar(1.0, -2 * kPi * static_cast<double>(k) * i / n);
+    const double w = 2 * kPi * law.bin_hz(k);
+    const C e0 = (1.0 - loop.T(w)) * rk;
+    const double q = law.q[k];
+    const C es = e0 * (1.0 - q) / (1.0 - q + alpha * q);
+    s0 += 2.0 * std::norm(e0);  // n odd: every bin has its mirror, no Nyquist bin
+    ss += 2.0 * std::norm(es);
+  }
+  p.e0_rms = std::sqrt(s0) / n;
+  p.e_star_rms = std::sqrt(ss) / n;
+  return p;
+}
+
+LearnOptions learning(int iterations, double cutoff_hz = 1000.0, double gain = 0.5) {
+  LearnOptions o;
+  o.iterations = iterations;
+  o.cutoff_hz = cutoff_hz;
+  o.gain = gain;
+  return o;
+}
+
+// Every iteration up to the kept one lowered the error.
+void expect_monotonic(const LearnResult& r) {
+  ASSERT_GE(r.iterations.size(), 2U);
+  for (std::size_t j = 1; j <= r.best; ++j)
+    EXPECT_LT(r.iterations[j].rms_error, r.iterations[j - 1].rms_error) << "iteration " << j;
+}
+
+TEST(LearningFeedforward, ThePi2dScanFallsMonotonicallyToTheLawsFixedPoint) {
+  const Config cfg = load_config(config_path("piezo-pi2d.yaml"));
+  const LearnResult r = learn_feedforward(cfg, "x", kTriangle, learning(30));
+  // 30000 / 35 = 857.14: the period is moved to 857 cycles, 35.006 Hz.
+  EXPECT_EQ(r.period_samples, 857);
+  EXPECT_NEAR(r.trajectory.freq_hz(), 30000.0 / 857.0, 1e-9);
+  const Prediction p = predict(cfg, "x", 857, 1000.0, 0.5);
+  // Feedback alone as the linear model predicts it: 365 nm; the simulated stage (sensor noise
+  // and quantization, the other axis's coupling on top) runs 390 nm, as `simulate` without
+  // learning shows too.
+  EXPECT_NEAR(r.iterations[0].rms_error, p.e0_rms, 0.1 * p.e0_rms);
+  expect_monotonic(r);
+  const double kept = r.iterations[r.best].rms_error;
+  EXPECT_NEAR(kept, p.e_star_rms, 0.2 * p.e_star_rms) << "e0 " << p.e0_rms << ", e* " << p.e_star_rms << "; " << r.stopped;
+  EXPECT_LT(r.convergence.rho, 1.0);
+  EXPECT_EQ(r.table.size(), 857U);
+  EXPECT_TRUE(r.trips.empty());
+}
+
+TEST(LearningFeedforward, WithHysteresisAndCreepLearningStillCutsTheErrorTenfold) {
+  // Bouc-Wen hysteresis and creep on the stack (the simulator's defaults): feedback alone leaves
+  // their periodic part at the scan's harmonics, which the table absorbs. At +-5 um, the middle
+  // half of the stroke: at +-10 um the hysteresis loop needs more than the +-5 V DAQ range at the
+  // turning points (feedback alone's error peaks at 3.6 um there), which no table can give.
+  const std::string spec = "triangle:amplitude=5e-6,freq=35";
+  const std::string text = replace_once(read_file(config_path("piezo-pi2d.yaml")), "        name: stage\n",
+                                        "        name: stage\n        hysteresis: {enabled: true}\n        creep: {enabled: true}\n");
+  const Config cfg = load_config_text(text, "piezo-pi2d-hysteresis.yaml");
+  const Config linear = load_config(config_path("piezo-pi2d.yaml"));
+  const LearnResult r = learn_feedforward(cfg, "x", spec, learning(30));
+  const LearnResult base = learn_feedforward(linear, "x", spec, learning(1));
+  // Hysteresis is really there: feedback alone is worse than on the linear stage.
+  EXPECT_GT(r.iterations[0].rms_error, 1.05 * base.iterations[0].rms_error);
+  expect_monotonic(r);
+  EXPECT_LT(r.iterations[r.best].rms_error, r.iterations[0].rms_error / 10.0) << r.stopped;
+}
+
+TEST(LearningFeedforward, PvpfAndPpfLearnTheirScansToo) {
+  for (const std::string name : {"piezo-pvpf.yaml", "piezo-ppf.yaml"}) {
+    const Config cfg = load_config(config_path(name));
+    const LearnResult r = learn_feedforward(cfg, "x", kTriangle, learning(30));
+    const Prediction p = predict(cfg, "x", 857, 1000.0, 0.5);
+    expect_monotonic(r);
+    EXPECT_NEAR(r.iterations[r.best].rms_error, p.e_star_rms, 0.2 * p.e_star_rms) << name << ": " << r.stopped;
+    EXPECT_LT(r.iterations[r.best].rms_error, r.iterations[0].rms_error / 10.0) << name;
+  }
+}
+
+TEST(LearningFeedforward, ALawThatCannotConvergeIsRefusedNamingTheFrequency) {
+  // L from the PI2D's design plant (106.7 us: the hold's T/2 counted again on top of the sampled
+  // loop's own), G the simulator's (90 us): the phase error 360 f 16.7e-6 deg exceeds
+  // acos(alpha / 2) = 60 deg (alpha 1) above 10 kHz.
+  const Config cfg = load_config(config_path("piezo-pi2d.yaml"));
+  try {
+    (void)learn_feedforward(cfg, "x", kTriangle, learning(5, 15000.0, 1.0));
+    ADD_FAILURE() << "accepted";
+  } catch (const std::invalid_argument& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("learning refused on axis x"), std::string::npos) << m;
+    EXPECT_NE(m.find("rho"), std::string::npos) << m;
+    const std::size_t at = m.find(" at ");
+    ASSERT_NE(at, std::string::npos) << m;
+    EXPECT_GT(std::stod(m.substr(at + 4)), 10000.0) << m;
+  }
+}
+
+TEST(LearningFeedforward, ASavedTableStartsConvergedAndIsRefusedForAnotherTrajectoryRateOrAxis) {
+  const Config cfg = load_config(config_path("piezo-pi2d.yaml"));
+  const LearnResult r = learn_feedforward(cfg, "x", kTriangle, learning(12));
+  const std::string path = ::testing::TempDir() + "ff_table_" + std::to_string(getpid()) + ".json";
+  write_feedforward_file(to_file(r), path);
+  LearnOptions play;
+  play.start = read_feedforward_file(path);
+  play.start_source = path;
+  const LearnResult again = learn_feedforward(cfg, "x", kTriangle, play);
+  ASSERT_EQ(again.iterations.size(), 1U);
+  // The first periods with the saved table: the learned error, not feedback alone's.
+  EXPECT_LT(again.iterations[0].rms_error, 1.15 * r.iterations[r.best].rms_error);
+  EXPECT_LT(again.iterations[0].rms_error, r.iterations[0].rms_error / 5.0);
+  const auto refused = [&](const std::string& axis, const std::string& spec, const Config& c) {
+    try {
+      (void)learn_feedforward(c, axis, spec, play);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("(accepted)");
+  };
+  EXPECT_NE(refused("y", kTriangle, cfg).find("the table is for axis 'x'; this run drives axis 'y'"), std::string::npos);
+  EXPECT_NE(refused("x", "triangle:amplitude=5e-6,freq=35", cfg).find("the table is for the trajectory triangle"),
+            std::string::npos);
+  EXPECT_NE(refused("x", "sine:amplitude=10e-6,freq=35", cfg).find("this run is sine"), std::string::npos);
+  FeedforwardFile other_rate = *play.start;
+  other_rate.rate_hz = 20000.0;
+  write_feedforward_file(other_rate, path);
+  play.start = read_feedforward_file(path);
+  EXPECT_NE(refused("x", kTriangle, cfg).find("the table is for a loop at 20000 Hz; this one runs at 30000 Hz"),
+            std::string::npos);
+  std::remove(path.c_str());
+}
+
+TEST(LearningFeedforward, TheConfigKeyIsValidatedNamingKeyValueAndWhatIsAllowed) {
+  const std::string base = read_file(config_path("piezo-pi2d.yaml"));
+  const auto err = [&](const std::string& ff) {
+    try {
+      (void)load_config_text(replace_once(base, "    safe-output: 0.0                   # 100 V bias: the middle of the stroke\n",
+                                          "    safe-output: 0.0\n    feedforward: " + ff + "\n"),
+                             "ff.yaml");
+    } catch (const ConfigError& e) {
+      return std::string(e.what());
+    }
+    return std::string("(accepted)");
+  };
+  EXPECT_EQ(err("{kind: learning, cutoff-hz: 1000, gain: 0.5}"), "(accepted)");
+  EXPECT_EQ(err("{kind: none}"), "(accepted)");
+  EXPECT_NE(err("{kind: learnin}").find("feedforward.kind: 'learnin' is not allowed (one of: learning, inversion, none)"),
+            std::string::npos)
+      << err("{kind: learnin}");
+  EXPECT_NE(err("{kind: learning}").find("cutoff-hz"), std::string::npos);
+  EXPECT_NE(err("{kind: learning, cutoff-hz: 20000}").find("20000 is not allowed (0 < cutoff-hz <= 15000, half the loop rate)"),
+            std::string::npos)
+      << err("{kind: learning, cutoff-hz: 20000}");
+  EXPECT_NE(err("{kind: learning, cutoff-hz: 1000, gain: 1.5}").find("1.5 is not allowed (0 < gain <= 1)"), std::string::npos);
+  EXPECT_NE(err("{kind: inversion}").find("not there yet"), std::string::npos);
+  EXPECT_NE(err("{kind: learning, cutoff-hz: 1000, gian: 1}").find("gian"), std::string::npos);
+  // The key gives simulate --learn its law.
+  const Config cfg = load_config_text(replace_once(base, "    safe-output: 0.0                   # 100 V bias: the middle of the stroke\n",
+                                                   "    safe-output: 0.0\n    feedforward: {kind: learning, cutoff-hz: 800, gain: 0.4}\n"),
+                                      "ff.yaml");
+  LearnOptions o;
+  o.iterations = 1;
+  const LearnResult r = learn_feedforward(cfg, "x", kTriangle, o);
+  EXPECT_EQ(r.cutoff_hz, 800.0);
+  EXPECT_EQ(r.gain, 0.4);
+  try {
+    (void)learn_feedforward(cfg, "y", kTriangle, o);  // y has no feedforward key
+    ADD_FAILURE() << "accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("axes.y has no feedforward.cutoff-hz"), std::string::npos) << e.what();
+  }
+}
+
+TEST(LearningFeedforward, TheCommandLinePrintsTheIterationsAsJson) {
+  const std::string out_file = ::testing::TempDir() + "ff_cli_" + std::to_string(getpid()) + ".json";
+  const std::string cmd = std::string(NANOLOOP_BIN) + " simulate --config " + config_path("piezo-pi2d.yaml") + " --trajectory " +
+                          kTriangle + " --learn 3 --cutoff-hz 1000 --json --save " + out_file + " 2>/dev/null";
+  FILE* p = popen(cmd.c_str(), "r");
+  std::string out;
+  std::array<char, 4096> buf{};
+  std::size_t n = 0;
+  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) out.append(buf.data(), n);
+  const int st = pclose(p);
+  ASSERT_TRUE(WIFEXITED(st));
+  EXPECT_EQ(WEXITSTATUS(st), 0) << out;
+  const nlohmann::json j = nlohmann::json::parse(out);
+  ASSERT_EQ(j["iterations"].size(), 4U);
+  EXPECT_LT(j["iterations"][3]["rms_error"].get<double>(), j["iterations"][0]["rms_error"].get<double>());
+  EXPECT_EQ(j["converged_error"], j["iterations"][j["kept_iteration"].get<std::size_t>()]["rms_error"]);
+  EXPECT_EQ(read_feedforward_file(out_file).table.size(), 857U);
+  std::remove(out_file.c_str());
+}
+
+}  // namespace
+}  // namespace nanoloop::daemon
