@@ -12,6 +12,7 @@
 #include <list>
 #include <memory>
 
+#include "nanoloop/controllers/pi2d.hpp"
 #include "nanoloop/controllers/sampled_loop.hpp"
 #include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/loop_core.hpp"
@@ -136,6 +137,23 @@ FeedforwardFile to_file(const LearnResult& r) {
   f.config = r.config_name;
   f.table = r.table;
   return f;
+}
+
+controllers::TransferFunction model_plant(const ModelFile& m, double dt_s) {
+  const double delay = std::max(0.0, m.delay - (m.delay_includes_hold ? 0.5 * dt_s : 0.0));
+  switch (m.kind) {
+    case PlantModelKind::kModal: {
+      std::vector<controllers::Mode> modes;
+      for (const auto& md : m.modes) modes.push_back({md[0], md[1], md[2]});
+      return controllers::modal_plant(modes, delay);
+    }
+    case PlantModelKind::kSecondOrder:
+      return {controllers::Polynomial{m.plant_gain * m.plant_w0},
+              controllers::Polynomial{m.plant_w0 * m.plant_w0, 2.0 * m.plant_zeta * m.plant_w0, 1.0}, delay};
+    case PlantModelKind::kMass:
+      return {controllers::Polynomial{1.0}, controllers::Polynomial{0.0, 0.0, m.mass}, delay};
+  }
+  throw std::invalid_argument("unknown model kind");
 }
 
 // --- the learning run ------------------------------------------------------------------------

@@ -320,6 +320,10 @@ void run_learning(const Config& cfg, const Args& a) {
   if (a.cutoff_hz != 0.0 && !(a.cutoff_hz > 0.0 && a.cutoff_hz <= 0.5 * cfg.rate_hz))
     throw std::invalid_argument(fmt::format("--cutoff-hz {} is not allowed (0 < cutoff-hz <= {:g}, half the loop rate)",
                                             a.cutoff_hz, 0.5 * cfg.rate_hz));
+  if (!a.from_model.empty()) {
+    opt.model = model_plant(read_model_file(a.from_model), cfg.period_s());
+    opt.model_source = a.from_model;
+  }
   if (!a.load.empty()) {
     opt.start = read_feedforward_file(a.load);
     opt.start_source = a.load;
@@ -351,7 +355,7 @@ void add_simulate_command(CLI::App& app) {
     double duration = 0.0;
     bool json_out = false;
     int learn = -1;  // --learn N; -1: not learning
-    std::string save, load;
+    std::string save, load, from_model;
     double cutoff_hz = 0.0, learn_gain = 0.0;
   };
   auto args = std::make_shared<Args>();
@@ -366,6 +370,7 @@ void add_simulate_command(CLI::App& app) {
                   "\"Learning feedforward\"); 0 plays a --load table");
   sub->add_option("--save", args->save, "with --learn: write the learned table (JSON) with its trajectory, rate and axis");
   sub->add_option("--load", args->load, "with --learn: start from this table (refused for another trajectory, rate or axis)");
+  sub->add_option("--from-model", args->from_model, "with --learn: L from this MODEL.json of `nanoloop identify --save` (default: the controller's design plant)");
   sub->add_option("--cutoff-hz", args->cutoff_hz, "with --learn: Q's cut-off (overrides the axis's feedforward.cutoff-hz)");
   sub->add_option("--learn-gain", args->learn_gain, "with --learn: the law's gain alpha, 0 < alpha <= 1 (overrides feedforward.gain)");
   sub->add_option("--csv", args->csv, "write time, reference, measurement, error, output and sensor status per axis ('-': standard output)");
@@ -378,8 +383,8 @@ void add_simulate_command(CLI::App& app) {
         run_learning(cfg, *args);
         return;
       }
-      if (!args->save.empty() || !args->load.empty() || args->cutoff_hz != 0.0 || args->learn_gain != 0.0)
-        throw std::invalid_argument("--save, --load, --cutoff-hz and --learn-gain go with --learn N");
+      if (!args->save.empty() || !args->load.empty() || !args->from_model.empty() || args->cutoff_hz != 0.0 || args->learn_gain != 0.0)
+        throw std::invalid_argument("--save, --load, --from-model, --cutoff-hz and --learn-gain go with --learn N");
       if (args->duration == 0.0) throw std::invalid_argument("--duration is required (simulated time [s])");
       const Trajectory traj = parse_trajectory(args->trajectory);
       std::vector<std::string> axes = args->axes;

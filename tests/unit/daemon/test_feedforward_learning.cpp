@@ -161,6 +161,38 @@ TEST(LearningFeedforward, ALawThatCannotConvergeIsRefusedNamingTheFrequency) {
   }
 }
 
+TEST(LearningFeedforward, AnIdentifiedModelGivesLAndAPerfectOneConvergesAtOneMinusAlpha) {
+  // MODEL.json as `identify --save` writes it for the piezo: the simulator's four modes and its
+  // 90 us dead time, the fitted delay including the hold's T/2. L G = alpha on every learned line:
+  // rho = max Q (1 - alpha) = 0.5.
+  const Config cfg = load_config(config_path("piezo-pi2d.yaml"));
+  ModelFile m;
+  m.kind = PlantModelKind::kModal;
+  m.modes = {{51.2, 99, 2.025e7}, {0.05, 7.76, 6.026e7}, {0.3125, 13.01, 6.61e7}, {0.6125, 15.86, 9.83e7}};
+  m.delay = 90e-6 + 0.5 / 30000.0;
+  m.delay_includes_hold = true;
+  LearnOptions o = learning(2);
+  o.model = model_plant(m, cfg.period_s());
+  o.model_source = "model.json";
+  const LearnResult r = learn_feedforward(cfg, "x", kTriangle, o);
+  EXPECT_NEAR(r.convergence.rho, 0.5, 1e-6);
+  ASSERT_EQ(r.iterations.size(), 3U);
+  expect_monotonic(r);  // (not yet the steady 0.5 per step: each swap makes modes 2-4 ring for 5-9 periods)
+  // The same modes without the dead time, learned up to 3 kHz: the phase error 360 f 90e-6 deg
+  // exceeds acos(alpha / 2) = 75.5 deg above 2.3 kHz.
+  m.delay = 0.0;
+  m.delay_includes_hold = false;
+  o = learning(2, 3000.0);
+  o.model = model_plant(m, cfg.period_s());
+  o.model_source = "model.json";
+  try {
+    (void)learn_feedforward(cfg, "x", kTriangle, o);
+    ADD_FAILURE() << "accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("(L from model.json"), std::string::npos) << e.what();
+  }
+}
+
 TEST(LearningFeedforward, ASavedTableStartsConvergedAndIsRefusedForAnotherTrajectoryRateOrAxis) {
   const Config cfg = load_config(config_path("piezo-pi2d.yaml"));
   const LearnResult r = learn_feedforward(cfg, "x", kTriangle, learning(12));

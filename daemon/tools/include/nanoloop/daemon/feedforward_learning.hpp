@@ -26,6 +26,7 @@
 
 #include "nanoloop/controllers/ident/learning.hpp"
 #include "nanoloop/daemon/config.hpp"
+#include "nanoloop/daemon/model_file.hpp"
 #include "nanoloop/daemon/trajectory.hpp"
 #include "nanoloop/daemon/trip_report.hpp"
 
@@ -95,6 +96,11 @@ struct LearnResult {
 /// gate's plant) or ConfigError.
 [[nodiscard]] LearnResult learn_feedforward(const Config& config, const std::string& axis, const std::string& spec,
                                             const LearnOptions& options);
+
+/// The plant of a MODEL.json (`nanoloop identify --save`) for --from-model: modal (paper 002 eq 15),
+/// second-order (paper 000) or mass (paper 001), with its delay less the hold's T/2 when the fit
+/// included it (the sampled loop models the hold itself); dt_s the loop period.
+[[nodiscard]] controllers::TransferFunction model_plant(const ModelFile& m, double dt_s);
 
 /// --json: per iteration rms_error, max_error, feedforward_peak, clipped; feedback_alone,
 /// converged_error, feedforward_peak, the law (cutoff, gain, rho, worst_hz), stopped, notes.
