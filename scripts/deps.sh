@@ -6,6 +6,8 @@ packages=(
   libeigen3-dev libcli11-dev nlohmann-json3-dev libfmt-dev libspdlog-dev libyaml-cpp-dev libsystemd-dev
   libgtest-dev libgmock-dev libbenchmark-dev libcomedi-dev libfftw3-dev
   libssl-dev openssl
+  libhdf5-dev python3-h5py python3-numpy
+  chromium python3-websocket libjs-dygraphs
   systemd rt-tests strace cyclonedds-dev cyclonedds-tools
 )
 missing=()

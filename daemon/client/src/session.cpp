@@ -521,7 +521,7 @@ void TelemetryRecorder::run() {
                 axes.push_back({v.reference, v.measurement, v.error, v.output, v.state, v.excitation, v.excitation_active});
               }
               sequence_.observe(s.seq);
-              (void)pending_.push(s.seq, s.t, axes.data(), axes.size());
+              (void)pending_.push(s.seq, s.t, axes.data(), axes.size(), s.due_ns);
             }
           },
           std::size_t{1} << 20);

@@ -34,10 +34,11 @@ std::optional<std::size_t> TelemetryRecord::axis_index(const std::string& name) 
 }
 
 bool TelemetryRecord::push(std::uint64_t seq, double t_s, const AxisValues* axes,
-                           std::size_t n_axes) {
+                           std::size_t n_axes, std::uint64_t due_ns) {
   if (n_axes != axis_count()) return false;
   seq_.push_back(seq);
   t_s_.push_back(t_s);
+  due_ns_.push_back(due_ns);
   for (std::size_t a = 0; a < n_axes; ++a) {
     values_.insert(values_.end(),
                    {axes[a].reference, axes[a].measurement, axes[a].error, axes[a].output,
@@ -57,6 +58,7 @@ void TelemetryRecord::append(TelemetryRecord&& o) {
   if (o.axis_names_ != axis_names_) return;  // another daemon's layout: not ours to mix in
   seq_.insert(seq_.end(), o.seq_.begin(), o.seq_.end());
   t_s_.insert(t_s_.end(), o.t_s_.begin(), o.t_s_.end());
+  due_ns_.insert(due_ns_.end(), o.due_ns_.begin(), o.due_ns_.end());
   values_.insert(values_.end(), o.values_.begin(), o.values_.end());
   state_.insert(state_.end(), o.state_.begin(), o.state_.end());
   active_.insert(active_.end(), o.active_.begin(), o.active_.end());
@@ -68,6 +70,7 @@ void TelemetryRecord::drop_front(std::size_t k) {
   const auto na = static_cast<std::ptrdiff_t>(axis_count());
   seq_.erase(seq_.begin(), seq_.begin() + n);
   t_s_.erase(t_s_.begin(), t_s_.begin() + n);
+  due_ns_.erase(due_ns_.begin(), due_ns_.begin() + n);
   values_.erase(values_.begin(), values_.begin() + n * na * static_cast<std::ptrdiff_t>(kFields));
   state_.erase(state_.begin(), state_.begin() + n * na);
   active_.erase(active_.begin(), active_.begin() + n * na);
@@ -77,6 +80,7 @@ void TelemetryRecord::truncate(std::size_t n) {
   if (n >= size()) return;
   seq_.resize(n);
   t_s_.resize(n);
+  due_ns_.resize(n);
   values_.resize(n * axis_count() * kFields);
   state_.resize(n * axis_count());
   active_.resize(n * axis_count());

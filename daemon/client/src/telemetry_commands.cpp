@@ -1,18 +1,23 @@
-// The client subcommands that consume telemetry: move (trajectory + metrics), record (CSV),
-// scope (live terminal view).
+// The client subcommands that consume telemetry: move (trajectory + metrics), record (CSV,
+// HDF5), scope (live terminal view).
 #include <fmt/format.h>
 
 #include <algorithm>
 #include <cmath>
+#include <fstream>
 #include <iostream>
+#include <sstream>
 #include <memory>
 #include <thread>
 
 #include "nanoloop/daemon/client/commands.hpp"
 #include "nanoloop/daemon/client/detail.hpp"
+#include "nanoloop/daemon/client/h5_writer.hpp"
+#include "nanoloop/daemon/config.hpp"
 #include "nanoloop/daemon/dds/protocol.hpp"
 #include "nanoloop/daemon/tracking_metrics.hpp"
 #include "nanoloop/daemon/trajectory.hpp"
+#include "nanoloop/daemon/version.hpp"
 
 namespace nanoloop::daemon::client {
 
@@ -321,31 +326,60 @@ void add_record_command(CLI::App& app) {
   struct Args {
     Common c;
     double duration_s = 0.0;
-    std::string csv;
+    std::string csv, h5, config;
     std::vector<std::string> axes;
     bool fail_on_loss = false;
   };
   auto a = std::make_shared<Args>();
-  CLI::App* sub =
-      app.add_subcommand("record", "write the daemon's telemetry to CSV and count lost samples");
+  CLI::App* sub = app.add_subcommand(
+      "record", "write the daemon's telemetry to CSV and/or HDF5 and count lost samples");
   sub->add_option("--duration", a->duration_s, "loop time to record [s]")
       ->required()
       ->check(CLI::PositiveNumber);
   sub->add_option(
          "--csv", a->csv,
          "output file: seq, t_s, then per axis reference, measurement, error, output, state "
-         "('-': standard output, the summary then goes to standard error)")
-      ->required();
+         "('-': standard output, the summary then goes to standard error)");
+  sub->add_option("--h5", a->h5,
+                  "HDF5 file: a group per axis (t, due_ns, reference, measurement, error, output, "
+                  "state) with units, the daemon, its rate and nanoloop's version as attributes; "
+                  "with --csv both get the same samples");
+  sub->add_option("--config", a->config,
+                  "the daemon's config file, stored in the HDF5 file (the daemon does not publish "
+                  "it); its name and rate must be the daemon's")
+      ->check(CLI::ExistingFile);
   sub->add_option("--axis", a->axes, "axes to write (comma-separated or repeated); default all")
       ->delimiter(',');
   sub->add_flag("--fail-on-loss", a->fail_on_loss, "exit 4 if any sample was lost");
   add_common(sub, a->c);
   sub->callback([a] {
     run("record", [&] {
+      if (a->csv.empty() && a->h5.empty())
+        throw ClientError(kExitUsage, "record: say where to write: --csv FILE and/or --h5 FILE");
+      if (a->h5 == "-")
+        throw ClientError(kExitUsage, "record: --h5 '-' is not allowed (HDF5 needs a file)");
+      if (!a->config.empty() && a->h5.empty())
+        throw ClientError(kExitUsage, "record: --config is stored in the HDF5 file: give --h5 FILE");
+      // --config is checked before anything is recorded: a wrong file stops here.
+      std::string config_yaml;
+      std::optional<Config> cfg;
+      if (!a->config.empty()) {
+        cfg = load_config(a->config);
+        std::ifstream f(a->config);
+        std::stringstream text;
+        text << f.rdbuf();
+        config_yaml = text.str();
+      }
       TelemetrySession ts(a->c);
       Session& s = ts.session();
       TelemetryRecorder& rec = ts.recorder();
       const DaemonStatus& d0 = ts.status();
+      if (cfg && (cfg->name != s.daemon() || cfg->rate_hz != d0.rate_hz))
+        throw ClientError(
+            kExitUsage,
+            fmt::format("record: --config {} is daemon '{}' at {:g} Hz, but the daemon recorded is "
+                        "'{}' at {:g} Hz: give the file the daemon was started with",
+                        a->config, cfg->name, cfg->rate_hz, s.daemon(), d0.rate_hz));
       const std::uint64_t dropped_before = d0.telemetry_dropped;
       // --duration of loop time (a loop that skips missed periods runs slower than the wall
       // clock); cut short on Ctrl-C or when the telemetry stops for --timeout.
@@ -385,11 +419,35 @@ void add_record_command(CLI::App& app) {
                                        u.output_quantity.empty() ? "actuator" : u.output_quantity));
       }
       for (const std::string& l : csv_legend("state")) comments.push_back(l);
-      write_csv(all, a->csv, a->axes, comments);
+      if (!a->csv.empty()) write_csv(all, a->csv, a->axes, comments);
+      if (!a->h5.empty()) {
+        H5Metadata meta;
+        meta.daemon = s.daemon();
+        meta.domain = s.endpoint().domain;
+        meta.rate_hz = d0.rate_hz;
+        for (const std::string& ax : a->axes.empty() ? all.axis_names() : a->axes) {
+          H5Axis h{ax, "", "", "", "", ""};
+          if (const AxisStatus* st = d0.find_axis(ax))
+            h = {ax, st->sensor, st->sensor_unit, st->actuator, st->actuator_unit, st->controller};
+          // The controller as it ran at the end (a tune or select during the record shows here).
+          if (const AxisStatus* st = s.daemons().at(s.daemon()).find_axis(ax)) h.controller = st->controller;
+          meta.axes.push_back(std::move(h));
+        }
+        meta.config_yaml = config_yaml;
+        meta.config_file = a->config;
+        meta.lost_samples = seq.lost();
+        meta.gaps = seq.gaps();
+        meta.daemon_telemetry_dropped = dropped_after - dropped_before;
+        meta.complete = !cut_short;
+        meta.version = kVersion;
+        meta.revision = kGitRevision;
+        write_h5(all, a->h5, meta);
+      }
       std::ostream& report = a->csv == "-" ? std::cerr : std::cout;  // --csv -: the CSV is stdout
       if (a->c.json) {
         report << json{{"daemon", s.daemon()},
                           {"csv", a->csv},
+                          {"h5", a->h5},
                           {"samples", all.size()},
                           {"duration_s", span},
                           {"rate_hz", dt > 0 ? 1.0 / dt : 0.0},
@@ -408,7 +466,14 @@ void add_record_command(CLI::App& app) {
             "{}: {} samples over {:.6g} s ({:.6g} Hz) to {}; lost {} in {} gap(s){}; daemon "
             "dropped {} in its ring\n",
             s.daemon(), all.size(), span, dt > 0 ? 1.0 / dt : 0.0,
-            a->csv == "-" ? std::string("standard output") : a->csv, seq.lost(), seq.gaps(),
+            fmt::format("{}", fmt::join(
+                [&] {
+                  std::vector<std::string> to;
+                  if (!a->csv.empty()) to.push_back(a->csv == "-" ? std::string("standard output") : a->csv);
+                  if (!a->h5.empty()) to.push_back(a->h5);
+                  return to;
+                }(), " and ")),
+            seq.lost(), seq.gaps(),
             seq.backwards() > 0 ? fmt::format(", {} out of order", seq.backwards()) : "",
             dropped_after - dropped_before);
       }

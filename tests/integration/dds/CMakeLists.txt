@@ -16,3 +16,13 @@ target_compile_definitions(integration_test_client_dds PRIVATE
   NANOLOOP_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   NANOLOOP_PROJECT_VERSION="${PROJECT_VERSION}")
 add_dependencies(integration_test_client_dds nanoloopd nanoloop)
+
+# `nanoloop record --csv --h5` in one run: every HDF5 sample against the CSV, the attributes against
+# the config (Python with Debian's python3-h5py, numpy, yaml: /usr/bin/python3, not a virtualenv's;
+# skipped, with the reason printed, where they are missing).
+set(NANOLOOP_TEST_PYTHON /usr/bin/python3 CACHE FILEPATH "Python with Debian's python3-h5py, -numpy, -websocket for the Python tests")
+add_test(NAME integration_test_record_h5
+  COMMAND ${NANOLOOP_TEST_PYTHON} ${PROJECT_SOURCE_DIR}/tests/integration/dds/test_record_h5.py
+    $<TARGET_FILE:nanoloopd> $<TARGET_FILE:nanoloop> ${PROJECT_SOURCE_DIR}/config
+    ${CMAKE_CURRENT_BINARY_DIR}/record_h5 ${PROJECT_VERSION})
+set_tests_properties(integration_test_record_h5 PROPERTIES RUN_SERIAL TRUE SKIP_RETURN_CODE 77 TIMEOUT 60)

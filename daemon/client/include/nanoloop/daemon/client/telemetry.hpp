@@ -67,8 +67,9 @@ class TelemetryRecord {
   [[nodiscard]] std::optional<std::size_t> axis_index(const std::string& name) const;
 
   /// Appends one sample; axes.size() must be axis_count() (returns false, appending nothing,
-  /// otherwise).
-  bool push(std::uint64_t seq, double t_s, const AxisValues* axes, std::size_t n_axes);
+  /// otherwise). due_ns: the cycle's deadline (Sample.due_ns; 0 where unknown).
+  bool push(std::uint64_t seq, double t_s, const AxisValues* axes, std::size_t n_axes,
+            std::uint64_t due_ns = 0);
   /// Appends all of other's samples (same axes; an empty this takes other's axes).
   void append(TelemetryRecord&& other);
   /// Drops samples [0, k).
@@ -78,6 +79,8 @@ class TelemetryRecord {
 
   [[nodiscard]] std::uint64_t seq(std::size_t k) const noexcept { return seq_[k]; }
   [[nodiscard]] double t_s(std::size_t k) const noexcept { return t_s_[k]; }
+  /// CLOCK_MONOTONIC of the daemon's host when cycle k was due [ns].
+  [[nodiscard]] std::uint64_t due_ns(std::size_t k) const noexcept { return due_ns_[k]; }
   [[nodiscard]] AxisValues axis(std::size_t k, std::size_t a) const noexcept;
   [[nodiscard]] double reference(std::size_t k, std::size_t a) const noexcept { return v(k, a, 0); }
   [[nodiscard]] double measurement(std::size_t k, std::size_t a) const noexcept {
@@ -103,6 +106,7 @@ class TelemetryRecord {
   std::vector<std::string> axis_names_;
   std::vector<std::uint64_t> seq_;
   std::vector<double> t_s_;
+  std::vector<std::uint64_t> due_ns_;
   static constexpr std::size_t kFields = 5;
   std::vector<double> values_;  // per sample, per axis: reference, measurement, error, output, excitation
   std::vector<std::uint8_t> state_;   // per sample, per axis
