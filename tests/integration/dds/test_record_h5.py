@@ -54,15 +54,17 @@ def main():
     try:
         nt.start_daemon(daemon_bin, client_bin, cfg_path, DOMAIN, NAME, env,
                         os.path.join(out_dir, "nanoloopd.log"))
-        common = ["--domain", str(DOMAIN), "--daemon", NAME, "--timeout", "5"]
+        common = ["--domain", str(DOMAIN), "--daemon", NAME, "--timeout", "10"]  # a loaded CI VM
         r = nt.run([client_bin, "arm", "x"] + common, env)
         assert r.returncode == 0, r.stderr
+        # A triangle on x through the whole record: the traces are not constant.
+        mv = nt.spawn([client_bin, "move", "x", "triangle:amplitude=1e-4,freq=20", "--for", "10"]
+                      + common, env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        line = mv.stdout.readline()  # "NAME: ..." once the daemon accepted the move
+        assert line.startswith(NAME + ":"), f"move: {line!r} {mv.stderr.read() if mv.poll() is not None else ''}"
         rec = nt.spawn([client_bin, "record", "--duration", "0.4", "--csv", csv_path, "--h5",
                         h5_path, "--config", cfg_path, "--json"] + common, env,
                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(0.25)  # a set-point inside the record: the traces are not constant
-        r = nt.run([client_bin, "setpoint", "x", "1e-4"] + common, env)
-        assert r.returncode == 0, r.stderr
         out, err = rec.communicate(timeout=15)
         assert rec.returncode == 0, f"record exited {rec.returncode}: {err}"
     finally:
@@ -115,9 +117,9 @@ def main():
             assert np.all(d > 0), "due_ns not increasing"
             period_ns = 1e9 / rate
             assert abs(float(np.median(d)) - period_ns) <= 1.0, (np.median(d), period_ns)
-        # The set-point came during the record: x's reference moved to it.
+        # The triangle ran during the record: x's reference moved, within its amplitude.
         ref = f["x"]["reference"][...]
-        assert ref[0] != 1e-4 and ref[-1] == 1e-4, (ref[0], ref[-1])
+        assert 0 < np.ptp(ref) <= 2e-4 + 1e-12, np.ptp(ref)
         assert f["x"]["state"][-1] == 2  # RUNNING
     print(f"ok: {n} samples of {len(axes)} axes identical in {csv_path} and {h5_path}")
 
