@@ -1,0 +1,579 @@
+// The nanoloop dashboard: talks to `nanoloop serve` (REST under /api, WebSockets under /ws; the
+// contract is README "Dashboard and HTTP API"). Data from the daemon reaches the document only as
+// textContent (never innerHTML): a daemon's or a config's text is shown, not run.
+//
+// Telemetry: binary frames are decoded on arrival into a ring buffer per setup; drawing happens
+// in requestAnimationFrame, at most once per screen frame and only when new samples came.
+// window.nanoloopStats exposes the page's own counters (frames, samples, redraws, the newest
+// sample on screen) for tests and benchmarks (tests/bench/dashboard_latency.py).
+"use strict";
+
+(function () {
+  const MAGIC = 0x4e4c5446;  // "NLTF"
+  const HEADER = 32;
+  const AXIS_BYTES = 48;
+  const RING = 1 << 15;       // samples kept per setup (>= 5 s time base at <= 2000 samples/s)
+  const MAX_POINTS = 1500;    // points per trace drawn (the ring is strided down to this)
+  const CHANNELS = ["reference", "measurement", "error", "output"];
+  const STATES = ["DISABLED", "ARMED", "RUNNING", "FAULT"];
+
+  const params = new URLSearchParams(location.search);
+  const token = params.get("token");
+
+  const stats = {
+    connected: false, status_connected: false, daemon: null, lost: false,
+    frames: 0, samples: 0, frames_dropped: 0, samples_lost: 0, bad_frames: 0,
+    rafs: 0, draws: 0, fps: 0,
+    last_drawn: null,        // {seq, due_ns, t, wall_ms}: the newest sample drawn, and when
+    draw_log: [],            // the last 600 of those
+    last_reply: null, last_metrics: null, status_updates: 0,
+  };
+  window.nanoloopStats = stats;
+
+  const $ = (id) => document.getElementById(id);
+  const text = (el, s) => { el.textContent = s === undefined || s === null ? "" : String(s); };
+
+  function apiHeaders(extra) {
+    const h = Object.assign({}, extra || {});
+    if (token) h["Authorization"] = "Bearer " + token;
+    return h;
+  }
+  function wsUrl(path) {
+    const u = new URL(path, location.href);
+    u.protocol = location.protocol === "https:" ? "wss:" : "ws:";
+    if (token) u.searchParams.set("token", token);
+    return u.toString();
+  }
+  async function api(method, path, body) {
+    const init = { method, headers: apiHeaders(body ? { "Content-Type": "application/json" } : {}) };
+    if (body !== undefined) init.body = JSON.stringify(body);
+    const r = await fetch(path, init);
+    let j = null;
+    try { j = await r.json(); } catch (e) { j = { error: "not JSON (HTTP " + r.status + ")" }; }
+    return { status: r.status, body: j };
+  }
+  function showError(msg) {
+    const e = $("error");
+    text(e, msg);
+    e.hidden = !msg;
+  }
+  function fmtNs(ns) {
+    if (ns === undefined || ns === null) return "";
+    return ns >= 1e6 ? (ns / 1e6).toFixed(2) + " ms" : (ns / 1e3).toFixed(1) + " µs";
+  }
+  function fmtNum(v, unit) {
+    if (typeof v !== "number" || !isFinite(v)) return v === undefined ? "" : String(v);
+    return v.toPrecision(6) + (unit ? " " + unit : "");
+  }
+
+  // ---- the ring of decoded samples -------------------------------------------------------------
+  class Ring {
+    constructor(nAxes) {
+      this.n = nAxes; this.head = 0; this.count = 0; this.version = 0;
+      this.seq = new Float64Array(RING); this.t = new Float64Array(RING); this.due = new Float64Array(RING);
+      this.ch = []; this.state = [];
+      for (let a = 0; a < nAxes; ++a) {
+        this.ch.push(CHANNELS.map(() => new Float64Array(RING)));
+        this.state.push(new Uint8Array(RING));
+      }
+    }
+    // Index of the i-th oldest sample kept.
+    at(i) { return (this.head - this.count + i + RING) % RING; }
+  }
+
+  // ---- per setup state ----------------------------------------------------------------------------
+  let current = null;   // {daemon, axes: [names], units, ring, ws, statusWs, views: {axis: View}}
+
+  function decodeFrame(buf) {
+    const dv = new DataView(buf);
+    if (buf.byteLength < HEADER || dv.getUint32(0, true) !== MAGIC || dv.getUint16(4, true) !== 1) {
+      ++stats.bad_frames; return;
+    }
+    const nAxes = dv.getUint16(6, true);
+    const n = dv.getUint32(8, true);
+    const rec = 24 + AXIS_BYTES * nAxes;
+    if (buf.byteLength !== HEADER + n * rec || !current || nAxes !== current.axes.length) {
+      ++stats.bad_frames; return;
+    }
+    stats.frames_dropped = Number(dv.getBigUint64(16, true));
+    stats.samples_lost = Number(dv.getBigUint64(24, true));
+    const r = current.ring;
+    let off = HEADER;
+    for (let k = 0; k < n; ++k, off += rec) {
+      const i = r.head;
+      r.seq[i] = Number(dv.getBigUint64(off, true));
+      r.t[i] = dv.getFloat64(off + 8, true);
+      r.due[i] = Number(dv.getBigUint64(off + 16, true));
+      for (let a = 0; a < nAxes; ++a) {
+        const o = off + 24 + a * AXIS_BYTES;
+        const ch = r.ch[a];
+        ch[0][i] = dv.getFloat64(o, true);
+        ch[1][i] = dv.getFloat64(o + 8, true);
+        ch[2][i] = dv.getFloat64(o + 16, true);
+        ch[3][i] = dv.getFloat64(o + 24, true);
+        r.state[a][i] = dv.getUint8(o + 40);
+      }
+      r.head = (r.head + 1) % RING;
+      if (r.count < RING) ++r.count;
+    }
+    r.version++;
+    stats.frames++;
+    stats.samples += n;
+  }
+
+  // ---- one axis: scope, panel, buttons -------------------------------------------------------
+  class View {
+    constructor(name, index, units) {
+      this.name = name; this.index = index; this.units = units || {};
+      const root = $("axis-template").content.firstElementChild.cloneNode(true);
+      root.id = "axis-" + name;
+      this.root = root;
+      this.q = (c) => root.querySelector("." + c);
+      text(this.q("axis-name"), "axis " + name);
+      $("axes").appendChild(root);
+      this.paused = false; this.drawnVersion = -1; this.window = null; this.cursors = [];
+      this.triggerT = null;
+      const su = this.units.sensor_unit || "", au = this.units.actuator_unit || "";
+      this.graph = new Dygraph(this.q("scope"), [[0, 0, 0, 0, 0]], {
+        labels: ["t", "reference", "measurement", "error", "output"],
+        xlabel: "loop time [s]", ylabel: "[" + su + "]", y2label: "output [" + au + "]",
+        series: { output: { axis: "y2" } },
+        axes: {
+          y: { axisLabelWidth: 70, axisLabelFormatter: (v) => Number(v).toPrecision(3) },
+          y2: { independentTicks: true, axisLabelWidth: 60, axisLabelFormatter: (v) => Number(v).toPrecision(3) },
+        },
+        colors: ["#1565c0", "#2e7d32", "#c62828", "#6a1b9a"],
+        legend: "always", labelsSeparateLines: false, animatedZooms: false,
+        clickCallback: (e, x) => this.cursor(e, x),
+        underlayCallback: (ctx, area, g) => this.drawCursors(ctx, area, g),
+      });
+      this.q("pause").addEventListener("click", () => {
+        this.paused = !this.paused;
+        text(this.q("pause"), this.paused ? "run" : "pause");
+      });
+      this.q("export").addEventListener("click", () => this.download());
+      this.q("cursor-clear").addEventListener("click", () => { this.cursors = []; this.showCursors(); this.graph.updateOptions({}); });
+      this.bindButtons();
+      this.loadController();
+    }
+
+    timebase() { return parseFloat(this.q("timebase").value); }
+
+    // The samples to show: the last time base, or, with a trigger, the window around the newest
+    // trigger event that has a full window after its pre-trigger tenth.
+    selectWindow(r) {
+      if (r.count === 0) return null;
+      const tb = this.timebase();
+      const newest = r.t[r.at(r.count - 1)];
+      const mode = this.q("trig-mode").value;
+      if (mode === "off") return { t0: newest - tb, t1: newest, trig: null };
+      const ch = CHANNELS.indexOf(this.q("trig-channel").value);
+      const lvl = parseFloat(this.q("trig-level").value) || 0;
+      const a = this.index;
+      const pre = 0.1 * tb;
+      // Search backwards for the newest event with the whole window after it received.
+      for (let i = r.count - 1; i > 0; --i) {
+        const k = r.at(i), kp = r.at(i - 1);
+        const tk = r.t[k];
+        if (tk - pre + tb > newest) continue;
+        let hit = false;
+        if (mode === "move") {
+          const ref = r.ch[a][0];
+          hit = ref[k] !== ref[kp] && (i < 2 || ref[kp] === ref[r.at(i - 2)]);
+        } else {
+          const v = r.ch[a][ch];
+          hit = mode === "rising" ? v[kp] < lvl && v[k] >= lvl : v[kp] > lvl && v[k] <= lvl;
+        }
+        if (hit) return { t0: tk - pre, t1: tk - pre + tb, trig: tk };
+      }
+      return this.window && this.window.trig !== null ? this.window : null;  // hold the last event
+    }
+
+    rows(r, w) {
+      const out = [];
+      const a = this.index;
+      let first = -1, last = -1;
+      for (let i = 0; i < r.count; ++i) {
+        const t = r.t[r.at(i)];
+        if (t >= w.t0 && first < 0) first = i;
+        if (t <= w.t1) last = i;
+      }
+      if (first < 0 || last < first) return { data: out, newest: -1 };
+      const stride = Math.max(1, Math.ceil((last - first + 1) / MAX_POINTS));
+      const ch = r.ch[a];
+      for (let i = first; i <= last; i += stride) {
+        const k = r.at(i);
+        out.push([r.t[k], ch[0][k], ch[1][k], ch[2][k], ch[3][k]]);
+      }
+      const kl = r.at(last);
+      if ((last - first) % stride !== 0) out.push([r.t[kl], ch[0][kl], ch[1][kl], ch[2][kl], ch[3][kl]]);
+      return { data: out, newest: kl, first, last };
+    }
+
+    draw(r) {
+      if (this.paused || r.version === this.drawnVersion) return null;
+      this.drawnVersion = r.version;
+      const w = this.selectWindow(r);
+      const ts = this.q("trig-state");
+      if (!w) { text(ts, "waiting for trigger"); return null; }
+      text(ts, w.trig === null ? "" : "triggered at t = " + w.trig.toFixed(4) + " s");
+      if (this.window && w.trig !== null && this.window.trig === w.trig && this.window.t0 === w.t0) return null;
+      this.window = w;
+      const { data, newest } = this.rows(r, w);
+      if (data.length === 0) return null;
+      this.visible = data;
+      this.graph.updateOptions({ file: data, dateWindow: [w.t0, w.t1] });
+      return newest;
+    }
+
+    cursor(e, x) {
+      if (e.shiftKey) this.cursors[1] = x; else this.cursors[0] = x;
+      this.showCursors();
+      this.graph.updateOptions({});
+    }
+    valueAt(x) {
+      const d = this.visible || [];
+      let best = null;
+      for (const row of d) if (best === null || Math.abs(row[0] - x) < Math.abs(best[0] - x)) best = row;
+      return best;
+    }
+    showCursors() {
+      const parts = [];
+      const su = this.units.sensor_unit || "";
+      ["A", "B"].forEach((n, i) => {
+        const x = this.cursors[i];
+        if (x === undefined) return;
+        const row = this.valueAt(x);
+        parts.push(n + ": t = " + x.toFixed(5) + " s" + (row ? ", measurement " + fmtNum(row[2], su) : ""));
+      });
+      if (this.cursors[0] !== undefined && this.cursors[1] !== undefined) {
+        const dt = this.cursors[1] - this.cursors[0];
+        const ra = this.valueAt(this.cursors[0]), rb = this.valueAt(this.cursors[1]);
+        parts.push("Δt = " + (dt * 1e3).toFixed(3) + " ms" + (dt !== 0 ? " (1/Δt = " + (1 / Math.abs(dt)).toPrecision(4) + " Hz)" : "") +
+                   (ra && rb ? ", Δmeasurement = " + fmtNum(rb[2] - ra[2], su) : ""));
+      }
+      text(this.q("cursor-text"), parts.join("; "));
+    }
+    drawCursors(ctx, area, g) {
+      ctx.save();
+      ctx.strokeStyle = "#ff6f00";
+      ctx.setLineDash([4, 3]);
+      for (const x of this.cursors) {
+        if (x === undefined) continue;
+        const px = g.toDomXCoord(x);
+        ctx.beginPath(); ctx.moveTo(px, area.y); ctx.lineTo(px, area.y + area.h); ctx.stroke();
+      }
+      ctx.restore();
+    }
+
+    // The visible window as CSV (what is drawn, at the drawn resolution).
+    csv() {
+      const su = this.units.sensor_unit || "", au = this.units.actuator_unit || "";
+      const lines = ["# nanoloop dashboard: daemon " + (current ? current.daemon : "") + ", axis " + this.name +
+                     "; reference, measurement, error [" + su + "], output [" + au + "]",
+                     "t_s,reference,measurement,error,output"];
+      for (const row of this.visible || []) lines.push(row.join(","));
+      return lines.join("\n") + "\n";
+    }
+    download() {
+      const blob = new Blob([this.csv()], { type: "text/csv" });
+      const a = document.createElement("a");
+      a.href = URL.createObjectURL(blob);
+      a.download = "nanoloop-" + (current ? current.daemon : "") + "-" + this.name + ".csv";
+      document.body.appendChild(a); a.click(); a.remove();
+      setTimeout(() => URL.revokeObjectURL(a.href), 1000);
+    }
+
+    status(ax) {
+      const st = this.q("state");
+      text(st, ax.state);
+      st.className = "state " + ax.state;
+      text(this.q("fault"), ax.fault);
+      text(this.q("controller"), ax.controller);
+      text(this.q("reference"), fmtNum(ax.reference, ax.sensor_unit));
+      text(this.q("measurement"), fmtNum(ax.measurement, ax.sensor_unit));
+      text(this.q("output"), fmtNum(ax.output, ax.actuator_unit));
+      text(this.q("sensor"), ax.sensor + " [" + ax.sensor_unit + "]");
+      text(this.q("actuator"), ax.actuator + " [" + ax.actuator_unit + "]");
+      if (this.controllerName !== undefined && this.controllerName !== ax.controller) this.loadController();
+      this.controllerName = ax.controller;
+    }
+
+    reply(res) {
+      const el = this.q("reply");
+      const r = res.body && res.body.reply ? res.body.reply : res.body;
+      let msg;
+      if (r && typeof r.code === "number") {
+        msg = (r.code === 0 ? "accepted" : "refused") + (r.message ? ": " + r.message : "");
+      } else {
+        msg = "error (HTTP " + res.status + "): " + (r && r.error ? r.error : JSON.stringify(r));
+      }
+      el.className = "reply " + (res.status === 200 ? "ok" : "refused");
+      text(el, msg);  // the daemon's message verbatim, as text
+      stats.last_reply = { axis: this.name, status: res.status, message: msg, body: res.body };
+    }
+
+    async send(verb, body, question) {
+      if (question && !window.confirm(question)) { text(this.q("reply"), "cancelled"); return null; }
+      text(this.q("reply"), verb + "…");
+      this.q("reply").className = "reply";
+      try {
+        const res = await api("POST", "/api/setups/" + encodeURIComponent(current.daemon) + "/axes/" +
+                              encodeURIComponent(this.name) + "/" + verb, body || {});
+        this.reply(res);
+        return res;
+      } catch (e) {
+        this.reply({ status: 0, body: { error: String(e) } });
+        return null;
+      }
+    }
+
+    bindButtons() {
+      const d = () => (current ? current.daemon : "");
+      const su = () => this.units.sensor_unit || "";
+      this.q("arm").addEventListener("click", () =>
+        this.send("arm", {}, "Arm axis " + this.name + " of " + d() + "? The loop will drive its actuator."));
+      this.q("disarm").addEventListener("click", () => this.send("disarm", {}));
+      this.q("reset").addEventListener("click", () =>
+        this.send("reset", {}, "Reset the fault of axis " + this.name + " of " + d() + "?"));
+      this.q("stop").addEventListener("click", () => this.send("stop", {}));
+      this.q("setpoint").addEventListener("click", () => {
+        const v = parseFloat(this.q("sp-value").value);
+        if (!isFinite(v)) { text(this.q("reply"), "set-point: not a number: " + this.q("sp-value").value); return; }
+        this.send("setpoint", { value: v }, "Move axis " + this.name + " of " + d() + " to " + v + " " + su() + "?");
+      });
+      this.q("step").addEventListener("click", async () => {
+        const amp = parseFloat(this.q("step-amp").value);
+        if (!isFinite(amp)) { text(this.q("reply"), "step: not a number: " + this.q("step-amp").value); return; }
+        this.q("trig-mode").value = "move";  // the scope shows the step from its start
+        const res = await this.send("move", { spec: "step:amplitude=" + amp },
+                                    "Step axis " + this.name + " of " + d() + " by " + amp + " " + su() + "?");
+        if (res && res.status === 200 && res.body.metrics) this.metrics(res.body.metrics);
+      });
+    }
+
+    metrics(m) {
+      stats.last_metrics = m;
+      const t = this.q("metrics");
+      t.replaceChildren();
+      const ax = m.axes && m.axes[this.name] ? m.axes[this.name] : {};
+      const rows = [["samples", m.samples], ["lost samples", m.lost_samples]];
+      for (const [k, v] of Object.entries(ax)) rows.push([k, v]);
+      for (const [k, v] of rows) {
+        const tr = document.createElement("tr");
+        const th = document.createElement("th"); text(th, k);
+        const td = document.createElement("td"); text(td, typeof v === "number" ? v.toPrecision(6) : v);
+        td.dataset.key = k;
+        if (typeof v === "number") td.dataset.value = String(v);
+        tr.append(th, td); t.append(tr);
+      }
+    }
+
+    async loadController() {
+      const t = this.q("params");
+      const note = this.q("design-note");
+      let res;
+      try {
+        res = await api("GET", "/api/setups/" + encodeURIComponent(current.daemon) + "/axes/" +
+                        encodeURIComponent(this.name) + "/controller");
+      } catch (e) { text(note, "controller: " + e); return; }
+      t.replaceChildren();
+      if (res.status !== 200) {
+        text(note, "the gateway offers no controller data for this axis (HTTP " + res.status + "): " +
+             (res.body && res.body.error ? res.body.error : ""));
+        return;
+      }
+      const c = res.body || {};
+      const add = (k, v) => {
+        const tr = document.createElement("tr");
+        const th = document.createElement("th"); text(th, k);
+        const td = document.createElement("td"); text(td, typeof v === "object" ? JSON.stringify(v) : v);
+        tr.append(th, td); t.append(tr);
+      };
+      const skip = new Set(["bode", "step"]);
+      for (const [k, v] of Object.entries(c)) {
+        if (skip.has(k)) continue;
+        if (v && typeof v === "object" && !Array.isArray(v)) {
+          for (const [k2, v2] of Object.entries(v)) add(k + "." + k2, v2);
+        } else add(k, v);
+      }
+      this.design(c);
+    }
+
+    // Bode and step plots when the gateway gives them: bode {f_hz[], mag_db[], phase_deg[]} (of
+    // the open loop, or of the controller), step {t_s[], y[]} (the closed loop's step).
+    design(c) {
+      const note = this.q("design-note");
+      const missing = [];
+      const b = c.bode;
+      if (b && Array.isArray(b.f_hz) && Array.isArray(b.mag_db) && Array.isArray(b.phase_deg)) {
+        const mag = b.f_hz.map((f, i) => [f, b.mag_db[i]]);
+        const ph = b.f_hz.map((f, i) => [f, b.phase_deg[i]]);
+        new Dygraph(this.q("bode-mag"), mag, { labels: ["f [Hz]", "|L| [dB]"], logscale: true, xlabel: "Hz", ylabel: "dB",
+                                                axes: { x: { logscale: true } } });
+        new Dygraph(this.q("bode-phase"), ph, { labels: ["f [Hz]", "phase [deg]"], xlabel: "Hz", ylabel: "deg",
+                                                  axes: { x: { logscale: true } } });
+      } else missing.push("Bode data (bode.f_hz, mag_db, phase_deg)");
+      const s = c.step;
+      if (s && Array.isArray(s.t_s) && Array.isArray(s.y)) {
+        new Dygraph(this.q("step-plot"), s.t_s.map((t, i) => [t, s.y[i]]),
+                    { labels: ["t [s]", "step response"], xlabel: "s" });
+      } else missing.push("a step response (step.t_s, y)");
+      text(note, missing.length ? "not offered by the gateway: " + missing.join(", ") : "");
+    }
+  }
+
+  // ---- status ---------------------------------------------------------------------------------
+  function setLost(lost) {
+    stats.lost = lost;
+    $("lost").hidden = !lost;
+    document.body.classList.toggle("is-lost", lost);
+  }
+
+  function onStatus(s) {
+    if (!current || s.daemon !== current.daemon) return;
+    stats.status_updates++;
+    setLost(s.alive === false);
+    text($("daemon-info"), s.daemon + " · " + s.rate_hz + " Hz · " + (s.realtime ? "real-time" : "not real-time"));
+    for (const [p, k] of [["wl", "wake_latency"], ["ex", "exec_time"]]) {
+      const l = s[k] || {};
+      for (const q of ["min", "p50", "p99", "p999", "max"]) text($(p + "-" + q), fmtNs(l[q + "_ns"]));
+    }
+    text($("h-cycles"), s.cycles);
+    text($("h-overruns"), s.overruns);
+    text($("h-trips"), s.trips);
+    text($("h-rejected"), s.commands_rejected);
+    text($("h-tdropped"), s.telemetry_dropped);
+    for (const ax of s.axes || []) if (current.views[ax.name]) current.views[ax.name].status(ax);
+  }
+
+  function connectStatus() {
+    const ws = new WebSocket(wsUrl("/ws/status"));
+    current.statusWs = ws;
+    const mine = current;
+    ws.onopen = () => { stats.status_connected = true; };
+    ws.onmessage = (ev) => {
+      if (current !== mine) return;
+      let m;
+      try { m = JSON.parse(ev.data); } catch (e) { return; }
+      if (m.type === "status") onStatus(m);
+      else if (m.type === "lost" && m.daemon === current.daemon) setLost(true);
+    };
+    ws.onclose = () => {
+      stats.status_connected = false;
+      if (current === mine) setTimeout(() => { if (current === mine) connectStatus(); }, 1000);
+    };
+  }
+
+  function connectTelemetry() {
+    const mine = current;
+    const ws = new WebSocket(wsUrl("/ws/telemetry?daemon=" + encodeURIComponent(current.daemon)));
+    ws.binaryType = "arraybuffer";
+    current.ws = ws;
+    ws.onopen = () => { stats.connected = true; $("conn").className = "conn ok"; text($("conn"), "connected"); };
+    ws.onmessage = (ev) => {
+      if (current !== mine) return;
+      if (typeof ev.data === "string") {
+        let m;
+        try { m = JSON.parse(ev.data); } catch (e) { return; }
+        if (m.type === "hello") hello(m);
+        return;
+      }
+      decodeFrame(ev.data);
+    };
+    ws.onclose = () => {
+      stats.connected = false;
+      $("conn").className = "conn bad";
+      text($("conn"), "telemetry disconnected");
+      if (current === mine) setTimeout(() => { if (current === mine) connectTelemetry(); }, 1000);
+    };
+  }
+
+  function hello(m) {
+    // The axes of the telemetry: (re)build the views when they differ from what is shown.
+    const axes = m.axes || [];
+    current.rate_hz = m.rate_hz;
+    current.decimate = m.decimate;
+    if (current.ring && JSON.stringify(axes) === JSON.stringify(current.axes)) return;
+    current.axes = axes;
+    current.units = m.units || {};
+    current.ring = new Ring(axes.length);
+    $("axes").replaceChildren();
+    current.views = {};
+    axes.forEach((name, i) => { current.views[name] = new View(name, i, current.units[name]); });
+  }
+
+  function select(daemon) {
+    if (current) {
+      const old = current;
+      current = null;
+      if (old.ws) old.ws.close();
+      if (old.statusWs) old.statusWs.close();
+    }
+    $("axes").replaceChildren();
+    setLost(false);
+    stats.daemon = daemon;
+    current = { daemon, axes: [], units: {}, ring: null, views: {} };
+    connectTelemetry();
+    connectStatus();
+  }
+
+  async function loadSetups() {
+    let res;
+    try { res = await api("GET", "/api/setups"); } catch (e) { showError("cannot reach the gateway: " + e); return; }
+    if (res.status !== 200) { showError("GET /api/setups: " + (res.body && res.body.error)); return; }
+    const sel = $("setup");
+    const have = sel.value;
+    sel.replaceChildren();
+    for (const s of res.body.setups || []) {
+      const o = document.createElement("option");
+      o.value = s.daemon;
+      text(o, s.daemon + (s.alive === false ? " (LOST)" : "") + " · " + (s.axes || []).join(", "));
+      sel.append(o);
+    }
+    if (have && [...sel.options].some((o) => o.value === have)) sel.value = have;
+    if (!current && sel.value) select(sel.value);
+    if (!sel.value) showError("no daemon on the gateway's domain yet");
+    else showError("");
+  }
+
+  // ---- drawing: once per screen frame, when there is something new ------------------------------
+  let fpsCount = 0, fpsSince = performance.now();
+  function frame(now) {
+    stats.rafs++;
+    if (current && current.ring) {
+      const r = current.ring;
+      let newest = -1;
+      for (const v of Object.values(current.views)) {
+        const k = v.draw(r);
+        if (k !== null && k >= 0) newest = k;
+      }
+      if (newest >= 0) {
+        stats.draws++;
+        fpsCount++;
+        const d = { seq: r.seq[newest], due_ns: r.due[newest], t: r.t[newest], wall_ms: Date.now() };
+        stats.last_drawn = d;
+        stats.draw_log.push(d);
+        if (stats.draw_log.length > 600) stats.draw_log.shift();
+      }
+      text($("h-samples"), stats.samples);
+      text($("h-lost"), stats.samples_lost);
+      text($("h-fdropped"), stats.frames_dropped);
+    }
+    if (now - fpsSince >= 1000) {
+      stats.fps = fpsCount * 1000 / (now - fpsSince);
+      fpsCount = 0; fpsSince = now;
+      text($("h-fps"), stats.fps.toFixed(1));
+    }
+    requestAnimationFrame(frame);
+  }
+
+  window.nanoloopExportCsv = (axis) => (current && current.views[axis] ? current.views[axis].csv() : "");
+
+  document.addEventListener("DOMContentLoaded", () => {
+    $("setup").addEventListener("change", (e) => select(e.target.value));
+    loadSetups();
+    setInterval(loadSetups, 3000);
+    requestAnimationFrame(frame);
+  });
+})();
