@@ -23,7 +23,7 @@
   const stats = {
     connected: false, status_connected: false, daemon: null, lost: false,
     frames: 0, samples: 0, frames_dropped: 0, samples_lost: 0, bad_frames: 0,
-    rafs: 0, draws: 0, fps: 0,
+    rafs: 0, draws: 0, fps: 0, draw_ms_total: 0,  // time spent building and drawing the plots
     last_drawn: null,        // {seq, due_ns, t, wall_ms}: the newest sample drawn, and when
     draw_log: [],            // the last 600 of those
     last_reply: null, last_metrics: null, status_updates: 0,
@@ -544,12 +544,14 @@
     if (current && current.ring) {
       const r = current.ring;
       let newest = -1;
+      const t0 = performance.now();
       for (const v of Object.values(current.views)) {
         const k = v.draw(r);
         if (k !== null && k >= 0) newest = k;
       }
       if (newest >= 0) {
         stats.draws++;
+        stats.draw_ms_total += performance.now() - t0;
         fpsCount++;
         const d = { seq: r.seq[newest], due_ns: r.due[newest], t: r.t[newest], wall_ms: Date.now() };
         stats.last_drawn = d;
