@@ -65,6 +65,24 @@ TEST(TelemetryRecord, RefusesASampleWithAnotherAxisCountAndAppendsInOrder) {
   EXPECT_EQ(a.seq(2), 6u);
 }
 
+TEST(TelemetryRecord, KeepsEachSamplesDeadlineThroughAppendDropAndTruncate) {
+  // due_ns: the cycle's deadline, one period (20 us at 50 kHz) apart; the HDF5 file's due_ns.
+  const auto deadlines = [](std::uint64_t first, std::size_t n) {
+    TelemetryRecord r({"x"});
+    for (std::size_t k = 0; k < n; ++k) {
+      const AxisValues a[1] = {};
+      EXPECT_TRUE(r.push(first + k, 0.0, a, 1, 1'000'000'000u + (first + k) * 20'000u));
+    }
+    return r;
+  };
+  TelemetryRecord r = deadlines(0, 4);
+  r.append(deadlines(4, 4));
+  r.drop_front(3);
+  r.truncate(4);
+  ASSERT_EQ(r.size(), 4u);
+  for (std::size_t k = 0; k < r.size(); ++k) EXPECT_EQ(r.due_ns(k), 1'000'000'000u + r.seq(k) * 20'000u) << k;
+}
+
 TEST(FindMoveStart, AStepStartsAtItsJumpOtherKindsOneSampleBefore) {
   const TelemetryRecord r = ramp_record(100, 20, 1e-4, 7);
   // A step's first cycle already has the new reference.
