@@ -92,8 +92,8 @@ def main():
         b.wait_for(q("#axis-x .state") + ".textContent === 'RUNNING'", 10, "x RUNNING after arm")
         assert len(b.dialogs) == n_dialogs + 1 and "Arm axis x" in b.dialogs[-1], b.dialogs
 
-        # A step from the page: the overshoot it shows is the simulator's for this config, and
-        # nanoloop move's on the same daemon.
+        # A step from the page: the overshoot it shows is the one `nanoloop simulate` predicts
+        # for this config (the daemon's loop runs the simulator's plant cycle by cycle).
         b.eval(q("#axis-x .step-amp") + f".value = '{STEP}'; " + q("#axis-x .step") + ".click()")
         shown = b.wait_for(q("#axis-x .metrics td[data-key=overshoot_pct]") + "?.dataset.value",
                            15, "the step's overshoot on the page")
@@ -104,27 +104,31 @@ def main():
                       f"step:amplitude={STEP}", "--duration", "0.1", "--json"], env)
         assert sim.returncode == 0, sim.stderr
         sim_os = json.loads(sim.stdout)["axes"]["x"]["overshoot_pct"]
-        mv = nt.run([client_bin, "move", "x", f"step:amplitude={STEP}", "--settle", "0.1",
-                     "--json"] + common, env)
-        assert mv.returncode == 0, mv.stderr
-        move_os = json.loads(mv.stdout)["axes"]["x"]["overshoot_pct"]
-        print(f"overshoot: page {page_os:.4f} %, nanoloop move {move_os:.4f} %, simulate {sim_os:.4f} %")
         assert abs(page_os - sim_os) <= OVERSHOOT_TOL_PCT, (page_os, sim_os)
-        assert abs(page_os - move_os) <= OVERSHOOT_TOL_PCT, (page_os, move_os)
 
         # A set-point outside the config's reference limits [-0.0262, 0.0262]: the daemon
         # refuses; the page shows its message verbatim, as text.
-        cli = nt.run([client_bin, "setpoint", "x", "1"] + common, env)
-        assert cli.returncode == 1, (cli.returncode, cli.stderr)
         b.eval(q("#axis-x .sp-value") + ".value = '1'; " + q("#axis-x .setpoint") + ".click()")
         reply = b.wait_for("nanoloopStats.last_reply && nanoloopStats.last_reply.status === 409 && "
                            + q("#axis-x .reply") + ".textContent", 10, "the refusal on the page")
         daemon_msg = b.eval("nanoloopStats.last_reply.body.message")
         assert daemon_msg and daemon_msg in reply, (daemon_msg, reply)
-        assert daemon_msg in cli.stderr, (daemon_msg, cli.stderr)  # the same judge as the CLI's
         assert "0.0262" in daemon_msg, daemon_msg  # names the config's limit
         assert b.eval(q("#axis-x .reply") + ".children.length") == 0  # text, no markup
         b.screenshot(os.path.join(out_dir, "3-refused.png"))
+
+        # The CLI on the same daemon, after the page (the gateway may hold the control lease:
+        # --steal): the same step gives the page's overshoot, the same set-point the same refusal.
+        steal = ["--steal", "dashboard test"]
+        mv = nt.run([client_bin, "move", "x", f"step:amplitude={STEP}", "--settle", "0.1",
+                     "--json"] + common + steal, env)
+        assert mv.returncode == 0, mv.stderr
+        move_os = json.loads(mv.stdout)["axes"]["x"]["overshoot_pct"]
+        print(f"overshoot: page {page_os:.4f} %, nanoloop move {move_os:.4f} %, simulate {sim_os:.4f} %")
+        assert abs(page_os - move_os) <= OVERSHOOT_TOL_PCT, (page_os, move_os)
+        cli = nt.run([client_bin, "setpoint", "x", "1"] + common + steal, env)
+        assert cli.returncode == 1, (cli.returncode, cli.stderr)
+        assert daemon_msg in cli.stderr, (daemon_msg, cli.stderr)  # the same judge
 
         # The daemon dies: the page says LOST.
         daemon.send_signal(signal.SIGKILL)
