@@ -6,6 +6,7 @@
 #   tools  -> loader    design, simulate, tracking metrics, plots
 #   dds    -> loader, rt   the DDS API (IDL, topics, QoS) and the daemon's bridge
 #   client -> dds api, tools   the nanoloop verbs
+#   gateway -> client   `nanoloop serve`: HTTP/WebSocket for browsers and scripts (Boost.Beast)
 #   service -> dds, rt, loader, tools   nanoloopd's main
 
 # The version both programs print (--version): version.hpp, generated at every build by
@@ -28,6 +29,7 @@ add_subdirectory(loader)
 add_subdirectory(tools)
 add_subdirectory(dds)
 add_subdirectory(client)
+add_subdirectory(gateway)
 add_subdirectory(service)
 
 # The RT path alone: core and rt compiled and linked with nothing but controllers, hal and the C++

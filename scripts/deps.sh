@@ -6,6 +6,7 @@ packages=(
   libeigen3-dev libcli11-dev nlohmann-json3-dev libfmt-dev libspdlog-dev libyaml-cpp-dev libsystemd-dev
   libgtest-dev libgmock-dev libbenchmark-dev libcomedi-dev libfftw3-dev
   libssl-dev openssl
+  libboost-dev libjs-dygraphs python3-websocket python3-numpy
   systemd rt-tests strace cyclonedds-dev cyclonedds-tools
 )
 missing=()

@@ -13,7 +13,7 @@ target_link_libraries(nanoloop_client PUBLIC nanoloop::dds_api nanoloop::tools n
 add_library(nanoloop::client ALIAS nanoloop_client)
 
 add_executable(nanoloop src/nanoloop_main.cpp)
-target_link_libraries(nanoloop PRIVATE nanoloop::client nanoloop::tools nanoloop_version nanoloop_warnings)
+target_link_libraries(nanoloop PRIVATE nanoloop::client nanoloop::gateway nanoloop::tools nanoloop_version nanoloop_warnings)
 # In build/daemon/, where scripts, README and the benchmarks look for it.
 set_target_properties(nanoloop PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/daemon)
 install(TARGETS nanoloop RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -4,6 +4,7 @@
 #include "nanoloop/daemon/autotune_command.hpp"
 #include "nanoloop/daemon/client/commands.hpp"
 #include "nanoloop/daemon/design_command.hpp"
+#include "nanoloop/daemon/gateway/gateway.hpp"
 #include "nanoloop/daemon/identify_command.hpp"
 #include "nanoloop/daemon/simulate_command.hpp"
 #include "nanoloop/daemon/version.hpp"
@@ -17,6 +18,7 @@ int main(int argc, char** argv) {
   nanoloop::daemon::add_identify_command(app);
   nanoloop::daemon::add_autotune_command(app);
   nanoloop::daemon::add_client_commands(app);
+  nanoloop::daemon::gateway::add_serve_command(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::RuntimeError& e) {

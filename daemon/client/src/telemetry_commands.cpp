@@ -6,6 +6,7 @@
 #include <cmath>
 #include <iostream>
 #include <memory>
+#include <mutex>
 #include <thread>
 
 #include "nanoloop/daemon/client/commands.hpp"
@@ -203,116 +204,37 @@ void add_move_command(CLI::App& app) {
     run("move", [&] {
       TelemetrySession ts(a->c);
       Session& s = ts.session();
-      const double rate_hz = ts.rate_hz();
-      // The daemon judges the spec (the same parser, the same message); the client needs it only to
-      // know how long to measure. A spec it cannot parse is still sent, to be rejected there.
-      std::optional<Trajectory> traj;
-      std::string parse_error;
-      try {
-        traj = parse_trajectory(a->spec);
-      } catch (const std::exception& e) {
-        parse_error = e.what();
-      }
-      TelemetryRecord all = ts.recorder().drain();
-      const std::size_t n_before = all.size();
-      const Reply r = s.trajectory(a->axes, a->spec);
-      const std::string what = fmt::format("move {} {}", a->axes, a->spec);
-      if (r.code != 0)
-        throw ClientError(kExitRejected, fmt::format("daemon '{}' rejected {} ({}): {}", s.daemon(),
-                                                     what, code_name(r.code), r.message));
-      if (!traj)
-        throw ClientError(
-            kExitIncomplete,
-            fmt::format("daemon '{}' accepted {}, which this client cannot measure: {}", s.daemon(),
-                        what, parse_error));
-      if (!a->c.json)
-        std::cout << fmt::format("{}: {}\n", s.daemon(), r.message.empty() ? "ok" : r.message)
-                  << std::flush;  // a script (or a test) waits for this line
-      const double window_s = traj->periodic() ? (a->for_s > 0 ? a->for_s : 6.0 / traj->freq_hz())
-                                               : traj->duration_s() + a->settle_s;
-
-      std::vector<std::size_t> idx;
-      std::vector<double> start;
-      for (const std::string& n : dds::split_axes(a->axes)) {
-        idx.push_back(axis_in(all, s, n));
-        start.push_back(all.reference(n_before - 1, idx.back()));
-      }
-      // Collect until the window after the move's first cycle is covered, in loop time (a loop
-      // that skips missed periods runs slower than the wall clock). Give up when the telemetry
-      // stops for --timeout, or the move does not begin within that after the reply.
-      const auto stall = seconds(s.endpoint().timeout_s);
-      const Clock::time_point accepted = Clock::now();
-      std::optional<std::size_t> k0;
-      const TelemetrySession::End end = ts.collect(
-          all,
-          [&](const TelemetryRecord& got) {
-            if (!k0) k0 = find_move_start(got, idx, start, n_before, traj->kind() != TrajectoryKind::kStep);
-            if (k0 && got.t_s(got.size() - 1) - got.t_s(*k0) >= window_s - 1.5 * ts.sample_period_s()) return true;
-            if (!k0 && Clock::now() - accepted > stall + seconds(std::min(window_s, 1.0)))
-              throw ClientError(kExitIncomplete, fmt::format("daemon '{}' accepted {}, but the reference of {} did not move",
-                                                             s.daemon(), what, a->axes));
-            return false;
+      std::mutex session_mu;  // this command's one thread: nothing to share
+      const MoveOutcome o = run_move(
+          s, session_mu, ts.recorder(), ts.rate_hz(), {a->axes, a->spec, a->settle_s, a->for_s, a->keep_running},
+          [&](const Reply& r) {
+            if (!a->c.json)
+              std::cout << fmt::format("{}: {}\n", s.daemon(), r.message.empty() ? "ok" : r.message)
+                        << std::flush;  // a script (or a test) waits for this line
           },
-          std::chrono::milliseconds(10));
-      if (end == TelemetrySession::End::kInterrupted) {
-        // Ctrl-C is a person's "stop": the move stops where it is (a killed client, by
-        // contrast, leaves the loop's trajectory running).
-        for (const std::string& n : dds::split_axes(a->axes)) (void)s.command(nanoloop_msg_STOP_TRAJECTORY, n);
-        throw ClientError(kExitIncomplete, fmt::format("interrupted: {} stopped on daemon '{}'", what, s.daemon()));
-      }
-      // The telemetry stopped short of the window: measured on what came, reported below.
-      if (end == TelemetrySession::End::kStalled && !k0)
-        throw ClientError(kExitIncomplete, ts.no_telemetry() + " (it stopped)");
-      const double dt = ts.sample_period_s();
-      if (traj->periodic() && !a->keep_running) {
-        for (const std::string& n : dds::split_axes(a->axes)) {
-          const Reply stop = s.command(nanoloop_msg_STOP_TRAJECTORY, n);
-          if (stop.code != 0)
-            std::cerr << fmt::format("nanoloop move: stop-trajectory {}: {}\n", n, stop.message);
-        }
-      }
-      SimulationResult res =
-          to_simulation_result(all, idx, start, *k0, window_s, dt, *traj, rate_hz);
-      // A trip shows in the telemetry as the axis state FAULT; its cause is in the Status.
-      s.poll_status();
-      const DaemonStatus& status = s.daemons().at(s.daemon());
-      res.source = "nanoloop move";
-      res.config_name = s.daemon();
-      for (AxisTrace& t : res.axes) t.units = units_of(status, t.name);
-      mark_trips_from_states(res, [&](std::size_t i) {
-        const AxisStatus* ax = status.find_axis(res.axes[i].name);
-        return ax != nullptr ? fault_cause_from(ax->fault) : FaultCause::kNone;
-      });
-      SequenceTracker seq;
-      for (std::size_t k = *k0; k < *k0 + res.cycles; ++k) seq.observe(all.seq(k));
-      json m = metrics_json(res);
-      m.erase("outputs_clamped");
-      m["daemon"] = s.daemon();
-      m["samples"] = res.cycles;
-      m["lost_samples"] = seq.lost();
-      m["sample_period_s"] = num(dt);
-      const double covered =
-          res.cycles > 0 ? res.axes[0].t_s.back() - res.axes[0].t_s.front() + dt : 0.0;
-      const bool short_record = covered < window_s - 1.5 * dt;
-      if (short_record) m["covered_s"] = covered;
+          [] { return interrupted(); });
+      if (o.reply.code != 0)
+        throw ClientError(kExitRejected, fmt::format("daemon '{}' rejected move {} {} ({}): {}", s.daemon(),
+                                                     a->axes, a->spec, code_name(o.reply.code), o.reply.message));
+      const SimulationResult& res = o.result;
       std::ostream& report = a->csv == "-" ? std::cerr : std::cout;  // --csv -: the CSV is stdout
       if (a->c.json)
-        report << m.dump(2) << "\n";
+        report << o.metrics.dump(2) << "\n";
       else
-        print_metrics_text(report, m, s.daemon(), a->axes, a->spec);
+        print_metrics_text(report, o.metrics, s.daemon(), a->axes, a->spec);
       if (!a->csv.empty()) write_csv(res, a->csv);
       if (!a->plot.empty())
         write_simulation_plot(res, a->plot,
                               fmt::format("nanoloop move: {} on daemon {}", a->spec, s.daemon()));
-      if (seq.lost() > 0)
+      if (o.lost > 0)
         std::cerr << fmt::format("nanoloop move: {} telemetry samples lost in the window\n",
-                                 seq.lost());
+                                 o.lost);
       if (!res.trips.empty())
         throw ClientError(kExitTripped, fmt::format("{}", fmt::join(trip_lines(res), "; ")));
-      if (short_record)
+      if (o.short_record)
         throw ClientError(
             kExitIncomplete,
-            fmt::format("telemetry covered {:.4g} s of the {:.4g} s window", covered, window_s));
+            fmt::format("telemetry covered {:.4g} s of the {:.4g} s window", o.covered_s, o.window_s));
     });
   });
 }
@@ -533,4 +455,124 @@ void add_telemetry_commands(CLI::App& app) {
 }
 
 }  // namespace detail
+
+MoveOutcome run_move(Session& s, std::mutex& session_mu, TelemetryRecorder& rec, double rate_hz,
+                     const MoveRequest& m, const std::function<void(const Reply&)>& on_accepted,
+                     const std::function<bool()>& stop_requested) {
+  using detail::seconds;
+  MoveOutcome o;
+  // The daemon judges the spec (the same parser, the same message); the client needs it only to
+  // know how long to measure. A spec it cannot parse is still sent, to be rejected there.
+  std::optional<Trajectory> traj;
+  std::string parse_error;
+  try {
+    traj = parse_trajectory(m.spec);
+  } catch (const std::exception& e) {
+    parse_error = e.what();
+  }
+  TelemetryRecord all = rec.drain();
+  if (all.empty()) {
+    if (!rec.wait_first(s.deadline()))
+      throw ClientError(kExitNoReply, detail::no_telemetry(s, rec));
+    all = rec.drain();
+  }
+  const std::size_t n_before = all.size();
+  const std::string what = fmt::format("move {} {}", m.axes, m.spec);
+  std::vector<std::size_t> idx;
+  std::vector<double> start;
+  for (const std::string& n : dds::split_axes(m.axes)) {
+    const auto i = all.axis_index(n);
+    if (!i) break;  // the daemon names the unknown axis in its refusal
+    idx.push_back(*i);
+    start.push_back(all.reference(n_before - 1, *i));
+  }
+  {
+    std::lock_guard lock(session_mu);
+    o.reply = s.trajectory(m.axes, m.spec);
+  }
+  if (o.reply.code != 0) return o;
+  if (!traj)
+    throw ClientError(
+        kExitIncomplete,
+        fmt::format("daemon '{}' accepted {}, which this client cannot measure: {}", s.daemon(),
+                    what, parse_error));
+  for (const std::string& n : dds::split_axes(m.axes)) (void)detail::axis_in(all, s, n);
+  if (on_accepted) on_accepted(o.reply);
+  const double window_s = traj->periodic() ? (m.for_s > 0 ? m.for_s : 6.0 / traj->freq_hz())
+                                           : traj->duration_s() + m.settle_s;
+  o.window_s = window_s;
+  const auto stop_all = [&] {
+    std::lock_guard lock(session_mu);
+    for (const std::string& n : dds::split_axes(m.axes)) {
+      const Reply stop = s.command(nanoloop_msg_STOP_TRAJECTORY, n);
+      if (stop.code != 0)
+        std::cerr << fmt::format("nanoloop move: stop-trajectory {}: {}\n", n, stop.message);
+    }
+  };
+  // Collect until the window after the move's first cycle is covered, in loop time (a loop
+  // that skips missed periods runs slower than the wall clock). Give up when the telemetry
+  // stops for --timeout, or the move does not begin within that after the reply.
+  const auto stall = seconds(s.endpoint().timeout_s);
+  const Clock::time_point accepted = Clock::now();
+  Clock::time_point last_data = accepted;
+  std::optional<std::size_t> k0;
+  double dt = detail::sample_period(all, rate_hz);
+  bool stalled = false;
+  for (;;) {
+    TelemetryRecord more = rec.drain();
+    if (!more.empty()) last_data = Clock::now();
+    all.append(std::move(more));
+    dt = detail::sample_period(all, rate_hz);
+    if (!k0) k0 = find_move_start(all, idx, start, n_before, traj->kind() != TrajectoryKind::kStep);
+    if (k0 && all.t_s(all.size() - 1) - all.t_s(*k0) >= window_s - 1.5 * dt) break;
+    if (!k0 && Clock::now() - accepted > stall + seconds(std::min(window_s, 1.0)))
+      throw ClientError(kExitIncomplete, fmt::format("daemon '{}' accepted {}, but the reference of {} did not move",
+                                                     s.daemon(), what, m.axes));
+    if (stop_requested && stop_requested()) {
+      // A person's "stop": the move stops where it is (a killed client, by contrast, leaves
+      // the loop's trajectory running).
+      stop_all();
+      throw ClientError(kExitIncomplete, fmt::format("interrupted: {} stopped on daemon '{}'", what, s.daemon()));
+    }
+    if (Clock::now() - last_data > stall) {
+      stalled = true;
+      break;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  // The telemetry stopped short of the window: measured on what came, reported below.
+  if (stalled && !k0) throw ClientError(kExitIncomplete, detail::no_telemetry(s, rec) + " (it stopped)");
+  if (traj->periodic() && !m.keep_running) stop_all();
+  o.result = to_simulation_result(all, idx, start, *k0, window_s, dt, *traj, rate_hz);
+  SimulationResult& res = o.result;
+  // A trip shows in the telemetry as the axis state FAULT; its cause is in the Status.
+  DaemonStatus status;
+  {
+    std::lock_guard lock(session_mu);
+    s.poll_status();
+    status = s.daemons().at(s.daemon());
+  }
+  res.source = "nanoloop move";
+  res.config_name = s.daemon();
+  for (AxisTrace& t : res.axes) t.units = detail::units_of(status, t.name);
+  mark_trips_from_states(res, [&](std::size_t i) {
+    const AxisStatus* ax = status.find_axis(res.axes[i].name);
+    return ax != nullptr ? fault_cause_from(ax->fault) : FaultCause::kNone;
+  });
+  SequenceTracker seq;
+  for (std::size_t k = *k0; k < *k0 + res.cycles; ++k) seq.observe(all.seq(k));
+  o.lost = seq.lost();
+  json& mj = o.metrics;
+  mj = metrics_json(res);
+  mj.erase("outputs_clamped");
+  mj["daemon"] = s.daemon();
+  mj["samples"] = res.cycles;
+  mj["lost_samples"] = seq.lost();
+  mj["sample_period_s"] = detail::num(dt);
+  o.covered_s = res.cycles > 0 ? res.axes[0].t_s.back() - res.axes[0].t_s.front() + dt : 0.0;
+  o.short_record = o.covered_s < window_s - 1.5 * dt;
+  if (o.short_record) mj["covered_s"] = o.covered_s;
+  return o;
+}
+
 }  // namespace nanoloop::daemon::client

@@ -20,6 +20,8 @@
 // Exit codes: see session.hpp (0 ok, 1 rejected, 2 usage, 3 no reply, 4 incomplete).
 
 #include <CLI/CLI.hpp>
+#include <functional>
+#include <mutex>
 #include <nlohmann/json.hpp>
 #include <string>
 
@@ -54,6 +56,35 @@ namespace client {
                                                     std::size_t k0, double window_s,
                                                     double sample_period_s,
                                                     const Trajectory& trajectory, double rate_hz);
+
+
+/// What `nanoloop move` runs (its arguments).
+struct MoveRequest {
+  std::string axes, spec;
+  double settle_s = 0.1;      ///< step-like moves: measured this long after the reference stops
+  double for_s = 0.0;         ///< periodic moves: measured this long (0: 6 periods)
+  bool keep_running = false;  ///< periodic moves: not stopped after the window
+};
+
+struct MoveOutcome {
+  Reply reply;              ///< the daemon's answer to the trajectory (code != 0: nothing else)
+  SimulationResult result;  ///< the move's samples; result.trips: the axes that tripped
+  nlohmann::json metrics;   ///< what `nanoloop move --json` prints
+  std::uint64_t lost = 0;   ///< telemetry samples lost in the window
+  bool short_record = false;  ///< the telemetry stopped before covering window_s
+  double covered_s = 0.0, window_s = 0.0;
+};
+
+/// A move as `nanoloop move` runs and measures it (and `nanoloop serve` for its REST move): the
+/// trajectory sent on s, its telemetry from rec (on s's participant, already running), its
+/// metrics computed by the code of `nanoloop simulate`. Every use of s is under session_mu (a
+/// gateway shares its session between threads). on_accepted: called when the daemon accepted;
+/// stop_requested: polled, true stops the trajectory (ClientError kExitIncomplete). Throws
+/// ClientError kExitNoReply / kExitIncomplete as the verb exits.
+[[nodiscard]] MoveOutcome run_move(Session& s, std::mutex& session_mu, TelemetryRecorder& rec,
+                                   double rate_hz, const MoveRequest& m,
+                                   const std::function<void(const Reply&)>& on_accepted,
+                                   const std::function<bool()>& stop_requested);
 
 }  // namespace client
 }  // namespace nanoloop::daemon

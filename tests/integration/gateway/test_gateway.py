@@ -1,0 +1,389 @@
+#!/usr/bin/env python3
+"""`nanoloop serve` against nanoloopd on the simulated FSM (config/fsm-pid-alpha.yaml, 50 kHz,
+axes x and y), over loopback. ctest runs one test per process:
+    test_gateway.py TestName
+Domain ids: 170-177 (one per test, so a daemon left over by one cannot answer another).
+Tests that need python3-websocket exit 77 (skipped) with the reason when it is missing."""
+
+import json
+import os
+import socket
+import base64
+import struct
+import sys
+import time
+import unittest
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import gateway_harness as h  # noqa: E402
+
+try:
+    import websocket  # python3-websocket
+except ImportError:
+    websocket = None
+
+FSM = "fsm-pid-alpha.yaml"
+RATE_HZ = 50000.0  # config/fsm-pid-alpha.yaml loop.rate-hz
+HEADER = struct.Struct("<IHHIIQQ")
+RECORD_BYTES_2_AXES = 24 + 2 * 48
+
+
+def need_websocket():
+    if websocket is None:
+        print("SKIP: python3-websocket is not installed (apt-get install python3-websocket)")
+        sys.exit(77)
+
+
+class Setup(unittest.TestCase):
+    """A daemon (or several) and a gateway on one domain, for one test."""
+    DOMAIN = 0
+    DAEMONS = (("gw-fsm", FSM),)
+    SERVE_ARGS = ()
+
+    def setUp(self):
+        self.daemons = [h.Daemon(h.config_copy(cfg, name), self.DOMAIN, name) for name, cfg in self.DAEMONS]
+        for d in self.daemons:
+            self.assertTrue(d.ready(), d.text_log())
+        self.d = self.daemons[0]
+        self.gw = h.Serve(self.DOMAIN, *self.SERVE_ARGS)
+        self.assertIsNotNone(self.gw.url, "serve printed: " + self.gw.first_line)
+        self.gw.wait_setups([d.name for d in self.daemons])
+
+    def tearDown(self):
+        out, err = self.gw.stop()
+        for d in self.daemons:
+            d.stop()
+        print("serve stdout:", out, "\nserve stderr:", err)  # shown by ctest on failure
+
+    def api(self, *parts):
+        return "/api/setups/" + "/".join(parts)
+
+
+class SetupsAndStatus(Setup):
+    DOMAIN = 170
+    DAEMONS = (("gw-a", FSM), ("gw-b", "piezo-pi2d.yaml"))
+
+    def test(self):
+        # Two daemons on one domain: two setups, each with its config's rate and axes.
+        code, j = self.gw.get("/api/setups")
+        self.assertEqual(code, 200, j)
+        by = {s["daemon"]: s for s in j["setups"]}
+        self.assertEqual(set(by), {"gw-a", "gw-b"})
+        self.assertEqual(by["gw-a"]["rate_hz"], RATE_HZ)
+        self.assertEqual(by["gw-b"]["rate_hz"], 30000.0)  # config/piezo-pi2d.yaml loop.rate-hz
+        self.assertEqual(by["gw-a"]["axes"], ["x", "y"])
+        # The status is `nanoloop status --json`'s, under the API's names.
+        code, s = self.gw.get(self.api("gw-a", "status"))
+        self.assertEqual(code, 200, s)
+        cli = self.d.status()
+        for k in ("rate_hz", "realtime", "alive"):
+            self.assertEqual(s[k], cli[k], k)
+        for k in ("cycles", "overruns", "trips", "commands_rejected", "telemetry_dropped"):
+            self.assertIn(k, s)
+        self.assertLessEqual(s["cycles"], cli["cycles"])  # the gateway's was asked first
+        self.assertGreater(s["cycles"], 0)
+        for k in ("min_ns", "p50_ns", "p99_ns", "p999_ns", "max_ns"):
+            self.assertIn(k, s["wake_latency"])
+            self.assertIn(k, s["exec_time"])
+        self.assertEqual([a["name"] for a in s["axes"]], [a["name"] for a in cli["axes"]])
+        for a, c in zip(s["axes"], cli["axes"]):
+            for k in ("state", "fault", "controller", "sensor", "sensor_unit", "actuator", "actuator_unit"):
+                self.assertEqual(a[k], c[k], k)
+        self.assertEqual(s["axes"][0]["sensor_unit"], "rad")  # fsm.x.angle
+        self.assertEqual(s["axes"][0]["actuator_unit"], "A")  # fsm.x.current
+        self.assertEqual(s["axes"][0]["controller"], "pid-alpha")
+        code, c = self.gw.get(self.api("gw-a", "axes", "x", "controller"))
+        self.assertEqual(code, 200, c)
+        self.assertEqual(c["method"], "pid-alpha")
+
+
+class StepThroughRest(Setup):
+    DOMAIN = 171
+
+    def test(self):
+        # The step of tests/integration/dds's FsmStepOverDds... through REST: the same config,
+        # the same comparison with `nanoloop simulate` and the same tolerances as `nanoloop move`
+        # has there, so REST and the CLI measure the same step.
+        code, arm = self.gw.post(self.api(self.d.name, "axes", "x", "arm"))
+        self.assertEqual(code, 200, arm)
+        self.assertEqual(arm["code"], 0)
+        code, mv = self.gw.post(self.api(self.d.name, "axes", "x", "move"),
+                                {"spec": "step:amplitude=1e-4", "seconds": 0.1})
+        self.assertEqual(code, 200, mv)
+        self.assertEqual(mv["reply"]["code"], 0)
+        m = mv["metrics"]
+        sim = h.run([h.CLIENT_BIN, "simulate", "--config", self.d.config, "--trajectory",
+                     "step:amplitude=1e-4", "--duration", "0.1", "--json"])
+        self.assertEqual(sim.returncode, 0, sim.stderr)
+        s = json.loads(sim.stdout)
+        mx, sx = m["axes"]["x"], s["axes"]["x"]
+        print(f"[ measured ] overshoot_pct rest / simulate: {mx['overshoot_pct']} / {sx['overshoot_pct']}; "
+              f"settling_time_ms {mx['settling_time_ms']} / {sx['settling_time_ms']}")
+        # 5000 samples = 0.1 s at 50 kHz; the tolerances are tests/integration/dds's: 0.2 point
+        # (the 16-bit sensor's quantum is 0.3 % of the step), one sample in settling time.
+        self.assertEqual(m["samples"], 5000)
+        self.assertEqual(m["lost_samples"], 0)
+        self.assertAlmostEqual(mx["overshoot_pct"], sx["overshoot_pct"], delta=0.2)
+        self.assertAlmostEqual(mx["settling_time_ms"], sx["settling_time_ms"], delta=0.02)
+        self.assertAlmostEqual(mx["rms_error"], sx["rms_error"], delta=0.02 * sx["rms_error"])
+        # The same metrics as `nanoloop move --json` (which are simulate's, the same code).
+        for k in ("overshoot_pct", "settling_time_ms", "rms_error", "max_error", "final_error"):
+            self.assertIn(k, mx)
+        for k in ("daemon", "samples", "lost_samples", "sample_period_s", "duration_s", "rate_hz"):
+            self.assertIn(k, m)
+
+
+class Refusals(Setup):
+    DOMAIN = 172
+
+    def test(self):
+        # The daemon's own message for a set-point outside the reference limits (+-0.0262 rad),
+        # as the CLI gets it: `nanoloop setpoint` first (it releases the lease at exit).
+        r = h.client(self.DOMAIN, self.d.name, "setpoint", "x", "1.0")
+        self.assertEqual(r.returncode, 1, r.stderr)
+        code, j = self.gw.post(self.api(self.d.name, "axes", "x", "setpoint"), {"value": 1.0})
+        self.assertEqual(code, 409, j)
+        self.assertNotEqual(j["code"], 0)
+        self.assertTrue(j["message"])
+        self.assertIn(j["message"], r.stderr)
+        self.assertIn(j["message"], j["error"])
+
+        def err(code_want, method, path, body=None, raw=None, *words):
+            code, j = self.gw.request(method, path, body=body, raw=raw)
+            self.assertEqual(code, code_want, (path, j))
+            for w in words:
+                self.assertIn(w, j["error"], (path, j))
+            return j
+
+        sp = self.api(self.d.name, "axes", "x", "setpoint")
+        err(400, "POST", sp, None, b"{not json", "body", "not JSON")
+        err(400, "POST", sp, None, b"[1,2]", "body", "array", "object")
+        err(400, "POST", sp, {"value": "high"}, None, "value", "high", "number")
+        err(400, "POST", sp, {"valeu": 1e-5}, None, "valeu", "allowed: value, velocity")
+        err(400, "POST", sp, None, b'{"value":' + b"[" * 20 + b"]" * 20 + b"}", "nested")
+        err(404, "POST", self.api(self.d.name, "axes", "q", "arm"), {}, None, "axis", "'q'", "x, y")
+        err(404, "POST", self.api("nobody", "axes", "x", "arm"), {}, None, "daemon", "'nobody'", self.d.name)
+        err(404, "POST", self.api(self.d.name, "axes", "x", "fly"), {}, None, "fly", "allowed")
+        err(405, "GET", self.api(self.d.name, "axes", "x", "arm"), None, None, "GET", "POST")
+        err(404, "GET", "/api/nothing", None, None)
+        err(404, "GET", "/static/..%2Fsecret", None, None, "not a file name")
+        err(400, "POST", self.api(self.d.name, "axes", "x", "move"), {}, None, "spec", "missing")
+        # A body over 128 KiB: refused from its Content-Length, before it is read.
+        c = self.gw.connection()
+        c.putrequest("POST", sp)
+        c.putheader("Content-Type", "application/json")
+        c.putheader("Content-Length", str(200 * 1024))
+        c.endheaders()
+        res = c.getresponse()
+        self.assertEqual(res.status, 413)
+        self.assertIn("body", json.loads(res.read())["error"])
+        # A refused move: the daemon's parser's message.
+        code, j = self.gw.post(self.api(self.d.name, "axes", "x", "move"), {"spec": "zigzag:amplitude=1"})
+        self.assertEqual(code, 409, j)
+        self.assertIn("zigzag", j["reply"]["message"])
+
+
+class Token(unittest.TestCase):
+    DOMAIN = 173
+
+    def test(self):
+        # Not loopback and no token: refused, exit 64, saying why.
+        r = h.run([h.CLIENT_BIN, "serve", "--listen", "0.0.0.0:0", "--domain", str(self.DOMAIN)], timeout=10)
+        self.assertEqual(r.returncode, 64, r.stdout + r.stderr)
+        self.assertIn("0.0.0.0:0", r.stderr)
+        self.assertIn("token is required", r.stderr)
+        # A token readable by others is refused too.
+        path = os.path.join(h.TMP, "token")
+        with open(path, "w") as f:
+            f.write("s3cret-token-0123456789\n")
+        os.chmod(path, 0o644)
+        r = h.run([h.CLIENT_BIN, "serve", "--token-file", path, "--domain", str(self.DOMAIN)], timeout=10)
+        self.assertEqual(r.returncode, 64, r.stderr)
+        self.assertIn("chmod 600", r.stderr)
+        os.chmod(path, 0o600)
+        # With a token: every /api request carries it.
+        gw = h.Serve(self.DOMAIN, "--token-file", path)
+        try:
+            self.assertIn("needs the token", gw.first_line)
+            code, j = gw.get("/api/setups")
+            self.assertEqual(code, 401, j)
+            self.assertIn("token", j["error"])
+            code, _ = gw.get("/api/setups", headers={"Authorization": "Bearer wrong-token-0123456789"})
+            self.assertEqual(code, 401)
+            code, _ = gw.get("/api/setups", headers={"Authorization": "Bearer s3cret-token-0123456789"})
+            self.assertEqual(code, 200)
+            code, _ = gw.get("/api/setups?token=s3cret-token-0123456789")
+            self.assertEqual(code, 200)
+        finally:
+            gw.stop()
+        # Loopback without a token says so.
+        gw = h.Serve(self.DOMAIN)
+        try:
+            self.assertIn("no token required", gw.first_line)
+        finally:
+            gw.stop()
+
+
+def frames(ws, seconds):
+    """Binary frames received for `seconds`: (header tuple, records bytes)."""
+    out = []
+    until = time.monotonic() + seconds
+    while time.monotonic() < until:
+        data = ws.recv()
+        if isinstance(data, bytes):
+            out.append((HEADER.unpack_from(data, 0), data[HEADER.size:]))
+    return out
+
+
+class TelemetryFrames(Setup):
+    DOMAIN = 174
+
+    def test(self):
+        need_websocket()
+        base = f"ws://{self.gw.host}:{self.gw.port}/ws/telemetry?daemon={self.d.name}"
+        # Default decimation: at most 2000 samples/s reach the browser: 50 kHz / 25.
+        ws = websocket.create_connection(base, timeout=5)
+        hello = json.loads(ws.recv())
+        ws.close()
+        self.assertEqual(hello["decimate"], 25)
+        ws = websocket.create_connection(base + "&decimate=10", timeout=5)
+        hello = json.loads(ws.recv())
+        self.assertEqual(hello["type"], "hello")
+        self.assertEqual(hello["axes"], ["x", "y"])
+        self.assertEqual(hello["rate_hz"], RATE_HZ)
+        self.assertEqual(hello["decimate"], 10)
+        self.assertEqual(hello["units"]["x"], {"sensor_unit": "rad", "actuator_unit": "A"})
+        got = frames(ws, 0.5)
+        ws.close()
+        seqs, ts = [], []
+        for (magic, version, n_axes, n, dec, dropped, lost), body in got:
+            self.assertEqual((magic, version, n_axes, dec), (0x4E4C5446, 1, 2, 10))
+            self.assertEqual(len(body), n * RECORD_BYTES_2_AXES)
+            for k in range(n):
+                seq, t, _due = struct.unpack_from("<QdQ", body, k * RECORD_BYTES_2_AXES)
+                seqs.append(seq)
+                ts.append(t)
+        # 0.5 s at 50 kHz / 10: about 2500 samples, every 10th seq, 10 periods apart in loop time.
+        self.assertGreater(len(seqs), 1000)
+        self.assertEqual({b - a for a, b in zip(seqs, seqs[1:])}, {10})
+        self.assertTrue(all(s % 10 == 0 for s in seqs))
+        self.assertAlmostEqual(ts[1] - ts[0], 10 / RATE_HZ, delta=1e-9)
+        # A bad decimation is refused before the upgrade, naming it.
+        c = self.gw.connection()
+        c.request("GET", f"/ws/telemetry?daemon={self.d.name}&decimate=0",
+                  headers={"Connection": "Upgrade", "Upgrade": "websocket", "Sec-WebSocket-Version": "13",
+                           "Sec-WebSocket-Key": base64.b64encode(os.urandom(16)).decode()})
+        res = c.getresponse()
+        self.assertEqual(res.status, 400)
+        self.assertIn("decimate: '0'", json.loads(res.read())["error"])
+
+
+def raw_ws(host, port, path):
+    """A WebSocket opened by hand with a small receive buffer, that then reads nothing."""
+    s = socket.socket()
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    s.connect((host, port))
+    key = base64.b64encode(os.urandom(16)).decode()
+    s.sendall((f"GET {path} HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\n"
+               f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
+    head = b""
+    while b"\r\n\r\n" not in head:
+        head += s.recv(1)
+    assert b" 101 " in head, head
+    return s
+
+
+def read_ws_frame(s):
+    def exact(n):
+        b = b""
+        while len(b) < n:
+            chunk = s.recv(n - len(b))
+            if not chunk:
+                raise EOFError
+            b += chunk
+        return b
+    opcode, payload = None, b""
+    while True:  # a message's frames: the first has the opcode, the last the FIN bit
+        b0, b1 = exact(2)
+        n = b1 & 0x7F
+        if n == 126:
+            n = struct.unpack(">H", exact(2))[0]
+        elif n == 127:
+            n = struct.unpack(">Q", exact(8))[0]
+        if opcode is None:
+            opcode = b0 & 0x0F
+        payload += exact(n)
+        if b0 & 0x80:
+            return opcode, payload
+
+
+class StalledViewer(Setup):
+    DOMAIN = 175
+
+    def test(self):
+        need_websocket()
+        before = self.d.status()["telemetry_dropped"]
+        # A full-rate viewer that never reads (6 MB/s it does not take), and one that reads.
+        stalled = raw_ws(self.gw.host, self.gw.port, f"/ws/telemetry?daemon={self.d.name}&decimate=1")
+        ws = websocket.create_connection(
+            f"ws://{self.gw.host}:{self.gw.port}/ws/telemetry?daemon={self.d.name}&decimate=10", timeout=5)
+        json.loads(ws.recv())
+        got = frames(ws, 1.5)
+        ws.close()
+        # The reader got its frames all along: 50 a second (one per 20 ms), without a gap.
+        self.assertGreater(len(got), 40)
+        seqs = []
+        for hd, body in got:
+            seqs += [struct.unpack_from("<Q", body, k * RECORD_BYTES_2_AXES)[0] for k in range(hd[3])]
+        self.assertEqual({b - a for a, b in zip(seqs, seqs[1:])}, {10})
+        # The daemon lost nothing for it.
+        self.assertEqual(self.d.status()["telemetry_dropped"], before)
+        # The stalled viewer's own queue dropped its oldest frames, and its frames say so: 3 s
+        # of full rate are 150 frames of 1000 samples (120 kB), more than its queue (64) and the
+        # kernel's socket buffers (a few MB on loopback) hold.
+        time.sleep(1.5)
+        stalled.settimeout(5)
+        dropped = 0
+        for _ in range(400):
+            op, data = read_ws_frame(stalled)
+            if op == 2:
+                dropped = HEADER.unpack_from(data, 0)[5]
+                if dropped > 0:
+                    break
+        stalled.close()
+        self.assertGreater(dropped, 0)
+
+
+class PythonModule(Setup):
+    DOMAIN = 176
+
+    def test(self):
+        need_websocket()
+        sys.path.insert(0, os.environ.get("NANOLOOP_GATEWAY_PYTHON", "daemon/gateway/python"))
+        import nanoloop_gateway as nl
+        g = nl.connect(self.gw.url)
+        self.assertEqual([s["daemon"] for s in g.setups()], [self.d.name])
+        d = g.daemon()
+        self.assertEqual([a["name"] for a in d.status()["axes"]], ["x", "y"])
+        self.assertEqual(d.arm("x")["code"], 0)
+        self.assertEqual(d.status()["axes"][0]["state"], "RUNNING")  # arm answers once it shows
+        m = d.move("x", "step:amplitude=1e-4", seconds=0.05)
+        self.assertIn("overshoot_pct", m["axes"]["x"])
+        self.assertEqual(m["samples"], 2500)  # a step's window is its settle time: 0.05 s at 50 kHz
+        with self.assertRaises(nl.Refused) as e:
+            d.setpoint("x", 1.0)
+        self.assertTrue(e.exception.reply["message"])
+        r = d.record(0.2, decimate=10)
+        # 0.2 s of loop time at 50 kHz / 10: 1000 samples, 10 periods apart.
+        self.assertEqual(len(r["t"]), 1000)
+        self.assertEqual(r["lost"], 0)
+        for name in ("x", "y"):
+            for k in ("t", "reference", "measurement", "error", "output", "state"):
+                self.assertEqual(len(r["axes"][name][k]), 1000, (name, k))
+        self.assertAlmostEqual(float(r["t"][1] - r["t"][0]), 10 / RATE_HZ, delta=1e-9)
+        self.assertTrue((r["axes"]["x"]["state"] == 2).all())  # RUNNING
+        self.assertAlmostEqual(float(r["axes"]["x"]["reference"][-1]), 1e-4, delta=1e-12)
+
+
+if __name__ == "__main__":
+    unittest.main(argv=sys.argv[:1] + sys.argv[1:], verbosity=2)
