@@ -95,6 +95,30 @@ class SetupsAndStatus(Setup):
         code, c = self.gw.get(self.api("gw-a", "axes", "x", "controller"))
         self.assertEqual(code, 200, c)
         self.assertEqual(c["method"], "pid-alpha")
+        if websocket is None:
+            print("SKIP (rest of the test): python3-websocket is not installed")
+            return
+        # /ws/status: both daemons' Status as it comes, and a killed daemon reported lost.
+        ws = websocket.create_connection(f"ws://{self.gw.host}:{self.gw.port}/ws/status", timeout=5)
+        seen = set()
+        until = time.monotonic() + 3
+        while seen != {"gw-a", "gw-b"} and time.monotonic() < until:
+            f = json.loads(ws.recv())
+            if f["type"] == "status":
+                seen.add(f["daemon"])
+                self.assertIn("wake_latency", f)
+        self.assertEqual(seen, {"gw-a", "gw-b"})
+        self.daemons[1].p.kill()
+        lost = None
+        until = time.monotonic() + 3  # the Status deadline is 500 ms (dds::kStatusDeadline)
+        while lost is None and time.monotonic() < until:
+            f = json.loads(ws.recv())
+            if f["type"] == "lost":
+                lost = f["daemon"]
+        ws.close()
+        self.assertEqual(lost, "gw-b")
+        code, j = self.gw.get("/api/setups")
+        self.assertEqual({s["daemon"]: s["alive"] for s in j["setups"]}, {"gw-a": True, "gw-b": False})
 
 
 class StepThroughRest(Setup):
