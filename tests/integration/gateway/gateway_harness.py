@@ -2,11 +2,13 @@
 gateway's tests and benchmark run them. Every process uses config/cyclonedds-loopback.xml and
 the caller's own domain id (as tests/integration/dds does)."""
 
+import atexit
 import http.client
 import json
 import os
 import re
 import select
+import shutil
 import signal
 import subprocess
 import tempfile
@@ -23,6 +25,7 @@ os.environ.pop("NANOLOOP_DAEMON", None)
 os.environ.pop("NANOLOOP_DOMAIN", None)
 
 TMP = tempfile.mkdtemp(prefix="nanoloop_gateway_")
+atexit.register(shutil.rmtree, TMP, True)
 
 
 def config_copy(name, daemon):
