@@ -34,17 +34,36 @@ class Browser:
         args = [exe, "--headless=new", "--remote-debugging-port=0", "--user-data-dir=" + profile_dir,
                 "--no-first-run", "--no-default-browser-check", "--disable-gpu",
                 "--disable-extensions", "--disable-background-networking", "--mute-audio",
+                "--disable-breakpad",
                 f"--window-size={width},{height}", "about:blank"]
         if os.geteuid() == 0:
             args.insert(1, "--no-sandbox")  # chromium refuses to run as root with its sandbox
         self.proc = subprocess.Popen(args, stdout=self.log, stderr=subprocess.STDOUT,
                                      start_new_session=True)
-        until = time.monotonic() + 15
+        self.next_id = 0
+        self.lock = threading.Lock()
+        self.pending = {}
+        self.dialogs = []       # messages of the dialogs accepted
+        self.console = []       # console messages and exceptions of the page
+        self.accept_dialogs = True
+        try:
+            self._attach(port_file, log_path)
+            self.reader = threading.Thread(target=self._read, daemon=True)
+            self.reader.start()
+            self.call("Page.enable")
+            self.call("Runtime.enable")
+        except BaseException:
+            self._kill()  # a browser that did not come up is not left behind
+            self.log.close()
+            raise
+
+    def _attach(self, port_file, log_path):
+        until = time.monotonic() + 30
         while not os.path.exists(port_file) or os.path.getsize(port_file) == 0:
             if self.proc.poll() is not None:
                 raise RuntimeError(f"chromium exited {self.proc.returncode}: see {log_path}")
             if time.monotonic() > until:
-                raise RuntimeError(f"chromium gave no DevTools port within 15 s: see {log_path}")
+                raise RuntimeError(f"chromium gave no DevTools port within 30 s: see {log_path}")
             time.sleep(0.05)
         port = int(open(port_file).read().split()[0])
         page = None
@@ -58,16 +77,6 @@ class Browser:
             raise RuntimeError("chromium has no page target")
         self.ws = websocket.create_connection(page["webSocketDebuggerUrl"], timeout=30,
                                               suppress_origin=True)
-        self.next_id = 0
-        self.lock = threading.Lock()
-        self.pending = {}
-        self.dialogs = []       # messages of the dialogs accepted
-        self.console = []       # console messages and exceptions of the page
-        self.accept_dialogs = True
-        self.reader = threading.Thread(target=self._read, daemon=True)
-        self.reader.start()
-        self.call("Page.enable")
-        self.call("Runtime.enable")
 
     def _read(self):
         while True:
@@ -143,6 +152,10 @@ class Browser:
             self.ws.close()
         except Exception:
             pass
+        self._kill()
+        self.log.close()
+
+    def _kill(self):
         if self.proc.poll() is None:
             try:
                 os.killpg(self.proc.pid, signal.SIGTERM)
@@ -153,4 +166,3 @@ class Browser:
                 except ProcessLookupError:
                     pass
                 self.proc.wait()
-        self.log.close()

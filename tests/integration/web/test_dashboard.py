@@ -71,19 +71,22 @@ def main():
             assert time.monotonic() < until, "the gateway does not list the daemon within 10 s"
             time.sleep(0.1)
 
+        shutil.rmtree(os.path.join(out_dir, "profile"), ignore_errors=True)
         browser = cdp.Browser(chromium, os.path.join(out_dir, "profile"),
                               os.path.join(out_dir, "chromium.log"))
         b = browser
         b.navigate(base + "/")
-        # Loads, connects, traces move: the sample counter grows and the scope's canvas changes.
+        # Loads, connects, traces move: the sample counter grows, the drawn window scrolls on
+        # (the newest sample drawn is newer), and (below) the step changes what the canvas shows.
         b.wait_for("window.nanoloopStats && nanoloopStats.connected && nanoloopStats.draws > 2", 10,
                    "page connected and drawing")
-        canvas = q("#axis-x .scope canvas") + ".toDataURL()"
-        s0, c0 = b.eval("nanoloopStats.samples"), b.eval(canvas)
+        canvas = ("[...document.querySelectorAll('#axis-x .scope canvas')]"
+                  ".map((c) => c.toDataURL()).join()")
+        s0, t0 = b.eval("nanoloopStats.samples"), b.eval("nanoloopStats.last_drawn.t")
         time.sleep(0.5)
-        s1, c1 = b.eval("nanoloopStats.samples"), b.eval(canvas)
+        s1, t1 = b.eval("nanoloopStats.samples"), b.eval("nanoloopStats.last_drawn.t")
         assert s1 > s0, f"no samples arrived in 0.5 s ({s0} -> {s1})"
-        assert c1 != c0, "the scope's canvas did not change in 0.5 s"
+        assert t1 > t0, f"the scope did not scroll in 0.5 s (newest drawn t {t0} -> {t1})"
         b.screenshot(os.path.join(out_dir, "1-connected.png"))
 
         # Arm from the page: it asks first.
@@ -94,11 +97,13 @@ def main():
 
         # A step from the page: the overshoot it shows is the one `nanoloop simulate` predicts
         # for this config (the daemon's loop runs the simulator's plant cycle by cycle).
+        c0 = b.eval(canvas)
         b.eval(q("#axis-x .step-amp") + f".value = '{STEP}'; " + q("#axis-x .step") + ".click()")
         shown = b.wait_for(q("#axis-x .metrics td[data-key=overshoot_pct]") + "?.dataset.value",
                            15, "the step's overshoot on the page")
         assert "Step axis x" in b.dialogs[-1], b.dialogs
         page_os = float(shown)
+        assert b.wait_for(f"({canvas}) !== {json.dumps(c0)}", 5, "the step on the canvas")
         b.screenshot(os.path.join(out_dir, "2-step.png"))
         sim = nt.run([client_bin, "simulate", "--config", cfg, "--trajectory",
                       f"step:amplitude={STEP}", "--duration", "0.1", "--json"], env)
