@@ -32,6 +32,13 @@ def q(sel):
     return "document.querySelector(" + json.dumps(sel) + ")"
 
 
+_t0 = time.monotonic()
+
+
+def phase(what):
+    print(f"{time.monotonic() - _t0:6.1f} s  {what}", flush=True)
+
+
 def main():
     daemon_bin, client_bin, config_dir, www_dir, out_dir = sys.argv[1:6]
     try:
@@ -54,6 +61,7 @@ def main():
     try:
         daemon = nt.start_daemon(daemon_bin, client_bin, cfg, DOMAIN, NAME, env,
                                  os.path.join(out_dir, "nanoloopd.log"))
+        phase('daemon up')
         port = nt.free_port()
         base = f"http://127.0.0.1:{port}"
         serve_log = open(os.path.join(out_dir, "serve.log"), "w")
@@ -71,10 +79,12 @@ def main():
             assert time.monotonic() < until, "the gateway does not list the daemon within 10 s"
             time.sleep(0.1)
 
+        phase('gateway lists the daemon')
         shutil.rmtree(os.path.join(out_dir, "profile"), ignore_errors=True)
         browser = cdp.Browser(chromium, os.path.join(out_dir, "profile"),
                               os.path.join(out_dir, "chromium.log"))
         b = browser
+        phase('chromium up')
         b.navigate(base + "/")
         # Loads, connects, traces move: the sample counter grows, the drawn window scrolls on
         # (the newest sample drawn is newer), and (below) the step changes what the canvas shows.
@@ -89,12 +99,14 @@ def main():
         assert t1 > t0, f"the scope did not scroll in 0.5 s (newest drawn t {t0} -> {t1})"
         b.screenshot(os.path.join(out_dir, "1-connected.png"))
 
+        phase('page connected, traces move')
         # Arm from the page: it asks first.
         n_dialogs = len(b.dialogs)
         b.eval(q("#axis-x .arm") + ".click()")
         b.wait_for(q("#axis-x .state") + ".textContent === 'RUNNING'", 10, "x RUNNING after arm")
         assert len(b.dialogs) == n_dialogs + 1 and "Arm axis x" in b.dialogs[-1], b.dialogs
 
+        phase('armed from the page')
         # A step from the page: the overshoot it shows is the one `nanoloop simulate` predicts
         # for this config (the daemon's loop runs the simulator's plant cycle by cycle).
         c0 = b.eval(canvas)
@@ -111,6 +123,7 @@ def main():
         sim_os = json.loads(sim.stdout)["axes"]["x"]["overshoot_pct"]
         assert abs(page_os - sim_os) <= OVERSHOOT_TOL_PCT, (page_os, sim_os)
 
+        phase('step from the page')
         # A set-point outside the config's reference limits [-0.0262, 0.0262]: the daemon
         # refuses; the page shows its message verbatim, as text.
         b.eval(q("#axis-x .sp-value") + ".value = '1'; " + q("#axis-x .setpoint") + ".click()")
@@ -122,6 +135,7 @@ def main():
         assert b.eval(q("#axis-x .reply") + ".children.length") == 0  # text, no markup
         b.screenshot(os.path.join(out_dir, "3-refused.png"))
 
+        phase('refusal shown')
         # The CLI on the same daemon, after the page (the gateway may hold the control lease:
         # --steal): the same step gives the page's overshoot, the same set-point the same refusal.
         steal = ["--steal", "dashboard test"]
@@ -135,11 +149,13 @@ def main():
         assert cli.returncode == 1, (cli.returncode, cli.stderr)
         assert daemon_msg in cli.stderr, (daemon_msg, cli.stderr)  # the same judge
 
+        phase('CLI move and set-point')
         # The daemon dies: the page says LOST.
         daemon.send_signal(signal.SIGKILL)
         daemon.wait()
         b.wait_for("nanoloopStats.lost && !document.getElementById('lost').hidden", 15, "LOST shown")
         b.screenshot(os.path.join(out_dir, "4-lost.png"))
+        phase('LOST shown')
         errors = [c for c in b.console if c.startswith("exception")]
         assert not errors, errors
     finally:
