@@ -13,7 +13,7 @@
   const HEADER = 32;
   const AXIS_BYTES = 48;
   const RING = 1 << 15;       // samples kept per setup (>= 5 s time base at <= 2000 samples/s)
-  const MAX_POINTS = 1500;    // points per trace drawn (the ring is strided down to this)
+  const MAX_POINTS = 800;     // points per trace drawn (about one per pixel; the ring is strided down to this)
   const CHANNELS = ["reference", "measurement", "error", "output"];
   const STATES = ["DISABLED", "ARMED", "RUNNING", "FAULT"];
 
