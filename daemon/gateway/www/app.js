@@ -61,6 +61,10 @@
     if (ns === undefined || ns === null) return "";
     return ns >= 1e6 ? (ns / 1e6).toFixed(2) + " ms" : (ns / 1e3).toFixed(1) + " µs";
   }
+  function tick(v) {
+    const x = Number(v);
+    return x !== 0 && Math.abs(x) < 1e-2 ? x.toExponential(1) : x.toPrecision(3);
+  }
   function fmtNum(v, unit) {
     if (typeof v !== "number" || !isFinite(v)) return v === undefined ? "" : String(v);
     return v.toPrecision(6) + (unit ? " " + unit : "");
@@ -139,8 +143,8 @@
         xlabel: "loop time [s]", ylabel: "[" + su + "]", y2label: "output [" + au + "]",
         series: { output: { axis: "y2" } },
         axes: {
-          y: { axisLabelWidth: 70, axisLabelFormatter: (v) => Number(v).toPrecision(3) },
-          y2: { independentTicks: true, axisLabelWidth: 60, axisLabelFormatter: (v) => Number(v).toPrecision(3) },
+          y: { axisLabelWidth: 70, axisLabelFormatter: tick },
+          y2: { independentTicks: true, axisLabelWidth: 60, axisLabelFormatter: tick },
         },
         colors: ["#1565c0", "#2e7d32", "#c62828", "#6a1b9a"],
         legend: "always", labelsSeparateLines: false, animatedZooms: false,
