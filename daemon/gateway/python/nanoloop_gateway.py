@@ -104,9 +104,31 @@ class Gateway:
             name = names[0]
         return Daemon(self, name)
 
-    # The one-daemon shortcuts of the module's interface: status(daemon), arm(axis) on the only one.
+    # Shortcuts: g.status(), g.arm("x"), g.move("x", spec), g.record(0.2), ... on the daemon
+    # given by daemon= or, without it, on the only one the gateway sees.
     def status(self, daemon=None):
         return self.daemon(daemon).status()
+
+    def arm(self, axis="all", daemon=None):
+        return self.daemon(daemon).arm(axis)
+
+    def disarm(self, axis="all", daemon=None):
+        return self.daemon(daemon).disarm(axis)
+
+    def reset(self, axis="all", daemon=None):
+        return self.daemon(daemon).reset(axis)
+
+    def stop(self, axis="all", daemon=None):
+        return self.daemon(daemon).stop(axis)
+
+    def setpoint(self, axis, value, velocity=None, daemon=None):
+        return self.daemon(daemon).setpoint(axis, value, velocity)
+
+    def move(self, axis, spec, seconds=None, daemon=None):
+        return self.daemon(daemon).move(axis, spec, seconds)
+
+    def record(self, seconds, decimate=1, daemon=None):
+        return self.daemon(daemon).record(seconds, decimate)
 
 
 class Daemon:

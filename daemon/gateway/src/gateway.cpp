@@ -71,7 +71,14 @@ struct Frame {
 /// full) and are written one at a time on the connection's strand.
 class WsSession : public std::enable_shared_from_this<WsSession> {
  public:
-  explicit WsSession(tcp::socket&& socket) : ws_(std::move(socket)) {}
+  /// connections: the gateway's count of open connections, which this one is part of.
+  WsSession(tcp::socket&& socket, std::shared_ptr<std::atomic<int>> connections)
+      : ws_(std::move(socket)), connections_(std::move(connections)) {
+    ++*connections_;
+  }
+  ~WsSession() { --*connections_; }
+  WsSession(const WsSession&) = delete;
+  WsSession& operator=(const WsSession&) = delete;
 
   template <class OnOpen>
   void accept(Request req, OnOpen on_open) {
@@ -148,6 +155,7 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
   }
 
   websocket::stream<beast::tcp_stream> ws_;
+  std::shared_ptr<std::atomic<int>> connections_;
   Request req_;
   beast::flat_buffer in_;
   mutable std::mutex mu_;
@@ -376,7 +384,7 @@ class Gateway {
   /// take_socket is called only when the upgrade is accepted.
   std::optional<Response> upgrade(Request&& req, const std::function<tcp::socket()>& take_socket);
 
-  /// Open HTTP connections (shared: a connection may outlive the gateway in the io_context).
+  /// Open HTTP and WebSocket connections (shared: one may outlive the gateway in the io_context).
   std::shared_ptr<std::atomic<int>> connections = std::make_shared<std::atomic<int>>(0);
 
  private:
@@ -773,7 +781,7 @@ std::optional<Response> Gateway::upgrade(Request&& req, const std::function<tcp:
       return error_response(404, "no such WebSocket: allowed: /ws/telemetry, /ws/status");
     if (auto r = refuse_unauthorized(req, t)) return r;
     if (t.segments[1] == "status") {
-      auto ws = std::make_shared<WsSession>(take_socket());
+      auto ws = std::make_shared<WsSession>(take_socket(), connections);
       ws->accept(std::move(req), [this](const std::shared_ptr<WsSession>& w) {
         std::vector<std::shared_ptr<const std::string>> now;
         {
@@ -813,7 +821,7 @@ std::optional<Response> Gateway::upgrade(Request&& req, const std::function<tcp:
     const auto hello = std::make_shared<const std::string>(dump(json{
         {"type", "hello"}, {"daemon", s.name}, {"axes", s.axes}, {"rate_hz", s.rate_hz},
         {"decimate", decimate}, {"units", units}, {"frame_version", kFrameVersion}}));
-    auto ws = std::make_shared<WsSession>(take_socket());
+    auto ws = std::make_shared<WsSession>(take_socket(), connections);
     ws->accept(std::move(req), [this, hello, decimate, name = s.name](const std::shared_ptr<WsSession>& w) {
       w->push({hello, true});
       std::lock_guard lock(mu_);
@@ -923,9 +931,12 @@ void accept_loop(tcp::acceptor& acceptor, asio::io_context& ioc, Gateway& gw) {
     if (!ec) {
       if (gw.connections->load() >= kMaxConnections) {
         // Over the bound: told so at once, and closed (never queued).
-        static const std::string busy =
+        static const std::string body =
+            error_body(fmt::format("connections: {0} open; allowed: at most {0}", kMaxConnections));
+        static const std::string busy = fmt::format(
             "HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\nConnection: "
-            "close\r\nContent-Length: 58\r\n\r\n{\"error\":\"connections: 64 open; allowed: at most 64\"}  \n";
+            "close\r\nContent-Length: {}\r\n\r\n{}",
+            body.size(), body);
         beast::error_code ignored;
         socket.non_blocking(true, ignored);
         (void)socket.write_some(asio::buffer(busy), ignored);

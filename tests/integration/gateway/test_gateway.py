@@ -240,11 +240,29 @@ class Token(unittest.TestCase):
             self.assertEqual(code, 200)
         finally:
             gw.stop()
-        # Loopback without a token says so.
+        # Loopback without a token says so. And at most 64 connections: the 65th is told so.
         gw = h.Serve(self.DOMAIN)
+        held = []
         try:
             self.assertIn("no token required", gw.first_line)
+            for _ in range(64):
+                held.append(socket.create_connection((gw.host, gw.port)))
+            time.sleep(0.3)  # accepted
+            extra = socket.create_connection((gw.host, gw.port))
+            extra.settimeout(5)
+            answer = extra.recv(4096).decode()
+            extra.close()
+            self.assertIn(" 503 ", answer)
+            self.assertIn("connections: 64 open; allowed: at most 64", answer)
+            for c in held:
+                c.close()
+            held = []
+            time.sleep(0.3)
+            code, _ = gw.get("/api/setups")
+            self.assertEqual(code, 200)
         finally:
+            for c in held:
+                c.close()
             gw.stop()
 
 
@@ -389,6 +407,8 @@ class PythonModule(Setup):
         self.assertEqual([s["daemon"] for s in g.setups()], [self.d.name])
         d = g.daemon()
         self.assertEqual([a["name"] for a in d.status()["axes"]], ["x", "y"])
+        self.assertEqual(g.status(self.d.name)["daemon"], self.d.name)
+        self.assertEqual(g.status()["daemon"], self.d.name)  # the only one
         self.assertEqual(d.arm("x")["code"], 0)
         self.assertEqual(d.status()["axes"][0]["state"], "RUNNING")  # arm answers once it shows
         m = d.move("x", "step:amplitude=1e-4", seconds=0.05)
