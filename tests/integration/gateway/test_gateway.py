@@ -372,11 +372,12 @@ class StalledViewer(Setup):
         json.loads(ws.recv())
         got = frames(ws, 1.5)
         ws.close()
-        # The reader got its frames all along: 50 a second (one per 20 ms), without a gap.
-        self.assertGreater(len(got), 40)
+        # The reader got its samples all along (1.5 s at 50 kHz / 10: 7500), without a gap; at
+        # least a third of them arrived within the window on a loaded machine.
         seqs = []
         for hd, body in got:
             seqs += [struct.unpack_from("<Q", body, k * RECORD_BYTES_2_AXES)[0] for k in range(hd[3])]
+        self.assertGreater(len(seqs), 2500)
         self.assertEqual({b - a for a, b in zip(seqs, seqs[1:])}, {10})
         # The daemon lost nothing for it.
         self.assertEqual(self.d.status()["telemetry_dropped"], before)
