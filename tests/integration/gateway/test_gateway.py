@@ -240,11 +240,29 @@ class Token(unittest.TestCase):
             self.assertEqual(code, 200)
         finally:
             gw.stop()
-        # Loopback without a token says so.
+        # Loopback without a token says so. And at most 64 connections: the 65th is told so.
         gw = h.Serve(self.DOMAIN)
+        held = []
         try:
             self.assertIn("no token required", gw.first_line)
+            for _ in range(64):
+                held.append(socket.create_connection((gw.host, gw.port)))
+            time.sleep(0.3)  # accepted
+            extra = socket.create_connection((gw.host, gw.port))
+            extra.settimeout(5)
+            answer = extra.recv(4096).decode()
+            extra.close()
+            self.assertIn(" 503 ", answer)
+            self.assertIn("connections: 64 open; allowed: at most 64", answer)
+            for c in held:
+                c.close()
+            held = []
+            time.sleep(0.3)
+            code, _ = gw.get("/api/setups")
+            self.assertEqual(code, 200)
         finally:
+            for c in held:
+                c.close()
             gw.stop()
 
 
@@ -354,11 +372,12 @@ class StalledViewer(Setup):
         json.loads(ws.recv())
         got = frames(ws, 1.5)
         ws.close()
-        # The reader got its frames all along: 50 a second (one per 20 ms), without a gap.
-        self.assertGreater(len(got), 40)
+        # The reader got its samples all along (1.5 s at 50 kHz / 10: 7500), without a gap; at
+        # least a third of them arrived within the window on a loaded machine.
         seqs = []
         for hd, body in got:
             seqs += [struct.unpack_from("<Q", body, k * RECORD_BYTES_2_AXES)[0] for k in range(hd[3])]
+        self.assertGreater(len(seqs), 2500)
         self.assertEqual({b - a for a, b in zip(seqs, seqs[1:])}, {10})
         # The daemon lost nothing for it.
         self.assertEqual(self.d.status()["telemetry_dropped"], before)
@@ -389,6 +408,8 @@ class PythonModule(Setup):
         self.assertEqual([s["daemon"] for s in g.setups()], [self.d.name])
         d = g.daemon()
         self.assertEqual([a["name"] for a in d.status()["axes"]], ["x", "y"])
+        self.assertEqual(g.status(self.d.name)["daemon"], self.d.name)
+        self.assertEqual(g.status()["daemon"], self.d.name)  # the only one
         self.assertEqual(d.arm("x")["code"], 0)
         self.assertEqual(d.status()["axes"][0]["state"], "RUNNING")  # arm answers once it shows
         m = d.move("x", "step:amplitude=1e-4", seconds=0.05)
