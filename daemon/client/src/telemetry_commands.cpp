@@ -660,6 +660,8 @@ std::shared_ptr<const DaemonRunner> daemon_runner() {
     return reply;
   };
   return r;
+}
+
 MoveOutcome run_move(Session& s, std::mutex& session_mu, TelemetryRecorder& rec, double rate_hz,
                      const MoveRequest& m, const std::function<void(const Reply&)>& on_accepted,
                      const std::function<bool()>& stop_requested) {

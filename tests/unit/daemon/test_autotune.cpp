@@ -45,7 +45,8 @@ CliRun run(const std::string& args) {
 constexpr double kK = 12.45, kW0 = 130.1, kZeta = 0.06, kDead = 1e-4, kMass = 1.5, kRate = 20000;
 
 std::string write_config() {
-  const std::string path = ::testing::TempDir() + "nanoloop_autotune_fsm.yaml";
+  // One file per test process: ctest runs the cases of this file in parallel.
+  const std::string path = ::testing::TempDir() + "nanoloop_autotune_fsm_" + std::to_string(getpid()) + ".yaml";
   std::ofstream(path) << R"(name: autotune-test
 loop:
   rate-hz: 20000

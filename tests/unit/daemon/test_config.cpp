@@ -290,7 +290,7 @@ TEST(ConfigReader, AFifoOrADirectorySaysWhatItIsInsteadOfBlocking) {
 }
 
 TEST(ConfigReader, AFileOverOneMebibyteIsRefusedBeforeParsing) {
-  const std::string path = ::testing::TempDir() + "nanoloop_big.yaml";
+  const std::string path = ::testing::TempDir() + "nanoloop_big_" + std::to_string(getpid()) + ".yaml";
   std::ofstream(path) << kGood << "# " << std::string(std::size_t{3} << 19, 'x') << "\n";  // 1.5 MiB comment
   EXPECT_CONTAINS(file_error_of(path), path + ": 1.5 MiB is not allowed (a configuration of at most 1 MiB)");
   EXPECT_CONTAINS(error_of(std::string((std::size_t{1} << 20) + 1, '#')), "test.yaml: 1048577 bytes is not allowed (a configuration of at most 1 MiB)");
