@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "nanoloop/daemon/client/commands.hpp"
+#include "nanoloop/daemon/json_number.hpp"
 #include "nanoloop/daemon/client/detail.hpp"
 #include "nanoloop/daemon/client/h5_writer.hpp"
 #include "nanoloop/daemon/config.hpp"
@@ -103,7 +104,6 @@ Endpoint telemetry_endpoint(const Common& c) {
   return e;
 }
 
-json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
 // The telemetry side of move, record and scope: one Session opened for telemetry, the daemon
 // found (its Status as it was then), Ctrl-C caught, and the recorder running with a first sample
@@ -774,7 +774,7 @@ MoveOutcome run_move(Session& s, std::mutex& session_mu, TelemetryRecorder& rec,
   mj["daemon"] = s.daemon();
   mj["samples"] = res.cycles;
   mj["lost_samples"] = seq.lost();
-  mj["sample_period_s"] = detail::num(dt);
+  mj["sample_period_s"] = json_number(dt);
   o.covered_s = res.cycles > 0 ? res.axes[0].t_s.back() - res.axes[0].t_s.front() + dt : 0.0;
   o.short_record = o.covered_s < window_s - 1.5 * dt;
   if (o.short_record) mj["covered_s"] = o.covered_s;

@@ -1,4 +1,5 @@
 #include "nanoloop/daemon/safety_gate.hpp"
+#include "nanoloop/daemon/json_number.hpp"
 
 #include <fmt/format.h>
 
@@ -16,7 +17,6 @@ std::string pole_text(const c::SampledPole& p) {
                      p.z.imag(), p.magnitude, p.frequency_hz, p.damping);
 }
 
-nlohmann::json num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
 
 nlohmann::json margin_json(const std::optional<c::Margin>& m) {
   if (!m) return nullptr;
@@ -30,7 +30,7 @@ nlohmann::json to_json(const GateVerdict& v) {
   nlohmann::json poles = nlohmann::json::array();
   for (const c::SampledPole& p : a.poles)
     poles.push_back({{"re", p.z.real()}, {"im", p.z.imag()}, {"abs", p.magnitude},
-                     {"frequency_hz", num(p.frequency_hz)}, {"damping", p.damping}});
+                     {"frequency_hz", json_number(p.frequency_hz)}, {"damping", p.damping}});
   return {{"rate_hz", 1.0 / a.dt_s},
           {"delay_s", a.delay_s},
           {"stable", a.stable},
@@ -38,8 +38,8 @@ nlohmann::json to_json(const GateVerdict& v) {
           {"low_margin", v.low_margin},
           {"verdict", v.text},
           {"spectral_radius", a.spectral_radius},
-          {"crossover_hz", num(a.crossover_hz)},
-          {"phase_margin_deg", num(a.phase_margin_deg)},
+          {"crossover_hz", json_number(a.crossover_hz)},
+          {"phase_margin_deg", json_number(a.phase_margin_deg)},
           {"gain_crossovers_hz", a.gain_crossovers_hz},
           {"phase_crossovers_hz", a.phase_crossovers_hz},
           {"lower_gain_margin", margin_json(a.lower_gain_margin)},

@@ -1,4 +1,5 @@
 #include "nanoloop/daemon/design_command.hpp"
+#include "nanoloop/daemon/json_number.hpp"
 
 #include <fmt/format.h>
 
@@ -29,7 +30,6 @@ namespace {
 
 constexpr double kTwoPi = 2.0 * M_PI;
 
-json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
 // "--mode SIGMA2,A1,W2 '1,2': expected 3 comma-separated numbers, got 2".
 std::vector<double> parse_list(const std::string& text, const std::string& flag, std::size_t n) {
@@ -154,8 +154,8 @@ json to_json(const DesignReport& r) {
     crossings.push_back({{"hz", f}, {"phase_margin_deg", m}});
   }
   j["loop"] = {
-      {"crossover_hz", num(a.crossover_hz)},
-      {"phase_margin_deg", num(a.phase_margin_deg)},
+      {"crossover_hz", json_number(a.crossover_hz)},
+      {"phase_margin_deg", json_number(a.phase_margin_deg)},
       {"lower_gain_margin_db", a.lower_gain_margin ? json(a.lower_gain_margin->db) : json(nullptr)},
       {"lower_gain_margin_hz", a.lower_gain_margin ? json(a.lower_gain_margin->frequency_hz) : json(nullptr)},
       {"upper_gain_margin_db", a.upper_gain_margin ? json(a.upper_gain_margin->db) : json(nullptr)},
@@ -163,8 +163,8 @@ json to_json(const DesignReport& r) {
       {"gain_crossovers", crossings},
   };
   j["closed_loop"] = {
-      {"bandwidth_hz", num(a.bandwidth_hz)},
-      {"band_edge_3db_hz", num(a.band_edge_3db_hz)},
+      {"bandwidth_hz", json_number(a.bandwidth_hz)},
+      {"band_edge_3db_hz", json_number(a.band_edge_3db_hz)},
       {"peak_T_db", a.peak_T_db},
       {"peak_T_hz", a.peak_T_hz},
       {"peak_S_db", a.peak_S_db},
@@ -176,10 +176,10 @@ json to_json(const DesignReport& r) {
       {"poles", poles_json(a.closed_loop_poles)},
   };
   j["step"] = {
-      {"overshoot_pct", num(a.step.overshoot_pct)},
-      {"settling_time_ms", num(a.step.settling_time_s * 1e3)},
-      {"rise_time_ms", num(a.step.rise_time_s * 1e3)},
-      {"final_value", num(a.step.final_value)},
+      {"overshoot_pct", json_number(a.step.overshoot_pct)},
+      {"settling_time_ms", json_number(a.step.settling_time_s * 1e3)},
+      {"rise_time_ms", json_number(a.step.rise_time_s * 1e3)},
+      {"final_value", json_number(a.step.final_value)},
       {"settled", a.step.settled},
       {"simulated_ms", a.step.duration_s * 1e3},
   };

@@ -1,5 +1,6 @@
 // record -> FRF -> fit -> JSON / CSV / Bode plot / model file (identify.hpp).
 #include "nanoloop/daemon/identify.hpp"
+#include "nanoloop/daemon/json_number.hpp"
 
 #include <fmt/format.h>
 
@@ -20,7 +21,6 @@ namespace {
 constexpr double kPi = std::numbers::pi;
 constexpr double kDeg = 180.0 / kPi;
 
-json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
 double db(std::complex<double> h) { return 20.0 * std::log10(std::abs(h)); }
 
@@ -88,9 +88,9 @@ json frf_json(const id::Frf& f, bool with_std) {
     freq.push_back(l.freq_hz);
     re.push_back(l.value.real());
     im.push_back(l.value.imag());
-    sre.push_back(num(l.std.real()));
-    sim.push_back(num(l.std.imag()));
-    coh.push_back(num(l.coherence_y));
+    sre.push_back(json_number(l.std.real()));
+    sim.push_back(json_number(l.std.imag()));
+    coh.push_back(json_number(l.coherence_y));
   }
   json j = {{"freq_hz", freq}, {"re", re}, {"im", im}};
   if (with_std) {
@@ -262,21 +262,21 @@ json identify_json(const IdentifyResult& r) {
   {
     json abs_std = json::array(), arg_std = json::array();
     for (const id::FrfLine& l : r.plant.lines) {
-      abs_std.push_back(num(l.abs_std));
-      arg_std.push_back(num(l.arg_std_rad * kDeg));
+      abs_std.push_back(json_number(l.abs_std));
+      arg_std.push_back(json_number(l.arg_std_rad * kDeg));
     }
     frf["abs_std"] = abs_std;
     frf["arg_std_deg"] = arg_std;
     frf["averages"] = r.plant.averages;
     frf["estimate"] = "P = S_yd / S_ud (from the injected d)";
   }
-  json fit = {{"rms_error_db", num(r.fit.rms_error_db)},
-              {"max_phase_error_deg", num(r.fit.max_phase_error_deg)},
-              {"validation_rms_db", num(r.fit.validation_rms_db)},
-              {"validation_max_phase_error_deg", num(r.fit.validation_max_phase_error_deg)},
+  json fit = {{"rms_error_db", json_number(r.fit.rms_error_db)},
+              {"max_phase_error_deg", json_number(r.fit.max_phase_error_deg)},
+              {"validation_rms_db", json_number(r.fit.validation_rms_db)},
+              {"validation_max_phase_error_deg", json_number(r.fit.validation_max_phase_error_deg)},
               {"validation_lines", r.fit.validation_lines},
               {"fitted_lines", r.fit.fitted_lines},
-              {"chi2_reduced", num(r.fit.chi2_reduced)},
+              {"chi2_reduced", json_number(r.fit.chi2_reduced)},
               {"weighting", r.fit.weighting == id::Weighting::kMeasured ? "measured" : "relative"},
               {"status", r.fit.status}};
   json residual = json::array();
@@ -287,7 +287,7 @@ json identify_json(const IdentifyResult& r) {
   if (r.fit.kind == id::ModelKind::kModal) {
     json modes = json::array();
     for (const id::ModeEstimate& e : r.fit.mode_estimates)
-      modes.push_back({{"f_hz", e.f_hz}, {"f_std_hz", num(e.f_std_hz)}, {"zeta", e.zeta}, {"zeta_std", num(e.zeta_std)}});
+      modes.push_back({{"f_hz", e.f_hz}, {"f_std_hz", json_number(e.f_std_hz)}, {"zeta", e.zeta}, {"zeta_std", json_number(e.zeta_std)}});
     fit["modes"] = modes;
   }
   json rejected = json::array();

@@ -1,4 +1,5 @@
 #include "nanoloop/daemon/measured_loop.hpp"
+#include "nanoloop/daemon/json_number.hpp"
 
 #include <fmt/format.h>
 
@@ -21,7 +22,6 @@ double wrap180(double deg) {
   return m - 180.0;  // (-180, 180]
 }
 
-nlohmann::json num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
 
 nlohmann::json margin_json(const std::optional<c::Margin>& m) {
   if (!m) return nullptr;
@@ -136,8 +136,8 @@ MeasuredVerdict judge_measured(const MeasuredMargins& m, const GateFloors& floor
 nlohmann::json to_json(const MeasuredMargins& m) {
   return {{"lines", m.lines},
           {"band_hz", {m.f_min_hz, m.f_max_hz}},
-          {"crossover_hz", num(m.crossover_hz)},
-          {"phase_margin_deg", num(m.phase_margin_deg)},
+          {"crossover_hz", json_number(m.crossover_hz)},
+          {"phase_margin_deg", json_number(m.phase_margin_deg)},
           {"gain_crossovers_hz", m.gain_crossovers_hz},
           {"phase_crossovers_hz", m.phase_crossovers_hz},
           {"lower_gain_margin", margin_json(m.lower_gain_margin)},

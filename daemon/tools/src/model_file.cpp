@@ -1,4 +1,5 @@
 #include "nanoloop/daemon/model_file.hpp"
+#include "nanoloop/daemon/json_number.hpp"
 
 #include <fmt/format.h>
 
@@ -17,7 +18,6 @@ constexpr const char* kDelayNote =
     "the delay is the fitted one of the sampled loop: the plant's own dead time plus the hold's half "
     "sample T/2; give it to the design rules as it is";
 
-json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
 [[noreturn]] void bad(const std::string& source, const std::string& key, const std::string& what) {
   throw std::invalid_argument(fmt::format("{}: {}: {}", source, key, what));
@@ -84,25 +84,25 @@ json to_json(const ModelFile& m) {
       j["plant-gain"] = m.plant_gain;
       j["plant-w0"] = m.plant_w0;
       j["plant-zeta"] = m.plant_zeta;
-      e["plant-gain"] = num(m.plant_gain_std);
-      e["plant-w0"] = num(m.plant_w0_std);
-      e["plant-zeta"] = num(m.plant_zeta_std);
+      e["plant-gain"] = json_number(m.plant_gain_std);
+      e["plant-w0"] = json_number(m.plant_w0_std);
+      e["plant-zeta"] = json_number(m.plant_zeta_std);
       break;
     case PlantModelKind::kModal: {
       json list = json::array(), list_std = json::array();
       for (const auto& a : m.modes) list.push_back({a[0], a[1], a[2]});
-      for (const auto& a : m.modes_std) list_std.push_back({num(a[0]), num(a[1]), num(a[2])});
+      for (const auto& a : m.modes_std) list_std.push_back({json_number(a[0]), json_number(a[1]), json_number(a[2])});
       j["modes"] = list;
       e["modes"] = list_std;
       break;
     }
     case PlantModelKind::kMass:
       j["mass"] = m.mass;
-      e["mass"] = num(m.mass_std);
+      e["mass"] = json_number(m.mass_std);
       break;
   }
   j["delay"] = m.delay;
-  e["delay"] = num(m.delay_std);
+  e["delay"] = json_number(m.delay_std);
   j["std_error"] = e;
   j["axis"] = m.axis;
   j["rate_hz"] = m.rate_hz;

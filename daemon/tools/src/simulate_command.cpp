@@ -1,4 +1,5 @@
 #include "nanoloop/daemon/simulate_command.hpp"
+#include "nanoloop/daemon/json_number.hpp"
 
 #include <fmt/format.h>
 
@@ -21,7 +22,6 @@ namespace nanoloop::daemon {
 using nlohmann::json;
 
 namespace {
-json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
 const TripReport* trip_of(const SimulationResult& r, const std::string& axis) {
   for (const TripReport& t : r.trips)
@@ -34,7 +34,7 @@ json axis_metrics(const SimulationResult& r, const AxisTrace& t, std::size_t n) 
   const std::span<const double> ts(t.t_s.data(), n), ref(t.reference.data(), n), y(t.measurement.data(), n);
   if (!r.trajectory.periodic()) {
     const StepMetrics s = step_metrics(ts, ref, y, t.start_reference);
-    return {{"overshoot_pct", num(s.overshoot_pct)}, {"settling_time_ms", num(s.settling_time_ms)},
+    return {{"overshoot_pct", json_number(s.overshoot_pct)}, {"settling_time_ms", json_number(s.settling_time_ms)},
             {"rms_error", s.rms_error}, {"max_error", s.max_error}, {"final_error", s.final_error}};
   }
   // Periodic: statistics over whole periods after the first one (the start transient).

@@ -1,4 +1,5 @@
 #include "nanoloop/daemon/tracking_metrics.hpp"
+#include "nanoloop/daemon/json_number.hpp"
 
 #include <fmt/format.h>
 
@@ -70,9 +71,6 @@ ErrorStats error_stats(std::span<const double> r, std::span<const double> y, std
   return {std::sqrt(sum_sq / static_cast<double>(last - first)), max_abs};
 }
 
-nlohmann::json number_or_null(double v) {
-  return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr);
-}
 
 }  // namespace
 
@@ -198,7 +196,7 @@ PeriodicMetrics periodic_metrics(std::span<const double> t_s, std::span<const do
 
 nlohmann::json to_json(const StepMetrics& m) {
   return {{"overshoot_pct", m.overshoot_pct},
-          {"settling_time_ms", number_or_null(m.settling_time_ms)},
+          {"settling_time_ms", json_number(m.settling_time_ms)},
           {"rms_error", m.rms_error},
           {"max_error", m.max_error},
           {"final_error", m.final_error}};

@@ -1,4 +1,5 @@
 #include "nanoloop/daemon/trip_report.hpp"
+#include "nanoloop/daemon/json_number.hpp"
 
 #include <fmt/format.h>
 
@@ -20,7 +21,6 @@ std::string time_text(double t_s) {
   return std::abs(t_s) < 1.0 ? fmt::format("{:.4g} ms", t_s * 1e3) : fmt::format("{:.6g} s", t_s);
 }
 
-json num(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
 }  // namespace
 
@@ -82,15 +82,15 @@ json trip_json(const TripReport& t) {
             {"cause", std::string(to_string(t.cause))},
             {"cycle", t.cycle},
             {"t_s", t.t_s},
-            {"into_move_s", t.into_move_s ? num(*t.into_move_s) : json(nullptr)},
+            {"into_move_s", t.into_move_s ? json_number(*t.into_move_s) : json(nullptr)},
             {"text", trip_text(t)}};
   if (t.detail) {
     const TripDetail& d = *t.detail;
-    j["value"] = num(d.value);
-    j["limit"] = num(d.limit);
-    j["reference"] = num(d.reference);
-    j["measurement"] = num(d.measurement);
-    j["output"] = num(d.output);
+    j["value"] = json_number(d.value);
+    j["limit"] = json_number(d.limit);
+    j["reference"] = json_number(d.reference);
+    j["measurement"] = json_number(d.measurement);
+    j["output"] = json_number(d.output);
     j["sensor"] = std::string(hal::to_string(d.sensor));
     if (d.cause == FaultCause::kBackend) j["backend_error"] = std::string(hal::to_string(d.backend));
   }
