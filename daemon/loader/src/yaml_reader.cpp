@@ -2,6 +2,7 @@
 
 #include <fcntl.h>
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -213,11 +214,9 @@ void YamlNode::finish() const {
   for (const auto& kv : node_) {
     const std::string key = kv.first.as<std::string>();
     if (asked_->count(key) == 0) {
-      std::string allowed;
-      for (const std::string& a : *asked_) allowed += (allowed.empty() ? "" : ", ") + a;
       const std::string p = path_.empty() ? key : path_ + "." + key;
       throw ConfigError(fmt::format("{}:{}: {}: unknown key '{}' (allowed here: {})", file_,
-                                    kv.first.Mark().line + 1, p, key, allowed));
+                                    kv.first.Mark().line + 1, p, key, fmt::join(*asked_, ", ")));
     }
   }
 }
@@ -281,9 +280,7 @@ std::string YamlNode::choice(const std::vector<std::string>& allowed) const {
   const std::string s = string();
   for (const std::string& a : allowed)
     if (s == a) return s;
-  std::string list;
-  for (const std::string& a : allowed) list += (list.empty() ? "" : ", ") + a;
-  fail(fmt::format("{} is not allowed (one of: {})", text(), list));
+  fail(fmt::format("{} is not allowed (one of: {})", text(), fmt::join(allowed, ", ")));
 }
 
 std::pair<double, double> YamlNode::interval() const {
