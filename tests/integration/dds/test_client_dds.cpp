@@ -29,6 +29,7 @@
 
 #include <array>
 #include <chrono>
+#include <complex>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -1034,6 +1035,34 @@ TEST(ClientDds, IdentifyRefusalsNameTheFieldAndCtrlCStopsTheRunBumplessly) {
   EXPECT_EQ(r.code, 0) << r.all();
 }
 
+// The phase margin paper 000's rule (eqs 3-7) aims at on the simulated plant with mass factor mu:
+// K w0 / (mu s^2 + 2 zeta w0 s + w0^2) e^{-s (T + Ts/2)}, C = kp + ki/s + kd s/(s/wt + 1) with
+// kp = 1/(alpha |G(j wc)|), kd = kp alpha/wc, ki = kp wc/alpha^2, wt = alpha wc; the margin at |C G| = 1
+// (as tests/unit/daemon/test_autotune.cpp computes it for the offline run).
+double ident_target_phase_margin_deg(double fc_hz, double alpha, double mu) {
+  using C = std::complex<double>;
+  const auto G = [&](double w) {
+    const C s(0, w);
+    return kIdK * kIdW0 / (mu * s * s + 2 * kIdZeta * kIdW0 * s + kIdW0 * kIdW0) *
+           std::exp(-s * (kIdDead + 0.5 / kIdRate));
+  };
+  const double wc = 2 * M_PI * fc_hz;
+  const double kp = 1 / (alpha * std::abs(G(wc)));
+  const double kd = kp * alpha / wc, ki = kp * wc / (alpha * alpha), wt = alpha * wc;
+  const auto L = [&](double w) {
+    const C s(0, w);
+    return (kp + ki / s + kd * s / (s / wt + 1.0)) * G(w);
+  };
+  double lo = wc / 3, hi = wc * 3;
+  for (int i = 0; i < 200; ++i) {
+    const double mid = std::sqrt(lo * hi);
+    (std::abs(L(mid)) > 1 ? lo : hi) = mid;
+  }
+  double pm = 180 + std::arg(L(lo)) * 180 / M_PI;
+  while (pm > 180) pm -= 360;
+  return pm;
+}
+
 // The mirror 50 % heavier than its controller was designed for (mass x 1.5, as in
 // tests/unit/daemon/test_autotune.cpp): autotune --apply swaps in the PID-alpha designed on the
 // measurement (the daemon's reply and its log show the new controller's keys).
@@ -1055,6 +1084,10 @@ TEST(ClientDds, AutotuneApplySwapsTheMeasuredDesignInAndRefusesBelowTheFloors) {
   const json j = parse(r);
   EXPECT_TRUE(j["measured_loop"]["accepted"].get<bool>()) << j["measured_loop"];
   EXPECT_TRUE(j["applied"]["accepted"].get<bool>()) << j["applied"];
+  // As offline (test_autotune.cpp): the measured loop's phase margin within 2 deg of the rule's
+  // target on the true heavier plant.
+  EXPECT_NEAR(j["measured_loop"]["phase_margin_deg"].get<double>(), ident_target_phase_margin_deg(250, 3, 1.5), 2.0)
+      << j["measured_loop"];
   EXPECT_NE(j["applied"]["reply"].get<std::string>().find("fsm-autotune: ok: x pid-alpha -> pid-alpha: new "
                                                           "controller swapped in"),
             std::string::npos)
