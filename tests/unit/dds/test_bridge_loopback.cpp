@@ -506,28 +506,31 @@ TEST_F(BridgeLoopback, ADaemonThatStopsPublishingIsSeenThroughTheStatusDeadline)
 
 // ---- hostile peers: what an attacker on the network sends, with the IDL's bounds removed ------
 
-// A 16 MB SELECT_CONTROLLER (the IDL bounds Command.args at 64 KiB) is dropped where Cyclone
+// A 2 MiB SELECT_CONTROLLER (the IDL bounds Command.args at 64 KiB) is dropped where Cyclone
 // deserializes it: the daemon never sees it, answers nothing to it, and answers the attacker's
-// next, small command (same writer, reliable: delivered in order) at once.
-TEST_F(BridgeLoopback, ASixteenMegabyteControllerIsDroppedBeforeTheDaemonSeesIt) {
+// next, small command (same writer, reliable: delivered in order) at once. (Larger than 4 MiB,
+// Cyclone drops it even earlier, before reassembly: the loopback config's MaxSampleSize, which
+// the attacker here shares, refuses to send it at all; dds.MaxSampleSizeDropsOversizeSamplesFromAPeer
+// tests the receiving side with a peer that has no bound.)
+TEST_F(BridgeLoopback, ATwoMegabyteControllerIsDroppedBeforeTheDaemonSeesIt) {
   Client c;
   test::AttackWriter attacker(kDomain);
   ASSERT_TRUE(attacker.wait_matched(5s));
-  const std::string huge(16u << 20, '#');  // a YAML comment of 16 MiB
+  const std::string huge(2u << 20, '#');  // a YAML comment of 2 MiB
   ASSERT_EQ(attacker.command("fsm-demo", c.client_id(), 900, nanoloop_msg_SELECT_CONTROLLER, "x",
                              "method: pid-alpha\n" + huge),
             DDS_RETCODE_OK);
   ASSERT_EQ(attacker.command("fsm-demo", c.client_id(), 901, nanoloop_msg_DISARM, "all", ""),
             DDS_RETCODE_OK);
   const std::optional<Client::Reply> r = c.reply(901, 5s);
-  ASSERT_TRUE(r.has_value()) << "the command after the 16 MB one was not answered";
+  ASSERT_TRUE(r.has_value()) << "the command after the 2 MiB one was not answered";
   EXPECT_EQ(r->code, 0) << r->message;
-  EXPECT_FALSE(c.reply(900, 100ms).has_value()) << "the 16 MB controller reached the daemon";
+  EXPECT_FALSE(c.reply(900, 100ms).has_value()) << "the 2 MiB controller reached the daemon";
   EXPECT_EQ(daemon_.bridge().handler().accepted(), 1U);  // the disarm only
   EXPECT_EQ(daemon_.bridge().handler().rejected(), 0U);
 }
 
-// A 32 MB axis name (the IDL bounds it at 64 bytes) never comes back as a 32 MB Reply: it never
+// A 2 MiB axis name (the IDL bounds it at 64 bytes) never comes back as a 2 MiB Reply: it never
 // arrives. An axis name that fits but carries a newline and an ANSI escape is repeated escaped:
 // no forged log line, no terminal colours, in the Reply or in the daemon's log.
 TEST_F(BridgeLoopback, AnOversizeAxisNameIsDroppedAndControlCharactersAreEscaped) {
@@ -535,7 +538,7 @@ TEST_F(BridgeLoopback, AnOversizeAxisNameIsDroppedAndControlCharactersAreEscaped
   arm_all(c);
   test::AttackWriter attacker(kDomain);
   ASSERT_TRUE(attacker.wait_matched(5s));
-  ASSERT_EQ(attacker.setpoint("fsm-demo", std::string(32u << 20, 'x'), c.client_id(), 910, 0.0),
+  ASSERT_EQ(attacker.setpoint("fsm-demo", std::string(2u << 20, 'x'), c.client_id(), 910, 0.0),
             DDS_RETCODE_OK);
   const std::string forged = "x\nnanoloopd error: RT loop stalled\x1b[31m";
   ASSERT_EQ(attacker.setpoint("fsm-demo", forged, c.client_id(), 911, 0.0), DDS_RETCODE_OK);
@@ -544,7 +547,7 @@ TEST_F(BridgeLoopback, AnOversizeAxisNameIsDroppedAndControlCharactersAreEscaped
   EXPECT_EQ(r->code, static_cast<std::int32_t>(ReplyCode::kUnknownAxis));
   EXPECT_EQ(r->message,
             "setpoint: axis 'x\\nnanoloopd error: RT loop stalled\\e[31m' is not one of x, y");
-  EXPECT_FALSE(c.reply(910, 100ms).has_value()) << "the 32 MB axis name reached the daemon";
+  EXPECT_FALSE(c.reply(910, 100ms).has_value()) << "the 2 MiB axis name reached the daemon";
   // The rejected setpoint is logged once a second: wait for that line, then look at all of them.
   const auto until = Clock::now() + 3s;
   const auto logged = [&] {

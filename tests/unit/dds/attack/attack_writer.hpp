@@ -1,7 +1,7 @@
 #pragma once
 // An attacker's writer: the project's topics with the types of attack/nanoloop_unbounded.idl
 // (the same type names, every bound removed), on a raw Cyclone participant. What it sends that
-// the real types bound (a 16 MB controller, a 32 MB axis name) must be dropped where Cyclone
+// the real types bound (a 2 MiB controller or axis name) must be dropped where Cyclone
 // deserializes it, before the daemon sees it. No nanoloop.h here: its types would clash.
 #include <dds/dds.h>
 
