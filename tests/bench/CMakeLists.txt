@@ -27,7 +27,7 @@ target_link_libraries(bench_dds PRIVATE nanoloop::client nanoloop_warnings)
 # of paper 002), the FSM fit, the multisine design, and one next() of each RT generator; per
 # excitation kind, the seconds its plan plays and the whole analysis of a run (nanoloop::tools).
 add_executable(bench_ident bench_ident.cpp)
-target_link_libraries(bench_ident PRIVATE nanoloop::ident nanoloop::hal_sim nanoloop::tools nanoloop::alloc_counter
+target_link_libraries(bench_ident PRIVATE nanoloop::ident nanoloop::hal_sim nanoloop::tools nanoloop::alloc_counter nanoloop_test_support
   benchmark::benchmark nanoloop_warnings)
 
 # A DISARM's Reply time while a flood of 64 KiB select-controllers arrives (in-process bridge on

@@ -21,6 +21,7 @@
 #include <random>
 #include <vector>
 
+#include "support/ident_fsm.hpp"
 #include "nanoloop/controllers/ident/excitation.hpp"
 #include "nanoloop/controllers/ident/fit.hpp"
 #include "nanoloop/controllers/ident/frf.hpp"
@@ -178,41 +179,8 @@ void BM_SteppedSineNext(benchmark::State& state) {
 }
 BENCHMARK(BM_SteppedSineNext);
 
-// The identify tests' FSM: K = 15, w0 = 200 rad/s, zeta = 0.04, 50 us, 1 urad noise, 20 kHz.
-const char* kFsmConfig = R"(name: fsm-bench
-loop:
-  rate-hz: 20000
-backend:
-  type: sim
-  options:
-    seed: 3
-    plants:
-      - kind: fsm
-        gain: 15
-        w0-rad-s: 200
-        zeta: 0.04
-        delay-s: 50.0e-6
-        sensor:
-          noise-density: 1.0e-8
-axes:
-  - name: x
-    sensor: fsm.x.angle
-    actuator: fsm.x.current
-    controller:
-      method: pid-alpha
-      plant-gain: 15
-      plant-w0: 200
-      plant-zeta: 0.04
-      delay: 75.0e-6
-      fc-hz: 200
-      alpha: 3
-    limits:
-      reference: [-0.0262, 0.0262]
-      output: [-2.0, 2.0]
-      following-error: 0.005
-      saturation-time: 0.01
-    safe-output: 0.0
-)";
+// The identify tests' FSM (tests/support/ident_fsm.hpp): K = 15, w0 = 200 rad/s, zeta = 0.04, 50 us, 20 kHz.
+const std::string kFsmConfig = nanoloop::daemon::test::ident_fsm_config("fsm-bench");
 
 void BM_Identify(benchmark::State& state, const char* spec) {
   namespace d = nanoloop::daemon;

@@ -42,6 +42,7 @@
 #include <vector>
 
 
+#include "support/ident_fsm.hpp"
 #include "nanoloop/daemon/config.hpp"
 #include "support/loop_prediction.hpp"
 #include "support/version_check.hpp"
@@ -878,15 +879,14 @@ TEST(ClientDds, AMoveThatTripsIsReportedLoggedAndInTheStats) {
 // The identify tests' FSM (tests/unit/daemon/test_identify.cpp), unlike paper 000's: K = 15,
 // w0 = 200 rad/s, zeta = 0.04, 50 us dead time, 1 urad rms sensor noise, at 20 kHz under
 // PID-alpha, with the shipped config's real-time block.
-constexpr double kIdK = 15, kIdW0 = 200, kIdZeta = 0.04, kIdDead = 50e-6, kIdRate = 20000;
+constexpr double kIdK = nanoloop::daemon::test::kIdentK, kIdW0 = nanoloop::daemon::test::kIdentW0,
+                 kIdZeta = nanoloop::daemon::test::kIdentZeta, kIdDead = nanoloop::daemon::test::kIdentDead,
+                 kIdRate = nanoloop::daemon::test::kIdentRate;
 
 std::string ident_config(const std::string& daemon, const std::string& plant_extra = "",
                          const std::string& controller = "") {
   const std::string path = tmp(daemon + ".yaml");
-  std::ofstream(path) << "name: " << daemon << R"(
-loop:
-  rate-hz: 20000
-  realtime:
+  std::ofstream(path) << nanoloop::daemon::test::ident_fsm_config(daemon, R"(  realtime:
     priority: 80
     cpu: 1
     wait: hybrid
@@ -894,39 +894,7 @@ loop:
     without-privilege: refuse
     overrun-policy: skip
     max-consecutive-overruns: 10000
-backend:
-  type: sim
-  options:
-    seed: 3
-    plants:
-      - kind: fsm
-        gain: 15
-        w0-rad-s: 200
-        zeta: 0.04
-        delay-s: 50.0e-6
-)" << plant_extra << R"(        sensor:
-          noise-density: 1.0e-8
-axes:
-  - name: x
-    sensor: fsm.x.angle
-    actuator: fsm.x.current
-    controller:
-)" << (controller.empty() ? R"(      method: pid-alpha
-      plant-gain: 15
-      plant-w0: 200
-      plant-zeta: 0.04
-      delay: 75.0e-6
-      fc-hz: 200
-      alpha: 3
-)"
-                          : controller)
-                      << R"(    limits:
-      reference: [-0.0262, 0.0262]
-      output: [-2.0, 2.0]
-      following-error: 0.005
-      saturation-time: 0.01
-    safe-output: 0.0
-)";
+)", plant_extra, controller);
   return path;
 }
 
@@ -1035,32 +1003,15 @@ TEST(ClientDds, IdentifyRefusalsNameTheFieldAndCtrlCStopsTheRunBumplessly) {
   EXPECT_EQ(r.code, 0) << r.all();
 }
 
-// The phase margin paper 000's rule (eqs 3-7) aims at on the simulated plant with mass factor mu:
-// K w0 / (mu s^2 + 2 zeta w0 s + w0^2) e^{-s (T + Ts/2)}, C = kp + ki/s + kd s/(s/wt + 1) with
-// kp = 1/(alpha |G(j wc)|), kd = kp alpha/wc, ki = kp wc/alpha^2, wt = alpha wc; the margin at |C G| = 1
-// (as tests/unit/daemon/test_autotune.cpp computes it for the offline run).
+// The phase margin paper 000's rule aims at (support/ident_fsm.hpp) on the simulated plant with
+// mass factor mu: K w0 / (mu s^2 + 2 zeta w0 s + w0^2) e^{-s (T + Ts/2)}.
 double ident_target_phase_margin_deg(double fc_hz, double alpha, double mu) {
-  using C = std::complex<double>;
-  const auto G = [&](double w) {
-    const C s(0, w);
+  const auto G = [mu](double w) {
+    const std::complex<double> s(0, w);
     return kIdK * kIdW0 / (mu * s * s + 2 * kIdZeta * kIdW0 * s + kIdW0 * kIdW0) *
            std::exp(-s * (kIdDead + 0.5 / kIdRate));
   };
-  const double wc = 2 * M_PI * fc_hz;
-  const double kp = 1 / (alpha * std::abs(G(wc)));
-  const double kd = kp * alpha / wc, ki = kp * wc / (alpha * alpha), wt = alpha * wc;
-  const auto L = [&](double w) {
-    const C s(0, w);
-    return (kp + ki / s + kd * s / (s / wt + 1.0)) * G(w);
-  };
-  double lo = wc / 3, hi = wc * 3;
-  for (int i = 0; i < 200; ++i) {
-    const double mid = std::sqrt(lo * hi);
-    (std::abs(L(mid)) > 1 ? lo : hi) = mid;
-  }
-  double pm = 180 + std::arg(L(lo)) * 180 / M_PI;
-  while (pm > 180) pm -= 360;
-  return pm;
+  return nanoloop::daemon::test::pid_alpha_target_phase_margin_deg(G, fc_hz, alpha);
 }
 
 // The mirror 50 % heavier than its controller was designed for (mass x 1.5, as in
@@ -1077,7 +1028,12 @@ TEST(ClientDds, AutotuneApplySwapsTheMeasuredDesignInAndRefusesBelowTheFloors) {
   // refused on the measurement, exit 3, no select sent.
   Result r = d.client("autotune x --method pid-alpha --fc-hz 1500 --alpha 1.2 --apply --excitation " + kIdSpec);
   EXPECT_EQ(r.code, 3) << r.all();
-  EXPECT_NE(r.err.find("refused: measured margins below the floors: phase margin"), std::string::npos) << r.err;
+  // The measured loop either crosses over with too little phase margin or, with the noise of this
+  // run, shows no crossover inside the measured band at all: refused either way, never applied.
+  EXPECT_NE(r.err.find("refused: measured margins below the floors: "), std::string::npos) << r.err;
+  EXPECT_TRUE(r.err.find("below the floors: phase margin") != std::string::npos ||
+              r.err.find("below the floors: no gain crossover in the measured band") != std::string::npos)
+      << r.err;
   EXPECT_NE(r.err.find("(nothing sent to the daemon)"), std::string::npos) << r.err;
   r = d.client("autotune x --method pid-alpha --fc-hz 250 --alpha 3 --apply --excitation " + kIdSpec + " --json");
   ASSERT_EQ(r.code, 0) << r.all() << d.log();

@@ -27,10 +27,10 @@ nanoloop_add_test(daemon_test_security_files SOURCES test_security_files.cpp LIB
 target_compile_definitions(daemon_test_security_files PRIVATE NANOLOOP_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config"
   NANOLOOP_SOURCE_DIR="${PROJECT_SOURCE_DIR}" NANOLOOPD_BIN="$<TARGET_FILE:nanoloopd>")
 add_dependencies(daemon_test_security_files nanoloopd)
-nanoloop_add_test(daemon_test_identify SOURCES test_identify.cpp LIBS nanoloop::tools)
+nanoloop_add_test(daemon_test_identify SOURCES test_identify.cpp LIBS nanoloop::tools nanoloop_test_support)
 target_compile_definitions(daemon_test_identify PRIVATE NANOLOOP_BIN="$<TARGET_FILE:nanoloop>")
 add_dependencies(daemon_test_identify nanoloop)
-nanoloop_add_test(daemon_test_autotune SOURCES test_autotune.cpp LIBS nlohmann_json::nlohmann_json)
+nanoloop_add_test(daemon_test_autotune SOURCES test_autotune.cpp LIBS nlohmann_json::nlohmann_json nanoloop_test_support)
 target_compile_definitions(daemon_test_autotune PRIVATE NANOLOOP_BIN="$<TARGET_FILE:nanoloop>")
 add_dependencies(daemon_test_autotune nanoloop)
 # limits.plausibility on the simulated FSM's fault injection; counts heap use on the RT path.

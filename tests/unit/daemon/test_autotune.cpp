@@ -5,6 +5,8 @@
 #include <unistd.h>
 #include <sys/wait.h>
 
+#include "support/ident_fsm.hpp"
+
 #include <array>
 #include <cmath>
 #include <complex>
@@ -95,21 +97,7 @@ Complex true_plant(double w) {
 // with eqs (3)-(7) on the true plant (kp = 1/(alpha |G(j wc)|), kd = kp alpha/wc, ki = kp wc /
 // alpha^2, wt = alpha wc), and the margin 180 + arg(C P) at the frequency where |C P| = 1.
 double target_phase_margin_deg(double fc_hz, double alpha) {
-  const double wc = 2 * M_PI * fc_hz;
-  const double kp = 1 / (alpha * std::abs(true_plant(wc)));
-  const double kd = kp * alpha / wc, ki = kp * wc / (alpha * alpha), wt = alpha * wc;
-  const auto L = [&](double w) {
-    const Complex s(0, w);
-    return (kp + ki / s + kd * s / (s / wt + 1.0)) * true_plant(w);
-  };
-  double lo = wc / 3, hi = wc * 3;  // |L| falls through 1 in between
-  for (int i = 0; i < 200; ++i) {
-    const double mid = std::sqrt(lo * hi);
-    (std::abs(L(mid)) > 1 ? lo : hi) = mid;
-  }
-  double pm = 180 + std::arg(L(lo)) * 180 / M_PI;
-  while (pm > 180) pm -= 360;
-  return pm;
+  return nanoloop::daemon::test::pid_alpha_target_phase_margin_deg(true_plant, fc_hz, alpha);
 }
 
 const char* kExcitation = "multisine:f-min=5,f-max=3000,lines=60,rms=0.1,periods=4,period-s=0.2";

@@ -12,6 +12,7 @@
 #include <sstream>
 #include <string>
 
+#include "support/ident_fsm.hpp"
 #include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/config.hpp"
 #include "nanoloop/daemon/excitation_spec.hpp"
@@ -29,40 +30,7 @@ constexpr double kPi = std::numbers::pi;
 // 20 kHz, with 1 urad rms of white sensor noise (noise-density = 1e-6 / sqrt(fs/2) for the ideal
 // sensor, 1 raw unit per rad) under PID-alpha designed for it.
 constexpr double kFsmRate = 20000.0;
-const std::string kFsm = R"(name: fsm-ident
-loop:
-  rate-hz: 20000
-backend:
-  type: sim
-  options:
-    seed: 3
-    plants:
-      - kind: fsm
-        gain: 15
-        w0-rad-s: 200
-        zeta: 0.04
-        delay-s: 50.0e-6
-        sensor:
-          noise-density: 1.0e-8
-axes:
-  - name: x
-    sensor: fsm.x.angle
-    actuator: fsm.x.current
-    controller:
-      method: pid-alpha
-      plant-gain: 15
-      plant-w0: 200
-      plant-zeta: 0.04
-      delay: 75.0e-6
-      fc-hz: 200
-      alpha: 3
-    limits:
-      reference: [-0.0262, 0.0262]
-      output: [-2.0, 2.0]
-      following-error: 0.005
-      saturation-time: 0.01
-    safe-output: 0.0
-)";
+const std::string kFsm = test::ident_fsm_config("fsm-ident");
 
 // config/piezo-pi2d.yaml's stage and controller (paper 002 eq (15), 90 us of dead time, 30 kHz)
 // with 1 nm rms of sensor noise (2e5 V/m: 2e-4 V rms, / sqrt(15 kHz)) and a following-error limit
