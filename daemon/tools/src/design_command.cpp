@@ -471,7 +471,7 @@ void write_design_plot(const DesignReport& r, const std::string& path) { write_s
 
 namespace {
 
-// What a method's design gives: its JSON groups (README "--json"), the plant and the controller.
+// What a method's design gives: its JSON groups (README "`nanoloop design`"), the plant and the controller.
 struct Designed {
   json report;
   c::TransferFunction plant;

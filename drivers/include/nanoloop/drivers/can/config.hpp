@@ -1,7 +1,7 @@
 #pragma once
 // The socketcan backend's configuration: the interface, the frame map (which CAN id carries which
 // channel, where and how), the CANopen nodes to watch and the SYNC to produce. Read from the flat
-// hal::Options the config loader hands over (README "socketcan" has the YAML form):
+// hal::Options the config loader hands over (drivers/can/README.md "Configuration" has the YAML form):
 //
 //   interface            can0       kernel interface name (<= 15 characters)
 //   bitrate              1000000    [bit/s] a note: the interface is configured with `ip link`

@@ -18,7 +18,7 @@
 //   channels[i].min, .max        valid SI range (analog), default unbounded
 //   watchdog.subdevice, .channel optional: a digital output line (DO or DIO subdevice, not used
 //                                by a channel) that write_outputs toggles every cycle, a charge
-//                                pump for a safety relay (README "Watchdog output")
+//                                pump for a safety relay (drivers/daq/README.md "Watchdog output")
 // Inputs and outputs are numbered in config order among the channels of their direction.
 //
 // Example, the paper 002 stage on a PCI-6221, x axis (y is AI 1 / AO 1; the full block is in

@@ -4,7 +4,7 @@
 // the controllers, nanoloop's version, the loss counts). Written with the HDF5 C library
 // (Debian's libhdf5); only this file's .cpp includes it.
 //
-// Layout (README "Recording to HDF5"):
+// Layout (README "HDF5 recordings"):
 //   /                 attributes: daemon, domain, rate_hz, samples, lost_samples, gaps,
 //                     daemon_telemetry_dropped, nanoloop_version, nanoloop_revision, created_by,
 //                     config_yaml and config_file (when given), complete
