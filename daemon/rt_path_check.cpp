@@ -11,16 +11,24 @@ namespace {
 class NoBackend final : public nanoloop::hal::Backend {
  public:
   [[nodiscard]] std::string_view kind() const noexcept override { return "none"; }
-  [[nodiscard]] std::span<const nanoloop::hal::ChannelInfo> inputs() const noexcept override { return {}; }
-  [[nodiscard]] std::span<const nanoloop::hal::ChannelInfo> outputs() const noexcept override { return {}; }
+  [[nodiscard]] std::span<const nanoloop::hal::ChannelInfo> inputs() const noexcept override {
+    return {};
+  }
+  [[nodiscard]] std::span<const nanoloop::hal::ChannelInfo> outputs() const noexcept override {
+    return {};
+  }
   [[nodiscard]] double sample_period_s() const noexcept override { return 1e-3; }
   void open() override { open_ = true; }
   void close() noexcept override { open_ = false; }
   [[nodiscard]] bool is_open() const noexcept override { return open_; }
-  [[nodiscard]] nanoloop::hal::CycleStatus read_inputs(std::span<nanoloop::hal::Sample>) noexcept override {
+  [[nodiscard]] nanoloop::hal::CycleStatus read_inputs(
+      std::span<nanoloop::hal::Sample>) noexcept override {
     return {};
   }
-  [[nodiscard]] nanoloop::hal::CycleStatus write_outputs(std::span<const double>) noexcept override { return {}; }
+  [[nodiscard]] nanoloop::hal::CycleStatus write_outputs(
+      std::span<const double>) noexcept override {
+    return {};
+  }
 
  private:
   bool open_ = false;

@@ -75,10 +75,14 @@ std::vector<double> Loop::frequency_grid(const AnalysisOptions& opt) const {
       rmax = std::max(rmax, m);
     }
   }
-  if (!std::isfinite(rmin)) { rmin = 1.0; rmax = 1.0; }
+  if (!std::isfinite(rmin)) {
+    rmin = 1.0;
+    rmax = 1.0;
+  }
   double wlo = opt.w_min_rad_s > 0 ? opt.w_min_rad_s : 1e-2 * rmin;
   double whi = opt.w_max_rad_s > 0 ? opt.w_max_rad_s : 1e2 * rmax;
-  if (plant_.delay_s() > 0 && opt.w_max_rad_s <= 0) whi = std::max(whi, 10.0 * M_PI / plant_.delay_s());
+  if (plant_.delay_s() > 0 && opt.w_max_rad_s <= 0)
+    whi = std::max(whi, 10.0 * M_PI / plant_.delay_s());
   // Poles and zeros alone do not place the crossover (L = k/s has none but the origin): extend
   // until the loop gain is well past 0 dB on both sides.
   if (opt.w_max_rad_s <= 0)
@@ -122,8 +126,8 @@ StateSpace Loop::closed_loop(int pade_order) const {
   cl.B.topRows(np) = P.B * dr;
   cl.B.bottomRows(nc) = C.B.col(0);
   cl.C = Eigen::MatrixXd::Zero(2, np + nc);
-  cl.C.block(0, 0, 1, np) = P.C;                // y
-  cl.C.block(1, 0, 1, np) = dy * P.C;           // u = C xc + dr r + dy y
+  cl.C.block(0, 0, 1, np) = P.C;       // y
+  cl.C.block(1, 0, 1, np) = dy * P.C;  // u = C xc + dr r + dy y
   cl.C.block(1, np, 1, nc) = C.C;
   cl.D = Eigen::MatrixXd::Zero(2, 1);
   cl.D(1, 0) = dr;
@@ -148,8 +152,16 @@ Eigen::MatrixXd balanced(Eigen::MatrixXd A) {
       if (c == 0.0 || r == 0.0) continue;
       double f = 1.0;
       const double s = c + r;
-      while (c < r / 2.0) { c *= 2.0; r /= 2.0; f *= 2.0; }
-      while (c >= r * 2.0) { c /= 2.0; r *= 2.0; f /= 2.0; }
+      while (c < r / 2.0) {
+        c *= 2.0;
+        r /= 2.0;
+        f *= 2.0;
+      }
+      while (c >= r * 2.0) {
+        c /= 2.0;
+        r *= 2.0;
+        f /= 2.0;
+      }
       if ((c + r) < 0.95 * s) {
         converged = false;
         A.row(i) /= f;
@@ -175,8 +187,8 @@ StepResponse Loop::step_response(const AnalysisOptions& opt) const {
   const StateSpace cl = closed_loop(opt.pade_order);
   Eigen::EigenSolver<Eigen::MatrixXd> es(cl.A, false);
   double sigma_min = std::numeric_limits<double>::infinity(), wfast = 0.0;
-  const double pade_poles_from = plant_.is_rational() ? std::numeric_limits<double>::infinity()
-                                                      : 1.0 / plant_.delay_s();
+  const double pade_poles_from =
+      plant_.is_rational() ? std::numeric_limits<double>::infinity() : 1.0 / plant_.delay_s();
   for (const Complex& p : es.eigenvalues()) {
     const double m = std::abs(p);
     if (m < pade_poles_from) wfast = std::max(wfast, m);
@@ -210,7 +222,10 @@ StepResponse Loop::step_response(const AnalysisOptions& opt) const {
   const double band = opt.settling_band * std::abs(yf);
   int last_out = -1;
   for (int k = n; k >= 0; --k) {
-    if (std::abs(y[static_cast<std::size_t>(k)] - yf) > band) { last_out = k; break; }
+    if (std::abs(y[static_cast<std::size_t>(k)] - yf) > band) {
+      last_out = k;
+      break;
+    }
   }
   r.settled = last_out < n;
   r.settling_time_s = r.settled ? (last_out + 1) * dt : kNaN;
@@ -218,7 +233,10 @@ StepResponse Loop::step_response(const AnalysisOptions& opt) const {
   for (int k = 0; k <= n; ++k) {
     const double v = y[static_cast<std::size_t>(k)] / yf;
     if (k10 < 0 && v >= 0.1) k10 = k;
-    if (k90 < 0 && v >= 0.9) { k90 = k; break; }
+    if (k90 < 0 && v >= 0.9) {
+      k90 = k;
+      break;
+    }
   }
   r.rise_time_s = (k10 >= 0 && k90 >= 0) ? (k90 - k10) * dt : kNaN;
   // Keep at most ~4000 points for plots and JSON, always including the peak region.
@@ -283,7 +301,8 @@ LoopAnalysis Loop::analyze(const AnalysisOptions& opt) const {
   for (std::size_t i = 1; i < w.size(); ++i) {
     const double t = tdb(w[i]);
     if (std::isnan(a.bandwidth_hz) && t < lvl && prev_t >= lvl)
-      a.bandwidth_hz = bisect_log([&](double x) { return tdb(x) - lvl; }, w[i - 1], w[i], prev_t - lvl) / kTwoPi;
+      a.bandwidth_hz =
+          bisect_log([&](double x) { return tdb(x) - lvl; }, w[i - 1], w[i], prev_t - lvl) / kTwoPi;
     if (std::isnan(a.band_edge_3db_hz) && std::abs(t) > -lvl && std::abs(prev_t) <= -lvl) {
       const auto f = [&](double x) { return std::abs(tdb(x)) + lvl; };
       a.band_edge_3db_hz = bisect_log(f, w[i - 1], w[i], std::abs(prev_t) + lvl) / kTwoPi;

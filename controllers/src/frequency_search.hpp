@@ -37,9 +37,17 @@ std::pair<double, double> golden_max_log(F f, double lo, double hi) {
   double fc = f(std::exp(c)), fd = f(std::exp(d));
   for (int i = 0; i < 100 && b - a > 1e-10; ++i) {
     if (fc > fd) {
-      b = d; d = c; fd = fc; c = b - g * (b - a); fc = f(std::exp(c));
+      b = d;
+      d = c;
+      fd = fc;
+      c = b - g * (b - a);
+      fc = f(std::exp(c));
     } else {
-      a = c; c = d; fc = fd; d = a + g * (b - a); fd = f(std::exp(d));
+      a = c;
+      c = d;
+      fc = fd;
+      d = a + g * (b - a);
+      fd = f(std::exp(d));
     }
   }
   const double w = std::exp((a + b) / 2.0);
@@ -53,7 +61,10 @@ std::pair<double, double> peak_on_grid(F mag_db, const std::vector<double>& w) {
   double bv = -std::numeric_limits<double>::infinity();
   for (std::size_t i = 0; i < w.size(); ++i) {
     const double v = mag_db(w[i]);
-    if (v > bv) { bv = v; best = i; }
+    if (v > bv) {
+      bv = v;
+      best = i;
+    }
   }
   const double lo = w[best > 0 ? best - 1 : 0], hi = w[std::min(best + 1, w.size() - 1)];
   const auto [wp, vp] = golden_max_log(mag_db, lo, hi);

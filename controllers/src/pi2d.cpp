@@ -95,7 +95,9 @@ struct Jet {
 };
 Jet operator+(const Jet& a, const Jet& b) {
   Jet r;
-  for (int i = 0; i < kJet; ++i) r.c[static_cast<std::size_t>(i)] = a.c[static_cast<std::size_t>(i)] + b.c[static_cast<std::size_t>(i)];
+  for (int i = 0; i < kJet; ++i)
+    r.c[static_cast<std::size_t>(i)] =
+        a.c[static_cast<std::size_t>(i)] + b.c[static_cast<std::size_t>(i)];
   return r;
 }
 Jet operator*(const Jet& a, const Jet& b) {
@@ -141,22 +143,24 @@ Row characteristic_row(const Mode& m, Complex p0, double tau) {
   r.a[1] = E * p;
   r.a[2] = E * p2;
   r.a[3] = E * p3;
-  r.a[4] = p4 + one_m_E * (a1 * p3 + w2 * p2);                               // a_{n,5}
-  r.a[5] = p5 + one_m_E * ((w2 - a1 * a1) * p3 + (-a1 * w2) * p2);           // a_{n,6}
-  r.c = p6 + one_m_E * ((a1 * a1 * a1 - 2.0 * a1 * w2) * p3 + (a1 * a1 * w2 - w2 * w2) * p2);  // -b_n
+  r.a[4] = p4 + one_m_E * (a1 * p3 + w2 * p2);                      // a_{n,5}
+  r.a[5] = p5 + one_m_E * ((w2 - a1 * a1) * p3 + (-a1 * w2) * p2);  // a_{n,6}
+  r.c =
+      p6 + one_m_E * ((a1 * a1 * a1 - 2.0 * a1 * w2) * p3 + (a1 * a1 * w2 - w2 * w2) * p2);  // -b_n
   return r;
 }
 
 }  // namespace
 
 std::array<double, 6> pi2d_place_characteristic(const Mode& m, const std::vector<Complex>& poles,
-                                                 double delay_s) {
+                                                double delay_s) {
   if (poles.size() != 6) {
     throw std::invalid_argument("2DOF-PI2D places exactly 6 closed-loop poles (got " +
                                 std::to_string(poles.size()) + ")");
   }
   if (!(delay_s >= 0.0) || !std::isfinite(delay_s))
-    throw std::invalid_argument("delay must be finite and >= 0 (got " + std::to_string(delay_s) + ")");
+    throw std::invalid_argument("delay must be finite and >= 0 (got " + std::to_string(delay_s) +
+                                ")");
   double scale = 0.0;
   for (const Complex& p : poles) scale = std::max(scale, std::abs(p));
   for (const Complex& p : poles) {
@@ -192,7 +196,8 @@ std::array<double, 6> pi2d_place_characteristic(const Mode& m, const std::vector
     for (int d = 0; d < mult; ++d) {
       // The d-th Taylor coefficient in (p - p0)/scale: same size as the value row.
       const double rs = std::pow(scale, d);
-      for (int k = 0; k < 6; ++k) A(row, k) = rs * r.a[static_cast<std::size_t>(k)].c[static_cast<std::size_t>(d)];
+      for (int k = 0; k < 6; ++k)
+        A(row, k) = rs * r.a[static_cast<std::size_t>(k)].c[static_cast<std::size_t>(d)];
       b(row) = -rs * r.c.c[static_cast<std::size_t>(d)];
       ++row;
     }
@@ -206,7 +211,8 @@ std::array<double, 6> pi2d_place_characteristic(const Mode& m, const std::vector
   if (lu.rank() < 6) {
     throw std::invalid_argument(
         "pole placement is singular for these poles and this delay (the 6x6 system of eq (12) "
-        "has rank " + std::to_string(lu.rank()) + ")");
+        "has rank " +
+        std::to_string(lu.rank()) + ")");
   }
   const Eigen::Matrix<Complex, 6, 1> Ks = lu.solve(b / bs);
   std::array<double, 6> K{};
@@ -222,10 +228,12 @@ std::array<double, 6> pi2d_place_characteristic(const Mode& m, const std::vector
 }
 
 void Pi2dSpec::validate() const {
-  if (modes.empty()) throw std::invalid_argument("pi2d: at least one --mode is needed (the design mode)");
+  if (modes.empty())
+    throw std::invalid_argument("pi2d: at least one --mode is needed (the design mode)");
   for (std::size_t i = 0; i < modes.size(); ++i) modes[i].validate(static_cast<int>(i) + 1);
   if (!(delay_s >= 0.0) || !std::isfinite(delay_s))
-    throw std::invalid_argument("pi2d: delay = " + std::to_string(delay_s) + " s is not allowed (finite, >= 0)");
+    throw std::invalid_argument("pi2d: delay = " + std::to_string(delay_s) +
+                                " s is not allowed (finite, >= 0)");
   if (!(radius_ratio > 0.0) || !std::isfinite(radius_ratio))
     throw std::invalid_argument("pi2d: radius ratio = " + std::to_string(radius_ratio) +
                                 " is not allowed (finite, > 0)");
@@ -239,7 +247,8 @@ Pi2dDesign design_pi2d(const Pi2dSpec& spec) {
   Pi2dDesign d;
   d.spec = spec;
   const Mode& m = spec.modes.front();
-  d.placed_poles = spec.poles.empty() ? butterworth_poles(spec.radius_ratio * m.w_rad_s()) : spec.poles;
+  d.placed_poles =
+      spec.poles.empty() ? butterworth_poles(spec.radius_ratio * m.w_rad_s()) : spec.poles;
   const double design_delay = spec.ignore_delay ? 0.0 : spec.delay_s;
   d.K = pi2d_place_characteristic(m, d.placed_poles, design_delay);
   d.coefficients = pi2d_from_characteristic(m, d.K);

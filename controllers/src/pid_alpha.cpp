@@ -17,8 +17,8 @@ void require_positive(double v, const char* name) {
 TransferFunction SecondOrderPlant::transfer_function() const {
   validate();
   const double mu = mass_factor;
-  return {Polynomial{K * w0_rad_s / mu}, Polynomial{w0_rad_s * w0_rad_s / mu, 2.0 * zeta * w0_rad_s / mu, 1.0},
-          delay_s};
+  return {Polynomial{K * w0_rad_s / mu},
+          Polynomial{w0_rad_s * w0_rad_s / mu, 2.0 * zeta * w0_rad_s / mu, 1.0}, delay_s};
 }
 
 void SecondOrderPlant::validate() const {
@@ -27,7 +27,8 @@ void SecondOrderPlant::validate() const {
   if (!(zeta >= 0.0) || !std::isfinite(zeta))
     throw std::invalid_argument("plant zeta must be >= 0 (got " + std::to_string(zeta) + ")");
   if (!(delay_s >= 0.0) || !std::isfinite(delay_s))
-    throw std::invalid_argument("plant delay [s] must be >= 0 (got " + std::to_string(delay_s) + ")");
+    throw std::invalid_argument("plant delay [s] must be >= 0 (got " + std::to_string(delay_s) +
+                                ")");
   require_positive(mass_factor, "plant mass factor");
 }
 
@@ -61,12 +62,12 @@ PidAlphaDesign design_pid_alpha(const PidAlphaSpec& spec) {
   SecondOrderPlant nominal = spec.plant;
   nominal.mass_factor = 1.0;
   const double g_wc = std::abs(nominal.transfer_function().at(wc));
-  d.kp = 1.0 / (a * g_wc);             // eq (4)
-  d.kd = d.kp * a / wc;                // eq (5)
-  d.ki = d.kp * wc / (a * a);          // eq (7)
-  d.wd_rad_s = wc / a;                 // eq (3)
-  d.wi_rad_s = d.wd_rad_s / a;         // section II-A: w_i = w_d / alpha
-  d.wt_rad_s = a * wc;                 // eq (6)
+  d.kp = 1.0 / (a * g_wc);      // eq (4)
+  d.kd = d.kp * a / wc;         // eq (5)
+  d.ki = d.kp * wc / (a * a);   // eq (7)
+  d.wd_rad_s = wc / a;          // eq (3)
+  d.wi_rad_s = d.wd_rad_s / a;  // section II-A: w_i = w_d / alpha
+  d.wt_rad_s = a * wc;          // eq (6)
   d.wti_rad_s = 2.0 * M_PI * spec.i_taming_hz;
 
   // C(s) = kp + ki/(s + wti) + kd s/(s/wt + 1) over (s + wti)(s + wt): the form of eq (9).

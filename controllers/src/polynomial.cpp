@@ -35,7 +35,8 @@ Polynomial Polynomial::from_roots(const std::vector<Complex>& roots) {
     // Conjugate pairs make the imaginary parts cancel; what is left is rounding.
     const double scale = std::max(1.0, std::abs(c[i]));
     if (std::abs(c[i].imag()) > 1e-9 * scale) {
-      throw std::invalid_argument("Polynomial::from_roots: complex roots must come in conjugate pairs");
+      throw std::invalid_argument(
+          "Polynomial::from_roots: complex roots must come in conjugate pairs");
     }
     real[i] = c[i].real();
   }
@@ -71,7 +72,8 @@ std::vector<Complex> Polynomial::roots() const {
   // which would return them as +-1e-20 and let a stability test call an integrator unstable.
   std::size_t zeros = 0;
   while (zeros + 1 < c_.size() && c_[zeros] == 0.0) ++zeros;
-  const Polynomial p0(std::vector<double>(c_.begin() + static_cast<std::ptrdiff_t>(zeros), c_.end()));
+  const Polynomial p0(
+      std::vector<double>(c_.begin() + static_cast<std::ptrdiff_t>(zeros), c_.end()));
   std::vector<Complex> r(zeros, Complex(0.0));
   const int n = p0.degree();
   if (n >= 1) {

@@ -13,7 +13,8 @@ void PositiveFeedbackSpec::validate() const {
     os << name << ": " << field << " = " << v << " is not allowed (" << allowed << ")";
     throw std::invalid_argument(os.str());
   };
-  if (modes.empty()) throw std::invalid_argument(std::string(name) + ": at least one --mode is needed");
+  if (modes.empty())
+    throw std::invalid_argument(std::string(name) + ": at least one --mode is needed");
   for (std::size_t i = 0; i < modes.size(); ++i) modes[i].validate(static_cast<int>(i) + 1);
   if (!std::isfinite(delay_s) || delay_s < 0) bad("delay", delay_s, "finite, >= 0");
   if (!std::isfinite(kt) || kt <= 0) bad("ct-gain (kt)", kt, "finite, > 0");

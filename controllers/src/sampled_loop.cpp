@@ -45,7 +45,8 @@ SampledLoop::SampledLoop(const TransferFunction& plant, const RuntimeCoefficient
                          double computation_delay_s)
     : c_(controller), dt_s_(controller.dt_s) {
   if (!(dt_s_ > 0.0) || !std::isfinite(dt_s_))
-    throw std::invalid_argument("sampled loop: the controller's sample period must be finite and > 0");
+    throw std::invalid_argument(
+        "sampled loop: the controller's sample period must be finite and > 0");
   if (!(computation_delay_s >= 0.0) || !std::isfinite(computation_delay_s))
     throw std::invalid_argument("sampled loop: the computation delay must be finite and >= 0");
   if (plant.num().degree() >= plant.den().degree())
@@ -76,8 +77,8 @@ SampledLoop::SampledLoop(const TransferFunction& plant, const RuntimeCoefficient
     plant_d_.B.topRows(n) = gamma0_;
   else
     plant_d_.A.block(0, n + d_ - 1, n, 1) = gamma0_;
-  plant_d_.A.block(0, n + d_, n, 1) = gamma1_;  // u[k-d-1] = v_{d+1}
-  plant_d_.B(n, 0) = 1.0;                       // v_1[k+1] = u[k]
+  plant_d_.A.block(0, n + d_, n, 1) = gamma1_;                     // u[k-d-1] = v_{d+1}
+  plant_d_.B(n, 0) = 1.0;                                          // v_1[k+1] = u[k]
   for (int j = 1; j < m; ++j) plant_d_.A(n + j, n + j - 1) = 1.0;  // v_{j+1}[k+1] = v_j[k]
   plant_d_.C.leftCols(n) = cp_;
 }

@@ -120,7 +120,8 @@ StateSpace realize(const TwoDof& c) {
 
 StateSpace zoh(const StateSpace& sys, double dt_s) {
   if (sys.is_discrete()) throw std::invalid_argument("zoh: model is already discrete");
-  if (!(dt_s > 0.0) || !std::isfinite(dt_s)) throw std::invalid_argument("zoh: sample period must be finite and > 0");
+  if (!(dt_s > 0.0) || !std::isfinite(dt_s))
+    throw std::invalid_argument("zoh: sample period must be finite and > 0");
   const int n = sys.order();
   const int m = sys.inputs();
   Eigen::MatrixXd M = Eigen::MatrixXd::Zero(n + m, n + m);
@@ -138,14 +139,15 @@ StateSpace zoh(const StateSpace& sys, double dt_s) {
 
 StateSpace tustin(const StateSpace& sys, double dt_s, double prewarp_rad_s) {
   if (sys.is_discrete()) throw std::invalid_argument("tustin: model is already discrete");
-  if (!(dt_s > 0.0) || !std::isfinite(dt_s)) throw std::invalid_argument("tustin: sample period must be finite and > 0");
+  if (!(dt_s > 0.0) || !std::isfinite(dt_s))
+    throw std::invalid_argument("tustin: sample period must be finite and > 0");
   if (!(prewarp_rad_s >= 0.0) || prewarp_rad_s * dt_s >= M_PI)
     throw std::invalid_argument("tustin: prewarp frequency must lie in [0, Nyquist)");
   // Trapezoidal rule x[k+1] = x[k] + a (f[k+1] + f[k]); a = dt/2, or tan(wp dt/2)/wp prewarped.
   // With xi = (I - aA) x - aB w the update is explicit:
   //   Ad = (I + aA) M, Bd = 2a M B, Cd = C M, Dd = D + a C M B, M = (I - aA)^-1.
-  const double a = prewarp_rad_s > 0.0 ? std::tan(prewarp_rad_s * dt_s / 2.0) / prewarp_rad_s
-                                       : dt_s / 2.0;
+  const double a =
+      prewarp_rad_s > 0.0 ? std::tan(prewarp_rad_s * dt_s / 2.0) / prewarp_rad_s : dt_s / 2.0;
   const int n = sys.order();
   const Eigen::MatrixXd I = Eigen::MatrixXd::Identity(n, n);
   const Eigen::MatrixXd Mi = (I - a * sys.A).inverse();

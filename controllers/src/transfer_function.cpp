@@ -71,8 +71,10 @@ std::string poly_string(const Polynomial& p, const char* var) {
   for (int k = p.degree(); k >= 0; --k) {
     const double c = p[k];
     if (c == 0.0 && !(first && k == 0)) continue;
-    if (!first) os << (c < 0 ? " - " : " + ");
-    else if (c < 0) os << "-";
+    if (!first)
+      os << (c < 0 ? " - " : " + ");
+    else if (c < 0)
+      os << "-";
     const double m = std::abs(c);
     if (k == 0 || m != 1.0) os << m;
     if (k >= 1) os << (k == 0 || m != 1.0 ? " " : "") << var;

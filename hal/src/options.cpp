@@ -1,10 +1,10 @@
 #include "nanoloop/hal/options.hpp"
 
-#include "nanoloop/hal/parse.hpp"
-
 #include <charconv>
 #include <cmath>
 #include <sstream>
+
+#include "nanoloop/hal/parse.hpp"
 
 namespace nanoloop::hal {
 
@@ -41,7 +41,10 @@ OptionReader::OptionReader(const Options& options)
 OptionReader::OptionReader(const Options& options, std::string prefix,
                            std::shared_ptr<std::set<std::string>> used,
                            std::shared_ptr<std::set<std::string>> asked)
-    : options_(&options), prefix_(std::move(prefix)), used_(std::move(used)), asked_(std::move(asked)) {}
+    : options_(&options),
+      prefix_(std::move(prefix)),
+      used_(std::move(used)),
+      asked_(std::move(asked)) {}
 
 std::string OptionReader::full_key(const std::string& key) const { return prefix_ + key; }
 
@@ -51,7 +54,8 @@ OptionReader OptionReader::child(const std::string& name) const {
 }
 
 OptionReader OptionReader::element(const std::string& list, std::size_t index) const {
-  return OptionReader(*options_, prefix_ + list + "[" + std::to_string(index) + "].", used_, asked_);
+  return OptionReader(*options_, prefix_ + list + "[" + std::to_string(index) + "].", used_,
+                      asked_);
 }
 
 std::size_t OptionReader::list_size(const std::string& list) const {
@@ -107,8 +111,8 @@ double OptionReader::non_negative(const std::string& key, double fallback) const
 double OptionReader::in_range(const std::string& key, double fallback, double lo, double hi) const {
   const double x = number(key, fallback);
   if (!(x >= lo && x <= hi))
-    throw OptionError(full_key(key), number_text(x) + " is not allowed (" + number_text(lo) + " .. " +
-                                         number_text(hi) + ")");
+    throw OptionError(full_key(key), number_text(x) + " is not allowed (" + number_text(lo) +
+                                         " .. " + number_text(hi) + ")");
   return x;
 }
 
@@ -164,7 +168,8 @@ std::string OptionReader::choice(const std::string& key, const std::string& fall
   for (const std::string& a : allowed) list += (list.empty() ? "" : ", ") + a;
   for (const std::string& a : allowed) {
     if (v.find('_') != std::string::npos && a == kebab_value(v))
-      throw OptionError(full_key(key), quote(v) + " is not allowed (it was renamed " + quote(a) + "; one of: " + list + ")");
+      throw OptionError(full_key(key), quote(v) + " is not allowed (it was renamed " + quote(a) +
+                                           "; one of: " + list + ")");
   }
   throw OptionError(full_key(key), quote(v) + " is not allowed (one of: " + list + ")");
 }
@@ -201,14 +206,16 @@ void OptionReader::finish(const std::map<std::string, std::string>& renamed) con
     }
     const auto old = renamed.find(leaf);
     if (old != renamed.end() && here.count(old->second) != 0)
-      throw OptionError(k, quote(leaf) + " is not allowed (it was renamed " + quote(old->second) + ")");
+      throw OptionError(
+          k, quote(leaf) + " is not allowed (it was renamed " + quote(old->second) + ")");
     if (leaf.find('_') != std::string::npos && here.count(kebab(leaf)) != 0)
       throw OptionError(k, quote(leaf) + " is not allowed (it was renamed " + quote(kebab(leaf)) +
                                ": keys are kebab-case like the rest of the configuration)");
     std::string list;
     for (const std::string& h : here) list += (list.empty() ? "" : ", ") + h;
     throw OptionError(k, "unknown option " + quote(leaf) +
-                             (list.empty() ? std::string(" (no options are read here)") : " (allowed here: " + list + ")"));
+                             (list.empty() ? std::string(" (no options are read here)")
+                                           : " (allowed here: " + list + ")"));
   }
 }
 

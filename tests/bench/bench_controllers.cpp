@@ -6,11 +6,10 @@
 
 #include <benchmark/benchmark.h>
 
-#include "nanoloop/controllers/damping_injection.hpp"
-
 #include <cmath>
 #include <numbers>
 
+#include "nanoloop/controllers/damping_injection.hpp"
 #include "nanoloop/controllers/discrete.hpp"
 
 namespace nanoloop::controllers {

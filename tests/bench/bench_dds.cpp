@@ -708,8 +708,9 @@ int main(int argc, char** argv) {
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
   app.add_option("--json", o.json_file, "write the results here");
-  app.add_option("--security", o.security,
-                 "DDS Security: an operator's identity directory (README \"Securing the lab network\")");
+  app.add_option(
+      "--security", o.security,
+      "DDS Security: an operator's identity directory (README \"Securing the lab network\")");
   CLI11_PARSE(app, argc, argv);
   try {
     return run(o);

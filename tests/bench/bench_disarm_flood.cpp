@@ -87,8 +87,9 @@ int main(int argc, char** argv) {
     (void)replies.take([](const nanoloop_msg_Reply&) {}, 100000);
   }
   std::sort(ms.begin(), ms.end());
-  std::printf("DISARM reply after a flood of %d controllers: median %.2f ms, max %.2f ms (%d rounds)\n",
-              flood, ms[ms.size() / 2], ms.back(), rounds);
+  std::printf(
+      "DISARM reply after a flood of %d controllers: median %.2f ms, max %.2f ms (%d rounds)\n",
+      flood, ms[ms.size() / 2], ms.back(), rounds);
   bridge.stop_accepting();
   loop.request_stop();
   loop.join();

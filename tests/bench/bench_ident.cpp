@@ -21,7 +21,6 @@
 #include <random>
 #include <vector>
 
-#include "support/ident_fsm.hpp"
 #include "nanoloop/controllers/ident/excitation.hpp"
 #include "nanoloop/controllers/ident/fit.hpp"
 #include "nanoloop/controllers/ident/frf.hpp"
@@ -31,6 +30,7 @@
 #include "nanoloop/daemon/identify_command.hpp"
 #include "nanoloop/hal/fsm.hpp"
 #include "nanoloop/hal/piezo_stage.hpp"
+#include "support/ident_fsm.hpp"
 
 namespace nanoloop::controllers::ident {
 namespace {
@@ -89,7 +89,6 @@ void BM_EstimatePeriodic(benchmark::State& state) {
   state.counters["lines"] = static_cast<double>(p.m.bins.size());
 }
 BENCHMARK(BM_EstimatePeriodic)->Unit(benchmark::kMillisecond);
-
 
 void BM_FitModal4(benchmark::State& state) {
   const PiezoData& p = piezo();
@@ -179,7 +178,8 @@ void BM_SteppedSineNext(benchmark::State& state) {
 }
 BENCHMARK(BM_SteppedSineNext);
 
-// The identify tests' FSM (tests/support/ident_fsm.hpp): K = 15, w0 = 200 rad/s, zeta = 0.04, 50 us, 20 kHz.
+// The identify tests' FSM (tests/support/ident_fsm.hpp): K = 15, w0 = 200 rad/s, zeta = 0.04, 50
+// us, 20 kHz.
 const std::string kFsmConfig = nanoloop::daemon::test::ident_fsm_config("fsm-bench");
 
 void BM_Identify(benchmark::State& state, const char* spec) {
@@ -198,12 +198,16 @@ void BM_Identify(benchmark::State& state, const char* spec) {
   state.counters["lines"] = static_cast<double>(r.plant.lines.size());
   state.counters["w0_err_pct"] = 100.0 * std::abs(r.model.plant_w0 - 200.0) / 200.0;
 }
-BENCHMARK_CAPTURE(BM_Identify, multisine, "multisine:f-min=5,f-max=2000,lines=60,rms=0.02,periods=3,period-s=0.2")
+BENCHMARK_CAPTURE(BM_Identify, multisine,
+                  "multisine:f-min=5,f-max=2000,lines=60,rms=0.02,periods=3,period-s=0.2")
     ->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(BM_Identify, prbs, "prbs:order=10,amplitude=0.03,periods=3,divider=4")->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(BM_Identify, chirp, "chirp:f0=5,f1=2000,duration=1,amplitude=0.03")->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(BM_Identify, stepped_sine,
-                  "stepped-sine:f=20;28;32;36;50,amplitude=0.02,settle-cycles=3,measure-cycles=3,blocks=2")
+BENCHMARK_CAPTURE(BM_Identify, prbs, "prbs:order=10,amplitude=0.03,periods=3,divider=4")
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(BM_Identify, chirp, "chirp:f0=5,f1=2000,duration=1,amplitude=0.03")
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(
+    BM_Identify, stepped_sine,
+    "stepped-sine:f=20;28;32;36;50,amplitude=0.02,settle-cycles=3,measure-cycles=3,blocks=2")
     ->Unit(benchmark::kMillisecond);
 
 }  // namespace

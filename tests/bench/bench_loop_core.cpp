@@ -1,6 +1,7 @@
 // Execution time of one loop cycle, LoopCore::step(), for 1, 2 and 8 axes: what the RT thread of
 // nanoloopd does per period apart from waiting (issue 4, "Measured, in tests/bench/"). step() is
-//   backend.read_inputs() -> per axis: safety checks, reference, controller -> backend.write_outputs()
+//   backend.read_inputs() -> per axis: safety checks, reference, controller ->
+//   backend.write_outputs()
 // and here the backend is the simulator, so its read and write include integrating the plants.
 //
 // Configurations (built as YAML text in code, loaded with load_config_text like a config file):
@@ -28,7 +29,6 @@
 
 #include <benchmark/benchmark.h>
 #include <sys/utsname.h>
-
 #include <time.h>
 
 #include <cstdint>
@@ -52,8 +52,7 @@ namespace {
 
 // The axis block of config/fsm-pid-alpha.yaml, with its channels.
 std::string fsm_axis(const std::string& name, const std::string& plant, const std::string& xy) {
-  return "  - name: " + name + "\n" +
-         "    sensor: " + plant + "." + xy + ".angle\n" +
+  return "  - name: " + name + "\n" + "    sensor: " + plant + "." + xy + ".angle\n" +
          "    actuator: " + plant + "." + xy + ".current\n" +
          "    controller:\n"
          "      method: pid-alpha\n"
@@ -76,7 +75,8 @@ std::string fsm_axis(const std::string& name, const std::string& plant, const st
 
 std::string fsm_plant(const std::string& name) {
   return "      - kind: fsm\n"
-         "        name: " + name + "\n" +
+         "        name: " +
+         name + "\n" +
          "        delay-s: 1.0e-4\n"
          "        sensor:\n"
          "          adc-bits: 16\n"
@@ -126,10 +126,11 @@ struct Rig {
 
   Rig(const std::string& text, const std::string& name, double sine_amplitude) {
     config = load_config_text(text, name);
-    backend = hal::BackendRegistry::with_builtin_backends().create(config.backend_type, config.backend_options,
-                                                                   {config.period_s()});
+    backend = hal::BackendRegistry::with_builtin_backends().create(
+        config.backend_type, config.backend_options, {config.period_s()});
     backend->open();
-    core = std::make_unique<LoopCore>(loop_setup(config), *backend, LoopCore::Options{.start_running = true});
+    core = std::make_unique<LoopCore>(loop_setup(config), *backend,
+                                      LoopCore::Options{.start_running = true});
     for (std::size_t i = 0; i < core->axis_count(); ++i) {
       Command c;
       c.kind = Command::Kind::kTrajectory;
@@ -145,8 +146,8 @@ struct Rig {
   [[nodiscard]] std::string fault() const {
     for (std::size_t i = 0; i < core->axis_count(); ++i)
       if (core->state(i) != AxisState::kRunning)
-        return "axis " + core->axis_name(i) + " is " + std::string(to_string(core->state(i))) + " (" +
-               std::string(to_string(core->fault_cause(i))) + ")";
+        return "axis " + core->axis_name(i) + " is " + std::string(to_string(core->state(i))) +
+               " (" + std::string(to_string(core->fault_cause(i))) + ")";
     return {};
   }
 };
@@ -204,18 +205,24 @@ void run_backend(benchmark::State& state, Rig& rig) {
 Rig& fsm_rig(int axes) {
   // One rig per configuration, built once (outside the timed region).
   static std::unique_ptr<Rig> rigs[9];
-  if (!rigs[axes]) rigs[axes] = std::make_unique<Rig>(fsm_config_text(axes), "bench-fsm-" + std::to_string(axes) + ".yaml", 1e-4);
+  if (!rigs[axes])
+    rigs[axes] = std::make_unique<Rig>(fsm_config_text(axes),
+                                       "bench-fsm-" + std::to_string(axes) + ".yaml", 1e-4);
   return *rigs[axes];
 }
 
 Rig& piezo_rig() {
   static std::unique_ptr<Rig> rig;
-  if (!rig) rig = std::make_unique<Rig>(read_text(std::string(NANOLOOP_CONFIG_DIR) + "/piezo-pi2d.yaml"), "piezo-pi2d.yaml", 1e-6);
+  if (!rig)
+    rig = std::make_unique<Rig>(read_text(std::string(NANOLOOP_CONFIG_DIR) + "/piezo-pi2d.yaml"),
+                                "piezo-pi2d.yaml", 1e-6);
   return *rig;
 }
 
 void BM_Step_Fsm(benchmark::State& s) { run_step(s, fsm_rig(static_cast<int>(s.range(0)))); }
-void BM_BackendOnly_Fsm(benchmark::State& s) { run_backend(s, fsm_rig(static_cast<int>(s.range(0)))); }
+void BM_BackendOnly_Fsm(benchmark::State& s) {
+  run_backend(s, fsm_rig(static_cast<int>(s.range(0))));
+}
 void BM_Step_PiezoPi2d(benchmark::State& s) { run_step(s, piezo_rig()); }
 void BM_BackendOnly_PiezoPi2d(benchmark::State& s) { run_backend(s, piezo_rig()); }
 
@@ -236,9 +243,10 @@ std::string machine() {
   utsname u{};
   uname(&u);
   const std::string v = u.version;
-  const bool rt = v.find("PREEMPT_RT") != std::string::npos || v.find("PREEMPT RT") != std::string::npos;
-  return model + ", " + std::to_string(benchmark::CPUInfo::Get().num_cpus) + " CPUs, Linux " + u.release +
-         (rt ? " (PREEMPT_RT)" : " (not PREEMPT_RT)");
+  const bool rt =
+      v.find("PREEMPT_RT") != std::string::npos || v.find("PREEMPT RT") != std::string::npos;
+  return model + ", " + std::to_string(benchmark::CPUInfo::Get().num_cpus) + " CPUs, Linux " +
+         u.release + (rt ? " (PREEMPT_RT)" : " (not PREEMPT_RT)");
 }
 
 }  // namespace

@@ -167,9 +167,11 @@ void print(const Options& o, const char* name, const RunResult& r) {
       us(s.p999_ns), us(s.max_ns), s.mean_ns * 1e-3);
   std::printf(
       "%-22s period us: min %7.2f  p50 %7.2f  p99 %7.2f  max %9.2f | overruns %llu "
-      "(at most %llu missed in a row), skipped periods %llu, faults in loop %llu minor / %llu major\n",
+      "(at most %llu missed in a row), skipped periods %llu, faults in loop %llu minor / %llu "
+      "major\n",
       "", us(p.min_ns), us(p.p50_ns), us(p.p99_ns), us(p.max_ns),
-      static_cast<unsigned long long>(r.overruns), static_cast<unsigned long long>(r.max_consecutive),
+      static_cast<unsigned long long>(r.overruns),
+      static_cast<unsigned long long>(r.max_consecutive),
       static_cast<unsigned long long>(r.skipped), static_cast<unsigned long long>(r.faults.minor),
       static_cast<unsigned long long>(r.faults.major));
   std::printf("%-22s stalls >= 1 ms: %llu", "", static_cast<unsigned long long>(r.stalls_total));

@@ -18,14 +18,14 @@
 namespace nanoloop::daemon::test {
 
 struct FsmTestConfig {
-  std::string name = "t";            ///< top-level `name` (required); empty: no key
-  std::string realtime{};            ///< keys of loop.realtime ("    key: v\n"); empty: no section
-  std::string backend_options{};     ///< keys of backend.options after plants, e.g. faults
-  std::string controller{};          ///< more controller keys ("      key: v\n"), before fc-hz
-  std::string output = "[-2, 2]";    ///< limits.output [A]
+  std::string name = "t";          ///< top-level `name` (required); empty: no key
+  std::string realtime{};          ///< keys of loop.realtime ("    key: v\n"); empty: no section
+  std::string backend_options{};   ///< keys of backend.options after plants, e.g. faults
+  std::string controller{};        ///< more controller keys ("      key: v\n"), before fc-hz
+  std::string output = "[-2, 2]";  ///< limits.output [A]
   std::string following_error = "0.005";  ///< limits.following-error [rad]; empty: no key
-  std::string limits{};              ///< more limits keys ("      key: v\n"), after output
-  std::string safe_output = "0";     ///< [A]
+  std::string limits{};                   ///< more limits keys ("      key: v\n"), after output
+  std::string safe_output = "0";          ///< [A]
 };
 
 /// The YAML text; load it with load_config_text.
@@ -40,7 +40,8 @@ inline std::string fsm_test_config(const FsmTestConfig& o = {}) {
   options:
     plants:
       - kind: fsm
-)" + o.backend_options + R"(axes:
+)" + o.backend_options +
+       R"(axes:
   - name: x
     sensor: fsm.x.angle
     actuator: fsm.x.current
@@ -49,11 +50,13 @@ inline std::string fsm_test_config(const FsmTestConfig& o = {}) {
       plant-gain: 12.45
       plant-w0: 130.1
       plant-zeta: 0.06
-)" + o.controller + R"(      fc-hz: 400
+)" + o.controller +
+       R"(      fc-hz: 400
       alpha: 3
     limits:
       reference: [-0.02, 0.02]
-      output: )" + o.output + "\n";
+      output: )" +
+       o.output + "\n";
   if (!o.following_error.empty()) s += "      following-error: " + o.following_error + "\n";
   s += o.limits + "    safe-output: " + o.safe_output + "\n";
   return s;

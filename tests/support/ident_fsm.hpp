@@ -11,7 +11,8 @@
 
 namespace nanoloop::daemon::test {
 
-inline constexpr double kIdentK = 15, kIdentW0 = 200, kIdentZeta = 0.04, kIdentDead = 50e-6, kIdentRate = 20000;
+inline constexpr double kIdentK = 15, kIdentW0 = 200, kIdentZeta = 0.04, kIdentDead = 50e-6,
+                        kIdentRate = 20000;
 
 /// The config's YAML. `loop_extra`: lines added under `loop:` (e.g. a realtime block, 2-space
 /// indented keys of loop); `plant_extra`: keys added to the fsm plant (8 spaces, e.g.
@@ -19,7 +20,8 @@ inline constexpr double kIdentK = 15, kIdentW0 = 200, kIdentZeta = 0.04, kIdentD
 /// the PID-alpha designed for the plant (its design plant's delay is the dead time plus the
 /// hold's T/2: 75 us).
 inline std::string ident_fsm_config(const std::string& name, const std::string& loop_extra = "",
-                                    const std::string& plant_extra = "", const std::string& controller = "") {
+                                    const std::string& plant_extra = "",
+                                    const std::string& controller = "") {
   return "name: " + name + "\nloop:\n  rate-hz: 20000\n" + loop_extra + R"(backend:
   type: sim
   options:
@@ -30,14 +32,16 @@ inline std::string ident_fsm_config(const std::string& name, const std::string& 
         w0-rad-s: 200
         zeta: 0.04
         delay-s: 50.0e-6
-)" + plant_extra + R"(        sensor:
+)" + plant_extra +
+         R"(        sensor:
           noise-density: 1.0e-8
 axes:
   - name: x
     sensor: fsm.x.angle
     actuator: fsm.x.current
     controller:
-)" + (controller.empty() ? std::string(R"(      method: pid-alpha
+)" +
+         (controller.empty() ? std::string(R"(      method: pid-alpha
       plant-gain: 15
       plant-w0: 200
       plant-zeta: 0.04
@@ -45,7 +49,7 @@ axes:
       fc-hz: 200
       alpha: 3
 )")
-                         : controller) +
+                             : controller) +
          R"(    limits:
       reference: [-0.0262, 0.0262]
       output: [-2.0, 2.0]
@@ -59,8 +63,8 @@ axes:
 /// included): C(s) = kp + ki/s + kd s/(s/wt + 1) with eqs (3)-(7) on G (kp = 1/(alpha |G(j wc)|),
 /// kd = kp alpha/wc, ki = kp wc/alpha^2, wt = alpha wc), and the margin 180 + arg(C G) at the
 /// frequency where |C G| = 1 (found by bisection between wc/3 and 3 wc), in degrees.
-inline double pid_alpha_target_phase_margin_deg(const std::function<std::complex<double>(double)>& G, double fc_hz,
-                                                double alpha) {
+inline double pid_alpha_target_phase_margin_deg(
+    const std::function<std::complex<double>(double)>& G, double fc_hz, double alpha) {
   using C = std::complex<double>;
   const double wc = 2 * M_PI * fc_hz;
   const double kp = 1 / (alpha * std::abs(G(wc)));

@@ -24,7 +24,8 @@ inline double hold_delay_s(double rate_hz) { return 0.5 / rate_hz; }
 
 /// The continuous loop of the axis' design with `extra_delay_s` added to the plant's dead time.
 inline controllers::LoopAnalysis continuous_loop(const AxisConfig& a, double extra_delay_s = 0.0) {
-  const controllers::TransferFunction p = a.design.plant.with_delay(a.design.plant.delay_s() + extra_delay_s);
+  const controllers::TransferFunction p =
+      a.design.plant.with_delay(a.design.plant.delay_s() + extra_delay_s);
   return controllers::Loop(p, a.design.two_dof).analyze();
 }
 

@@ -150,8 +150,7 @@ void MultisineSpec::validate() const {
   check_rate(w, sample_rate_hz);
   if (period_samples < 4) bad(w, "period_samples", period_samples, "must be >= 4");
   if (lines < 0) bad(w, "lines", lines, "must be >= 0");
-  if (lines == 0 && extra_bins.empty())
-    bad(w, "lines", lines, "must be >= 1 (or give extra_bins)");
+  if (lines == 0 && extra_bins.empty()) bad(w, "lines", lines, "must be >= 1 (or give extra_bins)");
   if (lines > 0) {
     if (!(f_min_hz > 0.0) || !std::isfinite(f_min_hz)) bad(w, "f_min_hz", f_min_hz, "must be > 0");
     if (!(f_max_hz >= f_min_hz) || !std::isfinite(f_max_hz))
@@ -167,7 +166,8 @@ void MultisineSpec::validate() const {
     if (k < 1 || k > kmax)
       bad(w, "extra_bins[]", k, "must be in 1.." + std::to_string(kmax) + " (0 < k < N/2)");
   }
-  if (!(amplitude > 0.0) || !std::isfinite(amplitude)) bad(w, "amplitude", amplitude, "must be > 0");
+  if (!(amplitude > 0.0) || !std::isfinite(amplitude))
+    bad(w, "amplitude", amplitude, "must be > 0");
 }
 
 Multisine design_multisine(const MultisineSpec& spec) {
@@ -183,9 +183,9 @@ Multisine design_multisine(const MultisineSpec& spec) {
     const int L = spec.lines;
     if (kmax < kmin || kmax - kmin + 1 < L) {
       std::ostringstream os;
-      os << L << " lines do not fit between f_min_hz = " << spec.f_min_hz << " and f_max_hz = "
-         << spec.f_max_hz << " at the line spacing fs/N = " << fs / N << " Hz ("
-         << std::max(0, kmax - kmin + 1) << " bins available); lengthen period_samples";
+      os << L << " lines do not fit between f_min_hz = " << spec.f_min_hz
+         << " and f_max_hz = " << spec.f_max_hz << " at the line spacing fs/N = " << fs / N
+         << " Hz (" << std::max(0, kmax - kmin + 1) << " bins available); lengthen period_samples";
       throw std::invalid_argument("multisine.lines: " + os.str());
     }
     std::vector<int> k(static_cast<std::size_t>(L));
@@ -270,7 +270,8 @@ void SteppedSineSpec::validate() const {
       bad(w, "frequencies_hz[]", f,
           "must be in (0, fs/2 = " + std::to_string(sample_rate_hz / 2.0) + ") Hz");
   }
-  if (!(amplitude > 0.0) || !std::isfinite(amplitude)) bad(w, "amplitude", amplitude, "must be > 0");
+  if (!(amplitude > 0.0) || !std::isfinite(amplitude))
+    bad(w, "amplitude", amplitude, "must be > 0");
   if (settle_cycles < 0) bad(w, "settle_cycles", settle_cycles, "must be >= 0");
   if (measure_cycles < 1) bad(w, "measure_cycles", measure_cycles, "must be >= 1");
   if (blocks < 1) bad(w, "blocks", blocks, "must be >= 1");
@@ -323,7 +324,8 @@ void LogChirpSpec::validate() const {
   if (f1_hz == f0_hz) bad(w, "f1_hz", f1_hz, "must differ from f0_hz");
   if (!(duration_s * sample_rate_hz >= 2.0) || !std::isfinite(duration_s))
     bad(w, "duration_s", duration_s, "must be at least two samples long");
-  if (!(amplitude > 0.0) || !std::isfinite(amplitude)) bad(w, "amplitude", amplitude, "must be > 0");
+  if (!(amplitude > 0.0) || !std::isfinite(amplitude))
+    bad(w, "amplitude", amplitude, "must be > 0");
 }
 
 LogChirpGenerator design_log_chirp(const LogChirpSpec& spec) {
@@ -365,12 +367,12 @@ struct Taps {
   std::array<int, 4> t;  // 0 = unused
 };
 constexpr std::array<Taps, 23> kTaps{{
-    {2, {2, 1, 0, 0}},     {3, {3, 2, 0, 0}},      {4, {4, 3, 0, 0}},     {5, {5, 3, 0, 0}},
-    {6, {6, 5, 0, 0}},     {7, {7, 6, 0, 0}},      {8, {8, 6, 5, 4}},     {9, {9, 5, 0, 0}},
-    {10, {10, 7, 0, 0}},   {11, {11, 9, 0, 0}},    {12, {12, 6, 4, 1}},   {13, {13, 4, 3, 1}},
-    {14, {14, 5, 3, 1}},   {15, {15, 14, 0, 0}},   {16, {16, 15, 13, 4}}, {17, {17, 14, 0, 0}},
-    {18, {18, 11, 0, 0}},  {19, {19, 6, 2, 1}},    {20, {20, 17, 0, 0}},  {21, {21, 19, 0, 0}},
-    {22, {22, 21, 0, 0}},  {23, {23, 18, 0, 0}},   {24, {24, 23, 22, 17}},
+    {2, {2, 1, 0, 0}},    {3, {3, 2, 0, 0}},    {4, {4, 3, 0, 0}},      {5, {5, 3, 0, 0}},
+    {6, {6, 5, 0, 0}},    {7, {7, 6, 0, 0}},    {8, {8, 6, 5, 4}},      {9, {9, 5, 0, 0}},
+    {10, {10, 7, 0, 0}},  {11, {11, 9, 0, 0}},  {12, {12, 6, 4, 1}},    {13, {13, 4, 3, 1}},
+    {14, {14, 5, 3, 1}},  {15, {15, 14, 0, 0}}, {16, {16, 15, 13, 4}},  {17, {17, 14, 0, 0}},
+    {18, {18, 11, 0, 0}}, {19, {19, 6, 2, 1}},  {20, {20, 17, 0, 0}},   {21, {21, 19, 0, 0}},
+    {22, {22, 21, 0, 0}}, {23, {23, 18, 0, 0}}, {24, {24, 23, 22, 17}},
 }};
 
 }  // namespace
@@ -380,7 +382,8 @@ void PrbsSpec::validate() const {
   if (order < kMinPrbsOrder || order > kMaxPrbsOrder)
     bad(w, "order", order,
         "must be in " + std::to_string(kMinPrbsOrder) + ".." + std::to_string(kMaxPrbsOrder));
-  if (!(amplitude > 0.0) || !std::isfinite(amplitude)) bad(w, "amplitude", amplitude, "must be > 0");
+  if (!(amplitude > 0.0) || !std::isfinite(amplitude))
+    bad(w, "amplitude", amplitude, "must be > 0");
   if (divider < 1) bad(w, "divider", divider, "must be >= 1");
 }
 

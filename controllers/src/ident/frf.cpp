@@ -131,8 +131,8 @@ void ratio(const std::vector<Complex>& A, const std::vector<Complex>& B, const P
   const double phi = std::arg(R);
   const double c = std::cos(phi), sn = std::sin(phi);
   out.abs_std = std::sqrt(std::max(0.0, c * c * crr + 2.0 * c * sn * cri + sn * sn * cii));
-  out.arg_std_rad = std::sqrt(std::max(0.0, sn * sn * crr - 2.0 * c * sn * cri + c * c * cii)) /
-                    std::abs(R);
+  out.arg_std_rad =
+      std::sqrt(std::max(0.0, sn * sn * crr - 2.0 * c * sn * cri + c * c * cii)) / std::abs(R);
 }
 
 /// gamma^2 between D and X over the periods: |sum conj(D) X|^2 / (sum |D|^2 sum |X|^2).
@@ -180,8 +180,8 @@ PeriodSpectra periodic_spectra(std::span<const double> d, std::span<const double
   if (whole <= opt.transient_periods) {
     std::ostringstream os;
     os << where << ": the record holds " << whole << " whole periods of " << opt.period_samples
-       << " samples after start_sample " << opt.start_sample << "; at least transient_periods + 1 = "
-       << opt.transient_periods + 1 << " are needed";
+       << " samples after start_sample " << opt.start_sample
+       << "; at least transient_periods + 1 = " << opt.transient_periods + 1 << " are needed";
     throw std::invalid_argument(os.str());
   }
   PeriodSpectra s = transform_periods(d, u, y, invalid, opt.start_sample, n, opt.period_samples,
@@ -255,8 +255,8 @@ Frf estimate_stepped_sine(std::span<const double> d, std::span<const double> u,
       f.excluded.push_back(static_cast<int>(j));
       continue;
     }
-    Frf one = make_frf(s, design.sample_rate_hz, static_cast<int>(st.block_samples), bins, s.Y,
-                       s.U);
+    Frf one =
+        make_frf(s, design.sample_rate_hz, static_cast<int>(st.block_samples), bins, s.Y, s.U);
     one.lines[0].freq_hz = st.f_hz;
     f.lines.push_back(one.lines[0]);
     min_blocks = std::min(min_blocks, s.periods);
@@ -298,8 +298,7 @@ Frf estimate_h1(std::span<const double> d, std::span<const double> u, std::span<
   }
   for (int i = 0; i < L; ++i) {
     ww += w[static_cast<std::size_t>(i)] * w[static_cast<std::size_t>(i)];
-    if (i + hop < L)
-      wlag += w[static_cast<std::size_t>(i)] * w[static_cast<std::size_t>(i + hop)];
+    if (i + hop < L) wlag += w[static_cast<std::size_t>(i)] * w[static_cast<std::size_t>(i + hop)];
   }
   const double rho = wlag / ww;
   const int kmax = (L - 1) / 2;

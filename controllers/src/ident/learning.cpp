@@ -27,7 +27,8 @@ constexpr int kMaxPeriodSamples = 1 << 22;
 
 void LearningSpec::validate() const {
   if (period_samples < 4 || period_samples > kMaxPeriodSamples)
-    fail("learning: period_samples = ", period_samples, ": must lie in [4, ", kMaxPeriodSamples, "]");
+    fail("learning: period_samples = ", period_samples, ": must lie in [4, ", kMaxPeriodSamples,
+         "]");
   if (!std::isfinite(dt_s) || !(dt_s > 0.0)) fail("learning: dt_s = ", dt_s, ": must be > 0");
   const double nyquist = 0.5 / dt_s;
   if (!std::isfinite(cutoff_hz) || !(cutoff_hz > 0.0) || cutoff_hz > nyquist)
@@ -83,10 +84,12 @@ Convergence check_convergence(const LearningLaw& law, const Response& g) {
   return c;
 }
 
-std::vector<double> learn(const LearningLaw& law, std::span<const double> u, std::span<const double> e) {
+std::vector<double> learn(const LearningLaw& law, std::span<const double> u,
+                          std::span<const double> e) {
   const auto n = static_cast<std::size_t>(law.spec.period_samples);
   if (e.size() != n) fail("learn: the error has ", e.size(), " samples, the period ", n);
-  if (!u.empty() && u.size() != n) fail("learn: the table has ", u.size(), " samples, the period ", n);
+  if (!u.empty() && u.size() != n)
+    fail("learn: the table has ", u.size(), " samples, the period ", n);
   detail::RealFft fwd(n);
   detail::InverseRealFft inv(n);
   std::span<double> x = fwd.input();

@@ -9,12 +9,12 @@
 
 #include <cerrno>
 #include <csignal>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
-#include <sstream>
-#include <cstdlib>
 #include <iostream>
 #include <memory>
+#include <sstream>
 #include <vector>
 
 #include "nanoloop/daemon/client/detail.hpp"
@@ -52,7 +52,10 @@ std::vector<Common*>& registered() {
 
 void add_global_options(CLI::App& app) {
   app.add_option_function<std::string>(
-         "--daemon", [](const std::string& v) { for (Common* c : registered()) c->daemon = v; },
+         "--daemon",
+         [](const std::string& v) {
+           for (Common* c : registered()) c->daemon = v;
+         },
          "the daemon's name (its config's name:); default: the only one seen on the domain")
       ->envname("NANOLOOP_DAEMON");
   // Checked the same way from the command line and from the environment.
@@ -64,21 +67,33 @@ void add_global_options(CLI::App& app) {
       },
       "0..230");
   app.add_option_function<std::uint32_t>(
-         "--domain", [](const std::uint32_t& v) { for (Common* c : registered()) c->domain = v; },
+         "--domain",
+         [](const std::uint32_t& v) {
+           for (Common* c : registered()) c->domain = v;
+         },
          "DDS domain id (default 0); network setup: CYCLONEDDS_URI")
       ->envname("NANOLOOP_DOMAIN")
       ->check(domain_id);
   app.add_option_function<std::string>(
-         "--security", [](const std::string& v) { for (Common* c : registered()) c->security = v; },
+         "--security",
+         [](const std::string& v) {
+           for (Common* c : registered()) c->security = v;
+         },
          "DDS Security: this client's identity directory (from `nanoloop security add`); "
          "README \"Securing the lab network\"")
       ->envname("NANOLOOP_SECURITY");
   app.add_option_function<double>(
-         "--timeout", [](const double& v) { for (Common* c : registered()) c->timeout_s = v; },
+         "--timeout",
+         [](const double& v) {
+           for (Common* c : registered()) c->timeout_s = v;
+         },
          "seconds to wait for the daemon and its reply (default 2)")
       ->check(CLI::PositiveNumber);
   app.add_option_function<std::string>(
-      "--steal", [](const std::string& v) { for (Common* c : registered()) c->steal = v; },
+      "--steal",
+      [](const std::string& v) {
+        for (Common* c : registered()) c->steal = v;
+      },
       "take the daemon's control lease over from the client that holds it; REASON is logged "
       "by the daemon (README \"One operator at a time\")");
 }
@@ -89,8 +104,9 @@ void add_common(CLI::App* sub, Common& c) {
   registered().push_back(&c);
   // --daemon, --domain and --timeout are the app's: before the verb or, passed up, after it.
   sub->fallthrough();
-  sub->footer("Also, before or after the verb: --daemon NAME ($NANOLOOP_DAEMON), --domain N "
-              "($NANOLOOP_DOMAIN), --timeout S, --steal REASON, --security DIR ($NANOLOOP_SECURITY).\n");
+  sub->footer(
+      "Also, before or after the verb: --daemon NAME ($NANOLOOP_DAEMON), --domain N "
+      "($NANOLOOP_DOMAIN), --timeout S, --steal REASON, --security DIR ($NANOLOOP_SECURITY).\n");
   sub->add_flag("--json", c.json, "print the result as JSON");
 }
 
@@ -152,7 +168,8 @@ using nlohmann::json;
 
 std::string read_text_file(const std::string& path) {
   std::ifstream f(path);
-  if (!f) throw ClientError(kExitUsage, fmt::format("cannot read '{}': {}", path, std::strerror(errno)));
+  if (!f)
+    throw ClientError(kExitUsage, fmt::format("cannot read '{}': {}", path, std::strerror(errno)));
   std::stringstream ss;
   ss << f.rdbuf();
   return ss.str();
@@ -171,12 +188,18 @@ std::string controller_yaml_of(const std::string& config, const std::string& axi
     // The file is valid; its axes[i].controller as the loader read it, aliases resolved.
     const auto i = static_cast<std::size_t>(a - cfg.axes.data());
     YAML::Emitter out;
-    out << YamlNode::load_file(config).required("axes").sequence().at(i).required("controller").raw();
+    out << YamlNode::load_file(config)
+               .required("axes")
+               .sequence()
+               .at(i)
+               .required("controller")
+               .raw();
     return out.c_str();
   }
   std::vector<std::string_view> names;
   for (const AxisConfig& x : cfg.axes) names.emplace_back(x.name);
-  throw ClientError(kExitUsage, fmt::format("--from-config {}: no axis '{}' (axes: {})", config, axis, fmt::join(names, ", ")));
+  throw ClientError(kExitUsage, fmt::format("--from-config {}: no axis '{}' (axes: {})", config,
+                                            axis, fmt::join(names, ", ")));
 }
 
 constexpr std::uint8_t kDisabled = 0, kArmed = 1, kRunning = 2, kFault = 3;
@@ -275,7 +298,8 @@ void add_args_command(CLI::App& app, const char* name, nanoloop_msg_CommandKind 
   sub->add_option("args", a->args, args_help)->required();
   if (kind == nanoloop_msg_TUNE)
     sub->add_flag("--force", a->force,
-                  "accept margins below the daemon's stability-gate floors (an unstable loop is always refused)");
+                  "accept margins below the daemon's stability-gate floors (an unstable loop is "
+                  "always refused)");
   add_common(sub, a->c);
   sub->callback([a, name, kind] {
     run(name, [&] {
@@ -311,7 +335,8 @@ void add_setpoint_command(CLI::App& app) {
       // NaN and Inf go to the daemon, which refuses them with its own message.
       const hal::ParsedNumber parsed = hal::parse_decimal(a->value_text);
       const double value = parsed.value;
-      if (parsed.status == hal::NumberStatus::kMalformed || parsed.status == hal::NumberStatus::kOutOfRange)
+      if (parsed.status == hal::NumberStatus::kMalformed ||
+          parsed.status == hal::NumberStatus::kOutOfRange)
         throw ClientError(kExitUsage, fmt::format("setpoint {} value: '{}' is not a number",
                                                   a->axis, a->value_text));
       Session s(endpoint(a->c));
@@ -331,12 +356,13 @@ void add_select_command(CLI::App& app) {
   };
   auto a = std::make_shared<Args>();
   CLI::App* sub = app.add_subcommand(
-      "select", "replace an axis's controller (any method), designed by the daemon and swapped "
-                "in bumplessly");
+      "select",
+      "replace an axis's controller (any method), designed by the daemon and swapped "
+      "in bumplessly");
   sub->add_option("axis", a->axis, "axis name")->required();
-  CLI::Option* file = sub->add_option(
-      "file", a->file,
-      "YAML file with the controller mapping (method: ... and its keys, as under axes[].controller)");
+  CLI::Option* file = sub->add_option("file", a->file,
+                                      "YAML file with the controller mapping (method: ... and its "
+                                      "keys, as under axes[].controller)");
   CLI::Option* from = sub->add_option("--from-config", a->from_config,
                                       "take the controller of an axis of this config file");
   sub->add_option("--from-axis", a->from_axis,
@@ -344,7 +370,8 @@ void add_select_command(CLI::App& app) {
   file->excludes(from);
   from->excludes(file);
   sub->add_flag("--force", a->force,
-                "accept margins below the daemon's stability-gate floors (an unstable loop is always refused)");
+                "accept margins below the daemon's stability-gate floors (an unstable loop is "
+                "always refused)");
   add_common(sub, a->c);
   sub->callback([a] {
     run("select", [&] {
@@ -357,8 +384,8 @@ void add_select_command(CLI::App& app) {
         yaml = read_text_file(a->file);
         source = a->file;
       } else {
-        throw ClientError(kExitUsage,
-                          "select: give a controller file, or --from-config CONFIG [--from-axis A]");
+        throw ClientError(
+            kExitUsage, "select: give a controller file, or --from-config CONFIG [--from-axis A]");
       }
       Session s(endpoint(a->c));
       report(a->c, s, fmt::format("select-controller {} from {}", a->axis, source),

@@ -35,11 +35,13 @@ class Writer {
   explicit Writer(std::string path) : path_(std::move(path)) {}
 
   hid_t check(hid_t id, const char* what) const {
-    if (id < 0) throw std::runtime_error(fmt::format("cannot write {}: HDF5 {} failed", path_, what));
+    if (id < 0)
+      throw std::runtime_error(fmt::format("cannot write {}: HDF5 {} failed", path_, what));
     return id;
   }
   void ok(herr_t rc, const std::string& what) const {
-    if (rc < 0) throw std::runtime_error(fmt::format("cannot write {}: HDF5 {} failed", path_, what));
+    if (rc < 0)
+      throw std::runtime_error(fmt::format("cannot write {}: HDF5 {} failed", path_, what));
   }
 
   /// A variable-length UTF-8 string (h5py reads it as str).
@@ -57,9 +59,9 @@ class Writer {
   template <class T>
   void attr_scalar(hid_t obj, const char* name, hid_t type, T value) const {
     const Handle space(check(H5Screate(H5S_SCALAR), "H5Screate"), H5Sclose);
-    const Handle a(check(H5Acreate2(obj, name, type, space.get(), H5P_DEFAULT, H5P_DEFAULT),
-                         "H5Acreate2"),
-                   H5Aclose);
+    const Handle a(
+        check(H5Acreate2(obj, name, type, space.get(), H5P_DEFAULT, H5P_DEFAULT), "H5Acreate2"),
+        H5Aclose);
     ok(H5Awrite(a.get(), type, &value), fmt::format("writing attribute {}", name));
   }
 
@@ -75,10 +77,10 @@ class Writer {
     const Handle props(check(H5Pcreate(H5P_DATASET_CREATE), "H5Pcreate"), H5Pclose);
     const hsize_t chunk[1] = {std::clamp<std::size_t>(n, 1, kChunk)};
     ok(H5Pset_chunk(props.get(), 1, chunk), "H5Pset_chunk");
-    const Handle d(check(H5Dcreate2(group, name, type, space.get(), H5P_DEFAULT, props.get(),
-                                    H5P_DEFAULT),
-                         "H5Dcreate2"),
-                   H5Dclose);
+    const Handle d(
+        check(H5Dcreate2(group, name, type, space.get(), H5P_DEFAULT, props.get(), H5P_DEFAULT),
+              "H5Dcreate2"),
+        H5Dclose);
     if (!unit.empty()) attr_string(d.get(), "unit", unit);
     buffer_.resize(std::min(n, kChunk) * sizeof(T));
     T* buf = reinterpret_cast<T*>(buffer_.data());
@@ -89,10 +91,11 @@ class Writer {
       const hsize_t cnt[1] = {count};
       const Handle file_space(check(H5Dget_space(d.get()), "H5Dget_space"), H5Sclose);
       ok(H5Sselect_hyperslab(file_space.get(), H5S_SELECT_SET, start, nullptr, cnt, nullptr),
-            "H5Sselect_hyperslab");
-      const Handle mem_space(check(H5Screate_simple(1, cnt, nullptr), "H5Screate_simple"), H5Sclose);
+         "H5Sselect_hyperslab");
+      const Handle mem_space(check(H5Screate_simple(1, cnt, nullptr), "H5Screate_simple"),
+                             H5Sclose);
       ok(H5Dwrite(d.get(), mem_type, mem_space.get(), file_space.get(), H5P_DEFAULT, buf),
-            fmt::format("writing {}", name));
+         fmt::format("writing {}", name));
     }
   }
 
@@ -116,7 +119,8 @@ void write_h5(const TelemetryRecord& r, const std::string& path, const H5Metadat
   (void)H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
   const Writer w(path);
   const Handle file(H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT), H5Fclose);
-  if (file.get() < 0) throw std::runtime_error(fmt::format("cannot write {}: HDF5 could not create it", path));
+  if (file.get() < 0)
+    throw std::runtime_error(fmt::format("cannot write {}: HDF5 could not create it", path));
   const hid_t root = file.get();
   const std::size_t n = r.size();
   w.attr_string(root, "daemon", meta.daemon);
@@ -126,16 +130,19 @@ void write_h5(const TelemetryRecord& r, const std::string& path, const H5Metadat
   w.attr_scalar(root, "lost_samples", H5T_NATIVE_UINT64, meta.lost_samples);
   w.attr_scalar(root, "gaps", H5T_NATIVE_UINT64, meta.gaps);
   w.attr_scalar(root, "daemon_telemetry_dropped", H5T_NATIVE_UINT64, meta.daemon_telemetry_dropped);
-  w.attr_scalar(root, "complete", H5T_NATIVE_UINT8, static_cast<std::uint8_t>(meta.complete ? 1 : 0));
+  w.attr_scalar(root, "complete", H5T_NATIVE_UINT8,
+                static_cast<std::uint8_t>(meta.complete ? 1 : 0));
   w.attr_string(root, "nanoloop_version", meta.version);
   w.attr_string(root, "nanoloop_revision", meta.revision);
   w.attr_string(root, "created_by", "nanoloop record");
-  w.attr_string(root, "axes", fmt::format("{}", fmt::join(
-      [&] {
-        std::vector<std::string> names;
-        for (const H5Axis& a : meta.axes) names.push_back(a.name);
-        return names;
-      }(), ",")));
+  w.attr_string(root, "axes",
+                fmt::format("{}", fmt::join(
+                                      [&] {
+                                        std::vector<std::string> names;
+                                        for (const H5Axis& a : meta.axes) names.push_back(a.name);
+                                        return names;
+                                      }(),
+                                      ",")));
   if (!meta.config_yaml.empty()) {
     w.attr_string(root, "config_yaml", meta.config_yaml);
     w.attr_string(root, "config_file", meta.config_file);
@@ -169,7 +176,8 @@ void write_h5(const TelemetryRecord& r, const std::string& path, const H5Metadat
           for (std::size_t k = 0; k < c; ++k) b[k] = r.due_ns(k0 + k);
         },
         "ns");
-    const auto column = [&](const char* name, double (TelemetryRecord::*get)(std::size_t, std::size_t) const noexcept,
+    const auto column = [&](const char* name,
+                            double (TelemetryRecord::*get)(std::size_t, std::size_t) const noexcept,
                             const std::string& unit) {
       w.dataset<double>(
           g.get(), name, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, n,

@@ -1,4 +1,5 @@
-// nanoloop: the engineer's tool: design, simulate, and the DDS client verbs (status, arm, move, record, ...).
+// nanoloop: the engineer's tool: design, simulate, and the DDS client verbs (status, arm, move,
+// record, ...).
 #include <CLI/CLI.hpp>
 
 #include "nanoloop/daemon/autotune_command.hpp"
@@ -12,7 +13,8 @@
 int main(int argc, char** argv) {
   CLI::App app{"nanoloop: design, simulate, move and record nanoloop controllers"};
   app.require_subcommand(1);
-  app.set_version_flag("--version", nanoloop::daemon::version_text("nanoloop"), "print the version and git revision, and exit");
+  app.set_version_flag("--version", nanoloop::daemon::version_text("nanoloop"),
+                       "print the version and git revision, and exit");
   nanoloop::daemon::add_design_command(app);
   nanoloop::daemon::add_simulate_command(app);
   // identify and autotune: offline with --config, on the daemon over DDS without it

@@ -1,7 +1,5 @@
 #include "nanoloop/daemon/client/session.hpp"
 
-#include "nanoloop/daemon/security/files.hpp"
-
 #include <fmt/format.h>
 #include <unistd.h>
 
@@ -10,6 +8,8 @@
 #include <cstring>
 #include <memory>
 #include <random>
+
+#include "nanoloop/daemon/security/files.hpp"
 
 namespace nanoloop::daemon::client {
 
@@ -103,15 +103,16 @@ Session::Session(Endpoint endpoint)
       const security::SecurityFiles files = security::files_in(endpoint_.security_dir);
       const std::vector<security::FileProblem> problems = security::check_files(files);
       if (!problems.empty())
-        throw ClientError(kExitUsage, fmt::format("--security {}: {} {}: {}", endpoint_.security_dir,
-                                                  problems.front().key, problems.front().path,
-                                                  problems.front().problem));
+        throw ClientError(kExitUsage, fmt::format("--security {}: {} {}: {}",
+                                                  endpoint_.security_dir, problems.front().key,
+                                                  problems.front().path, problems.front().problem));
       if (config.empty()) {
         const char* env = std::getenv("CYCLONEDDS_URI");
         if (env != nullptr) config = env;
       }
       const auto text = config.find_first_not_of(" \t\r\n");
-      config = (text == std::string::npos ? std::string() : config + ",") + security::cyclone_security_xml(files);
+      config = (text == std::string::npos ? std::string() : config + ",") +
+               security::cyclone_security_xml(files);
     }
     participant_ = dds::make_participant(static_cast<dds_domainid_t>(endpoint_.domain), config);
     // Readers first: a daemon's reply can only reach a reply reader it has already discovered.
@@ -232,10 +233,10 @@ void Session::poll_status() {
       d.axes.clear();
       for (std::uint32_t a = 0; a < s.axes._length; ++a) {
         const nanoloop_msg_AxisStatus& x = s.axes._buffer[a];
-        d.axes.push_back(
-            {dds::from(x.name), x.state, dds::from(x.fault), dds::from(x.controller), x.reference,
-             x.measurement, x.output, dds::from(x.sensor), dds::from(x.sensor_unit),
-             dds::from(x.actuator), dds::from(x.actuator_unit)});
+        d.axes.push_back({dds::from(x.name), x.state, dds::from(x.fault), dds::from(x.controller),
+                          x.reference, x.measurement, x.output, dds::from(x.sensor),
+                          dds::from(x.sensor_unit), dds::from(x.actuator),
+                          dds::from(x.actuator_unit)});
       }
       d.cycles = s.cycles;
       d.overruns = s.overruns;
@@ -409,13 +410,14 @@ void Session::ensure_writers() {
     writers_daemon_ = daemon_;
   } catch (const dds::DdsError& e) {
     if (e.code() == DDS_RETCODE_NOT_ALLOWED_BY_SECURITY)
-      throw ClientError(kExitRejected,
-                        fmt::format("refused by access control: the permissions of {} ({}) do not let "
-                                    "this identity send requests to daemon '{}' (an observer, or an "
-                                    "operator of other daemons: `nanoloop security add --role operator "
-                                    "--daemons PATTERN`)",
-                                    endpoint_.security_dir,
-                                    security::files_in(endpoint_.security_dir).permissions, daemon_));
+      throw ClientError(
+          kExitRejected,
+          fmt::format("refused by access control: the permissions of {} ({}) do not let "
+                      "this identity send requests to daemon '{}' (an observer, or an "
+                      "operator of other daemons: `nanoloop security add --role operator "
+                      "--daemons PATTERN`)",
+                      endpoint_.security_dir,
+                      security::files_in(endpoint_.security_dir).permissions, daemon_));
     throw ClientError(kExitUsage, fmt::format("DDS: {}", e.what()));
   }
 }
@@ -518,7 +520,8 @@ void TelemetryRecorder::run() {
               axes.clear();
               for (std::uint32_t a = 0; a < s.axes._length; ++a) {
                 const nanoloop_msg_AxisValues& v = s.axes._buffer[a];
-                axes.push_back({v.reference, v.measurement, v.error, v.output, v.state, v.excitation, v.excitation_active});
+                axes.push_back({v.reference, v.measurement, v.error, v.output, v.state,
+                                v.excitation, v.excitation_active});
               }
               sequence_.observe(s.seq);
               (void)pending_.push(s.seq, s.t, axes.data(), axes.size(), s.due_ns);

@@ -42,9 +42,8 @@ bool TelemetryRecord::push(std::uint64_t seq, double t_s, const AxisValues* axes
   t_s_.push_back(t_s);
   due_ns_.push_back(due_ns);
   for (std::size_t a = 0; a < n_axes; ++a) {
-    values_.insert(values_.end(),
-                   {axes[a].reference, axes[a].measurement, axes[a].error, axes[a].output,
-                    axes[a].excitation});
+    values_.insert(values_.end(), {axes[a].reference, axes[a].measurement, axes[a].error,
+                                   axes[a].output, axes[a].excitation});
     state_.push_back(axes[a].state);
     active_.push_back(axes[a].excitation_active ? 1 : 0);
   }
@@ -89,8 +88,8 @@ void TelemetryRecord::truncate(std::size_t n) {
 }
 
 AxisValues TelemetryRecord::axis(std::size_t k, std::size_t a) const noexcept {
-  return {reference(k, a), measurement(k, a), error(k, a), output(k, a), state(k, a), excitation(k, a),
-          excitation_active(k, a)};
+  return {reference(k, a),  measurement(k, a),      error(k, a), output(k, a), state(k, a),
+          excitation(k, a), excitation_active(k, a)};
 }
 
 SequenceTracker TelemetryRecord::sequence() const noexcept {
@@ -168,7 +167,8 @@ ExcitationCapture::ExcitationCapture(std::size_t axis, std::vector<double> expec
 
 std::uint64_t ExcitationCapture::lost() const noexcept {
   std::uint64_t n = 0;
-  for (std::uint64_t k = 0; k < length_; ++k) if (valid_[k] == 0) ++n;
+  for (std::uint64_t k = 0; k < length_; ++k)
+    if (valid_[k] == 0) ++n;
   return n;
 }
 
@@ -187,8 +187,10 @@ void ExcitationCapture::add(const TelemetryRecord& r) {
       continue;
     }
     pending_.push_back({seq, r.t_s(k), v});
-    if (prev_ && prev_inactive_ && *prev_ + 1 == pending_.front().seq) s0_ = pending_.front().seq;
-    else if (pending_.size() >= kAlignSamples || !v.excitation_active) align();
+    if (prev_ && prev_inactive_ && *prev_ + 1 == pending_.front().seq)
+      s0_ = pending_.front().seq;
+    else if (pending_.size() >= kAlignSamples || !v.excitation_active)
+      align();
     if (s0_) {
       std::vector<Pending> p = std::move(pending_);
       pending_.clear();
@@ -201,8 +203,8 @@ void ExcitationCapture::add(const TelemetryRecord& r) {
 // before it) earlier. The offsets k at which every pending d equals the run's own.
 void ExcitationCapture::align() {
   const std::uint64_t first = pending_.front().seq;
-  const std::uint64_t max_k =
-      std::min<std::uint64_t>(prev_ && *prev_ < first ? first - *prev_ - 1 : first, expected_.size() - 1);
+  const std::uint64_t max_k = std::min<std::uint64_t>(
+      prev_ && *prev_ < first ? first - *prev_ - 1 : first, expected_.size() - 1);
   double peak = 0.0;
   for (double e : expected_) peak = std::max(peak, std::abs(e));
   const double tol = 1e-9 * peak;

@@ -6,19 +6,19 @@
 #include <cmath>
 #include <fstream>
 #include <iostream>
-#include <sstream>
 #include <memory>
 #include <mutex>
+#include <sstream>
 #include <thread>
 
 #include "nanoloop/daemon/client/commands.hpp"
-#include "nanoloop/daemon/json_number.hpp"
 #include "nanoloop/daemon/client/detail.hpp"
 #include "nanoloop/daemon/client/h5_writer.hpp"
 #include "nanoloop/daemon/config.hpp"
 #include "nanoloop/daemon/dds/protocol.hpp"
 #include "nanoloop/daemon/excitation.hpp"
 #include "nanoloop/daemon/identify_command.hpp"
+#include "nanoloop/daemon/json_number.hpp"
 #include "nanoloop/daemon/tracking_metrics.hpp"
 #include "nanoloop/daemon/trajectory.hpp"
 #include "nanoloop/daemon/version.hpp"
@@ -32,8 +32,8 @@ std::optional<std::size_t> find_move_start(const TelemetryRecord& r,
                                            const std::vector<double>& start, std::size_t from,
                                            bool starts_at_start) {
   return move_start(
-      r.size(), [&](std::size_t k, std::size_t i) { return r.reference(k, axes[i]); }, start,
-      from, starts_at_start);
+      r.size(), [&](std::size_t k, std::size_t i) { return r.reference(k, axes[i]); }, start, from,
+      starts_at_start);
 }
 
 SimulationResult to_simulation_result(const TelemetryRecord& r,
@@ -104,7 +104,6 @@ Endpoint telemetry_endpoint(const Common& c) {
   return e;
 }
 
-
 // The telemetry side of move, record and scope: one Session opened for telemetry, the daemon
 // found (its Status as it was then), Ctrl-C caught, and the recorder running with a first sample
 // in (ClientError kExitNoReply otherwise), all within --timeout.
@@ -126,7 +125,9 @@ class TelemetrySession {
   [[nodiscard]] double rate_hz() const noexcept { return status_.rate_hz; }
   /// The telemetry's sample period, from what collect() gathered (1/rate before).
   [[nodiscard]] double sample_period_s() const noexcept { return dt_; }
-  [[nodiscard]] std::string no_telemetry() const { return detail::no_telemetry(session_, *recorder_); }
+  [[nodiscard]] std::string no_telemetry() const {
+    return detail::no_telemetry(session_, *recorder_);
+  }
 
   enum class End { kDone, kInterrupted, kStalled };
   /// Appends what arrives to `all`, every `poll`, until done(all) (kDone), Ctrl-C
@@ -154,7 +155,6 @@ class TelemetrySession {
   std::unique_ptr<TelemetryRecorder> recorder_;
 };
 
-
 // The axis's quantities and units as its daemon's Status names them.
 AxisUnits units_of(const DaemonStatus& d, const std::string& axis) {
   AxisUnits u;
@@ -169,12 +169,10 @@ AxisUnits units_of(const DaemonStatus& d, const std::string& axis) {
 
 void print_metrics_text(std::ostream& out, const json& m, const std::string& daemon,
                         const std::string& axes, const std::string& spec) {
-  out << fmt::format("{}: {} on {} measured over {} s ({} samples at {} Hz, {} lost)\n",
-                           daemon, spec, axes, m["duration_s"].get<double>(),
-                           m["samples"].get<std::uint64_t>(), m["rate_hz"].get<double>(),
-                           m["lost_samples"].get<std::uint64_t>());
-  for (const auto& [name, a] : m["axes"].items())
-    out << "  " << axis_metrics_text(name, a) << "\n";
+  out << fmt::format("{}: {} on {} measured over {} s ({} samples at {} Hz, {} lost)\n", daemon,
+                     spec, axes, m["duration_s"].get<double>(), m["samples"].get<std::uint64_t>(),
+                     m["rate_hz"].get<double>(), m["lost_samples"].get<std::uint64_t>());
+  for (const auto& [name, a] : m["axes"].items()) out << "  " << axis_metrics_text(name, a) << "\n";
 }
 
 void add_move_command(CLI::App& app) {
@@ -213,7 +211,8 @@ void add_move_command(CLI::App& app) {
       Session& s = ts.session();
       std::mutex session_mu;  // this command's one thread: nothing to share
       const MoveOutcome o = run_move(
-          s, session_mu, ts.recorder(), ts.rate_hz(), {a->axes, a->spec, a->settle_s, a->for_s, a->keep_running},
+          s, session_mu, ts.recorder(), ts.rate_hz(),
+          {a->axes, a->spec, a->settle_s, a->for_s, a->keep_running},
           [&](const Reply& r) {
             if (!a->c.json)
               std::cout << fmt::format("{}: {}\n", s.daemon(), r.message.empty() ? "ok" : r.message)
@@ -221,8 +220,9 @@ void add_move_command(CLI::App& app) {
           },
           [] { return interrupted(); });
       if (o.reply.code != 0)
-        throw ClientError(kExitRejected, fmt::format("daemon '{}' rejected move {} {} ({}): {}", s.daemon(),
-                                                     a->axes, a->spec, code_name(o.reply.code), o.reply.message));
+        throw ClientError(kExitRejected,
+                          fmt::format("daemon '{}' rejected move {} {} ({}): {}", s.daemon(),
+                                      a->axes, a->spec, code_name(o.reply.code), o.reply.message));
       const SimulationResult& res = o.result;
       std::ostream& report = a->csv == "-" ? std::cerr : std::cout;  // --csv -: the CSV is stdout
       if (a->c.json)
@@ -239,9 +239,9 @@ void add_move_command(CLI::App& app) {
       if (!res.trips.empty())
         throw ClientError(kExitTripped, fmt::format("{}", fmt::join(trip_lines(res), "; ")));
       if (o.short_record)
-        throw ClientError(
-            kExitIncomplete,
-            fmt::format("telemetry covered {:.4g} s of the {:.4g} s window", o.covered_s, o.window_s));
+        throw ClientError(kExitIncomplete,
+                          fmt::format("telemetry covered {:.4g} s of the {:.4g} s window",
+                                      o.covered_s, o.window_s));
     });
   });
 }
@@ -261,9 +261,9 @@ void add_record_command(CLI::App& app) {
       ->required()
       ->check(CLI::PositiveNumber);
   sub->add_option(
-         "--csv", a->csv,
-         "output file: seq, t_s, then per axis reference, measurement, error, output, state "
-         "('-': standard output, the summary then goes to standard error)");
+      "--csv", a->csv,
+      "output file: seq, t_s, then per axis reference, measurement, error, output, state "
+      "('-': standard output, the summary then goes to standard error)");
   sub->add_option("--h5", a->h5,
                   "HDF5 file: a group per axis (t, due_ns, reference, measurement, error, output, "
                   "state) with units, the daemon, its rate and nanoloop's version as attributes; "
@@ -283,7 +283,8 @@ void add_record_command(CLI::App& app) {
       if (a->h5 == "-")
         throw ClientError(kExitUsage, "record: --h5 '-' is not allowed (HDF5 needs a file)");
       if (!a->config.empty() && a->h5.empty())
-        throw ClientError(kExitUsage, "record: --config is stored in the HDF5 file: give --h5 FILE");
+        throw ClientError(kExitUsage,
+                          "record: --config is stored in the HDF5 file: give --h5 FILE");
       // --config is checked before anything is recorded: a wrong file stops here.
       std::string config_yaml;
       std::optional<Config> cfg;
@@ -312,8 +313,8 @@ void add_record_command(CLI::App& app) {
           ts.collect(
               all,
               [&](const TelemetryRecord& got) {
-                return !got.empty() &&
-                       got.t_s(got.size() - 1) - got.t_s(0) >= a->duration_s - 1.5 * ts.sample_period_s();
+                return !got.empty() && got.t_s(got.size() - 1) - got.t_s(0) >=
+                                           a->duration_s - 1.5 * ts.sample_period_s();
               },
               std::chrono::milliseconds(20)) != TelemetrySession::End::kDone;
       const double dt = ts.sample_period_s();
@@ -335,12 +336,14 @@ void add_record_command(CLI::App& app) {
           "daemon's loop time [s]"};
       for (const std::string& ax : a->axes.empty() ? all.axis_names() : a->axes) {
         const AxisUnits u = units_of(d0, ax);
-        const auto unit = [](const std::string& x) { return x.empty() ? std::string("SI unit") : x; };
-        comments.push_back(fmt::format("{0}: {0}_reference, {0}_measurement, {0}_error [{1}] ({2}); "
-                                       "{0}_output [{3}] ({4})",
-                                       ax, unit(u.unit), u.quantity.empty() ? "position" : u.quantity,
-                                       unit(u.output_unit),
-                                       u.output_quantity.empty() ? "actuator" : u.output_quantity));
+        const auto unit = [](const std::string& x) {
+          return x.empty() ? std::string("SI unit") : x;
+        };
+        comments.push_back(fmt::format(
+            "{0}: {0}_reference, {0}_measurement, {0}_error [{1}] ({2}); "
+            "{0}_output [{3}] ({4})",
+            ax, unit(u.unit), u.quantity.empty() ? "position" : u.quantity, unit(u.output_unit),
+            u.output_quantity.empty() ? "actuator" : u.output_quantity));
       }
       for (const std::string& l : csv_legend("state")) comments.push_back(l);
       if (!a->csv.empty()) write_csv(all, a->csv, a->axes, comments);
@@ -354,7 +357,8 @@ void add_record_command(CLI::App& app) {
           if (const AxisStatus* st = d0.find_axis(ax))
             h = {ax, st->sensor, st->sensor_unit, st->actuator, st->actuator_unit, st->controller};
           // The controller as it ran at the end (a tune or select during the record shows here).
-          if (const AxisStatus* st = s.daemons().at(s.daemon()).find_axis(ax)) h.controller = st->controller;
+          if (const AxisStatus* st = s.daemons().at(s.daemon()).find_axis(ax))
+            h.controller = st->controller;
           meta.axes.push_back(std::move(h));
         }
         meta.config_yaml = config_yaml;
@@ -370,33 +374,36 @@ void add_record_command(CLI::App& app) {
       std::ostream& report = a->csv == "-" ? std::cerr : std::cout;  // --csv -: the CSV is stdout
       if (a->c.json) {
         report << json{{"daemon", s.daemon()},
-                          {"csv", a->csv},
-                          {"h5", a->h5},
-                          {"samples", all.size()},
-                          {"duration_s", span},
-                          {"rate_hz", dt > 0 ? 1.0 / dt : 0.0},
-                          {"lost_samples", seq.lost()},
-                          {"gaps", seq.gaps()},
-                          {"seq_backwards", seq.backwards()},
-                          {"first_seq", seq.first().value_or(0)},
-                          {"last_seq", seq.last().value_or(0)},
-                          {"daemon_telemetry_dropped", dropped_after - dropped_before},
-                          {"max_batch_interval_s", rec.max_batch_interval_s()},
-                          {"complete", !cut_short}}
-                         .dump(2)
-                  << "\n";
+                       {"csv", a->csv},
+                       {"h5", a->h5},
+                       {"samples", all.size()},
+                       {"duration_s", span},
+                       {"rate_hz", dt > 0 ? 1.0 / dt : 0.0},
+                       {"lost_samples", seq.lost()},
+                       {"gaps", seq.gaps()},
+                       {"seq_backwards", seq.backwards()},
+                       {"first_seq", seq.first().value_or(0)},
+                       {"last_seq", seq.last().value_or(0)},
+                       {"daemon_telemetry_dropped", dropped_after - dropped_before},
+                       {"max_batch_interval_s", rec.max_batch_interval_s()},
+                       {"complete", !cut_short}}
+                      .dump(2)
+               << "\n";
       } else {
         report << fmt::format(
             "{}: {} samples over {:.6g} s ({:.6g} Hz) to {}; lost {} in {} gap(s){}; daemon "
             "dropped {} in its ring\n",
             s.daemon(), all.size(), span, dt > 0 ? 1.0 / dt : 0.0,
             fmt::format("{}", fmt::join(
-                [&] {
-                  std::vector<std::string> to;
-                  if (!a->csv.empty()) to.push_back(a->csv == "-" ? std::string("standard output") : a->csv);
-                  if (!a->h5.empty()) to.push_back(a->h5);
-                  return to;
-                }(), " and ")),
+                                  [&] {
+                                    std::vector<std::string> to;
+                                    if (!a->csv.empty())
+                                      to.push_back(a->csv == "-" ? std::string("standard output")
+                                                                 : a->csv);
+                                    if (!a->h5.empty()) to.push_back(a->h5);
+                                    return to;
+                                  }(),
+                                  " and ")),
             seq.lost(), seq.gaps(),
             seq.backwards() > 0 ? fmt::format(", {} out of order", seq.backwards()) : "",
             dropped_after - dropped_before);
@@ -526,9 +533,9 @@ std::vector<double> played(const ExcitationPlan& plan, ExcitationPoint point) {
   return d;
 }
 
-DaemonIdentifyRun identify_on_daemon(const Common& c, const std::string& verb, const std::string& axis,
-                                     const std::string& spec, ExcitationPoint point,
-                                     const std::function<IdentifyProgress(const ExcitationPlan&)>& progress) {
+DaemonIdentifyRun identify_on_daemon(
+    const Common& c, const std::string& verb, const std::string& axis, const std::string& spec,
+    ExcitationPoint point, const std::function<IdentifyProgress(const ExcitationPlan&)>& progress) {
   TelemetrySession ts(c);
   Session& s = ts.session();
   TelemetryRecord first = ts.recorder().drain();
@@ -537,20 +544,23 @@ DaemonIdentifyRun identify_on_daemon(const Common& c, const std::string& verb, c
   if (first.size() >= 2 && first.seq(first.size() - 1) > first.seq(0) && rate_hz > 0) {
     const double dt = sample_period(first, rate_hz);
     if (dt > 1.5 / rate_hz)
-      throw ClientError(kExitUsage,
-                        fmt::format("daemon '{}' publishes every {:.0f}th cycle (dds.telemetry-decimation); "
-                                    "identification needs every cycle's sample (decimation 1)",
-                                    s.daemon(), dt * rate_hz));
+      throw ClientError(
+          kExitUsage,
+          fmt::format("daemon '{}' publishes every {:.0f}th cycle (dds.telemetry-decimation); "
+                      "identification needs every cycle's sample (decimation 1)",
+                      s.daemon(), dt * rate_hz));
   }
   // The daemon designs the run from the same spec at its rate; the client designs it too, for
   // its analysis and to place the samples (a spec it cannot parse is the daemon's to refuse).
   const std::string what = fmt::format("start-excitation {}", axis);
-  const Reply r = s.command(nanoloop_msg_START_EXCITATION, axis, fmt::format("{} point={}", spec, to_string(point)));
+  const Reply r = s.command(nanoloop_msg_START_EXCITATION, axis,
+                            fmt::format("{} point={}", spec, to_string(point)));
   if (r.code != 0)
-    throw ClientError(kExitRejected,
-                      fmt::format("daemon '{}' rejected {} ({}): {}", s.daemon(), what, code_name(r.code), r.message));
+    throw ClientError(kExitRejected, fmt::format("daemon '{}' rejected {} ({}): {}", s.daemon(),
+                                                 what, code_name(r.code), r.message));
   std::cerr << fmt::format("nanoloop {}: {}: {}\n", verb, s.daemon(), r.message) << std::flush;
-  DaemonIdentifyRun out{parse_excitation(spec, rate_hz), {}, fmt::format("daemon '{}'", s.daemon())};
+  DaemonIdentifyRun out{
+      parse_excitation(spec, rate_hz), {}, fmt::format("daemon '{}'", s.daemon())};
   const ExcitationPlan& plan = out.plan;
   ExcitationCapture capture(a, played(plan, point));
   const IdentifyProgress show = progress ? progress(plan) : IdentifyProgress{};
@@ -570,23 +580,27 @@ DaemonIdentifyRun identify_on_daemon(const Common& c, const std::string& verb, c
       const Reply stop = s.command(nanoloop_msg_STOP_EXCITATION, axis);
       if (stop.code != 0)
         std::cerr << fmt::format("nanoloop {}: stop-excitation {}: {}\n", verb, axis, stop.message);
-      std::cerr << fmt::format("\nnanoloop {}: interrupted: the excitation on {} was stopped ({}: {}) after {} of {} "
-                               "samples; nothing saved\n",
-                               verb, axis, s.daemon(), stop.message, capture.samples(), plan.cycles());
+      std::cerr << fmt::format(
+          "\nnanoloop {}: interrupted: the excitation on {} was stopped ({}: {}) after {} of {} "
+          "samples; nothing saved\n",
+          verb, axis, s.daemon(), stop.message, capture.samples(), plan.cycles());
       throw CLI::RuntimeError(kExitInterrupted);
     }
-    if (Clock::now() - last_data > stall) throw ClientError(kExitIncomplete, ts.no_telemetry() + " (it stopped)");
+    if (Clock::now() - last_data > stall)
+      throw ClientError(kExitIncomplete, ts.no_telemetry() + " (it stopped)");
     if (!capture.started() && Clock::now() - accepted > stall + seconds(1.0))
-      throw ClientError(kExitIncomplete, fmt::format("daemon '{}' accepted {}, but no sample of the run arrived",
-                                                     s.daemon(), what));
+      throw ClientError(kExitIncomplete,
+                        fmt::format("daemon '{}' accepted {}, but no sample of the run arrived",
+                                    s.daemon(), what));
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
   if (show && capture.samples() != shown) show(capture.samples());
   if (capture.ambiguous())
-    throw ClientError(kExitIncomplete,
-                      fmt::format("the telemetry lost the first samples of the run on {}, and which of the run's "
-                                  "samples came first cannot be told from the rest: run it again",
-                                  axis));
+    throw ClientError(
+        kExitIncomplete,
+        fmt::format("the telemetry lost the first samples of the run on {}, and which of the run's "
+                    "samples came first cannot be told from the rest: run it again",
+                    axis));
   s.poll_status();
   const DaemonStatus& status = s.daemons().at(s.daemon());
   IdentifyRun& run = out.run;
@@ -605,14 +619,17 @@ DaemonIdentifyRun identify_on_daemon(const Common& c, const std::string& verb, c
     tr.units = run.units;
     run.trips.push_back(std::move(tr));
   } else if (capture.ended_early()) {
-    throw ClientError(kExitIncomplete,
-                      fmt::format("the excitation on {} ended after {} of {} samples (stopped by another client?)",
-                                  axis, capture.samples(), plan.cycles()));
+    throw ClientError(
+        kExitIncomplete,
+        fmt::format(
+            "the excitation on {} ended after {} of {} samples (stopped by another client?)", axis,
+            capture.samples(), plan.cycles()));
   }
   if (capture.lost() > 0)
-    run.warnings.push_back(fmt::format("{} telemetry samples of the run were lost: the periods holding them are "
-                                       "left out",
-                                       capture.lost()));
+    run.warnings.push_back(
+        fmt::format("{} telemetry samples of the run were lost: the periods holding them are "
+                    "left out",
+                    capture.lost()));
   return out;
 }
 
@@ -621,8 +638,9 @@ std::string select_on_daemon(const Common& c, const std::string& axis, const std
   (void)s.wait_for_daemon(s.deadline());
   const Reply r = s.command(nanoloop_msg_SELECT_CONTROLLER, axis, yaml);
   if (r.code != 0)
-    throw ClientError(kExitRejected, fmt::format("daemon '{}' rejected select-controller {} ({}): {}", s.daemon(),
-                                                 axis, code_name(r.code), r.message));
+    throw ClientError(kExitRejected,
+                      fmt::format("daemon '{}' rejected select-controller {} ({}): {}", s.daemon(),
+                                  axis, code_name(r.code), r.message));
   return fmt::format("{}: {}", s.daemon(), r.message);
 }
 
@@ -631,9 +649,12 @@ std::string select_on_daemon(const Common& c, const std::string& axis, const std
 void add_daemon_options(CLI::App& sub, Common& c) {
   registered_common(c);
   sub.fallthrough();
-  sub.footer("Without --config: on the running daemon; before or after the verb: --daemon NAME ($NANOLOOP_DAEMON), "
-             "--domain N ($NANOLOOP_DOMAIN), --timeout S, --steal REASON, --security DIR ($NANOLOOP_SECURITY). "
-             "Ctrl-C stops the excitation (bumpless) and saves nothing (exit 130).\n");
+  sub.footer(
+      "Without --config: on the running daemon; before or after the verb: --daemon NAME "
+      "($NANOLOOP_DAEMON), "
+      "--domain N ($NANOLOOP_DOMAIN), --timeout S, --steal REASON, --security DIR "
+      "($NANOLOOP_SECURITY). "
+      "Ctrl-C stops the excitation (bumpless) and saves nothing (exit 130).\n");
 }
 
 void add_telemetry_commands(CLI::App& app) {
@@ -648,10 +669,12 @@ std::shared_ptr<const DaemonRunner> daemon_runner() {
   auto c = std::make_shared<detail::Common>();
   auto r = std::make_shared<DaemonRunner>();
   r->add_options = [c](CLI::App& sub) { detail::add_daemon_options(sub, *c); };
-  r->identify = [c](const std::string& verb, const std::string& axis, const std::string& spec, ExcitationPoint point,
+  r->identify = [c](const std::string& verb, const std::string& axis, const std::string& spec,
+                    ExcitationPoint point,
                     const std::function<IdentifyProgress(const ExcitationPlan&)>& progress) {
     std::optional<DaemonIdentifyRun> out;
-    detail::run(verb.c_str(), [&] { out = detail::identify_on_daemon(*c, verb, axis, spec, point, progress); });
+    detail::run(verb.c_str(),
+                [&] { out = detail::identify_on_daemon(*c, verb, axis, spec, point, progress); });
     return std::move(*out);
   };
   r->select = [c](const std::string& verb, const std::string& axis, const std::string& yaml) {
@@ -698,10 +721,9 @@ MoveOutcome run_move(Session& s, std::mutex& session_mu, TelemetryRecorder& rec,
   }
   if (o.reply.code != 0) return o;
   if (!traj)
-    throw ClientError(
-        kExitIncomplete,
-        fmt::format("daemon '{}' accepted {}, which this client cannot measure: {}", s.daemon(),
-                    what, parse_error));
+    throw ClientError(kExitIncomplete,
+                      fmt::format("daemon '{}' accepted {}, which this client cannot measure: {}",
+                                  s.daemon(), what, parse_error));
   for (const std::string& n : dds::split_axes(m.axes)) (void)detail::axis_in(all, s, n);
   if (on_accepted) on_accepted(o.reply);
   const double window_s = traj->periodic() ? (m.for_s > 0 ? m.for_s : 6.0 / traj->freq_hz())
@@ -732,13 +754,15 @@ MoveOutcome run_move(Session& s, std::mutex& session_mu, TelemetryRecorder& rec,
     if (!k0) k0 = find_move_start(all, idx, start, n_before, traj->kind() != TrajectoryKind::kStep);
     if (k0 && all.t_s(all.size() - 1) - all.t_s(*k0) >= window_s - 1.5 * dt) break;
     if (!k0 && Clock::now() - accepted > stall + seconds(std::min(window_s, 1.0)))
-      throw ClientError(kExitIncomplete, fmt::format("daemon '{}' accepted {}, but the reference of {} did not move",
-                                                     s.daemon(), what, m.axes));
+      throw ClientError(kExitIncomplete,
+                        fmt::format("daemon '{}' accepted {}, but the reference of {} did not move",
+                                    s.daemon(), what, m.axes));
     if (stop_requested && stop_requested()) {
       // A person's "stop": the move stops where it is (a killed client, by contrast, leaves
       // the loop's trajectory running).
       stop_all();
-      throw ClientError(kExitIncomplete, fmt::format("interrupted: {} stopped on daemon '{}'", what, s.daemon()));
+      throw ClientError(kExitIncomplete,
+                        fmt::format("interrupted: {} stopped on daemon '{}'", what, s.daemon()));
     }
     if (Clock::now() - last_data > stall) {
       stalled = true;
@@ -747,7 +771,8 @@ MoveOutcome run_move(Session& s, std::mutex& session_mu, TelemetryRecorder& rec,
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
   // The telemetry stopped short of the window: measured on what came, reported below.
-  if (stalled && !k0) throw ClientError(kExitIncomplete, detail::no_telemetry(s, rec) + " (it stopped)");
+  if (stalled && !k0)
+    throw ClientError(kExitIncomplete, detail::no_telemetry(s, rec) + " (it stopped)");
   if (traj->periodic() && !m.keep_running) stop_all();
   o.result = to_simulation_result(all, idx, start, *k0, window_s, dt, *traj, rate_hz);
   SimulationResult& res = o.result;

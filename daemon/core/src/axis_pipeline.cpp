@@ -5,7 +5,8 @@
 
 namespace nanoloop::daemon {
 
-AxisPipeline::AxisPipeline(const controllers::RuntimeCoefficients& c, const AxisLimits& limits) noexcept
+AxisPipeline::AxisPipeline(const controllers::RuntimeCoefficients& c,
+                           const AxisLimits& limits) noexcept
     : controller_(c), limits_(limits), dt_s_(c.dt_s) {
   setpoint_ = clamp_range(0.0);
   reference_ = setpoint_;
@@ -21,8 +22,9 @@ void AxisPipeline::set_setpoint(double value, double velocity) noexcept {
   setpoint_velocity_ = velocity > 0.0 ? velocity : std::numeric_limits<double>::infinity();
 }
 
-void AxisPipeline::start_trajectory(const Trajectory& t, std::size_t component,
-                                    const std::array<double, Trajectory::kMaxAxes>& start_position) noexcept {
+void AxisPipeline::start_trajectory(
+    const Trajectory& t, std::size_t component,
+    const std::array<double, Trajectory::kMaxAxes>& start_position) noexcept {
   trajectory_ = t;
   trajectory_.start(start_position);
   component_ = std::min(component, Trajectory::kMaxAxes - 1);
@@ -78,7 +80,8 @@ AxisSample AxisPipeline::step(double measurement, double reference_offset) noexc
   if (trajectory_active_) ++trajectory_cycle_;
   // Slew limit: the reference moves toward the target by at most slew * dt per cycle (a
   // set-point's own velocity when that is lower; a trajectory has its own profile).
-  const double speed = trajectory_active_ ? limits_.slew_per_s : std::min(limits_.slew_per_s, setpoint_velocity_);
+  const double speed =
+      trajectory_active_ ? limits_.slew_per_s : std::min(limits_.slew_per_s, setpoint_velocity_);
   const double max_step = speed * dt_s_;
   const double next = std::clamp(wanted, reference_ - max_step, reference_ + max_step);
   AxisSample s;

@@ -5,20 +5,28 @@ namespace nanoloop::daemon {
 
 std::string_view to_string(ExcitationPoint p) noexcept {
   switch (p) {
-    case ExcitationPoint::kPlantInput: return "plant-input";
-    case ExcitationPoint::kReference: return "reference";
-    case ExcitationPoint::kOpenLoop: return "open-loop";
+    case ExcitationPoint::kPlantInput:
+      return "plant-input";
+    case ExcitationPoint::kReference:
+      return "reference";
+    case ExcitationPoint::kOpenLoop:
+      return "open-loop";
   }
   return "?";
 }
 
 std::string_view to_string(ExcitationSource s) noexcept {
   switch (s) {
-    case ExcitationSource::kNone: return "none";
-    case ExcitationSource::kTable: return "table";
-    case ExcitationSource::kSteppedSine: return "stepped-sine";
-    case ExcitationSource::kLogChirp: return "chirp";
-    case ExcitationSource::kPrbs: return "prbs";
+    case ExcitationSource::kNone:
+      return "none";
+    case ExcitationSource::kTable:
+      return "table";
+    case ExcitationSource::kSteppedSine:
+      return "stepped-sine";
+    case ExcitationSource::kLogChirp:
+      return "chirp";
+    case ExcitationSource::kPrbs:
+      return "prbs";
   }
   return "?";
 }
@@ -35,7 +43,8 @@ Excitation Excitation::from_table(const double* table, std::size_t size, std::ui
   return e;
 }
 
-Excitation Excitation::from_stepped_sine(const controllers::ident::SteppedSineGenerator& g, ExcitationPoint point,
+Excitation Excitation::from_stepped_sine(const controllers::ident::SteppedSineGenerator& g,
+                                         ExcitationPoint point,
                                          std::uint32_t fade_cycles) noexcept {
   Excitation e;
   e.source = ExcitationSource::kSteppedSine;
@@ -45,8 +54,8 @@ Excitation Excitation::from_stepped_sine(const controllers::ident::SteppedSineGe
   return e;
 }
 
-Excitation Excitation::from_chirp(const controllers::ident::LogChirpGenerator& g, ExcitationPoint point,
-                                  std::uint32_t fade_cycles) noexcept {
+Excitation Excitation::from_chirp(const controllers::ident::LogChirpGenerator& g,
+                                  ExcitationPoint point, std::uint32_t fade_cycles) noexcept {
   Excitation e;
   e.source = ExcitationSource::kLogChirp;
   e.point = point;
@@ -72,7 +81,8 @@ std::uint64_t Excitation::length() const noexcept {
     case ExcitationSource::kSteppedSine: {
       if (stepped == nullptr) return 0;
       std::uint64_t total = 0;
-      const int count = std::clamp(stepped->step_count, 0, controllers::ident::kMaxSteppedSineSteps);
+      const int count =
+          std::clamp(stepped->step_count, 0, controllers::ident::kMaxSteppedSineSteps);
       for (int i = 0; i < count; ++i) {
         const long l = stepped->steps[static_cast<std::size_t>(i)].length;
         if (l > 0) total += static_cast<std::uint64_t>(l);
@@ -101,8 +111,8 @@ bool Excitation::valid() const noexcept {
     case ExcitationSource::kLogChirp:
       break;
     case ExcitationSource::kPrbs:
-      if (prbs.order < controllers::ident::kMinPrbsOrder || prbs.order > controllers::ident::kMaxPrbsOrder ||
-          prbs.divider < 1)
+      if (prbs.order < controllers::ident::kMinPrbsOrder ||
+          prbs.order > controllers::ident::kMaxPrbsOrder || prbs.divider < 1)
         return false;
       break;
   }

@@ -28,7 +28,8 @@ std::vector<std::string_view> split(std::string_view s, char sep) {
   std::size_t start = 0;
   for (;;) {
     const std::size_t p = s.find(sep, start);
-    out.push_back(s.substr(start, p == std::string_view::npos ? std::string_view::npos : p - start));
+    out.push_back(
+        s.substr(start, p == std::string_view::npos ? std::string_view::npos : p - start));
     if (p == std::string_view::npos) break;
     start = p + 1;
   }
@@ -51,7 +52,8 @@ const std::vector<KindDoc>& kinds() {
   static const std::vector<KindDoc> k = {
       {ExcitationSource::kTable,
        "multisine",
-       "multisine:f-min=HZ,f-max=HZ,lines=L,amplitude=PEAK|rms=RMS,periods=P,period-s=S[,transient=1][,phase="
+       "multisine:f-min=HZ,f-max=HZ,lines=L,amplitude=PEAK|rms=RMS,periods=P,period-s=S[,transient="
+       "1][,phase="
        "schroeder|random|zero][,seed=1][,dense=HZ-HZ;...]",
        {{"f-min", "lowest line in Hz, > 0"},
         {"f-max", "highest line in Hz, > f-min and < rate/2"},
@@ -66,7 +68,8 @@ const std::vector<KindDoc>& kinds() {
         {"dense", "bands HZ-HZ separated by ';' in which every bin is excited"}}},
       {ExcitationSource::kSteppedSine,
        "stepped-sine",
-       "stepped-sine:f=HZ;HZ;...|f-min=HZ,f-max=HZ,lines=L,amplitude=PEAK[,settle-cycles=10][,measure-cycles=10]["
+       "stepped-sine:f=HZ;HZ;...|f-min=HZ,f-max=HZ,lines=L,amplitude=PEAK[,settle-cycles=10][,"
+       "measure-cycles=10]["
        ",blocks=4]",
        {{"f", "the frequencies in Hz, separated by ';', each > 0 and < rate/2"},
         {"f-min", "lowest frequency in Hz (with f-max and lines, instead of f)"},
@@ -74,7 +77,8 @@ const std::vector<KindDoc>& kinds() {
         {"lines", "number of log-spaced frequencies, an integer >= 1"},
         {"amplitude", "peak of the sine, > 0, in the channel's unit"},
         {"settle-cycles", "periods of each sine before measuring, an integer >= 0 (default 10)"},
-        {"measure-cycles", "periods of the sine in one measured block, an integer >= 1 (default 10)"},
+        {"measure-cycles",
+         "periods of the sine in one measured block, an integer >= 1 (default 10)"},
         {"blocks", "measured blocks per frequency, an integer >= 1 (default 4; >= 2 for a std)"}}},
       {ExcitationSource::kLogChirp,
        "chirp",
@@ -83,7 +87,8 @@ const std::vector<KindDoc>& kinds() {
         {"f1", "end frequency in Hz, > 0, != f0, < rate/2"},
         {"duration", "sweep time in s, > 0"},
         {"amplitude", "peak of d, > 0, in the channel's unit"},
-        {"segment-s", "Welch segment in s (line spacing 1/segment-s), <= duration (default duration/4)"}}},
+        {"segment-s",
+         "Welch segment in s (line spacing 1/segment-s), <= duration (default duration/4)"}}},
       {ExcitationSource::kPrbs,
        "prbs",
        "prbs:order=N,amplitude=A,periods=P[,divider=1][,transient=1][,f-min=HZ][,f-max=HZ]",
@@ -124,13 +129,18 @@ class Fields {
   }
   void add(std::string_view key, std::string_view value) {
     if (meaning(key).empty())
-      fail(fmt::format("unknown key \"{}\" for {}; its keys are {}", key, kind_.name, key_list(kind_)));
+      fail(fmt::format("unknown key \"{}\" for {}; its keys are {}", key, kind_.name,
+                       key_list(kind_)));
     if (values_.count(std::string(key)) != 0U)
       fail(fmt::format("duplicate key \"{}\"; give each key once", key));
     values_[std::string(key)] = std::string(value);
   }
-  [[nodiscard]] bool has(std::string_view key) const { return values_.count(std::string(key)) != 0U; }
-  [[nodiscard]] const std::string& text(std::string_view key) const { return values_.at(std::string(key)); }
+  [[nodiscard]] bool has(std::string_view key) const {
+    return values_.count(std::string(key)) != 0U;
+  }
+  [[nodiscard]] const std::string& text(std::string_view key) const {
+    return values_.at(std::string(key));
+  }
 
   [[nodiscard]] double number_of(std::string_view key, std::string_view text) const {
     std::string_view t = trim(text);
@@ -139,11 +149,13 @@ class Fields {
     double v = 0.0;
     const auto [end, ec] = std::from_chars(t.data(), t.data() + t.size(), v);
     if (t.empty() || end != t.data() + t.size() || ec != std::errc() || !std::isfinite(v))
-      fail(fmt::format("value \"{}\" of key \"{}\" is not a finite number; expected {}", shown, key, meaning(key)));
+      fail(fmt::format("value \"{}\" of key \"{}\" is not a finite number; expected {}", shown, key,
+                       meaning(key)));
     return v;
   }
   [[nodiscard]] double number(std::string_view key) const {
-    if (!has(key)) fail(fmt::format("missing key \"{}\" ({}); write {}", key, meaning(key), kind_.usage));
+    if (!has(key))
+      fail(fmt::format("missing key \"{}\" ({}); write {}", key, meaning(key), kind_.usage));
     return number_of(key, text(key));
   }
   [[nodiscard]] double number(std::string_view key, double fallback) const {
@@ -151,18 +163,22 @@ class Fields {
   }
   [[nodiscard]] double positive(std::string_view key) const {
     const double v = number(key);
-    if (!(v > 0.0)) fail(fmt::format("key \"{}\" = {} is not allowed; expected {}", key, text(key), meaning(key)));
+    if (!(v > 0.0))
+      fail(
+          fmt::format("key \"{}\" = {} is not allowed; expected {}", key, text(key), meaning(key)));
     return v;
   }
   [[nodiscard]] long integer(std::string_view key, long min, long max) const {
-    if (!has(key)) fail(fmt::format("missing key \"{}\" ({}); write {}", key, meaning(key), kind_.usage));
+    if (!has(key))
+      fail(fmt::format("missing key \"{}\" ({}); write {}", key, meaning(key), kind_.usage));
     return integer_of(key, min, max);
   }
   [[nodiscard]] long integer(std::string_view key, long fallback, long min, long max) const {
     return has(key) ? integer_of(key, min, max) : fallback;
   }
   void check(bool ok, std::string_view key, const std::string& why) const {
-    if (!ok) fail(fmt::format("key \"{}\" = {} is not allowed: {}", key, has(key) ? text(key) : "?", why));
+    if (!ok)
+      fail(fmt::format("key \"{}\" = {} is not allowed: {}", key, has(key) ? text(key) : "?", why));
   }
 
  private:
@@ -172,7 +188,8 @@ class Fields {
     long v = 0;
     const auto [end, ec] = std::from_chars(t.data(), t.data() + t.size(), v);
     if (t.empty() || end != t.data() + t.size() || ec != std::errc())
-      fail(fmt::format("value \"{}\" of key \"{}\" is not an integer; expected {}", text(key), key, meaning(key)));
+      fail(fmt::format("value \"{}\" of key \"{}\" is not an integer; expected {}", text(key), key,
+                       meaning(key)));
     if (v < min || v > max)
       fail(fmt::format("key \"{}\" = {} is out of range; expected {}", key, v, meaning(key)));
     return v;
@@ -196,7 +213,9 @@ auto designed(const Fields& f, F&& design) {
 std::vector<double> log_spaced(double f_min, double f_max, long n) {
   std::vector<double> out;
   for (long j = 0; j < n; ++j)
-    out.push_back(n == 1 ? f_min : f_min * std::pow(f_max / f_min, static_cast<double>(j) / static_cast<double>(n - 1)));
+    out.push_back(n == 1 ? f_min
+                         : f_min * std::pow(f_max / f_min,
+                                            static_cast<double>(j) / static_cast<double>(n - 1)));
   return out;
 }
 
@@ -209,7 +228,8 @@ std::string excitation_grammar() {
 }
 
 ExcitationPoint parse_excitation_point(const std::string& text) {
-  for (const ExcitationPoint p : {ExcitationPoint::kPlantInput, ExcitationPoint::kReference, ExcitationPoint::kOpenLoop})
+  for (const ExcitationPoint p :
+       {ExcitationPoint::kPlantInput, ExcitationPoint::kReference, ExcitationPoint::kOpenLoop})
     if (text == to_string(p)) return p;
   throw std::invalid_argument(
       fmt::format("--point \"{}\" is not one of plant-input, reference, open-loop", text));
@@ -217,7 +237,8 @@ ExcitationPoint parse_excitation_point(const std::string& text) {
 
 ExcitationPlan parse_excitation(const std::string& spec, double rate_hz) {
   if (!(rate_hz > 0.0) || !std::isfinite(rate_hz))
-    throw std::invalid_argument(fmt::format("excitation \"{}\": the loop rate {} Hz is not valid", spec, rate_hz));
+    throw std::invalid_argument(
+        fmt::format("excitation \"{}\": the loop rate {} Hz is not valid", spec, rate_hz));
   const std::string_view whole = trim(spec);
   const auto colon = whole.find(':');
   const std::string_view name = trim(whole.substr(0, colon));
@@ -228,13 +249,15 @@ ExcitationPlan parse_excitation(const std::string& spec, double rate_hz) {
     throw std::invalid_argument(fmt::format("excitation \"{}\": {} kind \"{}\"; kinds are {}", spec,
                                             name.empty() ? "no" : "unknown", name, kind_list()));
   Fields f(spec, *kind);
-  const std::string_view params = colon == std::string_view::npos ? std::string_view{} : trim(whole.substr(colon + 1));
+  const std::string_view params =
+      colon == std::string_view::npos ? std::string_view{} : trim(whole.substr(colon + 1));
   if (!params.empty()) {
     for (const std::string_view raw : split(params, ',')) {
       const std::string_view item = trim(raw);
       if (item.empty()) f.fail(fmt::format("empty parameter in the list; write {}", kind->usage));
       const auto eq = item.find('=');
-      if (eq == std::string_view::npos) f.fail(fmt::format("parameter \"{}\" has no value; write KEY=VALUE", item));
+      if (eq == std::string_view::npos)
+        f.fail(fmt::format("parameter \"{}\" has no value; write KEY=VALUE", item));
       f.add(trim(item.substr(0, eq)), trim(item.substr(eq + 1)));
     }
   }
@@ -250,8 +273,10 @@ ExcitationPlan parse_excitation(const std::string& spec, double rate_hz) {
       ms.sample_rate_hz = rate_hz;
       ms.f_min_hz = f.positive("f-min");
       ms.f_max_hz = f.positive("f-max");
-      f.check(ms.f_max_hz > ms.f_min_hz, "f-max", fmt::format("must be above f-min = {} Hz", ms.f_min_hz));
-      f.check(ms.f_max_hz < nyquist, "f-max", fmt::format("must be below half the loop rate, {} Hz", nyquist));
+      f.check(ms.f_max_hz > ms.f_min_hz, "f-max",
+              fmt::format("must be above f-min = {} Hz", ms.f_min_hz));
+      f.check(ms.f_max_hz < nyquist, "f-max",
+              fmt::format("must be below half the loop rate, {} Hz", nyquist));
       ms.lines = static_cast<int>(f.integer("lines", 1, 1000000));
       if (f.has("amplitude") == f.has("rms"))
         f.fail("give exactly one of amplitude (the peak of d) and rms");
@@ -259,22 +284,29 @@ ExcitationPlan parse_excitation(const std::string& spec, double rate_hz) {
       ms.amplitude = f.positive(f.has("rms") ? "rms" : "amplitude");
       const double period_s = f.positive("period-s");
       const double n = std::round(period_s * rate_hz);
-      f.check(n >= 8 && n <= 1e8, "period-s", fmt::format("one period must hold 8 .. 1e8 samples at {} Hz", rate_hz));
+      f.check(n >= 8 && n <= 1e8, "period-s",
+              fmt::format("one period must hold 8 .. 1e8 samples at {} Hz", rate_hz));
       ms.period_samples = static_cast<int>(n);
       f.check(ms.f_min_hz * period_s >= 0.5, "f-min",
               fmt::format("the lowest line is 1/period-s = {} Hz", 1.0 / period_s));
       p.transient_periods = static_cast<int>(f.integer("transient", 1, 0, 1000000));
       p.periods = static_cast<int>(f.integer("periods", 1, 1000000000));
       f.check(p.periods > p.transient_periods, "periods",
-              fmt::format("must be more than transient = {} (the periods discarded)", p.transient_periods));
+              fmt::format("must be more than transient = {} (the periods discarded)",
+                          p.transient_periods));
       if (f.has("phase")) {
         const std::string& ph = f.text("phase");
-        if (ph == "schroeder") ms.phase = id::MultisinePhase::kSchroeder;
-        else if (ph == "random") ms.phase = id::MultisinePhase::kRandom;
-        else if (ph == "zero") ms.phase = id::MultisinePhase::kZero;
-        else f.check(false, "phase", "expected schroeder, random or zero");
+        if (ph == "schroeder")
+          ms.phase = id::MultisinePhase::kSchroeder;
+        else if (ph == "random")
+          ms.phase = id::MultisinePhase::kRandom;
+        else if (ph == "zero")
+          ms.phase = id::MultisinePhase::kZero;
+        else
+          f.check(false, "phase", "expected schroeder, random or zero");
       }
-      ms.seed = static_cast<std::uint64_t>(f.integer("seed", 1, 0, std::numeric_limits<long>::max()));
+      ms.seed =
+          static_cast<std::uint64_t>(f.integer("seed", 1, 0, std::numeric_limits<long>::max()));
       if (f.has("dense")) {
         for (const std::string_view band : split(f.text("dense"), ';')) {
           const auto dash = band.find('-', 1);  // not a leading sign
@@ -286,7 +318,8 @@ ExcitationPlan parse_excitation(const std::string& spec, double rate_hz) {
                   fmt::format("band \"{}\": need 0 < low < high < {} Hz", band, nyquist));
           const auto k0 = static_cast<int>(std::ceil(lo * period_s - 1e-9));
           const auto k1 = static_cast<int>(std::floor(hi * period_s + 1e-9));
-          for (int k = std::max(k0, 1); k <= k1 && k < ms.period_samples / 2; ++k) ms.extra_bins.push_back(k);
+          for (int k = std::max(k0, 1); k <= k1 && k < ms.period_samples / 2; ++k)
+            ms.extra_bins.push_back(k);
         }
       }
       p.multisine = designed(f, [&] { return id::design_multisine(ms); });
@@ -298,10 +331,10 @@ ExcitationPlan parse_excitation(const std::string& spec, double rate_hz) {
     case ExcitationSource::kSteppedSine: {
       id::SteppedSineSpec ss;
       ss.sample_rate_hz = rate_hz;
-      if (f.has("f") == f.has("f-min"))
-        f.fail("give either f=HZ;HZ;... or f-min, f-max and lines");
+      if (f.has("f") == f.has("f-min")) f.fail("give either f=HZ;HZ;... or f-min, f-max and lines");
       if (f.has("f")) {
-        for (const std::string_view v : split(f.text("f"), ';')) ss.frequencies_hz.push_back(f.number_of("f", v));
+        for (const std::string_view v : split(f.text("f"), ';'))
+          ss.frequencies_hz.push_back(f.number_of("f", v));
       } else {
         const double lo = f.positive("f-min"), hi = f.positive("f-max");
         f.check(hi >= lo, "f-max", fmt::format("must be at least f-min = {} Hz", lo));
@@ -326,9 +359,11 @@ ExcitationPlan parse_excitation(const std::string& spec, double rate_hz) {
       cs.amplitude = f.positive("amplitude");
       p.chirp = designed(f, [&] { return id::design_log_chirp(cs); });
       const double seg_s = f.has("segment-s") ? f.positive("segment-s") : cs.duration_s / 4.0;
-      f.check(seg_s <= cs.duration_s, "segment-s", fmt::format("must be at most duration = {} s", cs.duration_s));
+      f.check(seg_s <= cs.duration_s, "segment-s",
+              fmt::format("must be at most duration = {} s", cs.duration_s));
       p.segment_samples = static_cast<int>(std::lround(seg_s * rate_hz));
-      f.check(p.segment_samples >= 8, "segment-s", fmt::format("a segment must hold at least 8 samples at {} Hz", rate_hz));
+      f.check(p.segment_samples >= 8, "segment-s",
+              fmt::format("a segment must hold at least 8 samples at {} Hz", rate_hz));
       p.amplitude_peak = cs.amplitude;
       break;
     }
@@ -341,18 +376,21 @@ ExcitationPlan parse_excitation(const std::string& spec, double rate_hz) {
       p.transient_periods = static_cast<int>(f.integer("transient", 1, 0, 1000000));
       p.periods = static_cast<int>(f.integer("periods", 1, 1000000000));
       f.check(p.periods > p.transient_periods, "periods",
-              fmt::format("must be more than transient = {} (the periods discarded)", p.transient_periods));
+              fmt::format("must be more than transient = {} (the periods discarded)",
+                          p.transient_periods));
       p.period_samples = p.prbs.period_samples();
       const double df = rate_hz / static_cast<double>(p.period_samples);
       const double f_lo = f.number("f-min", df);
       const double f_hi = f.number("f-max", 0.4 * rate_hz / ps.divider);
       f.check(f_lo > 0, "f-min", "must be > 0");
-      f.check(f_hi > f_lo && f_hi < nyquist, "f-max", fmt::format("must be above f-min and below {} Hz", nyquist));
+      f.check(f_hi > f_lo && f_hi < nyquist, "f-max",
+              fmt::format("must be above f-min and below {} Hz", nyquist));
       for (long k = 1; k < p.period_samples / 2; ++k) {
         const double fk = static_cast<double>(k) * df;
         if (fk >= f_lo - 1e-9 * df && fk <= f_hi + 1e-9 * df) p.bins.push_back(static_cast<int>(k));
       }
-      f.check(!p.bins.empty(), "f-max", fmt::format("no bin of the period (spacing {} Hz) lies in f-min..f-max", df));
+      f.check(!p.bins.empty(), "f-max",
+              fmt::format("no bin of the period (spacing {} Hz) lies in f-min..f-max", df));
       p.amplitude_peak = ps.amplitude;
       break;
     }
@@ -377,10 +415,12 @@ std::uint64_t ExcitationPlan::cycles() const noexcept {
   return 0;
 }
 
-Excitation ExcitationPlan::excitation(ExcitationPoint point, std::uint32_t fade_cycles) const noexcept {
+Excitation ExcitationPlan::excitation(ExcitationPoint point,
+                                      std::uint32_t fade_cycles) const noexcept {
   switch (source) {
     case ExcitationSource::kTable:
-      return Excitation::from_table(multisine.table.data(), multisine.table.size(), cycles(), point, fade_cycles);
+      return Excitation::from_table(multisine.table.data(), multisine.table.size(), cycles(), point,
+                                    fade_cycles);
     case ExcitationSource::kSteppedSine:
       return Excitation::from_stepped_sine(stepped.generator, point, fade_cycles);
     case ExcitationSource::kLogChirp:
@@ -396,21 +436,27 @@ Excitation ExcitationPlan::excitation(ExcitationPoint point, std::uint32_t fade_
 std::string ExcitationPlan::describe() const {
   switch (source) {
     case ExcitationSource::kTable:
-      return fmt::format("multisine, {} lines {:.6g}..{:.6g} Hz, peak {:.4g} (rms {:.4g}, crest factor {:.2f}), {} periods of "
-                         "{:.6g} s ({} discarded)",
-                         multisine.bins.size(), multisine.freqs_hz.front(), multisine.freqs_hz.back(), multisine.peak,
-                         multisine.rms, multisine.crest_factor, periods, multisine.period_s(), transient_periods);
+      return fmt::format(
+          "multisine, {} lines {:.6g}..{:.6g} Hz, peak {:.4g} (rms {:.4g}, crest factor {:.2f}), "
+          "{} periods of "
+          "{:.6g} s ({} discarded)",
+          multisine.bins.size(), multisine.freqs_hz.front(), multisine.freqs_hz.back(),
+          multisine.peak, multisine.rms, multisine.crest_factor, periods, multisine.period_s(),
+          transient_periods);
     case ExcitationSource::kSteppedSine:
-      return fmt::format("stepped sine, {} frequencies {:.6g}..{:.6g} Hz, peak {:.4g}, {:.6g} s", stepped.steps.size(),
-                         stepped.steps.front().f_hz, stepped.steps.back().f_hz, stepped.amplitude, duration_s());
+      return fmt::format("stepped sine, {} frequencies {:.6g}..{:.6g} Hz, peak {:.4g}, {:.6g} s",
+                         stepped.steps.size(), stepped.steps.front().f_hz,
+                         stepped.steps.back().f_hz, stepped.amplitude, duration_s());
     case ExcitationSource::kLogChirp:
-      return fmt::format("log chirp, {:.6g} -> {:.6g} Hz in {:.6g} s, peak {:.4g}, Welch segments of {:.6g} s",
-                         chirp.frequency_hz(0, rate_hz), chirp.frequency_hz(chirp.samples, rate_hz), duration_s(),
-                         chirp.amplitude, segment_samples / rate_hz);
+      return fmt::format(
+          "log chirp, {:.6g} -> {:.6g} Hz in {:.6g} s, peak {:.4g}, Welch segments of {:.6g} s",
+          chirp.frequency_hz(0, rate_hz), chirp.frequency_hz(chirp.samples, rate_hz), duration_s(),
+          chirp.amplitude, segment_samples / rate_hz);
     case ExcitationSource::kPrbs:
-      return fmt::format("PRBS order {}, divider {}, +-{:.4g}, {} periods of {:.6g} s ({} discarded), {} bins", prbs.order,
-                         prbs.divider, prbs.amplitude, periods, static_cast<double>(period_samples) / rate_hz,
-                         transient_periods, bins.size());
+      return fmt::format(
+          "PRBS order {}, divider {}, +-{:.4g}, {} periods of {:.6g} s ({} discarded), {} bins",
+          prbs.order, prbs.divider, prbs.amplitude, periods,
+          static_cast<double>(period_samples) / rate_hz, transient_periods, bins.size());
     case ExcitationSource::kNone:
       break;
   }
@@ -421,17 +467,22 @@ std::string ExcitationPlan::progress(std::uint64_t samples_done) const {
   switch (source) {
     case ExcitationSource::kTable:
     case ExcitationSource::kPrbs: {
-      const std::uint64_t k = std::min<std::uint64_t>(samples_done / static_cast<std::uint64_t>(period_samples) + 1,
-                                                      static_cast<std::uint64_t>(periods));
+      const std::uint64_t k =
+          std::min<std::uint64_t>(samples_done / static_cast<std::uint64_t>(period_samples) + 1,
+                                  static_cast<std::uint64_t>(periods));
       return fmt::format("period {} of {}", k, periods);
     }
     case ExcitationSource::kSteppedSine: {
       std::size_t j = 0;
-      while (j + 1 < stepped.steps.size() && static_cast<long>(samples_done) >= stepped.steps[j].end()) ++j;
-      return fmt::format("frequency {} of {} ({:.6g} Hz)", j + 1, stepped.steps.size(), stepped.steps[j].f_hz);
+      while (j + 1 < stepped.steps.size() &&
+             static_cast<long>(samples_done) >= stepped.steps[j].end())
+        ++j;
+      return fmt::format("frequency {} of {} ({:.6g} Hz)", j + 1, stepped.steps.size(),
+                         stepped.steps[j].f_hz);
     }
     case ExcitationSource::kLogChirp:
-      return fmt::format("{:.2f} of {:.2f} s", static_cast<double>(samples_done) / rate_hz, duration_s());
+      return fmt::format("{:.2f} of {:.2f} s", static_cast<double>(samples_done) / rate_hz,
+                         duration_s());
     case ExcitationSource::kNone:
       break;
   }

@@ -10,23 +10,34 @@ namespace nanoloop::daemon {
 
 std::string_view to_string(AxisState s) noexcept {
   switch (s) {
-    case AxisState::kDisabled: return "DISABLED";
-    case AxisState::kArmed: return "ARMED";
-    case AxisState::kRunning: return "RUNNING";
-    case AxisState::kFault: return "FAULT";
+    case AxisState::kDisabled:
+      return "DISABLED";
+    case AxisState::kArmed:
+      return "ARMED";
+    case AxisState::kRunning:
+      return "RUNNING";
+    case AxisState::kFault:
+      return "FAULT";
   }
   return "?";
 }
 
 std::string_view to_string(FaultCause c) noexcept {
   switch (c) {
-    case FaultCause::kNone: return "none";
-    case FaultCause::kSensor: return "sensor";
-    case FaultCause::kFollowingError: return "following_error";
-    case FaultCause::kSaturation: return "saturation";
-    case FaultCause::kOverrun: return "overrun";
-    case FaultCause::kBackend: return "backend";
-    case FaultCause::kPlausibility: return "plausibility";
+    case FaultCause::kNone:
+      return "none";
+    case FaultCause::kSensor:
+      return "sensor";
+    case FaultCause::kFollowingError:
+      return "following_error";
+    case FaultCause::kSaturation:
+      return "saturation";
+    case FaultCause::kOverrun:
+      return "overrun";
+    case FaultCause::kBackend:
+      return "backend";
+    case FaultCause::kPlausibility:
+      return "plausibility";
   }
   return "?";
 }
@@ -39,22 +50,25 @@ std::string channel_list(std::span<const hal::ChannelInfo> channels) {
 }
 }  // namespace
 
-LoopCore::LoopCore(const LoopSetup& setup, hal::Backend& backend) : LoopCore(setup, backend, Options{}) {}
+LoopCore::LoopCore(const LoopSetup& setup, hal::Backend& backend)
+    : LoopCore(setup, backend, Options{}) {}
 
 LoopCore::LoopCore(const LoopSetup& setup, hal::Backend& backend, const Options& options)
     : backend_(&backend), options_(options), period_s_(setup.period_s()) {
   if (setup.axes.size() > kMaxAxes)
-    throw std::invalid_argument(fmt::format("{}: {} axes configured, at most {} are supported", setup.source,
-                                            setup.axes.size(), kMaxAxes));
+    throw std::invalid_argument(fmt::format("{}: {} axes configured, at most {} are supported",
+                                            setup.source, setup.axes.size(), kMaxAxes));
   for (const AxisSetup& a : setup.axes) {
     const auto in = hal::find_channel(backend.inputs(), a.sensor);
     if (!in)
-      throw std::invalid_argument(fmt::format("{}: axes.{}.sensor: '{}' is not an input channel of the {} backend (inputs: {})",
-                                              setup.source, a.name, a.sensor, backend.kind(), channel_list(backend.inputs())));
+      throw std::invalid_argument(fmt::format(
+          "{}: axes.{}.sensor: '{}' is not an input channel of the {} backend (inputs: {})",
+          setup.source, a.name, a.sensor, backend.kind(), channel_list(backend.inputs())));
     const auto out = hal::find_channel(backend.outputs(), a.actuator);
     if (!out)
-      throw std::invalid_argument(fmt::format("{}: axes.{}.actuator: '{}' is not an output channel of the {} backend (outputs: {})",
-                                              setup.source, a.name, a.actuator, backend.kind(), channel_list(backend.outputs())));
+      throw std::invalid_argument(fmt::format(
+          "{}: axes.{}.actuator: '{}' is not an output channel of the {} backend (outputs: {})",
+          setup.source, a.name, a.actuator, backend.kind(), channel_list(backend.outputs())));
     Axis ax;
     ax.name = a.name;
     ax.sensor = *in;
@@ -63,14 +77,18 @@ LoopCore::LoopCore(const LoopSetup& setup, hal::Backend& backend, const Options&
     ax.safe_output = a.safe_output;
     ax.output = a.safe_output;
     ax.following_error_max = a.following_error_max;
-    ax.saturation_max_cycles = a.saturation_max_s > 0 ? static_cast<std::uint64_t>(std::ceil(a.saturation_max_s * setup.rate_hz)) : 0;
+    ax.saturation_max_cycles =
+        a.saturation_max_s > 0
+            ? static_cast<std::uint64_t>(std::ceil(a.saturation_max_s * setup.rate_hz))
+            : 0;
     ax.stale_max_cycles = static_cast<std::uint64_t>(a.stale_max_cycles);
     ax.state = options.start_running ? AxisState::kRunning : AxisState::kDisabled;
     if (a.plausibility.enabled()) ax.monitor = InnovationMonitor(a.plausibility, a.safe_output);
     axes_.push_back(std::move(ax));
   }
   max_consecutive_overruns_ = static_cast<std::uint64_t>(setup.max_consecutive_overruns);
-  stop_cycles_ = std::max<std::uint64_t>(1, static_cast<std::uint64_t>(std::llround(options.stop_ramp_s * setup.rate_hz)));
+  stop_cycles_ = std::max<std::uint64_t>(
+      1, static_cast<std::uint64_t>(std::llround(options.stop_ramp_s * setup.rate_hz)));
   inputs_.resize(backend.inputs().size());
   outputs_.assign(backend.outputs().size(), 0.0);
   for (const Axis& a : axes_) outputs_[a.actuator] = a.safe_output;
@@ -83,14 +101,18 @@ std::size_t LoopCore::axis_index(const std::string& name) const {
     if (axes_[i].name == name) return i;
     names += (names.empty() ? "" : ", ") + axes_[i].name;
   }
-  throw std::invalid_argument(fmt::format("no axis '{}' in the configuration (axes: {})", name, names));
+  throw std::invalid_argument(
+      fmt::format("no axis '{}' in the configuration (axes: {})", name, names));
 }
 
-double LoopCore::measurement(std::size_t i) const noexcept { return inputs_[axes_[i].sensor].value; }
+double LoopCore::measurement(std::size_t i) const noexcept {
+  return inputs_[axes_[i].sensor].value;
+}
 
 void LoopCore::apply(const Command& c) noexcept {
   record_.last_command_id = c.id;
-  if (c.kind == Command::Kind::kStartExcitation && c.axis < axes_.size()) ++axes_[c.axis].excitation_starts;
+  if (c.kind == Command::Kind::kStartExcitation && c.axis < axes_.size())
+    ++axes_[c.axis].excitation_starts;
   if (c.axis >= axes_.size() || stopping_) {
     ++counters_.commands_ignored;
     return;
@@ -132,7 +154,8 @@ void LoopCore::apply(const Command& c) noexcept {
       break;
     case Command::Kind::kTrajectory: {
       const bool two = c.trajectory.axis_count() == 2;
-      ok = running && (!two || (c.axis2 < axes_.size() && c.axis2 != c.axis && axes_[c.axis2].state == AxisState::kRunning));
+      ok = running && (!two || (c.axis2 < axes_.size() && c.axis2 != c.axis &&
+                                axes_[c.axis2].state == AxisState::kRunning));
       if (ok) {
         std::array<double, Trajectory::kMaxAxes> start{a.pipeline.reference(), 0.0};
         if (two) start[1] = axes_[c.axis2].pipeline.reference();
@@ -161,7 +184,8 @@ void LoopCore::apply(const Command& c) noexcept {
     case Command::Kind::kStartExcitation: {
       const controllers::OutputLimits& lim = a.pipeline.controller().coefficients().limits;
       const bool bounded = std::isfinite(lim.min) && std::isfinite(lim.max);
-      ok = running && (c.excitation.point != ExcitationPoint::kOpenLoop || bounded) && a.excitation.start(c.excitation);
+      ok = running && (c.excitation.point != ExcitationPoint::kOpenLoop || bounded) &&
+           a.excitation.start(c.excitation);
       if (ok) a.open_loop_hold = a.output;
       break;
     }
@@ -173,8 +197,8 @@ void LoopCore::apply(const Command& c) noexcept {
       // Only for the periodic trajectory running now, and only a table of exactly its period.
       const Trajectory& t = a.pipeline.trajectory();
       const double periods = static_cast<double>(c.feedforward.size) * t.freq_hz() * period_s_;
-      ok = running && a.pipeline.trajectory_active() && t.periodic() && std::abs(periods - 1.0) <= 1e-9 &&
-           a.feedforward.set(c.feedforward);
+      ok = running && a.pipeline.trajectory_active() && t.periodic() &&
+           std::abs(periods - 1.0) <= 1e-9 && a.feedforward.set(c.feedforward);
       break;
     }
     case Command::Kind::kClearFeedforward:
@@ -182,8 +206,10 @@ void LoopCore::apply(const Command& c) noexcept {
       a.feedforward.clear();
       break;
   }
-  if (ok) ++counters_.commands_applied;
-  else ++counters_.commands_ignored;
+  if (ok)
+    ++counters_.commands_applied;
+  else
+    ++counters_.commands_ignored;
 }
 
 void LoopCore::request_stop() noexcept {
@@ -220,8 +246,10 @@ double LoopCore::run_axis(Axis& a, const hal::Sample& s, AxisRecord& r) noexcept
   const bool sensor_ok = s.status == hal::SampleStatus::ok;
   const bool plausible = a.monitor.model().enabled();
   if (plausible) {
-    if (sensor_ok) (void)a.monitor.measure(s.value);
-    else a.monitor.bad();
+    if (sensor_ok)
+      (void)a.monitor.measure(s.value);
+    else
+      a.monitor.bad();
   }
   if (sensor_ok) {
     a.last_good_measurement = s.value;
@@ -233,8 +261,10 @@ double LoopCore::run_axis(Axis& a, const hal::Sample& s, AxisRecord& r) noexcept
   }
   const bool active = a.state == AxisState::kArmed || a.state == AxisState::kRunning;
   if (active && a.bad_sensor_cycles > a.stale_max_cycles)
-    trip(a, FaultCause::kSensor, static_cast<double>(a.bad_sensor_cycles), static_cast<double>(a.stale_max_cycles));
-  if (a.state == AxisState::kArmed && a.good_sensor_cycles >= static_cast<std::uint64_t>(options_.arm_cycles)) {
+    trip(a, FaultCause::kSensor, static_cast<double>(a.bad_sensor_cycles),
+         static_cast<double>(a.stale_max_cycles));
+  if (a.state == AxisState::kArmed &&
+      a.good_sensor_cycles >= static_cast<std::uint64_t>(options_.arm_cycles)) {
     // Bumpless start: the reference is where the axis is, the controller outputs the safe value.
     a.pipeline.hold(a.last_good_measurement, a.safe_output);
     a.saturated_cycles = 0;
@@ -244,8 +274,13 @@ double LoopCore::run_axis(Axis& a, const hal::Sample& s, AxisRecord& r) noexcept
   if (a.state != AxisState::kRunning) {
     // The error as the loop would see it, also while it does not act on it (after a trip it
     // shows how far the axis is from where it was meant to be).
-    r.sample = AxisSample{a.pipeline.reference(), s.value, a.pipeline.reference() - a.last_good_measurement,
-                          a.safe_output, false, false, 0.0};
+    r.sample = AxisSample{a.pipeline.reference(),
+                          s.value,
+                          a.pipeline.reference() - a.last_good_measurement,
+                          a.safe_output,
+                          false,
+                          false,
+                          0.0};
     return a.safe_output;
   }
   // A bad sample (within the stale allowance) never reaches the controller: it sees the last
@@ -263,10 +298,13 @@ double LoopCore::run_axis(Axis& a, const hal::Sample& s, AxisRecord& r) noexcept
     out.output = std::clamp(raw, lim.min, lim.max);
     out.saturated = out.output != raw;
   } else {
-    out = a.pipeline.step(a.last_good_measurement, exciting && point == ExcitationPoint::kReference ? d : 0.0);
-    // The feedforward table's sample for this trajectory sample (feedforward.hpp): u = [C(r - y) + ff[k]].
+    out = a.pipeline.step(a.last_good_measurement,
+                          exciting && point == ExcitationPoint::kReference ? d : 0.0);
+    // The feedforward table's sample for this trajectory sample (feedforward.hpp): u = [C(r - y) +
+    // ff[k]].
     if (a.feedforward.engaged() && !a.pipeline.trajectory_active()) a.feedforward.clear();
-    const double ff = a.feedforward.engaged() ? a.feedforward.next(a.pipeline.last_trajectory_index()) : 0.0;
+    const double ff =
+        a.feedforward.engaged() ? a.feedforward.next(a.pipeline.last_trajectory_index()) : 0.0;
     const double dp = exciting && point == ExcitationPoint::kPlantInput ? d : 0.0;
     if ((exciting && point == ExcitationPoint::kPlantInput) || a.feedforward.active_id() != 0) {
       const double raw = out.output + dp + ff;
@@ -308,8 +346,9 @@ void LoopCore::step(std::int64_t due_ns) noexcept {
   // A backend that reports a slow cycle (a late DAQ, an injected slow_cycle fault) counts like
   // an overrun of the timer: either, N times in a row, trips.
   slow_cycles_ = record_.read.slow_cycle ? slow_cycles_ + 1 : 0;
-  const bool overrun_trip = max_consecutive_overruns_ > 0 &&
-                            (consecutive_overruns_ >= max_consecutive_overruns_ || slow_cycles_ >= max_consecutive_overruns_);
+  const bool overrun_trip =
+      max_consecutive_overruns_ > 0 && (consecutive_overruns_ >= max_consecutive_overruns_ ||
+                                        slow_cycles_ >= max_consecutive_overruns_);
   for (std::size_t i = 0; i < axes_.size(); ++i) {
     Axis& a = axes_[i];
     AxisRecord& r = record_.axes[i];
@@ -319,7 +358,8 @@ void LoopCore::step(std::int64_t due_ns) noexcept {
       a.trip.backend = record_.read.error;
     }
     if (active && overrun_trip && a.state != AxisState::kFault)
-      trip(a, FaultCause::kOverrun, static_cast<double>(std::max(consecutive_overruns_, slow_cycles_)),
+      trip(a, FaultCause::kOverrun,
+           static_cast<double>(std::max(consecutive_overruns_, slow_cycles_)),
            static_cast<double>(max_consecutive_overruns_));
     const hal::Sample& s = inputs_[a.sensor];
     r.sensor = s.status;
@@ -332,14 +372,16 @@ void LoopCore::step(std::int64_t due_ns) noexcept {
       // its checks would only trip on the ramp itself). The output ramps from where it was when
       // the stop came to the safe value; then the axis is DISABLED. A FAULT stays a FAULT.
       a.excitation.abort();
-      const double f = std::min(1.0, static_cast<double>(stop_cycle_ + 1) / static_cast<double>(stop_cycles_));
+      const double f =
+          std::min(1.0, static_cast<double>(stop_cycle_ + 1) / static_cast<double>(stop_cycles_));
       u = a.stop_from + (a.safe_output - a.stop_from) * f;
       if (a.state == AxisState::kRunning || a.state == AxisState::kArmed) {
         a.pipeline.reset_controller();
         if (f >= 1.0) a.state = AxisState::kDisabled;
       }
       const double used = s.status == hal::SampleStatus::ok ? s.value : a.last_good_measurement;
-      r.sample = AxisSample{a.pipeline.reference(), s.value, a.pipeline.reference() - used, u, false, false, 0.0};
+      r.sample = AxisSample{
+          a.pipeline.reference(), s.value, a.pipeline.reference() - used, u, false, false, 0.0};
     }
     a.output = u;
     outputs_[a.actuator] = u;

@@ -1,11 +1,7 @@
 // The design-time side of trajectories: the grammar as data, the validated factories and the
 // SPEC parser. They throw std::invalid_argument; nothing here runs on the RT thread (the RT side,
 // sample() and friends, is trajectory.cpp).
-#include "nanoloop/daemon/trajectory.hpp"
-
 #include <fmt/format.h>
-
-#include "nanoloop/hal/parse.hpp"
 
 #include <algorithm>
 #include <charconv>
@@ -17,9 +13,11 @@
 #include <system_error>
 #include <vector>
 
+#include "nanoloop/daemon/trajectory.hpp"
+#include "nanoloop/hal/parse.hpp"
+
 namespace nanoloop::daemon {
 namespace {
-
 
 // --- the grammar as data: the factories and the parser check against the same table --------
 
@@ -142,7 +140,6 @@ std::vector<std::string_view> split(std::string_view s, char sep) {
     s.remove_prefix(pos + 1);
   }
 }
-
 
 }  // namespace
 

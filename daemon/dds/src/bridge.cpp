@@ -76,9 +76,13 @@ struct Bridge::Telemetry {
     s.due_ns = static_cast<std::uint64_t>(r.due_ns);
     for (std::size_t i = 0; i < axes; ++i) {
       const AxisRecord& a = r.axes[i];
-      s.axes._buffer[i] = {a.sample.reference, a.sample.measurement, a.sample.error,
-                           a.sample.output, static_cast<std::uint8_t>(a.state),
-                           a.sample.excitation, a.excitation_active};
+      s.axes._buffer[i] = {a.sample.reference,
+                           a.sample.measurement,
+                           a.sample.error,
+                           a.sample.output,
+                           static_cast<std::uint8_t>(a.state),
+                           a.sample.excitation,
+                           a.excitation_active};
     }
   }
 };
@@ -96,8 +100,8 @@ Bridge::Bridge(const Config& config, RtLoop& loop, CommandProducer& producer, Br
                                             options_.telemetry_decimation));
   if (options_.telemetry_batch < 0 ||
       static_cast<std::size_t>(options_.telemetry_batch) > kMaxBatch)
-    throw std::invalid_argument(fmt::format(
-        "telemetry batch {} is not allowed (0..{}, 0: 10 ms)", options_.telemetry_batch, kMaxBatch));
+    throw std::invalid_argument(fmt::format("telemetry batch {} is not allowed (0..{}, 0: 10 ms)",
+                                            options_.telemetry_batch, kMaxBatch));
   batch_ = options_.telemetry_batch > 0
                ? options_.telemetry_batch
                : std::min(static_cast<int>(kMaxBatch),

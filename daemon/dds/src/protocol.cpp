@@ -3,8 +3,8 @@
 #include <fmt/format.h>
 
 #include <algorithm>
-#include <cstring>
 #include <cmath>
+#include <cstring>
 
 #include "nanoloop/hal/parse.hpp"
 
@@ -20,12 +20,18 @@ std::string sanitize(std::string_view text, std::size_t max) {
   for (std::size_t i = 0; i < in.size();) {
     const auto c = static_cast<unsigned char>(in[i]);
     if (c < 0x80) {
-      if (c == '\n') out += "\\n";
-      else if (c == '\t') out += "\\t";
-      else if (c == '\r') out += "\\r";
-      else if (c == 0x1b) out += "\\e";
-      else if (c < 0x20 || c == 0x7f) hex(c);
-      else out += static_cast<char>(c);
+      if (c == '\n')
+        out += "\\n";
+      else if (c == '\t')
+        out += "\\t";
+      else if (c == '\r')
+        out += "\\r";
+      else if (c == 0x1b)
+        out += "\\e";
+      else if (c < 0x20 || c == 0x7f)
+        hex(c);
+      else
+        out += static_cast<char>(c);
       ++i;
       continue;
     }
@@ -56,8 +62,8 @@ std::string sanitize(std::string_view text, std::size_t max) {
 
 void put(char* dst, std::size_t capacity, std::string_view s, std::string_view what) {
   if (s.size() + 1 > capacity)
-    throw std::length_error(fmt::format("{}: {} bytes is too long (at most {})", what, s.size(),
-                                        capacity - 1));
+    throw std::length_error(
+        fmt::format("{}: {} bytes is too long (at most {})", what, s.size(), capacity - 1));
   std::memcpy(dst, s.data(), s.size());
   dst[s.size()] = '\0';
 }
@@ -177,7 +183,8 @@ std::vector<KeyValue> parse_key_values(std::string_view args, std::string_view w
     i = j;
     const auto eq = token.find('=');
     if (eq == std::string_view::npos || eq == 0 || eq + 1 == token.size())
-      throw Rejection(ReplyCode::kMalformed, fmt::format("{}: '{}' is not key=value", what, sanitize(token)));
+      throw Rejection(ReplyCode::kMalformed,
+                      fmt::format("{}: '{}' is not key=value", what, sanitize(token)));
     KeyValue kv{std::string(token.substr(0, eq)), std::string(token.substr(eq + 1))};
     for (const KeyValue& o : out)
       if (o.key == kv.key)
@@ -191,7 +198,8 @@ std::vector<KeyValue> parse_key_values(std::string_view args, std::string_view w
 double parse_number(std::string_view text, std::string_view what) {
   const hal::ParsedNumber v = hal::parse_decimal(hal::trim(text));
   if (v.status == hal::NumberStatus::kMalformed || v.status == hal::NumberStatus::kOutOfRange)
-    throw Rejection(ReplyCode::kMalformed, fmt::format("{}: '{}' is not a number", what, sanitize(text)));
+    throw Rejection(ReplyCode::kMalformed,
+                    fmt::format("{}: '{}' is not a number", what, sanitize(text)));
   check_finite(v.value, what);
   return v.value;
 }
@@ -232,8 +240,9 @@ LimitsArgs parse_limits_args(std::string_view args, std::string_view what) {
                         fmt::format("{}: slew {} is not allowed (> 0)", what, s));
       l.slew_per_s = s;
     } else {
-      throw Rejection(ReplyCode::kMalformed,
-                      fmt::format("{}: unknown key '{}' (allowed: reference, slew)", what, sanitize(kv.key)));
+      throw Rejection(
+          ReplyCode::kMalformed,
+          fmt::format("{}: unknown key '{}' (allowed: reference, slew)", what, sanitize(kv.key)));
     }
   }
   return l;
@@ -254,11 +263,12 @@ std::vector<std::string> split_axes(std::string_view axes) {
     const std::string_view name = trim(axes.substr(
         start, comma == std::string_view::npos ? std::string_view::npos : comma - start));
     if (name.empty())
-      throw Rejection(ReplyCode::kMalformed, fmt::format("axes '{}': an axis name is empty", sanitize(axes)));
+      throw Rejection(ReplyCode::kMalformed,
+                      fmt::format("axes '{}': an axis name is empty", sanitize(axes)));
     for (const std::string& o : out)
       if (o == name)
-        throw Rejection(ReplyCode::kMalformed,
-                        fmt::format("axes '{}': axis '{}' is given twice", sanitize(axes), sanitize(name)));
+        throw Rejection(ReplyCode::kMalformed, fmt::format("axes '{}': axis '{}' is given twice",
+                                                           sanitize(axes), sanitize(name)));
     out.emplace_back(name);
     if (comma == std::string_view::npos) break;
     start = comma + 1;

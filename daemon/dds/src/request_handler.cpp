@@ -55,21 +55,23 @@ void apply_tune(ControllerSpec& spec, const std::string& what, const KeyValue& k
   const std::string method = spec.method();
   const ControllerParam* p = find_tune_param(method, kv.key);
   if (p == nullptr)
-    throw Rejection(ReplyCode::kBadTune, fmt::format("{}: '{}' is not a {} parameter (allowed: {})", what, kv.key,
-                                                     method, fmt::join(tune_keys(method), ", ")));
+    throw Rejection(ReplyCode::kBadTune,
+                    fmt::format("{}: '{}' is not a {} parameter (allowed: {})", what, kv.key,
+                                method, fmt::join(tune_keys(method), ", ")));
   const ParamRef ref = p->ref(spec);
   if (p->kind == ParamKind::kFlag) {
     const std::optional<bool> b = hal::parse_bool(kv.value);
     if (!b)
-      throw Rejection(ReplyCode::kMalformed,
-                      fmt::format("{}: {} '{}' is not allowed (true or false)", what, kv.key, kv.value));
+      throw Rejection(
+          ReplyCode::kMalformed,
+          fmt::format("{}: {} '{}' is not allowed (true or false)", what, kv.key, kv.value));
     *std::get<bool*>(ref) = *b;
     return;
   }
   const double v = parse_number(kv.value, fmt::format("{}: {}", what, kv.key));
   if (!satisfies(p->constraint, v))
-    throw Rejection(ReplyCode::kBadTune,
-                    fmt::format("{}: {} {} is not allowed ({})", what, kv.key, v, allowed_text(p->constraint)));
+    throw Rejection(ReplyCode::kBadTune, fmt::format("{}: {} {} is not allowed ({})", what, kv.key,
+                                                     v, allowed_text(p->constraint)));
   *std::get<double*>(ref) = v;
 }
 
@@ -157,7 +159,8 @@ std::optional<Outcome> RequestHandler::on_command(const nanoloop_msg_Command& c,
 
 Outcome RequestHandler::run_deferred(const DeferredCommand& d) {
   return judge([&] {
-    if (d.kind == nanoloop_msg_START_EXCITATION) return start_excitation(d.axis, d.args, d.request_id);
+    if (d.kind == nanoloop_msg_START_EXCITATION)
+      return start_excitation(d.axis, d.args, d.request_id);
     return d.kind == nanoloop_msg_TUNE ? tune(d.axis, d.args, d.request_id, d.force)
                                        : select_controller(d.axis, d.args, d.request_id, d.force);
   });
@@ -195,9 +198,10 @@ void RequestHandler::expire_lease() {
     if (lease_ && now_() >= lease_->expires) gone = std::exchange(lease_, std::nullopt);
   }
   if (gone)
-    lease_log(fmt::format("control lease of {} expired: not renewed for {} ms (its client died or "
-                          "lost the network); nothing in the loop changed",
-                          holder_text(*gone), kLeaseDuration.count()));
+    lease_log(
+        fmt::format("control lease of {} expired: not renewed for {} ms (its client died or "
+                    "lost the network); nothing in the loop changed",
+                    holder_text(*gone), kLeaseDuration.count()));
 }
 
 std::optional<LeaseHolder> RequestHandler::lease() const {
@@ -218,7 +222,8 @@ void RequestHandler::require_lease(const std::string& client, const std::string&
     reject(ReplyCode::kLeased,
            fmt::format("{}: needs the control lease, and this client ({}) does not hold it: "
                        "acquire it first (the nanoloop client does)",
-                       what, client.empty() ? std::string("no client id") : sanitize(client, kMaxName)));
+                       what,
+                       client.empty() ? std::string("no client id") : sanitize(client, kMaxName)));
 }
 
 Outcome RequestHandler::lease_command(const nanoloop_msg_Command& m) {
@@ -231,7 +236,8 @@ Outcome RequestHandler::lease_command(const nanoloop_msg_Command& m) {
   const SteadyClock::time_point now = now_();
   if (m.kind != nanoloop_msg_ACQUIRE_LEASE) {
     if (!blank(args))
-      reject(ReplyCode::kMalformed, fmt::format("{}: takes no args, got '{}'", name, sanitize(args)));
+      reject(ReplyCode::kMalformed,
+             fmt::format("{}: takes no args, got '{}'", name, sanitize(args)));
     std::optional<LeaseHolder> released;
     {
       const std::lock_guard lock(lease_mu_);
@@ -277,8 +283,8 @@ Outcome RequestHandler::lease_command(const nanoloop_msg_Command& m) {
     const std::lock_guard lock(lease_mu_);
     if (lease_ && lease_->client == client) {
       lease_->expires = now + kLeaseDuration;
-      return {ReplyCode::kOk, fmt::format("ok: control lease held (renewed for {} ms)",
-                                          kLeaseDuration.count())};
+      return {ReplyCode::kOk,
+              fmt::format("ok: control lease held (renewed for {} ms)", kLeaseDuration.count())};
     }
     if (lease_ && !m.force)
       reject(ReplyCode::kLeased,
@@ -304,7 +310,8 @@ Outcome RequestHandler::lease_command(const nanoloop_msg_Command& m) {
 }
 
 std::size_t RequestHandler::axis_index(const std::string& name, const char* what) const {
-  if (const AxisConfig* a = config_.find_axis(name)) return static_cast<std::size_t>(a - config_.axes.data());
+  if (const AxisConfig* a = config_.find_axis(name))
+    return static_cast<std::size_t>(a - config_.axes.data());
   throw Rejection(ReplyCode::kUnknownAxis,
                   fmt::format("{}: axis '{}' is not one of {}", what, sanitize(name, kMaxName),
                               axis_names(config_)));
@@ -439,8 +446,8 @@ Outcome RequestHandler::command(const nanoloop_msg_Command& m,
   const std::string client = str_of(m.client);
   if (!accepts_all_axes(m.kind)) {  // tune, set-limits, select-controller, *-excitation: one axis
     if (axis == kAllAxes)
-      reject(ReplyCode::kUnknownAxis,
-             fmt::format("{}: axis 'all' is not allowed (one axis: {})", name, axis_names(config_)));
+      reject(ReplyCode::kUnknownAxis, fmt::format("{}: axis 'all' is not allowed (one axis: {})",
+                                                  name, axis_names(config_)));
     const std::size_t i = axis_index(axis, name.c_str());
     require_lease(client, fmt::format("{} {}", name, axis), false);
     if (heavy(m.kind) && deferred != nullptr) {
@@ -460,8 +467,7 @@ Outcome RequestHandler::command(const nanoloop_msg_Command& m,
     require_lease(client, fmt::format("{} {}", name, sanitize(axis, kMaxName)),
                   m.kind == nanoloop_msg_RESET_FAULT);
   if (!blank(args))
-    reject(ReplyCode::kMalformed,
-           fmt::format("{}: takes no args, got '{}'", name, sanitize(args)));
+    reject(ReplyCode::kMalformed, fmt::format("{}: takes no args, got '{}'", name, sanitize(args)));
   const CycleRecord r = latest_();
   std::vector<Command> cs;
   std::string done;
@@ -527,16 +533,18 @@ std::string RequestHandler::swap_in(std::size_t i, const ControllerSpec& spec,
     cmd.coefficients = discretize_controller(spec, d, config_.period_s(), a.output,
                                              resolve_filters(a.filters, d, config_.period_s()));
     // A config that never met a backend (tests, tools) is judged on the design plant.
-    const GatePlant plant =
-        a.gate_plant.source.empty() ? design_gate_plant(a, "no backend model was recorded") : a.gate_plant;
+    const GatePlant plant = a.gate_plant.source.empty()
+                                ? design_gate_plant(a, "no backend model was recorded")
+                                : a.gate_plant;
     v = judge_controller(plant, cmd.coefficients, config_.gate, force || spec.allow_low_margin);
   } catch (const std::exception& e) {
     reject(ReplyCode::kBadTune, fmt::format("{}: {} design: {}", what, spec.method(), e.what()));
   }
   if (!v.accepted)
-    reject(v.stable ? ReplyCode::kLowMargin : ReplyCode::kUnstable,
-           fmt::format("{}: {} refused by the stability gate, the running controller is unchanged: {}",
-                       what, spec.method(), v.text));
+    reject(
+        v.stable ? ReplyCode::kLowMargin : ReplyCode::kUnstable,
+        fmt::format("{}: {} refused by the stability gate, the running controller is unchanged: {}",
+                    what, spec.method(), v.text));
   cmd.kind = Command::Kind::kSwapController;
   cmd.axis = static_cast<std::uint8_t>(i);
   cmd.id = id;
@@ -551,15 +559,15 @@ std::string RequestHandler::method(std::size_t i) const {
   return specs_.at(i).method();
 }
 
-Outcome RequestHandler::tune(std::size_t i, const std::string& args, std::uint64_t id,
-                             bool force) {
+Outcome RequestHandler::tune(std::size_t i, const std::string& args, std::uint64_t id, bool force) {
   const AxisConfig& a = config_.axes[i];
   const std::string what = fmt::format("tune {}", a.name);
   ControllerSpec spec = specs_[i];
   const std::vector<KeyValue> kvs = parse_key_values(args, what);
   if (kvs.empty()) {
-    reject(ReplyCode::kMalformed, fmt::format("{}: no parameters given ({} takes {})", what,
-                                              spec.method(), fmt::join(tune_keys(spec.method()), ", ")));
+    reject(ReplyCode::kMalformed,
+           fmt::format("{}: no parameters given ({} takes {})", what, spec.method(),
+                       fmt::join(tune_keys(spec.method()), ", ")));
   }
   for (const KeyValue& kv : kvs) apply_tune(spec, what, kv);
   const std::string verdict = swap_in(i, spec, what, id, force);
@@ -567,8 +575,8 @@ Outcome RequestHandler::tune(std::size_t i, const std::string& args, std::uint64
                                       spec.method(), sanitize(args), verdict)};
 }
 
-Outcome RequestHandler::select_controller(std::size_t i, const std::string& yaml,
-                                          std::uint64_t id, bool force) {
+Outcome RequestHandler::select_controller(std::size_t i, const std::string& yaml, std::uint64_t id,
+                                          bool force) {
   const AxisConfig& a = config_.axes[i];
   const std::string what = fmt::format("select-controller {}", a.name);
   if (blank(yaml))
@@ -630,7 +638,8 @@ Outcome RequestHandler::start_excitation(std::size_t i, const std::string& args,
   const std::size_t b = args.find_first_not_of(" \t");
   if (b == std::string::npos)
     reject(ReplyCode::kMalformed,
-           fmt::format("{}: no excitation given (args: SPEC [point=plant-input|reference|open-loop], SPEC one of: "
+           fmt::format("{}: no excitation given (args: SPEC "
+                       "[point=plant-input|reference|open-loop], SPEC one of: "
                        "{})",
                        what, excitation_grammar()));
   const std::size_t e = std::min(args.find_first_of(" \t", b), args.size());
@@ -639,7 +648,8 @@ Outcome RequestHandler::start_excitation(std::size_t i, const std::string& args,
   for (const KeyValue& kv : parse_key_values(std::string_view(args).substr(e), what)) {
     if (kv.key != "point")
       reject(ReplyCode::kMalformed,
-             fmt::format("{}: unknown key '{}' after the spec (allowed: point)", what, sanitize(kv.key)));
+             fmt::format("{}: unknown key '{}' after the spec (allowed: point)", what,
+                         sanitize(kv.key)));
     try {
       point = parse_excitation_point(kv.value);
     } catch (const std::invalid_argument& ex) {
@@ -655,9 +665,11 @@ Outcome RequestHandler::start_excitation(std::size_t i, const std::string& args,
   // has no run engaged, that plan stays and no new one is started.
   if (r.axes[i].excitation_engaged || r.axes[i].excitation_starts < run.pushed)
     reject(ReplyCode::kWrongState,
-           fmt::format("{}: an excitation run is already engaged on the axis ({}): stop-excitation {} first, or "
+           fmt::format("{}: an excitation run is already engaged on the axis ({}): stop-excitation "
+                       "{} first, or "
                        "wait for it to end",
-                       what, run.plan ? sanitize(run.plan->spec) : std::string("started before"), a.name));
+                       what, run.plan ? sanitize(run.plan->spec) : std::string("started before"),
+                       a.name));
   std::unique_ptr<ExcitationPlan> plan;
   try {
     plan = std::make_unique<ExcitationPlan>(parse_excitation(spec, config_.rate_hz));
@@ -668,7 +680,8 @@ Outcome RequestHandler::start_excitation(std::size_t i, const std::string& args,
   const bool bounded = std::isfinite(out.min) && std::isfinite(out.max);
   if (point == ExcitationPoint::kOpenLoop && !bounded)
     reject(ReplyCode::kOutOfRange,
-           fmt::format("{}: point=open-loop needs finite output limits (limits.output), and the axis has [{}, {}] "
+           fmt::format("{}: point=open-loop needs finite output limits (limits.output), and the "
+                       "axis has [{}, {}] "
                        "(allowed without them: point=plant-input or point=reference)",
                        what, out.min, out.max));
   // d is symmetric about 0 (every kind): from where the axis is now, +-peak must stay inside
@@ -678,21 +691,25 @@ Outcome RequestHandler::start_excitation(std::size_t i, const std::string& args,
     const AxisLimits& l = limits_[i];
     const double ref = r.axes[i].sample.reference;
     if (ref - peak < l.ref_min || ref + peak > l.ref_max)
-      reject(ReplyCode::kOutOfRange,
-             fmt::format("{}: amplitude: the peak {} of d around the reference {} spans [{}, {}], outside the "
-                         "reference limits {} (allowed: a peak of at most {})",
-                         what, peak, ref, ref - peak, ref + peak, limits_text(l),
-                         std::max(0.0, std::min(ref - l.ref_min, l.ref_max - ref))));
+      reject(
+          ReplyCode::kOutOfRange,
+          fmt::format(
+              "{}: amplitude: the peak {} of d around the reference {} spans [{}, {}], outside the "
+              "reference limits {} (allowed: a peak of at most {})",
+              what, peak, ref, ref - peak, ref + peak, limits_text(l),
+              std::max(0.0, std::min(ref - l.ref_min, l.ref_max - ref))));
   } else if (bounded) {
     const double u = r.axes[i].sample.output;
     if (u - peak < out.min || u + peak > out.max)
       reject(ReplyCode::kOutOfRange,
-             fmt::format("{}: amplitude: the peak {} of d around the output {} spans [{}, {}], outside the output "
+             fmt::format("{}: amplitude: the peak {} of d around the output {} spans [{}, {}], "
+                         "outside the output "
                          "limits [{}, {}] (allowed: a peak of at most {})",
                          what, peak, u, u - peak, u + peak, out.min, out.max,
                          std::max(0.0, std::min(u - out.min, out.max - u))));
   }
-  const auto fade = static_cast<std::uint32_t>(std::max(1L, std::lround(kExcitationFadeS * config_.rate_hz)));
+  const auto fade =
+      static_cast<std::uint32_t>(std::max(1L, std::lround(kExcitationFadeS * config_.rate_hz)));
   Command cmd;
   cmd.kind = Command::Kind::kStartExcitation;
   cmd.axis = static_cast<std::uint8_t>(i);
@@ -708,9 +725,10 @@ Outcome RequestHandler::start_excitation(std::size_t i, const std::string& args,
   }
   ++run.pushed;
   const ExcitationPlan& p = *run.plan;
-  return {ReplyCode::kOk,
-          fmt::format("ok: {} excitation at the {}: {}; {} samples, {:.6g} s", a.name, to_string(point),
-                      sanitize(p.describe(), kMaxMessage / 2), p.cycles(), p.duration_s())};
+  return {
+      ReplyCode::kOk,
+      fmt::format("ok: {} excitation at the {}: {}; {} samples, {:.6g} s", a.name, to_string(point),
+                  sanitize(p.describe(), kMaxMessage / 2), p.cycles(), p.duration_s())};
 }
 
 Outcome RequestHandler::stop_excitation(std::size_t i, const std::string& args, std::uint64_t id) {

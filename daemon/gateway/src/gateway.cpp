@@ -5,11 +5,11 @@
 #include <fmt/ranges.h>
 
 #include <atomic>
-#include <charconv>
 #include <boost/asio.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
+#include <charconv>
 #include <chrono>
 #include <cmath>
 #include <deque>
@@ -39,15 +39,15 @@ namespace beast = boost::beast;
 namespace http = beast::http;
 namespace websocket = beast::websocket;
 using tcp = asio::ip::tcp;
-using nlohmann::json;
-using client::Clock;
 using client::ClientError;
+using client::Clock;
+using nlohmann::json;
 using Request = http::request<http::string_body>;
 using Response = http::response<http::string_body>;
 
 constexpr int kMaxConnections = 64;
-constexpr std::size_t kQueueFrames = 64;              // per WebSocket connection
-constexpr double kMaxBrowserSamplesPerS = 2000.0;      // the default decimation's goal
+constexpr std::size_t kQueueFrames = 64;                      // per WebSocket connection
+constexpr double kMaxBrowserSamplesPerS = 2000.0;             // the default decimation's goal
 constexpr auto kFlushPeriod = std::chrono::milliseconds(20);  // telemetry frames: 50 per second
 constexpr std::size_t kMaxSamplesPerFrame = 4096;
 constexpr std::uint32_t kMaxDecimate = 1000000;
@@ -306,8 +306,11 @@ json reply_json(const client::Reply& r) {
 // The contract's status object from one entry of `nanoloop status --json` (status_json).
 json contract_status(const json& d) {
   const auto lat = [](const json& l) {
-    return json{{"min_ns", l["min"]}, {"p50_ns", l["p50"]}, {"p99_ns", l["p99"]},
-                {"p999_ns", l["p999"]}, {"max_ns", l["max"]}};
+    return json{{"min_ns", l["min"]},
+                {"p50_ns", l["p50"]},
+                {"p99_ns", l["p99"]},
+                {"p999_ns", l["p999"]},
+                {"max_ns", l["max"]}};
   };
   json j = {{"daemon", d["name"]},
             {"rate_hz", d["rate_hz"]},
@@ -389,7 +392,8 @@ class Gateway {
 
  private:
   void follow_status();
-  [[nodiscard]] std::optional<Response> refuse_unauthorized(const Request& req, const Target& t) const;
+  [[nodiscard]] std::optional<Response> refuse_unauthorized(const Request& req,
+                                                            const Target& t) const;
   Response static_file(const std::vector<std::string>& seg) const;
   [[nodiscard]] Setup setup_of(const std::string& daemon) const;  // HttpError 404
   void check_axis(const Setup& s, const std::string& axis, bool all_allowed) const;
@@ -449,7 +453,8 @@ void Gateway::follow_status() {
         frames.push_back(std::make_shared<const std::string>(dump(f)));
       }
       if (!s.alive && !lost[name])
-        frames.push_back(std::make_shared<const std::string>(dump(json{{"type", "lost"}, {"daemon", name}})));
+        frames.push_back(
+            std::make_shared<const std::string>(dump(json{{"type", "lost"}, {"daemon", name}})));
       lost[name] = !s.alive;
       next[name] = std::move(s);
     }
@@ -478,8 +483,10 @@ std::optional<Response> Gateway::refuse_unauthorized(const Request& req, const T
   if (token_.empty()) return std::nullopt;
   std::string given;
   const auto auth = req[http::field::authorization];
-  if (sv(auth).starts_with("Bearer ")) given = std::string(sv(auth).substr(7));
-  else if (const auto q = t.query.find("token"); q != t.query.end()) given = q->second;
+  if (sv(auth).starts_with("Bearer "))
+    given = std::string(sv(auth).substr(7));
+  else if (const auto q = t.query.find("token"); q != t.query.end())
+    given = q->second;
   if (!given.empty() && same_secret(given, token_)) return std::nullopt;
   Response r = error_response(
       401, given.empty() ? "token: missing; allowed: Authorization: Bearer TOKEN or ?token=TOKEN "
@@ -496,7 +503,8 @@ Response Gateway::static_file(const std::vector<std::string>& seg) const {
   } else if (seg.size() == 2 && seg[0] == "static") {
     if (!safe_file_name(seg[1]))
       return error_response(404, fmt::format("/static/{}: not a file name ([A-Za-z0-9._-], not "
-                                             "starting with '.')", shown(seg[1])));
+                                             "starting with '.')",
+                                             shown(seg[1])));
     file = std::filesystem::path(o_.www_dir) / seg[1];
   } else if (seg.size() == 3 && seg[0] == "lib" && seg[1] == "dygraphs" &&
              (seg[2] == "dygraph.min.js" || seg[2] == "dygraph.min.css")) {
@@ -521,7 +529,8 @@ Setup Gateway::setup_of(const std::string& daemon) const {
     for (const auto& [n, s] : setups_) names.push_back(n);
     throw HttpError(404, fmt::format("daemon: '{}' is not on domain {}; allowed: {}", shown(daemon),
                                      o_.endpoint.domain,
-                                     names.empty() ? std::string("(no daemon seen)") : fmt::format("{}", fmt::join(names, ", "))));
+                                     names.empty() ? std::string("(no daemon seen)")
+                                                   : fmt::format("{}", fmt::join(names, ", "))));
   }
   return it->second;
 }
@@ -530,9 +539,9 @@ void Gateway::check_axis(const Setup& s, const std::string& axis, bool all_allow
   if (all_allowed && axis == dds::kAllAxes) return;
   for (const std::string& a : s.axes)
     if (a == axis) return;
-  throw HttpError(404, fmt::format("axis: '{}' is not an axis of daemon '{}'; allowed: {}{}",
-                                   shown(axis), s.name, fmt::join(s.axes, ", "),
-                                   all_allowed ? ", all" : ""));
+  throw HttpError(
+      404, fmt::format("axis: '{}' is not an axis of daemon '{}'; allowed: {}{}", shown(axis),
+                       s.name, fmt::join(s.axes, ", "), all_allowed ? ", all" : ""));
 }
 
 Control& Gateway::control(const std::string& daemon) {
@@ -559,16 +568,21 @@ void Gateway::handle(Request&& req, std::function<void(Response)> send) {
     }
     if (seg[0] == "ws")
       return send(error_response(400, "a WebSocket endpoint: connect with Upgrade: websocket"));
-    if (seg[0] != "api") return send(error_response(404, "no such route (README \"Dashboard and HTTP API\")"));
+    if (seg[0] != "api")
+      return send(error_response(404, "no such route (README \"Dashboard and HTTP API\")"));
     if (auto r = refuse_unauthorized(req, t)) return send(std::move(*r));
-    if (seg.size() < 2 || seg[1] != "setups") return send(error_response(404, "no such route: /api/setups is"));
+    if (seg.size() < 2 || seg[1] != "setups")
+      return send(error_response(404, "no such route: /api/setups is"));
     if (seg.size() == 2) {
       if (method != http::verb::get) return send(wrong_method("GET"));
       json list = json::array();
       std::lock_guard lock(mu_);
       for (const auto& [n, s] : setups_)
-        list.push_back({{"daemon", n}, {"rate_hz", s.rate_hz}, {"realtime", s.realtime},
-                        {"alive", s.alive}, {"axes", s.axes}});
+        list.push_back({{"daemon", n},
+                        {"rate_hz", s.rate_hz},
+                        {"realtime", s.realtime},
+                        {"alive", s.alive},
+                        {"axes", s.axes}});
       return send(make_response(200, dump(json{{"setups", list}, {"domain", o_.endpoint.domain}})));
     }
     const std::string daemon = seg[2];
@@ -578,8 +592,8 @@ void Gateway::handle(Request&& req, std::function<void(Response)> send) {
     }
     if (seg.size() != 6 || seg[3] != "axes") return send(error_response(404, "no such route"));
     const std::string axis = seg[4], verb = seg[5];
-    static const std::vector<std::string> kVerbs = {"arm", "disarm", "reset", "stop", "setpoint",
-                                                    "move", "tune", "select", "limits"};
+    static const std::vector<std::string> kVerbs = {"arm",  "disarm", "reset",  "stop",  "setpoint",
+                                                    "move", "tune",   "select", "limits"};
     if (verb == "controller") {
       if (method != http::verb::get) return send(wrong_method("GET"));
       const Setup s = setup_of(daemon);
@@ -593,9 +607,10 @@ void Gateway::handle(Request&& req, std::function<void(Response)> send) {
                              {"sensor_unit", a["sensor_unit"]},
                              {"actuator_unit", a["actuator_unit"]},
                              {"parameters", nullptr},
-                             {"note", "the daemon's Status names the method only; its parameters "
-                                      "and coefficients are in the config it runs (nanoloop "
-                                      "design --config)"}})));
+                             {"note",
+                              "the daemon's Status names the method only; its parameters "
+                              "and coefficients are in the config it runs (nanoloop "
+                              "design --config)"}})));
       return send(error_response(404, "axis gone"));
     }
     if (std::find(kVerbs.begin(), kVerbs.end(), verb) == kVerbs.end())
@@ -627,12 +642,18 @@ void Gateway::handle(Request&& req, std::function<void(Response)> send) {
 Response Gateway::command(const std::string& daemon, const std::string& axis,
                           const std::string& verb, const std::string& body_text) {
   json body;
-  if (verb == "setpoint") body = parse_body(body_text, {"value", "velocity"});
-  else if (verb == "move") body = parse_body(body_text, {"spec", "seconds"});
-  else if (verb == "tune") body = parse_body(body_text, {"args", "force"});
-  else if (verb == "select") body = parse_body(body_text, {"yaml", "force"});
-  else if (verb == "limits") body = parse_body(body_text, {"args"});
-  else body = parse_body(body_text, {});
+  if (verb == "setpoint")
+    body = parse_body(body_text, {"value", "velocity"});
+  else if (verb == "move")
+    body = parse_body(body_text, {"spec", "seconds"});
+  else if (verb == "tune")
+    body = parse_body(body_text, {"args", "force"});
+  else if (verb == "select")
+    body = parse_body(body_text, {"yaml", "force"});
+  else if (verb == "limits")
+    body = parse_body(body_text, {"args"});
+  else
+    body = parse_body(body_text, {});
   if (verb == "move") return move(daemon, axis, body);
 
   const auto required_string = [&](const char* key, const char* what) {
@@ -663,13 +684,16 @@ Response Gateway::command(const std::string& daemon, const std::string& axis,
       wait = kind != nanoloop_msg_STOP_TRAJECTORY;
     } else if (verb == "setpoint") {
       const auto value = number_field(body, "value");
-      if (!value) throw HttpError(400, "value: missing; allowed: a number (the reference, SI units)");
+      if (!value)
+        throw HttpError(400, "value: missing; allowed: a number (the reference, SI units)");
       const auto velocity = number_field(body, "velocity");
       if (velocity && !(*velocity > 0))
-        throw HttpError(400, fmt::format("velocity: {} is not allowed (> 0, SI units per second)", *velocity));
+        throw HttpError(
+            400, fmt::format("velocity: {} is not allowed (> 0, SI units per second)", *velocity));
       r = s.setpoint(axis, *value, velocity);
     } else if (verb == "tune") {
-      r = s.command(nanoloop_msg_TUNE, axis, required_string("args", "\"key=value ...\" as `nanoloop tune`"),
+      r = s.command(nanoloop_msg_TUNE, axis,
+                    required_string("args", "\"key=value ...\" as `nanoloop tune`"),
                     bool_field(body, "force").value_or(false));
     } else if (verb == "select") {
       r = s.command(nanoloop_msg_SELECT_CONTROLLER, axis,
@@ -688,7 +712,9 @@ Response Gateway::command(const std::string& daemon, const std::string& axis,
   // As the CLI: an accepted arm/disarm/reset answers once the Status shows its effect, so that
   // a script's next request finds the axes where this one left them.
   if (wait) {
-    const std::uint8_t want = kind == nanoloop_msg_ARM ? kRunning : kind == nanoloop_msg_DISARM ? kDisabled : kArmed;
+    const std::uint8_t want = kind == nanoloop_msg_ARM      ? kRunning
+                              : kind == nanoloop_msg_DISARM ? kDisabled
+                                                            : kArmed;
     wait_for_state(daemon, axis, want, kind);
   }
   return make_response(200, dump(j));
@@ -705,7 +731,8 @@ void Gateway::wait_for_state(const std::string& daemon, const std::string& axis,
       const std::uint8_t st = s.states[i];
       if (kind == nanoloop_msg_ARM) {
         if (st == kFault)
-          throw HttpError(409, fmt::format("daemon '{}': axis {} went to FAULT while arming", daemon, s.axes[i]));
+          throw HttpError(409, fmt::format("daemon '{}': axis {} went to FAULT while arming",
+                                           daemon, s.axes[i]));
         done = done && st == kRunning;
       } else if (kind == nanoloop_msg_DISARM) {
         done = done && (st == kDisabled || st == kFault);
@@ -715,15 +742,20 @@ void Gateway::wait_for_state(const std::string& daemon, const std::string& axis,
     }
     if (done) return;
     if (Clock::now() >= until)
-      throw HttpError(504, fmt::format("daemon '{}' accepted {} {}, but its status did not show it within {:g} s",
-                                       daemon, dds::to_string(kind), axis, o_.endpoint.timeout_s));
+      throw HttpError(
+          504,
+          fmt::format("daemon '{}' accepted {} {}, but its status did not show it within {:g} s",
+                      daemon, dds::to_string(kind), axis, o_.endpoint.timeout_s));
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
 }
 
 Response Gateway::move(const std::string& daemon, const std::string& axis, const json& body) {
   const auto spec = string_field(body, "spec");
-  if (!spec) throw HttpError(400, "spec: missing; allowed: a trajectory as `nanoloop move` takes (step:amplitude=1e-4, ...)");
+  if (!spec)
+    throw HttpError(
+        400,
+        "spec: missing; allowed: a trajectory as `nanoloop move` takes (step:amplitude=1e-4, ...)");
   const auto secs = number_field(body, "seconds");
   if (secs && !(*secs > 0 && *secs <= 60))
     throw HttpError(400, fmt::format("seconds: {} is not allowed (0 < seconds <= 60)", *secs));
@@ -765,7 +797,8 @@ Response Gateway::move(const std::string& daemon, const std::string& axis, const
   }
   json j = {{"reply", reply_json(o.reply)}};
   if (o.reply.code != 0) {
-    j["error"] = fmt::format("daemon '{}' refused move {} {}: {}", daemon, axis, shown(*spec), o.reply.message);
+    j["error"] = fmt::format("daemon '{}' refused move {} {}: {}", daemon, axis, shown(*spec),
+                             o.reply.message);
     return make_response(409, dump(j));
   }
   j["metrics"] = o.metrics;
@@ -773,7 +806,8 @@ Response Gateway::move(const std::string& daemon, const std::string& axis, const
   return make_response(200, dump(j));
 }
 
-std::optional<Response> Gateway::upgrade(Request&& req, const std::function<tcp::socket()>& take_socket) {
+std::optional<Response> Gateway::upgrade(Request&& req,
+                                         const std::function<tcp::socket()>& take_socket) {
   const Target t = parse_target(sv(req.target()));
   try {
     if (t.segments.size() != 2 || t.segments[0] != "ws" ||
@@ -802,37 +836,51 @@ std::optional<Response> Gateway::upgrade(Request&& req, const std::function<tcp:
       std::vector<std::string> names;
       std::lock_guard lock(mu_);
       for (const auto& [n, s] : setups_) names.push_back(n);
-      throw HttpError(400, fmt::format("daemon: missing (?daemon=NAME); allowed: {}", fmt::join(names, ", ")));
+      throw HttpError(
+          400, fmt::format("daemon: missing (?daemon=NAME); allowed: {}", fmt::join(names, ", ")));
     }
     const Setup s = setup_of(d->second);
-    std::uint32_t decimate = s.rate_hz > kMaxBrowserSamplesPerS
-                                 ? static_cast<std::uint32_t>(std::ceil(s.rate_hz / kMaxBrowserSamplesPerS))
-                                 : 1;
+    std::uint32_t decimate =
+        s.rate_hz > kMaxBrowserSamplesPerS
+            ? static_cast<std::uint32_t>(std::ceil(s.rate_hz / kMaxBrowserSamplesPerS))
+            : 1;
     if (const auto q = t.query.find("decimate"); q != t.query.end()) {
       std::uint64_t v = 0;
-      const auto [p, ec] = std::from_chars(q->second.data(), q->second.data() + q->second.size(), v);
-      if (ec != std::errc() || p != q->second.data() + q->second.size() || v < 1 || v > kMaxDecimate)
-        throw HttpError(400, fmt::format("decimate: '{}' is not allowed (an integer 1..{}; 1: full rate)",
-                                         shown(q->second), kMaxDecimate));
+      const auto [p, ec] =
+          std::from_chars(q->second.data(), q->second.data() + q->second.size(), v);
+      if (ec != std::errc() || p != q->second.data() + q->second.size() || v < 1 ||
+          v > kMaxDecimate)
+        throw HttpError(
+            400, fmt::format("decimate: '{}' is not allowed (an integer 1..{}; 1: full rate)",
+                             shown(q->second), kMaxDecimate));
       decimate = static_cast<std::uint32_t>(v);
     }
     json units = json::object();
-    for (const auto& [a, u] : s.units) units[a] = {{"sensor_unit", u.first}, {"actuator_unit", u.second}};
-    const auto hello = std::make_shared<const std::string>(dump(json{
-        {"type", "hello"}, {"daemon", s.name}, {"axes", s.axes}, {"rate_hz", s.rate_hz},
-        {"decimate", decimate}, {"units", units}, {"frame_version", kFrameVersion}}));
+    for (const auto& [a, u] : s.units)
+      units[a] = {{"sensor_unit", u.first}, {"actuator_unit", u.second}};
+    const auto hello =
+        std::make_shared<const std::string>(dump(json{{"type", "hello"},
+                                                      {"daemon", s.name},
+                                                      {"axes", s.axes},
+                                                      {"rate_hz", s.rate_hz},
+                                                      {"decimate", decimate},
+                                                      {"units", units},
+                                                      {"frame_version", kFrameVersion}}));
     auto ws = std::make_shared<WsSession>(take_socket(), connections);
-    ws->accept(std::move(req), [this, hello, decimate, name = s.name](const std::shared_ptr<WsSession>& w) {
-      w->push({hello, true});
-      std::lock_guard lock(mu_);
-      auto& hub = hubs_[name];
-      try {
-        if (!hub) hub = std::make_unique<TelemetryHub>(watch_->participant(), name);
-        hub->add(w, decimate);
-      } catch (const dds::DdsError& e) {
-        w->push({std::make_shared<const std::string>(dump(json{{"type", "error"}, {"error", e.what()}})), true});
-      }
-    });
+    ws->accept(std::move(req),
+               [this, hello, decimate, name = s.name](const std::shared_ptr<WsSession>& w) {
+                 w->push({hello, true});
+                 std::lock_guard lock(mu_);
+                 auto& hub = hubs_[name];
+                 try {
+                   if (!hub) hub = std::make_unique<TelemetryHub>(watch_->participant(), name);
+                   hub->add(w, decimate);
+                 } catch (const dds::DdsError& e) {
+                   w->push({std::make_shared<const std::string>(
+                                dump(json{{"type", "error"}, {"error", e.what()}})),
+                            true});
+                 }
+               });
     return std::nullopt;
   } catch (const HttpError& e) {
     return error_response(e.status(), e.what());
@@ -861,8 +909,9 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
     parser_->body_limit(kMaxBodyBytes);
     parser_->header_limit(static_cast<std::uint32_t>(kMaxHeaderBytes));
     stream_.expires_after(std::chrono::seconds(60));
-    http::async_read(stream_, buffer_, *parser_,
-                     [self = shared_from_this()](beast::error_code ec, std::size_t) { self->on_read(ec); });
+    http::async_read(
+        stream_, buffer_, *parser_,
+        [self = shared_from_this()](beast::error_code ec, std::size_t) { self->on_read(ec); });
   }
   void on_read(beast::error_code ec) {
     if (ec == http::error::end_of_stream || ec == beast::error::timeout || ec == asio::error::eof) {
@@ -870,11 +919,15 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
       return;
     }
     if (ec == http::error::body_limit) {
-      write(error_response(413, fmt::format("body: larger than {} bytes; allowed: at most {}", kMaxBodyBytes, kMaxBodyBytes)), false);
+      write(error_response(413, fmt::format("body: larger than {} bytes; allowed: at most {}",
+                                            kMaxBodyBytes, kMaxBodyBytes)),
+            false);
       return;
     }
     if (ec == http::error::header_limit) {
-      write(error_response(431, fmt::format("header: larger than {} bytes; allowed: at most {}", kMaxHeaderBytes, kMaxHeaderBytes)), false);
+      write(error_response(431, fmt::format("header: larger than {} bytes; allowed: at most {}",
+                                            kMaxHeaderBytes, kMaxHeaderBytes)),
+            false);
       return;
     }
     if (ec) {
@@ -905,13 +958,14 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
     res.keep_alive(keep);
     auto sp = std::make_shared<Response>(std::move(res));
     stream_.expires_after(std::chrono::seconds(30));
-    http::async_write(stream_, *sp, [self = shared_from_this(), sp, keep](beast::error_code ec, std::size_t) {
-      if (ec || !keep) {
-        self->close();
-        return;
-      }
-      self->read();
-    });
+    http::async_write(stream_, *sp,
+                      [self = shared_from_this(), sp, keep](beast::error_code ec, std::size_t) {
+                        if (ec || !keep) {
+                          self->close();
+                          return;
+                        }
+                        self->read();
+                      });
   }
   void close() {
     beast::error_code ec;
@@ -926,7 +980,8 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
 };
 
 void accept_loop(tcp::acceptor& acceptor, asio::io_context& ioc, Gateway& gw) {
-  acceptor.async_accept(asio::make_strand(ioc), [&acceptor, &ioc, &gw](beast::error_code ec, tcp::socket socket) {
+  acceptor.async_accept(asio::make_strand(ioc), [&acceptor, &ioc, &gw](beast::error_code ec,
+                                                                       tcp::socket socket) {
     if (ec == asio::error::operation_aborted) return;
     if (!ec) {
       if (gw.connections->load() >= kMaxConnections) {
@@ -967,10 +1022,11 @@ void serve(const ServeOptions& options) {
   } catch (const std::invalid_argument& e) {
     throw ClientError(client::kExitUsage, e.what());
   } catch (const boost::system::system_error&) {
-    throw ClientError(client::kExitUsage,
-                      fmt::format("--listen '{}': '{}' is not an IP address; allowed: HOST:PORT with "
-                                  "a numeric address (127.0.0.1, ::1, 0.0.0.0)",
-                                  shown(o.listen), shown(listen.host)));
+    throw ClientError(
+        client::kExitUsage,
+        fmt::format("--listen '{}': '{}' is not an IP address; allowed: HOST:PORT with "
+                    "a numeric address (127.0.0.1, ::1, 0.0.0.0)",
+                    shown(o.listen), shown(listen.host)));
   }
   std::string token;
   if (!o.token_file.empty()) {
@@ -981,10 +1037,11 @@ void serve(const ServeOptions& options) {
     }
   }
   if (!address.is_loopback() && token.empty())
-    throw ClientError(kExitRefusedStart,
-                      fmt::format("--listen {}: not a loopback address, so a token is required; "
-                                  "refused to start (give --token-file FILE, or listen on 127.0.0.1)",
-                                  shown(o.listen)));
+    throw ClientError(
+        kExitRefusedStart,
+        fmt::format("--listen {}: not a loopback address, so a token is required; "
+                    "refused to start (give --token-file FILE, or listen on 127.0.0.1)",
+                    shown(o.listen)));
   asio::io_context ioc{2};
   tcp::acceptor acceptor(ioc);
   try {
@@ -994,19 +1051,22 @@ void serve(const ServeOptions& options) {
     acceptor.bind(ep);
     acceptor.listen(asio::socket_base::max_listen_connections);
   } catch (const boost::system::system_error& e) {
-    throw ClientError(client::kExitUsage, fmt::format("--listen {}: {}", shown(o.listen), e.code().message()));
+    throw ClientError(client::kExitUsage,
+                      fmt::format("--listen {}: {}", shown(o.listen), e.code().message()));
   }
   Gateway gw(o, token);
   const tcp::endpoint bound = acceptor.local_endpoint();
-  const std::string url = address.is_v6() ? fmt::format("http://[{}]:{}", bound.address().to_string(), bound.port())
-                                          : fmt::format("http://{}:{}", bound.address().to_string(), bound.port());
-  std::cout << fmt::format("nanoloop serve: listening on {} (DDS domain {}, page from {}); {}\n", url,
-                           o.endpoint.domain, o.www_dir,
-                           token.empty() ? "loopback: no token required, only this host can connect"
-                                         : fmt::format("{}: every /api and /ws request needs the token "
-                                                       "of {} (Authorization: Bearer TOKEN or ?token=TOKEN)",
-                                                       address.is_loopback() ? "loopback" : "not loopback",
-                                                       o.token_file))
+  const std::string url =
+      address.is_v6() ? fmt::format("http://[{}]:{}", bound.address().to_string(), bound.port())
+                      : fmt::format("http://{}:{}", bound.address().to_string(), bound.port());
+  std::cout << fmt::format("nanoloop serve: listening on {} (DDS domain {}, page from {}); {}\n",
+                           url, o.endpoint.domain, o.www_dir,
+                           token.empty()
+                               ? "loopback: no token required, only this host can connect"
+                               : fmt::format("{}: every /api and /ws request needs the token "
+                                             "of {} (Authorization: Bearer TOKEN or ?token=TOKEN)",
+                                             address.is_loopback() ? "loopback" : "not loopback",
+                                             o.token_file))
             << std::flush;
   accept_loop(acceptor, ioc, gw);
   asio::signal_set signals(ioc, SIGINT, SIGTERM);

@@ -34,8 +34,7 @@ std::string percent_decode(std::string_view s) {
   for (std::size_t i = 0; i < s.size(); ++i) {
     if (s[i] == '+') {
       out += ' ';
-    } else if (s[i] == '%' && i + 2 < s.size() &&
-               hex(s[i + 1]) >= 0 && hex(s[i + 2]) >= 0) {
+    } else if (s[i] == '%' && i + 2 < s.size() && hex(s[i + 1]) >= 0 && hex(s[i + 2]) >= 0) {
       out += static_cast<char>(hex(s[i + 1]) * 16 + hex(s[i + 2]));
       i += 2;
     } else {
@@ -73,45 +72,53 @@ Target parse_target(std::string_view target) {
 
 json parse_body(std::string_view body, const std::vector<std::string>& allowed) {
   if (body.size() > kMaxBodyBytes)
-    throw HttpError(413, fmt::format("body: {} bytes, allowed at most {}", body.size(), kMaxBodyBytes));
+    throw HttpError(413,
+                    fmt::format("body: {} bytes, allowed at most {}", body.size(), kMaxBodyBytes));
   if (body.find_first_not_of(" \t\r\n") == std::string_view::npos) return json::object();
   json j;
   try {
     j = json::parse(body, [](int depth, json::parse_event_t, json&) {
-      if (depth >= kMaxJsonDepth)  // depth counts from 0: the kMaxJsonDepth-th container is at kMaxJsonDepth - 1
+      if (depth >= kMaxJsonDepth)  // depth counts from 0: the kMaxJsonDepth-th container is at
+                                   // kMaxJsonDepth - 1
         throw HttpError(400, fmt::format("body: JSON nested deeper than {} levels", kMaxJsonDepth));
       return true;
     });
   } catch (const json::parse_error& e) {
-    throw HttpError(400, fmt::format("body: not JSON ({}); allowed: an object such as {{}}", e.what()));
+    throw HttpError(400,
+                    fmt::format("body: not JSON ({}); allowed: an object such as {{}}", e.what()));
   }
   if (!j.is_object())
     throw HttpError(400, fmt::format("body: a JSON {}, allowed: an object", j.type_name()));
   for (const auto& [k, v] : j.items())
     if (std::find(allowed.begin(), allowed.end(), k) == allowed.end())
-      throw HttpError(400, fmt::format("body: unknown field '{}'; allowed: {}", shown(k),
-                                       allowed.empty() ? std::string("none") : fmt::format("{}", fmt::join(allowed, ", "))));
+      throw HttpError(400,
+                      fmt::format("body: unknown field '{}'; allowed: {}", shown(k),
+                                  allowed.empty() ? std::string("none")
+                                                  : fmt::format("{}", fmt::join(allowed, ", "))));
   return j;
 }
 
 std::optional<double> number_field(const json& body, const char* key) {
   if (!body.contains(key) || body[key].is_null()) return std::nullopt;
   if (!body[key].is_number())
-    throw HttpError(400, fmt::format("{}: {} is not allowed (a number, SI units)", key, shown(body[key].dump())));
+    throw HttpError(400, fmt::format("{}: {} is not allowed (a number, SI units)", key,
+                                     shown(body[key].dump())));
   return body[key].get<double>();
 }
 
 std::optional<std::string> string_field(const json& body, const char* key) {
   if (!body.contains(key) || body[key].is_null()) return std::nullopt;
   if (!body[key].is_string())
-    throw HttpError(400, fmt::format("{}: {} is not allowed (a string)", key, shown(body[key].dump())));
+    throw HttpError(400,
+                    fmt::format("{}: {} is not allowed (a string)", key, shown(body[key].dump())));
   return body[key].get<std::string>();
 }
 
 std::optional<bool> bool_field(const json& body, const char* key) {
   if (!body.contains(key) || body[key].is_null()) return std::nullopt;
   if (!body[key].is_boolean())
-    throw HttpError(400, fmt::format("{}: {} is not allowed (true or false)", key, shown(body[key].dump())));
+    throw HttpError(
+        400, fmt::format("{}: {} is not allowed (true or false)", key, shown(body[key].dump())));
   return body[key].get<bool>();
 }
 
@@ -149,16 +156,18 @@ std::string read_token_file(const std::string& path) {
   if (b == std::string::npos) throw std::runtime_error(fmt::format("--token-file {}: empty", path));
   t = t.substr(b, t.find_last_not_of(" \t\r\n") - b + 1);
   if (t.size() < 16)
-    throw std::runtime_error(fmt::format("--token-file {}: {} characters, allowed: at least 16", path, t.size()));
+    throw std::runtime_error(
+        fmt::format("--token-file {}: {} characters, allowed: at least 16", path, t.size()));
   return t;
 }
 
 ListenAddress parse_listen(const std::string& text) {
   const auto colon = text.rfind(':');
   const auto bad = [&] {
-    return std::invalid_argument(fmt::format(
-        "--listen '{}': allowed: HOST:PORT (127.0.0.1:8080, [::1]:8080, 0.0.0.0:8080; port 0: any free)",
-        shown(text)));
+    return std::invalid_argument(
+        fmt::format("--listen '{}': allowed: HOST:PORT (127.0.0.1:8080, [::1]:8080, 0.0.0.0:8080; "
+                    "port 0: any free)",
+                    shown(text)));
   };
   if (colon == std::string::npos || colon == 0) throw bad();
   ListenAddress a;

@@ -13,8 +13,9 @@ void add_serve_command(CLI::App& app) {
   };
   auto a = std::make_shared<Args>();
   CLI::App* sub = app.add_subcommand(
-      "serve", "serve the dashboard, the HTTP API and the WebSocket streams of every daemon on "
-               "the domain (README \"Dashboard and HTTP API\")");
+      "serve",
+      "serve the dashboard, the HTTP API and the WebSocket streams of every daemon on "
+      "the domain (README \"Dashboard and HTTP API\")");
   sub->add_option("--listen", a->o.listen,
                   "HOST:PORT to listen on; anything but loopback needs --token-file")
       ->capture_default_str();

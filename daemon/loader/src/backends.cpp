@@ -20,15 +20,14 @@ hal::BackendRegistry backend_registry() {
   return r;
 }
 
-namespace {
-
-}  // namespace
+namespace {}  // namespace
 
 GatePlant design_gate_plant(const AxisConfig& a, const std::string& why) {
   GatePlant plant;
   plant.model = a.design.plant;
   plant.source = fmt::format(
-      "the controller's design plant ({}; its dead time is taken to include the I/O and computation "
+      "the controller's design plant ({}; its dead time is taken to include the I/O and "
+      "computation "
       "delay)",
       why);
   return plant;
@@ -43,21 +42,24 @@ void gate_axes(Config& cfg, const hal::Backend& backend) {
     if (auto m = backend.linear_model(out, in)) {
       plant.model = *m;
       plant.from_backend = true;
-      plant.source = fmt::format("the {} backend's plant model ({} -> {})", cfg.backend_type, a.actuator, a.sensor);
+      plant.source = fmt::format("the {} backend's plant model ({} -> {})", cfg.backend_type,
+                                 a.actuator, a.sensor);
     } else {
-      plant = design_gate_plant(
-          a, fmt::format("the {} backend has no model of {} -> {}", cfg.backend_type, a.actuator, a.sensor));
+      plant = design_gate_plant(a, fmt::format("the {} backend has no model of {} -> {}",
+                                               cfg.backend_type, a.actuator, a.sensor));
     }
     GateVerdict v;
     try {
       v = judge_controller(plant, a.coefficients, cfg.gate, a.controller.allow_low_margin);
     } catch (const std::invalid_argument& e) {
-      throw ConfigError(fmt::format("{}:{}: axes.{}.controller: the stability gate cannot analyse it: {}",
-                                    cfg.file, a.line, a.name, e.what()));
+      throw ConfigError(
+          fmt::format("{}:{}: axes.{}.controller: the stability gate cannot analyse it: {}",
+                      cfg.file, a.line, a.name, e.what()));
     }
     if (!v.accepted)
-      throw ConfigError(fmt::format("{}:{}: axes.{}.controller ({}): refused by the stability gate: {}", cfg.file,
-                                    a.line, a.name, a.controller.method(), v.text));
+      throw ConfigError(
+          fmt::format("{}:{}: axes.{}.controller ({}): refused by the stability gate: {}", cfg.file,
+                      a.line, a.name, a.controller.method(), v.text));
     a.gate_plant = std::move(plant);
     a.gate_text = std::move(v.text);
     if (!a.filters.empty()) {
@@ -65,10 +67,11 @@ void gate_axes(Config& cfg, const hal::Backend& backend) {
       for (const controllers::FilterSection& f : a.filter_sections) d.push_back(f.describe());
       const bool has_auto = std::any_of(a.filters.begin(), a.filters.end(),
                                         [](const FilterEntry& f) { return f.auto_notch; });
-      a.gate_text += fmt::format("; filters: {}{}", d.empty() ? "none" : fmt::format("{}", fmt::join(d, "; ")),
-                                 has_auto ? " (notch: auto places one per lightly damped plant mode above "
-                                            "the first gain crossover)"
-                                          : "");
+      a.gate_text +=
+          fmt::format("; filters: {}{}", d.empty() ? "none" : fmt::format("{}", fmt::join(d, "; ")),
+                      has_auto ? " (notch: auto places one per lightly damped plant mode above "
+                                 "the first gain crossover)"
+                               : "");
     }
   }
 }

@@ -44,11 +44,14 @@ constexpr std::size_t kMaxNameLength = 64;
 std::string read_name(const YamlNode& n) {
   const std::string s = n.string();
   const bool plain = std::all_of(s.begin(), s.end(), [](char ch) {
-    return (ch >= 'A' && ch <= 'Z') || (ch >= 'a' && ch <= 'z') || (ch >= '0' && ch <= '9') || ch == '_' || ch == '-' || ch == '.';
+    return (ch >= 'A' && ch <= 'Z') || (ch >= 'a' && ch <= 'z') || (ch >= '0' && ch <= '9') ||
+           ch == '_' || ch == '-' || ch == '.';
   });
   if (s.empty() || s.size() > kMaxNameLength || !plain)
     n.fail(fmt::format("'{}' is not allowed (1 to {} characters of A-Z a-z 0-9 _ - .)",
-                       s.size() > kMaxNameLength ? s.substr(0, 16) + fmt::format("... ({} characters)", s.size()) : s,
+                       s.size() > kMaxNameLength
+                           ? s.substr(0, 16) + fmt::format("... ({} characters)", s.size())
+                           : s,
                        kMaxNameLength));
   return s;
 }
@@ -77,7 +80,8 @@ double read_number(const YamlNode& n, Constraint k) {
 
 // One row of the parameter table (controller_params.hpp) read into the spec.
 void read_param(const YamlNode& n, const ControllerParam& p, ControllerSpec& spec) {
-  const std::optional<YamlNode> v = p.required ? std::optional(n.required(std::string(p.key))) : n.optional(std::string(p.key));
+  const std::optional<YamlNode> v =
+      p.required ? std::optional(n.required(std::string(p.key))) : n.optional(std::string(p.key));
   if (!v) return;
   const ParamRef ref = p.ref(spec);
   switch (p.kind) {
@@ -117,7 +121,8 @@ void flatten(const YamlNode& n, const YAML::Node& y, const std::string& key, Con
     out.backend_options.set(key, y.Scalar());
     out.backend_option_lines[key] = fmt::format("{}:{}", n.file(), y.Mark().line + 1);
   } else {
-    throw ConfigError(fmt::format("{}:{}: backend.options.{}: has no value", n.file(), y.Mark().line + 1, key));
+    throw ConfigError(
+        fmt::format("{}:{}: backend.options.{}: has no value", n.file(), y.Mark().line + 1, key));
   }
 }
 
@@ -131,8 +136,9 @@ std::vector<FilterEntry> read_filters(const YamlNode& n, double rate_hz) {
   std::vector<FilterEntry> out;
   for (const YamlNode& item : items) {
     if (!item.is_map())
-      item.fail("must be a mapping with one key: notch: {f-hz, depth-db, width-hz}, notch: auto, or "
-                "low-pass: {f-hz, zeta}");
+      item.fail(
+          "must be a mapping with one key: notch: {f-hz, depth-db, width-hz}, notch: auto, or "
+          "low-pass: {f-hz, zeta}");
     const std::optional<YamlNode> notch = item.optional("notch");
     const std::optional<YamlNode> low_pass = item.optional("low-pass");
     item.finish();
@@ -141,13 +147,14 @@ std::vector<FilterEntry> read_filters(const YamlNode& n, double rate_hz) {
     FilterEntry e;
     if (notch && !notch->is_map()) {
       if (notch->string() != "auto")
-        notch->fail(fmt::format("'{}' is not allowed (auto, or a mapping {{f-hz, depth-db, width-hz}})",
-                                notch->string()));
+        notch->fail(
+            fmt::format("'{}' is not allowed (auto, or a mapping {{f-hz, depth-db, width-hz}})",
+                        notch->string()));
       e.auto_notch = true;
     } else if (notch) {
       e.section = controllers::FilterSection::notch(notch->required("f-hz").number(),
-                                                   notch->required("depth-db").number(),
-                                                   notch->required("width-hz").number());
+                                                    notch->required("depth-db").number(),
+                                                    notch->required("width-hz").number());
       notch->finish();
     } else {
       e.section = controllers::FilterSection::low_pass(low_pass->required("f-hz").number());
@@ -174,19 +181,24 @@ FeedforwardConfig read_feedforward(const YamlNode& n, double rate_hz) {
   const YamlNode kind = n.required("kind");
   const std::string k = kind.choice({"learning", "inversion", "none"});
   if (k == "inversion")
-    kind.fail("'inversion' is not allowed yet (the model-inversion feedforward is not there yet; one of: learning, none)");
+    kind.fail(
+        "'inversion' is not allowed yet (the model-inversion feedforward is not there yet; one of: "
+        "learning, none)");
   f.kind = k == "learning" ? FeedforwardConfig::Kind::kLearning : FeedforwardConfig::Kind::kNone;
   // Checked whatever the kind, so `kind: none` can keep a learning's settings switched off.
-  const std::optional<YamlNode> fc =
-      f.kind == FeedforwardConfig::Kind::kLearning ? std::optional<YamlNode>(n.required("cutoff-hz")) : n.optional("cutoff-hz");
+  const std::optional<YamlNode> fc = f.kind == FeedforwardConfig::Kind::kLearning
+                                         ? std::optional<YamlNode>(n.required("cutoff-hz"))
+                                         : n.optional("cutoff-hz");
   if (fc) {
     f.cutoff_hz = fc->number();
     if (!(f.cutoff_hz > 0.0 && f.cutoff_hz <= 0.5 * rate_hz))
-      fc->fail(fmt::format("{} is not allowed (0 < cutoff-hz <= {:g}, half the loop rate)", f.cutoff_hz, 0.5 * rate_hz));
+      fc->fail(fmt::format("{} is not allowed (0 < cutoff-hz <= {:g}, half the loop rate)",
+                           f.cutoff_hz, 0.5 * rate_hz));
   }
   if (auto g = n.optional("gain")) {
     f.gain = g->number();
-    if (!(f.gain > 0.0 && f.gain <= 1.0)) g->fail(fmt::format("{} is not allowed (0 < gain <= 1)", f.gain));
+    if (!(f.gain > 0.0 && f.gain <= 1.0))
+      g->fail(fmt::format("{} is not allowed (0 < gain <= 1)", f.gain));
   }
   n.finish();
   return f;
@@ -196,7 +208,8 @@ AxisConfig read_axis(const YamlNode& n, double rate_hz) {
   AxisConfig a;
   a.line = n.line();
   a.name = read_name(n.required("name"));
-  if (a.name == "all") n.required("name").fail("'all' is not allowed (it means every axis in commands: `arm all`)");
+  if (a.name == "all")
+    n.required("name").fail("'all' is not allowed (it means every axis in commands: `arm all`)");
   const YamlNode sensor = n.required("sensor");
   a.sensor = sensor.string();
   a.sensor_line = sensor.line();
@@ -216,8 +229,10 @@ AxisConfig read_axis(const YamlNode& n, double rate_hz) {
     // A slew that crosses the whole reference range in one cycle limits nothing.
     a.limits.slew_per_s = s->positive();
     if (a.limits.slew_per_s > span * rate_hz)
-      s->fail(fmt::format("{} is not allowed (> 0, at most {:g}: the width of limits.reference per cycle; leave slew out for no limit)",
-                          a.limits.slew_per_s, span * rate_hz));
+      s->fail(
+          fmt::format("{} is not allowed (> 0, at most {:g}: the width of limits.reference per "
+                      "cycle; leave slew out for no limit)",
+                      a.limits.slew_per_s, span * rate_hz));
   }
   const auto [omin, omax] = lim.required("output").interval(kMaxLimit);
   a.output = {omin, omax};
@@ -226,18 +241,24 @@ AxisConfig read_axis(const YamlNode& n, double rate_hz) {
   const YamlNode fe = lim.required("following-error");
   a.following_error_max = fe.number();
   if (!(a.following_error_max > 0.0 && a.following_error_max <= span))
-    fe.fail(fmt::format("{} is not allowed (0 < following-error <= {:g}, the width of limits.reference; it cannot be switched off)",
-                        a.following_error_max, span));
-  if (auto s = lim.optional("saturation-time")) a.saturation_max_s = s->in_range(0.0, kMaxSaturationTime_s);
+    fe.fail(
+        fmt::format("{} is not allowed (0 < following-error <= {:g}, the width of "
+                    "limits.reference; it cannot be switched off)",
+                    a.following_error_max, span));
+  if (auto s = lim.optional("saturation-time"))
+    a.saturation_max_s = s->in_range(0.0, kMaxSaturationTime_s);
   // A sensor that is not read for longer than 0.1 s leaves the loop without feedback.
   const long max_stale = std::max(1L, static_cast<long>(std::floor(kMaxStaleTime_s * rate_hz)));
-  if (auto s = lim.optional("stale-cycles")) a.stale_max_cycles = static_cast<int>(s->integer(0, max_stale));
+  if (auto s = lim.optional("stale-cycles"))
+    a.stale_max_cycles = static_cast<int>(s->integer(0, max_stale));
   if (auto p = lim.optional("plausibility")) {
-    if (!p->is_map()) p->fail("expected a map: {bound: <innovation limit in the sensor's unit>, cycles: <N>}");
+    if (!p->is_map())
+      p->fail("expected a map: {bound: <innovation limit in the sensor's unit>, cycles: <N>}");
     a.plausibility_line = p->line();
     a.plausibility_bound = p->required("bound").positive();
     if (a.plausibility_bound > kMaxLimit)
-      p->required("bound").fail(fmt::format("{} is not allowed (0 < bound <= {:g})", a.plausibility_bound, kMaxLimit));
+      p->required("bound").fail(
+          fmt::format("{} is not allowed (0 < bound <= {:g})", a.plausibility_bound, kMaxLimit));
     a.plausibility_cycles = static_cast<int>(p->required("cycles").integer(1, 10000));
     p->finish();
   }
@@ -245,7 +266,8 @@ AxisConfig read_axis(const YamlNode& n, double rate_hz) {
   const YamlNode safe = n.required("safe-output");
   a.safe_output = safe.number();
   if (a.safe_output < omin || a.safe_output > omax)
-    safe.fail(fmt::format("{} is not allowed (inside limits.output [{}, {}])", a.safe_output, omin, omax));
+    safe.fail(fmt::format("{} is not allowed (inside limits.output [{}, {}])", a.safe_output, omin,
+                          omax));
   const std::optional<YamlNode> filters = n.optional("filters");
   if (filters) a.filters = read_filters(*filters, rate_hz);
   if (auto ff = n.optional("feedforward")) a.feedforward = read_feedforward(*ff, rate_hz);
@@ -263,9 +285,11 @@ AxisConfig read_axis(const YamlNode& n, double rate_hz) {
     throw;
   }
   try {
-    a.coefficients = discretize_controller(a.controller, a.design, 1.0 / rate_hz, a.output, a.filter_sections);
+    a.coefficients =
+        discretize_controller(a.controller, a.design, 1.0 / rate_hz, a.output, a.filter_sections);
   } catch (const std::invalid_argument& e) {
-    if (filters) filters->fail(fmt::format("with the {} controller: {}", a.controller.method(), e.what()));
+    if (filters)
+      filters->fail(fmt::format("with the {} controller: {}", a.controller.method(), e.what()));
     ctl.fail(fmt::format("{} design: {}", a.controller.method(), e.what()));
   }
   return a;
@@ -275,7 +299,10 @@ AxisConfig read_axis(const YamlNode& n, double rate_hz) {
 // files by name; relative paths are relative to the config file's folder.
 void read_security(const YamlNode& n, DdsConfig& dds) {
   namespace fs = std::filesystem;
-  if (!n.is_map()) n.fail("expected a map: {dir: DIR} or identity-ca, certificate, private-key, permissions-ca, governance, permissions");
+  if (!n.is_map())
+    n.fail(
+        "expected a map: {dir: DIR} or identity-ca, certificate, private-key, permissions-ca, "
+        "governance, permissions");
   const fs::path base = fs::path(n.file()).parent_path();
   auto path = [&](const YamlNode& v) {
     const fs::path p(v.string());
@@ -296,7 +323,8 @@ void read_security(const YamlNode& n, DdsConfig& dds) {
     dds.security = security::files_in(path(*d));
     for (const Key& k : kKeys) where.emplace(k.key, *d);
     for (const Key& k : kKeys)
-      if (n.has(k.key)) n.required(k.key).fail("is not allowed with dir: (dir names all six files)");
+      if (n.has(k.key))
+        n.required(k.key).fail("is not allowed with dir: (dir names all six files)");
   } else {
     for (const Key& k : kKeys) {
       const YamlNode v = n.required(k.key);
@@ -307,7 +335,8 @@ void read_security(const YamlNode& n, DdsConfig& dds) {
   n.finish();
   for (const security::FileProblem& p : security::check_files(dds.security)) {
     const YamlNode& at = where.at(p.key);
-    at.fail(fmt::format("{}{}: {}", at.path().ends_with(".dir") ? p.key + " " : std::string(), p.path, p.problem));
+    at.fail(fmt::format("{}{}: {}", at.path().ends_with(".dir") ? p.key + " " : std::string(),
+                        p.path, p.problem));
   }
   dds.secure = true;
 }
@@ -323,18 +352,22 @@ Config read(const YamlNode& root) {
     if (auto p = rt->optional("priority")) r.priority = static_cast<int>(p->integer(1, 99));
     if (auto p = rt->optional("cpu")) r.cpu = static_cast<int>(p->integer(-1, 1023));
     if (auto p = rt->optional("wait"))
-      r.wait = p->choice({"sleep", "hybrid"}) == "sleep" ? rt::WaitMode::sleep : rt::WaitMode::hybrid;
+      r.wait =
+          p->choice({"sleep", "hybrid"}) == "sleep" ? rt::WaitMode::sleep : rt::WaitMode::hybrid;
     if (auto p = rt->optional("spin-us")) r.spin_us = p->in_range(0.0, 1e6 / cfg.rate_hz);
     if (auto p = rt->optional("without-privilege"))
       r.best_effort = p->choice({"refuse", "best-effort"}) == "best-effort";
     if (auto p = rt->optional("overrun-policy"))
-      r.overrun_policy = p->choice({"catch-up", "skip"}) == "skip" ? rt::OverrunPolicy::skip : rt::OverrunPolicy::catch_up;
-    if (auto p = rt->optional("max-consecutive-overruns")) r.max_consecutive_overruns = static_cast<int>(p->integer(1, 1000000));
+      r.overrun_policy = p->choice({"catch-up", "skip"}) == "skip" ? rt::OverrunPolicy::skip
+                                                                   : rt::OverrunPolicy::catch_up;
+    if (auto p = rt->optional("max-consecutive-overruns"))
+      r.max_consecutive_overruns = static_cast<int>(p->integer(1, 1000000));
     rt->finish();
   }
   // The default spin fits any rate (at most one period); a hybrid wait without spin is a sleep.
   cfg.realtime.spin_us = std::min(cfg.realtime.spin_us, 1e6 / cfg.rate_hz);
-  if (cfg.realtime.wait == rt::WaitMode::hybrid && !(cfg.realtime.spin_us > 0.0)) cfg.realtime.wait = rt::WaitMode::sleep;
+  if (cfg.realtime.wait == rt::WaitMode::hybrid && !(cfg.realtime.spin_us > 0.0))
+    cfg.realtime.wait = rt::WaitMode::sleep;
   loop.finish();
   const YamlNode backend = root.required("backend");
   cfg.backend_type = backend.required("type").string();
@@ -348,41 +381,53 @@ Config read(const YamlNode& root) {
     AxisConfig ax = read_axis(a, cfg.rate_hz);
     for (const AxisConfig& other : cfg.axes) {
       if (other.name == ax.name)
-        a.required("name").fail(fmt::format("axis '{}' is defined twice (also at line {})", ax.name, other.line));
+        a.required("name").fail(
+            fmt::format("axis '{}' is defined twice (also at line {})", ax.name, other.line));
       // Two axes on one actuator: the later write wins every cycle, the other axis never moves
       // and its integrator winds up against a plant it does not drive.
       if (other.actuator == ax.actuator)
-        a.required("actuator").fail(fmt::format("'{}' is not allowed (axis '{}' at line {} writes it already: one axis per actuator)",
-                                                ax.actuator, other.name, other.actuator_line));
+        a.required("actuator")
+            .fail(fmt::format("'{}' is not allowed (axis '{}' at line {} writes it already: one "
+                              "axis per actuator)",
+                              ax.actuator, other.name, other.actuator_line));
     }
     cfg.axes.push_back(std::move(ax));
   }
   if (cfg.axes.empty()) axes.fail("at least one axis is needed");
   if (cfg.axes.size() > kMaxAxes)
-    axes.fail(fmt::format("{} axes are not allowed (at most {} per daemon)", cfg.axes.size(), kMaxAxes));
+    axes.fail(
+        fmt::format("{} axes are not allowed (at most {} per daemon)", cfg.axes.size(), kMaxAxes));
   if (auto d = root.optional("dds")) {
     if (auto p = d->optional("enabled")) cfg.dds.enabled = p->boolean();
     if (auto p = d->optional("domain")) cfg.dds.domain = static_cast<int>(p->integer(0, 230));
-    if (auto p = d->optional("telemetry-decimation")) cfg.dds.telemetry_decimation = static_cast<int>(p->integer(1, 1000000));
-    if (auto p = d->optional("telemetry-batch")) cfg.dds.telemetry_batch = static_cast<int>(p->integer(0, 4096));
+    if (auto p = d->optional("telemetry-decimation"))
+      cfg.dds.telemetry_decimation = static_cast<int>(p->integer(1, 1000000));
+    if (auto p = d->optional("telemetry-batch"))
+      cfg.dds.telemetry_batch = static_cast<int>(p->integer(0, 4096));
     if (auto p = d->optional("thread-priority")) {
       cfg.dds.thread_priority = static_cast<int>(p->integer(0, 98));
       if (cfg.dds.thread_priority >= cfg.realtime.priority)
-        p->fail(fmt::format("{} is not allowed (below loop.realtime.priority {}: the DDS threads never preempt the loop)",
-                            cfg.dds.thread_priority, cfg.realtime.priority));
+        p->fail(
+            fmt::format("{} is not allowed (below loop.realtime.priority {}: the DDS threads never "
+                        "preempt the loop)",
+                        cfg.dds.thread_priority, cfg.realtime.priority));
     }
     if (auto p = d->optional("security")) read_security(*p, cfg.dds);
     if (auto p = d->optional("allow-insecure")) cfg.dds.allow_insecure = p->boolean();
     d->finish();
   }
   if (auto g = root.optional("safety-gate")) {
-    if (auto p = g->optional("phase-margin-deg")) cfg.gate.phase_margin_deg = p->in_range(0.0, 90.0);
-    if (auto p = g->optional("lower-gain-margin-db")) cfg.gate.lower_gain_margin_db = p->in_range(0.0, 40.0);
-    if (auto p = g->optional("upper-gain-margin-db")) cfg.gate.upper_gain_margin_db = p->in_range(0.0, 40.0);
+    if (auto p = g->optional("phase-margin-deg"))
+      cfg.gate.phase_margin_deg = p->in_range(0.0, 90.0);
+    if (auto p = g->optional("lower-gain-margin-db"))
+      cfg.gate.lower_gain_margin_db = p->in_range(0.0, 40.0);
+    if (auto p = g->optional("upper-gain-margin-db"))
+      cfg.gate.upper_gain_margin_db = p->in_range(0.0, 40.0);
     g->finish();
   }
   // The default stays below a loop configured at a low priority (10 under priority 5 is 4).
-  if (cfg.dds.thread_priority >= cfg.realtime.priority) cfg.dds.thread_priority = cfg.realtime.priority - 1;
+  if (cfg.dds.thread_priority >= cfg.realtime.priority)
+    cfg.dds.thread_priority = cfg.realtime.priority - 1;
   root.finish();
   return cfg;
 }
@@ -428,20 +473,24 @@ std::vector<std::string> check_backend(const Config& cfg, const hal::Backend& ba
     const AxisConfig& a = cfg.axes[i];
     const auto in = hal::find_channel(backend.inputs(), a.sensor);
     if (!in)
-      throw ConfigError(fmt::format("{}:{}: axes[{}].sensor: '{}' is not allowed (an input channel of the {} backend: {})",
-                                    cfg.file, a.sensor_line, i, a.sensor, backend.kind(), channel_names(backend.inputs())));
+      throw ConfigError(fmt::format(
+          "{}:{}: axes[{}].sensor: '{}' is not allowed (an input channel of the {} backend: {})",
+          cfg.file, a.sensor_line, i, a.sensor, backend.kind(), channel_names(backend.inputs())));
     if (!hal::find_channel(backend.outputs(), a.actuator))
-      throw ConfigError(fmt::format("{}:{}: axes[{}].actuator: '{}' is not allowed (an output channel of the {} backend: {})",
-                                    cfg.file, a.actuator_line, i, a.actuator, backend.kind(), channel_names(backend.outputs())));
+      throw ConfigError(fmt::format(
+          "{}:{}: axes[{}].actuator: '{}' is not allowed (an output channel of the {} backend: {})",
+          cfg.file, a.actuator_line, i, a.actuator, backend.kind(),
+          channel_names(backend.outputs())));
     // A set-point the plant cannot reach is not followed: the following error trips, or the
     // sensor reads out of range. Only a warning: the limits may be meant for another plant.
     const hal::ChannelInfo& ch = backend.inputs()[*in];
     const hal::Range r = sim != nullptr ? sim->reach(*in) : ch.range;
     if (a.limits.ref_min < r.min || a.limits.ref_max > r.max)
       warnings.push_back(fmt::format(
-          "{}:{}: axes[{}].limits.reference: [{:g}, {:g}] is wider than {} can reach ([{:g}, {:g}] {}{}): set-points outside that cannot be followed",
-          cfg.file, a.reference_line, i, a.limits.ref_min, a.limits.ref_max, a.sensor, r.min, r.max, ch.unit,
-          sim != nullptr ? " in the simulated plant" : ", the channel's range"));
+          "{}:{}: axes[{}].limits.reference: [{:g}, {:g}] is wider than {} can reach ([{:g}, {:g}] "
+          "{}{}): set-points outside that cannot be followed",
+          cfg.file, a.reference_line, i, a.limits.ref_min, a.limits.ref_max, a.sensor, r.min, r.max,
+          ch.unit, sim != nullptr ? " in the simulated plant" : ", the channel's range"));
   }
   return warnings;
 }
@@ -452,34 +501,38 @@ LoopSetup loop_setup(const Config& cfg) {
   s.rate_hz = cfg.rate_hz;
   s.max_consecutive_overruns = cfg.realtime.max_consecutive_overruns;
   for (const AxisConfig& a : cfg.axes) {
-    s.axes.push_back({a.name, a.sensor, a.actuator, a.coefficients, a.limits, a.safe_output, a.following_error_max,
-                      a.saturation_max_s, a.stale_max_cycles});
+    s.axes.push_back({a.name, a.sensor, a.actuator, a.coefficients, a.limits, a.safe_output,
+                      a.following_error_max, a.saturation_max_s, a.stale_max_cycles});
     if (a.plausibility_cycles <= 0) continue;
     const bool gated = !a.gate_plant.source.empty();
     try {
-      s.axes.back().plausibility =
-          plausibility_model(gated ? a.gate_plant.model : a.design.plant, cfg.period_s(), a.plausibility_bound,
-                             static_cast<std::uint32_t>(a.plausibility_cycles));
+      s.axes.back().plausibility = plausibility_model(
+          gated ? a.gate_plant.model : a.design.plant, cfg.period_s(), a.plausibility_bound,
+          static_cast<std::uint32_t>(a.plausibility_cycles));
     } catch (const std::invalid_argument& e) {
-      throw ConfigError(fmt::format("{}:{}: axes.{}.limits.plausibility: {} cannot be monitored: {}", cfg.file,
-                                    a.plausibility_line, a.name,
-                                    gated ? a.gate_plant.source : std::string("the controller's design plant"), e.what()));
+      throw ConfigError(fmt::format(
+          "{}:{}: axes.{}.limits.plausibility: {} cannot be monitored: {}", cfg.file,
+          a.plausibility_line, a.name,
+          gated ? a.gate_plant.source : std::string("the controller's design plant"), e.what()));
     }
   }
   return s;
 }
 
-PlausibilityModel plausibility_model(const c::TransferFunction& plant, double dt_s, double bound, std::uint32_t cycles) {
+PlausibilityModel plausibility_model(const c::TransferFunction& plant, double dt_s, double bound,
+                                     std::uint32_t cycles) {
   const c::StateSpace ss = c::realize(plant.without_delay());
   if (ss.order() < 1) throw std::invalid_argument("a static gain has no dynamics to predict");
   if (static_cast<std::size_t>(ss.order()) > kMaxPlausibilityOrder)
-    throw std::invalid_argument(fmt::format("{} states, at most {} are supported", ss.order(), kMaxPlausibilityOrder));
+    throw std::invalid_argument(
+        fmt::format("{} states, at most {} are supported", ss.order(), kMaxPlausibilityOrder));
   if (ss.D.size() > 0 && ss.D.cwiseAbs().maxCoeff() != 0.0)
-    throw std::invalid_argument("the plant is not strictly proper (a direct feedthrough from output to measurement)");
+    throw std::invalid_argument(
+        "the plant is not strictly proper (a direct feedthrough from output to measurement)");
   const c::DelayedZoh z = c::zoh_with_delay(ss, plant.delay_s(), dt_s);
   if (static_cast<std::size_t>(z.delay.whole_samples) > kMaxPlausibilityDelay)
-    throw std::invalid_argument(fmt::format("a dead time of {} samples, at most {} are supported", z.delay.whole_samples,
-                                            kMaxPlausibilityDelay));
+    throw std::invalid_argument(fmt::format("a dead time of {} samples, at most {} are supported",
+                                            z.delay.whole_samples, kMaxPlausibilityDelay));
   const Eigen::Index n = z.phi.rows();
   // Deadbeat observer, Ackermann: L = Phi^n O^-1 e_n, O = [c; c Phi; ...; c Phi^(n-1)].
   Eigen::MatrixXd obs(n, n);
@@ -489,7 +542,8 @@ PlausibilityModel plausibility_model(const c::TransferFunction& plant, double dt
     row = row * z.phi;
   }
   const Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(obs);
-  if (qr.rank() < n) throw std::invalid_argument("its discretization is not observable from the measurement");
+  if (qr.rank() < n)
+    throw std::invalid_argument("its discretization is not observable from the measurement");
   Eigen::VectorXd en = Eigen::VectorXd::Zero(n);
   en(n - 1) = 1.0;
   Eigen::MatrixXd phin = Eigen::MatrixXd::Identity(n, n);
@@ -505,7 +559,8 @@ PlausibilityModel plausibility_model(const c::TransferFunction& plant, double dt
     m.gamma0[iu] = z.gamma0(i);
     m.gamma1[iu] = z.gamma1(i);
     m.c[iu] = z.c(i);
-    for (Eigen::Index j = 0; j < n; ++j) m.f[iu * kMaxPlausibilityOrder + static_cast<std::size_t>(j)] = f(i, j);
+    for (Eigen::Index j = 0; j < n; ++j)
+      m.f[iu * kMaxPlausibilityOrder + static_cast<std::size_t>(j)] = f(i, j);
   }
   // e[k] = v[k] - sum_j h_j v[k-j], h_j = c F^(j-1) L (plausibility.hpp).
   double sum = 1.0;

@@ -20,32 +20,43 @@ Spec& as(ControllerSpec& s) {
 
 // ---- pid-alpha (paper 000) ----------------------------------------------------------------------
 constexpr std::array kPidAlpha{
-    ControllerParam{"plant-gain", "plant-gain", K::kNumber, C::kPositive, true, true, "", "K of", "eq (1)",
+    ControllerParam{"plant-gain", "plant-gain", K::kNumber, C::kPositive, true, true, "", "K of",
+                    "eq (1)",
                     [](ControllerSpec& s) -> ParamRef { return &as<c::PidAlphaSpec>(s).plant.K; }},
-    ControllerParam{"plant-w0", "plant-w0", K::kNumber, C::kPositive, true, true, "rad/s", "w0 of", "eq (1)",
-                    [](ControllerSpec& s) -> ParamRef { return &as<c::PidAlphaSpec>(s).plant.w0_rad_s; }},
-    ControllerParam{"plant-zeta", "plant-zeta", K::kNumber, C::kNonNegative, true, true, "", "zeta of", "eq (1)",
-                    [](ControllerSpec& s) -> ParamRef { return &as<c::PidAlphaSpec>(s).plant.zeta; }},
-    ControllerParam{"delay", "delay", K::kNumber, C::kNonNegative, false, true, "s", "dead time T of", "eq (8)",
-                    [](ControllerSpec& s) -> ParamRef { return &as<c::PidAlphaSpec>(s).plant.delay_s; }},
-    ControllerParam{"mass-factor", "mass-factor", K::kNumber, C::kPositive, false, true, "",
-                    "analyse with the moving mass scaled (1.5 = +50 %)", "",
-                    [](ControllerSpec& s) -> ParamRef { return &as<c::PidAlphaSpec>(s).plant.mass_factor; }},
-    ControllerParam{"fc-hz", "fc-hz", K::kNumber, C::kPositive, true, true, "Hz", "target crossover", "",
+    ControllerParam{
+        "plant-w0", "plant-w0", K::kNumber, C::kPositive, true, true, "rad/s", "w0 of", "eq (1)",
+        [](ControllerSpec& s) -> ParamRef { return &as<c::PidAlphaSpec>(s).plant.w0_rad_s; }},
+    ControllerParam{
+        "plant-zeta", "plant-zeta", K::kNumber, C::kNonNegative, true, true, "", "zeta of",
+        "eq (1)", [](ControllerSpec& s) -> ParamRef { return &as<c::PidAlphaSpec>(s).plant.zeta; }},
+    ControllerParam{
+        "delay", "delay", K::kNumber, C::kNonNegative, false, true, "s", "dead time T of", "eq (8)",
+        [](ControllerSpec& s) -> ParamRef { return &as<c::PidAlphaSpec>(s).plant.delay_s; }},
+    ControllerParam{
+        "mass-factor", "mass-factor", K::kNumber, C::kPositive, false, true, "",
+        "analyse with the moving mass scaled (1.5 = +50 %)", "",
+        [](ControllerSpec& s) -> ParamRef { return &as<c::PidAlphaSpec>(s).plant.mass_factor; }},
+    ControllerParam{"fc-hz", "fc-hz", K::kNumber, C::kPositive, true, true, "Hz",
+                    "target crossover", "",
                     [](ControllerSpec& s) -> ParamRef { return &as<c::PidAlphaSpec>(s).fc_hz; }},
-    ControllerParam{"alpha", "alpha", K::kNumber, C::kAny, true, true, "", "the tuning parameter, > 1, of", "eq (3)",
+    ControllerParam{"alpha", "alpha", K::kNumber, C::kAny, true, true, "",
+                    "the tuning parameter, > 1, of", "eq (3)",
                     [](ControllerSpec& s) -> ParamRef { return &as<c::PidAlphaSpec>(s).alpha; }},
-    ControllerParam{"i-taming-hz", "i-taming-hz", K::kNumber, C::kNonNegative, false, true, "Hz",
-                    "replace the integrator by a pole at this frequency (0: pure integrator)", "",
-                    [](ControllerSpec& s) -> ParamRef { return &as<c::PidAlphaSpec>(s).i_taming_hz; }},
+    ControllerParam{
+        "i-taming-hz", "i-taming-hz", K::kNumber, C::kNonNegative, false, true, "Hz",
+        "replace the integrator by a pole at this frequency (0: pure integrator)", "",
+        [](ControllerSpec& s) -> ParamRef { return &as<c::PidAlphaSpec>(s).i_taming_hz; }},
 };
 
 // ---- pi2d (paper 002) ---------------------------------------------------------------------------
 constexpr std::array kPi2d{
     ControllerParam{"modes", "mode", K::kModes, C::kAny, true, false, "",
-                    "SIGMA2,A1,W2 of a mode; repeat; the first is the design mode, all are the analysis plant, of", "eq (2)",
+                    "SIGMA2,A1,W2 of a mode; repeat; the first is the design mode, all are the "
+                    "analysis plant, of",
+                    "eq (2)",
                     [](ControllerSpec& s) -> ParamRef { return &as<c::Pi2dSpec>(s).modes; }},
-    ControllerParam{"delay", "delay", K::kNumber, C::kNonNegative, false, true, "s", "dead time tau of", "eq (3)",
+    ControllerParam{"delay", "delay", K::kNumber, C::kNonNegative, false, true, "s",
+                    "dead time tau of", "eq (3)",
                     [](ControllerSpec& s) -> ParamRef { return &as<c::Pi2dSpec>(s).delay_s; }},
     ControllerParam{"radius-ratio", "radius-ratio", K::kNumber, C::kPositive, false, true, "",
                     "Butterworth radius R / w1 (default 1)", "",
@@ -60,35 +71,87 @@ constexpr std::array kPi2d{
 
 // ---- damping-injection (paper 001) --------------------------------------------------------------
 constexpr std::array kDampingInjection{
-    ControllerParam{"mass", "mass", K::kNumber, C::kPositive, true, true, "kg",
-                    "plant mass m (or an inertia J in kg m^2)", "",
-                    [](ControllerSpec& s) -> ParamRef { return &as<c::DampingInjectionSpec>(s).mass_kg; }},
-    ControllerParam{"zeta", "zeta", K::kNumber, C::kPositive, true, true, "", "damping ratio (0.7..1 recommended) of",
-                    "eq (16)", [](ControllerSpec& s) -> ParamRef { return &as<c::DampingInjectionSpec>(s).zeta; }},
-    ControllerParam{"A", "A", K::kNumber, C::kPositive, true, true, "", "scaling parameter A, > 1, of", "eq (16)",
-                    [](ControllerSpec& s) -> ParamRef { return &as<c::DampingInjectionSpec>(s).A; }},
-    ControllerParam{"vmax", "vmax", K::kNumber, C::kPositive, true, true, "m/s", "maximum set-point velocity", "",
-                    [](ControllerSpec& s) -> ParamRef { return &as<c::DampingInjectionSpec>(s).vmax; }},
-    ControllerParam{"emax", "emax", K::kNumber, C::kPositive, true, true, "m", "allowed motion error", "",
-                    [](ControllerSpec& s) -> ParamRef { return &as<c::DampingInjectionSpec>(s).emax; }},
+    ControllerParam{
+        "mass", "mass", K::kNumber, C::kPositive, true, true, "kg",
+        "plant mass m (or an inertia J in kg m^2)", "",
+        [](ControllerSpec& s) -> ParamRef { return &as<c::DampingInjectionSpec>(s).mass_kg; }},
+    ControllerParam{
+        "zeta", "zeta", K::kNumber, C::kPositive, true, true, "",
+        "damping ratio (0.7..1 recommended) of", "eq (16)",
+        [](ControllerSpec& s) -> ParamRef { return &as<c::DampingInjectionSpec>(s).zeta; }},
+    ControllerParam{
+        "A", "A", K::kNumber, C::kPositive, true, true, "", "scaling parameter A, > 1, of",
+        "eq (16)", [](ControllerSpec& s) -> ParamRef { return &as<c::DampingInjectionSpec>(s).A; }},
+    ControllerParam{
+        "vmax", "vmax", K::kNumber, C::kPositive, true, true, "m/s", "maximum set-point velocity",
+        "", [](ControllerSpec& s) -> ParamRef { return &as<c::DampingInjectionSpec>(s).vmax; }},
+    ControllerParam{
+        "emax", "emax", K::kNumber, C::kPositive, true, true, "m", "allowed motion error", "",
+        [](ControllerSpec& s) -> ParamRef { return &as<c::DampingInjectionSpec>(s).emax; }},
 };
 
 // ---- ppf / pvpf (paper 002 eqs 24-25) -----------------------------------------------------------
-constexpr ControllerParam kPfModes{"modes", "mode", K::kModes, C::kAny, true, false, "",
-                                   "SIGMA2,A1,W2 of a plant mode; repeat, of", "eq (2)",
-                                   [](ControllerSpec& s) -> ParamRef { return &as<c::PositiveFeedbackSpec>(s).modes; }};
-constexpr ControllerParam kPfDelay{"delay", "delay", K::kNumber, C::kNonNegative, false, true, "s", "plant dead time", "",
+constexpr ControllerParam kPfModes{
+    "modes",   "mode",
+    K::kModes, C::kAny,
+    true,      false,
+    "",        "SIGMA2,A1,W2 of a plant mode; repeat, of",
+    "eq (2)",  [](ControllerSpec& s) -> ParamRef { return &as<c::PositiveFeedbackSpec>(s).modes; }};
+constexpr ControllerParam kPfDelay{"delay",
+                                   "delay",
+                                   K::kNumber,
+                                   C::kNonNegative,
+                                   false,
+                                   true,
+                                   "s",
+                                   "plant dead time",
+                                   "",
                                    [](ControllerSpec& s) -> ParamRef { return &as<c::PositiveFeedbackSpec>(s).delay_s; }};
-constexpr ControllerParam kPfKt{"ct-gain", "ct-gain", K::kNumber, C::kPositive, true, true, "", "kt of Ct(s) = kt/s,",
-                                "eq (24)", [](ControllerSpec& s) -> ParamRef { return &as<c::PositiveFeedbackSpec>(s).kt; }};
-constexpr ControllerParam kPfN1{"cd-n1", "cd-n1", K::kNumber, C::kAny, true, true, "", "Cd numerator s coefficient,",
-                                "eq (25)", [](ControllerSpec& s) -> ParamRef { return &as<c::PositiveFeedbackSpec>(s).n1; }};
-constexpr ControllerParam kPfN0{"cd-n0", "cd-n0", K::kNumber, C::kAny, true, true, "", "Cd numerator constant,",
-                                "eqs (24)-(25)", [](ControllerSpec& s) -> ParamRef { return &as<c::PositiveFeedbackSpec>(s).n0; }};
-constexpr ControllerParam kPfD1{"cd-d1", "cd-d1", K::kNumber, C::kPositive, true, true, "", "Cd denominator s coefficient,",
-                                "eqs (24)-(25)", [](ControllerSpec& s) -> ParamRef { return &as<c::PositiveFeedbackSpec>(s).d1; }};
-constexpr ControllerParam kPfD0{"cd-d0", "cd-d0", K::kNumber, C::kPositive, true, true, "", "Cd denominator constant,",
-                                "eqs (24)-(25)", [](ControllerSpec& s) -> ParamRef { return &as<c::PositiveFeedbackSpec>(s).d0; }};
+constexpr ControllerParam kPfKt{
+    "ct-gain",  "ct-gain",
+    K::kNumber, C::kPositive,
+    true,       true,
+    "",         "kt of Ct(s) = kt/s,",
+    "eq (24)",  [](ControllerSpec& s) -> ParamRef { return &as<c::PositiveFeedbackSpec>(s).kt; }};
+constexpr ControllerParam kPfN1{
+    "cd-n1",    "cd-n1",
+    K::kNumber, C::kAny,
+    true,       true,
+    "",         "Cd numerator s coefficient,",
+    "eq (25)",  [](ControllerSpec& s) -> ParamRef { return &as<c::PositiveFeedbackSpec>(s).n1; }};
+constexpr ControllerParam kPfN0{
+    "cd-n0",
+    "cd-n0",
+    K::kNumber,
+    C::kAny,
+    true,
+    true,
+    "",
+    "Cd numerator constant,",
+    "eqs (24)-(25)",
+    [](ControllerSpec& s) -> ParamRef { return &as<c::PositiveFeedbackSpec>(s).n0; }};
+constexpr ControllerParam kPfD1{
+    "cd-d1",
+    "cd-d1",
+    K::kNumber,
+    C::kPositive,
+    true,
+    true,
+    "",
+    "Cd denominator s coefficient,",
+    "eqs (24)-(25)",
+    [](ControllerSpec& s) -> ParamRef { return &as<c::PositiveFeedbackSpec>(s).d1; }};
+constexpr ControllerParam kPfD0{
+    "cd-d0",
+    "cd-d0",
+    K::kNumber,
+    C::kPositive,
+    true,
+    true,
+    "",
+    "Cd denominator constant,",
+    "eqs (24)-(25)",
+    [](ControllerSpec& s) -> ParamRef { return &as<c::PositiveFeedbackSpec>(s).d0; }};
 constexpr std::array kPpf{kPfModes, kPfDelay, kPfKt, kPfN0, kPfD1, kPfD0};
 constexpr std::array kPvpf{kPfModes, kPfDelay, kPfKt, kPfN1, kPfN0, kPfD1, kPfD0};
 
@@ -98,8 +161,8 @@ constexpr std::array kCommon{
                     "Tustin prewarp frequency (0: plain Tustin)", "",
                     [](ControllerSpec& s) -> ParamRef { return &s.prewarp_hz; }},
     ControllerParam{"allow-low-margin", "", K::kFlag, C::kAny, false, false, "",
-                    "the stability gate accepts margins below its floors (never an unstable loop)", "",
-                    [](ControllerSpec& s) -> ParamRef { return &s.allow_low_margin; }},
+                    "the stability gate accepts margins below its floors (never an unstable loop)",
+                    "", [](ControllerSpec& s) -> ParamRef { return &s.allow_low_margin; }},
 };
 
 ControllerSpec make_pid_alpha() { return {c::PidAlphaSpec{}}; }
@@ -117,14 +180,19 @@ ControllerSpec make_pvpf() {
 }
 
 const std::array kMethods{
-    ControllerMethod{"pid-alpha", "PID-alpha loop shaping (paper 000) for a mass-spring-damper plant", make_pid_alpha,
-                     kPidAlpha},
-    ControllerMethod{"pi2d", "2DOF-PI2D pole placement with delay compensation (paper 002)", make_pi2d, kPi2d},
-    ControllerMethod{"damping-injection", "damping-injection impedance control tuned by PID rules (paper 001)",
+    ControllerMethod{"pid-alpha",
+                     "PID-alpha loop shaping (paper 000) for a mass-spring-damper plant",
+                     make_pid_alpha, kPidAlpha},
+    ControllerMethod{"pi2d", "2DOF-PI2D pole placement with delay compensation (paper 002)",
+                     make_pi2d, kPi2d},
+    ControllerMethod{"damping-injection",
+                     "damping-injection impedance control tuned by PID rules (paper 001)",
                      make_damping_injection, kDampingInjection},
-    ControllerMethod{"ppf", "positive position feedback with integral tracking (paper 002 eq 24)", make_ppf, kPpf},
-    ControllerMethod{"pvpf", "positive velocity and position feedback with integral tracking (paper 002 eq 25)",
-                     make_pvpf, kPvpf},
+    ControllerMethod{"ppf", "positive position feedback with integral tracking (paper 002 eq 24)",
+                     make_ppf, kPpf},
+    ControllerMethod{
+        "pvpf", "positive velocity and position feedback with integral tracking (paper 002 eq 25)",
+        make_pvpf, kPvpf},
 };
 
 }  // namespace

@@ -67,8 +67,8 @@ c::RuntimeCoefficients discretize_controller(const ControllerSpec& spec,
                                              const DesignedController& designed, double dt_s,
                                              c::OutputLimits limits,
                                              const std::vector<c::FilterSection>& filters) {
-  return c::with_filters(c::discretize(designed.two_dof, dt_s, limits, 2.0 * M_PI * spec.prewarp_hz),
-                         filters);
+  return c::with_filters(
+      c::discretize(designed.two_dof, dt_s, limits, 2.0 * M_PI * spec.prewarp_hz), filters);
 }
 
 }  // namespace nanoloop::daemon

@@ -1,10 +1,11 @@
 #include "nanoloop/daemon/safety_gate.hpp"
-#include "nanoloop/daemon/json_number.hpp"
 
 #include <fmt/format.h>
 
 #include <cmath>
 #include <vector>
+
+#include "nanoloop/daemon/json_number.hpp"
 
 namespace nanoloop::daemon {
 
@@ -17,7 +18,6 @@ std::string pole_text(const c::SampledPole& p) {
                      p.z.imag(), p.magnitude, p.frequency_hz, p.damping);
 }
 
-
 nlohmann::json margin_json(const std::optional<c::Margin>& m) {
   if (!m) return nullptr;
   return {{"db", m->db}, {"frequency_hz", m->frequency_hz}};
@@ -29,8 +29,11 @@ nlohmann::json to_json(const GateVerdict& v) {
   const c::SampledLoopAnalysis& a = v.analysis;
   nlohmann::json poles = nlohmann::json::array();
   for (const c::SampledPole& p : a.poles)
-    poles.push_back({{"re", p.z.real()}, {"im", p.z.imag()}, {"abs", p.magnitude},
-                     {"frequency_hz", json_number(p.frequency_hz)}, {"damping", p.damping}});
+    poles.push_back({{"re", p.z.real()},
+                     {"im", p.z.imag()},
+                     {"abs", p.magnitude},
+                     {"frequency_hz", json_number(p.frequency_hz)},
+                     {"damping", p.damping}});
   return {{"rate_hz", 1.0 / a.dt_s},
           {"delay_s", a.delay_s},
           {"stable", a.stable},
@@ -55,22 +58,23 @@ std::string margins_text(const c::SampledLoopAnalysis& a) {
   if (std::isnan(a.phase_margin_deg)) {
     parts.push_back("no gain crossover (|L| < 1 or > 1 everywhere)");
   } else {
-    std::string pm = fmt::format("phase margin {:.1f} deg at {:.1f} Hz", std::abs(a.phase_margin_deg),
-                                 a.crossover_hz);
+    std::string pm = fmt::format("phase margin {:.1f} deg at {:.1f} Hz",
+                                 std::abs(a.phase_margin_deg), a.crossover_hz);
     std::vector<std::string> notes;
     if (a.gain_crossovers_hz.size() > 1)
       notes.push_back(fmt::format("the smallest of {} crossovers", a.gain_crossovers_hz.size()));
-    if (a.phase_margin_deg < 0) notes.push_back("on the lead side: a phase lead of that much would reach -1");
+    if (a.phase_margin_deg < 0)
+      notes.push_back("on the lead side: a phase lead of that much would reach -1");
     if (!notes.empty()) pm += fmt::format(" ({})", fmt::join(notes, "; "));
     parts.push_back(pm);
   }
   parts.push_back(a.lower_gain_margin
-                      ? fmt::format("lower gain margin {:.1f} dB at {:.1f} Hz", a.lower_gain_margin->db,
-                                    a.lower_gain_margin->frequency_hz)
+                      ? fmt::format("lower gain margin {:.1f} dB at {:.1f} Hz",
+                                    a.lower_gain_margin->db, a.lower_gain_margin->frequency_hz)
                       : std::string("lower gain margin: none (gain may drop freely)"));
   parts.push_back(a.upper_gain_margin
-                      ? fmt::format("upper gain margin {:.1f} dB at {:.1f} Hz", a.upper_gain_margin->db,
-                                    a.upper_gain_margin->frequency_hz)
+                      ? fmt::format("upper gain margin {:.1f} dB at {:.1f} Hz",
+                                    a.upper_gain_margin->db, a.upper_gain_margin->frequency_hz)
                       : std::string("upper gain margin: none below the Nyquist frequency"));
   parts.push_back(fmt::format("peak |S| {:.1f} dB at {:.1f} Hz", a.peak_S_db, a.peak_S_hz));
   return fmt::format("{}", fmt::join(parts, ", "));
@@ -90,8 +94,9 @@ GateVerdict judge_controller(const GatePlant& plant, const c::RuntimeCoefficient
     std::vector<std::string> out;
     for (const c::SampledPole& p : a.poles)
       if (p.magnitude >= 1.0) out.push_back(pole_text(p));
-    v.text = fmt::format("unstable: the {} has {} closed-loop pole(s) on or outside the unit circle: {}",
-                         where, out.size(), fmt::join(out, "; "));
+    v.text =
+        fmt::format("unstable: the {} has {} closed-loop pole(s) on or outside the unit circle: {}",
+                    where, out.size(), fmt::join(out, "; "));
     return v;
   }
   std::vector<std::string> low;
@@ -109,8 +114,9 @@ GateVerdict judge_controller(const GatePlant& plant, const c::RuntimeCoefficient
   if (!v.low_margin) {
     v.text = fmt::format("stable: {}; {}", where, margins_text(a));
   } else if (allow_low_margin) {
-    v.text = fmt::format("stable, LOW MARGIN accepted on request (allow-low-margin / --force): {}: {}; {}",
-                         fmt::join(low, ", "), where, margins_text(a));
+    v.text = fmt::format(
+        "stable, LOW MARGIN accepted on request (allow-low-margin / --force): {}: {}; {}",
+        fmt::join(low, ", "), where, margins_text(a));
   } else {
     v.text = fmt::format(
         "margins below the floors: {}; {}; {} (say allow-low-margin: true under the controller, or "

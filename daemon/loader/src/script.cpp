@@ -3,12 +3,12 @@
 #include <fmt/format.h>
 #include <fmt/ranges.h>
 
-#include "nanoloop/hal/parse.hpp"
-
 #include <charconv>
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
+
+#include "nanoloop/hal/parse.hpp"
 
 namespace nanoloop::daemon {
 
@@ -69,7 +69,9 @@ std::vector<ScriptAction> parse_script(const std::string& text, const Config& co
     try {
       const std::string& verb = w[0];
       if (verb == "arm" || verb == "disarm" || verb == "reset") {
-        a.kind = verb == "arm" ? ScriptAction::Kind::kArm : verb == "disarm" ? ScriptAction::Kind::kDisarm : ScriptAction::Kind::kReset;
+        a.kind = verb == "arm"      ? ScriptAction::Kind::kArm
+                 : verb == "disarm" ? ScriptAction::Kind::kDisarm
+                                    : ScriptAction::Kind::kReset;
         a.axes = axes_or_all(config, w);
       } else if (verb == "setpoint") {
         if (w.size() != 3) throw std::invalid_argument("usage: setpoint AXIS VALUE");
@@ -78,8 +80,9 @@ std::vector<ScriptAction> parse_script(const std::string& text, const Config& co
         a.value = number(w[2], "value");
         const AxisLimits& l = config.axes[a.axes[0]].limits;
         if (a.value < l.ref_min || a.value > l.ref_max)
-          throw std::invalid_argument(fmt::format("value {} is outside axis {}'s limits.reference [{}, {}]", a.value,
-                                                  config.axes[a.axes[0]].name, l.ref_min, l.ref_max));
+          throw std::invalid_argument(
+              fmt::format("value {} is outside axis {}'s limits.reference [{}, {}]", a.value,
+                          config.axes[a.axes[0]].name, l.ref_min, l.ref_max));
       } else if (verb == "move") {
         if (w.size() != 3 && !(w.size() == 5 && w[3] == "for"))
           throw std::invalid_argument("usage: move AXIS[,AXIS2] SPEC [for SECONDS]");
@@ -90,10 +93,12 @@ std::vector<ScriptAction> parse_script(const std::string& text, const Config& co
         a.trajectory = parse_trajectory(w[2]);
         if (a.axes.size() != a.trajectory.axis_count())
           throw std::invalid_argument(fmt::format("the {} trajectory drives {} axis(es), {} given",
-                                                  to_string(a.trajectory.kind()), a.trajectory.axis_count(), a.axes.size()));
+                                                  to_string(a.trajectory.kind()),
+                                                  a.trajectory.axis_count(), a.axes.size()));
         if (w.size() == 5) {
           a.record_s = number(w[4], "duration");
-          if (!(a.record_s > 0 && a.record_s <= 60)) throw std::invalid_argument("the recording must be 0 .. 60 s long");
+          if (!(a.record_s > 0 && a.record_s <= 60))
+            throw std::invalid_argument("the recording must be 0 .. 60 s long");
         } else if (a.trajectory.periodic()) {
           throw std::invalid_argument("a periodic trajectory needs 'for SECONDS'");
         } else {
@@ -103,14 +108,16 @@ std::vector<ScriptAction> parse_script(const std::string& text, const Config& co
         if (w.size() != 2) throw std::invalid_argument("usage: wait SECONDS");
         a.kind = ScriptAction::Kind::kWait;
         a.value = number(w[1], "seconds");
-        if (!(a.value >= 0 && a.value <= 86400)) throw std::invalid_argument("wait must be 0 .. 86400 s");
+        if (!(a.value >= 0 && a.value <= 86400))
+          throw std::invalid_argument("wait must be 0 .. 86400 s");
       } else if (verb == "debug-stall") {
         a.kind = ScriptAction::Kind::kDebugStall;
       } else if (verb == "stop") {
         if (w.size() != 1) throw std::invalid_argument("usage: stop");
         a.kind = ScriptAction::Kind::kStop;
       } else {
-        throw std::invalid_argument("unknown action (arm, disarm, reset, setpoint, move, wait, stop, debug-stall)");
+        throw std::invalid_argument(
+            "unknown action (arm, disarm, reset, setpoint, move, wait, stop, debug-stall)");
       }
     } catch (const std::invalid_argument& e) {
       throw std::invalid_argument(fmt::format("--run action {} '{}': {}", n, a.text, e.what()));

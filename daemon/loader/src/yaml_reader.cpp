@@ -50,16 +50,21 @@ class TreeCheck {
 
   void check(const YAML::Node& n, const std::string& path, int depth) {
     if (++nodes_ > YamlLimits::kMaxNodes)
-      fail(n, path, fmt::format("more than {} nodes, aliases expanded, are not allowed (an alias expanding that far is not a configuration)",
-                                YamlLimits::kMaxNodes));
+      fail(n, path,
+           fmt::format("more than {} nodes, aliases expanded, are not allowed (an alias expanding "
+                       "that far is not a configuration)",
+                       YamlLimits::kMaxNodes));
     if (depth > YamlLimits::kMaxDepth)
-      fail(n, path, fmt::format("nesting deeper than {} levels is not allowed", YamlLimits::kMaxDepth));
+      fail(n, path,
+           fmt::format("nesting deeper than {} levels is not allowed", YamlLimits::kMaxDepth));
     if (n.IsScalar()) {
       if (n.Scalar().size() > YamlLimits::kMaxScalarLength)
-        fail(n, path, fmt::format("a value of {} characters is not allowed (at most {})", n.Scalar().size(),
-                                  YamlLimits::kMaxScalarLength));
+        fail(n, path,
+             fmt::format("a value of {} characters is not allowed (at most {})", n.Scalar().size(),
+                         YamlLimits::kMaxScalarLength));
     } else if (n.IsSequence()) {
-      for (std::size_t i = 0; i < n.size(); ++i) check(n[i], fmt::format("{}[{}]", path, i), depth + 1);
+      for (std::size_t i = 0; i < n.size(); ++i)
+        check(n[i], fmt::format("{}[{}]", path, i), depth + 1);
     } else if (n.IsMap()) {
       std::vector<std::pair<std::string, int>> seen;
       for (const auto& kv : n) {
@@ -68,11 +73,15 @@ class TreeCheck {
         const std::string& key = k.Scalar();
         const std::string p = path.empty() ? key : path + "." + key;
         if (key.size() > YamlLimits::kMaxKeyLength)
-          fail(k, path, fmt::format("a key of {} characters is not allowed (at most {})", key.size(), YamlLimits::kMaxKeyLength));
+          fail(k, path,
+               fmt::format("a key of {} characters is not allowed (at most {})", key.size(),
+                           YamlLimits::kMaxKeyLength));
         const int line = k.Mark().line + 1;
         for (const auto& [other, other_line] : seen) {
           if (other == key)
-            fail(k, p, fmt::format("'{}' is not allowed twice in one map (also at line {})", key, other_line));
+            fail(k, p,
+                 fmt::format("'{}' is not allowed twice in one map (also at line {})", key,
+                             other_line));
         }
         seen.emplace_back(key, line);
         check(kv.second, p, depth + 1);
@@ -81,8 +90,10 @@ class TreeCheck {
   }
 
  private:
-  [[noreturn]] void fail(const YAML::Node& n, const std::string& path, const std::string& problem) const {
-    throw ConfigError(fmt::format("{}: {}{}", mark_of(name_, n.Mark()), path.empty() ? "" : path + ": ", problem));
+  [[noreturn]] void fail(const YAML::Node& n, const std::string& path,
+                         const std::string& problem) const {
+    throw ConfigError(fmt::format("{}: {}{}", mark_of(name_, n.Mark()),
+                                  path.empty() ? "" : path + ": ", problem));
   }
   const std::string& name_;
   std::size_t nodes_ = 0;
@@ -94,14 +105,17 @@ YamlNode YamlNode::load_file(const std::string& file) {
   // O_NONBLOCK: opening a FIFO does not wait for a writer; fstat then says what it is. The type
   // and size come from the open file itself, so nothing can swap the file in between.
   const int fd = ::open(file.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC);
-  if (fd < 0) throw ConfigError(fmt::format("{}: cannot open the configuration file: {}", file, std::strerror(errno)));
+  if (fd < 0)
+    throw ConfigError(
+        fmt::format("{}: cannot open the configuration file: {}", file, std::strerror(errno)));
   struct stat st {};
   std::string text;
   std::string problem;
   if (::fstat(fd, &st) != 0) {
     problem = fmt::format("{}: cannot stat the configuration file: {}", file, std::strerror(errno));
   } else if (!S_ISREG(st.st_mode)) {
-    problem = fmt::format("{}: is {}, not allowed (a configuration is a regular file)", file, file_kind(st.st_mode));
+    problem = fmt::format("{}: is {}, not allowed (a configuration is a regular file)", file,
+                          file_kind(st.st_mode));
   } else if (static_cast<std::size_t>(st.st_size) > YamlLimits::kMaxBytes) {
     problem = too_big(file, static_cast<std::size_t>(st.st_size));
   } else {
@@ -112,7 +126,8 @@ YamlNode YamlNode::load_file(const std::string& file) {
       const ssize_t n = ::read(fd, text.data() + got, text.size() - got);
       if (n < 0 && errno == EINTR) continue;
       if (n < 0) {
-        problem = fmt::format("{}: cannot read the configuration file: {}", file, std::strerror(errno));
+        problem =
+            fmt::format("{}: cannot read the configuration file: {}", file, std::strerror(errno));
         break;
       }
       if (n == 0) break;
@@ -134,8 +149,10 @@ YamlNode YamlNode::load_string(const std::string& text, const std::string& name)
     throw ConfigError(fmt::format("{}: YAML syntax error: {}", mark_of(name, e.mark), e.msg));
   }
   if (docs.size() > 1)
-    throw ConfigError(fmt::format("{}: a second YAML document is not allowed (one configuration per text; no '---' after the first)",
-                                  mark_of(name, docs[1].Mark())));
+    throw ConfigError(
+        fmt::format("{}: a second YAML document is not allowed (one configuration per text; no "
+                    "'---' after the first)",
+                    mark_of(name, docs[1].Mark())));
   if (docs.empty()) return YamlNode(name, YAML::Node(), "");
   TreeCheck(name).check(docs[0], "", 0);
   return YamlNode(name, docs[0], "");
@@ -147,13 +164,17 @@ int YamlNode::line() const noexcept {
 }
 
 std::string YamlNode::where() const {
-  return path_.empty() ? fmt::format("{}:{}", file_, line()) : fmt::format("{}:{}: {}", file_, line(), path_);
+  return path_.empty() ? fmt::format("{}:{}", file_, line())
+                       : fmt::format("{}:{}: {}", file_, line(), path_);
 }
 
-void YamlNode::fail(const std::string& problem) const { throw ConfigError(where() + ": " + problem); }
+void YamlNode::fail(const std::string& problem) const {
+  throw ConfigError(where() + ": " + problem);
+}
 
 void YamlNode::expect_map() const {
-  if (!node_.IsMap()) fail(node_.IsNull() ? "expected a map of keys, found nothing" : "expected a map of keys");
+  if (!node_.IsMap())
+    fail(node_.IsNull() ? "expected a map of keys, found nothing" : "expected a map of keys");
 }
 
 bool YamlNode::has(const std::string& key) const {
@@ -193,10 +214,13 @@ YamlNode YamlNode::required(const std::string& key) const {
     std::string unknown;
     for (const auto& kv : node_) {
       const std::string k = kv.first.as<std::string>();
-      if (asked_->count(k) == 0 && edit_distance(k, key) <= std::max<std::size_t>(2, key.size() / 3))
-        unknown += fmt::format("{}'{}' at line {}", unknown.empty() ? "" : ", ", k, kv.first.Mark().line + 1);
+      if (asked_->count(k) == 0 &&
+          edit_distance(k, key) <= std::max<std::size_t>(2, key.size() / 3))
+        unknown += fmt::format("{}'{}' at line {}", unknown.empty() ? "" : ", ", k,
+                               kv.first.Mark().line + 1);
     }
-    fail(fmt::format("missing required key '{}'{}", key, unknown.empty() ? "" : " (not recognised here: " + unknown + ")"));
+    fail(fmt::format("missing required key '{}'{}", key,
+                     unknown.empty() ? "" : " (not recognised here: " + unknown + ")"));
   }
   return YamlNode(file_, child, child_path);
 }
@@ -233,7 +257,8 @@ double YamlNode::number() const {
   const hal::ParsedNumber v = hal::parse_decimal(node_.Scalar());
   if (v.status == hal::NumberStatus::kMalformed || v.status == hal::NumberStatus::kOutOfRange)
     fail(fmt::format("{} is not a number", text()));
-  if (v.status == hal::NumberStatus::kNotFinite) fail(fmt::format("{} is not allowed (a finite number)", text()));
+  if (v.status == hal::NumberStatus::kNotFinite)
+    fail(fmt::format("{} is not allowed (a finite number)", text()));
   return v.value;
 }
 
@@ -260,7 +285,8 @@ long YamlNode::integer(long lo, long hi) const {
   const std::string& s = node_.Scalar();
   long v = 0;
   const auto [ptr, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
-  if (ec != std::errc() || ptr != s.data() + s.size()) fail(fmt::format("{} is not an integer", text()));
+  if (ec != std::errc() || ptr != s.data() + s.size())
+    fail(fmt::format("{} is not an integer", text()));
   if (v < lo || v > hi) fail(fmt::format("{} is not allowed ({} .. {})", text(), lo, hi));
   return v;
 }
@@ -284,7 +310,8 @@ std::string YamlNode::choice(const std::vector<std::string>& allowed) const {
 }
 
 std::pair<double, double> YamlNode::interval() const {
-  if (!node_.IsSequence() || node_.size() != 2) fail(fmt::format("{} is not allowed ([min, max])", text()));
+  if (!node_.IsSequence() || node_.size() != 2)
+    fail(fmt::format("{} is not allowed ([min, max])", text()));
   const YamlNode lo(file_, node_[0], path_ + "[0]");
   const YamlNode hi(file_, node_[1], path_ + "[1]");
   const double a = lo.number(), b = hi.number();

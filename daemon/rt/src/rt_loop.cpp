@@ -67,7 +67,8 @@ void RtLoop::start() {
 
 void RtLoop::cancel_setup() {
   progress_.cancel.store(true, std::memory_order_release);
-  if (thread_.joinable() && !exited_.load(std::memory_order_acquire)) (void)rt::release_thread(thread_.native_handle());
+  if (thread_.joinable() && !exited_.load(std::memory_order_acquire))
+    (void)rt::release_thread(thread_.native_handle());
 }
 
 rt::SetupResult RtLoop::release() {
@@ -113,13 +114,17 @@ void RtLoop::thread_main() {
     std::string problems = report.problems();
     if (!dma.result().ok()) problems += dma.result().describe() + "\n";
     const bool privilege = report.any_refused() || dma.result().refused();
-    setup_report_ = "the RT thread could not be made real-time and the configuration says "
-                    "loop.realtime.without-privilege: refuse\n" + problems +
-                    (privilege ? "Run as root, or give the service CAP_SYS_NICE and CAP_IPC_LOCK with LimitRTPRIO and "
-                                 "LimitMEMLOCK (systemd/nanoloopd.service) and the udev rule for /dev/cpu_dma_latency "
-                                 "(systemd/60-nanoloop.rules), or set"
-                               : "Fix what the lines above say, or set") +
-                    std::string(" without-privilege: best-effort to run without real-time guarantees.");
+    setup_report_ =
+        "the RT thread could not be made real-time and the configuration says "
+        "loop.realtime.without-privilege: refuse\n" +
+        problems +
+        (privilege ? "Run as root, or give the service CAP_SYS_NICE and CAP_IPC_LOCK with "
+                     "LimitRTPRIO and "
+                     "LimitMEMLOCK (systemd/nanoloopd.service) and the udev rule for "
+                     "/dev/cpu_dma_latency "
+                     "(systemd/60-nanoloop.rules), or set"
+                   : "Fix what the lines above say, or set") +
+        std::string(" without-privilege: best-effort to run without real-time guarantees.");
     setup_state_.store(static_cast<int>(Setup::kRefused), std::memory_order_release);
     return;
   }
@@ -166,7 +171,8 @@ void RtLoop::thread_main() {
       event.to = rec.axes[i].state;
       event.command_id = rec.last_command_id;
       event.trip = core_->trip_detail(i);
-      (void)events_->try_push(event);  // full: counted (events_dropped), the trip counters still count
+      (void)events_->try_push(
+          event);  // full: counted (events_dropped), the trip counters still count
       before[i] = rec.axes[i].state;
     }
     snap.cycle = rec.cycle;

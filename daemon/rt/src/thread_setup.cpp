@@ -158,8 +158,9 @@ SetupResult check_cpu(int cpu) {
     return failure(SetupStatus::failed, errno, std::move(step), "sched_getaffinity failed");
   if (cpu < 0 || cpu >= CPU_SETSIZE || !CPU_ISSET(static_cast<std::size_t>(cpu), &allowed))
     return failure(SetupStatus::unavailable, 0, std::move(step),
-                   "CPU " + std::to_string(cpu) + " is not available to this process (CPUs available: " +
-                       cpu_list(allowed) + ")");
+                   "CPU " + std::to_string(cpu) +
+                       " is not available to this process (CPUs available: " + cpu_list(allowed) +
+                       ")");
   return success(std::move(step));
 }
 
@@ -331,9 +332,11 @@ SetupResult release_thread(pthread_t thread) {
   sp.sched_priority = 0;
   // Scheduler first: off its CPU at RT priority it would still preempt whatever runs there.
   const int rc = pthread_setschedparam(thread, SCHED_OTHER, &sp);
-  if (rc != 0) return failure(SetupStatus::failed, rc, std::move(step), "pthread_setschedparam failed");
+  if (rc != 0)
+    return failure(SetupStatus::failed, rc, std::move(step), "pthread_setschedparam failed");
   const int rc2 = pthread_setaffinity_np(thread, sizeof(mine), &mine);
-  if (rc2 != 0) return failure(SetupStatus::failed, rc2, std::move(step), "pthread_setaffinity_np failed");
+  if (rc2 != 0)
+    return failure(SetupStatus::failed, rc2, std::move(step), "pthread_setaffinity_np failed");
   return success(std::move(step));
 }
 
@@ -344,7 +347,8 @@ std::string realtime_tasks_on_cpu(int cpu, int min_priority) {
   const std::string self = std::to_string(getpid());
   for (const fs::directory_entry& proc : fs::directory_iterator("/proc", ec)) {
     const std::string pid = proc.path().filename().string();
-    if (pid.empty() || pid.find_first_not_of("0123456789") != std::string::npos || pid == self) continue;
+    if (pid.empty() || pid.find_first_not_of("0123456789") != std::string::npos || pid == self)
+      continue;
     std::error_code ec2;
     for (const fs::directory_entry& task : fs::directory_iterator(proc.path() / "task", ec2)) {
       std::ifstream f(task.path() / "stat");
@@ -359,14 +363,15 @@ std::string realtime_tasks_on_cpu(int cpu, int min_priority) {
       std::string tok;
       while (rest >> tok) field.push_back(tok);
       if (field.size() < 39) continue;
-      const int processor = std::atoi(field[36].c_str());  // field 39
+      const int processor = std::atoi(field[36].c_str());    // field 39
       const int rt_priority = std::atoi(field[37].c_str());  // field 40
-      const int policy = std::atoi(field[38].c_str());  // field 41
+      const int policy = std::atoi(field[38].c_str());       // field 41
       if (field[0] != "R" || processor != cpu || rt_priority < min_priority) continue;
       if (policy != SCHED_FIFO && policy != SCHED_RR) continue;
       if (!out.empty()) out += ", ";
       out += line.substr(open + 1, close - open - 1) + " (pid " + pid + ", " +
-             (policy == SCHED_FIFO ? "SCHED_FIFO " : "SCHED_RR ") + std::to_string(rt_priority) + ")";
+             (policy == SCHED_FIFO ? "SCHED_FIFO " : "SCHED_RR ") + std::to_string(rt_priority) +
+             ")";
     }
   }
   return out;

@@ -1,5 +1,6 @@
 #include "nanoloop/daemon/security/files.hpp"
 
+#include <fmt/format.h>
 #include <openssl/bio.h>
 #include <openssl/err.h>
 #include <openssl/pem.h>
@@ -9,8 +10,6 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
-#include <fmt/format.h>
-
 #include <cerrno>
 #include <chrono>
 #include <cstring>
@@ -19,6 +18,7 @@
 #include <memory>
 #include <regex>
 #include <sstream>
+
 #include "nanoloop/daemon/security/network.hpp"
 #include "xml_escape.hpp"
 
@@ -116,7 +116,8 @@ std::string time_text(const ASN1_TIME* t) {
 // Validity at now_s: "" or the problem.
 std::string validity_problem(X509* c, long long now_s) {
   std::time_t now = static_cast<std::time_t>(now_s);
-  if (X509_cmp_time(X509_get0_notAfter(c), &now) <= 0) return fmt::format("expired on {}", time_text(X509_get0_notAfter(c)));
+  if (X509_cmp_time(X509_get0_notAfter(c), &now) <= 0)
+    return fmt::format("expired on {}", time_text(X509_get0_notAfter(c)));
   if (X509_cmp_time(X509_get0_notBefore(c), &now) > 0)
     return fmt::format("is not valid before {}", time_text(X509_get0_notBefore(c)));
   return {};
@@ -128,16 +129,22 @@ std::string grant_subject(const std::string& text) {
   if (!std::regex_search(text, m, re)) return {};
   std::string s = m[1].str();
   // XML escapes the tool writes (lab_ca.cpp).
-  for (const auto& [from, to] : {std::pair<std::string, std::string>{"&lt;", "<"}, {"&gt;", ">"}, {"&quot;", "\""}, {"&amp;", "&"}}) {
-    for (std::size_t at = 0; (at = s.find(from, at)) != std::string::npos; at += to.size()) s.replace(at, from.size(), to);
+  for (const auto& [from, to] : {std::pair<std::string, std::string>{"&lt;", "<"},
+                                 {"&gt;", ">"},
+                                 {"&quot;", "\""},
+                                 {"&amp;", "&"}}) {
+    for (std::size_t at = 0; (at = s.find(from, at)) != std::string::npos; at += to.size())
+      s.replace(at, from.size(), to);
   }
   return s;
 }
 
 // A signed (S/MIME) document: "" when `ca` signed it, else the problem.
 std::string signature_problem(const std::string& text, X509* ca) {
-  if (text.find("MIME-Version") == std::string::npos && text.find("Content-Type") == std::string::npos)
-    return "is not a signed S/MIME document (make it with `openssl smime -sign -text`, as `nanoloop security` does)";
+  if (text.find("MIME-Version") == std::string::npos &&
+      text.find("Content-Type") == std::string::npos)
+    return "is not a signed S/MIME document (make it with `openssl smime -sign -text`, as "
+           "`nanoloop security` does)";
   Bio in(BIO_new_mem_buf(text.data(), static_cast<int>(text.size())));
   BIO* content_raw = nullptr;
   Pkcs7 p(SMIME_read_PKCS7(in.get(), &content_raw));
@@ -154,7 +161,9 @@ std::string signature_problem(const std::string& text, X509* ca) {
 }
 
 long long unix_now() {
-  return std::chrono::duration_cast<std::chrono::seconds>(std::chrono::system_clock::now().time_since_epoch()).count();
+  return std::chrono::duration_cast<std::chrono::seconds>(
+             std::chrono::system_clock::now().time_since_epoch())
+      .count();
 }
 
 std::string file_uri(const std::string& path) {
@@ -169,8 +178,9 @@ using detail::xml_escape;
 
 SecurityFiles files_in(const std::string& dir) {
   const fs::path d(dir);
-  return {(d / file::kIdentityCa).string(), (d / file::kCertificate).string(), (d / file::kPrivateKey).string(),
-          (d / file::kPermissionsCa).string(), (d / file::kGovernance).string(), (d / file::kPermissions).string()};
+  return {(d / file::kIdentityCa).string(), (d / file::kCertificate).string(),
+          (d / file::kPrivateKey).string(), (d / file::kPermissionsCa).string(),
+          (d / file::kGovernance).string(), (d / file::kPermissions).string()};
 }
 
 std::vector<FileProblem> check_files(const SecurityFiles& f, long long now_s) {
@@ -200,39 +210,48 @@ std::vector<FileProblem> check_files(const SecurityFiles& f, long long now_s) {
     Key ca_key(X509_get_pubkey(identity_ca.get()));
     if (!ca_key || X509_verify(cert.get(), ca_key.get()) != 1)
       bad("certificate", f.certificate,
-          fmt::format("is not signed by the identity CA {} ({}): a certificate of another lab?", f.identity_ca,
-                      subject_of(identity_ca.get())));
+          fmt::format("is not signed by the identity CA {} ({}): a certificate of another lab?",
+                      f.identity_ca, subject_of(identity_ca.get())));
   }
   // The private key: PEM, and the certificate's.
   p.clear();
   const std::string key_text = read_text(f.private_key, p);
   if (p.empty()) {
     if (key_text.find("PRIVATE KEY-----") == std::string::npos) {
-      bad("private-key", f.private_key, "is not a PEM private key (no -----BEGIN ... PRIVATE KEY-----)");
+      bad("private-key", f.private_key,
+          "is not a PEM private key (no -----BEGIN ... PRIVATE KEY-----)");
     } else {
       Bio b(BIO_new_mem_buf(key_text.data(), static_cast<int>(key_text.size())));
       Key k(PEM_read_bio_PrivateKey(b.get(), nullptr, nullptr, nullptr));
       if (!k)
-        bad("private-key", f.private_key, fmt::format("is not a readable PEM private key (encrypted keys are not supported): {}", openssl_error()));
+        bad("private-key", f.private_key,
+            fmt::format("is not a readable PEM private key (encrypted keys are not supported): {}",
+                        openssl_error()));
       else if (cert && X509_check_private_key(cert.get(), k.get()) != 1)
-        bad("private-key", f.private_key, fmt::format("is not the key of the certificate {}", f.certificate));
+        bad("private-key", f.private_key,
+            fmt::format("is not the key of the certificate {}", f.certificate));
     }
   } else {
     bad("private-key", f.private_key, p);
   }
   // Governance and permissions: signed by the permissions CA; the permissions' subject is the
   // certificate's.
-  for (const auto& [key, path] : {std::pair<const char*, const std::string*>{"governance", &f.governance}, {"permissions", &f.permissions}}) {
+  for (const auto& [key, path] :
+       {std::pair<const char*, const std::string*>{"governance", &f.governance},
+        {"permissions", &f.permissions}}) {
     p.clear();
     const std::string text = read_text(*path, p);
     if (p.empty() && permissions_ca) p = signature_problem(text, permissions_ca.get());
     if (p.empty() && std::string(key) == "permissions" && cert) {
       const std::string granted = grant_subject(text);
       const std::string subject = subject_of(cert.get());
-      if (granted.empty()) p = "grants no subject_name";
+      if (granted.empty())
+        p = "grants no subject_name";
       else if (granted != subject)
-        p = fmt::format("grants subject '{}', not the certificate's '{}' ({}): the permissions of another identity?", granted,
-                        subject, f.certificate);
+        p = fmt::format(
+            "grants subject '{}', not the certificate's '{}' ({}): the permissions of another "
+            "identity?",
+            granted, subject, f.certificate);
     }
     if (!p.empty()) bad(key, *path, p);
   }
@@ -241,7 +260,9 @@ std::vector<FileProblem> check_files(const SecurityFiles& f, long long now_s) {
 
 void require_files(const SecurityFiles& f) {
   const std::vector<FileProblem> ps = check_files(f);
-  if (!ps.empty()) throw SecurityError(fmt::format("{} {}: {}", ps.front().key, ps.front().path, ps.front().problem));
+  if (!ps.empty())
+    throw SecurityError(
+        fmt::format("{} {}: {}", ps.front().key, ps.front().path, ps.front().problem));
 }
 
 std::string certificate_subject(const std::string& pem_path) {
@@ -272,7 +293,8 @@ std::string cyclone_security_xml(const SecurityFiles& f) {
       "<AccessControl><PermissionsCA>{}</PermissionsCA><Governance>{}</Governance>"
       "<Permissions>{}</Permissions></AccessControl>"
       "</Security></Domain></CycloneDDS>",
-      uri(f.identity_ca), uri(f.certificate), uri(f.private_key), uri(f.permissions_ca), uri(f.governance), uri(f.permissions));
+      uri(f.identity_ca), uri(f.certificate), uri(f.private_key), uri(f.permissions_ca),
+      uri(f.governance), uri(f.permissions));
 }
 
 bool loopback_only(const std::string& cyclonedds_uri, std::string* why) {
@@ -286,13 +308,17 @@ bool loopback_only(const std::string& cyclonedds_uri, std::string* why) {
   } catch (const SecurityError& e) {
     return no(e.what());
   }
-  if (net.empty) return no("no network config (CYCLONEDDS_URI unset): Cyclone picks a LAN interface and multicasts");
-  if (net.autodetermine) return no("a NetworkInterface without name or address (autodetermine) picks a LAN interface");
+  if (net.empty)
+    return no(
+        "no network config (CYCLONEDDS_URI unset): Cyclone picks a LAN interface and multicasts");
+  if (net.autodetermine)
+    return no("a NetworkInterface without name or address (autodetermine) picks a LAN interface");
   for (const std::string& i : net.interfaces)
     if (!loopback_address(i)) return no(fmt::format("it uses the interface {}", i));
   for (const std::string& p : net.peers)
     if (!loopback_address(p)) return no(fmt::format("it has the discovery peer {}", p));
-  if (net.interfaces.empty()) return no("it names no network interface: Cyclone picks a LAN interface");
+  if (net.interfaces.empty())
+    return no("it names no network interface: Cyclone picks a LAN interface");
   return true;
 }
 

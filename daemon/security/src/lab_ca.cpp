@@ -1,12 +1,11 @@
 #include "nanoloop/daemon/security/lab_ca.hpp"
 
 #include <fcntl.h>
+#include <fmt/format.h>
 #include <spawn.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
-
-#include <fmt/format.h>
 
 #include <algorithm>
 #include <cerrno>
@@ -44,7 +43,9 @@ void openssl(const std::vector<std::string>& args, const std::string& making) {
   argv.push_back(nullptr);
   char err_template[] = "/tmp/nanoloop-openssl-XXXXXX";
   const int err_fd = mkstemp(err_template);
-  if (err_fd < 0) throw SecurityError(fmt::format("{}: cannot make a temporary file: {}", making, std::strerror(errno)));
+  if (err_fd < 0)
+    throw SecurityError(
+        fmt::format("{}: cannot make a temporary file: {}", making, std::strerror(errno)));
   (void)unlink(err_template);
   posix_spawn_file_actions_t fa;
   posix_spawn_file_actions_init(&fa);
@@ -56,7 +57,8 @@ void openssl(const std::vector<std::string>& args, const std::string& making) {
   posix_spawn_file_actions_destroy(&fa);
   if (rc != 0) {
     (void)close(err_fd);
-    throw SecurityError(fmt::format("{}: cannot run {}: {} (Debian package openssl)", making, kOpenssl, std::strerror(rc)));
+    throw SecurityError(fmt::format("{}: cannot run {}: {} (Debian package openssl)", making,
+                                    kOpenssl, std::strerror(rc)));
   }
   int status = 0;
   while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {
@@ -64,19 +66,22 @@ void openssl(const std::vector<std::string>& args, const std::string& making) {
   std::string out;
   (void)lseek(err_fd, 0, SEEK_SET);
   char buf[4096];
-  for (ssize_t n; (n = read(err_fd, buf, sizeof buf)) > 0 && out.size() < 16384;) out.append(buf, static_cast<std::size_t>(n));
+  for (ssize_t n; (n = read(err_fd, buf, sizeof buf)) > 0 && out.size() < 16384;)
+    out.append(buf, static_cast<std::size_t>(n));
   (void)close(err_fd);
   if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
     while (!out.empty() && (out.back() == '\n' || out.back() == '\r')) out.pop_back();
-    throw SecurityError(fmt::format("{}: openssl {} failed ({}): {}", making, args.empty() ? "" : args.front(),
-                                    WIFEXITED(status) ? fmt::format("exit {}", WEXITSTATUS(status)) : std::string("killed"),
-                                    out.empty() ? "no message" : out));
+    throw SecurityError(fmt::format(
+        "{}: openssl {} failed ({}): {}", making, args.empty() ? "" : args.front(),
+        WIFEXITED(status) ? fmt::format("exit {}", WEXITSTATUS(status)) : std::string("killed"),
+        out.empty() ? "no message" : out));
   }
 }
 
 void write_file(const fs::path& p, const std::string& text, mode_t mode = 0644) {
   const int fd = ::open(p.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, mode);
-  if (fd < 0) throw SecurityError(fmt::format("{}: cannot write: {}", p.string(), std::strerror(errno)));
+  if (fd < 0)
+    throw SecurityError(fmt::format("{}: cannot write: {}", p.string(), std::strerror(errno)));
   std::size_t done = 0;
   while (done < text.size()) {
     const ssize_t n = ::write(fd, text.data() + done, text.size() - done);
@@ -88,13 +93,16 @@ void write_file(const fs::path& p, const std::string& text, mode_t mode = 0644) 
     }
     done += static_cast<std::size_t>(n);
   }
-  if (::close(fd) != 0) throw SecurityError(fmt::format("{}: cannot write: {}", p.string(), std::strerror(errno)));
+  if (::close(fd) != 0)
+    throw SecurityError(fmt::format("{}: cannot write: {}", p.string(), std::strerror(errno)));
 }
 
 void copy_into(const fs::path& from, const fs::path& to) {
   std::error_code ec;
   fs::copy_file(from, to, fs::copy_options::overwrite_existing, ec);
-  if (ec) throw SecurityError(fmt::format("{}: cannot copy from {}: {}", to.string(), from.string(), ec.message()));
+  if (ec)
+    throw SecurityError(
+        fmt::format("{}: cannot copy from {}: {}", to.string(), from.string(), ec.message()));
 }
 
 void make_key(const fs::path& key) {
@@ -102,7 +110,9 @@ void make_key(const fs::path& key) {
   // algorithm unknown" for 4096).
   const mode_t old = ::umask(077);
   try {
-    openssl({"genpkey", "-algorithm", "EC", "-pkeyopt", "ec_paramgen_curve:P-256", "-out", key.string()}, key.string());
+    openssl({"genpkey", "-algorithm", "EC", "-pkeyopt", "ec_paramgen_curve:P-256", "-out",
+             key.string()},
+            key.string());
   } catch (...) {
     ::umask(old);
     throw;
@@ -114,8 +124,8 @@ void make_key(const fs::path& key) {
 void sign(const fs::path& ca_dir, const fs::path& xml, const fs::path& p7s) {
   // -text: Cyclone reads the signed document as S/MIME text ("SMIME_text:mime no content type"
   // without it).
-  openssl({"smime", "-sign", "-text", "-in", xml.string(), "-out", p7s.string(), "-signer", (ca_dir / "ca.pem").string(),
-           "-inkey", (ca_dir / "ca.key").string()},
+  openssl({"smime", "-sign", "-text", "-in", xml.string(), "-out", p7s.string(), "-signer",
+           (ca_dir / "ca.pem").string(), "-inkey", (ca_dir / "ca.key").string()},
           p7s.string());
 }
 
@@ -129,33 +139,40 @@ std::string utc(long long t, const char* format) {
 }
 
 long long now_s() {
-  return std::chrono::duration_cast<std::chrono::seconds>(std::chrono::system_clock::now().time_since_epoch()).count();
+  return std::chrono::duration_cast<std::chrono::seconds>(
+             std::chrono::system_clock::now().time_since_epoch())
+      .count();
 }
 
 std::string check_name(const std::string& s) {
   const bool plain = std::all_of(s.begin(), s.end(), [](char ch) {
-    return (ch >= 'A' && ch <= 'Z') || (ch >= 'a' && ch <= 'z') || (ch >= '0' && ch <= '9') || ch == '_' || ch == '-' || ch == '.';
+    return (ch >= 'A' && ch <= 'Z') || (ch >= 'a' && ch <= 'z') || (ch >= '0' && ch <= '9') ||
+           ch == '_' || ch == '-' || ch == '.';
   });
   if (s.empty() || s.size() > kMaxNameLength || !plain || s == "." || s == "..")
-    throw SecurityError(fmt::format("name '{}' is not allowed (1 to {} characters of A-Z a-z 0-9 _ - .)",
-                                    s.substr(0, kMaxNameLength), kMaxNameLength));
+    throw SecurityError(
+        fmt::format("name '{}' is not allowed (1 to {} characters of A-Z a-z 0-9 _ - .)",
+                    s.substr(0, kMaxNameLength), kMaxNameLength));
   return s;
 }
 
 std::string check_pattern(const std::string& s) {
   const bool plain = std::all_of(s.begin(), s.end(), [](char ch) {
-    return (ch >= 'A' && ch <= 'Z') || (ch >= 'a' && ch <= 'z') || (ch >= '0' && ch <= '9') || ch == '_' || ch == '-' ||
-           ch == '.' || ch == '*' || ch == '?';
+    return (ch >= 'A' && ch <= 'Z') || (ch >= 'a' && ch <= 'z') || (ch >= '0' && ch <= '9') ||
+           ch == '_' || ch == '-' || ch == '.' || ch == '*' || ch == '?';
   });
   if (s.empty() || s.size() > kMaxNameLength || !plain)
-    throw SecurityError(fmt::format("--daemons '{}' is not allowed (a daemon name, or a pattern of A-Z a-z 0-9 _ - . with * and ?)",
-                                    s.substr(0, kMaxNameLength)));
+    throw SecurityError(
+        fmt::format("--daemons '{}' is not allowed (a daemon name, or a pattern of A-Z a-z 0-9 _ - "
+                    ". with * and ?)",
+                    s.substr(0, kMaxNameLength)));
   return s;
 }
 
 using detail::xml_escape;
 
-constexpr const char* kDomains = "<domains><id_range><min>0</min><max>230</max></id_range></domains>";
+constexpr const char* kDomains =
+    "<domains><id_range><min>0</min><max>230</max></id_range></domains>";
 
 std::string governance_xml(const InitOptions& o) {
   const char* data = o.encrypt ? "ENCRYPT" : "NONE";
@@ -190,7 +207,8 @@ std::string governance_xml(const InitOptions& o) {
   </domain_access_rules>
 </dds>
 )",
-                     fmt::arg("data", data), fmt::arg("disc", disc), fmt::arg("disc_on", disc_on), fmt::arg("domains", kDomains));
+                     fmt::arg("data", data), fmt::arg("disc", disc), fmt::arg("disc_on", disc_on),
+                     fmt::arg("domains", kDomains));
 }
 
 std::string topics(std::initializer_list<const char*> ts) {
@@ -213,23 +231,28 @@ constexpr const char* kReply = "nanoloop/reply";
 constexpr const char* kTelemetry = "nanoloop/telemetry";
 constexpr const char* kStatus = "nanoloop/status";
 
-std::string permissions_xml(const AddOptions& o, const std::string& subject, long long from_s, long long until_s) {
+std::string permissions_xml(const AddOptions& o, const std::string& subject, long long from_s,
+                            long long until_s) {
   std::string rule;
   const std::string any = partitions({"*"});
   switch (o.role) {
     case Role::kDaemon:
-      rule = fmt::format("<publish>{}{}</publish><subscribe>{}{}</subscribe>", topics({kStatus, kReply, kTelemetry}), any,
+      rule = fmt::format("<publish>{}{}</publish><subscribe>{}{}</subscribe>",
+                         topics({kStatus, kReply, kTelemetry}), any,
                          topics({kSetpoint, kTrajectory, kCommand}), any);
       break;
     case Role::kOperator:
-      rule = fmt::format("<publish>{}{}</publish><subscribe>{}{}</subscribe>", topics({kSetpoint, kTrajectory, kCommand}),
-                         partitions({request_partition(o.daemons)}), topics({kStatus, kReply, kTelemetry}), any);
+      rule = fmt::format("<publish>{}{}</publish><subscribe>{}{}</subscribe>",
+                         topics({kSetpoint, kTrajectory, kCommand}),
+                         partitions({request_partition(o.daemons)}),
+                         topics({kStatus, kReply, kTelemetry}), any);
       break;
     case Role::kObserver:
       rule = fmt::format("<subscribe>{}{}</subscribe>", topics({kStatus, kReply, kTelemetry}), any);
       break;
   }
-  return fmt::format(R"(<?xml version="1.0" encoding="UTF-8"?>
+  return fmt::format(
+      R"(<?xml version="1.0" encoding="UTF-8"?>
 <!-- nanoloop security add {name} --role {role}{daemons} -->
 <dds xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://www.omg.org/spec/DDS-SECURITY/20170901/omg_shared_ca_permissions.xsd">
   <permissions>
@@ -245,46 +268,56 @@ std::string permissions_xml(const AddOptions& o, const std::string& subject, lon
   </permissions>
 </dds>
 )",
-                     fmt::arg("name", o.name), fmt::arg("role", to_string(o.role)),
-                     fmt::arg("daemons", o.role == Role::kOperator ? " --daemons " + o.daemons : std::string()),
-                     fmt::arg("subject", xml_escape(subject)), fmt::arg("from", utc(from_s, "%Y-%m-%dT%H:%M:%S")),
-                     fmt::arg("until", utc(until_s, "%Y-%m-%dT%H:%M:%S")), fmt::arg("domains", kDomains), fmt::arg("rule", rule));
+      fmt::arg("name", o.name), fmt::arg("role", to_string(o.role)),
+      fmt::arg("daemons", o.role == Role::kOperator ? " --daemons " + o.daemons : std::string()),
+      fmt::arg("subject", xml_escape(subject)), fmt::arg("from", utc(from_s, "%Y-%m-%dT%H:%M:%S")),
+      fmt::arg("until", utc(until_s, "%Y-%m-%dT%H:%M:%S")), fmt::arg("domains", kDomains),
+      fmt::arg("rule", rule));
 }
 
 }  // namespace
 
 const char* to_string(Role r) noexcept {
   switch (r) {
-    case Role::kDaemon: return "daemon";
-    case Role::kOperator: return "operator";
-    case Role::kObserver: return "observer";
+    case Role::kDaemon:
+      return "daemon";
+    case Role::kOperator:
+      return "operator";
+    case Role::kObserver:
+      return "observer";
   }
   return "?";
 }
 
-std::string request_partition(const std::string& daemon_name_or_pattern) { return "nanoloop." + daemon_name_or_pattern; }
+std::string request_partition(const std::string& daemon_name_or_pattern) {
+  return "nanoloop." + daemon_name_or_pattern;
+}
 
 void init_lab(const InitOptions& o) {
   if (o.dir.empty()) throw SecurityError("security init: a directory is needed");
-  if (o.days < 1 || o.days > 36500) throw SecurityError(fmt::format("--days {} is not allowed (1 to 36500)", o.days));
+  if (o.days < 1 || o.days > 36500)
+    throw SecurityError(fmt::format("--days {} is not allowed (1 to 36500)", o.days));
   const fs::path dir(o.dir);
   std::error_code ec;
   fs::create_directories(dir, ec);
   if (ec) throw SecurityError(fmt::format("{}: cannot create: {}", dir.string(), ec.message()));
   if (fs::exists(dir / "ca.key"))
-    throw SecurityError(fmt::format("{}: holds a lab CA already (ca.key); a second init would orphan every identity it signed",
-                                    (dir / "ca.key").string()));
+    throw SecurityError(fmt::format(
+        "{}: holds a lab CA already (ca.key); a second init would orphan every identity it signed",
+        (dir / "ca.key").string()));
   fs::create_directories(dir / "identities", ec);
   fs::create_directories(dir / "issued", ec);
   make_key(dir / "ca.key");
   const std::string subj = fmt::format("/O={}/CN=nanoloop lab CA", kOrganization);
-  openssl({"req", "-x509", "-new", "-key", (dir / "ca.key").string(), "-sha256", "-days", std::to_string(o.days), "-subj", subj,
-           "-addext", "basicConstraints=critical,CA:TRUE", "-addext", "keyUsage=critical,keyCertSign,cRLSign,digitalSignature",
-           "-out", (dir / "ca.pem").string()},
+  openssl({"req", "-x509", "-new", "-key", (dir / "ca.key").string(), "-sha256", "-days",
+           std::to_string(o.days), "-subj", subj, "-addext", "basicConstraints=critical,CA:TRUE",
+           "-addext", "keyUsage=critical,keyCertSign,cRLSign,digitalSignature", "-out",
+           (dir / "ca.pem").string()},
           (dir / "ca.pem").string());
   write_file(dir / "index.txt", "");
   write_file(dir / "serial", "1000\n");
-  write_file(dir / "ca.cnf", fmt::format(R"(# openssl ca settings of the nanoloop lab CA (nanoloop security add)
+  write_file(dir / "ca.cnf",
+             fmt::format(R"(# openssl ca settings of the nanoloop lab CA (nanoloop security add)
 [ ca ]
 default_ca = lab
 [ lab ]
@@ -300,7 +333,7 @@ email_in_dn = no
 organizationName = optional
 commonName = supplied
 )",
-                                         fmt::arg("dir", fs::absolute(dir).string())));
+                         fmt::arg("dir", fs::absolute(dir).string())));
   write_file(dir / "governance.xml", governance_xml(o));
   sign(dir, dir / "governance.xml", dir / "governance.p7s");
 }
@@ -309,13 +342,17 @@ std::string add_identity(const AddOptions& o) {
   const fs::path dir(o.dir);
   (void)check_name(o.name);
   if (o.role == Role::kOperator) (void)check_pattern(o.daemons);
-  if (o.days < 1 || o.days > 36500) throw SecurityError(fmt::format("--days {} is not allowed (1 to 36500)", o.days));
+  if (o.days < 1 || o.days > 36500)
+    throw SecurityError(fmt::format("--days {} is not allowed (1 to 36500)", o.days));
   for (const char* f : {"ca.key", "ca.pem", "ca.cnf", "governance.p7s"})
     if (!fs::exists(dir / f))
-      throw SecurityError(fmt::format("{}: missing: {} is not a lab directory (run `nanoloop security init {}` first)",
-                                      (dir / f).string(), dir.string(), dir.string()));
+      throw SecurityError(fmt::format(
+          "{}: missing: {} is not a lab directory (run `nanoloop security init {}` first)",
+          (dir / f).string(), dir.string(), dir.string()));
   const fs::path id = dir / "identities" / o.name;
-  if (fs::exists(id)) throw SecurityError(fmt::format("{}: exists already (remove it to issue {} again)", id.string(), o.name));
+  if (fs::exists(id))
+    throw SecurityError(
+        fmt::format("{}: exists already (remove it to issue {} again)", id.string(), o.name));
   std::error_code ec;
   fs::create_directories(id, ec);
   if (ec) throw SecurityError(fmt::format("{}: cannot create: {}", id.string(), ec.message()));
@@ -323,13 +360,15 @@ std::string add_identity(const AddOptions& o) {
     make_key(id / file::kPrivateKey);
     const fs::path csr = id / "identity.csr";
     // O first, then CN: the subject reads "CN=NAME,O=..." in RFC 2253 (last RDN first).
-    openssl({"req", "-new", "-key", (id / file::kPrivateKey).string(), "-subj", fmt::format("/O={}/CN={}", kOrganization, o.name), "-out",
-             csr.string()},
+    openssl({"req", "-new", "-key", (id / file::kPrivateKey).string(), "-subj",
+             fmt::format("/O={}/CN={}", kOrganization, o.name), "-out", csr.string()},
             csr.string());
-    const long long from = o.not_before_s != 0 ? o.not_before_s : now_s() - 60;  // a minute of clock skew
+    const long long from =
+        o.not_before_s != 0 ? o.not_before_s : now_s() - 60;  // a minute of clock skew
     const long long until = from + static_cast<long long>(o.days) * 86400;
-    openssl({"ca", "-batch", "-notext", "-config", (dir / "ca.cnf").string(), "-cert", (dir / "ca.pem").string(), "-keyfile",
-             (dir / "ca.key").string(), "-startdate", utc(from, "%Y%m%d%H%M%SZ"), "-enddate", utc(until, "%Y%m%d%H%M%SZ"), "-in",
+    openssl({"ca", "-batch", "-notext", "-config", (dir / "ca.cnf").string(), "-cert",
+             (dir / "ca.pem").string(), "-keyfile", (dir / "ca.key").string(), "-startdate",
+             utc(from, "%Y%m%d%H%M%SZ"), "-enddate", utc(until, "%Y%m%d%H%M%SZ"), "-in",
              csr.string(), "-out", (id / file::kCertificate).string()},
             (id / file::kCertificate).string());
     fs::remove(csr, ec);

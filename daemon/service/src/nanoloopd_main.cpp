@@ -30,17 +30,17 @@
 #include <nlohmann/json.hpp>
 #include <thread>
 
+#include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/config.hpp"
 #include "nanoloop/daemon/dds/bridge.hpp"
+#include "nanoloop/daemon/log_limiter.hpp"
 #include "nanoloop/daemon/rt_loop.hpp"
 #include "nanoloop/daemon/script.hpp"
 #include "nanoloop/daemon/script_runner.hpp"
+#include "nanoloop/daemon/security/network.hpp"
 #include "nanoloop/daemon/stats_json.hpp"
 #include "nanoloop/daemon/supervisor.hpp"
-#include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/version.hpp"
-#include "nanoloop/daemon/security/network.hpp"
-#include "nanoloop/daemon/log_limiter.hpp"
 #include "nanoloop/hal/registry.hpp"
 
 namespace nl = nanoloop::daemon;
@@ -56,29 +56,37 @@ int main(int argc, char** argv) {
   std::string ip_policy_file;
   std::vector<std::string> ip_allow;
   auto* config_opt = app.add_option("--config", config_file, "configuration file (YAML)");
-  auto* policy_opt = app.add_option(
-      "--ip-policy", ip_policy_file,
-      "print the systemd drop-in (IPAddressAllow=) that lets the unit reach exactly the peers of this Cyclone "
-      "DDS config file, and exit (README \"Running as a service\")");
-  app.add_option("--allow", ip_allow, "with --ip-policy: also allow this address prefix (e.g. 10.0.0.0/24)")
+  auto* policy_opt = app.add_option("--ip-policy", ip_policy_file,
+                                    "print the systemd drop-in (IPAddressAllow=) that lets the "
+                                    "unit reach exactly the peers of this Cyclone "
+                                    "DDS config file, and exit (README \"Running as a service\")");
+  app.add_option("--allow", ip_allow,
+                 "with --ip-policy: also allow this address prefix (e.g. 10.0.0.0/24)")
       ->needs(policy_opt);
   policy_opt->excludes(config_opt);
-  app.add_option("--stats-json", stats_file, "on exit, write cycles, overruns, faults and loop timing here");
-  app.add_option("--run", script_text, "actions to run once the loop runs, e.g. \"arm all; move x step:amplitude=1e-4\"");
+  app.add_option("--stats-json", stats_file,
+                 "on exit, write cycles, overruns, faults and loop timing here");
+  app.add_option("--run", script_text,
+                 "actions to run once the loop runs, e.g. \"arm all; move x step:amplitude=1e-4\"");
   app.add_option("--run-file", script_file, "the same, from a file");
-  app.add_option("--duration", duration_s, "stop (as on SIGTERM) after this many seconds; 0: run until signalled")
+  app.add_option("--duration", duration_s,
+                 "stop (as on SIGTERM) after this many seconds; 0: run until signalled")
       ->check(CLI::NonNegativeNumber);
-  app.add_option("--domain", domain, "DDS domain id (overrides dds.domain of the config)")->check(CLI::Range(0, 230));
-  app.add_flag("--check", check_only,
-               "load and validate the config, judge every controller (the stability gate), print the "
-               "verdicts and exit: 0 if it would run, 78 if not; no hardware is opened");
-  app.set_version_flag("--version", nl::version_text("nanoloopd"), "print the version and git revision, and exit");
+  app.add_option("--domain", domain, "DDS domain id (overrides dds.domain of the config)")
+      ->check(CLI::Range(0, 230));
+  app.add_flag(
+      "--check", check_only,
+      "load and validate the config, judge every controller (the stability gate), print the "
+      "verdicts and exit: 0 if it would run, 78 if not; no hardware is opened");
+  app.set_version_flag("--version", nl::version_text("nanoloopd"),
+                       "print the version and git revision, and exit");
   CLI11_PARSE(app, argc, argv);
   if (!ip_policy_file.empty()) {
     try {
-      const std::string uri = ip_policy_file.rfind("file://", 0) == 0 ? ip_policy_file : "file://" + ip_policy_file;
-      fmt::print("{}", nl::security::ip_policy_dropin(nl::security::read_network_config(uri), ip_allow,
-                                                      ip_policy_file));
+      const std::string uri =
+          ip_policy_file.rfind("file://", 0) == 0 ? ip_policy_file : "file://" + ip_policy_file;
+      fmt::print("{}", nl::security::ip_policy_dropin(nl::security::read_network_config(uri),
+                                                      ip_allow, ip_policy_file));
       return 0;
     } catch (const std::exception& e) {
       fmt::print(stderr, "nanoloopd --ip-policy: {}\n", e.what());
@@ -86,7 +94,8 @@ int main(int argc, char** argv) {
     }
   }
   if (config_file.empty()) {
-    fmt::print(stderr, "nanoloopd: --config is required (or --ip-policy FILE, --version, --help)\n");
+    fmt::print(stderr,
+               "nanoloopd: --config is required (or --ip-policy FILE, --version, --help)\n");
     return 64;
   }
   const auto t_main = Clock::now();
@@ -117,19 +126,21 @@ int main(int argc, char** argv) {
     if (!script_file.empty()) {
       std::ifstream f(script_file);
       if (!f) throw std::invalid_argument(fmt::format("--run-file {}: cannot open", script_file));
-      script_text += std::string(";") + std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+      script_text += std::string(";") + std::string((std::istreambuf_iterator<char>(f)),
+                                                    std::istreambuf_iterator<char>());
     }
     script = nl::parse_script(script_text, config);
     std::vector<std::string> warnings;
-    backend = nl::make_backend(config, &warnings);  // channels checked, every controller through the stability gate
+    backend = nl::make_backend(
+        config, &warnings);  // channels checked, every controller through the stability gate
     for (const std::string& w : warnings) log->warn("{}", w);
   } catch (const std::exception& e) {
     log->error("{}", e.what());
     return 78;  // EX_CONFIG: systemd's RestartPreventExitStatus does not retry a bad config
   }
   for (const nl::AxisConfig& a : config.axes)
-    log->info("axis {}: {} controller accepted by the stability gate: {}", a.name, a.controller.method(),
-              a.gate_text);
+    log->info("axis {}: {} controller accepted by the stability gate: {}", a.name,
+              a.controller.method(), a.gate_text);
   // ---- DDS Security, safe by default (README "Securing the lab network"): the network config is
   // $CYCLONEDDS_URI; with dds.security its files are added to it; without, only loopback runs
   // unless dds.allow-insecure says so -------------------------------------------------------------
@@ -139,28 +150,38 @@ int main(int argc, char** argv) {
     const std::string network = env != nullptr ? env : "";
     std::string why;
     if (config.dds.secure) {
-      dds_config_uri = (network.find_first_not_of(" \t\r\n") == std::string::npos ? std::string() : network + ",") +
+      dds_config_uri = (network.find_first_not_of(" \t\r\n") == std::string::npos ? std::string()
+                                                                                  : network + ",") +
                        nl::security::cyclone_security_xml(config.dds.security);
       log->info("DDS Security: identity {} ({}), permissions {}", config.dds.security.certificate,
-                nl::security::certificate_subject(config.dds.security.certificate), config.dds.security.permissions);
+                nl::security::certificate_subject(config.dds.security.certificate),
+                config.dds.security.permissions);
     } else if (!nl::security::loopback_only(network, &why)) {
       if (!config.dds.allow_insecure) {
-        log->error("{}: DDS without security on a network that is not loopback-only ({}): anyone who reaches this "
-                   "host could arm, move, retune and reset a latched fault, and forge this daemon's Status and "
-                   "Replies. Configure dds.security (README \"Securing the lab network\"), use a loopback-only "
-                   "CYCLONEDDS_URI, or accept the risk with dds.allow-insecure: true",
-                   config.file, why);
+        log->error(
+            "{}: DDS without security on a network that is not loopback-only ({}): anyone who "
+            "reaches this "
+            "host could arm, move, retune and reset a latched fault, and forge this daemon's "
+            "Status and "
+            "Replies. Configure dds.security (README \"Securing the lab network\"), use a "
+            "loopback-only "
+            "CYCLONEDDS_URI, or accept the risk with dds.allow-insecure: true",
+            config.file, why);
         return 78;
       }
-      log->warn("DDS without security on a network that is not loopback-only ({}): dds.allow-insecure: true lets "
-                "anyone who reaches this host command the hardware and forge its Status", why);
+      log->warn(
+          "DDS without security on a network that is not loopback-only ({}): dds.allow-insecure: "
+          "true lets "
+          "anyone who reaches this host command the hardware and forge its Status",
+          why);
     }
   }
   if (check_only) {
-    fmt::print("{}: {} axes at {} Hz on the {} backend: would run\n", config.file, config.axes.size(),
-               config.rate_hz, config.backend_type);
+    fmt::print("{}: {} axes at {} Hz on the {} backend: would run\n", config.file,
+               config.axes.size(), config.rate_hz, config.backend_type);
     for (const nl::AxisConfig& a : config.axes)
-      fmt::print("  {} ({} -> {}): {}: {}\n", a.name, a.actuator, a.sensor, a.controller.method(), a.gate_text);
+      fmt::print("  {} ({} -> {}): {}: {}\n", a.name, a.actuator, a.sensor, a.controller.method(),
+                 a.gate_text);
     return 0;
   }
 
@@ -171,20 +192,28 @@ int main(int argc, char** argv) {
   if (have_cpu) {
     const nl::rt::SetupResult cpu = nl::rt::check_cpu(config.realtime.cpu);
     if (!cpu.ok() && !config.realtime.best_effort) {
-      log->error("loop.realtime.cpu: {}; the configuration says loop.realtime.without-privilege: refuse. Set "
-                 "loop.realtime.cpu to one of the CPUs available (-1: do not pin), or without-privilege: "
-                 "best-effort to run unpinned.", cpu.describe());
+      log->error(
+          "loop.realtime.cpu: {}; the configuration says loop.realtime.without-privilege: refuse. "
+          "Set "
+          "loop.realtime.cpu to one of the CPUs available (-1: do not pin), or without-privilege: "
+          "best-effort to run unpinned.",
+          cpu.describe());
       return 77;
     }
-    if (!cpu.ok()) log->warn("loop.realtime.cpu: {}; the RT thread runs unpinned (without-privilege: best-effort)", cpu.describe());
+    if (!cpu.ok())
+      log->warn(
+          "loop.realtime.cpu: {}; the RT thread runs unpinned (without-privilege: best-effort)",
+          cpu.describe());
     have_cpu = cpu.ok();
   }
   // Before any thread exists: every thread but the RT one (DDS, Cyclone's own, the supervisor)
   // leaves the loop's CPU to it; they inherit this mask, the RT thread pins itself.
   if (have_cpu) {
     const nl::rt::SetupResult off = nl::rt::keep_off_cpu(config.realtime.cpu);
-    if (off.ok()) log->info("{}", off.describe());
-    else log->warn("{}", off.describe());
+    if (off.ok())
+      log->info("{}", off.describe());
+    else
+      log->warn("{}", off.describe());
   }
 
   std::vector<nl::AxisUnits> units;
@@ -194,7 +223,8 @@ int main(int argc, char** argv) {
   json moves = json::array();
   std::unique_ptr<nl::RtLoop> loop;
   try {
-    loop = std::make_unique<nl::RtLoop>(nl::RtSetup{nl::loop_setup(config), config.realtime}, *backend);
+    loop = std::make_unique<nl::RtLoop>(nl::RtSetup{nl::loop_setup(config), config.realtime},
+                                        *backend);
   } catch (const std::exception& e) {
     log->error("cannot start the loop: {}", e.what());
     return 77;  // the backend would not open: retrying will not help
@@ -215,33 +245,43 @@ int main(int argc, char** argv) {
     // Every lease change, never rate-limited: who took the hardware over, and why.
     o.lease_log = [log](std::string_view w) { log->warn("{}", w); };
     // Every accepted change, with the client that asked (rate-limited); moves into the stats.
-    o.on_request = [log, &moves, &moves_mu, &loop, limiter = std::make_shared<nl::LogLimiter>()](
-                       const nl::dds::JudgedRequest& q) {
+    o.on_request = [log, &moves, &moves_mu, &loop,
+                    limiter = std::make_shared<nl::LogLimiter>()](const nl::dds::JudgedRequest& q) {
       if (!q.outcome.ok()) return;  // rejected: answered and counted, nothing changed
       if (q.kind == "trajectory") {
         const nl::CycleRecord now = loop->latest();
         const std::lock_guard lock(moves_mu);
-        moves.push_back({{"source", "dds"}, {"client", nl::dds::sanitize(q.client)}, {"request_id", q.request_id},
+        moves.push_back({{"source", "dds"},
+                         {"client", nl::dds::sanitize(q.client)},
+                         {"request_id", q.request_id},
                          {"action", fmt::format("move {} {}", q.axes, q.args)},
-                         {"axes", q.axes}, {"spec", q.args}, {"accepted_cycle", now.cycle},
-                         {"accepted_loop_time_s", static_cast<double>(now.cycle) / loop->rt_setup().loop.rate_hz}});
+                         {"axes", q.axes},
+                         {"spec", q.args},
+                         {"accepted_cycle", now.cycle},
+                         {"accepted_loop_time_s",
+                          static_cast<double>(now.cycle) / loop->rt_setup().loop.rate_hz}});
       }
       if (!limiter->allow(Clock::now())) return;
       const std::uint64_t left_out = limiter->suppressed();
       // What a peer sent, escaped and cut (a newline in it would forge a log line).
-      log->info("request {} from client '{}': {} {}{} -> {}{}", q.request_id, nl::dds::sanitize(q.client),
-                q.kind, nl::dds::sanitize(q.axes), q.args.empty() ? "" : " " + nl::dds::sanitize(q.args),
-                nl::dds::sanitize(q.outcome.message, nl::dds::kMaxMessage),
-                left_out > 0 ? fmt::format(" ({} earlier request lines left out by the rate limit)", left_out) : "");
+      log->info(
+          "request {} from client '{}': {} {}{} -> {}{}", q.request_id, nl::dds::sanitize(q.client),
+          q.kind, nl::dds::sanitize(q.axes), q.args.empty() ? "" : " " + nl::dds::sanitize(q.args),
+          nl::dds::sanitize(q.outcome.message, nl::dds::kMaxMessage),
+          left_out > 0
+              ? fmt::format(" ({} earlier request lines left out by the rate limit)", left_out)
+              : "");
     };
     try {
-      bridge = std::make_unique<nl::dds::Bridge>(config, *loop, producer, o, [&recorder](const nl::CycleRecord& r) { recorder.consume(r); });
+      bridge = std::make_unique<nl::dds::Bridge>(
+          config, *loop, producer, o,
+          [&recorder](const nl::CycleRecord& r) { recorder.consume(r); });
     } catch (const std::exception& e) {
       log->error("DDS: {}", e.what());
       return 78;
     }
-    log->info("DDS: domain {} as '{}', telemetry every {} cycle(s) in batches of {}", o.domain, config.name,
-              o.telemetry_decimation, bridge->batch_size());
+    log->info("DDS: domain {} as '{}', telemetry every {} cycle(s) in batches of {}", o.domain,
+              config.name, o.telemetry_decimation, bridge->batch_size());
   } else {
     log->info("DDS: off (dds.enabled: false)");
   }
@@ -251,12 +291,14 @@ int main(int argc, char** argv) {
   loop->launch();
   constexpr double kMinStartupS = 5.0;
   const char* startup_stop = nullptr;
-  for (auto next_report = Clock::now() + std::chrono::seconds(1); loop->setup() == nl::RtLoop::Setup::kPending;) {
+  for (auto next_report = Clock::now() + std::chrono::seconds(1);
+       loop->setup() == nl::RtLoop::Setup::kPending;) {
     if ((startup_stop = take_signal(20)) != nullptr) break;
     const auto now = Clock::now();
     // --duration bounds the start-up too, but never below what a normal one takes on a loaded
     // machine (mlockall, DDS discovery set-up: a fraction of a second).
-    if (duration_s > 0 && now - t_main > std::chrono::duration<double>(std::max(duration_s, kMinStartupS))) {
+    if (duration_s > 0 &&
+        now - t_main > std::chrono::duration<double>(std::max(duration_s, kMinStartupS))) {
       startup_stop = "--duration elapsed";
       break;
     }
@@ -264,28 +306,39 @@ int main(int argc, char** argv) {
       const char* step = loop->setup_step();
       std::string why;
       if (step != nullptr && std::string_view(step) == "pin to the loop's CPU") {
-        const std::string tasks = nl::rt::realtime_tasks_on_cpu(config.realtime.cpu, config.realtime.priority);
+        const std::string tasks =
+            nl::rt::realtime_tasks_on_cpu(config.realtime.cpu, config.realtime.priority);
         why = fmt::format(": CPU {} is held by {}", config.realtime.cpu,
-                          tasks.empty() ? fmt::format("a real-time task of priority >= {}?", config.realtime.priority) : tasks);
+                          tasks.empty() ? fmt::format("a real-time task of priority >= {}?",
+                                                      config.realtime.priority)
+                                        : tasks);
       }
-      log->warn("start-up: after {:.0f} s the RT thread is still in its setup step '{}'{} (SIGTERM stops the start-up)",
-                std::chrono::duration<double>(now - t_main).count(), step != nullptr ? step : "(between steps)", why);
+      log->warn(
+          "start-up: after {:.0f} s the RT thread is still in its setup step '{}'{} (SIGTERM stops "
+          "the start-up)",
+          std::chrono::duration<double>(now - t_main).count(),
+          step != nullptr ? step : "(between steps)", why);
       next_report += std::chrono::seconds(1);
     }
   }
   if (startup_stop != nullptr) {
     const char* step = loop->setup_step();
-    log->warn("{} during start-up (RT thread setup step '{}'): the loop will not run, no output was written",
-              startup_stop, step != nullptr ? step : "(between steps)");
+    log->warn(
+        "{} during start-up (RT thread setup step '{}'): the loop will not run, no output was "
+        "written",
+        startup_stop, step != nullptr ? step : "(between steps)");
     loop->cancel_setup();  // also takes the thread off the loop's CPU: nothing there can hold it
     const auto until = Clock::now() + std::chrono::milliseconds(700);
     while (loop->setup() == nl::RtLoop::Setup::kPending && Clock::now() < until)
       std::this_thread::sleep_for(std::chrono::milliseconds(1));
     if (loop->setup() != nl::RtLoop::Setup::kRunning) {
-      const int code = std::string_view(startup_stop) == "--duration elapsed" ? 75 : 0;  // EX_TEMPFAIL
+      const int code =
+          std::string_view(startup_stop) == "--duration elapsed" ? 75 : 0;  // EX_TEMPFAIL
       if (!loop->join_for(std::chrono::milliseconds(200))) {
-        // Still in a system call (mlockall of a large process): the kernel ends it with the process.
-        log->error("the RT thread is still in '{}': exiting without it", step != nullptr ? step : "?");
+        // Still in a system call (mlockall of a large process): the kernel ends it with the
+        // process.
+        log->error("the RT thread is still in '{}': exiting without it",
+                   step != nullptr ? step : "?");
         log->flush();
         std::_Exit(code);
       }
@@ -300,11 +353,14 @@ int main(int argc, char** argv) {
   }
   const nl::RtStats first = loop->stats();
   if (!first.realtime) {
-    log->warn("running WITHOUT real-time guarantees (loop.realtime.without-privilege: best-effort):\n{}", first.setup);
+    log->warn(
+        "running WITHOUT real-time guarantees (loop.realtime.without-privilege: best-effort):\n{}",
+        first.setup);
   } else {
     log->info("RT thread: {}", first.setup);
   }
-  log->info("{}: {} axes at {} Hz on the {} backend", config.file, config.axes.size(), config.rate_hz, config.backend_type);
+  log->info("{}: {} axes at {} Hz on the {} backend", config.file, config.axes.size(),
+            config.rate_hz, config.backend_type);
 
   // ---- telemetry consumer: the DDS publisher, or a plain drain without DDS --------------------
   std::atomic<bool> quit{false};
@@ -318,7 +374,8 @@ int main(int argc, char** argv) {
       const int priority = config.dds.thread_priority;
       if (priority > 0) {
         const nl::rt::SetupResult res = nl::rt::set_fifo_priority(priority);
-        if (!res.ok()) log->warn("telemetry thread: {} (runs with normal scheduling)", res.describe());
+        if (!res.ok())
+          log->warn("telemetry thread: {} (runs with normal scheduling)", res.describe());
       }
       nl::CycleRecord r;
       while (!quit.load()) {
@@ -352,15 +409,16 @@ int main(int argc, char** argv) {
   if (!loop->join_for(std::chrono::seconds(1))) {
     // A busier real-time task on its CPU starves it: as an ordinary thread elsewhere it can
     // still run its ramp (cycle-driven: 50 ms of loop time) and end.
-    log->warn("the RT loop has not ended its stop ramp within 1 s (starved on CPU {}?): {}", config.realtime.cpu,
-              loop->release().describe());
+    log->warn("the RT loop has not ended its stop ramp within 1 s (starved on CPU {}?): {}",
+              config.realtime.cpu, loop->release().describe());
     loop->join();
   }
   if (bridge) bridge->stop();  // drains the ring, writes the last batch and Status
   if (telemetry.joinable()) telemetry.join();
   supervisor.log_events();
   supervisor.flush_limits();
-  log->info("stopped in {:.1f} ms; {}", std::chrono::duration<double, std::milli>(Clock::now() - t_stop).count(),
+  log->info("stopped in {:.1f} ms; {}",
+            std::chrono::duration<double, std::milli>(Clock::now() - t_stop).count(),
             nl::state_line(*loop));
   const nl::RtStats s = loop->stats();
   std::uint64_t trip_count = 0;
@@ -369,14 +427,18 @@ int main(int argc, char** argv) {
     log->error("{} trip(s) during the --run: exit {}", trip_count, nl::kExitTripped);
     exit_code = nl::kExitTripped;
   }
-  log->info("cycles {}, overruns {}, wake latency p50 {:.1f} / p99 {:.1f} / max {:.1f} us, exec p99 {:.1f} us",
-            s.cycles, s.overruns, static_cast<double>(s.wake_latency.p50_ns) / 1e3,
-            static_cast<double>(s.wake_latency.p99_ns) / 1e3, static_cast<double>(s.wake_latency.max_ns) / 1e3,
-            static_cast<double>(s.exec_time.p99_ns) / 1e3);
+  log->info(
+      "cycles {}, overruns {}, wake latency p50 {:.1f} / p99 {:.1f} / max {:.1f} us, exec p99 "
+      "{:.1f} us",
+      s.cycles, s.overruns, static_cast<double>(s.wake_latency.p50_ns) / 1e3,
+      static_cast<double>(s.wake_latency.p99_ns) / 1e3,
+      static_cast<double>(s.wake_latency.max_ns) / 1e3,
+      static_cast<double>(s.exec_time.p99_ns) / 1e3);
   if (!stats_file.empty()) {
-    const json j = nl::stats_json({config, *loop, bridge.get(),
-                                   std::chrono::duration<double>(t_stop - supervisor.started()).count(),
-                                   moves, supervisor.trips(), reason});
+    const json j =
+        nl::stats_json({config, *loop, bridge.get(),
+                        std::chrono::duration<double>(t_stop - supervisor.started()).count(), moves,
+                        supervisor.trips(), reason});
     std::ofstream f(stats_file);
     f << j.dump(2) << "\n";
     if (!f) {

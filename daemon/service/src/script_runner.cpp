@@ -18,7 +18,8 @@ std::string state_line(const RtLoop& loop) {
   const CycleRecord r = loop.latest();
   std::string s;
   for (std::size_t i = 0; i < r.axis_count; ++i) {
-    s += fmt::format("{}{} {}", s.empty() ? "" : ", ", loop.rt_setup().loop.axes[i].name, to_string(r.axes[i].state));
+    s += fmt::format("{}{} {}", s.empty() ? "" : ", ", loop.rt_setup().loop.axes[i].name,
+                     to_string(r.axes[i].state));
     if (r.axes[i].state == AxisState::kFault) s += fmt::format(" ({})", to_string(r.axes[i].cause));
   }
   return s;
@@ -51,13 +52,16 @@ void ScriptRunner::run() {
   pthread_setname_np(pthread_self(), "nanoloop-script");
   // A wait in the script ends early on a stop: SIGTERM is not held up by `wait 60`.
   const auto nap = [&](double seconds) {
-    const auto until = Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
+    const auto until = Clock::now() + std::chrono::duration_cast<Clock::duration>(
+                                          std::chrono::duration<double>(seconds));
     for (auto now = Clock::now(); !quit.load() && now < until; now = Clock::now())
-      std::this_thread::sleep_for(std::min<Clock::duration>(std::chrono::milliseconds(10), until - now));
+      std::this_thread::sleep_for(
+          std::min<Clock::duration>(std::chrono::milliseconds(10), until - now));
   };
   const auto push = [&](nl::Command c) {
     c.id = next_id++;
-    while (!producer.try_push(c) && !quit.load()) std::this_thread::sleep_for(std::chrono::microseconds(100));
+    while (!producer.try_push(c) && !quit.load())
+      std::this_thread::sleep_for(std::chrono::microseconds(100));
   };
   for (const nl::ScriptAction& a : script) {
     if (quit.load()) return;
@@ -66,15 +70,17 @@ void ScriptRunner::run() {
     if (a.kind == K::kMove)
       log->info("--run action '{}' (request {})", a.text, next_id);
     else if (a.kind == K::kArm || a.kind == K::kDisarm || a.kind == K::kReset)
-      log->info("--run action '{}' (requests {}..{})", a.text, next_id, next_id + a.axes.size() - 1);
+      log->info("--run action '{}' (requests {}..{})", a.text, next_id,
+                next_id + a.axes.size() - 1);
     switch (a.kind) {
       case K::kArm:
       case K::kDisarm:
       case K::kReset:
         for (std::size_t ax : a.axes) {
           nl::Command c;
-          c.kind = a.kind == K::kArm ? nl::Command::Kind::kArm
-                   : a.kind == K::kDisarm ? nl::Command::Kind::kDisarm : nl::Command::Kind::kResetFault;
+          c.kind = a.kind == K::kArm      ? nl::Command::Kind::kArm
+                   : a.kind == K::kDisarm ? nl::Command::Kind::kDisarm
+                                          : nl::Command::Kind::kResetFault;
           c.axis = static_cast<std::uint8_t>(ax);
           push(c);
         }
@@ -88,7 +94,8 @@ void ScriptRunner::run() {
             for (std::size_t ax : a.axes) all = all && r.axes[ax].state == nl::AxisState::kRunning;
           }
           if (!all) {
-            log->error("'{}': the axes did not reach RUNNING within 1 s: {}", a.text, state_line(*loop));
+            log->error("'{}': the axes did not reach RUNNING within 1 s: {}", a.text,
+                       state_line(*loop));
             script_failed = true;
             return;
           }
@@ -131,7 +138,9 @@ void ScriptRunner::run() {
           res.rate_hz = config.rate_hz;
           res.cycles = n - *k0;
           res.status_column = "state";
-          const auto from_k0 = [&](const auto& v) { return std::vector(v.begin() + static_cast<std::ptrdiff_t>(*k0), v.end()); };
+          const auto from_k0 = [&](const auto& v) {
+            return std::vector(v.begin() + static_cast<std::ptrdiff_t>(*k0), v.end());
+          };
           for (std::size_t k = 0; k < a.axes.size(); ++k) {
             const Recorder::Trace& t = traces[k];
             nl::AxisTrace x;
@@ -149,7 +158,8 @@ void ScriptRunner::run() {
           // A trip in the move: its cause as the loop recorded it in the tripping cycle.
           nl::mark_trips_from_states(res, [&](std::size_t i) {
             const std::optional<std::size_t> f = nl::first_fault(res.axes[i].sensor_status);
-            return f ? static_cast<nl::FaultCause>(traces[i].cause[*k0 + *f]) : nl::FaultCause::kNone;
+            return f ? static_cast<nl::FaultCause>(traces[i].cause[*k0 + *f])
+                     : nl::FaultCause::kNone;
           });
           const json axes = nl::metrics_json(res)["axes"];
           for (const nl::AxisTrace& x : res.axes) {

@@ -7,8 +7,8 @@ using nlohmann::json;
 namespace {
 
 json summary_json(const rt::LatencySummary& s) {
-  return {{"min", s.min_ns}, {"p50", s.p50_ns}, {"p99", s.p99_ns}, {"p999", s.p999_ns}, {"max", s.max_ns},
-          {"mean", s.mean_ns}, {"count", s.count}};
+  return {{"min", s.min_ns}, {"p50", s.p50_ns},   {"p99", s.p99_ns}, {"p999", s.p999_ns},
+          {"max", s.max_ns}, {"mean", s.mean_ns}, {"count", s.count}};
 }
 
 }  // namespace
@@ -39,30 +39,32 @@ json stats_json(const StatsInputs& in) {
   json axes = json::object();
   const CycleRecord last = in.loop.latest();
   for (std::size_t i = 0; i < in.config.axes.size(); ++i)
-    axes[in.config.axes[i].name] = {{"state", to_string(last.axes[i].state)}, {"cause", to_string(last.axes[i].cause)}};
+    axes[in.config.axes[i].name] = {{"state", to_string(last.axes[i].state)},
+                                    {"cause", to_string(last.axes[i].cause)}};
   return {{"rate_hz", in.config.rate_hz},
-                  {"run_time_s", in.run_time_s},
-                  {"cycles", s.cycles},
-                  {"overruns", s.overruns},
-                  {"skipped_periods", s.skipped_periods},
-                  {"faults", faults},
-                  {"wake_latency_ns", summary_json(s.wake_latency)},
-                  {"exec_time_ns", summary_json(s.exec_time)},
-                  {"period_ns", summary_json(s.period)},
-                  {"telemetry_dropped", s.telemetry_dropped},
-                  {"commands_applied", s.loop.commands_applied},
-                  {"commands_ignored", s.loop.commands_ignored},
-                  {"realtime", s.realtime},
-                  {"wait", in.config.realtime.wait == rt::WaitMode::hybrid ? "hybrid" : "sleep"},
-                  {"rt_thread", {{"allocations", s.rt_allocations.allocations},
-                                 {"minor_page_faults", s.rt_page_faults.minor},
-                                 {"major_page_faults", s.rt_page_faults.major}}},
-                  {"axes", axes},
-                  {"moves", in.moves},
-                  {"trips", in.trips},
-                  {"events_dropped", s.events_dropped},
-                  {"dds", dds_json},
-                  {"stop_reason", in.stop_reason}};
+          {"run_time_s", in.run_time_s},
+          {"cycles", s.cycles},
+          {"overruns", s.overruns},
+          {"skipped_periods", s.skipped_periods},
+          {"faults", faults},
+          {"wake_latency_ns", summary_json(s.wake_latency)},
+          {"exec_time_ns", summary_json(s.exec_time)},
+          {"period_ns", summary_json(s.period)},
+          {"telemetry_dropped", s.telemetry_dropped},
+          {"commands_applied", s.loop.commands_applied},
+          {"commands_ignored", s.loop.commands_ignored},
+          {"realtime", s.realtime},
+          {"wait", in.config.realtime.wait == rt::WaitMode::hybrid ? "hybrid" : "sleep"},
+          {"rt_thread",
+           {{"allocations", s.rt_allocations.allocations},
+            {"minor_page_faults", s.rt_page_faults.minor},
+            {"major_page_faults", s.rt_page_faults.major}}},
+          {"axes", axes},
+          {"moves", in.moves},
+          {"trips", in.trips},
+          {"events_dropped", s.events_dropped},
+          {"dds", dds_json},
+          {"stop_reason", in.stop_reason}};
 }
 
 }  // namespace nanoloop::daemon

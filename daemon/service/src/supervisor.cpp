@@ -82,10 +82,11 @@ void Supervisor::log_events() {
       continue;
     }
     if (!state_limit_.allow(Clock::now())) continue;
-    log_->info("axis {}: {} -> {} at cycle {} (loop time {:.6f} s){}{}", axis, to_string(e.from),
-              to_string(e.to), e.cycle, e.t_s,
-              e.command_id != 0 ? fmt::format(", last request applied {}", e.command_id) : std::string(),
-              left_out(state_limit_));
+    log_->info(
+        "axis {}: {} -> {} at cycle {} (loop time {:.6f} s){}{}", axis, to_string(e.from),
+        to_string(e.to), e.cycle, e.t_s,
+        e.command_id != 0 ? fmt::format(", last request applied {}", e.command_id) : std::string(),
+        left_out(state_limit_));
   }
 }
 
@@ -100,7 +101,8 @@ Supervisor::Stop Supervisor::run(const Signals& signals, const ScriptRunner& scr
   std::uint64_t watchdog_us = 0;
   const bool watchdog = sd_watchdog_enabled(0, &watchdog_us) > 0;
   sd_notify(0, "READY=1");
-  log_->info("running{}", watchdog ? fmt::format("; systemd watchdog every {} ms", watchdog_us / 1000) : "");
+  log_->info("running{}",
+             watchdog ? fmt::format("; systemd watchdog every {} ms", watchdog_us / 1000) : "");
   t_start_ = Clock::now();
   auto last_ping = Clock::now();
   auto last_status = Clock::now();
@@ -137,8 +139,10 @@ Supervisor::Stop Supervisor::run(const Signals& signals, const ScriptRunner& scr
     }
     if (now - last_status > std::chrono::seconds(1)) {
       const RtStats s = loop_->stats();
-      sd_notifyf(0, "STATUS=%s | %.0f Hz | cycles %llu | overruns %llu | wake p99 %.1f us", state_line(*loop_).c_str(),
-                 config_.rate_hz, static_cast<unsigned long long>(s.cycles), static_cast<unsigned long long>(s.overruns),
+      sd_notifyf(0, "STATUS=%s | %.0f Hz | cycles %llu | overruns %llu | wake p99 %.1f us",
+                 state_line(*loop_).c_str(), config_.rate_hz,
+                 static_cast<unsigned long long>(s.cycles),
+                 static_cast<unsigned long long>(s.overruns),
                  static_cast<double>(s.wake_latency.p99_ns) / 1e3);
       last_status = now;
     }

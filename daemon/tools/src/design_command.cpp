@@ -1,5 +1,4 @@
 #include "nanoloop/daemon/design_command.hpp"
-#include "nanoloop/daemon/json_number.hpp"
 
 #include <fmt/format.h>
 
@@ -16,10 +15,11 @@
 #include "nanoloop/controllers/pid_alpha.hpp"
 #include "nanoloop/controllers/positive_feedback.hpp"
 #include "nanoloop/daemon/controller_params.hpp"
+#include "nanoloop/daemon/json_number.hpp"
 #include "nanoloop/daemon/model_file.hpp"
 #include "nanoloop/daemon/safety_gate.hpp"
-#include "nanoloop/hal/parse.hpp"
 #include "nanoloop/daemon/svg_plot.hpp"
+#include "nanoloop/hal/parse.hpp"
 
 namespace nanoloop::daemon {
 
@@ -30,18 +30,19 @@ namespace {
 
 constexpr double kTwoPi = 2.0 * M_PI;
 
-
 // "--mode SIGMA2,A1,W2 '1,2': expected 3 comma-separated numbers, got 2".
 std::vector<double> parse_list(const std::string& text, const std::string& flag, std::size_t n) {
   std::vector<double> v;
   for (const std::string_view item : hal::split(text, ',')) {
     const std::optional<double> x = hal::parse_finite(item);
-    if (!x) throw std::invalid_argument(fmt::format("{} '{}': '{}' is not a finite number", flag, text, item));
+    if (!x)
+      throw std::invalid_argument(
+          fmt::format("{} '{}': '{}' is not a finite number", flag, text, item));
     v.push_back(*x);
   }
   if (v.size() != n)
-    throw std::invalid_argument(
-        fmt::format("{} '{}': expected {} comma-separated numbers, got {}", flag, text, n, v.size()));
+    throw std::invalid_argument(fmt::format("{} '{}': expected {} comma-separated numbers, got {}",
+                                            flag, text, n, v.size()));
   return v;
 }
 
@@ -54,7 +55,10 @@ json poles_json(const std::vector<c::Complex>& p) {
 json modes_json(const std::vector<c::Mode>& modes) {
   json a = json::array();
   for (const c::Mode& m : modes)
-    a.push_back({{"sigma2", m.sigma2}, {"a1", m.a1}, {"w2", m.w2}, {"f_hz", m.w_rad_s() / kTwoPi},
+    a.push_back({{"sigma2", m.sigma2},
+                 {"a1", m.a1},
+                 {"w2", m.w2},
+                 {"f_hz", m.w_rad_s() / kTwoPi},
                  {"zeta", m.zeta()}});
   return a;
 }
@@ -68,13 +72,16 @@ struct Common {
 
 void add_common(CLI::App* sub, Common& common) {
   sub->add_flag("--json", common.json_out, "print one JSON object instead of the summary");
-  sub->add_option("--plot", common.plot, "write an SVG: Bode of L, S, T with margins, and the step response");
-  sub->add_option("--pade-order", common.pade_order,
-                  "order of the Pade approximant of the dead time for closed-loop poles and the step")
+  sub->add_option("--plot", common.plot,
+                  "write an SVG: Bode of L, S, T with margins, and the step response");
+  sub->add_option(
+         "--pade-order", common.pade_order,
+         "order of the Pade approximant of the dead time for closed-loop poles and the step")
       ->check(CLI::Range(1, 12));
-  sub->add_option("--rate-hz", common.rate_hz,
-                  "also analyse the sampled loop at this loop rate (Tustin controller, held plant), as "
-                  "the stability gate of nanoloopd judges it")
+  sub->add_option(
+         "--rate-hz", common.rate_hz,
+         "also analyse the sampled loop at this loop rate (Tustin controller, held plant), as "
+         "the stability gate of nanoloopd judges it")
       ->check(CLI::Range(100.0, 200000.0));
 }
 
@@ -94,7 +101,8 @@ void finish(const std::string& method, json design, const c::TransferFunction& p
     GatePlant p;
     p.model = plant;
     p.source = "the design plant";
-    sampled = judge_controller(p, c::discretize(controller, 1.0 / common.rate_hz), GateFloors{}, false);
+    sampled =
+        judge_controller(p, c::discretize(controller, 1.0 / common.rate_hz), GateFloors{}, false);
   }
   // A program reading the JSON needs the numbers most when the loop is unstable: the whole
   // object first, then exit 3.
@@ -109,16 +117,18 @@ void finish(const std::string& method, json design, const c::TransferFunction& p
     for (const c::Complex& p : r.analysis.closed_loop_poles)
       if (p.real() >= 0) os << " " << p.real() << (p.imag() >= 0 ? "+" : "") << p.imag() << "j";
     if (r.analysis.pade_order > 0)
-      os << " (dead time as a Pade [" << r.analysis.pade_order << "/" << r.analysis.pade_order << "])";
+      os << " (dead time as a Pade [" << r.analysis.pade_order << "/" << r.analysis.pade_order
+         << "])";
     fail(3, os.str());
   }
   if (!common.json_out) {
     std::cout << summary(r);
     if (sampled)
-      std::cout << fmt::format("sampled loop at {} Hz (the stability gate's analysis): {}\n", common.rate_hz,
-                               sampled->text);
+      std::cout << fmt::format("sampled loop at {} Hz (the stability gate's analysis): {}\n",
+                               common.rate_hz, sampled->text);
   }
-  if (sampled && !sampled->stable) fail(3, fmt::format("at {} Hz the {}", common.rate_hz, sampled->text));
+  if (sampled && !sampled->stable)
+    fail(3, fmt::format("at {} Hz the {}", common.rate_hz, sampled->text));
   if (!common.plot.empty()) {
     try {
       write_design_plot(r, common.plot);
@@ -157,9 +167,11 @@ json to_json(const DesignReport& r) {
       {"crossover_hz", json_number(a.crossover_hz)},
       {"phase_margin_deg", json_number(a.phase_margin_deg)},
       {"lower_gain_margin_db", a.lower_gain_margin ? json(a.lower_gain_margin->db) : json(nullptr)},
-      {"lower_gain_margin_hz", a.lower_gain_margin ? json(a.lower_gain_margin->frequency_hz) : json(nullptr)},
+      {"lower_gain_margin_hz",
+       a.lower_gain_margin ? json(a.lower_gain_margin->frequency_hz) : json(nullptr)},
       {"upper_gain_margin_db", a.upper_gain_margin ? json(a.upper_gain_margin->db) : json(nullptr)},
-      {"upper_gain_margin_hz", a.upper_gain_margin ? json(a.upper_gain_margin->frequency_hz) : json(nullptr)},
+      {"upper_gain_margin_hz",
+       a.upper_gain_margin ? json(a.upper_gain_margin->frequency_hz) : json(nullptr)},
       {"gain_crossovers", crossings},
   };
   j["closed_loop"] = {
@@ -197,7 +209,8 @@ std::string fixed(double v, int decimals) {
 
 // The design's own crossover parameter, if the method has one (pid-alpha's fc).
 std::optional<double> design_fc_hz(const DesignReport& r) {
-  if (r.design.contains("spec") && r.design["spec"].contains("fc_hz") && r.design["spec"]["fc_hz"].is_number())
+  if (r.design.contains("spec") && r.design["spec"].contains("fc_hz") &&
+      r.design["spec"]["fc_hz"].is_number())
     return r.design["spec"]["fc_hz"].get<double>();
   return std::nullopt;
 }
@@ -212,8 +225,8 @@ std::string phase_margin_text(const c::LoopAnalysis& a) {
   if (a.gain_crossovers_hz.size() <= 1 || a.phase_margin_deg >= 0)
     return fmt::format("phase margin {} deg{}", fixed(pm, 1),
                        a.phase_margin_deg >= 0 ? "" : " (lag side: arg L is past -180 deg)");
-  return fmt::format("phase margin {} deg (lag side: arg L = {} deg, {} deg past -180)", fixed(pm, 1),
-                     fixed(-180.0 + a.phase_margin_deg, 1), fixed(pm, 1));
+  return fmt::format("phase margin {} deg (lag side: arg L = {} deg, {} deg past -180)",
+                     fixed(pm, 1), fixed(-180.0 + a.phase_margin_deg, 1), fixed(pm, 1));
 }
 
 }  // namespace
@@ -233,23 +246,29 @@ std::string summary(const DesignReport& r) {
     }
     os << "\n";
   }
-  if (r.design.contains("controller")) os << "  C(s)         " << r.design["controller"].get<std::string>() << "\n";
+  if (r.design.contains("controller"))
+    os << "  C(s)         " << r.design["controller"].get<std::string>() << "\n";
   const auto opt_margin = [](const std::optional<c::Margin>& m) {
-    return m ? fmt::format("{} dB at {:.1f} Hz", fixed(m->db, 2), m->frequency_hz) : std::string("none");
+    return m ? fmt::format("{} dB at {:.1f} Hz", fixed(m->db, 2), m->frequency_hz)
+             : std::string("none");
   };
   const std::optional<double> fc = design_fc_hz(r);
   const std::string design_fc = fc ? fmt::format("; design fc {:.4g} Hz", *fc) : std::string();
   if (a.gain_crossovers_hz.size() > 1) {
     std::vector<std::string> fs;
     for (double f : a.gain_crossovers_hz) fs.push_back(fmt::format("{:.1f}", f));
-    os << fmt::format("  loop         gain crossovers (|L| = 1) at {} Hz{}\n", fmt::join(fs, ", "), design_fc);
-    os << fmt::format("               nearest -1: {:.1f} Hz, {}\n", a.crossover_hz, phase_margin_text(a));
-    os << fmt::format("               (with several crossovers the margin is the phase rotation at the one nearest\n"
-                      "               -1; its side does not decide stability, the closed-loop poles do: {})\n",
-                      a.stable ? "stable" : "unstable");
-  } else {
-    os << fmt::format("  loop         crossover {:.1f} Hz (|L| = 1{}), {}\n", a.crossover_hz, design_fc,
+    os << fmt::format("  loop         gain crossovers (|L| = 1) at {} Hz{}\n", fmt::join(fs, ", "),
+                      design_fc);
+    os << fmt::format("               nearest -1: {:.1f} Hz, {}\n", a.crossover_hz,
                       phase_margin_text(a));
+    os << fmt::format(
+        "               (with several crossovers the margin is the phase rotation at the one "
+        "nearest\n"
+        "               -1; its side does not decide stability, the closed-loop poles do: {})\n",
+        a.stable ? "stable" : "unstable");
+  } else {
+    os << fmt::format("  loop         crossover {:.1f} Hz (|L| = 1{}), {}\n", a.crossover_hz,
+                      design_fc, phase_margin_text(a));
   }
   os << "               gain margin down " << opt_margin(a.lower_gain_margin) << ", up "
      << opt_margin(a.upper_gain_margin) << "\n";
@@ -258,18 +277,21 @@ std::string summary(const DesignReport& r) {
   os << fmt::format("               peak |T| {} dB at {:.1f} Hz, peak |S| {} dB at {:.1f} Hz\n",
                     fixed(a.peak_T_db, 2), a.peak_T_hz, fixed(a.peak_S_db, 2), a.peak_S_hz);
   const c::Complex least = a.closed_loop_poles.empty() ? c::Complex{} : a.closed_loop_poles.front();
-  os << fmt::format("               {} poles{}; nearest the imaginary axis {:.4g} {:+.4g}j rad/s ({:.1f} Hz)\n",
-                    a.closed_loop_poles.size(),
-                    a.pade_order ? fmt::format(" (dead time as Pade [{0}/{0}])", a.pade_order) : "",
-                    least.real(), std::abs(least.imag()), std::abs(least) / kTwoPi);
+  os << fmt::format(
+      "               {} poles{}; nearest the imaginary axis {:.4g} {:+.4g}j rad/s ({:.1f} Hz)\n",
+      a.closed_loop_poles.size(),
+      a.pade_order ? fmt::format(" (dead time as Pade [{0}/{0}])", a.pade_order) : "", least.real(),
+      std::abs(least.imag()), std::abs(least) / kTwoPi);
   const std::string settling =
       a.step.settled && std::isfinite(a.step.settling_time_s)
           ? fmt::format("{:.2f} ms", a.step.settling_time_s * 1e3)
           : fmt::format("not within the simulated {:.4g} ms", a.step.duration_s * 1e3);
-  os << fmt::format("  step         overshoot {:.1f} %, settling (2 %) {}, rise {:.3f} ms\n", a.step.overshoot_pct,
-                    settling, a.step.rise_time_s * 1e3);
-  os << "               (continuous model. `nanoloop simulate` runs the sampled loop: its zero-order hold\n"
-        "               adds half a sample of delay, so it overshoots more and its ringing decays at\n"
+  os << fmt::format("  step         overshoot {:.1f} %, settling (2 %) {}, rise {:.3f} ms\n",
+                    a.step.overshoot_pct, settling, a.step.rise_time_s * 1e3);
+  os << "               (continuous model. `nanoloop simulate` runs the sampled loop: its "
+        "zero-order hold\n"
+        "               adds half a sample of delay, so it overshoots more and its ringing decays "
+        "at\n"
         "               another rate: its settling time differs too)\n";
   return os.str();
 }
@@ -301,8 +323,9 @@ Figure design_figure(const DesignReport& r) {
   std::vector<double> f, lm, sm, tm, lp, pm_, cym, crm;
   const double wlo = a.w_min_rad_s;
   // Up to 30x the highest frequency of interest: beyond it a dead time only spins the phase.
-  double f_top = std::max({std::isfinite(a.crossover_hz) ? a.crossover_hz : 0.0, a.peak_T_hz, a.peak_S_hz,
-                           a.upper_gain_margin ? a.upper_gain_margin->frequency_hz : 0.0});
+  double f_top =
+      std::max({std::isfinite(a.crossover_hz) ? a.crossover_hz : 0.0, a.peak_T_hz, a.peak_S_hz,
+                a.upper_gain_margin ? a.upper_gain_margin->frequency_hz : 0.0});
   for (double fc : a.gain_crossovers_hz) f_top = std::max(f_top, fc);
   const double whi = std::min(a.w_max_rad_s, 30.0 * kTwoPi * f_top);
   const int n = 2000;
@@ -332,28 +355,36 @@ Figure design_figure(const DesignReport& r) {
   Figure fig;
   const std::optional<double> fc = design_fc_hz(r);
   // The title carries what the design was given: the spec, or ppf/pvpf's coefficients.
-  const char* given = r.design.contains("spec") ? "spec" : (r.method == "ppf" || r.method == "pvpf") ? "coefficients" : "";
-  fig.title = fmt::format("nanoloop design {}{}", r.method,
-                          *given != '\0' ? " (" + parameters(r.design[given]) + ")" : std::string());
+  const char* given = r.design.contains("spec")                   ? "spec"
+                      : (r.method == "ppf" || r.method == "pvpf") ? "coefficients"
+                                                                  : "";
+  fig.title =
+      fmt::format("nanoloop design {}{}", r.method,
+                  *given != '\0' ? " (" + parameters(r.design[given]) + ")" : std::string());
   fig.columns = 1;
   fig.panel_width = 900;
   fig.panel_height = 320;
   if (r.design.contains("plant")) fig.notes.push_back("plant: " + parameters(r.design["plant"]));
   std::vector<std::string> fcs;
   for (double x : a.gain_crossovers_hz) fcs.push_back(fmt::format("{:.1f}", x));
-  fig.notes.push_back(fmt::format("measured gain crossover{} {} Hz{}{}", several ? "s" : "", fmt::join(fcs, ", "),
-                                  fc ? fmt::format(" (design fc {:.4g} Hz)", *fc) : std::string(),
-                                  several ? fmt::format("; nearest -1: {:.1f} Hz", a.crossover_hz) : std::string()));
-  fig.notes.push_back(fmt::format("{}   GM down {}   GM up {}", phase_margin_text(a),
-                                  a.lower_gain_margin ? fixed(a.lower_gain_margin->db, 1) + " dB" : "none",
-                                  a.upper_gain_margin ? fixed(a.upper_gain_margin->db, 1) + " dB" : "none"));
-  fig.notes.push_back(fmt::format("-3 dB bandwidth {:.1f} Hz   +-3 dB band edge {:.1f} Hz   peak |T| {} dB   peak |S| {} dB",
-                                  a.bandwidth_hz, a.band_edge_3db_hz, fixed(a.peak_T_db, 2), fixed(a.peak_S_db, 2)));
+  fig.notes.push_back(fmt::format(
+      "measured gain crossover{} {} Hz{}{}", several ? "s" : "", fmt::join(fcs, ", "),
+      fc ? fmt::format(" (design fc {:.4g} Hz)", *fc) : std::string(),
+      several ? fmt::format("; nearest -1: {:.1f} Hz", a.crossover_hz) : std::string()));
+  fig.notes.push_back(
+      fmt::format("{}   GM down {}   GM up {}", phase_margin_text(a),
+                  a.lower_gain_margin ? fixed(a.lower_gain_margin->db, 1) + " dB" : "none",
+                  a.upper_gain_margin ? fixed(a.upper_gain_margin->db, 1) + " dB" : "none"));
+  fig.notes.push_back(fmt::format(
+      "-3 dB bandwidth {:.1f} Hz   +-3 dB band edge {:.1f} Hz   peak |T| {} dB   peak |S| {} dB",
+      a.bandwidth_hz, a.band_edge_3db_hz, fixed(a.peak_T_db, 2), fixed(a.peak_S_db, 2)));
   const bool settled = a.step.settled && std::isfinite(a.step.settling_time_s);
-  fig.notes.push_back(fmt::format("step (continuous model; `nanoloop simulate` shows the sampled loop): overshoot {:.1f} %   "
-                                  "settling (2 %) {}",
-                                  a.step.overshoot_pct,
-                                  settled ? fmt::format("{:.2f} ms", a.step.settling_time_s * 1e3) : std::string("none in the simulated time")));
+  fig.notes.push_back(fmt::format(
+      "step (continuous model; `nanoloop simulate` shows the sampled loop): overshoot {:.1f} %   "
+      "settling (2 %) {}",
+      a.step.overshoot_pct,
+      settled ? fmt::format("{:.2f} ms", a.step.settling_time_s * 1e3)
+              : std::string("none in the simulated time")));
 
   Panel mag;
   mag.title = "Loop L = P Cy, sensitivity S = 1/(1+L), complementary T = y/r";
@@ -367,12 +398,16 @@ Figure design_figure(const DesignReport& r) {
   mag.hlines.push_back({0.0, "0 dB", true});
   mag.hlines.push_back({-3.0, "-3 dB", true});
   if (std::isfinite(a.crossover_hz))
-    mag.vlines.push_back({a.crossover_hz, fmt::format("measured crossover {:.1f} Hz", a.crossover_hz)});
+    mag.vlines.push_back(
+        {a.crossover_hz, fmt::format("measured crossover {:.1f} Hz", a.crossover_hz)});
   if (fc) mag.vlines.push_back({*fc, fmt::format("design fc {:.4g} Hz", *fc), true, "#9467bd"});
   for (double x : a.gain_crossovers_hz)
-    if (x != a.crossover_hz) mag.markers.push_back({x, 0.0, fmt::format("|L| = 1 at {:.1f} Hz", x)});
-  if (std::isfinite(a.bandwidth_hz)) mag.markers.push_back({a.bandwidth_hz, -3.0, fmt::format("BW {:.0f} Hz", a.bandwidth_hz)});
-  mag.markers.push_back({a.peak_S_hz, a.peak_S_db, fmt::format("S peak {} dB", fixed(a.peak_S_db, 1))});
+    if (x != a.crossover_hz)
+      mag.markers.push_back({x, 0.0, fmt::format("|L| = 1 at {:.1f} Hz", x)});
+  if (std::isfinite(a.bandwidth_hz))
+    mag.markers.push_back({a.bandwidth_hz, -3.0, fmt::format("BW {:.0f} Hz", a.bandwidth_hz)});
+  mag.markers.push_back(
+      {a.peak_S_hz, a.peak_S_db, fmt::format("S peak {} dB", fixed(a.peak_S_db, 1))});
   if (a.lower_gain_margin)
     mag.markers.push_back({a.lower_gain_margin->frequency_hz, a.lower_gain_margin->db,
                            fmt::format("GM down {} dB", fixed(a.lower_gain_margin->db, 1))});
@@ -397,8 +432,10 @@ Figure design_figure(const DesignReport& r) {
   ph.y_min = std::floor(lo / step) * step;
   ph.y_max = std::ceil(hi / step) * step;
   ph.series = {{"arg L", f, lp}};
-  for (double k = std::ceil((*ph.y_min + 180.0) / 360.0); -180.0 + 360.0 * k <= *ph.y_max; k += 1.0)
-    ph.hlines.push_back({-180.0 + 360.0 * k, k == 0.0 ? "-180 deg" : "", true});  // -180 - 360 k: the same point
+  for (double k = std::ceil((*ph.y_min + 180.0) / 360.0); - 180.0 + 360.0 * k <= *ph.y_max;
+       k += 1.0)
+    ph.hlines.push_back(
+        {-180.0 + 360.0 * k, k == 0.0 ? "-180 deg" : "", true});  // -180 - 360 k: the same point
   if (std::isfinite(a.crossover_hz)) {
     ph.vlines.push_back({a.crossover_hz, "", true});
     ph.markers.push_back({a.crossover_hz, -180.0 + a.phase_margin_deg,
@@ -422,7 +459,8 @@ Figure design_figure(const DesignReport& r) {
   st.y_label = "y / r";
   st.legend = LegendPlace::kAuto;
   // About five settling times, so the response fills the panel (the analysis simulates longer).
-  const double span_s = settled ? std::min(a.step.duration_s, 5.0 * a.step.settling_time_s) : a.step.duration_s;
+  const double span_s =
+      settled ? std::min(a.step.duration_s, 5.0 * a.step.settling_time_s) : a.step.duration_s;
   std::vector<double> tms, ys;
   for (std::size_t i = 0; i < a.step.t_s.size() && a.step.t_s[i] <= span_s * (1.0 + 1e-9); ++i) {
     tms.push_back(a.step.t_s[i] * 1e3);
@@ -434,7 +472,8 @@ Figure design_figure(const DesignReport& r) {
   st.hlines.push_back({a.step.final_value * 1.02, "+-2 % band", true});
   st.hlines.push_back({a.step.final_value * 0.98, "", true});
   if (settled)
-    st.vlines.push_back({a.step.settling_time_s * 1e3, fmt::format("settled (2 %) {:.2f} ms", a.step.settling_time_s * 1e3)});
+    st.vlines.push_back({a.step.settling_time_s * 1e3,
+                         fmt::format("settled (2 %) {:.2f} ms", a.step.settling_time_s * 1e3)});
   fig.panels = {mag, ph, pc, st};
 
   if (several) {
@@ -467,11 +506,14 @@ Figure design_figure(const DesignReport& r) {
   return fig;
 }
 
-void write_design_plot(const DesignReport& r, const std::string& path) { write_svg(design_figure(r), path); }
+void write_design_plot(const DesignReport& r, const std::string& path) {
+  write_svg(design_figure(r), path);
+}
 
 namespace {
 
-// What a method's design gives: its JSON groups (README "`nanoloop design`"), the plant and the controller.
+// What a method's design gives: its JSON groups (README "`nanoloop design`"), the plant and the
+// controller.
 struct Designed {
   json report;
   c::TransferFunction plant;
@@ -483,14 +525,22 @@ Designed run_design(const ControllerSpec& cs) {
     Designed operator()(const c::PidAlphaSpec& spec) const {
       const c::PidAlphaDesign d = c::design_pid_alpha(spec);
       json j;
-      j["plant"] = {{"K", spec.plant.K}, {"w0_rad_s", spec.plant.w0_rad_s}, {"zeta", spec.plant.zeta},
-                    {"delay_s", spec.plant.delay_s}, {"mass_factor", spec.plant.mass_factor}};
+      j["plant"] = {{"K", spec.plant.K},
+                    {"w0_rad_s", spec.plant.w0_rad_s},
+                    {"zeta", spec.plant.zeta},
+                    {"delay_s", spec.plant.delay_s},
+                    {"mass_factor", spec.plant.mass_factor}};
       j["spec"] = {{"fc_hz", spec.fc_hz}, {"alpha", spec.alpha}, {"i_taming_hz", spec.i_taming_hz}};
       j["gains"] = {{"kp", d.kp}, {"ki", d.ki}, {"kd", d.kd}};
-      j["corners"] = {{"wi_rad_s", d.wi_rad_s}, {"wd_rad_s", d.wd_rad_s}, {"wt_rad_s", d.wt_rad_s},
+      j["corners"] = {{"wi_rad_s", d.wi_rad_s},
+                      {"wd_rad_s", d.wd_rad_s},
+                      {"wt_rad_s", d.wt_rad_s},
                       {"wti_rad_s", d.wti_rad_s}};
-      j["eq9"] = {{"K", d.eq9_gain}, {"wz_rad_s", d.wz_rad_s}, {"zeta", d.zeta_z},
-                  {"wp1_rad_s", d.wp1_rad_s}, {"wp2_rad_s", d.wp2_rad_s}};
+      j["eq9"] = {{"K", d.eq9_gain},
+                  {"wz_rad_s", d.wz_rad_s},
+                  {"zeta", d.zeta_z},
+                  {"wp1_rad_s", d.wp1_rad_s},
+                  {"wp2_rad_s", d.wp2_rad_s}};
       j["controller"] = d.controller.to_string();
       return {j, d.plant, d.two_dof()};
     }
@@ -499,7 +549,8 @@ Designed run_design(const ControllerSpec& cs) {
       const c::Pi2dCoefficients& k = d.coefficients;
       json j;
       j["plant"] = {{"modes", modes_json(spec.modes)}, {"delay_s", spec.delay_s}};
-      j["spec"] = {{"radius_ratio", spec.radius_ratio}, {"ignore_delay", spec.ignore_delay},
+      j["spec"] = {{"radius_ratio", spec.radius_ratio},
+                   {"ignore_delay", spec.ignore_delay},
                    {"design_delay_s", spec.ignore_delay ? 0.0 : spec.delay_s}};
       j["coefficients"] = {{"N11", k.N11}, {"N10", k.N10}, {"N21", k.N21},
                            {"N20", k.N20}, {"D21", k.D21}, {"D20", k.D20}};
@@ -514,8 +565,13 @@ Designed run_design(const ControllerSpec& cs) {
       json j;
       j["plant"] = {{"mass_kg", spec.mass_kg}};
       j["spec"] = {{"zeta", spec.zeta}, {"A", spec.A}, {"vmax", spec.vmax}, {"emax", spec.emax}};
-      j["coefficients"] = {{"B", d.B}, {"wm_rad_s", d.wm_rad_s}, {"phi_max_deg", d.phi_max_deg},
-                           {"kc", d.kc}, {"k", d.k}, {"b", d.b}, {"mc", d.mc}};
+      j["coefficients"] = {{"B", d.B},
+                           {"wm_rad_s", d.wm_rad_s},
+                           {"phi_max_deg", d.phi_max_deg},
+                           {"kc", d.kc},
+                           {"k", d.k},
+                           {"b", d.b},
+                           {"mc", d.mc}};
       j["controller"] = "C = " + d.C.to_string() + ", F = " + d.F.to_string();
       return {j, d.plant, d.two_dof()};
     }
@@ -530,7 +586,6 @@ Designed run_design(const ControllerSpec& cs) {
   };
   return std::visit(Visit{}, cs.spec);
 }
-
 
 // --from-model MODEL.json: the model file of `nanoloop identify --save`, checked against the
 // kind the method designs from.
@@ -553,7 +608,8 @@ ModelFile model_for(const std::string& path, const std::string& method, PlantMod
 // The plant parameters of each method: what --from-model supplies (and what is required on the
 // command line without it).
 bool is_plant_param(std::string_view method, std::string_view key) {
-  if (method == "pid-alpha") return key == "plant-gain" || key == "plant-w0" || key == "plant-zeta" || key == "delay";
+  if (method == "pid-alpha")
+    return key == "plant-gain" || key == "plant-w0" || key == "plant-zeta" || key == "delay";
   if (method == "damping-injection") return key == "mass";
   return key == "modes" || key == "delay";  // pi2d, ppf, pvpf
 }
@@ -590,7 +646,8 @@ json apply_model(const std::string& path, std::string_view method, ControllerSpe
 }  // namespace
 
 void add_design_command(CLI::App& app) {
-  CLI::App* design = app.add_subcommand("design", "design a controller from the papers' rules and analyse the loop");
+  CLI::App* design = app.add_subcommand(
+      "design", "design a controller from the papers' rules and analyse the loop");
   design->require_subcommand(1);
 
   // One subcommand per method of the parameter table (controller_params.hpp): its flags are the
@@ -621,7 +678,9 @@ void add_design_command(CLI::App& app) {
           break;
         case ParamKind::kModes:
         case ParamKind::kPoles:
-          o = sub->add_option(flag, args->lists[p.key], help_text(p))->take_all()->allow_extra_args(false);
+          o = sub->add_option(flag, args->lists[p.key], help_text(p))
+                  ->take_all()
+                  ->allow_extra_args(false);
           break;
       }
       if (is_plant_param(m.name, p.key)) {
@@ -639,14 +698,16 @@ void add_design_command(CLI::App& app) {
         if (args->from_model.empty()) {
           for (const CLI::Option* o : args->plant)
             if (o->count() == 0 && o->get_name() != "--mode")
-              throw std::invalid_argument(fmt::format("{} is required (or --from-model MODEL.json)", o->get_name()));
+              throw std::invalid_argument(
+                  fmt::format("{} is required (or --from-model MODEL.json)", o->get_name()));
         } else {
           model = apply_model(args->from_model, m.name, spec);
         }
         for (const ControllerParam& p : m.params) {
           const ParamRef ref = p.ref(spec);
           if (p.kind == ParamKind::kNumber && !satisfies(p.constraint, *std::get<double*>(ref)))
-            throw std::invalid_argument(fmt::format("--{} {} is not allowed ({})", p.flag, *std::get<double*>(ref),
+            throw std::invalid_argument(fmt::format("--{} {} is not allowed ({})", p.flag,
+                                                    *std::get<double*>(ref),
                                                     allowed_text(p.constraint)));
           if (p.kind == ParamKind::kModes) {
             std::vector<c::Mode>& modes = *std::get<std::vector<c::Mode>*>(ref);
@@ -655,8 +716,10 @@ void add_design_command(CLI::App& app) {
               modes.push_back({v[0], v[1], v[2]});
             }
             if (modes.empty())
-              throw std::invalid_argument(fmt::format(
-                  "--{} SIGMA2,A1,W2 is required (at least the design mode), or --from-model MODEL.json", p.flag));
+              throw std::invalid_argument(
+                  fmt::format("--{} SIGMA2,A1,W2 is required (at least the design mode), or "
+                              "--from-model MODEL.json",
+                              p.flag));
           }
           if (p.kind == ParamKind::kPoles) {
             for (const std::string& t : args->lists[p.key]) {

@@ -1,6 +1,5 @@
 // record -> FRF -> fit -> JSON / CSV / Bode plot / model file (identify.hpp).
 #include "nanoloop/daemon/identify.hpp"
-#include "nanoloop/daemon/json_number.hpp"
 
 #include <fmt/format.h>
 
@@ -12,6 +11,8 @@
 #include <numbers>
 #include <stdexcept>
 
+#include "nanoloop/daemon/json_number.hpp"
+
 namespace nanoloop::daemon {
 
 namespace id = controllers::ident;
@@ -20,7 +21,6 @@ using nlohmann::json;
 namespace {
 constexpr double kPi = std::numbers::pi;
 constexpr double kDeg = 180.0 / kPi;
-
 
 double db(std::complex<double> h) { return 20.0 * std::log10(std::abs(h)); }
 
@@ -125,11 +125,13 @@ ModelChoice parse_model_choice(const std::string& text) {
       fmt::format("--model \"{}\" is not one of second-order, modal:N (N modes), mass", text));
 }
 
-IdentifyResult analyse_identification(const ExcitationPlan& plan, const IdentRecord& rec, const IdentifyOptions& opt) {
+IdentifyResult analyse_identification(const ExcitationPlan& plan, const IdentRecord& rec,
+                                      const IdentifyOptions& opt) {
   const std::size_t n = rec.d.size();
   if (rec.u.size() != n || rec.y.size() != n || (!rec.valid.empty() && rec.valid.size() != n))
-    throw std::invalid_argument(fmt::format("the record's d, u, y and valid have different lengths ({}, {}, {}, {})",
-                                            n, rec.u.size(), rec.y.size(), rec.valid.size()));
+    throw std::invalid_argument(
+        fmt::format("the record's d, u, y and valid have different lengths ({}, {}, {}, {})", n,
+                    rec.u.size(), rec.y.size(), rec.valid.size()));
   if (!(rec.rate_hz > 0.0) || std::abs(rec.rate_hz - plan.rate_hz) > 1e-9 * plan.rate_hz)
     throw std::invalid_argument(fmt::format("the record's rate {} Hz is not the excitation's {} Hz",
                                             rec.rate_hz, plan.rate_hz));
@@ -158,9 +160,10 @@ IdentifyResult analyse_identification(const ExcitationPlan& plan, const IdentRec
       r.periods_total = static_cast<int>(n / static_cast<std::size_t>(plan.period_samples));
       r.periods_transient = std::min(plan.transient_periods, r.periods_total);
       if (r.periods_total <= plan.transient_periods)
-        throw std::invalid_argument(fmt::format(
-            "identify: the record holds {} whole period(s) of {} samples; {} are discarded as transient, none is left",
-            r.periods_total, plan.period_samples, plan.transient_periods));
+        throw std::invalid_argument(
+            fmt::format("identify: the record holds {} whole period(s) of {} samples; {} are "
+                        "discarded as transient, none is left",
+                        r.periods_total, plan.period_samples, plan.transient_periods));
       try {
         if (opt.point == ExcitationPoint::kPlantInput) {
           r.loop = id::estimate_closed_loop(rec.d, rec.u, rec.y, po);
@@ -169,8 +172,8 @@ IdentifyResult analyse_identification(const ExcitationPlan& plan, const IdentRec
           r.plant = id::estimate_periodic(rec.d, rec.u, rec.y, po);
         }
       } catch (const std::invalid_argument& e) {
-        throw std::invalid_argument(fmt::format("no usable period ({} invalid samples): {}", r.invalid_samples,
-                                                e.what()));
+        throw std::invalid_argument(
+            fmt::format("no usable period ({} invalid samples): {}", r.invalid_samples, e.what()));
       }
       r.periods_used = r.plant.averages;
       r.periods_rejected = r.plant.excluded;
@@ -191,12 +194,15 @@ IdentifyResult analyse_identification(const ExcitationPlan& plan, const IdentRec
       wo.validity = validity;
       r.plant = id::estimate_h1(rec.d, rec.u, rec.y, wo);
       // Only the swept band carries the excitation; outside it H1 divides noise by noise.
-      const double fa = plan.chirp.frequency_hz(0, rec.rate_hz), fb = plan.chirp.frequency_hz(plan.chirp.samples, rec.rate_hz);
+      const double fa = plan.chirp.frequency_hz(0, rec.rate_hz),
+                   fb = plan.chirp.frequency_hz(plan.chirp.samples, rec.rate_hz);
       std::erase_if(r.plant.lines, [&](const id::FrfLine& l) {
         return l.freq_hz < std::min(fa, fb) || l.freq_hz > std::max(fa, fb);
       });
       const long L = plan.segment_samples;
-      r.periods_total = static_cast<long>(n) >= L ? static_cast<int>((static_cast<long>(n) - L) / (L / 2) + 1) : 0;
+      r.periods_total = static_cast<long>(n) >= L
+                            ? static_cast<int>((static_cast<long>(n) - L) / (L / 2) + 1)
+                            : 0;
       r.periods_used = r.plant.averages;
       r.periods_rejected = r.plant.excluded;
       break;
@@ -210,13 +216,14 @@ IdentifyResult analyse_identification(const ExcitationPlan& plan, const IdentRec
   fo.f_min_hz = opt.fit_f_min_hz;
   fo.f_max_hz = opt.fit_f_max_hz;
   std::size_t in_range = 0;
-  for (const id::FrfLine& l : r.plant.lines) in_range += l.freq_hz >= fo.f_min_hz && l.freq_hz <= fo.f_max_hz ? 1U : 0U;
+  for (const id::FrfLine& l : r.plant.lines)
+    in_range += l.freq_hz >= fo.f_min_hz && l.freq_hz <= fo.f_max_hz ? 1U : 0U;
   fo.validation_every = in_range >= 20 ? opt.validation_every : 0;
   // A sweep's H1 std per line comes from segments that mostly did not see the line's frequency
   // (the sweep passed it in one or two of them): too unreliable to weight by; relative error.
   if (plan.source == ExcitationSource::kLogChirp) fo.weighting = id::Weighting::kRelative;
-  // A dense estimate (PRBS, chirp: thousands of uniform bins) is fitted on at most max_fit_lines of its
-  // lines, the ones nearest to log-spaced frequencies over the range: the fit's cost grows with
+  // A dense estimate (PRBS, chirp: thousands of uniform bins) is fitted on at most max_fit_lines of
+  // its lines, the ones nearest to log-spaced frequencies over the range: the fit's cost grows with
   // the lines, its information on a smooth response much less.
   // Lines whose coherence says the noise dominates (SNR < 1 at 0.5) stay out of the fit.
   id::Frf fitted = r.plant;
@@ -224,11 +231,14 @@ IdentifyResult analyse_identification(const ExcitationPlan& plan, const IdentRec
     return std::isfinite(l.coherence_y) && l.coherence_y < opt.min_fit_coherence;
   });
   in_range = 0;
-  for (const id::FrfLine& l : fitted.lines) in_range += l.freq_hz >= fo.f_min_hz && l.freq_hz <= fo.f_max_hz ? 1U : 0U;
+  for (const id::FrfLine& l : fitted.lines)
+    in_range += l.freq_hz >= fo.f_min_hz && l.freq_hz <= fo.f_max_hz ? 1U : 0U;
   if (in_range == 0)
-    throw std::invalid_argument(fmt::format("no line in the fit range {} .. {} Hz has a coherence of {} or more",
-                                            fo.f_min_hz, fo.f_max_hz, opt.min_fit_coherence));
-  const bool dense = plan.source == ExcitationSource::kPrbs || plan.source == ExcitationSource::kLogChirp;
+    throw std::invalid_argument(
+        fmt::format("no line in the fit range {} .. {} Hz has a coherence of {} or more",
+                    fo.f_min_hz, fo.f_max_hz, opt.min_fit_coherence));
+  const bool dense =
+      plan.source == ExcitationSource::kPrbs || plan.source == ExcitationSource::kLogChirp;
   if (dense && opt.max_fit_lines > 0 && in_range > opt.max_fit_lines) {
     std::vector<id::FrfLine> lines;
     for (const id::FrfLine& l : fitted.lines)
@@ -237,17 +247,26 @@ IdentifyResult analyse_identification(const ExcitationPlan& plan, const IdentRec
     std::vector<id::FrfLine> keep;
     std::size_t j = 0;
     for (std::size_t k = 0; k < opt.max_fit_lines; ++k) {
-      const double target = lo * std::pow(hi / lo, static_cast<double>(k) / static_cast<double>(opt.max_fit_lines - 1));
-      while (j + 1 < lines.size() && std::abs(lines[j + 1].freq_hz - target) <= std::abs(lines[j].freq_hz - target)) ++j;
+      const double target = lo * std::pow(hi / lo, static_cast<double>(k) /
+                                                       static_cast<double>(opt.max_fit_lines - 1));
+      while (j + 1 < lines.size() &&
+             std::abs(lines[j + 1].freq_hz - target) <= std::abs(lines[j].freq_hz - target))
+        ++j;
       if (keep.empty() || keep.back().freq_hz != lines[j].freq_hz) keep.push_back(lines[j]);
     }
     fitted.lines = std::move(keep);
   }
   try {
     switch (opt.model.kind) {
-      case PlantModelKind::kSecondOrder: r.fit = id::fit_second_order(fitted, fo); break;
-      case PlantModelKind::kModal: r.fit = id::fit_modal(fitted, opt.model.modes, fo); break;
-      case PlantModelKind::kMass: r.fit = id::fit_mass(fitted, fo); break;
+      case PlantModelKind::kSecondOrder:
+        r.fit = id::fit_second_order(fitted, fo);
+        break;
+      case PlantModelKind::kModal:
+        r.fit = id::fit_modal(fitted, opt.model.modes, fo);
+        break;
+      case PlantModelKind::kMass:
+        r.fit = id::fit_mass(fitted, fo);
+        break;
     }
   } catch (const std::invalid_argument& e) {
     throw std::invalid_argument(fmt::format("the {} fit: {}", to_string(opt.model.kind), e.what()));
@@ -281,13 +300,18 @@ json identify_json(const IdentifyResult& r) {
               {"status", r.fit.status}};
   json residual = json::array();
   for (const id::LineResidual& l : r.fit.residuals)
-    residual.push_back({{"freq_hz", l.freq_hz}, {"error_db", l.error_db}, {"phase_error_deg", l.phase_error_deg},
+    residual.push_back({{"freq_hz", l.freq_hz},
+                        {"error_db", l.error_db},
+                        {"phase_error_deg", l.phase_error_deg},
                         {"held_out", l.held_out}});
   fit["residual"] = residual;
   if (r.fit.kind == id::ModelKind::kModal) {
     json modes = json::array();
     for (const id::ModeEstimate& e : r.fit.mode_estimates)
-      modes.push_back({{"f_hz", e.f_hz}, {"f_std_hz", json_number(e.f_std_hz)}, {"zeta", e.zeta}, {"zeta_std", json_number(e.zeta_std)}});
+      modes.push_back({{"f_hz", e.f_hz},
+                       {"f_std_hz", json_number(e.f_std_hz)},
+                       {"zeta", e.zeta},
+                       {"zeta_std", json_number(e.zeta_std)}});
     fit["modes"] = modes;
   }
   json rejected = json::array();
@@ -302,8 +326,8 @@ json identify_json(const IdentifyResult& r) {
                      {"periods_used", r.periods_used},
                      {"periods_rejected", rejected},
                      {"invalid_samples", r.invalid_samples}};
-  json out = {{"axis", r.axis}, {"rate_hz", r.rate_hz}, {"model", model}, {"frf", frf}, {"fit", fit},
-              {"excitation", excitation}};
+  json out = {{"axis", r.axis}, {"rate_hz", r.rate_hz}, {"model", model},
+              {"frf", frf},     {"fit", fit},           {"excitation", excitation}};
   out["units"] = {{"input", r.units.output_unit}, {"output", r.units.unit}};
   if (r.loop) {
     json loop = {{"freq_hz", json::array()}};
@@ -321,56 +345,68 @@ std::vector<std::string> identify_text(const IdentifyResult& r) {
   std::vector<std::string> out;
   const std::string in = r.units.output_unit.empty() ? "input" : r.units.output_unit;
   const std::string o = r.units.unit.empty() ? "output" : r.units.unit;
-  out.push_back(fmt::format("axis {}: excitation at the {} for {:.6g} s at {} Hz", r.axis, to_string(r.point), r.seconds,
-                            r.rate_hz));
+  out.push_back(fmt::format("axis {}: excitation at the {} for {:.6g} s at {} Hz", r.axis,
+                            to_string(r.point), r.seconds, r.rate_hz));
   out.push_back("  " + r.description);
   std::string rej;
   for (int p : r.periods_rejected) rej += (rej.empty() ? "" : ", ") + std::to_string(p);
-  out.push_back(fmt::format("  {} {} used of {} ({} transient, {} rejected for invalid samples{}{})", r.periods_used,
-                            r.period_name, r.periods_total, r.periods_transient, r.periods_rejected.size(),
-                            rej.empty() ? "" : ": ", rej));
+  out.push_back(
+      fmt::format("  {} {} used of {} ({} transient, {} rejected for invalid samples{}{})",
+                  r.periods_used, r.period_name, r.periods_total, r.periods_transient,
+                  r.periods_rejected.size(), rej.empty() ? "" : ": ", rej));
   const ModelFile& m = r.model;
   switch (m.kind) {
     case PlantModelKind::kSecondOrder:
-      out.push_back(fmt::format("  second order: plant-gain {:.6g} +- {:.2g}, plant-w0 {:.6g} +- {:.2g} rad/s "
-                                "({:.6g} Hz), plant-zeta {:.5g} +- {:.2g}  ({}/{})",
-                                m.plant_gain, m.plant_gain_std, m.plant_w0, m.plant_w0_std, m.plant_w0 / (2 * kPi),
-                                m.plant_zeta, m.plant_zeta_std, o, in));
+      out.push_back(fmt::format(
+          "  second order: plant-gain {:.6g} +- {:.2g}, plant-w0 {:.6g} +- {:.2g} rad/s "
+          "({:.6g} Hz), plant-zeta {:.5g} +- {:.2g}  ({}/{})",
+          m.plant_gain, m.plant_gain_std, m.plant_w0, m.plant_w0_std, m.plant_w0 / (2 * kPi),
+          m.plant_zeta, m.plant_zeta_std, o, in));
       break;
     case PlantModelKind::kModal:
       for (std::size_t i = 0; i < m.modes.size(); ++i) {
         const auto& e = r.fit.mode_estimates[i];
-        out.push_back(fmt::format("  mode {}: [sigma2, a1, w2] = [{:.6g}, {:.6g}, {:.6g}]  ({:.6g} Hz, zeta {:.3g}, "
-                                  "sigma2 +- {:.2g})",
-                                  i + 1, m.modes[i][0], m.modes[i][1], m.modes[i][2], e.f_hz, e.zeta, m.modes_std[i][0]));
+        out.push_back(fmt::format(
+            "  mode {}: [sigma2, a1, w2] = [{:.6g}, {:.6g}, {:.6g}]  ({:.6g} Hz, zeta {:.3g}, "
+            "sigma2 +- {:.2g})",
+            i + 1, m.modes[i][0], m.modes[i][1], m.modes[i][2], e.f_hz, e.zeta, m.modes_std[i][0]));
       }
       break;
     case PlantModelKind::kMass:
       out.push_back(fmt::format("  mass {:.6g} +- {:.2g}", m.mass, m.mass_std));
       break;
   }
-  out.push_back(fmt::format("  delay {:.4g} us +- {:.2g} us (the plant's dead time plus the hold's T/2 = {:.4g} us)",
-                            m.delay * 1e6, m.delay_std * 1e6, 0.5e6 / r.rate_hz));
-  out.push_back(fmt::format("  fit: rms error {:.3f} dB, max phase error {:.2f} deg over {} lines; validation {:.3f} dB "
-                            "over {} held-out lines",
-                            r.fit.rms_error_db, r.fit.max_phase_error_deg, r.fit.fitted_lines, r.fit.validation_rms_db,
-                            r.fit.validation_lines));
+  out.push_back(fmt::format(
+      "  delay {:.4g} us +- {:.2g} us (the plant's dead time plus the hold's T/2 = {:.4g} us)",
+      m.delay * 1e6, m.delay_std * 1e6, 0.5e6 / r.rate_hz));
+  out.push_back(fmt::format(
+      "  fit: rms error {:.3f} dB, max phase error {:.2f} deg over {} lines; validation {:.3f} dB "
+      "over {} held-out lines",
+      r.fit.rms_error_db, r.fit.max_phase_error_deg, r.fit.fitted_lines, r.fit.validation_rms_db,
+      r.fit.validation_lines));
   return out;
 }
 
 void write_frf_csv(const IdentifyResult& r, const std::string& path) {
   const bool to_stdout = path == "-";
   std::FILE* f = to_stdout ? stdout : std::fopen(path.c_str(), "w");
-  if (f == nullptr) throw std::runtime_error(fmt::format("cannot write {}: {}", path, std::strerror(errno)));
-  std::string header = "freq_hz,re,im,std_re,std_im,mag_db,phase_deg,coherence,model_re,model_im,fitted,held_out";
+  if (f == nullptr)
+    throw std::runtime_error(fmt::format("cannot write {}: {}", path, std::strerror(errno)));
+  std::string header =
+      "freq_hz,re,im,std_re,std_im,mag_db,phase_deg,coherence,model_re,model_im,fitted,held_out";
   if (r.loop) header += ",L_re,L_im,S_re,S_im,T_re,T_im";
   std::fprintf(f, "%s\n", header.c_str());
-  std::fprintf(f, "# %s: axis %s, %s at the %s, %.17g Hz, %.6g s\n", r.source.c_str(), r.axis.c_str(),
-               r.description.c_str(), std::string(to_string(r.point)).c_str(), r.rate_hz, r.seconds);
-  std::fprintf(f, "# re, im: the plant P = S_yd / S_ud [%s/%s]; std_*: standard deviation of re and im; model_*: the "
-                  "fitted %s model (delay %.6g s, the hold's T/2 included); fitted, held_out: the line was fitted, or "
-                  "held out for validation (neither: thinned out of the fit)\n",
-               r.units.unit.c_str(), r.units.output_unit.c_str(), to_string(r.model.kind).c_str(), r.model.delay);
+  std::fprintf(f, "# %s: axis %s, %s at the %s, %.17g Hz, %.6g s\n", r.source.c_str(),
+               r.axis.c_str(), r.description.c_str(), std::string(to_string(r.point)).c_str(),
+               r.rate_hz, r.seconds);
+  std::fprintf(f,
+               "# re, im: the plant P = S_yd / S_ud [%s/%s]; std_*: standard deviation of re and "
+               "im; model_*: the "
+               "fitted %s model (delay %.6g s, the hold's T/2 included); fitted, held_out: the "
+               "line was fitted, or "
+               "held out for validation (neither: thinned out of the fit)\n",
+               r.units.unit.c_str(), r.units.output_unit.c_str(), to_string(r.model.kind).c_str(),
+               r.model.delay);
   std::vector<std::complex<double>> h;
   for (const id::FrfLine& l : r.plant.lines) h.push_back(l.value);
   const std::vector<double> ph = phase_deg(h);
@@ -383,20 +419,21 @@ void write_frf_csv(const IdentifyResult& r, const std::string& path) {
       held = res.held_out;
       fitted = !res.held_out;
     }
-    std::fprintf(f, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d", l.freq_hz, l.value.real(),
-                 l.value.imag(), l.std.real(), l.std.imag(), db(l.value), ph[i], l.coherence_y, m.real(), m.imag(),
-                 fitted ? 1 : 0, held ? 1 : 0);
+    std::fprintf(f, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d", l.freq_hz,
+                 l.value.real(), l.value.imag(), l.std.real(), l.std.imag(), db(l.value), ph[i],
+                 l.coherence_y, m.real(), m.imag(), fitted ? 1 : 0, held ? 1 : 0);
     if (r.loop && i < r.loop->loop_gain.lines.size()) {
       const auto& L = r.loop->loop_gain.lines[i].value;
       const auto& S = r.loop->sensitivity.lines[i].value;
       const auto& T = r.loop->complementary.lines[i].value;
-      std::fprintf(f, ",%.17g,%.17g,%.17g,%.17g,%.17g,%.17g", L.real(), L.imag(), S.real(), S.imag(), T.real(),
-                   T.imag());
+      std::fprintf(f, ",%.17g,%.17g,%.17g,%.17g,%.17g,%.17g", L.real(), L.imag(), S.real(),
+                   S.imag(), T.real(), T.imag());
     }
     std::fprintf(f, "\n");
   }
   if (to_stdout ? std::fflush(f) != 0 || std::ferror(f) != 0 : std::fclose(f) != 0)
-    throw std::runtime_error(fmt::format("cannot write {}: {}", to_stdout ? "standard output" : path, std::strerror(errno)));
+    throw std::runtime_error(fmt::format(
+        "cannot write {}: {}", to_stdout ? "standard output" : path, std::strerror(errno)));
 }
 
 Figure bode_figure(const IdentifyResult& r, const std::string& title) {
@@ -430,7 +467,9 @@ Figure bode_figure(const IdentifyResult& r, const std::string& title) {
   for (double& p : phm) p += shift;
   std::vector<double> ph_hi, ph_lo;
   for (std::size_t i = 0; i < r.plant.lines.size(); ++i) {
-    const double s = std::isfinite(r.plant.lines[i].arg_std_rad) ? 2.0 * r.plant.lines[i].arg_std_rad * kDeg : 0.0;
+    const double s = std::isfinite(r.plant.lines[i].arg_std_rad)
+                         ? 2.0 * r.plant.lines[i].arg_std_rad * kDeg
+                         : 0.0;
     ph_hi.push_back(ph[i] + s);
     ph_lo.push_back(ph[i] - s);
   }
@@ -466,7 +505,8 @@ Figure bode_figure(const IdentifyResult& r, const std::string& title) {
   pr.x_label = "frequency [Hz]";
   pr.y_label = "error [dB] and [deg]";
   pr.log_x = true;
-  pr.series = {{"magnitude [dB]", fres, err_db, "#2ca02c"}, {"phase [deg]", fres, err_deg, "#ff7f0e"}};
+  pr.series = {{"magnitude [dB]", fres, err_db, "#2ca02c"},
+               {"phase [deg]", fres, err_deg, "#ff7f0e"}};
   pr.hlines = {{0.0, "", true}};
   fig.panels = {pm, pp, pr};
   for (Panel& p : fig.panels) p.legend = LegendPlace::kAuto;

@@ -14,12 +14,14 @@
 
 namespace nanoloop::daemon {
 
-IdentifyRun run_identification(const Config& config, const std::string& axis, const ExcitationPlan& plan,
-                               ExcitationPoint point, const IdentifyProgress& progress, std::uint64_t every_samples,
+IdentifyRun run_identification(const Config& config, const std::string& axis,
+                               const ExcitationPlan& plan, ExcitationPoint point,
+                               const IdentifyProgress& progress, std::uint64_t every_samples,
                                double fade_s) {
   if (std::abs(plan.rate_hz - config.rate_hz) > 1e-9 * config.rate_hz)
-    throw std::invalid_argument(fmt::format("the excitation was designed for {} Hz, the loop runs at {} Hz",
-                                            plan.rate_hz, config.rate_hz));
+    throw std::invalid_argument(
+        fmt::format("the excitation was designed for {} Hz, the loop runs at {} Hz", plan.rate_hz,
+                    config.rate_hz));
   Config gated = config;  // the stability gate fills each axis's verdict
   IdentifyRun run;
   const std::unique_ptr<hal::Backend> backend = make_backend(gated, &run.warnings);
@@ -38,11 +40,13 @@ IdentifyRun run_identification(const Config& config, const std::string& axis, co
   if (!core.excitation_engaged(i)) {
     const controllers::OutputLimits& lim = core.axis(i).controller().coefficients().limits;
     if (point == ExcitationPoint::kOpenLoop && !(std::isfinite(lim.min) && std::isfinite(lim.max)))
-      throw std::invalid_argument(fmt::format(
-          "axis {}: an open-loop excitation needs finite output limits (limits.output), which this axis does not have",
-          axis));
-    throw std::invalid_argument(fmt::format("axis {}: the loop did not take the excitation (state {})", axis,
-                                            to_string(core.state(i))));
+      throw std::invalid_argument(
+          fmt::format("axis {}: an open-loop excitation needs finite output limits "
+                      "(limits.output), which this axis does not have",
+                      axis));
+    throw std::invalid_argument(
+        fmt::format("axis {}: the loop did not take the excitation (state {})", axis,
+                    to_string(core.state(i))));
   }
   const std::uint64_t n = plan.cycles();
   IdentRecord& rec = run.record;
@@ -58,7 +62,8 @@ IdentifyRun run_identification(const Config& config, const std::string& axis, co
       rec.u.push_back(a.sample.output);
       rec.y.push_back(a.sample.measurement);
       rec.valid.push_back(a.sensor == hal::SampleStatus::ok ? 1U : 0U);
-      if (progress && every_samples > 0 && rec.d.size() % every_samples == 0) progress(rec.d.size());
+      if (progress && every_samples > 0 && rec.d.size() % every_samples == 0)
+        progress(rec.d.size());
     }
     if (core.state(i) == AxisState::kFault) {
       TripReport tr;
@@ -79,8 +84,8 @@ IdentifyRun run_identification(const Config& config, const std::string& axis, co
   return run;
 }
 
-IdentifyProgress progress_printer(const std::string& verb, const std::string& axis, const ExcitationPlan& plan,
-                                  bool force) {
+IdentifyProgress progress_printer(const std::string& verb, const std::string& axis,
+                                  const ExcitationPlan& plan, bool force) {
   const bool tty = isatty(STDERR_FILENO) == 1;
   if (!force && !tty) return {};
   struct State {
@@ -95,45 +100,56 @@ IdentifyProgress progress_printer(const std::string& verb, const std::string& ax
     if (done < total && now - st->last < std::chrono::milliseconds(tty ? 200 : 1000)) return;
     st->last = now;
     const double wall = std::chrono::duration<double>(now - st->t0).count();
-    const double left =
-        done > 0 ? wall * static_cast<double>(total - std::min(done, total)) / static_cast<double>(done) : 0.0;
-    std::cerr << fmt::format("{}nanoloop {} {}: {}, {:.1f} s left{}", tty ? "\r" : "", verb, axis, plan.progress(done),
-                             left, tty ? (done >= total ? "   \n" : "   ") : "\n")
+    const double left = done > 0 ? wall * static_cast<double>(total - std::min(done, total)) /
+                                       static_cast<double>(done)
+                                 : 0.0;
+    std::cerr << fmt::format("{}nanoloop {} {}: {}, {:.1f} s left{}", tty ? "\r" : "", verb, axis,
+                             plan.progress(done), left,
+                             tty ? (done >= total ? "   \n" : "   ") : "\n")
               << std::flush;
   };
 }
 
 void add_identify_command(CLI::App& app, std::shared_ptr<const DaemonRunner> daemon) {
   struct Args {
-    std::string axis, config, excitation, point = "plant-input", model = "second-order", save, csv, plot;
+    std::string axis, config, excitation, point = "plant-input", model = "second-order", save, csv,
+                                          plot;
     double fit_f_min = 0.0, fit_f_max = std::numeric_limits<double>::infinity();
     bool json_out = false, progress = false;
   };
   auto args = std::make_shared<Args>();
   CLI::App* sub = app.add_subcommand(
-      "identify",
-      daemon ? "measure the plant of an axis with an excitation in the loop, fit its model: on the running daemon "
-               "over DDS, or offline on the configured simulated backend with --config"
-             : "measure the plant of an axis with an excitation in the loop, fit its model (offline on the "
-               "configured simulated backend with --config)");
+      "identify", daemon ? "measure the plant of an axis with an excitation in the loop, fit its "
+                           "model: on the running daemon "
+                           "over DDS, or offline on the configured simulated backend with --config"
+                         : "measure the plant of an axis with an excitation in the loop, fit its "
+                           "model (offline on the "
+                           "configured simulated backend with --config)");
   sub->add_option("axis", args->axis, "the axis to identify")->required();
-  CLI::Option* config =
-      sub->add_option("--config", args->config,
-                      daemon ? "configuration file (YAML): run offline on its backend (without it: on the daemon)"
-                             : "configuration file (YAML): run offline on its backend");
+  CLI::Option* config = sub->add_option(
+      "--config", args->config,
+      daemon ? "configuration file (YAML): run offline on its backend (without it: on the daemon)"
+             : "configuration file (YAML): run offline on its backend");
   if (!daemon) config->required();
-  sub->add_option("--excitation", args->excitation, "the excitation, one of:\n" + excitation_grammar())->required();
-  sub->add_option("--point", args->point,
-                  "where d is injected: plant-input (u = C(r - y) + d, the default), reference (r + d), or "
-                  "open-loop (controller off, u = held output + d, within the output limits)");
+  sub->add_option("--excitation", args->excitation,
+                  "the excitation, one of:\n" + excitation_grammar())
+      ->required();
+  sub->add_option(
+      "--point", args->point,
+      "where d is injected: plant-input (u = C(r - y) + d, the default), reference (r + d), or "
+      "open-loop (controller off, u = held output + d, within the output limits)");
   sub->add_option("--model", args->model, "model to fit: second-order, modal:N (N modes) or mass");
   sub->add_option("--fit-f-min", args->fit_f_min, "fit only lines at or above this frequency [Hz]");
   sub->add_option("--fit-f-max", args->fit_f_max, "fit only lines at or below this frequency [Hz]");
   sub->add_flag("--json", args->json_out, "print the result as JSON");
-  sub->add_option("--save", args->save, "write the fitted model (MODEL.json, for design --from-model)");
-  sub->add_option("--csv", args->csv, "write the measured frequency response ('-': standard output)");
-  sub->add_option("--plot", args->plot, "write a Bode plot (SVG): measured with +-2 std, fitted, residual");
-  sub->add_flag("--progress", args->progress, "print the progress line on stderr even when it is not a terminal");
+  sub->add_option("--save", args->save,
+                  "write the fitted model (MODEL.json, for design --from-model)");
+  sub->add_option("--csv", args->csv,
+                  "write the measured frequency response ('-': standard output)");
+  sub->add_option("--plot", args->plot,
+                  "write a Bode plot (SVG): measured with +-2 std, fitted, residual");
+  sub->add_flag("--progress", args->progress,
+                "print the progress line on stderr even when it is not a terminal");
   if (daemon && daemon->add_options) daemon->add_options(*sub);
   sub->callback([args, daemon] {
     try {
@@ -146,26 +162,32 @@ void add_identify_command(CLI::App& app, std::shared_ptr<const DaemonRunner> dae
       if (!args->config.empty() || !daemon) {
         const Config cfg = load_config(args->config);
         offline_plan = parse_excitation(args->excitation, cfg.rate_hz);
-        offline_run = run_identification(cfg, args->axis, *offline_plan, point,
-                                         progress_printer("identify", args->axis, *offline_plan, args->progress),
-                                         std::max<std::uint64_t>(1, static_cast<std::uint64_t>(cfg.rate_hz / 20)));
+        offline_run = run_identification(
+            cfg, args->axis, *offline_plan, point,
+            progress_printer("identify", args->axis, *offline_plan, args->progress),
+            std::max<std::uint64_t>(1, static_cast<std::uint64_t>(cfg.rate_hz / 20)));
         source = cfg.file;
       } else {
-        remote = daemon->identify("identify", args->axis, args->excitation, point, [&](const ExcitationPlan& p) {
-          return progress_printer("identify", args->axis, p, args->progress);
-        });
+        remote = daemon->identify(
+            "identify", args->axis, args->excitation, point, [&](const ExcitationPlan& p) {
+              return progress_printer("identify", args->axis, p, args->progress);
+            });
         source = remote->source;
       }
       const ExcitationPlan& plan = remote ? remote->plan : *offline_plan;
       const IdentifyRun& run = remote ? remote->run : offline_run;
-      for (const std::string& w : run.warnings) std::cerr << "nanoloop identify: warning: " << w << "\n";
+      for (const std::string& w : run.warnings)
+        std::cerr << "nanoloop identify: warning: " << w << "\n";
       if (!run.trips.empty()) {
         for (const TripReport& t : run.trips)
-          std::cerr << "nanoloop identify: the excitation tripped the axis to its safe output after "
-                    << fmt::format("{:.6g} s of {:.6g}: ", static_cast<double>(run.record.d.size()) / plan.rate_hz,
-                                   plan.duration_s())
-                    << trip_text(t) << "\n";
-        std::cerr << "nanoloop identify: no model; lower the excitation's amplitude (" << plan.describe() << ")\n";
+          std::cerr
+              << "nanoloop identify: the excitation tripped the axis to its safe output after "
+              << fmt::format("{:.6g} s of {:.6g}: ",
+                             static_cast<double>(run.record.d.size()) / plan.rate_hz,
+                             plan.duration_s())
+              << trip_text(t) << "\n";
+        std::cerr << "nanoloop identify: no model; lower the excitation's amplitude ("
+                  << plan.describe() << ")\n";
         throw CLI::RuntimeError(kExitTripped);
       }
       IdentifyOptions io;
@@ -186,7 +208,9 @@ void add_identify_command(CLI::App& app, std::shared_ptr<const DaemonRunner> dae
       if (!args->save.empty()) write_model_file(r.model, args->save);
       if (!args->csv.empty()) write_frf_csv(r, args->csv);
       if (!args->plot.empty())
-        write_bode_plot(r, args->plot, fmt::format("nanoloop identify {}: {} ({})", args->axis, args->excitation, source));
+        write_bode_plot(
+            r, args->plot,
+            fmt::format("nanoloop identify {}: {} ({})", args->axis, args->excitation, source));
     } catch (const CLI::Error&) {
       throw;
     } catch (const std::exception& e) {

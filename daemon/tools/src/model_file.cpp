@@ -1,5 +1,4 @@
 #include "nanoloop/daemon/model_file.hpp"
-#include "nanoloop/daemon/json_number.hpp"
 
 #include <fmt/format.h>
 
@@ -9,21 +8,24 @@
 #include <fstream>
 #include <stdexcept>
 
+#include "nanoloop/daemon/json_number.hpp"
+
 namespace nanoloop::daemon {
 
 using nlohmann::json;
 
 namespace {
 constexpr const char* kDelayNote =
-    "the delay is the fitted one of the sampled loop: the plant's own dead time plus the hold's half "
+    "the delay is the fitted one of the sampled loop: the plant's own dead time plus the hold's "
+    "half "
     "sample T/2; give it to the design rules as it is";
-
 
 [[noreturn]] void bad(const std::string& source, const std::string& key, const std::string& what) {
   throw std::invalid_argument(fmt::format("{}: {}: {}", source, key, what));
 }
 
-double number(const json& o, const std::string& source, const std::string& key, bool positive, bool required = true) {
+double number(const json& o, const std::string& source, const std::string& key, bool positive,
+              bool required = true) {
   if (!o.contains(key)) {
     if (!required) return 0.0;
     bad(source, key, "missing");
@@ -33,13 +35,15 @@ double number(const json& o, const std::string& source, const std::string& key, 
   if (!v.is_number()) bad(source, key, fmt::format("{} is not a number", v.dump()));
   const double x = v.get<double>();
   if (!std::isfinite(x)) bad(source, key, fmt::format("{} is not finite", v.dump()));
-  if (positive && !(x > 0.0)) bad(source, key, fmt::format("{} is not allowed (must be > 0)", v.dump()));
-  if (!positive && x < 0.0) bad(source, key, fmt::format("{} is not allowed (must be >= 0)", v.dump()));
+  if (positive && !(x > 0.0))
+    bad(source, key, fmt::format("{} is not allowed (must be > 0)", v.dump()));
+  if (!positive && x < 0.0)
+    bad(source, key, fmt::format("{} is not allowed (must be >= 0)", v.dump()));
   return x;
 }
 
-std::vector<std::array<double, 3>> modes(const json& o, const std::string& source, const std::string& key,
-                                         bool required) {
+std::vector<std::array<double, 3>> modes(const json& o, const std::string& source,
+                                         const std::string& key, bool required) {
   std::vector<std::array<double, 3>> out;
   if (!o.contains(key) || o.at(key).is_null()) {
     if (required) bad(source, key, "missing (a list of [sigma2, a1, w2])");
@@ -51,7 +55,8 @@ std::vector<std::array<double, 3>> modes(const json& o, const std::string& sourc
   for (std::size_t i = 0; i < v.size(); ++i) {
     const json& m = v[i];
     const std::string where = fmt::format("{}[{}]", key, i);
-    if (!m.is_array() || m.size() != 3) bad(source, where, fmt::format("{} is not [sigma2, a1, w2]", m.dump()));
+    if (!m.is_array() || m.size() != 3)
+      bad(source, where, fmt::format("{} is not [sigma2, a1, w2]", m.dump()));
     std::array<double, 3> a{};
     for (std::size_t k = 0; k < 3; ++k) {
       if (!m[k].is_number() || !std::isfinite(m[k].get<double>()))
@@ -68,9 +73,12 @@ std::vector<std::array<double, 3>> modes(const json& o, const std::string& sourc
 
 std::string to_string(PlantModelKind k) {
   switch (k) {
-    case PlantModelKind::kSecondOrder: return "second-order";
-    case PlantModelKind::kModal: return "modal";
-    case PlantModelKind::kMass: return "mass";
+    case PlantModelKind::kSecondOrder:
+      return "second-order";
+    case PlantModelKind::kModal:
+      return "modal";
+    case PlantModelKind::kMass:
+      return "mass";
   }
   return "?";
 }
@@ -91,7 +99,8 @@ json to_json(const ModelFile& m) {
     case PlantModelKind::kModal: {
       json list = json::array(), list_std = json::array();
       for (const auto& a : m.modes) list.push_back({a[0], a[1], a[2]});
-      for (const auto& a : m.modes_std) list_std.push_back({json_number(a[0]), json_number(a[1]), json_number(a[2])});
+      for (const auto& a : m.modes_std)
+        list_std.push_back({json_number(a[0]), json_number(a[1]), json_number(a[2])});
       j["modes"] = list;
       e["modes"] = list_std;
       break;
@@ -115,17 +124,24 @@ json to_json(const ModelFile& m) {
 ModelFile model_from_json(const json& whole, const std::string& source) {
   if (!whole.is_object()) bad(source, "(top level)", "not a JSON object");
   // The output of `nanoloop identify --json`: the model is its "model" member.
-  const json& j = whole.contains("model") && whole.at("model").is_object() ? whole.at("model") : whole;
+  const json& j =
+      whole.contains("model") && whole.at("model").is_object() ? whole.at("model") : whole;
   ModelFile m;
   if (!j.contains("kind") || !j.at("kind").is_string())
     bad(source, "kind", "missing; expected \"second-order\", \"modal\" or \"mass\"");
   const std::string kind = j.at("kind").get<std::string>();
-  if (kind == "second-order") m.kind = PlantModelKind::kSecondOrder;
-  else if (kind == "modal") m.kind = PlantModelKind::kModal;
-  else if (kind == "mass") m.kind = PlantModelKind::kMass;
-  else bad(source, "kind", fmt::format("\"{}\" is not one of \"second-order\", \"modal\", \"mass\"", kind));
+  if (kind == "second-order")
+    m.kind = PlantModelKind::kSecondOrder;
+  else if (kind == "modal")
+    m.kind = PlantModelKind::kModal;
+  else if (kind == "mass")
+    m.kind = PlantModelKind::kMass;
+  else
+    bad(source, "kind",
+        fmt::format("\"{}\" is not one of \"second-order\", \"modal\", \"mass\"", kind));
   const json empty = json::object();
-  const json& e = j.contains("std_error") && j.at("std_error").is_object() ? j.at("std_error") : empty;
+  const json& e =
+      j.contains("std_error") && j.at("std_error").is_object() ? j.at("std_error") : empty;
   const std::string es = source + ": std_error";
   switch (m.kind) {
     case PlantModelKind::kSecondOrder:
@@ -151,12 +167,15 @@ ModelFile model_from_json(const json& whole, const std::string& source) {
   if (j.contains("rate_hz")) m.rate_hz = number(j, source, "rate_hz", false);
   if (j.contains("units") && j.at("units").is_object()) {
     const json& u = j.at("units");
-    if (u.contains("input") && u.at("input").is_string()) m.input_unit = u.at("input").get<std::string>();
-    if (u.contains("output") && u.at("output").is_string()) m.output_unit = u.at("output").get<std::string>();
+    if (u.contains("input") && u.at("input").is_string())
+      m.input_unit = u.at("input").get<std::string>();
+    if (u.contains("output") && u.at("output").is_string())
+      m.output_unit = u.at("output").get<std::string>();
   }
   if (j.contains("delay_includes_hold")) {
     if (!j.at("delay_includes_hold").is_boolean())
-      bad(source, "delay_includes_hold", fmt::format("{} is not true or false", j.at("delay_includes_hold").dump()));
+      bad(source, "delay_includes_hold",
+          fmt::format("{} is not true or false", j.at("delay_includes_hold").dump()));
     m.delay_includes_hold = j.at("delay_includes_hold").get<bool>();
   }
   return m;

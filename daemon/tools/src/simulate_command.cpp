@@ -1,5 +1,4 @@
 #include "nanoloop/daemon/simulate_command.hpp"
-#include "nanoloop/daemon/json_number.hpp"
 
 #include <fmt/format.h>
 
@@ -10,11 +9,12 @@
 #include <iostream>
 #include <memory>
 
+#include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/feedforward_learning.hpp"
+#include "nanoloop/daemon/json_number.hpp"
 #include "nanoloop/daemon/loop_core.hpp"
 #include "nanoloop/daemon/svg_plot.hpp"
 #include "nanoloop/daemon/tracking_metrics.hpp"
-#include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/hal/registry.hpp"
 
 namespace nanoloop::daemon {
@@ -31,11 +31,15 @@ const TripReport* trip_of(const SimulationResult& r, const std::string& axis) {
 
 // The metrics of one axis over its first n samples.
 json axis_metrics(const SimulationResult& r, const AxisTrace& t, std::size_t n) {
-  const std::span<const double> ts(t.t_s.data(), n), ref(t.reference.data(), n), y(t.measurement.data(), n);
+  const std::span<const double> ts(t.t_s.data(), n), ref(t.reference.data(), n),
+      y(t.measurement.data(), n);
   if (!r.trajectory.periodic()) {
     const StepMetrics s = step_metrics(ts, ref, y, t.start_reference);
-    return {{"overshoot_pct", json_number(s.overshoot_pct)}, {"settling_time_ms", json_number(s.settling_time_ms)},
-            {"rms_error", s.rms_error}, {"max_error", s.max_error}, {"final_error", s.final_error}};
+    return {{"overshoot_pct", json_number(s.overshoot_pct)},
+            {"settling_time_ms", json_number(s.settling_time_ms)},
+            {"rms_error", s.rms_error},
+            {"max_error", s.max_error},
+            {"final_error", s.final_error}};
   }
   // Periodic: statistics over whole periods after the first one (the start transient).
   const double period = 1.0 / r.trajectory.freq_hz();
@@ -48,19 +52,21 @@ json axis_metrics(const SimulationResult& r, const AxisTrace& t, std::size_t n) 
   } catch (const std::invalid_argument&) {
     p = periodic_metrics(ts, ref, y, transient);  // shorter than a period
   }
-  return {{"overshoot_pct", nullptr}, {"settling_time_ms", nullptr}, {"rms_error", p.rms_error},
-          {"max_error", p.max_error}, {"final_error", final_error(ref, y)},
-          {"window_s", {p.window_start_s, p.window_end_s}}};
+  return {{"overshoot_pct", nullptr},           {"settling_time_ms", nullptr},
+          {"rms_error", p.rms_error},           {"max_error", p.max_error},
+          {"final_error", final_error(ref, y)}, {"window_s", {p.window_start_s, p.window_end_s}}};
 }
 }  // namespace
 
 SimulationResult simulate(const Config& config, const std::vector<std::string>& axis_names,
                           const Trajectory& trajectory, double duration_s) {
   if (!(duration_s > 0.0) || !std::isfinite(duration_s))
-    throw std::invalid_argument(fmt::format("--duration {} is not allowed (finite, > 0 s)", duration_s));
+    throw std::invalid_argument(
+        fmt::format("--duration {} is not allowed (finite, > 0 s)", duration_s));
   if (axis_names.size() != trajectory.axis_count())
-    throw std::invalid_argument(fmt::format("the {} trajectory drives {} axis(es); {} given with --axis",
-                                            to_string(trajectory.kind()), trajectory.axis_count(), axis_names.size()));
+    throw std::invalid_argument(
+        fmt::format("the {} trajectory drives {} axis(es); {} given with --axis",
+                    to_string(trajectory.kind()), trajectory.axis_count(), axis_names.size()));
   Config gated = config;  // the stability gate fills each axis's verdict
   std::vector<std::string> warnings;
   const std::unique_ptr<hal::Backend> backend = make_backend(gated, &warnings);
@@ -138,7 +144,7 @@ json metrics_json(const SimulationResult& r) {
     } catch (const std::invalid_argument& e) {
       // e.g. tripped before the reference moved: nothing to measure
       m = {{"overshoot_pct", nullptr}, {"settling_time_ms", nullptr}, {"rms_error", nullptr},
-           {"max_error", nullptr}, {"final_error", nullptr}, {"not_measured", e.what()}};
+           {"max_error", nullptr},     {"final_error", nullptr},      {"not_measured", e.what()}};
     }
     m["cut_short"] = trip != nullptr;
     m["trip"] = trip ? trip_json(*trip) : json(nullptr);
@@ -158,24 +164,27 @@ json metrics_json(const SimulationResult& r) {
 
 std::string axis_metrics_text(const std::string& axis, const json& a) {
   const auto value = [&](const char* key) {
-    return a.contains(key) && a[key].is_number() ? fmt::format("{:.6g}", a[key].get<double>()) : std::string("n/a");
+    return a.contains(key) && a[key].is_number() ? fmt::format("{:.6g}", a[key].get<double>())
+                                                 : std::string("n/a");
   };
   std::string s = fmt::format("axis {}: ", axis);
   if (a.value("cut_short", false)) {
     const json& t = a["trip"];
-    s += fmt::format("CUT SHORT by a trip ({} at cycle {}), measured up to it: ", t["cause"].get<std::string>(),
-                     t["cycle"].get<std::uint64_t>());
+    s += fmt::format("CUT SHORT by a trip ({} at cycle {}), measured up to it: ",
+                     t["cause"].get<std::string>(), t["cycle"].get<std::uint64_t>());
   }
-  s += fmt::format("rms error {}, max error {}, final error {}", value("rms_error"), value("max_error"),
-                   value("final_error"));
+  s += fmt::format("rms error {}, max error {}, final error {}", value("rms_error"),
+                   value("max_error"), value("final_error"));
   if (a.contains("overshoot_pct") && a["overshoot_pct"].is_number())
     s += fmt::format(", overshoot {:.2f} %, settling (2 %) {}", a["overshoot_pct"].get<double>(),
-                     a["settling_time_ms"].is_null() ? std::string("never")
-                                                     : fmt::format("{:.3f} ms", a["settling_time_ms"].get<double>()));
+                     a["settling_time_ms"].is_null()
+                         ? std::string("never")
+                         : fmt::format("{:.3f} ms", a["settling_time_ms"].get<double>()));
   return s;
 }
 
-void mark_trips_from_states(SimulationResult& r, const std::function<FaultCause(std::size_t axis)>& cause_of) {
+void mark_trips_from_states(SimulationResult& r,
+                            const std::function<FaultCause(std::size_t axis)>& cause_of) {
   for (std::size_t i = 0; i < r.axes.size(); ++i) {
     const AxisTrace& t = r.axes[i];
     const std::optional<std::size_t> k = first_fault(t.sensor_status);
@@ -200,54 +209,64 @@ std::vector<std::string> trip_lines(const SimulationResult& r) {
 
 std::vector<std::string> csv_legend(const std::string& status_column) {
   std::vector<std::string> out = {
-      "*_error = *_reference - the measurement the loop used (the last good sample while the sensor is not ok)"};
+      "*_error = *_reference - the measurement the loop used (the last good sample while the "
+      "sensor is not ok)"};
   if (status_column == "state")
-    out.push_back(fmt::format("*_state: axis state, 0 {}, 1 {}, 2 {}, 3 {}", to_string(AxisState::kDisabled),
-                              to_string(AxisState::kArmed), to_string(AxisState::kRunning), to_string(AxisState::kFault)));
+    out.push_back(fmt::format("*_state: axis state, 0 {}, 1 {}, 2 {}, 3 {}",
+                              to_string(AxisState::kDisabled), to_string(AxisState::kArmed),
+                              to_string(AxisState::kRunning), to_string(AxisState::kFault)));
   else
-    out.push_back(fmt::format("*_sensor: sensor status, 0 {}, 1 {}, 2 {}, 3 {}", hal::to_string(hal::SampleStatus::ok),
-                              hal::to_string(hal::SampleStatus::stale), hal::to_string(hal::SampleStatus::out_of_range),
-                              hal::to_string(hal::SampleStatus::fault)));
+    out.push_back(fmt::format(
+        "*_sensor: sensor status, 0 {}, 1 {}, 2 {}, 3 {}", hal::to_string(hal::SampleStatus::ok),
+        hal::to_string(hal::SampleStatus::stale), hal::to_string(hal::SampleStatus::out_of_range),
+        hal::to_string(hal::SampleStatus::fault)));
   return out;
 }
 
 void write_csv(const SimulationResult& r, const std::string& path) {
   const bool to_stdout = path == "-";
   std::FILE* f = to_stdout ? stdout : std::fopen(path.c_str(), "w");
-  if (f == nullptr) throw std::runtime_error(fmt::format("cannot write {}: {}", path, std::strerror(errno)));
+  if (f == nullptr)
+    throw std::runtime_error(fmt::format("cannot write {}: {}", path, std::strerror(errno)));
   // Names first: numpy's genfromtxt(names=True) takes them from the first line (a '#' before them
   // would make it read the comment as names), pandas' read_csv(comment='#') too; '_' rather than
   // '.' because genfromtxt drops '.' from names.
   std::string header = "t_s";
   for (const AxisTrace& t : r.axes)
-    header += fmt::format(",{0}_reference,{0}_measurement,{0}_error,{0}_output,{0}_{1}", t.name, r.status_column);
+    header += fmt::format(",{0}_reference,{0}_measurement,{0}_error,{0}_output,{0}_{1}", t.name,
+                          r.status_column);
   std::fprintf(f, "%s\n", header.c_str());
   std::fprintf(f, "# %s: config '%s'%s, %s trajectory, %.17g Hz, %llu cycles\n", r.source.c_str(),
-               r.config_name.c_str(), r.config_file.empty() ? "" : fmt::format(" ({})", r.config_file).c_str(),
-               std::string(to_string(r.trajectory.kind())).c_str(), r.rate_hz, static_cast<unsigned long long>(r.cycles));
+               r.config_name.c_str(),
+               r.config_file.empty() ? "" : fmt::format(" ({})", r.config_file).c_str(),
+               std::string(to_string(r.trajectory.kind())).c_str(), r.rate_hz,
+               static_cast<unsigned long long>(r.cycles));
   const double t0 = r.axes.empty() || r.axes[0].t_s.empty() ? 0.0 : r.axes[0].t_s.front();
   std::fprintf(f, "# t_s: loop time [s]; the move starts at t_s = %.17g\n", t0);
   for (const AxisTrace& t : r.axes) {
     const auto unit = [](const std::string& u) { return u.empty() ? std::string("SI unit") : u; };
-    std::fprintf(f, "# %s: %s_reference, %s_measurement, %s_error [%s] (%s); %s_output [%s] (%s)\n", t.name.c_str(),
-                 t.name.c_str(), t.name.c_str(), t.name.c_str(), unit(t.units.unit).c_str(),
+    std::fprintf(f, "# %s: %s_reference, %s_measurement, %s_error [%s] (%s); %s_output [%s] (%s)\n",
+                 t.name.c_str(), t.name.c_str(), t.name.c_str(), t.name.c_str(),
+                 unit(t.units.unit).c_str(),
                  t.units.quantity.empty() ? "position" : t.units.quantity.c_str(), t.name.c_str(),
                  unit(t.units.output_unit).c_str(),
                  t.units.output_quantity.empty() ? "actuator" : t.units.output_quantity.c_str());
   }
-  for (const std::string& line : csv_legend(r.status_column)) std::fprintf(f, "# %s\n", line.c_str());
+  for (const std::string& line : csv_legend(r.status_column))
+    std::fprintf(f, "# %s\n", line.c_str());
   for (const TripReport& t : r.trips) std::fprintf(f, "# trip: %s\n", trip_text(t).c_str());
   const std::size_t n = r.axes.empty() ? 0 : r.axes[0].t_s.size();
   for (std::size_t k = 0; k < n; ++k) {
     // %.17g: the CSV holds the doubles exactly, so two runs compare bit for bit.
     std::fprintf(f, "%.17g", r.axes[0].t_s[k]);
     for (const AxisTrace& t : r.axes)
-      std::fprintf(f, ",%.17g,%.17g,%.17g,%.17g,%u", t.reference[k], t.measurement[k], t.error[k], t.output[k],
-                   static_cast<unsigned>(t.sensor_status[k]));
+      std::fprintf(f, ",%.17g,%.17g,%.17g,%.17g,%u", t.reference[k], t.measurement[k], t.error[k],
+                   t.output[k], static_cast<unsigned>(t.sensor_status[k]));
     std::fprintf(f, "\n");
   }
   if (to_stdout ? std::fflush(f) != 0 || std::ferror(f) != 0 : std::fclose(f) != 0)
-    throw std::runtime_error(fmt::format("cannot write {}: {}", to_stdout ? "standard output" : path, std::strerror(errno)));
+    throw std::runtime_error(fmt::format(
+        "cannot write {}: {}", to_stdout ? "standard output" : path, std::strerror(errno)));
 }
 
 namespace {
@@ -257,7 +276,8 @@ std::string quantity_label(const std::string& quantity, const std::string& unit)
 }
 }  // namespace
 
-void write_simulation_plot(const SimulationResult& r, const std::string& path, const std::string& title) {
+void write_simulation_plot(const SimulationResult& r, const std::string& path,
+                           const std::string& title) {
   write_svg(simulation_figure(r, title), path);
 }
 
@@ -286,14 +306,16 @@ Figure simulation_figure(const SimulationResult& r, const std::string& title) {
     e.y_label = quantity_label("error", t.units.unit);
     e.series = {{"error", tms, t.error}};
     Panel o;
-    o.title = "axis " + t.name + ": controller output" +
-              (t.units.output_quantity.empty() ? std::string() : " (" + t.units.output_quantity + ")");
+    o.title =
+        "axis " + t.name + ": controller output" +
+        (t.units.output_quantity.empty() ? std::string() : " (" + t.units.output_quantity + ")");
     o.x_label = x_label;
     o.y_label = quantity_label("output", t.units.output_unit);
     o.series = {{"output", tms, t.output}};
     for (const TripReport& trip : r.trips) {
       if (trip.axis != t.name || trip.sample >= tms.size()) continue;
-      const VLine mark{tms[trip.sample], fmt::format("TRIP: {}", to_string(trip.cause)), false, "#d62728"};
+      const VLine mark{tms[trip.sample], fmt::format("TRIP: {}", to_string(trip.cause)), false,
+                       "#d62728"};
       for (Panel* panel : {&p, &e, &o}) panel->vlines.push_back(mark);
     }
     fig.panels.push_back(p);
@@ -314,12 +336,14 @@ void run_learning(const Config& cfg, const Args& a) {
   if (a.cutoff_hz != 0.0) opt.cutoff_hz = a.cutoff_hz;
   if (a.learn_gain != 0.0) {
     if (!(a.learn_gain > 0.0 && a.learn_gain <= 1.0))
-      throw std::invalid_argument(fmt::format("--learn-gain {} is not allowed (0 < gain <= 1)", a.learn_gain));
+      throw std::invalid_argument(
+          fmt::format("--learn-gain {} is not allowed (0 < gain <= 1)", a.learn_gain));
     opt.gain = a.learn_gain;
   }
   if (a.cutoff_hz != 0.0 && !(a.cutoff_hz > 0.0 && a.cutoff_hz <= 0.5 * cfg.rate_hz))
-    throw std::invalid_argument(fmt::format("--cutoff-hz {} is not allowed (0 < cutoff-hz <= {:g}, half the loop rate)",
-                                            a.cutoff_hz, 0.5 * cfg.rate_hz));
+    throw std::invalid_argument(
+        fmt::format("--cutoff-hz {} is not allowed (0 < cutoff-hz <= {:g}, half the loop rate)",
+                    a.cutoff_hz, 0.5 * cfg.rate_hz));
   if (!a.from_model.empty()) {
     opt.model = model_plant(read_model_file(a.from_model), cfg.period_s());
     opt.model_source = a.from_model;
@@ -329,7 +353,8 @@ void run_learning(const Config& cfg, const Args& a) {
     opt.start_source = a.load;
   }
   if (a.axes.size() > 1) throw std::invalid_argument("--learn drives one axis: give one --axis");
-  const std::string axis = a.axes.empty() ? (cfg.axes.empty() ? std::string() : cfg.axes[0].name) : a.axes[0];
+  const std::string axis =
+      a.axes.empty() ? (cfg.axes.empty() ? std::string() : cfg.axes[0].name) : a.axes[0];
   const LearnResult r = learn_feedforward(cfg, axis, a.trajectory, opt);
   if (a.json_out) {
     std::cout << learn_json(r).dump(2) << "\n";
@@ -338,7 +363,9 @@ void run_learning(const Config& cfg, const Args& a) {
     for (const std::string& line : learn_text(r)) std::cout << line << "\n";
   }
   if (!a.save.empty()) {
-    if (r.table.empty()) throw std::invalid_argument(fmt::format("--save {}: nothing learned to save ({})", a.save, r.stopped));
+    if (r.table.empty())
+      throw std::invalid_argument(
+          fmt::format("--save {}: nothing learned to save ({})", a.save, r.stopped));
     write_feedforward_file(to_file(r), a.save);
   }
   if (!r.trips.empty()) {
@@ -359,21 +386,36 @@ void add_simulate_command(CLI::App& app) {
     double cutoff_hz = 0.0, learn_gain = 0.0;
   };
   auto args = std::make_shared<Args>();
-  CLI::App* sub = app.add_subcommand("simulate", "run the configured loop offline, cycle by cycle, on its backend");
+  CLI::App* sub = app.add_subcommand(
+      "simulate", "run the configured loop offline, cycle by cycle, on its backend");
   sub->add_option("--config", args->config, "configuration file (YAML)")->required();
-  sub->add_option("--axis", args->axes, "axis to drive (two, comma-separated or repeated, for circle); default: the first")
+  sub->add_option(
+         "--axis", args->axes,
+         "axis to drive (two, comma-separated or repeated, for circle); default: the first")
       ->delimiter(',');
   sub->add_option("--trajectory", args->trajectory, trajectory_grammar())->required();
   sub->add_option("--duration", args->duration, "simulated time [s] (required without --learn)");
   sub->add_option("--learn", args->learn,
-                  "learning feedforward: at most N iterations of the learning law on the periodic trajectory (README "
+                  "learning feedforward: at most N iterations of the learning law on the periodic "
+                  "trajectory (README "
                   "\"Learning feedforward\"); 0 plays a --load table");
-  sub->add_option("--save", args->save, "with --learn: write the learned table (JSON) with its trajectory, rate and axis");
-  sub->add_option("--load", args->load, "with --learn: start from this table (refused for another trajectory, rate or axis)");
-  sub->add_option("--from-model", args->from_model, "with --learn: L from this MODEL.json of `nanoloop identify --save` (default: the controller's design plant)");
-  sub->add_option("--cutoff-hz", args->cutoff_hz, "with --learn: Q's cut-off (overrides the axis's feedforward.cutoff-hz)");
-  sub->add_option("--learn-gain", args->learn_gain, "with --learn: the law's gain alpha, 0 < alpha <= 1 (overrides feedforward.gain)");
-  sub->add_option("--csv", args->csv, "write time, reference, measurement, error, output and sensor status per axis ('-': standard output)");
+  sub->add_option(
+      "--save", args->save,
+      "with --learn: write the learned table (JSON) with its trajectory, rate and axis");
+  sub->add_option(
+      "--load", args->load,
+      "with --learn: start from this table (refused for another trajectory, rate or axis)");
+  sub->add_option("--from-model", args->from_model,
+                  "with --learn: L from this MODEL.json of `nanoloop identify --save` (default: "
+                  "the controller's design plant)");
+  sub->add_option("--cutoff-hz", args->cutoff_hz,
+                  "with --learn: Q's cut-off (overrides the axis's feedforward.cutoff-hz)");
+  sub->add_option(
+      "--learn-gain", args->learn_gain,
+      "with --learn: the law's gain alpha, 0 < alpha <= 1 (overrides feedforward.gain)");
+  sub->add_option("--csv", args->csv,
+                  "write time, reference, measurement, error, output and sensor status per axis "
+                  "('-': standard output)");
   sub->add_flag("--json", args->json_out, "print the metrics as JSON");
   sub->add_option("--plot", args->plot, "write an SVG of reference, measurement, error and output");
   sub->callback([args] {
@@ -383,30 +425,40 @@ void add_simulate_command(CLI::App& app) {
         run_learning(cfg, *args);
         return;
       }
-      if (!args->save.empty() || !args->load.empty() || !args->from_model.empty() || args->cutoff_hz != 0.0 || args->learn_gain != 0.0)
-        throw std::invalid_argument("--save, --load, --from-model, --cutoff-hz and --learn-gain go with --learn N");
-      if (args->duration == 0.0) throw std::invalid_argument("--duration is required (simulated time [s])");
+      if (!args->save.empty() || !args->load.empty() || !args->from_model.empty() ||
+          args->cutoff_hz != 0.0 || args->learn_gain != 0.0)
+        throw std::invalid_argument(
+            "--save, --load, --from-model, --cutoff-hz and --learn-gain go with --learn N");
+      if (args->duration == 0.0)
+        throw std::invalid_argument("--duration is required (simulated time [s])");
       const Trajectory traj = parse_trajectory(args->trajectory);
       std::vector<std::string> axes = args->axes;
       if (axes.empty()) {
-        for (std::size_t i = 0; i < cfg.axes.size() && axes.size() < traj.axis_count(); ++i) axes.push_back(cfg.axes[i].name);
+        for (std::size_t i = 0; i < cfg.axes.size() && axes.size() < traj.axis_count(); ++i)
+          axes.push_back(cfg.axes[i].name);
       }
       const SimulationResult r = simulate(cfg, axes, traj, args->duration);
-      for (const std::string& w : r.warnings) std::cerr << "nanoloop simulate: warning: " << w << "\n";
+      for (const std::string& w : r.warnings)
+        std::cerr << "nanoloop simulate: warning: " << w << "\n";
       const json m = metrics_json(r);
       // --csv -: the CSV is standard output, the report goes to standard error.
       std::ostream& report = args->csv == "-" ? std::cerr : std::cout;
       if (args->json_out) {
         report << m.dump(2) << "\n";
       } else {
-        report << fmt::format("{}: {} on {} for {} s ({} cycles at {} Hz)\n", cfg.file, args->trajectory,
-                                 fmt::join(axes, ","), r.duration_s, r.cycles, r.rate_hz);
-        for (const auto& [name, a] : m["axes"].items()) report << "  " << axis_metrics_text(name, a) << "\n";
+        report << fmt::format("{}: {} on {} for {} s ({} cycles at {} Hz)\n", cfg.file,
+                              args->trajectory, fmt::join(axes, ","), r.duration_s, r.cycles,
+                              r.rate_hz);
+        for (const auto& [name, a] : m["axes"].items())
+          report << "  " << axis_metrics_text(name, a) << "\n";
       }
       if (!args->csv.empty()) write_csv(r, args->csv);
-      if (!args->plot.empty()) write_simulation_plot(r, args->plot, fmt::format("nanoloop simulate: {} ({})", args->trajectory, cfg.file));
+      if (!args->plot.empty())
+        write_simulation_plot(
+            r, args->plot, fmt::format("nanoloop simulate: {} ({})", args->trajectory, cfg.file));
       if (!r.trips.empty()) {
-        for (const std::string& line : trip_lines(r)) std::cerr << "nanoloop simulate: " << line << "\n";
+        for (const std::string& line : trip_lines(r))
+          std::cerr << "nanoloop simulate: " << line << "\n";
         throw CLI::RuntimeError(kExitTripped);
       }
     } catch (const CLI::Error&) {

@@ -345,7 +345,8 @@ View make_view(const Panel& p, Rect area, std::optional<double> y_top_at_least =
   const int y_target = std::clamp(static_cast<int>(area.height / 40.0), 2, 10);
   Axis ya = linear_axis(ey.lo, ey.hi, y_target, p.y_min, p.y_max, p.y_step.value_or(0.0));
   if (p.y_plain)
-    for (std::size_t i = 0; i < ya.major.size(); ++i) ya.labels[i] = fmt::format("{:.10g}", ya.major[i]);
+    for (std::size_t i = 0; i < ya.major.size(); ++i)
+      ya.labels[i] = fmt::format("{:.10g}", ya.major[i]);
   return View(area, std::move(xa), std::move(ya));
 }
 
@@ -383,7 +384,8 @@ const char* anchor_name(Anchor a) {
 Rect text_box(const std::string& text, double x, double baseline, Anchor a, double font_px) {
   const double w = text_width(text, layout::kCharEm * font_px);
   const double x0 = a == Anchor::kStart ? x : a == Anchor::kMiddle ? x - w / 2.0 : x - w;
-  return {x0, baseline - layout::kAscentEm * font_px, w, (layout::kAscentEm + layout::kDescentEm) * font_px};
+  return {x0, baseline - layout::kAscentEm * font_px, w,
+          (layout::kAscentEm + layout::kDescentEm) * font_px};
 }
 
 bool overlap(const Rect& a, const Rect& b) {
@@ -513,8 +515,8 @@ void render_ref_labels(std::string& out, const Panel& p, const View& v, Placer& 
       cs.push_back({x, y + 11.0, a});
     }
     const Candidate c = placer.place(h.label, fs, cs);
-    put(out, "<text x=\"{}\" y=\"{}\" text-anchor=\"{}\" style=\"fill:{}\">{}</text>\n", px(c.x), px(c.y),
-        anchor_name(c.anchor), color_of(h.color, kRefColor), xml_escape(h.label));
+    put(out, "<text x=\"{}\" y=\"{}\" text-anchor=\"{}\" style=\"fill:{}\">{}</text>\n", px(c.x),
+        px(c.y), anchor_name(c.anchor), color_of(h.color, kRefColor), xml_escape(h.label));
   }
   // Vertical line labels: beside the line, from the top down, on its right (left near the
   // right edge), then on the other side.
@@ -529,8 +531,8 @@ void render_ref_labels(std::string& out, const Panel& p, const View& v, Placer& 
         cs.push_back({left ? x - 3.0 : x + 3.0, y, left ? Anchor::kEnd : Anchor::kStart});
     }
     const Candidate c = placer.place(l.label, fs, cs);
-    put(out, "<text x=\"{}\" y=\"{}\" text-anchor=\"{}\" style=\"fill:{}\">{}</text>\n", px(c.x), px(c.y),
-        anchor_name(c.anchor), color_of(l.color, kRefColor), xml_escape(l.label));
+    put(out, "<text x=\"{}\" y=\"{}\" text-anchor=\"{}\" style=\"fill:{}\">{}</text>\n", px(c.x),
+        px(c.y), anchor_name(c.anchor), color_of(l.color, kRefColor), xml_escape(l.label));
   }
   out += "</g>\n";
 }
@@ -550,7 +552,8 @@ void render_markers(std::string& out, const Panel& p, const View& v, Placer& pla
     for (double dy : {-5.0, 13.0, -17.0, 25.0, -29.0, 37.0, -41.0, 49.0})
       for (const bool flip : {false, true}) {
         const bool left = right_side != flip;
-        cs.push_back({left ? c.x - 5.0 : c.x + 5.0, c.y + dy, left ? Anchor::kEnd : Anchor::kStart});
+        cs.push_back(
+            {left ? c.x - 5.0 : c.x + 5.0, c.y + dy, left ? Anchor::kEnd : Anchor::kStart});
       }
     const Candidate at = placer.place(m.label, fs, cs);
     put(out,
@@ -613,8 +616,8 @@ std::optional<Rect> legend_box(const Panel& p, const View& v) {
   };
   if (p.legend == LegendPlace::kRight) return Rect{r.x + r.width + layout::kLegendGap, r.y, w, h};
   if (p.legend != LegendPlace::kAuto) return corner(p.legend);
-  for (const LegendPlace c : {LegendPlace::kTopRight, LegendPlace::kTopLeft, LegendPlace::kBottomRight,
-                              LegendPlace::kBottomLeft}) {
+  for (const LegendPlace c : {LegendPlace::kTopRight, LegendPlace::kTopLeft,
+                              LegendPlace::kBottomRight, LegendPlace::kBottomLeft}) {
     const Rect b = corner(c);
     if (!covers_data(p, v, b)) return b;
   }
@@ -623,8 +626,8 @@ std::optional<Rect> legend_box(const Panel& p, const View& v) {
 
 void render_legend(std::string& out, const Panel& p, const Rect& box) {
   out += "<g class=\"legend\">\n";
-  put(out, "<rect class=\"lg\" x=\"{}\" y=\"{}\" width=\"{}\" height=\"{}\"/>\n", px(box.x), px(box.y),
-      px(box.width), px(box.height));
+  put(out, "<rect class=\"lg\" x=\"{}\" y=\"{}\" width=\"{}\" height=\"{}\"/>\n", px(box.x),
+      px(box.y), px(box.width), px(box.height));
   const std::vector<std::size_t> entries = legend_entries(p);
   for (std::size_t k = 0; k < entries.size(); ++k) {
     const Series& s = p.series[entries[k]];
@@ -632,8 +635,8 @@ void render_legend(std::string& out, const Panel& p, const Rect& box) {
     put(out, "<line class=\"s\" x1=\"{}\" y1=\"{}\" x2=\"{}\" y2=\"{}\" stroke=\"{}\"{}/>\n",
         px(box.x + kLgPad), px(base - 4.0), px(box.x + kLgPad + kLgSample), px(base - 4.0),
         series_color(s, entries[k]), s.dashed ? " stroke-dasharray=\"6 3\"" : "");
-    put(out, "<text x=\"{}\" y=\"{}\">{}</text>\n", px(box.x + kLgPad + kLgSample + kLgGap), px(base),
-        xml_escape(s.label));
+    put(out, "<text x=\"{}\" y=\"{}\">{}</text>\n", px(box.x + kLgPad + kLgSample + kLgGap),
+        px(base), xml_escape(s.label));
   }
   out += "</g>\n";
 }
@@ -691,7 +694,8 @@ void render_panel(std::string& out, const Figure& f, std::size_t index) {
       "</clipPath></defs>\n",
       clip_id, px(r.x), px(r.y), px(r.width), px(r.height));
   if (!p.title.empty()) {
-    placer.occupy(text_box(p.title, r.x + r.width / 2.0, cell_y + 18.0, Anchor::kMiddle, layout::kTitleFontPx));
+    placer.occupy(text_box(p.title, r.x + r.width / 2.0, cell_y + 18.0, Anchor::kMiddle,
+                           layout::kTitleFontPx));
     put(out, "<text class=\"pt\" x=\"{}\" y=\"{}\" text-anchor=\"middle\">{}</text>\n",
         px(r.x + r.width / 2.0), px(cell_y + 18.0), xml_escape(p.title));
   }

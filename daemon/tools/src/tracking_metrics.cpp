@@ -1,5 +1,4 @@
 #include "nanoloop/daemon/tracking_metrics.hpp"
-#include "nanoloop/daemon/json_number.hpp"
 
 #include <fmt/format.h>
 
@@ -8,6 +7,8 @@
 #include <limits>
 #include <stdexcept>
 #include <string>
+
+#include "nanoloop/daemon/json_number.hpp"
 
 namespace nanoloop::daemon {
 namespace {
@@ -70,7 +71,6 @@ ErrorStats error_stats(std::span<const double> r, std::span<const double> y, std
   }
   return {std::sqrt(sum_sq / static_cast<double>(last - first)), max_abs};
 }
-
 
 }  // namespace
 

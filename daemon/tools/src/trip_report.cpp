@@ -1,9 +1,10 @@
 #include "nanoloop/daemon/trip_report.hpp"
-#include "nanoloop/daemon/json_number.hpp"
 
 #include <fmt/format.h>
 
 #include <cmath>
+
+#include "nanoloop/daemon/json_number.hpp"
 
 namespace nanoloop::daemon {
 
@@ -21,7 +22,6 @@ std::string time_text(double t_s) {
   return std::abs(t_s) < 1.0 ? fmt::format("{:.4g} ms", t_s * 1e3) : fmt::format("{:.6g} s", t_s);
 }
 
-
 }  // namespace
 
 std::string channel_quantity(const std::string& channel) {
@@ -33,35 +33,41 @@ AxisUnits axis_units(const AxisConfig& a, const hal::Backend& backend) {
   AxisUnits u;
   u.quantity = channel_quantity(a.sensor);
   u.output_quantity = channel_quantity(a.actuator);
-  if (const auto i = hal::find_channel(backend.inputs(), a.sensor)) u.unit = backend.inputs()[*i].unit;
-  if (const auto o = hal::find_channel(backend.outputs(), a.actuator)) u.output_unit = backend.outputs()[*o].unit;
+  if (const auto i = hal::find_channel(backend.inputs(), a.sensor))
+    u.unit = backend.inputs()[*i].unit;
+  if (const auto o = hal::find_channel(backend.outputs(), a.actuator))
+    u.output_unit = backend.outputs()[*o].unit;
   return u;
 }
 
 std::string detail_text(const TripDetail& d, const AxisUnits& u) {
   switch (d.cause) {
     case FaultCause::kSensor:
-      return fmt::format("sensor {} for {:.0f} samples in a row (limits.stale-cycles {:.0f}); its value {}",
-                         hal::to_string(d.sensor), d.value, d.limit, with_unit(d.measurement, u.unit));
+      return fmt::format(
+          "sensor {} for {:.0f} samples in a row (limits.stale-cycles {:.0f}); its value {}",
+          hal::to_string(d.sensor), d.value, d.limit, with_unit(d.measurement, u.unit));
     case FaultCause::kFollowingError:
       return fmt::format("following error {} over the limit {} (reference {}, measurement {})",
                          with_unit(d.value, u.unit), with_unit(d.limit, u.unit),
                          with_unit(d.reference, u.unit), with_unit(d.measurement, u.unit));
     case FaultCause::kSaturation:
       return fmt::format("output {} at its clamp for {} (limits.saturation-time {})",
-                         with_unit(d.output, u.output_unit), time_text(d.value), time_text(d.limit));
+                         with_unit(d.output, u.output_unit), time_text(d.value),
+                         time_text(d.limit));
     case FaultCause::kOverrun:
-      return fmt::format("{:.0f} missed periods (or slow backend cycles) in a row "
-                         "(loop.realtime.max-consecutive-overruns {:.0f})",
-                         d.value, d.limit);
+      return fmt::format(
+          "{:.0f} missed periods (or slow backend cycles) in a row "
+          "(loop.realtime.max-consecutive-overruns {:.0f})",
+          d.value, d.limit);
     case FaultCause::kBackend:
       return fmt::format("the backend's {} failed: {}", d.in_write ? "write" : "read",
                          hal::to_string(d.backend));
     case FaultCause::kPlausibility:
-      return fmt::format("measurement {} is {} off the plant model's prediction (innovation), beyond "
-                         "limits.plausibility.bound {} for limits.plausibility.cycles in a row (output {})",
-                         with_unit(d.measurement, u.unit), with_unit(d.value, u.unit), with_unit(d.limit, u.unit),
-                         with_unit(d.output, u.output_unit));
+      return fmt::format(
+          "measurement {} is {} off the plant model's prediction (innovation), beyond "
+          "limits.plausibility.bound {} for limits.plausibility.cycles in a row (output {})",
+          with_unit(d.measurement, u.unit), with_unit(d.value, u.unit), with_unit(d.limit, u.unit),
+          with_unit(d.output, u.output_unit));
     case FaultCause::kNone:
       break;
   }
@@ -92,7 +98,8 @@ json trip_json(const TripReport& t) {
     j["measurement"] = json_number(d.measurement);
     j["output"] = json_number(d.output);
     j["sensor"] = std::string(hal::to_string(d.sensor));
-    if (d.cause == FaultCause::kBackend) j["backend_error"] = std::string(hal::to_string(d.backend));
+    if (d.cause == FaultCause::kBackend)
+      j["backend_error"] = std::string(hal::to_string(d.backend));
   }
   return j;
 }

@@ -145,8 +145,7 @@ FrameCodec::FrameCodec(const SocketCanConfig& config) : config_(config) {
       c.range = default_range(s, f.direction, c.raw_min, c.raw_max);
       if (s.min) c.range.min = *s.min;
       if (s.max) c.range.max = *s.max;
-      const hal::ChannelInfo info{s.name, f.direction, s.unit, s.scaling,
-                                  c.range};
+      const hal::ChannelInfo info{s.name, f.direction, s.unit, s.scaling, c.range};
       if (f.direction == hal::Direction::input) {
         in_.push_back({c, static_cast<std::uint16_t>(in_frames_.size() - 1)});
         in_info_.push_back(info);
@@ -378,8 +377,8 @@ void FrameCodec::evaluate(std::int64_t now_ns, std::span<hal::Sample> samples) n
       continue;
     }
     const bool seen = n.last_heartbeat_ns != kNever;
-    const bool in_time = seen && (now_ns <= n.last_heartbeat_ns ||
-                                  now_ns - n.last_heartbeat_ns <= n.heartbeat_ns);
+    const bool in_time =
+        seen && (now_ns <= n.last_heartbeat_ns || now_ns - n.last_heartbeat_ns <= n.heartbeat_ns);
     n.heartbeat_ok = in_time && n.state == canopen::NmtState::operational;
   }
   for (std::size_t i = 0; i < in_.size() && i < samples.size(); ++i) {

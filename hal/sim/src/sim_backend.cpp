@@ -24,8 +24,8 @@ class SimBackend::Device {
   /// Applies this device's outputs (raw) for one sample and advances.
   virtual void advance(std::span<const double> raw) noexcept = 0;
   /// Linear model from local output `out` to local input `in`, if they are one axis.
-  [[nodiscard]] virtual std::optional<controllers::TransferFunction> model(std::size_t out,
-                                                                          std::size_t in) const = 0;
+  [[nodiscard]] virtual std::optional<controllers::TransferFunction> model(
+      std::size_t out, std::size_t in) const = 0;
 
   std::size_t in_offset = 0;
   std::size_t in_count = 0;
@@ -44,7 +44,8 @@ struct ChannelSink {
   double dt_s;
   std::uint64_t seed;
 
-  /// `travel`: how far the plant itself can move (a stroke); what the sensor can read bounds it too.
+  /// `travel`: how far the plant itself can move (a stroke); what the sensor can read bounds it
+  /// too.
   Sensor sensor_input(const std::string& name, const std::string& unit, const SensorSpec& s,
                       Range travel = {}) const {
     const Range r = s.si_range();
@@ -78,7 +79,8 @@ class FsmDevice final : public Device {
     raw[1] = sensors_[1].measure(plant_.angle(1));
   }
   void advance(std::span<const double> raw) noexcept override { plant_.step({raw[0], raw[1]}); }
-  std::optional<controllers::TransferFunction> model(std::size_t out, std::size_t in) const override {
+  std::optional<controllers::TransferFunction> model(std::size_t out,
+                                                     std::size_t in) const override {
     if (out == in && out < 2) return plant_.continuous_model();
     return std::nullopt;
   }
@@ -114,13 +116,16 @@ class PiezoDevice final : public Device {
     raw[3] = {plant_.stack_voltage(1), false};
   }
   void advance(std::span<const double> raw) noexcept override { plant_.step({raw[0], raw[1]}); }
-  std::optional<controllers::TransferFunction> model(std::size_t out, std::size_t in) const override {
+  std::optional<controllers::TransferFunction> model(std::size_t out,
+                                                     std::size_t in) const override {
     if (out == in && out < 2) return plant_.continuous_model();  // x.u -> x.position
     return std::nullopt;
   }
 
  private:
-  static Range stroke(const PiezoStageSpec& spec) { return {-0.5 * spec.stroke_m, 0.5 * spec.stroke_m}; }
+  static Range stroke(const PiezoStageSpec& spec) {
+    return {-0.5 * spec.stroke_m, 0.5 * spec.stroke_m};
+  }
   PiezoStage plant_;
   std::array<Sensor, 2> sensors_;
 };
@@ -139,7 +144,8 @@ class LinkDevice final : public Device {
     raw[0] = sensor_.measure(plant_.angle());
   }
   void advance(std::span<const double> raw) noexcept override { plant_.step(raw[0]); }
-  std::optional<controllers::TransferFunction> model(std::size_t out, std::size_t in) const override {
+  std::optional<controllers::TransferFunction> model(std::size_t out,
+                                                     std::size_t in) const override {
     if (out == 0 && in == 0) return plant_.continuous_model();
     return std::nullopt;
   }
@@ -163,7 +169,8 @@ class MassDevice final : public Device {
     raw[0] = sensor_.measure(plant_.position());
   }
   void advance(std::span<const double> raw) noexcept override { plant_.step(raw[0]); }
-  std::optional<controllers::TransferFunction> model(std::size_t out, std::size_t in) const override {
+  std::optional<controllers::TransferFunction> model(std::size_t out,
+                                                     std::size_t in) const override {
     if (out == 0 && in == 0) return plant_.continuous_model();
     return std::nullopt;
   }
@@ -255,7 +262,7 @@ void SimBackend::measure() noexcept {
 }
 
 std::optional<controllers::TransferFunction> SimBackend::linear_model(std::size_t output,
-                                                                     std::size_t input) const {
+                                                                      std::size_t input) const {
   for (const std::unique_ptr<Device>& d : devices_) {
     const bool has_out = output >= d->out_offset && output < d->out_offset + d->out_count;
     const bool has_in = input >= d->in_offset && input < d->in_offset + d->in_count;
@@ -348,8 +355,10 @@ PiezoStageSpec read_piezo(const OptionReader& r) {
   // voltage: sigma2 [V/V] = sigma2 [m/V] * model_output_v_per_m (2e5 V/m: 51.2 -> 1.024e7).
   for (const char* removed : {"model_output_v_per_m", "model-output-v-per-m"}) {
     if (r.has(removed))
-      throw OptionError(r.full_key(removed), std::string("\"") + removed +
-                                                 "\" is not allowed (removed: modes are in m/V, no sensor-volt scale enters)");
+      throw OptionError(
+          r.full_key(removed),
+          std::string("\"") + removed +
+              "\" is not allowed (removed: modes are in m/V, no sensor-volt scale enters)");
   }
   const std::size_t nm = r.list_size("modes");
   if (nm > 0) {
@@ -357,13 +366,18 @@ PiezoStageSpec read_piezo(const OptionReader& r) {
     for (std::size_t j = 0; j < nm; ++j) {
       const std::string mode = "modes[" + std::to_string(j) + "]";
       if (r.has_child(mode))
-        throw OptionError(r.full_key(mode), "a map of sigma2, a1, w2 is not allowed (a mode is [sigma2, a1, w2] "
-                                            "as under the controller, sigma2 in m/V: eq (15)'s sigma^2 times 5e-6 m/V)");
-      if (!r.has(mode + "[0]") || !r.has(mode + "[1]") || !r.has(mode + "[2]") || r.has(mode + "[3]"))
-        throw OptionError(r.full_key(mode), "is not allowed (a mode is [sigma2, a1, w2]: sigma2 in m/V, a1 = 2 zeta w in rad/s, "
-                                            "w2 = w^2 in rad^2/s^2)");
-      o.modes.push_back({r.positive(mode + "[0]", 0.0) * o.model_output_v_per_m, r.non_negative(mode + "[1]", 0.0),
-                         r.positive(mode + "[2]", 0.0)});
+        throw OptionError(
+            r.full_key(mode),
+            "a map of sigma2, a1, w2 is not allowed (a mode is [sigma2, a1, w2] "
+            "as under the controller, sigma2 in m/V: eq (15)'s sigma^2 times 5e-6 m/V)");
+      if (!r.has(mode + "[0]") || !r.has(mode + "[1]") || !r.has(mode + "[2]") ||
+          r.has(mode + "[3]"))
+        throw OptionError(
+            r.full_key(mode),
+            "is not allowed (a mode is [sigma2, a1, w2]: sigma2 in m/V, a1 = 2 zeta w in rad/s, "
+            "w2 = w^2 in rad^2/s^2)");
+      o.modes.push_back({r.positive(mode + "[0]", 0.0) * o.model_output_v_per_m,
+                         r.non_negative(mode + "[1]", 0.0), r.positive(mode + "[2]", 0.0)});
     }
   }
   o.tau_fix_s = r.non_negative("tau-fix-s", o.tau_fix_s);
@@ -439,9 +453,10 @@ SimConfig sim_config_from_options(const Options& options) {
     const OptionReader f = r.element("faults", i);
     FaultSpec s;
     if (!f.has("kind"))
-      throw OptionError(f.full_key("kind"), "missing (dropout, stuck, nan, noise-burst, saturation or slow-cycle)");
-    const auto k = fault_kind_from_string(
-        f.choice("kind", "", {"dropout", "stuck", "nan", "noise-burst", "saturation", "slow-cycle"}));
+      throw OptionError(f.full_key("kind"),
+                        "missing (dropout, stuck, nan, noise-burst, saturation or slow-cycle)");
+    const auto k = fault_kind_from_string(f.choice(
+        "kind", "", {"dropout", "stuck", "nan", "noise-burst", "saturation", "slow-cycle"}));
     s.kind = *k;  // every choice is a kind
     s.channel =
         s.kind == FaultKind::slow_cycle ? f.string("channel", "") : f.required_string("channel");

@@ -7,7 +7,6 @@
 #include <pthread.h>
 #include <sched.h>
 #include <signal.h>
-#include <sys/stat.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/un.h>
@@ -21,13 +20,13 @@
 #include <chrono>
 #include <cstdio>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
 #include <thread>
-#include <filesystem>
 #include <vector>
 
 #include "nanoloop/daemon/config.hpp"
@@ -79,7 +78,8 @@ std::string slurp(const std::string& path) {
 }
 
 // kConfig with its text edited (each `from` must be there).
-std::string config_with(const std::string& name, const std::vector<std::pair<std::string, std::string>>& edits,
+std::string config_with(const std::string& name,
+                        const std::vector<std::pair<std::string, std::string>>& edits,
                         const std::string& dir = ::testing::TempDir()) {
   std::string cfg = slurp(kConfig);
   for (const auto& [from, to] : edits) {
@@ -101,7 +101,8 @@ std::string cpu_list(const cpu_set_t& set) {
     if (!CPU_ISSET(c, &set)) continue;
     std::size_t last = c;
     while (last + 1 < kMax && CPU_ISSET(last + 1, &set)) ++last;
-    out += (out.empty() ? "" : ",") + std::to_string(c) + (last > c ? "-" + std::to_string(last) : "");
+    out +=
+        (out.empty() ? "" : ",") + std::to_string(c) + (last > c ? "-" + std::to_string(last) : "");
     c = last;
   }
   return out;
@@ -143,8 +144,8 @@ TEST(Nanoloopd, DemoScriptRunsAStepAndWritesTheStatsContract) {
   // config's own design (its plant model is the simulated FSM's): the continuous loop with the
   // hold's T/2 added to the dead time, within the hold's and the sensor's quantum
   // (support/loop_prediction.hpp).
-  const nanoloop::daemon::test::OvershootPrediction want = nanoloop::daemon::test::fsm_step_overshoot(
-      nanoloop::daemon::load_config(kConfig), "x", step);
+  const nanoloop::daemon::test::OvershootPrediction want =
+      nanoloop::daemon::test::fsm_step_overshoot(nanoloop::daemon::load_config(kConfig), "x", step);
   const nlohmann::json& m = j["moves"][0]["x"];
   EXPECT_NEAR(m["overshoot_pct"].get<double>(), want.pct, want.tolerance_pct) << j["moves"].dump();
   EXPECT_EQ(j["stop_reason"], "stop in --run");
@@ -227,8 +228,8 @@ TEST(Nanoloopd, SigtermRampsToSafeValuesAndExitsZero) {
   const std::string cfg = calm_config();
   const pid_t pid = fork();
   if (pid == 0) {
-    execl(kBin.c_str(), kBin.c_str(), "--domain", "198", "--config", cfg.c_str(),
-          "--stats-json", stats.c_str(), "--run",
+    execl(kBin.c_str(), kBin.c_str(), "--domain", "198", "--config", cfg.c_str(), "--stats-json",
+          stats.c_str(), "--run",
           "arm all; setpoint y 1e-4; move x triangle:amplitude=1e-4,freq=20 for 0.2",
           static_cast<char*>(nullptr));
     _exit(127);
@@ -257,9 +258,8 @@ TEST(Nanoloopd, EveryTerminatingSignalRampsToSafeValuesAndWritesTheStats) {
     std::remove(stats.c_str());
     const pid_t pid = fork();
     if (pid == 0) {
-      execl(kBin.c_str(), kBin.c_str(), "--domain", "198", "--config", cfg.c_str(),
-            "--stats-json", stats.c_str(), "--run", "arm all; setpoint y 1e-4",
-            static_cast<char*>(nullptr));
+      execl(kBin.c_str(), kBin.c_str(), "--domain", "198", "--config", cfg.c_str(), "--stats-json",
+            stats.c_str(), "--run", "arm all; setpoint y 1e-4", static_cast<char*>(nullptr));
       _exit(127);
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(500));
@@ -301,12 +301,15 @@ TEST(Nanoloopd, OnlyTheRtThreadRunsOnTheLoopsCpu) {
   }
   std::this_thread::sleep_for(std::chrono::milliseconds(800));
   std::map<std::string, std::string> cpus;  // "tid comm" -> Cpus_allowed_list
-  for (const auto& t : std::filesystem::directory_iterator("/proc/" + std::to_string(pid) + "/task")) {
+  for (const auto& t :
+       std::filesystem::directory_iterator("/proc/" + std::to_string(pid) + "/task")) {
     std::ifstream comm(t.path() / "comm"), status(t.path() / "status");
     std::string name, line;
     std::getline(comm, name);
     while (std::getline(status, line))
-      if (line.rfind("Cpus_allowed_list:", 0) == 0) cpus[t.path().filename().string() + " " + name] = line.substr(line.find_first_not_of(" \t", 18));
+      if (line.rfind("Cpus_allowed_list:", 0) == 0)
+        cpus[t.path().filename().string() + " " + name] =
+            line.substr(line.find_first_not_of(" \t", 18));
   }
   int st = 0;
   ASSERT_EQ(waitpid(pid, &st, 0), pid);
@@ -354,7 +357,8 @@ class WorldReadableCopy {
     };
     bin_ = copy(kBin, "nanoloopd", 0755);
     config_ = copy(kConfig, "fsm-pid-alpha.yaml", 0644);
-    dds_ = copy(std::string(NANOLOOP_CONFIG_DIR) + "/cyclonedds-loopback.xml", "cyclonedds-loopback.xml", 0644);
+    dds_ = copy(std::string(NANOLOOP_CONFIG_DIR) + "/cyclonedds-loopback.xml",
+                "cyclonedds-loopback.xml", 0644);
   }
   ~WorldReadableCopy() {
     std::error_code ec;
@@ -377,18 +381,22 @@ class WorldReadableCopy {
 TEST(Nanoloopd, RefusesToRunWithoutRealtimePrivilegeUnlessBestEffort) {
   if (run("command -v setpriv").code != 0) GTEST_SKIP() << "setpriv (util-linux) is not installed";
   const WorldReadableCopy copy;
-  if (!copy.problem().empty()) GTEST_SKIP() << "no folder the unprivileged user can read: " << copy.problem();
+  if (!copy.problem().empty())
+    GTEST_SKIP() << "no folder the unprivileged user can read: " << copy.problem();
   // An unprivileged user has RLIMIT_RTPRIO 0 and no CAP_SYS_NICE: SCHED_FIFO is refused.
   const std::string drop =
       "setpriv --reuid=65534 --regid=65534 --clear-groups --inh-caps=-all --bounding-set=-all ";
-  const Result r = run(copy.env() + drop + copy.bin() + " --domain 198 --config " + copy.config() + " --duration 0.2");
+  const Result r = run(copy.env() + drop + copy.bin() + " --domain 198 --config " + copy.config() +
+                       " --duration 0.2");
   EXPECT_EQ(r.code, 77) << r.out;
   EXPECT_NE(r.out.find("without-privilege: refuse"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("SCHED_FIFO"), std::string::npos) << r.out;
   // The same with best-effort runs, and says so.
   const std::string path =
-      config_with("best-effort.yaml", {{"without-privilege: refuse", "without-privilege: best-effort"}}, copy.dir());
-  const Result b = run(copy.env() + drop + copy.bin() + " --domain 198 --config " + path + " --duration 0.2");
+      config_with("best-effort.yaml",
+                  {{"without-privilege: refuse", "without-privilege: best-effort"}}, copy.dir());
+  const Result b =
+      run(copy.env() + drop + copy.bin() + " --domain 198 --config " + path + " --duration 0.2");
   EXPECT_EQ(b.code, 0) << b.out;
   EXPECT_NE(b.out.find("WITHOUT real-time guarantees"), std::string::npos) << b.out;
 }
@@ -403,21 +411,25 @@ TEST(Nanoloopd, ALoopCpuItDoesNotHaveIsRefusedUnlessBestEffortThenItRunsUnpinned
   std::size_t cpu = 7;
   while (cpu < CPU_SETSIZE && CPU_ISSET(cpu, &mine)) ++cpu;
   ASSERT_LT(cpu, std::size_t{CPU_SETSIZE});
-  const std::string refuse = config_with("absent-cpu.yaml", {{"cpu: 1\n", "cpu: " + std::to_string(cpu) + "\n"}});
+  const std::string refuse =
+      config_with("absent-cpu.yaml", {{"cpu: 1\n", "cpu: " + std::to_string(cpu) + "\n"}});
   const Result r = run(kBin + " --domain 198 --config " + refuse + " --duration 0.2");
   EXPECT_EQ(r.code, 77) << r.out;
-  EXPECT_NE(r.out.find("CPU " + std::to_string(cpu) + " is not available to this process (CPUs available: " +
-                       cpu_list(mine) + ")"),
-            std::string::npos)
+  EXPECT_NE(
+      r.out.find("CPU " + std::to_string(cpu) +
+                 " is not available to this process (CPUs available: " + cpu_list(mine) + ")"),
+      std::string::npos)
       << r.out;
   EXPECT_NE(r.out.find("without-privilege: refuse"), std::string::npos) << r.out;
   EXPECT_EQ(r.out.find(" running"), std::string::npos) << "the loop must not have run:\n" << r.out;
   // best-effort: runs, unpinned, and says so.
   const std::string stats = tmp("absent-cpu.json");
-  const std::string lenient = config_with("absent-cpu-best-effort.yaml",
-                                          {{"cpu: 1\n", "cpu: " + std::to_string(cpu) + "\n"},
-                                           {"without-privilege: refuse", "without-privilege: best-effort"}});
-  const Result b = run(kBin + " --domain 198 --config " + lenient + " --stats-json " + stats + " --duration 0.2");
+  const std::string lenient =
+      config_with("absent-cpu-best-effort.yaml",
+                  {{"cpu: 1\n", "cpu: " + std::to_string(cpu) + "\n"},
+                   {"without-privilege: refuse", "without-privilege: best-effort"}});
+  const Result b = run(kBin + " --domain 198 --config " + lenient + " --stats-json " + stats +
+                       " --duration 0.2");
   EXPECT_EQ(b.code, 0) << b.out;
   EXPECT_NE(b.out.find("the RT thread runs unpinned"), std::string::npos) << b.out;
   EXPECT_NE(b.out.find("WITHOUT real-time guarantees"), std::string::npos) << b.out;
@@ -472,9 +484,11 @@ TEST(Nanoloopd, SigtermWhileTheRtThreadWaitsForItsCpuStopsAtOnceWithTheOutputsNe
   cpu_set_t all;
   CPU_ZERO(&all);
   ASSERT_EQ(sched_getaffinity(0, sizeof all, &all), 0);
-  if (!CPU_ISSET(0, &all) || !CPU_ISSET(1, &all)) GTEST_SKIP() << "needs CPUs 0 and 1, has " << cpu_list(all);
+  if (!CPU_ISSET(0, &all) || !CPU_ISSET(1, &all))
+    GTEST_SKIP() << "needs CPUs 0 and 1, has " << cpu_list(all);
   if (std::stol(slurp("/proc/sys/kernel/sched_rt_runtime_us")) < 0)
-    GTEST_SKIP() << "RT throttling is off: a busy SCHED_FIFO thread would freeze CPU 1 for the test";
+    GTEST_SKIP()
+        << "RT throttling is off: a busy SCHED_FIFO thread would freeze CPU 1 for the test";
   // This thread stays off CPU 1 while the hog runs there; the daemon gets the whole set back.
   cpu_set_t cpu0;
   CPU_ZERO(&cpu0);
@@ -494,8 +508,8 @@ TEST(Nanoloopd, SigtermWhileTheRtThreadWaitsForItsCpuStopsAtOnceWithTheOutputsNe
     const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
     dup2(fd, 1);
     dup2(fd, 2);
-    execl(kBin.c_str(), kBin.c_str(), "--domain", "198", "--config", kConfig.c_str(), "--run", "arm all",
-          static_cast<char*>(nullptr));
+    execl(kBin.c_str(), kBin.c_str(), "--domain", "198", "--config", kConfig.c_str(), "--run",
+          "arm all", static_cast<char*>(nullptr));
     _exit(127);
   }
   using Clock = std::chrono::steady_clock;
@@ -506,9 +520,11 @@ TEST(Nanoloopd, SigtermWhileTheRtThreadWaitsForItsCpuStopsAtOnceWithTheOutputsNe
     if (text.find("start-up: after") != std::string::npos) break;
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
-  EXPECT_NE(text.find("still in its setup step 'pin to the loop's CPU': CPU 1 is held by test-cpu-hog (pid " +
-                      std::to_string(getpid())),
-            std::string::npos)
+  EXPECT_NE(
+      text.find(
+          "still in its setup step 'pin to the loop's CPU': CPU 1 is held by test-cpu-hog (pid " +
+          std::to_string(getpid())),
+      std::string::npos)
       << text;
   const auto t0 = Clock::now();
   ASSERT_EQ(kill(pid, SIGTERM), 0);
@@ -530,7 +546,8 @@ TEST(Nanoloopd, SigtermWhileTheRtThreadWaitsForItsCpuStopsAtOnceWithTheOutputsNe
   EXPECT_LT(took, 2.0) << text;
   ASSERT_TRUE(WIFEXITED(st)) << text;
   EXPECT_EQ(WEXITSTATUS(st), 0) << text;
-  EXPECT_NE(text.find("SIGTERM during start-up (RT thread setup step 'pin to the loop's CPU')"), std::string::npos)
+  EXPECT_NE(text.find("SIGTERM during start-up (RT thread setup step 'pin to the loop's CPU')"),
+            std::string::npos)
       << text;
   EXPECT_EQ(text.find(" running"), std::string::npos) << "the loop must never have run:\n" << text;
   EXPECT_EQ(text.find("'arm all'"), std::string::npos) << text;
@@ -562,7 +579,8 @@ TEST(Nanoloopd, UnstableControllerInTheConfigExitsBeforeTheLoopAndCheckSaysWhy) 
   std::ofstream(path) << cfg;
   const Result r = run(kBin + " --domain 198 --config " + path + " --duration 1");
   EXPECT_EQ(r.code, 78);
-  EXPECT_NE(r.out.find("axes.x.controller (pid-alpha): refused by the stability gate: unstable"), std::string::npos)
+  EXPECT_NE(r.out.find("axes.x.controller (pid-alpha): refused by the stability gate: unstable"),
+            std::string::npos)
       << r.out;
   EXPECT_EQ(r.out.find("RT thread"), std::string::npos) << r.out;  // the loop never started
   const Result c = run(kBin + " --check --config " + path);
@@ -570,7 +588,8 @@ TEST(Nanoloopd, UnstableControllerInTheConfigExitsBeforeTheLoopAndCheckSaysWhy) 
   const Result good = run(kBin + " --check --config " + kConfig);
   EXPECT_EQ(good.code, 0) << good.out;
   EXPECT_NE(good.out.find("would run"), std::string::npos) << good.out;
-  EXPECT_NE(good.out.find("x (fsm.x.current -> fsm.x.angle): pid-alpha: stable: sampled loop at 50000 Hz"),
+  EXPECT_NE(good.out.find(
+                "x (fsm.x.current -> fsm.x.angle): pid-alpha: stable: sampled loop at 50000 Hz"),
             std::string::npos)
       << good.out;
 }
@@ -580,16 +599,19 @@ TEST(Nanoloopd, EveryShippedConfigArmsAndHoldsOnThisMachine) {
   // to stay armed. On this 2-core VM without PREEMPT_RT the loop misses periods and stalls for
   // milliseconds now and then; the shipped configs must ride that out on the simulated plants
   // (their realtime blocks). Each run has a DDS domain of its own (180..184, no other test's).
-  const std::vector<std::string> shipped = {"fsm-pid-alpha.yaml", "piezo-pi2d.yaml", "piezo-ppf.yaml", "piezo-pvpf.yaml",
+  const std::vector<std::string> shipped = {"fsm-pid-alpha.yaml", "piezo-pi2d.yaml",
+                                            "piezo-ppf.yaml", "piezo-pvpf.yaml",
                                             "mass-damping-injection.yaml"};
   for (std::size_t i = 0; i < shipped.size(); ++i) {
     SCOPED_TRACE(shipped[i]);
     const std::string stats = tmp("shipped-" + std::to_string(i) + ".json");
-    const Result r = run(kBin + " --domain " + std::to_string(180 + i) + " --config " + std::string(NANOLOOP_CONFIG_DIR) + "/" +
-                         shipped[i] + " --stats-json " + stats + " --run 'arm all' --duration 4");
+    const Result r = run(kBin + " --domain " + std::to_string(180 + i) + " --config " +
+                         std::string(NANOLOOP_CONFIG_DIR) + "/" + shipped[i] + " --stats-json " +
+                         stats + " --run 'arm all' --duration 4");
     ASSERT_EQ(r.code, 0) << r.out;
     const nlohmann::json j = read_json(stats);
-    for (const auto& [cause, trips] : j["faults"].items()) EXPECT_EQ(trips.get<std::uint64_t>(), 0u) << cause << "\n" << r.out;
+    for (const auto& [cause, trips] : j["faults"].items())
+      EXPECT_EQ(trips.get<std::uint64_t>(), 0u) << cause << "\n" << r.out;
     for (const auto& [axis, a] : j["axes"].items()) {
       EXPECT_NE(a["state"], "FAULT") << axis;
       EXPECT_EQ(a["cause"], "none") << axis;
@@ -611,8 +633,10 @@ TEST(Nanoloopd, AChannelTheBackendLacksIsAConfigErrorNotARefusedStart) {
   std::ofstream(path) << cfg;
   const Result r = run(kBin + " --domain 198 --config " + path + " --duration 0.2");
   EXPECT_EQ(r.code, 78) << r.out;
-  EXPECT_NE(r.out.find("axes[0].sensor: 'fsm.x.angel' is not allowed (an input channel of the sim backend: fsm.x.angle, fsm.y.angle)"),
-            std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("axes[0].sensor: 'fsm.x.angel' is not allowed (an input channel of the sim "
+                       "backend: fsm.x.angle, fsm.y.angle)"),
+            std::string::npos)
+      << r.out;
 }
 
 TEST(Nanoloopd, AFifoAsConfigIsRefusedAtOnce) {
@@ -623,7 +647,10 @@ TEST(Nanoloopd, AFifoAsConfigIsRefusedAtOnce) {
   const Result r = run("timeout 10 " + kBin + " --domain 198 --config " + fifo);
   unlink(fifo.c_str());
   EXPECT_EQ(r.code, 78) << r.out;
-  EXPECT_NE(r.out.find(fifo + ": is a FIFO (named pipe), not allowed (a configuration is a regular file)"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find(fifo +
+                       ": is a FIFO (named pipe), not allowed (a configuration is a regular file)"),
+            std::string::npos)
+      << r.out;
 }
 
 // Listens like systemd on NOTIFY_SOCKET and timestamps every datagram.
@@ -682,7 +709,8 @@ TEST(Nanoloopd, WatchdogPingsStopWhenTheRtLoopStalls) {
 }
 
 TEST(Nanoloopd, VersionIsTheProjectVersionAndTheGitRevisionItWasBuiltFrom) {
-  nanoloop::test::expect_version_names_the_checkout(run, kBin, "nanoloopd", NANOLOOP_PROJECT_VERSION, NANOLOOP_SOURCE_DIR);
+  nanoloop::test::expect_version_names_the_checkout(run, kBin, "nanoloopd",
+                                                    NANOLOOP_PROJECT_VERSION, NANOLOOP_SOURCE_DIR);
 }
 
 // A sensor dropout from t = 0.5 s on axis x: the sample is stale from cycle 25000 (0.5 s at
@@ -691,15 +719,19 @@ TEST(Nanoloopd, VersionIsTheProjectVersionAndTheGitRevisionItWasBuiltFrom) {
 // changes and the script's requests are logged, the stats list the trip, and a --run with a trip
 // exits 4.
 TEST(Nanoloopd, ATripIsLoggedWithItsCauseAndWhatCausedItAndTheRunExitsFour) {
-  const std::string cfg = config_with(
-      "dropout.yaml", {kNoOverrunTrip,
-                       {"          noise-density: 0      # noise off: the reference runs are deterministic anyway\n",
-                        "          noise-density: 0\n    faults:\n      - channel: fsm.x.angle\n        kind: dropout\n"
-                        "        t-start-s: 0.5\n        t-end-s: 0.6\n"}});
+  const std::string cfg =
+      config_with("dropout.yaml", {kNoOverrunTrip,
+                                   {"          noise-density: 0      # noise off: the reference "
+                                    "runs are deterministic anyway\n",
+                                    "          noise-density: 0\n    faults:\n      - channel: "
+                                    "fsm.x.angle\n        kind: dropout\n"
+                                    "        t-start-s: 0.5\n        t-end-s: 0.6\n"}});
   const std::string stats = tmp("dropout.json");
-  const Result r = run(kBin + " --domain 198 --config " + cfg + " --stats-json " + stats + " --run 'arm all; wait 1.5; stop'");
+  const Result r = run(kBin + " --domain 198 --config " + cfg + " --stats-json " + stats +
+                       " --run 'arm all; wait 1.5; stop'");
   EXPECT_EQ(r.code, 4) << r.out;
-  EXPECT_NE(r.out.find("axis x tripped: sensor at cycle 25005 (loop time 500.1 ms): sensor stale for 6 samples in a "
+  EXPECT_NE(r.out.find("axis x tripped: sensor at cycle 25005 (loop time 500.1 ms): sensor stale "
+                       "for 6 samples in a "
                        "row (limits.stale-cycles 5)"),
             std::string::npos)
       << r.out;
@@ -729,9 +761,12 @@ TEST(Nanoloopd, ATripDuringARunMoveCutsItsMetricsShort) {
   const Result r = run(kBin + " --domain 198 --config " + cfg + " --stats-json " + stats +
                        " --run 'arm all; wait 0.3; move x step:amplitude=0.02 for 0.05; stop'");
   EXPECT_EQ(r.code, 4) << r.out;
-  EXPECT_NE(r.out.find("'move x step:amplitude=0.02 for 0.05': axis x tripped: following_error at cycle"), std::string::npos)
+  EXPECT_NE(
+      r.out.find("'move x step:amplitude=0.02 for 0.05': axis x tripped: following_error at cycle"),
+      std::string::npos)
       << r.out;
-  EXPECT_NE(r.out.find("following error 0.006 rad over the limit 0.005 rad"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("following error 0.006 rad over the limit 0.005 rad"), std::string::npos)
+      << r.out;
   const nlohmann::json j = read_json(stats);
   const nlohmann::json& m = j["moves"][0];
   EXPECT_EQ(m["source"], "run");

@@ -29,8 +29,8 @@
 
 #include <array>
 #include <chrono>
-#include <complex>
 #include <cmath>
+#include <complex>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
@@ -41,9 +41,8 @@
 #include <thread>
 #include <vector>
 
-
-#include "support/ident_fsm.hpp"
 #include "nanoloop/daemon/config.hpp"
+#include "support/ident_fsm.hpp"
 #include "support/loop_prediction.hpp"
 #include "support/version_check.hpp"
 namespace {
@@ -263,10 +262,10 @@ TEST(ClientDds, FsmStepOverDdsGivesTheOvershootAndSettlingTimeSimulatePredicts) 
   const json& mx = m["axes"]["x"];
   const json& sx = s["axes"]["x"];
   // The loop is cycle-driven on the simulated plant (a skipped period does not advance it), so
-  // the daemon's step is the simulator's, sample for sample. What differs is where each starts: simulate from a
-  // plant at rest, the daemon from a loop that has held 0 for a while (quantised by the 16-bit
-  // sensor). Allowed: 0.2 % of the step in overshoot (the 16-bit sensor's quantum is 0.3 urad,
-  // 0.3 % of the step), one sample (20 us) in settling time.
+  // the daemon's step is the simulator's, sample for sample. What differs is where each starts:
+  // simulate from a plant at rest, the daemon from a loop that has held 0 for a while (quantised by
+  // the 16-bit sensor). Allowed: 0.2 % of the step in overshoot (the 16-bit sensor's quantum is 0.3
+  // urad, 0.3 % of the step), one sample (20 us) in settling time.
   measured("overshoot_pct daemon / simulate",
            mx["overshoot_pct"].dump() + " / " + sx["overshoot_pct"].dump());
   measured("settling_time_ms daemon / simulate",
@@ -414,9 +413,12 @@ TEST(ClientDds, TelemetryAtFullRateHasNoSequenceGapOnLoopback) {
   // The block names the daemon, the units from its channels (the FSM's angle in rad, coil
   // current in A) and what the state numbers mean.
   EXPECT_NE(comments.find("# nanoloop record: daemon 'fsm-rec'"), std::string::npos) << comments;
-  EXPECT_NE(comments.find("# x: x_reference, x_measurement, x_error [rad] (angle); x_output [A] (current)"),
-            std::string::npos) << comments;
-  EXPECT_NE(comments.find("# *_state: axis state, 0 DISABLED, 1 ARMED, 2 RUNNING, 3 FAULT"), std::string::npos)
+  EXPECT_NE(comments.find(
+                "# x: x_reference, x_measurement, x_error [rad] (angle); x_output [A] (current)"),
+            std::string::npos)
+      << comments;
+  EXPECT_NE(comments.find("# *_state: axis state, 0 DISABLED, 1 ARMED, 2 RUNNING, 3 FAULT"),
+            std::string::npos)
       << comments;
   // --csv -: the CSV on standard output (0.1 s: 5000 samples), the summary on standard error.
   const Result out = d.client("record --duration 0.1 --csv -");
@@ -427,7 +429,8 @@ TEST(ClientDds, TelemetryAtFullRateHasNoSequenceGapOnLoopback) {
   while (std::getline(ss, line))
     if (!line.empty() && line[0] != '#') ++data;
   EXPECT_EQ(data, 5000u + 1u) << "the names line and 5000 samples";
-  EXPECT_NE(out.err.find("samples over 0.1 s (50000 Hz) to standard output"), std::string::npos) << out.err;
+  EXPECT_NE(out.err.find("samples over 0.1 s (50000 Hz) to standard output"), std::string::npos)
+      << out.err;
 }
 
 TEST(ClientDds, EveryKindOfBadCommandIsRejectedWithItsMessageAndChangesNothing) {
@@ -478,7 +481,8 @@ TEST(ClientDds, EveryKindOfBadCommandIsRejectedWithItsMessageAndChangesNothing) 
       {"tune to an unstable loop", "tune x fc-hz=3000", 1,
        "refused by the stability gate, the running controller is unchanged: unstable", true},
       {"tune to an unstable loop, forced", "tune x fc-hz=3000 --force", 1, "(unstable)", true},
-      {"tune to a low margin", "tune x fc-hz=1000", 1, "margins below the floors: phase margin", true},
+      {"tune to a low margin", "tune x fc-hz=1000", 1, "margins below the floors: phase margin",
+       true},
       {"empty reference limits", "limits x reference=1e-3,-1e-3", 1, "is empty", true},
       {"limits wider than the config", "limits x reference=-1,1", 1, "out-of-range", true},
       {"arm an unknown axis", "arm q", 1, "axis 'q' is not one of x, y", true},
@@ -633,8 +637,8 @@ TEST(ClientDds, TheControlLeaseLetsOneOperatorWorkAndStealAndExpiryAreLogged) {
   std::array<char, 256> host{};
   ASSERT_EQ(gethostname(host.data(), host.size() - 1), 0);
   const auto holder = [&](const std::string& out) {
-    const pid_t c = spawn({"move", "x", "triangle:amplitude=1e-4,freq=20", "--for", "5",
-                           "--domain", "224", "--daemon", d.name()},
+    const pid_t c = spawn({"move", "x", "triangle:amplitude=1e-4,freq=20", "--for", "5", "--domain",
+                           "224", "--daemon", d.name()},
                           out);
     for (const auto until = Clock::now() + std::chrono::seconds(10);
          Clock::now() < until && slurp(out).find(": ok: x triangle") == std::string::npos;)
@@ -654,7 +658,8 @@ TEST(ClientDds, TheControlLeaseLetsOneOperatorWorkAndStealAndExpiryAreLogged) {
   kill(first, SIGKILL);
   waitpid(first, nullptr, 0);
   for (const auto until = Clock::now() + std::chrono::seconds(5);
-       Clock::now() < until && d.log().find(" expired: not renewed for 2000 ms") == std::string::npos;)
+       Clock::now() < until &&
+       d.log().find(" expired: not renewed for 2000 ms") == std::string::npos;)
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   EXPECT_NE(d.log().find(" expired: not renewed for 2000 ms"), std::string::npos) << d.log();
   const json after = d.status();
@@ -801,12 +806,14 @@ TEST(ClientDds, GlobalOptionsWorkBeforeTheVerbAsAfterItAndFromTheEnvironment) {
   ASSERT_TRUE(d.ready()) << d.log();
   const auto daemons = [](const Result& r) {
     std::vector<std::string> names;
-    for (const json& x : parse(r).value("daemons", json::array())) names.push_back(x["name"].get<std::string>());
+    for (const json& x : parse(r).value("daemons", json::array()))
+      names.push_back(x["name"].get<std::string>());
     return names;
   };
   const std::vector<std::string> globals{"globals"};
   // Before the verb.
-  const Result before = run(kClientBin + " --domain 227 --daemon globals --timeout 5 status --json");
+  const Result before =
+      run(kClientBin + " --domain 227 --daemon globals --timeout 5 status --json");
   ASSERT_EQ(before.code, 0) << before.all();
   EXPECT_EQ(daemons(before), globals);
   // Some before, some after.
@@ -814,26 +821,33 @@ TEST(ClientDds, GlobalOptionsWorkBeforeTheVerbAsAfterItAndFromTheEnvironment) {
   EXPECT_EQ(mixed.code, 0) << mixed.all();
   EXPECT_EQ(axis_of(d.status(), "x")["state"], "RUNNING");
   // From the environment; a flag given wins over it, before the verb or after.
-  const Result env = run("NANOLOOP_DOMAIN=227 NANOLOOP_DAEMON=globals " + kClientBin + " status --json --timeout 5");
+  const Result env = run("NANOLOOP_DOMAIN=227 NANOLOOP_DAEMON=globals " + kClientBin +
+                         " status --json --timeout 5");
   ASSERT_EQ(env.code, 0) << env.all();
   EXPECT_EQ(daemons(env), globals);
-  for (const std::string args : {" --domain 227 status --json --timeout 5", " status --json --domain 227 --timeout 5"}) {
+  for (const std::string args :
+       {" --domain 227 status --json --timeout 5", " status --json --domain 227 --timeout 5"}) {
     const Result over = run("NANOLOOP_DOMAIN=3 NANOLOOP_DAEMON=globals " + kClientBin + args);
     ASSERT_EQ(over.code, 0) << args << "\n" << over.all();
     EXPECT_EQ(daemons(over), globals) << args;
   }
   // The domain id is range-checked wherever it comes from, before any DDS call.
-  for (const std::string& cmd : {"NANOLOOP_DOMAIN=231 " + kClientBin + " status", "NANOLOOP_DOMAIN=two " + kClientBin + " status",
-                                 kClientBin + " --domain 231 status", kClientBin + " status --domain -1"}) {
+  for (const std::string& cmd :
+       {"NANOLOOP_DOMAIN=231 " + kClientBin + " status",
+        "NANOLOOP_DOMAIN=two " + kClientBin + " status", kClientBin + " --domain 231 status",
+        kClientBin + " status --domain -1"}) {
     const Result r = run(cmd + " --timeout 0.3");
     EXPECT_GE(r.code, 100) << cmd << ": a malformed command line (CLI11's codes)\n" << r.all();
-    EXPECT_NE(r.err.find("is not a DDS domain id 0..230 (from --domain or $NANOLOOP_DOMAIN)"), std::string::npos)
-        << cmd << "\n" << r.all();
+    EXPECT_NE(r.err.find("is not a DDS domain id 0..230 (from --domain or $NANOLOOP_DOMAIN)"),
+              std::string::npos)
+        << cmd << "\n"
+        << r.all();
   }
 }
 
 TEST(Client, VersionIsTheProjectVersionAndTheGitRevisionItWasBuiltFrom) {
-  nanoloop::test::expect_version_names_the_checkout(run, kClientBin, "nanoloop", NANOLOOP_PROJECT_VERSION, NANOLOOP_SOURCE_DIR);
+  nanoloop::test::expect_version_names_the_checkout(run, kClientBin, "nanoloop",
+                                                    NANOLOOP_PROJECT_VERSION, NANOLOOP_SOURCE_DIR);
 }
 
 // A 20 mrad step on the FSM: the reference slews at limits.slew (2 mrad per 20 us cycle) while
@@ -850,7 +864,9 @@ TEST(ClientDds, AMoveThatTripsIsReportedLoggedAndInTheStats) {
   ASSERT_EQ(arm.code, 0) << arm.all();
   const Result mv = d.client("move x step:amplitude=0.02 --json");
   EXPECT_EQ(mv.code, 4) << mv.all();
-  EXPECT_NE(mv.err.find("nanoloop move: axis x tripped: following_error at cycle "), std::string::npos) << mv.all();
+  EXPECT_NE(mv.err.find("nanoloop move: axis x tripped: following_error at cycle "),
+            std::string::npos)
+      << mv.all();
   EXPECT_NE(mv.err.find(", 0.04 ms into the move)"), std::string::npos) << mv.all();
   const json m = parse(mv);
   EXPECT_TRUE(m["axes"]["x"]["cut_short"].get<bool>()) << mv.out;
@@ -861,9 +877,12 @@ TEST(ClientDds, AMoveThatTripsIsReportedLoggedAndInTheStats) {
   const std::string log = d.log();
   EXPECT_NE(log.find("from client '"), std::string::npos) << log;
   EXPECT_NE(log.find("': arm all -> ok: x arming, y arming"), std::string::npos) << log;
-  EXPECT_NE(log.find("': trajectory x step:amplitude=0.02 -> ok: x step:amplitude=0.02"), std::string::npos) << log;
+  EXPECT_NE(log.find("': trajectory x step:amplitude=0.02 -> ok: x step:amplitude=0.02"),
+            std::string::npos)
+      << log;
   EXPECT_NE(log.find("axis x tripped: following_error at cycle "), std::string::npos) << log;
-  EXPECT_NE(log.find("following error 0.006 rad over the limit 0.005 rad"), std::string::npos) << log;
+  EXPECT_NE(log.find("following error 0.006 rad over the limit 0.005 rad"), std::string::npos)
+      << log;
   EXPECT_NE(log.find("axis x: ARMED -> RUNNING"), std::string::npos) << log;
   const json st = json::parse(slurp(stats));
   ASSERT_EQ(st["moves"].size(), 1u) << st.dump();
@@ -880,7 +899,8 @@ TEST(ClientDds, AMoveThatTripsIsReportedLoggedAndInTheStats) {
 // w0 = 200 rad/s, zeta = 0.04, 50 us dead time, 1 urad rms sensor noise, at 20 kHz under
 // PID-alpha, with the shipped config's real-time block.
 constexpr double kIdK = nanoloop::daemon::test::kIdentK, kIdW0 = nanoloop::daemon::test::kIdentW0,
-                 kIdZeta = nanoloop::daemon::test::kIdentZeta, kIdDead = nanoloop::daemon::test::kIdentDead,
+                 kIdZeta = nanoloop::daemon::test::kIdentZeta,
+                 kIdDead = nanoloop::daemon::test::kIdentDead,
                  kIdRate = nanoloop::daemon::test::kIdentRate;
 
 std::string ident_config(const std::string& daemon, const std::string& plant_extra = "",
@@ -894,12 +914,14 @@ std::string ident_config(const std::string& daemon, const std::string& plant_ext
     without-privilege: refuse
     overrun-policy: skip
     max-consecutive-overruns: 10000
-)", plant_extra, controller);
+)",
+                                                                  plant_extra, controller);
   return path;
 }
 
 // 100 lines 2 Hz..2 kHz, 20 mA rms, 3 periods of 0.5 s (the first discarded): 1.5 s of run.
-const std::string kIdSpec = "multisine:f-min=2,f-max=2000,lines=100,rms=0.02,periods=3,period-s=0.5";
+const std::string kIdSpec =
+    "multisine:f-min=2,f-max=2000,lines=100,rms=0.02,periods=3,period-s=0.5";
 
 // The issue's tolerances, on the simulator's configured plant (the fitted delay is that of the
 // sampled loop: the dead time plus the hold's T/2).
@@ -924,12 +946,14 @@ TEST(ClientDds, IdentifyOnTheDaemonRecoversTheSimulatedPlantAsOfflineDoes) {
   expect_fsm_plant(j["model"], "over DDS");
   EXPECT_EQ(j["excitation"]["periods_used"], 2) << j["excitation"];
   EXPECT_DOUBLE_EQ(j["excitation"]["seconds"].get<double>(), 1.5);
-  EXPECT_NE(id.err.find("fsm-ident: ok: x excitation at the plant-input: multisine, 100 lines 2..2000 Hz"),
+  EXPECT_NE(id.err.find(
+                "fsm-ident: ok: x excitation at the plant-input: multisine, 100 lines 2..2000 Hz"),
             std::string::npos)
       << id.err;
   EXPECT_EQ(json::parse(slurp(model))["plant-w0"], j["model"]["plant-w0"]);
   // The same config offline: the two agree within the same tolerances.
-  const Result off = run(kClientBin + " identify x --config " + cfg + " --excitation " + kIdSpec + " --json");
+  const Result off =
+      run(kClientBin + " identify x --config " + cfg + " --excitation " + kIdSpec + " --json");
   ASSERT_EQ(off.code, 0) << off.all();
   const json o = parse(off)["model"];
   expect_fsm_plant(o, "offline");
@@ -942,7 +966,8 @@ TEST(ClientDds, IdentifyOnTheDaemonRecoversTheSimulatedPlantAsOfflineDoes) {
   measured("identify offline w0 [rad/s]", fmt(o["plant-w0"].get<double>()));
   // Logged like every accepted change; the axis is RUNNING after the run.
   d.stop();
-  EXPECT_NE(d.log().find("': start-excitation x " + kIdSpec + " point=plant-input -> ok: x excitation at the "
+  EXPECT_NE(d.log().find("': start-excitation x " + kIdSpec +
+                         " point=plant-input -> ok: x excitation at the "
                          "plant-input: multisine"),
             std::string::npos)
       << d.log();
@@ -954,14 +979,18 @@ TEST(ClientDds, IdentifyRefusalsNameTheFieldAndCtrlCStopsTheRunBumplessly) {
   ASSERT_TRUE(d.ready()) << d.log();
   Result r = d.client("identify x --excitation " + kIdSpec);
   EXPECT_EQ(r.code, 1) << r.all();
-  EXPECT_NE(r.err.find("rejected start-excitation x (wrong-state): start-excitation x: the axis is DISABLED, "
-                       "RUNNING is needed (arm it first)"),
-            std::string::npos)
+  EXPECT_NE(
+      r.err.find(
+          "rejected start-excitation x (wrong-state): start-excitation x: the axis is DISABLED, "
+          "RUNNING is needed (arm it first)"),
+      std::string::npos)
       << r.err;
   ASSERT_EQ(d.client("arm").code, 0);
-  r = d.client("identify x --excitation multisine:f-min=2,lines=10,rms=0.02,periods=3,period-s=0.5");
+  r = d.client(
+      "identify x --excitation multisine:f-min=2,lines=10,rms=0.02,periods=3,period-s=0.5");
   EXPECT_EQ(r.code, 1) << r.all();
-  EXPECT_NE(r.err.find("(malformed): start-excitation x: excitation \"multisine:f-min=2,lines=10,rms=0.02,periods=3,"
+  EXPECT_NE(r.err.find("(malformed): start-excitation x: excitation "
+                       "\"multisine:f-min=2,lines=10,rms=0.02,periods=3,"
                        "period-s=0.5\": missing key \"f-max\""),
             std::string::npos)
       << r.err;
@@ -975,10 +1004,11 @@ TEST(ClientDds, IdentifyRefusalsNameTheFieldAndCtrlCStopsTheRunBumplessly) {
   unlink(model.c_str());
   const std::string out = tmp("fsm-ident-stop.out");
   unlink((out + ".err").c_str());  // spawn() removes out only: no earlier run's progress lines
-  const pid_t c = spawn({"identify", "x", "--excitation",
-                         "multisine:f-min=2,f-max=2000,lines=100,rms=0.02,periods=20,period-s=0.5", "--save", model,
-                         "--progress", "--domain", "228", "--daemon", "fsm-ident-stop", "--timeout", "5"},
-                        out);
+  const pid_t c = spawn(
+      {"identify", "x", "--excitation",
+       "multisine:f-min=2,f-max=2000,lines=100,rms=0.02,periods=20,period-s=0.5", "--save", model,
+       "--progress", "--domain", "228", "--daemon", "fsm-ident-stop", "--timeout", "5"},
+      out);
   const auto until = Clock::now() + std::chrono::seconds(8);
   while (Clock::now() < until && slurp(out + ".err").find(" of 20, ") == std::string::npos)
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
@@ -988,7 +1018,8 @@ TEST(ClientDds, IdentifyRefusalsNameTheFieldAndCtrlCStopsTheRunBumplessly) {
   ASSERT_EQ(waitpid(c, &st, 0), c);
   EXPECT_TRUE(WIFEXITED(st)) << "status " << st << ": " << slurp(out + ".err");
   EXPECT_EQ(WEXITSTATUS(st), 130) << slurp(out + ".err");
-  EXPECT_NE(slurp(out + ".err").find("interrupted: the excitation on x was stopped"), std::string::npos)
+  EXPECT_NE(slurp(out + ".err").find("interrupted: the excitation on x was stopped"),
+            std::string::npos)
       << slurp(out + ".err");
   EXPECT_NE(access(model.c_str(), F_OK), 0) << "nothing saved";
   // The axis RUNNING at the reference it had before the run (the excitation never moves it),
@@ -999,7 +1030,9 @@ TEST(ClientDds, IdentifyRefusalsNameTheFieldAndCtrlCStopsTheRunBumplessly) {
   EXPECT_EQ(x["state"], "RUNNING") << x;
   EXPECT_EQ(x["reference"].get<double>(), reference) << x;
   EXPECT_LT(std::abs(x["output"].get<double>()), 0.01) << x;
-  r = d.client("identify x --excitation multisine:f-min=10,f-max=2000,lines=20,rms=0.02,periods=2,period-s=0.1");
+  r = d.client(
+      "identify x --excitation "
+      "multisine:f-min=10,f-max=2000,lines=20,rms=0.02,periods=2,period-s=0.1");
   EXPECT_EQ(r.code, 0) << r.all();
 }
 
@@ -1018,45 +1051,55 @@ double ident_target_phase_margin_deg(double fc_hz, double alpha, double mu) {
 // tests/unit/daemon/test_autotune.cpp): autotune --apply swaps in the PID-alpha designed on the
 // measurement (the daemon's reply and its log show the new controller's keys).
 TEST(ClientDds, AutotuneApplySwapsTheMeasuredDesignInAndRefusesBelowTheFloors) {
-  const std::string controller = "      method: pid-alpha\n      plant-gain: 15\n      plant-w0: 200\n"
-                                 "      plant-zeta: 0.04\n      delay: 75.0e-6\n      fc-hz: 150\n      alpha: 3\n";
+  const std::string controller =
+      "      method: pid-alpha\n      plant-gain: 15\n      plant-w0: 200\n"
+      "      plant-zeta: 0.04\n      delay: 75.0e-6\n      fc-hz: 150\n      alpha: 3\n";
   const std::string cfg = ident_config("fsm-autotune", "        mass-factor: 1.5\n", controller);
   Daemon d(cfg, 230, "fsm-autotune");
   ASSERT_TRUE(d.ready()) << d.log();
   ASSERT_EQ(d.client("arm").code, 0);
   // A target the rule cannot meet (alpha just above 1 against 75 us of delay at 1.5 kHz):
   // refused on the measurement, exit 3, no select sent.
-  Result r = d.client("autotune x --method pid-alpha --fc-hz 1500 --alpha 1.2 --apply --excitation " + kIdSpec);
+  Result r = d.client(
+      "autotune x --method pid-alpha --fc-hz 1500 --alpha 1.2 --apply --excitation " + kIdSpec);
   EXPECT_EQ(r.code, 3) << r.all();
   // The measured loop either crosses over with too little phase margin or, with the noise of this
   // run, shows no crossover inside the measured band at all: refused either way, never applied.
   EXPECT_NE(r.err.find("refused: measured margins below the floors: "), std::string::npos) << r.err;
   EXPECT_TRUE(r.err.find("below the floors: phase margin") != std::string::npos ||
-              r.err.find("below the floors: no gain crossover in the measured band") != std::string::npos)
+              r.err.find("below the floors: no gain crossover in the measured band") !=
+                  std::string::npos)
       << r.err;
   EXPECT_NE(r.err.find("(nothing sent to the daemon)"), std::string::npos) << r.err;
-  r = d.client("autotune x --method pid-alpha --fc-hz 250 --alpha 3 --apply --excitation " + kIdSpec + " --json");
+  r = d.client("autotune x --method pid-alpha --fc-hz 250 --alpha 3 --apply --excitation " +
+               kIdSpec + " --json");
   ASSERT_EQ(r.code, 0) << r.all() << d.log();
   const json j = parse(r);
   EXPECT_TRUE(j["measured_loop"]["accepted"].get<bool>()) << j["measured_loop"];
   EXPECT_TRUE(j["applied"]["accepted"].get<bool>()) << j["applied"];
   // As offline (test_autotune.cpp): the measured loop's phase margin within 2 deg of the rule's
   // target on the true heavier plant.
-  EXPECT_NEAR(j["measured_loop"]["phase_margin_deg"].get<double>(), ident_target_phase_margin_deg(250, 3, 1.5), 2.0)
+  EXPECT_NEAR(j["measured_loop"]["phase_margin_deg"].get<double>(),
+              ident_target_phase_margin_deg(250, 3, 1.5), 2.0)
       << j["measured_loop"];
-  EXPECT_NE(j["applied"]["reply"].get<std::string>().find("fsm-autotune: ok: x pid-alpha -> pid-alpha: new "
-                                                          "controller swapped in"),
+  EXPECT_NE(j["applied"]["reply"].get<std::string>().find(
+                "fsm-autotune: ok: x pid-alpha -> pid-alpha: new "
+                "controller swapped in"),
             std::string::npos)
       << j["applied"];
   // +50 % mass: w0 / sqrt(1.5) in the fit the applied design carries.
-  EXPECT_NEAR(j["model"]["plant-w0"].get<double>(), kIdW0 / std::sqrt(1.5), 0.01 * kIdW0 / std::sqrt(1.5));
+  EXPECT_NEAR(j["model"]["plant-w0"].get<double>(), kIdW0 / std::sqrt(1.5),
+              0.01 * kIdW0 / std::sqrt(1.5));
   d.stop();
   const std::string log = d.log();
   const std::size_t sel = log.find("': select-controller x method: pid-alpha");
-  EXPECT_NE(log.find("-> ok: x pid-alpha -> pid-alpha: new controller swapped in", sel), std::string::npos) << log;
+  EXPECT_NE(log.find("-> ok: x pid-alpha -> pid-alpha: new controller swapped in", sel),
+            std::string::npos)
+      << log;
   ASSERT_NE(sel, std::string::npos) << log;
   EXPECT_NE(log.find("fc-hz: 250", sel), std::string::npos) << log.substr(sel, 400);
-  EXPECT_EQ(log.find("': select-controller x", sel + 1), std::string::npos) << "one select only: " << log;
+  EXPECT_EQ(log.find("': select-controller x", sel + 1), std::string::npos)
+      << "one select only: " << log;
   EXPECT_EQ(log.find("fc-hz: 1500"), std::string::npos) << log;
 }
 

@@ -82,7 +82,8 @@ TEST(TelemetryRecord, KeepsEachSamplesDeadlineThroughAppendDropAndTruncate) {
   r.drop_front(3);
   r.truncate(4);
   ASSERT_EQ(r.size(), 4u);
-  for (std::size_t k = 0; k < r.size(); ++k) EXPECT_EQ(r.due_ns(k), 1'000'000'000u + r.seq(k) * 20'000u) << k;
+  for (std::size_t k = 0; k < r.size(); ++k)
+    EXPECT_EQ(r.due_ns(k), 1'000'000'000u + r.seq(k) * 20'000u) << k;
 }
 
 TEST(FindMoveStart, AStepStartsAtItsJumpOtherKindsOneSampleBefore) {
@@ -115,7 +116,8 @@ TEST(ToSimulationResult, TakesAsManySamplesAsSimulateWouldForTheWindow) {
   // Then the '#' block: the legend of the state numbers.
   std::string line, comments;
   while (std::getline(f, line) && line.rfind('#', 0) == 0) comments += line + "\n";
-  EXPECT_NE(comments.find("# *_state: axis state, 0 DISABLED, 1 ARMED, 2 RUNNING, 3 FAULT\n"), std::string::npos)
+  EXPECT_NE(comments.find("# *_state: axis state, 0 DISABLED, 1 ARMED, 2 RUNNING, 3 FAULT\n"),
+            std::string::npos)
       << comments;
 }
 
@@ -194,7 +196,8 @@ TelemetryRecord excitation_record(const std::vector<double>& d, std::uint64_t s0
 
 std::vector<double> test_signal(std::size_t n) {
   std::vector<double> d;
-  for (std::size_t k = 0; k < n; ++k) d.push_back(std::sin(0.37 * static_cast<double>(k) + 0.1 * static_cast<double>(k * k)));
+  for (std::size_t k = 0; k < n; ++k)
+    d.push_back(std::sin(0.37 * static_cast<double>(k) + 0.1 * static_cast<double>(k * k)));
   return d;
 }
 
@@ -245,7 +248,8 @@ TEST(ExcitationCapture, LostFirstSamplesArePlacedByTheRunsOwnSignal) {
   std::vector<double> periodic;
   for (int k = 0; k < 400; ++k) periodic.push_back(d[static_cast<std::size_t>(k % 10)]);
   ExcitationCapture p(0, periodic);
-  p.add(excitation_record(periodic, 500, {497, 498, 499, 500, 501, 502, 503, 504, 505, 506, 507, 508}));
+  p.add(excitation_record(periodic, 500,
+                          {497, 498, 499, 500, 501, 502, 503, 504, 505, 506, 507, 508}));
   EXPECT_TRUE(p.ambiguous());
 }
 
@@ -254,7 +258,12 @@ TEST(ExcitationCapture, ATripOrAStopEndsTheRunEarly) {
   TelemetryRecord r({"x"});
   for (std::uint64_t k = 0; k < 60; ++k) {
     const bool run = k >= 10;
-    const AxisValues v = {0.0, 0.0, 0.0, 0.0, static_cast<std::uint8_t>(k < 40 ? 2 : 3), run && k < 40 ? d[k - 10] : 0.0,
+    const AxisValues v = {0.0,
+                          0.0,
+                          0.0,
+                          0.0,
+                          static_cast<std::uint8_t>(k < 40 ? 2 : 3),
+                          run && k < 40 ? d[k - 10] : 0.0,
                           run && k < 40};
     r.push(k, 0.0, &v, 1);
   }

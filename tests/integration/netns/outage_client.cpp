@@ -38,22 +38,28 @@ int main(int argc, char** argv) {
     cl::Session s(e);
     (void)s.wait_for_daemon(s.deadline());
     const cl::Reply moved = s.trajectory(axis, spec);
-    std::cout << nlohmann::json{{"moving", reply_json(moved)}, {"client", s.client_id()}}.dump() << std::endl;
+    std::cout << nlohmann::json{{"moving", reply_json(moved)}, {"client", s.client_id()}}.dump()
+              << std::endl;
     if (moved.code != 0) return 1;
     std::string line;
     while (std::getline(std::cin, line)) {
       if (line == "send") {
-        std::cout << nlohmann::json{{"limits", reply_json(s.command(nanoloop_msg_SET_LIMITS, axis, limits))}}.dump()
+        std::cout << nlohmann::json{{"limits",
+                                     reply_json(s.command(nanoloop_msg_SET_LIMITS, axis, limits))}}
+                         .dump()
                   << std::endl;
       } else if (line == "stop") {
-        std::cout << nlohmann::json{{"stop", reply_json(s.command(nanoloop_msg_STOP_TRAJECTORY, axis))}}.dump()
+        std::cout << nlohmann::json{{"stop",
+                                     reply_json(s.command(nanoloop_msg_STOP_TRAJECTORY, axis))}}
+                         .dump()
                   << std::endl;
         return 0;
       }
     }
     return 0;
   } catch (const cl::ClientError& err) {
-    std::cout << nlohmann::json{{"error", err.what()}, {"exit", err.exit_code()}}.dump() << std::endl;
+    std::cout << nlohmann::json{{"error", err.what()}, {"exit", err.exit_code()}}.dump()
+              << std::endl;
     return err.exit_code();
   }
 }

@@ -19,8 +19,8 @@
 #include <fstream>
 #include <functional>
 #include <memory>
-#include <optional>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -65,7 +65,9 @@ struct Result {
   [[nodiscard]] std::string all() const { return "stdout:\n" + out + "\nstderr:\n" + err; }
 };
 
-std::string tmp(const std::string& name) { return ::testing::TempDir() + "nanoloop_sec_" + std::to_string(getpid()) + "_" + name; }
+std::string tmp(const std::string& name) {
+  return ::testing::TempDir() + "nanoloop_sec_" + std::to_string(getpid()) + "_" + name;
+}
 
 Result run(const std::string& cmd) {
   static int n = 0;
@@ -96,8 +98,8 @@ const Labs& labs() {
     fs::remove_all(x.dir);
     fs::remove_all(x.foreign);
     sec::init_lab({x.dir});
-    auto add = [&](const std::string& lab, const std::string& name, sec::Role role, const std::string& daemons = "*",
-                   long long not_before = 0, int days = 1) {
+    auto add = [&](const std::string& lab, const std::string& name, sec::Role role,
+                   const std::string& daemons = "*", long long not_before = 0, int days = 1) {
       sec::AddOptions o;
       o.dir = lab;
       o.name = name;
@@ -112,7 +114,9 @@ const Labs& labs() {
     x.op_elsewhere = add(x.dir, "carol", sec::Role::kOperator, "other-*");
     x.observer = add(x.dir, "bob", sec::Role::kObserver);
     // Valid from three days ago for one day: expired two days ago.
-    const long long now = std::chrono::duration_cast<std::chrono::seconds>(std::chrono::system_clock::now().time_since_epoch()).count();
+    const long long now = std::chrono::duration_cast<std::chrono::seconds>(
+                              std::chrono::system_clock::now().time_since_epoch())
+                              .count();
     x.expired = add(x.dir, "dave", sec::Role::kOperator, "*", now - 3 * 86400, 1);
     sec::init_lab({x.foreign});
     x.mallory = add(x.foreign, "mallory", sec::Role::kOperator);
@@ -123,8 +127,10 @@ const Labs& labs() {
     x.forged = tmp("forged-alice");
     fs::remove_all(x.forged);
     fs::copy(x.op, x.forged);
-    for (const char* f : {sec::file::kPermissionsCa, sec::file::kGovernance, sec::file::kPermissions})
-      fs::copy_file(fs::path(self_signed) / f, fs::path(x.forged) / f, fs::copy_options::overwrite_existing);
+    for (const char* f :
+         {sec::file::kPermissionsCa, sec::file::kGovernance, sec::file::kPermissions})
+      fs::copy_file(fs::path(self_signed) / f, fs::path(x.forged) / f,
+                    fs::copy_options::overwrite_existing);
     return x;
   }();
   return l;
@@ -135,7 +141,8 @@ std::string config_with(const std::string& name, const std::string& dds_yaml) {
   std::string text = slurp(kConfigDir + "/fsm-pid-alpha.yaml");
   const auto line = text.find("\nname: ");
   text.replace(line + 1, text.find('\n', line + 1) - line - 1, "name: " + name);
-  EXPECT_EQ(text.find("\ndds:"), std::string::npos) << "the FSM config has a dds: section now: merge";
+  EXPECT_EQ(text.find("\ndds:"), std::string::npos)
+      << "the FSM config has a dds: section now: merge";
   text += "\ndds:\n" + dds_yaml;
   const std::string path = tmp(name + ".yaml");
   std::ofstream(path) << text;
@@ -154,14 +161,16 @@ class Daemon {
       dup2(fd, 1);
       dup2(fd, 2);
       const std::string d = std::to_string(domain);
-      execl(kDaemonBin.c_str(), kDaemonBin.c_str(), "--config", cfg.c_str(), "--domain", d.c_str(), nullptr);
+      execl(kDaemonBin.c_str(), kDaemonBin.c_str(), "--config", cfg.c_str(), "--domain", d.c_str(),
+            nullptr);
       _exit(127);
     }
   }
   ~Daemon() {
     if (pid_ <= 0) return;
     kill(pid_, SIGTERM);
-    for (int i = 0; i < 100 && waitpid(pid_, nullptr, WNOHANG) == 0; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    for (int i = 0; i < 100 && waitpid(pid_, nullptr, WNOHANG) == 0; ++i)
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
     if (waitpid(pid_, nullptr, WNOHANG) == 0) {
       kill(pid_, SIGKILL);
       waitpid(pid_, nullptr, 0);
@@ -171,9 +180,11 @@ class Daemon {
   Daemon& operator=(const Daemon&) = delete;
 
   /// `nanoloop --security ID ARGS` against this daemon.
-  [[nodiscard]] Result client(const std::string& identity, const std::string& args, double timeout_s = 5) const {
-    return run(kClientBin + (identity.empty() ? "" : " --security " + identity) + " " + args + " --timeout " +
-               std::to_string(timeout_s) + " --domain " + std::to_string(domain_) + " --daemon " + name_);
+  [[nodiscard]] Result client(const std::string& identity, const std::string& args,
+                              double timeout_s = 5) const {
+    return run(kClientBin + (identity.empty() ? "" : " --security " + identity) + " " + args +
+               " --timeout " + std::to_string(timeout_s) + " --domain " + std::to_string(domain_) +
+               " --daemon " + name_);
   }
   [[nodiscard]] bool ready() const {
     const auto until = Clock::now() + std::chrono::seconds(15);
@@ -251,11 +262,16 @@ std::optional<dds::Writer<T>> writer_or_none(Make make) {
 /// Writes ARM commands for `daemon` (in the default partition and in its request partition),
 /// Status of a daemon "ghost" and Replies "forged", every 20 ms, with every writer this
 /// participant's permissions allow (a plain participant: all).
-void write_for(const dds::Participant& p, const std::string& daemon, std::chrono::milliseconds how_long) {
-  auto cmd = writer_or_none<nanoloop_msg_Command>([&] { return dds::create_writer<nanoloop_msg_Command>(p); });
-  auto cmd_part = writer_or_none<nanoloop_msg_Command>([&] { return dds::create_request_writer<nanoloop_msg_Command>(p, daemon); });
-  auto status = writer_or_none<nanoloop_msg_Status>([&] { return dds::create_writer<nanoloop_msg_Status>(p); });
-  auto reply = writer_or_none<nanoloop_msg_Reply>([&] { return dds::create_writer<nanoloop_msg_Reply>(p); });
+void write_for(const dds::Participant& p, const std::string& daemon,
+               std::chrono::milliseconds how_long) {
+  auto cmd = writer_or_none<nanoloop_msg_Command>(
+      [&] { return dds::create_writer<nanoloop_msg_Command>(p); });
+  auto cmd_part = writer_or_none<nanoloop_msg_Command>(
+      [&] { return dds::create_request_writer<nanoloop_msg_Command>(p, daemon); });
+  auto status = writer_or_none<nanoloop_msg_Status>(
+      [&] { return dds::create_writer<nanoloop_msg_Status>(p); });
+  auto reply =
+      writer_or_none<nanoloop_msg_Reply>([&] { return dds::create_writer<nanoloop_msg_Reply>(p); });
   const auto c = std::make_unique<nanoloop_msg_Command>();  // 64 KiB of args
   dds::put(c->daemon, daemon, "daemon");
   dds::put(c->client, "attacker", "client");
@@ -322,7 +338,8 @@ TEST(Security, AnUnauthenticatedPeerSeesNothingAndChangesNothing) {
     (void)status.take([&](const nanoloop_msg_Status& sample) {
       if (dds::from(sample.daemon) != "ghost") {
         ++seen;
-        std::printf("[ measured ] the unauthenticated participant received the Status of %s\n", sample.daemon);
+        std::printf("[ measured ] the unauthenticated participant received the Status of %s\n",
+                    sample.daemon);
       }
     });
     return seen == 0 ? 0 : 1;
@@ -340,8 +357,10 @@ TEST(Security, ForgedStatusAndRepliesNeverReachAClient) {
     const dds::Participant p = dds::make_participant(193, participant_config(labs().op));
     for (int k = 0; k < 2; ++k) {
       try {
-        if (k == 0) (void)dds::create_writer<nanoloop_msg_Status>(p);
-        else (void)dds::create_writer<nanoloop_msg_Reply>(p);
+        if (k == 0)
+          (void)dds::create_writer<nanoloop_msg_Status>(p);
+        else
+          (void)dds::create_writer<nanoloop_msg_Reply>(p);
         return 1;
       } catch (const dds::DdsError& e) {
         if (e.code() != DDS_RETCODE_NOT_ALLOWED_BY_SECURITY) return 2;
@@ -360,11 +379,14 @@ TEST(Security, ForgedStatusAndRepliesNeverReachAClient) {
     std::size_t real = 0, ghost = 0, forged = 0;
     const auto until = Clock::now() + std::chrono::milliseconds(2500);
     while (Clock::now() < until) {
-      (void)status.take([&](const nanoloop_msg_Status& s) { (dds::from(s.daemon) == "ghost" ? ghost : real)++; });
-      (void)replies.take([&](const nanoloop_msg_Reply& r) { forged += dds::from(r.message) == "forged"; });
+      (void)status.take(
+          [&](const nanoloop_msg_Status& s) { (dds::from(s.daemon) == "ghost" ? ghost : real)++; });
+      (void)replies.take(
+          [&](const nanoloop_msg_Reply& r) { forged += dds::from(r.message) == "forged"; });
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
     }
-    std::printf("[ measured ] observer: %zu real Status, %zu ghost Status, %zu forged Replies\n", real, ghost, forged);
+    std::printf("[ measured ] observer: %zu real Status, %zu ghost Status, %zu forged Replies\n",
+                real, ghost, forged);
     return real > 0 && ghost == 0 && forged == 0 ? 0 : 1;
   });
   std::vector<pid_t> forgers;
@@ -377,7 +399,8 @@ TEST(Security, ForgedStatusAndRepliesNeverReachAClient) {
   for (pid_t f : forgers) EXPECT_EQ(wait_child(f), 0) << "a forger failed";
   EXPECT_EQ(wait_child(observer), 0) << "the observer saw a forged sample, or no real Status";
   // The client as built: only the real daemon, no ghost.
-  const Result ghost = run(kClientBin + " --security " + labs().observer + " status --daemon ghost --timeout 1 --domain 193");
+  const Result ghost = run(kClientBin + " --security " + labs().observer +
+                           " status --daemon ghost --timeout 1 --domain 193");
   EXPECT_EQ(ghost.code, 3) << ghost.all();
   EXPECT_EQ(d.state("x"), "DISABLED");
 }

@@ -1,6 +1,4 @@
 // Loop analysis checked against closed-form results for loops simple enough to solve by hand.
-#include "nanoloop/controllers/analysis.hpp"
-
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -8,6 +6,7 @@
 #include <cstdio>
 #include <vector>
 
+#include "nanoloop/controllers/analysis.hpp"
 #include "nanoloop/controllers/positive_feedback.hpp"
 
 namespace nanoloop::controllers {
@@ -17,7 +16,8 @@ TEST(Analysis, IntegratorLoopHasNinetyDegreesAndFirstOrderStep) {
   // L = wc/s: crossover wc, PM 90 deg, no phase crossing; T = wc/(s + wc): -3 dB at wc;
   // 2 % settling at ln(50)/wc, no overshoot.
   const double wc = 2 * M_PI * 100;
-  const Loop l(TransferFunction{Polynomial{wc}, Polynomial{0, 1}}, TwoDof::one_dof(TransferFunction::gain(1.0)));
+  const Loop l(TransferFunction{Polynomial{wc}, Polynomial{0, 1}},
+               TwoDof::one_dof(TransferFunction::gain(1.0)));
   const LoopAnalysis a = l.analyze();
   EXPECT_NEAR(a.crossover_hz, 100.0, 1e-6);
   EXPECT_NEAR(a.phase_margin_deg, 90.0, 1e-6);
@@ -35,12 +35,15 @@ TEST(Analysis, SecondOrderLoopMatchesClassicalFormulas) {
   const Loop l(TransferFunction{Polynomial{wn * wn}, Polynomial{0, 2 * zeta * wn, 1}},
                TwoDof::one_dof(TransferFunction::gain(1.0)));
   const LoopAnalysis a = l.analyze();
-  const double pm = std::atan(2 * zeta / std::sqrt(std::sqrt(1 + 4 * std::pow(zeta, 4)) - 2 * zeta * zeta));
+  const double pm =
+      std::atan(2 * zeta / std::sqrt(std::sqrt(1 + 4 * std::pow(zeta, 4)) - 2 * zeta * zeta));
   EXPECT_NEAR(a.phase_margin_deg, pm * 180 / M_PI, 1e-6);
   const double wc = wn * std::sqrt(std::sqrt(1 + 4 * std::pow(zeta, 4)) - 2 * zeta * zeta);
   EXPECT_NEAR(a.crossover_hz, wc / (2 * M_PI), 1e-6);
-  EXPECT_NEAR(a.step.overshoot_pct, 100 * std::exp(-M_PI * zeta / std::sqrt(1 - zeta * zeta)), 0.01);
-  const double bw = wn * std::sqrt(1 - 2 * zeta * zeta + std::sqrt(4 * std::pow(zeta, 4) - 4 * zeta * zeta + 2));
+  EXPECT_NEAR(a.step.overshoot_pct, 100 * std::exp(-M_PI * zeta / std::sqrt(1 - zeta * zeta)),
+              0.01);
+  const double bw =
+      wn * std::sqrt(1 - 2 * zeta * zeta + std::sqrt(4 * std::pow(zeta, 4) - 4 * zeta * zeta + 2));
   EXPECT_NEAR(a.bandwidth_hz, bw / (2 * M_PI), 1e-6);
   const double mr = 1 / (2 * zeta * std::sqrt(1 - zeta * zeta));
   EXPECT_NEAR(a.peak_T_db, 20 * std::log10(mr), 1e-6);
@@ -52,7 +55,8 @@ TEST(Analysis, DeadTimeGivesUpperGainMarginAtPhaseCrossing) {
   // L = k e^{-tau s}/s: crossover at k, PM = 90 - k tau (deg), phase -180 at w = pi/(2 tau)
   // where |L| = 2 k tau / pi.
   const double k = 1000, tau = 2e-4;
-  const Loop l(TransferFunction{Polynomial{k}, Polynomial{0, 1}, tau}, TwoDof::one_dof(TransferFunction::gain(1.0)));
+  const Loop l(TransferFunction{Polynomial{k}, Polynomial{0, 1}, tau},
+               TwoDof::one_dof(TransferFunction::gain(1.0)));
   const LoopAnalysis a = l.analyze();
   EXPECT_NEAR(a.phase_margin_deg, 90 - k * tau * 180 / M_PI, 1e-6);
   ASSERT_TRUE(a.upper_gain_margin.has_value());
@@ -64,7 +68,8 @@ TEST(Analysis, DeadTimeGivesUpperGainMarginAtPhaseCrossing) {
 
 TEST(Analysis, UnstableLoopIsReportedUnstable) {
   // k e^{-tau s}/s is unstable once k tau > pi/2.
-  const Loop l(TransferFunction{Polynomial{1e4}, Polynomial{0, 1}, 2e-4}, TwoDof::one_dof(TransferFunction::gain(1.0)));
+  const Loop l(TransferFunction{Polynomial{1e4}, Polynomial{0, 1}, 2e-4},
+               TwoDof::one_dof(TransferFunction::gain(1.0)));
   EXPECT_FALSE(l.analyze().stable);
 }
 
@@ -89,7 +94,8 @@ TEST(Analysis, HeadlineCrossoverOfAResonantLoopIsTheCrossingNearestMinusOne) {
   // each crossing refined by bisection.
   PositiveFeedbackSpec spec;
   spec.kind = PositiveFeedbackKind::kPvpf;
-  spec.modes = {{51.2, 99, 2.025e7}, {0.05, 7.76, 6.026e7}, {0.3125, 13.01, 6.61e7}, {0.6125, 15.86, 9.83e7}};
+  spec.modes = {
+      {51.2, 99, 2.025e7}, {0.05, 7.76, 6.026e7}, {0.3125, 13.01, 6.61e7}, {0.6125, 15.86, 9.83e7}};
   spec.delay_s = 106.667e-6;
   spec.kt = 3.542e8;
   spec.n1 = -1.89e9;
@@ -135,7 +141,8 @@ TEST(Analysis, HeadlineCrossoverOfAResonantLoopIsTheCrossingNearestMinusOne) {
   std::size_t best = 0;
   for (std::size_t i = 1; i < found.size(); ++i)
     if (std::abs(found[i].margin_deg) < std::abs(found[best].margin_deg)) best = i;
-  EXPECT_NE(best, 0u) << "the first crossing is the nearest here: the test would not tell them apart";
+  EXPECT_NE(best, 0u)
+      << "the first crossing is the nearest here: the test would not tell them apart";
   ASSERT_EQ(a.gain_crossovers_hz.size(), found.size());
   for (std::size_t i = 0; i < found.size(); ++i)
     EXPECT_NEAR(a.gain_crossovers_hz[i], found[i].hz, 1e-6 * found[i].hz) << i;

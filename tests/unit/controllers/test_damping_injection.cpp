@@ -1,10 +1,9 @@
 // Damping injection, paper 001 (Tadele, de Vries & Stramigioli), section V example:
 // m = 1.5 kg, zeta = 1, A = 15, vmax = 2 m/s, emax = 0.1 m.
-#include "nanoloop/controllers/damping_injection.hpp"
-
 #include <gtest/gtest.h>
 
 #include "nanoloop/controllers/analysis.hpp"
+#include "nanoloop/controllers/damping_injection.hpp"
 #include "paper_tolerance.hpp"
 
 namespace nanoloop::controllers {
@@ -27,13 +26,18 @@ TEST(DampingInjection, Eq19ErratumSignOfTwoBOverA) {
   double best = -1, w_best = 0;
   for (double w = 1; w < 1e4; w *= 1.0001) {
     const double ph = std::arg(d.C.at(w)) * 180 / M_PI;
-    if (ph > best) { best = ph; w_best = w; }
+    if (ph > best) {
+      best = ph;
+      w_best = w;
+    }
   }
   EXPECT_NEAR(d.phi_max_deg, best, 1e-3);
   EXPECT_NEAR(w_best, d.wm_rad_s, 0.01 * d.wm_rad_s);  // eq (15)/(17): the lead peaks at w_m
   // Eq (19) as printed (+2B/A in the denominator) gives 64.6 deg: not the controller's phase.
   const double A = 15, z = 1, B = d.B;
-  const double printed = std::atan(2 * z * A * std::sqrt(B) / (B * B / (A * A) + 2 * B / A + 4 * B * z * z - B + A + 1)) * 180 / M_PI;
+  const double printed = std::atan(2 * z * A * std::sqrt(B) /
+                                   (B * B / (A * A) + 2 * B / A + 4 * B * z * z - B + A + 1)) *
+                         180 / M_PI;
   EXPECT_NEAR(printed, 64.6, 0.05);
   EXPECT_GT(best - printed, 0.9);
   EXPECT_NEAR(best, 65.6, 0.05);  // "choosing a phase lead of 65 deg, A = 15" (Fig. 8)
@@ -68,7 +72,8 @@ TEST(DampingInjection, ClosedLoopIsTheMassSpringDamperOfEquationOne) {
   // polynomials, not the roots.
   const Polynomial got = Polynomial::from_roots(Loop(d.plant, d.two_dof()).closed_loop_poles(0));
   ASSERT_EQ(got.degree(), 4);
-  for (int k = 0; k <= 4; ++k) EXPECT_NEAR(got[k] / (det[k] / det.leading()), 1.0, 1e-8) << "s^" << k;
+  for (int k = 0; k <= 4; ++k)
+    EXPECT_NEAR(got[k] / (det[k] / det.leading()), 1.0, 1e-8) << "s^" << k;
   // Unit DC gain (the spring kc pulls to the set-point) and no overshoot for zeta = 1.
   const LoopAnalysis a = Loop(d.plant, d.two_dof()).analyze();
   EXPECT_NEAR(a.step.final_value, 1.0, 1e-9);

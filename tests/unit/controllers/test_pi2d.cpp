@@ -1,10 +1,9 @@
 // 2DOF-PI2D pole placement, paper 002 (San-Millan, Feliu & Aphale), on the identified stage of
 // eq (15). The design mode is its first mode; tau = Ts/2 + tau_fix = 105 us (eq 3).
-#include "nanoloop/controllers/pi2d.hpp"
-
 #include <gtest/gtest.h>
 
 #include "nanoloop/controllers/analysis.hpp"
+#include "nanoloop/controllers/pi2d.hpp"
 #include "nanoloop/controllers/positive_feedback.hpp"
 #include "paper_tolerance.hpp"
 
@@ -12,10 +11,12 @@ namespace nanoloop::controllers {
 namespace {
 
 const Mode kMode1{1.024e7, 99.0, 2.025e7};
-const std::vector<Mode> kG4{kMode1, {1e4, 7.76, 6.026e7}, {62500, 13.01, 6.61e7}, {122500, 15.86, 9.83e7}};
+const std::vector<Mode> kG4{
+    kMode1, {1e4, 7.76, 6.026e7}, {62500, 13.01, 6.61e7}, {122500, 15.86, 9.83e7}};
 constexpr double kTau = 105e-6;
 
-Pi2dDesign design(double ratio, double delay, bool ignore_delay, std::vector<Mode> modes = {kMode1}) {
+Pi2dDesign design(double ratio, double delay, bool ignore_delay,
+                  std::vector<Mode> modes = {kMode1}) {
   Pi2dSpec s;
   s.modes = std::move(modes);
   s.radius_ratio = ratio;
@@ -31,7 +32,8 @@ Complex characteristic(const Pi2dCoefficients& c, const Mode& m, double tau, Com
   const Complex d2 = s * s + c.D21 * s + c.D20;
   const Complex n1 = c.N11 * s + c.N10;
   const Complex n2 = c.N21 * s + c.N20;
-  return s * s * (s * s + m.a1 * s + m.w2) * d2 + m.sigma2 * std::exp(-tau * s) * (n1 * d2 + n2 * s * s);
+  return s * s * (s * s + m.a1 * s + m.w2) * d2 +
+         m.sigma2 * std::exp(-tau * s) * (n1 * d2 + n2 * s * s);
 }
 
 double characteristic_scale(const Mode& m, Complex s) {
@@ -70,9 +72,10 @@ TEST(Pi2d, Eq8ErratumSigmaSquaredOnK3) {
   // term that makes up a third of K3.
   const Pi2dDesign d = design(0.8, 0.0, false);
   const Pi2dCoefficients& c = d.coefficients;
-  const Polynomial closed = Polynomial{0, 0, 1} * Polynomial{kMode1.w2, kMode1.a1, 1} * Polynomial{c.D20, c.D21, 1} +
-                            kMode1.sigma2 * (Polynomial{c.N10, c.N11} * Polynomial{c.D20, c.D21, 1} +
-                                             Polynomial{c.N20, c.N21} * Polynomial{0, 0, 1});
+  const Polynomial closed =
+      Polynomial{0, 0, 1} * Polynomial{kMode1.w2, kMode1.a1, 1} * Polynomial{c.D20, c.D21, 1} +
+      kMode1.sigma2 * (Polynomial{c.N10, c.N11} * Polynomial{c.D20, c.D21, 1} +
+                       Polynomial{c.N20, c.N21} * Polynomial{0, 0, 1});
   const Polynomial placed = Polynomial::from_roots(butterworth_poles(0.8 * kMode1.w_rad_s()));
   for (int k = 0; k <= 6; ++k) EXPECT_NEAR(closed[k] / placed[k], 1.0, 1e-9) << "s^" << k;
   const double k3_printed_eq8 = (c.N21 + c.N11) + c.D21 * kMode1.w2 + kMode1.a1 * c.D20;
@@ -85,7 +88,9 @@ TEST(Pi2d, DelayDesignPutsTheSixPolesOnTheCircleWithTheExactDelay) {
   for (double tau : {0.0, 50e-6, kTau, 300e-6}) {
     const Pi2dDesign d = design(0.85, tau, false);
     for (const Complex& p : d.placed_poles) {
-      EXPECT_LT(std::abs(characteristic(d.coefficients, kMode1, tau, p)) / characteristic_scale(kMode1, p), 1e-9)
+      EXPECT_LT(std::abs(characteristic(d.coefficients, kMode1, tau, p)) /
+                    characteristic_scale(kMode1, p),
+                1e-9)
           << "tau " << tau << " pole " << p;
       EXPECT_NEAR(std::abs(p), 0.85 * kMode1.w_rad_s(), 1e-6 * kMode1.w_rad_s());
     }
@@ -106,10 +111,13 @@ TEST(Pi2d, RepeatedPolesUseDerivativeConditions) {
   const double q2 = std::abs(characteristic(d.coefficients, kMode1, kTau, Complex(-R + h / 2, 0)));
   EXPECT_NEAR(q1 / q2, 64.0, 64.0 * 0.05);
   // A double pair plus a pair: multiplicities 2, 2, 1, 1.
-  s.poles = {Complex(-R, R), Complex(-R, -R), Complex(-R, R), Complex(-R, -R), Complex(-2 * R, 0), Complex(-3 * R, 0)};
+  s.poles = {Complex(-R, R),  Complex(-R, -R),    Complex(-R, R),
+             Complex(-R, -R), Complex(-2 * R, 0), Complex(-3 * R, 0)};
   const Pi2dDesign d2 = design_pi2d(s);
   for (const Complex& p : s.poles)
-    EXPECT_LT(std::abs(characteristic(d2.coefficients, kMode1, kTau, p)) / characteristic_scale(kMode1, p), 1e-9);
+    EXPECT_LT(std::abs(characteristic(d2.coefficients, kMode1, kTau, p)) /
+                  characteristic_scale(kMode1, p),
+              1e-9);
 }
 
 TEST(Pi2d, ArbitraryPoleSetWithoutDelayMatchesItsPolynomial) {
@@ -188,9 +196,11 @@ TEST(Pi2d, RejectsBadPoleSetsWithAMessage) {
   };
   const double R = kMode1.w_rad_s();
   EXPECT_NE(message(std::vector<Complex>(5, Complex(-R, 0))).find("exactly 6"), std::string::npos);
-  EXPECT_NE(message({{-R, R}, {-R, -R}, {-R, 0.5 * R}, {-R, 0}, {-2 * R, 0}, {-3 * R, 0}}).find("conjugate"),
+  EXPECT_NE(message({{-R, R}, {-R, -R}, {-R, 0.5 * R}, {-R, 0}, {-2 * R, 0}, {-3 * R, 0}})
+                .find("conjugate"),
             std::string::npos);
-  EXPECT_NE(message({{R, 0}, {-R, -R}, {-R, R}, {-R, 0}, {-2 * R, 0}, {-3 * R, 0}}).find("left half plane"),
+  EXPECT_NE(message({{R, 0}, {-R, -R}, {-R, R}, {-R, 0}, {-2 * R, 0}, {-3 * R, 0}})
+                .find("left half plane"),
             std::string::npos);
   Pi2dSpec s;
   s.modes = {Mode{1.0, 1.0, -4.0}};

@@ -1,12 +1,11 @@
 // PID-alpha tuning, paper 000 (Csencsics & Schitter). Inputs are the paper's: the plant of
 // eq (1) K = 12.45, w0 = 130.1 rad/s, zeta = 0.06, crossover 400 Hz.
-#include "nanoloop/controllers/pid_alpha.hpp"
-
 #include <gtest/gtest.h>
 
 #include <cmath>
 
 #include "nanoloop/controllers/analysis.hpp"
+#include "nanoloop/controllers/pid_alpha.hpp"
 #include "paper_tolerance.hpp"
 
 namespace nanoloop::controllers {
@@ -27,12 +26,12 @@ TEST(PidAlpha, GainsFollowEquationsThreeToSeven) {
   const PidAlphaDesign d = paper_design(3.0);
   const double wc = 2 * M_PI * 400.0;
   const double g = std::abs(d.plant.at(wc));
-  EXPECT_DOUBLE_EQ(d.kp, 1.0 / (3.0 * g));          // eq (4)
-  EXPECT_DOUBLE_EQ(d.kd, d.kp * 3.0 / wc);          // eq (5)
-  EXPECT_DOUBLE_EQ(d.ki, d.kp * wc / 9.0);          // eq (7)
-  EXPECT_DOUBLE_EQ(d.wd_rad_s, wc / 3.0);           // eq (3)
-  EXPECT_DOUBLE_EQ(d.wi_rad_s, wc / 9.0);           // II-B: w_i = w_c / 9 for alpha = 3
-  EXPECT_DOUBLE_EQ(d.wt_rad_s, 3.0 * wc);           // eq (6)
+  EXPECT_DOUBLE_EQ(d.kp, 1.0 / (3.0 * g));  // eq (4)
+  EXPECT_DOUBLE_EQ(d.kd, d.kp * 3.0 / wc);  // eq (5)
+  EXPECT_DOUBLE_EQ(d.ki, d.kp * wc / 9.0);  // eq (7)
+  EXPECT_DOUBLE_EQ(d.wd_rad_s, wc / 3.0);   // eq (3)
+  EXPECT_DOUBLE_EQ(d.wi_rad_s, wc / 9.0);   // II-B: w_i = w_c / 9 for alpha = 3
+  EXPECT_DOUBLE_EQ(d.wt_rad_s, 3.0 * wc);   // eq (6)
   // The controller is kp + ki/s + kd s/(s/wt + 1) (eqs 2, 6) at any frequency.
   for (double w : {10.0, 1e3, 1e4, 1e5}) {
     const Complex s(0, w);
@@ -95,7 +94,8 @@ TEST(PidAlpha, TableIICornerFrequenciesWithITamingAtOneHertz) {
   struct Row {
     double alpha, wz, zeta, wp1;
   };
-  for (const Row r : {Row{2.0, 795, 0.71, 5.03e3}, Row{3.0, 459, 0.85, 7.54e3}, Row{4.5, 257, 1.05, 1.13e4}}) {
+  for (const Row r :
+       {Row{2.0, 795, 0.71, 5.03e3}, Row{3.0, 459, 0.85, 7.54e3}, Row{4.5, 257, 1.05, 1.13e4}}) {
     const PidAlphaDesign d = paper_design(r.alpha);
     EXPECT_PRINTED(d.wz_rad_s, r.wz, 3) << "alpha " << r.alpha;
     EXPECT_PRINTED(d.zeta_z, r.zeta, 2) << "alpha " << r.alpha;
@@ -107,7 +107,8 @@ TEST(PidAlpha, TableIICornerFrequenciesWithITamingAtOneHertz) {
 
 TEST(PidAlpha, TableIIGainRatioHoldsExceptTheInconsistentAlphaThreeEntry) {
   // Table II's K is in other units, but ratios are unit-free. The eq (9) gain is
-  // kp + kd wt = kp (1 + alpha^2) with kp proportional to 1/alpha, so K(alpha) ~ (1 + alpha^2)/alpha.
+  // kp + kd wt = kp (1 + alpha^2) with kp proportional to 1/alpha, so K(alpha) ~ (1 +
+  // alpha^2)/alpha.
   const double k2 = paper_design(2.0).eq9_gain;
   const double k3 = paper_design(3.0).eq9_gain;
   const double k45 = paper_design(4.5).eq9_gain;

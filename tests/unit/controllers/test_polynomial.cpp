@@ -1,7 +1,6 @@
-#include "nanoloop/controllers/polynomial.hpp"
-
 #include <gtest/gtest.h>
 
+#include "nanoloop/controllers/polynomial.hpp"
 #include "nanoloop/controllers/transfer_function.hpp"
 
 namespace nanoloop::controllers {
@@ -20,7 +19,8 @@ TEST(Polynomial, ArithmeticAndEvaluation) {
 
 TEST(Polynomial, RootsOfWidelyScaledPolynomialsAreAccurate) {
   // The papers' closed-loop polynomials have roots near 4e3 rad/s and coefficients up to 1e22.
-  const std::vector<Complex> r{{-1800, 3600}, {-1800, -3600}, {-3600, 0}, {-4e3, 1e3}, {-4e3, -1e3}, {-9e3, 0}};
+  const std::vector<Complex> r{{-1800, 3600}, {-1800, -3600}, {-3600, 0},
+                               {-4e3, 1e3},   {-4e3, -1e3},   {-9e3, 0}};
   const std::vector<Complex> got = Polynomial::from_roots(r).roots();
   ASSERT_EQ(got.size(), r.size());
   for (const Complex& z : r) {
@@ -38,8 +38,11 @@ TEST(Pade, ApproximantMatchesExponentialToOrderTwoNPlusOne) {
   // [n/n] Pade of exp(-x) has error ~ x^(2n+1): halving x divides the error by 2^(2n+1).
   for (int n : {1, 2, 4}) {
     const TransferFunction d = pade_delay(1.0, n);
-    const auto err = [&](double x) { return std::abs(d(Complex(0, x)) - std::exp(Complex(0, -x))); };
-    EXPECT_NEAR(err(0.5) / err(0.25), std::pow(2.0, 2 * n + 1), 0.1 * std::pow(2.0, 2 * n + 1)) << n;
+    const auto err = [&](double x) {
+      return std::abs(d(Complex(0, x)) - std::exp(Complex(0, -x)));
+    };
+    EXPECT_NEAR(err(0.5) / err(0.25), std::pow(2.0, 2 * n + 1), 0.1 * std::pow(2.0, 2 * n + 1))
+        << n;
     EXPECT_NEAR(std::abs(d(Complex(0, 3.0))), 1.0, 1e-12);  // all-pass, like the delay itself
   }
   // Paper 002 eq (17) for n = 2: p(s) = 1 + s/2 + s^2/12.

@@ -1,7 +1,7 @@
 // PPF / PVPF of paper 002 eqs (24)-(25) as two-degree-of-freedom controllers.
-#include "nanoloop/controllers/positive_feedback.hpp"
-
 #include <gtest/gtest.h>
+
+#include "nanoloop/controllers/positive_feedback.hpp"
 
 namespace nanoloop::controllers {
 namespace {

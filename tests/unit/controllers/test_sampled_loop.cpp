@@ -115,7 +115,8 @@ TEST(SampledLoop, DiscretePlantIsTheModifiedZTransformOfAFirstOrderLag) {
       const double e1 = std::exp(-a * (1.0 - f) * kT);
       const Complex want = std::pow(z, -d) * ((1.0 - e1) + e1 * (1.0 - std::exp(-a * f * kT)) / z) /
                            (z - std::exp(-a * kT));
-      EXPECT_NEAR(std::abs(loop.P(w) - want), 0.0, 1e-12 * std::abs(want)) << "f " << f << " at " << hz << " Hz";
+      EXPECT_NEAR(std::abs(loop.P(w) - want), 0.0, 1e-12 * std::abs(want))
+          << "f " << f << " at " << hz << " Hz";
     }
   }
 }
@@ -167,8 +168,10 @@ TEST(SampledLoop, SpectralRadiusIsTheGrowthOfASimulatedFsmLoop) {
     // Unstable: few enough cycles not to overflow; stable: long enough for the slow I pole.
     const double growth = simulated_growth_per_sample(d.plant, c, fc < 1000.0 ? 20000 : 400);
     EXPECT_EQ(a.stable, fc < 1000.0) << "fc " << fc;
-    if (!a.stable) EXPECT_NEAR(growth, a.spectral_radius, 1e-3) << "fc " << fc;
-    else EXPECT_LT(growth, 1.0) << "fc " << fc;
+    if (!a.stable)
+      EXPECT_NEAR(growth, a.spectral_radius, 1e-3) << "fc " << fc;
+    else
+      EXPECT_LT(growth, 1.0) << "fc " << fc;
   }
 }
 
@@ -186,7 +189,8 @@ RuntimeCoefficients scaled(RuntimeCoefficients c, double k) {
 
 TEST(SampledLoop, AtItsGainMarginThePiezoLoopHasAPoleOnTheUnitCircle) {
   Pi2dSpec s;
-  s.modes = {{51.2, 99, 2.025e7}, {0.05, 7.76, 6.026e7}, {0.3125, 13.01, 6.61e7}, {0.6125, 15.86, 9.83e7}};
+  s.modes = {
+      {51.2, 99, 2.025e7}, {0.05, 7.76, 6.026e7}, {0.3125, 13.01, 6.61e7}, {0.6125, 15.86, 9.83e7}};
   s.delay_s = 106.667e-6;
   s.radius_ratio = 0.85;
   const Pi2dDesign d = design_pi2d(s);

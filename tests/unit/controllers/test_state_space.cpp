@@ -1,6 +1,6 @@
-#include "nanoloop/controllers/state_space.hpp"
-
 #include <gtest/gtest.h>
+
+#include "nanoloop/controllers/state_space.hpp"
 
 namespace nanoloop::controllers {
 namespace {

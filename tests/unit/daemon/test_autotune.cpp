@@ -2,10 +2,8 @@
 // (paper 000 section III-C): identify, fit, design PID-alpha from the fit, check the margins on
 // the measured response. Truth from the simulator's configuration and the paper's design rule.
 #include <gtest/gtest.h>
-#include <unistd.h>
 #include <sys/wait.h>
-
-#include "support/ident_fsm.hpp"
+#include <unistd.h>
 
 #include <array>
 #include <cmath>
@@ -14,6 +12,8 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <string>
+
+#include "support/ident_fsm.hpp"
 
 namespace {
 
@@ -26,8 +26,9 @@ struct CliRun {
 
 CliRun run(const std::string& args) {
   // One file per test process: ctest runs the tests of this binary in parallel.
-  const std::string errfile = ::testing::TempDir() + "nanoloop_autotune_stderr_" + std::to_string(getpid()) + "_" +
-                            ::testing::UnitTest::GetInstance()->current_test_info()->name() + ".txt";
+  const std::string errfile =
+      ::testing::TempDir() + "nanoloop_autotune_stderr_" + std::to_string(getpid()) + "_" +
+      ::testing::UnitTest::GetInstance()->current_test_info()->name() + ".txt";
   const std::string cmd = std::string(NANOLOOP_BIN) + " " + args + " 2>" + errfile;
   CliRun r;
   FILE* p = popen(cmd.c_str(), "r");
@@ -48,7 +49,8 @@ constexpr double kK = 12.45, kW0 = 130.1, kZeta = 0.06, kDead = 1e-4, kMass = 1.
 
 std::string write_config() {
   // One file per test process: ctest runs the cases of this file in parallel.
-  const std::string path = ::testing::TempDir() + "nanoloop_autotune_fsm_" + std::to_string(getpid()) + ".yaml";
+  const std::string path =
+      ::testing::TempDir() + "nanoloop_autotune_fsm_" + std::to_string(getpid()) + ".yaml";
   std::ofstream(path) << R"(name: autotune-test
 loop:
   rate-hz: 20000
@@ -90,7 +92,8 @@ axes:
 // w0 s + w0^2) e^{-s T}, seen through the sampled loop's hold: a further T_s / 2 of delay.
 Complex true_plant(double w) {
   const Complex s(0, w);
-  return kK * kW0 / (kMass * s * s + 2 * kZeta * kW0 * s + kW0 * kW0) * std::exp(-s * (kDead + 0.5 / kRate));
+  return kK * kW0 / (kMass * s * s + 2 * kZeta * kW0 * s + kW0 * kW0) *
+         std::exp(-s * (kDead + 0.5 / kRate));
 }
 
 // The phase margin paper 000's rule aims at for this plant: C(s) = kp + ki/s + kd s/(s/wt + 1)
@@ -104,8 +107,9 @@ const char* kExcitation = "multisine:f-min=5,f-max=3000,lines=60,rms=0.1,periods
 
 TEST(Autotune, PidAlphaOnTheHeavierMirrorMeetsItsTargetPhaseMarginOnTheMeasurement) {
   const std::string cfg = write_config();
-  const CliRun r = run("autotune x --config " + cfg + " --method pid-alpha --fc-hz 400 --alpha 3 --excitation " +
-                       kExcitation + " --json");
+  const CliRun r =
+      run("autotune x --config " + cfg + " --method pid-alpha --fc-hz 400 --alpha 3 --excitation " +
+          kExcitation + " --json");
   ASSERT_EQ(r.code, 0) << r.err << r.out;
   const nlohmann::json j = nlohmann::json::parse(r.out);
   // The fit: +50 % mass scales w0 by 1/sqrt(1.5), zeta by 1/sqrt(1.5), K by 1/sqrt(1.5) (the
@@ -133,16 +137,19 @@ TEST(Autotune, PidAlphaOnTheHeavierMirrorMeetsItsTargetPhaseMarginOnTheMeasureme
 // with the gate's wording, no YAML printed.
 TEST(Autotune, RefusesADesignWhoseMeasuredMarginsAreBelowTheFloors) {
   const std::string cfg = write_config();
-  const CliRun r = run("autotune x --config " + cfg + " --method pid-alpha --fc-hz 1500 --alpha 1.2 --excitation " +
-                       kExcitation);
+  const CliRun r = run("autotune x --config " + cfg +
+                       " --method pid-alpha --fc-hz 1500 --alpha 1.2 --excitation " + kExcitation);
   EXPECT_EQ(r.code, 3) << r.err << r.out;
-  EXPECT_NE(r.err.find("refused: measured margins below the floors: phase margin"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("refused: measured margins below the floors: phase margin"),
+            std::string::npos)
+      << r.err;
   EXPECT_EQ(r.out.find("method: pid-alpha"), std::string::npos) << r.out;
 }
 
 TEST(Autotune, NamesWhatIsMissingOrWrong) {
   const std::string cfg = write_config();
-  CliRun r = run("autotune x --config " + cfg + " --method pid-alpha --alpha 3 --excitation " + kExcitation);
+  CliRun r = run("autotune x --config " + cfg + " --method pid-alpha --alpha 3 --excitation " +
+                 kExcitation);
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.err.find("--method pid-alpha needs --fc-hz"), std::string::npos) << r.err;
   r = run("autotune x --config " + cfg + " --method ppf --excitation " + kExcitation);

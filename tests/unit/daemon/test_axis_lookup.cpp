@@ -1,9 +1,9 @@
 // One axis lookup (Config::find_axis): the request handler, the --run script and
 // `nanoloop select --from-config` find an axis by name the same way, and the last reads the other
 // config with the same strict loader as nanoloopd.
-#include <unistd.h>
 #include <gtest/gtest.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <cstdlib>
 #include <fstream>
@@ -46,7 +46,8 @@ TEST(AxisLookup, SelectFromConfigReadsTheFileWithTheLoader) {
   const auto at = text.find("\nloop:");
   ASSERT_NE(at, std::string::npos);
   text.replace(at + 1, 5, "loopp:");  // a typo
-  const std::string path = ::testing::TempDir() + "nanoloop_axis_lookup_" + std::to_string(getpid()) + ".yaml";
+  const std::string path =
+      ::testing::TempDir() + "nanoloop_axis_lookup_" + std::to_string(getpid()) + ".yaml";
   std::ofstream(path) << text;
   const std::string log = path + ".out";
   const int status = std::system((std::string(NANOLOOP_BIN) + " select x --from-config " + path +

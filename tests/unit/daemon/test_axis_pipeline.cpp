@@ -1,17 +1,17 @@
 // The per-axis pipeline: set-points and trajectories are range- and slew-limited before the
 // controller sees them (issue 4, "Safety").
-#include "nanoloop/daemon/axis_pipeline.hpp"
-
 #include <gtest/gtest.h>
 
 #include "nanoloop/controllers/discrete.hpp"
+#include "nanoloop/daemon/axis_pipeline.hpp"
 
 namespace nanoloop::daemon {
 namespace {
 
 // A pure gain controller u = r - y keeps the arithmetic visible.
 AxisPipeline pipeline(double ref_min, double ref_max, double slew) {
-  const controllers::TwoDof unity = controllers::TwoDof::one_dof(controllers::TransferFunction::gain(1.0));
+  const controllers::TwoDof unity =
+      controllers::TwoDof::one_dof(controllers::TransferFunction::gain(1.0));
   return AxisPipeline(controllers::discretize(unity, 1e-4), AxisLimits{ref_min, ref_max, slew});
 }
 
@@ -31,7 +31,8 @@ TEST(AxisPipeline, ReferenceMovesAtTheSlewLimit) {
     const AxisSample s = p.step(0.0);
     EXPECT_NEAR(s.reference, 1e-3 * k, 1e-15) << k;
     EXPECT_TRUE(s.limited);
-    EXPECT_NEAR(s.output, s.reference, 1e-15);  // u = r - y with y = 0: the controller saw the limited r
+    EXPECT_NEAR(s.output, s.reference,
+                1e-15);  // u = r - y with y = 0: the controller saw the limited r
   }
   const AxisSample last = p.step(0.0);
   EXPECT_DOUBLE_EQ(last.reference, 0.0105);

@@ -1,7 +1,5 @@
 // The configuration file: one test per kind of mistake, each checking that the message says
 // where (file:line), which key, the value and what is allowed.
-#include "nanoloop/daemon/config.hpp"
-
 #include <fmt/format.h>
 #include <fmt/ranges.h>
 #include <gtest/gtest.h>
@@ -12,6 +10,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "nanoloop/daemon/config.hpp"
 #include "nanoloop/hal/registry.hpp"
 #include "support/fsm_test_config.hpp"
 
@@ -62,10 +61,15 @@ TEST(Config, SyntaxErrorNamesFileAndLine) {
 TEST(Config, UnknownKeyIsATypoWithTheAllowedKeys) {
   // A typo of a required key: reported as missing, with the unrecognised key beside it.
   const std::string m = error_of(replace(kGood, "      alpha: 3", "      alpah: 3"));
-  EXPECT_CONTAINS(m, "test.yaml:14: axes[0].controller: missing required key 'alpha' (not recognised here: 'alpah' at line 19)");
+  EXPECT_CONTAINS(m,
+                  "test.yaml:14: axes[0].controller: missing required key 'alpha' (not recognised "
+                  "here: 'alpah' at line 19)");
   // A typo of an optional key: reported as unknown, with the keys that are allowed.
-  const std::string n = error_of(replace(kGood, "      alpha: 3", "      alpha: 3\n      i-taming-hzz: 1"));
-  EXPECT_CONTAINS(n, "test.yaml:20: axes[0].controller.i-taming-hzz: unknown key 'i-taming-hzz' (allowed here:");
+  const std::string n =
+      error_of(replace(kGood, "      alpha: 3", "      alpha: 3\n      i-taming-hzz: 1"));
+  EXPECT_CONTAINS(
+      n,
+      "test.yaml:20: axes[0].controller.i-taming-hzz: unknown key 'i-taming-hzz' (allowed here:");
   EXPECT_CONTAINS(n, "i-taming-hz");
 }
 
@@ -95,12 +99,15 @@ TEST(Config, MissingRequiredKey) {
 
 TEST(Config, UnknownMethodListsTheMethods) {
   const std::string m = error_of(replace(kGood, "method: pid-alpha", "method: lqr"));
-  EXPECT_CONTAINS(m, "axes[0].controller.method: 'lqr' is not allowed (one of: pid-alpha, pi2d, damping-injection, ppf, pvpf)");
+  EXPECT_CONTAINS(m,
+                  "axes[0].controller.method: 'lqr' is not allowed (one of: pid-alpha, pi2d, "
+                  "damping-injection, ppf, pvpf)");
 }
 
 TEST(Config, ImpossibleDesignIsReportedAtTheController) {
   const std::string m = error_of(replace(kGood, "alpha: 3", "alpha: 0.8"));
-  EXPECT_CONTAINS(m, "test.yaml:14: axes[0].controller: pid-alpha design: alpha must be > 1 (got 0.8");
+  EXPECT_CONTAINS(m,
+                  "test.yaml:14: axes[0].controller: pid-alpha design: alpha must be > 1 (got 0.8");
 }
 
 TEST(Config, IntervalMustBeOrdered) {
@@ -126,8 +133,11 @@ TEST(Config, DuplicateAxisName) {
 TEST(Config, TwoAxesWritingOneActuatorAreRefused) {
   // y would write fsm.x.current after x every cycle: x never moves, y drives the wrong mirror axis.
   const std::string axis = kGood.substr(kGood.find("  - name: x"));
-  const std::string m = error_of(kGood + replace(replace(axis, "name: x", "name: y"), "fsm.x.angle", "fsm.y.angle"));
-  EXPECT_CONTAINS(m, "test.yaml:27: axes[1].actuator: 'fsm.x.current' is not allowed (axis 'x' at line 12 writes it already: one axis per actuator)");
+  const std::string m =
+      error_of(kGood + replace(replace(axis, "name: x", "name: y"), "fsm.x.angle", "fsm.y.angle"));
+  EXPECT_CONTAINS(m,
+                  "test.yaml:27: axes[1].actuator: 'fsm.x.current' is not allowed (axis 'x' at "
+                  "line 12 writes it already: one axis per actuator)");
 }
 
 TEST(Config, MoreAxesThanTheLoopRunsAreRefusedAtLoad) {
@@ -136,14 +146,16 @@ TEST(Config, MoreAxesThanTheLoopRunsAreRefusedAtLoad) {
   std::string text = kGood.substr(0, kGood.find("  - name: x"));
   const std::string axis = kGood.substr(kGood.find("  - name: x"));
   for (int i = 0; i < 9; ++i)
-    text += replace(replace(axis, "name: x", "name: a" + std::to_string(i)), "fsm.x.current", "fsm.x.current" + std::to_string(i));
+    text += replace(replace(axis, "name: x", "name: a" + std::to_string(i)), "fsm.x.current",
+                    "fsm.x.current" + std::to_string(i));
   const std::string m = error_of(text);
   EXPECT_CONTAINS(m, "test.yaml:10: axes: 9 axes are not allowed (at most 8 per daemon)");
 }
 
 std::string backend_error_of(const std::string& text) {
   const Config c = load_config_text(text, "test.yaml");
-  const auto backend = hal::BackendRegistry::with_builtin_backends().create(c.backend_type, c.backend_options, {c.period_s()});
+  const auto backend = hal::BackendRegistry::with_builtin_backends().create(
+      c.backend_type, c.backend_options, {c.period_s()});
   try {
     (void)check_backend(c, *backend);
   } catch (const ConfigError& e) {
@@ -156,7 +168,8 @@ std::string backend_option_error_of(const std::string& text) {
   const Config c = load_config_text(text, "test.yaml");
   try {
     try {
-      (void)hal::BackendRegistry::with_builtin_backends().create(c.backend_type, c.backend_options, {c.period_s()});
+      (void)hal::BackendRegistry::with_builtin_backends().create(c.backend_type, c.backend_options,
+                                                                 {c.period_s()});
     } catch (const hal::OptionError& e) {
       rethrow_option_error(c, e);
     }
@@ -167,12 +180,16 @@ std::string backend_option_error_of(const std::string& text) {
 }
 
 TEST(Config, ABackendOptionErrorIsAtItsLineAndListsTheAllowedKeys) {
-  EXPECT_EQ(backend_option_error_of(replace(kGood, "      - kind: fsm\n", "      - kind: fsm\n        omega: 130\n")),
-            "test.yaml:9: backend.options.plants[0].omega: unknown option \"omega\" (allowed here: current-limit-a, "
+  EXPECT_EQ(backend_option_error_of(
+                replace(kGood, "      - kind: fsm\n", "      - kind: fsm\n        omega: 130\n")),
+            "test.yaml:9: backend.options.plants[0].omega: unknown option \"omega\" (allowed here: "
+            "current-limit-a, "
             "delay-s, gain, kind, mass-factor, name, sensor, w0-rad-s, zeta)");
   // A config written before the keys became kebab-case: told the new name, at the line.
-  EXPECT_EQ(backend_option_error_of(replace(kGood, "      - kind: fsm\n", "      - kind: fsm\n        delay_s: 1.0e-4\n")),
-            "test.yaml:9: backend.options.plants[0].delay_s: \"delay_s\" is not allowed (it was renamed \"delay-s\": keys are "
+  EXPECT_EQ(backend_option_error_of(replace(kGood, "      - kind: fsm\n",
+                                            "      - kind: fsm\n        delay_s: 1.0e-4\n")),
+            "test.yaml:9: backend.options.plants[0].delay_s: \"delay_s\" is not allowed (it was "
+            "renamed \"delay-s\": keys are "
             "kebab-case like the rest of the configuration)");
 }
 
@@ -181,19 +198,25 @@ TEST(Config, AnOptionCheckedAsAWholeIsReportedAtItsFirstLine) {
   std::ifstream f(std::string(NANOLOOP_CONFIG_DIR) + "/piezo-pi2d.yaml");
   std::stringstream piezo;
   piezo << f.rdbuf();
-  const std::string text = replace(piezo.str(), "- [51.2, 99, 2.025e7]", "- [51.2, 99]");  // the plant's, first in the file
+  const std::string text = replace(piezo.str(), "- [51.2, 99, 2.025e7]",
+                                   "- [51.2, 99]");  // the plant's, first in the file
   const std::string before = text.substr(0, text.find("- [51.2, 99]"));
   const auto line = std::count(before.begin(), before.end(), '\n') + 1;
-  EXPECT_CONTAINS(backend_option_error_of(text), fmt::format("test.yaml:{}: backend.options.plants[0].modes[0]: is not allowed (a mode is "
-                                                             "[sigma2, a1, w2]: sigma2 in m/V", line));
+  EXPECT_CONTAINS(
+      backend_option_error_of(text),
+      fmt::format("test.yaml:{}: backend.options.plants[0].modes[0]: is not allowed (a mode is "
+                  "[sigma2, a1, w2]: sigma2 in m/V",
+                  line));
 }
 
 TEST(Config, ChannelsTheBackendDoesNotHaveAreConfigErrorsAtTheirLine) {
   // The simulated FSM has fsm.{x,y}.angle in, fsm.{x,y}.current out (sim_backend.hpp).
   EXPECT_EQ(backend_error_of(replace(kGood, "sensor: fsm.x.angle", "sensor: fsm.x.angel")),
-            "test.yaml:11: axes[0].sensor: 'fsm.x.angel' is not allowed (an input channel of the sim backend: fsm.x.angle, fsm.y.angle)");
+            "test.yaml:11: axes[0].sensor: 'fsm.x.angel' is not allowed (an input channel of the "
+            "sim backend: fsm.x.angle, fsm.y.angle)");
   EXPECT_EQ(backend_error_of(replace(kGood, "actuator: fsm.x.current", "actuator: fsm.x.angle")),
-            "test.yaml:12: axes[0].actuator: 'fsm.x.angle' is not allowed (an output channel of the sim backend: fsm.x.current, fsm.y.current)");
+            "test.yaml:12: axes[0].actuator: 'fsm.x.angle' is not allowed (an output channel of "
+            "the sim backend: fsm.x.current, fsm.y.current)");
   EXPECT_EQ(backend_error_of(kGood), "(no error)");
 }
 
@@ -203,22 +226,29 @@ TEST(Config, FollowingErrorAndOutputLimitsAreRequiredAndCannotBeSwitchedOff) {
   EXPECT_CONTAINS(error_of(replace(kGood, "      output: [-2, 2]\n", "")),
                   "test.yaml:21: axes[0].limits: missing required key 'output'");
   // 0 used to mean "off"; the width of [-0.02, 0.02] is the most that can mean anything.
-  EXPECT_CONTAINS(error_of(test::fsm_test_config({.following_error = "0"})),
-                  "test.yaml:23: axes[0].limits.following-error: 0 is not allowed (0 < following-error <= 0.04, the width of limits.reference; it cannot be switched off)");
-  EXPECT_CONTAINS(error_of(test::fsm_test_config({.following_error = "0.05"})),
-                  "axes[0].limits.following-error: 0.05 is not allowed (0 < following-error <= 0.04");
+  EXPECT_CONTAINS(
+      error_of(test::fsm_test_config({.following_error = "0"})),
+      "test.yaml:23: axes[0].limits.following-error: 0 is not allowed (0 < following-error <= "
+      "0.04, the width of limits.reference; it cannot be switched off)");
+  EXPECT_CONTAINS(
+      error_of(test::fsm_test_config({.following_error = "0.05"})),
+      "axes[0].limits.following-error: 0.05 is not allowed (0 < following-error <= 0.04");
 }
 
 TEST(Config, LimitsBeyondAnyLabSetupAreRefusedWithTheBound) {
   EXPECT_CONTAINS(error_of(test::fsm_test_config({.output = "[-1e308, 1e308]"})),
-                  "test.yaml:22: axes[0].limits.output: [-1e+308, 1e+308] is not allowed (min < max, both within +-1e+06)");
+                  "test.yaml:22: axes[0].limits.output: [-1e+308, 1e+308] is not allowed (min < "
+                  "max, both within +-1e+06)");
   EXPECT_CONTAINS(error_of(replace(kGood, "reference: [-0.02, 0.02]", "reference: [-1e308, 0.02]")),
-                  "test.yaml:21: axes[0].limits.reference: [-1e+308, 0.02] is not allowed (min < max, both within +-1e+06)");
+                  "test.yaml:21: axes[0].limits.reference: [-1e+308, 0.02] is not allowed (min < "
+                  "max, both within +-1e+06)");
   // 100 rad/s slew on the mirror is fine; one that crosses the 0.04 rad range in one 20 us cycle
   // (2000 rad/s) limits nothing.
   EXPECT_CONTAINS(error_of(test::fsm_test_config({.limits = "      slew: 1e308\n"})),
-                  "axes[0].limits.slew: 1e+308 is not allowed (> 0, at most 2000: the width of limits.reference per cycle");
-  EXPECT_NO_THROW((void)load_config_text(test::fsm_test_config({.limits = "      slew: 100\n"}), "test.yaml"));
+                  "axes[0].limits.slew: 1e+308 is not allowed (> 0, at most 2000: the width of "
+                  "limits.reference per cycle");
+  EXPECT_NO_THROW(
+      (void)load_config_text(test::fsm_test_config({.limits = "      slew: 100\n"}), "test.yaml"));
   EXPECT_CONTAINS(error_of(test::fsm_test_config({.limits = "      saturation-time: 1e9\n"})),
                   "axes[0].limits.saturation-time: '1e9' is not allowed (0 .. 60)");
   // 0.1 s of cycles at 50 kHz.
@@ -229,33 +259,41 @@ TEST(Config, LimitsBeyondAnyLabSetupAreRefusedWithTheBound) {
 TEST(Config, ReferenceWiderThanTheSimulatedPlantReachesIsAWarning) {
   const auto warnings_of = [](const std::string& text) {
     const Config c = load_config_text(text, "test.yaml");
-    const auto b = hal::BackendRegistry::with_builtin_backends().create(c.backend_type, c.backend_options, {c.period_s()});
+    const auto b = hal::BackendRegistry::with_builtin_backends().create(
+        c.backend_type, c.backend_options, {c.period_s()});
     return check_backend(c, *b);
   };
   EXPECT_TRUE(warnings_of(kGood).empty());
   // The simulated mirror's sensor is the OIM101's +-26.2 mrad (hal/fsm.hpp).
   const auto w = warnings_of(replace(kGood, "reference: [-0.02, 0.02]", "reference: [-0.2, 0.2]"));
   ASSERT_EQ(w.size(), 1u);
-  EXPECT_EQ(w[0], "test.yaml:21: axes[0].limits.reference: [-0.2, 0.2] is wider than fsm.x.angle can reach "
-                  "([-0.0262, 0.0262] rad in the simulated plant): set-points outside that cannot be followed");
+  EXPECT_EQ(
+      w[0],
+      "test.yaml:21: axes[0].limits.reference: [-0.2, 0.2] is wider than fsm.x.angle can reach "
+      "([-0.0262, 0.0262] rad in the simulated plant): set-points outside that cannot be followed");
   // The piezo stage: its 20 um stroke about the bias point, not the probe's +-50 um (paper 002
   // section 4, hal/piezo_stage.hpp).
   std::ifstream f(std::string(NANOLOOP_CONFIG_DIR) + "/piezo-pi2d.yaml");
   std::stringstream piezo;
   piezo << f.rdbuf();
   EXPECT_TRUE(warnings_of(piezo.str()).empty());
-  const auto p = warnings_of(replace(piezo.str(), "reference: [-10.0e-6, 10.0e-6]", "reference: [-20.0e-6, 20.0e-6]"));
+  const auto p = warnings_of(
+      replace(piezo.str(), "reference: [-10.0e-6, 10.0e-6]", "reference: [-20.0e-6, 20.0e-6]"));
   ASSERT_EQ(p.size(), 1u);
-  EXPECT_CONTAINS(p[0], "axes[0].limits.reference: [-2e-05, 2e-05] is wider than stage.x.position can reach ([-1e-05, 1e-05] m in the simulated plant)");
+  EXPECT_CONTAINS(p[0],
+                  "axes[0].limits.reference: [-2e-05, 2e-05] is wider than stage.x.position can "
+                  "reach ([-1e-05, 1e-05] m in the simulated plant)");
 }
 
 TEST(Config, TheDefaultSpinFitsTheRateAndAHybridWaitWithoutSpinIsASleep) {
   // 100 kHz: a 10 us period, shorter than the 20 us default spin (the timer refuses a spin
   // longer than its period, on the RT thread: the config has to get it right).
-  const Config fast = load_config_text(replace(kGood, "  rate-hz: 50000", "  rate-hz: 100000"), "test.yaml");
+  const Config fast =
+      load_config_text(replace(kGood, "  rate-hz: 50000", "  rate-hz: 100000"), "test.yaml");
   EXPECT_EQ(fast.realtime.wait, rt::WaitMode::hybrid);
   EXPECT_DOUBLE_EQ(fast.realtime.spin_us, 10.0);
-  const Config none = load_config_text(test::fsm_test_config({.realtime = "    wait: hybrid\n    spin-us: 0\n"}), "test.yaml");
+  const Config none = load_config_text(
+      test::fsm_test_config({.realtime = "    wait: hybrid\n    spin-us: 0\n"}), "test.yaml");
   EXPECT_EQ(none.realtime.wait, rt::WaitMode::sleep);
 }
 
@@ -282,18 +320,25 @@ TEST(ConfigReader, AFifoOrADirectorySaysWhatItIsInsteadOfBlocking) {
   const std::string fifo = ::testing::TempDir() + "nanoloop_config.fifo";
   ::unlink(fifo.c_str());
   ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
-  EXPECT_EQ(file_error_of(fifo), fifo + ": is a FIFO (named pipe), not allowed (a configuration is a regular file)");
+  EXPECT_EQ(file_error_of(fifo),
+            fifo + ": is a FIFO (named pipe), not allowed (a configuration is a regular file)");
   ::unlink(fifo.c_str());
   const std::string dir = ::testing::TempDir();
-  EXPECT_EQ(file_error_of(dir), dir + ": is a directory, not allowed (a configuration is a regular file)");
-  EXPECT_EQ(file_error_of("/dev/zero"), "/dev/zero: is a character device, not allowed (a configuration is a regular file)");
+  EXPECT_EQ(file_error_of(dir),
+            dir + ": is a directory, not allowed (a configuration is a regular file)");
+  EXPECT_EQ(file_error_of("/dev/zero"),
+            "/dev/zero: is a character device, not allowed (a configuration is a regular file)");
 }
 
 TEST(ConfigReader, AFileOverOneMebibyteIsRefusedBeforeParsing) {
-  const std::string path = ::testing::TempDir() + "nanoloop_big_" + std::to_string(getpid()) + ".yaml";
-  std::ofstream(path) << kGood << "# " << std::string(std::size_t{3} << 19, 'x') << "\n";  // 1.5 MiB comment
-  EXPECT_CONTAINS(file_error_of(path), path + ": 1.5 MiB is not allowed (a configuration of at most 1 MiB)");
-  EXPECT_CONTAINS(error_of(std::string((std::size_t{1} << 20) + 1, '#')), "test.yaml: 1048577 bytes is not allowed (a configuration of at most 1 MiB)");
+  const std::string path =
+      ::testing::TempDir() + "nanoloop_big_" + std::to_string(getpid()) + ".yaml";
+  std::ofstream(path) << kGood << "# " << std::string(std::size_t{3} << 19, 'x')
+                      << "\n";  // 1.5 MiB comment
+  EXPECT_CONTAINS(file_error_of(path),
+                  path + ": 1.5 MiB is not allowed (a configuration of at most 1 MiB)");
+  EXPECT_CONTAINS(error_of(std::string((std::size_t{1} << 20) + 1, '#')),
+                  "test.yaml: 1048577 bytes is not allowed (a configuration of at most 1 MiB)");
 }
 
 TEST(ConfigReader, AnAliasExpandingBeyondTheNodeBoundIsRefused) {
@@ -303,7 +348,8 @@ TEST(ConfigReader, AnAliasExpandingBeyondTheNodeBoundIsRefused) {
   std::string bomb = "    l0: &l0 [x, x, x, x, x, x, x, x, x, x]\n";
   for (int i = 1; i <= 5; ++i) {
     const std::string prev = "*l" + std::to_string(i - 1);
-    bomb += fmt::format("    l{}: &l{} [{}]\n", i, i, fmt::join(std::vector<std::string>(10, prev), ", "));
+    bomb += fmt::format("    l{}: &l{} [{}]\n", i, i,
+                        fmt::join(std::vector<std::string>(10, prev), ", "));
   }
   bomb += "    l6: [*l5, *l5]\n";
   const std::string m = error_of(replace(kGood, "    plants:\n", bomb + "    plants:\n"));
@@ -313,47 +359,62 @@ TEST(ConfigReader, AnAliasExpandingBeyondTheNodeBoundIsRefused) {
 
 TEST(ConfigReader, NestingKeysAndValuesAreBounded) {
   const std::string deep = std::string(40, '[') + std::string(40, ']');
-  EXPECT_CONTAINS(error_of(replace(kGood, "    plants:\n", "    deep: " + deep + "\n    plants:\n")),
-                  "backend.options.deep[0][0][0]");
-  EXPECT_CONTAINS(error_of(replace(kGood, "    plants:\n", "    deep: " + deep + "\n    plants:\n")),
-                  "nesting deeper than 32 levels is not allowed");
+  EXPECT_CONTAINS(
+      error_of(replace(kGood, "    plants:\n", "    deep: " + deep + "\n    plants:\n")),
+      "backend.options.deep[0][0][0]");
+  EXPECT_CONTAINS(
+      error_of(replace(kGood, "    plants:\n", "    deep: " + deep + "\n    plants:\n")),
+      "nesting deeper than 32 levels is not allowed");
   const std::string key(100, 'k');
-  EXPECT_CONTAINS(error_of(kGood + key + ": 1\n"), "test.yaml:25: a key of 100 characters is not allowed (at most 64)");
-  EXPECT_CONTAINS(error_of(replace(kGood, "sensor: fsm.x.angle", "sensor: " + std::string(5000, 's'))),
-                  "test.yaml:11: axes[0].sensor: a value of 5000 characters is not allowed (at most 4096)");
+  EXPECT_CONTAINS(error_of(kGood + key + ": 1\n"),
+                  "test.yaml:25: a key of 100 characters is not allowed (at most 64)");
+  EXPECT_CONTAINS(
+      error_of(replace(kGood, "sensor: fsm.x.angle", "sensor: " + std::string(5000, 's'))),
+      "test.yaml:11: axes[0].sensor: a value of 5000 characters is not allowed (at most 4096)");
 }
 
 TEST(ConfigReader, NamesAreRequiredShortAndPlain) {
-  EXPECT_CONTAINS(error_of(test::fsm_test_config({.name = ""})), "test.yaml:1: missing required key 'name'");
-  EXPECT_CONTAINS(error_of(test::fsm_test_config({.name = "fsm demo"})),
-                  "test.yaml:1: name: 'fsm demo' is not allowed (1 to 64 characters of A-Z a-z 0-9 _ - .)");
+  EXPECT_CONTAINS(error_of(test::fsm_test_config({.name = ""})),
+                  "test.yaml:1: missing required key 'name'");
+  EXPECT_CONTAINS(
+      error_of(test::fsm_test_config({.name = "fsm demo"})),
+      "test.yaml:1: name: 'fsm demo' is not allowed (1 to 64 characters of A-Z a-z 0-9 _ - .)");
   EXPECT_CONTAINS(error_of(test::fsm_test_config({.name = std::string(100, 'n')})),
-                  "test.yaml:1: name: 'nnnnnnnnnnnnnnnn... (100 characters)' is not allowed (1 to 64 characters of A-Z a-z 0-9 _ - .)");
+                  "test.yaml:1: name: 'nnnnnnnnnnnnnnnn... (100 characters)' is not allowed (1 to "
+                  "64 characters of A-Z a-z 0-9 _ - .)");
   EXPECT_CONTAINS(error_of(test::fsm_test_config({.name = std::string(100000, 'n')})),
                   "test.yaml:1: name: a value of 100000 characters is not allowed (at most 4096)");
-  EXPECT_EQ(load_config_text(test::fsm_test_config({.name = "lab-2.fsm_A"}), "test.yaml").name, "lab-2.fsm_A");
-  EXPECT_CONTAINS(error_of(replace(kGood, "  - name: x", "  - name: x:1")),
-                  "test.yaml:10: axes[0].name: 'x:1' is not allowed (1 to 64 characters of A-Z a-z 0-9 _ - .)");
+  EXPECT_EQ(load_config_text(test::fsm_test_config({.name = "lab-2.fsm_A"}), "test.yaml").name,
+            "lab-2.fsm_A");
+  EXPECT_CONTAINS(
+      error_of(replace(kGood, "  - name: x", "  - name: x:1")),
+      "test.yaml:10: axes[0].name: 'x:1' is not allowed (1 to 64 characters of A-Z a-z 0-9 _ - .)");
   EXPECT_CONTAINS(error_of(replace(kGood, "  - name: x", "  - name: all")),
-                  "test.yaml:10: axes[0].name: 'all' is not allowed (it means every axis in commands: `arm all`)");
+                  "test.yaml:10: axes[0].name: 'all' is not allowed (it means every axis in "
+                  "commands: `arm all`)");
 }
 
 TEST(ConfigReader, ADuplicateKeyIsRefusedNotSilentlyDropped) {
   // yaml-cpp keeps both; a lookup finds the first, so 'alpha: 4' would be ignored.
   EXPECT_CONTAINS(error_of(replace(kGood, "      alpha: 3\n", "      alpha: 3\n      alpha: 4\n")),
-                  "test.yaml:20: axes[0].controller.alpha: 'alpha' is not allowed twice in one map (also at line 19)");
+                  "test.yaml:20: axes[0].controller.alpha: 'alpha' is not allowed twice in one map "
+                  "(also at line 19)");
 }
 
 TEST(ConfigReader, OneDocumentPlainKeysAndYamlErrorsWithFileAndLine) {
   EXPECT_CONTAINS(error_of(kGood + "---\nname: other\n"),
-                  "test.yaml:26: a second YAML document is not allowed (one configuration per text; no '---' after the first)");
+                  "test.yaml:26: a second YAML document is not allowed (one configuration per "
+                  "text; no '---' after the first)");
   // A list as a key made yaml-cpp's own "bad conversion" escape without file or line.
-  EXPECT_CONTAINS(error_of(kGood + "? [a, b]\n: 1\n"), "test.yaml:25: a key is a plain name, not a list or a map");
-  EXPECT_CONTAINS(error_of(replace(kGood, "  rate-hz: 50000", "  rate-hz: \"\\q\"")), "test.yaml:3: YAML syntax error: ");
+  EXPECT_CONTAINS(error_of(kGood + "? [a, b]\n: 1\n"),
+                  "test.yaml:25: a key is a plain name, not a list or a map");
+  EXPECT_CONTAINS(error_of(replace(kGood, "  rate-hz: 50000", "  rate-hz: \"\\q\"")),
+                  "test.yaml:3: YAML syntax error: ");
 }
 
 TEST(Config, ShippedConfigsLoad) {
-  for (const char* f : {"fsm-pid-alpha.yaml", "piezo-pi2d.yaml", "piezo-pvpf.yaml", "mass-damping-injection.yaml"}) {
+  for (const char* f : {"fsm-pid-alpha.yaml", "piezo-pi2d.yaml", "piezo-pvpf.yaml",
+                        "mass-damping-injection.yaml"}) {
     EXPECT_NO_THROW((void)load_config(std::string(NANOLOOP_CONFIG_DIR) + "/" + f)) << f;
   }
 }
@@ -376,19 +437,22 @@ std::string controller_error_of(const std::string& yaml) {
 
 TEST(ControllerText, AMissingKeyHintsOnlyAtKeysSpelledLikeIt) {
   // 'delay' is a pvpf key not read yet when 'modes' is found missing: no hint.
-  EXPECT_EQ(controller_error_of("method: pvpf\ndelay: 1e-4\n"), "select x:1: missing required key 'modes'");
+  EXPECT_EQ(controller_error_of("method: pvpf\ndelay: 1e-4\n"),
+            "select x:1: missing required key 'modes'");
   // 'mdoes' is the typo the hint is for.
   EXPECT_EQ(controller_error_of("method: pvpf\nmdoes: [[51.2, 99, 2.025e7]]\n"),
             "select x:1: missing required key 'modes' (not recognised here: 'mdoes' at line 2)");
 }
 
 TEST(ControllerText, IsValidatedAndDesignedLikeAConfigsController) {
-  const ControllerSpec s =
-      read_controller_text("method: damping-injection\nmass: 1.5\nzeta: 1\nA: 15\nvmax: 2\nemax: 0.1\n", "select x");
+  const ControllerSpec s = read_controller_text(
+      "method: damping-injection\nmass: 1.5\nzeta: 1\nA: 15\nvmax: 2\nemax: 0.1\n", "select x");
   EXPECT_EQ(s.method(), "damping-injection");
-  EXPECT_CONTAINS(controller_error_of("method: damping-injection\nmass: -1\nzeta: 1\nA: 15\nvmax: 2\nemax: 0.1\n"),
+  EXPECT_CONTAINS(controller_error_of(
+                      "method: damping-injection\nmass: -1\nzeta: 1\nA: 15\nvmax: 2\nemax: 0.1\n"),
                   "select x:2: mass");
-  EXPECT_CONTAINS(controller_error_of("method: pid-alpha\n"), "select x:1: missing required key 'plant-gain'");
+  EXPECT_CONTAINS(controller_error_of("method: pid-alpha\n"),
+                  "select x:1: missing required key 'plant-gain'");
   EXPECT_CONTAINS(controller_error_of("[1, 2]"), "a controller is a mapping");
 }
 

@@ -29,10 +29,12 @@ TEST(ControllerParams, TuneKeysAreTheConfigKeysOfEachMethod) {
 // The required keys of each method with the papers' values (README "nanoloop design" examples).
 std::string required_yaml(std::string_view method) {
   const std::string modes = "modes: [[1.024e7, 99, 2.025e7]]\n";
-  if (method == "pid-alpha") return "plant-gain: 12.45\nplant-w0: 130.1\nplant-zeta: 0.06\nfc-hz: 400\nalpha: 3\n";
+  if (method == "pid-alpha")
+    return "plant-gain: 12.45\nplant-w0: 130.1\nplant-zeta: 0.06\nfc-hz: 400\nalpha: 3\n";
   if (method == "pi2d") return modes;
   if (method == "damping-injection") return "mass: 1.5\nzeta: 1\nA: 15\nvmax: 2\nemax: 0.1\n";
-  if (method == "ppf") return modes + "ct-gain: 973.2\ncd-n0: 3.689e7\ncd-d1: 1.062e4\ncd-d0: 3.977e7\n";
+  if (method == "ppf")
+    return modes + "ct-gain: 973.2\ncd-n0: 3.689e7\ncd-d1: 1.062e4\ncd-d0: 3.977e7\n";
   return modes + "ct-gain: 1771\ncd-n1: -9450\ncd-n0: 7.123e7\ncd-d1: 1.298e4\ncd-d0: 9.687e7\n";
 }
 
@@ -45,15 +47,18 @@ TEST(ControllerParams, TheConfigFileTakesExactlyTheTableKeys) {
     for (const ControllerParam& p : m.params) keys.emplace(p.key);
     allowed.clear();
     for (const std::string& k : keys) allowed += (allowed.empty() ? "" : ", ") + k;
-    const std::string yaml = "method: " + std::string(m.name) + "\n" + required_yaml(m.name) + "kp: 1\n";
+    const std::string yaml =
+        "method: " + std::string(m.name) + "\n" + required_yaml(m.name) + "kp: 1\n";
     try {
       (void)read_controller_text(yaml, "t.yaml");
       ADD_FAILURE() << m.name << ": kp accepted";
     } catch (const ConfigError& e) {
-      EXPECT_NE(std::string(e.what()).find("unknown key 'kp' (allowed here: " + allowed + ")"), std::string::npos)
+      EXPECT_NE(std::string(e.what()).find("unknown key 'kp' (allowed here: " + allowed + ")"),
+                std::string::npos)
           << e.what();
     }
-    EXPECT_NO_THROW((void)read_controller_text("method: " + std::string(m.name) + "\n" + required_yaml(m.name), "t.yaml"))
+    EXPECT_NO_THROW((void)read_controller_text(
+        "method: " + std::string(m.name) + "\n" + required_yaml(m.name), "t.yaml"))
         << m.name;
   }
 }
@@ -83,13 +88,16 @@ TEST(ControllerParams, DesignFlagsAreTheTableRows) {
 // options (hal test_parse): 1, yes and on are refused everywhere.
 TEST(ControllerParams, AFlagIsTrueOrFalse) {
   const std::string pi2d = "method: pi2d\n" + required_yaml("pi2d");
-  EXPECT_TRUE(std::get<controllers::Pi2dSpec>(read_controller_text(pi2d + "ignore-delay: true\n", "t.yaml").spec).ignore_delay);
+  EXPECT_TRUE(std::get<controllers::Pi2dSpec>(
+                  read_controller_text(pi2d + "ignore-delay: true\n", "t.yaml").spec)
+                  .ignore_delay);
   for (const char* v : {"1", "yes", "on"}) {
     try {
       (void)read_controller_text(pi2d + "ignore-delay: " + v + "\n", "t.yaml");
       ADD_FAILURE() << v << " accepted";
     } catch (const ConfigError& e) {
-      EXPECT_NE(std::string(e.what()).find(std::string("ignore-delay: '") + v + "' is not allowed (true or false)"),
+      EXPECT_NE(std::string(e.what()).find(std::string("ignore-delay: '") + v +
+                                           "' is not allowed (true or false)"),
                 std::string::npos)
           << e.what();
     }
@@ -100,7 +108,8 @@ TEST(ControllerParams, AFlagIsTrueOrFalse) {
 TEST(ControllerParams, ConstraintsComeFromTheTable) {
   for (const ControllerMethod& m : controller_methods())
     for (const ControllerParam& p : m.params) {
-      if (p.kind != ParamKind::kNumber || p.constraint != Constraint::kPositive || !p.required) continue;
+      if (p.kind != ParamKind::kNumber || p.constraint != Constraint::kPositive || !p.required)
+        continue;
       std::string yaml = "method: " + std::string(m.name) + "\n" + required_yaml(m.name);
       const std::string key = std::string(p.key) + ": ";
       const auto at = yaml.find(key);
@@ -110,7 +119,8 @@ TEST(ControllerParams, ConstraintsComeFromTheTable) {
         (void)read_controller_text(yaml, "t.yaml");
         ADD_FAILURE() << m.name << " " << p.key << ": 0 accepted";
       } catch (const ConfigError& e) {
-        EXPECT_NE(std::string(e.what()).find(std::string(p.key) + ": '0' is not allowed (> 0)"), std::string::npos)
+        EXPECT_NE(std::string(e.what()).find(std::string(p.key) + ": '0' is not allowed (> 0)"),
+                  std::string::npos)
             << e.what();
       }
     }

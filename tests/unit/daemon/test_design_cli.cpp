@@ -5,11 +5,11 @@
 
 #include <array>
 #include <cmath>
-#include <vector>
 #include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <vector>
 
 namespace {
 
@@ -44,18 +44,23 @@ std::string fmt_pm(double pm_deg) {
   return b;
 }
 
-const char* kFsm = "design pid-alpha --plant-gain 12.45 --plant-w0 130.1 --plant-zeta 0.06 --fc-hz 400";
+const char* kFsm =
+    "design pid-alpha --plant-gain 12.45 --plant-w0 130.1 --plant-zeta 0.06 --fc-hz 400";
 const char* kG4 =
-    "--mode 1.024e7,99,2.025e7 --mode 1e4,7.76,6.026e7 --mode 62500,13.01,6.61e7 --mode 122500,15.86,9.83e7";
+    "--mode 1.024e7,99,2.025e7 --mode 1e4,7.76,6.026e7 --mode 62500,13.01,6.61e7 --mode "
+    "122500,15.86,9.83e7";
 
 TEST(DesignCli, PidAlphaJsonCarriesTheContractKeysWithPaperValues) {
   const nlohmann::json j = run_json(std::string(kFsm) + " --alpha 3");
-  for (const char* group : {"gains", "corners", "loop", "closed_loop", "step"}) ASSERT_TRUE(j.contains(group)) << group;
+  for (const char* group : {"gains", "corners", "loop", "closed_loop", "step"})
+    ASSERT_TRUE(j.contains(group)) << group;
   for (const char* k : {"kp", "ki", "kd"}) EXPECT_TRUE(j["gains"][k].is_number()) << k;
-  for (const char* k : {"wi_rad_s", "wd_rad_s", "wt_rad_s"}) EXPECT_TRUE(j["corners"][k].is_number()) << k;
+  for (const char* k : {"wi_rad_s", "wd_rad_s", "wt_rad_s"})
+    EXPECT_TRUE(j["corners"][k].is_number()) << k;
   for (const char* k : {"crossover_hz", "phase_margin_deg", "lower_gain_margin_db"})
     EXPECT_TRUE(j["loop"][k].is_number()) << k;
-  EXPECT_TRUE(j["loop"]["upper_gain_margin_db"].is_null());  // no dead time: no phase crossing above fc
+  EXPECT_TRUE(
+      j["loop"]["upper_gain_margin_db"].is_null());  // no dead time: no phase crossing above fc
   for (const char* k : {"bandwidth_hz", "band_edge_3db_hz", "peak_T_db", "peak_S_db"})
     EXPECT_TRUE(j["closed_loop"][k].is_number()) << k;
   // eq (4): kp = 1/(alpha |G(j wc)|), |G(j wc)| = K w0 / |w0^2 - wc^2 + 2 j zeta w0 wc|.
@@ -63,14 +68,15 @@ TEST(DesignCli, PidAlphaJsonCarriesTheContractKeysWithPaperValues) {
   const double g = 12.45 * w0 / std::hypot(w0 * w0 - wc * wc, 2 * 0.06 * w0 * wc);
   EXPECT_NEAR(j["gains"]["kp"].get<double>(), 1 / (3 * g), 1e-9 / g);
   EXPECT_NEAR(j["corners"]["wd_rad_s"].get<double>(), wc / 3, 1e-9);
-  EXPECT_NEAR(j["loop"]["phase_margin_deg"].get<double>(), 53.9, 0.2);       // Table I
-  EXPECT_NEAR(j["loop"]["lower_gain_margin_db"].get<double>(), 20.5, 0.5);   // Table I
-  EXPECT_NEAR(j["closed_loop"]["bandwidth_hz"].get<double>(), 706, 2);       // section II-C
-  EXPECT_NEAR(j["step"]["overshoot_pct"].get<double>(), 25, 3);              // section II-D
+  EXPECT_NEAR(j["loop"]["phase_margin_deg"].get<double>(), 53.9, 0.2);      // Table I
+  EXPECT_NEAR(j["loop"]["lower_gain_margin_db"].get<double>(), 20.5, 0.5);  // Table I
+  EXPECT_NEAR(j["closed_loop"]["bandwidth_hz"].get<double>(), 706, 2);      // section II-C
+  EXPECT_NEAR(j["step"]["overshoot_pct"].get<double>(), 25, 3);             // section II-D
 }
 
 TEST(DesignCli, Pi2dWithDelayPrintsEquations20And21) {
-  const nlohmann::json j = run_json(std::string("design pi2d ") + kG4 + " --delay 105e-6 --radius-ratio 0.8");
+  const nlohmann::json j =
+      run_json(std::string("design pi2d ") + kG4 + " --delay 105e-6 --radius-ratio 0.8");
   const nlohmann::json& c = j["coefficients"];
   EXPECT_NEAR(c["N11"].get<double>(), 2480, 0.5);
   EXPECT_NEAR(c["N10"].get<double>(), 2.41e6, 0.005e6);
@@ -79,7 +85,8 @@ TEST(DesignCli, Pi2dWithDelayPrintsEquations20And21) {
 }
 
 TEST(DesignCli, DampingInjectionPrintsSectionVValues) {
-  const nlohmann::json j = run_json("design damping-injection --mass 1.5 --zeta 1 --A 15 --vmax 2 --emax 0.1");
+  const nlohmann::json j =
+      run_json("design damping-injection --mass 1.5 --zeta 1 --A 15 --vmax 2 --emax 0.1");
   const nlohmann::json& c = j["coefficients"];
   EXPECT_NEAR(c["wm_rad_s"].get<double>(), 93.3, 0.05);
   EXPECT_NEAR(c["kc"].get<double>(), 2400, 0.5);
@@ -89,11 +96,13 @@ TEST(DesignCli, DampingInjectionPrintsSectionVValues) {
 }
 
 TEST(DesignCli, PpfAndPvpfReRunTable2) {
-  const nlohmann::json p = run_json(std::string("design ppf ") + kG4 +
-                                    " --delay 105e-6 --ct-gain 973.2 --cd-n0 3.689e7 --cd-d1 1.062e4 --cd-d0 3.977e7");
+  const nlohmann::json p =
+      run_json(std::string("design ppf ") + kG4 +
+               " --delay 105e-6 --ct-gain 973.2 --cd-n0 3.689e7 --cd-d1 1.062e4 --cd-d0 3.977e7");
   EXPECT_NEAR(p["closed_loop"]["band_edge_3db_hz"].get<double>(), 246.6, 2.466);
   const nlohmann::json v = run_json(std::string("design pvpf ") + kG4 +
-                                    " --delay 105e-6 --ct-gain 1771 --cd-n1 -9450 --cd-n0 7.123e7 --cd-d1 1.298e4 --cd-d0 9.687e7");
+                                    " --delay 105e-6 --ct-gain 1771 --cd-n1 -9450 --cd-n0 7.123e7 "
+                                    "--cd-d1 1.298e4 --cd-d0 9.687e7");
   EXPECT_NEAR(v["closed_loop"]["band_edge_3db_hz"].get<double>(), 712.2, 7.122);
 }
 
@@ -121,9 +130,10 @@ TEST(DesignCli, ImpossibleDesignsExitNonZeroNamingTheProblem) {
 // (stdout) and exit 3. 3 kHz with 100 us of dead time is 108 deg of lag against PID-alpha's 53 deg
 // of lead: unstable continuous and sampled (at 20 kHz) alike.
 TEST(DesignCli, UnstableJsonIsPrintedWholeThenExitsThree) {
-  const std::string cmd = std::string(NANOLOOP_BIN) +
-                          " design pid-alpha --plant-gain 12.45 --plant-w0 130.1 --plant-zeta 0.06 --delay 1e-4"
-                          " --alpha 3 --fc-hz 3000 --rate-hz 20000 --json 2>/dev/null";
+  const std::string cmd =
+      std::string(NANOLOOP_BIN) +
+      " design pid-alpha --plant-gain 12.45 --plant-w0 130.1 --plant-zeta 0.06 --delay 1e-4"
+      " --alpha 3 --fc-hz 3000 --rate-hz 20000 --json 2>/dev/null";
   FILE* p = popen(cmd.c_str(), "r");
   ASSERT_NE(p, nullptr);
   std::string out;
@@ -171,7 +181,6 @@ TEST(DesignCli, PlotIsAnSvgDocument) {
   EXPECT_NE(bad.out.find("/nonexistent-dir/x.svg"), std::string::npos) << bad.out;
 }
 
-
 // The text summary of the papers' cases: numbers formatted for a reader (no "-0.00", no
 // "nan ms", a space after every group name), the signed phase margin of a loop with several
 // crossovers shown as a margin with its side, the continuous step model said to be one.
@@ -180,18 +189,23 @@ TEST(DesignCli, SummaryFormatsItsNumbersAndSaysWhatTheyAre) {
       std::string(kFsm) + " --alpha 3 --delay 1e-4 --i-taming-hz 1",
       std::string("design pi2d ") + kG4 + " --delay 105e-6 --radius-ratio 0.85",
       "design damping-injection --mass 1.5 --zeta 1 --A 15 --vmax 2 --emax 0.1",
-      std::string("design ppf ") + kG4 + " --delay 105e-6 --ct-gain 973.2 --cd-n0 3.689e7 --cd-d1 1.062e4 --cd-d0 3.977e7",
+      std::string("design ppf ") + kG4 +
+          " --delay 105e-6 --ct-gain 973.2 --cd-n0 3.689e7 --cd-d1 1.062e4 --cd-d0 3.977e7",
       std::string("design pvpf ") + kG4 +
-          " --delay 105e-6 --ct-gain 1771 --cd-n1 -9450 --cd-n0 7.123e7 --cd-d1 1.298e4 --cd-d0 9.687e7"};
+          " --delay 105e-6 --ct-gain 1771 --cd-n1 -9450 --cd-n0 7.123e7 --cd-d1 1.298e4 --cd-d0 "
+          "9.687e7"};
   for (const std::string& c : cases) {
     const CliRun r = run(c);
     ASSERT_EQ(r.code, 0) << c << "\n" << r.out;
     EXPECT_EQ(r.out.find("-0.00"), std::string::npos) << r.out;
     std::string text = r.out;  // without the tool's own name, which starts with "nan"
-    for (auto at = text.find("nanoloop"); at != std::string::npos; at = text.find("nanoloop")) text.erase(at, 8);
+    for (auto at = text.find("nanoloop"); at != std::string::npos; at = text.find("nanoloop"))
+      text.erase(at, 8);
     EXPECT_EQ(text.find("nan"), std::string::npos) << r.out;
     EXPECT_EQ(r.out.find("never ms"), std::string::npos) << r.out;
-    EXPECT_NE(r.out.find("(continuous model. `nanoloop simulate` runs the sampled loop"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("(continuous model. `nanoloop simulate` runs the sampled loop"),
+              std::string::npos)
+        << r.out;
     const nlohmann::json j = run_json(c);
     const double pm = j["loop"]["phase_margin_deg"].get<double>();
     EXPECT_EQ(r.out.find("phase margin -"), std::string::npos) << r.out;
@@ -227,71 +241,102 @@ nlohmann::json without_source(nlohmann::json j) {
 
 // A model file holding the papers' plants gives exactly the design from the papers' flags.
 TEST(DesignCli, FromModelGivesTheDesignOfThePapersFlags) {
-  const std::string so = write_model("nanoloop_fsm_model.json",
-                                     {{"kind", "second-order"}, {"plant-gain", 12.45}, {"plant-w0", 130.1},
-                                      {"plant-zeta", 0.06}, {"delay", 1e-4}, {"rate_hz", 20000}});
-  const nlohmann::json fsm = run_json("design pid-alpha --from-model " + so + " --fc-hz 400 --alpha 3");
+  const std::string so = write_model("nanoloop_fsm_model.json", {{"kind", "second-order"},
+                                                                 {"plant-gain", 12.45},
+                                                                 {"plant-w0", 130.1},
+                                                                 {"plant-zeta", 0.06},
+                                                                 {"delay", 1e-4},
+                                                                 {"rate_hz", 20000}});
+  const nlohmann::json fsm =
+      run_json("design pid-alpha --from-model " + so + " --fc-hz 400 --alpha 3");
   EXPECT_EQ(fsm["from_model"].get<std::string>(), so);
   EXPECT_EQ(without_source(fsm), run_json(std::string(kFsm) + " --delay 1e-4 --alpha 3"));
   EXPECT_NEAR(fsm["plant"]["K"].get<double>(), 12.45, 0.0);
 
   const nlohmann::json g4 = {{"kind", "modal"},
-                             {"modes", {{1.024e7, 99, 2.025e7}, {1e4, 7.76, 6.026e7}, {62500, 13.01, 6.61e7},
-                                        {122500, 15.86, 9.83e7}}},
+                             {"modes",
+                              {{1.024e7, 99, 2.025e7},
+                               {1e4, 7.76, 6.026e7},
+                               {62500, 13.01, 6.61e7},
+                               {122500, 15.86, 9.83e7}}},
                              {"delay", 105e-6}};
   const std::string modal = write_model("nanoloop_g4_model.json", g4);
   const nlohmann::json pi2d = run_json("design pi2d --from-model " + modal + " --radius-ratio 0.8");
-  EXPECT_EQ(without_source(pi2d), run_json(std::string("design pi2d ") + kG4 + " --delay 105e-6 --radius-ratio 0.8"));
+  EXPECT_EQ(without_source(pi2d),
+            run_json(std::string("design pi2d ") + kG4 + " --delay 105e-6 --radius-ratio 0.8"));
   EXPECT_NEAR(pi2d["coefficients"]["N11"].get<double>(), 2480, 0.5);  // paper 002 eq (20)
   const std::string ppf = " --ct-gain 973.2 --cd-n0 3.689e7 --cd-d1 1.062e4 --cd-d0 3.977e7";
   EXPECT_EQ(without_source(run_json("design ppf --from-model " + modal + ppf)),
             run_json(std::string("design ppf ") + kG4 + " --delay 105e-6" + ppf));
-  const std::string pvpf = " --ct-gain 1771 --cd-n1 -9450 --cd-n0 7.123e7 --cd-d1 1.298e4 --cd-d0 9.687e7";
+  const std::string pvpf =
+      " --ct-gain 1771 --cd-n1 -9450 --cd-n0 7.123e7 --cd-d1 1.298e4 --cd-d0 9.687e7";
   EXPECT_EQ(without_source(run_json("design pvpf --from-model " + modal + pvpf)),
             run_json(std::string("design pvpf ") + kG4 + " --delay 105e-6" + pvpf));
 
-  const std::string mass = write_model("nanoloop_mass_model.json", {{"kind", "mass"}, {"mass", 1.5}, {"delay", 5e-5}});
+  const std::string mass =
+      write_model("nanoloop_mass_model.json", {{"kind", "mass"}, {"mass", 1.5}, {"delay", 5e-5}});
   const std::string di = " --zeta 1 --A 15 --vmax 2 --emax 0.1";
   const nlohmann::json dij = run_json("design damping-injection --from-model " + mass + di);
   EXPECT_EQ(without_source(dij), run_json("design damping-injection --mass 1.5" + di));
-  EXPECT_EQ(dij["model_delay_unused_s"].get<double>(), 5e-5);  // the rule has no delay: said, not used
+  EXPECT_EQ(dij["model_delay_unused_s"].get<double>(),
+            5e-5);  // the rule has no delay: said, not used
 }
 
 TEST(DesignCli, FromModelRefusesAWrongKindAMissingOrNonFiniteField) {
   const std::string modal =
-      write_model("nanoloop_modal1.json", {{"kind", "modal"}, {"modes", {{1.024e7, 99, 2.025e7}}}, {"delay", 1e-4}});
+      write_model("nanoloop_modal1.json",
+                  {{"kind", "modal"}, {"modes", {{1.024e7, 99, 2.025e7}}}, {"delay", 1e-4}});
   CliRun r = run("design pid-alpha --from-model " + modal + " --fc-hz 400 --alpha 3");
   EXPECT_EQ(r.code, 2);
-  EXPECT_NE(r.out.find("the model is of kind 'modal', but pid-alpha designs from a 'second-order' model"),
-            std::string::npos) << r.out;
-  const std::string so = write_model("nanoloop_so1.json", {{"kind", "second-order"}, {"plant-gain", 12.45},
-                                                            {"plant-w0", 130.1}, {"plant-zeta", 0.06}, {"delay", 0}});
+  EXPECT_NE(
+      r.out.find("the model is of kind 'modal', but pid-alpha designs from a 'second-order' model"),
+      std::string::npos)
+      << r.out;
+  const std::string so = write_model("nanoloop_so1.json", {{"kind", "second-order"},
+                                                           {"plant-gain", 12.45},
+                                                           {"plant-w0", 130.1},
+                                                           {"plant-zeta", 0.06},
+                                                           {"delay", 0}});
   r = run("design pi2d --from-model " + so);
   EXPECT_EQ(r.code, 2);
-  EXPECT_NE(r.out.find("the model is of kind 'second-order', but pi2d designs from a 'modal' model"), std::string::npos)
+  EXPECT_NE(
+      r.out.find("the model is of kind 'second-order', but pi2d designs from a 'modal' model"),
+      std::string::npos)
       << r.out;
   r = run("design damping-injection --from-model " + so + " --zeta 1 --A 15 --vmax 2 --emax 0.1");
   EXPECT_EQ(r.code, 2);
-  EXPECT_NE(r.out.find("damping-injection designs from a 'mass' model"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("damping-injection designs from a 'mass' model"), std::string::npos)
+      << r.out;
 
-  const std::string missing = write_model("nanoloop_so2.json", {{"kind", "second-order"}, {"plant-gain", 12.45},
-                                                                 {"plant-w0", 130.1}, {"delay", 0}});
+  const std::string missing = write_model(
+      "nanoloop_so2.json",
+      {{"kind", "second-order"}, {"plant-gain", 12.45}, {"plant-w0", 130.1}, {"delay", 0}});
   r = run("design pid-alpha --from-model " + missing + " --fc-hz 400 --alpha 3");
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.out.find(missing + ": plant-zeta: missing"), std::string::npos) << r.out;
-  const std::string nonfinite = write_model("nanoloop_so3.json", {{"kind", "second-order"}, {"plant-gain", 12.45},
-                                                                   {"plant-w0", nullptr}, {"plant-zeta", 0.06}, {"delay", 0}});
+  const std::string nonfinite = write_model("nanoloop_so3.json", {{"kind", "second-order"},
+                                                                  {"plant-gain", 12.45},
+                                                                  {"plant-w0", nullptr},
+                                                                  {"plant-zeta", 0.06},
+                                                                  {"delay", 0}});
   r = run("design pid-alpha --from-model " + nonfinite + " --fc-hz 400 --alpha 3");
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.out.find(nonfinite + ": plant-w0: null is not a number"), std::string::npos) << r.out;
-  const std::string badmode = write_model("nanoloop_modal2.json", {{"kind", "modal"}, {"modes", {{1.0, 2.0}}}, {"delay", 0}});
+  const std::string badmode = write_model(
+      "nanoloop_modal2.json", {{"kind", "modal"}, {"modes", {{1.0, 2.0}}}, {"delay", 0}});
   r = run("design pi2d --from-model " + badmode);
   EXPECT_EQ(r.code, 2);
-  EXPECT_NE(r.out.find(badmode + ": modes[0]: [1.0,2.0] is not [sigma2, a1, w2]"), std::string::npos) << r.out;
-  const std::string kind = write_model("nanoloop_kind.json", {{"kind", "fourth-order"}, {"delay", 0}});
+  EXPECT_NE(r.out.find(badmode + ": modes[0]: [1.0,2.0] is not [sigma2, a1, w2]"),
+            std::string::npos)
+      << r.out;
+  const std::string kind =
+      write_model("nanoloop_kind.json", {{"kind", "fourth-order"}, {"delay", 0}});
   r = run("design pid-alpha --from-model " + kind + " --fc-hz 400 --alpha 3");
   EXPECT_EQ(r.code, 2);
-  EXPECT_NE(r.out.find("kind: \"fourth-order\" is not one of \"second-order\", \"modal\", \"mass\""), std::string::npos) << r.out;
+  EXPECT_NE(
+      r.out.find("kind: \"fourth-order\" is not one of \"second-order\", \"modal\", \"mass\""),
+      std::string::npos)
+      << r.out;
   r = run("design pid-alpha --from-model /nonexistent/m.json --fc-hz 400 --alpha 3");
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.out.find("cannot read /nonexistent/m.json"), std::string::npos) << r.out;
@@ -302,5 +347,6 @@ TEST(DesignCli, FromModelRefusesAWrongKindAMissingOrNonFiniteField) {
   EXPECT_NE(r.out.find("excludes"), std::string::npos) << r.out;
   r = run("design pid-alpha --plant-gain 12.45 --plant-w0 130.1 --fc-hz 400 --alpha 3");
   EXPECT_EQ(r.code, 2);
-  EXPECT_NE(r.out.find("--plant-zeta is required (or --from-model MODEL.json)"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("--plant-zeta is required (or --from-model MODEL.json)"), std::string::npos)
+      << r.out;
 }

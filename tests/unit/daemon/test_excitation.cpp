@@ -52,7 +52,8 @@ class DelayedGain final : public hal::Backend {
 
 // u = kp r - kp y, clamped to [umin, umax]; a first-order state x' = ... when integrating (ki > 0:
 // a PI, x[k+1] = x + ki dt (r - y), u = x + kp (r - y)).
-controllers::RuntimeCoefficients controller(double kp, double ki = 0.0, double umin = -10.0, double umax = 10.0) {
+controllers::RuntimeCoefficients controller(double kp, double ki = 0.0, double umin = -10.0,
+                                            double umax = 10.0) {
   controllers::RuntimeCoefficients c;
   c.dt_s = 1.0 / kRate;
   c.limits = {umin, umax};
@@ -85,7 +86,9 @@ LoopSetup setup(const controllers::RuntimeCoefficients& c, double following_erro
   return s;
 }
 
-Command start(const Excitation& e) { return Command{.kind = Command::Kind::kStartExcitation, .excitation = e}; }
+Command start(const Excitation& e) {
+  return Command{.kind = Command::Kind::kStartExcitation, .excitation = e};
+}
 Command stop() { return Command{.kind = Command::Kind::kStopExcitation}; }
 
 // A multisine table: 5 lines on a 200-sample period (the ident library's design).
@@ -189,7 +192,8 @@ TEST(Excitation, OpenLoopOutputIsTheHeldOutputPlusDClampedAndTheControllerTakesO
   // A table of +0.15, -0.15, 0.3 (the last beyond the output limit 0.2 with the hold).
   const std::vector<double> table = {0.15, -0.15, 0.3};
   constexpr std::uint32_t kFade = 4;
-  core.apply(start(Excitation::from_table(table.data(), table.size(), 6, ExcitationPoint::kOpenLoop, kFade)));
+  core.apply(start(
+      Excitation::from_table(table.data(), table.size(), 6, ExcitationPoint::kOpenLoop, kFade)));
   const Trace r = run(core, 6 + kFade + 20);
   for (std::size_t k = 0; k < 6; ++k) {
     const double raw = hold + table[k % 3];
@@ -206,7 +210,8 @@ TEST(Excitation, OpenLoopOutputIsTheHeldOutputPlusDClampedAndTheControllerTakesO
   ASSERT_EQ(r.rec[6 + kFade - 1].sample.output, hold);
   // Then the P controller again: its first output is kp (r - y) with y = the last output (hold),
   // i.e. 0.5 (0.1 - 1/30) = 1/30 = hold: no bump at all in this loop.
-  for (std::size_t k = 6 + kFade; k < r.rec.size(); ++k) ASSERT_NEAR(r.rec[k].sample.output, hold, 1e-12) << k;
+  for (std::size_t k = 6 + kFade; k < r.rec.size(); ++k)
+    ASSERT_NEAR(r.rec[k].sample.output, hold, 1e-12) << k;
 }
 
 TEST(Excitation, OpenLoopIsRefusedOnAnAxisWithoutFiniteOutputLimits) {
@@ -246,7 +251,8 @@ TEST(Excitation, TooLargeAtThePlantInputTripsTheFollowingErrorLimitAndEndsTheRun
   // stays below A: y converges to A / 1.5 through values between).
   for (const double A : {0.2, 0.05}) {
     DelayedGain plant(1.0);
-    LoopCore core(setup(controller(0.5), 0.1, 0.0, 0.003), plant, LoopCore::Options{.start_running = true});
+    LoopCore core(setup(controller(0.5), 0.1, 0.0, 0.003), plant,
+                  LoopCore::Options{.start_running = true});
     const std::vector<double> table = {A};
     core.apply(start(Excitation::from_table(table.data(), 1, 1000)));
     const Trace r = run(core, 50);
@@ -272,7 +278,8 @@ TEST(Excitation, HeldAtTheOutputClampTripsTheSaturationLimit) {
   // on a plant of gain 0.01 (the error stays tiny): the output sits at 0.2 from sample 0, the 11th
   // saturated cycle (sample 10) trips.
   DelayedGain plant(0.01);
-  LoopCore core(setup(controller(0.5, 0.0, -0.2, 0.2), 0.1, 1e-3), plant, LoopCore::Options{.start_running = true});
+  LoopCore core(setup(controller(0.5, 0.0, -0.2, 0.2), 0.1, 1e-3), plant,
+                LoopCore::Options{.start_running = true});
   const std::vector<double> table = {0.5};
   core.apply(start(Excitation::from_table(table.data(), 1, 1000)));
   const Trace r = run(core, 30);
@@ -292,9 +299,11 @@ TEST(Excitation, StopFadesDOutByOneFthOfItsValuePerCycle) {
   constexpr double A = 0.08;
   constexpr std::uint32_t F = 16;
   DelayedGain plant(1.0);
-  LoopCore core(setup(controller(0.5, 0.0, -0.2, 0.2)), plant, LoopCore::Options{.start_running = true});
+  LoopCore core(setup(controller(0.5, 0.0, -0.2, 0.2)), plant,
+                LoopCore::Options{.start_running = true});
   const std::vector<double> table = {A};
-  core.apply(start(Excitation::from_table(table.data(), 1, 1000000, ExcitationPoint::kOpenLoop, F)));
+  core.apply(
+      start(Excitation::from_table(table.data(), 1, 1000000, ExcitationPoint::kOpenLoop, F)));
   const Trace before = run(core, 30);
   EXPECT_EQ(before.rec.back().sample.output, A);  // hold = 0 (r = 0, y = 0)
   core.apply(stop());
@@ -317,7 +326,8 @@ TEST(Excitation, StopOfAMultisineAtThePlantInputIsBoundedByTheRamp) {
   constexpr std::uint32_t F = 50;
   DelayedGain plant(1.0);
   LoopCore core(setup(controller(0.4, 300.0)), plant, LoopCore::Options{.start_running = true});
-  core.apply(start(Excitation::from_table(ms.table.data(), ms.table.size(), 100000, ExcitationPoint::kPlantInput, F)));
+  core.apply(start(Excitation::from_table(ms.table.data(), ms.table.size(), 100000,
+                                          ExcitationPoint::kPlantInput, F)));
   const Trace before = run(core, 137);
   core.apply(stop());
   const Trace r = run(core, F + 2);
@@ -340,7 +350,8 @@ TEST(Excitation, DisarmAndTheLoopsStopRequestEndTheRunAtOnce) {
   {
     DelayedGain plant(1.0);
     LoopCore core(setup(controller(0.5)), plant, LoopCore::Options{.start_running = true});
-    core.apply(start(Excitation::from_table(table.data(), 1, 1000, ExcitationPoint::kPlantInput, 100)));
+    core.apply(
+        start(Excitation::from_table(table.data(), 1, 1000, ExcitationPoint::kPlantInput, 100)));
     (void)run(core, 5);
     core.apply(Command{.kind = Command::Kind::kDisarm});
     EXPECT_FALSE(core.excitation_engaged(0));
@@ -348,7 +359,8 @@ TEST(Excitation, DisarmAndTheLoopsStopRequestEndTheRunAtOnce) {
   {
     DelayedGain plant(1.0);
     LoopCore core(setup(controller(0.5)), plant, LoopCore::Options{.start_running = true});
-    core.apply(start(Excitation::from_table(table.data(), 1, 1000, ExcitationPoint::kPlantInput, 100)));
+    core.apply(
+        start(Excitation::from_table(table.data(), 1, 1000, ExcitationPoint::kPlantInput, 100)));
     (void)run(core, 5);
     core.request_stop();
     core.step();
@@ -364,11 +376,11 @@ TEST(Excitation, GeneratorsPlayTheirOwnSequenceFromSampleZero) {
   ss.frequencies_hz = {200, 500};
   ss.amplitude = 0.01;
   const id::SteppedSine stepped = id::design_stepped_sine(ss);
-  const id::LogChirpGenerator chirp =
-      id::design_log_chirp({.sample_rate_hz = kRate, .f0_hz = 10, .f1_hz = 1000, .duration_s = 0.05, .amplitude = 0.01});
+  const id::LogChirpGenerator chirp = id::design_log_chirp(
+      {.sample_rate_hz = kRate, .f0_hz = 10, .f1_hz = 1000, .duration_s = 0.05, .amplitude = 0.01});
   const id::PrbsGenerator prbs = id::design_prbs({.order = 7, .amplitude = 0.01, .divider = 3});
-  const Excitation all[] = {Excitation::from_stepped_sine(stepped.generator), Excitation::from_chirp(chirp),
-                            Excitation::from_prbs(prbs, 1000)};
+  const Excitation all[] = {Excitation::from_stepped_sine(stepped.generator),
+                            Excitation::from_chirp(chirp), Excitation::from_prbs(prbs, 1000)};
   for (const Excitation& e : all) {
     DelayedGain plant(1.0);
     LoopCore core(setup(controller(0.5)), plant, LoopCore::Options{.start_running = true});
@@ -379,9 +391,10 @@ TEST(Excitation, GeneratorsPlayTheirOwnSequenceFromSampleZero) {
     id::LogChirpGenerator g2 = chirp;
     id::PrbsGenerator g3 = prbs;
     const std::uint64_t length = e.length();
-    EXPECT_EQ(length, e.source == ExcitationSource::kSteppedSine ? static_cast<std::uint64_t>(stepped.total_samples)
-                      : e.source == ExcitationSource::kLogChirp  ? 500U
-                                                                 : 1000U);
+    EXPECT_EQ(length, e.source == ExcitationSource::kSteppedSine
+                          ? static_cast<std::uint64_t>(stepped.total_samples)
+                      : e.source == ExcitationSource::kLogChirp ? 500U
+                                                                : 1000U);
     const Trace r = run(core, static_cast<int>(length) + 3);
     for (std::uint64_t k = 0; k < length; ++k) {
       const double want = e.source == ExcitationSource::kSteppedSine ? g1.next()
@@ -407,18 +420,21 @@ TEST(ExcitationRealTime, StartPlayStopAndFadeNeverAllocate) {
   ss.frequencies_hz = {200, 500, 1000};
   ss.amplitude = 0.01;
   const id::SteppedSine stepped = id::design_stepped_sine(ss);
-  const id::LogChirpGenerator chirp =
-      id::design_log_chirp({.sample_rate_hz = kRate, .f0_hz = 10, .f1_hz = 1000, .duration_s = 0.05, .amplitude = 0.01});
+  const id::LogChirpGenerator chirp = id::design_log_chirp(
+      {.sample_rate_hz = kRate, .f0_hz = 10, .f1_hz = 1000, .duration_s = 0.05, .amplitude = 0.01});
   const id::PrbsGenerator prbs = id::design_prbs({.order = 7, .amplitude = 0.01, .divider = 3});
   std::vector<Command> commands;
-  for (const ExcitationPoint p : {ExcitationPoint::kPlantInput, ExcitationPoint::kReference, ExcitationPoint::kOpenLoop}) {
-    commands.push_back(start(Excitation::from_table(ms.table.data(), ms.table.size(), 2000, p, 20)));
+  for (const ExcitationPoint p :
+       {ExcitationPoint::kPlantInput, ExcitationPoint::kReference, ExcitationPoint::kOpenLoop}) {
+    commands.push_back(
+        start(Excitation::from_table(ms.table.data(), ms.table.size(), 2000, p, 20)));
     commands.push_back(start(Excitation::from_stepped_sine(stepped.generator, p, 20)));
     commands.push_back(start(Excitation::from_chirp(chirp, p, 20)));
     commands.push_back(start(Excitation::from_prbs(prbs, 2000, p, 20)));
   }
   DelayedGain plant(0.5);
-  LoopCore core(setup(controller(0.4, 300.0, -1.0, 1.0), 0.5, 0.1), plant, LoopCore::Options{.start_running = true});
+  LoopCore core(setup(controller(0.4, 300.0, -1.0, 1.0), 0.5, 0.1), plant,
+                LoopCore::Options{.start_running = true});
   double sum = 0.0;
   std::uint64_t started = 0;
   rt::AllocCounts here{};

@@ -84,7 +84,8 @@ LoopSetup setup(double saturation_max_s = 0.0) {
 }
 
 Command triangle(double freq_hz = kRate / kN) {
-  return Command{.kind = Command::Kind::kTrajectory, .trajectory = Trajectory::triangle(0.1, freq_hz)};
+  return Command{.kind = Command::Kind::kTrajectory,
+                 .trajectory = Trajectory::triangle(0.1, freq_hz)};
 }
 Command set(const std::vector<double>& t, std::uint64_t id) {
   return Command{.kind = Command::Kind::kSetFeedforward,
@@ -117,7 +118,8 @@ TEST(Feedforward, TheOutputIsTheControllersPlusTheTableAtTheTrajectorysSampleInd
   DelayedGain plant(0.5);
   LoopCore core(setup(), plant, LoopCore::Options{.start_running = true});
   controllers::RuntimeController twin(pi());
-  (void)run(core, twin, 37);  // not at a multiple of N: the index is the trajectory's, not the loop's
+  (void)run(core, twin,
+            37);  // not at a multiple of N: the index is the trajectory's, not the loop's
   const std::vector<double> t = table(7);
   core.apply(triangle());
   core.apply(set(t, 7));  // the same break as the start: plays from the trajectory's sample 0
@@ -142,7 +144,7 @@ TEST(Feedforward, ANewTableSwapsInExactlyAtThePeriodBoundaryAndTheLastOneSetWins
   core.apply(triangle());
   core.apply(set(a, 1));
   std::vector<AxisRecord> r = run(core, twin, 250);  // into period 2, at its sample 50
-  core.apply(set(b, 2));                              // never plays: replaced before the boundary
+  core.apply(set(b, 2));                             // never plays: replaced before the boundary
   std::vector<AxisRecord> r2 = run(core, twin, 20);
   core.apply(set(c, 3));
   std::vector<AxisRecord> r3 = run(core, twin, 130);
@@ -163,7 +165,8 @@ TEST(Feedforward, TablesThatDoNotFitTheRunningTrajectoryAreIgnored) {
   const std::vector<double> t = table(1), longer = table(2, kN + 1);
   core.apply(set(t, 1));  // no trajectory
   EXPECT_EQ(core.counters().commands_ignored, 1U);
-  core.apply(Command{.kind = Command::Kind::kTrajectory, .trajectory = Trajectory::smooth_step(0.1, 0.05)});
+  core.apply(Command{.kind = Command::Kind::kTrajectory,
+                     .trajectory = Trajectory::smooth_step(0.1, 0.05)});
   core.apply(set(t, 1));  // not periodic
   EXPECT_EQ(core.counters().commands_ignored, 2U);
   core.apply(triangle(kRate / (kN + 0.5)));  // a period of 100.5 cycles: no table fits it

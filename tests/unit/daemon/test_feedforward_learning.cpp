@@ -5,8 +5,6 @@
 // with Bouc-Wen hysteresis and creep on, learning still cuts the error by 10x and more; PVPF and
 // PPF learn as well; the tables are saved and loaded for their own trajectory only; the config
 // key is validated; a law that cannot converge is refused before learning starts.
-#include "nanoloop/daemon/feedforward_learning.hpp"
-
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -20,6 +18,7 @@
 
 #include "nanoloop/controllers/sampled_loop.hpp"
 #include "nanoloop/daemon/backends.hpp"
+#include "nanoloop/daemon/feedforward_learning.hpp"
 
 namespace nanoloop::daemon {
 namespace {
@@ -34,7 +33,9 @@ std::string read_file(const std::string& path) {
   s << f.rdbuf();
   return s.str();
 }
-std::string config_path(const std::string& name) { return std::string(NANOLOOP_CONFIG_DIR) + "/" + name; }
+std::string config_path(const std::string& name) {
+  return std::string(NANOLOOP_CONFIG_DIR) + "/" + name;
+}
 std::string replace_once(std::string s, const std::string& from, const std::string& to) {
   const std::size_t pos = s.find(from);
   EXPECT_NE(pos, std::string::npos) << from;
@@ -47,27 +48,33 @@ std::string replace_once(std::string s, const std::string& from, const std::stri
 struct Prediction {
   double e0_rms = 0.0, e_star_rms = 0.0;
 };
-Prediction predict(const Config& config, const std::string& axis, int n, double cutoff_hz, double alpha) {
+Prediction predict(const Config& config, const std::string& axis, int n, double cutoff_hz,
+                   double alpha) {
   Config gated = config;
   (void)make_backend(gated);
   const AxisConfig& a = *gated.find_axis(axis);
-  const controllers::SampledLoop loop(a.gate_plant.model, a.coefficients, a.gate_plant.computation_delay_s);
+  const controllers::SampledLoop loop(a.gate_plant.model, a.coefficients,
+                                      a.gate_plant.computation_delay_s);
   const double dt = config.period_s();
-  const controllers::ident::LearningLaw law = controllers::ident::design_learning({n, dt, cutoff_hz, alpha},
-                                                                                   [&](double w) { return loop.P(w) * loop.S(w); });
+  const controllers::ident::LearningLaw law = controllers::ident::design_learning(
+      {n, dt, cutoff_hz, alpha}, [&](double w) { return loop.P(w) * loop.S(w); });
   // The triangle as Trajectory samples it (starts at 0 going up), amplitude 10 um.
   std::vector<double> r(static_cast<std::size_t>(n));
   for (int k = 0; k < n; ++k) {
     const double u = static_cast<double>(k) / n;
-    r[static_cast<std::size_t>(k)] = 10e-6 * (u < 0.25 ? 4.0 * u : u < 0.75 ? 2.0 - 4.0 * u : 4.0 * u - 4.0);
+    r[static_cast<std::size_t>(k)] = 10e-6 * (u < 0.25   ? 4.0 * u
+                                              : u < 0.75 ? 2.0 - 4.0 * u
+                                                         : 4.0 * u - 4.0);
   }
   Prediction p;
   double s0 = 0.0, ss = 0.0;
-  // From bin 1: the loop's integral action leaves no mean error (T(0) = 1), and Q does not learn DC.
+  // From bin 1: the loop's integral action leaves no mean error (T(0) = 1), and Q does not learn
+  // DC.
   for (std::size_t k = 1; k < law.q.size(); ++k) {
     C rk = 0.0;
     for (int i = 0; i < n; ++i)
-      rk += r[static_cast<std::size_t>(i)] * std::polar(1.0, -2 * kPi * static_cast<double>(k) * i / n);
+      rk += r[static_cast<std::size_t>(i)] *
+            std::polar(1.0, -2 * kPi * static_cast<double>(k) * i / n);
     const double w = 2 * kPi * law.bin_hz(k);
     const C e0 = (1.0 - loop.T(w)) * rk;
     const double q = law.q[k];
@@ -108,7 +115,8 @@ TEST(LearningFeedforward, ThePi2dScanFallsMonotonicallyToTheLawsFixedPoint) {
   EXPECT_NEAR(r.iterations[0].rms_error, p.e0_rms, 0.1 * p.e0_rms);
   expect_monotonic(r);
   const double kept = r.iterations[r.best].rms_error;
-  EXPECT_NEAR(kept, p.e_star_rms, 0.2 * p.e_star_rms) << "e0 " << p.e0_rms << ", e* " << p.e_star_rms << "; " << r.stopped;
+  EXPECT_NEAR(kept, p.e_star_rms, 0.2 * p.e_star_rms)
+      << "e0 " << p.e0_rms << ", e* " << p.e_star_rms << "; " << r.stopped;
   EXPECT_LT(r.convergence.rho, 1.0);
   EXPECT_EQ(r.table.size(), 857U);
   EXPECT_TRUE(r.trips.empty());
@@ -120,8 +128,9 @@ TEST(LearningFeedforward, WithHysteresisAndCreepLearningStillCutsTheErrorTenfold
   // half of the stroke: at +-10 um the hysteresis loop needs more than the +-5 V DAQ range at the
   // turning points (feedback alone's error peaks at 3.6 um there), which no table can give.
   const std::string spec = "triangle:amplitude=5e-6,freq=35";
-  const std::string text = replace_once(read_file(config_path("piezo-pi2d.yaml")), "        name: stage\n",
-                                        "        name: stage\n        hysteresis: {enabled: true}\n        creep: {enabled: true}\n");
+  const std::string text = replace_once(
+      read_file(config_path("piezo-pi2d.yaml")), "        name: stage\n",
+      "        name: stage\n        hysteresis: {enabled: true}\n        creep: {enabled: true}\n");
   const Config cfg = load_config_text(text, "piezo-pi2d-hysteresis.yaml");
   const Config linear = load_config(config_path("piezo-pi2d.yaml"));
   const LearnResult r = learn_feedforward(cfg, "x", spec, learning(30));
@@ -138,7 +147,8 @@ TEST(LearningFeedforward, PvpfAndPpfLearnTheirScansToo) {
     const LearnResult r = learn_feedforward(cfg, "x", kTriangle, learning(30));
     const Prediction p = predict(cfg, "x", 857, 1000.0, 0.5);
     expect_monotonic(r);
-    EXPECT_NEAR(r.iterations[r.best].rms_error, p.e_star_rms, 0.2 * p.e_star_rms) << name << ": " << r.stopped;
+    EXPECT_NEAR(r.iterations[r.best].rms_error, p.e_star_rms, 0.2 * p.e_star_rms)
+        << name << ": " << r.stopped;
     EXPECT_LT(r.iterations[r.best].rms_error, r.iterations[0].rms_error / 10.0) << name;
   }
 }
@@ -168,7 +178,8 @@ TEST(LearningFeedforward, AnIdentifiedModelGivesLAndAPerfectOneConvergesAtOneMin
   const Config cfg = load_config(config_path("piezo-pi2d.yaml"));
   ModelFile m;
   m.kind = PlantModelKind::kModal;
-  m.modes = {{51.2, 99, 2.025e7}, {0.05, 7.76, 6.026e7}, {0.3125, 13.01, 6.61e7}, {0.6125, 15.86, 9.83e7}};
+  m.modes = {
+      {51.2, 99, 2.025e7}, {0.05, 7.76, 6.026e7}, {0.3125, 13.01, 6.61e7}, {0.6125, 15.86, 9.83e7}};
   m.delay = 90e-6 + 0.5 / 30000.0;
   m.delay_includes_hold = true;
   LearnOptions o = learning(2);
@@ -177,7 +188,8 @@ TEST(LearningFeedforward, AnIdentifiedModelGivesLAndAPerfectOneConvergesAtOneMin
   const LearnResult r = learn_feedforward(cfg, "x", kTriangle, o);
   EXPECT_NEAR(r.convergence.rho, 0.5, 1e-6);
   ASSERT_EQ(r.iterations.size(), 3U);
-  expect_monotonic(r);  // (not yet the steady 0.5 per step: each swap makes modes 2-4 ring for 5-9 periods)
+  expect_monotonic(
+      r);  // (not yet the steady 0.5 per step: each swap makes modes 2-4 ring for 5-9 periods)
   // The same modes without the dead time, learned up to 3 kHz: the phase error 360 f 90e-6 deg
   // exceeds acos(alpha / 2) = 75.5 deg above 2.3 kHz.
   m.delay = 0.0;
@@ -214,15 +226,20 @@ TEST(LearningFeedforward, ASavedTableStartsConvergedAndIsRefusedForAnotherTrajec
     }
     return std::string("(accepted)");
   };
-  EXPECT_NE(refused("y", kTriangle, cfg).find("the table is for axis 'x'; this run drives axis 'y'"), std::string::npos);
-  EXPECT_NE(refused("x", "triangle:amplitude=5e-6,freq=35", cfg).find("the table is for the trajectory triangle"),
+  EXPECT_NE(
+      refused("y", kTriangle, cfg).find("the table is for axis 'x'; this run drives axis 'y'"),
+      std::string::npos);
+  EXPECT_NE(refused("x", "triangle:amplitude=5e-6,freq=35", cfg)
+                .find("the table is for the trajectory triangle"),
             std::string::npos);
-  EXPECT_NE(refused("x", "sine:amplitude=10e-6,freq=35", cfg).find("this run is sine"), std::string::npos);
+  EXPECT_NE(refused("x", "sine:amplitude=10e-6,freq=35", cfg).find("this run is sine"),
+            std::string::npos);
   FeedforwardFile other_rate = *play.start;
   other_rate.rate_hz = 20000.0;
   write_feedforward_file(other_rate, path);
   play.start = read_feedforward_file(path);
-  EXPECT_NE(refused("x", kTriangle, cfg).find("the table is for a loop at 20000 Hz; this one runs at 30000 Hz"),
+  EXPECT_NE(refused("x", kTriangle, cfg)
+                .find("the table is for a loop at 20000 Hz; this one runs at 30000 Hz"),
             std::string::npos);
   std::remove(path.c_str());
 }
@@ -231,9 +248,12 @@ TEST(LearningFeedforward, TheConfigKeyIsValidatedNamingKeyValueAndWhatIsAllowed)
   const std::string base = read_file(config_path("piezo-pi2d.yaml"));
   const auto err = [&](const std::string& ff) {
     try {
-      (void)load_config_text(replace_once(base, "    safe-output: 0.0                   # 100 V bias: the middle of the stroke\n",
-                                          "    safe-output: 0.0\n    feedforward: " + ff + "\n"),
-                             "ff.yaml");
+      (void)load_config_text(
+          replace_once(
+              base,
+              "    safe-output: 0.0                   # 100 V bias: the middle of the stroke\n",
+              "    safe-output: 0.0\n    feedforward: " + ff + "\n"),
+          "ff.yaml");
     } catch (const ConfigError& e) {
       return std::string(e.what());
     }
@@ -241,20 +261,27 @@ TEST(LearningFeedforward, TheConfigKeyIsValidatedNamingKeyValueAndWhatIsAllowed)
   };
   EXPECT_EQ(err("{kind: learning, cutoff-hz: 1000, gain: 0.5}"), "(accepted)");
   EXPECT_EQ(err("{kind: none}"), "(accepted)");
-  EXPECT_NE(err("{kind: learnin}").find("feedforward.kind: 'learnin' is not allowed (one of: learning, inversion, none)"),
-            std::string::npos)
+  EXPECT_NE(
+      err("{kind: learnin}")
+          .find("feedforward.kind: 'learnin' is not allowed (one of: learning, inversion, none)"),
+      std::string::npos)
       << err("{kind: learnin}");
   EXPECT_NE(err("{kind: learning}").find("cutoff-hz"), std::string::npos);
-  EXPECT_NE(err("{kind: learning, cutoff-hz: 20000}").find("20000 is not allowed (0 < cutoff-hz <= 15000, half the loop rate)"),
+  EXPECT_NE(err("{kind: learning, cutoff-hz: 20000}")
+                .find("20000 is not allowed (0 < cutoff-hz <= 15000, half the loop rate)"),
             std::string::npos)
       << err("{kind: learning, cutoff-hz: 20000}");
-  EXPECT_NE(err("{kind: learning, cutoff-hz: 1000, gain: 1.5}").find("1.5 is not allowed (0 < gain <= 1)"), std::string::npos);
+  EXPECT_NE(err("{kind: learning, cutoff-hz: 1000, gain: 1.5}")
+                .find("1.5 is not allowed (0 < gain <= 1)"),
+            std::string::npos);
   EXPECT_NE(err("{kind: inversion}").find("not there yet"), std::string::npos);
   EXPECT_NE(err("{kind: learning, cutoff-hz: 1000, gian: 1}").find("gian"), std::string::npos);
   // The key gives simulate --learn its law.
-  const Config cfg = load_config_text(replace_once(base, "    safe-output: 0.0                   # 100 V bias: the middle of the stroke\n",
-                                                   "    safe-output: 0.0\n    feedforward: {kind: learning, cutoff-hz: 800, gain: 0.4}\n"),
-                                      "ff.yaml");
+  const Config cfg = load_config_text(
+      replace_once(
+          base, "    safe-output: 0.0                   # 100 V bias: the middle of the stroke\n",
+          "    safe-output: 0.0\n    feedforward: {kind: learning, cutoff-hz: 800, gain: 0.4}\n"),
+      "ff.yaml");
   LearnOptions o;
   o.iterations = 1;
   const LearnResult r = learn_feedforward(cfg, "x", kTriangle, o);
@@ -264,14 +291,17 @@ TEST(LearningFeedforward, TheConfigKeyIsValidatedNamingKeyValueAndWhatIsAllowed)
     (void)learn_feedforward(cfg, "y", kTriangle, o);  // y has no feedforward key
     ADD_FAILURE() << "accepted";
   } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("axes.y has no feedforward.cutoff-hz"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("axes.y has no feedforward.cutoff-hz"), std::string::npos)
+        << e.what();
   }
 }
 
 TEST(LearningFeedforward, TheCommandLinePrintsTheIterationsAsJson) {
-  const std::string out_file = ::testing::TempDir() + "ff_cli_" + std::to_string(getpid()) + ".json";
-  const std::string cmd = std::string(NANOLOOP_BIN) + " simulate --config " + config_path("piezo-pi2d.yaml") + " --trajectory " +
-                          kTriangle + " --learn 3 --cutoff-hz 1000 --json --save " + out_file + " 2>/dev/null";
+  const std::string out_file =
+      ::testing::TempDir() + "ff_cli_" + std::to_string(getpid()) + ".json";
+  const std::string cmd = std::string(NANOLOOP_BIN) + " simulate --config " +
+                          config_path("piezo-pi2d.yaml") + " --trajectory " + kTriangle +
+                          " --learn 3 --cutoff-hz 1000 --json --save " + out_file + " 2>/dev/null";
   FILE* p = popen(cmd.c_str(), "r");
   std::string out;
   std::array<char, 4096> buf{};
@@ -282,8 +312,10 @@ TEST(LearningFeedforward, TheCommandLinePrintsTheIterationsAsJson) {
   EXPECT_EQ(WEXITSTATUS(st), 0) << out;
   const nlohmann::json j = nlohmann::json::parse(out);
   ASSERT_EQ(j["iterations"].size(), 4U);
-  EXPECT_LT(j["iterations"][3]["rms_error"].get<double>(), j["iterations"][0]["rms_error"].get<double>());
-  EXPECT_EQ(j["converged_error"], j["iterations"][j["kept_iteration"].get<std::size_t>()]["rms_error"]);
+  EXPECT_LT(j["iterations"][3]["rms_error"].get<double>(),
+            j["iterations"][0]["rms_error"].get<double>());
+  EXPECT_EQ(j["converged_error"],
+            j["iterations"][j["kept_iteration"].get<std::size_t>()]["rms_error"]);
   EXPECT_EQ(read_feedforward_file(out_file).table.size(), 857U);
   std::remove(out_file.c_str());
 }

@@ -12,7 +12,6 @@
 #include <sstream>
 #include <string>
 
-#include "support/ident_fsm.hpp"
 #include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/config.hpp"
 #include "nanoloop/daemon/excitation_spec.hpp"
@@ -20,6 +19,7 @@
 #include "nanoloop/daemon/identify_command.hpp"
 #include "nanoloop/daemon/model_file.hpp"
 #include "nanoloop/hal/registry.hpp"
+#include "support/ident_fsm.hpp"
 
 namespace nanoloop::daemon {
 namespace {
@@ -91,7 +91,8 @@ safety-gate:
 // half-power widths are 1.2-2.5 Hz for modes 2-4), 0.3 V rms at the DAQ output, random phases
 // (the crest-factor minimization of a 60000-sample table would cost seconds), 2 + 3 periods.
 const std::string kPiezoExcitation =
-    "multisine:f-min=10,f-max=2000,lines=200,rms=0.3,periods=5,transient=2,period-s=2,dense=600-800;1150-1650,phase="
+    "multisine:f-min=10,f-max=2000,lines=200,rms=0.3,periods=5,transient=2,period-s=2,dense=600-"
+    "800;1150-1650,phase="
     "random";
 
 IdentifyResult identify(const Config& c, const std::string& spec, const std::string& model,
@@ -113,8 +114,8 @@ IdentifyResult identify(const Config& c, const std::string& spec, const std::str
 
 TEST(Identify, FsmWithSensorNoiseGivesW0ZetaKAndTheDelayPlusHalfASample) {
   const Config c = load_config_text(kFsm, "fsm-ident.yaml");
-  const IdentifyResult r =
-      identify(c, "multisine:f-min=2,f-max=2000,lines=100,rms=0.02,periods=8,period-s=1", "second-order");
+  const IdentifyResult r = identify(
+      c, "multisine:f-min=2,f-max=2000,lines=100,rms=0.02,periods=8,period-s=1", "second-order");
   const ModelFile& m = r.model;
   EXPECT_NEAR(m.plant_w0, 200.0, 0.01 * 200.0);
   EXPECT_NEAR(m.plant_zeta, 0.04, 0.10 * 0.04);
@@ -132,8 +133,10 @@ TEST(Identify, FsmWithSensorNoiseGivesW0ZetaKAndTheDelayPlusHalfASample) {
   for (const char* k : {"plant-gain", "plant-w0", "plant-zeta", "delay", "std_error", "kind"})
     EXPECT_TRUE(j["model"].contains(k)) << k;
   EXPECT_EQ(j["model"]["kind"], "second-order");
-  for (const char* k : {"freq_hz", "re", "im", "std_re", "std_im", "coherence"}) EXPECT_TRUE(j["frf"].contains(k)) << k;
-  for (const char* k : {"rms_error_db", "max_phase_error_deg", "validation_rms_db"}) EXPECT_TRUE(j["fit"].contains(k)) << k;
+  for (const char* k : {"freq_hz", "re", "im", "std_re", "std_im", "coherence"})
+    EXPECT_TRUE(j["frf"].contains(k)) << k;
+  for (const char* k : {"rms_error_db", "max_phase_error_deg", "validation_rms_db"})
+    EXPECT_TRUE(j["fit"].contains(k)) << k;
   EXPECT_DOUBLE_EQ(j["excitation"]["seconds"].get<double>(), 8.0);
   EXPECT_EQ(j["excitation"]["periods_used"], 7);
   EXPECT_TRUE(j.contains("loop"));
@@ -143,12 +146,13 @@ TEST(Identify, AnInvalidSampleRejectsItsPeriodAndOnlyIt) {
   // The same run with a sensor dropout of 2 cycles in the 4th period (t = 3.5 s): that period
   // is reported and left out, the others give the same plant.
   std::string text = kFsm;
-  text.replace(text.find("    plants:"), 0,
-               "    faults:\n      - channel: fsm.x.angle\n        kind: dropout\n        t-start-s: 3.5\n"
-               "        t-end-s: 3.5001\n        parameter: 0\n");
+  text.replace(
+      text.find("    plants:"), 0,
+      "    faults:\n      - channel: fsm.x.angle\n        kind: dropout\n        t-start-s: 3.5\n"
+      "        t-end-s: 3.5001\n        parameter: 0\n");
   const Config c = load_config_text(text, "fsm-dropout.yaml");
-  const IdentifyResult r =
-      identify(c, "multisine:f-min=2,f-max=2000,lines=100,rms=0.02,periods=8,period-s=1", "second-order");
+  const IdentifyResult r = identify(
+      c, "multisine:f-min=2,f-max=2000,lines=100,rms=0.02,periods=8,period-s=1", "second-order");
   ASSERT_EQ(r.periods_rejected.size(), 1U);
   EXPECT_EQ(r.periods_rejected[0], 3);  // counted from 0, the transient period included
   EXPECT_EQ(r.periods_used, 6);
@@ -158,7 +162,8 @@ TEST(Identify, AnInvalidSampleRejectsItsPeriodAndOnlyIt) {
 
 TEST(Identify, PiezoFourModesHysteresisOffMatchesTheSimulatorsLinearModel) {
   const Config c = load_config_text(piezo(false), "piezo-ident.yaml");
-  const IdentifyResult r = identify(c, kPiezoExcitation, "modal:4", ExcitationPoint::kPlantInput, 10.0, 2000.0);
+  const IdentifyResult r =
+      identify(c, kPiezoExcitation, "modal:4", ExcitationPoint::kPlantInput, 10.0, 2000.0);
   ASSERT_EQ(r.model.modes.size(), 4U);
   const double f1 = std::sqrt(2.025e7) / (2 * kPi);
   EXPECT_NEAR(r.fit.mode_estimates[0].f_hz, f1, 0.01 * f1);
@@ -174,12 +179,14 @@ TEST(Identify, PiezoFourModesHysteresisOffMatchesTheSimulatorsLinearModel) {
   ASSERT_TRUE(truth.has_value());
   std::vector<double> grid;
   for (int i = 0; i <= 2000; ++i) grid.push_back(10.0 * std::pow(200.0, i / 2000.0));
-  for (const double w2 : {2.025e7, 6.026e7, 6.61e7, 9.83e7}) grid.push_back(std::sqrt(w2) / (2 * kPi));
+  for (const double w2 : {2.025e7, 6.026e7, 6.61e7, 9.83e7})
+    grid.push_back(std::sqrt(w2) / (2 * kPi));
   double worst_db = 0.0, worst_deg = 0.0, at_db = 0.0, at_deg = 0.0;
   for (const double f : grid) {
     const double w = 2 * kPi * f;
     const std::complex<double> q =
-        r.fit.response(w) / (truth->at(w) * std::exp(std::complex<double>(0.0, -w * 0.5 / 30000.0)));
+        r.fit.response(w) /
+        (truth->at(w) * std::exp(std::complex<double>(0.0, -w * 0.5 / 30000.0)));
     if (std::abs(20 * std::log10(std::abs(q))) > worst_db) {
       worst_db = std::abs(20 * std::log10(std::abs(q)));
       at_db = f;
@@ -201,9 +208,10 @@ TEST(Identify, PiezoWithBoucWenHysteresisMeasuresTheSmallSignalGainOneMinusAlpha
   // README "Identify the plant".)
   // One mode fitted below 1 kHz (the first mode and its band only, to keep the test short).
   const Config c = load_config_text(piezo(true), "piezo-hyst.yaml");
-  const IdentifyResult r = identify(
-      c, "multisine:f-min=10,f-max=1000,lines=100,rms=0.3,periods=5,transient=2,period-s=2,dense=650-780,phase=random",
-      "modal:1", ExcitationPoint::kPlantInput, 10.0, 1000.0);
+  const IdentifyResult r = identify(c,
+                                    "multisine:f-min=10,f-max=1000,lines=100,rms=0.3,periods=5,"
+                                    "transient=2,period-s=2,dense=650-780,phase=random",
+                                    "modal:1", ExcitationPoint::kPlantInput, 10.0, 1000.0);
   ASSERT_EQ(r.model.modes.size(), 1U);
   const double f1 = std::sqrt(2.025e7) / (2 * kPi);
   EXPECT_NEAR(r.fit.mode_estimates[0].f_hz, f1, 0.01 * f1);
@@ -225,15 +233,16 @@ TEST(Identify, TooLargeAnExcitationTripsTheAxisToItsSafeOutputAndTheToolSaysSo) 
   const std::string path = ::testing::TempDir() + "/piezo-trip.yaml";
   std::ofstream(path) << piezo(false, "5.0e-6");
   const std::string err = ::testing::TempDir() + "/identify-trip.err";
-  const std::string cmd = std::string(NANOLOOP_BIN) + " identify x --config " + path + " --excitation '" +
-                          kPiezoExcitation + "' --model modal:4 --save " + ::testing::TempDir() +
-                          "/never.json 2>" + err + " >/dev/null";
+  const std::string cmd = std::string(NANOLOOP_BIN) + " identify x --config " + path +
+                          " --excitation '" + kPiezoExcitation + "' --model modal:4 --save " +
+                          ::testing::TempDir() + "/never.json 2>" + err + " >/dev/null";
   const int status = std::system(cmd.c_str());
   ASSERT_TRUE(WIFEXITED(status));
   EXPECT_EQ(WEXITSTATUS(status), 4);
   std::stringstream text;
   text << std::ifstream(err).rdbuf();
-  EXPECT_NE(text.str().find("tripped the axis to its safe output"), std::string::npos) << text.str();
+  EXPECT_NE(text.str().find("tripped the axis to its safe output"), std::string::npos)
+      << text.str();
   EXPECT_NE(text.str().find("following_error"), std::string::npos) << text.str();
   EXPECT_FALSE(std::ifstream(::testing::TempDir() + "/never.json").good());
 }
@@ -243,9 +252,10 @@ TEST(Identify, OpenLoopAndReferenceRunsGiveTheSameFsm) {
   // rings freely, so 2 transient periods).
   const Config c = load_config_text(kFsm, "fsm-ident.yaml");
   for (const ExcitationPoint p : {ExcitationPoint::kReference, ExcitationPoint::kOpenLoop}) {
-    const std::string spec = p == ExcitationPoint::kReference
-                                 ? "multisine:f-min=2,f-max=2000,lines=100,amplitude=0.001,periods=8,period-s=1"
-                                 : "multisine:f-min=2,f-max=2000,lines=100,rms=0.005,periods=8,period-s=1,transient=2";
+    const std::string spec =
+        p == ExcitationPoint::kReference
+            ? "multisine:f-min=2,f-max=2000,lines=100,amplitude=0.001,periods=8,period-s=1"
+            : "multisine:f-min=2,f-max=2000,lines=100,rms=0.005,periods=8,period-s=1,transient=2";
     const IdentifyResult r = identify(c, spec, "second-order", p);
     EXPECT_NEAR(r.model.plant_w0, 200.0, 0.01 * 200.0) << to_string(p);
     EXPECT_NEAR(r.model.plant_zeta, 0.04, 0.10 * 0.04) << to_string(p);
@@ -273,16 +283,24 @@ TEST(ExcitationSpec, EveryBadFieldIsNamedWithItsValueAndWhatIsAllowed) {
       "value \"x\" of key \"lines\" is not an integer");
   has("multisine:f-min=5,f-max=20000,lines=50,amplitude=0.02,periods=8,period-s=0.2",
       "key \"f-max\" = 20000 is not allowed: must be below half the loop rate, 10000 Hz");
-  has("multisine:f-min=5,f-max=2000,lines=50,amplitude=-1,periods=8,period-s=0.2", "key \"amplitude\" = -1");
-  has("multisine:f-min=5,f-max=2000,lines=50,amplitude=0.02,rms=0.01,periods=8,period-s=0.2", "exactly one of amplitude");
-  has("multisine:f-min=5,f-max=2000,lines=50,amplitude=0.02,periods=1,period-s=0.2", "key \"periods\" = 1 is not allowed");
-  has("multisine:f-min=5,f-max=2000,lines=50,amplitude=0.02,periods=8,period-s=0.2,phase=pink", "key \"phase\" = pink");
-  has("multisine:f-min=5,f-max=2000,lines=50,amplitude=0.02,periods=8,period-s=0.2,colour=1", "unknown key \"colour\"");
-  has("multisine:f-min=5,f-max=2000,lines=50,amplitude=0.02,periods=8,period-s=0.2,lines=3", "duplicate key \"lines\"");
+  has("multisine:f-min=5,f-max=2000,lines=50,amplitude=-1,periods=8,period-s=0.2",
+      "key \"amplitude\" = -1");
+  has("multisine:f-min=5,f-max=2000,lines=50,amplitude=0.02,rms=0.01,periods=8,period-s=0.2",
+      "exactly one of amplitude");
+  has("multisine:f-min=5,f-max=2000,lines=50,amplitude=0.02,periods=1,period-s=0.2",
+      "key \"periods\" = 1 is not allowed");
+  has("multisine:f-min=5,f-max=2000,lines=50,amplitude=0.02,periods=8,period-s=0.2,phase=pink",
+      "key \"phase\" = pink");
+  has("multisine:f-min=5,f-max=2000,lines=50,amplitude=0.02,periods=8,period-s=0.2,colour=1",
+      "unknown key \"colour\"");
+  has("multisine:f-min=5,f-max=2000,lines=50,amplitude=0.02,periods=8,period-s=0.2,lines=3",
+      "duplicate key \"lines\"");
   has("stepped-sine:f=10;20000,amplitude=0.1", "stepped-sine");
   has("stepped-sine:amplitude=0.1", "give either f=HZ;HZ;... or f-min, f-max and lines");
-  has("chirp:f0=1,f1=100,duration=1,amplitude=0.1,segment-s=2", "key \"segment-s\" = 2 is not allowed");
-  has("prbs:order=30,amplitude=0.1,periods=4", "key \"order\" = 30 is out of range; expected register length");
+  has("chirp:f0=1,f1=100,duration=1,amplitude=0.1,segment-s=2",
+      "key \"segment-s\" = 2 is not allowed");
+  has("prbs:order=30,amplitude=0.1,periods=4",
+      "key \"order\" = 30 is out of range; expected register length");
   has("prbs:order=10,amplitude=0.1", "missing key \"periods\"");
   EXPECT_EQ(message("prbs:order=10,amplitude=0.1,periods=4"), "accepted");
   EXPECT_THROW((void)parse_excitation_point("input"), std::invalid_argument);
@@ -291,7 +309,8 @@ TEST(ExcitationSpec, EveryBadFieldIsNamedWithItsValueAndWhatIsAllowed) {
 }
 
 TEST(ExcitationSpec, ThePlanHoldsWhatTheSpecSays) {
-  const ExcitationPlan m = parse_excitation("multisine:f-min=5,f-max=2000,lines=50,amplitude=0.02,periods=8,period-s=0.2", 20000.0);
+  const ExcitationPlan m = parse_excitation(
+      "multisine:f-min=5,f-max=2000,lines=50,amplitude=0.02,periods=8,period-s=0.2", 20000.0);
   EXPECT_EQ(m.period_samples, 4000);
   EXPECT_EQ(m.cycles(), 8U * 4000U);
   EXPECT_NEAR(m.multisine.peak, 0.02, 1e-12);  // amplitude is the peak
@@ -300,7 +319,8 @@ TEST(ExcitationSpec, ThePlanHoldsWhatTheSpecSays) {
   const Excitation e = m.excitation(ExcitationPoint::kReference, 10);
   EXPECT_EQ(e.table, m.multisine.table.data());
   EXPECT_EQ(e.length(), 32000U);
-  const ExcitationPlan p = parse_excitation("prbs:order=10,divider=2,amplitude=0.1,periods=4", 20000.0);
+  const ExcitationPlan p =
+      parse_excitation("prbs:order=10,divider=2,amplitude=0.1,periods=4", 20000.0);
   EXPECT_EQ(p.period_samples, 1023L * 2L);
   // bins up to 0.4 fs / divider = 4 kHz on a spacing of fs / 2046.
   EXPECT_EQ(p.bins.back(), static_cast<int>(std::floor(4000.0 / (20000.0 / 2046.0))));
@@ -341,11 +361,17 @@ TEST(ModelFile, RoundTripsAndNamesBadFields) {
     }
     return std::string("accepted");
   };
-  EXPECT_EQ(message({{"kind", "second-order"}, {"plant-gain", 15}, {"plant-w0", -2}, {"plant-zeta", 0.04}, {"delay", 0}}),
+  EXPECT_EQ(message({{"kind", "second-order"},
+                     {"plant-gain", 15},
+                     {"plant-w0", -2},
+                     {"plant-zeta", 0.04},
+                     {"delay", 0}}),
             "m.json: plant-w0: -2 is not allowed (must be > 0)");
-  EXPECT_EQ(message({{"kind", "lti"}}), "m.json: kind: \"lti\" is not one of \"second-order\", \"modal\", \"mass\"");
+  EXPECT_EQ(message({{"kind", "lti"}}),
+            "m.json: kind: \"lti\" is not one of \"second-order\", \"modal\", \"mass\"");
   EXPECT_EQ(message({{"kind", "mass"}, {"delay", 1e-4}}), "m.json: mass: missing");
-  EXPECT_EQ(message({{"kind", "modal"}, {"modes", {{1, 2}}}, {"delay", 0}}), "m.json: modes[0]: [1,2] is not [sigma2, a1, w2]");
+  EXPECT_EQ(message({{"kind", "modal"}, {"modes", {{1, 2}}}, {"delay", 0}}),
+            "m.json: modes[0]: [1,2] is not [sigma2, a1, w2]");
   EXPECT_EQ(message({{"kind", "mass"}, {"mass", 1.5}, {"delay", 1e-4}}), "accepted");
 }
 

@@ -1,8 +1,8 @@
 // nanoloopd's log rate limit: a burst per window, the rest counted and reported with the next
 // line that is allowed.
-#include "nanoloop/daemon/log_limiter.hpp"
-
 #include <gtest/gtest.h>
+
+#include "nanoloop/daemon/log_limiter.hpp"
 
 namespace nanoloop::daemon {
 namespace {

@@ -88,10 +88,13 @@ TEST(MeasuredLoop, JudgedAgainstTheGateFloorsInItsStyle) {
   }
   const d::MeasuredVerdict bad = d::judge_measured(d::measured_margins(f, L), d::GateFloors{});
   EXPECT_FALSE(bad.accepted);
-  EXPECT_NE(bad.text.find("measured margins below the floors: phase margin 10.8 deg < 20.0"), std::string::npos)
+  EXPECT_NE(bad.text.find("measured margins below the floors: phase margin 10.8 deg < 20.0"),
+            std::string::npos)
       << bad.text;
-  EXPECT_NE(bad.text.find("measured loop on 400 lines 1 .. 2000 Hz"), std::string::npos) << bad.text;
-  const d::MeasuredVerdict good = d::judge_measured(d::measured_margins(f, L), d::GateFloors{5.0, 3.0, 0.5});
+  EXPECT_NE(bad.text.find("measured loop on 400 lines 1 .. 2000 Hz"), std::string::npos)
+      << bad.text;
+  const d::MeasuredVerdict good =
+      d::judge_measured(d::measured_margins(f, L), d::GateFloors{5.0, 3.0, 0.5});
   EXPECT_TRUE(good.accepted) << good.text;
   // Past -180 at the crossover (PM = 90 - 180 * 100 Hz * 5 ms * 2 = -90 deg): unstable, refused
   // even though |PM| is large.
@@ -104,10 +107,13 @@ TEST(MeasuredLoop, JudgedAgainstTheGateFloorsInItsStyle) {
   EXPECT_NEAR(lm.phase_margin_deg, -90.0, 0.1);
   const d::MeasuredVerdict unstable = d::judge_measured(lm, d::GateFloors{});
   EXPECT_FALSE(unstable.accepted);
-  EXPECT_NE(unstable.text.find("phase margin -90.0 deg < 20.0"), std::string::npos) << unstable.text;
-  EXPECT_THROW((void)d::measured_margins(std::vector<double>{1.0}, std::vector<Complex>{1.0}), std::invalid_argument);
-  EXPECT_THROW((void)d::measured_margins(std::vector<double>{2.0, 1.0}, std::vector<Complex>{1.0, 1.0}),
+  EXPECT_NE(unstable.text.find("phase margin -90.0 deg < 20.0"), std::string::npos)
+      << unstable.text;
+  EXPECT_THROW((void)d::measured_margins(std::vector<double>{1.0}, std::vector<Complex>{1.0}),
                std::invalid_argument);
+  EXPECT_THROW(
+      (void)d::measured_margins(std::vector<double>{2.0, 1.0}, std::vector<Complex>{1.0, 1.0}),
+      std::invalid_argument);
 }
 
 }  // namespace

@@ -2,6 +2,7 @@
 // names its quantity and unit, no two labels of a panel overlap, no legend lies on the data, the
 // phase is unwrapped, the step panel spans the response, time starts where the move starts.
 // Checked on the rendered SVG (text positions, polylines) and on the figure's own data.
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -11,8 +12,6 @@
 #include <sstream>
 #include <string>
 #include <vector>
-
-#include <fmt/format.h>
 
 #include "nanoloop/controllers/pid_alpha.hpp"
 #include "nanoloop/controllers/positive_feedback.hpp"
@@ -71,7 +70,9 @@ std::vector<std::vector<Text>> panel_texts(const std::string& svg) {
                std::find(groups.begin(), groups.end(), "panel") != groups.end()) {
       const std::string cls = attr(tag, "class");
       const std::string in = groups.empty() ? "" : groups.back();
-      const double fs = cls == "pt" ? 12.0 : (cls == "ml" || in == "tl" || in == "rl") ? 10.0 : 11.0;
+      const double fs = cls == "pt"                                 ? 12.0
+                        : (cls == "ml" || in == "tl" || in == "rl") ? 10.0
+                                                                    : 11.0;
       const auto close = svg.find("</text>", pos);
       const std::string body = svg.substr(pos + tag.size(), close - pos - tag.size());
       const double x = std::stod(attr(tag, "x")), y = std::stod(attr(tag, "y"));
@@ -79,14 +80,17 @@ std::vector<std::vector<Text>> panel_texts(const std::string& svg) {
       const std::string anchor = attr(tag, "text-anchor");
       const double x0 = anchor == "middle" ? x - w / 2 : anchor == "end" ? x - w : x;
       Box b{x0, y - 0.7 * fs, x0 + w, y + 0.2 * fs};
-      if (!attr(tag, "transform").empty()) b = {x - 0.7 * fs, y - w / 2, x + 0.2 * fs, y + w / 2};  // rotate(-90)
+      if (!attr(tag, "transform").empty())
+        b = {x - 0.7 * fs, y - w / 2, x + 0.2 * fs, y + w / 2};  // rotate(-90)
       panels.back().push_back({body, b});
     }
   }
   return panels;
 }
 
-bool overlap(const Box& a, const Box& b) { return a.x0 < b.x1 && b.x0 < a.x1 && a.y0 < b.y1 && b.y0 < a.y1; }
+bool overlap(const Box& a, const Box& b) {
+  return a.x0 < b.x1 && b.x0 < a.x1 && a.y0 < b.y1 && b.y0 < a.y1;
+}
 
 // "'0 dB' over '-3 dB' in panel 0" for every pair of overlapping labels.
 std::vector<std::string> collisions(const std::string& svg) {
@@ -96,7 +100,8 @@ std::vector<std::string> collisions(const std::string& svg) {
     for (std::size_t i = 0; i < panels[p].size(); ++i)
       for (std::size_t j = i + 1; j < panels[p].size(); ++j)
         if (overlap(panels[p][i].box, panels[p][j].box))
-          out.push_back("'" + panels[p][i].text + "' over '" + panels[p][j].text + "' in panel " + std::to_string(p));
+          out.push_back("'" + panels[p][i].text + "' over '" + panels[p][j].text + "' in panel " +
+                        std::to_string(p));
   return out;
 }
 
@@ -115,8 +120,10 @@ bool crosses(const Box& b, XY a, XY c) {
       continue;
     }
     const double t = q[i] / p[i];
-    if (p[i] < 0) t0 = std::max(t0, t);
-    else t1 = std::min(t1, t);
+    if (p[i] < 0)
+      t0 = std::max(t0, t);
+    else
+      t1 = std::min(t1, t);
     if (t0 > t1) return false;
   }
   return true;
@@ -128,18 +135,22 @@ std::vector<std::string> covered_legends(const std::string& svg) {
   std::size_t panel = 0;
   for (std::size_t start = svg.find("<g class=\"panel\">"); start != std::string::npos; ++panel) {
     const std::size_t end = svg.find("<g class=\"panel\">", start + 1);
-    const std::string part = svg.substr(start, end == std::string::npos ? std::string::npos : end - start);
+    const std::string part =
+        svg.substr(start, end == std::string::npos ? std::string::npos : end - start);
     start = end;
     const auto lg = part.find("<rect class=\"lg\"");
     if (lg == std::string::npos) continue;
     const std::string tag = part.substr(lg, part.find('>', lg) - lg);
     const double x = std::stod(attr(tag, "x")), y = std::stod(attr(tag, "y"));
     const Box box{x, y, x + std::stod(attr(tag, "width")), y + std::stod(attr(tag, "height"))};
-    for (std::size_t pl = part.find("<polyline"); pl != std::string::npos && pl < lg; pl = part.find("<polyline", pl + 1)) {
+    for (std::size_t pl = part.find("<polyline"); pl != std::string::npos && pl < lg;
+         pl = part.find("<polyline", pl + 1)) {
       std::istringstream pts(attr(part.substr(pl, part.find('>', pl) - pl), "points"));
       std::string pair;
       std::vector<XY> v;
-      while (pts >> pair) v.push_back({std::stod(pair.substr(0, pair.find(','))), std::stod(pair.substr(pair.find(',') + 1))});
+      while (pts >> pair)
+        v.push_back({std::stod(pair.substr(0, pair.find(','))),
+                     std::stod(pair.substr(pair.find(',') + 1))});
       for (std::size_t k = 0; k + 1 < v.size(); ++k)
         if (crosses(box, v[k], v[k + 1])) {
           out.push_back("panel " + std::to_string(panel));
@@ -170,7 +181,8 @@ TEST(Plots, ReferenceLineAndMarkerLabelsDoNotOverlap) {
   Figure f;
   f.panels = {p};
   const std::string svg = render_svg(f);
-  for (const char* label : {">0 dB<", ">-3 dB<", ">crossover 100 Hz<", ">design fc 110 Hz<", ">PM 45 deg<", ">BW 105 Hz<"})
+  for (const char* label : {">0 dB<", ">-3 dB<", ">crossover 100 Hz<", ">design fc 110 Hz<",
+                            ">PM 45 deg<", ">BW 105 Hz<"})
     EXPECT_NE(svg.find(label), std::string::npos) << label;
   EXPECT_TRUE(collisions(svg).empty()) << ::testing::PrintToString(collisions(svg));
 }
@@ -203,7 +215,8 @@ TEST(Plots, ALegendOnTheRightNarrowsThePlotArea) {
   Figure f;
   f.panels = {p};
   const Rect r = plot_area(f, 0);
-  EXPECT_LT(r.width, 640 - layout::kMarginLeft - layout::kMarginRight - 11 * layout::kCharEm * layout::kTextFontPx);
+  EXPECT_LT(r.width, 640 - layout::kMarginLeft - layout::kMarginRight -
+                         11 * layout::kCharEm * layout::kTextFontPx);
   const std::string svg = render_svg(f);
   const auto lg = svg.find("<rect class=\"lg\"");
   ASSERT_NE(lg, std::string::npos);
@@ -219,7 +232,10 @@ DesignReport fsm_report() {
   spec.i_taming_hz = 1;
   const c::PidAlphaDesign d = c::design_pid_alpha(spec);
   json j;
-  j["plant"] = {{"K", spec.plant.K}, {"w0_rad_s", spec.plant.w0_rad_s}, {"zeta", spec.plant.zeta}, {"delay_s", 1e-4}};
+  j["plant"] = {{"K", spec.plant.K},
+                {"w0_rad_s", spec.plant.w0_rad_s},
+                {"zeta", spec.plant.zeta},
+                {"delay_s", 1e-4}};
   j["spec"] = {{"fc_hz", 400.0}, {"alpha", 3.0}, {"i_taming_hz", 1.0}};
   c::Loop loop(d.plant, d.two_dof());
   return {"pid-alpha", j, loop, loop.analyze()};
@@ -229,7 +245,10 @@ DesignReport pvpf_report() {
   // Paper 002 eq (25) on the four modes of eq (15), as README's example.
   c::PositiveFeedbackSpec s;
   s.kind = c::PositiveFeedbackKind::kPvpf;
-  s.modes = {{1.024e7, 99, 2.025e7}, {1e4, 7.76, 6.026e7}, {62500, 13.01, 6.61e7}, {122500, 15.86, 9.83e7}};
+  s.modes = {{1.024e7, 99, 2.025e7},
+             {1e4, 7.76, 6.026e7},
+             {62500, 13.01, 6.61e7},
+             {122500, 15.86, 9.83e7}};
   s.delay_s = 105e-6;
   s.kt = 1771;
   s.n1 = -9450;
@@ -257,7 +276,8 @@ void expect_continuous_phase(const Figure& f) {
   ASSERT_FALSE(ph.series.empty());
   const std::vector<double>& y = ph.series[0].y;
   for (std::size_t k = 1; k < y.size(); ++k)
-    ASSERT_LT(std::abs(y[k] - y[k - 1]), 180.0) << "phase jumps between points " << k - 1 << " and " << k;
+    ASSERT_LT(std::abs(y[k] - y[k - 1]), 180.0)
+        << "phase jumps between points " << k - 1 << " and " << k;
   // The whole curve is inside the panel's range (nothing clipped off at +-180 or 360).
   for (double v : y) {
     ASSERT_GE(v, *ph.y_min);
@@ -268,7 +288,8 @@ void expect_continuous_phase(const Figure& f) {
 TEST(Plots, DesignFigureOfTheFsmLoop) {
   const DesignReport r = fsm_report();
   const Figure f = design_figure(r);
-  EXPECT_NE(f.title.find("pid-alpha (alpha 3, fc_hz 400, i_taming_hz 1)"), std::string::npos) << f.title;
+  EXPECT_NE(f.title.find("pid-alpha (alpha 3, fc_hz 400, i_taming_hz 1)"), std::string::npos)
+      << f.title;
   for (const std::string& y : y_labels(f)) EXPECT_FALSE(y.empty());
   EXPECT_EQ(panel_titled(f, "Loop L").y_label, "magnitude [dB]");
   EXPECT_EQ(panel_titled(f, "Phase of L").y_label, "phase [deg]");
@@ -276,7 +297,8 @@ TEST(Plots, DesignFigureOfTheFsmLoop) {
   // The crossover label says it is the measured one, and the design's fc is marked apart.
   const Panel& mag = panel_titled(f, "Loop L");
   ASSERT_GE(mag.vlines.size(), 2u);
-  EXPECT_EQ(mag.vlines[0].label, fmt::format("measured crossover {:.1f} Hz", r.analysis.crossover_hz));
+  EXPECT_EQ(mag.vlines[0].label,
+            fmt::format("measured crossover {:.1f} Hz", r.analysis.crossover_hz));
   EXPECT_EQ(mag.vlines[1].label, "design fc 400 Hz");
   // The step panel spans the response: 3 to 10 settling times (the analysis simulates ~100).
   const Panel& st = panel_titled(f, "Step response");
@@ -302,12 +324,14 @@ TEST(Plots, DesignFigureOfThePvpfLoopHasItsNyquistPlot) {
   EXPECT_EQ(ny.x_label, "Re L");
   EXPECT_EQ(ny.y_label, "Im L");
   bool minus_one = false;
-  for (const Marker& m : ny.markers) minus_one = minus_one || (m.x == -1.0 && m.y == 0.0 && m.label == "-1");
+  for (const Marker& m : ny.markers)
+    minus_one = minus_one || (m.x == -1.0 && m.y == 0.0 && m.label == "-1");
   EXPECT_TRUE(minus_one);
   // The margin is shown as a margin (its size), with the side it is on.
   bool pm = false;
   for (const Marker& m : panel_titled(f, "Phase of L").markers)
-    pm = pm || m.label == fmt::format("PM {:.1f} deg (lag side)", std::abs(r.analysis.phase_margin_deg));
+    pm = pm ||
+         m.label == fmt::format("PM {:.1f} deg (lag side)", std::abs(r.analysis.phase_margin_deg));
   EXPECT_TRUE(pm);
   const std::string svg = render_svg(f);
   EXPECT_TRUE(collisions(svg).empty()) << ::testing::PrintToString(collisions(svg));
@@ -363,11 +387,11 @@ TEST(Plots, ATripIsMarkedWhereItHappened) {
     EXPECT_NEAR(p.vlines[0].x, 300 / 50.0, 1e-9);  // 6 ms into the move
     EXPECT_EQ(p.vlines[0].label, "TRIP: following_error");
   }
-  EXPECT_NE(f.notes.back().find("axis x tripped: following_error"), std::string::npos) << f.notes.back();
+  EXPECT_NE(f.notes.back().find("axis x tripped: following_error"), std::string::npos)
+      << f.notes.back();
   const std::string svg = render_svg(f);
   EXPECT_TRUE(collisions(svg).empty()) << ::testing::PrintToString(collisions(svg));
 }
-
 
 TEST(Plots, AMoveThatNeverSettlesSaysSoWithoutAUnit) {
   SimulationResult r = move_record(false);

@@ -31,9 +31,11 @@ std::string config(const std::string& faults, const std::string& output = "[-2, 
                                 .safe_output = "0.01"});
 }
 
-std::string fault(const std::string& kind, double parameter, const std::string& channel = "fsm.x.angle") {
+std::string fault(const std::string& kind, double parameter,
+                  const std::string& channel = "fsm.x.angle") {
   return "    faults:\n      - channel: " + channel + "\n        kind: " + kind +
-         "\n        t-start-s: 0.05\n        t-end-s: 0.06\n        parameter: " + std::to_string(parameter) + "\n";
+         "\n        t-start-s: 0.05\n        t-end-s: 0.06\n        parameter: " +
+         std::to_string(parameter) + "\n";
 }
 
 // Wraps the sim backend: records what was written, can fail a read.
@@ -74,8 +76,8 @@ struct Trace {
 Trace run(const std::string& text, std::uint64_t cycles = 4000, std::uint64_t fail_read_at = ~0ULL,
           const std::vector<std::pair<std::uint64_t, Command>>& commands = {}) {
   const Config c = load_config_text(text, "safety.yaml");
-  auto backend = std::make_unique<Recording>(
-      hal::BackendRegistry::with_builtin_backends().create(c.backend_type, c.backend_options, {c.period_s()}));
+  auto backend = std::make_unique<Recording>(hal::BackendRegistry::with_builtin_backends().create(
+      c.backend_type, c.backend_options, {c.period_s()}));
   backend->fail_read_at = fail_read_at;
   backend->open();
   LoopCore::Options opt;
@@ -147,7 +149,8 @@ TEST(Safety, FollowingErrorEqualToTheLimitIsAllowedAndTheNextDoubleAboveTrips) {
     b.measurement = y;
     core.step();
     ASSERT_EQ(core.last().axes[0].sample.error, -y);
-    ASSERT_EQ(core.state(0), AxisState::kRunning) << "error " << -y << " is at the limit, not over it";
+    ASSERT_EQ(core.state(0), AxisState::kRunning)
+        << "error " << -y << " is at the limit, not over it";
   }
   b.measurement = -std::nextafter(0.005, 1.0);
   core.step();
@@ -168,7 +171,8 @@ TEST(Safety, SensorDropoutLongerThanStaleCyclesTrips) {
 TEST(Safety, NanSampleTripsAfterTheAllowanceAndNeverReachesTheController) {
   const Trace t = run(config(fault("nan", 0)));
   expect_trip_at(t, kFaultCycle + 5, FaultCause::kSensor);
-  for (std::uint64_t k = kFaultCycle; k < kFaultCycle + 5; ++k) EXPECT_TRUE(std::isfinite(t.written[k]));
+  for (std::uint64_t k = kFaultCycle; k < kFaultCycle + 5; ++k)
+    EXPECT_TRUE(std::isfinite(t.written[k]));
 }
 
 TEST(Safety, SensorAtItsRangeLimitTrips) {
@@ -192,7 +196,8 @@ TEST(Safety, NoiseBurstTripsOnFollowingError) {
 }
 
 TEST(Safety, TenSlowCyclesInARowTripOnOverrun) {
-  expect_trip_at(run(config(fault("slow-cycle", 1e-3, "\"\""))), kFaultCycle + 9, FaultCause::kOverrun);
+  expect_trip_at(run(config(fault("slow-cycle", 1e-3, "\"\""))), kFaultCycle + 9,
+                 FaultCause::kOverrun);
 }
 
 TEST(Safety, OutputSaturatedLongerThanItsLimitTrips) {
@@ -219,7 +224,7 @@ TEST(Safety, FaultIsLatchedUntilAnExplicitReset) {
   // The dropout ends at 60 ms; the axis stays in FAULT until reset-fault, then DISABLED, and a
   // new arm brings it back to RUNNING.
   const Trace t = run(config(fault("dropout", 0)), 6000, ~0ULL,
-                      {{4000, Command{.kind = Command::Kind::kArm}},           // ignored in FAULT
+                      {{4000, Command{.kind = Command::Kind::kArm}},  // ignored in FAULT
                        {4500, Command{.kind = Command::Kind::kResetFault}},
                        {5000, Command{.kind = Command::Kind::kArm}}});
   EXPECT_EQ(t.state[4400], AxisState::kFault);
@@ -231,12 +236,13 @@ TEST(Safety, FaultIsLatchedUntilAnExplicitReset) {
 
 TEST(Safety, CommandsOutsideRunningAreIgnoredAndCounted) {
   const Config c = load_config_text(config(""), "safety.yaml");
-  auto b = hal::BackendRegistry::with_builtin_backends().create(c.backend_type, c.backend_options, {c.period_s()});
+  auto b = hal::BackendRegistry::with_builtin_backends().create(c.backend_type, c.backend_options,
+                                                                {c.period_s()});
   b->open();
   LoopCore core(loop_setup(c), *b);
   core.apply(Command{.kind = Command::Kind::kSetpoint, .value = 1e-4});  // DISABLED: ignored
-  core.apply(Command{.kind = Command::Kind::kResetFault});                // not in FAULT: ignored
-  core.apply(Command{.kind = Command::Kind::kArm, .axis = 7});            // no such axis
+  core.apply(Command{.kind = Command::Kind::kResetFault});               // not in FAULT: ignored
+  core.apply(Command{.kind = Command::Kind::kArm, .axis = 7});           // no such axis
   EXPECT_EQ(core.counters().commands_ignored, 3u);
   EXPECT_EQ(core.counters().commands_applied, 0u);
   core.step();
@@ -246,7 +252,8 @@ TEST(Safety, CommandsOutsideRunningAreIgnoredAndCounted) {
 
 TEST(Safety, ArmingIsBumplessAndStopRampsToTheSafeValue) {
   const Config c = load_config_text(config(""), "safety.yaml");
-  auto b = hal::BackendRegistry::with_builtin_backends().create(c.backend_type, c.backend_options, {c.period_s()});
+  auto b = hal::BackendRegistry::with_builtin_backends().create(c.backend_type, c.backend_options,
+                                                                {c.period_s()});
   b->open();
   LoopCore::Options opt;
   opt.arm_cycles = 10;
@@ -266,7 +273,8 @@ TEST(Safety, ArmingIsBumplessAndStopRampsToTheSafeValue) {
   while (first < st.size() && st[first] != AxisState::kRunning) ++first;
   ASSERT_EQ(first, 9u);  // the 10th cycle of good sensor samples (arm_cycles = 10)
   for (std::size_t k = 0; k <= first; ++k) EXPECT_NEAR(u[k], kSafe, 1e-12) << k;
-  for (std::size_t k = first + 1; k < u.size(); ++k) EXPECT_LT(std::abs(u[k] - u[k - 1]), 0.01) << k;
+  for (std::size_t k = first + 1; k < u.size(); ++k)
+    EXPECT_LT(std::abs(u[k] - u[k - 1]), 0.01) << k;
   core.apply(Command{.kind = Command::Kind::kSetpoint, .value = 2e-4});
   for (int k = 0; k < 2000; ++k) core.step();
   const double before = core.last().axes[0].sample.output;

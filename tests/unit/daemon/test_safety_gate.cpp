@@ -6,19 +6,17 @@
 // one minus w T / 2 (the ZOH), the controller's Tustin phase error being O((wT)^3). The
 // expectation is computed here from the design's continuous controller and the simulator's
 // plant model, independently of controllers::SampledLoop.
-#include "nanoloop/daemon/backends.hpp"
-
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 
 #include <cmath>
-#include <fmt/format.h>
-
 #include <fstream>
 #include <numbers>
 #include <sstream>
 
 #include "nanoloop/controllers/analysis.hpp"
 #include "nanoloop/controllers/filters.hpp"
+#include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/config.hpp"
 #include "support/fsm_test_config.hpp"
 
@@ -56,8 +54,8 @@ std::string gate_error(const std::string& text) {
 }
 
 // 180 + arg(C P) at w, minus the hold's w T / 2, in degrees (see the header).
-double predicted_margin_deg(const AxisConfig& a, const controllers::TransferFunction& plant, double w,
-                            double dt) {
+double predicted_margin_deg(const AxisConfig& a, const controllers::TransferFunction& plant,
+                            double w, double dt) {
   const controllers::Complex l = a.design.two_dof.cy.at(w) * plant.at(w);
   double m = std::arg(l) * 180.0 / kPi + 180.0 - w * dt / 2.0 * 180.0 / kPi;
   while (m > 180.0) m -= 360.0;
@@ -77,7 +75,8 @@ TEST(SafetyGate, TheShippedDesignIsAcceptedWithItsSampledMarginsAgainstTheSimula
   const GateVerdict v = judge_controller(a.gate_plant, a.coefficients, c.gate, false);
   ASSERT_TRUE(v.accepted);
   const double wc = 2.0 * kPi * v.analysis.crossover_hz;
-  EXPECT_NEAR(v.analysis.phase_margin_deg, predicted_margin_deg(a, a.gate_plant.model, wc, c.period_s()), 0.3);
+  EXPECT_NEAR(v.analysis.phase_margin_deg,
+              predicted_margin_deg(a, a.gate_plant.model, wc, c.period_s()), 0.3);
   // PID-alpha's phase lead at crossover is asin((alpha^2 - 1)/(alpha^2 + 1)) = 53.1 deg for
   // alpha = 3 (paper 000); the 100 us dead time and the 10 us half sample take 15.8 deg at 400 Hz.
   EXPECT_NEAR(std::abs(v.analysis.phase_margin_deg), 53.13 - 360.0 * 400.0 * 110e-6, 2.0);
@@ -111,8 +110,8 @@ TEST(SafetyGate, TheHoldsHalfSampleIsWhatPushesALoopBelowTheFloor) {
   EXPECT_TRUE(v.stable);
   EXPECT_FALSE(v.accepted);
   const double wc = 2.0 * kPi * v.analysis.crossover_hz;
-  EXPECT_NEAR(v.analysis.phase_margin_deg, predicted_margin_deg(a, forced.axes[0].gate_plant.model, wc, c.period_s()),
-              0.5);
+  EXPECT_NEAR(v.analysis.phase_margin_deg,
+              predicted_margin_deg(a, forced.axes[0].gate_plant.model, wc, c.period_s()), 0.5);
   EXPECT_LT(std::abs(v.analysis.phase_margin_deg), 20.0);
 }
 
@@ -129,17 +128,20 @@ TEST(SafetyGate, TheFloorsAreConfigurable) {
   EXPECT_CONTAINS(gate_error(strict), "phase margin 37.");
   EXPECT_CONTAINS(gate_error(strict), "< 45.0");
   // 900 Hz at 20 kHz also has only 2 dB of upper gain margin.
-  const std::string lax = fsm(20000, 900) + "safety-gate:\n  phase-margin-deg: 10\n  upper-gain-margin-db: 1\n";
+  const std::string lax =
+      fsm(20000, 900) + "safety-gate:\n  phase-margin-deg: 10\n  upper-gain-margin-db: 1\n";
   EXPECT_EQ(gate_error(lax), "(accepted)");
   EXPECT_NE(gate_error(fsm(50000, 400) + "safety-gate:\n  phase-margin-deg: 120\n"), "(accepted)");
 }
 
 TEST(SafetyGate, AnAxisOnAChannelTheBackendDoesNotHaveIsAConfigError) {
-  const std::string e = gate_error(replace(fsm(50000, 400), "sensor: fsm.x.angle", "sensor: fsm.z.angle"));
-  EXPECT_CONTAINS(e, "axes[0].sensor: 'fsm.z.angle' is not allowed (an input channel of the sim backend: "
-                     "fsm.x.angle, fsm.y.angle)");
+  const std::string e =
+      gate_error(replace(fsm(50000, 400), "sensor: fsm.x.angle", "sensor: fsm.z.angle"));
+  EXPECT_CONTAINS(
+      e,
+      "axes[0].sensor: 'fsm.z.angle' is not allowed (an input channel of the sim backend: "
+      "fsm.x.angle, fsm.y.angle)");
 }
-
 
 // ---- filters: part of the loop the gate judges ---------------------------------------------
 
@@ -189,10 +191,13 @@ TEST(SafetyGate, AutoNotchesTakeThePiezoStagesResonancesOutOfItsGainMargin) {
     const double fc = va.analysis.crossover_hz;
     double lag_deg = 0.0;
     for (const controllers::FilterSection& f : b.filter_sections)
-      lag_deg -= std::arg(controllers::discretize(f, plain.period_s()).frequency_response(2.0 * kPi * fc)) *
-                 180.0 / kPi;
+      lag_deg -=
+          std::arg(
+              controllers::discretize(f, plain.period_s()).frequency_response(2.0 * kPi * fc)) *
+          180.0 / kPi;
     EXPECT_GT(lag_deg, 1.0);
-    EXPECT_NEAR(va.analysis.phase_margin_deg - vb.analysis.phase_margin_deg, lag_deg, 0.2) << vb.text;
+    EXPECT_NEAR(va.analysis.phase_margin_deg - vb.analysis.phase_margin_deg, lag_deg, 0.2)
+        << vb.text;
   }
 }
 
@@ -202,8 +207,9 @@ TEST(SafetyGate, ALowPassCostsThePhaseMarginItsPhaseLagAtTheCrossover) {
   // filter's lag there, arg H(e^{jwT}) (the prewarped Tustin section's own value).
   Config plain = load_config_text(fsm(50000, 400), "test.yaml");
   (void)make_backend(plain);
-  const std::string lp = replace(fsm(50000, 400), "\n    safe-output:",
-                                 "\n    filters:\n      - low-pass: {f-hz: 5000}\n    safe-output:");
+  const std::string lp = replace(
+      fsm(50000, 400),
+      "\n    safe-output:", "\n    filters:\n      - low-pass: {f-hz: 5000}\n    safe-output:");
   Config filtered = load_config_text(lp, "test.yaml");
   (void)make_backend(filtered);
   const GatePlant& plant = plain.axes[0].gate_plant;
@@ -231,12 +237,16 @@ TEST(SafetyGate, BadFiltersAreConfigErrorsNamingTheEntry) {
     }
     return std::string("(accepted)");
   };
-  EXPECT_CONTAINS(err("      - notch: {f-hz: 30000, depth-db: 20, width-hz: 100}\n"), "filters[0]: notch.f-hz = 30000");
+  EXPECT_CONTAINS(err("      - notch: {f-hz: 30000, depth-db: 20, width-hz: 100}\n"),
+                  "filters[0]: notch.f-hz = 30000");
   EXPECT_CONTAINS(err("      - notch: {f-hz: 30000, depth-db: 20, width-hz: 100}\n"), "25000");
-  EXPECT_CONTAINS(err("      - notch: sometimes\n"), "'sometimes' is not allowed (auto, or a mapping");
-  EXPECT_CONTAINS(err("      - notch: {f-hz: 800, depth-db: 20}\n"), "missing required key 'width-hz'");
+  EXPECT_CONTAINS(err("      - notch: sometimes\n"),
+                  "'sometimes' is not allowed (auto, or a mapping");
+  EXPECT_CONTAINS(err("      - notch: {f-hz: 800, depth-db: 20}\n"),
+                  "missing required key 'width-hz'");
   EXPECT_CONTAINS(err("      - band-stop: {f-hz: 800}\n"), "band-stop");
-  EXPECT_CONTAINS(err("      - {notch: auto, low-pass: {f-hz: 5000}}\n"), "exactly one of notch or low-pass");
+  EXPECT_CONTAINS(err("      - {notch: auto, low-pass: {f-hz: 5000}}\n"),
+                  "exactly one of notch or low-pass");
   EXPECT_CONTAINS(err("      - low-pass: {f-hz: 5000, zeta: 0}\n"), "low-pass.zeta = 0");
   std::string six;
   for (int i = 0; i < 6; ++i) six += "      - low-pass: {f-hz: 5000}\n";

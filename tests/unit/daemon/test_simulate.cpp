@@ -1,10 +1,8 @@
 // `nanoloop simulate` on the shipped configurations: the papers' closed-loop behaviour, through
 // the same per-cycle code (LoopCore) the daemon runs, on the simulated plants.
-#include "nanoloop/daemon/simulate_command.hpp"
-
 #include <gtest/gtest.h>
-#include <unistd.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <array>
@@ -15,6 +13,7 @@
 #include <sstream>
 
 #include "nanoloop/controllers/analysis.hpp"
+#include "nanoloop/daemon/simulate_command.hpp"
 #include "nanoloop/daemon/tracking_metrics.hpp"
 #include "support/loop_prediction.hpp"
 
@@ -28,7 +27,9 @@ std::string read_file(const std::string& path) {
   return s.str();
 }
 
-std::string config_text(const std::string& name) { return read_file(std::string(NANOLOOP_CONFIG_DIR) + "/" + name); }
+std::string config_text(const std::string& name) {
+  return read_file(std::string(NANOLOOP_CONFIG_DIR) + "/" + name);
+}
 
 std::string replace_all(std::string s, const std::string& from, const std::string& to) {
   std::size_t pos = 0;
@@ -42,7 +43,8 @@ std::string replace_all(std::string s, const std::string& from, const std::strin
   return s;
 }
 
-nlohmann::json run(const Config& c, const std::string& axis, const std::string& spec, double duration) {
+nlohmann::json run(const Config& c, const std::string& axis, const std::string& spec,
+                   double duration) {
   return metrics_json(simulate(c, {axis}, parse_trajectory(spec), duration))["axes"][axis];
 }
 
@@ -50,7 +52,8 @@ nlohmann::json run(const Config& c, const std::string& axis, const std::string& 
 // mass only (the controller is designed for the nominal plant, as in the paper).
 Config fsm(double alpha, double plant_mass_factor = 1.0) {
   std::string t = config_text("fsm-pid-alpha.yaml");
-  t = replace_all(t, "        delay-s: 1.0e-4", "        delay-s: 0\n        mass-factor: " + std::to_string(plant_mass_factor));
+  t = replace_all(t, "        delay-s: 1.0e-4",
+                  "        delay-s: 0\n        mass-factor: " + std::to_string(plant_mass_factor));
   t = replace_all(t, "      delay: 1.0e-4\n", "");
   t = replace_all(t, "      alpha: 3", "      alpha: " + std::to_string(alpha));
   t = replace_all(t, "      i-taming-hz: 1\n", "");
@@ -75,16 +78,21 @@ TEST(SimulateFsm, StepResponseHasTheCharacterOfFig4) {
     const nlohmann::json m = run(c, "x", "step:amplitude=" + std::to_string(step), 0.05);
     const double os = m["overshoot_pct"].get<double>();
     const controllers::LoopAnalysis plain = test::continuous_loop(c.axes[0]);
-    const controllers::LoopAnalysis zoh = test::continuous_loop(c.axes[0], test::hold_delay_s(c.rate_hz));
+    const controllers::LoopAnalysis zoh =
+        test::continuous_loop(c.axes[0], test::hold_delay_s(c.rate_hz));
     EXPECT_NEAR(os, plain.step.overshoot_pct, 3.0) << "alpha " << alpha;
     EXPECT_GT(os, plain.step.overshoot_pct) << "the hold's lag can only add overshoot";
     EXPECT_NEAR(os, zoh.step.overshoot_pct, 0.5) << "alpha " << alpha;
     settling[i++] = m["settling_time_ms"].get<double>();
-    EXPECT_NEAR(settling[i - 1], zoh.step.settling_time_s * 1e3, 0.1 * zoh.step.settling_time_s * 1e3);
+    EXPECT_NEAR(settling[i - 1], zoh.step.settling_time_s * 1e3,
+                0.1 * zoh.step.settling_time_s * 1e3);
   }
-  EXPECT_NEAR(run(fsm(2.0), "x", "step:amplitude=1e-4", 0.05)["overshoot_pct"].get<double>(), 50.0, 5.0);
-  EXPECT_NEAR(run(fsm(3.0), "x", "step:amplitude=1e-4", 0.05)["overshoot_pct"].get<double>(), 25.0, 5.0);
-  EXPECT_NEAR(run(fsm(4.5), "x", "step:amplitude=1e-4", 0.05)["overshoot_pct"].get<double>(), 15.0, 5.0);
+  EXPECT_NEAR(run(fsm(2.0), "x", "step:amplitude=1e-4", 0.05)["overshoot_pct"].get<double>(), 50.0,
+              5.0);
+  EXPECT_NEAR(run(fsm(3.0), "x", "step:amplitude=1e-4", 0.05)["overshoot_pct"].get<double>(), 25.0,
+              5.0);
+  EXPECT_NEAR(run(fsm(4.5), "x", "step:amplitude=1e-4", 0.05)["overshoot_pct"].get<double>(), 15.0,
+              5.0);
   EXPECT_LT(settling[1], settling[0]);
   EXPECT_LT(settling[1], settling[2]);
 }
@@ -100,7 +108,8 @@ TEST(SimulateFsm, FiftyPercentMoreMassHurtsAlphaTwoMost) {
     double overshoot_pct, undershoot_pct;
   };
   const auto ring = [](double alpha, double mass) {
-    const SimulationResult r = simulate(fsm(alpha, mass), {"x"}, parse_trajectory("step:amplitude=1e-4"), 0.08);
+    const SimulationResult r =
+        simulate(fsm(alpha, mass), {"x"}, parse_trajectory("step:amplitude=1e-4"), 0.08);
     const std::vector<double>& y = r.axes[0].measurement;
     const auto peak = std::max_element(y.begin(), y.end());
     const double low = *std::min_element(peak, y.end());
@@ -124,7 +133,8 @@ TEST(SimulateDampingInjection, TwoMetresPerSecondRampKeepsErrorAtEmax) {
   // Paper 001 section V: vmax = 2 m/s, emax = 0.1 m. At constant velocity the spring kc
   // balances the damper: kc e = b v, e = 120 * 2 / 2400 = 0.1 m (eq 21).
   const Config c = load_config(std::string(NANOLOOP_CONFIG_DIR) + "/mass-damping-injection.yaml");
-  const SimulationResult r = simulate(c, {"x"}, parse_trajectory("ramp:velocity=2,distance=1"), 1.5);
+  const SimulationResult r =
+      simulate(c, {"x"}, parse_trajectory("ramp:velocity=2,distance=1"), 1.5);
   const nlohmann::json m = metrics_json(r)["axes"]["x"];
   EXPECT_LE(m["max_error"].get<double>(), 0.1 * 1.02);
   EXPECT_GE(m["max_error"].get<double>(), 0.1 * 0.95);
@@ -142,8 +152,9 @@ struct TriangleResult {
 TriangleResult triangle(const std::string& config, double f_hz) {
   const Config c = load_config(std::string(NANOLOOP_CONFIG_DIR) + "/" + config);
   const double periods = 4.0;
-  const SimulationResult r = simulate(c, {"x"}, parse_trajectory("triangle:amplitude=10e-6,freq=" + std::to_string(f_hz)),
-                                      periods / f_hz);
+  const SimulationResult r =
+      simulate(c, {"x"}, parse_trajectory("triangle:amplitude=10e-6,freq=" + std::to_string(f_hz)),
+               periods / f_hz);
   const AxisTrace& t = r.axes[0];
   TriangleResult out;
   out.rms = periodic_metrics(t.t_s, t.reference, t.measurement, 1.0 / f_hz, 1.0 / f_hz).rms_error;
@@ -175,7 +186,9 @@ TEST(SimulatePiezo, Pi2dErrorOnTheSlopesGoesToZero) {
   const TriangleResult pvpf = triangle("piezo-pvpf.yaml", 5.0);
   const double v = 4 * 10e-6 * 5.0;
   double g0 = 0;
-  for (auto [s2, w2] : {std::pair{51.2, 2.025e7}, {0.05, 6.026e7}, {0.3125, 6.61e7}, {0.6125, 9.83e7}}) g0 += s2 / w2;
+  for (auto [s2, w2] :
+       {std::pair{51.2, 2.025e7}, {0.05, 6.026e7}, {0.3125, 6.61e7}, {0.6125, 9.83e7}})
+    g0 += s2 / w2;
   const double expected = v * (1.0 - g0 * 1.4246e13 / 9.687e7) / (3.542e8 * g0);
   EXPECT_NEAR(pvpf.mid_slope_error, expected, 0.03 * expected);
   EXPECT_LT(pi2d.mid_slope_error, 0.01 * pvpf.mid_slope_error);
@@ -183,7 +196,9 @@ TEST(SimulatePiezo, Pi2dErrorOnTheSlopesGoesToZero) {
 
 TEST(Simulate, SameConfigAndSeedGiveBitIdenticalCsv) {
   std::string t = config_text("piezo-pi2d.yaml");
-  t = replace_all(t, "        name: stage\n", "        name: stage\n        sensor:\n          noise-density: 1.0e-4\n          adc-bits: 16\n");
+  t = replace_all(t, "        name: stage\n",
+                  "        name: stage\n        sensor:\n          noise-density: 1.0e-4\n         "
+                  " adc-bits: 16\n");
   const Config a = load_config_text(t, "noisy.yaml");
   const Config b = load_config_text(replace_all(t, "seed: 1", "seed: 2"), "noisy2.yaml");
   const std::string dir = ::testing::TempDir();
@@ -198,15 +213,18 @@ TEST(Simulate, SameConfigAndSeedGiveBitIdenticalCsv) {
 }
 
 TEST(Simulate, UnknownChannelNamesTheAxisAndListsTheChannels) {
-  std::string t = replace_all(config_text("fsm-pid-alpha.yaml"), "sensor: fsm.x.angle", "sensor: fsm.x.angel");
+  std::string t =
+      replace_all(config_text("fsm-pid-alpha.yaml"), "sensor: fsm.x.angle", "sensor: fsm.x.angel");
   const Config c = load_config_text(t, "typo.yaml");
   try {
     (void)simulate(c, {"x"}, parse_trajectory("step:amplitude=1e-4"), 0.01);
     FAIL();
   } catch (const ConfigError& e) {
     const std::string m = e.what();
-    EXPECT_NE(m.find("axes[0].sensor: 'fsm.x.angel' is not allowed (an input channel of the sim backend: fsm.x.angle, fsm.y.angle)"),
-              std::string::npos) << m;
+    EXPECT_NE(m.find("axes[0].sensor: 'fsm.x.angel' is not allowed (an input channel of the sim "
+                     "backend: fsm.x.angle, fsm.y.angle)"),
+              std::string::npos)
+        << m;
   }
 }
 
@@ -214,16 +232,20 @@ TEST(Simulate, BadBackendOptionIsReportedAtItsLine) {
   const std::string good = config_text("fsm-pid-alpha.yaml");
   const std::string t = replace_all(good, "        delay-s: 1.0e-4", "        delay-s: -1");
   const Config c = load_config_text(t, "bad.yaml");
-  const auto line = 1 + std::count(good.begin(), good.begin() + static_cast<std::ptrdiff_t>(good.find("delay-s: 1.0e-4")), '\n');
+  const auto line =
+      1 + std::count(good.begin(),
+                     good.begin() + static_cast<std::ptrdiff_t>(good.find("delay-s: 1.0e-4")),
+                     '\n');
   try {
     (void)simulate(c, {"x"}, parse_trajectory("step:amplitude=1e-4"), 0.01);
     FAIL();
   } catch (const ConfigError& e) {
     const std::string m = e.what();
-    EXPECT_NE(m.find("bad.yaml:" + std::to_string(line) + ": backend.options.plants[0].delay-s"), std::string::npos) << m;
+    EXPECT_NE(m.find("bad.yaml:" + std::to_string(line) + ": backend.options.plants[0].delay-s"),
+              std::string::npos)
+        << m;
   }
 }
-
 
 // ---- trips ----------------------------------------------------------------------------------
 // A step far beyond what limits.following-error allows. The reference slews at limits.slew
@@ -233,14 +255,16 @@ TEST(Simulate, BadBackendOptionIsReportedAtItsLine) {
 struct SlewTrip {
   Config config = load_config_text(config_text("fsm-pid-alpha.yaml"), "fsm.yaml");
   double per_cycle = config.axes[0].limits.slew_per_s / config.rate_hz;
-  std::uint64_t cycle = static_cast<std::uint64_t>(std::floor(config.axes[0].following_error_max / per_cycle));
+  std::uint64_t cycle =
+      static_cast<std::uint64_t>(std::floor(config.axes[0].following_error_max / per_cycle));
   SimulationResult run = simulate(config, {"x"}, parse_trajectory("step:amplitude=0.05"), 0.01);
 };
 
 TEST(SimulateTrips, AStepBeyondTheFollowingErrorLimitIsReportedByCauseAxisCycleAndTime) {
   const SlewTrip s;
   ASSERT_EQ(s.cycle, 2u);  // the arithmetic above, from the config's own limits
-  ASSERT_LT(static_cast<double>(s.cycle + 1) / s.config.rate_hz, 1.0e-4) << "the dead time must hold the mirror";
+  ASSERT_LT(static_cast<double>(s.cycle + 1) / s.config.rate_hz, 1.0e-4)
+      << "the dead time must hold the mirror";
   ASSERT_EQ(s.run.trips.size(), 1u);
   const TripReport& t = s.run.trips[0];
   EXPECT_EQ(t.axis, "x");
@@ -250,9 +274,11 @@ TEST(SimulateTrips, AStepBeyondTheFollowingErrorLimitIsReportedByCauseAxisCycleA
   ASSERT_TRUE(t.detail.has_value());
   EXPECT_NEAR(t.detail->value, static_cast<double>(s.cycle + 1) * s.per_cycle, 1e-12);
   EXPECT_EQ(t.detail->limit, s.config.axes[0].following_error_max);
-  EXPECT_EQ(trip_text(t),
-            "axis x tripped: following_error at cycle 2 (loop time 0.04 ms, 0.04 ms into the move): "
-            "following error 0.006 rad over the limit 0.005 rad (reference 0.006 rad, measurement 0 rad)");
+  EXPECT_EQ(
+      trip_text(t),
+      "axis x tripped: following_error at cycle 2 (loop time 0.04 ms, 0.04 ms into the move): "
+      "following error 0.006 rad over the limit 0.005 rad (reference 0.006 rad, measurement 0 "
+      "rad)");
   // The metrics say they were cut short, and cover the samples up to the trip.
   const nlohmann::json m = metrics_json(s.run);
   const nlohmann::json& x = m["axes"]["x"];
@@ -261,7 +287,9 @@ TEST(SimulateTrips, AStepBeyondTheFollowingErrorLimitIsReportedByCauseAxisCycleA
   EXPECT_EQ(x["trip"]["cause"], "following_error");
   EXPECT_EQ(x["trip"]["cycle"].get<std::uint64_t>(), s.cycle);
   EXPECT_EQ(m["trips"].size(), 1u);
-  EXPECT_EQ(axis_metrics_text("x", x).rfind("axis x: CUT SHORT by a trip (following_error at cycle 2), measured up to it: ", 0), 0u)
+  EXPECT_EQ(axis_metrics_text("x", x).rfind(
+                "axis x: CUT SHORT by a trip (following_error at cycle 2), measured up to it: ", 0),
+            0u)
       << axis_metrics_text("x", x);
 }
 
@@ -283,7 +311,9 @@ TEST(SimulateTrips, TheErrorColumnIsReferenceMinusMeasurementAlsoAfterATrip) {
     ASSERT_EQ(x.sensor_status[k], 0) << k;
     ASSERT_EQ(x.error[k], x.reference[k] - x.measurement[k]) << "sample " << k;
   }
-  EXPECT_GT(x.error.back(), s.config.axes[0].following_error_max);  // the reference stayed, the mirror did not follow
+  EXPECT_GT(
+      x.error.back(),
+      s.config.axes[0].following_error_max);  // the reference stayed, the mirror did not follow
 }
 
 struct CliRun {
@@ -293,8 +323,9 @@ struct CliRun {
 
 CliRun run_cli(const std::string& args) {
   // One file per test process: ctest runs the tests of this binary in parallel.
-  const std::string err = ::testing::TempDir() + "nanoloop_simulate_stderr_" + std::to_string(getpid()) + "_" +
-                            ::testing::UnitTest::GetInstance()->current_test_info()->name() + ".txt";
+  const std::string err = ::testing::TempDir() + "nanoloop_simulate_stderr_" +
+                          std::to_string(getpid()) + "_" +
+                          ::testing::UnitTest::GetInstance()->current_test_info()->name() + ".txt";
   CliRun r;
   FILE* p = popen((std::string(NANOLOOP_BIN) + " " + args + " 2>" + err).c_str(), "r");
   std::array<char, 4096> buf{};
@@ -308,16 +339,24 @@ CliRun run_cli(const std::string& args) {
 
 TEST(SimulateTrips, TheCommandLineExitsFourAndNamesTheTrip) {
   const std::string cfg = std::string(NANOLOOP_CONFIG_DIR) + "/fsm-pid-alpha.yaml";
-  const CliRun r = run_cli("simulate --config " + cfg + " --trajectory step:amplitude=0.05 --duration 0.01");
+  const CliRun r =
+      run_cli("simulate --config " + cfg + " --trajectory step:amplitude=0.05 --duration 0.01");
   EXPECT_EQ(r.code, kExitTripped) << r.out << r.err;
-  EXPECT_NE(r.err.find("nanoloop simulate: axis x tripped: following_error at cycle 2 (loop time 0.04 ms"), std::string::npos) << r.err;
-  EXPECT_NE(r.out.find("axis x: CUT SHORT by a trip (following_error at cycle 2)"), std::string::npos) << r.out;
-  const CliRun j = run_cli("simulate --config " + cfg + " --trajectory step:amplitude=0.05 --duration 0.01 --json");
+  EXPECT_NE(r.err.find(
+                "nanoloop simulate: axis x tripped: following_error at cycle 2 (loop time 0.04 ms"),
+            std::string::npos)
+      << r.err;
+  EXPECT_NE(r.out.find("axis x: CUT SHORT by a trip (following_error at cycle 2)"),
+            std::string::npos)
+      << r.out;
+  const CliRun j = run_cli("simulate --config " + cfg +
+                           " --trajectory step:amplitude=0.05 --duration 0.01 --json");
   EXPECT_EQ(j.code, kExitTripped);
   const nlohmann::json m = nlohmann::json::parse(j.out);
   EXPECT_TRUE(m["axes"]["x"]["cut_short"].get<bool>());
   EXPECT_EQ(m["trips"][0]["cause"], "following_error");
-  const CliRun ok = run_cli("simulate --config " + cfg + " --trajectory step:amplitude=1e-4 --duration 0.01");
+  const CliRun ok =
+      run_cli("simulate --config " + cfg + " --trajectory step:amplitude=1e-4 --duration 0.01");
   EXPECT_EQ(ok.code, 0) << ok.err;
 }
 
@@ -334,20 +373,21 @@ TEST(SimulateTrips, ThePlotMarksTheTripOnEveryPanelOfTheAxis) {
   EXPECT_NE(svg.find("stroke=\"#d62728\"/>"), std::string::npos) << "a solid red line at the trip";
 }
 
-
 // The CSV as a scientist reads it: numpy's genfromtxt(names=True) takes the column names from the
 // first line and keeps only letters, digits and '_' ("x.reference" became "xreference"); the
 // '#' block after it says what the columns are, in which units (the FSM's channels: angle in
 // rad, coil current in A), what the status numbers mean and which config ran.
 TEST(SimulateCsv, ColumnNamesFirstThenAHashBlockWithUnitsLegendAndConfigName) {
   const std::string cfg = std::string(NANOLOOP_CONFIG_DIR) + "/fsm-pid-alpha.yaml";
-  const CliRun r = run_cli("simulate --config " + cfg + " --trajectory step:amplitude=1e-4 --duration 0.01 --csv -");
+  const CliRun r = run_cli("simulate --config " + cfg +
+                           " --trajectory step:amplitude=1e-4 --duration 0.01 --csv -");
   ASSERT_EQ(r.code, 0) << r.err;
   std::stringstream in(r.out);
   std::string names, line, comments;
   std::getline(in, names);
   EXPECT_EQ(names, "t_s,x_reference,x_measurement,x_error,x_output,x_sensor");
-  for (char ch : names) EXPECT_TRUE(std::isalnum(static_cast<unsigned char>(ch)) || ch == '_' || ch == ',') << names;
+  for (char ch : names)
+    EXPECT_TRUE(std::isalnum(static_cast<unsigned char>(ch)) || ch == '_' || ch == ',') << names;
   std::size_t data = 0;
   while (std::getline(in, line)) {
     if (line.rfind('#', 0) == 0) {
@@ -358,10 +398,15 @@ TEST(SimulateCsv, ColumnNamesFirstThenAHashBlockWithUnitsLegendAndConfigName) {
     }
   }
   EXPECT_EQ(data, 500u);  // 0.01 s at 50 kHz
-  EXPECT_NE(comments.find("# nanoloop simulate: config 'fsm-demo' (" + cfg + ")"), std::string::npos) << comments;
-  EXPECT_NE(comments.find("# x: x_reference, x_measurement, x_error [rad] (angle); x_output [A] (current)"),
-            std::string::npos) << comments;
-  EXPECT_NE(comments.find("# *_sensor: sensor status, 0 ok, 1 stale, 2 out_of_range, 3 fault"), std::string::npos)
+  EXPECT_NE(comments.find("# nanoloop simulate: config 'fsm-demo' (" + cfg + ")"),
+            std::string::npos)
+      << comments;
+  EXPECT_NE(comments.find(
+                "# x: x_reference, x_measurement, x_error [rad] (angle); x_output [A] (current)"),
+            std::string::npos)
+      << comments;
+  EXPECT_NE(comments.find("# *_sensor: sensor status, 0 ok, 1 stale, 2 out_of_range, 3 fault"),
+            std::string::npos)
       << comments;
   EXPECT_NE(comments.find("# t_s: loop time [s]"), std::string::npos) << comments;
   // With the CSV on standard output, the report goes to standard error.

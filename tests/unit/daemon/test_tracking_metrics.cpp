@@ -270,10 +270,12 @@ TEST(MoveStart, AStepStartsAtItsJumpOtherKindsOneSampleBeforeAndAnyAxisCounts) {
   const std::vector<double> start0 = {0.0};
   EXPECT_EQ(move_start(10, ref, start0, 0, false), std::optional<std::size_t>(5));
   EXPECT_EQ(move_start(10, ref, start0, 0, true), std::optional<std::size_t>(4));
-  EXPECT_EQ(move_start(10, ref, start0, 5, true), std::optional<std::size_t>(5));  // not before from
+  EXPECT_EQ(move_start(10, ref, start0, 5, true),
+            std::optional<std::size_t>(5));  // not before from
   // Two axes: the first to move.
   const std::vector<double> start2 = {1e-4, 2.0};
-  EXPECT_EQ(move_start(10, ref, start2, 0, false), std::optional<std::size_t>(0));  // axis 0 differs at once
+  EXPECT_EQ(move_start(10, ref, start2, 0, false),
+            std::optional<std::size_t>(0));  // axis 0 differs at once
   const std::vector<double> start_y = {0.0, 2.0};
   EXPECT_EQ(move_start(10, ref, start_y, 0, false), std::optional<std::size_t>(5));
   EXPECT_EQ(move_start(5, ref, start0, 0, false), std::nullopt);  // never moves in the record

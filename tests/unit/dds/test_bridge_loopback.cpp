@@ -4,7 +4,6 @@
 // so each builds its own daemon.
 #include <gtest/gtest.h>
 #include <stdlib.h>
-
 #include <time.h>
 
 #include <algorithm>
@@ -13,13 +12,13 @@
 #include <condition_variable>
 #include <functional>
 #include <map>
-#include <mutex>
 #include <memory>
+#include <mutex>
 #include <thread>
 #include <vector>
 
-#include "nanoloop/daemon/dds/bridge.hpp"
 #include "attack_writer.hpp"
+#include "nanoloop/daemon/dds/bridge.hpp"
 #include "nanoloop/hal/registry.hpp"
 
 namespace nanoloop::daemon::dds {
@@ -453,11 +452,11 @@ TEST_F(BridgeLoopback, AStalledPublisherLeavesTheLoopItsPeriodAndEveryDroppedSam
     missing += gap;
     longest_gap = std::max(longest_gap, gap);
   }
-  std::printf("loop: %.0f cycles/s before, %.0f during the stall; %llu dropped in the ring, %llu "
-              "missing at the reader (longest gap %llu)\n",
-              before, during, static_cast<unsigned long long>(dropped),
-              static_cast<unsigned long long>(missing),
-              static_cast<unsigned long long>(longest_gap));
+  std::printf(
+      "loop: %.0f cycles/s before, %.0f during the stall; %llu dropped in the ring, %llu "
+      "missing at the reader (longest gap %llu)\n",
+      before, during, static_cast<unsigned long long>(dropped),
+      static_cast<unsigned long long>(missing), static_cast<unsigned long long>(longest_gap));
   // 700 ms at the loop's rate is more than the ring holds.
   EXPECT_GT(static_cast<double>(dropped), 0.8 * 0.7 * before - 8192.0);
   // The loop kept its pace while nobody consumed (10 %: what scheduling noise on a VM explains).
@@ -510,8 +509,9 @@ TEST_F(BridgeLoopback, ADaemonThatStopsPublishingIsSeenThroughTheStatusDeadline)
 // deserializes it: the daemon never sees it, answers nothing to it, and answers the attacker's
 // next, small command (same writer, reliable: delivered in order) at once. (Larger than 4 MiB,
 // Cyclone drops it even earlier, before reassembly: the loopback config's MaxSampleSize, which
-// the attacker here shares, refuses to send it at all; dds.MaxSampleSizeDropsOversizeSamplesFromAPeer
-// tests the receiving side with a peer that has no bound.)
+// the attacker here shares, refuses to send it at all;
+// dds.MaxSampleSizeDropsOversizeSamplesFromAPeer tests the receiving side with a peer that has no
+// bound.)
 TEST_F(BridgeLoopback, ATwoMegabyteControllerIsDroppedBeforeTheDaemonSeesIt) {
   Client c;
   test::AttackWriter attacker(kDomain);
@@ -637,7 +637,8 @@ TEST_F(BridgeWorker, AFloodOfControllersIsQueuedOrRefusedAndDisarmIsAnsweredMean
   ASSERT_TRUE(wait_entered(5s)) << "the select was not handed to the worker";
   // 19 more: 4 wait in the worker's queue, 15 are refused at once. Then a disarm.
   std::vector<std::uint64_t> flood;
-  for (int k = 0; k < 19; ++k) flood.push_back(c.command(nanoloop_msg_SELECT_CONTROLLER, "x", yaml));
+  for (int k = 0; k < 19; ++k)
+    flood.push_back(c.command(nanoloop_msg_SELECT_CONTROLLER, "x", yaml));
   const std::uint64_t disarm = c.command(nanoloop_msg_DISARM, "all");
   // Answered while the worker is still held: the reader never waited for a design.
   const std::optional<Client::Reply> d = c.reply(disarm, 5s);

@@ -53,14 +53,16 @@ TEST(DdsConfig, EveryKeyIsRead) {
 
 TEST(DdsConfig, TheDefaultThreadPriorityStaysBelowALowLoopPriority) {
   // The DDS threads never preempt the loop: under a loop at priority 5 the default 10 becomes 4.
-  const Config low = load_config_text(test::fsm_test_config({.realtime = "    priority: 5\n"}), "test.yaml");
+  const Config low =
+      load_config_text(test::fsm_test_config({.realtime = "    priority: 5\n"}), "test.yaml");
   EXPECT_EQ(low.realtime.priority, 5);
   EXPECT_EQ(low.dds.thread_priority, 4);
 }
 
 TEST(DdsConfig, MistakesNameTheLineTheKeyAndWhatIsAllowed) {
   EXPECT_EQ(error_of("dds:\n  domian: 3\n"),
-            "test.yaml:28: dds.domian: unknown key 'domian' (allowed here: allow-insecure, domain, enabled, security, "
+            "test.yaml:28: dds.domian: unknown key 'domian' (allowed here: allow-insecure, domain, "
+            "enabled, security, "
             "telemetry-batch, telemetry-decimation, thread-priority)");
   EXPECT_EQ(error_of("dds:\n  domain: 231\n"),
             "test.yaml:28: dds.domain: '231' is not allowed (0 .. 230)");

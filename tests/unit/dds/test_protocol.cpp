@@ -97,11 +97,13 @@ TEST(Protocol, SanitizeEscapesControlCharactersAndCuts) {
   EXPECT_EQ(sanitize("a\nb\tc\rd"), "a\\nb\\tc\\rd");
   EXPECT_EQ(sanitize("\x1b[31mred"), "\\e[31mred");
   EXPECT_EQ(sanitize(std::string("\0\x07\x7f", 3)), "\\x00\\x07\\x7f");
-  EXPECT_EQ(sanitize("\xc2\xb5m"), "\xc2\xb5m");           // U+00B5 MICRO SIGN: kept
-  EXPECT_EQ(sanitize("\xc2\x9b" "2J"), "\\xc2\\x9b2J");    // U+009B, the 8-bit CSI: escaped
-  EXPECT_EQ(sanitize("\xff\xfe"), "\\xff\\xfe");           // not UTF-8
-  EXPECT_EQ(sanitize("\xc0\xaf"), "\\xc0\\xaf");           // overlong '/'
-  EXPECT_EQ(sanitize("\xe2\x82"), "\\xe2\\x82");           // cut short
+  EXPECT_EQ(sanitize("\xc2\xb5m"), "\xc2\xb5m");  // U+00B5 MICRO SIGN: kept
+  EXPECT_EQ(sanitize("\xc2\x9b"
+                     "2J"),
+            "\\xc2\\x9b2J");                      // U+009B, the 8-bit CSI: escaped
+  EXPECT_EQ(sanitize("\xff\xfe"), "\\xff\\xfe");  // not UTF-8
+  EXPECT_EQ(sanitize("\xc0\xaf"), "\\xc0\\xaf");  // overlong '/'
+  EXPECT_EQ(sanitize("\xe2\x82"), "\\xe2\\x82");  // cut short
   EXPECT_EQ(sanitize(std::string(10, 'a'), 4), "aaaa... (10 bytes)");
   EXPECT_EQ(sanitize(std::string(4, 'a'), 4), "aaaa");
   // Its output is left as it is: safe to apply again to a whole reply or log line.

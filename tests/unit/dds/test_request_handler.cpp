@@ -9,8 +9,8 @@
 #include <cstring>
 #include <functional>
 #include <limits>
-#include <regex>
 #include <memory>
+#include <regex>
 
 #include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/dds/request_handler.hpp"
@@ -703,7 +703,8 @@ TEST_F(RequestHandlerTest, TuneKeepsTheAxisFiltersInTheSwappedBlock) {
   FilterEntry lp;
   lp.section = controllers::FilterSection::low_pass(5000.0);
   cfg.axes[0].filters = {lp};
-  RequestHandler handler(cfg, [this] { return fake_.latest; }, producer_, std::chrono::milliseconds(1));
+  RequestHandler handler(
+      cfg, [this] { return fake_.latest; }, producer_, std::chrono::milliseconds(1));
   const auto c = std::make_unique<nanoloop_msg_Command>();
   put(c->daemon, "fsm-demo", "daemon");
   put(c->client, "test", "client");
@@ -728,10 +729,14 @@ TEST_F(RequestHandlerTest, SelectReplacesTheMethodAndLaterTunesTakeTheNewMethods
   // its mass is the FSM's high-frequency equivalent 1 / (K w0) = 1 / (12.45 * 130.1) kg. (With
   // section V's 1.5 kg the sampled loop is unstable on the mirror, and the stability gate refuses
   // it: UnstableTuneOrSelectIsRefusedAndLeavesTheControllerAsItWas.)
-  const std::string yaml = "method: damping-injection\nmass: 6.174e-4\nzeta: 1\nA: 15\nvmax: 0.05\nemax: 0.1\n";
+  const std::string yaml =
+      "method: damping-injection\nmass: 6.174e-4\nzeta: 1\nA: 15\nvmax: 0.05\nemax: 0.1\n";
   const std::optional<Outcome> o = command(nanoloop_msg_SELECT_CONTROLLER, "x", yaml);
   ASSERT_TRUE(o && o->ok()) << o->message;
-  EXPECT_EQ(o->message.rfind("ok: x pid-alpha -> damping-injection: new controller swapped in; stable: sampled loop at 50000 Hz", 0), 0U)
+  EXPECT_EQ(o->message.rfind("ok: x pid-alpha -> damping-injection: new controller swapped in; "
+                             "stable: sampled loop at 50000 Hz",
+                             0),
+            0U)
       << o->message;
   ASSERT_EQ(fake_.pushed.size(), 1U);
   EXPECT_EQ(fake_.pushed[0].kind, Command::Kind::kSwapController);
@@ -763,12 +768,14 @@ TEST_F(RequestHandlerTest, UnstableTuneOrSelectIsRefusedAndLeavesTheControllerAs
   std::optional<Outcome> o = command(nanoloop_msg_TUNE, "x", "fc-hz=3000");
   ASSERT_TRUE(o.has_value());
   EXPECT_EQ(o->code, ReplyCode::kUnstable);
-  EXPECT_EQ(o->message.rfind("tune x: pid-alpha refused by the stability gate, the running controller is "
-                             "unchanged: unstable: the sampled loop at 50000 Hz",
-                             0),
-            0U)
+  EXPECT_EQ(
+      o->message.rfind("tune x: pid-alpha refused by the stability gate, the running controller is "
+                       "unchanged: unstable: the sampled loop at 50000 Hz",
+                       0),
+      0U)
       << o->message;
-  EXPECT_NE(o->message.find("closed-loop pole(s) on or outside the unit circle: z = "), std::string::npos);
+  EXPECT_NE(o->message.find("closed-loop pole(s) on or outside the unit circle: z = "),
+            std::string::npos);
   o = command(nanoloop_msg_SELECT_CONTROLLER, "x",
               "method: damping-injection\nmass: 1.5\nzeta: 1\nA: 15\nvmax: 2\nemax: 0.1\n");
   ASSERT_TRUE(o.has_value());
@@ -789,7 +796,8 @@ TEST_F(RequestHandlerTest, LowMarginTuneNeedsForceAndSaysSo) {
   std::optional<Outcome> o = command(nanoloop_msg_TUNE, "x", "fc-hz=1000");
   ASSERT_TRUE(o.has_value());
   EXPECT_EQ(o->code, ReplyCode::kLowMargin) << o->message;
-  EXPECT_NE(o->message.find("margins below the floors: phase margin 1"), std::string::npos) << o->message;
+  EXPECT_NE(o->message.find("margins below the floors: phase margin 1"), std::string::npos)
+      << o->message;
   EXPECT_TRUE(fake_.pushed.empty());
   o = force_command(nanoloop_msg_TUNE, "x", "fc-hz=1000");
   ASSERT_TRUE(o && o->ok()) << o->message;
@@ -798,7 +806,8 @@ TEST_F(RequestHandlerTest, LowMarginTuneNeedsForceAndSaysSo) {
   // An acceptance always carries the margins.
   o = command(nanoloop_msg_TUNE, "x", "fc-hz=400");
   ASSERT_TRUE(o && o->ok()) << o->message;
-  EXPECT_NE(o->message.find("new coefficients swapped in; stable: sampled loop at 50000 Hz"), std::string::npos)
+  EXPECT_NE(o->message.find("new coefficients swapped in; stable: sampled loop at 50000 Hz"),
+            std::string::npos)
       << o->message;
   EXPECT_NE(o->message.find("phase margin 3"), std::string::npos) << o->message;
 }
@@ -831,7 +840,8 @@ TEST(RequestHandlerFlags, TuneTakesAFlagAsTheConfigFileDoes) {
   CycleRecord latest{};
   latest.axis_count = static_cast<std::uint8_t>(config.axes.size());
   for (std::size_t i = 0; i < config.axes.size(); ++i) latest.axes[i].state = AxisState::kRunning;
-  RequestHandler handler(config, [&] { return latest; }, producer, std::chrono::milliseconds(1));
+  RequestHandler handler(
+      config, [&] { return latest; }, producer, std::chrono::milliseconds(1));
   const auto tune = [&](const std::string& args) {
     const auto c = std::make_unique<nanoloop_msg_Command>();
     put(c->daemon, config.name, "daemon");
@@ -846,7 +856,8 @@ TEST(RequestHandlerFlags, TuneTakesAFlagAsTheConfigFileDoes) {
     const std::optional<Outcome> o = tune(std::string("ignore-delay=") + v);
     ASSERT_TRUE(o.has_value());
     EXPECT_EQ(o->code, ReplyCode::kMalformed) << v;
-    EXPECT_EQ(o->message, std::string("tune x: ignore-delay '") + v + "' is not allowed (true or false)");
+    EXPECT_EQ(o->message,
+              std::string("tune x: ignore-delay '") + v + "' is not allowed (true or false)");
   }
   EXPECT_TRUE(pushed.empty());
   const std::optional<Outcome> o = tune("ignore-delay=false");
@@ -861,7 +872,9 @@ bool full_match(const std::string& text, const std::string& pattern) {
   return std::regex_match(text, std::regex(pattern));
 }
 std::string matches(std::string p) { return p; }
-std::string since_pattern() { return "since [0-9]{4}-[0-9]{2}-[0-9]{2} [0-9]{2}:[0-9]{2}:[0-9]{2} UTC"; }
+std::string since_pattern() {
+  return "since [0-9]{4}-[0-9]{2}-[0-9]{2} [0-9]{2}:[0-9]{2}:[0-9]{2} UTC";
+}
 
 TEST_F(RequestHandlerTest, WhileOneClientHoldsTheLeaseAnotherIsRefusedAndNothingIsPushed) {
   use_test_clock();
@@ -873,9 +886,10 @@ TEST_F(RequestHandlerTest, WhileOneClientHoldsTheLeaseAnotherIsRefusedAndNothing
   o = command(nanoloop_msg_ARM, "all");
   ASSERT_TRUE(o.has_value());
   EXPECT_EQ(o->code, ReplyCode::kLeased);
-  EXPECT_PRED2(full_match, o->message, matches("arm all: refused, controlled by alice on host "
-                                                  "lab1 " + since_pattern() +
-                                                  " \\(`--steal REASON` takes the lease over\\)"));
+  EXPECT_PRED2(full_match, o->message,
+               matches("arm all: refused, controlled by alice on host "
+                       "lab1 " +
+                       since_pattern() + " \\(`--steal REASON` takes the lease over\\)"));
   set_state(AxisState::kRunning, AxisState::kRunning);
   EXPECT_EQ(trajectory("x", "step:amplitude=1e-3")->code, ReplyCode::kLeased);
   EXPECT_EQ(command(nanoloop_msg_TUNE, "x", "alpha=2.5")->code, ReplyCode::kLeased);
@@ -903,14 +917,15 @@ TEST_F(RequestHandlerTest, StealTakesTheLeaseOverWithAReasonAndLogsIt) {
   EXPECT_EQ(o->code, ReplyCode::kMalformed);
   o = lease(nanoloop_msg_ACQUIRE_LEASE, "bob", "host=lab2 reason=alice left for lunch", true);
   ASSERT_TRUE(o && o->ok()) << o->message;
-  EXPECT_PRED2(full_match, o->message, matches("ok: control lease taken over from alice on host "
-                                                  "lab1 " + since_pattern() +
-                                                  " \\(reason: alice left for lunch\\)"));
+  EXPECT_PRED2(full_match, o->message,
+               matches("ok: control lease taken over from alice on host "
+                       "lab1 " +
+                       since_pattern() + " \\(reason: alice left for lunch\\)"));
   ASSERT_EQ(lease_log_.size(), 2U);
-  EXPECT_PRED2(full_match, lease_log_[1], matches(
-                                 "control lease taken over by bob on host lab2 " + since_pattern() +
-                                 " from alice on host lab1 " + since_pattern() +
-                                 ": reason: alice left for lunch"));
+  EXPECT_PRED2(
+      full_match, lease_log_[1],
+      matches("control lease taken over by bob on host lab2 " + since_pattern() +
+              " from alice on host lab1 " + since_pattern() + ": reason: alice left for lunch"));
   // Now alice is the other client.
   client_ = "alice";
   EXPECT_EQ(command(nanoloop_msg_STOP_TRAJECTORY, "x")->code, ReplyCode::kLeased);
@@ -936,9 +951,9 @@ TEST_F(RequestHandlerTest, ALeaseNotRenewedExpiresChangingNothingInTheLoop) {
   EXPECT_FALSE(handler_.lease().has_value());
   EXPECT_TRUE(fake_.pushed.empty());  // nothing went to the loop
   ASSERT_EQ(lease_log_.size(), 2U);
-  EXPECT_PRED2(full_match, lease_log_[1], matches(
-                                 "control lease of alice on host lab1 " + since_pattern() +
-                                 " expired: not renewed for 2000 ms .*nothing in the loop changed"));
+  EXPECT_PRED2(full_match, lease_log_[1],
+               matches("control lease of alice on host lab1 " + since_pattern() +
+                       " expired: not renewed for 2000 ms .*nothing in the loop changed"));
   // Its holder must acquire it again; anyone else may now.
   EXPECT_EQ(lease(nanoloop_msg_RENEW_LEASE, "alice")->code, ReplyCode::kLeased);
   EXPECT_TRUE(lease(nanoloop_msg_ACQUIRE_LEASE, "bob", "host=lab2")->ok());
@@ -964,7 +979,8 @@ TEST_F(RequestHandlerTest, ResettingAFaultNeedsTheLeaseEvenWhenNobodyHoldsIt) {
 
 TEST_F(RequestHandlerTest, WhatARejectionRepeatsIsEscapedAndCut) {
   // An axis name with a newline and ESC: escaped, so no forged log line and no terminal codes.
-  std::optional<Outcome> o = command(nanoloop_msg_ARM, "x\nnanoloopd error: RT loop stalled\x1b[2J");
+  std::optional<Outcome> o =
+      command(nanoloop_msg_ARM, "x\nnanoloopd error: RT loop stalled\x1b[2J");
   EXPECT_EQ(o->code, ReplyCode::kUnknownAxis);
   EXPECT_EQ(o->message,
             "arm: axis 'x\\nnanoloopd error: RT loop stalled\\e[2J' is not one of x, y (or all)");
@@ -977,8 +993,9 @@ TEST_F(RequestHandlerTest, WhatARejectionRepeatsIsEscapedAndCut) {
 }
 
 TEST_F(RequestHandlerTest, ADeferredSelectIsAdmittedOnTheReaderAndDesignedWhenRun) {
-  const std::string yaml = "method: pid-alpha\nplant-gain: 12.45\nplant-w0: 130.1\n"
-                           "plant-zeta: 0.06\ndelay: 1e-4\nfc-hz: 400\nalpha: 3\n";
+  const std::string yaml =
+      "method: pid-alpha\nplant-gain: 12.45\nplant-w0: 130.1\n"
+      "plant-zeta: 0.06\ndelay: 1e-4\nfc-hz: 400\nalpha: 3\n";
   const auto c = std::make_unique<nanoloop_msg_Command>();
   put(c->daemon, "fsm-demo", "daemon");
   put(c->client, "test", "client");
@@ -1017,7 +1034,8 @@ std::string excitation_error(const std::string& spec) {
 }
 
 // A multisine of 20 lines 100..5000 Hz, 0.02 A peak, 3 periods of 0.01 s at 50 kHz: 1500 samples.
-const std::string kSpec = "multisine:f-min=100,f-max=5000,lines=20,amplitude=0.02,periods=3,period-s=0.01,transient=1";
+const std::string kSpec =
+    "multisine:f-min=100,f-max=5000,lines=20,amplitude=0.02,periods=3,period-s=0.01,transient=1";
 
 TEST_F(RequestHandlerTest, StartExcitationArgsAreParsedAndEveryBadOneIsRefusedByName) {
   using K = nanoloop_msg_CommandKind;
@@ -1029,36 +1047,45 @@ TEST_F(RequestHandlerTest, StartExcitationArgsAreParsedAndEveryBadOneIsRefusedBy
   };
   const std::vector<Case> cases = {
       {"", ReplyCode::kMalformed,
-       "start-excitation x: no excitation given (args: SPEC [point=plant-input|reference|open-loop], SPEC one of: " +
+       "start-excitation x: no excitation given (args: SPEC "
+       "[point=plant-input|reference|open-loop], SPEC one of: " +
            excitation_grammar() + ")"},
-      {"multisine:f-min=10", ReplyCode::kMalformed, "start-excitation x: " + excitation_error("multisine:f-min=10")},
-      {"wobble:amplitude=1", ReplyCode::kMalformed, "start-excitation x: " + excitation_error("wobble:amplitude=1")},
+      {"multisine:f-min=10", ReplyCode::kMalformed,
+       "start-excitation x: " + excitation_error("multisine:f-min=10")},
+      {"wobble:amplitude=1", ReplyCode::kMalformed,
+       "start-excitation x: " + excitation_error("wobble:amplitude=1")},
       {kSpec + " point=sideways", ReplyCode::kMalformed,
-       "start-excitation x: " + [] {
-         try {
-           (void)parse_excitation_point("sideways");
-         } catch (const std::exception& e) {
-           return std::string(e.what());
-         }
-         return std::string("(accepted)");
-       }()},
+       "start-excitation x: " +
+           [] {
+             try {
+               (void)parse_excitation_point("sideways");
+             } catch (const std::exception& e) {
+               return std::string(e.what());
+             }
+             return std::string("(accepted)");
+           }()},
       {kSpec + " place=reference", ReplyCode::kMalformed,
        "start-excitation x: unknown key 'place' after the spec (allowed: point)"},
       // 3 A of peak on a +-2 A amplifier, from an output of 0
-      {"multisine:f-min=100,f-max=5000,lines=20,amplitude=3,periods=3,period-s=0.01", ReplyCode::kOutOfRange,
-       "start-excitation x: amplitude: the peak 3 of d around the output 0 spans [-3, 3], outside the output limits "
+      {"multisine:f-min=100,f-max=5000,lines=20,amplitude=3,periods=3,period-s=0.01",
+       ReplyCode::kOutOfRange,
+       "start-excitation x: amplitude: the peak 3 of d around the output 0 spans [-3, 3], outside "
+       "the output limits "
        "[-2, 2] (allowed: a peak of at most 2)"},
       // 0.03 rad of peak at the reference, inside +-0.0262 rad
-      {"multisine:f-min=100,f-max=5000,lines=20,amplitude=0.03,periods=3,period-s=0.01 point=reference",
+      {"multisine:f-min=100,f-max=5000,lines=20,amplitude=0.03,periods=3,period-s=0.01 "
+       "point=reference",
        ReplyCode::kOutOfRange,
-       "start-excitation x: amplitude: the peak 0.03 of d around the reference 0 spans [-0.03, 0.03], outside the "
+       "start-excitation x: amplitude: the peak 0.03 of d around the reference 0 spans [-0.03, "
+       "0.03], outside the "
        "reference limits [-0.0262, 0.0262] (allowed: a peak of at most 0.0262)"},
       {"", ReplyCode::kMalformed, "stop-excitation x: takes no args, got 'now'"},
   };
   for (std::size_t k = 0; k < cases.size(); ++k) {
     const Case& c = cases[k];
     const bool stop = k + 1 == cases.size();
-    const std::optional<Outcome> o = stop ? command(nanoloop_msg_STOP_EXCITATION, "x", "now") : command(start, "x", c.args);
+    const std::optional<Outcome> o =
+        stop ? command(nanoloop_msg_STOP_EXCITATION, "x", "now") : command(start, "x", c.args);
     ASSERT_TRUE(o.has_value()) << c.args;
     EXPECT_EQ(o->code, c.code) << c.args << ": " << o->message;
     EXPECT_EQ(o->message, c.message) << c.args;
@@ -1069,10 +1096,13 @@ TEST_F(RequestHandlerTest, StartExcitationArgsAreParsedAndEveryBadOneIsRefusedBy
   set_state(AxisState::kDisabled, AxisState::kRunning);
   std::optional<Outcome> o = command(start, "x", kSpec);
   EXPECT_EQ(o->code, ReplyCode::kWrongState);
-  EXPECT_EQ(o->message, "start-excitation x: the axis is DISABLED, RUNNING is needed (arm it first)");
+  EXPECT_EQ(o->message,
+            "start-excitation x: the axis is DISABLED, RUNNING is needed (arm it first)");
   set_state(AxisState::kFault, AxisState::kRunning, FaultCause::kSaturation);
   o = command(start, "x", kSpec);
-  EXPECT_EQ(o->message, "start-excitation x: the axis is in FAULT (saturation), RUNNING is needed (reset, then arm)");
+  EXPECT_EQ(
+      o->message,
+      "start-excitation x: the axis is in FAULT (saturation), RUNNING is needed (reset, then arm)");
   EXPECT_EQ(command(start, "all", kSpec)->code, ReplyCode::kUnknownAxis);
   EXPECT_TRUE(fake_.pushed.empty());
   // Another client's lease refuses it, as every motion command.
@@ -1081,7 +1111,9 @@ TEST_F(RequestHandlerTest, StartExcitationArgsAreParsedAndEveryBadOneIsRefusedBy
   ASSERT_TRUE(lease(nanoloop_msg_ACQUIRE_LEASE, "alice", "host=lab1")->ok());
   o = command(start, "x", kSpec);
   EXPECT_EQ(o->code, ReplyCode::kLeased);
-  EXPECT_EQ(o->message.rfind("start-excitation x: refused, controlled by alice on host lab1", 0), 0U) << o->message;
+  EXPECT_EQ(o->message.rfind("start-excitation x: refused, controlled by alice on host lab1", 0),
+            0U)
+      << o->message;
   EXPECT_EQ(command(nanoloop_msg_STOP_EXCITATION, "x")->code, ReplyCode::kLeased);
   EXPECT_TRUE(fake_.pushed.empty());
   ASSERT_TRUE(lease(nanoloop_msg_RELEASE_LEASE, "alice")->ok());
@@ -1090,7 +1122,8 @@ TEST_F(RequestHandlerTest, StartExcitationArgsAreParsedAndEveryBadOneIsRefusedBy
   ASSERT_TRUE(o && o->ok()) << o->message;
   const ExcitationPlan* plan = handler_.excitation_plan(0);
   ASSERT_NE(plan, nullptr);
-  EXPECT_EQ(o->message, "ok: x excitation at the reference: " + plan->describe() + "; 1500 samples, 0.03 s");
+  EXPECT_EQ(o->message,
+            "ok: x excitation at the reference: " + plan->describe() + "; 1500 samples, 0.03 s");
   ASSERT_EQ(fake_.pushed.size(), 1U);
   const Command& c = fake_.pushed[0];
   EXPECT_EQ(c.kind, Command::Kind::kStartExcitation);
@@ -1098,8 +1131,8 @@ TEST_F(RequestHandlerTest, StartExcitationArgsAreParsedAndEveryBadOneIsRefusedBy
   EXPECT_EQ(c.excitation.point, ExcitationPoint::kReference);
   EXPECT_EQ(c.excitation.source, ExcitationSource::kTable);
   EXPECT_EQ(c.excitation.table, plan->multisine.table.data());
-  EXPECT_EQ(c.excitation.cycles, 1500U);                     // 3 periods of 500 samples
-  EXPECT_EQ(c.excitation.fade_cycles, 500U);                 // 10 ms at 50 kHz
+  EXPECT_EQ(c.excitation.cycles, 1500U);      // 3 periods of 500 samples
+  EXPECT_EQ(c.excitation.fade_cycles, 500U);  // 10 ms at 50 kHz
   EXPECT_EQ(command(nanoloop_msg_STOP_EXCITATION, "x")->message, "ok: x had no excitation playing");
 }
 
@@ -1114,7 +1147,8 @@ TEST(RequestHandlerExcitation, OpenLoopNeedsFiniteOutputLimits) {
   CycleRecord latest{};
   latest.axis_count = 2;
   latest.axes[0].state = AxisState::kRunning;
-  RequestHandler h(config, [&] { return latest; }, producer, std::chrono::milliseconds(1));
+  RequestHandler h(
+      config, [&] { return latest; }, producer, std::chrono::milliseconds(1));
   const auto c = std::make_unique<nanoloop_msg_Command>();
   put(c->daemon, "fsm-demo", "daemon");
   put(c->client, "test", "client");
@@ -1125,7 +1159,8 @@ TEST(RequestHandlerExcitation, OpenLoopNeedsFiniteOutputLimits) {
   ASSERT_TRUE(o.has_value());
   EXPECT_EQ(o->code, ReplyCode::kOutOfRange);
   EXPECT_EQ(o->message,
-            "start-excitation x: point=open-loop needs finite output limits (limits.output), and the axis has [-inf, "
+            "start-excitation x: point=open-loop needs finite output limits (limits.output), and "
+            "the axis has [-inf, "
             "2] (allowed without them: point=plant-input or point=reference)");
   EXPECT_TRUE(pushed.empty());
 }
@@ -1144,7 +1179,8 @@ TEST(RequestHandlerExcitation, ThePlanOutlivesTheRunAndASecondStartWaitsForTheLo
     ring.push_back(c);
     return true;
   });
-  RequestHandler h(config, [&] { return core.last(); }, producer, std::chrono::milliseconds(1));
+  RequestHandler h(
+      config, [&] { return core.last(); }, producer, std::chrono::milliseconds(1));
   const auto drain = [&] {
     for (const Command& c : ring) core.apply(c);
     ring.clear();
@@ -1170,9 +1206,8 @@ TEST(RequestHandlerExcitation, ThePlanOutlivesTheRunAndASecondStartWaitsForTheLo
   core.step();
   Outcome o = start(2);
   EXPECT_EQ(o.code, ReplyCode::kWrongState);
-  EXPECT_EQ(o.message,
-            "start-excitation x: an excitation run is already engaged on the axis (" + kSpec +
-                "): stop-excitation x first, or wait for it to end");
+  EXPECT_EQ(o.message, "start-excitation x: an excitation run is already engaged on the axis (" +
+                           kSpec + "): stop-excitation x first, or wait for it to end");
   EXPECT_EQ(ring.size(), 1U);
   EXPECT_EQ(h.excitation_plan(0), first);
   drain();

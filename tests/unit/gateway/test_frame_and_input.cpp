@@ -22,7 +22,8 @@ T at(const std::string& b, std::size_t off) {
 
 TEST(GatewayFrame, HeaderAndRecordsHaveTheDocumentedLittleEndianLayout) {
   std::string body;
-  const gw::FrameAxis axes[2] = {{1.5, 2.5, -1.0, 0.25, 0.0, 2, false}, {3.0, 4.0, -1.0, -0.5, 1e-3, 3, true}};
+  const gw::FrameAxis axes[2] = {{1.5, 2.5, -1.0, 0.25, 0.0, 2, false},
+                                 {3.0, 4.0, -1.0, -0.5, 1e-3, 3, true}};
   gw::append_record(body, 40, 0.0008, 123456789, axes, 2);
   gw::append_record(body, 50, 0.0010, 123456999, axes, 2);
   ASSERT_EQ(body.size(), 2 * gw::record_bytes(2));
@@ -88,7 +89,8 @@ TEST(GatewayInput, EchoedTextIsPrintableAndShort) {
 }
 
 TEST(GatewayInput, TargetsAndStaticNames) {
-  const gw::Target t = gw::parse_target("/api/setups/fsm%20a/status?daemon=x&decimate=10&token=a%2Bb");
+  const gw::Target t =
+      gw::parse_target("/api/setups/fsm%20a/status?daemon=x&decimate=10&token=a%2Bb");
   ASSERT_EQ(t.segments.size(), 4u);
   EXPECT_EQ(t.segments[2], "fsm a");
   EXPECT_EQ(t.query.at("decimate"), "10");

@@ -110,7 +110,8 @@ TEST(Faults, NanIsNanWithStatusFault) {
 }
 
 TEST(Faults, SaturationClipsAtTheLevelAndReportsOutOfRangeWhileClipping) {
-  // x_k = F (k T)^2 / (2 m) = (k T)^2 / 3 for F = 1 N, m = 1.5 kg: 4.8e-5 at k = 12, 5.6e-5 at k = 13, so a 5e-5 m level clips from k = 13.
+  // x_k = F (k T)^2 / (2 m) = (k T)^2 / 3 for F = 1 N, m = 1.5 kg: 4.8e-5 at k = 12, 5.6e-5 at k =
+  // 13, so a 5e-5 m level clips from k = 13.
   const double level = 5e-5;
   const Runs r = run_with(input_fault(FaultKind::saturation, level));
   expect_untouched_outside_window(r);

@@ -26,7 +26,8 @@ TEST(Parse, NumbersAreSignedFiniteDecimals) {
 TEST(Parse, AFlagIsTrueOrFalse) {
   EXPECT_EQ(parse_bool("true"), true);
   EXPECT_EQ(parse_bool("false"), false);
-  for (const char* bad : {"1", "0", "yes", "no", "on", "off", "True", ""}) EXPECT_FALSE(parse_bool(bad)) << bad;
+  for (const char* bad : {"1", "0", "yes", "no", "on", "off", "True", ""})
+    EXPECT_FALSE(parse_bool(bad)) << bad;
 }
 
 TEST(Parse, ListsAreTrimmedItems) {
@@ -48,7 +49,8 @@ TEST(Parse, BackendOptionsReadTheSameGrammar) {
       (void)r.boolean(k, false);
       ADD_FAILURE() << k << " accepted";
     } catch (const OptionError& e) {
-      EXPECT_NE(std::string(e.what()).find("is not a boolean (true or false)"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("is not a boolean (true or false)"), std::string::npos)
+          << e.what();
     }
   }
   EXPECT_EQ(r.number("d", 0.0), 2.5e-3);

@@ -3,10 +3,9 @@
 
 #include <gtest/gtest.h>
 
-#include <sstream>
-
 #include <cmath>
 #include <limits>
+#include <sstream>
 #include <vector>
 
 #include "nanoloop/hal/registry.hpp"
@@ -143,9 +142,12 @@ TEST(SimBackend, NoiseBeyondTheConverterRangeIsRefusedWithTheBound) {
   EXPECT_EQ(key, "plants[0].sensor.noise-density");
   std::ostringstream bound;
   bound << 2 * 26.2e-3 / std::sqrt(1e5);
-  EXPECT_NE(m.find("1e+300 is not allowed (0 .. " + bound.str() + " raw units/sqrt(Hz)"), std::string::npos) << m;
+  EXPECT_NE(m.find("1e+300 is not allowed (0 .. " + bound.str() + " raw units/sqrt(Hz)"),
+            std::string::npos)
+      << m;
   EXPECT_EQ(option_error({{"plants[0].kind", "fsm"},
-                          {"plants[0].sensor.noise-density", std::to_string(0.99 * 2 * 26.2e-3 / std::sqrt(1e5))}}),
+                          {"plants[0].sensor.noise-density",
+                           std::to_string(0.99 * 2 * 26.2e-3 / std::sqrt(1e5))}}),
             "no error");
 }
 
@@ -154,11 +156,15 @@ TEST(SimBackend, AnUnknownOptionListsTheKeysAllowedAtItsLevel) {
   std::string key;
   std::string m = option_error({{"plants[0].kind", "fsm"}, {"plants[0].omega", "130"}}, &key);
   EXPECT_EQ(key, "plants[0].omega");
-  EXPECT_EQ(m, "plants[0].omega: unknown option \"omega\" (allowed here: current-limit-a, delay-s, gain, kind, "
-               "mass-factor, name, sensor, w0-rad-s, zeta)");
+  EXPECT_EQ(m,
+            "plants[0].omega: unknown option \"omega\" (allowed here: current-limit-a, delay-s, "
+            "gain, kind, "
+            "mass-factor, name, sensor, w0-rad-s, zeta)");
   m = option_error({{"plants[0].kind", "fsm"}, {"plants[0].sensor.bits", "16"}}, &key);
-  EXPECT_EQ(m, "plants[0].sensor.bits: unknown option \"bits\" (allowed here: adc-bits, noise-density, raw-max, "
-               "raw-min, raw-per-si)");
+  EXPECT_EQ(m,
+            "plants[0].sensor.bits: unknown option \"bits\" (allowed here: adc-bits, "
+            "noise-density, raw-max, "
+            "raw-min, raw-per-si)");
   m = option_error({{"sed", "1"}});
   EXPECT_EQ(m, "sed: unknown option \"sed\" (allowed here: faults, plants, seed)");
 }
@@ -168,8 +174,10 @@ TEST(SimBackend, OldSnakeCaseKeysAndValuesAreRefusedWithTheirNewNames) {
   std::string key;
   std::string m = option_error({{"plants[0].kind", "fsm"}, {"plants[0].w0_rad_s", "130.1"}}, &key);
   EXPECT_EQ(key, "plants[0].w0_rad_s");
-  EXPECT_EQ(m, "plants[0].w0_rad_s: \"w0_rad_s\" is not allowed (it was renamed \"w0-rad-s\": keys are kebab-case like "
-               "the rest of the configuration)");
+  EXPECT_EQ(m,
+            "plants[0].w0_rad_s: \"w0_rad_s\" is not allowed (it was renamed \"w0-rad-s\": keys "
+            "are kebab-case like "
+            "the rest of the configuration)");
   EXPECT_NE(option_error({{"plants[0].kind", "fsm"}, {"plants[0].sensor.noise_density", "0"}})
                 .find("\"noise_density\" is not allowed (it was renamed \"noise-density\""),
             std::string::npos);
@@ -179,11 +187,16 @@ TEST(SimBackend, OldSnakeCaseKeysAndValuesAreRefusedWithTheirNewNames) {
   EXPECT_EQ(option_error({{"plants[0].kind", "link"}, {"plants[0].J_kg_m2", "0.002"}}),
             "plants[0].J_kg_m2: \"J_kg_m2\" is not allowed (it was renamed \"inertia-kg-m2\")");
   EXPECT_EQ(option_error({{"plants[0].kind", "piezo_xy"}}),
-            "plants[0].kind: \"piezo_xy\" is not allowed (it was renamed \"piezo-xy\"; one of: fsm, piezo-xy, link, mass)");
-  EXPECT_NE(option_error({{"faults[0].kind", "slow_cycle"}}).find("it was renamed \"slow-cycle\""), std::string::npos);
+            "plants[0].kind: \"piezo_xy\" is not allowed (it was renamed \"piezo-xy\"; one of: "
+            "fsm, piezo-xy, link, mass)");
+  EXPECT_NE(option_error({{"faults[0].kind", "slow_cycle"}}).find("it was renamed \"slow-cycle\""),
+            std::string::npos);
   // The new spellings are what the papers' defaults are read from.
-  const SimConfig c = sim_config_from_options({{"plants[0].kind", "fsm"}, {"plants[0].gain", "12.45"}, {"plants[0].w0-rad-s", "130.1"},
-                                               {"plants[1].kind", "link"}, {"plants[1].inertia-kg-m2", "0.004"}});
+  const SimConfig c = sim_config_from_options({{"plants[0].kind", "fsm"},
+                                               {"plants[0].gain", "12.45"},
+                                               {"plants[0].w0-rad-s", "130.1"},
+                                               {"plants[1].kind", "link"},
+                                               {"plants[1].inertia-kg-m2", "0.004"}});
   EXPECT_EQ(std::get<FsmSpec>(c.plants[0].model).axis.K, 12.45);
   EXPECT_EQ(std::get<FsmSpec>(c.plants[0].model).axis.w0_rad_s, 130.1);
   EXPECT_EQ(std::get<RigidLinkSpec>(c.plants[1].model).J_kg_m2, 0.004);
@@ -198,23 +211,33 @@ TEST(SimBackend, PiezoModesAreInMetresPerVoltAsUnderTheController) {
                                 {"plants[0].modes[0].w2", "2.025e7"}},
                                &key);
   EXPECT_EQ(key, "plants[0].modes[0]");
-  EXPECT_NE(m.find("a mode is [sigma2, a1, w2] as under the controller, sigma2 in m/V: eq (15)'s sigma^2 times 5e-6 m/V"),
-            std::string::npos) << m;
-  m = option_error({{"plants[0].kind", "piezo-xy"}, {"plants[0].model_output_v_per_m", "2e5"}}, &key);
+  EXPECT_NE(m.find("a mode is [sigma2, a1, w2] as under the controller, sigma2 in m/V: eq (15)'s "
+                   "sigma^2 times 5e-6 m/V"),
+            std::string::npos)
+      << m;
+  m = option_error({{"plants[0].kind", "piezo-xy"}, {"plants[0].model_output_v_per_m", "2e5"}},
+                   &key);
   EXPECT_EQ(key, "plants[0].model_output_v_per_m");
   EXPECT_NE(m.find("removed: modes are in m/V"), std::string::npos) << m;
   // Eq (15)'s four modes given in m/V (the paper's sigma^2 times 5e-6 m/V) are eq (15)'s model.
   const SimConfig c = sim_config_from_options({{"plants[0].kind", "piezo-xy"},
-                                               {"plants[0].modes[0][0]", "51.2"}, {"plants[0].modes[0][1]", "99"},
-                                               {"plants[0].modes[0][2]", "2.025e7"}, {"plants[0].modes[1][0]", "0.05"},
-                                               {"plants[0].modes[1][1]", "7.76"}, {"plants[0].modes[1][2]", "6.026e7"},
-                                               {"plants[0].modes[2][0]", "0.3125"}, {"plants[0].modes[2][1]", "13.01"},
-                                               {"plants[0].modes[2][2]", "6.61e7"}, {"plants[0].modes[3][0]", "0.6125"},
-                                               {"plants[0].modes[3][1]", "15.86"}, {"plants[0].modes[3][2]", "9.83e7"}});
+                                               {"plants[0].modes[0][0]", "51.2"},
+                                               {"plants[0].modes[0][1]", "99"},
+                                               {"plants[0].modes[0][2]", "2.025e7"},
+                                               {"plants[0].modes[1][0]", "0.05"},
+                                               {"plants[0].modes[1][1]", "7.76"},
+                                               {"plants[0].modes[1][2]", "6.026e7"},
+                                               {"plants[0].modes[2][0]", "0.3125"},
+                                               {"plants[0].modes[2][1]", "13.01"},
+                                               {"plants[0].modes[2][2]", "6.61e7"},
+                                               {"plants[0].modes[3][0]", "0.6125"},
+                                               {"plants[0].modes[3][1]", "15.86"},
+                                               {"plants[0].modes[3][2]", "9.83e7"}});
   const auto& given = std::get<PiezoStageSpec>(c.plants[0].model).modes;
   const auto paper = paper_002_eq15_modes();
   ASSERT_EQ(given.size(), paper.size());
-  for (std::size_t i = 0; i < paper.size(); ++i) EXPECT_NEAR(given[i].sigma2, paper[i].sigma2, 1e-9 * paper[i].sigma2) << i;
+  for (std::size_t i = 0; i < paper.size(); ++i)
+    EXPECT_NEAR(given[i].sigma2, paper[i].sigma2, 1e-9 * paper[i].sigma2) << i;
 }
 
 TEST(SimBackend, OptionErrorsNameTheKey) {

@@ -324,8 +324,11 @@ TEST(ThreadSetup, ProgressNamesEachStepAndACancelStopsBeforeTheNext) {
     }
   });
   std::thread t([&] {
-    report = apply_rt_setup({.fifo_priority = 0, .cpu = -1, .lock_memory = false,
-                             .stack_prefault_bytes = 64 * 1024, .heap_prefault_bytes = 16 * 1024 * 1024},
+    report = apply_rt_setup({.fifo_priority = 0,
+                             .cpu = -1,
+                             .lock_memory = false,
+                             .stack_prefault_bytes = 64 * 1024,
+                             .heap_prefault_bytes = 16 * 1024 * 1024},
                             &progress);
   });
   t.join();
@@ -334,12 +337,16 @@ TEST(ThreadSetup, ProgressNamesEachStepAndACancelStopsBeforeTheNext) {
   ASSERT_FALSE(seen.empty());
   EXPECT_EQ(seen.front(), "heap prefault");
   EXPECT_TRUE(report.cancelled);
-  EXPECT_LT(report.steps.size(), 3U) << report.describe();  // heap, and at most the step running when the cancel came
+  EXPECT_LT(report.steps.size(), 3U)
+      << report.describe();  // heap, and at most the step running when the cancel came
   EXPECT_EQ(progress.step.load(), nullptr);
   // Without a cancel every step runs and none is left announced.
   SetupProgress quiet;
-  const RtSetupReport all = apply_rt_setup({.fifo_priority = 0, .cpu = -1, .lock_memory = false,
-                                            .stack_prefault_bytes = 64 * 1024, .heap_prefault_bytes = 1024 * 1024},
+  const RtSetupReport all = apply_rt_setup({.fifo_priority = 0,
+                                            .cpu = -1,
+                                            .lock_memory = false,
+                                            .stack_prefault_bytes = 64 * 1024,
+                                            .heap_prefault_bytes = 1024 * 1024},
                                            &quiet);
   EXPECT_FALSE(all.cancelled);
   EXPECT_EQ(all.steps.size(), 3U) << all.describe();  // heap, stack, clock
@@ -355,7 +362,8 @@ TEST(ThreadSetup, CheckCpuNamesTheCpuAndTheCpusAvailable) {
   EXPECT_TRUE(check_cpu(static_cast<int>(first)).ok());
   const SetupResult r = check_cpu(CPU_SETSIZE - 1);
   EXPECT_EQ(r.status, SetupStatus::unavailable);
-  EXPECT_TRUE(contains(r.message, "CPU 1023 is not available to this process (CPUs available: ")) << r.message;
+  EXPECT_TRUE(contains(r.message, "CPU 1023 is not available to this process (CPUs available: "))
+      << r.message;
   EXPECT_EQ(check_cpu(-1).status, SetupStatus::unavailable);
 }
 
@@ -396,7 +404,8 @@ TEST(ThreadSetup, RealtimeTasksOnACpuListsABusyFifoTaskOfAnotherProcess) {
     CPU_SET(0, &one);
     sched_param sp{};
     sp.sched_priority = 1;
-    const bool ok = sched_setaffinity(0, sizeof one, &one) == 0 && sched_setscheduler(0, SCHED_FIFO, &sp) == 0;
+    const bool ok =
+        sched_setaffinity(0, sizeof one, &one) == 0 && sched_setscheduler(0, SCHED_FIFO, &sp) == 0;
     const char c = ok ? 'y' : 'n';
     if (write(fds[1], &c, 1) != 1 || !ok) _exit(1);
     // Long enough to be seen from a loaded machine (the parent kills it once it has looked).

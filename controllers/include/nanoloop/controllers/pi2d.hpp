@@ -49,20 +49,20 @@ struct Pi2dCoefficients {
                                                               double delay_s);
 
 struct Pi2dSpec {
-  std::vector<Mode> modes;       ///< first: design mode; all: analysis plant
-  double delay_s = 0.0;          ///< tau of eq (3)
-  double radius_ratio = 1.0;     ///< R = radius_ratio * w1
-  bool ignore_delay = false;     ///< design as in section 5.1 (eqs 8-9) even when delay_s > 0
-  std::vector<Complex> poles;    ///< if non-empty: these six poles instead of the Butterworth set
+  std::vector<Mode> modes;     ///< first: design mode; all: analysis plant
+  double delay_s = 0.0;        ///< tau of eq (3)
+  double radius_ratio = 1.0;   ///< R = radius_ratio * w1
+  bool ignore_delay = false;   ///< design as in section 5.1 (eqs 8-9) even when delay_s > 0
+  std::vector<Complex> poles;  ///< if non-empty: these six poles instead of the Butterworth set
   void validate() const;
 };
 
 struct Pi2dDesign {
   Pi2dSpec spec;
   std::vector<Complex> placed_poles;
-  std::array<double, 6> K{};     ///< K0..K5
+  std::array<double, 6> K{};  ///< K0..K5
   Pi2dCoefficients coefficients;
-  TransferFunction plant;        ///< all modes, with the dead time: what the analysis uses
+  TransferFunction plant;  ///< all modes, with the dead time: what the analysis uses
   [[nodiscard]] TwoDof two_dof() const { return coefficients.two_dof(); }
 };
 

@@ -36,14 +36,15 @@ struct PidAlphaSpec {
 struct PidAlphaDesign {
   PidAlphaSpec spec;
   double wc_rad_s = 0.0;
-  double kp = 0.0;   ///< eq (4)
-  double ki = 0.0;   ///< eq (7)
-  double kd = 0.0;   ///< k'_d of eq (5); the D action is tamed by a pole at w_t, eq (6)
+  double kp = 0.0;         ///< eq (4)
+  double ki = 0.0;         ///< eq (7)
+  double kd = 0.0;         ///< k'_d of eq (5); the D action is tamed by a pole at w_t, eq (6)
   double wi_rad_s = 0.0;   ///< w_d / alpha: end of the I action
   double wd_rad_s = 0.0;   ///< eq (3): start of the D action
   double wt_rad_s = 0.0;   ///< alpha w_c: D taming pole
   double wti_rad_s = 0.0;  ///< I taming pole, 0 for a pure integrator
-  /// The same controller in the form of eq (9): Kc (s^2 + 2 zeta_z w_z s + w_z^2)/((s+w_p1)(s+w_p2))
+  /// The same controller in the form of eq (9): Kc (s^2 + 2 zeta_z w_z s +
+  /// w_z^2)/((s+w_p1)(s+w_p2))
   double eq9_gain = 0.0;
   double wz_rad_s = 0.0;
   double zeta_z = 0.0;

@@ -14,11 +14,11 @@ enum class PositiveFeedbackKind { kPpf, kPvpf };
 
 struct PositiveFeedbackSpec {
   PositiveFeedbackKind kind = PositiveFeedbackKind::kPpf;
-  std::vector<Mode> modes;   ///< plant for the analysis (first: the design mode)
+  std::vector<Mode> modes;  ///< plant for the analysis (first: the design mode)
   double delay_s = 0.0;
-  double kt = 0.0;           ///< integral tracking gain of Ct
-  double n1 = 0.0, n0 = 0.0; ///< Cd numerator
-  double d1 = 0.0, d0 = 0.0; ///< Cd denominator
+  double kt = 0.0;            ///< integral tracking gain of Ct
+  double n1 = 0.0, n0 = 0.0;  ///< Cd numerator
+  double d1 = 0.0, d0 = 0.0;  ///< Cd denominator
   void validate() const;
 };
 

@@ -47,10 +47,10 @@ struct SampledLoopAnalysis {
   double dt_s = 0.0;
   double delay_s = 0.0;  ///< plant dead time plus computation delay
   bool stable = false;
-  double spectral_radius = 0.0;           ///< largest |z| of the closed loop
-  std::vector<SampledPole> poles;         ///< sorted by |z|, largest first
-  double crossover_hz = 0.0;              ///< NaN: |L| never crosses 1
-  double phase_margin_deg = 0.0;          ///< signed, see the header comment; NaN: no crossover
+  double spectral_radius = 0.0;    ///< largest |z| of the closed loop
+  std::vector<SampledPole> poles;  ///< sorted by |z|, largest first
+  double crossover_hz = 0.0;       ///< NaN: |L| never crosses 1
+  double phase_margin_deg = 0.0;   ///< signed, see the header comment; NaN: no crossover
   std::vector<double> gain_crossovers_hz;
   std::vector<double> phase_crossovers_hz;
   std::optional<Margin> lower_gain_margin;  ///< gain may drop by this before instability

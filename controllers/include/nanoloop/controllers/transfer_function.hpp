@@ -58,7 +58,8 @@ struct TwoDof {
   TransferFunction cy;
 
   [[nodiscard]] static TwoDof one_dof(const TransferFunction& c) { return {c, c}; }
-  [[nodiscard]] static TwoDof tracking_damping(const TransferFunction& c1, const TransferFunction& c2) {
+  [[nodiscard]] static TwoDof tracking_damping(const TransferFunction& c1,
+                                               const TransferFunction& c2) {
     return {c1, c1 + c2};
   }
   [[nodiscard]] static TwoDof tracking_positive_feedback(const TransferFunction& ct,

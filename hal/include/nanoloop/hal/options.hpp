@@ -105,7 +105,7 @@ class OptionReader {
   [[nodiscard]] const std::string* raw(const std::string& key) const;
 
   const Options* options_;
-  std::string prefix_;  ///< "" or "plants[0]."
+  std::string prefix_;                            ///< "" or "plants[0]."
   std::shared_ptr<std::set<std::string>> used_;   ///< keys asked for and present
   std::shared_ptr<std::set<std::string>> asked_;  ///< every key asked for, present or not
 };

@@ -68,7 +68,8 @@ inline Record run_loop(const PlantIo& plant, RuntimeController* controller,
   std::normal_distribution<double> normal(0.0, 1.0);
   for (long k = 0; k < n; ++k) {
     const auto i = static_cast<std::size_t>(k);
-    const double y = plant.output() + (noise.sensor_rms > 0.0 ? noise.sensor_rms * normal(rng) : 0.0);
+    const double y =
+        plant.output() + (noise.sensor_rms > 0.0 ? noise.sensor_rms * normal(rng) : 0.0);
     const double d = excitation(k);
     const double u = (controller != nullptr ? controller->step(0.0, y) : 0.0) + d;
     plant.step(u + (noise.process_rms > 0.0 ? noise.process_rms * normal(rng) : 0.0));

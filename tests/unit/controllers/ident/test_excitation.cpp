@@ -225,7 +225,8 @@ TEST(SteppedSine, BlocksHoldWholeCyclesAndTheGeneratorIsTheSine) {
     EXPECT_EQ(st.start, t);
     // f = c fs / B exactly, and within half a block-bin of the request.
     EXPECT_DOUBLE_EQ(st.f_hz * static_cast<double>(st.block_samples) / 30e3, 8.0);
-    EXPECT_LE(std::abs(st.f_hz - st.requested_hz), 0.5 * 30e3 / static_cast<double>(st.block_samples) * 1.0000001);
+    EXPECT_LE(std::abs(st.f_hz - st.requested_hz),
+              0.5 * 30e3 / static_cast<double>(st.block_samples) * 1.0000001);
     EXPECT_EQ(st.measure_start, st.start + st.settle_samples);
     t = st.end();
   }
@@ -236,8 +237,8 @@ TEST(SteppedSine, BlocksHoldWholeCyclesAndTheGeneratorIsTheSine) {
     const SteppedSineStep* st = nullptr;
     for (const SteppedSineStep& x : s.steps)
       if (n >= x.start && n < x.end()) st = &x;
-    const double want = 0.2 * std::sin(2.0 * kPi * st->f_hz * static_cast<double>(n - st->start) /
-                                       30e3);
+    const double want =
+        0.2 * std::sin(2.0 * kPi * st->f_hz * static_cast<double>(n - st->start) / 30e3);
     worst = std::max(worst, std::abs(g.next() - want));
   }
   EXPECT_LT(worst, 1e-12);

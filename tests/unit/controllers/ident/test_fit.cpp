@@ -67,10 +67,12 @@ TEST(FitSecondOrder, ClosedLoopFsmMultisineRecoversThePlant) {
   const Multisine m = design_multisine(ms);
 
   const test::PlantIo io{[&] { return sensor.measure(fsm.angle(0)).raw; },
-                         [&](double u) { fsm.step({u, 0.0}); }};
+                         [&](double u) {
+                           fsm.step({u, 0.0});
+                         }};
   const test::Record r = test::run_loop(
-      io, &ctrl, [&](long k) { return m.table[static_cast<std::size_t>(k % 40000)]; },
-      40000L * 11L, {});
+      io, &ctrl, [&](long k) { return m.table[static_cast<std::size_t>(k % 40000)]; }, 40000L * 11L,
+      {});
 
   PeriodicOptions po;
   po.sample_rate_hz = fs;
@@ -83,9 +85,10 @@ TEST(FitSecondOrder, ClosedLoopFsmMultisineRecoversThePlant) {
   const FitResult fit = fit_second_order(frf, fo);
   for (const Parameter& p : fit.parameters)
     std::printf("  %-10s %.6g +- %.2g\n", p.name.c_str(), p.value, p.std_error);
-  std::printf("  rms %.3f dB, max phase %.2f deg, validation rms %.3f dB (%d lines), chi2_r %.2f, %s\n",
-              fit.rms_error_db, fit.max_phase_error_deg, fit.validation_rms_db,
-              fit.validation_lines, fit.chi2_reduced, fit.status.c_str());
+  std::printf(
+      "  rms %.3f dB, max phase %.2f deg, validation rms %.3f dB (%d lines), chi2_r %.2f, %s\n",
+      fit.rms_error_db, fit.max_phase_error_deg, fit.validation_rms_db, fit.validation_lines,
+      fit.chi2_reduced, fit.status.c_str());
 
   EXPECT_EQ(fit.weighting, Weighting::kMeasured);
   EXPECT_NEAR(fit.second_order.w0_rad_s, truth.w0_rad_s, 0.01 * truth.w0_rad_s);
@@ -135,11 +138,13 @@ TEST(FitModal, ClosedLoopPiezoFourModesMatchThePlantFrom10HzTo2kHz) {
 
   const test::PlantIo io{
       [&] { return sensor.measure(stage.position(0)).raw / spec.sensor.raw_per_si; },
-      [&](double u) { stage.step({u, 0.0}); }};
+      [&](double u) {
+        stage.step({u, 0.0});
+      }};
   // The undamped modes decay as e^{-a1 t / 2} >= e^{-3.9 t}: after 2 periods (4 s), 2e-7.
   const test::Record r = test::run_loop(
-      io, &ctrl, [&](long k) { return m.table[static_cast<std::size_t>(k % 60000)]; },
-      60000L * 6L, {});
+      io, &ctrl, [&](long k) { return m.table[static_cast<std::size_t>(k % 60000)]; }, 60000L * 6L,
+      {});
 
   PeriodicOptions po;
   po.sample_rate_hz = fs;
@@ -154,9 +159,10 @@ TEST(FitModal, ClosedLoopPiezoFourModesMatchThePlantFrom10HzTo2kHz) {
   const FitResult fit = fit_modal(frf, 4, fo);
   for (const Parameter& p : fit.parameters)
     std::printf("  %-10s %.6g +- %.2g\n", p.name.c_str(), p.value, p.std_error);
-  std::printf("  rms %.3f dB, max phase %.2f deg, validation rms %.3f dB (%d lines), chi2_r %.2f, %s\n",
-              fit.rms_error_db, fit.max_phase_error_deg, fit.validation_rms_db,
-              fit.validation_lines, fit.chi2_reduced, fit.status.c_str());
+  std::printf(
+      "  rms %.3f dB, max phase %.2f deg, validation rms %.3f dB (%d lines), chi2_r %.2f, %s\n",
+      fit.rms_error_db, fit.max_phase_error_deg, fit.validation_rms_db, fit.validation_lines,
+      fit.chi2_reduced, fit.status.c_str());
 
   ASSERT_EQ(fit.modes.size(), 4U);
   const double f1 = std::sqrt(truth[0].w2) / (2.0 * kPi);
@@ -172,7 +178,8 @@ TEST(FitModal, ClosedLoopPiezoFourModesMatchThePlantFrom10HzTo2kHz) {
   double worst_db = 0.0, worst_deg = 0.0, at_db = 0.0, at_deg = 0.0;
   for (const double f : grid) {
     const double w = 2.0 * kPi * f;
-    const Complex q = fit.response(w) / (test::discrete_response(plant, w) / spec.model_output_v_per_m);
+    const Complex q =
+        fit.response(w) / (test::discrete_response(plant, w) / spec.model_output_v_per_m);
     if (std::abs(mag_db(q)) > worst_db) {
       worst_db = std::abs(mag_db(q));
       at_db = f;
@@ -199,7 +206,8 @@ TEST(FitMass, ClosedLoopMassUnderDampingInjectionRecoversMassAndDelay) {
   hal::PointMass mass(spec, T);
   hal::Sensor sensor(with_noise(hal::SensorSpec::ideal(10.0), 1e-7, fs), T, 3);  // 0.1 um rms
   // Paper 001 section V: m = 1.5 kg, zeta = 1, A = 15, vmax = 2 m/s, emax = 0.1 m.
-  RuntimeController ctrl(discretize(design_damping_injection({1.5, 1.0, 15.0, 2.0, 0.1}).two_dof(), T));
+  RuntimeController ctrl(
+      discretize(design_damping_injection({1.5, 1.0, 15.0, 2.0, 0.1}).two_dof(), T));
 
   MultisineSpec ms;
   ms.sample_rate_hz = fs;
@@ -212,8 +220,8 @@ TEST(FitMass, ClosedLoopMassUnderDampingInjectionRecoversMassAndDelay) {
   const test::PlantIo io{[&] { return sensor.measure(mass.position()).raw; },
                          [&](double u) { mass.step(u); }};
   const test::Record r = test::run_loop(
-      io, &ctrl, [&](long k) { return m.table[static_cast<std::size_t>(k % 10000)]; },
-      10000L * 12L, {});
+      io, &ctrl, [&](long k) { return m.table[static_cast<std::size_t>(k % 10000)]; }, 10000L * 12L,
+      {});
   PeriodicOptions po;
   po.sample_rate_hz = fs;
   po.period_samples = m.period_samples;

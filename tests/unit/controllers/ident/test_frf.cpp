@@ -248,8 +248,8 @@ TEST(PeriodicEstimate, APeriodWithAnInvalidSampleIsExcludedAndReported) {
     EXPECT_EQ(f->averages, 5);  // 8 - 2 transient - 1 excluded
     double worst = 0.0;
     for (const FrfLine& l : f->lines)
-      worst = std::max(worst, rel(l.value, test::discrete_response(loop.fsm.axis(0),
-                                                                   2.0 * kPi * l.freq_hz)));
+      worst = std::max(
+          worst, rel(l.value, test::discrete_response(loop.fsm.axis(0), 2.0 * kPi * l.freq_hz)));
     EXPECT_LT(worst, 1e-9);
   }
   // Every period invalid: a clear error.
@@ -316,9 +316,8 @@ TEST(SteppedSineEstimate, EqualsTheExactDiscretePlantAtTheSnappedFrequencies) {
 // 1/(s/wc + 1), wc = 2 pi 300 Hz, 2.5 samples of dead time, discretized by hal exactly.
 hal::DelayedLti lowpass() {
   const double wc = 2.0 * kPi * 300.0;
-  return hal::DelayedLti::discretize(realize(TransferFunction(Polynomial{1.0},
-                                                              Polynomial{1.0, 1.0 / wc})),
-                                     2.5 * kT, kT);
+  return hal::DelayedLti::discretize(
+      realize(TransferFunction(Polynomial{1.0}, Polynomial{1.0, 1.0 / wc})), 2.5 * kT, kT);
 }
 
 struct WhiteRun {
@@ -332,7 +331,8 @@ WhiteRun white_open_loop(long n, double noise_rms, std::uint64_t seed) {
   std::normal_distribution<double> normal(0.0, 1.0);
   hal::DelayedLti& p = w.plant;
   const test::PlantIo io{[&p] { return p.output(); }, [&p](double u) { p.step(u); }};
-  w.r = test::run_loop(io, nullptr, [&](long) { return normal(rng); }, n, {noise_rms, 0.0, seed + 1});
+  w.r =
+      test::run_loop(io, nullptr, [&](long) { return normal(rng); }, n, {noise_rms, 0.0, seed + 1});
   return w;
 }
 
@@ -411,8 +411,8 @@ TEST(WelchH1, ClosedLoopEstimateIsThePlantNotTheLoop) {
   std::normal_distribution<double> normal(0.0, 0.02);
   loop.fsm.reset();
   loop.ctrl.reset();
-  const test::Record r = test::run_loop(
-      loop.io, &loop.ctrl, [&](long) { return normal(rng); }, 1L << 19, {});
+  const test::Record r =
+      test::run_loop(loop.io, &loop.ctrl, [&](long) { return normal(rng); }, 1L << 19, {});
   WelchOptions o;
   o.sample_rate_hz = kFs;
   o.segment_samples = 8192;
@@ -421,8 +421,8 @@ TEST(WelchH1, ClosedLoopEstimateIsThePlantNotTheLoop) {
   double worst = 0.0;
   for (const FrfLine& l : f.lines) {
     if (l.freq_hz < 100.0 || l.freq_hz > 2000.0) continue;
-    worst = std::max(worst,
-                     rel(l.value, test::discrete_response(loop.fsm.axis(0), 2.0 * kPi * l.freq_hz)));
+    worst = std::max(
+        worst, rel(l.value, test::discrete_response(loop.fsm.axis(0), 2.0 * kPi * l.freq_hz)));
   }
   EXPECT_LT(worst, 0.01);
 }

@@ -190,9 +190,12 @@ TEST(CanConfig, ErrorsNameTheKeyToFix) {
 TEST(CanConfig, OldSnakeCaseKeysAreRefusedWithTheirNewNames) {
   // Keys are kebab-case like the rest of a configuration file (hal/options.hpp).
   std::string msg;
-  EXPECT_EQ(error_key(with(minimal(), "frames[0].channels[0].raw_max", "0x7FFE"), &msg), "frames[0].channels[0].raw_max");
-  EXPECT_EQ(msg, "frames[0].channels[0].raw_max: \"raw_max\" is not allowed (it was renamed \"raw-max\": keys are "
-                 "kebab-case like the rest of the configuration)");
+  EXPECT_EQ(error_key(with(minimal(), "frames[0].channels[0].raw_max", "0x7FFE"), &msg),
+            "frames[0].channels[0].raw_max");
+  EXPECT_EQ(msg,
+            "frames[0].channels[0].raw_max: \"raw_max\" is not allowed (it was renamed "
+            "\"raw-max\": keys are "
+            "kebab-case like the rest of the configuration)");
   EXPECT_EQ(error_key(with(minimal(), "rx_max_frames", "64"), &msg), "rx_max_frames");
   EXPECT_NE(msg.find("it was renamed \"rx-max-frames\""), std::string::npos) << msg;
 }
@@ -226,7 +229,7 @@ TEST(CanConfig, TheEmcyIdOfAFramesUnlistedNodeConflictsLikeAListedOne) {
   hal::Options o = minimal();
   o.set("frames[0].id", "0x185");  // TPDO1 of node 5
   o.set("frames[0].node", "5");
-  o.set("frames[1].id", "0x85");   // node 5's EMCY
+  o.set("frames[1].id", "0x85");  // node 5's EMCY
   o.set("frames[1].direction", "input");
   o.set("frames[1].deadline-s", "0.1");
   o.set("frames[1].channels[0].name", "y");
@@ -234,13 +237,15 @@ TEST(CanConfig, TheEmcyIdOfAFramesUnlistedNodeConflictsLikeAListedOne) {
   std::string msg;
   EXPECT_EQ(error_key(o, &msg), "frames[1].id") << msg;
   EXPECT_NE(msg.find("frames[0].node EMCY"), std::string::npos) << msg;
-  const hal::Options out = without(with(o, "frames[1].direction", "output"), "frames[1].deadline-s");
+  const hal::Options out =
+      without(with(o, "frames[1].direction", "output"), "frames[1].deadline-s");
   EXPECT_EQ(error_key(out, &msg), "frames[1].id") << msg;
   EXPECT_NE(msg.find("either received or sent"), std::string::npos) << msg;
-  hal::Options sync = without(without(without(without(without(o, "frames[1].id"), "frames[1].direction"),
-                                              "frames[1].deadline-s"),
-                                      "frames[1].channels[0].name"),
-                              "frames[1].channels[0].bits");
+  hal::Options sync =
+      without(without(without(without(without(o, "frames[1].id"), "frames[1].direction"),
+                              "frames[1].deadline-s"),
+                      "frames[1].channels[0].name"),
+              "frames[1].channels[0].bits");
   sync.set("sync.enabled", "true");
   sync.set("sync.id", "0x85");
   EXPECT_EQ(error_key(sync, &msg), "sync.id") << msg;

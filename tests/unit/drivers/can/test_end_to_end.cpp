@@ -293,7 +293,8 @@ TEST(CanEndToEnd, TheReadmeExampleConfigLoadsAndBuildsTheBackend) {
   const std::size_t begin = text.find("```yaml\n");
   ASSERT_NE(begin, std::string::npos);
   const std::size_t end = text.find("```", begin + 8);
-  const std::string yaml = "name: can-readme\nloop:\n  rate-hz: 1000\n" + text.substr(begin + 8, end - begin - 8) +
+  const std::string yaml = "name: can-readme\nloop:\n  rate-hz: 1000\n" +
+                           text.substr(begin + 8, end - begin - 8) +
                            R"(axes:
   - name: x
     sensor: stage.x.position

@@ -132,7 +132,8 @@ TEST(CanVcan, HeartbeatAndConsumerTimeGoOutOnTheKernelSocket) {
     for (int tries = 0; tries < 1000; ++tries) {
       for (const auto& r : test::receive_all(node)) {
         if (r.can_id != 0x605u || r.data.size() != 8) continue;
-        test::send_record(node, test::classic(0x585, {0x60, r.data[1], r.data[2], r.data[3], 0, 0, 0, 0}));
+        test::send_record(
+            node, test::classic(0x585, {0x60, r.data[1], r.data[2], r.data[3], 0, 0, 0, 0}));
         return;
       }
       ::usleep(1000);

@@ -318,7 +318,7 @@ TEST_F(ComediCycle, OutputsBeyondTheDeviceRangeAreClampedToItsRail) {
   add_channel(o, 0,
               {{"name", "u"}, {"direction", "analog-out"}, {"subdevice", "1"}, {"channel", "0"}});
   const std::vector<std::pair<const char*, Conversion>> modes = {{"auto", Conversion::hardcal},
-                                                                  {"none", Conversion::range}};
+                                                                 {"none", Conversion::range}};
   for (const auto& [mode, conversion] : modes) {
     SCOPED_TRACE(mode);
     o.set("calibration", mode);

@@ -42,7 +42,7 @@ struct MultisineSpec {
   int period_samples = 0;       ///< N: one period of the table; the line spacing is fs / N
   double f_min_hz = 0.0;        ///< lines log-spaced from f_min to f_max, snapped to bins k fs/N
   double f_max_hz = 0.0;
-  int lines = 0;                ///< how many log-spaced lines (0 allowed when extra_bins is set)
+  int lines = 0;  ///< how many log-spaced lines (0 allowed when extra_bins is set)
   /// More bins k (1 <= k < N/2), merged with the log-spaced ones (duplicates counted once): e.g.
   /// a dense band around a resonance a first coarse run found.
   std::vector<int> extra_bins;
@@ -69,7 +69,7 @@ struct Multisine {
   double line_amplitude = 0.0;  ///< a
   double peak = 0.0;            ///< max |table|
   double rms = 0.0;
-  double crest_factor = 0.0;    ///< peak / rms
+  double crest_factor = 0.0;  ///< peak / rms
 
   [[nodiscard]] double period_s() const noexcept { return period_samples / sample_rate_hz; }
 };
@@ -136,7 +136,7 @@ struct SteppedSineStep {
 /// multiply-adds and a renormalization per sample), restarted exactly at each step.
 struct SteppedSineGenerator {
   struct Step {
-    long length = 0;  ///< settle + blocks * block samples
+    long length = 0;                  ///< settle + blocks * block samples
     double cos_w = 1.0, sin_w = 0.0;  ///< e^{j 2 pi f / fs}
   };
   std::array<Step, kMaxSteppedSineSteps> steps{};
@@ -179,7 +179,7 @@ struct SteppedSine {
   std::vector<SteppedSineStep> steps;
   double sample_rate_hz = 0.0;
   double amplitude = 0.0;
-  long total_samples = 0;  ///< end of the last step
+  long total_samples = 0;          ///< end of the last step
   SteppedSineGenerator generator;  ///< at rest (sample 0 next)
 };
 
@@ -189,10 +189,10 @@ struct SteppedSine {
 
 struct LogChirpSpec {
   double sample_rate_hz = 0.0;
-  double f0_hz = 0.0;        ///< start frequency, > 0
-  double f1_hz = 0.0;        ///< end frequency, > 0, != f0, < fs/2
-  double duration_s = 0.0;   ///< > 0, at least 2 samples
-  double amplitude = 0.0;    ///< peak, > 0
+  double f0_hz = 0.0;       ///< start frequency, > 0
+  double f1_hz = 0.0;       ///< end frequency, > 0, != f0, < fs/2
+  double duration_s = 0.0;  ///< > 0, at least 2 samples
+  double amplitude = 0.0;   ///< peak, > 0
 
   void validate() const;
 };
@@ -241,7 +241,7 @@ struct PrbsSpec {
 /// repeats every 2^n - 1 bits and has 2^(n-1) ones. Each bit is held for `divider` samples; a one
 /// is +amplitude. Period in samples: (2^n - 1) * divider. Starts from the all-ones state.
 struct PrbsGenerator {
-  std::uint32_t mask = 0;   ///< taps
+  std::uint32_t mask = 0;  ///< taps
   int order = 0;
   int divider = 1;
   double amplitude = 0.0;

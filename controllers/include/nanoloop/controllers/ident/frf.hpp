@@ -50,7 +50,7 @@ namespace nanoloop::controllers::ident {
 using Complex = std::complex<double>;
 
 struct FrfLine {
-  int bin = 0;           ///< DFT bin in the period (periodic), block (stepped sine), segment (H1)
+  int bin = 0;  ///< DFT bin in the period (periodic), block (stepped sine), segment (H1)
   double freq_hz = 0.0;
   Complex value;
   /// Standard deviation of Re(value) (real part) and of Im(value) (imaginary part); NaN when it
@@ -68,7 +68,7 @@ struct FrfLine {
 struct Frf {
   std::vector<FrfLine> lines;  ///< ascending frequency
   double sample_rate_hz = 0.0;
-  int averages = 0;            ///< periods / blocks / segments averaged
+  int averages = 0;  ///< periods / blocks / segments averaged
   /// Periods (index from the record's first period, transient ones included) or segments left
   /// out because they contain an invalid sample.
   std::vector<int> excluded;
@@ -83,9 +83,9 @@ struct SampleValidity {
 
 struct PeriodicOptions {
   double sample_rate_hz = 0.0;
-  int period_samples = 0;  ///< N, the excitation's period
-  std::vector<int> bins;   ///< excited bins (Multisine::bins), 1 <= k < N/2
-  long start_sample = 0;   ///< first sample of the first period (the record may start earlier)
+  int period_samples = 0;     ///< N, the excitation's period
+  std::vector<int> bins;      ///< excited bins (Multisine::bins), 1 <= k < N/2
+  long start_sample = 0;      ///< first sample of the first period (the record may start earlier)
   int transient_periods = 1;  ///< whole periods discarded after start_sample, >= 0
   SampleValidity validity;
 
@@ -100,10 +100,10 @@ struct PeriodicOptions {
 
 /// The plant and the loop's own responses, d injected at the plant input (header comment).
 struct ClosedLoopFrf {
-  Frf plant;            ///< P = Y/U
-  Frf sensitivity;      ///< S = U/D
-  Frf complementary;    ///< T = 1 - S = (D - U)/D
-  Frf loop_gain;        ///< L = 1/S - 1 = (D - U)/U
+  Frf plant;                ///< P = Y/U
+  Frf sensitivity;          ///< S = U/D
+  Frf complementary;        ///< T = 1 - S = (D - U)/D
+  Frf loop_gain;            ///< L = 1/S - 1 = (D - U)/U
   Frf process_sensitivity;  ///< P S = Y/D
 };
 
@@ -138,13 +138,13 @@ struct WelchOptions {
 /// periodic Hann window w[n] = sin^2(pi n / L), one-sided cross-spectra S_ab = sum_i conj(A_i) B_i,
 ///   P = S_dy / S_du     (closed loop, d at the plant input; open loop u = d gives S_dy / S_dd),
 ///   coherence_y = |S_dy|^2 / (S_dd S_yy),  coherence_u = |S_du|^2 / (S_dd S_uu),
-/// at bins 2 .. L/2 - 1 (1 .. L/2 - 1 without detrend_mean). For output noise of spectrum S_nn on y in open loop,
-/// gamma^2 = SNR / (1 + SNR), SNR = |P|^2 S_dd / S_nn (Bendat & Piersol, Random Data, 4th ed.,
-/// sec. 9.2.3), less the estimator's bias of about (1 - gamma^2)^2 / averages.
-/// Std: the ratio's first-order propagation (header) from the per-segment products, the variance
-/// of their mean increased by 1 + 2 rho^2 for the correlation of half-overlapping segments,
-/// rho = sum w[n] w[n + L/2] / sum w^2 = 1/3 for Hann. A segment with an invalid sample is left
-/// out (Frf::excluded lists it).
+/// at bins 2 .. L/2 - 1 (1 .. L/2 - 1 without detrend_mean). For output noise of spectrum S_nn on y
+/// in open loop, gamma^2 = SNR / (1 + SNR), SNR = |P|^2 S_dd / S_nn (Bendat & Piersol, Random Data,
+/// 4th ed., sec. 9.2.3), less the estimator's bias of about (1 - gamma^2)^2 / averages. Std: the
+/// ratio's first-order propagation (header) from the per-segment products, the variance of their
+/// mean increased by 1 + 2 rho^2 for the correlation of half-overlapping segments, rho = sum w[n]
+/// w[n + L/2] / sum w^2 = 1/3 for Hann. A segment with an invalid sample is left out (Frf::excluded
+/// lists it).
 [[nodiscard]] Frf estimate_h1(std::span<const double> d, std::span<const double> u,
                               std::span<const double> y, const WelchOptions& opt);
 

@@ -22,12 +22,12 @@ struct AxisLimits {
 };
 
 struct AxisSample {
-  double reference = 0.0;    ///< after range and slew limits: what the controller sees
+  double reference = 0.0;  ///< after range and slew limits: what the controller sees
   double measurement = 0.0;
-  double error = 0.0;        ///< reference - measurement
-  double output = 0.0;       ///< clamped actuator command
+  double error = 0.0;   ///< reference - measurement
+  double output = 0.0;  ///< clamped actuator command
   bool saturated = false;
-  bool limited = false;      ///< the reference was range- or slew-limited this cycle
+  bool limited = false;  ///< the reference was range- or slew-limited this cycle
   /// The identification excitation d injected this cycle (excitation.hpp; 0 without one): at the
   /// plant input or in open loop `output` includes it (before the clamp), at the reference
   /// `reference` does (before the range clamp).
@@ -44,9 +44,10 @@ class AxisPipeline {
 
   // ---- commands, applied between cycles ----------------------------------------------------
   /// A new target; it is range-limited here and reached at the slew limit, or at `velocity`
-  /// (> 0, SI/s; 0 or less: the slew limit) when that is lower: a move to this set-point at that speed. A later set-point,
-  /// trajectory or hold ends it.
-  void set_setpoint(double value, double velocity = std::numeric_limits<double>::infinity()) noexcept;
+  /// (> 0, SI/s; 0 or less: the slew limit) when that is lower: a move to this set-point at that
+  /// speed. A later set-point, trajectory or hold ends it.
+  void set_setpoint(double value,
+                    double velocity = std::numeric_limits<double>::infinity()) noexcept;
   /// Starts `t` at the current reference; `component` picks x (0) or y (1) of a two-axis
   /// trajectory. start_position is the reference of every axis the trajectory spans.
   void start_trajectory(const Trajectory& t, std::size_t component,
@@ -83,7 +84,9 @@ class AxisPipeline {
   }
   /// True once a finite trajectory has ended and the limited reference has reached its end.
   [[nodiscard]] bool move_done() const noexcept;
-  [[nodiscard]] const controllers::RuntimeController& controller() const noexcept { return controller_; }
+  [[nodiscard]] const controllers::RuntimeController& controller() const noexcept {
+    return controller_;
+  }
   [[nodiscard]] const AxisLimits& limits() const noexcept { return limits_; }
 
  private:

@@ -67,25 +67,27 @@ enum class ExcitationSource : std::uint8_t { kNone, kTable, kSteppedSine, kLogCh
 struct Excitation {
   ExcitationSource source = ExcitationSource::kNone;
   ExcitationPoint point = ExcitationPoint::kPlantInput;
-  const double* table = nullptr;   ///< kTable: one period, caller-owned (ownership rule above)
+  const double* table = nullptr;  ///< kTable: one period, caller-owned (ownership rule above)
   std::size_t table_size = 0;
   /// kSteppedSine: caller-owned (ownership rule above); copied into the axis at the start.
   const controllers::ident::SteppedSineGenerator* stepped = nullptr;
   controllers::ident::LogChirpGenerator chirp{};  ///< kLogChirp, by value (its state restarts)
   controllers::ident::PrbsGenerator prbs{};       ///< kPrbs, by value (its state restarts)
-  std::uint64_t cycles = 0;        ///< length of the run; 0: the source's own (stepped, chirp)
-  std::uint32_t fade_cycles = 1;   ///< F of the removal ramp, >= 1 (0 counts as 1)
+  std::uint64_t cycles = 0;       ///< length of the run; 0: the source's own (stepped, chirp)
+  std::uint32_t fade_cycles = 1;  ///< F of the removal ramp, >= 1 (0 counts as 1)
 
-  [[nodiscard]] static Excitation from_table(const double* table, std::size_t size, std::uint64_t cycles,
+  [[nodiscard]] static Excitation from_table(const double* table, std::size_t size,
+                                             std::uint64_t cycles,
                                              ExcitationPoint point = ExcitationPoint::kPlantInput,
                                              std::uint32_t fade_cycles = 1) noexcept;
-  [[nodiscard]] static Excitation from_stepped_sine(const controllers::ident::SteppedSineGenerator& g,
-                                                    ExcitationPoint point = ExcitationPoint::kPlantInput,
-                                                    std::uint32_t fade_cycles = 1) noexcept;
+  [[nodiscard]] static Excitation from_stepped_sine(
+      const controllers::ident::SteppedSineGenerator& g,
+      ExcitationPoint point = ExcitationPoint::kPlantInput, std::uint32_t fade_cycles = 1) noexcept;
   [[nodiscard]] static Excitation from_chirp(const controllers::ident::LogChirpGenerator& g,
                                              ExcitationPoint point = ExcitationPoint::kPlantInput,
                                              std::uint32_t fade_cycles = 1) noexcept;
-  [[nodiscard]] static Excitation from_prbs(const controllers::ident::PrbsGenerator& g, std::uint64_t cycles,
+  [[nodiscard]] static Excitation from_prbs(const controllers::ident::PrbsGenerator& g,
+                                            std::uint64_t cycles,
                                             ExcitationPoint point = ExcitationPoint::kPlantInput,
                                             std::uint32_t fade_cycles = 1) noexcept;
 
@@ -128,7 +130,7 @@ class ExcitationPlayer {
   Excitation e_{};
   controllers::ident::SteppedSineGenerator stepped_{};
   Phase phase_ = Phase::kIdle;
-  std::uint64_t n_ = 0;       ///< samples of the source played (run and fade)
+  std::uint64_t n_ = 0;  ///< samples of the source played (run and fade)
   std::uint64_t length_ = 0;
   std::uint32_t fade_k_ = 0;  ///< fade samples played
   bool last_active_ = false;

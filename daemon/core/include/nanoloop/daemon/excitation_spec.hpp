@@ -38,25 +38,28 @@ namespace nanoloop::daemon {
 
 struct ExcitationPlan {
   ExcitationSource source = ExcitationSource::kNone;
-  std::string spec;      ///< as given
+  std::string spec;  ///< as given
   double rate_hz = 0.0;
-  controllers::ident::Multisine multisine;            ///< kTable
-  controllers::ident::SteppedSine stepped;            ///< kSteppedSine
-  controllers::ident::LogChirpGenerator chirp;        ///< kLogChirp
-  controllers::ident::PrbsGenerator prbs;             ///< kPrbs
-  int periods = 0;             ///< kTable, kPrbs: periods played
-  int transient_periods = 0;   ///< kTable, kPrbs: the first ones, discarded
-  long period_samples = 0;     ///< kTable, kPrbs
-  std::vector<int> bins;       ///< kTable, kPrbs: the DFT bins analysed (of a period)
-  int segment_samples = 0;     ///< kLogChirp: Welch's segment
-  double amplitude_peak = 0.0; ///< max |d|
+  controllers::ident::Multisine multisine;      ///< kTable
+  controllers::ident::SteppedSine stepped;      ///< kSteppedSine
+  controllers::ident::LogChirpGenerator chirp;  ///< kLogChirp
+  controllers::ident::PrbsGenerator prbs;       ///< kPrbs
+  int periods = 0;                              ///< kTable, kPrbs: periods played
+  int transient_periods = 0;                    ///< kTable, kPrbs: the first ones, discarded
+  long period_samples = 0;                      ///< kTable, kPrbs
+  std::vector<int> bins;        ///< kTable, kPrbs: the DFT bins analysed (of a period)
+  int segment_samples = 0;      ///< kLogChirp: Welch's segment
+  double amplitude_peak = 0.0;  ///< max |d|
 
   /// Cycles the run lasts (its samples; the fade comes after).
   [[nodiscard]] std::uint64_t cycles() const noexcept;
-  [[nodiscard]] double duration_s() const noexcept { return static_cast<double>(cycles()) / rate_hz; }
+  [[nodiscard]] double duration_s() const noexcept {
+    return static_cast<double>(cycles()) / rate_hz;
+  }
   /// The RT description, pointing into this plan (which must therefore stay where it is and
   /// alive until the run is over: excitation.hpp's ownership rule).
-  [[nodiscard]] Excitation excitation(ExcitationPoint point, std::uint32_t fade_cycles) const noexcept;
+  [[nodiscard]] Excitation excitation(ExcitationPoint point,
+                                      std::uint32_t fade_cycles) const noexcept;
   /// One line: what runs, e.g. "multisine, 50 lines 5..2000 Hz, 0.02 peak, 8 periods of 0.2 s".
   [[nodiscard]] std::string describe() const;
   /// How a run of `samples_done` samples reads for a progress line: "period 3 of 8" (multisine,

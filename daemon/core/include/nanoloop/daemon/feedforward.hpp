@@ -52,7 +52,8 @@ struct FeedforwardTable {
   [[nodiscard]] bool valid() const noexcept { return samples != nullptr && size > 0 && id != 0; }
 };
 
-static_assert(std::is_trivially_copyable_v<FeedforwardTable>, "a FeedforwardTable travels through rings");
+static_assert(std::is_trivially_copyable_v<FeedforwardTable>,
+              "a FeedforwardTable travels through rings");
 
 /// One axis's feedforward state (inside LoopCore; usable alone by tests).
 class FeedforwardPlayer {

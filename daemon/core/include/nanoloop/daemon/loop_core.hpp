@@ -1,6 +1,7 @@
 #pragma once
 // One cycle of the loop, as the RT thread of nanoloopd and `nanoloop simulate` both run it:
-//   commands -> backend.read_inputs() -> per axis: safety checks, pipeline -> backend.write_outputs()
+//   commands -> backend.read_inputs() -> per axis: safety checks, pipeline ->
+//   backend.write_outputs()
 //   -> cycle record (telemetry).
 // Built outside the RT thread (channel lookups, buffers sized once); everything called per
 // cycle is noexcept and allocates nothing.
@@ -34,19 +35,19 @@ inline constexpr std::size_t kMaxAxes = 8;
 /// loop_setup() in config.hpp; tests and tools may fill it directly).
 struct AxisSetup {
   std::string name;
-  std::string sensor;     ///< input channel name of the backend
-  std::string actuator;   ///< output channel name of the backend
+  std::string sensor;                             ///< input channel name of the backend
+  std::string actuator;                           ///< output channel name of the backend
   controllers::RuntimeCoefficients coefficients;  ///< the controller at the loop period
   AxisLimits limits;
-  double safe_output = 0.0;           ///< actuator value in DISABLED/ARMED/FAULT
-  double following_error_max = 0.0;   ///< |ref - meas| above this trips (0: off)
-  double saturation_max_s = 0.0;      ///< output saturated longer than this trips (0: off)
-  int stale_max_cycles = 3;           ///< sensor not ok for more cycles than this trips
-  PlausibilityModel plausibility{};   ///< innovation check (plausibility.hpp); order 0: off
+  double safe_output = 0.0;          ///< actuator value in DISABLED/ARMED/FAULT
+  double following_error_max = 0.0;  ///< |ref - meas| above this trips (0: off)
+  double saturation_max_s = 0.0;     ///< output saturated longer than this trips (0: off)
+  int stale_max_cycles = 3;          ///< sensor not ok for more cycles than this trips
+  PlausibilityModel plausibility{};  ///< innovation check (plausibility.hpp); order 0: off
 };
 
 struct LoopSetup {
-  std::string source;                 ///< where it came from (the config file), for messages
+  std::string source;  ///< where it came from (the config file), for messages
   double rate_hz = 0.0;
   int max_consecutive_overruns = 10;  ///< this many missed periods in a row trip every axis
   std::vector<AxisSetup> axes;
@@ -55,7 +56,15 @@ struct LoopSetup {
 };
 
 enum class AxisState : std::uint8_t { kDisabled, kArmed, kRunning, kFault };
-enum class FaultCause : std::uint8_t { kNone, kSensor, kFollowingError, kSaturation, kOverrun, kBackend, kPlausibility };
+enum class FaultCause : std::uint8_t {
+  kNone,
+  kSensor,
+  kFollowingError,
+  kSaturation,
+  kOverrun,
+  kBackend,
+  kPlausibility
+};
 inline constexpr std::size_t kFaultCauses = 7;
 
 [[nodiscard]] std::string_view to_string(AxisState s) noexcept;
@@ -73,20 +82,30 @@ inline constexpr std::size_t kFaultCauses = 7;
 ///   kClearFeedforward drops the axis's tables; ignored when it has none.
 struct Command {
   enum class Kind : std::uint8_t {
-    kArm, kDisarm, kResetFault, kSetpoint, kTrajectory, kStopTrajectory, kSwapController, kSetLimits,
-    kStartExcitation, kStopExcitation, kSetFeedforward, kClearFeedforward,
+    kArm,
+    kDisarm,
+    kResetFault,
+    kSetpoint,
+    kTrajectory,
+    kStopTrajectory,
+    kSwapController,
+    kSetLimits,
+    kStartExcitation,
+    kStopExcitation,
+    kSetFeedforward,
+    kClearFeedforward,
   };
   Kind kind = Kind::kArm;
   std::uint8_t axis = 0;
-  std::uint8_t axis2 = 0xff;          ///< second axis of a two-axis trajectory
-  std::uint64_t id = 0;               ///< request id, echoed in the telemetry
-  double value = 0.0;                 ///< setpoint
-  double velocity = 0.0;              ///< setpoint: its speed (> 0), or 0 for the slew limit
+  std::uint8_t axis2 = 0xff;  ///< second axis of a two-axis trajectory
+  std::uint64_t id = 0;       ///< request id, echoed in the telemetry
+  double value = 0.0;         ///< setpoint
+  double velocity = 0.0;      ///< setpoint: its speed (> 0), or 0 for the slew limit
   Trajectory trajectory{};
   controllers::RuntimeCoefficients coefficients{};
   AxisLimits limits{};
-  Excitation excitation{};            ///< kStartExcitation
-  FeedforwardTable feedforward{};     ///< kSetFeedforward
+  Excitation excitation{};         ///< kStartExcitation
+  FeedforwardTable feedforward{};  ///< kSetFeedforward
 };
 
 /// What a trip saw, kept by LoopCore for the axis's latest trip: plain data, filled in the cycle
@@ -103,9 +122,9 @@ struct Command {
 ///                    limits.plausibility.bound, exceeded limits.plausibility.cycles in a row
 struct TripDetail {
   FaultCause cause = FaultCause::kNone;
-  std::uint64_t cycle = 0;   ///< the cycle the trip acted in, counted from 0 (t_s = cycle x period;
-                             ///< that cycle's CycleRecord::cycle, cycles executed, is one more)
-  double t_s = 0.0;          ///< its loop time
+  std::uint64_t cycle = 0;  ///< the cycle the trip acted in, counted from 0 (t_s = cycle x period;
+                            ///< that cycle's CycleRecord::cycle, cycles executed, is one more)
+  double t_s = 0.0;         ///< its loop time
   double value = 0.0;
   double limit = 0.0;
   double reference = 0.0;    ///< what the loop had in that cycle
@@ -145,8 +164,8 @@ struct AxisRecord {
 /// What one cycle produced: the telemetry record.
 struct CycleRecord {
   std::uint64_t cycle = 0;
-  double t_s = 0.0;          ///< loop time: cycle * period (a skipped period does not advance it)
-  std::int64_t due_ns = 0;   ///< CLOCK_MONOTONIC deadline of this cycle (nanoloopd; 0 in simulate)
+  double t_s = 0.0;         ///< loop time: cycle * period (a skipped period does not advance it)
+  std::int64_t due_ns = 0;  ///< CLOCK_MONOTONIC deadline of this cycle (nanoloopd; 0 in simulate)
   std::array<AxisRecord, kMaxAxes> axes{};
   std::uint8_t axis_count = 0;
   hal::CycleStatus read{};
@@ -155,17 +174,17 @@ struct CycleRecord {
 };
 
 struct LoopCounters {
-  std::array<std::uint64_t, kFaultCauses> trips{};   ///< by cause
+  std::array<std::uint64_t, kFaultCauses> trips{};  ///< by cause
   std::uint64_t commands_applied = 0;
-  std::uint64_t commands_ignored = 0;                ///< not valid in the axis's state
+  std::uint64_t commands_ignored = 0;  ///< not valid in the axis's state
 };
 
 class LoopCore {
  public:
   struct Options {
-    bool start_running = false;   ///< simulate: axes start RUNNING (no arming sequence)
-    int arm_cycles = 100;         ///< ARMED -> RUNNING after this many cycles of good sensors
-    double stop_ramp_s = 0.05;    ///< request_stop(): ramp outputs to their safe values this long
+    bool start_running = false;  ///< simulate: axes start RUNNING (no arming sequence)
+    int arm_cycles = 100;        ///< ARMED -> RUNNING after this many cycles of good sensors
+    double stop_ramp_s = 0.05;   ///< request_stop(): ramp outputs to their safe values this long
   };
 
   /// Resolves every axis's sensor and actuator channel in the backend. Throws
@@ -190,7 +209,9 @@ class LoopCore {
   [[nodiscard]] AxisState state(std::size_t i) const noexcept { return axes_[i].state; }
   [[nodiscard]] FaultCause fault_cause(std::size_t i) const noexcept { return axes_[i].cause; }
   /// The axis's latest trip (cause kNone: it never tripped).
-  [[nodiscard]] const TripDetail& trip_detail(std::size_t i) const noexcept { return axes_[i].trip; }
+  [[nodiscard]] const TripDetail& trip_detail(std::size_t i) const noexcept {
+    return axes_[i].trip;
+  }
   /// Index of the axis called name; throws std::invalid_argument listing the axes otherwise.
   [[nodiscard]] std::size_t axis_index(const std::string& name) const;
   [[nodiscard]] const std::string& axis_name(std::size_t i) const noexcept { return axes_[i].name; }
@@ -198,14 +219,20 @@ class LoopCore {
   [[nodiscard]] const LoopCounters& counters() const noexcept { return counters_; }
   [[nodiscard]] double period_s() const noexcept { return period_s_; }
   /// An excitation run is playing or fading on axis i (excitation.hpp).
-  [[nodiscard]] bool excitation_engaged(std::size_t i) const noexcept { return axes_[i].excitation.engaged(); }
+  [[nodiscard]] bool excitation_engaged(std::size_t i) const noexcept {
+    return axes_[i].excitation.engaged();
+  }
   /// Axis i's feedforward tables (feedforward.hpp), for the loop's own thread.
-  [[nodiscard]] const FeedforwardPlayer& feedforward(std::size_t i) const noexcept { return axes_[i].feedforward; }
+  [[nodiscard]] const FeedforwardPlayer& feedforward(std::size_t i) const noexcept {
+    return axes_[i].feedforward;
+  }
   /// The last value read from each axis's sensor.
   [[nodiscard]] double measurement(std::size_t i) const noexcept;
   /// The axis's last innovation (measurement - the model's prediction; 0 without
   /// limits.plausibility).
-  [[nodiscard]] double innovation(std::size_t i) const noexcept { return axes_[i].monitor.innovation(); }
+  [[nodiscard]] double innovation(std::size_t i) const noexcept {
+    return axes_[i].monitor.innovation();
+  }
 
  private:
   struct Axis {
@@ -228,7 +255,7 @@ class LoopCore {
     double stop_from = 0.0;
     TripDetail trip{};
     ExcitationPlayer excitation;
-    double open_loop_hold = 0.0;   ///< u_hold of an open-loop run
+    double open_loop_hold = 0.0;          ///< u_hold of an open-loop run
     std::uint64_t excitation_starts = 0;  ///< AxisRecord::excitation_starts
     FeedforwardPlayer feedforward;
   };

@@ -35,8 +35,8 @@ inline constexpr std::size_t kMaxPlausibilityDelay = 62;  ///< whole samples of 
 
 /// The discretized model and the trip rule; order 0: the check is off.
 struct PlausibilityModel {
-  std::size_t order = 0;  ///< n
-  std::size_t delay = 0;  ///< d, whole samples
+  std::size_t order = 0;                                                  ///< n
+  std::size_t delay = 0;                                                  ///< d, whole samples
   std::array<double, kMaxPlausibilityOrder * kMaxPlausibilityOrder> f{};  ///< Phi - L c, row-major
   std::array<double, kMaxPlausibilityOrder> l{};
   std::array<double, kMaxPlausibilityOrder> gamma0{};

@@ -22,8 +22,8 @@ namespace nanoloop::daemon {
 /// controller reaches a loop unjudged. First check_backend (config.hpp: channels, writers, reach;
 /// its warnings go to *warnings), then the gate. Throws ConfigError naming the file, the axis and
 /// the verdict (an unknown channel, bad backend options, an unstable or low-margin loop).
-[[nodiscard]] std::unique_ptr<hal::Backend> make_backend(Config& config,
-                                                         std::vector<std::string>* warnings = nullptr);
+[[nodiscard]] std::unique_ptr<hal::Backend> make_backend(
+    Config& config, std::vector<std::string>* warnings = nullptr);
 
 /// The plant the gate uses where the backend has none: the controller's design plant.
 [[nodiscard]] GatePlant design_gate_plant(const AxisConfig& axis, const std::string& why);

@@ -30,12 +30,12 @@ using RealtimeConfig = rt::RealtimeConfig;
 
 /// The optional `dds:` section: how nanoloopd appears on DDS (README "DDS").
 struct DdsConfig {
-  bool enabled = true;              ///< false: no DDS at all (--run scripts only)
-  int domain = 0;                   ///< DDS domain id, 0..230 (nanoloopd --domain overrides)
-  int telemetry_decimation = 1;     ///< publish every Nth cycle (1: full loop rate)
-  int telemetry_batch = 0;          ///< samples per Telemetry message; 0: about 10 ms of samples
-  int thread_priority = 10;         ///< SCHED_FIFO priority of the DDS threads (0: normal), < the loop's
-                                    ///< (the default is lowered to loop priority - 1 when needed)
+  bool enabled = true;           ///< false: no DDS at all (--run scripts only)
+  int domain = 0;                ///< DDS domain id, 0..230 (nanoloopd --domain overrides)
+  int telemetry_decimation = 1;  ///< publish every Nth cycle (1: full loop rate)
+  int telemetry_batch = 0;       ///< samples per Telemetry message; 0: about 10 ms of samples
+  int thread_priority = 10;  ///< SCHED_FIFO priority of the DDS threads (0: normal), < the loop's
+                             ///< (the default is lowered to loop priority - 1 when needed)
   /// `security:` (README "Securing the lab network"): the DDS Security files, checked at load
   /// time (missing, unreadable, not PEM, expired, wrong CA, permissions of another subject).
   bool secure = false;
@@ -60,17 +60,17 @@ struct FeedforwardConfig {
 
 struct AxisConfig {
   std::string name;
-  std::string sensor;     ///< input channel name of the backend
-  std::string actuator;   ///< output channel name of the backend
+  std::string sensor;    ///< input channel name of the backend
+  std::string actuator;  ///< output channel name of the backend
   ControllerSpec controller;
   AxisLimits limits;
   controllers::OutputLimits output;
-  double following_error_max = 0.0;   ///< |ref - meas| above this trips (required, > 0)
-  double saturation_max_s = 0.0;      ///< output saturated longer than this trips (0: off)
-  int stale_max_cycles = 3;           ///< sensor not ok for more cycles than this trips
-  double safe_output = 0.0;           ///< actuator value in DISABLED/ARMED/FAULT
-  std::vector<FilterEntry> filters;   ///< `filters:`, in series with the controller's output
-  FeedforwardConfig feedforward;      ///< `feedforward:` (kind none without the key)
+  double following_error_max = 0.0;  ///< |ref - meas| above this trips (required, > 0)
+  double saturation_max_s = 0.0;     ///< output saturated longer than this trips (0: off)
+  int stale_max_cycles = 3;          ///< sensor not ok for more cycles than this trips
+  double safe_output = 0.0;          ///< actuator value in DISABLED/ARMED/FAULT
+  std::vector<FilterEntry> filters;  ///< `filters:`, in series with the controller's output
+  FeedforwardConfig feedforward;     ///< `feedforward:` (kind none without the key)
   /// limits.plausibility: |measurement - model prediction| above bound [sensor unit] for
   /// cycles in a row trips (README "Sensor plausibility"); cycles 0: off (the default).
   double plausibility_bound = 0.0;
@@ -78,21 +78,21 @@ struct AxisConfig {
   int plausibility_line = 0;
   // Derived at load time:
   std::vector<controllers::FilterSection> filter_sections;  ///< filters as resolved for the design
-  controllers::RuntimeCoefficients coefficients;  ///< Tustin at the loop rate
+  controllers::RuntimeCoefficients coefficients;            ///< Tustin at the loop rate
   DesignedController design;
-  int line = 0;                        ///< where the axis is defined, for messages
+  int line = 0;  ///< where the axis is defined, for messages
   // Set when the backend exists (make_backend, backends.hpp): what the stability gate judged
   // the controller against, and its verdict. tune and select are judged against the same plant.
   GatePlant gate_plant;
   std::string gate_text;
-  int sensor_line = 0;                 ///< where `sensor:`, `actuator:` and `limits.reference`
-  int actuator_line = 0;               ///< are, for check_backend's messages
+  int sensor_line = 0;    ///< where `sensor:`, `actuator:` and `limits.reference`
+  int actuator_line = 0;  ///< are, for check_backend's messages
   int reference_line = 0;
 };
 
 struct Config {
   std::string file;
-  std::string name;               ///< daemon name on DDS (required)
+  std::string name;  ///< daemon name on DDS (required)
   double rate_hz = 0.0;
   RealtimeConfig realtime;
   std::string backend_type;
@@ -100,7 +100,7 @@ struct Config {
   std::map<std::string, std::string> backend_option_lines;  ///< option key -> "file:line"
   std::vector<AxisConfig> axes;
   DdsConfig dds;
-  GateFloors gate;                 ///< `safety-gate:` floors for every controller
+  GateFloors gate;  ///< `safety-gate:` floors for every controller
 
   [[nodiscard]] double period_s() const noexcept { return 1.0 / rate_hz; }
   [[nodiscard]] const AxisConfig* find_axis(const std::string& name) const noexcept;
@@ -118,7 +118,8 @@ struct Config {
 /// once the backend exists, before anything runs: a config that fails here is a wrong config
 /// (nanoloopd exit 78) like one that fails load_config. Returns warnings, "file:line: ..." each,
 /// for the caller to log (nanoloopd) or print (simulate).
-[[nodiscard]] std::vector<std::string> check_backend(const Config& config, const hal::Backend& backend);
+[[nodiscard]] std::vector<std::string> check_backend(const Config& config,
+                                                     const hal::Backend& backend);
 /// What the loop core runs: the axes as plain data (no YAML, no design specs). An axis with
 /// limits.plausibility gets its model from the plant the stability gate used (the backend's model
 /// after make_backend, else the controller's design plant); ConfigError if that plant cannot be
@@ -129,8 +130,8 @@ struct Config {
 /// dead time, deadbeat observer gain, noise gain. Throws std::invalid_argument for a plant of
 /// more than kMaxPlausibilityOrder states, a dead time of more than kMaxPlausibilityDelay
 /// samples, a plant that is not strictly proper or whose discretization is not observable.
-[[nodiscard]] PlausibilityModel plausibility_model(const controllers::TransferFunction& plant, double dt_s,
-                                                   double bound, std::uint32_t cycles);
+[[nodiscard]] PlausibilityModel plausibility_model(const controllers::TransferFunction& plant,
+                                                   double dt_s, double bound, std::uint32_t cycles);
 
 /// Re-throws a backend OptionError as a ConfigError located at the option's line.
 [[noreturn]] void rethrow_option_error(const Config& c, const hal::OptionError& e);

@@ -37,22 +37,22 @@ using ParamRef = std::variant<double*, bool*, std::vector<controllers::Mode>*,
                               std::vector<std::complex<double>>*>;
 
 struct ControllerParam {
-  std::string_view key;        ///< the config key and the tune key
-  std::string_view flag;       ///< the design flag, "--" + flag ("" when design has none)
+  std::string_view key;   ///< the config key and the tune key
+  std::string_view flag;  ///< the design flag, "--" + flag ("" when design has none)
   ParamKind kind;
-  Constraint constraint;       ///< numbers only
-  bool required;               ///< in the config file and on the design command line
-  bool tunable;                ///< accepted by tune
-  std::string_view unit;       ///< SI unit ("" when none)
+  Constraint constraint;  ///< numbers only
+  bool required;          ///< in the config file and on the design command line
+  bool tunable;           ///< accepted by tune
+  std::string_view unit;  ///< SI unit ("" when none)
   std::string_view help;
-  std::string_view equation;   ///< where the paper defines it ("" when no paper does)
+  std::string_view equation;         ///< where the paper defines it ("" when no paper does)
   ParamRef (*ref)(ControllerSpec&);  ///< the member it sets in a spec of its method
 };
 
 struct ControllerMethod {
-  std::string_view name;       ///< "pid-alpha", "pi2d", "damping-injection", "ppf", "pvpf"
-  std::string_view summary;    ///< one line, with the paper
-  ControllerSpec (*make)();    ///< a spec of this method with the library's defaults
+  std::string_view name;     ///< "pid-alpha", "pi2d", "damping-injection", "ppf", "pvpf"
+  std::string_view summary;  ///< one line, with the paper
+  ControllerSpec (*make)();  ///< a spec of this method with the library's defaults
   std::span<const ControllerParam> params;
 };
 
@@ -69,7 +69,8 @@ struct ControllerMethod {
 /// unknown method.
 [[nodiscard]] std::vector<std::string> tune_keys(std::string_view method);
 /// The tunable parameter `key` of `method`; nullptr when it is not one.
-[[nodiscard]] const ControllerParam* find_tune_param(std::string_view method, std::string_view key) noexcept;
+[[nodiscard]] const ControllerParam* find_tune_param(std::string_view method,
+                                                     std::string_view key) noexcept;
 
 /// The help text of a parameter with its unit and equation: "w0 of eq (1) [rad/s]".
 [[nodiscard]] std::string help_text(const ControllerParam& p);

@@ -28,8 +28,8 @@ struct ControllerSpec {
 
 struct DesignedController {
   std::string method;
-  controllers::TwoDof two_dof;             ///< continuous controller
-  controllers::TransferFunction plant;     ///< the design's plant model (for analysis)
+  controllers::TwoDof two_dof;          ///< continuous controller
+  controllers::TransferFunction plant;  ///< the design's plant model (for analysis)
 };
 
 /// Runs the design rule. Throws std::invalid_argument with the design library's message.

@@ -32,16 +32,16 @@ struct GateFloors {
 /// The plant a controller is judged against, and where it came from (for the message).
 struct GatePlant {
   controllers::TransferFunction model;
-  std::string source;           ///< e.g. "the simulator's plant (fsm.x.current -> fsm.x.angle)"
-  bool from_backend = false;    ///< false: the controller's own design plant
+  std::string source;         ///< e.g. "the simulator's plant (fsm.x.current -> fsm.x.angle)"
+  bool from_backend = false;  ///< false: the controller's own design plant
   double computation_delay_s = 0.0;
 };
 
 struct GateVerdict {
   bool accepted = false;
   bool stable = false;
-  bool low_margin = false;      ///< some margin below its floor (accepted only when allowed)
-  std::string text;             ///< one paragraph: verdict, margins, plant used, poles if unstable
+  bool low_margin = false;  ///< some margin below its floor (accepted only when allowed)
+  std::string text;         ///< one paragraph: verdict, margins, plant used, poles if unstable
   controllers::SampledLoopAnalysis analysis;
 };
 

@@ -25,11 +25,11 @@ namespace nanoloop::daemon {
 struct ScriptAction {
   enum class Kind { kArm, kDisarm, kReset, kSetpoint, kMove, kWait, kStop, kDebugStall };
   Kind kind = Kind::kWait;
-  std::vector<std::size_t> axes;   ///< axis indices in the config
-  double value = 0.0;              ///< setpoint value or wait seconds
+  std::vector<std::size_t> axes;  ///< axis indices in the config
+  double value = 0.0;             ///< setpoint value or wait seconds
   Trajectory trajectory{};
-  double record_s = 0.0;           ///< move: how long to record
-  std::string text;                ///< the action as written
+  double record_s = 0.0;  ///< move: how long to record
+  std::string text;       ///< the action as written
 };
 
 /// Throws std::invalid_argument naming the action (its number and text) and the problem.

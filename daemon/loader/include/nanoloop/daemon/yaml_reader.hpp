@@ -36,7 +36,7 @@ struct YamlLimits {
   static constexpr std::size_t kMaxNodes = 100000;                ///< aliases expanded
   static constexpr int kMaxDepth = 32;                            ///< maps and lists nested
   static constexpr std::size_t kMaxKeyLength = 64;
-  static constexpr std::size_t kMaxScalarLength = 4096;           ///< a path fits (PATH_MAX)
+  static constexpr std::size_t kMaxScalarLength = 4096;  ///< a path fits (PATH_MAX)
 };
 
 class YamlNode {
@@ -57,8 +57,8 @@ class YamlNode {
   void finish() const;
 
   // --- scalars ------------------------------------------------------------------------------
-  [[nodiscard]] double number() const;  ///< finite
-  [[nodiscard]] double positive() const;   ///< finite, > 0
+  [[nodiscard]] double number() const;    ///< finite
+  [[nodiscard]] double positive() const;  ///< finite, > 0
   [[nodiscard]] double non_negative() const;
   [[nodiscard]] double in_range(double lo, double hi) const;  ///< finite, lo <= v <= hi
   [[nodiscard]] long integer(long lo, long hi) const;

@@ -4,10 +4,11 @@
 //
 // In the RT thread, per cycle: timer.wait() (the clock and clock_nanosleep), drain the command
 // ring, LoopCore::step() (the backend's read and write), push the telemetry record, push an
-// AxisEvent for every axis whose state changed (trips with their detail), store the heartbeat, one more clock read for the execution time. Nothing else: no allocation, no lock,
-// no log, no exception. Setup (scheduler, affinity, mlockall, prefault, cpu_dma_latency) runs on
-// the thread before the loop and reports what it could not do; while it runs, another thread can
-// see which step it is in and cancel it (launch(), setup_step(), cancel_setup()).
+// AxisEvent for every axis whose state changed (trips with their detail), store the heartbeat, one
+// more clock read for the execution time. Nothing else: no allocation, no lock, no log, no
+// exception. Setup (scheduler, affinity, mlockall, prefault, cpu_dma_latency) runs on the thread
+// before the loop and reports what it could not do; while it runs, another thread can see which
+// step it is in and cancel it (launch(), setup_step(), cancel_setup()).
 
 #include <atomic>
 #include <chrono>
@@ -69,10 +70,10 @@ struct RtStats {
   LoopCounters loop{};
   rt::LatencySummary wake_latency, exec_time, period;
   double rate_hz = 0.0;
-  std::string setup;       ///< what the RT setup did, one line per step
-  bool realtime = false;   ///< SCHED_FIFO and mlockall both in effect
-  rt::AllocCounts rt_allocations{};   ///< made on the RT thread inside the loop
-  rt::FaultCounts rt_page_faults{};   ///< taken by the RT thread inside the loop (after warm-up)
+  std::string setup;                 ///< what the RT setup did, one line per step
+  bool realtime = false;             ///< SCHED_FIFO and mlockall both in effect
+  rt::AllocCounts rt_allocations{};  ///< made on the RT thread inside the loop
+  rt::FaultCounts rt_page_faults{};  ///< taken by the RT thread inside the loop (after warm-up)
 };
 
 class RtLoop {
@@ -95,9 +96,13 @@ class RtLoop {
   /// launch(), then waits for the setup. Throws std::runtime_error (with the setup report) when
   /// it was refused.
   void start();
-  [[nodiscard]] Setup setup() const noexcept { return static_cast<Setup>(setup_state_.load(std::memory_order_acquire)); }
+  [[nodiscard]] Setup setup() const noexcept {
+    return static_cast<Setup>(setup_state_.load(std::memory_order_acquire));
+  }
   /// The setup step running now (static text), nullptr when none is.
-  [[nodiscard]] const char* setup_step() const noexcept { return progress_.step.load(std::memory_order_acquire); }
+  [[nodiscard]] const char* setup_step() const noexcept {
+    return progress_.step.load(std::memory_order_acquire);
+  }
   /// What each setup step did, or why the setup refused; once setup() is no longer kPending.
   [[nodiscard]] const std::string& setup_report() const noexcept { return setup_report_; }
   /// Stops a setup in progress: no further step runs and the loop never starts, so no output
@@ -121,7 +126,9 @@ class RtLoop {
   [[nodiscard]] bool running() const noexcept { return running_.load(std::memory_order_acquire); }
   [[nodiscard]] bool finished() const noexcept { return finished_.load(std::memory_order_acquire); }
   /// Advances once per cycle: the supervisor's proof of life.
-  [[nodiscard]] std::uint64_t heartbeat() const noexcept { return heartbeat_.load(std::memory_order_relaxed); }
+  [[nodiscard]] std::uint64_t heartbeat() const noexcept {
+    return heartbeat_.load(std::memory_order_relaxed);
+  }
   [[nodiscard]] RtStats stats() const;
   /// Latest state of each axis (written by the RT thread every cycle, read without locks).
   [[nodiscard]] CycleRecord latest() const noexcept;
@@ -152,7 +159,7 @@ class RtLoop {
   std::atomic<bool> exited_{false};  // thread_main has returned (whichever way)
   rt::SetupProgress progress_;
   std::atomic<std::uint64_t> heartbeat_{0};
-  std::string setup_report_;          // written before setup_state_ is released
+  std::string setup_report_;  // written before setup_state_ is released
   bool realtime_ = false;
   std::atomic<std::uint64_t> rt_allocations_{0};
   std::atomic<std::uint64_t> rt_minor_faults_{0};

@@ -72,9 +72,8 @@ class Recorder {
 class ScriptRunner {
  public:
   ScriptRunner(const Config& config, std::vector<ScriptAction> script, RtLoop& loop,
-               dds::CommandProducer& producer, Recorder& recorder,
-               std::vector<AxisUnits> units, std::mutex& moves_mu, nlohmann::json& moves,
-               std::shared_ptr<spdlog::logger> log);
+               dds::CommandProducer& producer, Recorder& recorder, std::vector<AxisUnits> units,
+               std::mutex& moves_mu, nlohmann::json& moves, std::shared_ptr<spdlog::logger> log);
   ~ScriptRunner() { stop(); }
   ScriptRunner(const ScriptRunner&) = delete;
   ScriptRunner& operator=(const ScriptRunner&) = delete;

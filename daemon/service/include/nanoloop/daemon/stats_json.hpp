@@ -13,11 +13,11 @@ namespace nanoloop::daemon {
 
 struct StatsInputs {
   const Config& config;
-  const RtLoop& loop;             ///< stopped: its stats and latest record are final
-  const dds::Bridge* bridge;      ///< nullptr with dds.enabled: false
-  double run_time_s = 0.0;        ///< from READY to the stop
-  const nlohmann::json& moves;    ///< every move, from --run and over DDS
-  const nlohmann::json& trips;    ///< the trips as logged
+  const RtLoop& loop;           ///< stopped: its stats and latest record are final
+  const dds::Bridge* bridge;    ///< nullptr with dds.enabled: false
+  double run_time_s = 0.0;      ///< from READY to the stop
+  const nlohmann::json& moves;  ///< every move, from --run and over DDS
+  const nlohmann::json& trips;  ///< the trips as logged
   const std::string& stop_reason;
 };
 

@@ -34,15 +34,17 @@ struct AutotuneTargets {
 /// The controller mapping, as YAML text for an axis's `controller:` (the keys of the config and
 /// of `nanoloop design`), from the fitted model and the targets. Throws std::invalid_argument
 /// naming a missing target or a model of the wrong kind.
-[[nodiscard]] std::string autotune_controller_yaml(const std::string& method, const ModelFile& model,
+[[nodiscard]] std::string autotune_controller_yaml(const std::string& method,
+                                                   const ModelFile& model,
                                                    const AutotuneTargets& targets);
 
 /// The design checked on the measured plant response.
 struct AutotuneCheck {
-  std::string yaml;                          ///< the controller mapping
+  std::string yaml;  ///< the controller mapping
   ControllerSpec spec;
-  controllers::RuntimeCoefficients coefficients;  ///< at the loop rate, within the axis's output limits
-  std::vector<std::complex<double>> loop_gain;    ///< measured L per line
+  controllers::RuntimeCoefficients
+      coefficients;  ///< at the loop rate, within the axis's output limits
+  std::vector<std::complex<double>> loop_gain;  ///< measured L per line
   MeasuredVerdict verdict;
 };
 

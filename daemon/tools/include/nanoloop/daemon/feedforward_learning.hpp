@@ -53,10 +53,10 @@ void write_feedforward_file(const FeedforwardFile& f, const std::string& path);
 [[nodiscard]] FeedforwardFile read_feedforward_file(const std::string& path);
 
 struct LearnOptions {
-  int iterations = 0;                 ///< --learn N: at most N updates (0: play a --load table)
-  int settle_periods = 2;             ///< periods after a swap before the period that is measured
-  std::optional<double> cutoff_hz;    ///< overrides the axis's feedforward.cutoff-hz
-  std::optional<double> gain;         ///< overrides feedforward.gain
+  int iterations = 0;               ///< --learn N: at most N updates (0: play a --load table)
+  int settle_periods = 2;           ///< periods after a swap before the period that is measured
+  std::optional<double> cutoff_hz;  ///< overrides the axis's feedforward.cutoff-hz
+  std::optional<double> gain;       ///< overrides feedforward.gain
   std::optional<controllers::TransferFunction> model;  ///< --from-model: L from this plant
   std::string model_source;
   std::optional<FeedforwardFile> start;  ///< --load: the first table
@@ -73,8 +73,8 @@ struct LearnIteration {
 
 struct LearnResult {
   std::string axis;
-  std::string spec;           ///< as given
-  Trajectory trajectory;      ///< as run (its frequency moved to a whole period)
+  std::string spec;       ///< as given
+  Trajectory trajectory;  ///< as run (its frequency moved to a whole period)
   double freq_hz_requested = 0.0;
   double rate_hz = 0.0;
   int period_samples = 0;
@@ -94,12 +94,12 @@ struct LearnResult {
 /// Runs the learning (header comment). Throws std::invalid_argument (bad trajectory, no
 /// cut-off, a --load table for another axis/rate/trajectory, a law that does not converge on the
 /// gate's plant) or ConfigError.
-[[nodiscard]] LearnResult learn_feedforward(const Config& config, const std::string& axis, const std::string& spec,
-                                            const LearnOptions& options);
+[[nodiscard]] LearnResult learn_feedforward(const Config& config, const std::string& axis,
+                                            const std::string& spec, const LearnOptions& options);
 
-/// The plant of a MODEL.json (`nanoloop identify --save`) for --from-model: modal (paper 002 eq 15),
-/// second-order (paper 000) or mass (paper 001), with its delay less the hold's T/2 when the fit
-/// included it (the sampled loop models the hold itself); dt_s the loop period.
+/// The plant of a MODEL.json (`nanoloop identify --save`) for --from-model: modal (paper 002 eq
+/// 15), second-order (paper 000) or mass (paper 001), with its delay less the hold's T/2 when the
+/// fit included it (the sampled loop models the hold itself); dt_s the loop period.
 [[nodiscard]] controllers::TransferFunction model_plant(const ModelFile& m, double dt_s);
 
 /// --json: per iteration rms_error, max_error, feedforward_peak, clipped; feedback_alone,

@@ -16,8 +16,8 @@
 // The fitted delay is that of the sampled loop: the plant's dead time plus the hold's T/2.
 
 #include <cstdint>
-#include <nlohmann/json.hpp>
 #include <limits>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
 #include <vector>
@@ -52,7 +52,7 @@ struct IdentifyOptions {
   std::string axis;
   ExcitationPoint point = ExcitationPoint::kPlantInput;
   ModelChoice model;
-  AxisUnits units;          ///< input = output_unit, output = unit
+  AxisUnits units;  ///< input = output_unit, output = unit
   /// Fit range (default: the excited lines), and every k-th line held out for validation
   /// (0: none; default 5, dropped to 0 when fewer than 20 lines).
   double fit_f_min_hz = 0.0;
@@ -73,11 +73,11 @@ struct IdentifyResult {
   ExcitationPoint point = ExcitationPoint::kPlantInput;
   // the excitation
   std::string spec, description;
-  double seconds = 0.0;             ///< of excitation recorded
-  int periods_total = 0;            ///< periods / frequencies / segments in the record
-  int periods_transient = 0;        ///< discarded as transient
+  double seconds = 0.0;       ///< of excitation recorded
+  int periods_total = 0;      ///< periods / frequencies / segments in the record
+  int periods_transient = 0;  ///< discarded as transient
   int periods_used = 0;
-  std::vector<int> periods_rejected;  ///< an invalid sample in them
+  std::vector<int> periods_rejected;    ///< an invalid sample in them
   std::string period_name = "periods";  ///< "periods", "frequencies", "segments"
   std::size_t invalid_samples = 0;
   // the estimate
@@ -92,7 +92,8 @@ struct IdentifyResult {
 
 /// The whole analysis. Throws std::invalid_argument (too short a record, nothing valid, too few
 /// lines for the model) with a message saying what was missing.
-[[nodiscard]] IdentifyResult analyse_identification(const ExcitationPlan& plan, const IdentRecord& record,
+[[nodiscard]] IdentifyResult analyse_identification(const ExcitationPlan& plan,
+                                                    const IdentRecord& record,
                                                     const IdentifyOptions& options);
 
 /// The JSON: model (kind, parameters under their config names, std_error, rate_hz,

@@ -20,9 +20,10 @@
 namespace nanoloop::daemon {
 
 struct IdentifyRun {
-  IdentRecord record;             ///< the run's samples (excitation_active cycles, in order)
-  std::vector<TripReport> trips;  ///< the axis's trip, if the run tripped it (then record is cut short)
-  std::uint64_t cycles = 0;       ///< loop cycles stepped (run and fade)
+  IdentRecord record;  ///< the run's samples (excitation_active cycles, in order)
+  std::vector<TripReport>
+      trips;                 ///< the axis's trip, if the run tripped it (then record is cut short)
+  std::uint64_t cycles = 0;  ///< loop cycles stepped (run and fade)
   AxisUnits units;
   std::vector<std::string> warnings;  ///< the backend's (check_backend)
 };
@@ -33,8 +34,9 @@ using IdentifyProgress = std::function<void(std::uint64_t samples_done)>;
 /// Runs `plan` on `axis` at `point`, offline: the loop starts RUNNING at rest, the excitation
 /// starts in the first cycle and ends with a fade of fade_s. Throws std::invalid_argument when
 /// the loop refuses the start (open loop on an axis without finite output limits).
-[[nodiscard]] IdentifyRun run_identification(const Config& config, const std::string& axis, const ExcitationPlan& plan,
-                                             ExcitationPoint point, const IdentifyProgress& progress = {},
+[[nodiscard]] IdentifyRun run_identification(const Config& config, const std::string& axis,
+                                             const ExcitationPlan& plan, ExcitationPoint point,
+                                             const IdentifyProgress& progress = {},
                                              std::uint64_t every_samples = 0, double fade_s = 0.01);
 
 /// The progress line (stderr) of a run of `plan`: "nanoloop VERB AXIS: period 3 of 8, 2.1 s
@@ -61,13 +63,16 @@ struct DaemonRunner {
   std::function<void(CLI::App& sub)> add_options;
   /// Starts `spec` at `point` on the daemon's axis, records its telemetry until the run ends, and
   /// returns what the offline runner returns. progress(plan) makes the progress callback.
-  std::function<DaemonIdentifyRun(const std::string& verb, const std::string& axis, const std::string& spec,
-                                  ExcitationPoint point,
-                                  const std::function<IdentifyProgress(const ExcitationPlan&)>& progress)>
+  std::function<DaemonIdentifyRun(
+      const std::string& verb, const std::string& axis, const std::string& spec,
+      ExcitationPoint point,
+      const std::function<IdentifyProgress(const ExcitationPlan&)>& progress)>
       identify;
   /// select-controller AXIS YAML on the daemon (its stability gate judges it again); returns the
   /// daemon's reply as "DAEMON: MESSAGE" (a refusal: printed, and CLI::RuntimeError).
-  std::function<std::string(const std::string& verb, const std::string& axis, const std::string& yaml)> select;
+  std::function<std::string(const std::string& verb, const std::string& axis,
+                            const std::string& yaml)>
+      select;
 };
 
 /// Registers `identify`; with a runner, --config is optional (without it: the daemon runs it).

@@ -48,14 +48,15 @@ struct ModelFile {
   double delay_std = 0.0;
   // where it came from
   std::string axis;
-  double rate_hz = 0.0;          ///< the loop rate of the measurement (0: unknown)
+  double rate_hz = 0.0;  ///< the loop rate of the measurement (0: unknown)
   std::string input_unit, output_unit;
   bool delay_includes_hold = true;
 };
 
 [[nodiscard]] nlohmann::json to_json(const ModelFile& m);
 /// Throws std::invalid_argument naming `source`, the key, the value and what is allowed.
-[[nodiscard]] ModelFile model_from_json(const nlohmann::json& j, const std::string& source = "model");
+[[nodiscard]] ModelFile model_from_json(const nlohmann::json& j,
+                                        const std::string& source = "model");
 void write_model_file(const ModelFile& m, const std::string& path);
 /// Reads and checks the file (std::invalid_argument / std::runtime_error naming the path).
 [[nodiscard]] ModelFile read_model_file(const std::string& path);

@@ -27,7 +27,7 @@ struct AxisTrace {
 };
 
 struct SimulationResult {
-  std::vector<AxisTrace> axes;       ///< the axes the trajectory drives, in its component order
+  std::vector<AxisTrace> axes;  ///< the axes the trajectory drives, in its component order
   Trajectory trajectory;
   double duration_s = 0.0;
   double rate_hz = 0.0;
@@ -62,7 +62,8 @@ struct SimulationResult {
 /// The first FAULT sample of each driven axis in a record whose status column holds the axis
 /// state (`nanoloop move`, nanoloopd's --run moves), as trips: cause from cause_of(axis index),
 /// loop cycle from the sample's loop time, time into the move from the first sample.
-void mark_trips_from_states(SimulationResult& r, const std::function<FaultCause(std::size_t axis)>& cause_of);
+void mark_trips_from_states(SimulationResult& r,
+                            const std::function<FaultCause(std::size_t axis)>& cause_of);
 /// The trips as lines of text, one each (empty when there were none).
 [[nodiscard]] std::vector<std::string> trip_lines(const SimulationResult& r);
 /// The CSV of simulate --csv and move --csv (README "CSV files"): a line of column names
@@ -77,6 +78,7 @@ void write_csv(const SimulationResult& r, const std::string& path);
 /// the move started, each y axis with its quantity and unit (from the channels), a trip marked
 /// by a red line with its cause on every panel of the axis, the metrics and trips as notes.
 [[nodiscard]] Figure simulation_figure(const SimulationResult& r, const std::string& title);
-void write_simulation_plot(const SimulationResult& r, const std::string& path, const std::string& title);
+void write_simulation_plot(const SimulationResult& r, const std::string& path,
+                           const std::string& title);
 
 }  // namespace nanoloop::daemon

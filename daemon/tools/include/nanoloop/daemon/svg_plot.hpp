@@ -56,7 +56,7 @@ struct Panel {
   std::optional<double> x_min, x_max;  ///< otherwise from the data (decades on a log axis)
   std::optional<double> y_min, y_max;  ///< otherwise autoscale with nice round ticks
   std::optional<double> y_step;        ///< fixed linear y tick spacing (e.g. 45 for phase)
-  bool y_plain = false;                ///< y tick labels as plain numbers (degrees: -540, not -0.54k)
+  bool y_plain = false;  ///< y tick labels as plain numbers (degrees: -540, not -0.54k)
   std::vector<Series> series;
   std::vector<Marker> markers;
   std::vector<VLine> vlines;
@@ -98,10 +98,10 @@ inline constexpr double kLegendGap = 8.0;      ///< between the plot area and a 
 // Fonts (the stylesheet's sizes) and the text box estimate every label is placed by, so that
 // labels of a panel never overlap: kCharEm of the font size per character, kAscentEm above the
 // baseline, kDescentEm below (generous for sans-serif digits and lower case).
-inline constexpr double kTextFontPx = 11.0;    ///< axis labels, legend
+inline constexpr double kTextFontPx = 11.0;  ///< axis labels, legend
 inline constexpr double kTickFontPx = 10.0;
-inline constexpr double kLabelFontPx = 10.0;   ///< reference-line and marker labels
-inline constexpr double kTitleFontPx = 12.0;   ///< panel title (bold)
+inline constexpr double kLabelFontPx = 10.0;  ///< reference-line and marker labels
+inline constexpr double kTitleFontPx = 12.0;  ///< panel title (bold)
 inline constexpr double kCharEm = 0.62;
 inline constexpr double kAscentEm = 0.8;
 inline constexpr double kDescentEm = 0.25;

@@ -34,8 +34,8 @@
 // period does not bias the mean (a sine's error then has RMS exactly amplitude / sqrt(2)).
 
 #include <cstddef>
-#include <nlohmann/json.hpp>
 #include <functional>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <span>
 
@@ -92,7 +92,6 @@ struct PeriodicMetrics {
                                                std::span<const double> measurement,
                                                double transient_s,
                                                std::optional<double> period_s = std::nullopt);
-
 
 /// The JSON --json prints: the keys above; a NaN (never settled) becomes null.
 [[nodiscard]] nlohmann::json to_json(const StepMetrics& m);

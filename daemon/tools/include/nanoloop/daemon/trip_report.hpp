@@ -19,8 +19,8 @@ namespace nanoloop::daemon {
 
 /// Units of an axis, from its channels (hal::ChannelInfo::unit), for the text.
 struct AxisUnits {
-  std::string quantity;         ///< what the sensor measures: the channel name's last part ("angle")
-  std::string unit;             ///< its SI unit ("rad"); empty if unknown
+  std::string quantity;  ///< what the sensor measures: the channel name's last part ("angle")
+  std::string unit;      ///< its SI unit ("rad"); empty if unknown
   std::string output_quantity;  ///< what the actuator takes ("current")
   std::string output_unit;      ///< ("A")
 };
@@ -33,11 +33,11 @@ struct AxisUnits {
 struct TripReport {
   std::string axis;
   FaultCause cause = FaultCause::kNone;
-  std::uint64_t cycle = 0;           ///< the loop cycle the trip acted in
-  double t_s = 0.0;                  ///< its loop time
-  std::optional<double> into_move_s; ///< time since the move started, in a move
-  std::size_t sample = 0;            ///< index of that cycle in the run's record (AxisTrace)
-  std::optional<TripDetail> detail;  ///< the loop's record (not in telemetry: none for `move`)
+  std::uint64_t cycle = 0;            ///< the loop cycle the trip acted in
+  double t_s = 0.0;                   ///< its loop time
+  std::optional<double> into_move_s;  ///< time since the move started, in a move
+  std::size_t sample = 0;             ///< index of that cycle in the run's record (AxisTrace)
+  std::optional<TripDetail> detail;   ///< the loop's record (not in telemetry: none for `move`)
   AxisUnits units;
 };
 

@@ -1,7 +1,8 @@
 #pragma once
 // The socketcan backend's configuration: the interface, the frame map (which CAN id carries which
 // channel, where and how), the CANopen nodes to watch and the SYNC to produce. Read from the flat
-// hal::Options the config loader hands over (drivers/can/README.md "Configuration" has the YAML form):
+// hal::Options the config loader hands over (drivers/can/README.md "Configuration" has the YAML
+// form):
 //
 //   interface            can0       kernel interface name (<= 15 characters)
 //   bitrate              1000000    [bit/s] a note: the interface is configured with `ip link`
@@ -29,8 +30,9 @@
 //   nodes[i].emcy        true       watch its EMCY (0x80 + id)
 //   nodes[i].consumer-heartbeat-s 0 the node's heartbeat consumer time for nanoloop's heartbeat,
 //                                   written by SDO to object 0x1016 at open() (whole ms, 1..65535
-//                                   ms, at least twice heartbeat.period-s; needs heartbeat.node-id);
-//                                   0: not written (a drive without 0x1016, or configured by hand)
+//                                   ms, at least twice heartbeat.period-s; needs
+//                                   heartbeat.node-id); 0: not written (a drive without 0x1016, or
+//                                   configured by hand)
 //   nodes[i].consumer-subindex 1    the 0x1016 sub-index written (1..127)
 //   frames[i].id         0x181      CAN id (decimal or 0x hex) ...
 //   frames[i].pdo        tpdo1      ... or a PDO with its CiA 301 default COB-ID: tpdo1..tpdo4
@@ -83,7 +85,7 @@ struct SignalConfig {
   std::string name;
   std::string unit;
   Field field;
-  hal::Scaling scaling;  ///< SI = scale * raw + offset (keys scale, offset)
+  hal::Scaling scaling;                  ///< SI = scale * raw + offset (keys scale, offset)
   std::optional<std::uint64_t> raw_min;  ///< code patterns (field.hpp); integer fields only
   std::optional<std::uint64_t> raw_max;
   std::optional<double> min;  ///< SI range

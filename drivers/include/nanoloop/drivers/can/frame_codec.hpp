@@ -82,7 +82,7 @@ struct BusStats {
 
 struct NodeStatus {
   std::uint8_t id = 0;
-  double heartbeat_s = 0.0;  ///< 0: heartbeat not watched
+  double heartbeat_s = 0.0;       ///< 0: heartbeat not watched
   std::int64_t heartbeat_ns = 0;  ///< the same in ns, computed once (compared every cycle)
   bool emcy_watched = true;
   canopen::NmtState state = canopen::NmtState::unknown;  ///< from the last heartbeat

@@ -73,10 +73,10 @@ struct MoveRequest {
 };
 
 struct MoveOutcome {
-  Reply reply;              ///< the daemon's answer to the trajectory (code != 0: nothing else)
-  SimulationResult result;  ///< the move's samples; result.trips: the axes that tripped
-  nlohmann::json metrics;   ///< what `nanoloop move --json` prints
-  std::uint64_t lost = 0;   ///< telemetry samples lost in the window
+  Reply reply;                ///< the daemon's answer to the trajectory (code != 0: nothing else)
+  SimulationResult result;    ///< the move's samples; result.trips: the axes that tripped
+  nlohmann::json metrics;     ///< what `nanoloop move --json` prints
+  std::uint64_t lost = 0;     ///< telemetry samples lost in the window
   bool short_record = false;  ///< the telemetry stopped before covering window_s
   double covered_s = 0.0, window_s = 0.0;
 };

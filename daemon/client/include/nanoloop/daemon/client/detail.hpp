@@ -17,7 +17,7 @@ struct Common {
   std::uint32_t domain = 0;
   double timeout_s = 2.0;
   bool json = false;
-  std::string steal;  ///< --steal REASON
+  std::string steal;     ///< --steal REASON
   std::string security;  ///< --security DIR or $NANOLOOP_SECURITY: an identity directory
 };
 

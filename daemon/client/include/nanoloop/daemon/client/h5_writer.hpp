@@ -33,7 +33,7 @@ struct H5Axis {
 struct H5Metadata {
   std::string daemon;
   std::uint32_t domain = 0;
-  double rate_hz = 0.0;  ///< the daemon's configured rate (Status.rate_hz)
+  double rate_hz = 0.0;      ///< the daemon's configured rate (Status.rate_hz)
   std::vector<H5Axis> axes;  ///< the axes to write, in this order
   std::string config_yaml;   ///< the daemon's config file's text (empty: not known)
   std::string config_file;   ///< where it was read from

@@ -93,7 +93,9 @@ class TelemetryRecord {
   [[nodiscard]] std::uint8_t state(std::size_t k, std::size_t a) const noexcept {
     return state_[k * axis_count() + a];
   }
-  [[nodiscard]] double excitation(std::size_t k, std::size_t a) const noexcept { return v(k, a, 4); }
+  [[nodiscard]] double excitation(std::size_t k, std::size_t a) const noexcept {
+    return v(k, a, 4);
+  }
   [[nodiscard]] bool excitation_active(std::size_t k, std::size_t a) const noexcept {
     return active_[k * axis_count() + a] != 0;
   }
@@ -110,7 +112,8 @@ class TelemetryRecord {
   std::vector<double> t_s_;
   std::vector<std::uint64_t> due_ns_;
   static constexpr std::size_t kFields = 5;
-  std::vector<double> values_;  // per sample, per axis: reference, measurement, error, output, excitation
+  std::vector<double>
+      values_;  // per sample, per axis: reference, measurement, error, output, excitation
   std::vector<std::uint8_t> state_;   // per sample, per axis
   std::vector<std::uint8_t> active_;  // per sample, per axis: excitation_active
 };
@@ -173,10 +176,10 @@ class ExcitationCapture {
   std::optional<std::uint64_t> s0_;
   std::optional<std::uint64_t> prev_;  ///< the newest seq seen before the run's first active one
   bool prev_inactive_ = false;
-  std::vector<Pending> pending_;       ///< active samples waiting for the alignment
+  std::vector<Pending> pending_;  ///< active samples waiting for the alignment
   std::vector<double> d_, u_, y_;
   std::vector<std::uint8_t> valid_;
-  std::uint64_t length_ = 0;           ///< slots decided: [0, length_)
+  std::uint64_t length_ = 0;  ///< slots decided: [0, length_)
   bool done_ = false, ended_early_ = false, tripped_ = false, ambiguous_ = false;
   double end_t_s_ = 0.0;
 };

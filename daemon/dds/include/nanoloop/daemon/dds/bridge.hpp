@@ -25,13 +25,13 @@
 // lock-free rings and latest()/stats().
 
 #include <atomic>
-#include <condition_variable>
-#include <deque>
-#include <mutex>
 #include <chrono>
+#include <condition_variable>
 #include <cstdint>
+#include <deque>
 #include <functional>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <string_view>
 #include <thread>
@@ -111,8 +111,8 @@ class Bridge {
     std::uint64_t status_messages = 0;
     std::uint64_t replies = 0;
     std::uint64_t write_errors = 0;
-    double publisher_cpu_s = 0.0;  ///< CPU time of the publisher thread so far
-    double reader_cpu_s = 0.0;     ///< CPU time of the reader thread so far
+    double publisher_cpu_s = 0.0;          ///< CPU time of the publisher thread so far
+    double reader_cpu_s = 0.0;             ///< CPU time of the reader thread so far
     std::uint64_t clients_remembered = 0;  ///< Reply instances registered (<= 64)
     std::uint64_t clients_evicted = 0;     ///< ... unregistered to keep that bound
   };

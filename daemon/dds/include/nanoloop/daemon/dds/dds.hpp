@@ -316,7 +316,8 @@ template <class T>
 template <class T>
 [[nodiscard]] Reader<T> create_request_reader(const Participant& p, const std::string& daemon) {
   Entity t = create_topic(p, TopicTraits<T>::descriptor(), TopicTraits<T>::name);
-  Entity r = detail::create_reader(p, t.get(), TopicTraits<T>::qos, {"", request_partition(daemon)});
+  Entity r =
+      detail::create_reader(p, t.get(), TopicTraits<T>::qos, {"", request_partition(daemon)});
   return Reader<T>(std::move(t), std::move(r), TopicTraits<T>::name);
 }
 

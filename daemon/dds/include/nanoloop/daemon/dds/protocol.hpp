@@ -65,12 +65,12 @@ inline constexpr std::chrono::milliseconds kLeaseDuration{2000};
 inline constexpr std::chrono::milliseconds kLeaseRenew{500};
 
 // ---- bounds (the IDL's: a longer string or sequence is dropped by Cyclone on deserialization) --
-inline constexpr std::size_t kMaxName = 64;         ///< daemon, axis, client, channel, unit
-inline constexpr std::size_t kMaxAxesText = 129;    ///< Trajectory.axes ("x,y")
-inline constexpr std::size_t kMaxSpec = 1024;       ///< Trajectory.spec
-inline constexpr std::size_t kMaxArgs = 65536;      ///< Command.args (a controller's YAML)
-inline constexpr std::size_t kMaxMessage = 4096;    ///< Reply.message
-inline constexpr std::size_t kMaxBatch = 4096;      ///< Telemetry.samples per message
+inline constexpr std::size_t kMaxName = 64;       ///< daemon, axis, client, channel, unit
+inline constexpr std::size_t kMaxAxesText = 129;  ///< Trajectory.axes ("x,y")
+inline constexpr std::size_t kMaxSpec = 1024;     ///< Trajectory.spec
+inline constexpr std::size_t kMaxArgs = 65536;    ///< Command.args (a controller's YAML)
+inline constexpr std::size_t kMaxMessage = 4096;  ///< Reply.message
+inline constexpr std::size_t kMaxBatch = 4096;    ///< Telemetry.samples per message
 /// How much of a string from the network is echoed in a reply or a log line.
 inline constexpr std::size_t kEchoMax = 200;
 

@@ -20,7 +20,8 @@ namespace nanoloop::daemon::gateway {
 inline constexpr int kExitRefusedStart = 64;
 
 struct ServeOptions {
-  client::Endpoint endpoint;  ///< domain, timeout, security, steal (daemon: ignored, all are served)
+  client::Endpoint
+      endpoint;  ///< domain, timeout, security, steal (daemon: ignored, all are served)
   std::string listen = "127.0.0.1:8080";
   std::string token_file;  ///< required for a non-loopback listen address
   std::string www_dir;     ///< empty: the source tree's daemon/gateway/www, else the installed one

@@ -1,6 +1,7 @@
 #pragma once
-// The three histograms the RT loop keeps (README "Design"): wake-up latency, execution time, period,
-// fed from PeriodicTimer's Cycle. One writer (the RT thread), readers anywhere: see histogram.hpp.
+// The three histograms the RT loop keeps (README "Design"): wake-up latency, execution time,
+// period, fed from PeriodicTimer's Cycle. One writer (the RT thread), readers anywhere: see
+// histogram.hpp.
 
 #include <cstdint>
 

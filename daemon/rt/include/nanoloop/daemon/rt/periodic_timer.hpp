@@ -1,6 +1,7 @@
 #pragma once
 // The loop's clock: an absolute timeline of deadlines, a wait per cycle, and the overrun policy.
-// The cyclictest method (rt-tests' cyclictest): deadline, sleep until it, latency = now - deadline, advance.
+// The cyclictest method (rt-tests' cyclictest): deadline, sleep until it, latency = now - deadline,
+// advance.
 //
 //   PeriodicTimer<> timer({.period_ns = 20'000, .wait = WaitMode::hybrid, .spin_ns = 5'000});
 //   timer.start();

@@ -167,6 +167,7 @@ struct RtSetupReport {
 /// Applies cfg to the calling thread, in the order the header comment gives. Runs every step
 /// even after a failure, so the report is complete; stops early only when progress->cancel is
 /// set. progress (optional) names each step as it starts.
-[[nodiscard]] RtSetupReport apply_rt_setup(const RtThreadConfig& cfg, SetupProgress* progress = nullptr);
+[[nodiscard]] RtSetupReport apply_rt_setup(const RtThreadConfig& cfg,
+                                           SetupProgress* progress = nullptr);
 
 }  // namespace nanoloop::daemon::rt

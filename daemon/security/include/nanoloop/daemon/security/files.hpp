@@ -7,7 +7,7 @@
 // say which file.
 //
 // An identity directory (made by `nanoloop security add`) holds the six files under fixed names:
-//   identity_ca.pem  identity.pem  identity.key  permissions_ca.pem  governance.p7s  permissions.p7s
+//   identity_ca.pem  identity.pem  identity.key  permissions_ca.pem  governance.p7s permissions.p7s
 //
 // Also: the Cyclone <Security> XML for the files, and whether a Cyclone network config keeps a
 // participant on loopback (the daemon's safe default, README).

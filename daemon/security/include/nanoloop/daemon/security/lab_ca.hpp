@@ -37,10 +37,10 @@ enum class Role { kDaemon, kOperator, kObserver };
 [[nodiscard]] const char* to_string(Role r) noexcept;
 
 struct AddOptions {
-  std::string dir;           ///< the lab directory of init_lab
-  std::string name;          ///< 1..64 of A-Z a-z 0-9 _ - .
+  std::string dir;   ///< the lab directory of init_lab
+  std::string name;  ///< 1..64 of A-Z a-z 0-9 _ - .
   Role role = Role::kOperator;
-  std::string daemons = "*"; ///< operator: the daemon names it may drive (fnmatch pattern)
+  std::string daemons = "*";  ///< operator: the daemon names it may drive (fnmatch pattern)
   int days = 365;
   long long not_before_s = 0;  ///< Unix time the identity starts being valid (0: now); tests
 };

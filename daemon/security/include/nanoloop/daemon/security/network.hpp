@@ -14,7 +14,8 @@ struct NetworkConfig {
   std::vector<std::string> interfaces;
   /// A <NetworkInterface> with neither name nor address (autodetermine="true"): Cyclone picks.
   bool autodetermine = false;
-  /// <Peer Address=".."/> values as written ("10.0.0.2", "10.0.0.2:7410", "[fe80::1]:7400", "pc-2").
+  /// <Peer Address=".."/> values as written ("10.0.0.2", "10.0.0.2:7410", "[fe80::1]:7400",
+  /// "pc-2").
   std::vector<std::string> peers;
   /// <AllowMulticast> anything but "false" (Cyclone's default is to multicast).
   bool multicast = true;
@@ -39,7 +40,8 @@ struct NetworkConfig {
 /// the header comment. Throws SecurityError naming the value and what is allowed: a config that
 /// multicasts with neither peers nor extra prefixes (the policy could only allow "any"), a peer
 /// that does not resolve, a prefix that is not an address/length.
-[[nodiscard]] std::string ip_policy_dropin(const NetworkConfig& net, const std::vector<std::string>& extra_allow,
+[[nodiscard]] std::string ip_policy_dropin(const NetworkConfig& net,
+                                           const std::vector<std::string>& extra_allow,
                                            const std::string& source);
 
 }  // namespace nanoloop::daemon::security
