@@ -2,7 +2,7 @@
 # Installs the Debian 12 packages nanoloop builds and tests with (needs root).
 set -euo pipefail
 packages=(
-  cmake ninja-build g++ pkg-config
+  cmake ninja-build g++ pkg-config clang-format
   libeigen3-dev libcli11-dev nlohmann-json3-dev libfmt-dev libspdlog-dev libyaml-cpp-dev libsystemd-dev
   libgtest-dev libgmock-dev libbenchmark-dev libcomedi-dev libfftw3-dev
   libssl-dev openssl
