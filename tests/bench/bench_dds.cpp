@@ -64,8 +64,6 @@ using json = nlohmann::json;
 
 namespace {
 
-constexpr std::uint8_t kRunning = 2;  // AxisValues.state (nanoloop.idl)
-
 std::int64_t ns_of(Clock::time_point t) {
   return std::chrono::duration_cast<std::chrono::nanoseconds>(t.time_since_epoch()).count();
 }
@@ -122,7 +120,7 @@ struct TapSample {
   std::uint64_t seq = 0;
   std::uint64_t due_ns = 0;
   double reference = 0.0;  // of the benchmarked axis
-  std::uint8_t state = 0;
+  nanoloop_msg_AxisState state = nanoloop_msg_DISABLED;
 };
 
 struct Window {
@@ -429,7 +427,7 @@ int run(const Options& o) {
     if (a == nullptr)
       throw client::ClientError(client::kExitUsage,
                                 fmt::format("daemon '{}' has no axis '{}'", daemon, o.axis));
-    if (a->state == kRunning) break;
+    if (a->state == nanoloop_msg_RUNNING) break;
     if (Clock::now() >= until)
       throw client::ClientError(
           client::kExitRejected,

@@ -202,8 +202,6 @@ std::string controller_yaml_of(const std::string& config, const std::string& axi
                                             axis, fmt::join(names, ", ")));
 }
 
-constexpr std::uint8_t kDisabled = 0, kArmed = 1, kRunning = 2, kFault = 3;
-
 // After arm/disarm/reset was accepted: wait until Status shows its effect, so that the next
 // command of a script finds the axes where this one left them.
 void wait_for_effect(Session& s, nanoloop_msg_CommandKind kind, const std::string& axis) {
@@ -217,15 +215,15 @@ void wait_for_effect(Session& s, nanoloop_msg_CommandKind kind, const std::strin
       const AxisStatus& a = d.axes[i];
       bool ok = true;
       if (kind == nanoloop_msg_ARM) {
-        if (a.state == kFault)
+        if (a.state == nanoloop_msg_FAULT)
           throw ClientError(kExitRejected,
                             fmt::format("daemon '{}': axis {} went to FAULT ({}) while arming",
                                         s.daemon(), a.name, a.fault));
-        ok = a.state == kRunning;
+        ok = a.state == nanoloop_msg_RUNNING;
       } else if (kind == nanoloop_msg_DISARM) {
-        ok = a.state == kDisabled || a.state == kFault;
+        ok = a.state == nanoloop_msg_DISABLED || a.state == nanoloop_msg_FAULT;
       } else if (kind == nanoloop_msg_RESET_FAULT) {
-        ok = a.state != kFault;
+        ok = a.state != nanoloop_msg_FAULT;
       }
       if (!ok)
         pending +=

@@ -44,7 +44,7 @@ bool TelemetryRecord::push(std::uint64_t seq, double t_s, const AxisValues* axes
   for (std::size_t a = 0; a < n_axes; ++a) {
     values_.insert(values_.end(), {axes[a].reference, axes[a].measurement, axes[a].error,
                                    axes[a].output, axes[a].excitation});
-    state_.push_back(axes[a].state);
+    state_.push_back(static_cast<std::uint8_t>(axes[a].state));  // the enum's value (0..3)
     active_.push_back(axes[a].excitation_active ? 1 : 0);
   }
   return true;
@@ -88,8 +88,13 @@ void TelemetryRecord::truncate(std::size_t n) {
 }
 
 AxisValues TelemetryRecord::axis(std::size_t k, std::size_t a) const noexcept {
-  return {reference(k, a),  measurement(k, a),      error(k, a), output(k, a), state(k, a),
-          excitation(k, a), excitation_active(k, a)};
+  return {reference(k, a),
+          measurement(k, a),
+          error(k, a),
+          output(k, a),
+          static_cast<nanoloop_msg_AxisState>(state(k, a)),
+          excitation(k, a),
+          excitation_active(k, a)};
 }
 
 SequenceTracker TelemetryRecord::sequence() const noexcept {
@@ -151,8 +156,6 @@ void write_csv(const TelemetryRecord& r, const std::string& path,
 // ---- ExcitationCapture ------------------------------------------------------------------------
 
 namespace {
-constexpr std::uint8_t kRunning = 2;  // AxisValues.state (nanoloop.idl)
-constexpr std::uint8_t kFault = 3;
 constexpr std::size_t kAlignSamples = 64;  // active samples compared when the start was lost
 }  // namespace
 
@@ -239,8 +242,9 @@ void ExcitationCapture::place(std::uint64_t seq, double t_s, const AxisValues& v
     done_ = true;
     return;
   }
-  if (v.state == kFault || !v.excitation_active) {  // a trip, or a stop's fade: the run ended
-    tripped_ = v.state == kFault;
+  if (v.state == nanoloop_msg_FAULT ||
+      !v.excitation_active) {  // a trip, or a stop's fade: the run ended
+    tripped_ = v.state == nanoloop_msg_FAULT;
     ended_early_ = true;
     done_ = true;
     length_ = n;
@@ -250,7 +254,7 @@ void ExcitationCapture::place(std::uint64_t seq, double t_s, const AxisValues& v
   d_[n] = v.excitation;
   u_[n] = v.output;
   y_[n] = v.measurement;
-  valid_[n] = v.state == kRunning ? 1 : 0;
+  valid_[n] = v.state == nanoloop_msg_RUNNING ? 1 : 0;
   length_ = std::max(length_, n + 1);
   end_t_s_ = t_s;
   if (length_ == size) done_ = true;

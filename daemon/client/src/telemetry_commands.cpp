@@ -509,7 +509,9 @@ void add_scope_command(CLI::App& app) {
         std::cout << fmt::format(
                          "{:>9.3f}  {:>+13.6e}  {:>+13.6e}  {:>+11.3e}  {:>10.3e}  {:<8} |{}|\n",
                          r.t_s(r.size() - 1), ref, meas, err, emax,
-                         dds::state_name(r.state(r.size() - 1, *ax)), strip)
+                         dds::state_name(
+                             static_cast<nanoloop_msg_AxisState>(r.state(r.size() - 1, *ax))),
+                         strip)
                   << std::flush;
         ++rows;
       }

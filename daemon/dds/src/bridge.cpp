@@ -30,6 +30,17 @@ std::int64_t thread_cpu_ns() noexcept {
   return static_cast<std::int64_t>(ts.tv_sec) * 1000000000 + ts.tv_nsec;
 }
 
+// The wire's AxisState (nanoloop.idl) is the loop's, value for value.
+constexpr nanoloop_msg_AxisState to_wire(AxisState s) noexcept {
+  return static_cast<nanoloop_msg_AxisState>(s);
+}
+static_assert(
+    to_wire(AxisState::kDisabled) == nanoloop_msg_DISABLED &&
+        to_wire(AxisState::kArmed) == nanoloop_msg_ARMED &&
+        to_wire(AxisState::kRunning) == nanoloop_msg_RUNNING &&
+        to_wire(AxisState::kFault) == nanoloop_msg_FAULT,
+    "nanoloop.idl's AxisState and the loop's AxisState must list the states in one order");
+
 nanoloop_msg_Latency latency(const rt::LatencySummary& s) noexcept {
   return {s.min_ns, s.p50_ns, s.p99_ns, s.p999_ns, s.max_ns};
 }
@@ -76,12 +87,8 @@ struct Bridge::Telemetry {
     s.due_ns = static_cast<std::uint64_t>(r.due_ns);
     for (std::size_t i = 0; i < axes; ++i) {
       const AxisRecord& a = r.axes[i];
-      s.axes._buffer[i] = {a.sample.reference,
-                           a.sample.measurement,
-                           a.sample.error,
-                           a.sample.output,
-                           static_cast<std::uint8_t>(a.state),
-                           a.sample.excitation,
+      s.axes._buffer[i] = {a.sample.reference, a.sample.measurement, a.sample.error,
+                           a.sample.output,    to_wire(a.state),     a.sample.excitation,
                            a.excitation_active};
     }
   }
@@ -336,7 +343,7 @@ void Bridge::publish_status() {
   };
   for (std::size_t i = 0; i < cfg.axes.size(); ++i) {
     put_cut(axes[i].name, cfg.axes[i].name);
-    axes[i].state = static_cast<std::uint8_t>(r.axes[i].state);
+    axes[i].state = to_wire(r.axes[i].state);
     put_cut(axes[i].fault, to_string(r.axes[i].cause));
     method = handler_.method(i);
     put_cut(axes[i].controller, method);

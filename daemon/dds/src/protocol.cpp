@@ -156,19 +156,18 @@ bool accepts_all_axes(nanoloop_msg_CommandKind kind) noexcept {
          kind == nanoloop_msg_RESET_FAULT || kind == nanoloop_msg_STOP_TRAJECTORY;
 }
 
-std::string state_name(std::uint8_t state) {
+std::string state_name(nanoloop_msg_AxisState state) {
   switch (state) {
-    case 0:
+    case nanoloop_msg_DISABLED:
       return "DISABLED";
-    case 1:
+    case nanoloop_msg_ARMED:
       return "ARMED";
-    case 2:
+    case nanoloop_msg_RUNNING:
       return "RUNNING";
-    case 3:
+    case nanoloop_msg_FAULT:
       return "FAULT";
-    default:
-      return fmt::format("state {}", state);
   }
+  return fmt::format("state {}", static_cast<int>(state));
 }
 
 std::vector<KeyValue> parse_key_values(std::string_view args, std::string_view what) {

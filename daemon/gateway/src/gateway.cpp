@@ -52,8 +52,6 @@ constexpr auto kFlushPeriod = std::chrono::milliseconds(20);  // telemetry frame
 constexpr std::size_t kMaxSamplesPerFrame = 4096;
 constexpr std::uint32_t kMaxDecimate = 1000000;
 
-constexpr std::uint8_t kArmed = 1, kRunning = 2, kFault = 3, kDisabled = 0;
-
 std::string_view sv(beast::string_view s) { return {s.data(), s.size()}; }
 
 Clock::duration seconds(double s) {
@@ -176,7 +174,7 @@ struct Setup {
   bool alive = false;
   std::vector<std::string> axes;
   std::map<std::string, std::pair<std::string, std::string>> units;  // axis: sensor, actuator
-  std::vector<std::uint8_t> states;
+  std::vector<nanoloop_msg_AxisState> states;
   json status;  ///< the contract's status object
 };
 
@@ -234,7 +232,8 @@ class TelemetryHub {
                 for (std::uint32_t a = 0; a < s.axes._length; ++a) {
                   const nanoloop_msg_AxisValues& v = s.axes._buffer[a];
                   axes.push_back({v.reference, v.measurement, v.error, v.output, v.excitation,
-                                  v.state, v.excitation_active});
+                                  static_cast<std::uint8_t>(v.state),  // the frame's u8
+                                  v.excitation_active});
                 }
                 for (Viewer& w : viewers_) {
                   if (s.seq % w.decimate != 0) continue;
@@ -400,7 +399,7 @@ class Gateway {
   Control& control(const std::string& daemon);
   Response command(const std::string& daemon, const std::string& axis, const std::string& verb,
                    const std::string& body);
-  void wait_for_state(const std::string& daemon, const std::string& axis, std::uint8_t want,
+  void wait_for_state(const std::string& daemon, const std::string& axis,
                       nanoloop_msg_CommandKind kind);
   Response move(const std::string& daemon, const std::string& axis, const json& body);
 
@@ -712,15 +711,12 @@ Response Gateway::command(const std::string& daemon, const std::string& axis,
   // As the CLI: an accepted arm/disarm/reset answers once the Status shows its effect, so that
   // a script's next request finds the axes where this one left them.
   if (wait) {
-    const std::uint8_t want = kind == nanoloop_msg_ARM      ? kRunning
-                              : kind == nanoloop_msg_DISARM ? kDisabled
-                                                            : kArmed;
-    wait_for_state(daemon, axis, want, kind);
+    wait_for_state(daemon, axis, kind);
   }
   return make_response(200, dump(j));
 }
 
-void Gateway::wait_for_state(const std::string& daemon, const std::string& axis, std::uint8_t,
+void Gateway::wait_for_state(const std::string& daemon, const std::string& axis,
                              nanoloop_msg_CommandKind kind) {
   const Clock::time_point until = Clock::now() + seconds(o_.endpoint.timeout_s);
   for (;;) {
@@ -728,16 +724,16 @@ void Gateway::wait_for_state(const std::string& daemon, const std::string& axis,
     bool done = true;
     for (std::size_t i = 0; i < s.axes.size(); ++i) {
       if (axis != dds::kAllAxes && s.axes[i] != axis) continue;
-      const std::uint8_t st = s.states[i];
+      const nanoloop_msg_AxisState st = s.states[i];
       if (kind == nanoloop_msg_ARM) {
-        if (st == kFault)
+        if (st == nanoloop_msg_FAULT)
           throw HttpError(409, fmt::format("daemon '{}': axis {} went to FAULT while arming",
                                            daemon, s.axes[i]));
-        done = done && st == kRunning;
+        done = done && st == nanoloop_msg_RUNNING;
       } else if (kind == nanoloop_msg_DISARM) {
-        done = done && (st == kDisabled || st == kFault);
+        done = done && (st == nanoloop_msg_DISABLED || st == nanoloop_msg_FAULT);
       } else {
-        done = done && st != kFault;
+        done = done && st != nanoloop_msg_FAULT;
       }
     }
     if (done) return;

@@ -23,7 +23,8 @@ TelemetryRecord ramp_record(std::uint64_t first_seq, std::size_t n, double ref_f
   TelemetryRecord r({"x", "y"});
   for (std::size_t k = 0; k < n; ++k) {
     const double ref = k >= k_move ? ref_from_k : 0.0;
-    const AxisValues a[2] = {{ref, 0.5 * ref, 0.5 * ref, 1.0, 2}, {0.0, 0.0, 0.0, 0.0, 2}};
+    const AxisValues a[2] = {{ref, 0.5 * ref, 0.5 * ref, 1.0, nanoloop_msg_RUNNING},
+                             {0.0, 0.0, 0.0, 0.0, nanoloop_msg_RUNNING}};
     EXPECT_TRUE(r.push(first_seq + k, static_cast<double>(first_seq + k) * 2e-5, a, 2));
   }
   return r;
@@ -123,7 +124,8 @@ TEST(ToSimulationResult, TakesAsManySamplesAsSimulateWouldForTheWindow) {
 
 TEST(RecordCsv, HasOneHeaderAndOneExactLinePerSample) {
   TelemetryRecord r({"x", "y"});
-  const AxisValues a[2] = {{0.1, 1.0 / 3.0, -2e-7, 1.5, 2}, {0.0, 0.0, 0.0, 0.0, 3}};
+  const AxisValues a[2] = {{0.1, 1.0 / 3.0, -2e-7, 1.5, nanoloop_msg_RUNNING},
+                           {0.0, 0.0, 0.0, 0.0, nanoloop_msg_FAULT}};
   ASSERT_TRUE(r.push(41, 0.00082, a, 2));
   ASSERT_TRUE(r.push(42, 0.00084, a, 2));
   const std::string path = ::testing::TempDir() + "client_record.csv";
@@ -184,7 +186,7 @@ TelemetryRecord excitation_record(const std::vector<double>& d, std::uint64_t s0
   TelemetryRecord r({"x"});
   const auto push = [&](std::uint64_t seq, double e, bool active) {
     if (std::find(drop.begin(), drop.end(), seq) != drop.end()) return;
-    const AxisValues a[1] = {{0.0, 10.0 * e + 1.0, 0.0, e + 2.0, 2, e, active}};
+    const AxisValues a[1] = {{0.0, 10.0 * e + 1.0, 0.0, e + 2.0, nanoloop_msg_RUNNING, e, active}};
     EXPECT_TRUE(r.push(seq, static_cast<double>(seq) * 1e-4, a, 1));
   };
   for (std::uint64_t k = 3; k > 0; --k) push(s0 - k, 0.0, false);
@@ -262,7 +264,7 @@ TEST(ExcitationCapture, ATripOrAStopEndsTheRunEarly) {
                           0.0,
                           0.0,
                           0.0,
-                          static_cast<std::uint8_t>(k < 40 ? 2 : 3),
+                          k < 40 ? nanoloop_msg_RUNNING : nanoloop_msg_FAULT,
                           run && k < 40 ? d[k - 10] : 0.0,
                           run && k < 40};
     r.push(k, 0.0, &v, 1);

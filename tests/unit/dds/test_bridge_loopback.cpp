@@ -76,7 +76,7 @@ class Daemon {
     Config c = load_config(NANOLOOP_CONFIG_DIR "/fsm-pid-alpha.yaml");
     // A test, not a lab: run without privileges too, sleep instead of spinning, no pinning.
     c.realtime.best_effort = true;
-    c.realtime.wait = rt::WaitMode::sleep;
+    c.realtime.wait = rt::WaitMode::kSleep;
     c.realtime.cpu = -1;
     return c;
   }
@@ -123,7 +123,7 @@ class Client {
   struct Status {
     std::string daemon;
     std::vector<std::string> axes;
-    std::vector<std::uint8_t> states;
+    std::vector<nanoloop_msg_AxisState> states;
     std::uint64_t cycles = 0, commands_rejected = 0;
   };
   std::optional<Status> status(std::chrono::milliseconds timeout) {
@@ -249,7 +249,8 @@ TEST_F(BridgeLoopback, StatusArrivesNamingTheDaemonAndItsAxes) {
   ASSERT_TRUE(s.has_value()) << "no Status within 2 s";
   EXPECT_EQ(s->daemon, "fsm-demo");
   EXPECT_EQ(s->axes, (std::vector<std::string>{"x", "y"}));
-  EXPECT_EQ(s->states, (std::vector<std::uint8_t>{0, 0}));  // DISABLED until armed
+  EXPECT_EQ(s->states, (std::vector<nanoloop_msg_AxisState>{
+                           nanoloop_msg_DISABLED, nanoloop_msg_DISABLED}));  // until armed
   // ...and keeps arriving, every 100 ms: the cycle count grows.
   const std::optional<Client::Status> later = c.status(500ms);
   ASSERT_TRUE(later.has_value()) << "Status stopped within the 500 ms deadline";

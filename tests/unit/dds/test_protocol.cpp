@@ -38,11 +38,13 @@ TEST(Protocol, CommandKindNamesRoundTrip) {
 }
 
 TEST(Protocol, StateNamesMatchTheLoop) {
-  EXPECT_EQ(state_name(0), "DISABLED");
-  EXPECT_EQ(state_name(1), "ARMED");
-  EXPECT_EQ(state_name(2), "RUNNING");
-  EXPECT_EQ(state_name(3), "FAULT");
-  EXPECT_EQ(state_name(7), "state 7");
+  EXPECT_EQ(state_name(nanoloop_msg_DISABLED), "DISABLED");
+  EXPECT_EQ(state_name(nanoloop_msg_ARMED), "ARMED");
+  EXPECT_EQ(state_name(nanoloop_msg_RUNNING), "RUNNING");
+  EXPECT_EQ(state_name(nanoloop_msg_FAULT), "FAULT");
+  // The state is an IDL enum now: a value outside it does not exist in C++ (the conversion is
+  // unspecified), and Cyclone refuses a sample whose enum is out of range when it deserializes
+  // it, so the old "state 7" case has no input left to test.
 }
 
 TEST(Protocol, NumbersAreFiniteDecimals) {

@@ -95,7 +95,7 @@ struct LatencyNs {
 
 struct AxisStatus {
   std::string name;
-  std::uint8_t state = 0;
+  nanoloop_msg_AxisState state = nanoloop_msg_DISABLED;
   std::string fault;
   std::string controller;  ///< the method the axis runs
   double reference = 0.0;

@@ -16,6 +16,7 @@
 #include <string>
 #include <vector>
 
+#include "nanoloop.h"  // nanoloop_msg_AxisState
 #include "nanoloop/daemon/identify.hpp"
 
 namespace nanoloop::daemon::client {
@@ -49,7 +50,7 @@ struct AxisValues {
   double measurement = 0.0;
   double error = 0.0;
   double output = 0.0;
-  std::uint8_t state = 0;
+  nanoloop_msg_AxisState state = nanoloop_msg_DISABLED;
   double excitation = 0.0;         ///< the identification excitation d injected (0: none)
   bool excitation_active = false;  ///< a sample of an excitation run (not its fade-out)
 };

@@ -104,8 +104,9 @@ void put_cut(char (&dst)[N], std::string_view s) noexcept {
 /// Whether a kind accepts Command.axis "all".
 [[nodiscard]] bool accepts_all_axes(nanoloop_msg_CommandKind kind) noexcept;
 
-/// AxisValues.state / AxisStatus.state: "DISABLED", "ARMED", "RUNNING", "FAULT", "state N".
-[[nodiscard]] std::string state_name(std::uint8_t state);
+/// AxisValues.state / AxisStatus.state: "DISABLED", "ARMED", "RUNNING", "FAULT"; "state N" for a
+/// value outside the enum (a peer's sample is not trusted to hold one of the four).
+[[nodiscard]] std::string state_name(nanoloop_msg_AxisState state);
 
 struct KeyValue {
   std::string key;
