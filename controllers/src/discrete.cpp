@@ -9,17 +9,13 @@
 #include <stdexcept>
 #include <string>
 
+#include "nanoloop/controllers/detail/fail.hpp"
+
 namespace nanoloop::controllers {
 
 namespace {
 
-template <typename... Parts>
-[[noreturn]] void fail(const Parts&... parts) {
-  std::ostringstream os;
-  os.precision(10);
-  (os << ... << parts);
-  throw std::invalid_argument(os.str());
-}
+using detail::fail;
 
 void check_limits(const char* where, const OutputLimits& limits) {
   if (std::isnan(limits.min)) fail(where, ": limits.min is NaN");

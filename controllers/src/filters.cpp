@@ -10,17 +10,13 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "nanoloop/controllers/detail/fail.hpp"
+
 namespace nanoloop::controllers {
 
 namespace {
 
-template <typename... Parts>
-[[noreturn]] void fail(const Parts&... parts) {
-  std::ostringstream os;
-  os.precision(10);
-  (os << ... << parts);
-  throw std::invalid_argument(os.str());
-}
+using detail::fail;
 
 constexpr double kTwoPi = 2.0 * std::numbers::pi;
 

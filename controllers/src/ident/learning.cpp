@@ -8,18 +8,13 @@
 #include <stdexcept>
 
 #include "fft.hpp"
+#include "nanoloop/controllers/detail/fail.hpp"
 
 namespace nanoloop::controllers::ident {
 
 namespace {
 
-template <typename... Parts>
-[[noreturn]] void fail(const Parts&... parts) {
-  std::ostringstream os;
-  os.precision(10);
-  (os << ... << parts);
-  throw std::invalid_argument(os.str());
-}
+using controllers::detail::fail;
 
 constexpr int kMaxPeriodSamples = 1 << 22;
 
