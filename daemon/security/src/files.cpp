@@ -20,7 +20,7 @@
 #include <sstream>
 
 #include "nanoloop/daemon/security/network.hpp"
-#include "xml_escape.hpp"
+#include "nanoloop/daemon/security/xml_escape.hpp"
 
 namespace nanoloop::daemon::security {
 
@@ -132,6 +132,7 @@ std::string grant_subject(const std::string& text) {
   for (const auto& [from, to] : {std::pair<std::string, std::string>{"&lt;", "<"},
                                  {"&gt;", ">"},
                                  {"&quot;", "\""},
+                                 {"&apos;", "'"},
                                  {"&amp;", "&"}}) {
     for (std::size_t at = 0; (at = s.find(from, at)) != std::string::npos; at += to.size())
       s.replace(at, from.size(), to);
@@ -171,8 +172,6 @@ std::string file_uri(const std::string& path) {
   const fs::path abs = fs::absolute(path, ec);
   return "file:" + (ec ? path : abs.lexically_normal().string());
 }
-
-using detail::xml_escape;
 
 }  // namespace
 

@@ -18,7 +18,7 @@
 #include <vector>
 
 #include "nanoloop/daemon/security/files.hpp"
-#include "xml_escape.hpp"
+#include "nanoloop/daemon/security/xml_escape.hpp"
 
 extern char** environ;
 
@@ -168,8 +168,6 @@ std::string check_pattern(const std::string& s) {
                     s.substr(0, kMaxNameLength)));
   return s;
 }
-
-using detail::xml_escape;
 
 constexpr const char* kDomains =
     "<domains><id_range><min>0</min><max>230</max></id_range></domains>";

@@ -752,36 +752,6 @@ constexpr std::string_view kStyle =
 
 // ---- public building blocks ------------------------------------------------------------------
 
-std::string xml_escape(const std::string& text) {
-  std::string out;
-  out.reserve(text.size());
-  for (char c : text) {
-    switch (c) {
-      case '&':
-        out += "&amp;";
-        break;
-      case '<':
-        out += "&lt;";
-        break;
-      case '>':
-        out += "&gt;";
-        break;
-      case '"':
-        out += "&quot;";
-        break;
-      case '\'':
-        out += "&apos;";
-        break;
-      default: {
-        const auto u = static_cast<unsigned char>(c);
-        if (u < 0x20U && c != '\t' && c != '\n' && c != '\r') break;  // not allowed in XML 1.0
-        out += c;
-      }
-    }
-  }
-  return out;
-}
-
 std::string format_number(double v) {
   if (std::isnan(v)) return "nan";
   if (std::isinf(v)) return v > 0 ? "inf" : "-inf";

@@ -12,6 +12,8 @@
 #include <string>
 #include <vector>
 
+#include "nanoloop/daemon/security/xml_escape.hpp"
+
 namespace nanoloop::daemon {
 
 struct Series {
@@ -143,8 +145,7 @@ struct Axis {
 /// 1m, 20µ), e-notation beyond femto/tera.
 [[nodiscard]] std::string format_number(double v);
 
-/// XML-escapes text for element content and attribute values (& < > " '); drops the control
-/// characters XML 1.0 forbids.
-[[nodiscard]] std::string xml_escape(const std::string& text);
+/// The plots' text goes through the one XML escape (security/xml_escape.hpp).
+using security::xml_escape;
 
 }  // namespace nanoloop::daemon

@@ -1,14 +1,18 @@
 #pragma once
-// Private to nanoloop::security: text made safe inside XML character data and attribute values
-// (the Cyclone <Security> fragment, governance and permissions documents).
+// Text made safe inside XML character data and attribute values: the one escape for every XML
+// nanoloop writes (the Cyclone <Security> fragment, governance and permissions documents, the
+// SVG plots of daemon/tools). Lives here, the lowest library that writes XML.
 
 #include <string>
 
-namespace nanoloop::daemon::security::detail {
+namespace nanoloop::daemon::security {
 
-[[nodiscard]] inline std::string xml_escape(const std::string& s) {
+/// Escapes & < > " ' for element content and attribute values; drops the control characters
+/// XML 1.0 forbids (all below 0x20 but tab, newline and carriage return).
+[[nodiscard]] inline std::string xml_escape(const std::string& text) {
   std::string out;
-  for (char c : s) {
+  out.reserve(text.size());
+  for (char c : text) {
     switch (c) {
       case '&':
         out += "&amp;";
@@ -22,11 +26,17 @@ namespace nanoloop::daemon::security::detail {
       case '"':
         out += "&quot;";
         break;
-      default:
+      case '\'':
+        out += "&apos;";
+        break;
+      default: {
+        const auto u = static_cast<unsigned char>(c);
+        if (u < 0x20U && c != '\t' && c != '\n' && c != '\r') break;
         out += c;
+      }
     }
   }
   return out;
 }
 
-}  // namespace nanoloop::daemon::security::detail
+}  // namespace nanoloop::daemon::security
