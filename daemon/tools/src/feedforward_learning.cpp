@@ -338,16 +338,7 @@ LearnResult learn_feedforward(const Config& config, const std::string& axis_name
       const AxisRecord& a = core.last().axes[ax];
       const std::size_t k = trajectory_cycle++ % N;
       if (core.state(ax) == AxisState::kFault) {
-        TripReport tr;
-        tr.axis = axis_name;
-        tr.detail = core.trip_detail(ax);
-        tr.cause = tr.detail->cause;
-        tr.cycle = tr.detail->cycle;
-        tr.t_s = tr.detail->t_s;
-        tr.into_move_s = tr.t_s;
-        tr.sample = r.cycles - 1;
-        tr.units = axis_units(*ac, *backend);
-        r.trips.push_back(std::move(tr));
+        r.trips.push_back(offline_trip(core, ax, r.cycles - 1, axis_units(*ac, *backend)));
         return std::nullopt;
       }
       if (c + N >= total) {

@@ -61,21 +61,12 @@ IdentifyRun run_identification(const Config& config, const std::string& axis,
       rec.d.push_back(a.sample.excitation);
       rec.u.push_back(a.sample.output);
       rec.y.push_back(a.sample.measurement);
-      rec.valid.push_back(a.sensor == hal::SampleStatus::ok ? 1U : 0U);
+      rec.valid.push_back(a.sensor == hal::SampleStatus::kOk ? 1U : 0U);
       if (progress && every_samples > 0 && rec.d.size() % every_samples == 0)
         progress(rec.d.size());
     }
     if (core.state(i) == AxisState::kFault) {
-      TripReport tr;
-      tr.axis = axis;
-      tr.detail = core.trip_detail(i);
-      tr.cause = tr.detail->cause;
-      tr.cycle = tr.detail->cycle;
-      tr.t_s = tr.detail->t_s;
-      tr.into_move_s = tr.t_s;  // the excitation starts at t = 0
-      tr.sample = rec.d.size();
-      tr.units = run.units;
-      run.trips.push_back(std::move(tr));
+      run.trips.push_back(offline_trip(core, i, rec.d.size(), run.units));
       break;
     }
   }

@@ -106,16 +106,7 @@ SimulationResult simulate(const Config& config, const std::vector<std::string>& 
     for (std::size_t i = 0; i < core.axis_count(); ++i) {
       if (tripped[i] || core.state(i) != AxisState::kFault) continue;
       tripped[i] = true;  // latched: simulate never resets
-      TripReport tr;
-      tr.axis = core.axis_name(i);
-      tr.detail = core.trip_detail(i);
-      tr.cause = tr.detail->cause;
-      tr.cycle = tr.detail->cycle;
-      tr.t_s = tr.detail->t_s;
-      tr.into_move_s = tr.t_s;  // the trajectory starts at t = 0
-      tr.sample = c;
-      tr.units = axis_units(config.axes[i], *backend);
-      r.trips.push_back(std::move(tr));
+      r.trips.push_back(offline_trip(core, i, c, axis_units(config.axes[i], *backend)));
     }
     for (std::size_t k = 0; k < idx.size(); ++k) {
       const AxisRecord& a = rec.axes[idx[k]];
@@ -217,9 +208,9 @@ std::vector<std::string> csv_legend(const std::string& status_column) {
                               to_string(AxisState::kRunning), to_string(AxisState::kFault)));
   else
     out.push_back(fmt::format(
-        "*_sensor: sensor status, 0 {}, 1 {}, 2 {}, 3 {}", hal::to_string(hal::SampleStatus::ok),
-        hal::to_string(hal::SampleStatus::stale), hal::to_string(hal::SampleStatus::out_of_range),
-        hal::to_string(hal::SampleStatus::fault)));
+        "*_sensor: sensor status, 0 {}, 1 {}, 2 {}, 3 {}", hal::to_string(hal::SampleStatus::kOk),
+        hal::to_string(hal::SampleStatus::kStale), hal::to_string(hal::SampleStatus::kOutOfRange),
+        hal::to_string(hal::SampleStatus::kFault)));
   return out;
 }
 

@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 
 #include <cmath>
+#include <stdexcept>
 
 #include "nanoloop/daemon/json_number.hpp"
 
@@ -114,6 +115,21 @@ std::optional<std::size_t> first_fault(std::span<const std::uint8_t> states) {
   for (std::size_t k = 0; k < states.size(); ++k)
     if (states[k] == static_cast<std::uint8_t>(AxisState::kFault)) return k;
   return std::nullopt;
+}
+
+TripReport offline_trip(const LoopCore& core, std::size_t axis, std::size_t sample,
+                        AxisUnits units) {
+  TripReport tr;
+  tr.axis = core.axis_name(axis);
+  tr.detail = core.trip_detail(axis);
+  if (!tr.detail) throw std::logic_error("offline_trip: axis " + tr.axis + " has no trip record");
+  tr.cause = tr.detail->cause;
+  tr.cycle = tr.detail->cycle;
+  tr.t_s = tr.detail->t_s;
+  tr.into_move_s = tr.t_s;
+  tr.sample = sample;
+  tr.units = std::move(units);
+  return tr;
 }
 
 }  // namespace nanoloop::daemon

@@ -41,6 +41,13 @@ struct TripReport {
   AxisUnits units;
 };
 
+/// The trip an offline run (simulate, identify, learning) saw on `axis` of `core`, from the
+/// loop's own record (core.trip_detail(axis), which must be there: the axis is in FAULT). The run
+/// starts its move at loop time 0, so into_move_s is the trip's loop time; `sample` is the
+/// cycle's index in the run's record.
+[[nodiscard]] TripReport offline_trip(const LoopCore& core, std::size_t axis, std::size_t sample,
+                                      AxisUnits units);
+
 /// What the detail says, by cause: "following error 0.00512 rad over the limit 0.005 rad
 /// (reference 0.006 rad, measurement 0.00088 rad)".
 [[nodiscard]] std::string detail_text(const TripDetail& d, const AxisUnits& units);
