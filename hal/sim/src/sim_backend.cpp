@@ -49,16 +49,16 @@ struct ChannelSink {
   Sensor sensor_input(const std::string& name, const std::string& unit, const SensorSpec& s,
                       Range travel = {}) const {
     const Range r = s.si_range();
-    inputs.push_back({name, Direction::input, unit, s.scaling(), r});
+    inputs.push_back({name, Direction::kInput, unit, s.scaling(), r});
     reach.push_back({std::max(r.min, travel.min), std::min(r.max, travel.max)});
     return Sensor(s, dt_s, derive_seed(seed, name));
   }
   void monitor_input(const std::string& name, const std::string& unit, Range range) const {
-    inputs.push_back({name, Direction::input, unit, Scaling{}, range});
+    inputs.push_back({name, Direction::kInput, unit, Scaling{}, range});
     reach.push_back(range);
   }
   void actuator(const std::string& name, const std::string& unit, double limit) const {
-    outputs.push_back({name, Direction::output, unit, Scaling{}, Range{-limit, limit}});
+    outputs.push_back({name, Direction::kOutput, unit, Scaling{}, Range{-limit, limit}});
   }
 };
 
@@ -130,18 +130,30 @@ class PiezoDevice final : public Device {
   std::array<Sensor, 2> sensors_;
 };
 
-class LinkDevice final : public Device {
+// A plant with one actuator and one sensor: the rigid link (angle, torque) and the point mass
+// (position, force) differ only in their channels' names and units and in what the sensor reads.
+struct SisoChannels {
+  const char* sensor;
+  const char* sensor_unit;
+  const char* actuator;
+  const char* actuator_unit;
+};
+
+template <typename Plant, typename Spec, double (Plant::*kReading)() const noexcept>
+class SisoDevice final : public Device {
  public:
-  LinkDevice(const std::string& n, const RigidLinkSpec& spec, const ChannelSink& sink)
-      : plant_(spec, sink.dt_s), sensor_(sink.sensor_input(n + ".angle", "rad", spec.sensor)) {
-    sink.actuator(n + ".torque", "N m", spec.torque_limit_n_m);
+  SisoDevice(const std::string& n, const Spec& spec, double actuator_limit, const SisoChannels& c,
+             const ChannelSink& sink)
+      : plant_(spec, sink.dt_s),
+        sensor_(sink.sensor_input(n + c.sensor, c.sensor_unit, spec.sensor)) {
+    sink.actuator(n + c.actuator, c.actuator_unit, actuator_limit);
   }
   void reset() noexcept override {
     plant_.reset();
     sensor_.reset();
   }
   void measure(std::span<RawReading> raw) noexcept override {
-    raw[0] = sensor_.measure(plant_.angle());
+    raw[0] = sensor_.measure((plant_.*kReading)());
   }
   void advance(std::span<const double> raw) noexcept override { plant_.step(raw[0]); }
   std::optional<controllers::TransferFunction> model(std::size_t out,
@@ -151,34 +163,12 @@ class LinkDevice final : public Device {
   }
 
  private:
-  RigidLink plant_;
+  Plant plant_;
   Sensor sensor_;
 };
 
-class MassDevice final : public Device {
- public:
-  MassDevice(const std::string& n, const PointMassSpec& spec, const ChannelSink& sink)
-      : plant_(spec, sink.dt_s), sensor_(sink.sensor_input(n + ".position", "m", spec.sensor)) {
-    sink.actuator(n + ".force", "N", spec.force_limit_n);
-  }
-  void reset() noexcept override {
-    plant_.reset();
-    sensor_.reset();
-  }
-  void measure(std::span<RawReading> raw) noexcept override {
-    raw[0] = sensor_.measure(plant_.position());
-  }
-  void advance(std::span<const double> raw) noexcept override { plant_.step(raw[0]); }
-  std::optional<controllers::TransferFunction> model(std::size_t out,
-                                                     std::size_t in) const override {
-    if (out == 0 && in == 0) return plant_.continuous_model();
-    return std::nullopt;
-  }
-
- private:
-  PointMass plant_;
-  Sensor sensor_;
-};
+using LinkDevice = SisoDevice<RigidLink, RigidLinkSpec, &RigidLink::angle>;
+using MassDevice = SisoDevice<PointMass, PointMassSpec, &PointMass::position>;
 
 std::unique_ptr<Device> make_device(const SimPlantSpec& p, const std::string& where,
                                     const ChannelSink& sink) {
@@ -191,9 +181,12 @@ std::unique_ptr<Device> make_device(const SimPlantSpec& p, const std::string& wh
         if constexpr (std::is_same_v<T, PiezoStageSpec>)
           return std::make_unique<PiezoDevice>(p.name, spec, sink);
         if constexpr (std::is_same_v<T, RigidLinkSpec>)
-          return std::make_unique<LinkDevice>(p.name, spec, sink);
+          return std::make_unique<LinkDevice>(p.name, spec, spec.torque_limit_n_m,
+                                              SisoChannels{".angle", "rad", ".torque", "N m"},
+                                              sink);
         if constexpr (std::is_same_v<T, PointMassSpec>)
-          return std::make_unique<MassDevice>(p.name, spec, sink);
+          return std::make_unique<MassDevice>(p.name, spec, spec.force_limit_n,
+                                              SisoChannels{".position", "m", ".force", "N"}, sink);
       },
       p.model);
 }
@@ -256,7 +249,7 @@ void SimBackend::measure() noexcept {
   for (std::size_t i = 0; i < inputs_.size(); ++i) {
     const ChannelInfo& ch = inputs_[i];
     const double si = ch.scaling.to_si(raw_in_[i].raw);
-    samples_[i] = {si, raw_in_[i].at_rail ? SampleStatus::out_of_range : classify(ch, si)};
+    samples_[i] = {si, raw_in_[i].at_rail ? SampleStatus::kOutOfRange : classify(ch, si)};
   }
   faults_->apply_inputs(k_, samples_);
 }
@@ -274,11 +267,11 @@ std::optional<controllers::TransferFunction> SimBackend::linear_model(std::size_
 CycleStatus SimBackend::read_inputs(std::span<Sample> samples) noexcept {
   CycleStatus st;
   if (!open_) {
-    st.error = BackendError::not_open;
+    st.error = BackendError::kNotOpen;
     return st;
   }
   if (samples.size() != samples_.size()) {
-    st.error = BackendError::size_mismatch;
+    st.error = BackendError::kSizeMismatch;
     return st;
   }
   for (std::size_t i = 0; i < samples_.size(); ++i) samples[i] = samples_[i];
@@ -290,11 +283,11 @@ CycleStatus SimBackend::read_inputs(std::span<Sample> samples) noexcept {
 CycleStatus SimBackend::write_outputs(std::span<const double> values) noexcept {
   CycleStatus st;
   if (!open_) {
-    st.error = BackendError::not_open;
+    st.error = BackendError::kNotOpen;
     return st;
   }
   if (values.size() != outputs_.size()) {
-    st.error = BackendError::size_mismatch;
+    st.error = BackendError::kSizeMismatch;
     return st;
   }
   for (std::size_t i = 0; i < outputs_.size(); ++i) {
@@ -459,7 +452,7 @@ SimConfig sim_config_from_options(const Options& options) {
         "kind", "", {"dropout", "stuck", "nan", "noise-burst", "saturation", "slow-cycle"}));
     s.kind = *k;  // every choice is a kind
     s.channel =
-        s.kind == FaultKind::slow_cycle ? f.string("channel", "") : f.required_string("channel");
+        s.kind == FaultKind::kSlowCycle ? f.string("channel", "") : f.required_string("channel");
     s.t_start_s = f.non_negative("t-start-s", 0.0);
     s.t_end_s = f.has("t-end-s") ? f.number("t-end-s", 0.0) : s.t_end_s;
     s.parameter = f.number("parameter", 0.0);
