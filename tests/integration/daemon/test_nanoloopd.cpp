@@ -32,6 +32,7 @@
 #include "nanoloop/daemon/config.hpp"
 #include "nanoloop/hal/fsm.hpp"
 #include "support/loop_prediction.hpp"
+#include "support/run_command.hpp"
 #include "support/version_check.hpp"
 
 namespace {
@@ -47,20 +48,10 @@ struct LoopbackDds : ::testing::Environment {
 const auto* const kLoopback = ::testing::AddGlobalTestEnvironment(new LoopbackDds);
 const std::string kConfig = std::string(NANOLOOP_CONFIG_DIR) + "/fsm-pid-alpha.yaml";
 
-struct Result {
-  int code = -1;
-  std::string out;
-};
+using Result = nanoloop::test::CommandResult;
 
 Result run(const std::string& cmd) {
-  Result r;
-  FILE* p = popen((cmd + " 2>&1").c_str(), "r");
-  std::array<char, 4096> buf{};
-  std::size_t n = 0;
-  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), n);
-  const int st = pclose(p);
-  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
+  return nanoloop::test::run_command(cmd, nanoloop::test::Stderr::kMerged);
 }
 
 nlohmann::json read_json(const std::string& path) {

@@ -2,7 +2,7 @@
 # the project's tool in a temporary directory; attackers as raw DDS participants (child
 # processes). Domains 191-194. The daemon runs its RT loop: alone.
 nanoloop_add_test(integration_test_security SOURCES test_security.cpp
-  LIBS nanoloop::dds_api nanoloop::security nlohmann_json::nlohmann_json SERIAL)
+  LIBS nanoloop::dds_api nanoloop::security nlohmann_json::nlohmann_json nanoloop_test_support SERIAL)
 target_compile_definitions(integration_test_security PRIVATE
   NANOLOOPD_BIN="$<TARGET_FILE:nanoloopd>"
   NANOLOOP_BIN="$<TARGET_FILE:nanoloop>"

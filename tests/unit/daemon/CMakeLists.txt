@@ -1,5 +1,5 @@
 nanoloop_add_test(daemon_test_svg_plot SOURCES test_svg_plot.cpp LIBS nanoloop::tools)
-nanoloop_add_test(daemon_test_design_cli SOURCES test_design_cli.cpp LIBS nlohmann_json::nlohmann_json)
+nanoloop_add_test(daemon_test_design_cli SOURCES test_design_cli.cpp LIBS nlohmann_json::nlohmann_json nanoloop_test_support)
 target_compile_definitions(daemon_test_design_cli PRIVATE NANOLOOP_BIN="$<TARGET_FILE:nanoloop>")
 add_dependencies(daemon_test_design_cli nanoloop)
 nanoloop_add_test(daemon_test_trajectory SOURCES test_trajectory.cpp
@@ -43,7 +43,7 @@ add_dependencies(daemon_test_axis_lookup nanoloop)
 # limits and trips, no allocation on the RT path.
 nanoloop_add_test(daemon_test_feedforward SOURCES test_feedforward.cpp LIBS nanoloop::core nanoloop::alloc_counter)
 # simulate --learn on the simulated piezo stage: the law's fixed point, hysteresis, PVPF/PPF, tables.
-nanoloop_add_test(daemon_test_feedforward_learning SOURCES test_feedforward_learning.cpp LIBS nanoloop::tools)
+nanoloop_add_test(daemon_test_feedforward_learning SOURCES test_feedforward_learning.cpp LIBS nanoloop::tools nanoloop_test_support)
 target_compile_definitions(daemon_test_feedforward_learning PRIVATE NANOLOOP_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config"
   NANOLOOP_BIN="$<TARGET_FILE:nanoloop>")
 add_dependencies(daemon_test_feedforward_learning nanoloop)

@@ -14,33 +14,16 @@
 #include <string>
 
 #include "support/ident_fsm.hpp"
+#include "support/run_command.hpp"
 
 namespace {
 
 using Complex = std::complex<double>;
 
-struct CliRun {
-  int code = -1;
-  std::string out, err;
-};
+using CliRun = nanoloop::test::CommandResult;
 
 CliRun run(const std::string& args) {
-  // One file per test process: ctest runs the tests of this binary in parallel.
-  const std::string errfile =
-      ::testing::TempDir() + "nanoloop_autotune_stderr_" + std::to_string(getpid()) + "_" +
-      ::testing::UnitTest::GetInstance()->current_test_info()->name() + ".txt";
-  const std::string cmd = std::string(NANOLOOP_BIN) + " " + args + " 2>" + errfile;
-  CliRun r;
-  FILE* p = popen(cmd.c_str(), "r");
-  if (p == nullptr) return r;
-  std::array<char, 4096> buf{};
-  std::size_t n = 0;
-  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), n);
-  const int status = pclose(p);
-  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  std::ifstream e(errfile);
-  r.err.assign(std::istreambuf_iterator<char>(e), std::istreambuf_iterator<char>());
-  return r;
+  return nanoloop::test::run_command(std::string(NANOLOOP_BIN) + " " + args);
 }
 
 // The simulated mirror: paper 000 eq (1) K = 12.45, w0 = 130.1 rad/s, zeta = 0.06, dead time

@@ -11,24 +11,15 @@
 #include <string>
 #include <vector>
 
+#include "support/run_command.hpp"
+
 namespace {
 
-struct CliRun {
-  int code = -1;
-  std::string out;  // stdout and stderr together
-};
+using CliRun = nanoloop::test::CommandResult;
 
 CliRun run(const std::string& args) {
-  const std::string cmd = std::string(NANOLOOP_BIN) + " " + args + " 2>&1";
-  CliRun r;
-  FILE* p = popen(cmd.c_str(), "r");
-  if (p == nullptr) return r;
-  std::array<char, 4096> buf{};
-  std::size_t n = 0;
-  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), n);
-  const int status = pclose(p);
-  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return r;
+  return nanoloop::test::run_command(std::string(NANOLOOP_BIN) + " " + args,
+                                     nanoloop::test::Stderr::kMerged);
 }
 
 nlohmann::json run_json(const std::string& args) {
@@ -133,17 +124,11 @@ TEST(DesignCli, UnstableJsonIsPrintedWholeThenExitsThree) {
   const std::string cmd =
       std::string(NANOLOOP_BIN) +
       " design pid-alpha --plant-gain 12.45 --plant-w0 130.1 --plant-zeta 0.06 --delay 1e-4"
-      " --alpha 3 --fc-hz 3000 --rate-hz 20000 --json 2>/dev/null";
-  FILE* p = popen(cmd.c_str(), "r");
-  ASSERT_NE(p, nullptr);
-  std::string out;
-  std::array<char, 4096> buf{};
-  std::size_t n = 0;
-  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) out.append(buf.data(), n);
-  const int status = pclose(p);
-  ASSERT_TRUE(WIFEXITED(status));
-  EXPECT_EQ(WEXITSTATUS(status), 3);
-  const nlohmann::json j = nlohmann::json::parse(out);
+      " --alpha 3 --fc-hz 3000 --rate-hz 20000 --json";
+  const nanoloop::test::CommandResult r = nanoloop::test::run_command(cmd);
+  ASSERT_NE(r.code, -1);
+  EXPECT_EQ(r.code, 3);
+  const nlohmann::json j = nlohmann::json::parse(r.out);
   EXPECT_FALSE(j["closed_loop"]["stable"].get<bool>());
   bool rhp = false;
   for (const auto& pole : j["closed_loop"]["poles"]) rhp = rhp || pole[0].get<double>() > 0;

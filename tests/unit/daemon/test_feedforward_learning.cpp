@@ -19,6 +19,7 @@
 #include "nanoloop/controllers/sampled_loop.hpp"
 #include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/feedforward_learning.hpp"
+#include "support/run_command.hpp"
 
 namespace nanoloop::daemon {
 namespace {
@@ -301,15 +302,11 @@ TEST(LearningFeedforward, TheCommandLinePrintsTheIterationsAsJson) {
       ::testing::TempDir() + "ff_cli_" + std::to_string(getpid()) + ".json";
   const std::string cmd = std::string(NANOLOOP_BIN) + " simulate --config " +
                           config_path("piezo-pi2d.yaml") + " --trajectory " + kTriangle +
-                          " --learn 3 --cutoff-hz 1000 --json --save " + out_file + " 2>/dev/null";
-  FILE* p = popen(cmd.c_str(), "r");
-  std::string out;
-  std::array<char, 4096> buf{};
-  std::size_t n = 0;
-  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) out.append(buf.data(), n);
-  const int st = pclose(p);
-  ASSERT_TRUE(WIFEXITED(st));
-  EXPECT_EQ(WEXITSTATUS(st), 0) << out;
+                          " --learn 3 --cutoff-hz 1000 --json --save " + out_file;
+  const nanoloop::test::CommandResult r = nanoloop::test::run_command(cmd);
+  const std::string& out = r.out;
+  ASSERT_NE(r.code, -1);
+  EXPECT_EQ(r.code, 0) << out;
   const nlohmann::json j = nlohmann::json::parse(out);
   ASSERT_EQ(j["iterations"].size(), 4U);
   EXPECT_LT(j["iterations"][3]["rms_error"].get<double>(),

@@ -16,6 +16,7 @@
 #include "nanoloop/daemon/simulate_command.hpp"
 #include "nanoloop/daemon/tracking_metrics.hpp"
 #include "support/loop_prediction.hpp"
+#include "support/run_command.hpp"
 
 namespace nanoloop::daemon {
 namespace {
@@ -316,25 +317,10 @@ TEST(SimulateTrips, TheErrorColumnIsReferenceMinusMeasurementAlsoAfterATrip) {
       s.config.axes[0].following_error_max);  // the reference stayed, the mirror did not follow
 }
 
-struct CliRun {
-  int code = -1;
-  std::string out, err;
-};
+using CliRun = nanoloop::test::CommandResult;
 
 CliRun run_cli(const std::string& args) {
-  // One file per test process: ctest runs the tests of this binary in parallel.
-  const std::string err = ::testing::TempDir() + "nanoloop_simulate_stderr_" +
-                          std::to_string(getpid()) + "_" +
-                          ::testing::UnitTest::GetInstance()->current_test_info()->name() + ".txt";
-  CliRun r;
-  FILE* p = popen((std::string(NANOLOOP_BIN) + " " + args + " 2>" + err).c_str(), "r");
-  std::array<char, 4096> buf{};
-  std::size_t n = 0;
-  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), n);
-  const int st = pclose(p);
-  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  r.err = read_file(err);
-  return r;
+  return nanoloop::test::run_command(std::string(NANOLOOP_BIN) + " " + args);
 }
 
 TEST(SimulateTrips, TheCommandLineExitsFourAndNamesTheTrip) {
