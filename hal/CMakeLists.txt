@@ -7,7 +7,7 @@ add_library(nanoloop_hal STATIC
   src/registry.cpp
 )
 target_include_directories(nanoloop_hal PUBLIC include)
-target_link_libraries(nanoloop_hal PUBLIC nanoloop::controllers PRIVATE nanoloop_warnings)
+target_link_libraries(nanoloop_hal PUBLIC nanoloop::controllers PRIVATE fmt::fmt nanoloop_warnings)
 add_library(nanoloop::hal ALIAS nanoloop_hal)
 
 # The simulated backend and its plants (hal/sim/): sim/README.md.

@@ -12,5 +12,5 @@ add_library(nanoloop_hal_sim STATIC
   src/builtin_backends.cpp
 )
 target_include_directories(nanoloop_hal_sim PUBLIC include)
-target_link_libraries(nanoloop_hal_sim PUBLIC nanoloop::hal PRIVATE nanoloop_warnings)
+target_link_libraries(nanoloop_hal_sim PUBLIC nanoloop::hal PRIVATE fmt::fmt nanoloop_warnings)
 add_library(nanoloop::hal_sim ALIAS nanoloop_hal_sim)

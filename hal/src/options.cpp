@@ -1,5 +1,7 @@
 #include "nanoloop/hal/options.hpp"
 
+#include <fmt/format.h>
+
 #include <charconv>
 #include <cmath>
 #include <sstream>
@@ -164,8 +166,7 @@ std::string OptionReader::choice(const std::string& key, const std::string& fall
   for (const std::string& a : allowed) {
     if (a == v) return v;
   }
-  std::string list;
-  for (const std::string& a : allowed) list += (list.empty() ? "" : ", ") + a;
+  const std::string list = fmt::format("{}", fmt::join(allowed, ", "));
   for (const std::string& a : allowed) {
     if (v.find('_') != std::string::npos && a == kebab_value(v))
       throw OptionError(full_key(key), quote(v) + " is not allowed (it was renamed " + quote(a) +
@@ -211,8 +212,7 @@ void OptionReader::finish(const std::map<std::string, std::string>& renamed) con
     if (leaf.find('_') != std::string::npos && here.count(kebab(leaf)) != 0)
       throw OptionError(k, quote(leaf) + " is not allowed (it was renamed " + quote(kebab(leaf)) +
                                ": keys are kebab-case like the rest of the configuration)");
-    std::string list;
-    for (const std::string& h : here) list += (list.empty() ? "" : ", ") + h;
+    const std::string list = fmt::format("{}", fmt::join(here, ", "));
     throw OptionError(k, "unknown option " + quote(leaf) +
                              (list.empty() ? std::string(" (no options are read here)")
                                            : " (allowed here: " + list + ")"));

@@ -1,6 +1,9 @@
 #include "nanoloop/hal/registry.hpp"
 
+#include <fmt/format.h>
+
 #include <cmath>
+#include <ranges>
 #include <stdexcept>
 
 namespace nanoloop::hal {
@@ -35,8 +38,8 @@ std::unique_ptr<Backend> BackendRegistry::create(std::string_view name, const Op
   for (const Entry& e : entries_) {
     if (e.name == name) return e.factory(options, context);
   }
-  std::string known;
-  for (const Entry& e : entries_) known += (known.empty() ? "" : ", ") + e.name;
+  const std::string known =
+      fmt::format("{}", fmt::join(entries_ | std::views::transform(&Entry::name), ", "));
   throw std::invalid_argument("unknown backend \"" + std::string(name) + "\" (known: " + known +
                               ")");
 }

@@ -9,6 +9,7 @@
 #include <cmath>
 #include <map>
 #include <optional>
+#include <ranges>
 #include <stdexcept>
 #include <string_view>
 
@@ -104,15 +105,11 @@ const std::vector<KindDoc>& kinds() {
 }
 
 std::string kind_list() {
-  std::string s;
-  for (const KindDoc& k : kinds()) s += (s.empty() ? "" : ", ") + std::string(k.name);
-  return s;
+  return fmt::format("{}", fmt::join(kinds() | std::views::transform(&KindDoc::name), ", "));
 }
 
 std::string key_list(const KindDoc& k) {
-  std::string s;
-  for (const KeyDoc& d : k.keys) s += (s.empty() ? "" : ", ") + std::string(d.key);
-  return s;
+  return fmt::format("{}", fmt::join(k.keys | std::views::transform(&KeyDoc::key), ", "));
 }
 
 class Fields {

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <ranges>
 #include <stdexcept>
 
 namespace nanoloop::daemon {
@@ -44,9 +45,9 @@ std::string_view to_string(FaultCause c) noexcept {
 
 namespace {
 std::string channel_list(std::span<const hal::ChannelInfo> channels) {
-  std::string s;
-  for (const hal::ChannelInfo& c : channels) s += (s.empty() ? "" : ", ") + c.name;
-  return s.empty() ? "none" : s;
+  if (channels.empty()) return "none";
+  return fmt::format("{}",
+                     fmt::join(channels | std::views::transform(&hal::ChannelInfo::name), ", "));
 }
 }  // namespace
 
@@ -96,13 +97,13 @@ LoopCore::LoopCore(const LoopSetup& setup, hal::Backend& backend, const Options&
 }
 
 std::size_t LoopCore::axis_index(const std::string& name) const {
-  std::string names;
-  for (std::size_t i = 0; i < axes_.size(); ++i) {
+  for (std::size_t i = 0; i < axes_.size(); ++i)
     if (axes_[i].name == name) return i;
-    names += (names.empty() ? "" : ", ") + axes_[i].name;
-  }
-  throw std::invalid_argument(
-      fmt::format("no axis '{}' in the configuration (axes: {})", name, names));
+  throw std::invalid_argument(fmt::format(
+      "no axis '{}' in the configuration (axes: {})", name,
+      fmt::join(
+          axes_ | std::views::transform([](const auto& a) -> const std::string& { return a.name; }),
+          ", ")));
 }
 
 double LoopCore::measurement(std::size_t i) const noexcept {
@@ -243,7 +244,7 @@ void LoopCore::trip(Axis& a, FaultCause cause, double value, double limit) noexc
 }
 
 double LoopCore::run_axis(Axis& a, const hal::Sample& s, AxisRecord& r) noexcept {
-  const bool sensor_ok = s.status == hal::SampleStatus::ok;
+  const bool sensor_ok = s.status == hal::SampleStatus::kOk;
   const bool plausible = a.monitor.model().enabled();
   if (plausible) {
     if (sensor_ok)
@@ -379,7 +380,7 @@ void LoopCore::step(std::int64_t due_ns) noexcept {
         a.pipeline.reset_controller();
         if (f >= 1.0) a.state = AxisState::kDisabled;
       }
-      const double used = s.status == hal::SampleStatus::ok ? s.value : a.last_good_measurement;
+      const double used = s.status == hal::SampleStatus::kOk ? s.value : a.last_good_measurement;
       r.sample = AxisSample{
           a.pipeline.reference(), s.value, a.pipeline.reference() - used, u, false, false, 0.0};
     }

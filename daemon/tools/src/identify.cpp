@@ -348,8 +348,7 @@ std::vector<std::string> identify_text(const IdentifyResult& r) {
   out.push_back(fmt::format("axis {}: excitation at the {} for {:.6g} s at {} Hz", r.axis,
                             to_string(r.point), r.seconds, r.rate_hz));
   out.push_back("  " + r.description);
-  std::string rej;
-  for (int p : r.periods_rejected) rej += (rej.empty() ? "" : ", ") + std::to_string(p);
+  const std::string rej = fmt::format("{}", fmt::join(r.periods_rejected, ", "));
   out.push_back(
       fmt::format("  {} {} used of {} ({} transient, {} rejected for invalid samples{}{})",
                   r.periods_used, r.period_name, r.periods_total, r.periods_transient,

@@ -1,6 +1,9 @@
 #include "nanoloop/hal/faults.hpp"
 
+#include <fmt/format.h>
+
 #include <cmath>
+#include <ranges>
 
 #include "nanoloop/hal/options.hpp"
 #include "nanoloop/hal/sensor.hpp"
@@ -9,25 +12,26 @@ namespace nanoloop::hal {
 
 std::string_view to_string(FaultKind k) noexcept {
   switch (k) {
-    case FaultKind::dropout:
+    case FaultKind::kDropout:
       return "dropout";
-    case FaultKind::stuck:
+    case FaultKind::kStuck:
       return "stuck";
-    case FaultKind::nan:
+    case FaultKind::kNan:
       return "nan";
-    case FaultKind::noise_burst:
+    case FaultKind::kNoiseBurst:
       return "noise-burst";
-    case FaultKind::saturation:
+    case FaultKind::kSaturation:
       return "saturation";
-    case FaultKind::slow_cycle:
+    case FaultKind::kSlowCycle:
       return "slow-cycle";
   }
   return "?";
 }
 
 std::optional<FaultKind> fault_kind_from_string(std::string_view s) noexcept {
-  for (const FaultKind k : {FaultKind::dropout, FaultKind::stuck, FaultKind::nan,
-                            FaultKind::noise_burst, FaultKind::saturation, FaultKind::slow_cycle}) {
+  for (const FaultKind k :
+       {FaultKind::kDropout, FaultKind::kStuck, FaultKind::kNan, FaultKind::kNoiseBurst,
+        FaultKind::kSaturation, FaultKind::kSlowCycle}) {
     if (to_string(k) == s) return k;
   }
   return std::nullopt;
@@ -49,10 +53,10 @@ std::uint64_t first_cycle_at_or_after(double t_s, double dt_s) {
 
 std::string channel_list(std::span<const ChannelInfo> inputs,
                          std::span<const ChannelInfo> outputs) {
-  std::string s;
-  for (const ChannelInfo& c : inputs) s += (s.empty() ? "" : ", ") + c.name;
-  for (const ChannelInfo& c : outputs) s += (s.empty() ? "" : ", ") + c.name;
-  return s;
+  const auto name = std::views::transform(&ChannelInfo::name);
+  if (inputs.empty() || outputs.empty())
+    return fmt::format("{}{}", fmt::join(inputs | name, ", "), fmt::join(outputs | name, ", "));
+  return fmt::format("{}, {}", fmt::join(inputs | name, ", "), fmt::join(outputs | name, ", "));
 }
 
 }  // namespace
@@ -71,8 +75,8 @@ FaultInjector::FaultInjector(const std::vector<FaultSpec>& schedule,
     if (!(f.t_end_s > f.t_start_s))
       throw OptionError(key + ".t-end-s", "must be later than t-start-s");
     if (!std::isfinite(f.parameter)) throw OptionError(key + ".parameter", "must be finite");
-    const bool needs_positive = f.kind == FaultKind::noise_burst ||
-                                f.kind == FaultKind::saturation || f.kind == FaultKind::slow_cycle;
+    const bool needs_positive = f.kind == FaultKind::kNoiseBurst ||
+                                f.kind == FaultKind::kSaturation || f.kind == FaultKind::kSlowCycle;
     if (needs_positive && !(f.parameter >= 0.0))
       throw OptionError(key + ".parameter",
                         std::string("must be >= 0 for ") + std::string(to_string(f.kind)));
@@ -85,11 +89,11 @@ FaultInjector::FaultInjector(const std::vector<FaultSpec>& schedule,
              derive_seed(seed, key),
              std::mt19937_64{},
              {}};
-    if (f.kind != FaultKind::slow_cycle) {
+    if (f.kind != FaultKind::kSlowCycle) {
       if (const auto in = find_channel(inputs, f.channel)) {
         a.channel = *in;
       } else if (const auto out = find_channel(outputs, f.channel)) {
-        if (f.kind == FaultKind::nan)
+        if (f.kind == FaultKind::kNan)
           throw OptionError(key + ".kind", "nan faults apply to input channels only (\"" +
                                                f.channel + "\" is an output)");
         a.channel = *out;
@@ -116,37 +120,37 @@ void FaultInjector::reset() noexcept {
 void FaultInjector::apply_inputs(std::uint64_t k, std::span<Sample> samples) noexcept {
   for (std::uint8_t& d : in_dropout_) d = 0;
   for (Active& a : faults_) {
-    if (a.on_output || a.kind == FaultKind::slow_cycle || !a.active(k)) continue;
+    if (a.on_output || a.kind == FaultKind::kSlowCycle || !a.active(k)) continue;
     Sample& s = samples[a.channel];
     switch (a.kind) {
-      case FaultKind::dropout:
+      case FaultKind::kDropout:
         in_dropout_[a.channel] = 1;
         break;
-      case FaultKind::stuck:
+      case FaultKind::kStuck:
         s.value = a.parameter;
         s.status = classify(input_ranges_[a.channel], s.value);
         break;
-      case FaultKind::nan:
+      case FaultKind::kNan:
         s.value = std::numeric_limits<double>::quiet_NaN();
-        s.status = SampleStatus::fault;
+        s.status = SampleStatus::kFault;
         break;
-      case FaultKind::noise_burst:
+      case FaultKind::kNoiseBurst:
         s.value += a.parameter * a.normal(a.rng);
-        if (s.status == SampleStatus::ok) s.status = classify(input_ranges_[a.channel], s.value);
+        if (s.status == SampleStatus::kOk) s.status = classify(input_ranges_[a.channel], s.value);
         break;
-      case FaultKind::saturation:
+      case FaultKind::kSaturation:
         if (s.value > a.parameter || s.value < -a.parameter) {
           s.value = s.value > 0.0 ? a.parameter : -a.parameter;
-          s.status = SampleStatus::out_of_range;
+          s.status = SampleStatus::kOutOfRange;
         }
         break;
-      case FaultKind::slow_cycle:
+      case FaultKind::kSlowCycle:
         break;
     }
   }
   for (std::size_t i = 0; i < samples.size(); ++i) {
     if (in_dropout_[i] != 0) {
-      samples[i] = {delivered_[i], SampleStatus::stale};
+      samples[i] = {delivered_[i], SampleStatus::kStale};
     } else {
       delivered_[i] = samples[i].value;
     }
@@ -159,20 +163,20 @@ void FaultInjector::apply_outputs(std::uint64_t k, std::span<double> values,
     if (!a.on_output || !a.active(k)) continue;
     double& v = values[a.channel];
     switch (a.kind) {
-      case FaultKind::dropout:
+      case FaultKind::kDropout:
         v = previous[a.channel];
         break;
-      case FaultKind::stuck:
+      case FaultKind::kStuck:
         v = a.parameter;
         break;
-      case FaultKind::noise_burst:
+      case FaultKind::kNoiseBurst:
         v += a.parameter * a.normal(a.rng);
         break;
-      case FaultKind::saturation:
+      case FaultKind::kSaturation:
         v = v > a.parameter ? a.parameter : (v < -a.parameter ? -a.parameter : v);
         break;
-      case FaultKind::nan:
-      case FaultKind::slow_cycle:
+      case FaultKind::kNan:
+      case FaultKind::kSlowCycle:
         break;
     }
   }
@@ -181,7 +185,7 @@ void FaultInjector::apply_outputs(std::uint64_t k, std::span<double> values,
 double FaultInjector::extra_latency_s(std::uint64_t k) const noexcept {
   double t = 0.0;
   for (const Active& a : faults_) {
-    if (a.kind == FaultKind::slow_cycle && a.active(k)) t += a.parameter;
+    if (a.kind == FaultKind::kSlowCycle && a.active(k)) t += a.parameter;
   }
   return t;
 }

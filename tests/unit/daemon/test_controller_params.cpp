@@ -1,6 +1,7 @@
 // The parameter table (controller_params.hpp) is the one source of every controller key: the
 // config reader, tune's key list and the design command's flags are made from it, with one
 // grammar for flags (true or false).
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 
 #include <CLI/CLI.hpp>
@@ -45,8 +46,7 @@ TEST(ControllerParams, TheConfigFileTakesExactlyTheTableKeys) {
     std::set<std::string> keys{"method"};
     for (const ControllerParam& p : common_params()) keys.emplace(p.key);
     for (const ControllerParam& p : m.params) keys.emplace(p.key);
-    allowed.clear();
-    for (const std::string& k : keys) allowed += (allowed.empty() ? "" : ", ") + k;
+    allowed = fmt::format("{}", fmt::join(keys, ", "));
     const std::string yaml =
         "method: " + std::string(m.name) + "\n" + required_yaml(m.name) + "kp: 1\n";
     try {
