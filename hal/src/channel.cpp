@@ -6,9 +6,9 @@ namespace nanoloop::hal {
 
 std::string_view to_string(Direction d) noexcept {
   switch (d) {
-    case Direction::input:
+    case Direction::kInput:
       return "input";
-    case Direction::output:
+    case Direction::kOutput:
       return "output";
   }
   return "?";
@@ -16,13 +16,13 @@ std::string_view to_string(Direction d) noexcept {
 
 std::string_view to_string(SampleStatus s) noexcept {
   switch (s) {
-    case SampleStatus::ok:
+    case SampleStatus::kOk:
       return "ok";
-    case SampleStatus::stale:
+    case SampleStatus::kStale:
       return "stale";
-    case SampleStatus::out_of_range:
+    case SampleStatus::kOutOfRange:
       return "out_of_range";
-    case SampleStatus::fault:
+    case SampleStatus::kFault:
       return "fault";
   }
   return "?";
@@ -30,13 +30,13 @@ std::string_view to_string(SampleStatus s) noexcept {
 
 std::string_view to_string(BackendError e) noexcept {
   switch (e) {
-    case BackendError::none:
+    case BackendError::kNone:
       return "none";
-    case BackendError::not_open:
+    case BackendError::kNotOpen:
       return "not_open";
-    case BackendError::size_mismatch:
+    case BackendError::kSizeMismatch:
       return "size_mismatch";
-    case BackendError::io_error:
+    case BackendError::kIoError:
       return "io_error";
   }
   return "?";

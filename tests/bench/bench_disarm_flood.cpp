@@ -31,7 +31,7 @@ int main(int argc, char** argv) {
   setenv("CYCLONEDDS_URI", "file://" NANOLOOP_CONFIG_DIR "/cyclonedds-loopback.xml", 1);
   nl::Config config = nl::load_config(NANOLOOP_CONFIG_DIR "/fsm-pid-alpha.yaml");
   config.realtime.best_effort = true;
-  config.realtime.wait = nl::rt::WaitMode::sleep;
+  config.realtime.wait = nl::rt::WaitMode::kSleep;
   config.realtime.cpu = -1;
   auto backend = nanoloop::hal::BackendRegistry::with_builtin_backends().create(
       config.backend_type, config.backend_options, {config.period_s()});

@@ -40,7 +40,7 @@ struct Options {
   int priority = 80;
   std::string mode = "both";
   double spin_us = 15.0;
-  rt::OverrunPolicy policy = rt::OverrunPolicy::skip;
+  rt::OverrunPolicy policy = rt::OverrunPolicy::kSkip;
 };
 
 [[noreturn]] void usage(const char* why) {
@@ -73,9 +73,9 @@ Options parse(int argc, char** argv) {
     } else if (a == "--policy") {
       const std::string p = v;
       if (p == "skip") {
-        o.policy = rt::OverrunPolicy::skip;
+        o.policy = rt::OverrunPolicy::kSkip;
       } else if (p == "catch_up") {
-        o.policy = rt::OverrunPolicy::catch_up;
+        o.policy = rt::OverrunPolicy::kCatchUp;
       } else {
         usage("policy must be skip or catch_up");
       }
@@ -196,18 +196,18 @@ int main(int argc, char** argv) {
       "loop: %lld Hz (period %lld ns), SCHED_FIFO %d on CPU %d, policy %s, %.1f s per "
       "mode\n",
       static_cast<long long>(o.rate_hz), static_cast<long long>(1'000'000'000 / o.rate_hz),
-      o.priority, o.cpu, o.policy == rt::OverrunPolicy::skip ? "skip" : "catch_up", o.seconds);
+      o.priority, o.cpu, o.policy == rt::OverrunPolicy::kSkip ? "skip" : "catch_up", o.seconds);
   const rt::DmaLatencyGuard dma = rt::DmaLatencyGuard::hold(0);
   std::printf("%s\n", dma.result().describe().c_str());
 
   if (o.mode == "sleep" || o.mode == "both") {
-    const RunResult r = run(o, rt::WaitMode::sleep);
+    const RunResult r = run(o, rt::WaitMode::kSleep);
     print(o, "sleep", r);
   }
   if (o.mode == "hybrid" || o.mode == "both") {
     char name[64];
     std::snprintf(name, sizeof(name), "hybrid (spin %.1f us)", o.spin_us);
-    const RunResult r = run(o, rt::WaitMode::hybrid);
+    const RunResult r = run(o, rt::WaitMode::kHybrid);
     print(o, name, r);
   }
   return 0;

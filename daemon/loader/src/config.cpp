@@ -353,21 +353,21 @@ Config read(const YamlNode& root) {
     if (auto p = rt->optional("cpu")) r.cpu = static_cast<int>(p->integer(-1, 1023));
     if (auto p = rt->optional("wait"))
       r.wait =
-          p->choice({"sleep", "hybrid"}) == "sleep" ? rt::WaitMode::sleep : rt::WaitMode::hybrid;
+          p->choice({"sleep", "hybrid"}) == "sleep" ? rt::WaitMode::kSleep : rt::WaitMode::kHybrid;
     if (auto p = rt->optional("spin-us")) r.spin_us = p->in_range(0.0, 1e6 / cfg.rate_hz);
     if (auto p = rt->optional("without-privilege"))
       r.best_effort = p->choice({"refuse", "best-effort"}) == "best-effort";
     if (auto p = rt->optional("overrun-policy"))
-      r.overrun_policy = p->choice({"catch-up", "skip"}) == "skip" ? rt::OverrunPolicy::skip
-                                                                   : rt::OverrunPolicy::catch_up;
+      r.overrun_policy = p->choice({"catch-up", "skip"}) == "skip" ? rt::OverrunPolicy::kSkip
+                                                                   : rt::OverrunPolicy::kCatchUp;
     if (auto p = rt->optional("max-consecutive-overruns"))
       r.max_consecutive_overruns = static_cast<int>(p->integer(1, 1000000));
     rt->finish();
   }
   // The default spin fits any rate (at most one period); a hybrid wait without spin is a sleep.
   cfg.realtime.spin_us = std::min(cfg.realtime.spin_us, 1e6 / cfg.rate_hz);
-  if (cfg.realtime.wait == rt::WaitMode::hybrid && !(cfg.realtime.spin_us > 0.0))
-    cfg.realtime.wait = rt::WaitMode::sleep;
+  if (cfg.realtime.wait == rt::WaitMode::kHybrid && !(cfg.realtime.spin_us > 0.0))
+    cfg.realtime.wait = rt::WaitMode::kSleep;
   loop.finish();
   const YamlNode backend = root.required("backend");
   cfg.backend_type = backend.required("type").string();

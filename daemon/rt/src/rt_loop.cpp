@@ -73,7 +73,7 @@ void RtLoop::cancel_setup() {
 
 rt::SetupResult RtLoop::release() {
   if (!thread_.joinable() || exited_.load(std::memory_order_acquire))
-    return {rt::SetupStatus::ok, 0, "release the RT thread: it has ended", {}};
+    return {rt::SetupStatus::kOk, 0, "release the RT thread: it has ended", {}};
   return rt::release_thread(thread_.native_handle());
 }
 

@@ -27,7 +27,7 @@ std::string errno_text(int err) {
          (desc != nullptr ? desc : "unknown error");
 }
 
-SetupResult success(std::string step) { return {SetupStatus::ok, 0, std::move(step), {}}; }
+SetupResult success(std::string step) { return {SetupStatus::kOk, 0, std::move(step), {}}; }
 
 SetupResult failure(SetupStatus s, int err, std::string step, std::string what) {
   std::string msg = std::move(what);
@@ -74,13 +74,13 @@ std::string cpu_list(const cpu_set_t& set) {
 
 std::string_view to_string(SetupStatus s) noexcept {
   switch (s) {
-    case SetupStatus::ok:
+    case SetupStatus::kOk:
       return "ok";
-    case SetupStatus::refused:
+    case SetupStatus::kRefused:
       return "refused";
-    case SetupStatus::unavailable:
+    case SetupStatus::kUnavailable:
       return "unavailable";
-    case SetupStatus::failed:
+    case SetupStatus::kFailed:
       return "failed";
   }
   return "?";
@@ -99,7 +99,7 @@ SetupResult set_fifo_priority(pthread_t thread, int priority) {
   const int lo = sched_get_priority_min(SCHED_FIFO);
   const int hi = sched_get_priority_max(SCHED_FIFO);
   if (priority < lo || priority > hi) {
-    return failure(SetupStatus::failed, 0, std::move(step),
+    return failure(SetupStatus::kFailed, 0, std::move(step),
                    "priority out of range: SCHED_FIFO takes " + std::to_string(lo) + ".." +
                        std::to_string(hi));
   }
@@ -108,14 +108,14 @@ SetupResult set_fifo_priority(pthread_t thread, int priority) {
   const int rc = pthread_setschedparam(thread, SCHED_FIFO, &sp);
   if (rc == 0) return success(std::move(step));
   if (rc == EPERM) {
-    return failure(SetupStatus::refused, rc, std::move(step),
+    return failure(SetupStatus::kRefused, rc, std::move(step),
                    "the kernel refused real-time scheduling: needs CAP_SYS_NICE or RLIMIT_RTPRIO "
                    ">= " +
                        std::to_string(priority) + " (now " + rlimit_text(RLIMIT_RTPRIO) +
                        "; systemd: LimitRTPRIO= / AmbientCapabilities=CAP_SYS_NICE), and a "
                        "cgroup with real-time runtime if CONFIG_RT_GROUP_SCHED is on");
   }
-  return failure(SetupStatus::failed, rc, std::move(step), "pthread_setschedparam failed");
+  return failure(SetupStatus::kFailed, rc, std::move(step), "pthread_setschedparam failed");
 }
 
 SetupResult pin_to_cpu(int cpu) { return pin_to_cpu(pthread_self(), cpu); }
@@ -123,7 +123,7 @@ SetupResult pin_to_cpu(int cpu) { return pin_to_cpu(pthread_self(), cpu); }
 SetupResult pin_to_cpu(pthread_t thread, int cpu) {
   std::string step = "pin to CPU " + std::to_string(cpu);
   if (cpu < 0 || cpu >= CPU_SETSIZE) {
-    return failure(SetupStatus::failed, 0, std::move(step),
+    return failure(SetupStatus::kFailed, 0, std::move(step),
                    "CPU number out of range 0.." + std::to_string(CPU_SETSIZE - 1));
   }
   cpu_set_t allowed;
@@ -136,18 +136,18 @@ SetupResult pin_to_cpu(pthread_t thread, int cpu) {
   if (rc == 0) return success(std::move(step));
   const std::string allowed_text = know_allowed ? cpu_list(allowed) : "unknown";
   if (rc == EINVAL) {
-    return failure(SetupStatus::unavailable, rc, std::move(step),
+    return failure(SetupStatus::kUnavailable, rc, std::move(step),
                    "CPU " + std::to_string(cpu) +
                        " is offline, absent, or outside this "
                        "process's cpuset (allowed: " +
                        allowed_text + ")");
   }
   if (rc == EPERM) {
-    return failure(SetupStatus::refused, rc, std::move(step),
+    return failure(SetupStatus::kRefused, rc, std::move(step),
                    "not permitted to change this thread's affinity (needs CAP_SYS_NICE for "
                    "another user's thread)");
   }
-  return failure(SetupStatus::failed, rc, std::move(step), "pthread_setaffinity_np failed");
+  return failure(SetupStatus::kFailed, rc, std::move(step), "pthread_setaffinity_np failed");
 }
 
 SetupResult check_cpu(int cpu) {
@@ -155,9 +155,9 @@ SetupResult check_cpu(int cpu) {
   cpu_set_t allowed;
   CPU_ZERO(&allowed);
   if (sched_getaffinity(0, sizeof(allowed), &allowed) != 0)
-    return failure(SetupStatus::failed, errno, std::move(step), "sched_getaffinity failed");
+    return failure(SetupStatus::kFailed, errno, std::move(step), "sched_getaffinity failed");
   if (cpu < 0 || cpu >= CPU_SETSIZE || !CPU_ISSET(static_cast<std::size_t>(cpu), &allowed))
-    return failure(SetupStatus::unavailable, 0, std::move(step),
+    return failure(SetupStatus::kUnavailable, 0, std::move(step),
                    "CPU " + std::to_string(cpu) +
                        " is not available to this process (CPUs available: " + cpu_list(allowed) +
                        ")");
@@ -167,24 +167,24 @@ SetupResult check_cpu(int cpu) {
 SetupResult keep_off_cpu(int cpu) {
   std::string step = "other threads off CPU " + std::to_string(cpu);
   if (cpu < 0 || cpu >= CPU_SETSIZE) {
-    return failure(SetupStatus::failed, 0, std::move(step),
+    return failure(SetupStatus::kFailed, 0, std::move(step),
                    "CPU number out of range 0.." + std::to_string(CPU_SETSIZE - 1));
   }
   cpu_set_t allowed;
   CPU_ZERO(&allowed);
   if (sched_getaffinity(0, sizeof(allowed), &allowed) != 0)
-    return failure(SetupStatus::failed, errno, std::move(step), "sched_getaffinity failed");
+    return failure(SetupStatus::kFailed, errno, std::move(step), "sched_getaffinity failed");
   const auto c = static_cast<std::size_t>(cpu);
   if (!CPU_ISSET(c, &allowed))
-    return failure(SetupStatus::unavailable, 0, std::move(step),
+    return failure(SetupStatus::kUnavailable, 0, std::move(step),
                    "CPU " + std::to_string(cpu) + " is not among this thread's CPUs (" +
                        cpu_list(allowed) + ")");
   if (CPU_COUNT(&allowed) < 2)
-    return failure(SetupStatus::unavailable, 0, std::move(step),
+    return failure(SetupStatus::kUnavailable, 0, std::move(step),
                    "it is the only CPU allowed (" + cpu_list(allowed) + "): everything shares it");
   CPU_CLR(c, &allowed);
   if (sched_setaffinity(0, sizeof(allowed), &allowed) != 0)
-    return failure(SetupStatus::failed, errno, std::move(step), "sched_setaffinity failed");
+    return failure(SetupStatus::kFailed, errno, std::move(step), "sched_setaffinity failed");
   step += " (on " + cpu_list(allowed) + ")";
   return success(std::move(step));
 }
@@ -195,14 +195,14 @@ SetupResult lock_memory() {
   const int err = errno;
   if (err == EPERM || err == ENOMEM) {
     // Without CAP_IPC_LOCK, ENOMEM means RLIMIT_MEMLOCK is smaller than the process.
-    return failure(SetupStatus::refused, err, std::move(step),
+    return failure(SetupStatus::kRefused, err, std::move(step),
                    "memory locking refused: needs CAP_IPC_LOCK or an RLIMIT_MEMLOCK larger than "
                    "the process (now " +
                        rlimit_text(RLIMIT_MEMLOCK) +
                        " bytes; systemd: LimitMEMLOCK=infinity or "
                        "AmbientCapabilities=CAP_IPC_LOCK)");
   }
-  return failure(SetupStatus::failed, err, std::move(step), "mlockall failed");
+  return failure(SetupStatus::kFailed, err, std::move(step), "mlockall failed");
 }
 
 SetupResult prefault_stack(std::size_t bytes) {
@@ -211,13 +211,13 @@ SetupResult prefault_stack(std::size_t bytes) {
   pthread_attr_t attr;
   const int rc = pthread_getattr_np(pthread_self(), &attr);
   if (rc != 0)
-    return failure(SetupStatus::failed, rc, std::move(step), "pthread_getattr_np failed");
+    return failure(SetupStatus::kFailed, rc, std::move(step), "pthread_getattr_np failed");
   void* stack_lo = nullptr;
   std::size_t stack_size = 0;
   const int rc2 = pthread_attr_getstack(&attr, &stack_lo, &stack_size);
   pthread_attr_destroy(&attr);
   if (rc2 != 0) {
-    return failure(SetupStatus::failed, rc2, std::move(step), "pthread_attr_getstack failed");
+    return failure(SetupStatus::kFailed, rc2, std::move(step), "pthread_attr_getstack failed");
   }
   // The stack grows down from stack_lo + stack_size; what is left lies between here and stack_lo.
   const unsigned char here = 0;
@@ -225,7 +225,7 @@ SetupResult prefault_stack(std::size_t bytes) {
                                              reinterpret_cast<std::uintptr_t>(stack_lo));
   constexpr std::size_t kMargin = 64 * 1024;  // for touch_stack's own frame and signal frames
   if (bytes + kMargin > left) {
-    return failure(SetupStatus::failed, 0, std::move(step),
+    return failure(SetupStatus::kFailed, 0, std::move(step),
                    "does not fit: " + std::to_string(left / 1024) +
                        " KiB of stack left below this frame (thread stack " +
                        std::to_string(stack_size / 1024) + " KiB, margin " +
@@ -238,15 +238,16 @@ SetupResult prefault_stack(std::size_t bytes) {
 SetupResult prefault_heap(std::size_t bytes) {
   std::string step = "heap: no mmap, no trim, prefault " + std::to_string(bytes / 1024) + " KiB";
   if (mallopt(M_MMAP_MAX, 0) != 1) {
-    return failure(SetupStatus::failed, 0, std::move(step), "mallopt(M_MMAP_MAX, 0) failed");
+    return failure(SetupStatus::kFailed, 0, std::move(step), "mallopt(M_MMAP_MAX, 0) failed");
   }
   if (mallopt(M_TRIM_THRESHOLD, -1) != 1) {
-    return failure(SetupStatus::failed, 0, std::move(step), "mallopt(M_TRIM_THRESHOLD, -1) failed");
+    return failure(SetupStatus::kFailed, 0, std::move(step),
+                   "mallopt(M_TRIM_THRESHOLD, -1) failed");
   }
   if (bytes == 0) return success(std::move(step));
   auto* p = static_cast<volatile unsigned char*>(std::malloc(bytes));
   if (p == nullptr) {
-    return failure(SetupStatus::failed, ENOMEM, std::move(step),
+    return failure(SetupStatus::kFailed, ENOMEM, std::move(step),
                    "could not allocate the prefault block from the arena (a thread arena holds "
                    "at most 64 MiB once mmap is off)");
   }
@@ -261,11 +262,11 @@ SetupResult warm_up_clock() {
   std::string step = "map the clock's vDSO pages";
   timespec ts{};
   if (clock_gettime(CLOCK_MONOTONIC, &ts) != 0) {
-    return failure(SetupStatus::failed, errno, std::move(step), "clock_gettime failed");
+    return failure(SetupStatus::kFailed, errno, std::move(step), "clock_gettime failed");
   }
   const int rc = clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr);  // already past
   if (rc != 0 && rc != EINTR) {
-    return failure(SetupStatus::failed, rc, std::move(step), "clock_nanosleep failed");
+    return failure(SetupStatus::kFailed, rc, std::move(step), "clock_nanosleep failed");
   }
   return success(std::move(step));
 }
@@ -277,14 +278,14 @@ DmaLatencyGuard DmaLatencyGuard::hold(std::int32_t latency_us, const char* path)
   if (fd < 0) {
     const int err = errno;
     if (err == ENOENT || err == ENODEV || err == ENXIO) {
-      g.result_ = failure(SetupStatus::unavailable, err, std::move(step),
+      g.result_ = failure(SetupStatus::kUnavailable, err, std::move(step),
                           "this kernel has no CPU latency QoS device; deep C-states stay allowed");
     } else if (err == EACCES || err == EPERM) {
-      g.result_ = failure(SetupStatus::refused, err, std::move(step),
+      g.result_ = failure(SetupStatus::kRefused, err, std::move(step),
                           "no write access (root-only by default; a udev rule or running as root "
                           "grants it); deep C-states stay allowed");
     } else {
-      g.result_ = failure(SetupStatus::failed, err, std::move(step), "open failed");
+      g.result_ = failure(SetupStatus::kFailed, err, std::move(step), "open failed");
     }
     return g;
   }
@@ -292,7 +293,7 @@ DmaLatencyGuard DmaLatencyGuard::hold(std::int32_t latency_us, const char* path)
   if (n != static_cast<ssize_t>(sizeof(latency_us))) {
     const int err = n < 0 ? errno : EIO;
     ::close(fd);
-    g.result_ = failure(SetupStatus::failed, err, std::move(step), "writing the request failed");
+    g.result_ = failure(SetupStatus::kFailed, err, std::move(step), "writing the request failed");
     return g;
   }
   g.fd_ = fd;
@@ -326,17 +327,17 @@ SetupResult release_thread(pthread_t thread) {
   cpu_set_t mine;
   CPU_ZERO(&mine);
   if (sched_getaffinity(0, sizeof(mine), &mine) != 0)
-    return failure(SetupStatus::failed, errno, step + ")", "sched_getaffinity failed");
+    return failure(SetupStatus::kFailed, errno, step + ")", "sched_getaffinity failed");
   step += ", CPUs " + cpu_list(mine) + ")";
   sched_param sp{};
   sp.sched_priority = 0;
   // Scheduler first: off its CPU at RT priority it would still preempt whatever runs there.
   const int rc = pthread_setschedparam(thread, SCHED_OTHER, &sp);
   if (rc != 0)
-    return failure(SetupStatus::failed, rc, std::move(step), "pthread_setschedparam failed");
+    return failure(SetupStatus::kFailed, rc, std::move(step), "pthread_setschedparam failed");
   const int rc2 = pthread_setaffinity_np(thread, sizeof(mine), &mine);
   if (rc2 != 0)
-    return failure(SetupStatus::failed, rc2, std::move(step), "pthread_setaffinity_np failed");
+    return failure(SetupStatus::kFailed, rc2, std::move(step), "pthread_setaffinity_np failed");
   return success(std::move(step));
 }
 

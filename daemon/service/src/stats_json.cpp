@@ -54,7 +54,7 @@ json stats_json(const StatsInputs& in) {
           {"commands_applied", s.loop.commands_applied},
           {"commands_ignored", s.loop.commands_ignored},
           {"realtime", s.realtime},
-          {"wait", in.config.realtime.wait == rt::WaitMode::hybrid ? "hybrid" : "sleep"},
+          {"wait", in.config.realtime.wait == rt::WaitMode::kHybrid ? "hybrid" : "sleep"},
           {"rt_thread",
            {{"allocations", s.rt_allocations.allocations},
             {"minor_page_faults", s.rt_page_faults.minor},

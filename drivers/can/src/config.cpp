@@ -82,10 +82,10 @@ SignalConfig read_signal(const OptionReader& c) {
   if (is_float && c.has("signed"))
     throw OptionError(c.full_key("signed"), "a float field has no signedness to choose");
   const bool is_signed = c.boolean("signed", false);
-  s.field.type = is_float ? FieldType::ieee_float
-                          : (is_signed ? FieldType::signed_integer : FieldType::unsigned_integer);
+  s.field.type = is_float ? FieldType::kIeeeFloat
+                          : (is_signed ? FieldType::kSignedInteger : FieldType::kUnsignedInteger);
   s.field.endian =
-      c.choice("endian", "little", {"little", "big"}) == "big" ? Endian::big : Endian::little;
+      c.choice("endian", "little", {"little", "big"}) == "big" ? Endian::kBig : Endian::kLittle;
   s.scaling.si_per_raw = c.number("scale", 1.0);
   s.scaling.si_offset = c.number("offset", 0.0);
   s.raw_min = read_code(c, "raw-min");
@@ -128,7 +128,7 @@ FrameConfig read_frame(const OptionReader& f) {
     for (const PdoName& p : kPdos) {
       if (pdo != p.name) continue;
       fr.id = p.transmit ? canopen::tpdo_cob_id(p.n, fr.node) : canopen::rpdo_cob_id(p.n, fr.node);
-      implied = p.transmit ? hal::Direction::input : hal::Direction::output;
+      implied = p.transmit ? hal::Direction::kInput : hal::Direction::kOutput;
     }
   } else {
     const auto id = read_int(f, "id", 0, fr.extended ? CAN_EFF_MASK : CAN_SFF_MASK);
@@ -139,7 +139,7 @@ FrameConfig read_frame(const OptionReader& f) {
   }
   if (f.has("direction") || !implied) {
     const std::string d = f.choice("direction", "", {"input", "output"});
-    const hal::Direction dir = d == "input" ? hal::Direction::input : hal::Direction::output;
+    const hal::Direction dir = d == "input" ? hal::Direction::kInput : hal::Direction::kOutput;
     if (implied && dir != *implied)
       throw OptionError(f.full_key("direction"),
                         d + " contradicts pdo (a TPDO is an input, an RPDO an output)");
@@ -150,7 +150,7 @@ FrameConfig read_frame(const OptionReader& f) {
   if (f.has("length")) fr.length = static_cast<std::uint8_t>(f.integer("length", 8, 0, 64));
   fr.fd = f.boolean("fd", false);
   fr.brs = f.boolean("brs", false);
-  if (fr.direction == hal::Direction::input) {
+  if (fr.direction == hal::Direction::kInput) {
     if (!f.has("deadline-s"))
       throw OptionError(f.full_key("deadline-s"),
                         "missing: an input frame needs the age [s] after which it is stale");
@@ -188,7 +188,7 @@ void mark_bits(const Field& f, std::array<std::uint64_t, 8>& used, bool& overlap
   for (unsigned p = 0; p < f.bits; ++p) {
     const unsigned cbit = f.bit + p;  // bit in the container, 0 = least significant
     const std::size_t from_lsb = cbit / 8u;
-    const std::size_t byte = f.byte + (f.endian == Endian::little ? from_lsb : n - 1u - from_lsb);
+    const std::size_t byte = f.byte + (f.endian == Endian::kLittle ? from_lsb : n - 1u - from_lsb);
     const std::size_t abs = 8u * byte + cbit % 8u;
     const std::uint64_t m = std::uint64_t{1} << (abs % 64u);
     if ((used[abs / 64u] & m) != 0) overlap = true;
@@ -318,7 +318,7 @@ void validate_nodes(const SocketCanConfig& c, IdList& rx_ids) {
 // A frame's own keys (id width, node, FD settings, deadline/divisor, length); returns the
 // longest payload the frame may have.
 std::size_t validate_frame(const SocketCanConfig& c, const FrameConfig& f, const std::string& fk) {
-  const bool in = f.direction == hal::Direction::input;
+  const bool in = f.direction == hal::Direction::kInput;
   if (f.id > (f.extended ? CAN_EFF_MASK : CAN_SFF_MASK))
     throw OptionError(fk + ".id",
                       hex(f.id) + (f.extended ? " is not a 29-bit id"
@@ -349,9 +349,9 @@ std::size_t validate_frame(const SocketCanConfig& c, const FrameConfig& f, const
 void validate_field(const Field& fl, std::size_t frame_len, const std::string& sk) {
   if (fl.bits < 1 || fl.bits > 64) throw OptionError(sk + ".bits", "must lie in [1, 64]");
   if (fl.bit > 7) throw OptionError(sk + ".bit", "must lie in [0, 7]");
-  if (fl.type == FieldType::ieee_float && !(fl.bits == 32 || fl.bits == 64))
+  if (fl.type == FieldType::kIeeeFloat && !(fl.bits == 32 || fl.bits == 64))
     throw OptionError(sk + ".bits", "a float field is 32 or 64 bits wide");
-  if (fl.type == FieldType::ieee_float && fl.bit != 0)
+  if (fl.type == FieldType::kIeeeFloat && fl.bit != 0)
     throw OptionError(sk + ".bit", "a float field starts at bit 0 of its byte");
   if (fl.container_bytes() > 8)
     throw OptionError(sk + ".bits", "bit + bits = " + std::to_string(fl.bit + fl.bits) +
@@ -368,7 +368,7 @@ void validate_conversion(const SignalConfig& s, const std::string& sk) {
   if (!(std::isfinite(s.scaling.si_per_raw) && s.scaling.si_per_raw != 0.0))
     throw OptionError(sk + ".scale", "must be finite and non-zero");
   if (!std::isfinite(s.scaling.si_offset)) throw OptionError(sk + ".offset", "must be finite");
-  if (fl.type == FieldType::ieee_float && (s.raw_min || s.raw_max))
+  if (fl.type == FieldType::kIeeeFloat && (s.raw_min || s.raw_max))
     throw OptionError(sk + (s.raw_min ? ".raw-min" : ".raw-max"),
                       "a float field has no raw code range (use min/max)");
   const bool sg = fl.is_signed();
@@ -402,7 +402,7 @@ void validate_signals(const SocketCanConfig& c, std::size_t i, std::size_t max_l
     names.push_back(s.name);
     validate_field(s.field, f.length ? *f.length : max_len, sk);
     validate_conversion(s, sk);
-    if (f.direction == hal::Direction::output) {
+    if (f.direction == hal::Direction::kOutput) {
       bool overlap = false;
       mark_bits(s.field, used, overlap);
       if (overlap) throw OptionError(sk + ".byte", "overlaps another channel of this output frame");
@@ -412,7 +412,7 @@ void validate_signals(const SocketCanConfig& c, std::size_t i, std::size_t max_l
 
 // An id is used once: by one frame, and either received or sent.
 void claim_id(const FrameConfig& f, const std::string& fk, IdList& rx_ids, IdList& tx_ids) {
-  const bool in = f.direction == hal::Direction::input;
+  const bool in = f.direction == hal::Direction::kInput;
   const std::uint32_t key = rx_key(f.id, f.extended);
   auto& list = in ? rx_ids : tx_ids;
   auto& other = in ? tx_ids : rx_ids;
@@ -523,7 +523,7 @@ double own_bus_load(const SocketCanConfig& c, double sample_period_s) noexcept {
   if (c.bitrate == 0 || !(sample_period_s > 0.0)) return 0.0;
   double bits_per_s = 0.0;
   for (const FrameConfig& f : c.frames) {
-    if (f.direction != hal::Direction::output) continue;
+    if (f.direction != hal::Direction::kOutput) continue;
     std::size_t len = f.length ? *f.length : 0;
     if (!f.length)
       for (const SignalConfig& s : f.signals) len = std::max(len, s.field.end());

@@ -13,15 +13,15 @@ namespace nanoloop::drivers::can {
 
 std::string_view canopen::to_string(NmtState s) noexcept {
   switch (s) {
-    case NmtState::boot_up:
+    case NmtState::kBootUp:
       return "boot-up";
-    case NmtState::stopped:
+    case NmtState::kStopped:
       return "stopped";
-    case NmtState::operational:
+    case NmtState::kOperational:
       return "operational";
-    case NmtState::pre_operational:
+    case NmtState::kPreOperational:
       return "pre-operational";
-    case NmtState::unknown:
+    case NmtState::kUnknown:
       return "unknown";
   }
   return "?";
@@ -72,8 +72,8 @@ hal::Range default_range(const SignalConfig& s, hal::Direction dir, std::uint64_
                          std::uint64_t hi) {
   double a = 0.0;
   double b = 0.0;
-  if (s.field.type == FieldType::ieee_float) {
-    if (dir == hal::Direction::input || s.field.bits == 64) return {};
+  if (s.field.type == FieldType::kIeeeFloat) {
+    if (dir == hal::Direction::kInput || s.field.bits == 64) return {};
     // An output binary32 field holds up to FLT_MAX; beyond it the value would be infinite.
     a = s.scaling.to_si(-static_cast<double>(std::numeric_limits<float>::max()));
     b = s.scaling.to_si(static_cast<double>(std::numeric_limits<float>::max()));
@@ -114,14 +114,14 @@ FrameCodec::FrameCodec(const SocketCanConfig& config) : config_(config) {
   for (std::size_t i = 0; i < config_.frames.size(); ++i) {
     const FrameConfig& f = config_.frames[i];
     const std::uint32_t key = f.extended ? (f.id | CAN_EFF_FLAG) : f.id;
-    if (f.direction == hal::Direction::input) {
+    if (f.direction == hal::Direction::kInput) {
       InFrame fr;
       fr.need = static_cast<std::uint8_t>(f.length ? *f.length : fields_end(f));
       fr.node = node_index(f.node);
       fr.deadline_ns = to_ns(f.deadline_s);
       fr.first = static_cast<std::uint16_t>(in_.size());
       fr.count = static_cast<std::uint16_t>(f.signals.size());
-      index_.push_back({key, Slot::input, static_cast<std::uint16_t>(in_frames_.size())});
+      index_.push_back({key, Slot::kInput, static_cast<std::uint16_t>(in_frames_.size())});
       in_frames_.push_back(fr);
     } else {
       OutFrame fr;
@@ -146,7 +146,7 @@ FrameCodec::FrameCodec(const SocketCanConfig& config) : config_(config) {
       if (s.min) c.range.min = *s.min;
       if (s.max) c.range.max = *s.max;
       const hal::ChannelInfo info{s.name, f.direction, s.unit, s.scaling, c.range};
-      if (f.direction == hal::Direction::input) {
+      if (f.direction == hal::Direction::kInput) {
         in_.push_back({c, static_cast<std::uint16_t>(in_frames_.size() - 1)});
         in_info_.push_back(info);
       } else {
@@ -158,9 +158,9 @@ FrameCodec::FrameCodec(const SocketCanConfig& config) : config_(config) {
   for (std::size_t k = 0; k < nodes_.size(); ++k) {
     const auto idx = static_cast<std::uint16_t>(k);
     if (nodes_[k].heartbeat_s > 0.0)
-      index_.push_back({canopen::heartbeat_cob_id(nodes_[k].id), Slot::heartbeat, idx});
+      index_.push_back({canopen::heartbeat_cob_id(nodes_[k].id), Slot::kHeartbeat, idx});
     if (nodes_[k].emcy_watched)
-      index_.push_back({canopen::emcy_cob_id(nodes_[k].id), Slot::emcy, idx});
+      index_.push_back({canopen::emcy_cob_id(nodes_[k].id), Slot::kEmcy, idx});
   }
   std::sort(index_.begin(), index_.end(),
             [](const RxEntry& a, const RxEntry& b) { return a.key < b.key; });
@@ -171,7 +171,7 @@ FrameCodec::FrameCodec(const SocketCanConfig& config) : config_(config) {
   heartbeat_.size = kClassicRecord;
   put_u32(heartbeat_.bytes, canopen::heartbeat_cob_id(config_.heartbeat.node_id));
   heartbeat_.bytes[4] = 1;
-  heartbeat_.bytes[kDataOffset] = static_cast<std::uint8_t>(canopen::NmtState::operational);
+  heartbeat_.bytes[kDataOffset] = static_cast<std::uint8_t>(canopen::NmtState::kOperational);
   set_heartbeat_divisor(1);
   reset();
 }
@@ -192,10 +192,10 @@ void FrameCodec::reset() noexcept {
   }
   for (InChannel& c : in_) {
     c.value = 0.0;
-    c.value_status = hal::SampleStatus::stale;
+    c.value_status = hal::SampleStatus::kStale;
   }
   for (NodeStatus& n : nodes_) {
-    n.state = canopen::NmtState::unknown;
+    n.state = canopen::NmtState::kUnknown;
     n.last_heartbeat_ns = kNever;
     n.heartbeats = 0;
     n.heartbeat_ok = !(n.heartbeat_s > 0.0);
@@ -218,7 +218,7 @@ void FrameCodec::reset_outputs() noexcept {
     c.applied = c.conv.range.clamp(0.0);
     const double raw = c.conv.scaling.to_raw(c.applied);
     const std::uint64_t code =
-        c.conv.field.type == FieldType::ieee_float
+        c.conv.field.type == FieldType::kIeeeFloat
             ? float_code(raw, c.conv.field)
             : nearest_code(raw, c.conv.raw_min, c.conv.raw_max, c.conv.field.is_signed());
     insert_code(payload(out_frames_[c.frame]), c.conv.field, code);
@@ -241,42 +241,42 @@ FrameCodec::Record FrameCodec::on_record(std::span<const std::uint8_t> record,
     max_len = CANFD_MAX_DLEN;
   } else {
     ++stats_.bad_records;
-    return Record::bad;
+    return Record::kBad;
   }
   std::uint32_t can_id = 0;
   std::memcpy(&can_id, record.data(), sizeof can_id);
   const std::size_t len = record[4];
   if (len > max_len || (max_len == CANFD_MAX_DLEN && !is_fd_length(len))) {
     ++stats_.bad_records;
-    return Record::bad;
+    return Record::kBad;
   }
   const std::span<const std::uint8_t> data = record.subspan(kDataOffset, len);
   if ((can_id & CAN_ERR_FLAG) != 0) {
     on_error_frame(can_id, data);
-    return Record::error_frame;
+    return Record::kErrorFrame;
   }
   const std::uint32_t key = (can_id & CAN_EFF_FLAG) != 0 ? ((can_id & CAN_EFF_MASK) | CAN_EFF_FLAG)
                                                          : (can_id & CAN_SFF_MASK);
   const RxEntry* e = (can_id & CAN_RTR_FLAG) != 0 ? nullptr : find(key);
   if (e == nullptr) {
     ++stats_.unmapped;
-    return Record::unmapped;
+    return Record::kUnmapped;
   }
   switch (e->slot) {
-    case Slot::input:
+    case Slot::kInput:
       on_input(in_frames_[e->index], data, rx_ns);
-      return Record::frame;
-    case Slot::heartbeat:
+      return Record::kFrame;
+    case Slot::kHeartbeat:
       if (data.empty()) break;
       on_heartbeat(nodes_[e->index], data, rx_ns);
-      return Record::heartbeat;
-    case Slot::emcy:
+      return Record::kHeartbeat;
+    case Slot::kEmcy:
       if (data.size() < 2) break;
       on_emcy(nodes_[e->index], data, rx_ns);
-      return Record::emcy;
+      return Record::kEmcy;
   }
   ++stats_.bad_records;  // a heartbeat without its state byte, an EMCY without its code
-  return Record::bad;
+  return Record::kBad;
 }
 
 void FrameCodec::on_input(InFrame& f, std::span<const std::uint8_t> data,
@@ -295,12 +295,12 @@ void FrameCodec::on_input(InFrame& f, std::span<const std::uint8_t> data,
     const std::uint64_t code = extract_code(data, cv.field);
     const double raw = code_value(code, cv.field);
     c.value = cv.scaling.to_si(raw);
-    if (cv.field.type == FieldType::ieee_float) {
+    if (cv.field.type == FieldType::kIeeeFloat) {
       c.value_status =
-          std::isfinite(raw) ? hal::classify(in_info_[i], c.value) : hal::SampleStatus::fault;
+          std::isfinite(raw) ? hal::classify(in_info_[i], c.value) : hal::SampleStatus::kFault;
     } else if (code_less(code, cv.raw_min, cv.field.is_signed()) ||
                code_less(cv.raw_max, code, cv.field.is_signed())) {
-      c.value_status = hal::SampleStatus::out_of_range;
+      c.value_status = hal::SampleStatus::kOutOfRange;
     } else {
       c.value_status = hal::classify(in_info_[i], c.value);
     }
@@ -379,7 +379,7 @@ void FrameCodec::evaluate(std::int64_t now_ns, std::span<hal::Sample> samples) n
     const bool seen = n.last_heartbeat_ns != kNever;
     const bool in_time =
         seen && (now_ns <= n.last_heartbeat_ns || now_ns - n.last_heartbeat_ns <= n.heartbeat_ns);
-    n.heartbeat_ok = in_time && n.state == canopen::NmtState::operational;
+    n.heartbeat_ok = in_time && n.state == canopen::NmtState::kOperational;
   }
   for (std::size_t i = 0; i < in_.size() && i < samples.size(); ++i) {
     const InChannel& c = in_[i];
@@ -387,10 +387,10 @@ void FrameCodec::evaluate(std::int64_t now_ns, std::span<hal::Sample> samples) n
     hal::SampleStatus st = c.value_status;
     const bool node_fault = f.node >= 0 && nodes_[static_cast<std::size_t>(f.node)].fault();
     if (node_fault || f.short_fault) {
-      st = hal::SampleStatus::fault;
+      st = hal::SampleStatus::kFault;
     } else if (f.last_rx_ns == kNever ||
                (now_ns > f.last_rx_ns && now_ns - f.last_rx_ns > f.deadline_ns)) {
-      st = hal::SampleStatus::stale;
+      st = hal::SampleStatus::kStale;
     }
     samples[i] = {c.value, st};
   }
@@ -430,7 +430,7 @@ void FrameCodec::pack(std::span<const double> values, hal::CycleStatus& status) 
     c.applied = v;
     const double raw = cv.scaling.to_raw(v);
     std::uint64_t code = 0;
-    if (cv.field.type == FieldType::ieee_float) {
+    if (cv.field.type == FieldType::kIeeeFloat) {
       code = float_code(raw, cv.field);
     } else {
       // A range configured wider than the field: the code clamps too, and that counts.

@@ -110,12 +110,12 @@ void SocketCanBackend::apply_socket_options() {
   const auto set_int = [&](int level, int name, int value, const char* what) {
     if (::setsockopt(fd_, level, name, &value, sizeof value) != 0) fail(what, errno);
   };
-  if (has(setup, SocketSetup::nonblocking)) {
+  if (has(setup, SocketSetup::kNonblocking)) {
     const int flags = ::fcntl(fd_, F_GETFL);
     if (flags < 0 || ::fcntl(fd_, F_SETFL, flags | O_NONBLOCK) != 0)
       fail("fcntl(O_NONBLOCK)", errno);
   }
-  if (has(setup, SocketSetup::filters)) {
+  if (has(setup, SocketSetup::kFilters)) {
     std::vector<can_filter> filters;
     for (const std::uint32_t key : codec_.receive_ids()) {
       const bool ext = (key & CAN_EFF_FLAG) != 0;
@@ -127,12 +127,12 @@ void SocketCanBackend::apply_socket_options() {
                      size) != 0)
       fail("setsockopt(CAN_RAW_FILTER, " + std::to_string(filters.size()) + " ids)", errno);
   }
-  if (has(setup, SocketSetup::error_frames)) {
+  if (has(setup, SocketSetup::kErrorFrames)) {
     const can_err_mask_t mask = CAN_ERR_MASK;
     if (::setsockopt(fd_, SOL_CAN_RAW, CAN_RAW_ERR_FILTER, &mask, sizeof mask) != 0)
       fail("setsockopt(CAN_RAW_ERR_FILTER)", errno);
   }
-  if (has(setup, SocketSetup::fd_frames) && c.fd) {
+  if (has(setup, SocketSetup::kFdFrames) && c.fd) {
     set_int(SOL_CAN_RAW, CAN_RAW_FD_FRAMES, 1, "setsockopt(CAN_RAW_FD_FRAMES)");
     ifreq ifr{};
     std::strncpy(ifr.ifr_name, c.interface.c_str(), IFNAMSIZ - 1);
@@ -144,9 +144,9 @@ void SocketCanBackend::apply_socket_options() {
                                std::to_string(ifr.ifr_mtu) + ", not CAN FD's 72 (ip link set " +
                                c.interface + " type can bitrate ... dbitrate ... fd on)");
   }
-  if (has(setup, SocketSetup::timestamps))
+  if (has(setup, SocketSetup::kTimestamps))
     set_int(SOL_SOCKET, SO_TIMESTAMPNS, 1, "setsockopt(SO_TIMESTAMPNS)");
-  if (has(setup, SocketSetup::rx_overflow))
+  if (has(setup, SocketSetup::kRxOverflow))
     set_int(SOL_SOCKET, SO_RXQ_OVFL, 1, "setsockopt(SO_RXQ_OVFL)");
 }
 
@@ -236,8 +236,8 @@ void SocketCanBackend::write_consumer_times() {
         continue;  // anything else on the bus meanwhile: not the answer
       const canopen::SdoAnswer ans = canopen::parse_sdo_answer(
           a.data, a.len, canopen::kConsumerHeartbeatObject, n.consumer_subindex);
-      if (ans.kind == canopen::SdoAnswer::Kind::done) break;
-      if (ans.kind == canopen::SdoAnswer::Kind::abort) {
+      if (ans.kind == canopen::SdoAnswer::Kind::kDone) break;
+      if (ans.kind == canopen::SdoAnswer::Kind::kAbort) {
         char code[16];
         std::snprintf(code, sizeof code, "0x%08X", ans.abort_code);
         const std::string_view text = canopen::sdo_abort_text(ans.abort_code);
@@ -258,16 +258,16 @@ void SocketCanBackend::close() noexcept {
 hal::CycleStatus SocketCanBackend::read_inputs(std::span<hal::Sample> samples) noexcept {
   hal::CycleStatus st;
   if (fd_ < 0) {
-    st.error = hal::BackendError::not_open;
+    st.error = hal::BackendError::kNotOpen;
     return st;
   }
   if (samples.size() != codec_.inputs().size()) {
-    st.error = hal::BackendError::size_mismatch;
+    st.error = hal::BackendError::kSizeMismatch;
     return st;
   }
   BusStats& bs = codec_.stats();
   Buffers& b = *buf_;
-  const bool stamped = has(seam_.setup, SocketSetup::timestamps);
+  const bool stamped = has(seam_.setup, SocketSetup::kTimestamps);
   const std::int64_t t0 = monotonic_now();
   // Kernel stamps are CLOCK_REALTIME: moved onto the monotonic clock with this cycle's offset
   // (a step of the realtime clock mis-dates only the records queued across it).
@@ -353,18 +353,18 @@ hal::CycleStatus SocketCanBackend::read_inputs(std::span<hal::Sample> samples) n
   codec_.evaluate(t0, samples);
   // A faulted node that owns an output frame fails the read, not (only) the write: the loop then
   // trips before computing, and the safe value goes out in this very cycle.
-  if (failed || bus_fault || codec_.output_node_fault()) st.error = hal::BackendError::io_error;
+  if (failed || bus_fault || codec_.output_node_fault()) st.error = hal::BackendError::kIoError;
   return st;
 }
 
 hal::CycleStatus SocketCanBackend::write_outputs(std::span<const double> values) noexcept {
   hal::CycleStatus st;
   if (fd_ < 0) {
-    st.error = hal::BackendError::not_open;
+    st.error = hal::BackendError::kNotOpen;
     return st;
   }
   if (values.size() != codec_.outputs().size()) {
-    st.error = hal::BackendError::size_mismatch;
+    st.error = hal::BackendError::kSizeMismatch;
     return st;
   }
   BusStats& bs = codec_.stats();
@@ -407,7 +407,7 @@ hal::CycleStatus SocketCanBackend::write_outputs(std::span<const double> values)
   }
   tx_drop_run_ = dropped ? tx_drop_run_ + 1 : 0;
   if (failed || tx_drop_run_ > codec_.config().tx_drop_cycles)
-    st.error = hal::BackendError::io_error;
+    st.error = hal::BackendError::kIoError;
   return st;
 }
 

@@ -19,13 +19,13 @@ using hal::SampleStatus;
 
 std::string_view to_string(Conversion c) noexcept {
   switch (c) {
-    case Conversion::digital:
+    case Conversion::kDigital:
       return "digital";
-    case Conversion::softcal:
+    case Conversion::kSoftcal:
       return "softcal";
-    case Conversion::hardcal:
+    case Conversion::kHardcal:
       return "hardcal";
-    case Conversion::range:
+    case Conversion::kRange:
       return "range";
   }
   return "?";
@@ -37,7 +37,7 @@ struct ComediBackend::AnalogIn {
   std::size_t insn = 0;   ///< its INSN_READ in the read list
   std::size_t data = 0;   ///< its sample in read_data_
   lsampl_t maxdata = 0;
-  Conversion conversion = Conversion::range;
+  Conversion conversion = Conversion::kRange;
   comedi_polynomial_t poly{};  ///< softcal / hardcal, COMEDI_TO_PHYSICAL
   comedi_range range{};
 };
@@ -47,7 +47,7 @@ struct ComediBackend::AnalogOut {
   std::size_t insn = 0;
   std::size_t data = 0;
   lsampl_t maxdata = 0;
-  Conversion conversion = Conversion::range;
+  Conversion conversion = Conversion::kRange;
   comedi_polynomial_t poly{};  ///< softcal / hardcal, COMEDI_FROM_PHYSICAL
   comedi_range range{};
   lsampl_t code = 0;  ///< what the line holds: the last accepted value's code
@@ -110,13 +110,13 @@ std::string range_text(const comedi_range& r) {
 
 bool type_fits(ChannelKind k, int type) {
   switch (k) {
-    case ChannelKind::analog_in:
+    case ChannelKind::kAnalogIn:
       return type == COMEDI_SUBD_AI;
-    case ChannelKind::analog_out:
+    case ChannelKind::kAnalogOut:
       return type == COMEDI_SUBD_AO;
-    case ChannelKind::digital_in:
+    case ChannelKind::kDigitalIn:
       return type == COMEDI_SUBD_DI || type == COMEDI_SUBD_DIO;
-    case ChannelKind::digital_out:
+    case ChannelKind::kDigitalOut:
       return type == COMEDI_SUBD_DO || type == COMEDI_SUBD_DIO;
   }
   return false;
@@ -124,13 +124,13 @@ bool type_fits(ChannelKind k, int type) {
 
 std::string expected_types(ChannelKind k) {
   switch (k) {
-    case ChannelKind::analog_in:
+    case ChannelKind::kAnalogIn:
       return "analog input";
-    case ChannelKind::analog_out:
+    case ChannelKind::kAnalogOut:
       return "analog output";
-    case ChannelKind::digital_in:
+    case ChannelKind::kDigitalIn:
       return "digital input or digital I/O";
-    case ChannelKind::digital_out:
+    case ChannelKind::kDigitalOut:
       return "digital output or digital I/O";
   }
   return "?";
@@ -138,13 +138,13 @@ std::string expected_types(ChannelKind k) {
 
 unsigned aref_code(Aref a) {
   switch (a) {
-    case Aref::ground:
+    case Aref::kGround:
       return AREF_GROUND;
-    case Aref::common:
+    case Aref::kCommon:
       return AREF_COMMON;
-    case Aref::diff:
+    case Aref::kDiff:
       return AREF_DIFF;
-    case Aref::other:
+    case Aref::kOther:
       return AREF_OTHER;
   }
   return AREF_GROUND;
@@ -152,13 +152,13 @@ unsigned aref_code(Aref a) {
 
 int aref_flag(Aref a) {
   switch (a) {
-    case Aref::ground:
+    case Aref::kGround:
       return SDF_GROUND;
-    case Aref::common:
+    case Aref::kCommon:
       return SDF_COMMON;
-    case Aref::diff:
+    case Aref::kDiff:
       return SDF_DIFF;
-    case Aref::other:
+    case Aref::kOther:
       return SDF_OTHER;
   }
   return 0;
@@ -166,7 +166,7 @@ int aref_flag(Aref a) {
 
 std::string supported_arefs(int flags) {
   std::string s;
-  for (Aref a : {Aref::ground, Aref::common, Aref::diff, Aref::other}) {
+  for (Aref a : {Aref::kGround, Aref::kCommon, Aref::kDiff, Aref::kOther}) {
     if ((flags & aref_flag(a)) != 0) s += (s.empty() ? "" : ", ") + std::string(to_string(a));
   }
   return s;
@@ -204,7 +204,7 @@ void saturating_increment(std::uint16_t& n) noexcept {
 }  // namespace
 
 lsampl_t ComediBackend::AnalogOut::code_for(double phys, bool& clamped) noexcept {
-  if (conversion == Conversion::range)
+  if (conversion == Conversion::kRange)
     return comedi_from_phys(phys, &range, maxdata);  // clamps to [0, maxdata] itself
   // comedi_from_physical is nearbyint(polynomial) cast to lsampl_t with no bounds check (a
   // negative value would wrap); a calibrated DAC may not reach the ends of the nominal range.
@@ -236,7 +236,7 @@ ComediBackend::ComediBackend(ComediConfig config, double sample_period_s, Comedi
   for (const ComediChannelSpec& c : config_.channels) {
     ChannelInfo info;
     info.name = c.name;
-    info.direction = is_input(c.kind) ? hal::Direction::input : hal::Direction::output;
+    info.direction = is_input(c.kind) ? hal::Direction::kInput : hal::Direction::kOutput;
     info.unit = c.unit;
     info.scaling = {c.scale, c.offset};
     info.range = {c.min, c.max};
@@ -339,8 +339,8 @@ void ComediBackend::build(comedi_t* dev) {
     const std::string where = "watchdog line (watchdog.subdevice " + std::to_string(w.subdevice) +
                               " channel " + std::to_string(w.channel) + ")";
     const LineFacts facts =
-        check_line(dev, n_subdevices, ChannelKind::digital_out, w.subdevice, w.channel, where);
-    configure_digital(dev, ChannelKind::digital_out, w.subdevice, w.channel, facts, where);
+        check_line(dev, n_subdevices, ChannelKind::kDigitalOut, w.subdevice, w.channel, where);
+    configure_digital(dev, ChannelKind::kDigitalOut, w.subdevice, w.channel, facts, where);
     notes_.push_back(where + ": toggled every cycle, a " + number(0.5 / dt_s_) +
                      " Hz square wave while the loop runs");
   }
@@ -387,7 +387,7 @@ void ComediBackend::configure_digital(comedi_t* dev, ChannelKind kind, unsigned 
     fail(where + ": maxdata " + std::to_string(facts.maxdata) +
          ", a digital line has 1 (is this subdevice really digital?)");
   if (facts.type != COMEDI_SUBD_DIO) return;
-  const unsigned dir = kind == ChannelKind::digital_in ? COMEDI_INPUT : COMEDI_OUTPUT;
+  const unsigned dir = kind == ChannelKind::kDigitalIn ? COMEDI_INPUT : COMEDI_OUTPUT;
   if (calls_.dio_config(dev, subdevice, channel, dir) < 0)
     fail(where + ": cannot configure the line as " + (dir == COMEDI_INPUT ? "input" : "output") +
          ": " + calls_.strerror(calls_.last_error()));
@@ -396,8 +396,8 @@ void ComediBackend::configure_digital(comedi_t* dev, ChannelKind kind, unsigned 
 void ComediBackend::add_digital(comedi_t* dev, const ComediChannelSpec& c, const LineFacts& facts,
                                 std::size_t& n_in, std::size_t& n_out) {
   configure_digital(dev, c.kind, c.subdevice, c.channel, facts, describe(c));
-  reports_.push_back({c.name, Conversion::digital, {}, facts.maxdata});
-  if (c.kind == ChannelKind::digital_in)
+  reports_.push_back({c.name, Conversion::kDigital, {}, facts.maxdata});
+  if (c.kind == ChannelKind::kDigitalIn)
     di_.push_back({n_in++, 0, c.channel % 32});
   else
     do_.push_back({n_out++, 0, c.channel % 32});
@@ -464,16 +464,16 @@ Conversion ComediBackend::choose_conversion(comedi_t* dev, const ComediChannelSp
                                             CalibrationFile& cal, comedi_polynomial_t& poly) {
   // Calibration order: softcal, hardcal, the range map.
   const std::string where = describe(c);
-  const bool input = c.kind == ChannelKind::analog_in;
+  const bool input = c.kind == ChannelKind::kAnalogIn;
   const comedi_conversion_direction direction = input ? COMEDI_TO_PHYSICAL : COMEDI_FROM_PHYSICAL;
   // The interval the polynomial sees: codes for an input, volts for an output.
   const double lo = input ? 0.0 : range.min;
   const double hi = input ? static_cast<double>(facts.maxdata) : range.max;
   const bool soft_calibrated = facts.flags != -1 && (facts.flags & SDF_SOFT_CALIBRATED) != 0;
-  const bool use_file = config_.calibration == CalibrationMode::automatic ||
-                        config_.calibration == CalibrationMode::soft;
+  const bool use_file = config_.calibration == CalibrationMode::kAutomatic ||
+                        config_.calibration == CalibrationMode::kSoft;
   poly = {};
-  Conversion conversion = Conversion::range;
+  Conversion conversion = Conversion::kRange;
   if (use_file) {
     load_calibration(dev, cal);
     if (cal.parsed != nullptr && calls_.get_softcal_converter(c.subdevice, c.channel, c.range,
@@ -481,28 +481,28 @@ Conversion ComediBackend::choose_conversion(comedi_t* dev, const ComediChannelSp
       if (!usable(poly, lo, hi))
         fail(where + ": the softcal polynomial in " + cal.path + " is not usable (order " +
              std::to_string(poly.order) + ", or non-finite coefficients)");
-      conversion = Conversion::softcal;
+      conversion = Conversion::kSoftcal;
     }
   }
-  if (conversion != Conversion::softcal && soft_calibrated && use_file) {
+  if (conversion != Conversion::kSoftcal && soft_calibrated && use_file) {
     const std::string missing =
         cal.parsed == nullptr ? "there is no calibration file (" +
                                     (cal.path.empty() ? std::string("no path") : cal.path) + ")"
                               : cal.path + " has no " + (input ? "to-physical" : "from-physical") +
                                     " polynomial for channel " + std::to_string(c.channel) +
                                     " range " + std::to_string(c.range);
-    if (config_.calibration == CalibrationMode::soft)
+    if (config_.calibration == CalibrationMode::kSoft)
       fail(where + ": subdevice " + std::to_string(c.subdevice) + " calibrates in software and " +
            missing +
            " (run comedi_soft_calibrate, or set calibration: auto for the nominal conversion)");
     notes_.push_back(where + ": subdevice calibrates in software but " + missing +
                      ": nominal (uncalibrated) conversion");
   }
-  if (conversion != Conversion::softcal && config_.calibration != CalibrationMode::none &&
+  if (conversion != Conversion::kSoftcal && config_.calibration != CalibrationMode::kNone &&
       calls_.get_hardcal_converter(dev, c.subdevice, c.channel, c.range, direction, &poly) == 0 &&
       usable(poly, lo, hi))
-    conversion = Conversion::hardcal;
-  if (conversion == Conversion::range) poly = {};
+    conversion = Conversion::kHardcal;
+  if (conversion == Conversion::kRange) poly = {};
   return conversion;
 }
 
@@ -515,7 +515,7 @@ void ComediBackend::add_analog(comedi_t* dev, const ComediChannelSpec& c, const 
                    std::to_string(c.range) + " " + range_text(range) + ", maxdata " +
                    std::to_string(facts.maxdata) + ", aref " + std::string(to_string(c.aref)));
   reports_.push_back({c.name, conversion, range, facts.maxdata});
-  if (c.kind == ChannelKind::analog_in) {
+  if (c.kind == ChannelKind::kAnalogIn) {
     AnalogIn a;
     a.input = n_in++;
     a.maxdata = facts.maxdata;
@@ -560,7 +560,7 @@ void ComediBackend::build_instruction_lists() {
   std::size_t i_do = 0;
   for (const ComediChannelSpec& c : config_.channels) {
     switch (c.kind) {
-      case ChannelKind::analog_in: {
+      case ChannelKind::kAnalogIn: {
         AnalogIn& a = ai_[i_ai++];
         comedi_insn insn{};
         insn.insn = INSN_READ;
@@ -572,7 +572,7 @@ void ComediBackend::build_instruction_lists() {
         read_insns_.push_back(insn);
         break;
       }
-      case ChannelKind::analog_out: {
+      case ChannelKind::kAnalogOut: {
         AnalogOut& a = ao_[i_ao++];
         comedi_insn insn{};
         insn.insn = INSN_WRITE;
@@ -584,12 +584,12 @@ void ComediBackend::build_instruction_lists() {
         write_insns_.push_back(insn);
         break;
       }
-      case ChannelKind::digital_in: {
+      case ChannelKind::kDigitalIn: {
         DigitalLine& d = di_[i_di++];
         d.block = block_for(di_blocks_, read_insns_, read_data, c.subdevice, c.channel);
         break;
       }
-      case ChannelKind::digital_out: {
+      case ChannelKind::kDigitalOut: {
         DigitalLine& d = do_[i_do++];
         d.block = block_for(do_blocks_, write_insns_, write_data, c.subdevice, c.channel);
         do_blocks_[d.block].mask |= lsampl_t{1} << d.bit;
@@ -637,11 +637,11 @@ void ComediBackend::set_initial_codes() noexcept {
 CycleStatus ComediBackend::read_inputs(std::span<Sample> samples) noexcept {
   CycleStatus st;
   if (dev_ == nullptr) {
-    st.error = BackendError::not_open;
+    st.error = BackendError::kNotOpen;
     return st;
   }
   if (samples.size() != inputs_.size()) {
-    st.error = BackendError::size_mismatch;
+    st.error = BackendError::kSizeMismatch;
     return st;
   }
   if (read_insns_.empty()) return st;
@@ -654,21 +654,21 @@ CycleStatus ComediBackend::read_inputs(std::span<Sample> samples) noexcept {
   reads_.fetch_add(1, std::memory_order_relaxed);
   last_read_result_.store(r, std::memory_order_relaxed);
   if (done < read_insns_.size()) {
-    st.error = BackendError::io_error;
+    st.error = BackendError::kIoError;
     read_errors_.fetch_add(1, std::memory_order_relaxed);
   }
   for (AnalogIn& a : ai_) {
     if (a.insn >= done) {
-      samples[a.input] = {kNaN, SampleStatus::fault};
+      samples[a.input] = {kNaN, SampleStatus::kFault};
       continue;
     }
     const lsampl_t code = read_data_[a.data];
     // The converter's rails: the true value is somewhere beyond them.
     if (code == 0 || code >= a.maxdata) {
-      samples[a.input] = {kNaN, SampleStatus::out_of_range};
+      samples[a.input] = {kNaN, SampleStatus::kOutOfRange};
       continue;
     }
-    const double phys = a.conversion == Conversion::range
+    const double phys = a.conversion == Conversion::kRange
                             ? comedi_to_phys(code, &a.range, a.maxdata)
                             : comedi_to_physical(code, &a.poly);
     const ChannelInfo& ch = inputs_[a.input];
@@ -679,8 +679,8 @@ CycleStatus ComediBackend::read_inputs(std::span<Sample> samples) noexcept {
     const BitsBlock& b = di_blocks_[d.block];
     samples[d.index] =
         b.insn < done
-            ? Sample{static_cast<double>((read_data_[b.data + 1] >> d.bit) & 1U), SampleStatus::ok}
-            : Sample{kNaN, SampleStatus::fault};
+            ? Sample{static_cast<double>((read_data_[b.data + 1] >> d.bit) & 1U), SampleStatus::kOk}
+            : Sample{kNaN, SampleStatus::kFault};
   }
   return st;
 }
@@ -688,11 +688,11 @@ CycleStatus ComediBackend::read_inputs(std::span<Sample> samples) noexcept {
 CycleStatus ComediBackend::write_outputs(std::span<const double> values) noexcept {
   CycleStatus st;
   if (dev_ == nullptr) {
-    st.error = BackendError::not_open;
+    st.error = BackendError::kNotOpen;
     return st;
   }
   if (values.size() != outputs_.size()) {
-    st.error = BackendError::size_mismatch;
+    st.error = BackendError::kSizeMismatch;
     return st;
   }
   if (write_insns_.empty()) return st;
@@ -739,7 +739,7 @@ CycleStatus ComediBackend::write_outputs(std::span<const double> values) noexcep
   writes_.fetch_add(1, std::memory_order_relaxed);
   last_write_result_.store(r, std::memory_order_relaxed);
   if (r < 0 || static_cast<std::size_t>(r) < write_insns_.size()) {
-    st.error = BackendError::io_error;
+    st.error = BackendError::kIoError;
     write_errors_.fetch_add(1, std::memory_order_relaxed);
   }
   return st;

@@ -10,13 +10,13 @@ using hal::OptionReader;
 
 std::string_view to_string(ChannelKind k) noexcept {
   switch (k) {
-    case ChannelKind::analog_in:
+    case ChannelKind::kAnalogIn:
       return "analog-in";
-    case ChannelKind::analog_out:
+    case ChannelKind::kAnalogOut:
       return "analog-out";
-    case ChannelKind::digital_in:
+    case ChannelKind::kDigitalIn:
       return "digital-in";
-    case ChannelKind::digital_out:
+    case ChannelKind::kDigitalOut:
       return "digital-out";
   }
   return "?";
@@ -24,13 +24,13 @@ std::string_view to_string(ChannelKind k) noexcept {
 
 std::string_view to_string(Aref a) noexcept {
   switch (a) {
-    case Aref::ground:
+    case Aref::kGround:
       return "ground";
-    case Aref::common:
+    case Aref::kCommon:
       return "common";
-    case Aref::diff:
+    case Aref::kDiff:
       return "diff";
-    case Aref::other:
+    case Aref::kOther:
       return "other";
   }
   return "?";
@@ -38,13 +38,13 @@ std::string_view to_string(Aref a) noexcept {
 
 std::string_view to_string(CalibrationMode m) noexcept {
   switch (m) {
-    case CalibrationMode::automatic:
+    case CalibrationMode::kAutomatic:
       return "auto";
-    case CalibrationMode::soft:
+    case CalibrationMode::kSoft:
       return "soft";
-    case CalibrationMode::hard:
+    case CalibrationMode::kHard:
       return "hard";
-    case CalibrationMode::none:
+    case CalibrationMode::kNone:
       return "none";
   }
   return "?";
@@ -59,24 +59,24 @@ std::string describe(const ComediChannelSpec& c) {
 namespace {
 
 ChannelKind kind_from(const std::string& s) {
-  if (s == "analog-in") return ChannelKind::analog_in;
-  if (s == "analog-out") return ChannelKind::analog_out;
-  if (s == "digital-in") return ChannelKind::digital_in;
-  return ChannelKind::digital_out;
+  if (s == "analog-in") return ChannelKind::kAnalogIn;
+  if (s == "analog-out") return ChannelKind::kAnalogOut;
+  if (s == "digital-in") return ChannelKind::kDigitalIn;
+  return ChannelKind::kDigitalOut;
 }
 
 Aref aref_from(const std::string& s) {
-  if (s == "ground") return Aref::ground;
-  if (s == "common") return Aref::common;
-  if (s == "diff") return Aref::diff;
-  return Aref::other;
+  if (s == "ground") return Aref::kGround;
+  if (s == "common") return Aref::kCommon;
+  if (s == "diff") return Aref::kDiff;
+  return Aref::kOther;
 }
 
 CalibrationMode calibration_from(const std::string& s) {
-  if (s == "auto") return CalibrationMode::automatic;
-  if (s == "soft") return CalibrationMode::soft;
-  if (s == "hard") return CalibrationMode::hard;
-  return CalibrationMode::none;
+  if (s == "auto") return CalibrationMode::kAutomatic;
+  if (s == "soft") return CalibrationMode::kSoft;
+  if (s == "hard") return CalibrationMode::kHard;
+  return CalibrationMode::kNone;
 }
 
 // comedi's chanspec packs the channel in 16 bits and the range index in 8 (CR_PACK).
@@ -159,13 +159,13 @@ ComediConfig comedi_config_from_options(const hal::Options& options) {
                           where + " is already written by " + named(it->second));
     }
     const auto in = digital_read.find(line);
-    if (s.kind == ChannelKind::digital_out && in != digital_read.end())
+    if (s.kind == ChannelKind::kDigitalOut && in != digital_read.end())
       throw OptionError(e.full_key("channel"), where + " is already the digital input " +
                                                    named(in->second) +
                                                    ": a line is an input or an output");
-    if (s.kind == ChannelKind::digital_in) {
+    if (s.kind == ChannelKind::kDigitalIn) {
       const auto out = written.find(line);
-      if (out != written.end() && c.channels[out->second].kind == ChannelKind::digital_out)
+      if (out != written.end() && c.channels[out->second].kind == ChannelKind::kDigitalOut)
         throw OptionError(e.full_key("channel"), where + " is already the digital output " +
                                                      named(out->second) +
                                                      ": a line is an input or an output");

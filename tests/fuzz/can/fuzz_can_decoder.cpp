@@ -122,8 +122,8 @@ void check(FrameCodec& codec, std::vector<hal::Sample>& samples, std::int64_t no
   for (std::size_t i = 0; i < samples.size(); ++i) {
     const hal::Sample& s = samples[i];
     const auto st = static_cast<unsigned>(s.status);
-    if (st > static_cast<unsigned>(hal::SampleStatus::fault)) violated("status out of enum");
-    if (s.status == hal::SampleStatus::ok) {
+    if (st > static_cast<unsigned>(hal::SampleStatus::kFault)) violated("status out of enum");
+    if (s.status == hal::SampleStatus::kOk) {
       if (!std::isfinite(s.value)) violated("ok sample not finite");
       if (!codec.inputs()[i].range.contains(s.value)) violated("ok sample outside its range");
     }

@@ -154,23 +154,23 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     dev.lines[6] = std::uint64_t{next_byte()} << 32 | next_byte();
     const hal::CycleStatus r = b.read_inputs(in);
     expected_calls += in.empty() ? 0U : 1U;
-    if (r.error != hal::BackendError::none && r.error != hal::BackendError::io_error)
+    if (r.error != hal::BackendError::kNone && r.error != hal::BackendError::kIoError)
       violated("read_inputs reported an impossible error");
     for (std::size_t i = 0; i < in.size(); ++i) {
       const hal::Sample& s = in[i];
       const hal::ChannelInfo& ch = b.inputs()[i];
-      if (s.status == hal::SampleStatus::ok &&
+      if (s.status == hal::SampleStatus::kOk &&
           (!std::isfinite(s.value) || !ch.range.contains(s.value)))
         violated("an ok sample that is not a finite value in its range", ch.name);
-      if (s.status == hal::SampleStatus::stale) violated("the comedi backend reported stale");
-      if (r.ok() && s.status == hal::SampleStatus::fault && std::isfinite(s.value) &&
+      if (s.status == hal::SampleStatus::kStale) violated("the comedi backend reported stale");
+      if (r.ok() && s.status == hal::SampleStatus::kFault && std::isfinite(s.value) &&
           ch.range.contains(s.value))
         violated("a fault without a reason", ch.name);
     }
     for (double& v : out) v = value_from(next_byte());
     const hal::CycleStatus w = b.write_outputs(out);
     expected_calls += out.empty() ? 0U : 1U;
-    if (w.error != hal::BackendError::none && w.error != hal::BackendError::io_error)
+    if (w.error != hal::BackendError::kNone && w.error != hal::BackendError::kIoError)
       violated("write_outputs reported an impossible error");
     if (std::size_t{w.outputs_clamped} + w.outputs_rejected > out.size())
       violated("more outputs clamped or rejected than there are");

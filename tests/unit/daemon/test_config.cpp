@@ -290,11 +290,11 @@ TEST(Config, TheDefaultSpinFitsTheRateAndAHybridWaitWithoutSpinIsASleep) {
   // longer than its period, on the RT thread: the config has to get it right).
   const Config fast =
       load_config_text(replace(kGood, "  rate-hz: 50000", "  rate-hz: 100000"), "test.yaml");
-  EXPECT_EQ(fast.realtime.wait, rt::WaitMode::hybrid);
+  EXPECT_EQ(fast.realtime.wait, rt::WaitMode::kHybrid);
   EXPECT_DOUBLE_EQ(fast.realtime.spin_us, 10.0);
   const Config none = load_config_text(
       test::fsm_test_config({.realtime = "    wait: hybrid\n    spin-us: 0\n"}), "test.yaml");
-  EXPECT_EQ(none.realtime.wait, rt::WaitMode::sleep);
+  EXPECT_EQ(none.realtime.wait, rt::WaitMode::kSleep);
 }
 
 TEST(Config, MissingFileIsNamed) {

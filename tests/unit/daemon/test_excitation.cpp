@@ -33,7 +33,7 @@ class DelayedGain final : public hal::Backend {
   void close() noexcept override { open_ = false; }
   bool is_open() const noexcept override { return open_; }
   hal::CycleStatus read_inputs(std::span<hal::Sample> s) noexcept override {
-    s[0] = {gain_ * last_u_ + offset, hal::SampleStatus::ok};
+    s[0] = {gain_ * last_u_ + offset, hal::SampleStatus::kOk};
     return {};
   }
   hal::CycleStatus write_outputs(std::span<const double> v) noexcept override {
@@ -45,8 +45,8 @@ class DelayedGain final : public hal::Backend {
  private:
   double gain_;
   double last_u_ = 0.0;
-  hal::ChannelInfo in_{"y", hal::Direction::input, "m", {}, {}};
-  hal::ChannelInfo out_{"u", hal::Direction::output, "V", {}, {}};
+  hal::ChannelInfo in_{"y", hal::Direction::kInput, "m", {}, {}};
+  hal::ChannelInfo out_{"u", hal::Direction::kOutput, "V", {}, {}};
   bool open_ = false;
 };
 

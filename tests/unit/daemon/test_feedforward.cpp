@@ -34,7 +34,7 @@ class DelayedGain final : public hal::Backend {
   bool is_open() const noexcept override { return open_; }
   hal::CycleStatus read_inputs(std::span<hal::Sample> s) noexcept override {
     const bool bad = cycle_++ >= bad_from;
-    s[0] = {gain_ * last_u_, bad ? hal::SampleStatus::stale : hal::SampleStatus::ok};
+    s[0] = {gain_ * last_u_, bad ? hal::SampleStatus::kStale : hal::SampleStatus::kOk};
     return {};
   }
   hal::CycleStatus write_outputs(std::span<const double> v) noexcept override {
@@ -47,8 +47,8 @@ class DelayedGain final : public hal::Backend {
   double gain_;
   double last_u_ = 0.0;
   std::uint64_t cycle_ = 0;
-  hal::ChannelInfo in_{"y", hal::Direction::input, "m", {}, {}};
-  hal::ChannelInfo out_{"u", hal::Direction::output, "V", {}, {}};
+  hal::ChannelInfo in_{"y", hal::Direction::kInput, "m", {}, {}};
+  hal::ChannelInfo out_{"u", hal::Direction::kOutput, "V", {}, {}};
   bool open_ = false;
 };
 

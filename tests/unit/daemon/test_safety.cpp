@@ -51,7 +51,7 @@ class Recording final : public hal::Backend {
   bool is_open() const noexcept override { return inner_->is_open(); }
   hal::CycleStatus read_inputs(std::span<hal::Sample> s) noexcept override {
     hal::CycleStatus st = inner_->read_inputs(s);
-    if (reads_++ == fail_read_at) st.error = hal::BackendError::io_error;
+    if (reads_++ == fail_read_at) st.error = hal::BackendError::kIoError;
     return st;
   }
   hal::CycleStatus write_outputs(std::span<const double> v) noexcept override {
@@ -125,15 +125,15 @@ class Scripted final : public hal::Backend {
   void close() noexcept override { open_ = false; }
   bool is_open() const noexcept override { return open_; }
   hal::CycleStatus read_inputs(std::span<hal::Sample> s) noexcept override {
-    s[0] = {measurement, hal::SampleStatus::ok};
+    s[0] = {measurement, hal::SampleStatus::kOk};
     return {};
   }
   hal::CycleStatus write_outputs(std::span<const double>) noexcept override { return {}; }
   double measurement = 0.0;
 
  private:
-  hal::ChannelInfo in_{"fsm.x.angle", hal::Direction::input, "rad", {}, {}};
-  hal::ChannelInfo out_{"fsm.x.current", hal::Direction::output, "A", {}, {}};
+  hal::ChannelInfo in_{"fsm.x.angle", hal::Direction::kInput, "rad", {}, {}};
+  hal::ChannelInfo out_{"fsm.x.current", hal::Direction::kOutput, "A", {}, {}};
   bool open_ = false;
 };
 

@@ -69,9 +69,9 @@ inline double image_bound(const Model& g, double w_rad_s, double T, int images =
 
 /// The free response the fit must absorb, besides the steady-state sine.
 enum class Drift {
-  none,   ///< stable plant, transients left to decay during the settling time
-  ramp,   ///< double pole at z = 1 (a mass): a + b k
-  decay,  ///< poles at z = 1 and z = rho (viscous friction): a + c rho^k
+  kNone,   ///< stable plant, transients left to kDecay during the settling time
+  kRamp,   ///< double pole at z = 1 (a mass): a + b k
+  kDecay,  ///< poles at z = 1 and z = rho (viscous friction): a + c rho^k
 };
 
 struct SineRun {
@@ -81,8 +81,8 @@ struct SineRun {
   double f_hz = 1.0;
   double settle_s = 0.0;
   double window_s = 1.0;  ///< an integer number of periods
-  Drift drift = Drift::none;
-  double rho = 0.0;  ///< for Drift::decay
+  Drift drift = Drift::kNone;
+  double rho = 0.0;  ///< for Drift::kDecay
 };
 
 /// Opens the backend, drives u[k] = A sin(w k T) on one output (others at 0), reads y[k] before
@@ -97,7 +97,7 @@ inline Complex measure_response(Backend& b, const SineRun& run) {
   std::vector<Sample> in(b.inputs().size());
   std::vector<double> out(b.outputs().size(), 0.0);
   b.open();
-  const int cols = run.drift == Drift::none ? 2 : 4;
+  const int cols = run.drift == Drift::kNone ? 2 : 4;
   Eigen::MatrixXd X(window, cols);
   Eigen::VectorXd y(window);
   for (long k = 0; k < settle + window; ++k) {
@@ -108,10 +108,10 @@ inline Complex measure_response(Backend& b, const SineRun& run) {
       y(i) = in[run.input].value;
       X(i, 0) = run.amplitude * std::sin(theta);
       X(i, 1) = run.amplitude * std::cos(theta);
-      if (run.drift == Drift::ramp) {
+      if (run.drift == Drift::kRamp) {
         X(i, 2) = 1.0;
         X(i, 3) = static_cast<double>(i) / static_cast<double>(window);
-      } else if (run.drift == Drift::decay) {
+      } else if (run.drift == Drift::kDecay) {
         X(i, 2) = 1.0;
         X(i, 3) = std::pow(run.rho, static_cast<double>(i));
       }

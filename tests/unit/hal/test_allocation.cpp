@@ -35,16 +35,16 @@ SimConfig everything() {
   mass.delay_s = 4.4e-5;
   mass.sensor.noise_density = 1e-6;
   std::vector<FaultSpec> faults = {
-      {"stage.x.position", FaultKind::dropout, 0.1, 0.2, 0.0},
-      {"stage.y.position", FaultKind::stuck, 0.3, 0.5, 1e-6},
-      {"fsm.x.angle", FaultKind::nan, 0.5, 0.7, 0.0},
-      {"link.angle", FaultKind::noise_burst, 0.0, 3.0, 1e-3},
-      {"mass.position", FaultKind::saturation, 1.0, 2.0, 1e-4},
-      {"", FaultKind::slow_cycle, 2.0, 2.5, 1e-5},
-      {"stage.x.u", FaultKind::noise_burst, 0.0, 3.0, 0.01},
-      {"mass.force", FaultKind::dropout, 1.5, 1.6, 0.0},
-      {"link.torque", FaultKind::stuck, 2.5, 2.6, 0.02},
-      {"fsm.y.current", FaultKind::saturation, 0.0, 3.0, 0.1},
+      {"stage.x.position", FaultKind::kDropout, 0.1, 0.2, 0.0},
+      {"stage.y.position", FaultKind::kStuck, 0.3, 0.5, 1e-6},
+      {"fsm.x.angle", FaultKind::kNan, 0.5, 0.7, 0.0},
+      {"link.angle", FaultKind::kNoiseBurst, 0.0, 3.0, 1e-3},
+      {"mass.position", FaultKind::kSaturation, 1.0, 2.0, 1e-4},
+      {"", FaultKind::kSlowCycle, 2.0, 2.5, 1e-5},
+      {"stage.x.u", FaultKind::kNoiseBurst, 0.0, 3.0, 0.01},
+      {"mass.force", FaultKind::kDropout, 1.5, 1.6, 0.0},
+      {"link.torque", FaultKind::kStuck, 2.5, 2.6, 0.02},
+      {"fsm.y.current", FaultKind::kSaturation, 0.0, 3.0, 0.1},
   };
   return {3, {{"fsm", fsm}, {"stage", piezo}, {"link", link}, {"mass", mass}}, faults};
 }
@@ -64,7 +64,7 @@ TEST(Allocation, ReadInputsAndWriteOutputsAllocateNothingOver100000Cycles) {
     for (int k = 0; k < 100000; ++k) {
       const CycleStatus r = b.read_inputs(in);
       slow += r.slow_cycle ? 1 : 0;
-      for (const Sample& s : in) not_ok += s.status != SampleStatus::ok ? 1 : 0;
+      for (const Sample& s : in) not_ok += s.status != SampleStatus::kOk ? 1 : 0;
       const double t = k / 30e3;
       for (std::size_t i = 0; i < out.size(); ++i)
         out[i] = 0.2 * std::sin(2.0 * 3.14159 * (5.0 + static_cast<double>(i)) * t);

@@ -67,45 +67,45 @@ void expect_untouched_outside_window(const Runs& r) {
     if (k >= kStart && k < kEnd) continue;
     const auto i = static_cast<std::size_t>(k);
     EXPECT_EQ(r.faulty[i].sample.value, r.twin[i].sample.value) << "k = " << k;
-    EXPECT_EQ(r.faulty[i].sample.status, SampleStatus::ok) << "k = " << k;
+    EXPECT_EQ(r.faulty[i].sample.status, SampleStatus::kOk) << "k = " << k;
     EXPECT_FALSE(r.faulty[i].status.slow_cycle) << "k = " << k;
   }
 }
 
 TEST(Faults, DropoutIsStaleWithTheLastDeliveredValueInsideTheWindowOnly) {
-  const Runs r = run_with(input_fault(FaultKind::dropout));
+  const Runs r = run_with(input_fault(FaultKind::kDropout));
   expect_untouched_outside_window(r);
   for (int k = kStart; k < kEnd; ++k) {
     const auto i = static_cast<std::size_t>(k);
-    EXPECT_EQ(r.faulty[i].sample.status, SampleStatus::stale) << "k = " << k;
+    EXPECT_EQ(r.faulty[i].sample.status, SampleStatus::kStale) << "k = " << k;
     EXPECT_EQ(r.faulty[i].sample.value, r.twin[kStart - 1].sample.value) << "k = " << k;
   }
   EXPECT_GT(r.twin[kStart - 1].sample.value, 0.0);  // the held value is a real one
 }
 
 TEST(Faults, StuckSensorReadsTheParameterWithStatusOk) {
-  const Runs r = run_with(input_fault(FaultKind::stuck, 0.5));
+  const Runs r = run_with(input_fault(FaultKind::kStuck, 0.5));
   expect_untouched_outside_window(r);
   for (int k = kStart; k < kEnd; ++k) {
     const auto i = static_cast<std::size_t>(k);
     EXPECT_EQ(r.faulty[i].sample.value, 0.5) << "k = " << k;
-    EXPECT_EQ(r.faulty[i].sample.status, SampleStatus::ok) << "k = " << k;
+    EXPECT_EQ(r.faulty[i].sample.status, SampleStatus::kOk) << "k = " << k;
   }
 }
 
 TEST(Faults, StuckOutsideTheChannelRangeIsOutOfRange) {
-  const Runs r = run_with(input_fault(FaultKind::stuck, 12.0));  // the sensor's range is +-10 m
+  const Runs r = run_with(input_fault(FaultKind::kStuck, 12.0));  // the sensor's range is +-10 m
   expect_untouched_outside_window(r);
-  EXPECT_EQ(r.faulty[kStart].sample.status, SampleStatus::out_of_range);
+  EXPECT_EQ(r.faulty[kStart].sample.status, SampleStatus::kOutOfRange);
 }
 
 TEST(Faults, NanIsNanWithStatusFault) {
-  const Runs r = run_with(input_fault(FaultKind::nan));
+  const Runs r = run_with(input_fault(FaultKind::kNan));
   expect_untouched_outside_window(r);
   for (int k = kStart; k < kEnd; ++k) {
     const auto i = static_cast<std::size_t>(k);
     EXPECT_TRUE(std::isnan(r.faulty[i].sample.value)) << "k = " << k;
-    EXPECT_EQ(r.faulty[i].sample.status, SampleStatus::fault) << "k = " << k;
+    EXPECT_EQ(r.faulty[i].sample.status, SampleStatus::kFault) << "k = " << k;
   }
 }
 
@@ -113,7 +113,7 @@ TEST(Faults, SaturationClipsAtTheLevelAndReportsOutOfRangeWhileClipping) {
   // x_k = F (k T)^2 / (2 m) = (k T)^2 / 3 for F = 1 N, m = 1.5 kg: 4.8e-5 at k = 12, 5.6e-5 at k =
   // 13, so a 5e-5 m level clips from k = 13.
   const double level = 5e-5;
-  const Runs r = run_with(input_fault(FaultKind::saturation, level));
+  const Runs r = run_with(input_fault(FaultKind::kSaturation, level));
   expect_untouched_outside_window(r);
   for (int k = kStart; k < kEnd; ++k) {
     const auto i = static_cast<std::size_t>(k);
@@ -121,10 +121,10 @@ TEST(Faults, SaturationClipsAtTheLevelAndReportsOutOfRangeWhileClipping) {
     EXPECT_NEAR(x, (k * kT) * (k * kT) / 3.0, 1e-15);
     if (k < 13) {
       EXPECT_EQ(r.faulty[i].sample.value, x) << "k = " << k;
-      EXPECT_EQ(r.faulty[i].sample.status, SampleStatus::ok) << "k = " << k;
+      EXPECT_EQ(r.faulty[i].sample.status, SampleStatus::kOk) << "k = " << k;
     } else {
       EXPECT_EQ(r.faulty[i].sample.value, level) << "k = " << k;
-      EXPECT_EQ(r.faulty[i].sample.status, SampleStatus::out_of_range) << "k = " << k;
+      EXPECT_EQ(r.faulty[i].sample.status, SampleStatus::kOutOfRange) << "k = " << k;
     }
   }
 }
@@ -133,7 +133,7 @@ TEST(Faults, SaturationClipsANegativeExcursionAtMinusTheLevel) {
   // The mirror image: F = -1 N gives x_k = -(k T)^2 / 3, past -5e-5 m from k = 13, where the
   // sample must read -level (not +level) and be out of range.
   const double level = 5e-5;
-  const Runs r = run_with(input_fault(FaultKind::saturation, level), [](int) { return -1.0; });
+  const Runs r = run_with(input_fault(FaultKind::kSaturation, level), [](int) { return -1.0; });
   expect_untouched_outside_window(r);
   for (int k = kStart; k < kEnd; ++k) {
     const auto i = static_cast<std::size_t>(k);
@@ -141,16 +141,16 @@ TEST(Faults, SaturationClipsANegativeExcursionAtMinusTheLevel) {
     EXPECT_NEAR(x, -(k * kT) * (k * kT) / 3.0, 1e-15);
     if (k < 13) {
       EXPECT_EQ(r.faulty[i].sample.value, x) << "k = " << k;
-      EXPECT_EQ(r.faulty[i].sample.status, SampleStatus::ok) << "k = " << k;
+      EXPECT_EQ(r.faulty[i].sample.status, SampleStatus::kOk) << "k = " << k;
     } else {
       EXPECT_EQ(r.faulty[i].sample.value, -level) << "k = " << k;
-      EXPECT_EQ(r.faulty[i].sample.status, SampleStatus::out_of_range) << "k = " << k;
+      EXPECT_EQ(r.faulty[i].sample.status, SampleStatus::kOutOfRange) << "k = " << k;
     }
   }
 }
 
 TEST(Faults, SlowCycleIsReportedWithItsLatencyAndTouchesNoSample) {
-  const Runs r = run_with({"", FaultKind::slow_cycle, 0.010, 0.020, 2e-3});
+  const Runs r = run_with({"", FaultKind::kSlowCycle, 0.010, 0.020, 2e-3});
   expect_untouched_outside_window(r);
   for (int k = 0; k < kCycles; ++k) {
     const auto i = static_cast<std::size_t>(k);
@@ -158,7 +158,7 @@ TEST(Faults, SlowCycleIsReportedWithItsLatencyAndTouchesNoSample) {
     EXPECT_EQ(r.faulty[i].status.slow_cycle, inside) << "k = " << k;
     EXPECT_EQ(r.faulty[i].status.extra_latency_s, inside ? 2e-3 : 0.0) << "k = " << k;
     EXPECT_EQ(r.faulty[i].sample.value, r.twin[i].sample.value) << "k = " << k;
-    EXPECT_EQ(r.faulty[i].sample.status, SampleStatus::ok);
+    EXPECT_EQ(r.faulty[i].sample.status, SampleStatus::kOk);
   }
 }
 
@@ -166,7 +166,7 @@ TEST(Faults, NoiseBurstAddsNoiseOfTheGivenSigmaInsideTheWindowOnly) {
   const double sigma = 1e-3;  // m
   const int n = 10000;
   SimBackend faulty(
-      mass_config({{"mass.position", FaultKind::noise_burst, 0.1, 0.1 + n * kT, sigma}}), kT);
+      mass_config({{"mass.position", FaultKind::kNoiseBurst, 0.1, 0.1 + n * kT, sigma}}), kT);
   SimBackend twin(mass_config({}), kT);
   const int cycles = 100 + n + 100;
   const auto a = run(
@@ -181,7 +181,7 @@ TEST(Faults, NoiseBurstAddsNoiseOfTheGivenSigmaInsideTheWindowOnly) {
       EXPECT_EQ(d, 0.0) << "k = " << k;
     } else {
       sum2 += d * d;
-      EXPECT_EQ(a[i].sample.status, SampleStatus::ok);
+      EXPECT_EQ(a[i].sample.status, SampleStatus::kOk);
     }
   }
   // Standard deviation within 5 standard errors, sigma / sqrt(2 n) = 0.7 %.
@@ -197,7 +197,7 @@ void expect_same_positions(const std::vector<Cycle>& a, const std::vector<Cycle>
 }
 
 TEST(Faults, StuckActuatorAppliesTheParameterInsideTheWindow) {
-  SimBackend faulty(mass_config({{"mass.force", FaultKind::stuck, 0.010, 0.020, 2.0}}), kT);
+  SimBackend faulty(mass_config({{"mass.force", FaultKind::kStuck, 0.010, 0.020, 2.0}}), kT);
   SimBackend twin(mass_config({}), kT);
   const auto a = run(faulty, kConstantForce);
   const auto b = run(twin, [](int k) { return k >= kStart && k < kEnd ? 2.0 : 1.0; });
@@ -205,7 +205,7 @@ TEST(Faults, StuckActuatorAppliesTheParameterInsideTheWindow) {
 }
 
 TEST(Faults, ActuatorDropoutKeepsThePreviousValue) {
-  SimBackend faulty(mass_config({{"mass.force", FaultKind::dropout, 0.010, 0.020, 0.0}}), kT);
+  SimBackend faulty(mass_config({{"mass.force", FaultKind::kDropout, 0.010, 0.020, 0.0}}), kT);
   SimBackend twin(mass_config({}), kT);
   // Commanded 1 N, then 3 N from cycle 12: the writes of cycles 10..19 are lost, so the plant
   // keeps the 1 N of cycle 9 until cycle 20.
@@ -216,7 +216,7 @@ TEST(Faults, ActuatorDropoutKeepsThePreviousValue) {
 }
 
 TEST(Faults, ActuatorSaturationClipsWhatThePlantReceives) {
-  SimBackend faulty(mass_config({{"mass.force", FaultKind::saturation, 0.010, 0.020, 0.5}}), kT);
+  SimBackend faulty(mass_config({{"mass.force", FaultKind::kSaturation, 0.010, 0.020, 0.5}}), kT);
   SimBackend twin(mass_config({}), kT);
   const auto a = run(faulty, kConstantForce);
   const auto b = run(twin, [](int k) { return k >= kStart && k < kEnd ? 0.5 : 1.0; });
@@ -224,7 +224,7 @@ TEST(Faults, ActuatorSaturationClipsWhatThePlantReceives) {
 }
 
 TEST(Faults, ActuatorSaturationClipsANegativeCommandAtMinusTheLevel) {
-  SimBackend faulty(mass_config({{"mass.force", FaultKind::saturation, 0.010, 0.020, 0.5}}), kT);
+  SimBackend faulty(mass_config({{"mass.force", FaultKind::kSaturation, 0.010, 0.020, 0.5}}), kT);
   SimBackend twin(mass_config({}), kT);
   const auto a = run(faulty, [](int) { return -1.0; });
   const auto b = run(twin, [](int k) { return k >= kStart && k < kEnd ? -0.5 : -1.0; });
@@ -232,7 +232,7 @@ TEST(Faults, ActuatorSaturationClipsANegativeCommandAtMinusTheLevel) {
 }
 
 TEST(Faults, ActuatorNoiseBurstStartsExactlyAtTheWindow) {
-  SimBackend faulty(mass_config({{"mass.force", FaultKind::noise_burst, 0.010, 0.020, 0.1}}), kT);
+  SimBackend faulty(mass_config({{"mass.force", FaultKind::kNoiseBurst, 0.010, 0.020, 0.1}}), kT);
   SimBackend twin(mass_config({}), kT);
   const auto a = run(faulty, kConstantForce);
   const auto b = run(twin, kConstantForce);
@@ -252,15 +252,15 @@ TEST(Faults, ScheduleErrorsNameTheEntryAndField) {
     }
     return "no error";
   };
-  const std::string unknown = message({"mass.positon", FaultKind::dropout, 0.0, 1.0, 0.0});
+  const std::string unknown = message({"mass.positon", FaultKind::kDropout, 0.0, 1.0, 0.0});
   EXPECT_NE(unknown.find("faults[0].channel"), std::string::npos) << unknown;
   EXPECT_NE(unknown.find("mass.positon"), std::string::npos) << unknown;
   EXPECT_NE(unknown.find("mass.position"), std::string::npos) << unknown;  // the list of channels
-  const std::string nan_out = message({"mass.force", FaultKind::nan, 0.0, 1.0, 0.0});
+  const std::string nan_out = message({"mass.force", FaultKind::kNan, 0.0, 1.0, 0.0});
   EXPECT_NE(nan_out.find("faults[0].kind"), std::string::npos) << nan_out;
-  const std::string window = message({"mass.position", FaultKind::dropout, 1.0, 0.5, 0.0});
+  const std::string window = message({"mass.position", FaultKind::kDropout, 1.0, 0.5, 0.0});
   EXPECT_NE(window.find("faults[0].t-end-s"), std::string::npos) << window;
-  const std::string sigma = message({"mass.position", FaultKind::noise_burst, 0.0, 1.0, -1.0});
+  const std::string sigma = message({"mass.position", FaultKind::kNoiseBurst, 0.0, 1.0, -1.0});
   EXPECT_NE(sigma.find("faults[0].parameter"), std::string::npos) << sigma;
 }
 

@@ -165,7 +165,7 @@ TEST(FrequencyResponse, MassMatchesOneOverMsSquaredWithDelayAndZoh) {
     run.f_hz = f;
     run.settle_s = 0.01;  // only the delay line's d + 1 samples; the drift is fitted
     run.window_s = 1.0;
-    run.drift = Drift::ramp;
+    run.drift = Drift::kRamp;
     check_frequency(b, run, g);
   }
 }
@@ -192,7 +192,7 @@ TEST(FrequencyResponse, LinkWithoutCoulombMatchesOneOverJsSquaredPlusBsWithDelay
     run.f_hz = f;
     run.settle_s = 0.01;
     run.window_s = 1.0;
-    run.drift = Drift::decay;
+    run.drift = Drift::kDecay;
     run.rho = std::exp(-(1e-3 / 0.002) * T);  // the velocity pole e^{-bT/J}
     check_frequency(b, run, g);
   }

@@ -130,7 +130,7 @@ TEST(Sensor, BackendDeliversQuantisedNoisyPositionInMetres) {
     ASSERT_TRUE(c.read_inputs(sc).ok());
     for (std::size_t i = 0; i < 2; ++i) {  // stage.x.position, stage.y.position
       ASSERT_EQ(sa[i].value, sb[i].value);
-      ASSERT_EQ(sa[i].status, SampleStatus::ok);
+      ASSERT_EQ(sa[i].status, SampleStatus::kOk);
       const double code = sa[i].value / lsb_m;
       ASSERT_NEAR(code, std::round(code), 1e-6);  // 0 V is a code: the grid is centred on 0
       if (sa[i].value != sc[i].value) ++differ;

@@ -50,8 +50,8 @@ TEST(SimBackend, RegistryCreatesTheSimBackendByNameWithItsChannels) {
                                           "stage.y.stack_voltage", "link.angle", "cart.position"}));
   EXPECT_EQ(out, (std::vector<std::string>{"fsm.x.current", "fsm.y.current", "stage.x.u",
                                            "stage.y.u", "link.torque", "cart.force"}));
-  for (const ChannelInfo& c : b->inputs()) EXPECT_EQ(c.direction, Direction::input);
-  for (const ChannelInfo& c : b->outputs()) EXPECT_EQ(c.direction, Direction::output);
+  for (const ChannelInfo& c : b->inputs()) EXPECT_EQ(c.direction, Direction::kInput);
+  for (const ChannelInfo& c : b->outputs()) EXPECT_EQ(c.direction, Direction::kOutput);
   // The capacitive sensor channel: raw volts, SI metres, 50 um per 10 V.
   const ChannelInfo& pos = b->inputs()[*find_channel(b->inputs(), "stage.x.position")];
   EXPECT_EQ(pos.unit, "m");
@@ -127,9 +127,9 @@ TEST(SimBackend, OptionsFillTheSameConfigAsTheStructsWithThePapersDefaults) {
   EXPECT_EQ(p.creep.time_constant_s, 2.5);
   EXPECT_EQ(std::get<FsmSpec>(d.plants[1].model).axis.mass_factor, 1.5);
   ASSERT_EQ(d.faults.size(), 2U);
-  EXPECT_EQ(d.faults[0].kind, FaultKind::noise_burst);
+  EXPECT_EQ(d.faults[0].kind, FaultKind::kNoiseBurst);
   EXPECT_EQ(d.faults[0].t_end_s, 0.6);
-  EXPECT_EQ(d.faults[1].kind, FaultKind::slow_cycle);
+  EXPECT_EQ(d.faults[1].kind, FaultKind::kSlowCycle);
   EXPECT_TRUE(std::isinf(d.faults[1].t_end_s));
 }
 
@@ -291,13 +291,13 @@ TEST(SimBackend, CyclePathErrorsAreStatusNotExceptions) {
   SimBackend b({1, {{"mass", PointMassSpec{}}}, {}}, 1e-3);
   std::vector<Sample> in(1);
   std::vector<double> out(1, 0.0);
-  EXPECT_EQ(b.read_inputs(in).error, BackendError::not_open);
-  EXPECT_EQ(b.write_outputs(out).error, BackendError::not_open);
+  EXPECT_EQ(b.read_inputs(in).error, BackendError::kNotOpen);
+  EXPECT_EQ(b.write_outputs(out).error, BackendError::kNotOpen);
   b.open();
   EXPECT_THROW(b.open(), std::runtime_error);
   std::vector<Sample> wrong(2);
-  EXPECT_EQ(b.read_inputs(wrong).error, BackendError::size_mismatch);
-  EXPECT_EQ(b.write_outputs(std::vector<double>(3, 0.0)).error, BackendError::size_mismatch);
+  EXPECT_EQ(b.read_inputs(wrong).error, BackendError::kSizeMismatch);
+  EXPECT_EQ(b.write_outputs(std::vector<double>(3, 0.0)).error, BackendError::kSizeMismatch);
   EXPECT_EQ(b.cycle(), 0U);  // a rejected write does not advance the plant
 
   // A non-finite output is rejected and the previous value kept; an out-of-range one clamped.
@@ -319,7 +319,7 @@ TEST(SimBackend, CyclePathErrorsAreStatusNotExceptions) {
   EXPECT_NEAR(in[0].value, x, 1e-15);
   b.close();
   EXPECT_FALSE(b.is_open());
-  EXPECT_EQ(b.read_inputs(in).error, BackendError::not_open);
+  EXPECT_EQ(b.read_inputs(in).error, BackendError::kNotOpen);
 }
 
 TEST(SimBackend, SameConfigAndSeedGiveIdenticalRunsAndReopeningRepeatsTheRun) {

@@ -152,7 +152,7 @@ LoopResult run_loop(Rig& rig, int cycles, int allocate_every) {
                         .lock_memory = true,
                         .stack_prefault_bytes = 256 * 1024,
                         .heap_prefault_bytes = 1024 * 1024});
-    PeriodicTimer<ManualClock> timer({.period_ns = 20'000, .overrun = OverrunPolicy::skip},
+    PeriodicTimer<ManualClock> timer({.period_ns = 20'000, .overrun = OverrunPolicy::kSkip},
                                      ManualClock(rig.time));
     rig.time.wake_latency_ns = 3'000;
     std::vector<int> sink;  // only used by the negative control

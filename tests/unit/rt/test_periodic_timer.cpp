@@ -23,7 +23,7 @@ static_assert(noexcept(std::declval<Timer&>().wait()));
 static_assert(noexcept(std::declval<PeriodicTimer<>&>().wait()));
 static_assert(TimerClock<MonotonicClock>);
 
-Timer make_timer(ManualTime& t, OverrunPolicy policy, WaitMode mode = WaitMode::sleep,
+Timer make_timer(ManualTime& t, OverrunPolicy policy, WaitMode mode = WaitMode::kSleep,
                  std::int64_t spin_ns = 0) {
   return Timer({.period_ns = kP, .wait = mode, .spin_ns = spin_ns, .overrun = policy},
                ManualClock(t));
@@ -32,7 +32,7 @@ Timer make_timer(ManualTime& t, OverrunPolicy policy, WaitMode mode = WaitMode::
 TEST(PeriodicTimer, OnTimeCyclesFollowTheAbsoluteTimeline) {
   ManualTime t;
   t.wake_latency_ns = 17;  // the kernel wakes us 17 ns late every time
-  Timer timer = make_timer(t, OverrunPolicy::catch_up);
+  Timer timer = make_timer(t, OverrunPolicy::kCatchUp);
   timer.start_at(1000);
   for (std::uint64_t k = 0; k < 5; ++k) {
     const Cycle c = timer.wait();
@@ -56,7 +56,7 @@ TEST(PeriodicTimer, OnTimeCyclesFollowTheAbsoluteTimeline) {
 TEST(PeriodicTimer, StartPutsTheFirstDeadlineOnePeriodAhead) {
   ManualTime t;
   t.now_ns = 123'456;
-  Timer timer = make_timer(t, OverrunPolicy::catch_up);
+  Timer timer = make_timer(t, OverrunPolicy::kCatchUp);
   timer.start();
   EXPECT_EQ(timer.next_deadline_ns(), 123'456 + kP);
   EXPECT_EQ(timer.wait().wake_ns, 123'456 + kP);
@@ -66,7 +66,7 @@ TEST(PeriodicTimer, StartPutsTheFirstDeadlineOnePeriodAhead) {
 // timeline: the cycles due at 2000, 3000 and 4000 run at once, back to back, then 5000 on time.
 TEST(PeriodicTimer, CatchUpAfterA35PeriodStallRunsThreeCyclesBackToBack) {
   ManualTime t;
-  Timer timer = make_timer(t, OverrunPolicy::catch_up);
+  Timer timer = make_timer(t, OverrunPolicy::kCatchUp);
   timer.start_at(1000);
   (void)timer.wait();
   t.advance(3 * kP + kP / 2);  // now 4500
@@ -98,7 +98,7 @@ TEST(PeriodicTimer, CatchUpAfterA35PeriodStallRunsThreeCyclesBackToBack) {
 // loop waits for 5000, which is still on the original grid.
 TEST(PeriodicTimer, SkipAfterA35PeriodStallCountsThreeSkippedPeriods) {
   ManualTime t;
-  Timer timer = make_timer(t, OverrunPolicy::skip);
+  Timer timer = make_timer(t, OverrunPolicy::kSkip);
   timer.start_at(1000);
   (void)timer.wait();
   t.advance(3 * kP + kP / 2);  // now 4500
@@ -124,7 +124,7 @@ TEST(PeriodicTimer, SkipAfterA35PeriodStallCountsThreeSkippedPeriods) {
 // of its own), the ones before it are.
 TEST(PeriodicTimer, SkipLandingExactlyOnADeadlineKeepsIt) {
   ManualTime t;
-  Timer timer = make_timer(t, OverrunPolicy::skip);
+  Timer timer = make_timer(t, OverrunPolicy::kSkip);
   timer.start_at(1000);
   (void)timer.wait();
   t.advance(2 * kP);  // now 3000: the deadline 2000 passed, 3000 is now
@@ -137,8 +137,8 @@ TEST(PeriodicTimer, SkipLandingExactlyOnADeadlineKeepsIt) {
 // Work of 1.2 periods three times in a row, then short work: the counter climbs 1, 2, 3 and is
 // back at 0 on the first on-time cycle; a later overrun starts again from 1.
 TEST(PeriodicTimer, ConsecutiveOverrunCounterResetsOnAnOnTimeCycle) {
-  for (const OverrunPolicy policy : {OverrunPolicy::catch_up, OverrunPolicy::skip}) {
-    SCOPED_TRACE(policy == OverrunPolicy::skip ? "skip" : "catch_up");
+  for (const OverrunPolicy policy : {OverrunPolicy::kCatchUp, OverrunPolicy::kSkip}) {
+    SCOPED_TRACE(policy == OverrunPolicy::kSkip ? "skip" : "catch_up");
     ManualTime t;
     Timer timer = make_timer(t, policy);
     timer.start_at(1000);
@@ -156,7 +156,7 @@ TEST(PeriodicTimer, ConsecutiveOverrunCounterResetsOnAnOnTimeCycle) {
     // cycles then catch up (wait() at 4700 + 100 = 4800 for the 5000 deadline is on time). skip:
     // each 1200-ns cycle jumps one deadline and lands on the grid, one period missed each.
     EXPECT_EQ(seen, (std::vector<std::uint64_t>{1, 2, 3, 0, 0, 0, 1, 0}));
-    if (policy == OverrunPolicy::skip) {
+    if (policy == OverrunPolicy::kSkip) {
       EXPECT_EQ(timer.skipped_periods(), 4U);
     }
     EXPECT_EQ(timer.overruns(), 4U);
@@ -167,7 +167,7 @@ TEST(PeriodicTimer, ConsecutiveOverrunCounterResetsOnAnOnTimeCycle) {
 TEST(PeriodicTimer, TripAfterNConsecutiveOverrunsHappensOnTheNthLateCycle) {
   constexpr std::uint32_t kTripAfter = 5;
   ManualTime t;
-  Timer timer = make_timer(t, OverrunPolicy::skip);
+  Timer timer = make_timer(t, OverrunPolicy::kSkip);
   timer.start_at(1000);
   int tripped_at = -1;
   for (int k = 0; k < 20 && tripped_at < 0; ++k) {
@@ -181,7 +181,7 @@ TEST(PeriodicTimer, TripAfterNConsecutiveOverrunsHappensOnTheNthLateCycle) {
 TEST(PeriodicTimer, HybridSleepsUntilSpinStartThenSpinsToTheDeadline) {
   ManualTime t;
   t.tick_ns = 10;  // each clock read advances 10 ns: what a spin loop sees
-  Timer timer = make_timer(t, OverrunPolicy::catch_up, WaitMode::hybrid, 300);
+  Timer timer = make_timer(t, OverrunPolicy::kCatchUp, WaitMode::kHybrid, 300);
   timer.start_at(1000);
   const std::uint64_t reads_before = t.reads;
   const Cycle c = timer.wait();
@@ -196,7 +196,7 @@ TEST(PeriodicTimer, HybridSleepsUntilSpinStartThenSpinsToTheDeadline) {
 TEST(PeriodicTimer, HybridWakingPastTheDeadlineDoesNotSpin) {
   ManualTime t;
   t.wake_latency_ns = 450;  // the sleep overshoots the 300 ns spin window
-  Timer timer = make_timer(t, OverrunPolicy::catch_up, WaitMode::hybrid, 300);
+  Timer timer = make_timer(t, OverrunPolicy::kCatchUp, WaitMode::kHybrid, 300);
   timer.start_at(1000);
   const std::uint64_t reads_before = t.reads;
   const Cycle c = timer.wait();
@@ -208,7 +208,7 @@ TEST(PeriodicTimer, HybridCalledInsideTheSpinWindowDoesNotSleep) {
   ManualTime t;
   t.now_ns = 800;
   t.tick_ns = 50;
-  Timer timer = make_timer(t, OverrunPolicy::catch_up, WaitMode::hybrid, 300);
+  Timer timer = make_timer(t, OverrunPolicy::kCatchUp, WaitMode::kHybrid, 300);
   timer.start_at(1000);
   const Cycle c = timer.wait();
   EXPECT_EQ(t.sleeps, 0U);
@@ -226,18 +226,18 @@ TEST(PeriodicTimer, RejectsAPeriodOrSpinThatCannotWork) {
     return "";
   };
   EXPECT_NE(message({.period_ns = 0}).find("period_ns must be > 0, got 0"), std::string::npos);
-  EXPECT_NE(message({.period_ns = 1000, .wait = WaitMode::hybrid, .spin_ns = 0})
+  EXPECT_NE(message({.period_ns = 1000, .wait = WaitMode::kHybrid, .spin_ns = 0})
                 .find("spin_ns must be in (0, period_ns = 1000], got 0"),
             std::string::npos);
-  EXPECT_NE(message({.period_ns = 1000, .wait = WaitMode::hybrid, .spin_ns = 1001}).find("1001"),
+  EXPECT_NE(message({.period_ns = 1000, .wait = WaitMode::kHybrid, .spin_ns = 1001}).find("1001"),
             std::string::npos);
-  EXPECT_EQ(message({.period_ns = 1000, .wait = WaitMode::sleep, .spin_ns = 0}), "");
+  EXPECT_EQ(message({.period_ns = 1000, .wait = WaitMode::kSleep, .spin_ns = 0}), "");
 }
 
 TEST(LoopTiming, RecordsLatencyEveryCycleAndPeriodFromTheSecond) {
   ManualTime t;
   t.wake_latency_ns = 25;
-  Timer timer = make_timer(t, OverrunPolicy::catch_up);
+  Timer timer = make_timer(t, OverrunPolicy::kCatchUp);
   LoopTiming stats;
   timer.start_at(1000);
   for (int k = 0; k < 10; ++k) {
@@ -255,7 +255,7 @@ TEST(LoopTiming, RecordsLatencyEveryCycleAndPeriodFromTheSecond) {
 
 // The real clock: only orderings, never durations (the machine may be loaded).
 TEST(PeriodicTimer, MonotonicClockNeverWakesBeforeTheDeadline) {
-  for (const WaitMode mode : {WaitMode::sleep, WaitMode::hybrid}) {
+  for (const WaitMode mode : {WaitMode::kSleep, WaitMode::kHybrid}) {
     PeriodicTimer<> timer({.period_ns = 200'000, .wait = mode, .spin_ns = 50'000});
     timer.start();
     std::int64_t last_deadline = 0;

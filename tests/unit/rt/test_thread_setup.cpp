@@ -78,7 +78,7 @@ TEST(ThreadSetup, SchedFifoOnAnotherThreadByHandle) {
 
 TEST(ThreadSetup, SchedFifoPriorityOutOfRangeFailsNamingTheRange) {
   const SetupResult r = set_fifo_priority(100);
-  EXPECT_EQ(r.status, SetupStatus::failed);
+  EXPECT_EQ(r.status, SetupStatus::kFailed);
   EXPECT_TRUE(contains(r.message, "SCHED_FIFO takes 1..99")) << r.message;
   EXPECT_EQ(sched_getscheduler(0), SCHED_OTHER);  // untouched
 }
@@ -115,8 +115,8 @@ TEST(ThreadSetup, WithoutPrivilegeFifoAndMlockAreRefusedWithAnActionableMessage)
   ASSERT_TRUE(WIFEXITED(status));
   ASSERT_EQ(WEXITSTATUS(status), 0) << "child could not drop privileges";
   ASSERT_EQ(n, 4);
-  EXPECT_EQ(static_cast<SetupStatus>(in[0]), SetupStatus::refused);
-  EXPECT_EQ(static_cast<SetupStatus>(in[1]), SetupStatus::refused);
+  EXPECT_EQ(static_cast<SetupStatus>(in[0]), SetupStatus::kRefused);
+  EXPECT_EQ(static_cast<SetupStatus>(in[1]), SetupStatus::kRefused);
   EXPECT_EQ(in[2], 1) << "FIFO refusal message should name CAP_SYS_NICE and LimitRTPRIO";
   EXPECT_EQ(in[3], 1) << "mlockall refusal message should name CAP_IPC_LOCK and LimitMEMLOCK";
 }
@@ -175,15 +175,15 @@ TEST(ThreadSetup, KeepOffCpuLeavesItToTheRtThreadAndIsInheritedByNewThreads) {
   EXPECT_FALSE(child_on_rt_cpu);
   ASSERT_TRUE(pin.ok()) << pin.describe();
   EXPECT_TRUE(rt_thread_pinned);
-  EXPECT_EQ(again.status, SetupStatus::unavailable) << again.describe();
+  EXPECT_EQ(again.status, SetupStatus::kUnavailable) << again.describe();
   EXPECT_TRUE(contains(again.message, "is not among this thread's CPUs")) << again.message;
 }
 
 TEST(ThreadSetup, PinningToAnAbsentCpuSaysWhichCpusAreAllowed) {
   const SetupResult r = pin_to_cpu(CPU_SETSIZE - 1);  // 1023: no such CPU here
-  EXPECT_EQ(r.status, SetupStatus::unavailable) << r.describe();
+  EXPECT_EQ(r.status, SetupStatus::kUnavailable) << r.describe();
   EXPECT_TRUE(contains(r.message, "allowed: ")) << r.message;
-  EXPECT_EQ(pin_to_cpu(-1).status, SetupStatus::failed);
+  EXPECT_EQ(pin_to_cpu(-1).status, SetupStatus::kFailed);
 }
 
 TEST(ThreadSetup, LockMemoryLocksTheProcess) {
@@ -219,7 +219,7 @@ TEST(ThreadSetup, PrefaultedStackDepthTakesNoFault) {
 
 TEST(ThreadSetup, PrefaultStackLargerThanTheStackFailsAndSaysSo) {
   const SetupResult r = prefault_stack(std::size_t{1} << 34);  // 16 GiB
-  EXPECT_EQ(r.status, SetupStatus::failed);
+  EXPECT_EQ(r.status, SetupStatus::kFailed);
   EXPECT_TRUE(contains(r.message, "does not fit")) << r.message;
 }
 
@@ -273,7 +273,7 @@ TEST(ThreadSetup, DmaLatencyIsHeldAtZeroWhileTheGuardLives) {
 TEST(ThreadSetup, DmaLatencyOnAMissingDeviceIsUnavailableNotFailed) {
   const DmaLatencyGuard g = DmaLatencyGuard::hold(0, "/nonexistent/cpu_dma_latency");
   EXPECT_FALSE(g.active());
-  EXPECT_EQ(g.result().status, SetupStatus::unavailable);
+  EXPECT_EQ(g.result().status, SetupStatus::kUnavailable);
   EXPECT_TRUE(contains(g.result().message, "ENOENT")) << g.result().message;
 }
 
@@ -361,10 +361,10 @@ TEST(ThreadSetup, CheckCpuNamesTheCpuAndTheCpusAvailable) {
   while (!CPU_ISSET(first, &mine)) ++first;
   EXPECT_TRUE(check_cpu(static_cast<int>(first)).ok());
   const SetupResult r = check_cpu(CPU_SETSIZE - 1);
-  EXPECT_EQ(r.status, SetupStatus::unavailable);
+  EXPECT_EQ(r.status, SetupStatus::kUnavailable);
   EXPECT_TRUE(contains(r.message, "CPU 1023 is not available to this process (CPUs available: "))
       << r.message;
-  EXPECT_EQ(check_cpu(-1).status, SetupStatus::unavailable);
+  EXPECT_EQ(check_cpu(-1).status, SetupStatus::kUnavailable);
 }
 
 TEST(ThreadSetup, ReleaseMakesAnRtThreadAnOrdinaryOneOnTheCallersCpus) {

@@ -24,17 +24,17 @@
 namespace nanoloop::hal {
 
 enum class BackendError : std::uint8_t {
-  none,
-  not_open,       ///< called before open() or after close(); nothing was read or written
-  size_mismatch,  ///< span size differs from the channel count; nothing was read or written
-  io_error,       ///< the device failed this cycle (real backends)
+  kNone,
+  kNotOpen,       ///< called before open() or after close(); nothing was read or written
+  kSizeMismatch,  ///< span size differs from the channel count; nothing was read or written
+  kIoError,       ///< the device failed this cycle (real backends)
 };
 
 [[nodiscard]] std::string_view to_string(BackendError e) noexcept;
 
 /// What one read or write call reports. Plain data, so the loop can copy it into telemetry.
 struct CycleStatus {
-  BackendError error = BackendError::none;
+  BackendError error = BackendError::kNone;
   /// The backend took longer than it should this cycle (a slow bus, a late DAQ, an injected
   /// slow_cycle fault); extra_latency_s says by how much. The loop decides what that means
   /// (count an overrun, trip after N). Nothing sleeps: the lateness is reported, not performed.
@@ -45,7 +45,7 @@ struct CycleStatus {
   /// write_outputs: non-finite outputs; the channel kept its previous value instead.
   std::uint16_t outputs_rejected = 0;
 
-  [[nodiscard]] bool ok() const noexcept { return error == BackendError::none; }
+  [[nodiscard]] bool ok() const noexcept { return error == BackendError::kNone; }
 };
 
 class Backend {

@@ -15,16 +15,16 @@
 namespace nanoloop::hal {
 
 enum class Direction : std::uint8_t {
-  input,   ///< read by the loop: sensors, monitors
-  output,  ///< written by the loop: actuators
+  kInput,   ///< read by the loop: sensors, monitors
+  kOutput,  ///< written by the loop: actuators
 };
 
 /// Status of one input sample. Only `ok` samples may be used for control.
 enum class SampleStatus : std::uint8_t {
-  ok,
-  stale,         ///< no new value this cycle (dropout); `value` is the last one delivered
-  out_of_range,  ///< outside the channel's valid range, or the converter is at its rail
-  fault,         ///< not a number, or the device reports an error
+  kOk,
+  kStale,       ///< no new value this cycle (dropout); `value` is the last one delivered
+  kOutOfRange,  ///< outside the channel's valid range, or the converter is at its rail
+  kFault,       ///< not a number, or the device reports an error
 };
 
 [[nodiscard]] std::string_view to_string(Direction d) noexcept;
@@ -56,7 +56,7 @@ struct Range {
 
 struct ChannelInfo {
   std::string name;  ///< unique within a backend, e.g. "stage.x.position"
-  Direction direction = Direction::input;
+  Direction direction = Direction::kInput;
   std::string unit;  ///< SI unit of the value nanoloop sees: "m", "rad", "V", "A", "N", "N m"
   Scaling scaling;   ///< raw <-> SI
   Range range;       ///< valid SI range: inputs outside it are out_of_range, outputs are clamped
@@ -65,15 +65,15 @@ struct ChannelInfo {
 /// One input value, SI, with its status. Plain data: copied by value on the RT path.
 struct Sample {
   double value = 0.0;
-  SampleStatus status = SampleStatus::ok;
+  SampleStatus status = SampleStatus::kOk;
 };
 
 /// The status the channel's own checks give an SI value: fault if not finite, out_of_range if
 /// outside the range, ok otherwise.
 [[nodiscard]] inline SampleStatus classify(const Range& range, double si) noexcept {
-  if (!std::isfinite(si)) return SampleStatus::fault;
-  if (!range.contains(si)) return SampleStatus::out_of_range;
-  return SampleStatus::ok;
+  if (!std::isfinite(si)) return SampleStatus::kFault;
+  if (!range.contains(si)) return SampleStatus::kOutOfRange;
+  return SampleStatus::kOk;
 }
 [[nodiscard]] inline SampleStatus classify(const ChannelInfo& ch, double si) noexcept {
   return classify(ch.range, si);

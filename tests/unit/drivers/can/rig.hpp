@@ -14,7 +14,7 @@ namespace nanoloop::drivers::can::test {
 struct Rig {
   /// Default setup: non-blocking only, so receive times are the manual clock at the drain.
   explicit Rig(const hal::Options& options, double period_s = 1e-3,
-               SocketSetup setup = SocketSetup::nonblocking)
+               SocketSetup setup = SocketSetup::kNonblocking)
       : backend(socketcan_config_from_options(options), period_s, pair.seam(&clock, setup)) {
     backend.open();
     in.resize(backend.inputs().size());

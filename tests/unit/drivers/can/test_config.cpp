@@ -55,8 +55,8 @@ TEST(CanConfig, DefaultsAreCan0ClassicNoSyncAndAQuarterPeriodBudget) {
   EXPECT_EQ(c.frames[0].id, 0x181u);
   const Field& f = c.frames[0].signals[0].field;
   EXPECT_EQ(f.bits, 16);
-  EXPECT_EQ(f.endian, Endian::little);
-  EXPECT_EQ(f.type, FieldType::unsigned_integer);
+  EXPECT_EQ(f.endian, Endian::kLittle);
+  EXPECT_EQ(f.type, FieldType::kUnsignedInteger);
 }
 
 TEST(CanConfig, PdoNamesGiveTheCiA301DefaultCobIds) {
@@ -66,17 +66,17 @@ TEST(CanConfig, PdoNamesGiveTheCiA301DefaultCobIds) {
     std::uint32_t id;
     hal::Direction dir;
   } cases[] = {
-      {"tpdo1", 0x180 + 5, hal::Direction::input},  {"tpdo2", 0x280 + 5, hal::Direction::input},
-      {"tpdo3", 0x380 + 5, hal::Direction::input},  {"tpdo4", 0x480 + 5, hal::Direction::input},
-      {"rpdo1", 0x200 + 5, hal::Direction::output}, {"rpdo2", 0x300 + 5, hal::Direction::output},
-      {"rpdo3", 0x400 + 5, hal::Direction::output}, {"rpdo4", 0x500 + 5, hal::Direction::output},
+      {"tpdo1", 0x180 + 5, hal::Direction::kInput},  {"tpdo2", 0x280 + 5, hal::Direction::kInput},
+      {"tpdo3", 0x380 + 5, hal::Direction::kInput},  {"tpdo4", 0x480 + 5, hal::Direction::kInput},
+      {"rpdo1", 0x200 + 5, hal::Direction::kOutput}, {"rpdo2", 0x300 + 5, hal::Direction::kOutput},
+      {"rpdo3", 0x400 + 5, hal::Direction::kOutput}, {"rpdo4", 0x500 + 5, hal::Direction::kOutput},
   };
   for (const auto& c : cases) {
     hal::Options o{{"frames[0].pdo", c.pdo},
                    {"frames[0].node", "5"},
                    {"frames[0].channels[0].name", "v"},
                    {"frames[0].channels[0].bytes", "2"}};
-    if (c.dir == hal::Direction::input) o.set("frames[0].deadline-s", "0.01");
+    if (c.dir == hal::Direction::kInput) o.set("frames[0].deadline-s", "0.01");
     const SocketCanConfig cfg = socketcan_config_from_options(o);
     EXPECT_EQ(cfg.frames[0].id, c.id) << c.pdo;
     EXPECT_EQ(cfg.frames[0].direction, c.dir) << c.pdo;
@@ -141,8 +141,8 @@ TEST(CanConfig, EveryFieldKeyIsRead) {
   const SignalConfig& s = c.frames[0].signals[0];
   EXPECT_EQ(s.field.byte, 2);
   EXPECT_EQ(s.field.bit, 3);
-  EXPECT_EQ(s.field.type, FieldType::signed_integer);
-  EXPECT_EQ(s.field.endian, Endian::big);
+  EXPECT_EQ(s.field.type, FieldType::kSignedInteger);
+  EXPECT_EQ(s.field.endian, Endian::kBig);
   EXPECT_DOUBLE_EQ(s.scaling.si_per_raw, -0.5);
   EXPECT_DOUBLE_EQ(s.scaling.si_offset, 7.0);
   EXPECT_EQ(static_cast<std::int64_t>(*s.raw_min), -0x7FFF);
@@ -157,7 +157,7 @@ TEST(CanConfig, EveryFieldKeyIsRead) {
   EXPECT_TRUE(c.frames[1].fd);
   EXPECT_TRUE(c.frames[1].brs);
   EXPECT_EQ(c.frames[1].divisor, 2u);
-  EXPECT_EQ(c.frames[1].signals[0].field.type, FieldType::ieee_float);
+  EXPECT_EQ(c.frames[1].signals[0].field.type, FieldType::kIeeeFloat);
 }
 
 TEST(CanConfig, ErrorsNameTheKeyToFix) {
@@ -338,7 +338,7 @@ TEST(CanConfig, ChannelsCarryNameUnitScalingAndTheImageOfTheRawRangeAsTheirRange
   const hal::ChannelInfo& ch = codec.inputs()[0];
   EXPECT_EQ(ch.name, "x");
   EXPECT_EQ(ch.unit, "m");
-  EXPECT_EQ(ch.direction, hal::Direction::input);
+  EXPECT_EQ(ch.direction, hal::Direction::kInput);
   EXPECT_DOUBLE_EQ(ch.scaling.si_per_raw, 1e-6);
   EXPECT_DOUBLE_EQ(ch.scaling.si_offset, 0.5);
   // int16: -32768 .. 32767 -> 0.5 - 0.032768 .. 0.5 + 0.032767

@@ -158,7 +158,7 @@ struct Loop {
   }
   static hal::BackendRegistry make_registry(test::SeamPair& p, test::ManualClock& c) {
     hal::BackendRegistry r = hal::BackendRegistry::with_builtin_backends();
-    add_can_backend(r, p.seam(&c, SocketSetup::nonblocking));
+    add_can_backend(r, p.seam(&c, SocketSetup::kNonblocking));
     return r;
   }
   /// One cycle: time advances one period, the loop steps, the drive answers.
@@ -233,7 +233,7 @@ TEST(CanEndToEnd, DroppedNodeTripsTheAxisToItsSafeOutput) {
     ASSERT_EQ(state[k - kDrop], AxisState::kFault) << "cycle " << k;
   }
   EXPECT_EQ(l.core->fault_cause(0), FaultCause::kSensor);
-  EXPECT_EQ(l.core->last().axes[0].sensor, hal::SampleStatus::fault)
+  EXPECT_EQ(l.core->last().axes[0].sensor, hal::SampleStatus::kFault)
       << "100 ms later the heartbeat is missing too: stale became fault";
   EXPECT_EQ(l.node.last_force_on_bus_n, kSafe) << "the safe output is what goes on the bus";
   EXPECT_FALSE(l.can().node(5)->heartbeat_ok);
@@ -257,8 +257,8 @@ TEST(CanEndToEnd, LostHeartbeatTripsThroughTheBackendErrorOfTheDrivesRpdo) {
     }
     if (ran == trip) {
       EXPECT_EQ(l.core->state(0), AxisState::kFault);
-      EXPECT_EQ(l.core->last().read.error, hal::BackendError::io_error);
-      EXPECT_EQ(l.core->last().axes[0].sensor, hal::SampleStatus::fault);
+      EXPECT_EQ(l.core->last().read.error, hal::BackendError::kIoError);
+      EXPECT_EQ(l.core->last().axes[0].sensor, hal::SampleStatus::kFault);
       EXPECT_EQ(l.node.last_force_on_bus_n, kSafe) << "the safe value goes out in the trip cycle";
     }
   }
@@ -276,7 +276,7 @@ TEST(CanEndToEnd, DriveEmcyTripsTheAxisInTheCycleItArrives) {
   EXPECT_EQ(l.core->state(0), AxisState::kRunning);
   l.cycle();  // cycle 1001 reads it, trips, and sends the safe value
   EXPECT_EQ(l.core->state(0), AxisState::kFault);
-  EXPECT_EQ(l.core->last().read.error, hal::BackendError::io_error);
+  EXPECT_EQ(l.core->last().read.error, hal::BackendError::kIoError);
   EXPECT_EQ(l.core->fault_cause(0), FaultCause::kBackend);
   ASSERT_TRUE(l.can().last_emcy(5).has_value());
   EXPECT_EQ(l.can().last_emcy(5)->code, 0x2310);

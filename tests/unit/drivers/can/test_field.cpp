@@ -32,14 +32,14 @@ Field field(int bytes, Endian e, FieldType t, std::uint8_t at = 0) {
 void check_every_width(const std::array<std::uint8_t, 8>& bytes, std::span<const Case> cases) {
   for (const Case& c : cases) {
     SCOPED_TRACE(::testing::Message()
-                 << c.bytes << " bytes, " << (c.endian == Endian::little ? "little" : "big")
+                 << c.bytes << " bytes, " << (c.endian == Endian::kLittle ? "little" : "big")
                  << " endian");
     // At byte offset 2 of a 64-byte FD payload, so the offset is exercised too.
     std::array<std::uint8_t, 64> payload{};
     for (int i = 0; i < c.bytes; ++i)
       payload[2 + static_cast<std::size_t>(i)] = bytes[static_cast<std::size_t>(i)];
-    const Field u = field(c.bytes, c.endian, FieldType::unsigned_integer, 2);
-    const Field s = field(c.bytes, c.endian, FieldType::signed_integer, 2);
+    const Field u = field(c.bytes, c.endian, FieldType::kUnsignedInteger, 2);
+    const Field s = field(c.bytes, c.endian, FieldType::kSignedInteger, 2);
     EXPECT_EQ(extract_code(payload, u), c.unsigned_code);
     EXPECT_EQ(static_cast<std::int64_t>(extract_code(payload, s)), c.signed_value);
     EXPECT_EQ(code_value(extract_code(payload, s), s), static_cast<double>(c.signed_value));
@@ -66,8 +66,8 @@ TEST(CanField, EveryByteWidthDecodesAsTheByteLayoutSaysPositive) {
 
 TEST(CanField, CodeLimitsAreTheTwosComplementRangeOfTheWidth) {
   for (int bytes = 1; bytes <= 8; ++bytes) {
-    const Field u = field(bytes, Endian::little, FieldType::unsigned_integer);
-    const Field s = field(bytes, Endian::little, FieldType::signed_integer);
+    const Field u = field(bytes, Endian::kLittle, FieldType::kUnsignedInteger);
+    const Field s = field(bytes, Endian::kLittle, FieldType::kSignedInteger);
     const int bits = 8 * bytes;
     EXPECT_EQ(min_code(u), 0u);
     EXPECT_EQ(max_code(u), bits == 64 ? ~0ULL : (1ULL << bits) - 1);
@@ -86,7 +86,7 @@ TEST(CanField, SubByteFieldsTakeTheirBitsOfTheContainer) {
   f.bit = 3;
   f.bits = 5;
   EXPECT_EQ(extract_code(p, f), 23u);
-  f.type = FieldType::signed_integer;
+  f.type = FieldType::kSignedInteger;
   EXPECT_EQ(static_cast<std::int64_t>(extract_code(p, f)), -9);
   // A single status bit: bit 3 of 0xB8 is 1, bit 2 is 0.
   Field b;
@@ -106,7 +106,7 @@ TEST(CanField, TwelveBitFieldsFollowTheirByteOrder) {
   EXPECT_EQ(extract_code(p, le), 0xCDAu);
   Field be;  // container 0xABCD, bits 0..11: 0xBCD
   be.bits = 12;
-  be.endian = Endian::big;
+  be.endian = Endian::kBig;
   EXPECT_EQ(extract_code(p, be), 0xBCDu);
   // Writing a sub-byte field keeps the other bits of its bytes.
   std::array<std::uint8_t, 2> q{0xAB, 0xCD};
@@ -126,16 +126,16 @@ TEST(CanField, FloatFieldsAreIeee754InTheirByteOrder) {
   const std::array<std::uint8_t, 8> le64{0, 0, 0, 0, 0, 0, 0x02, 0xC0};
   Field f32;
   f32.bits = 32;
-  f32.type = FieldType::ieee_float;
+  f32.type = FieldType::kIeeeFloat;
   EXPECT_EQ(code_value(extract_code(le32, f32), f32), 1.5);
-  f32.endian = Endian::big;
+  f32.endian = Endian::kBig;
   EXPECT_EQ(code_value(extract_code(be32, f32), f32), 1.5);
   Field f64;
   f64.bits = 64;
-  f64.type = FieldType::ieee_float;
+  f64.type = FieldType::kIeeeFloat;
   EXPECT_EQ(code_value(extract_code(le64, f64), f64), -2.25);
   EXPECT_EQ(float_code(-2.25, f64), 0xC002000000000000ULL);
-  f32.endian = Endian::little;
+  f32.endian = Endian::kLittle;
   EXPECT_EQ(float_code(1.5, f32), 0x3FC00000ULL);
   // Beyond binary32's range: infinity, not an undefined conversion.
   EXPECT_EQ(float_code(1e300, f32), 0x7F800000ULL);
@@ -143,16 +143,16 @@ TEST(CanField, FloatFieldsAreIeee754InTheirByteOrder) {
 }
 
 TEST(CanField, NearestCodeRoundsAndClampsWithoutOverflow) {
-  const Field s16 = field(2, Endian::little, FieldType::signed_integer);
+  const Field s16 = field(2, Endian::kLittle, FieldType::kSignedInteger);
   EXPECT_EQ(static_cast<std::int64_t>(nearest_code(-2.6, min_code(s16), max_code(s16), true)), -3);
   EXPECT_EQ(static_cast<std::int64_t>(nearest_code(1e9, min_code(s16), max_code(s16), true)),
             32767);
   EXPECT_EQ(static_cast<std::int64_t>(nearest_code(-1e9, min_code(s16), max_code(s16), true)),
             -32768);
-  const Field u64 = field(8, Endian::little, FieldType::unsigned_integer);
+  const Field u64 = field(8, Endian::kLittle, FieldType::kUnsignedInteger);
   EXPECT_EQ(nearest_code(1e30, min_code(u64), max_code(u64), false), ~0ULL);
   EXPECT_EQ(nearest_code(-5.0, min_code(u64), max_code(u64), false), 0u);
-  const Field s64 = field(8, Endian::little, FieldType::signed_integer);
+  const Field s64 = field(8, Endian::kLittle, FieldType::kSignedInteger);
   EXPECT_EQ(nearest_code(1e30, min_code(s64), max_code(s64), true), max_code(s64));
   EXPECT_EQ(nearest_code(-1e30, min_code(s64), max_code(s64), true), min_code(s64));
 }
@@ -164,7 +164,7 @@ TEST(CanField, ValidityRejectsContainersOverEightBytesAndOddFloats) {
   EXPECT_FALSE(f.valid());
   f.bit = 0;
   EXPECT_TRUE(f.valid());
-  f.type = FieldType::ieee_float;
+  f.type = FieldType::kIeeeFloat;
   f.bits = 16;
   EXPECT_FALSE(f.valid());
   f.bits = 32;

@@ -208,7 +208,7 @@ TEST(CanHeartbeat, OpenWritesTheConsumerTimeTo1016BySdoAsCiA301Says) {
   test::ManualClock clock;
   const auto cfg = socketcan_config_from_options(with(
       with(base(), "nodes[0].consumer-heartbeat-s", "0.25"), "nodes[0].consumer-subindex", "2"));
-  SocketCanBackend b(cfg, 1e-3, pair.seam(&clock, SocketSetup::nonblocking));
+  SocketCanBackend b(cfg, 1e-3, pair.seam(&clock, SocketSetup::kNonblocking));
   can_frame req{};
   {
     SdoServer server(pair.node(), [](const can_frame& r) { return answer(0x60, r); });
@@ -233,7 +233,7 @@ TEST(CanHeartbeat, AnAbortOrNoAnswerFailsOpenNamingTheNodeAndTheObject) {
     test::ManualClock clock;
     SocketCanBackend b(
         socketcan_config_from_options(with(base(), "nodes[0].consumer-heartbeat-s", "0.1")), 1e-3,
-        pair.seam(&clock, SocketSetup::nonblocking));
+        pair.seam(&clock, SocketSetup::kNonblocking));
     SdoServer server(pair.node(), [](const can_frame& r) { return answer(0x80, r, 0x06020000); });
     try {
       b.open();
@@ -253,7 +253,7 @@ TEST(CanHeartbeat, AnAbortOrNoAnswerFailsOpenNamingTheNodeAndTheObject) {
     SocketCanBackend b(
         socketcan_config_from_options(
             with(with(base(), "nodes[0].consumer-heartbeat-s", "0.1"), "sdo-timeout-s", "0.05")),
-        1e-3, pair.seam(&clock, SocketSetup::nonblocking));
+        1e-3, pair.seam(&clock, SocketSetup::kNonblocking));
     const std::int64_t t0 = mono_ns();
     try {
       b.open();

@@ -136,7 +136,7 @@ TEST(CanRtAllocation, ReadInputsAndWriteOutputsAllocateNothingOver20000Cycles) {
       const hal::CycleStatus st = b.read_inputs(in);
       if (!st.ok()) ++io_errors;
     });
-    for (const hal::Sample& s : in) not_ok_samples += s.status == hal::SampleStatus::ok ? 0 : 1;
+    for (const hal::Sample& s : in) not_ok_samples += s.status == hal::SampleStatus::kOk ? 0 : 1;
     count([&] { (void)b.write_outputs(out); });
     // The node does not read for 300 cycles out of every 2000: the queue fills, EAGAIN.
     if (k % 2000 < 1700) drain(node);

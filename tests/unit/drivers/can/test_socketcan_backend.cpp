@@ -49,7 +49,7 @@ TEST(SocketCan, EveryWidthSignednessAndEndiannessDecodesWithScaleAndOffset) {
       o.set(c + ".name", "c" + std::to_string(k) + (s == 1 ? ".signed" : ".unsigned"));
       o.set(c + ".bytes", std::to_string(cases[k].bytes));
       o.set(c + ".signed", s == 1 ? "true" : "false");
-      o.set(c + ".endian", cases[k].endian == Endian::big ? "big" : "little");
+      o.set(c + ".endian", cases[k].endian == Endian::kBig ? "big" : "little");
       o.set(c + ".scale", "0.5");
       o.set(c + ".offset", "3");
     }
@@ -68,8 +68,8 @@ TEST(SocketCan, EveryWidthSignednessAndEndiannessDecodesWithScaleAndOffset) {
     SCOPED_TRACE(::testing::Message() << "case " << k << ": " << cases[k].bytes << " bytes");
     const hal::Sample& u = r.sample("c" + std::to_string(k) + ".unsigned");
     const hal::Sample& s = r.sample("c" + std::to_string(k) + ".signed");
-    EXPECT_EQ(u.status, SampleStatus::ok);
-    EXPECT_EQ(s.status, SampleStatus::ok);
+    EXPECT_EQ(u.status, SampleStatus::kOk);
+    EXPECT_EQ(s.status, SampleStatus::kOk);
     EXPECT_DOUBLE_EQ(u.value, 0.5 * static_cast<double>(cases[k].unsigned_code) + 3.0);
     EXPECT_DOUBLE_EQ(s.value, 0.5 * static_cast<double>(cases[k].signed_value) + 3.0);
   }
@@ -128,24 +128,24 @@ TEST(SocketCan, FieldsOfOneFrameDecodeToSiWithTheirScaling) {
   EXPECT_EQ(r.sample("ready").value, 1.0);
   EXPECT_EQ(r.sample("adc").value, 0xA5B);
   EXPECT_DOUBLE_EQ(r.sample("force").value, 3.0);
-  for (const auto& s : r.in) EXPECT_EQ(s.status, SampleStatus::ok);
+  for (const auto& s : r.in) EXPECT_EQ(s.status, SampleStatus::kOk);
 }
 
 TEST(SocketCan, OutOfRangeRawCodesAndSiValuesGiveStatusOutOfRange) {
   Rig r(sensor_frame());
   r.send(classic(0x185, {0, 0, 0, 0, 0, 0, 0x7F, 0xFF}));  // force: over-range code 0x7FFF
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("force").status, SampleStatus::out_of_range);
-  EXPECT_EQ(r.sample("pos").status, SampleStatus::ok);
+  EXPECT_EQ(r.sample("force").status, SampleStatus::kOutOfRange);
+  EXPECT_EQ(r.sample("pos").status, SampleStatus::kOk);
   r.send(classic(0x185, {0, 0, 0, 0, 0, 0, 0x80, 0x00}));  // under-range code 0x8000
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("force").status, SampleStatus::out_of_range);
+  EXPECT_EQ(r.sample("force").status, SampleStatus::kOutOfRange);
   r.send(classic(0x185, {0, 0, 0, 0, 0, 0, 0x7F, 0xFE}));  // 32766 -> 32.766 > max 10
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("force").status, SampleStatus::out_of_range);
+  EXPECT_EQ(r.sample("force").status, SampleStatus::kOutOfRange);
   r.send(classic(0x185, {0, 0, 0, 0, 0, 0, 0x27, 0x10}));  // 10000 -> 10.000 = max: valid
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("force").status, SampleStatus::ok);
+  EXPECT_EQ(r.sample("force").status, SampleStatus::kOk);
   EXPECT_DOUBLE_EQ(r.sample("force").value, 10.0);
 }
 
@@ -158,10 +158,10 @@ TEST(SocketCan, FloatFieldHoldingNanIsAFault) {
          {"frames[0].channels[0].float", "true"}});
   r.send(classic(0x300, {0x00, 0x00, 0xC0, 0x7F}));  // 0x7FC00000: quiet NaN
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("f").status, SampleStatus::fault);
+  EXPECT_EQ(r.sample("f").status, SampleStatus::kFault);
   r.send(classic(0x300, {0x00, 0x00, 0xC0, 0x3F}));  // 1.5
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("f").status, SampleStatus::ok);
+  EXPECT_EQ(r.sample("f").status, SampleStatus::kOk);
   EXPECT_EQ(r.sample("f").value, 1.5);
 }
 
@@ -170,20 +170,20 @@ TEST(SocketCan, FloatFieldHoldingNanIsAFault) {
 TEST(SocketCan, ChannelIsStaleBeforeItsFirstFrameAndAfterItsDeadline) {
   Rig r(sensor_frame());  // deadline 2 ms
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("pos").status, SampleStatus::stale);  // nothing received yet
+  EXPECT_EQ(r.sample("pos").status, SampleStatus::kStale);  // nothing received yet
   r.send(classic(0x185, {0x10, 0x00, 0, 0, 0, 0, 0, 0}));
   ASSERT_TRUE(r.read().ok());  // received at t0
-  EXPECT_EQ(r.sample("pos").status, SampleStatus::ok);
+  EXPECT_EQ(r.sample("pos").status, SampleStatus::kOk);
   r.clock.advance_s(0.002);  // age == deadline: still fresh
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("pos").status, SampleStatus::ok);
+  EXPECT_EQ(r.sample("pos").status, SampleStatus::kOk);
   r.clock.mono_ns += 1;  // one nanosecond past it
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("pos").status, SampleStatus::stale);
+  EXPECT_EQ(r.sample("pos").status, SampleStatus::kStale);
   EXPECT_DOUBLE_EQ(r.sample("pos").value, 16e-6) << "a stale sample keeps the last value";
   r.send(classic(0x185, {0x20, 0x00, 0, 0, 0, 0, 0, 0}));
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("pos").status, SampleStatus::ok);
+  EXPECT_EQ(r.sample("pos").status, SampleStatus::kOk);
   EXPECT_DOUBLE_EQ(r.sample("pos").value, 32e-6);
 }
 
@@ -211,12 +211,12 @@ TEST(SocketCan, KernelReceiveStampDecidesTheAgeNotTheTimeOfTheDrain) {
   test::send_record(pair.node(), classic(0x185, {1, 0, 0, 0, 0, 0, 0, 0}));
   ahead_ns = 30'000'000;
   ASSERT_TRUE(b.read_inputs(in).ok());
-  EXPECT_EQ(in[0].status, SampleStatus::stale);
+  EXPECT_EQ(in[0].status, SampleStatus::kStale);
   EXPECT_EQ(b.stats().frames, 1u) << "the frame was decoded, only too old";
   test::send_record(pair.node(), classic(0x185, {2, 0, 0, 0, 0, 0, 0, 0}));
   ahead_ns = 5'000'000;
   ASSERT_TRUE(b.read_inputs(in).ok());
-  EXPECT_EQ(in[0].status, SampleStatus::ok);
+  EXPECT_EQ(in[0].status, SampleStatus::kOk);
   EXPECT_DOUBLE_EQ(in[0].value, 2e-6);
 }
 
@@ -250,7 +250,7 @@ TEST(SocketCan, DrainStopsAtItsTimeBudget) {
   // The clock jumps 100 us at every reading; the budget is 50 us: one batch of 16, then stop.
   test::SeamPair pair;
   std::int64_t t = 0;
-  SocketSeam seam = pair.seam(nullptr, SocketSetup::nonblocking);
+  SocketSeam seam = pair.seam(nullptr, SocketSetup::kNonblocking);
   seam.monotonic_ns = [&t] { return t += 100'000; };
   hal::Options o = two_inputs();
   o.set("rx-max-frames", "1000");
@@ -275,7 +275,7 @@ TEST(SocketCan, EmptySocketIsNotAnErrorItsChannelsGoStale) {
     EXPECT_TRUE(st.ok());
     EXPECT_FALSE(st.slow_cycle);
   }
-  EXPECT_EQ(r.sample("pos").status, SampleStatus::stale);
+  EXPECT_EQ(r.sample("pos").status, SampleStatus::kStale);
   EXPECT_EQ(r.backend.stats().records, 0u);
 }
 
@@ -431,14 +431,14 @@ TEST(SocketCan, NodeWithoutHeartbeatIsAFaultOnItsChannelsOnly) {
   Rig r(node_frames());
   r.send(classic(0x185, {1, 0}));
   r.send(classic(0x186, {2, 0}));
-  EXPECT_EQ(r.read().error, BackendError::io_error) << "node 5 owns an output frame";
-  EXPECT_EQ(r.sample("x5").status, SampleStatus::fault) << "no heartbeat seen yet";
-  EXPECT_EQ(r.sample("x6").status, SampleStatus::ok);
+  EXPECT_EQ(r.read().error, BackendError::kIoError) << "node 5 owns an output frame";
+  EXPECT_EQ(r.sample("x5").status, SampleStatus::kFault) << "no heartbeat seen yet";
+  EXPECT_EQ(r.sample("x6").status, SampleStatus::kOk);
   EXPECT_TRUE(r.write().ok()) << "the frames still go out (with the loop's safe values)";
   r.send(classic(0x705, {kOperational}));
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("x5").status, SampleStatus::ok);
-  EXPECT_EQ(r.backend.node(5)->state, canopen::NmtState::operational);
+  EXPECT_EQ(r.sample("x5").status, SampleStatus::kOk);
+  EXPECT_EQ(r.backend.node(5)->state, canopen::NmtState::kOperational);
 }
 
 TEST(SocketCan, HeartbeatMissingLongerThanItsTimeFaultsTheNode) {
@@ -446,17 +446,17 @@ TEST(SocketCan, HeartbeatMissingLongerThanItsTimeFaultsTheNode) {
   r.send(classic(0x705, {kOperational}));
   r.send(classic(0x185, {1, 0}));
   ASSERT_TRUE(r.read().ok());
-  ASSERT_EQ(r.sample("x5").status, SampleStatus::ok);
+  ASSERT_EQ(r.sample("x5").status, SampleStatus::kOk);
   r.clock.advance_s(0.1);  // exactly the heartbeat time: still alive
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("x5").status, SampleStatus::ok);
+  EXPECT_EQ(r.sample("x5").status, SampleStatus::kOk);
   r.clock.mono_ns += 1;
-  EXPECT_EQ(r.read().error, BackendError::io_error);
-  EXPECT_EQ(r.sample("x5").status, SampleStatus::fault);
+  EXPECT_EQ(r.read().error, BackendError::kIoError);
+  EXPECT_EQ(r.sample("x5").status, SampleStatus::kFault);
   EXPECT_FALSE(r.backend.node(5)->heartbeat_ok);
   r.send(classic(0x705, {kOperational}));  // back
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("x5").status, SampleStatus::ok);
+  EXPECT_EQ(r.sample("x5").status, SampleStatus::kOk);
 }
 
 TEST(SocketCan, NodeOutsideOperationalIsAFault) {
@@ -466,8 +466,8 @@ TEST(SocketCan, NodeOutsideOperationalIsAFault) {
     Rig r(node_frames());
     r.send(classic(0x705, {state}));
     r.send(classic(0x185, {1, 0}));
-    EXPECT_EQ(r.read().error, BackendError::io_error);
-    EXPECT_EQ(r.sample("x5").status, SampleStatus::fault) << "state " << int{state};
+    EXPECT_EQ(r.read().error, BackendError::kIoError);
+    EXPECT_EQ(r.sample("x5").status, SampleStatus::kFault) << "state " << int{state};
   }
 }
 
@@ -476,15 +476,15 @@ TEST(SocketCan, EmcyIsANodeFaultWithItsCodeKeptUntilErrorReset) {
   r.send(classic(0x705, {kOperational}));
   r.send(classic(0x185, {1, 0}));
   ASSERT_TRUE(r.read().ok());
-  ASSERT_EQ(r.sample("x5").status, SampleStatus::ok);
+  ASSERT_EQ(r.sample("x5").status, SampleStatus::kOk);
   // EMCY of node 5 (0x085): code 0x2310 "continuous over-current" (CiA 301 table 21: 23xx
   // current at outputs), little endian; error register 0x03 (generic + current); manufacturer
   // bytes 11 22 33 44 55.
   r.clock.advance_s(0.01);
   r.send(classic(0x085, {0x10, 0x23, 0x03, 0x11, 0x22, 0x33, 0x44, 0x55}));
-  EXPECT_EQ(r.read().error, BackendError::io_error);
-  EXPECT_EQ(r.sample("x5").status, SampleStatus::fault);
-  EXPECT_EQ(r.sample("x6").status, SampleStatus::stale) << "node 6 is not affected (nothing sent)";
+  EXPECT_EQ(r.read().error, BackendError::kIoError);
+  EXPECT_EQ(r.sample("x5").status, SampleStatus::kFault);
+  EXPECT_EQ(r.sample("x6").status, SampleStatus::kStale) << "node 6 is not affected (nothing sent)";
   const auto e = r.backend.last_emcy(5);
   ASSERT_TRUE(e.has_value());
   EXPECT_EQ(e->code, 0x2310);
@@ -495,7 +495,7 @@ TEST(SocketCan, EmcyIsANodeFaultWithItsCodeKeptUntilErrorReset) {
   // Error reset (code 0000, register 00) clears the fault; the record says so.
   r.send(classic(0x085, {0x00, 0x00, 0x00, 0, 0, 0, 0, 0}));
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("x5").status, SampleStatus::ok);
+  EXPECT_EQ(r.sample("x5").status, SampleStatus::kOk);
   EXPECT_EQ(r.backend.last_emcy(5)->code, 0x0000);
   EXPECT_EQ(r.backend.node(5)->emcy_count, 2u);
 }
@@ -505,8 +505,8 @@ TEST(SocketCan, EmcyResetWithErrorsStillInTheRegisterKeepsTheFault) {
   r.send(classic(0x705, {kOperational}));
   r.send(classic(0x085, {0x00, 0x00, 0x01, 0, 0, 0, 0, 0}));  // code 0, generic error still set
   r.send(classic(0x185, {1, 0}));
-  EXPECT_EQ(r.read().error, BackendError::io_error);
-  EXPECT_EQ(r.sample("x5").status, SampleStatus::fault);
+  EXPECT_EQ(r.read().error, BackendError::kIoError);
+  EXPECT_EQ(r.sample("x5").status, SampleStatus::kFault);
 }
 
 TEST(SocketCan, FaultOfANodeWithoutOutputsFaultsOnlyItsChannels) {
@@ -517,8 +517,8 @@ TEST(SocketCan, FaultOfANodeWithoutOutputsFaultsOnlyItsChannels) {
   r.send(classic(0x186, {2, 0}));
   r.send(classic(0x086, {0x00, 0x50, 0x01, 0, 0, 0, 0, 0}));  // 0x5000: device hardware
   EXPECT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("x6").status, SampleStatus::fault);
-  EXPECT_EQ(r.sample("x5").status, SampleStatus::ok);
+  EXPECT_EQ(r.sample("x6").status, SampleStatus::kFault);
+  EXPECT_EQ(r.sample("x5").status, SampleStatus::kOk);
   EXPECT_EQ(r.backend.last_emcy(6)->code, 0x5000);
 }
 
@@ -532,9 +532,9 @@ can_frame error_frame(canid_t cls, std::uint8_t d1 = 0) {
 TEST(SocketCan, BusOffIsAnIoErrorUntilTheControllerRestarts) {
   Rig r(sensor_frame());
   r.send(error_frame(CAN_ERR_BUSOFF));
-  EXPECT_EQ(r.read().error, BackendError::io_error);
+  EXPECT_EQ(r.read().error, BackendError::kIoError);
   EXPECT_TRUE(r.backend.stats().bus_off);
-  EXPECT_EQ(r.read().error, BackendError::io_error) << "bus-off lasts";
+  EXPECT_EQ(r.read().error, BackendError::kIoError) << "bus-off lasts";
   r.send(error_frame(CAN_ERR_RESTARTED));
   EXPECT_TRUE(r.read().ok());
   EXPECT_FALSE(r.backend.stats().bus_off);
@@ -544,10 +544,10 @@ TEST(SocketCan, BusOffIsAnIoErrorUntilTheControllerRestarts) {
 TEST(SocketCan, ControllerProblemsAreIoErrorsWarningsAreCounted) {
   Rig r(sensor_frame());
   r.send(error_frame(CAN_ERR_CRTL, CAN_ERR_CRTL_RX_OVERFLOW));
-  EXPECT_EQ(r.read().error, BackendError::io_error);
+  EXPECT_EQ(r.read().error, BackendError::kIoError);
   EXPECT_TRUE(r.read().ok()) << "an overflow is one event, not a state";
   r.send(error_frame(CAN_ERR_CRTL, CAN_ERR_CRTL_TX_PASSIVE));
-  EXPECT_EQ(r.read().error, BackendError::io_error);
+  EXPECT_EQ(r.read().error, BackendError::kIoError);
   EXPECT_TRUE(r.backend.stats().error_passive);
   r.send(error_frame(CAN_ERR_CRTL, CAN_ERR_CRTL_ACTIVE));
   EXPECT_TRUE(r.read().ok());
@@ -559,7 +559,7 @@ TEST(SocketCan, ControllerProblemsAreIoErrorsWarningsAreCounted) {
   EXPECT_TRUE(r.read().ok());
   for (const canid_t cls : {CAN_ERR_ACK, CAN_ERR_TX_TIMEOUT, CAN_ERR_TRX}) {
     r.send(error_frame(cls));
-    EXPECT_EQ(r.read().error, BackendError::io_error) << "class " << cls;
+    EXPECT_EQ(r.read().error, BackendError::kIoError) << "class " << cls;
   }
   EXPECT_EQ(r.backend.stats().error_frames, 10u);
   EXPECT_EQ(r.backend.stats().fault_error_frames, 5u);
@@ -576,7 +576,7 @@ TEST(SocketCan, UnmappedIdsRtrAndWrongFormatFramesAreIgnored) {
   r.send(classic(0x185 | CAN_EFF_FLAG, {1, 2, 3, 4, 5, 6, 7, 8}));  // 29-bit 0x185 is another id
   ASSERT_TRUE(r.read().ok());
   EXPECT_EQ(r.backend.stats().unmapped, 3u);
-  EXPECT_EQ(r.sample("pos").status, SampleStatus::stale);
+  EXPECT_EQ(r.sample("pos").status, SampleStatus::kStale);
 }
 
 TEST(SocketCan, ExtendedIdsMatchOnlyAs29BitFrames) {
@@ -588,10 +588,10 @@ TEST(SocketCan, ExtendedIdsMatchOnlyAs29BitFrames) {
          {"frames[0].channels[0].bits", "8"}});
   r.send(classic(0x1ABCDE & CAN_SFF_MASK, {7}));
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("e").status, SampleStatus::stale);
+  EXPECT_EQ(r.sample("e").status, SampleStatus::kStale);
   r.send(classic(0x1ABCDE | CAN_EFF_FLAG, {9}));
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("e").status, SampleStatus::ok);
+  EXPECT_EQ(r.sample("e").status, SampleStatus::kOk);
   EXPECT_EQ(r.sample("e").value, 9.0);
 }
 
@@ -599,11 +599,11 @@ TEST(SocketCan, FrameShorterThanItsFieldsFaultsItsChannels) {
   Rig r(sensor_frame());                          // fields end at byte 8
   r.send(classic(0x185, {1, 0, 0, 0, 0, 0, 0}));  // 7 bytes
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("pos").status, SampleStatus::fault);
+  EXPECT_EQ(r.sample("pos").status, SampleStatus::kFault);
   EXPECT_EQ(r.backend.stats().short_frames, 1u);
   r.send(classic(0x185, {1, 0, 0, 0, 0, 0, 0, 0}));
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("pos").status, SampleStatus::ok);
+  EXPECT_EQ(r.sample("pos").status, SampleStatus::kOk);
 }
 
 TEST(SocketCan, RecordsOfOtherSizesAndInvalidLengthsAreBad) {
@@ -616,7 +616,7 @@ TEST(SocketCan, RecordsOfOtherSizesAndInvalidLengthsAreBad) {
   r.send(nine);
   ASSERT_TRUE(r.read().ok());
   EXPECT_EQ(r.backend.stats().bad_records, 4u);
-  EXPECT_EQ(r.sample("pos").status, SampleStatus::stale);
+  EXPECT_EQ(r.sample("pos").status, SampleStatus::kStale);
 }
 
 // ---- CAN FD ---------------------------------------------------------------------------------
@@ -646,10 +646,10 @@ TEST(SocketCan, CanFdRecordsCarry64BytePayloadsBothWays) {
   r.send(fd_frame(0x190, payload));
   r.send(classic(0x190, {1, 2, 3, 4, 5, 6, 7, 8}));  // a classic record of the id: too short
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("far").status, SampleStatus::fault);
+  EXPECT_EQ(r.sample("far").status, SampleStatus::kFault);
   r.send(fd_frame(0x190, payload));
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("far").status, SampleStatus::ok);
+  EXPECT_EQ(r.sample("far").status, SampleStatus::kOk);
   EXPECT_EQ(r.sample("far").value, -2.0);
   r.set("u", 0xBEEF);
   ASSERT_TRUE(r.write().ok());
@@ -674,7 +674,7 @@ TEST(SocketCan, CanFdLengthsOutsideTheDlcTableAreBad) {
   EXPECT_EQ(r.backend.stats().bad_records, 1u);
   r.send(fd_frame(0x190, std::vector<std::uint8_t>(12, 1)));
   ASSERT_TRUE(r.read().ok());
-  EXPECT_EQ(r.sample("a").status, SampleStatus::ok);
+  EXPECT_EQ(r.sample("a").status, SampleStatus::kOk);
 }
 
 // ---- lifecycle and contract ----------------------------------------------------------------
@@ -682,8 +682,8 @@ TEST(SocketCan, CanFdLengthsOutsideTheDlcTableAreBad) {
 TEST(SocketCan, PeerGoneIsAnIoError) {
   Rig r(drive_frames());
   r.pair.close_node();
-  EXPECT_EQ(r.read().error, BackendError::io_error);
-  EXPECT_EQ(r.write().error, BackendError::io_error);  // EPIPE, without SIGPIPE
+  EXPECT_EQ(r.read().error, BackendError::kIoError);
+  EXPECT_EQ(r.write().error, BackendError::kIoError);  // EPIPE, without SIGPIPE
   EXPECT_EQ(r.backend.stats().rx_errors, 1u);
   EXPECT_EQ(r.backend.stats().tx_errors, 1u);
 }
@@ -693,31 +693,31 @@ TEST(SocketCan, CallsBeforeOpenOrWithWrongSpansAreReportedNotPerformed) {
   SocketCanBackend b(socketcan_config_from_options(sensor_frame()), 1e-3, pair.seam());
   std::vector<hal::Sample> in(b.inputs().size());
   std::vector<double> out;
-  EXPECT_EQ(b.read_inputs(in).error, BackendError::not_open);
-  EXPECT_EQ(b.write_outputs(out).error, BackendError::not_open);
+  EXPECT_EQ(b.read_inputs(in).error, BackendError::kNotOpen);
+  EXPECT_EQ(b.write_outputs(out).error, BackendError::kNotOpen);
   b.open();
   EXPECT_TRUE(b.is_open());
   EXPECT_THROW(b.open(), std::runtime_error);
   std::vector<hal::Sample> wrong(1);
-  EXPECT_EQ(b.read_inputs(wrong).error, BackendError::size_mismatch);
+  EXPECT_EQ(b.read_inputs(wrong).error, BackendError::kSizeMismatch);
   std::vector<double> extra(1);
-  EXPECT_EQ(b.write_outputs(extra).error, BackendError::size_mismatch);
+  EXPECT_EQ(b.write_outputs(extra).error, BackendError::kSizeMismatch);
   b.close();
   b.close();
   EXPECT_FALSE(b.is_open());
-  EXPECT_EQ(b.read_inputs(in).error, BackendError::not_open);
+  EXPECT_EQ(b.read_inputs(in).error, BackendError::kNotOpen);
 }
 
 TEST(SocketCan, OpenDiscardsWhatWasQueuedBefore) {
   test::SeamPair pair;
   test::ManualClock clock;
   SocketCanBackend b(socketcan_config_from_options(sensor_frame()), 1e-3,
-                     pair.seam(&clock, SocketSetup::nonblocking));
+                     pair.seam(&clock, SocketSetup::kNonblocking));
   test::send_record(pair.node(), classic(0x185, {1, 0, 0, 0, 0, 0, 0, 0}));
   b.open();
   std::vector<hal::Sample> in(b.inputs().size());
   ASSERT_TRUE(b.read_inputs(in).ok());
-  EXPECT_EQ(in[0].status, SampleStatus::stale);
+  EXPECT_EQ(in[0].status, SampleStatus::kStale);
   EXPECT_EQ(b.stats().records, 0u);
 }
 

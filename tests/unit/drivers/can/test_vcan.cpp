@@ -91,7 +91,7 @@ TEST(CanVcan, BackendOnVcanFiltersInTheKernelDecodesAndSends) {
   EXPECT_EQ(b.stats().frames, 1u);
   EXPECT_EQ(b.stats().heartbeats, 1u);
   EXPECT_EQ(b.stats().unmapped, 0u) << "the kernel filter should have dropped 0x186 and the RTR";
-  EXPECT_EQ(in[0].status, hal::SampleStatus::ok);
+  EXPECT_EQ(in[0].status, hal::SampleStatus::kOk);
   EXPECT_EQ(in[0].value, -1234.0);
   std::vector<double> out{0x1234};
   ASSERT_TRUE(b.write_outputs(out).ok());

@@ -97,8 +97,8 @@ TEST(ComediAllocation, ReadInputsAndWriteOutputsAllocateNothingOver100000Cycles)
 
   ComediBackend b(comedi_config_from_options(o), daqtest::kDt30kHz, daqtest::fake_calls());
   b.open();  // design time: allocates freely
-  ASSERT_EQ(b.channel_reports()[0].conversion, Conversion::softcal);
-  ASSERT_EQ(b.channel_reports()[2].conversion, Conversion::hardcal);
+  ASSERT_EQ(b.channel_reports()[0].conversion, Conversion::kSoftcal);
+  ASSERT_EQ(b.channel_reports()[2].conversion, Conversion::kHardcal);
   std::vector<hal::Sample> in(b.inputs().size());
   std::vector<double> out(b.outputs().size(), 0.0);
   ASSERT_EQ(in.size(), 6U);
@@ -116,7 +116,7 @@ TEST(ComediAllocation, ReadInputsAndWriteOutputsAllocateNothingOver100000Cycles)
     for (int k = 0; k < 100000; ++k) {
       const hal::CycleStatus r = b.read_inputs(in);
       io_errors += r.ok() ? 0U : 1U;
-      for (const hal::Sample& s : in) not_ok += s.status != hal::SampleStatus::ok ? 1U : 0U;
+      for (const hal::Sample& s : in) not_ok += s.status != hal::SampleStatus::kOk ? 1U : 0U;
       const double t = k / 30e3;
       out[0] = (k % 1000 == 0) ? NAN : 7.0 * std::sin(2.0 * 3.14159 * 50.0 * t);  // > 5 V at peaks
       out[1] = k % 2;

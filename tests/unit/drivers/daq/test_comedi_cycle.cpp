@@ -147,7 +147,7 @@ TEST_F(ComediCycle, KnownCodesConvertByComedisLinearMapWithEveryConverter) {
   // No calibration file: auto and hard take hardcal, none the range map. Both are linear for
   // these codes, so the conversion chosen is checked too: a silent fallback would pass otherwise.
   const std::vector<std::pair<const char*, Conversion>> modes = {
-      {"auto", Conversion::hardcal}, {"hard", Conversion::hardcal}, {"none", Conversion::range}};
+      {"auto", Conversion::kHardcal}, {"hard", Conversion::kHardcal}, {"none", Conversion::kRange}};
   for (const auto& [mode, conversion] : modes) {
     SCOPED_TRACE(mode);
     hal::Options o = daqtest::stage_options();
@@ -161,7 +161,7 @@ TEST_F(ComediCycle, KnownCodesConvertByComedisLinearMapWithEveryConverter) {
       dev.code[0][0] = code;
       dev.code[0][1] = 65535 - code;
       ASSERT_TRUE(b->read_inputs(in).ok());
-      EXPECT_EQ(in[0].status, SampleStatus::ok);
+      EXPECT_EQ(in[0].status, SampleStatus::kOk);
       EXPECT_NEAR(in[0].value, kM_per_V * to_phys_16bit_10v(code), 1e-15);  // 1e-10 V
       EXPECT_NEAR(in[1].value, kM_per_V * to_phys_16bit_10v(65535 - code), 1e-15);
     }
@@ -195,15 +195,15 @@ TEST_F(ComediCycle, RailCodesAreOutOfRangeAndNeverANumber) {
   dev.code[0][0] = 0;                    // below -10 V, or at it: the ADC cannot tell
   dev.code[0][1] = 65535;                // maxdata
   EXPECT_TRUE(b->read_inputs(in).ok());  // the device worked; the signal is off scale
-  EXPECT_EQ(in[0].status, SampleStatus::out_of_range);
-  EXPECT_EQ(in[1].status, SampleStatus::out_of_range);
+  EXPECT_EQ(in[0].status, SampleStatus::kOutOfRange);
+  EXPECT_EQ(in[1].status, SampleStatus::kOutOfRange);
   EXPECT_TRUE(std::isnan(in[0].value));
   EXPECT_TRUE(std::isnan(in[1].value));
   dev.code[0][0] = 1;  // one code inside: a measurement
   dev.code[0][1] = 65534;
   ASSERT_TRUE(b->read_inputs(in).ok());
-  EXPECT_EQ(in[0].status, SampleStatus::ok);
-  EXPECT_EQ(in[1].status, SampleStatus::ok);
+  EXPECT_EQ(in[0].status, SampleStatus::kOk);
+  EXPECT_EQ(in[1].status, SampleStatus::kOk);
 }
 
 TEST_F(ComediCycle, ValuesOutsideTheValidSiRangeAreOutOfRangeWithTheirValue) {
@@ -216,9 +216,9 @@ TEST_F(ComediCycle, ValuesOutsideTheValidSiRangeAreOutOfRangeWithTheirValue) {
   dev.code[0][0] = 60000;  // 8.31 V = 41.6 um
   dev.code[0][1] = 32768;
   ASSERT_TRUE(b->read_inputs(in).ok());
-  EXPECT_EQ(in[0].status, SampleStatus::out_of_range);
+  EXPECT_EQ(in[0].status, SampleStatus::kOutOfRange);
   EXPECT_NEAR(in[0].value, kM_per_V * to_phys_16bit_10v(60000), 1e-15);
-  EXPECT_EQ(in[1].status, SampleStatus::ok);
+  EXPECT_EQ(in[1].status, SampleStatus::kOk);
 }
 
 TEST_F(ComediCycle, AShortReadFaultsTheChannelsNotReadAndTheNextCycleRecovers) {
@@ -229,19 +229,19 @@ TEST_F(ComediCycle, AShortReadFaultsTheChannelsNotReadAndTheNextCycleRecovers) {
   dev.lines[2] = 0b1;
   dev.override_call(0, 1);  // only AI 0 completes
   const hal::CycleStatus st = b->read_inputs(in);
-  EXPECT_EQ(st.error, BackendError::io_error);  // the loop trips on it
-  EXPECT_EQ(in[0].status, SampleStatus::ok);
+  EXPECT_EQ(st.error, BackendError::kIoError);  // the loop trips on it
+  EXPECT_EQ(in[0].status, SampleStatus::kOk);
   EXPECT_NEAR(in[0].value, kM_per_V * to_phys_16bit_10v(40000), 1e-15);
-  EXPECT_EQ(in[1].status, SampleStatus::fault);
+  EXPECT_EQ(in[1].status, SampleStatus::kFault);
   EXPECT_TRUE(std::isnan(in[1].value));
-  EXPECT_EQ(in[2].status, SampleStatus::fault);  // the digital block was not read either
-  EXPECT_EQ(in[3].status, SampleStatus::fault);
+  EXPECT_EQ(in[2].status, SampleStatus::kFault);  // the digital block was not read either
+  EXPECT_EQ(in[3].status, SampleStatus::kFault);
   EXPECT_EQ(b->counters().read_errors, 1U);
   EXPECT_EQ(b->counters().last_read_result, 1);
 
   const hal::CycleStatus next = b->read_inputs(in);
   EXPECT_TRUE(next.ok());
-  for (const hal::Sample& s : in) EXPECT_EQ(s.status, SampleStatus::ok);
+  for (const hal::Sample& s : in) EXPECT_EQ(s.status, SampleStatus::kOk);
   EXPECT_EQ(in[2].value, 1.0);
   EXPECT_EQ(b->counters().read_errors, 1U);
 }
@@ -251,9 +251,9 @@ TEST_F(ComediCycle, AFailedInsnlistFaultsEveryInput) {
   b->open();
   std::vector<hal::Sample> in(b->inputs().size());
   dev.override_call(0, -1);
-  EXPECT_EQ(b->read_inputs(in).error, BackendError::io_error);
+  EXPECT_EQ(b->read_inputs(in).error, BackendError::kIoError);
   for (const hal::Sample& s : in) {
-    EXPECT_EQ(s.status, SampleStatus::fault);
+    EXPECT_EQ(s.status, SampleStatus::kFault);
     EXPECT_TRUE(std::isnan(s.value));
   }
   EXPECT_EQ(b->counters().last_read_result, -1);
@@ -264,7 +264,7 @@ TEST_F(ComediCycle, AShortWriteIsAnIoError) {
   b->open();
   const std::vector<double> out = {2.5, 2.5, 1.0, 1.0};
   dev.override_call(0, 2);  // the INSN_BITS did not complete
-  EXPECT_EQ(b->write_outputs(out).error, BackendError::io_error);
+  EXPECT_EQ(b->write_outputs(out).error, BackendError::kIoError);
   EXPECT_EQ(dev.code[1][0], 40959U);  // the analog writes before it did
   EXPECT_EQ(dev.lines[2], 0U);
   EXPECT_EQ(b->counters().write_errors, 1U);
@@ -317,8 +317,8 @@ TEST_F(ComediCycle, OutputsBeyondTheDeviceRangeAreClampedToItsRail) {
   hal::Options o;
   add_channel(o, 0,
               {{"name", "u"}, {"direction", "analog-out"}, {"subdevice", "1"}, {"channel", "0"}});
-  const std::vector<std::pair<const char*, Conversion>> modes = {{"auto", Conversion::hardcal},
-                                                                 {"none", Conversion::range}};
+  const std::vector<std::pair<const char*, Conversion>> modes = {{"auto", Conversion::kHardcal},
+                                                                 {"none", Conversion::kRange}};
   for (const auto& [mode, conversion] : modes) {
     SCOPED_TRACE(mode);
     o.set("calibration", mode);
@@ -368,15 +368,15 @@ TEST_F(ComediCycle, SoftcalPolynomialsConvertBothWays) {
   dev.calibration = cal.calibration();
   auto b = fake_backend(daqtest::stage_options());
   b->open();
-  ASSERT_EQ(b->channel_reports()[0].conversion, Conversion::softcal);
-  ASSERT_EQ(b->channel_reports()[2].conversion, Conversion::softcal);
+  ASSERT_EQ(b->channel_reports()[0].conversion, Conversion::kSoftcal);
+  ASSERT_EQ(b->channel_reports()[2].conversion, Conversion::kSoftcal);
   std::vector<hal::Sample> in(2);
   dev.code[0][0] = 49151;
   dev.code[0][1] = 0;  // a rail is a rail whatever the polynomial says
   ASSERT_TRUE(b->read_inputs(in).ok());
   const double d = 49151.0 - 32767.5;
   EXPECT_NEAR(in[0].value, kM_per_V * (0.001 + 20.02 / 65535.0 * d + 1e-11 * d * d), 1e-15);
-  EXPECT_EQ(in[1].status, SampleStatus::out_of_range);
+  EXPECT_EQ(in[1].status, SampleStatus::kOutOfRange);
   ASSERT_TRUE(b->write_outputs(std::vector<double>{2.5, 0.0}).ok());
   EXPECT_EQ(dev.code[1][0], 40962U);  // nearbyint(32770.5 + 3276.75 * 2.5) = nearbyint(40962.375)
 }
@@ -394,7 +394,7 @@ TEST_F(ComediCycle, SoftcalOutputBeyondTheCalibratedDacsReachIsClampedToMaxdata)
               {{"name", "u"}, {"direction", "analog-out"}, {"subdevice", "1"}, {"channel", "0"}});
   auto b = fake_backend(o);
   b->open();
-  ASSERT_EQ(b->channel_reports()[0].conversion, Conversion::softcal);
+  ASSERT_EQ(b->channel_reports()[0].conversion, Conversion::kSoftcal);
   hal::CycleStatus st = b->write_outputs(std::vector<double>{10.0});
   EXPECT_EQ(st.outputs_clamped, 1U);
   EXPECT_EQ(dev.code[1][0], 65535U);
@@ -411,7 +411,7 @@ TEST_F(ComediCycle, DigitalInputsReadTheirLines) {
   ASSERT_TRUE(b->read_inputs(in).ok());
   EXPECT_EQ(in[2].value, 1.0);
   EXPECT_EQ(in[3].value, 1.0);
-  EXPECT_EQ(in[2].status, SampleStatus::ok);
+  EXPECT_EQ(in[2].status, SampleStatus::kOk);
   dev.lines[2] = 0b001;
   ASSERT_TRUE(b->read_inputs(in).ok());
   EXPECT_EQ(in[2].value, 1.0);
@@ -466,8 +466,8 @@ TEST_F(ComediCycle, SpansOfTheWrongSizeAreRejectedWithoutACall) {
   auto b = fake_backend(daqtest::stage_options());
   b->open();
   std::vector<hal::Sample> in(3);
-  EXPECT_EQ(b->read_inputs(in).error, BackendError::size_mismatch);
-  EXPECT_EQ(b->write_outputs(std::vector<double>{0.0}).error, BackendError::size_mismatch);
+  EXPECT_EQ(b->read_inputs(in).error, BackendError::kSizeMismatch);
+  EXPECT_EQ(b->write_outputs(std::vector<double>{0.0}).error, BackendError::kSizeMismatch);
   EXPECT_EQ(dev.insnlist_calls, 0U);
 }
 

@@ -184,8 +184,8 @@ TEST_F(ComediOpen, OpenTwiceThrowsAndCloseIsIdempotent) {
   EXPECT_EQ(dev.closes, 1);
   std::vector<hal::Sample> in(b->inputs().size());
   std::vector<double> out(b->outputs().size(), 0.0);
-  EXPECT_EQ(b->read_inputs(in).error, hal::BackendError::not_open);
-  EXPECT_EQ(b->write_outputs(out).error, hal::BackendError::not_open);
+  EXPECT_EQ(b->read_inputs(in).error, hal::BackendError::kNotOpen);
+  EXPECT_EQ(b->write_outputs(out).error, hal::BackendError::kNotOpen);
   b->open();  // and it opens again
   EXPECT_TRUE(b->read_inputs(in).ok());
 }
@@ -231,11 +231,11 @@ TEST_F(ComediCalibration, SoftcalIsUsedWhereTheCalibrationFileHasIt) {
   EXPECT_EQ(dev.parsed_path, dev.default_calibration_path);  // comedilib's default path
   const auto& r = b->channel_reports();
   ASSERT_EQ(r.size(), 4U);
-  EXPECT_EQ(r[0].conversion, Conversion::softcal);  // AI 0, range 0
-  EXPECT_EQ(r[1].conversion, Conversion::softcal);  // AI 1: the setting covers all channels
-  EXPECT_EQ(r[2].conversion, Conversion::softcal);  // AO 0
-  EXPECT_EQ(r[3].conversion, Conversion::hardcal);  // AO 1: the file has nothing for it
-  EXPECT_EQ(dev.cleanups, 1);                       // the parsed file is released after open()
+  EXPECT_EQ(r[0].conversion, Conversion::kSoftcal);  // AI 0, range 0
+  EXPECT_EQ(r[1].conversion, Conversion::kSoftcal);  // AI 1: the setting covers all channels
+  EXPECT_EQ(r[2].conversion, Conversion::kSoftcal);  // AO 0
+  EXPECT_EQ(r[3].conversion, Conversion::kHardcal);  // AO 1: the file has nothing for it
+  EXPECT_EQ(dev.cleanups, 1);                        // the parsed file is released after open()
   bool fallback_noted = false;
   for (const std::string& n : b->notes())
     fallback_noted = fallback_noted || (n.find("\"stage.y.u\"") != std::string::npos &&
@@ -264,7 +264,7 @@ TEST_F(ComediCalibration, WithoutACalibrationFileHardcalIsUsedAndTheFallbackNote
   dev.calibration = nullptr;  // comedi_soft_calibrate never ran
   auto b = fake_backend(daqtest::stage_options());
   b->open();
-  for (const ChannelReport& r : b->channel_reports()) EXPECT_EQ(r.conversion, Conversion::hardcal);
+  for (const ChannelReport& r : b->channel_reports()) EXPECT_EQ(r.conversion, Conversion::kHardcal);
   bool noted = false;
   for (const std::string& n : b->notes())
     noted = noted ||
@@ -290,20 +290,20 @@ TEST_F(ComediCalibration, HardModeIgnoresTheCalibrationFile) {
   auto b = fake_backend(o);
   b->open();
   EXPECT_EQ(dev.parsed_path, "");
-  for (const ChannelReport& r : b->channel_reports()) EXPECT_EQ(r.conversion, Conversion::hardcal);
+  for (const ChannelReport& r : b->channel_reports()) EXPECT_EQ(r.conversion, Conversion::kHardcal);
 }
 
 TEST_F(ComediCalibration, RangeMapWhenHardcalIsUnavailableOrCalibrationIsNone) {
   dev.hardcal_fails = true;
   auto a = fake_backend(daqtest::stage_options());
   a->open();
-  for (const ChannelReport& r : a->channel_reports()) EXPECT_EQ(r.conversion, Conversion::range);
+  for (const ChannelReport& r : a->channel_reports()) EXPECT_EQ(r.conversion, Conversion::kRange);
   dev.hardcal_fails = false;
   hal::Options o = daqtest::stage_options();
   o.set("calibration", "none");
   auto b = fake_backend(o);
   b->open();
-  for (const ChannelReport& r : b->channel_reports()) EXPECT_EQ(r.conversion, Conversion::range);
+  for (const ChannelReport& r : b->channel_reports()) EXPECT_EQ(r.conversion, Conversion::kRange);
 }
 
 TEST_F(ComediCalibration, UnusableSoftcalPolynomialFailsOpenNamingTheChannel) {

@@ -29,16 +29,16 @@ hal::Options one_input() {
 TEST(ComediOptions, MinimalAnalogInputGetsTheDocumentedDefaults) {
   const ComediConfig c = comedi_config_from_options(one_input());
   EXPECT_EQ(c.device, "/dev/comedi0");
-  EXPECT_EQ(c.calibration, CalibrationMode::automatic);
+  EXPECT_EQ(c.calibration, CalibrationMode::kAutomatic);
   EXPECT_EQ(c.calibration_file, "");
   ASSERT_EQ(c.channels.size(), 1U);
   const ComediChannelSpec& s = c.channels[0];
   EXPECT_EQ(s.name, "s");
-  EXPECT_EQ(s.kind, ChannelKind::analog_in);
+  EXPECT_EQ(s.kind, ChannelKind::kAnalogIn);
   EXPECT_EQ(s.subdevice, 0U);
   EXPECT_EQ(s.channel, 3U);
   EXPECT_EQ(s.range, 0U);
-  EXPECT_EQ(s.aref, Aref::ground);
+  EXPECT_EQ(s.aref, Aref::kGround);
   EXPECT_EQ(s.unit, "V");
   EXPECT_EQ(s.scale, 1.0);
   EXPECT_EQ(s.offset, 0.0);
@@ -51,14 +51,14 @@ TEST(ComediOptions, Paper002StageBlockGivesTheSensorScalingAndTheAmplifierLimits
   o.set("calibration", "soft");
   o.set("calibration-file", "/etc/nanoloop/pci-6221.cal");
   const ComediConfig c = comedi_config_from_options(o);
-  EXPECT_EQ(c.calibration, CalibrationMode::soft);
+  EXPECT_EQ(c.calibration, CalibrationMode::kSoft);
   EXPECT_EQ(c.calibration_file, "/etc/nanoloop/pci-6221.cal");
   ASSERT_EQ(c.channels.size(), 4U);
-  EXPECT_EQ(c.channels[0].aref, Aref::diff);
+  EXPECT_EQ(c.channels[0].aref, Aref::kDiff);
   EXPECT_EQ(c.channels[0].unit, "m");
   EXPECT_DOUBLE_EQ(c.channels[0].scale, 5e-6);  // 10 V per 50 um (paper 002, eq 15 units)
   EXPECT_DOUBLE_EQ(c.channels[0].max, 50e-6);
-  EXPECT_EQ(c.channels[2].kind, ChannelKind::analog_out);
+  EXPECT_EQ(c.channels[2].kind, ChannelKind::kAnalogOut);
   EXPECT_EQ(c.channels[2].subdevice, 1U);
   EXPECT_DOUBLE_EQ(c.channels[2].min, -5.0);
   EXPECT_DOUBLE_EQ(c.channels[2].max, 5.0);
@@ -79,8 +79,8 @@ TEST(ComediOptions, DigitalChannelsAreZeroOrOneWithUnitOne) {
     EXPECT_EQ(s.min, 0.0);
     EXPECT_EQ(s.max, 1.0);
   }
-  EXPECT_EQ(c.channels[0].kind, ChannelKind::digital_out);
-  EXPECT_EQ(c.channels[1].kind, ChannelKind::digital_in);
+  EXPECT_EQ(c.channels[0].kind, ChannelKind::kDigitalOut);
+  EXPECT_EQ(c.channels[1].kind, ChannelKind::kDigitalIn);
 }
 
 TEST(ComediOptions, ChannelsAreSplitIntoInputsAndOutputsInConfigOrder) {
@@ -99,8 +99,8 @@ TEST(ComediOptions, ChannelsAreSplitIntoInputsAndOutputsInConfigOrder) {
   // The SI view: si = 5e-6 m/V * volts.
   EXPECT_DOUBLE_EQ(b.inputs()[0].scaling.to_si(10.0), 50e-6);
   EXPECT_EQ(b.inputs()[0].unit, "m");
-  EXPECT_EQ(b.inputs()[0].direction, hal::Direction::input);
-  EXPECT_EQ(b.outputs()[0].direction, hal::Direction::output);
+  EXPECT_EQ(b.inputs()[0].direction, hal::Direction::kInput);
+  EXPECT_EQ(b.outputs()[0].direction, hal::Direction::kOutput);
   EXPECT_FALSE(b.is_open());  // construction does not touch the device
 }
 

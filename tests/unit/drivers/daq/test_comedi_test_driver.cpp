@@ -67,7 +67,7 @@ TEST(ComediTestDriver, AnalogOutputLoopsBackToTheAnalogInputOnTheRealDriver) {
       ASSERT_TRUE(b->write_outputs(std::vector<double>{v}).ok());
       ASSERT_TRUE(b->read_inputs(in).ok());
     }
-    EXPECT_EQ(in[0].status, hal::SampleStatus::ok);
+    EXPECT_EQ(in[0].status, hal::SampleStatus::kOk);
     EXPECT_NEAR(in[0].value, v, lsb_v) << "AO 0 = " << v << " V";  // one code of the 16-bit map
   }
   b->close();

@@ -127,7 +127,7 @@ TEST_F(ComediWatchdogCycle, WithNoOtherDigitalOutputItHasItsOwnInstruction) {
   // After close (the loop stopped) nothing writes: the line stays where it is, the relay drops.
   b->close();
   const std::uint64_t steady = dev.lines[kDio];
-  EXPECT_EQ(b->write_outputs(out).error, hal::BackendError::not_open);
+  EXPECT_EQ(b->write_outputs(out).error, hal::BackendError::kNotOpen);
   EXPECT_EQ(dev.lines[kDio], steady);
 }
 

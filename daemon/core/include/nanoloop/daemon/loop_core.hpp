@@ -130,8 +130,8 @@ struct TripDetail {
   double reference = 0.0;    ///< what the loop had in that cycle
   double measurement = 0.0;  ///< the sensor's value (the sample's, whatever its status)
   double output = 0.0;       ///< the controller's output before the safe value replaced it
-  hal::SampleStatus sensor = hal::SampleStatus::ok;
-  hal::BackendError backend = hal::BackendError::none;
+  hal::SampleStatus sensor = hal::SampleStatus::kOk;
+  hal::BackendError backend = hal::BackendError::kNone;
   bool in_write = false;
 };
 
@@ -139,7 +139,7 @@ struct AxisRecord {
   /// reference, measurement (the sensor's value, whatever its status), error = reference - the
   /// measurement the loop used (the last good one while the sensor is not ok), output.
   AxisSample sample;
-  hal::SampleStatus sensor = hal::SampleStatus::ok;
+  hal::SampleStatus sensor = hal::SampleStatus::kOk;
   AxisState state = AxisState::kDisabled;
   FaultCause cause = FaultCause::kNone;
   /// Identification (excitation.hpp): sample.excitation is the d injected this cycle;

@@ -81,16 +81,16 @@ inline constexpr std::uint16_t kConsumerHeartbeatObject = 0x1016;
 /// A node's answer to that download: 0x60 (initiate download response) or 0x80 (abort, with
 /// its UNSIGNED32 abort code in bytes 4-7), for the same index and sub-index.
 struct SdoAnswer {
-  enum class Kind : std::uint8_t { unrelated, done, abort } kind = Kind::unrelated;
+  enum class Kind : std::uint8_t { kUnrelated, kDone, kAbort } kind = Kind::kUnrelated;
   std::uint32_t abort_code = 0;
 };
 [[nodiscard]] constexpr SdoAnswer parse_sdo_answer(const std::uint8_t* d, std::size_t len,
                                                    std::uint16_t index, std::uint8_t sub) noexcept {
   if (len < 8 || d[1] != (index & 0xFFu) || d[2] != (index >> 8) || d[3] != sub) return {};
-  if (d[0] == 0x60) return {SdoAnswer::Kind::done, 0};
+  if (d[0] == 0x60) return {SdoAnswer::Kind::kDone, 0};
   if (d[0] == 0x80)
-    return {SdoAnswer::Kind::abort, std::uint32_t{d[4]} | (std::uint32_t{d[5]} << 8) |
-                                        (std::uint32_t{d[6]} << 16) | (std::uint32_t{d[7]} << 24)};
+    return {SdoAnswer::Kind::kAbort, std::uint32_t{d[4]} | (std::uint32_t{d[5]} << 8) |
+                                         (std::uint32_t{d[6]} << 16) | (std::uint32_t{d[7]} << 24)};
   return {};
 }
 /// The CiA 301 text of the abort codes a write of 1016h can get, "" for others.
@@ -98,25 +98,25 @@ struct SdoAnswer {
 
 /// The NMT state byte of a heartbeat (CiA 301 7.2.8.3.2.2); bit 7 is reserved and ignored.
 enum class NmtState : std::uint8_t {
-  boot_up = 0x00,
-  stopped = 0x04,
-  operational = 0x05,
-  pre_operational = 0x7F,
-  unknown = 0xFF,  ///< no heartbeat seen yet, or a state byte CiA 301 does not define
+  kBootUp = 0x00,
+  kStopped = 0x04,
+  kOperational = 0x05,
+  kPreOperational = 0x7F,
+  kUnknown = 0xFF,  ///< no heartbeat seen yet, or a state byte CiA 301 does not define
 };
 
 [[nodiscard]] constexpr NmtState nmt_state_from_byte(std::uint8_t b) noexcept {
   switch (b & 0x7Fu) {
     case 0x00:
-      return NmtState::boot_up;
+      return NmtState::kBootUp;
     case 0x04:
-      return NmtState::stopped;
+      return NmtState::kStopped;
     case 0x05:
-      return NmtState::operational;
+      return NmtState::kOperational;
     case 0x7F:
-      return NmtState::pre_operational;
+      return NmtState::kPreOperational;
     default:
-      return NmtState::unknown;
+      return NmtState::kUnknown;
   }
 }
 

@@ -95,7 +95,7 @@ struct SignalConfig {
 struct FrameConfig {
   std::uint32_t id = 0;  ///< 11 or 29 bits, no flags
   bool extended = false;
-  hal::Direction direction = hal::Direction::input;
+  hal::Direction direction = hal::Direction::kInput;
   std::uint8_t node = 0;  ///< 0: belongs to no node
   std::optional<std::uint8_t> length;
   bool fd = false;

@@ -31,15 +31,15 @@
 
 namespace nanoloop::drivers::can {
 
-enum class Endian : std::uint8_t { little, big };
-enum class FieldType : std::uint8_t { unsigned_integer, signed_integer, ieee_float };
+enum class Endian : std::uint8_t { kLittle, kBig };
+enum class FieldType : std::uint8_t { kUnsignedInteger, kSignedInteger, kIeeeFloat };
 
 struct Field {
   std::uint8_t byte = 0;  ///< first payload byte of the container, 0..63
   std::uint8_t bit = 0;   ///< the field's least significant bit within the container, 0..7
   std::uint8_t bits = 8;  ///< width, 1..64 (float: 32 or 64)
-  FieldType type = FieldType::unsigned_integer;
-  Endian endian = Endian::little;
+  FieldType type = FieldType::kUnsignedInteger;
+  Endian endian = Endian::kLittle;
 
   [[nodiscard]] constexpr std::size_t container_bytes() const noexcept {
     return (static_cast<std::size_t>(bit) + bits + 7u) / 8u;
@@ -49,11 +49,11 @@ struct Field {
   /// bits in 1..64, bit in 0..7, container at most 8 bytes, float only 32/64 bits at bit 0.
   [[nodiscard]] constexpr bool valid() const noexcept {
     if (bits < 1 || bits > 64 || bit > 7 || container_bytes() > 8) return false;
-    if (type == FieldType::ieee_float) return bit == 0 && (bits == 32 || bits == 64);
+    if (type == FieldType::kIeeeFloat) return bit == 0 && (bits == 32 || bits == 64);
     return true;
   }
   [[nodiscard]] constexpr bool is_signed() const noexcept {
-    return type == FieldType::signed_integer;
+    return type == FieldType::kSignedInteger;
   }
 };
 
@@ -68,7 +68,7 @@ struct Field {
   const std::size_t n = f.container_bytes();
   std::uint64_t c = 0;
   for (std::size_t i = 0; i < n; ++i) {
-    const std::size_t shift = f.endian == Endian::little ? 8u * i : 8u * (n - 1u - i);
+    const std::size_t shift = f.endian == Endian::kLittle ? 8u * i : 8u * (n - 1u - i);
     c |= std::uint64_t{payload[f.byte + i]} << shift;
   }
   return c;
@@ -78,7 +78,7 @@ constexpr void write_container(std::span<std::uint8_t> payload, const Field& f,
                                std::uint64_t c) noexcept {
   const std::size_t n = f.container_bytes();
   for (std::size_t i = 0; i < n; ++i) {
-    const std::size_t shift = f.endian == Endian::little ? 8u * i : 8u * (n - 1u - i);
+    const std::size_t shift = f.endian == Endian::kLittle ? 8u * i : 8u * (n - 1u - i);
     payload[f.byte + i] = static_cast<std::uint8_t>(c >> shift);
   }
 }
@@ -117,11 +117,11 @@ constexpr void insert_code(std::span<std::uint8_t> payload, const Field& f,
 /// The numeric value of a code (integers exactly up to 2^53, floats as they are, NaN included).
 [[nodiscard]] inline double code_value(std::uint64_t code, const Field& f) noexcept {
   switch (f.type) {
-    case FieldType::unsigned_integer:
+    case FieldType::kUnsignedInteger:
       return static_cast<double>(code);
-    case FieldType::signed_integer:
+    case FieldType::kSignedInteger:
       return static_cast<double>(static_cast<std::int64_t>(code));
-    case FieldType::ieee_float:
+    case FieldType::kIeeeFloat:
       return f.bits == 32
                  ? static_cast<double>(std::bit_cast<float>(static_cast<std::uint32_t>(code)))
                  : std::bit_cast<double>(code);

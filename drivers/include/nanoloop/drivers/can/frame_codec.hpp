@@ -85,7 +85,7 @@ struct NodeStatus {
   double heartbeat_s = 0.0;       ///< 0: heartbeat not watched
   std::int64_t heartbeat_ns = 0;  ///< the same in ns, computed once (compared every cycle)
   bool emcy_watched = true;
-  canopen::NmtState state = canopen::NmtState::unknown;  ///< from the last heartbeat
+  canopen::NmtState state = canopen::NmtState::kUnknown;  ///< from the last heartbeat
   std::int64_t last_heartbeat_ns = kNever;
   std::uint64_t heartbeats = 0;
   bool heartbeat_ok =
@@ -108,7 +108,7 @@ struct TxRecord {
 
 class FrameCodec {
  public:
-  enum class Record : std::uint8_t { frame, heartbeat, emcy, error_frame, unmapped, bad };
+  enum class Record : std::uint8_t { kFrame, kHeartbeat, kEmcy, kErrorFrame, kUnmapped, kBad };
 
   /// Validates (validate_config) and compiles; throws hal::OptionError naming the key.
   explicit FrameCodec(const SocketCanConfig& config);
@@ -175,7 +175,7 @@ class FrameCodec {
     Conversion conv;
     std::uint16_t frame = 0;
     double value = 0.0;
-    hal::SampleStatus value_status = hal::SampleStatus::stale;
+    hal::SampleStatus value_status = hal::SampleStatus::kStale;
   };
   struct InFrame {
     std::uint8_t need = 0;  ///< minimum payload length
@@ -197,10 +197,10 @@ class FrameCodec {
     std::uint32_t divisor = 1;
     int node = -1;
   };
-  enum class Slot : std::uint8_t { input, heartbeat, emcy };
+  enum class Slot : std::uint8_t { kInput, kHeartbeat, kEmcy };
   struct RxEntry {
     std::uint32_t key = 0;  ///< id | CAN_EFF_FLAG for 29-bit ids
-    Slot slot = Slot::input;
+    Slot slot = Slot::kInput;
     std::uint16_t index = 0;
   };
 

@@ -19,13 +19,13 @@ namespace nanoloop::drivers::can {
 
 /// Socket options the backend applies in open(), as bit flags.
 enum class SocketSetup : std::uint8_t {
-  none = 0,
-  nonblocking = 1u << 0,   ///< O_NONBLOCK (every call also passes MSG_DONTWAIT)
-  filters = 1u << 1,       ///< CAN_RAW_FILTER for exactly the mapped ids
-  error_frames = 1u << 2,  ///< CAN_RAW_ERR_FILTER = CAN_ERR_MASK (every error class)
-  fd_frames = 1u << 3,     ///< CAN_RAW_FD_FRAMES (only when the config has fd), interface MTU check
-  timestamps = 1u << 4,    ///< SO_TIMESTAMPNS
-  rx_overflow = 1u << 5,   ///< SO_RXQ_OVFL: the kernel's drop counter with each record
+  kNone = 0,
+  kNonblocking = 1u << 0,  ///< O_NONBLOCK (every call also passes MSG_DONTWAIT)
+  kFilters = 1u << 1,      ///< CAN_RAW_FILTER for exactly the mapped ids
+  kErrorFrames = 1u << 2,  ///< CAN_RAW_ERR_FILTER = CAN_ERR_MASK (every error class)
+  kFdFrames = 1u << 3,     ///< CAN_RAW_FD_FRAMES (only when the config has fd), interface MTU check
+  kTimestamps = 1u << 4,   ///< SO_TIMESTAMPNS
+  kRxOverflow = 1u << 5,   ///< SO_RXQ_OVFL: the kernel's drop counter with each record
 };
 
 [[nodiscard]] constexpr SocketSetup operator|(SocketSetup a, SocketSetup b) noexcept {
@@ -35,11 +35,11 @@ enum class SocketSetup : std::uint8_t {
   return (static_cast<std::uint8_t>(set) & static_cast<std::uint8_t>(flag)) != 0;
 }
 
-inline constexpr SocketSetup kKernelCanSetup = SocketSetup::nonblocking | SocketSetup::filters |
-                                               SocketSetup::error_frames | SocketSetup::fd_frames |
-                                               SocketSetup::timestamps | SocketSetup::rx_overflow;
+inline constexpr SocketSetup kKernelCanSetup = SocketSetup::kNonblocking | SocketSetup::kFilters |
+                                               SocketSetup::kErrorFrames | SocketSetup::kFdFrames |
+                                               SocketSetup::kTimestamps | SocketSetup::kRxOverflow;
 /// What an AF_UNIX socketpair supports (checked by the tests).
-inline constexpr SocketSetup kUnixSeamSetup = SocketSetup::nonblocking | SocketSetup::timestamps;
+inline constexpr SocketSetup kUnixSeamSetup = SocketSetup::kNonblocking | SocketSetup::kTimestamps;
 
 struct SocketSeam {
   /// Returns a socket for the interface, ready to receive (bound); the backend owns it from then

@@ -94,14 +94,14 @@
 namespace nanoloop::drivers::daq {
 
 /// How an analog channel's codes become volts (and back); digital channels are `digital`.
-enum class Conversion : std::uint8_t { digital, softcal, hardcal, range };
+enum class Conversion : std::uint8_t { kDigital, kSoftcal, kHardcal, kRange };
 
 [[nodiscard]] std::string_view to_string(Conversion c) noexcept;
 
 /// What open() found for one configured channel (config order).
 struct ChannelReport {
   std::string name;
-  Conversion conversion = Conversion::digital;
+  Conversion conversion = Conversion::kDigital;
   comedi_range range{};  ///< the device's range (analog)
   lsampl_t maxdata = 0;
 };

@@ -19,40 +19,40 @@
 namespace nanoloop::drivers::daq {
 
 enum class ChannelKind : std::uint8_t {
-  analog_in,    ///< COMEDI_SUBD_AI, one INSN_READ per cycle
-  analog_out,   ///< COMEDI_SUBD_AO, one INSN_WRITE per cycle
-  digital_in,   ///< COMEDI_SUBD_DI or _DIO (configured as input at open), read with INSN_BITS
-  digital_out,  ///< COMEDI_SUBD_DO or _DIO (configured as output at open), written with INSN_BITS
+  kAnalogIn,    ///< COMEDI_SUBD_AI, one INSN_READ per cycle
+  kAnalogOut,   ///< COMEDI_SUBD_AO, one INSN_WRITE per cycle
+  kDigitalIn,   ///< COMEDI_SUBD_DI or _DIO (configured as input at open), read with INSN_BITS
+  kDigitalOut,  ///< COMEDI_SUBD_DO or _DIO (configured as output at open), written with INSN_BITS
 };
 
 /// comedi's analog reference (AREF_GROUND ... AREF_OTHER); a DAQ card calls them RSE, NRSE, DIFF.
-enum class Aref : std::uint8_t { ground, common, diff, other };
+enum class Aref : std::uint8_t { kGround, kCommon, kDiff, kOther };
 
 /// Which conversion open() may choose, in comedi's calibration order (see comedi_backend.hpp).
 enum class CalibrationMode : std::uint8_t {
-  automatic,  ///< softcal where the calibration file has it, else hardcal, else the range map
-  soft,       ///< as automatic, but a soft-calibrated subdevice without softcal fails open()
-  hard,       ///< ignore calibration files: hardcal, else the range map
-  none,       ///< comedi_to_phys / comedi_from_phys on the nominal range only
+  kAutomatic,  ///< softcal where the calibration file has it, else hardcal, else the range map
+  kSoft,       ///< as kAutomatic, but a kSoft-calibrated subdevice without softcal fails open()
+  kHard,       ///< ignore calibration files: hardcal, else the range map
+  kNone,       ///< comedi_to_phys / comedi_from_phys on the nominal range only
 };
 
 [[nodiscard]] std::string_view to_string(ChannelKind k) noexcept;
 [[nodiscard]] std::string_view to_string(Aref a) noexcept;
 [[nodiscard]] std::string_view to_string(CalibrationMode m) noexcept;
 [[nodiscard]] constexpr bool is_analog(ChannelKind k) noexcept {
-  return k == ChannelKind::analog_in || k == ChannelKind::analog_out;
+  return k == ChannelKind::kAnalogIn || k == ChannelKind::kAnalogOut;
 }
 [[nodiscard]] constexpr bool is_input(ChannelKind k) noexcept {
-  return k == ChannelKind::analog_in || k == ChannelKind::digital_in;
+  return k == ChannelKind::kAnalogIn || k == ChannelKind::kDigitalIn;
 }
 
 struct ComediChannelSpec {
   std::string name;  ///< unique within the backend: "stage.x.position"
-  ChannelKind kind = ChannelKind::analog_in;
+  ChannelKind kind = ChannelKind::kAnalogIn;
   unsigned subdevice = 0;
   unsigned channel = 0;
   unsigned range = 0;  ///< index into the channel's range table (analog only)
-  Aref aref = Aref::ground;
+  Aref aref = Aref::kGround;
   std::string unit;  ///< SI unit of the value nanoloop sees; "V" (analog), "1" (digital)
   /// si = scale * physical + offset, physical in the comedi range's unit (V, or mA on a current
   /// range). Analog only; a digital channel is 0 or 1.
@@ -77,7 +77,7 @@ struct WatchdogSpec {
 
 struct ComediConfig {
   std::string device = "/dev/comedi0";
-  CalibrationMode calibration = CalibrationMode::automatic;
+  CalibrationMode calibration = CalibrationMode::kAutomatic;
   /// Calibration file for softcal; empty: comedilib's default path for the board
   /// (comedi_get_default_calibration_path, where comedi_soft_calibrate writes).
   std::string calibration_file;

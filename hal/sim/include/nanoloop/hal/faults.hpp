@@ -34,14 +34,21 @@
 
 namespace nanoloop::hal {
 
-enum class FaultKind : std::uint8_t { dropout, stuck, nan, noise_burst, saturation, slow_cycle };
+enum class FaultKind : std::uint8_t {
+  kDropout,
+  kStuck,
+  kNan,
+  kNoiseBurst,
+  kSaturation,
+  kSlowCycle
+};
 
 [[nodiscard]] std::string_view to_string(FaultKind k) noexcept;
 [[nodiscard]] std::optional<FaultKind> fault_kind_from_string(std::string_view s) noexcept;
 
 struct FaultSpec {
   std::string channel;
-  FaultKind kind = FaultKind::dropout;
+  FaultKind kind = FaultKind::kDropout;
   double t_start_s = 0.0;
   double t_end_s = std::numeric_limits<double>::infinity();
   double parameter = 0.0;

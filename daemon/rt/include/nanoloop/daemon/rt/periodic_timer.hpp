@@ -3,7 +3,7 @@
 // The cyclictest method (rt-tests' cyclictest): deadline, sleep until it, latency = now - deadline,
 // advance.
 //
-//   PeriodicTimer<> timer({.period_ns = 20'000, .wait = WaitMode::hybrid, .spin_ns = 5'000});
+//   PeriodicTimer<> timer({.period_ns = 20'000, .wait = WaitMode::kHybrid, .spin_ns = 5'000});
 //   timer.start();
 //   while (running) {
 //     const Cycle c = timer.wait();          // returns at (or after) the next deadline
@@ -75,16 +75,16 @@ concept TimerClock = requires(C& c, std::int64_t t) {
 // clang-format on
 
 enum class WaitMode : std::uint8_t {
-  sleep,   ///< clock_nanosleep to the deadline: costs no CPU, wakes as late as the kernel does
-  hybrid,  ///< sleep to deadline - spin_ns, then spin on the clock: burns spin_ns of CPU a cycle
+  kSleep,   ///< clock_nanosleep to the deadline: costs no CPU, wakes as late as the kernel does
+  kHybrid,  ///< kSleep to deadline - spin_ns, then spin on the clock: burns spin_ns of CPU a cycle
 };
-enum class OverrunPolicy : std::uint8_t { catch_up, skip };
+enum class OverrunPolicy : std::uint8_t { kCatchUp, kSkip };
 
 struct TimerConfig {
   std::int64_t period_ns = 20'000;
-  WaitMode wait = WaitMode::sleep;
+  WaitMode wait = WaitMode::kSleep;
   std::int64_t spin_ns = 0;  ///< hybrid only: 0 < spin_ns <= period_ns
-  OverrunPolicy overrun = OverrunPolicy::catch_up;
+  OverrunPolicy overrun = OverrunPolicy::kCatchUp;
 };
 
 /// What wait() reports about the cycle it starts.
@@ -110,7 +110,7 @@ class PeriodicTimer {
     if (cfg_.period_ns <= 0)
       throw std::invalid_argument("timer period_ns must be > 0, got " +
                                   std::to_string(cfg_.period_ns));
-    if (cfg_.wait == WaitMode::hybrid && (cfg_.spin_ns <= 0 || cfg_.spin_ns > cfg_.period_ns))
+    if (cfg_.wait == WaitMode::kHybrid && (cfg_.spin_ns <= 0 || cfg_.spin_ns > cfg_.period_ns))
       throw std::invalid_argument(
           "hybrid wait: spin_ns must be in (0, period_ns = " + std::to_string(cfg_.period_ns) +
           "], got " + std::to_string(cfg_.spin_ns));
@@ -137,9 +137,9 @@ class PeriodicTimer {
     if (started_) c.prev_exec_ns = entry - last_wake_;
     c.overrun = entry > next_deadline_;
     if (c.overrun) {
-      if (cfg_.overrun == OverrunPolicy::catch_up) ++consecutive_;
+      if (cfg_.overrun == OverrunPolicy::kCatchUp) ++consecutive_;
       store(overruns_, overruns_.load(std::memory_order_relaxed) + 1);
-      if (cfg_.overrun == OverrunPolicy::skip) {
+      if (cfg_.overrun == OverrunPolicy::kSkip) {
         // First deadline on the grid that is not yet past.
         const std::int64_t behind = entry - next_deadline_;
         const auto k = static_cast<std::uint64_t>((behind + cfg_.period_ns - 1) / cfg_.period_ns);
@@ -155,7 +155,7 @@ class PeriodicTimer {
 
     std::int64_t wake = entry;
     if (entry < next_deadline_) {
-      if (cfg_.wait == WaitMode::hybrid) {
+      if (cfg_.wait == WaitMode::kHybrid) {
         const std::int64_t spin_from = next_deadline_ - cfg_.spin_ns;
         if (entry < spin_from) clock_.sleep_until_ns(spin_from);
         while ((wake = clock_.now_ns()) < next_deadline_) cpu_relax();

@@ -33,22 +33,22 @@
 namespace nanoloop::daemon::rt {
 
 enum class SetupStatus : std::uint8_t {
-  ok,
-  refused,      ///< the kernel said no for lack of privilege or limit (EPERM, EACCES, RLIMIT)
-  unavailable,  ///< the facility is missing here (no /dev/cpu_dma_latency, CPU not present)
-  failed,       ///< anything else: bad argument, out of memory, unexpected errno
+  kOk,
+  kRefused,      ///< the kernel said no for lack of privilege or limit (EPERM, EACCES, RLIMIT)
+  kUnavailable,  ///< the facility is missing here (no /dev/cpu_dma_latency, CPU not present)
+  kFailed,       ///< anything else: bad argument, out of memory, unexpected errno
 };
 
 [[nodiscard]] std::string_view to_string(SetupStatus s) noexcept;
 
 struct SetupResult {
-  SetupStatus status = SetupStatus::ok;
+  SetupStatus status = SetupStatus::kOk;
   int error = 0;        ///< errno of the failing call, 0 on success
   std::string step;     ///< what was attempted, e.g. "SCHED_FIFO priority 80"
   std::string message;  ///< on failure: what happened and what would fix it
 
-  [[nodiscard]] bool ok() const noexcept { return status == SetupStatus::ok; }
-  [[nodiscard]] bool refused() const noexcept { return status == SetupStatus::refused; }
+  [[nodiscard]] bool ok() const noexcept { return status == SetupStatus::kOk; }
+  [[nodiscard]] bool refused() const noexcept { return status == SetupStatus::kRefused; }
   /// "SCHED_FIFO priority 80: refused (EPERM): ..." or "SCHED_FIFO priority 80: ok".
   [[nodiscard]] std::string describe() const;
 };
@@ -119,7 +119,7 @@ class DmaLatencyGuard {
 
  private:
   int fd_ = -1;
-  SetupResult result_{SetupStatus::unavailable, 0, "cpu_dma_latency", "not requested"};
+  SetupResult result_{SetupStatus::kUnavailable, 0, "cpu_dma_latency", "not requested"};
 };
 
 /// Makes `thread` an ordinary thread on the calling thread's CPUs again: SCHED_OTHER, and the
