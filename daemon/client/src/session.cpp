@@ -65,6 +65,15 @@ void field(char (&dst)[N], std::string_view s, std::string_view what) {
   }
 }
 
+HistogramNs histogram(const nanoloop_msg_LatencyHistogram& h) {
+  HistogramNs out;
+  out.count = h.count;
+  for (std::uint32_t i = 0; i < h.bins._length; ++i)
+    out.bins.push_back(
+        {h.bins._buffer[i].lo_ns, h.bins._buffer[i].width_ns, h.bins._buffer[i].count});
+  return out;
+}
+
 LatencyNs latency(const nanoloop_msg_Latency& l) {
   return {l.min_ns, l.p50_ns, l.p99_ns, l.p999_ns, l.max_ns};
 }
@@ -245,6 +254,9 @@ void Session::poll_status() {
       d.telemetry_dropped = s.telemetry_dropped;
       d.wake_latency = latency(s.wake_latency);
       d.exec_time = latency(s.exec_time);
+      d.wake_latency_histogram = histogram(s.wake_latency_histogram);
+      d.exec_time_histogram = histogram(s.exec_time_histogram);
+      d.telemetry_decimated_every = s.telemetry_decimated_every;
       d.received = now;
       ++d.samples;
       d.instance = info[i].instance_handle;

@@ -21,6 +21,13 @@ json latency_json(const LatencyNs& l) {
   return {{"min", l.min}, {"p50", l.p50}, {"p99", l.p99}, {"p999", l.p999}, {"max", l.max}};
 }
 
+// {"count": N, "bins": [[lo_ns, width_ns, count], ...]}: compact, the page draws it as bars.
+json histogram_json(const HistogramNs& h) {
+  json bins = json::array();
+  for (const HistogramBinNs& b : h.bins) bins.push_back({b.lo_ns, b.width_ns, b.count});
+  return {{"count", h.count}, {"bins", bins}};
+}
+
 std::string why_lost(const DaemonStatus& d, Clock::time_point now) {
   if (d.writer_gone) return "its status writer is gone (nanoloopd stopped)";
   return fmt::format("no status for {:.1f} s (deadline {} ms)", age_s(d, now),
@@ -61,7 +68,10 @@ json status_json(const Session& s, Clock::time_point now) {
               {"commands_rejected", d.commands_rejected},
               {"telemetry_dropped", d.telemetry_dropped},
               {"wake_latency_ns", latency_json(d.wake_latency)},
-              {"exec_time_ns", latency_json(d.exec_time)}};
+              {"exec_time_ns", latency_json(d.exec_time)},
+              {"wake_latency_histogram", histogram_json(d.wake_latency_histogram)},
+              {"exec_time_histogram", histogram_json(d.exec_time_histogram)},
+              {"telemetry_decimated_every", d.telemetry_decimated_every}};
     if (lost) j["lost_reason"] = why_lost(d, now);
     daemons.push_back(j);
   }

@@ -22,6 +22,11 @@ int default_telemetry_batch(double rate_hz, int decimation) noexcept {
   return std::max(1, static_cast<int>(std::lround(published_hz * 0.010)));
 }
 
+int default_decimated_every(double rate_hz, int decimation) noexcept {
+  const double published_hz = rate_hz / std::max(1, decimation);
+  return std::max(1, static_cast<int>(std::ceil(published_hz / kDecimatedSamplesPerS - 1e-9)));
+}
+
 namespace {
 
 std::int64_t thread_cpu_ns() noexcept {
@@ -87,6 +92,85 @@ struct Bridge::Telemetry {
   }
 };
 
+// The TelemetryDecimated message, sized once like Telemetry. Every published sample widens the
+// envelope; the D-th (seq % D == 0) is added with it, and the envelope starts again.
+struct Bridge::Decimated {
+  static constexpr std::size_t kCapacity = 256;  // > decimated_max_age at any D >= 1 we publish
+  std::vector<std::array<char, kMaxName + 1>> names;
+  std::vector<nanoloop_msg_DecimatedSample> samples;
+  std::vector<nanoloop_msg_AxisValues> values;
+  std::vector<nanoloop_msg_AxisEnvelope> envelopes;
+  std::vector<nanoloop_msg_AxisEnvelope> running;  // per axis, since the last one added
+  std::size_t axes = 0;
+  std::size_t count = 0;
+  bool empty_envelope = true;
+  std::uint64_t every = 1;
+  Clock::time_point first{};
+  nanoloop_msg_TelemetryDecimated msg{};
+
+  Decimated(const Config& config, std::uint64_t d) : axes(config.axes.size()), every(d) {
+    names.resize(axes);
+    for (std::size_t i = 0; i < axes; ++i)
+      put_cut(names[i].data(), names[i].size(), config.axes[i].name);
+    samples.resize(kCapacity);
+    values.resize(kCapacity * axes);
+    envelopes.resize(kCapacity * axes);
+    running.resize(axes);
+    for (std::size_t k = 0; k < kCapacity; ++k) {
+      auto& s = samples[k];
+      s.axes._maximum = s.axes._length = static_cast<std::uint32_t>(axes);
+      s.axes._buffer = values.data() + k * axes;
+      s.axes._release = false;
+      s.envelope._maximum = s.envelope._length = static_cast<std::uint32_t>(axes);
+      s.envelope._buffer = envelopes.data() + k * axes;
+      s.envelope._release = false;
+    }
+    put_cut(msg.daemon, config.name);
+    msg.axis_names._maximum = msg.axis_names._length = static_cast<std::uint32_t>(axes);
+    static_assert(sizeof(names[0]) == sizeof(*msg.axis_names._buffer));
+    msg.axis_names._buffer = reinterpret_cast<decltype(msg.axis_names._buffer)>(names.data());
+    msg.axis_names._release = false;
+    msg.decimation = static_cast<std::uint32_t>(d);
+    msg.samples._maximum = static_cast<std::uint32_t>(kCapacity);
+    msg.samples._buffer = samples.data();
+    msg.samples._release = false;
+  }
+  [[nodiscard]] bool full() const noexcept { return count == samples.size(); }
+  /// Every published sample; true when it was added (seq % D == 0).
+  bool observe(const CycleRecord& r, std::uint64_t seq) noexcept {
+    for (std::size_t i = 0; i < axes; ++i) {
+      const auto& a = r.axes[i].sample;
+      const double v[4] = {a.reference, a.measurement, a.error, a.output};
+      nanoloop_msg_AxisEnvelope& e = running[i];
+      for (std::size_t c = 0; c < 4; ++c) {
+        if (empty_envelope || v[c] < e.lo[c]) e.lo[c] = v[c];
+        if (empty_envelope || v[c] > e.hi[c]) e.hi[c] = v[c];
+      }
+    }
+    empty_envelope = false;
+    if (seq % every != 0) return false;
+    if (count == 0) first = Clock::now();
+    nanoloop_msg_DecimatedSample& s = samples[count];
+    s.seq = seq;
+    s.t = r.t_s;
+    s.due_ns = static_cast<std::uint64_t>(r.due_ns);
+    for (std::size_t i = 0; i < axes; ++i) {
+      const AxisRecord& a = r.axes[i];
+      s.axes._buffer[i] = {a.sample.reference,
+                           a.sample.measurement,
+                           a.sample.error,
+                           a.sample.output,
+                           static_cast<std::uint8_t>(a.state),
+                           a.sample.excitation,
+                           a.excitation_active};
+      s.envelope._buffer[i] = running[i];
+    }
+    ++count;
+    empty_envelope = true;
+    return true;
+  }
+};
+
 Bridge::Bridge(const Config& config, RtLoop& loop, CommandProducer& producer, BridgeOptions options,
                RecordSink sink)
     : loop_(&loop),
@@ -118,6 +202,19 @@ Bridge::Bridge(const Config& config, RtLoop& loop, CommandProducer& producer, Br
   waitset_->attach(trajectories_.get());
   waitset_->attach(commands_.get());
   telemetry_ = std::make_unique<Telemetry>(config, static_cast<std::size_t>(batch_));
+  if (options_.decimated_every < -1)
+    throw std::invalid_argument(fmt::format(
+        "decimated telemetry every {} is not allowed (>= 1, 0: off, -1: about {:g} samples/s)",
+        options_.decimated_every, kDecimatedSamplesPerS));
+  decimated_every_ = options_.decimated_every >= 0
+                         ? options_.decimated_every
+                         : default_decimated_every(config.rate_hz, options_.telemetry_decimation);
+  if (decimated_every_ > 0) {
+    decimated_writer_ = create_writer<nanoloop_msg_TelemetryDecimated>(participant_);
+    decimated_ = std::make_unique<Decimated>(config, static_cast<std::uint64_t>(decimated_every_));
+  }
+  wake_snapshot_ = std::make_unique<rt::HistogramSnapshot>();
+  exec_snapshot_ = std::make_unique<rt::HistogramSnapshot>();
   if (options_.lease_log) handler_.set_lease_log(options_.lease_log);
 }
 
@@ -165,6 +262,8 @@ void Bridge::stop() {
 Bridge::Counters Bridge::counters() const noexcept {
   return {telemetry_messages_.load(),
           telemetry_samples_.load(),
+          decimated_messages_.load(),
+          decimated_samples_.load(),
           status_messages_.load(),
           replies_sent_.load(),
           write_errors_.load(),
@@ -360,8 +459,23 @@ void Bridge::publish_status() {
   for (std::size_t c = 1; c < kFaultCauses; ++c) m.trips += s.loop.trips[c];
   m.commands_rejected = handler_.rejected();
   m.telemetry_dropped = s.telemetry_dropped;
-  m.wake_latency = latency(s.wake_latency);
-  m.exec_time = latency(s.exec_time);
+  // Percentiles and bins from one snapshot each, so that they agree (histogram.hpp).
+  loop_->timing().wake_latency.snapshot_into(*wake_snapshot_);
+  loop_->timing().exec_time.snapshot_into(*exec_snapshot_);
+  m.wake_latency = latency(wake_snapshot_->summary());
+  m.exec_time = latency(exec_snapshot_->summary());
+  std::vector<nanoloop_msg_HistogramBin> wake_bins, exec_bins;
+  const auto bins = [](const rt::HistogramSnapshot& h, std::vector<nanoloop_msg_HistogramBin>& out,
+                       nanoloop_msg_LatencyHistogram& msg) {
+    for (const rt::CoarseBin& b : rt::coarse_bins(h)) out.push_back({b.lo_ns, b.width_ns, b.count});
+    msg.count = h.count;
+    msg.bins._maximum = msg.bins._length = static_cast<std::uint32_t>(out.size());
+    msg.bins._buffer = out.data();
+    msg.bins._release = false;
+  };
+  bins(*wake_snapshot_, wake_bins, m.wake_latency_histogram);
+  bins(*exec_snapshot_, exec_bins, m.exec_time_histogram);
+  m.telemetry_decimated_every = static_cast<std::uint32_t>(decimated_every_);
   try {
     status_writer_.write(m);
     ++status_messages_;
@@ -388,6 +502,20 @@ void Bridge::publisher_main() {
     }
     tm.count = 0;
   };
+  Decimated* dm = decimated_.get();
+  const auto flush_decimated = [&] {
+    if (dm == nullptr || dm->count == 0) return;
+    dm->msg.samples._length = static_cast<std::uint32_t>(dm->count);
+    const dds_return_t rc = decimated_writer_.try_write(dm->msg);
+    if (rc < 0) {
+      ++write_errors_;
+      warn(fmt::format("decimated telemetry: dds_write: {}", dds_strretcode(rc)));
+    } else {
+      ++decimated_messages_;
+      decimated_samples_ += dm->count;
+    }
+    dm->count = 0;
+  };
   const auto drain = [&] {
     bool any = false;
     CycleRecord r;
@@ -397,6 +525,7 @@ void Bridge::publisher_main() {
       if (r.cycle % decimation != 0) continue;
       tm.add(r, r.cycle / decimation);
       if (tm.full()) flush();
+      if (dm != nullptr && dm->observe(r, r.cycle / decimation) && dm->full()) flush_decimated();
     }
     return any;
   };
@@ -404,6 +533,8 @@ void Bridge::publisher_main() {
     const bool any = drain();
     const auto now = Clock::now();
     if (tm.count > 0 && now - tm.first > options_.batch_max_age) flush();
+    if (dm != nullptr && dm->count > 0 && now - dm->first >= options_.decimated_max_age)
+      flush_decimated();
     if (now >= next_status) {
       publish_status();
       next_status += options_.status_period;
@@ -414,6 +545,7 @@ void Bridge::publisher_main() {
   }
   drain();
   flush();
+  flush_decimated();
   publish_status();
   publisher_cpu_ns_.store(thread_cpu_ns(), std::memory_order_relaxed);
 }

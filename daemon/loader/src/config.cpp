@@ -404,6 +404,8 @@ Config read(const YamlNode& root) {
       cfg.dds.telemetry_decimation = static_cast<int>(p->integer(1, 1000000));
     if (auto p = d->optional("telemetry-batch"))
       cfg.dds.telemetry_batch = static_cast<int>(p->integer(0, 4096));
+    if (auto p = d->optional("telemetry-decimated-every"))
+      cfg.dds.telemetry_decimated_every = static_cast<int>(p->integer(-1, 1000000));
     if (auto p = d->optional("thread-priority")) {
       cfg.dds.thread_priority = static_cast<int>(p->integer(0, 98));
       if (cfg.dds.thread_priority >= cfg.realtime.priority)

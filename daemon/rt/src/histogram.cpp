@@ -38,6 +38,30 @@ LatencySummary HistogramSnapshot::summary() const noexcept {
   return s;
 }
 
+std::vector<CoarseBin> coarse_bins(const HistogramSnapshot& s) {
+  constexpr std::uint64_t kExact = std::uint64_t{1} << (kCoarseBits + 1);  // 16: one per ns
+  std::vector<CoarseBin> out;
+  for (std::size_t b = 0; b < s.bins.size(); ++b) {
+    if (s.bins[b] == 0) continue;
+    CoarseBin c;
+    if (b == HistogramBins::kOverflowBin) {
+      c = {HistogramBins::kOverflowFrom, 0, 0};
+    } else {
+      const std::uint64_t v = HistogramBins::lowest(b);
+      if (v < kExact) {
+        c = {v, 1, 0};
+      } else {
+        const unsigned e = 63U - static_cast<unsigned>(__builtin_clzll(v));
+        const unsigned shift = e - kCoarseBits;
+        c = {(v >> shift) << shift, std::uint64_t{1} << shift, 0};
+      }
+    }
+    if (out.empty() || out.back().lo_ns != c.lo_ns) out.push_back(c);
+    out.back().count += s.bins[b];
+  }
+  return out;
+}
+
 void Histogram::reset() noexcept {
   for (auto& b : bins_) b.store(0, std::memory_order_relaxed);
   count_.store(0, std::memory_order_relaxed);

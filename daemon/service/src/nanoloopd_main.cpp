@@ -240,6 +240,7 @@ int main(int argc, char** argv) {
     o.config_uri = dds_config_uri;  // "" : $CYCLONEDDS_URI as it is
     o.telemetry_decimation = config.dds.telemetry_decimation;
     o.telemetry_batch = config.dds.telemetry_batch;
+    o.decimated_every = config.dds.telemetry_decimated_every;
     o.thread_priority = config.dds.thread_priority;  // below the loop's (config.cpp)
     o.warn = [log](std::string_view w) { log->warn("{}", w); };
     // Every lease change, never rate-limited: who took the hardware over, and why.
@@ -282,6 +283,8 @@ int main(int argc, char** argv) {
     }
     log->info("DDS: domain {} as '{}', telemetry every {} cycle(s) in batches of {}", o.domain,
               config.name, o.telemetry_decimation, bridge->batch_size());
+    log->info("DDS: decimated telemetry for viewers every {} sample(s) (0: off)",
+              bridge->decimated_every());
   } else {
     log->info("DDS: off (dds.enabled: false)");
   }

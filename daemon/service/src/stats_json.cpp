@@ -29,6 +29,9 @@ json stats_json(const StatsInputs& in) {
     dds_json["telemetry_messages"] = c.telemetry_messages;
     dds_json["telemetry_samples"] = c.telemetry_samples;
     dds_json["telemetry_batch"] = in.bridge->batch_size();
+    dds_json["decimated_messages"] = c.decimated_messages;
+    dds_json["decimated_samples"] = c.decimated_samples;
+    dds_json["decimated_every"] = in.bridge->decimated_every();
     dds_json["status_messages"] = c.status_messages;
     dds_json["write_errors"] = c.write_errors;
     dds_json["publisher_cpu_s"] = c.publisher_cpu_s;  // CPU time of the threads, whole run

@@ -32,14 +32,15 @@ constexpr dds_domainid_t kDomain = 201;
 // The daemon side: what nanoloopd_main wires together.
 class Daemon {
  public:
-  explicit Daemon(int decimation = 1, const std::function<void(BridgeOptions&)>& tweak = {})
+  explicit Daemon(int decimation = 1, const std::function<void(BridgeOptions&)>& tweak = {},
+                  dds_domainid_t domain = kDomain)
       : config_(make_config()) {
     backend_ = hal::BackendRegistry::with_builtin_backends().create(
         config_.backend_type, config_.backend_options, {config_.period_s()});
     loop_ = std::make_unique<RtLoop>(RtSetup{loop_setup(config_), config_.realtime}, *backend_);
     producer_ = std::make_unique<CommandProducer>(*loop_);
     BridgeOptions o;
-    o.domain = kDomain;
+    o.domain = domain;
     o.thread_priority = 10;  // as nanoloopd's default: not starved by a parallel build
     o.telemetry_decimation = decimation;
     o.warn = [this](std::string_view w) {
@@ -107,8 +108,8 @@ class Daemon {
 // A raw client: the same readers and writers the `nanoloop` client uses.
 class Client {
  public:
-  Client()
-      : p_(make_participant(kDomain)),
+  explicit Client(dds_domainid_t domain = kDomain)
+      : p_(make_participant(domain)),
         status_(create_reader<nanoloop_msg_Status>(p_)),
         replies_(create_reader<nanoloop_msg_Reply>(p_)),
         telemetry_(create_reader<nanoloop_msg_Telemetry>(p_)),
@@ -697,6 +698,169 @@ TEST_F(BridgeLoopbackDecimated, EveryFiftiethCycleIsPublishedWithConsecutiveSequ
     EXPECT_NEAR(got[k].second - got[k - 1].second, 1e-3, 1e-12);
     EXPECT_NEAR(got[k].second, (static_cast<double>(got[k].first) * 50 - 1) / 50000.0, 1e-9);
   }
+}
+
+// ---- the viewers' topic and the loop-health histograms (domain 192) --------------------------
+
+constexpr dds_domainid_t kViewerDomain = 192;
+
+class BridgeViewers : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() { BridgeLoopback::SetUpTestSuite(); }
+  Daemon daemon_{1, {}, kViewerDomain};
+};
+
+struct FullSample {
+  double v[2][4];  // axis, channel (reference, measurement, error, output)
+};
+
+TEST_F(BridgeViewers, TheDecimatedTopicCarriesEveryDthSeqAndTheEnvelopeOfTheSamplesItStandsFor) {
+  // D for the viewers' 2000 samples/s goal at the config's 50 kHz: ceil(50000 / 2000) = 25.
+  ASSERT_EQ(daemon_.bridge().decimated_every(), 25);
+  constexpr std::uint64_t kD = 25;
+  Client c(kViewerDomain);
+  auto dec = create_reader<nanoloop_msg_TelemetryDecimated>(c.participant());
+  // A triangle on x (the reference moves every cycle) and the plant's noise on both: every
+  // channel varies within a decimation interval, so min/max differ from the sample itself.
+  const std::uint64_t arm = c.command(nanoloop_msg_ARM, "all");
+  ASSERT_TRUE(c.reply(arm, 2s).has_value());
+  std::this_thread::sleep_for(50ms);
+  const std::uint64_t tri = c.trajectory("x", "triangle:amplitude=1e-4,freq=50");
+  const auto r = c.reply(tri, 2s);
+  ASSERT_TRUE(r.has_value());
+  ASSERT_EQ(r->code, 0) << r->message;
+  std::map<std::uint64_t, FullSample> full;
+  struct Dec {
+    std::uint64_t seq;
+    FullSample v, lo, hi;
+  };
+  std::vector<Dec> got;
+  std::vector<std::uint32_t> per_message;
+  const auto until = Clock::now() + 600ms;
+  while (Clock::now() < until) {
+    (void)c.telemetry().take([&](const nanoloop_msg_Telemetry& t) {
+      for (std::uint32_t k = 0; k < t.samples._length; ++k) {
+        const auto& s = t.samples._buffer[k];
+        FullSample f{};
+        for (std::uint32_t a = 0; a < 2 && a < s.axes._length; ++a) {
+          const auto& x = s.axes._buffer[a];
+          const double v[4] = {x.reference, x.measurement, x.error, x.output};
+          std::copy(v, v + 4, f.v[a]);
+        }
+        full[s.seq] = f;
+      }
+    });
+    (void)dec.take([&](const nanoloop_msg_TelemetryDecimated& t) {
+      EXPECT_EQ(t.decimation, kD);
+      EXPECT_EQ(t.axis_names._length, 2U);
+      per_message.push_back(t.samples._length);
+      for (std::uint32_t k = 0; k < t.samples._length; ++k) {
+        const auto& s = t.samples._buffer[k];
+        Dec d{s.seq, {}, {}, {}};
+        EXPECT_EQ(s.axes._length, 2U);
+        EXPECT_EQ(s.envelope._length, 2U);
+        for (std::uint32_t a = 0; a < 2 && a < s.axes._length && a < s.envelope._length; ++a) {
+          const auto& x = s.axes._buffer[a];
+          const double v[4] = {x.reference, x.measurement, x.error, x.output};
+          std::copy(v, v + 4, d.v.v[a]);
+          std::copy(s.envelope._buffer[a].lo, s.envelope._buffer[a].lo + 4, d.lo.v[a]);
+          std::copy(s.envelope._buffer[a].hi, s.envelope._buffer[a].hi + 4, d.hi.v[a]);
+        }
+        got.push_back(d);
+      }
+    });
+    std::this_thread::sleep_for(2ms);
+  }
+  const std::uint64_t dropped = daemon_.loop().stats().telemetry_dropped;
+  ASSERT_GT(got.size(), 200U);  // 600 ms at 2000/s, less what the VM's timer skips
+  std::size_t compared = 0, spread = 0;
+  for (std::size_t i = 0; i < got.size(); ++i) {
+    const Dec& d = got[i];
+    EXPECT_EQ(d.seq % kD, 0U) << "seq " << d.seq;
+    if (i > 0 && dropped == 0) {
+      EXPECT_EQ(d.seq, got[i - 1].seq + kD) << "a gap before " << d.seq;
+    }
+    // The D full-rate samples it stands for: seq - D + 1 .. seq, all received on the full topic.
+    bool all = d.seq >= kD;
+    for (std::uint64_t q = d.seq + 1 - kD; all && q <= d.seq; ++q) all = full.contains(q);
+    if (!all || i == 0) continue;  // the first may stand for fewer (published from the start)
+    ++compared;
+    for (int a = 0; a < 2; ++a)
+      for (int ch = 0; ch < 4; ++ch) {
+        double lo = full[d.seq].v[a][ch], hi = lo;
+        for (std::uint64_t q = d.seq + 1 - kD; q <= d.seq; ++q) {
+          lo = std::min(lo, full[q].v[a][ch]);
+          hi = std::max(hi, full[q].v[a][ch]);
+        }
+        EXPECT_EQ(d.v.v[a][ch], full[d.seq].v[a][ch]) << "seq " << d.seq;
+        EXPECT_EQ(d.lo.v[a][ch], lo) << "seq " << d.seq << " axis " << a << " channel " << ch;
+        EXPECT_EQ(d.hi.v[a][ch], hi) << "seq " << d.seq << " axis " << a << " channel " << ch;
+        if (hi > lo) ++spread;
+      }
+  }
+  EXPECT_GT(compared, 100U);
+  EXPECT_GT(spread, compared);  // the envelopes are not the samples themselves
+  // Small batches: written at the publisher's first look after decimated_max_age (4 ms), and it
+  // looks every 1 ms: at most 5 ms of 2000 samples/s, 10, and one for the edge, in the median
+  // message (a publisher held off the CPU writes a longer one after).
+  std::sort(per_message.begin(), per_message.end());
+  ASSERT_FALSE(per_message.empty());
+  EXPECT_LE(per_message[per_message.size() / 2], 11U);
+}
+
+// The bin of a coarse histogram that holds the nearest-rank p-th percentile (histogram.hpp).
+const nanoloop_msg_HistogramBin* bin_of_percentile(const nanoloop_msg_LatencyHistogram& h,
+                                                   double p) {
+  const auto rank =
+      static_cast<std::uint64_t>(std::ceil(p * static_cast<double>(h.count) / 100.0 - 1e-7));
+  std::uint64_t seen = 0;
+  for (std::uint32_t i = 0; i < h.bins._length; ++i) {
+    seen += h.bins._buffer[i].count;
+    if (seen >= std::max<std::uint64_t>(rank, 1)) return &h.bins._buffer[i];
+  }
+  return nullptr;
+}
+
+TEST_F(BridgeViewers, StatusHistogramBinsSumToTheCyclesAndHoldItsPercentiles) {
+  Client c(kViewerDomain);
+  std::this_thread::sleep_for(300ms);
+  daemon_.stop();  // the loop first, then a last Status: counts that no longer move
+  const std::uint64_t executed = daemon_.loop().latest().cycle;
+  ASSERT_GT(executed, 1000U);
+  std::this_thread::sleep_for(200ms);  // keep-last 1: what is taken now is the final Status
+  bool seen = false;
+  (void)c.status_reader().take([&](const nanoloop_msg_Status& s) {
+    seen = true;
+    for (const auto* h : {&s.wake_latency_histogram, &s.exec_time_histogram}) {
+      // one wake-up and one execution per executed cycle, each in exactly one bin
+      EXPECT_EQ(h->count, executed);
+      std::uint64_t sum = 0, end = 0;
+      for (std::uint32_t i = 0; i < h->bins._length; ++i) {
+        const nanoloop_msg_HistogramBin& b = h->bins._buffer[i];
+        EXPECT_GT(b.count, 0U);   // non-empty bins only
+        EXPECT_GE(b.lo_ns, end);  // ascending, not overlapping
+        end = b.lo_ns + b.width_ns;
+        sum += b.count;
+      }
+      EXPECT_EQ(sum, h->count);
+    }
+    // The nearest-rank percentile falls in the coarse bin that holds the fine one: Status's
+    // p50 and p99 lie inside the bin of the bars that holds that rank.
+    const auto holds = [](const nanoloop_msg_LatencyHistogram& h, double p, std::uint64_t v) {
+      const nanoloop_msg_HistogramBin* b = bin_of_percentile(h, p);
+      ASSERT_NE(b, nullptr);
+      EXPECT_GE(v, b->lo_ns) << "p" << p;
+      if (b->width_ns > 0) {
+        EXPECT_LT(v, b->lo_ns + b->width_ns) << "p" << p;
+      }
+    };
+    holds(s.wake_latency_histogram, 50, s.wake_latency.p50_ns);
+    holds(s.wake_latency_histogram, 99, s.wake_latency.p99_ns);
+    holds(s.exec_time_histogram, 50, s.exec_time.p50_ns);
+    holds(s.exec_time_histogram, 99, s.exec_time.p99_ns);
+    EXPECT_EQ(s.telemetry_decimated_every, 25U);
+  });
+  EXPECT_TRUE(seen) << "no final Status";
 }
 
 }  // namespace

@@ -214,5 +214,40 @@ TEST(Histogram, ReaderRacingTheWriterSeesGrowingSelfConsistentSnapshots) {
   EXPECT_EQ(snap->max_ns, 50'999U);
 }
 
+TEST(CoarseBins, EightPerOctaveExactBelowSixteenAndEveryRecordCountedOnce) {
+  // Every value 0..4095 ns once: exact bins of 1 ns below 16, then per octave [2^e, 2^(e+1))
+  // eight bins of 2^(e-3) ns, each holding exactly its width of values.
+  auto h = std::make_unique<Histogram>();
+  for (int v = 0; v < 4096; ++v) h->record(v);
+  const std::vector<CoarseBin> bins = coarse_bins(h->snapshot());
+  ASSERT_EQ(bins.size(), 16U + 8U * 8U);  // 0..15, then octaves 4..11 (16 ns .. 4095 ns)
+  std::uint64_t next = 0, sum = 0;
+  for (const CoarseBin& b : bins) {
+    EXPECT_EQ(b.lo_ns, next);  // contiguous: every value is in a bin
+    const std::uint64_t expect_width =
+        b.lo_ns < 16 ? 1 : (std::uint64_t{1} << (63 - __builtin_clzll(b.lo_ns))) / 8;
+    EXPECT_EQ(b.width_ns, expect_width) << "bin at " << b.lo_ns;
+    EXPECT_EQ(b.count, b.width_ns) << "bin at " << b.lo_ns;
+    next = b.lo_ns + b.width_ns;
+    sum += b.count;
+  }
+  EXPECT_EQ(sum, 4096U);
+}
+
+TEST(CoarseBins, KeepOnlyNonEmptyBinsAndTheOverflowApart) {
+  auto h = std::make_unique<Histogram>();
+  h->record(20'000);  // 20 us: octave 14, bins of 2048 ns: [18432, 20480)
+  h->record(20'400);
+  h->record(std::int64_t{5'000'000'000});  // 5 s: the overflow bin
+  const std::vector<CoarseBin> bins = coarse_bins(h->snapshot());
+  ASSERT_EQ(bins.size(), 2U);
+  EXPECT_EQ(bins[0].lo_ns, 18432U);
+  EXPECT_EQ(bins[0].width_ns, 2048U);
+  EXPECT_EQ(bins[0].count, 2U);
+  EXPECT_EQ(bins[1].lo_ns, HistogramBins::kOverflowFrom);
+  EXPECT_EQ(bins[1].width_ns, 0U);
+  EXPECT_EQ(bins[1].count, 1U);
+}
+
 }  // namespace
 }  // namespace nanoloop::daemon::rt

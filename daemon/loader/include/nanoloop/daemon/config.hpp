@@ -34,6 +34,8 @@ struct DdsConfig {
   int domain = 0;                ///< DDS domain id, 0..230 (nanoloopd --domain overrides)
   int telemetry_decimation = 1;  ///< publish every Nth cycle (1: full loop rate)
   int telemetry_batch = 0;       ///< samples per Telemetry message; 0: about 10 ms of samples
+  /// D of nanoloop/telemetry_decimated (viewers): -1 about 2000 samples/s, 0 off.
+  int telemetry_decimated_every = -1;
   int thread_priority = 10;  ///< SCHED_FIFO priority of the DDS threads (0: normal), < the loop's
                              ///< (the default is lowered to loop priority - 1 when needed)
   /// `security:` (README "Securing the lab network"): the DDS Security files, checked at load

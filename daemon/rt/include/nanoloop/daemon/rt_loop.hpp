@@ -130,6 +130,9 @@ class RtLoop {
     return heartbeat_.load(std::memory_order_relaxed);
   }
   [[nodiscard]] RtStats stats() const;
+  /// The loop's timing histograms (one writer, the RT thread; any reader: histogram.hpp), for
+  /// Status's bins, which must come from the same snapshot as its percentiles.
+  [[nodiscard]] const rt::LoopTiming& timing() const noexcept { return *timing_; }
   /// Latest state of each axis (written by the RT thread every cycle, read without locks).
   [[nodiscard]] CycleRecord latest() const noexcept;
   [[nodiscard]] const RtSetup& rt_setup() const noexcept { return setup_; }

@@ -93,6 +93,16 @@ struct LatencyNs {
   std::uint64_t min = 0, p50 = 0, p99 = 0, p999 = 0, max = 0;
 };
 
+/// One bin of a Status histogram: [lo_ns, lo_ns + width_ns) held count records (width_ns 0:
+/// the open overflow bin).
+struct HistogramBinNs {
+  std::uint64_t lo_ns = 0, width_ns = 0, count = 0;
+};
+struct HistogramNs {
+  std::uint64_t count = 0;  ///< sum of the bins' counts
+  std::vector<HistogramBinNs> bins;
+};
+
 struct AxisStatus {
   std::string name;
   std::uint8_t state = 0;
@@ -113,6 +123,8 @@ struct DaemonStatus {
   std::vector<AxisStatus> axes;
   std::uint64_t cycles = 0, overruns = 0, trips = 0, commands_rejected = 0, telemetry_dropped = 0;
   LatencyNs wake_latency, exec_time;
+  HistogramNs wake_latency_histogram, exec_time_histogram;  ///< bins behind the percentiles
+  std::uint32_t telemetry_decimated_every = 0;  ///< D of nanoloop/telemetry_decimated, 0: none
 
   Clock::time_point received{};  ///< when the newest sample arrived here
   std::uint64_t samples = 0;     ///< Status samples received from it

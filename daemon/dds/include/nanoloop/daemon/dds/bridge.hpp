@@ -14,6 +14,10 @@
 //              Telemetry batch; a batch is written when full or 50 ms old. Sample.seq =
 //              cycle / decimation (the cycle number at full rate): consecutive, so a gap is a
 //              lost sample, whether lost in the ring or on the wire. Status every status_period.
+//              Also, for viewers, every D-th of those samples with the min/max envelope of the
+//              D it stands for into a TelemetryDecimated batch, written when full or
+//              decimated_max_age old (a few ms: a viewer's latency), so a viewer reads 1/D of the
+//              bytes and still sees every spike. The full-rate batches do not change for it.
 //
 //   worker     tune and select-controller (YAML, design, discretization, the stability gate):
 //              the reader admits them (daemon, axis, lease) and queues them here, at most
@@ -61,6 +65,10 @@ struct BridgeOptions {
   int telemetry_batch = 0;       ///< samples per Telemetry message; 0: about 10 ms of samples
   std::chrono::milliseconds status_period = kStatusPeriod;
   std::chrono::milliseconds batch_max_age{50};  ///< a partial batch older than this is written
+  /// nanoloop/telemetry_decimated: every D-th published sample and the envelope of the D it
+  /// stands for. -1: D for about kDecimatedSamplesPerS; 0: not published.
+  int decimated_every = -1;
+  std::chrono::milliseconds decimated_max_age{4};  ///< a decimated batch at most this old
   /// SCHED_FIFO priority of the reader and publisher threads, below the RT loop's: they must not
   /// be starved by ordinary load (a compile, a browser) or the telemetry ring overflows, and must
   /// never preempt the loop. 0: normal scheduling. Refused (no privilege): normal scheduling,
@@ -81,6 +89,12 @@ struct BridgeOptions {
 
 /// Samples per Telemetry message for options.telemetry_batch == 0: 10 ms at the published rate.
 [[nodiscard]] int default_telemetry_batch(double rate_hz, int decimation) noexcept;
+
+/// The decimated topic's default rate: what a browser's plot can use (about 2 per pixel of a
+/// 1000-pixel 0.5 s time base), the gateway's default for a viewer.
+inline constexpr double kDecimatedSamplesPerS = 2000.0;
+/// D for options.decimated_every == -1: ceil(published rate / kDecimatedSamplesPerS), >= 1.
+[[nodiscard]] int default_decimated_every(double rate_hz, int decimation) noexcept;
 
 class Bridge {
  public:
@@ -103,11 +117,15 @@ class Bridge {
 
   [[nodiscard]] const RequestHandler& handler() const noexcept { return handler_; }
   [[nodiscard]] int batch_size() const noexcept { return batch_; }
+  /// D of nanoloop/telemetry_decimated, 0 when it is not published.
+  [[nodiscard]] int decimated_every() const noexcept { return decimated_every_; }
   [[nodiscard]] const Participant& participant() const noexcept { return participant_; }
 
   struct Counters {
     std::uint64_t telemetry_messages = 0;
     std::uint64_t telemetry_samples = 0;
+    std::uint64_t decimated_messages = 0;
+    std::uint64_t decimated_samples = 0;
     std::uint64_t status_messages = 0;
     std::uint64_t replies = 0;
     std::uint64_t write_errors = 0;
@@ -120,6 +138,7 @@ class Bridge {
 
  private:
   struct Telemetry;
+  struct Decimated;
   void reader_main();
   void publisher_main();
   void publish_status();
@@ -145,6 +164,10 @@ class Bridge {
   Writer<nanoloop_msg_Status> status_writer_;
   std::unique_ptr<Waitset> waitset_;
   std::unique_ptr<Telemetry> telemetry_;
+  int decimated_every_ = 0;
+  Writer<nanoloop_msg_TelemetryDecimated> decimated_writer_;
+  std::unique_ptr<Decimated> decimated_;
+  std::unique_ptr<rt::HistogramSnapshot> wake_snapshot_, exec_snapshot_;  // 26 KiB each
   std::thread reader_;
   std::thread publisher_;
   std::thread worker_;
@@ -158,6 +181,7 @@ class Bridge {
   std::atomic<bool> quit_{false};
   std::atomic<std::uint64_t> telemetry_messages_{0}, telemetry_samples_{0}, status_messages_{0},
       replies_sent_{0}, write_errors_{0};
+  std::atomic<std::uint64_t> decimated_messages_{0}, decimated_samples_{0};
   std::atomic<std::int64_t> publisher_cpu_ns_{0}, reader_cpu_ns_{0};
 };
 

@@ -11,6 +11,7 @@
 //   nanoloop/command     Command     kRequest    reliable     keep-all         volatile
 //   nanoloop/reply       Reply       kReply      reliable     keep-all         volatile
 //   nanoloop/telemetry   Telemetry   kTelemetry  best-effort  keep-last 64     volatile
+//   nanoloop/telemetry_decimated  TelemetryDecimated  kTelemetry (as Telemetry)
 //   nanoloop/status      Status      kStatus     reliable     keep-last 1/key  transient-local
 // Keys: Setpoint (daemon, axis), Reply (daemon, client), the others daemon. Status: deadline
 // 500 ms, written every 100 ms. Request and reply writers: no write batching. Reliable writes
@@ -59,6 +60,7 @@ inline constexpr const char* kTrajectory = "nanoloop/trajectory";
 inline constexpr const char* kCommand = "nanoloop/command";
 inline constexpr const char* kReply = "nanoloop/reply";
 inline constexpr const char* kTelemetry = "nanoloop/telemetry";
+inline constexpr const char* kTelemetryDecimated = "nanoloop/telemetry_decimated";
 inline constexpr const char* kStatus = "nanoloop/status";
 }  // namespace topic
 
@@ -173,6 +175,7 @@ NANOLOOP_DDS_TOPIC(nanoloop_msg_Command, topic::kCommand, QosKind::kRequest)
 NANOLOOP_DDS_TOPIC(nanoloop_msg_Reply, topic::kReply, QosKind::kReply)
 NANOLOOP_DDS_TOPIC(nanoloop_msg_Telemetry, topic::kTelemetry, QosKind::kTelemetry)
 NANOLOOP_DDS_TOPIC(nanoloop_msg_Status, topic::kStatus, QosKind::kStatus)
+NANOLOOP_DDS_TOPIC(nanoloop_msg_TelemetryDecimated, topic::kTelemetryDecimated, QosKind::kTelemetry)
 #undef NANOLOOP_DDS_TOPIC
 
 /// Creates (or finds) the topic of T called name on the participant.

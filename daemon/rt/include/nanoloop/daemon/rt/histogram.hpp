@@ -31,6 +31,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <limits>
+#include <vector>
 
 #include "nanoloop/daemon/rt/cache_line.hpp"
 
@@ -95,6 +96,22 @@ struct HistogramSnapshot {
   }
   [[nodiscard]] LatencySummary summary() const noexcept;
 };
+
+/// One bin of coarse_bins(): values in [lo_ns, lo_ns + width_ns); width_ns 0 is the open
+/// overflow bin (>= 2^32 ns).
+struct CoarseBin {
+  std::uint64_t lo_ns = 0;
+  std::uint64_t width_ns = 0;
+  std::uint64_t count = 0;
+};
+
+/// The snapshot's bins merged to 2^kCoarseBits per octave (exact below 2^(kCoarseBits + 1) ns:
+/// 8 bins per octave, 9 % wide, at most 241 bins), non-empty ones only, in ascending order. Each
+/// fine bin lies wholly inside one coarse bin, so the nearest-rank percentile of the coarse bins
+/// is the coarse bin that holds the fine percentile: what Status and the dashboard's histograms
+/// show agrees with the p50/p99 beside them. Allocates: not for the RT thread.
+inline constexpr unsigned kCoarseBits = 3;
+[[nodiscard]] std::vector<CoarseBin> coarse_bins(const HistogramSnapshot& s);
 
 class Histogram {
  public:
