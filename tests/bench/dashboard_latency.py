@@ -85,6 +85,7 @@ def main():
         offset_ns = (offset_ns + time.time_ns() - time.monotonic_ns()) // 2
         s1 = browser.eval("({ms: nanoloopStats.draw_ms_total, draws: nanoloopStats.draws, rafs: nanoloopStats.rafs, samples: nanoloopStats.samples, t: performance.now(), fd: nanoloopStats.frames_dropped, lost: nanoloopStats.samples_lost})")
         log = browser.eval("nanoloopStats.draw_log")
+        arrive = browser.eval("nanoloopStats.arrive_log || []")
         dt = (s1["t"] - s0["t"]) / 1000.0
         cut = time.time() * 1000 - a.seconds * 1000
         lat_ms = [(d["wall_ms"] * 1e6 - (d["due_ns"] + offset_ns)) / 1e6 for d in log if d["wall_ms"] >= cut]
@@ -93,6 +94,10 @@ def main():
               f"({(s1['ms'] - s0['ms']) / max(1, s1['draws'] - s0['draws']):.1f} ms of script each), "
               f"{(s1['samples'] - s0['samples']) / dt:.0f} samples/s received, "
               f"frames dropped by the gateway for it {s1['fd']}, samples lost {s1['lost']}")
+        arr_ms = [(d["wall_ms"] * 1e6 - (d["due_ns"] + offset_ns)) / 1e6 for d in arrive if d["wall_ms"] >= cut]
+        if arr_ms:
+            print(f"cycle -> frame in the page (daemon, DDS, gateway, socket) over {len(arr_ms)} frames: "
+                  f"p50 {pct(arr_ms, 50):.1f} ms, p99 {pct(arr_ms, 99):.1f} ms, max {max(arr_ms):.1f} ms")
         if lat_ms:
             print(f"cycle -> screen latency over {len(lat_ms)} redraws: p50 {pct(lat_ms, 50):.1f} ms, "
                   f"p99 {pct(lat_ms, 99):.1f} ms, max {max(lat_ms):.1f} ms (goal < 100 ms)")

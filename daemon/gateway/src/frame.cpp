@@ -37,11 +37,18 @@ void append_record(std::string& body, std::uint64_t seq, double t_s, std::uint64
   }
 }
 
+void append_envelopes(std::string& body, const FrameEnvelope* env, std::size_t n_axes) {
+  for (std::size_t a = 0; a < n_axes; ++a) {
+    for (const double v : env[a].lo) put(body, v);
+    for (const double v : env[a].hi) put(body, v);
+  }
+}
+
 std::string make_frame(const FrameHeader& h, const std::string& body) {
   std::string out;
   out.reserve(kFrameHeaderBytes + body.size());
   put(out, kFrameMagic);
-  put(out, kFrameVersion);
+  put(out, h.version);
   put(out, h.n_axes);
   put(out, h.n_samples);
   put(out, h.decimate);

@@ -4,6 +4,7 @@
 #include <fmt/format.h>
 #include <fmt/ranges.h>
 
+#include <algorithm>
 #include <atomic>
 #include <boost/asio.hpp>
 #include <boost/beast/core.hpp>
@@ -177,37 +178,60 @@ struct Setup {
   std::vector<std::string> axes;
   std::map<std::string, std::pair<std::string, std::string>> units;  // axis: sensor, actuator
   std::vector<std::uint8_t> states;
-  json status;  ///< the contract's status object
+  std::uint32_t decimated_every = 0;  ///< D of its nanoloop/telemetry_decimated (0: none)
+  json status;                        ///< the contract's status object
 };
 
 /// One daemon's Telemetry, taken on its own thread and fanned out to its viewers.
+///
+/// A viewer whose decimation is a multiple of the daemon's D (Status.telemetry_decimated_every)
+/// is fed from nanoloop/telemetry_decimated: 1/D of the samples to deserialize, in batches a few
+/// ms old. Only while a viewer asks for anything else (full rate, a decimation D does not
+/// divide) does the hub hold a reader of the full-rate topic: made when such a viewer comes,
+/// deleted when the last one goes. Sequence numbers are the daemon's either way.
 class TelemetryHub {
  public:
   struct Viewer {
     std::weak_ptr<WsSession> ws;
     std::uint32_t decimate = 1;
+    bool from_decimated = false;  ///< fed from the decimated topic
+    bool envelope = false;        ///< frame version 2
     std::string body;
     std::uint32_t n = 0;
     Clock::time_point last_flush{};
+    std::vector<FrameEnvelope> env;  ///< per axis, since the last record
+    bool env_empty = true;
   };
 
-  TelemetryHub(const dds::Participant& p, std::string daemon) : daemon_(std::move(daemon)) {
-    reader_ = client::deep_telemetry_reader(p, client::TelemetryRecorder::kClientTelemetryDepth);
-    waitset_ = std::make_unique<dds::Waitset>(p);
-    waitset_->attach(reader_.get());
+  TelemetryHub(const dds::Participant& p, std::string daemon, std::uint32_t decimated_every)
+      : participant_(&p), daemon_(std::move(daemon)), d_(decimated_every) {
+    if (d_ > 0) {
+      decimated_ = decimated_reader(p, client::TelemetryRecorder::kClientTelemetryDepth);
+    }
+    rebuild_waitset();
     thread_ = std::thread([this] { run(); });
   }
   ~TelemetryHub() {
-    quit_ = true;
-    waitset_->wake();
+    {
+      std::lock_guard lock(mu_);
+      quit_ = true;
+      waitset_->wake();
+    }
     thread_.join();
   }
   TelemetryHub(const TelemetryHub&) = delete;
   TelemetryHub& operator=(const TelemetryHub&) = delete;
 
-  void add(const std::shared_ptr<WsSession>& ws, std::uint32_t decimate) {
+  void add(const std::shared_ptr<WsSession>& ws, std::uint32_t decimate, bool envelope) {
     std::lock_guard lock(mu_);
-    viewers_.push_back({ws, decimate, {}, 0, Clock::now()});
+    Viewer v;
+    v.ws = ws;
+    v.decimate = decimate;
+    v.from_decimated = d_ > 0 && decimate % d_ == 0;
+    v.envelope = envelope;
+    v.last_flush = Clock::now();
+    viewers_.push_back(std::move(v));
+    waitset_->wake();  // a full-rate reader, if this one needs it, at once
   }
   [[nodiscard]] std::size_t viewers() const {
     std::lock_guard lock(mu_);
@@ -215,43 +239,141 @@ class TelemetryHub {
   }
 
  private:
+  // A frame at least this often when samples come; decimated viewers sooner: their samples are
+  // few and a viewer waits for them (the cycle-to-screen latency).
+  static constexpr auto kDecimatedFlush = std::chrono::milliseconds(4);
+
+  static dds::Reader<nanoloop_msg_TelemetryDecimated> decimated_reader(const dds::Participant& p,
+                                                                       std::int32_t depth) {
+    dds::Entity topic = dds::create_topic(p, &nanoloop_msg_TelemetryDecimated_desc,
+                                          dds::topic::kTelemetryDecimated);
+    dds::Qos q = dds::make_qos(dds::QosKind::kTelemetry);
+    dds_qset_history(q.get(), DDS_HISTORY_KEEP_LAST, depth);
+    const dds::ReaderLimits l = dds::reader_limits(dds::QosKind::kTelemetry);
+    dds_qset_resource_limits(q.get(), 4 * depth, l.max_instances, depth);
+    dds::Entity r(dds::check(dds_create_reader(p.get(), topic.get(), q.get(), nullptr),
+                             "dds_create_reader (decimated telemetry)"));
+    return dds::Reader<nanoloop_msg_TelemetryDecimated>(std::move(topic), std::move(r),
+                                                        dds::topic::kTelemetryDecimated);
+  }
+
+  // Under mu_. The waitset cannot detach: a new one whenever the readers change.
+  void rebuild_waitset() {
+    waitset_.reset();
+    waitset_ = std::make_unique<dds::Waitset>(*participant_);
+    if (decimated_.get() != 0) waitset_->attach(decimated_.get());
+    if (full_.get() != 0) waitset_->attach(full_.get());
+  }
+  // Under mu_: the full-rate reader exists exactly while a viewer needs it.
+  void update_readers() {
+    const bool need = std::any_of(viewers_.begin(), viewers_.end(),
+                                  [](const Viewer& w) { return !w.from_decimated; });
+    if (need == (full_.get() != 0)) return;
+    if (need) {
+      full_ = client::deep_telemetry_reader(*participant_,
+                                            client::TelemetryRecorder::kClientTelemetryDepth);
+      full_seq_ = {};
+      rebuild_waitset();
+    } else {
+      waitset_.reset();  // its read condition before its reader
+      full_ = {};
+      rebuild_waitset();
+    }
+  }
+
+  // One sample of either source for the viewers of that source; env: its envelope (decimated
+  // source) or null (the sample stands for itself).
+  void deliver(bool from_decimated, std::uint64_t seq, double t, std::uint64_t due_ns,
+               const std::vector<FrameAxis>& axes, const nanoloop_msg_AxisEnvelope* env) {
+    for (Viewer& w : viewers_) {
+      if (w.from_decimated != from_decimated) continue;
+      if (w.envelope) {
+        if (w.env.size() != axes.size()) {
+          w.env.assign(axes.size(), {});
+          w.env_empty = true;
+        }
+        for (std::size_t a = 0; a < axes.size(); ++a) {
+          const FrameAxis& v = axes[a];
+          const double own[4] = {v.reference, v.measurement, v.error, v.output};
+          for (std::size_t c = 0; c < 4; ++c) {
+            const double lo = env ? env[a].lo[c] : own[c], hi = env ? env[a].hi[c] : own[c];
+            if (w.env_empty || lo < w.env[a].lo[c]) w.env[a].lo[c] = lo;
+            if (w.env_empty || hi > w.env[a].hi[c]) w.env[a].hi[c] = hi;
+          }
+        }
+        w.env_empty = false;
+      }
+      if (seq % w.decimate != 0) continue;
+      append_record(w.body, seq, t, due_ns, axes.data(), axes.size());
+      if (w.envelope) {
+        append_envelopes(w.body, w.env.data(), w.env.size());
+        w.env_empty = true;
+      }
+      ++w.n;
+      if (w.n >= kMaxSamplesPerFrame) flush(w);
+    }
+  }
+
   void run() {
     std::vector<FrameAxis> axes;
-    while (!quit_.load()) {
-      dds_entity_t ready[1];
-      try {
-        (void)waitset_->wait(kFlushPeriod, ready, 1);
+    const auto values = [&](const auto& seq) {
+      axes.clear();
+      for (std::uint32_t a = 0; a < seq._length; ++a) {
+        const nanoloop_msg_AxisValues& v = seq._buffer[a];
+        axes.push_back({v.reference, v.measurement, v.error, v.output, v.excitation, v.state,
+                        v.excitation_active});
+      }
+    };
+    for (;;) {
+      dds::Waitset* ws = nullptr;
+      {
         std::lock_guard lock(mu_);
-        (void)reader_.take(
-            [&](const nanoloop_msg_Telemetry& t) {
-              if (dds::from(t.daemon) != daemon_) return;
-              n_axes_ = t.axis_names._length;
-              for (std::uint32_t k = 0; k < t.samples._length; ++k) {
-                const nanoloop_msg_Sample& s = t.samples._buffer[k];
-                if (s.axes._length != n_axes_) continue;
-                seq_.observe(s.seq);
-                axes.clear();
-                for (std::uint32_t a = 0; a < s.axes._length; ++a) {
-                  const nanoloop_msg_AxisValues& v = s.axes._buffer[a];
-                  axes.push_back({v.reference, v.measurement, v.error, v.output, v.excitation,
-                                  v.state, v.excitation_active});
+        if (quit_) return;
+        update_readers();
+        ws = waitset_.get();
+      }
+      dds_entity_t ready[2];
+      try {
+        (void)ws->wait(kDecimatedFlush, ready, 2);
+        std::lock_guard lock(mu_);
+        if (quit_) return;
+        if (decimated_.get() != 0)
+          (void)decimated_.take(
+              [&](const nanoloop_msg_TelemetryDecimated& t) {
+                if (dds::from(t.daemon) != daemon_ || t.decimation != d_) return;
+                n_axes_ = t.axis_names._length;
+                for (std::uint32_t k = 0; k < t.samples._length; ++k) {
+                  const nanoloop_msg_DecimatedSample& s = t.samples._buffer[k];
+                  if (s.axes._length != n_axes_ || s.envelope._length != n_axes_ || s.seq % d_ != 0)
+                    continue;
+                  decimated_seq_.observe(s.seq / d_);
+                  values(s.axes);
+                  deliver(true, s.seq, s.t, s.due_ns, axes, s.envelope._buffer);
                 }
-                for (Viewer& w : viewers_) {
-                  if (s.seq % w.decimate != 0) continue;
-                  append_record(w.body, s.seq, s.t, s.due_ns, axes.data(), axes.size());
-                  ++w.n;
-                  if (w.n >= kMaxSamplesPerFrame) flush(w);
+              },
+              std::size_t{1} << 20);
+        if (full_.get() != 0)
+          (void)full_.take(
+              [&](const nanoloop_msg_Telemetry& t) {
+                if (dds::from(t.daemon) != daemon_) return;
+                n_axes_ = t.axis_names._length;
+                for (std::uint32_t k = 0; k < t.samples._length; ++k) {
+                  const nanoloop_msg_Sample& s = t.samples._buffer[k];
+                  if (s.axes._length != n_axes_) continue;
+                  full_seq_.observe(s.seq);
+                  values(s.axes);
+                  deliver(false, s.seq, s.t, s.due_ns, axes, nullptr);
                 }
-              }
-            },
-            std::size_t{1} << 20);
+              },
+              std::size_t{1} << 20);
         const Clock::time_point now = Clock::now();
         std::erase_if(viewers_, [](const Viewer& w) {
-          const auto ws = w.ws.lock();
-          return !ws || ws->closed();
+          const auto v = w.ws.lock();
+          return !v || v->closed();
         });
         for (Viewer& w : viewers_)
-          if (w.n > 0 && now - w.last_flush >= kFlushPeriod) flush(w);
+          if (w.n > 0 && now - w.last_flush >= (w.from_decimated ? kDecimatedFlush : kFlushPeriod))
+            flush(w);
       } catch (const dds::DdsError&) {
         std::this_thread::sleep_for(std::chrono::milliseconds(10));  // the domain is going away
       }
@@ -265,7 +387,8 @@ class TelemetryHub {
       h.n_samples = w.n;
       h.decimate = w.decimate;
       h.frames_dropped = ws->dropped();
-      h.samples_lost = seq_.lost();
+      h.samples_lost = w.from_decimated ? decimated_seq_.lost() * d_ : full_seq_.lost();
+      h.version = w.envelope ? kFrameVersionEnvelope : kFrameVersion;
       ws->push({std::make_shared<const std::string>(make_frame(h, w.body)), false});
     }
     w.body.clear();
@@ -273,13 +396,16 @@ class TelemetryHub {
     w.last_flush = Clock::now();
   }
 
+  const dds::Participant* participant_;
   std::string daemon_;
-  dds::Reader<nanoloop_msg_Telemetry> reader_;
+  std::uint32_t d_ = 0;  // the daemon's D; 0: it publishes no decimated topic
+  dds::Reader<nanoloop_msg_TelemetryDecimated> decimated_;
+  dds::Reader<nanoloop_msg_Telemetry> full_;
   std::unique_ptr<dds::Waitset> waitset_;
-  std::atomic<bool> quit_{false};
+  bool quit_ = false;
   mutable std::mutex mu_;
   std::vector<Viewer> viewers_;
-  client::SequenceTracker seq_;
+  client::SequenceTracker decimated_seq_, full_seq_;
   std::uint32_t n_axes_ = 0;
   std::thread thread_;
 };
@@ -325,6 +451,10 @@ json contract_status(const json& d) {
             {"wake_latency", lat(d["wake_latency_ns"])},
             {"exec_time", lat(d["exec_time_ns"])},
             {"axes", d["axes"]}};
+  // The loop-health histograms (README "Status"), as `nanoloop status --json` has them.
+  for (const char* k :
+       {"wake_latency_histogram", "exec_time_histogram", "telemetry_decimated_every"})
+    if (d.contains(k)) j[k] = d[k];
   if (d.contains("lost_reason")) j["lost_reason"] = d["lost_reason"];
   return j;
 }
@@ -440,6 +570,7 @@ void Gateway::follow_status() {
       s.rate_hz = ds.rate_hz;
       s.realtime = ds.realtime;
       s.alive = !ds.lost(now);
+      s.decimated_every = ds.telemetry_decimated_every;
       for (const client::AxisStatus& a : ds.axes) {
         s.axes.push_back(a.name);
         s.states.push_back(a.state);
@@ -844,6 +975,8 @@ std::optional<Response> Gateway::upgrade(Request&& req,
         s.rate_hz > kMaxBrowserSamplesPerS
             ? static_cast<std::uint32_t>(std::ceil(s.rate_hz / kMaxBrowserSamplesPerS))
             : 1;
+    // The daemon's decimated topic is made for this default: use its D (same goal, 2000/s).
+    if (s.decimated_every > 0) decimate = s.decimated_every;
     if (const auto q = t.query.find("decimate"); q != t.query.end()) {
       std::uint64_t v = 0;
       const auto [p, ec] =
@@ -855,32 +988,40 @@ std::optional<Response> Gateway::upgrade(Request&& req,
                              shown(q->second), kMaxDecimate));
       decimate = static_cast<std::uint32_t>(v);
     }
+    bool envelope = false;
+    if (const auto q = t.query.find("envelope"); q != t.query.end()) {
+      if (q->second != "0" && q->second != "1")
+        throw HttpError(400, fmt::format("envelope: '{}' is not allowed (0 or 1; 1: frames of "
+                                         "version 2 with each record's min/max envelope)",
+                                         shown(q->second)));
+      envelope = q->second == "1";
+    }
     json units = json::object();
     for (const auto& [a, u] : s.units)
       units[a] = {{"sensor_unit", u.first}, {"actuator_unit", u.second}};
-    const auto hello =
-        std::make_shared<const std::string>(dump(json{{"type", "hello"},
-                                                      {"daemon", s.name},
-                                                      {"axes", s.axes},
-                                                      {"rate_hz", s.rate_hz},
-                                                      {"decimate", decimate},
-                                                      {"units", units},
-                                                      {"frame_version", kFrameVersion}}));
+    const auto hello = std::make_shared<const std::string>(
+        dump(json{{"type", "hello"},
+                  {"daemon", s.name},
+                  {"axes", s.axes},
+                  {"rate_hz", s.rate_hz},
+                  {"decimate", decimate},
+                  {"units", units},
+                  {"frame_version", envelope ? kFrameVersionEnvelope : kFrameVersion}}));
     auto ws = std::make_shared<WsSession>(take_socket(), connections);
-    ws->accept(std::move(req),
-               [this, hello, decimate, name = s.name](const std::shared_ptr<WsSession>& w) {
-                 w->push({hello, true});
-                 std::lock_guard lock(mu_);
-                 auto& hub = hubs_[name];
-                 try {
-                   if (!hub) hub = std::make_unique<TelemetryHub>(watch_->participant(), name);
-                   hub->add(w, decimate);
-                 } catch (const dds::DdsError& e) {
-                   w->push({std::make_shared<const std::string>(
-                                dump(json{{"type", "error"}, {"error", e.what()}})),
-                            true});
-                 }
-               });
+    ws->accept(std::move(req), [this, hello, decimate, envelope, name = s.name,
+                                d = s.decimated_every](const std::shared_ptr<WsSession>& w) {
+      w->push({hello, true});
+      std::lock_guard lock(mu_);
+      auto& hub = hubs_[name];
+      try {
+        if (!hub) hub = std::make_unique<TelemetryHub>(watch_->participant(), name, d);
+        hub->add(w, decimate, envelope);
+      } catch (const dds::DdsError& e) {
+        w->push({std::make_shared<const std::string>(
+                     dump(json{{"type", "error"}, {"error", e.what()}})),
+                 true});
+      }
+    });
     return std::nullopt;
   } catch (const HttpError& e) {
     return error_response(e.status(), e.what());

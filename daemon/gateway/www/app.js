@@ -12,6 +12,7 @@
   const MAGIC = 0x4e4c5446;  // "NLTF"
   const HEADER = 32;
   const AXIS_BYTES = 48;
+  const ENVELOPE_BYTES = 64;  // frame version 2: per axis min then max of the four channels
   const RING = 1 << 15;       // samples kept per setup (>= 5 s time base at <= 2000 samples/s)
   const MAX_POINTS = 800;     // points per trace drawn (about one per pixel; the ring is strided down to this)
   const CHANNELS = ["reference", "measurement", "error", "output"];
@@ -27,6 +28,9 @@
     last_drawn: null,        // {seq, due_ns, t, wall_ms}: the newest sample drawn, and when
     draw_log: [],            // the last 600 of those
     last_reply: null, last_metrics: null, status_updates: 0,
+    arrive_log: [],          // the last 600 frames: {due_ns of its newest sample, wall_ms on arrival}
+    envelope: false,         // the frames carry min/max envelopes (version 2)
+    histograms: { wake: null, exec: null, draws: 0 },  // what the loop-health bars show
   };
   window.nanoloopStats = stats;
 
@@ -75,9 +79,11 @@
     constructor(nAxes) {
       this.n = nAxes; this.head = 0; this.count = 0; this.version = 0;
       this.seq = new Float64Array(RING); this.t = new Float64Array(RING); this.due = new Float64Array(RING);
-      this.ch = []; this.state = [];
+      this.ch = []; this.state = []; this.lo = []; this.hi = [];
       for (let a = 0; a < nAxes; ++a) {
         this.ch.push(CHANNELS.map(() => new Float64Array(RING)));
+        this.lo.push(CHANNELS.map(() => new Float64Array(RING)));  // the envelope of what a
+        this.hi.push(CHANNELS.map(() => new Float64Array(RING)));  // sample stands for
         this.state.push(new Uint8Array(RING));
       }
     }
@@ -90,12 +96,14 @@
 
   function decodeFrame(buf) {
     const dv = new DataView(buf);
-    if (buf.byteLength < HEADER || dv.getUint32(0, true) !== MAGIC || dv.getUint16(4, true) !== 1) {
+    const version = buf.byteLength >= HEADER ? dv.getUint16(4, true) : 0;
+    if (buf.byteLength < HEADER || dv.getUint32(0, true) !== MAGIC || (version !== 1 && version !== 2)) {
       ++stats.bad_frames; return;
     }
     const nAxes = dv.getUint16(6, true);
     const n = dv.getUint32(8, true);
-    const rec = 24 + AXIS_BYTES * nAxes;
+    const envBytes = version === 2 ? ENVELOPE_BYTES : 0;
+    const rec = 24 + (AXIS_BYTES + envBytes) * nAxes;
     if (buf.byteLength !== HEADER + n * rec || !current || nAxes !== current.axes.length) {
       ++stats.bad_frames; return;
     }
@@ -116,6 +124,15 @@
         ch[2][i] = dv.getFloat64(o + 16, true);
         ch[3][i] = dv.getFloat64(o + 24, true);
         r.state[a][i] = dv.getUint8(o + 40);
+        if (envBytes) {
+          const e = off + 24 + nAxes * AXIS_BYTES + a * ENVELOPE_BYTES;
+          for (let c = 0; c < 4; ++c) {
+            r.lo[a][c][i] = dv.getFloat64(e + 8 * c, true);
+            r.hi[a][c][i] = dv.getFloat64(e + 32 + 8 * c, true);
+          }
+        } else {
+          for (let c = 0; c < 4; ++c) { r.lo[a][c][i] = ch[c][i]; r.hi[a][c][i] = ch[c][i]; }
+        }
       }
       r.head = (r.head + 1) % RING;
       if (r.count < RING) ++r.count;
@@ -123,6 +140,11 @@
     r.version++;
     stats.frames++;
     stats.samples += n;
+    stats.envelope = version === 2;
+    if (n > 0) {
+      stats.arrive_log.push({ due_ns: r.due[(r.head + RING - 1) % RING], wall_ms: Date.now() });
+      if (stats.arrive_log.length > 600) stats.arrive_log.shift();
+    }
   }
 
   // ---- one axis: scope, panel, buttons -------------------------------------------------------
@@ -149,7 +171,7 @@
         colors: ["#1565c0", "#2e7d32", "#c62828", "#6a1b9a"],
         legend: "always", labelsSeparateLines: false, animatedZooms: false,
         clickCallback: (e, x) => this.cursor(e, x),
-        underlayCallback: (ctx, area, g) => this.drawCursors(ctx, area, g),
+        underlayCallback: (ctx, area, g) => { this.drawEnvelope(ctx, area, g); this.drawCursors(ctx, area, g); },
       });
       this.q("pause").addEventListener("click", () => {
         this.paused = !this.paused;
@@ -204,14 +226,34 @@
       }
       if (first < 0 || last < first) return { data: out, newest: -1 };
       const stride = Math.max(1, Math.ceil((last - first + 1) / MAX_POINTS));
-      const ch = r.ch[a];
+      const ch = r.ch[a], lo = r.lo[a], hi = r.hi[a];
+      // bars: [t, [low, value, high] x 4], the envelope of every sample a drawn point stands for
+      // (its stride of the ring, and the daemon's decimation before that): spikes stay visible.
+      const bars = [];
+      const pushBar = (k, from, to) => {
+        const row = [r.t[k]];
+        for (let c = 0; c < 4; ++c) {
+          let l = lo[c][r.at(from)], h = hi[c][r.at(from)];
+          for (let j = from + 1; j <= to; ++j) {
+            const kj = r.at(j);
+            if (lo[c][kj] < l) l = lo[c][kj];
+            if (hi[c][kj] > h) h = hi[c][kj];
+          }
+          row.push([l, ch[c][k], h]);
+        }
+        bars.push(row);
+      };
       for (let i = first; i <= last; i += stride) {
         const k = r.at(i);
         out.push([r.t[k], ch[0][k], ch[1][k], ch[2][k], ch[3][k]]);
+        pushBar(k, i, Math.min(last, i + stride - 1));
       }
       const kl = r.at(last);
-      if ((last - first) % stride !== 0) out.push([r.t[kl], ch[0][kl], ch[1][kl], ch[2][kl], ch[3][kl]]);
-      return { data: out, newest: kl, first, last };
+      if ((last - first) % stride !== 0) {
+        out.push([r.t[kl], ch[0][kl], ch[1][kl], ch[2][kl], ch[3][kl]]);
+        pushBar(kl, last, last);
+      }
+      return { data: out, bars, newest: kl, first, last };
     }
 
     draw(r) {
@@ -223,10 +265,19 @@
       text(ts, w.trig === null ? "" : "triggered at t = " + w.trig.toFixed(4) + " s");
       if (this.window && w.trig !== null && this.window.trig === w.trig && this.window.t0 === w.t0) return null;
       this.window = w;
-      const { data, newest } = this.rows(r, w);
+      const { data, bars, newest } = this.rows(r, w);
       if (data.length === 0) return null;
       this.visible = data;
-      this.graph.updateOptions({ file: data, dateWindow: [w.t0, w.t1] });
+      this.bars = bars;
+      // The value ranges hold the envelopes too (dygraphs sizes its axes to the lines only).
+      const range = (c0, c1) => {
+        let lo = Infinity, hi = -Infinity;
+        for (const row of bars) for (let c = c0; c <= c1; ++c) { lo = Math.min(lo, row[c][0]); hi = Math.max(hi, row[c][2]); }
+        const pad = hi > lo ? 0.05 * (hi - lo) : Math.max(Math.abs(hi) * 0.05, 1e-12);
+        return [lo - pad, hi + pad];
+      };
+      this.graph.updateOptions({ file: data, dateWindow: [w.t0, w.t1],
+                                 axes: { y: { valueRange: range(1, 3) }, y2: { valueRange: range(4, 4) } } });
       return newest;
     }
 
@@ -257,6 +308,27 @@
                    (ra && rb ? ", Δmeasurement = " + fmtNum(rb[2] - ra[2], su) : ""));
       }
       text(this.q("cursor-text"), parts.join("; "));
+    }
+    // The band of each trace: min..max of the samples each drawn point stands for, one thin
+    // column per point (canvas rectangles: much cheaper than dygraphs' customBars).
+    drawEnvelope(ctx, area, g) {
+      const bars = this.bars;
+      if (!bars || bars.length === 0) return;
+      const colors = ["#1565c0", "#2e7d32", "#c62828", "#6a1b9a"];
+      ctx.save();
+      ctx.globalAlpha = 0.3;
+      for (let c = 0; c < 4; ++c) {
+        ctx.fillStyle = colors[c];
+        const axis = c === 3 ? 1 : 0;
+        for (const row of bars) {
+          const [lo, , hi] = row[c + 1];
+          if (!(hi > lo)) continue;
+          const x = g.toDomXCoord(row[0]);
+          const y0 = g.toDomYCoord(hi, axis), y1 = g.toDomYCoord(lo, axis);
+          ctx.fillRect(x - 1, y0, 2, Math.max(1, y1 - y0));
+        }
+      }
+      ctx.restore();
     }
     drawCursors(ctx, area, g) {
       ctx.save();
@@ -448,7 +520,66 @@
     text($("h-trips"), s.trips);
     text($("h-rejected"), s.commands_rejected);
     text($("h-tdropped"), s.telemetry_dropped);
+    drawHistograms(s);
     for (const ax of s.axes || []) if (current.views[ax.name]) current.views[ax.name].status(ax);
+  }
+
+  // ---- loop health: the daemon's wake-latency and execution-time histograms ------------------
+  // Status carries {count, bins: [[lo_ns, width_ns, count], ...]} (8 bins per octave, non-empty
+  // only). Drawn as bars over a log time axis with a log count axis, at most once a second.
+  let histGraphs = null, histLast = 0;
+  function histPlotter(e, widths) {
+    const ctx = e.drawingContext, g = e.dygraph, area = e.plotArea;
+    ctx.fillStyle = e.color;
+    const bottom = area.y + area.h;
+    for (const p of e.points) {
+      if (p.yval === null || !isFinite(p.canvasy)) continue;
+      const x1 = g.toDomXCoord(p.xval + (widths[p.xval] || 0));
+      ctx.fillRect(p.canvasx, p.canvasy, Math.max(1, x1 - p.canvasx), bottom - p.canvasy);
+    }
+  }
+  function histRows(h) {
+    // x: the bin's lower edge in µs (a 0 ns bin drawn from 0.5 ns: the axis is logarithmic)
+    const rows = [], widths = {};
+    let sum = 0;
+    for (const [lo, width, count] of h.bins || []) {
+      const x = Math.max(lo, 0.5) / 1e3;
+      rows.push([x, count]);
+      widths[x] = (width > 0 ? width : lo) / 1e3;  // the overflow bin: as wide as its edge
+      sum += count;
+    }
+    return { rows, widths, sum };
+  }
+  function drawHistograms(s) {
+    if (!s.wake_latency_histogram || !s.exec_time_histogram) return;
+    const now = performance.now();
+    if (histGraphs && now - histLast < 1000) return;
+    histLast = now;
+    const make = (id, label, color) => {
+      const holder = { widths: {} };
+      holder.graph = new Dygraph($(id), [[1, 1]], {
+        labels: [label + " [µs]", "cycles"], xlabel: label + " [µs] (log)", ylabel: "cycles (log)",
+        logscale: true, axes: { x: { logscale: true, drawGrid: false } }, plotter: (e) => histPlotter(e, holder.widths),
+        colors: [color], legend: "never", drawPoints: false, animatedZooms: false,
+      });
+      return holder;
+    };
+    if (!histGraphs) histGraphs = {
+      wake: make("hist-wake", "wake latency", "#1565c0"),
+      exec: make("hist-exec", "execution time", "#6a1b9a"),
+    };
+    for (const [k, key] of [["wake", "wake_latency_histogram"], ["exec", "exec_time_histogram"]]) {
+      const h = s[key], d = histRows(h);
+      stats.histograms[k] = { count: h.count, bins: d.rows.length, sum: d.sum };
+      if (d.rows.length === 0) continue;
+      const x0 = d.rows[0][0], last = d.rows[d.rows.length - 1];
+      histGraphs[k].widths = d.widths;
+      histGraphs[k].graph.updateOptions({ file: d.rows,
+                                          dateWindow: [x0 / 1.2, (last[0] + d.widths[last[0]]) * 1.2] });
+    }
+    stats.histograms.draws++;
+    text($("hh-overruns"), s.overruns);
+    text($("hh-tdropped"), s.telemetry_dropped);
   }
 
   function connectStatus() {
@@ -471,7 +602,7 @@
 
   function connectTelemetry() {
     const mine = current;
-    const ws = new WebSocket(wsUrl("/ws/telemetry?daemon=" + encodeURIComponent(current.daemon)));
+    const ws = new WebSocket(wsUrl("/ws/telemetry?daemon=" + encodeURIComponent(current.daemon) + "&envelope=1"));
     ws.binaryType = "arraybuffer";
     current.ws = ws;
     ws.onopen = () => { stats.connected = true; $("conn").className = "conn ok"; text($("conn"), "connected"); };

@@ -2,7 +2,7 @@
 """`nanoloop serve` against nanoloopd on the simulated FSM (config/fsm-pid-alpha.yaml, 50 kHz,
 axes x and y), over loopback. ctest runs one test per process:
     test_gateway.py TestName
-Domain ids: 170-177 (one per test, so a daemon left over by one cannot answer another).
+Domain ids: 170-177 and 193 (one per test, so a daemon left over by one cannot answer another).
 Tests that need python3-websocket exit 77 (skipped) with the reason when it is missing."""
 
 import json
@@ -10,7 +10,9 @@ import os
 import socket
 import base64
 import struct
+import subprocess
 import sys
+import threading
 import time
 import unittest
 
@@ -318,6 +320,65 @@ class TelemetryFrames(Setup):
         res = c.getresponse()
         self.assertEqual(res.status, 400)
         self.assertIn("decimate: '0'", json.loads(res.read())["error"])
+
+
+class DecimatedViewers(Setup):
+    """A default viewer with envelopes next to a full-rate one (domain 193)."""
+    DOMAIN = 193
+
+    def test(self):
+        need_websocket()
+        # x armed and running a 50 Hz triangle: its reference changes every cycle, so the
+        # envelope of 25 cycles is wider than any one of them.
+        r = h.client(self.DOMAIN, self.d.name, "arm", "all")
+        self.assertEqual(r.returncode, 0, r.stderr)
+        mover = subprocess.Popen([h.CLIENT_BIN, "move", "x", "triangle:amplitude=1e-4,freq=50", "--for", "3",
+                                  "--domain", str(self.DOMAIN), "--daemon", self.d.name],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        self.addCleanup(h.stop, mover)
+        time.sleep(0.5)
+        base = f"ws://{self.gw.host}:{self.gw.port}/ws/telemetry?daemon={self.d.name}"
+        full = websocket.create_connection(base + "&decimate=1", timeout=5)
+        json.loads(full.recv())
+        ws = websocket.create_connection(base + "&envelope=1", timeout=5)
+        hello = json.loads(ws.recv())
+        self.assertEqual(hello["decimate"], 25)  # the daemon's D: 50 kHz / 2000 per s
+        self.assertEqual(hello["frame_version"], 2)
+        got_full = []
+        reader = threading.Thread(target=lambda: got_full.extend(frames(full, 0.5)))
+        reader.start()
+        got = frames(ws, 0.5)
+        reader.join()
+        ws.close()
+        full.close()
+        rec = 24 + 2 * (48 + 64)
+        seqs, wide = [], 0
+        for (magic, version, n_axes, n, dec, dropped, lost), body in got:
+            self.assertEqual((magic, version, n_axes, dec), (0x4E4C5446, 2, 2, 25))
+            self.assertEqual(len(body), n * rec)
+            for k in range(n):
+                off = k * rec
+                seqs.append(struct.unpack_from("<Q", body, off)[0])
+                for a in range(2):
+                    v = struct.unpack_from("<dddd", body, off + 24 + a * 48)
+                    lo = struct.unpack_from("<dddd", body, off + 24 + 2 * 48 + a * 64)
+                    hi = struct.unpack_from("<dddd", body, off + 24 + 2 * 48 + a * 64 + 32)
+                    for c in range(4):  # each value lies in the envelope of what it stands for
+                        self.assertLessEqual(lo[c], v[c])
+                        self.assertLessEqual(v[c], hi[c])
+                    wide += lo[0] < hi[0]  # the reference moved within the 25 samples
+        # 0.5 s at 2000 per s: about 1000, every 25th seq, none skipped.
+        self.assertGreater(len(seqs), 400)
+        self.assertTrue(all(s % 25 == 0 for s in seqs))
+        self.assertEqual({b - a for a, b in zip(seqs, seqs[1:])}, {25})
+        self.assertGreater(wide, len(seqs) // 2)  # x's envelopes are wider than their sample
+        # The full-rate viewer alongside got every sample (version 1 frames).
+        fseq = []
+        for hd, body in got_full:
+            self.assertEqual(hd[1], 1)
+            fseq += [struct.unpack_from("<Q", body, k * RECORD_BYTES_2_AXES)[0] for k in range(hd[3])]
+        self.assertGreater(len(fseq), 2000)
+        self.assertEqual({b - a for a, b in zip(fseq, fseq[1:])}, {1})
 
 
 def raw_ws(host, port, path):

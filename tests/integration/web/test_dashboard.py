@@ -97,6 +97,17 @@ def main():
         s1, t1 = b.eval("nanoloopStats.samples"), b.eval("nanoloopStats.last_drawn.t")
         assert s1 > s0, f"no samples arrived in 0.5 s ({s0} -> {s1})"
         assert t1 > t0, f"the scope did not scroll in 0.5 s (newest drawn t {t0} -> {t1})"
+        # Loop health: both histograms drawn from the daemon's Status bins, every cycle in a bar
+        # (the bars' counts add up to the histogram's count), the traces with min/max envelopes.
+        b.wait_for("nanoloopStats.histograms.draws > 0 && nanoloopStats.histograms.wake && "
+                   "nanoloopStats.histograms.exec", 5, "histograms drawn")
+        for k in ("wake", "exec"):
+            hist = b.eval(f"nanoloopStats.histograms.{k}")
+            assert hist["bins"] > 0 and hist["count"] > 0, (k, hist)
+            assert hist["sum"] == hist["count"], (k, hist)
+            points = b.eval(f"document.querySelectorAll('#hist-{k} canvas').length")
+            assert points > 0, f"no canvas for the {k} histogram"
+        assert b.eval("nanoloopStats.envelope") is True, "frames without envelopes (version 2)"
         b.screenshot(os.path.join(out_dir, "1-connected.png"))
 
         phase('page connected, traces move')
