@@ -268,6 +268,7 @@ class TelemetryHub {
   void update_readers() {
     const bool need = std::any_of(viewers_.begin(), viewers_.end(),
                                   [](const Viewer& w) { return !w.from_decimated; });
+    if (!waitset_) rebuild_waitset();
     if (need == (full_.get() != 0)) return;
     if (need) {
       full_ = client::deep_telemetry_reader(*participant_,
@@ -329,8 +330,16 @@ class TelemetryHub {
       {
         std::lock_guard lock(mu_);
         if (quit_) return;
-        update_readers();
+        try {
+          update_readers();
+        } catch (const dds::DdsError&) {
+          // the domain is going away, or no reader now: the viewers wait, tried again below
+        }
         ws = waitset_.get();
+      }
+      if (ws == nullptr) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+        continue;
       }
       dds_entity_t ready[2];
       try {
