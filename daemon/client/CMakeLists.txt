@@ -4,6 +4,7 @@ add_library(nanoloop_client STATIC
   src/session.cpp
   src/telemetry.cpp
   src/status_view.cpp
+  src/axis_info.cpp
   src/commands.cpp
   src/telemetry_commands.cpp
   src/security_commands.cpp
@@ -12,7 +13,7 @@ add_library(nanoloop_client STATIC
 # `nanoloop record --h5`: the HDF5 C library (Debian's libhdf5-dev), in h5_writer.cpp only.
 find_package(HDF5 REQUIRED COMPONENTS C)
 target_include_directories(nanoloop_client PUBLIC include)
-target_link_libraries(nanoloop_client PUBLIC nanoloop::dds_api nanoloop::tools nanoloop::security PRIVATE HDF5::HDF5 nanoloop_version nanoloop_warnings)
+target_link_libraries(nanoloop_client PUBLIC nanoloop::dds_api nanoloop::dds_info nanoloop::tools nanoloop::security PRIVATE HDF5::HDF5 nanoloop_version nanoloop_warnings)
 add_library(nanoloop::client ALIAS nanoloop_client)
 
 add_executable(nanoloop src/nanoloop_main.cpp)

@@ -15,6 +15,10 @@ target_include_directories(nanoloop_dds_api PUBLIC include $<TARGET_PROPERTY:nan
 target_link_libraries(nanoloop_dds_api PUBLIC CycloneDDS::ddsc fmt::fmt nanoloop::hal PRIVATE nanoloop_warnings)
 add_dependencies(nanoloop_dds_api nanoloop_msgs_objects)
 add_library(nanoloop::dds_api ALIAS nanoloop_dds_api)
+# The AxisInfo topic to and from the loader's ControllerInfo: the daemon's side and the clients'.
+add_library(nanoloop_dds_info STATIC src/axis_info.cpp)
+target_link_libraries(nanoloop_dds_info PUBLIC nanoloop::dds_api nanoloop::loader PRIVATE nanoloop_warnings)
+add_library(nanoloop::dds_info ALIAS nanoloop_dds_info)
 add_library(nanoloop_dds STATIC src/request_handler.cpp src/bridge.cpp)
-target_link_libraries(nanoloop_dds PUBLIC nanoloop::dds_api nanoloop::rt_loop nanoloop::loader PRIVATE nanoloop_warnings)
+target_link_libraries(nanoloop_dds PUBLIC nanoloop::dds_api nanoloop::dds_info nanoloop::rt_loop nanoloop::loader PRIVATE nanoloop_warnings)
 add_library(nanoloop::dds ALIAS nanoloop_dds)

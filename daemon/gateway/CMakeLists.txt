@@ -8,10 +8,12 @@ add_library(nanoloop_gateway STATIC
   src/frame.cpp
   src/http_util.cpp
   src/gateway.cpp
+  src/controller_view.cpp
+  src/recordings.cpp
   src/serve_command.cpp
 )
 target_include_directories(nanoloop_gateway PUBLIC include)
-target_link_libraries(nanoloop_gateway PUBLIC nanoloop::client PRIVATE Boost::headers Threads::Threads nanoloop_warnings)
+target_link_libraries(nanoloop_gateway PUBLIC nanoloop::client PRIVATE Boost::headers Threads::Threads nanoloop_version nanoloop_warnings)
 # The page's files: the source tree's www/ (the installed share dir when installed).
 target_compile_definitions(nanoloop_gateway PRIVATE
   NANOLOOP_WWW_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}/www"

@@ -6,6 +6,7 @@ add_library(nanoloop_loader STATIC
   src/config.cpp
   src/controller_spec.cpp
   src/controller_params.cpp
+  src/controller_info.cpp
   src/safety_gate.cpp
   src/script.cpp
   src/backends.cpp

@@ -17,6 +17,7 @@
 #include <sstream>
 #include <vector>
 
+#include "nanoloop/daemon/client/axis_info.hpp"
 #include "nanoloop/daemon/client/detail.hpp"
 #include "nanoloop/daemon/config.hpp"
 #include "nanoloop/daemon/dds/protocol.hpp"
@@ -476,11 +477,57 @@ void add_status_command(CLI::App& app) {
   });
 }
 
+// `nanoloop info AXIS`: a verb of its own, not part of status: status is the periodic summary
+// of every daemon, this is one axis's whole controller (tens of coefficients), read once.
+void add_info_command(CLI::App& app) {
+  struct Args {
+    Common c;
+    std::string axis;
+  };
+  auto a = std::make_shared<Args>();
+  CLI::App* sub = app.add_subcommand(
+      "info",
+      "what an axis runs: method, parameters with units, limits, filters, design plant "
+      "and the discrete coefficients (the daemon's AxisInfo)");
+  sub->add_option("axis", a->axis, "the axis")->required();
+  add_common(sub, a->c);
+  sub->callback([a] {
+    run("info", [&] {
+      Session s(endpoint(a->c));
+      AxisInfoCache cache(s.participant());
+      const DaemonStatus& d = s.wait_for_daemon(s.deadline());
+      if (std::none_of(d.axes.begin(), d.axes.end(),
+                       [&](const AxisStatus& x) { return x.name == a->axis; })) {
+        std::vector<std::string> names;
+        for (const AxisStatus& x : d.axes) names.push_back(x.name);
+        throw ClientError(kExitUsage,
+                          fmt::format("axis: '{}' is not an axis of daemon '{}'; "
+                                      "allowed: {}",
+                                      dds::sanitize(a->axis), s.daemon(), fmt::join(names, ", ")));
+      }
+      const AxisInfoCache::Entry* e = cache.wait(s.daemon(), a->axis, s.deadline());
+      if (e == nullptr)
+        throw ClientError(
+            kExitNoReply,
+            fmt::format("daemon '{}' on domain {}: no AxisInfo for axis {} within {:g} s{}",
+                        s.daemon(), a->c.domain, a->axis, a->c.timeout_s,
+                        cache.last_error().empty() ? std::string(" (a nanoloopd older than the "
+                                                                 "AxisInfo topic?)")
+                                                   : "; " + cache.last_error()));
+      if (a->c.json)
+        std::cout << info_json(s.daemon(), a->axis, *e).dump() << std::endl;
+      else
+        std::cout << info_text(s.daemon(), a->axis, *e) << std::flush;
+    });
+  });
+}
+
 }  // namespace
 
 void add_client_commands(CLI::App& app) {
   client::detail::add_global_options(app);
   add_status_command(app);
+  add_info_command(app);
   add_state_command(app, "arm", nanoloop_msg_ARM,
                     "arm axes: DISABLED -> ARMED -> RUNNING once the sensors are good");
   add_state_command(app, "disarm", nanoloop_msg_DISARM,

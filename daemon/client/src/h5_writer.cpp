@@ -56,6 +56,19 @@ class Writer {
     const char* p = value.c_str();
     ok(H5Awrite(a.get(), type.get(), &p), fmt::format("writing attribute {}", name));
   }
+  /// A 1-D (cols 0) or 2-D array of doubles, row-major.
+  void attr_doubles(hid_t obj, const char* name, const std::vector<double>& v, std::size_t rows,
+                    std::size_t cols = 0) const {
+    const hsize_t dims[2] = {rows, cols};
+    const Handle space(
+        check(H5Screate_simple(cols == 0 ? 1 : 2, dims, nullptr), "H5Screate_simple"), H5Sclose);
+    const Handle a(
+        check(H5Acreate2(obj, name, H5T_IEEE_F64LE, space.get(), H5P_DEFAULT, H5P_DEFAULT),
+              "H5Acreate2"),
+        H5Aclose);
+    if (!v.empty())
+      ok(H5Awrite(a.get(), H5T_NATIVE_DOUBLE, v.data()), fmt::format("writing attribute {}", name));
+  }
   template <class T>
   void attr_scalar(hid_t obj, const char* name, hid_t type, T value) const {
     const Handle space(check(H5Screate(H5S_SCALAR), "H5Screate"), H5Sclose);
@@ -106,6 +119,31 @@ class Writer {
 
 }  // namespace
 
+std::vector<H5Axis> h5_axes(const std::vector<std::string>& axes, const std::string& daemon,
+                            const DaemonStatus& start, const DaemonStatus& end,
+                            AxisInfoCache* infos) {
+  if (infos != nullptr) infos->poll();
+  std::vector<H5Axis> out;
+  for (const std::string& ax : axes) {
+    H5Axis h{ax, "", "", "", "", "", std::nullopt, 0};
+    if (const AxisStatus* st = start.find_axis(ax)) {
+      h.sensor = st->sensor;
+      h.sensor_unit = st->sensor_unit;
+      h.actuator = st->actuator;
+      h.actuator_unit = st->actuator_unit;
+      h.controller = st->controller;
+    }
+    if (const AxisStatus* st = end.find_axis(ax)) h.controller = st->controller;
+    if (infos != nullptr)
+      if (const AxisInfoCache::Entry* e = infos->find(daemon, ax)) {
+        h.info = e->info;
+        h.info_revision = e->revision;
+      }
+    out.push_back(std::move(h));
+  }
+  return out;
+}
+
 void write_h5(const TelemetryRecord& r, const std::string& path, const H5Metadata& meta) {
   std::vector<std::size_t> idx;
   for (const H5Axis& a : meta.axes) {
@@ -126,6 +164,7 @@ void write_h5(const TelemetryRecord& r, const std::string& path, const H5Metadat
   w.attr_string(root, "daemon", meta.daemon);
   w.attr_scalar(root, "domain", H5T_NATIVE_UINT32, meta.domain);
   w.attr_scalar(root, "rate_hz", H5T_NATIVE_DOUBLE, meta.rate_hz);
+  w.attr_scalar(root, "decimate", H5T_NATIVE_UINT32, meta.decimate);
   w.attr_scalar(root, "samples", H5T_NATIVE_UINT64, std::uint64_t{n});
   w.attr_scalar(root, "lost_samples", H5T_NATIVE_UINT64, meta.lost_samples);
   w.attr_scalar(root, "gaps", H5T_NATIVE_UINT64, meta.gaps);
@@ -134,7 +173,7 @@ void write_h5(const TelemetryRecord& r, const std::string& path, const H5Metadat
                 static_cast<std::uint8_t>(meta.complete ? 1 : 0));
   w.attr_string(root, "nanoloop_version", meta.version);
   w.attr_string(root, "nanoloop_revision", meta.revision);
-  w.attr_string(root, "created_by", "nanoloop record");
+  w.attr_string(root, "created_by", meta.created_by);
   w.attr_string(root, "axes",
                 fmt::format("{}", fmt::join(
                                       [&] {
@@ -164,6 +203,27 @@ void write_h5(const TelemetryRecord& r, const std::string& path, const H5Metadat
     w.attr_string(g.get(), "actuator", a.actuator);
     w.attr_string(g.get(), "actuator_unit", a.actuator_unit);
     w.attr_string(g.get(), "controller", a.controller);
+    if (a.info) {
+      const controllers::RuntimeCoefficients& k = a.info->coefficients;
+      const auto order = static_cast<std::size_t>(k.n);
+      w.attr_scalar(g.get(), "controller_order", H5T_NATIVE_INT32, std::int32_t{k.n});
+      w.attr_doubles(g.get(), "controller_A",
+                     {k.A.begin(), k.A.begin() + static_cast<std::ptrdiff_t>(order * order)}, order,
+                     order);
+      w.attr_doubles(g.get(), "controller_B",
+                     {k.B.begin(), k.B.begin() + static_cast<std::ptrdiff_t>(order * 2)}, order, 2);
+      w.attr_doubles(g.get(), "controller_C",
+                     {k.C.begin(), k.C.begin() + static_cast<std::ptrdiff_t>(order)}, order);
+      w.attr_doubles(g.get(), "controller_D", {k.D[0], k.D[1]}, 2);
+      w.attr_scalar(g.get(), "controller_dt_s", H5T_NATIVE_DOUBLE, k.dt_s);
+      w.attr_scalar(g.get(), "controller_revision", H5T_NATIVE_UINT64, a.info_revision);
+      w.attr_string(g.get(), "controller_info", to_json(*a.info).dump());
+      for (const ParamValue& p : a.info->parameters) {
+        const std::string key = "parameter." + p.key;
+        w.attr_scalar(g.get(), key.c_str(), H5T_NATIVE_DOUBLE, p.value);
+        w.attr_string(g.get(), (key + ".unit").c_str(), p.unit);
+      }
+    }
     w.dataset<double>(
         g.get(), "t", H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, n,
         [&](std::size_t k0, std::size_t c, double* b) {

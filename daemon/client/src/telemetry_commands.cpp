@@ -11,6 +11,7 @@
 #include <sstream>
 #include <thread>
 
+#include "nanoloop/daemon/client/axis_info.hpp"
 #include "nanoloop/daemon/client/commands.hpp"
 #include "nanoloop/daemon/client/detail.hpp"
 #include "nanoloop/daemon/client/h5_writer.hpp"
@@ -299,6 +300,7 @@ void add_record_command(CLI::App& app) {
       Session& s = ts.session();
       TelemetryRecorder& rec = ts.recorder();
       const DaemonStatus& d0 = ts.status();
+      AxisInfoCache infos(s.participant());  // transient-local: each axis's current one arrives
       if (cfg && (cfg->name != s.daemon() || cfg->rate_hz != d0.rate_hz))
         throw ClientError(
             kExitUsage,
@@ -352,15 +354,12 @@ void add_record_command(CLI::App& app) {
         meta.daemon = s.daemon();
         meta.domain = s.endpoint().domain;
         meta.rate_hz = d0.rate_hz;
-        for (const std::string& ax : a->axes.empty() ? all.axis_names() : a->axes) {
-          H5Axis h{ax, "", "", "", "", ""};
-          if (const AxisStatus* st = d0.find_axis(ax))
-            h = {ax, st->sensor, st->sensor_unit, st->actuator, st->actuator_unit, st->controller};
-          // The controller as it ran at the end (a tune or select during the record shows here).
-          if (const AxisStatus* st = s.daemons().at(s.daemon()).find_axis(ax))
-            h.controller = st->controller;
-          meta.axes.push_back(std::move(h));
-        }
+        // The controller as it ran at the end (a tune or select during the record shows here).
+        const std::vector<std::string> names = a->axes.empty() ? all.axis_names() : a->axes;
+        if (!names.empty())
+          (void)infos.wait(s.daemon(), names.front(),
+                           std::min(s.deadline(), Clock::now() + std::chrono::milliseconds(500)));
+        meta.axes = h5_axes(names, s.daemon(), d0, s.daemons().at(s.daemon()), &infos);
         meta.config_yaml = config_yaml;
         meta.config_file = a->config;
         meta.lost_samples = seq.lost();

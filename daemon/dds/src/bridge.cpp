@@ -8,6 +8,7 @@
 #include <ctime>
 #include <vector>
 
+#include "nanoloop/daemon/dds/axis_info.hpp"
 #include "nanoloop/daemon/rt/thread_setup.hpp"
 
 namespace nanoloop::daemon::dds {
@@ -113,6 +114,8 @@ Bridge::Bridge(const Config& config, RtLoop& loop, CommandProducer& producer, Br
   replies_ = create_writer<nanoloop_msg_Reply>(participant_);
   telemetry_writer_ = create_writer<nanoloop_msg_Telemetry>(participant_);
   status_writer_ = create_writer<nanoloop_msg_Status>(participant_);
+  info_writer_ = create_writer<nanoloop_msg_AxisInfo>(participant_);
+  revision_.assign(config_.axes.size(), 0);
   waitset_ = std::make_unique<Waitset>(participant_);
   waitset_->attach(setpoints_.get());
   waitset_->attach(trajectories_.get());
@@ -126,6 +129,7 @@ Bridge::~Bridge() { stop(); }
 void Bridge::start() {
   quit_ = false;
   publish_status();  // at once: a client that waits for the daemon sees it without 100 ms delay
+  for (std::size_t i = 0; i < config_.axes.size(); ++i) publish_info(i);
   const auto prioritize = [this](const char* which) {
     if (options_.thread_priority <= 0) return;
     const rt::SetupResult r = rt::set_fifo_priority(options_.thread_priority);
@@ -166,6 +170,7 @@ Bridge::Counters Bridge::counters() const noexcept {
   return {telemetry_messages_.load(),
           telemetry_samples_.load(),
           status_messages_.load(),
+          info_messages_.load(),
           replies_sent_.load(),
           write_errors_.load(),
           static_cast<double>(publisher_cpu_ns_.load()) * 1e-9,
@@ -277,6 +282,9 @@ void Bridge::reader_main() {
                                           to_string(c.kind), from(c.axis), options_.worker_queue));
         }
         if (o) {
+          if (o->ok() && c.kind == nanoloop_msg_SET_LIMITS)
+            for (std::size_t i = 0; i < config_.axes.size(); ++i)
+              if (config_.axes[i].name == from(c.axis)) publish_info(i);
           reply(c.client, c.request_id, *o);
           const int k = static_cast<int>(c.kind);
           const bool known = k >= static_cast<int>(nanoloop_msg_ARM) &&
@@ -313,11 +321,25 @@ void Bridge::worker_main() {
     if (options_.before_deferred) options_.before_deferred();
     try {
       const Outcome o = handler_.run_deferred(d);  // kStopping once stop() began
+      if (o.ok()) publish_info(d.axis);            // before the reply: who reads the reply finds it
       reply(d.client.c_str(), d.request_id, o);
       judged({to_string(d.kind), d.client, d.request_id, config_.axes[d.axis].name, d.args, o});
     } catch (const std::exception& e) {
       warn(fmt::format("design worker: {}", e.what()));
     }
+  }
+}
+
+void Bridge::publish_info(std::size_t axis) {
+  try {
+    const std::lock_guard lock(info_mu_);
+    const auto m = make_axis_info(config_.name, config_.axes[axis].name, ++revision_[axis],
+                                  handler_.info(axis));
+    info_writer_.write(m->msg);
+    ++info_messages_;
+  } catch (const std::exception& e) {
+    ++write_errors_;
+    warn(fmt::format("axis info {}: {}", config_.axes[axis].name, e.what()));
   }
 }
 

@@ -64,6 +64,8 @@ const char* to_string(QosKind kind) noexcept {
       return "telemetry";
     case QosKind::kStatus:
       return "status";
+    case QosKind::kInfo:
+      return "info";
   }
   return "?";
 }
@@ -96,6 +98,11 @@ Qos make_qos(QosKind kind) {
       dds_qset_durability(p, DDS_DURABILITY_TRANSIENT_LOCAL);
       dds_qset_deadline(p, to_duration(kStatusDeadline));
       break;
+    case QosKind::kInfo:
+      dds_qset_reliability(p, DDS_RELIABILITY_RELIABLE, to_duration(kMaxBlocking));
+      dds_qset_history(p, DDS_HISTORY_KEEP_LAST, 1);
+      dds_qset_durability(p, DDS_DURABILITY_TRANSIENT_LOCAL);
+      break;
   }
   return q;
 }
@@ -112,6 +119,8 @@ ReaderLimits reader_limits(QosKind kind) noexcept {
       return {4 * kTelemetryDepth, 64, kTelemetryDepth};
     case QosKind::kStatus:
       return {256, 256, 1};
+    case QosKind::kInfo:  // (daemon, axis), as kSetpoint
+      return {1024, 1024, 1};
   }
   return {256, 256, 256};
 }

@@ -104,6 +104,7 @@ RequestHandler::RequestHandler(const Config& config, LatestFn latest, CommandPro
   for (const AxisConfig& a : config_.axes) {
     limits_.push_back(a.limits);
     specs_.push_back(a.controller);
+    running_.push_back({a.design, a.coefficients, a.filter_sections});
   }
   excitations_.resize(config_.axes.size());
 }
@@ -528,10 +529,12 @@ std::string RequestHandler::swap_in(std::size_t i, const ControllerSpec& spec,
   const AxisConfig& a = config_.axes[i];
   Command cmd;
   GateVerdict v;
+  DesignedController d;
+  std::vector<controllers::FilterSection> filters;
   try {
-    const DesignedController d = design_controller(spec);
-    cmd.coefficients = discretize_controller(spec, d, config_.period_s(), a.output,
-                                             resolve_filters(a.filters, d, config_.period_s()));
+    d = design_controller(spec);
+    filters = resolve_filters(a.filters, d, config_.period_s());
+    cmd.coefficients = discretize_controller(spec, d, config_.period_s(), a.output, filters);
     // A config that never met a backend (tests, tools) is judged on the design plant.
     const GatePlant plant = a.gate_plant.source.empty()
                                 ? design_gate_plant(a, "no backend model was recorded")
@@ -551,7 +554,16 @@ std::string RequestHandler::swap_in(std::size_t i, const ControllerSpec& spec,
   push_all({cmd});
   const std::lock_guard lock(specs_mu_);
   specs_[i] = spec;
+  running_[i] = {std::move(d), cmd.coefficients, std::move(filters)};
   return v.text;
+}
+
+ControllerInfo RequestHandler::info(std::size_t i) const {
+  const AxisConfig& a = config_.axes.at(i);
+  const std::lock_guard lock(specs_mu_);
+  const Running& r = running_.at(i);
+  return make_controller_info(specs_[i], r.designed, r.coefficients, r.filters, config_.rate_hz,
+                              limits_[i], a.following_error_max, a.saturation_max_s);
 }
 
 std::string RequestHandler::method(std::size_t i) const {
@@ -619,7 +631,10 @@ Outcome RequestHandler::set_limits(std::size_t i, const std::string& args, std::
   cmd.id = id;
   cmd.limits = next;
   push_all({cmd});
-  limits_[i] = next;
+  {
+    const std::lock_guard lock(specs_mu_);  // info() reads it from other threads
+    limits_[i] = next;
+  }
   return {ReplyCode::kOk,
           fmt::format("ok: {} reference {} slew {}", a.name, limits_text(next), next.slew_per_s)};
 }

@@ -23,11 +23,14 @@
 #include <thread>
 #include <vector>
 
+#include "nanoloop/daemon/client/axis_info.hpp"
 #include "nanoloop/daemon/client/commands.hpp"
 #include "nanoloop/daemon/client/detail.hpp"
 #include "nanoloop/daemon/dds/protocol.hpp"
+#include "nanoloop/daemon/gateway/controller_view.hpp"
 #include "nanoloop/daemon/gateway/frame.hpp"
 #include "nanoloop/daemon/gateway/http_util.hpp"
+#include "nanoloop/daemon/gateway/recordings.hpp"
 #include "nanoloop/daemon/trajectory.hpp"
 
 namespace nanoloop::daemon::gateway {
@@ -365,6 +368,8 @@ class Gateway {
     watch.daemon.clear();
     watch.telemetry = true;
     watch_ = std::make_unique<client::Session>(watch);
+    info_cache_ = std::make_unique<client::AxisInfoCache>(watch_->participant());
+    recordings_ = std::make_unique<Recordings>(o_.endpoint);
     status_thread_ = std::thread([this] { follow_status(); });
   }
   ~Gateway() { shutdown(); }
@@ -374,6 +379,7 @@ class Gateway {
     if (quit_.exchange(true)) return;
     status_thread_.join();
     workers_.join();
+    recordings_.reset();  // stops them, removes their files
     std::lock_guard lock(mu_);
     hubs_.clear();
     controls_.clear();
@@ -403,11 +409,15 @@ class Gateway {
   void wait_for_state(const std::string& daemon, const std::string& axis, std::uint8_t want,
                       nanoloop_msg_CommandKind kind);
   Response move(const std::string& daemon, const std::string& axis, const json& body);
+  /// GET .../axes/{a}/controller: the axis's AxisInfo and the design view computed from it.
+  Response controller(const std::string& daemon, const std::string& axis);
 
   ServeOptions o_;
   std::string token_;
   asio::thread_pool workers_;
   std::unique_ptr<client::Session> watch_;  // the status thread's, and the hubs' participant
+  std::unique_ptr<client::AxisInfoCache> info_cache_;  // the status thread's; copied to infos_
+  std::unique_ptr<Recordings> recordings_;             // POST/GET .../record
   std::thread status_thread_;
   std::atomic<bool> quit_{false};
 
@@ -416,6 +426,7 @@ class Gateway {
   std::vector<std::weak_ptr<WsSession>> status_viewers_;
   std::map<std::string, std::unique_ptr<TelemetryHub>> hubs_;
   std::map<std::string, std::unique_ptr<Control>> controls_;
+  std::map<client::AxisInfoCache::Key, client::AxisInfoCache::Entry> infos_;  // under mu_
 };
 
 void Gateway::follow_status() {
@@ -427,6 +438,25 @@ void Gateway::follow_status() {
     } catch (const std::exception&) {
       std::this_thread::sleep_for(std::chrono::milliseconds(50));
       continue;
+    }
+    std::vector<std::shared_ptr<const std::string>> info_frames;  // to the status viewers
+    try {
+      if (info_cache_->poll()) {
+        std::lock_guard lock(mu_);
+        for (const auto& [key, e] : info_cache_->entries()) {
+          const auto it = infos_.find(key);
+          if (it == infos_.end() || it->second.revision != e.revision)
+            info_frames.push_back(
+                std::make_shared<const std::string>(dump(json{{"type", "axis_info"},
+                                                              {"daemon", key.first},
+                                                              {"axis", key.second},
+                                                              {"revision", e.revision},
+                                                              {"method", e.info.method}})));
+        }
+        infos_ = info_cache_->entries();
+      }
+    } catch (const std::exception&) {
+      // the domain is going away
     }
     const Clock::time_point now = Clock::now();
     const json all = client::status_json(*watch_, now);
@@ -469,6 +499,7 @@ void Gateway::follow_status() {
         return false;
       });
     }
+    frames.insert(frames.end(), info_frames.begin(), info_frames.end());
     for (const auto& ws : viewers)
       for (const auto& f : frames) ws->push({f, true});
     std::lock_guard lock(mu_);
@@ -590,28 +621,42 @@ void Gateway::handle(Request&& req, std::function<void(Response)> send) {
       if (method != http::verb::get) return send(wrong_method("GET"));
       return send(make_response(200, dump(setup_of(daemon).status)));
     }
+    if (seg.size() >= 4 && seg.size() <= 5 && seg[3] == "record") {
+      if (seg.size() == 4) {
+        if (method != http::verb::post) return send(wrong_method("POST"));
+        const Setup s = setup_of(daemon);
+        return send(make_response(
+            202, dump(recordings_->start(daemon, s.rate_hz, s.axes.size(), req.body()))));
+      }
+      if (method != http::verb::get) return send(wrong_method("GET"));
+      Recordings::Fetch f = recordings_->fetch(daemon, seg[4]);
+      if (f.state == Recordings::Fetch::State::kRecording)
+        return send(make_response(202, dump(f.status)));
+      if (f.state == Recordings::Fetch::State::kFailed)
+        return send(make_response(502, dump(f.status)));
+      Response r = make_response(200, std::move(f.bytes), "application/x-hdf5");
+      r.set(http::field::content_disposition,
+            fmt::format("attachment; filename=\"{}\"", f.file_name));
+      return send(std::move(r));
+    }
     if (seg.size() != 6 || seg[3] != "axes") return send(error_response(404, "no such route"));
     const std::string axis = seg[4], verb = seg[5];
     static const std::vector<std::string> kVerbs = {"arm",  "disarm", "reset",  "stop",  "setpoint",
                                                     "move", "tune",   "select", "limits"};
     if (verb == "controller") {
       if (method != http::verb::get) return send(wrong_method("GET"));
-      const Setup s = setup_of(daemon);
-      check_axis(s, axis, false);
-      for (const json& a : s.status["axes"])
-        if (a["name"] == axis)
-          return send(make_response(
-              200, dump(json{{"daemon", daemon},
-                             {"axis", axis},
-                             {"method", a["controller"]},
-                             {"sensor_unit", a["sensor_unit"]},
-                             {"actuator_unit", a["actuator_unit"]},
-                             {"parameters", nullptr},
-                             {"note",
-                              "the daemon's Status names the method only; its parameters "
-                              "and coefficients are in the config it runs (nanoloop "
-                              "design --config)"}})));
-      return send(error_response(404, "axis gone"));
+      check_axis(setup_of(daemon), axis, false);
+      // The analysis takes milliseconds: off the socket threads.
+      asio::post(workers_, [this, daemon, axis, send] {
+        try {
+          send(controller(daemon, axis));
+        } catch (const HttpError& e) {
+          send(error_response(e.status(), e.what()));
+        } catch (const std::exception& e) {
+          send(error_response(500, e.what()));
+        }
+      });
+      return;
     }
     if (std::find(kVerbs.begin(), kVerbs.end(), verb) == kVerbs.end())
       return send(error_response(404, fmt::format("{}: no such action; allowed: controller, {}",
@@ -803,6 +848,33 @@ Response Gateway::move(const std::string& daemon, const std::string& axis, const
   }
   j["metrics"] = o.metrics;
   if (!o.result.trips.empty()) j["trips"] = trip_lines(o.result);
+  return make_response(200, dump(j));
+}
+
+Response Gateway::controller(const std::string& daemon, const std::string& axis) {
+  const Setup s = setup_of(daemon);
+  check_axis(s, axis, false);
+  client::AxisInfoCache::Entry e;
+  {
+    std::lock_guard lock(mu_);
+    const auto it = infos_.find({daemon, axis});
+    if (it == infos_.end())
+      throw HttpError(503, fmt::format("daemon '{}' has published no AxisInfo for axis {} (yet): "
+                                       "a nanoloopd older than that topic, or just started",
+                                       daemon, axis));
+    e = it->second;
+  }
+  json j = client::info_json(daemon, axis, e);
+  const auto u = s.units.find(axis);
+  if (u != s.units.end()) {
+    j["sensor_unit"] = u->second.first;
+    j["actuator_unit"] = u->second.second;
+  }
+  try {
+    j.update(controller_view(e.info));
+  } catch (const std::exception& ex) {
+    j["analysis_error"] = ex.what();  // the info stands on its own
+  }
   return make_response(200, dump(j));
 }
 

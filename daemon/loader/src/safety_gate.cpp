@@ -26,7 +26,14 @@ nlohmann::json margin_json(const std::optional<c::Margin>& m) {
 }  // namespace
 
 nlohmann::json to_json(const GateVerdict& v) {
-  const c::SampledLoopAnalysis& a = v.analysis;
+  nlohmann::json j = to_json(v.analysis);
+  j["accepted"] = v.accepted;
+  j["low_margin"] = v.low_margin;
+  j["verdict"] = v.text;
+  return j;
+}
+
+nlohmann::json to_json(const c::SampledLoopAnalysis& a) {
   nlohmann::json poles = nlohmann::json::array();
   for (const c::SampledPole& p : a.poles)
     poles.push_back({{"re", p.z.real()},
@@ -37,9 +44,6 @@ nlohmann::json to_json(const GateVerdict& v) {
   return {{"rate_hz", 1.0 / a.dt_s},
           {"delay_s", a.delay_s},
           {"stable", a.stable},
-          {"accepted", v.accepted},
-          {"low_margin", v.low_margin},
-          {"verdict", v.text},
           {"spectral_radius", a.spectral_radius},
           {"crossover_hz", json_number(a.crossover_hz)},
           {"phase_margin_deg", json_number(a.phase_margin_deg)},

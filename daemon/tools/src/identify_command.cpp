@@ -205,7 +205,13 @@ void add_identify_command(CLI::App& app, std::shared_ptr<const DaemonRunner> dae
       } else {
         for (const std::string& line : identify_text(r)) report << line << "\n";
       }
-      if (!args->save.empty()) write_model_file(r.model, args->save);
+      if (!args->save.empty()) {
+        const nlohmann::json frf = identify_json(r).at("frf");
+        write_model_file(
+            r.model, args->save,
+            {{"frf",
+              {{"freq_hz", frf.at("freq_hz")}, {"re", frf.at("re")}, {"im", frf.at("im")}}}});
+      }
       if (!args->csv.empty()) write_frf_csv(r, args->csv);
       if (!args->plot.empty())
         write_bode_plot(

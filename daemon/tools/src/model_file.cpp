@@ -181,10 +181,12 @@ ModelFile model_from_json(const json& whole, const std::string& source) {
   return m;
 }
 
-void write_model_file(const ModelFile& m, const std::string& path) {
+void write_model_file(const ModelFile& m, const std::string& path, const nlohmann::json& extra) {
   std::ofstream f(path);
   if (!f) throw std::runtime_error(fmt::format("cannot write {}: {}", path, std::strerror(errno)));
-  f << to_json(m).dump(2) << "\n";
+  json j = to_json(m);
+  if (extra.is_object()) j.update(extra);
+  f << j.dump(2) << "\n";
   if (!f) throw std::runtime_error(fmt::format("cannot write {}: {}", path, std::strerror(errno)));
 }
 

@@ -15,3 +15,11 @@ foreach(t SetupsAndStatus StepThroughRest Refusals Token TelemetryFrames Stalled
     ENVIRONMENT "NANOLOOPD_BIN=$<TARGET_FILE:nanoloopd>;NANOLOOP_BIN=$<TARGET_FILE:nanoloop>;NANOLOOP_CONFIG_DIR=${PROJECT_SOURCE_DIR}/config;NANOLOOP_GATEWAY_PYTHON=${PROJECT_SOURCE_DIR}/daemon/gateway/python")
 endforeach()
 
+# The controller (AxisInfo, Bode, step) and record (HDF5) endpoints: python3-h5py, -numpy, -yaml.
+foreach(t ControllerInfo ControllerTune RecordH5 RecordRefusals)
+  add_test(NAME integration_test_gateway_controller.${t}
+           COMMAND ${NANOLOOP_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/test_controller.py ${t})
+  set_tests_properties(integration_test_gateway_controller.${t} PROPERTIES
+    RUN_SERIAL TRUE SKIP_RETURN_CODE 77 TIMEOUT 60
+    ENVIRONMENT "NANOLOOPD_BIN=$<TARGET_FILE:nanoloopd>;NANOLOOP_BIN=$<TARGET_FILE:nanoloop>;NANOLOOP_CONFIG_DIR=${PROJECT_SOURCE_DIR}/config")
+endforeach()

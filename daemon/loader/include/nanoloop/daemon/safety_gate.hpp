@@ -54,6 +54,9 @@ struct GateVerdict {
 
 /// The verdict as `nanoloop design --json` prints it under "sampled".
 [[nodiscard]] nlohmann::json to_json(const GateVerdict& v);
+/// Its analysis part alone (rate, delay, stability, margins, peaks, poles): the gateway's
+/// controller endpoint.
+[[nodiscard]] nlohmann::json to_json(const controllers::SampledLoopAnalysis& a);
 
 /// The margins in one line: "phase margin 45.2 deg at 412.3 Hz, gain margin -8.1/+6.3 dB, ..."
 [[nodiscard]] std::string margins_text(const controllers::SampledLoopAnalysis& a);

@@ -14,6 +14,8 @@
 //     "axis": "x", "rate_hz": 20000,
 //     "units": {"input": "A", "output": "rad"},
 //     "delay_includes_hold": true, "note": "..."   (the fitted delay includes the hold's T/2)
+//     "frf": {"freq_hz": [...], "re": [...], "im": [...]}   (identify --save: the measured
+//            plant response the model was fitted to; the dashboard draws it)
 //   }
 //
 // The keys are the design flags' and config keys' names, so the numbers can be typed into a
@@ -57,7 +59,10 @@ struct ModelFile {
 /// Throws std::invalid_argument naming `source`, the key, the value and what is allowed.
 [[nodiscard]] ModelFile model_from_json(const nlohmann::json& j,
                                         const std::string& source = "model");
-void write_model_file(const ModelFile& m, const std::string& path);
+/// extra: more members for the file's object (identify --save: "frf", the measured response,
+/// which the dashboard overlays; model_from_json ignores them).
+void write_model_file(const ModelFile& m, const std::string& path,
+                      const nlohmann::json& extra = nlohmann::json::object());
 /// Reads and checks the file (std::invalid_argument / std::runtime_error naming the path).
 [[nodiscard]] ModelFile read_model_file(const std::string& path);
 

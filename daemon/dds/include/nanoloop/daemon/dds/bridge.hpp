@@ -15,6 +15,10 @@
 //              cycle / decimation (the cycle number at full rate): consecutive, so a gap is a
 //              lost sample, whether lost in the ring or on the wire. Status every status_period.
 //
+//   AxisInfo   what each axis runs (axis_info.hpp): written for every axis by start(), and for
+//              an axis after each accepted tune / select-controller (worker) and set-limits
+//              (reader), each time with the axis's revision + 1.
+//
 //   worker     tune and select-controller (YAML, design, discretization, the stability gate):
 //              the reader admits them (daemon, axis, lease) and queues them here, at most
 //              worker_queue waiting; a full queue is answered at once (busy, "N tune/select
@@ -109,6 +113,7 @@ class Bridge {
     std::uint64_t telemetry_messages = 0;
     std::uint64_t telemetry_samples = 0;
     std::uint64_t status_messages = 0;
+    std::uint64_t info_messages = 0;  ///< AxisInfo samples written
     std::uint64_t replies = 0;
     std::uint64_t write_errors = 0;
     double publisher_cpu_s = 0.0;          ///< CPU time of the publisher thread so far
@@ -123,6 +128,8 @@ class Bridge {
   void reader_main();
   void publisher_main();
   void publish_status();
+  /// Writes the axis's AxisInfo (revision + 1); a failure is counted and warned, never thrown.
+  void publish_info(std::size_t axis);
   void reply(const char* client, std::uint64_t request_id, const Outcome& o);
   void warn(std::string_view what) const;
   void judged(const JudgedRequest& r) const;
@@ -143,6 +150,9 @@ class Bridge {
   Writer<nanoloop_msg_Reply> replies_;
   Writer<nanoloop_msg_Telemetry> telemetry_writer_;
   Writer<nanoloop_msg_Status> status_writer_;
+  Writer<nanoloop_msg_AxisInfo> info_writer_;
+  std::mutex info_mu_;                   // the reader and the worker publish
+  std::vector<std::uint64_t> revision_;  // per axis, under info_mu_
   std::unique_ptr<Waitset> waitset_;
   std::unique_ptr<Telemetry> telemetry_;
   std::thread reader_;
@@ -157,7 +167,7 @@ class Bridge {
   std::atomic<std::uint64_t> clients_evicted_{0};
   std::atomic<bool> quit_{false};
   std::atomic<std::uint64_t> telemetry_messages_{0}, telemetry_samples_{0}, status_messages_{0},
-      replies_sent_{0}, write_errors_{0};
+      replies_sent_{0}, write_errors_{0}, info_messages_{0};
   std::atomic<std::int64_t> publisher_cpu_ns_{0}, reader_cpu_ns_{0};
 };
 

@@ -12,9 +12,10 @@
 //   nanoloop/reply       Reply       kReply      reliable     keep-all         volatile
 //   nanoloop/telemetry   Telemetry   kTelemetry  best-effort  keep-last 64     volatile
 //   nanoloop/status      Status      kStatus     reliable     keep-last 1/key  transient-local
-// Keys: Setpoint (daemon, axis), Reply (daemon, client), the others daemon. Status: deadline
-// 500 ms, written every 100 ms. Request and reply writers: no write batching. Reliable writes
-// block at most 100 ms.
+//   nanoloop/axis_info   AxisInfo    kInfo       reliable     keep-last 1/key  transient-local
+// Keys: Setpoint and AxisInfo (daemon, axis), Reply (daemon, client), the others daemon. Status:
+// deadline 500 ms, written every 100 ms. Request and reply writers: no write batching. Reliable
+// writes block at most 100 ms.
 //
 // Readers and writers of a topic use the same QoS (make_qos(kind)), so they always match.
 // Request/Reply are volatile: a command written before the daemon's reader is matched is lost, so
@@ -60,10 +61,12 @@ inline constexpr const char* kCommand = "nanoloop/command";
 inline constexpr const char* kReply = "nanoloop/reply";
 inline constexpr const char* kTelemetry = "nanoloop/telemetry";
 inline constexpr const char* kStatus = "nanoloop/status";
+inline constexpr const char* kAxisInfo = "nanoloop/axis_info";
 }  // namespace topic
 
 // ---- QoS --------------------------------------------------------------------------------------
-enum class QosKind { kSetpoint, kRequest, kReply, kTelemetry, kStatus };
+/// kInfo: as kStatus without the deadline (AxisInfo is written when it changes, not periodically).
+enum class QosKind { kSetpoint, kRequest, kReply, kTelemetry, kStatus, kInfo };
 
 inline constexpr std::chrono::milliseconds kStatusPeriod{
     100};  ///< the daemon writes Status this often
@@ -173,6 +176,7 @@ NANOLOOP_DDS_TOPIC(nanoloop_msg_Command, topic::kCommand, QosKind::kRequest)
 NANOLOOP_DDS_TOPIC(nanoloop_msg_Reply, topic::kReply, QosKind::kReply)
 NANOLOOP_DDS_TOPIC(nanoloop_msg_Telemetry, topic::kTelemetry, QosKind::kTelemetry)
 NANOLOOP_DDS_TOPIC(nanoloop_msg_Status, topic::kStatus, QosKind::kStatus)
+NANOLOOP_DDS_TOPIC(nanoloop_msg_AxisInfo, topic::kAxisInfo, QosKind::kInfo)
 #undef NANOLOOP_DDS_TOPIC
 
 /// Creates (or finds) the topic of T called name on the participant.

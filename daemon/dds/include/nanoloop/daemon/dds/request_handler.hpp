@@ -70,6 +70,7 @@
 #include <vector>
 
 #include "nanoloop/daemon/config.hpp"
+#include "nanoloop/daemon/controller_info.hpp"
 #include "nanoloop/daemon/controller_spec.hpp"
 #include "nanoloop/daemon/dds/command_producer.hpp"
 #include "nanoloop/daemon/dds/protocol.hpp"
@@ -164,6 +165,9 @@ class RequestHandler {
   [[nodiscard]] const ControllerSpec& controller(std::size_t axis) const { return specs_.at(axis); }
   /// The method the axis runs ("pid-alpha", ...): any thread (Status).
   [[nodiscard]] std::string method(std::size_t axis) const;
+  /// What the axis runs now (AxisInfo): its spec, design, coefficients, filters and limits as
+  /// the last accepted tune, select-controller and set-limits left them. Any thread.
+  [[nodiscard]] ControllerInfo info(std::size_t axis) const;
   /// The plan of the axis's latest accepted start-excitation, kept while the loop may point into
   /// it (and until the next start replaces it); nullptr before the first. Tests.
   [[nodiscard]] const ExcitationPlan* excitation_plan(std::size_t axis) const;
@@ -201,6 +205,14 @@ class RequestHandler {
   // Written by the reader thread under specs_mu_, read there without it; method() reads it
   // from the publisher thread (Status) under the lock. Never the RT thread's.
   std::vector<ControllerSpec> specs_;
+  // The design, coefficients and filters of specs_ (info()); with specs_ under specs_mu_, and so
+  // are the writes of limits_.
+  struct Running {
+    DesignedController designed;
+    controllers::RuntimeCoefficients coefficients;
+    std::vector<controllers::FilterSection> filters;
+  };
+  std::vector<Running> running_;
   mutable std::mutex specs_mu_;
   std::atomic<bool> stopping_{false};
   std::atomic<std::uint64_t> rejected_{0};
