@@ -27,6 +27,7 @@
     last_drawn: null,        // {seq, due_ns, t, wall_ms}: the newest sample drawn, and when
     draw_log: [],            // the last 600 of those
     last_reply: null, last_metrics: null, status_updates: 0,
+    controllers: {}, bode: {}, ident: {}, record: null,  // the design view and recording (tests)
   };
   window.nanoloopStats = stats;
 
@@ -158,6 +159,7 @@
       this.q("export").addEventListener("click", () => this.download());
       this.q("cursor-clear").addEventListener("click", () => { this.cursors = []; this.showCursors(); this.graph.updateOptions({}); });
       this.bindButtons();
+      this.q("ident-file").addEventListener("change", (e) => this.loadIdent(e.target.files[0]));
       this.loadController();
     }
 
@@ -373,57 +375,235 @@
       }
     }
 
+    // ---- the axis panel's controller and the design view (GET .../axes/{a}/controller) ----
     async loadController() {
-      const t = this.q("params");
       const note = this.q("design-note");
       let res;
       try {
         res = await api("GET", "/api/setups/" + encodeURIComponent(current.daemon) + "/axes/" +
                         encodeURIComponent(this.name) + "/controller");
       } catch (e) { text(note, "controller: " + e); return; }
-      t.replaceChildren();
       if (res.status !== 200) {
         text(note, "the gateway offers no controller data for this axis (HTTP " + res.status + "): " +
              (res.body && res.body.error ? res.body.error : ""));
         return;
       }
-      const c = res.body || {};
-      const add = (k, v) => {
-        const tr = document.createElement("tr");
-        const th = document.createElement("th"); text(th, k);
-        const td = document.createElement("td"); text(td, typeof v === "object" ? JSON.stringify(v) : v);
-        tr.append(th, td); t.append(tr);
-      };
-      const skip = new Set(["bode", "step"]);
-      for (const [k, v] of Object.entries(c)) {
-        if (skip.has(k)) continue;
-        if (v && typeof v === "object" && !Array.isArray(v)) {
-          for (const [k2, v2] of Object.entries(v)) add(k + "." + k2, v2);
-        } else add(k, v);
-      }
-      this.design(c);
+      this.controllerInfo = res.body || {};
+      this.infoRevision = this.controllerInfo.revision;
+      stats.controllers[this.name] = this.controllerInfo;
+      this.showParams(this.controllerInfo);
+      this.design(this.controllerInfo);
     }
 
-    // Bode and step plots when the gateway gives them: bode {f_hz[], mag_db[], phase_deg[]} (of
-    // the open loop, or of the controller), step {t_s[], y[]} (the closed loop's step).
+    // Parameters with their units, then the limits (in the axis's units), rate, filters.
+    showParams(c) {
+      const t = this.q("params");
+      t.replaceChildren();
+      const su = c.sensor_unit || this.units.sensor_unit || "", au = c.actuator_unit || this.units.actuator_unit || "";
+      const row = (group, k, v, unit) => {
+        const tr = document.createElement("tr");
+        tr.className = group;
+        const th = document.createElement("th"); text(th, k);
+        const td = document.createElement("td");
+        const shown = v === null || v === undefined ? "none" : (typeof v === "number" ? v.toPrecision(6) : String(v));
+        text(td, shown + (unit && v !== null && v !== undefined ? " " + unit : ""));
+        td.dataset.key = k;
+        if (typeof v === "number") td.dataset.value = String(v);
+        td.dataset.unit = unit || "";
+        tr.append(th, td); t.append(tr);
+      };
+      row("method", "method", c.method, "");
+      for (const p of c.parameters || []) row("param", p.key, p.value, p.unit);
+      const l = c.limits || {};
+      row("limit", "reference min", l.reference_min, su);
+      row("limit", "reference max", l.reference_max, su);
+      row("limit", "slew", l.slew_per_s, su + "/s");
+      row("limit", "output min", l.output_min, au);
+      row("limit", "output max", l.output_max, au);
+      row("limit", "following error", l.following_error_max, su);
+      row("limit", "saturation time", l.saturation_max_s === 0 ? "off" : l.saturation_max_s, l.saturation_max_s === 0 ? "" : "s");
+      row("rate", "loop rate", c.rate_hz, "Hz");
+      for (const f of c.filters || []) row("filter", "filter", f.text, "");
+      if (c.coefficients) row("coefficients", "discrete order", c.coefficients.order, "");
+      if (c.revision !== undefined) row("revision", "info revision", c.revision, "");
+    }
+
+    // Bode (magnitude, phase) of L = P C and of the controller C, the design plant P and, from an
+    // identification file, the measured and fitted plant; and the closed loop's step.
     design(c) {
       const note = this.q("design-note");
       const missing = [];
       const b = c.bode;
-      if (b && Array.isArray(b.f_hz) && Array.isArray(b.mag_db) && Array.isArray(b.phase_deg)) {
-        const mag = b.f_hz.map((f, i) => [f, b.mag_db[i]]);
-        const ph = b.f_hz.map((f, i) => [f, b.phase_deg[i]]);
-        new Dygraph(this.q("bode-mag"), mag, { labels: ["f [Hz]", "|L| [dB]"], logscale: true, xlabel: "Hz", ylabel: "dB",
-                                                axes: { x: { logscale: true } } });
-        new Dygraph(this.q("bode-phase"), ph, { labels: ["f [Hz]", "phase [deg]"], xlabel: "Hz", ylabel: "deg",
-                                                  axes: { x: { logscale: true } } });
-      } else missing.push("Bode data (bode.f_hz, mag_db, phase_deg)");
+      const su = c.sensor_unit || "", au = c.actuator_unit || "";
+      const a = c.analysis || {};
+      if (b && Array.isArray(b.f_hz) && Array.isArray(b.loop_mag_db)) {
+        const series = [
+          { name: "L = P C", f: b.f_hz, mag: b.loop_mag_db, ph: b.loop_phase_deg },
+          { name: "C [" + au + "/" + su + "]", f: b.f_hz, mag: b.controller_mag_db, ph: b.controller_phase_deg },
+          { name: "P design [" + su + "/" + au + "]", f: b.f_hz, mag: b.plant_mag_db, ph: b.plant_phase_deg },
+        ];
+        if (this.ident) for (const s of this.ident.series) series.push(s);
+        this.bodeSeries = series;
+        const rows = mergeRows(series, "mag"), rowsPh = mergeRows(series, "ph");
+        const labels = ["f [Hz]"].concat(series.map((s) => s.name));
+        const opts = (ylabel, title) => ({
+          labels, xlabel: "frequency [Hz]", ylabel, title, logscale: false, connectSeparatedPoints: true,
+          axes: { x: { logscale: true, axisLabelFormatter: tick }, y: { axisLabelWidth: 50 } },
+          legend: "always", labelsSeparateLines: true, drawPoints: false,
+          series: Object.fromEntries(series.filter((s) => s.points).map((s) => [s.name, { strokeWidth: 0, drawPoints: true, pointSize: 2 }])),
+        });
+        if (this.bodeMag) { this.bodeMag.destroy(); this.bodePh.destroy(); }
+        this.bodeMag = new Dygraph(this.q("bode-mag"), rows, opts("magnitude [dB]", "Bode: magnitude"));
+        this.bodePh = new Dygraph(this.q("bode-phase"), rowsPh, opts("phase [deg] (unwrapped)", "Bode: phase"));
+        stats.bode[this.name] = { points: rows.length, series: labels.slice(1) };
+      } else missing.push("Bode data (bode.f_hz, loop_mag_db, loop_phase_deg)");
       const s = c.step;
       if (s && Array.isArray(s.t_s) && Array.isArray(s.y)) {
-        new Dygraph(this.q("step-plot"), s.t_s.map((t, i) => [t, s.y[i]]),
-                    { labels: ["t [s]", "step response"], xlabel: "s" });
+        if (this.stepGraph) this.stepGraph.destroy();
+        this.stepGraph = new Dygraph(this.q("step-plot"), s.t_s.map((t, i) => [t, s.y[i]]), {
+          labels: ["t [s]", "y / r"], xlabel: "time after the step [s]", ylabel: "y / step [" + su + "/" + su + "]",
+          title: "closed-loop step on the design plant", axes: { x: { axisLabelFormatter: tick } },
+        });
       } else missing.push("a step response (step.t_s, y)");
-      text(note, missing.length ? "not offered by the gateway: " + missing.join(", ") : "");
+      const m = this.q("margins");
+      text(m, a.margins ? (a.stable ? "stable" : "UNSTABLE") + "; " + a.margins +
+           " (sampled loop at " + c.rate_hz + " Hz on the design plant)" : (c.analysis_error || ""));
+      text(note, missing.length ? "not offered by the gateway: " + missing.join(", ") : (this.identNote || ""));
+    }
+
+    // An identification file (`nanoloop identify --save MODEL.json`, or its --json output): the
+    // measured plant response (frf.freq_hz, re, im) as points and the fitted model as a curve.
+    async loadIdent(file) {
+      const MAX_BYTES = 4 << 20;
+      try {
+        if (!file) return;
+        if (file.size > MAX_BYTES) throw new Error(file.name + ": " + file.size + " bytes; allowed: at most " + MAX_BYTES);
+        const j = JSON.parse(await file.text());
+        this.ident = parseIdent(j, file.name, this.controllerInfo && this.controllerInfo.bode ? this.controllerInfo.bode.f_hz : null);
+        this.identNote = file.name + ": " + this.ident.note;
+      } catch (e) {
+        this.ident = null;
+        this.identNote = "identification file: " + (e && e.message ? e.message : e);
+      }
+      stats.ident[this.name] = this.ident ? this.ident.series.map((s) => s.name) : this.identNote;
+      if (this.controllerInfo) this.design(this.controllerInfo);
+      else text(this.q("design-note"), this.identNote);
+    }
+  }
+
+  // Rows for dygraphs from series on different frequency grids: the union of the frequencies,
+  // null where a series has no value.
+  function mergeRows(series, key) {
+    const at = new Map();
+    series.forEach((s, i) => {
+      const ys = s[key];
+      if (!Array.isArray(s.f) || !Array.isArray(ys)) return;
+      s.f.forEach((f, k) => {
+        if (!(f > 0) || typeof ys[k] !== "number" || !isFinite(ys[k])) return;
+        if (!at.has(f)) at.set(f, new Array(series.length).fill(null));
+        at.get(f)[i] = ys[k];
+      });
+    });
+    return [...at.keys()].sort((a, b) => a - b).map((f) => [f].concat(at.get(f)));
+  }
+
+  function unwrapDeg(re, im) {
+    const out = [];
+    let prev = 0;
+    for (let i = 0; i < re.length; ++i) {
+      let p = Math.atan2(im[i], re[i]) * 180 / Math.PI;
+      if (i > 0) p += 360 * Math.round((prev - p) / 360);
+      out.push(p); prev = p;
+    }
+    return out;
+  }
+
+  // The model file's plant at s = j w (README "Identify the plant": second-order, modal, mass;
+  // the delay includes the hold's half sample, as the sampled design plant's phase does).
+  function modelResponse(m, f) {
+    const re = [], im = [];
+    const num = (x) => { const v = Number(x); if (!isFinite(v)) throw new Error("model: " + x + " is not a number"); return v; };
+    const delay = num(m.delay || 0);
+    for (const fh of f) {
+      const w = 2 * Math.PI * fh;
+      let hr = 0, hi = 0;
+      const addFrac = (nr, ni, dr, di) => { const d = dr * dr + di * di; hr += (nr * dr + ni * di) / d; hi += (ni * dr - nr * di) / d; };
+      if (m.kind === "second-order") {
+        const K = num(m["plant-gain"]), w0 = num(m["plant-w0"]), z = num(m["plant-zeta"]);
+        addFrac(K * w0, 0, w0 * w0 - w * w, 2 * z * w0 * w);
+      } else if (m.kind === "modal") {
+        if (!Array.isArray(m.modes) || m.modes.length === 0) throw new Error("model: modes: missing; allowed: [[sigma2, a1, w2], ...]");
+        for (const md of m.modes) addFrac(num(md[0]), 0, num(md[2]) - w * w, num(md[1]) * w);
+      } else if (m.kind === "mass") {
+        addFrac(1, 0, -num(m.mass) * w * w, 0);
+      } else throw new Error("model: kind: " + JSON.stringify(m.kind) + " is not allowed (second-order, modal, mass)");
+      const c = Math.cos(-w * delay), s = Math.sin(-w * delay);
+      re.push(hr * c - hi * s); im.push(hr * s + hi * c);
+    }
+    return { re, im };
+  }
+
+  function parseIdent(j, name, grid) {
+    if (!j || typeof j !== "object") throw new Error("not a JSON object");
+    const model = j.model && typeof j.model === "object" ? j.model : (j.kind ? j : null);
+    const series = [];
+    const notes = [];
+    const frf = j.frf;
+    if (frf && Array.isArray(frf.freq_hz) && Array.isArray(frf.re) && Array.isArray(frf.im)) {
+      const n = Math.min(frf.freq_hz.length, frf.re.length, frf.im.length, 100000);
+      const f = frf.freq_hz.slice(0, n).map(Number), re = frf.re.slice(0, n).map(Number), im = frf.im.slice(0, n).map(Number);
+      series.push({ name: "P measured", f, mag: re.map((r, i) => 20 * Math.log10(Math.hypot(r, im[i]))), ph: unwrapDeg(re, im), points: true });
+      notes.push(n + " measured lines");
+    } else notes.push("no measured response in the file (frf.freq_hz, re, im)");
+    if (model) {
+      const f = grid && grid.length ? grid : (series.length ? series[0].f : []);
+      const h = modelResponse(model, f);
+      series.push({ name: "P fitted (" + model.kind + ")", f, mag: h.re.map((r, i) => 20 * Math.log10(Math.hypot(r, h.im[i]))), ph: unwrapDeg(h.re, h.im) });
+      notes.push("fitted " + model.kind + " model");
+    } else notes.push("no model in the file (kind, or model.kind)");
+    if (series.length === 0) throw new Error("neither a measured response nor a model");
+    return { series, note: notes.join(", ") };
+  }
+
+  // ---- HDF5 recording: POST .../record, poll GET .../record/{id}, download the file ----------
+  async function recordH5() {
+    const st = $("rec-state");
+    if (!current) return;
+    const daemon = current.daemon;
+    const body = { seconds: parseFloat($("rec-seconds").value), decimate: parseFloat($("rec-decimate").value) };
+    text(st, "starting…");
+    stats.record = { state: "starting" };
+    try {
+      const res = await api("POST", "/api/setups/" + encodeURIComponent(daemon) + "/record", body);
+      if (res.status !== 202) throw new Error((res.body && res.body.error) || ("HTTP " + res.status));
+      const id = res.body.id;
+      stats.record = { state: "recording", id, seconds: res.body.seconds };
+      for (;;) {
+        await new Promise((r) => setTimeout(r, 250));
+        const r = await fetch(res.body.url, { headers: apiHeaders() });
+        if (r.status === 202) {
+          const j = await r.json();
+          text(st, "recording " + id + ": " + j.samples + " samples");
+          continue;
+        }
+        if (r.status !== 200) {
+          let j = {}; try { j = await r.json(); } catch (e) { /* not JSON */ }
+          throw new Error(j.error || ("HTTP " + r.status));
+        }
+        const blob = await r.blob();
+        const name = "nanoloop-" + daemon + "-" + id + ".h5";
+        const a = document.createElement("a");
+        a.href = URL.createObjectURL(blob);
+        a.download = name;
+        document.body.appendChild(a); a.click(); a.remove();
+        setTimeout(() => URL.revokeObjectURL(a.href), 5000);
+        text(st, "downloaded " + name + " (" + blob.size + " bytes)");
+        stats.record = { state: "downloaded", id, name, bytes: blob.size };
+        return;
+      }
+    } catch (e) {
+      text(st, "record: " + (e && e.message ? e.message : e));
+      stats.record = { state: "failed", error: String(e && e.message ? e.message : e) };
     }
   }
 
@@ -451,6 +631,12 @@
     for (const ax of s.axes || []) if (current.views[ax.name]) current.views[ax.name].status(ax);
   }
 
+  // A tune, select or set-limits changed what an axis runs: reload its panel and design view.
+  function onAxisInfo(m) {
+    const v = current.views[m.axis];
+    if (v && v.infoRevision !== m.revision) v.loadController();
+  }
+
   function connectStatus() {
     const ws = new WebSocket(wsUrl("/ws/status"));
     current.statusWs = ws;
@@ -462,6 +648,7 @@
       try { m = JSON.parse(ev.data); } catch (e) { return; }
       if (m.type === "status") onStatus(m);
       else if (m.type === "lost" && m.daemon === current.daemon) setLost(true);
+      else if (m.type === "axis_info" && m.daemon === current.daemon) onAxisInfo(m);
     };
     ws.onclose = () => {
       stats.status_connected = false;
@@ -578,6 +765,7 @@
 
   document.addEventListener("DOMContentLoaded", () => {
     $("setup").addEventListener("change", (e) => select(e.target.value));
+    $("rec-start").addEventListener("click", recordH5);
     loadSetups();
     setInterval(loadSetups, 3000);
     requestAnimationFrame(frame);

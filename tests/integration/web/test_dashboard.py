@@ -2,7 +2,10 @@
 """The dashboard in a real browser: nanoloopd on the sim backend (loopback Cyclone config, domain
 171), `nanoloop serve` on a free loopback port, Debian's chromium headless driven over the
 DevTools protocol (tests/support/cdp.py). The page loads and connects, its traces move, an arm and
-a step from the page (confirm dialogs accepted by the test) give the overshoot `nanoloop simulate`
+the axis panel shows the config's controller
+parameters with units and its limits, the design view draws Bode and step (and overlays an
+identification file), a record click downloads an HDF5 file that h5py reads, a step from the page
+(confirm dialogs accepted by the test) give the overshoot `nanoloop simulate`
 predicts for the config and `nanoloop move` measures, a set-point outside the config's limits
 shows the daemon's refusal verbatim (as text), a killed daemon shows LOST. Screenshots go to
 OUT_DIR. Skipped, with the reason printed, without chromium, python3-websocket or `nanoloop serve`.
@@ -37,6 +40,104 @@ _t0 = time.monotonic()
 
 def phase(what):
     print(f"{time.monotonic() - _t0:6.1f} s  {what}", flush=True)
+
+
+def design_view(b, cfg_path, out_dir):
+    """The axis panel shows the config's parameters with their units and its limits; the design
+    view draws the Bode plot and the step; an identification file (`nanoloop identify --save`'s
+    format, written here from the config's plant) overlays its measured and fitted plant."""
+    import math
+    import yaml
+    with open(cfg_path) as f:
+        cfg = yaml.safe_load(f)
+    ax = cfg["axes"][0]
+    ctl, lim = ax["controller"], ax["limits"]
+    td = lambda key: q(f"#axis-x .params td[data-key='{key}']")  # noqa: E731
+    b.wait_for(td("fc-hz") + " !== null", 10, "the controller's parameters in the axis panel")
+    for key, unit in (("plant-gain", ""), ("plant-w0", "rad/s"), ("plant-zeta", ""), ("delay", "s"),
+                      ("fc-hz", "Hz"), ("alpha", ""), ("i-taming-hz", "Hz")):
+        assert float(b.eval(td(key) + ".dataset.value")) == float(ctl[key]), key
+        assert b.eval(td(key) + ".dataset.unit") == unit, key
+        shown = b.eval(td(key) + ".textContent")
+        assert shown.endswith(" " + unit) if unit else not shown.endswith(" "), (key, shown)
+    for key, value, unit in (("reference min", lim["reference"][0], "rad"),
+                             ("reference max", lim["reference"][1], "rad"), ("slew", lim["slew"], "rad/s"),
+                             ("output min", lim["output"][0], "A"), ("output max", lim["output"][1], "A"),
+                             ("following error", lim["following-error"], "rad"),
+                             ("saturation time", lim["saturation-time"], "s")):
+        assert float(b.eval(td(key) + ".dataset.value")) == float(value), key
+        assert b.eval(td(key) + ".dataset.unit") == unit, key
+    # Bode and step drawn: series with points, canvases that are not blank.
+    b.wait_for("nanoloopStats.bode.x && nanoloopStats.bode.x.points > 50", 10, "the Bode data")
+    for plot in ("bode-mag", "bode-phase", "step-plot"):
+        blank = b.eval(f"(() => {{ const c = {q('#axis-x .' + plot + ' canvas')}; const e = "
+                       "document.createElement('canvas'); e.width = c.width; e.height = c.height; "
+                       "return c.toDataURL() === e.toDataURL(); })()")
+        assert blank is False, plot
+    margins = b.eval(q("#axis-x .margins") + ".textContent")
+    assert margins.startswith("stable; phase margin"), margins
+    # The identification file: the plant of the config's numbers (paper 000 eq (1) with the
+    # dead time of eq (8)) as the fitted model, and as "measured" lines.
+    K, w0, z, T = ctl["plant-gain"], ctl["plant-w0"], ctl["plant-zeta"], ctl["delay"]
+    freq = [10.0 * 1.3 ** k for k in range(20)]
+    re, im = [], []
+    for fh in freq:
+        s = 1j * 2 * math.pi * fh
+        p = K * w0 / (s * s + 2 * z * w0 * s + w0 * w0) * complex(math.cos(-2 * math.pi * fh * T),
+                                                                  math.sin(-2 * math.pi * fh * T))
+        re.append(p.real)
+        im.append(p.imag)
+    model = {"kind": "second-order", "plant-gain": K, "plant-w0": w0, "plant-zeta": z, "delay": T,
+             "axis": "x", "rate_hz": cfg["loop"]["rate-hz"], "units": {"input": "A", "output": "rad"},
+             "frf": {"freq_hz": freq, "re": re, "im": im}}
+    path = os.path.join(out_dir, "model.json")
+    with open(path, "w") as f:
+        json.dump(model, f)
+    root = b.call("DOM.getDocument")["root"]["nodeId"]
+    node = b.call("DOM.querySelector", {"nodeId": root, "selector": "#axis-x .ident-file"})["nodeId"]
+    b.call("DOM.setFileInputFiles", {"nodeId": node, "files": [path]})
+    names = b.wait_for("Array.isArray(nanoloopStats.ident.x) && nanoloopStats.ident.x", 10,
+                       "the identification overlay")
+    assert names == ["P measured", "P fitted (second-order)"], names
+    series = b.eval("nanoloopStats.bode.x.series")
+    assert "P measured" in series and "P fitted (second-order)" in series, series
+    b.screenshot(os.path.join(out_dir, "1b-design.png"))
+
+
+def record_from_page(b, cfg_path, out_dir):
+    """A record click: the gateway records 0.2 s at decimate 10, the page downloads the HDF5
+    file, h5py reads it: the config's rate, the samples, units and the controller's parameters."""
+    import h5py
+    import yaml
+    with open(cfg_path) as f:
+        cfg = yaml.safe_load(f)
+    rate = float(cfg["loop"]["rate-hz"])
+    downloads = os.path.join(out_dir, "downloads")
+    shutil.rmtree(downloads, ignore_errors=True)
+    os.makedirs(downloads)
+    b.call("Browser.setDownloadBehavior", {"behavior": "allow", "downloadPath": downloads})
+    b.eval("document.getElementById('rec-seconds').value = '0.2'; "
+           "document.getElementById('rec-decimate').value = '10'; "
+           "document.getElementById('rec-start').click()")
+    rec = b.wait_for("nanoloopStats.record && ['downloaded', 'failed'].includes(nanoloopStats.record.state) "
+                     "&& nanoloopStats.record", 15, "the recording downloaded")
+    assert rec["state"] == "downloaded", rec
+    path = os.path.join(downloads, rec["name"])
+    until = time.monotonic() + 5
+    while not (os.path.exists(path) and os.path.getsize(path) == rec["bytes"]):
+        assert time.monotonic() < until, (os.listdir(downloads), rec)
+        time.sleep(0.1)
+    with h5py.File(path, "r") as f:
+        assert f.attrs["rate_hz"] == rate
+        assert f.attrs["decimate"] == 10
+        n = len(f["seq"])
+        assert f.attrs["samples"] == n and n > 0
+        assert (f["seq"][:] % 10 == 0).all()
+        if f.attrs["lost_samples"] == 0:  # a loaded machine loses telemetry: counted, then
+            assert n == round(0.2 * rate / 10), n
+        assert f["x"]["measurement"].attrs["unit"] == "rad"
+        assert f["x"].attrs["parameter.fc-hz"] == float(cfg["axes"][0]["controller"]["fc-hz"])
+    b.screenshot(os.path.join(out_dir, "1c-recorded.png"))
 
 
 def main():
@@ -100,6 +201,10 @@ def main():
         b.screenshot(os.path.join(out_dir, "1-connected.png"))
 
         phase('page connected, traces move')
+        design_view(b, cfg, out_dir)
+        phase('axis panel, design view, identification overlay')
+        record_from_page(b, cfg, out_dir)
+        phase('HDF5 recorded from the page')
         # Arm from the page: it asks first.
         n_dialogs = len(b.dialogs)
         b.eval(q("#axis-x .arm") + ".click()")
