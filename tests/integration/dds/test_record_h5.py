@@ -2,7 +2,8 @@
 """`nanoloop record --csv F --h5 G` from one run of nanoloopd on the sim backend (domain 170,
 loopback Cyclone config): every sample of the HDF5 file equals the CSV's (bit for bit: the CSV
 prints doubles shortest-exact), and the attributes are the daemon's config (name, rate, axis
-names, channels, units, controller method), its text, and nanoloop's version.
+names, channels, units, controller method, the controller's parameters and coefficients from
+its AxisInfo), its text, and nanoloop's version.
 Usage: test_record_h5.py NANOLOOPD NANOLOOP CONFIG_DIR OUT_DIR VERSION"""
 
 import os
@@ -98,6 +99,17 @@ def main():
             assert g.attrs["sensor_unit"] == unit_of[a["sensor"].split(".")[-1]]
             assert g.attrs["actuator_unit"] == unit_of[a["actuator"].split(".")[-1]]
             assert g.attrs["controller"] == a["controller"]["method"], g.attrs["controller"]
+            # The daemon's AxisInfo: the config's design parameters with their units and the
+            # discrete block at the loop period.
+            for key in ("plant-gain", "plant-w0", "fc-hz", "alpha", "delay"):
+                assert g.attrs["parameter." + key] == float(a["controller"][key]), key
+            assert g.attrs["parameter.fc-hz.unit"] == "Hz"
+            assert g.attrs["parameter.plant-w0.unit"] == "rad/s"
+            assert g.attrs["controller_dt_s"] == 1.0 / rate
+            order = int(g.attrs["controller_order"])
+            assert g.attrs["controller_A"].shape == (order, order)
+            assert g.attrs["controller_B"].shape == (order, 2)
+            assert g.attrs["controller_revision"] == 1
             assert g["reference"].attrs["unit"] == g.attrs["sensor_unit"]
             assert g["output"].attrs["unit"] == g.attrs["actuator_unit"]
             assert g["t"].chunks is not None  # chunked, as written chunk by chunk
