@@ -148,11 +148,12 @@ void Recordings::run(Recording& r) {
       v.resize(more.axis_count());
       for (std::size_t k = 0; k < more.size(); ++k) {
         if (!t0) t0 = more.t_s(k);
+        // Observed first: samples lost just before the end show as the gap to this one.
+        seq.observe(more.seq(k));
         if (more.t_s(k) - *t0 > r.seconds - 0.5 * dt) {
           complete = true;
           break;
         }
-        seq.observe(more.seq(k));
         if (more.seq(k) % r.decimate != 0) continue;
         for (std::size_t a = 0; a < v.size(); ++a) v[a] = more.axis(k, a);
         (void)kept.push(more.seq(k), more.t_s(k), v.data(), v.size(), more.due_ns(k));

@@ -8,7 +8,9 @@ nanoloop_add_test(dds_test_dds_config SOURCES test_dds_config.cpp LIBS nanoloop:
 nanoloop_add_test(dds_test_qos SOURCES test_qos.cpp LIBS nanoloop_dds_api)
 # Runs the RT loop (SCHED_FIFO when allowed) at 50 kHz: alone, like the other RT tests.
 nanoloop_add_test(dds_test_bridge_loopback SOURCES test_bridge_loopback.cpp LIBS nanoloop::dds nanoloop::alloc_counter SERIAL)
-foreach(t dds_test_request_handler dds_test_qos dds_test_bridge_loopback)
+# AxisInfo to the IDL's sample and back (yaml-cpp reads the configs' numbers directly).
+nanoloop_add_test(dds_test_axis_info SOURCES test_axis_info.cpp LIBS nanoloop::dds_info)
+foreach(t dds_test_request_handler dds_test_qos dds_test_bridge_loopback dds_test_axis_info)
   target_compile_definitions(${t} PRIVATE NANOLOOP_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config")
 endforeach()
 
