@@ -101,7 +101,9 @@ def design_view(b, cfg_path, out_dir):
     assert names == ["P measured", "P fitted (second-order)"], names
     series = b.eval("nanoloopStats.bode.x.series")
     assert "P measured" in series and "P fitted (second-order)" in series, series
+    b.eval(q("#axis-x .margins") + ".scrollIntoView()")
     b.screenshot(os.path.join(out_dir, "1b-design.png"))
+    b.eval("window.scrollTo(0, 0)")
 
 
 def record_from_page(b, cfg_path, out_dir):
