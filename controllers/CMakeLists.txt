@@ -29,6 +29,7 @@ add_library(nanoloop_ident STATIC
   src/ident/frf.cpp
   src/ident/fit.cpp
   src/ident/learning.cpp
+  src/ident/inversion.cpp
 )
 target_include_directories(nanoloop_ident PUBLIC include)
 target_link_libraries(nanoloop_ident PUBLIC nanoloop::controllers Eigen3::Eigen

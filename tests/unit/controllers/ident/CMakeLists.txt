@@ -5,6 +5,7 @@ set(ident_tests
   test_frf.cpp
   test_fit.cpp
   test_learning.cpp
+  test_inversion.cpp
 )
 foreach(src ${ident_tests})
   get_filename_component(name ${src} NAME_WE)
