@@ -12,6 +12,7 @@ add_library(nanoloop_tools STATIC
   src/identify.cpp
   src/identify_command.cpp
   src/feedforward_learning.cpp
+  src/inversion_simulation.cpp
 )
 target_include_directories(nanoloop_tools PUBLIC include)
 target_link_libraries(nanoloop_tools PUBLIC nanoloop::loader nanoloop::ident nlohmann_json::nlohmann_json fmt::fmt CLI11::CLI11

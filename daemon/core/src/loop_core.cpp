@@ -113,6 +113,8 @@ void LoopCore::apply(const Command& c) noexcept {
   record_.last_command_id = c.id;
   if (c.kind == Command::Kind::kStartExcitation && c.axis < axes_.size())
     ++axes_[c.axis].excitation_starts;
+  if (c.kind == Command::Kind::kTrajectory && c.feedforward.valid() && c.axis < axes_.size())
+    ++axes_[c.axis].one_shot_moves_taken;
   if (c.axis >= axes_.size() || stopping_) {
     ++counters_.commands_ignored;
     return;
@@ -156,11 +158,15 @@ void LoopCore::apply(const Command& c) noexcept {
       const bool two = c.trajectory.axis_count() == 2;
       ok = running && (!two || (c.axis2 < axes_.size() && c.axis2 != c.axis &&
                                 axes_[c.axis2].state == AxisState::kRunning));
+      // A one-shot table rides with its own non-periodic one-axis move, or the move is refused.
+      const bool table = c.feedforward.valid();
+      ok = ok && (!table || (c.feedforward.one_shot && !two && !c.trajectory.periodic()));
       if (ok) {
         std::array<double, Trajectory::kMaxAxes> start{a.pipeline.reference(), 0.0};
         if (two) start[1] = axes_[c.axis2].pipeline.reference();
         a.pipeline.start_trajectory(c.trajectory, 0, start);
         a.feedforward.clear();  // a table belongs to the trajectory it was made for
+        if (table) (void)a.feedforward.set(c.feedforward);  // plays from sample 0
         if (two) {
           axes_[c.axis2].pipeline.start_trajectory(c.trajectory, 1, start);
           axes_[c.axis2].feedforward.clear();
@@ -195,10 +201,13 @@ void LoopCore::apply(const Command& c) noexcept {
       break;
     case Command::Kind::kSetFeedforward: {
       // Only for the periodic trajectory running now, and only a table of exactly its period.
+      // A one-shot table only for a non-periodic move that has not played its first sample.
       const Trajectory& t = a.pipeline.trajectory();
       const double periods = static_cast<double>(c.feedforward.size) * t.freq_hz() * period_s_;
-      ok = running && a.pipeline.trajectory_active() && t.periodic() &&
-           std::abs(periods - 1.0) <= 1e-9 && a.feedforward.set(c.feedforward);
+      const bool fits = c.feedforward.one_shot ? !t.periodic() && t.axis_count() == 1 &&
+                                                     a.pipeline.trajectory_cycle() == 0
+                                               : t.periodic() && std::abs(periods - 1.0) <= 1e-9;
+      ok = running && a.pipeline.trajectory_active() && fits && a.feedforward.set(c.feedforward);
       break;
     }
     case Command::Kind::kClearFeedforward:
@@ -387,6 +396,7 @@ void LoopCore::step(std::int64_t due_ns) noexcept {
     outputs_[a.actuator] = u;
     r.excitation_engaged = a.excitation.engaged();
     r.excitation_starts = a.excitation_starts;
+    r.one_shot_moves_taken = a.one_shot_moves_taken;
     r.feedforward_active_id = a.feedforward.active_id();
     r.feedforward_pending_id = a.feedforward.pending_id();
     r.feedforward_period = a.feedforward.last_period();

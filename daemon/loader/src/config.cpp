@@ -180,13 +180,11 @@ FeedforwardConfig read_feedforward(const YamlNode& n, double rate_hz) {
   f.line = n.line();
   const YamlNode kind = n.required("kind");
   const std::string k = kind.choice({"learning", "inversion", "none"});
-  if (k == "inversion")
-    kind.fail(
-        "'inversion' is not allowed yet (the model-inversion feedforward is not there yet; one of: "
-        "learning, none)");
-  f.kind = k == "learning" ? FeedforwardConfig::Kind::kLearning : FeedforwardConfig::Kind::kNone;
+  f.kind = k == "learning"    ? FeedforwardConfig::Kind::kLearning
+           : k == "inversion" ? FeedforwardConfig::Kind::kInversion
+                              : FeedforwardConfig::Kind::kNone;
   // Checked whatever the kind, so `kind: none` can keep a learning's settings switched off.
-  const std::optional<YamlNode> fc = f.kind == FeedforwardConfig::Kind::kLearning
+  const std::optional<YamlNode> fc = f.kind != FeedforwardConfig::Kind::kNone
                                          ? std::optional<YamlNode>(n.required("cutoff-hz"))
                                          : n.optional("cutoff-hz");
   if (fc) {
@@ -196,6 +194,11 @@ FeedforwardConfig read_feedforward(const YamlNode& n, double rate_hz) {
                            f.cutoff_hz, 0.5 * rate_hz));
   }
   if (auto g = n.optional("gain")) {
+    if (f.kind == FeedforwardConfig::Kind::kInversion)
+      g->fail(
+          fmt::format("{} is not allowed with kind: inversion (gain is the learning law's; "
+                      "inversion takes cutoff-hz only)",
+                      g->number()));
     f.gain = g->number();
     if (!(f.gain > 0.0 && f.gain <= 1.0))
       g->fail(fmt::format("{} is not allowed (0 < gain <= 1)", f.gain));

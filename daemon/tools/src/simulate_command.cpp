@@ -8,9 +8,11 @@
 #include <cstring>
 #include <iostream>
 #include <memory>
+#include <optional>
 
 #include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/feedforward_learning.hpp"
+#include "nanoloop/daemon/inversion_simulation.hpp"
 #include "nanoloop/daemon/json_number.hpp"
 #include "nanoloop/daemon/loop_core.hpp"
 #include "nanoloop/daemon/svg_plot.hpp"
@@ -59,7 +61,8 @@ json axis_metrics(const SimulationResult& r, const AxisTrace& t, std::size_t n) 
 }  // namespace
 
 SimulationResult simulate(const Config& config, const std::vector<std::string>& axis_names,
-                          const Trajectory& trajectory, double duration_s) {
+                          const Trajectory& trajectory, double duration_s,
+                          const std::vector<double>* one_shot) {
   if (!(duration_s > 0.0) || !std::isfinite(duration_s))
     throw std::invalid_argument(
         fmt::format("--duration {} is not allowed (finite, > 0 s)", duration_s));
@@ -97,6 +100,19 @@ SimulationResult simulate(const Config& config, const std::vector<std::string>& 
     for (auto* v : {&t.t_s, &t.reference, &t.measurement, &t.error, &t.output}) v->reserve(n);
     t.sensor_status.reserve(n);
     r.axes.push_back(std::move(t));
+  }
+  if (one_shot != nullptr && !one_shot->empty()) {
+    // Before the first cycle: the table plays from the trajectory's sample 0 (feedforward.hpp).
+    Command c;
+    c.kind = Command::Kind::kSetFeedforward;
+    c.axis = static_cast<std::uint8_t>(idx[0]);
+    c.feedforward = {one_shot->data(), static_cast<std::uint32_t>(one_shot->size()), 1, true};
+    const std::uint64_t ignored = core.counters().commands_ignored;
+    core.apply(c);
+    if (core.counters().commands_ignored != ignored)
+      throw std::invalid_argument(
+          fmt::format("the loop refused the one-shot feedforward table for the {} trajectory",
+                      to_string(trajectory.kind())));
   }
   std::vector<bool> tripped(core.axis_count(), false);
   for (std::size_t c = 0; c < n; ++c) {
@@ -384,6 +400,7 @@ void add_simulate_command(CLI::App& app) {
     int learn = -1;  // --learn N; -1: not learning
     std::string save, load, from_model;
     double cutoff_hz = 0.0, learn_gain = 0.0;
+    std::string feedforward = "config";  // --feedforward config|none|inversion
   };
   auto args = std::make_shared<Args>();
   CLI::App* sub = app.add_subcommand(
@@ -413,6 +430,11 @@ void add_simulate_command(CLI::App& app) {
   sub->add_option(
       "--learn-gain", args->learn_gain,
       "with --learn: the law's gain alpha, 0 < alpha <= 1 (overrides feedforward.gain)");
+  sub->add_option("--feedforward", args->feedforward,
+                  "config (default): as the axis's feedforward key says; none: feedback alone; "
+                  "inversion: model-inversion feedforward for a smooth-step or ramp (README "
+                  "\"Model-inversion feedforward\"), reported against feedback alone")
+      ->check(CLI::IsMember({"config", "none", "inversion"}));
   sub->add_option("--csv", args->csv,
                   "write time, reference, measurement, error, output and sensor status per axis "
                   "('-': standard output)");
@@ -425,10 +447,6 @@ void add_simulate_command(CLI::App& app) {
         run_learning(cfg, *args);
         return;
       }
-      if (!args->save.empty() || !args->load.empty() || !args->from_model.empty() ||
-          args->cutoff_hz != 0.0 || args->learn_gain != 0.0)
-        throw std::invalid_argument(
-            "--save, --load, --from-model, --cutoff-hz and --learn-gain go with --learn N");
       if (args->duration == 0.0)
         throw std::invalid_argument("--duration is required (simulated time [s])");
       const Trajectory traj = parse_trajectory(args->trajectory);
@@ -437,10 +455,36 @@ void add_simulate_command(CLI::App& app) {
         for (std::size_t i = 0; i < cfg.axes.size() && axes.size() < traj.axis_count(); ++i)
           axes.push_back(cfg.axes[i].name);
       }
-      const SimulationResult r = simulate(cfg, axes, traj, args->duration);
+      // Model-inversion feedforward (inversion_simulation.hpp): asked for, or the axis's key,
+      // for a one-axis move (a periodic scan learns its table instead: --learn).
+      const AxisConfig* first = axes.empty() ? nullptr : cfg.find_axis(axes[0]);
+      const bool inversion =
+          args->feedforward == "inversion" ||
+          (args->feedforward == "config" && first != nullptr &&
+           first->feedforward.kind == FeedforwardConfig::Kind::kInversion && !traj.periodic());
+      if (!args->save.empty() || !args->load.empty() || args->learn_gain != 0.0 ||
+          (!inversion && (!args->from_model.empty() || args->cutoff_hz != 0.0)))
+        throw std::invalid_argument(
+            "--save, --load, --from-model, --cutoff-hz and --learn-gain go with --learn N "
+            "(--from-model and --cutoff-hz also with inversion feedforward)");
+      std::optional<InversionRun> inv;
+      if (inversion) {
+        if (axes.size() != 1)
+          throw std::invalid_argument("inversion feedforward drives one axis: give one --axis");
+        InversionOptions o;
+        if (args->cutoff_hz != 0.0) o.cutoff_hz = args->cutoff_hz;
+        if (!args->from_model.empty()) {
+          o.model = model_plant(read_model_file(args->from_model), cfg.period_s());
+          o.model_source = args->from_model;
+        }
+        inv = simulate_inversion(cfg, axes[0], traj, args->duration, o);
+      }
+      const SimulationResult r =
+          inv ? inv->with_feedforward : simulate(cfg, axes, traj, args->duration);
       for (const std::string& w : r.warnings)
         std::cerr << "nanoloop simulate: warning: " << w << "\n";
-      const json m = metrics_json(r);
+      json m = metrics_json(r);
+      if (inv) m["feedforward"] = inversion_json(*inv);
       // --csv -: the CSV is standard output, the report goes to standard error.
       std::ostream& report = args->csv == "-" ? std::cerr : std::cout;
       if (args->json_out) {
@@ -451,6 +495,7 @@ void add_simulate_command(CLI::App& app) {
                               r.rate_hz);
         for (const auto& [name, a] : m["axes"].items())
           report << "  " << axis_metrics_text(name, a) << "\n";
+        if (inv) report << "  " << inversion_text(*inv) << "\n";
       }
       if (!args->csv.empty()) write_csv(r, args->csv);
       if (!args->plot.empty())

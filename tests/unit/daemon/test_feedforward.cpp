@@ -266,6 +266,105 @@ TEST(Feedforward, ATripWithATableActiveActsAsWithoutOne) {
   EXPECT_EQ(runs[1][232].feedforward_active_id, 4U);  // it was playing up to the trip
 }
 
+// --- one-shot tables (a non-periodic move, model inversion) ---------------------------------
+
+Command smooth_step(const std::vector<double>& t, std::uint64_t id) {
+  return Command{.kind = Command::Kind::kTrajectory,
+                 .trajectory = Trajectory::smooth_step(0.1, 0.02),
+                 .feedforward = {t.data(), static_cast<std::uint32_t>(t.size()), id, true}};
+}
+Command set_once(const std::vector<double>& t, std::uint64_t id) {
+  Command c = set(t, id);
+  c.feedforward.one_shot = true;
+  return c;
+}
+
+TEST(FeedforwardOneShot, PlaysOnceFromTheMovesFirstSampleThenHoldsItsLastValue) {
+  DelayedGain plant(0.5);
+  LoopCore core(setup(), plant, LoopCore::Options{.start_running = true});
+  controllers::RuntimeController twin(pi());
+  (void)run(core, twin, 37);
+  const std::vector<double> t = table(3);
+  core.apply(smooth_step(t, 3));  // the move and its table in one command
+  EXPECT_EQ(core.counters().commands_ignored, 0U);
+  const std::vector<AxisRecord> r = run(core, twin, 5 * static_cast<int>(kN));
+  for (std::size_t j = 0; j < r.size(); ++j) {
+    const std::size_t k = std::min<std::size_t>(j, kN - 1);  // no wrap: the last sample held
+    EXPECT_EQ(r[j].sample.feedforward, t[k]) << j;
+    EXPECT_EQ(r[j].feedforward_index, k) << j;
+    EXPECT_EQ(r[j].feedforward_period, j < kN ? 0U : 1U) << j;
+    EXPECT_EQ(r[j].feedforward_active_id, 3U) << j;
+    EXPECT_EQ(r[j].one_shot_moves_taken, 1U) << j;
+  }
+  // The move is at its sample j: 20 ms = 200 samples to the end of the smooth step.
+  EXPECT_NEAR(r[200].sample.reference - r[0].sample.reference, 0.1, 1e-12);
+}
+
+TEST(FeedforwardOneShot, ASetBeforeTheFirstSampleIsTakenLaterOrForAPeriodicMoveIsNot) {
+  DelayedGain plant(0.5);
+  LoopCore core(setup(), plant, LoopCore::Options{.start_running = true});
+  controllers::RuntimeController twin(pi());
+  const std::vector<double> t = table(5), u = table(6);
+  core.apply(Command{.kind = Command::Kind::kTrajectory,
+                     .trajectory = Trajectory::smooth_step(0.1, 0.02)});
+  core.apply(set_once(t, 5));  // before the move's first cycle: plays from sample 0
+  EXPECT_EQ(core.counters().commands_ignored, 0U);
+  std::vector<AxisRecord> r = run(core, twin, 3);
+  EXPECT_EQ(r[0].sample.feedforward, t[0]);
+  EXPECT_EQ(r[2].sample.feedforward, t[2]);
+  core.apply(set_once(u, 6));  // the move has begun: sample 0 is gone, refused
+  EXPECT_EQ(core.counters().commands_ignored, 1U);
+  r = run(core, twin, 2);
+  EXPECT_EQ(r[1].feedforward_active_id, 5U);
+  EXPECT_EQ(r[1].feedforward_pending_id, 0U);
+  // A periodic move takes no one-shot table, and a one-shot table refuses the periodic move
+  // whole: the trajectory running before stays.
+  core.apply(triangle());
+  core.apply(set_once(u, 6));
+  EXPECT_EQ(core.counters().commands_ignored, 2U);
+  Command both = triangle();
+  both.feedforward = {u.data(), kN, 6, true};
+  core.apply(both);
+  EXPECT_EQ(core.counters().commands_ignored, 3U);
+  // A periodic table does not ride with a move either.
+  Command periodic_with_move = smooth_step(u, 6);
+  periodic_with_move.feedforward.one_shot = false;
+  core.apply(periodic_with_move);
+  EXPECT_EQ(core.counters().commands_ignored, 4U);
+  core.step();
+  EXPECT_EQ(core.last().axes[0].feedforward_active_id, 0U);  // the triangle's clear stands
+  EXPECT_EQ(core.last().axes[0].feedforward_pending_id, 0U);
+}
+
+TEST(FeedforwardOneShot, ATripAStopOrANewMoveDropsTheTable) {
+  for (const Command::Kind end :
+       {Command::Kind::kStopTrajectory, Command::Kind::kTrajectory, Command::Kind::kDisarm}) {
+    DelayedGain plant(0.5);
+    LoopCore core(setup(), plant, LoopCore::Options{.start_running = true});
+    controllers::RuntimeController twin(pi());
+    const std::vector<double> t = table(8);
+    core.apply(smooth_step(t, 8));
+    (void)run(core, twin, 150);  // past the table: holding its last value
+    EXPECT_EQ(core.last().axes[0].sample.feedforward, t[kN - 1]);
+    core.apply(end == Command::Kind::kTrajectory
+                   ? Command{.kind = end, .trajectory = Trajectory::smooth_step(-0.1, 0.02)}
+                   : kind(end));
+    core.step();
+    EXPECT_EQ(core.last().axes[0].sample.feedforward, 0.0) << static_cast<int>(end);
+    EXPECT_EQ(core.last().axes[0].feedforward_active_id, 0U) << static_cast<int>(end);
+  }
+  // A trip: the sensor goes stale while the table holds.
+  DelayedGain plant(0.5);
+  plant.bad_from = 160;
+  LoopCore core(setup(), plant, LoopCore::Options{.start_running = true});
+  const std::vector<double> t = table(9);
+  core.apply(smooth_step(t, 9));
+  for (int k = 0; k < 170; ++k) core.step();
+  EXPECT_EQ(core.state(0), AxisState::kFault);
+  EXPECT_EQ(core.last().axes[0].feedforward_active_id, 0U);
+  EXPECT_EQ(core.last().axes[0].sample.output, 0.25);  // the safe value
+}
+
 // The RT promise: sets, swaps, clears, trajectory restarts and a trip with tables for 200 000
 // cycles of LoopCore::step() and apply() without reaching the heap (per thread and process-wide).
 TEST(FeedforwardRealTime, SetSwapClearAndRestartNeverAllocate) {
@@ -299,6 +398,41 @@ TEST(FeedforwardRealTime, SetSwapClearAndRestartNeverAllocate) {
   EXPECT_EQ(here.allocations, 0U);
   EXPECT_EQ(process, 0U);
   EXPECT_GT(swaps, 1000U);
+  EXPECT_EQ(core.state(0), AxisState::kRunning);
+  EXPECT_TRUE(std::isfinite(sum));
+}
+
+// The same for one-shot tables: moves started with their tables, played and held, new moves
+// and stops, for 200 000 cycles without reaching the heap.
+TEST(FeedforwardRealTime, OneShotTablesPlayingAndHeldNeverAllocate) {
+  const std::vector<double> up = table(1), down = table(2);
+  Command go_up = smooth_step(up, 1);
+  Command go_down = smooth_step(down, 2);
+  go_down.trajectory = Trajectory::smooth_step(-0.1, 0.02);
+  DelayedGain plant(0.5);
+  LoopCore core(setup(0.002), plant, LoopCore::Options{.start_running = true});
+  double sum = 0.0;
+  std::uint64_t held = 0, played = 0;
+  rt::AllocCounts here{};
+  std::uint64_t process = 0;
+  {
+    const std::uint64_t process_before = rt::process_allocations();
+    const rt::ScopedAllocCount scope;
+    for (int k = 0; k < 200000; ++k) {
+      if (k % 1000 == 0) core.apply((k / 1000) % 2 == 0 ? go_up : go_down);
+      if (k % 7000 == 900) core.apply(kind(Command::Kind::kStopTrajectory));
+      core.step();
+      const AxisRecord& a = core.last().axes[0];
+      if (a.feedforward_active_id != 0) (a.feedforward_period == 0 ? played : held) += 1;
+      sum += a.sample.output + a.sample.feedforward;
+    }
+    here = scope.counts();
+    process = rt::process_allocations() - process_before;
+  }
+  EXPECT_EQ(here.allocations, 0U);
+  EXPECT_EQ(process, 0U);
+  EXPECT_GT(played, 10000U);
+  EXPECT_GT(held, 10000U);
   EXPECT_EQ(core.state(0), AxisState::kRunning);
   EXPECT_TRUE(std::isfinite(sum));
 }

@@ -274,7 +274,17 @@ TEST(LearningFeedforward, TheConfigKeyIsValidatedNamingKeyValueAndWhatIsAllowed)
   EXPECT_NE(err("{kind: learning, cutoff-hz: 1000, gain: 1.5}")
                 .find("1.5 is not allowed (0 < gain <= 1)"),
             std::string::npos);
-  EXPECT_NE(err("{kind: inversion}").find("not there yet"), std::string::npos);
+  // kind inversion (README "Model-inversion feedforward"): cutoff-hz required, no gain.
+  EXPECT_EQ(err("{kind: inversion, cutoff-hz: 1000}"), "(accepted)");
+  EXPECT_NE(err("{kind: inversion}").find("cutoff-hz"), std::string::npos)
+      << err("{kind: inversion}");
+  EXPECT_NE(err("{kind: inversion, cutoff-hz: 16000}")
+                .find("16000 is not allowed (0 < cutoff-hz <= 15000, half the loop rate)"),
+            std::string::npos);
+  EXPECT_NE(err("{kind: inversion, cutoff-hz: 1000, gain: 0.5}")
+                .find("gain: 0.5 is not allowed with kind: inversion"),
+            std::string::npos)
+      << err("{kind: inversion, cutoff-hz: 1000, gain: 0.5}");
   EXPECT_NE(err("{kind: learning, cutoff-hz: 1000, gian: 1}").find("gian"), std::string::npos);
   // The key gives simulate --learn its law.
   const Config cfg = load_config_text(

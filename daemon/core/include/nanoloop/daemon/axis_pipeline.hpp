@@ -79,6 +79,8 @@ class AxisPipeline {
   /// The trajectory running (or last run) and the index of the sample the last step() used
   /// (t = index x dt; meaningful while trajectory_active()).
   [[nodiscard]] const Trajectory& trajectory() const noexcept { return trajectory_; }
+  /// Trajectory samples used so far (0: the trajectory has not played its first sample).
+  [[nodiscard]] std::uint64_t trajectory_cycle() const noexcept { return trajectory_cycle_; }
   [[nodiscard]] std::uint64_t last_trajectory_index() const noexcept {
     return trajectory_cycle_ > 0 ? trajectory_cycle_ - 1 : 0;
   }

@@ -32,6 +32,17 @@
 // (trajectory sample index = p N + k) of the table's sample played: the learner gathers the error
 // of one whole period played by one table from it, off the RT thread.
 //
+// One-shot tables (FeedforwardTable::one_shot; README "Model-inversion feedforward"): the table
+// of a non-periodic move (a smooth step, a ramp), computed from the model before the move
+// (controllers/ident/inversion.hpp). It is swapped in only at trajectory sample index 0, plays
+// ff[k] for k < N and then holds ff[N-1], the steady-state input of where the move rests, for as
+// long as the trajectory stays active; it never wraps. LoopCore takes it with the trajectory's
+// own kTrajectory command (Command::feedforward: the start and the table in the same break, so
+// it plays from the first sample), or as a kSetFeedforward before the trajectory's first cycle;
+// only for a non-periodic trajectory. It is dropped as a periodic table is (a stop, a set-point,
+// a new trajectory, a disarm, the loop's stop, a trip). In the record, feedforward_period is 0
+// while the table plays and 1 once it holds its last sample (feedforward_index = N - 1).
+//
 // Ownership rule: the samples are owned by the caller, outside the RT thread; a table must stay
 // alive and unchanged from the moment its command is pushed until a record with
 // last_command_id at or past that command's id shows neither feedforward_active_id nor
@@ -48,6 +59,9 @@ struct FeedforwardTable {
   const double* samples = nullptr;  ///< N samples of one period, caller-owned (rule above)
   std::uint32_t size = 0;           ///< N
   std::uint64_t id = 0;             ///< caller's, non-zero
+  /// One-shot (a non-periodic move, model inversion): played once from the trajectory's sample
+  /// 0, then its last sample held (below).
+  bool one_shot = false;
 
   [[nodiscard]] bool valid() const noexcept { return samples != nullptr && size > 0 && id != 0; }
 };
@@ -72,10 +86,11 @@ class FeedforwardPlayer {
     last_index_ = 0;
   }
   /// The feedforward for trajectory sample `index`: swaps the pending table in when index is a
-  /// period boundary (a multiple of the pending table's N), then plays active[index mod N]; 0
-  /// without an active table.
+  /// period boundary (a multiple of the pending table's N; 0 only for a one-shot table), then
+  /// plays active[index mod N] (a one-shot table: active[min(index, N - 1)]); 0 without an
+  /// active table.
   double next(std::uint64_t index) noexcept {
-    if (pending_.valid() && index % pending_.size == 0) {
+    if (pending_.valid() && (pending_.one_shot ? index == 0 : index % pending_.size == 0)) {
       active_ = pending_;
       pending_ = {};
     }
@@ -83,6 +98,13 @@ class FeedforwardPlayer {
       last_period_ = 0;
       last_index_ = 0;
       return 0.0;
+    }
+    if (active_.one_shot) {
+      // Played once, then the last sample held: no wrap.
+      const bool held = index >= active_.size;
+      last_period_ = held ? 1 : 0;
+      last_index_ = held ? active_.size - 1 : static_cast<std::uint32_t>(index);
+      return active_.samples[last_index_];
     }
     last_period_ = index / active_.size;
     last_index_ = static_cast<std::uint32_t>(index % active_.size);
@@ -92,6 +114,9 @@ class FeedforwardPlayer {
   [[nodiscard]] std::uint64_t active_id() const noexcept { return active_.id; }
   [[nodiscard]] std::uint64_t pending_id() const noexcept { return pending_.id; }
   [[nodiscard]] bool engaged() const noexcept { return active_.valid() || pending_.valid(); }
+  [[nodiscard]] bool one_shot() const noexcept {
+    return active_.valid() ? active_.one_shot : pending_.one_shot;
+  }
   /// Period count and index of the sample the last next() played (0 when none did).
   [[nodiscard]] std::uint64_t last_period() const noexcept { return last_period_; }
   [[nodiscard]] std::uint32_t last_index() const noexcept { return last_index_; }

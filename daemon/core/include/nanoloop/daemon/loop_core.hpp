@@ -79,7 +79,13 @@ inline constexpr std::size_t kFaultCauses = 7;
 ///   kSetFeedforward   makes `feedforward` the axis's pending table, swapped in at the next period
 ///                     boundary of its running periodic trajectory (feedforward.hpp: when it is
 ///                     accepted, when the tables are dropped, who owns the samples).
+///                     A one-shot table (feedforward.hpp) only on a non-periodic trajectory
+///                     that has not played its first sample yet.
 ///   kClearFeedforward drops the axis's tables; ignored when it has none.
+///   kTrajectory       may carry a one-shot `feedforward` table for its non-periodic, one-axis
+///                     trajectory: started together, the table plays from sample 0. A table that
+///                     does not fit (not one-shot, a periodic or two-axis trajectory) makes the
+///                     whole command ignored: nothing is half-applied.
 struct Command {
   enum class Kind : std::uint8_t {
     kArm,
@@ -105,7 +111,7 @@ struct Command {
   controllers::RuntimeCoefficients coefficients{};
   AxisLimits limits{};
   Excitation excitation{};         ///< kStartExcitation
-  FeedforwardTable feedforward{};  ///< kSetFeedforward
+  FeedforwardTable feedforward{};  ///< kSetFeedforward; kTrajectory (one-shot, optional)
 };
 
 /// What a trip saw, kept by LoopCore for the axis's latest trip: plain data, filled in the cycle
@@ -159,6 +165,10 @@ struct AxisRecord {
   std::uint64_t feedforward_pending_id = 0;
   std::uint64_t feedforward_period = 0;
   std::uint32_t feedforward_index = 0;
+  /// kTrajectory commands carrying a one-shot table for this axis the loop has taken from its
+  /// ring, applied or ignored: with N pushed, a record showing N here and the table's id neither
+  /// active nor pending frees its samples (feedforward.hpp's ownership rule).
+  std::uint64_t one_shot_moves_taken = 0;
 };
 
 /// What one cycle produced: the telemetry record.
@@ -258,6 +268,7 @@ class LoopCore {
     double open_loop_hold = 0.0;          ///< u_hold of an open-loop run
     std::uint64_t excitation_starts = 0;  ///< AxisRecord::excitation_starts
     FeedforwardPlayer feedforward;
+    std::uint64_t one_shot_moves_taken = 0;  ///< AxisRecord::one_shot_moves_taken
   };
   /// Trips `a` with `cause`; the detail's value and limit as TripDetail says for the cause.
   void trip(Axis& a, FaultCause cause, double value = 0.0, double limit = 0.0) noexcept;

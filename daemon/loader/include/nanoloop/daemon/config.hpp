@@ -48,8 +48,10 @@ struct DdsConfig {
 /// output along a trajectory. kind learning: a table of one period of a periodic trajectory,
 /// learned from the error of the previous period (`simulate --learn`); its law's Q cut-off
 /// `cutoff-hz` (0 < f <= rate/2, required) and gain `gain` (alpha, 0 < alpha <= 1, default 0.5).
-/// kind inversion: reserved for the model-inversion feedforward of non-periodic moves (refused
-/// until it exists). kind none, or no key: no feedforward.
+/// kind inversion: the model-inversion feedforward of non-periodic moves (smooth-step, ramp;
+/// README "Model-inversion feedforward"): a one-shot table P^-1 r computed before each move,
+/// bounded by a zero-phase low-pass Q of cut-off `cutoff-hz` (0 < f <= rate/2, required; no
+/// gain). kind none, or no key: no feedforward.
 struct FeedforwardConfig {
   enum class Kind : std::uint8_t { kNone, kLearning, kInversion };
   Kind kind = Kind::kNone;
