@@ -797,6 +797,7 @@ MoveOutcome run_move(Session& s, std::mutex& session_mu, TelemetryRecorder& rec,
   mj = metrics_json(res);
   mj.erase("outputs_clamped");
   mj["daemon"] = s.daemon();
+  mj["reply"] = o.reply.message;  // e.g. that inversion feedforward is on, and its peak
   mj["samples"] = res.cycles;
   mj["lost_samples"] = seq.lost();
   mj["sample_period_s"] = json_number(dt);

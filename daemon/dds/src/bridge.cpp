@@ -254,7 +254,23 @@ void Bridge::reader_main() {
         }
       });
       trajectories_.take([&](const nanoloop_msg_Trajectory& t) {
-        if (const std::optional<Outcome> o = handler_.on_trajectory(t)) {
+        std::optional<DeferredCommand> d;
+        std::optional<Outcome> o = handler_.on_trajectory(t, &d);
+        if (d) {  // a move with model-inversion feedforward: its table is designed on the worker
+          {
+            const std::lock_guard lock(work_mu_);
+            if (work_.size() < options_.worker_queue) {
+              work_.push_back(std::move(*d));
+              work_cv_.notify_one();
+              return;
+            }
+          }
+          o = handler_.refuse(ReplyCode::kBusy,
+                              fmt::format("trajectory {}: busy, {} requests are waiting for the "
+                                          "design worker: try again",
+                                          from(t.axes), options_.worker_queue));
+        }
+        if (o) {
           reply(t.client, t.request_id, *o);
           judged({"trajectory", from(t.client), t.request_id, from(t.axes), from(t.spec), *o});
         }
@@ -314,7 +330,8 @@ void Bridge::worker_main() {
     try {
       const Outcome o = handler_.run_deferred(d);  // kStopping once stop() began
       reply(d.client.c_str(), d.request_id, o);
-      judged({to_string(d.kind), d.client, d.request_id, config_.axes[d.axis].name, d.args, o});
+      judged({d.move ? std::string("trajectory") : to_string(d.kind), d.client, d.request_id,
+              d.move ? d.axes : config_.axes[d.axis].name, d.args, o});
     } catch (const std::exception& e) {
       warn(fmt::format("design worker: {}", e.what()));
     }

@@ -106,6 +106,7 @@ RequestHandler::RequestHandler(const Config& config, LatestFn latest, CommandPro
     specs_.push_back(a.controller);
   }
   excitations_.resize(config_.axes.size());
+  one_shot_.resize(config_.axes.size());
 }
 
 bool RequestHandler::for_me(const char* daemon) {
@@ -134,8 +135,22 @@ std::optional<Outcome> RequestHandler::on_setpoint(const nanoloop_msg_Setpoint& 
   return judge([&] { return setpoint(s); });
 }
 std::optional<Outcome> RequestHandler::on_trajectory(const nanoloop_msg_Trajectory& t) {
+  return on_trajectory(t, nullptr);
+}
+std::optional<Outcome> RequestHandler::on_trajectory(const nanoloop_msg_Trajectory& t,
+                                                     std::optional<DeferredCommand>* deferred) {
   if (!for_me(t.daemon)) return std::nullopt;
-  return judge([&] { return trajectory(t); });
+  if (deferred != nullptr) deferred->reset();
+  if (stopping_.load(std::memory_order_relaxed)) return judge([&]() -> Outcome { return {}; });
+  Outcome o;
+  try {
+    o = trajectory(t, deferred);
+  } catch (const Rejection& r) {
+    o = {r.code(), r.what()};
+  }
+  if (deferred != nullptr && deferred->has_value()) return std::nullopt;  // counted when run
+  (o.ok() ? accepted_ : rejected_).fetch_add(1, std::memory_order_relaxed);
+  return o;
 }
 std::optional<Outcome> RequestHandler::on_command(const nanoloop_msg_Command& c) {
   return on_command(c, nullptr);
@@ -159,6 +174,7 @@ std::optional<Outcome> RequestHandler::on_command(const nanoloop_msg_Command& c,
 
 Outcome RequestHandler::run_deferred(const DeferredCommand& d) {
   return judge([&] {
+    if (d.move) return move(d.args, d.axes, d.client, d.request_id, nullptr);
     if (d.kind == nanoloop_msg_START_EXCITATION)
       return start_excitation(d.axis, d.args, d.request_id);
     return d.kind == nanoloop_msg_TUNE ? tune(d.axis, d.args, d.request_id, d.force)
@@ -377,9 +393,14 @@ Outcome RequestHandler::setpoint(const nanoloop_msg_Setpoint& s) {
   return {ReplyCode::kOk, fmt::format("ok: {} -> {}", axis, s.value)};
 }
 
-Outcome RequestHandler::trajectory(const nanoloop_msg_Trajectory& t) {
-  const std::string spec_raw = str_of(t.spec);
-  const std::string axes_raw = str_of(t.axes);
+Outcome RequestHandler::trajectory(const nanoloop_msg_Trajectory& t,
+                                   std::optional<DeferredCommand>* deferred) {
+  return move(str_of(t.spec), str_of(t.axes), str_of(t.client), t.request_id, deferred);
+}
+
+Outcome RequestHandler::move(const std::string& spec_raw, const std::string& axes_raw,
+                             const std::string& client, std::uint64_t request_id,
+                             std::optional<DeferredCommand>* deferred) {
   const std::string spec = sanitize(spec_raw);  // what the messages repeat
   const std::string axes_text = sanitize(axes_raw);
   std::vector<std::string> names;
@@ -390,7 +411,7 @@ Outcome RequestHandler::trajectory(const nanoloop_msg_Trajectory& t) {
   }
   std::vector<std::size_t> axes;
   for (const std::string& n : names) axes.push_back(axis_index(n, "trajectory"));
-  require_lease(str_of(t.client), fmt::format("trajectory {}", axes_text), false);
+  require_lease(client, fmt::format("trajectory {}", axes_text), false);
   Trajectory traj;
   try {
     traj = parse_trajectory(spec_raw);
@@ -421,8 +442,18 @@ Outcome RequestHandler::trajectory(const nanoloop_msg_Trajectory& t) {
   cmd.kind = Command::Kind::kTrajectory;
   cmd.axis = static_cast<std::uint8_t>(axes[0]);
   if (axes.size() > 1) cmd.axis2 = static_cast<std::uint8_t>(axes[1]);
-  cmd.id = t.request_id;
+  cmd.id = request_id;
   cmd.trajectory = traj;
+  if (inversion_applies(axes[0], traj)) {  // model-inversion feedforward: the table first
+    if (deferred != nullptr) {
+      *deferred = DeferredCommand{client, request_id, nanoloop_msg_TUNE, axes[0], spec_raw,
+                                  false,  true,       axes_raw};
+      return {};
+    }
+    const std::string ff =
+        push_move_with_inversion(axes[0], cmd, fmt::format("trajectory {} '{}'", axes_text, spec));
+    return {ReplyCode::kOk, fmt::format("ok: {} {}; {}", axes_text, spec, ff)};
+  }
   push_all({cmd});
   return {ReplyCode::kOk, fmt::format("ok: {} {}", axes_text, spec)};
 }
@@ -451,7 +482,7 @@ Outcome RequestHandler::command(const nanoloop_msg_Command& m,
     const std::size_t i = axis_index(axis, name.c_str());
     require_lease(client, fmt::format("{} {}", name, axis), false);
     if (heavy(m.kind) && deferred != nullptr) {
-      *deferred = DeferredCommand{client, m.request_id, m.kind, i, args, m.force};
+      *deferred = DeferredCommand{client, m.request_id, m.kind, i, args, m.force, false, {}};
       return {};
     }
     if (m.kind == nanoloop_msg_TUNE) return tune(i, args, m.request_id, m.force);

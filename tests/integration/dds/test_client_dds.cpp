@@ -18,6 +18,7 @@
 // - 224: the control lease: refused while another works, expiry of a killed holder, --steal
 // - 226: `identify` over DDS recovers the simulated FSM's plant, as offline does
 // - 228: `identify` refusals, and Ctrl-C stops the run bumplessly
+// - 180: a move on an axis with model-inversion feedforward: the error simulate predicts
 // - 230: `autotune --apply` swaps the measured design in; refused below the floors, nothing sent
 // (229: tests/integration/dds/test_client_telemetry.cpp, a domain with no daemon.)
 #include <fcntl.h>
@@ -1101,6 +1102,48 @@ TEST(ClientDds, AutotuneApplySwapsTheMeasuredDesignInAndRefusesBelowTheFloors) {
   EXPECT_EQ(log.find("': select-controller x", sel + 1), std::string::npos)
       << "one select only: " << log;
   EXPECT_EQ(log.find("fc-hz: 1500"), std::string::npos) << log;
+}
+
+// Model-inversion feedforward over DDS (README "Model-inversion feedforward"): the piezo stage's
+// x axis with `feedforward: {kind: inversion, cutoff-hz: 1000}` and 1 nm rms of sensor noise. The
+// daemon designs the table on its worker and starts it with the move; its smooth step's error is
+// what `simulate` gives with the table, at least 5x below what simulate gives for feedback alone.
+TEST(ClientDds, AMoveWithInversionFeedforwardCutsTheErrorAsSimulatePredicts) {
+  const std::string cfg = config_copy(
+      "piezo-pi2d.yaml", "piezo-inv",
+      {{"        name: stage\n",
+        "        name: stage\n        sensor:\n          noise-density: 1.63e-6\n"},
+       {"    safe-output: 0.0                   # 100 V bias: the middle of the stroke\n",
+        "    safe-output: 0.0\n    feedforward: {kind: inversion, cutoff-hz: 1000}\n"}});
+  Daemon d(cfg, 180, "piezo-inv");
+  ASSERT_TRUE(d.ready()) << d.log();
+  {
+    const Result r = d.client("arm x");
+    ASSERT_EQ(r.code, 0) << r.all() << d.log();
+  }
+  const std::string spec = "smooth-step:amplitude=5e-6,time=0.01";
+  const Result mv = d.client("move x " + spec + " --settle 0.01 --json");
+  ASSERT_EQ(mv.code, 0) << mv.all() << d.log();
+  const json m = parse(mv);
+  EXPECT_NE(m["reply"].get<std::string>().find("inversion feedforward on (peak "),
+            std::string::npos)
+      << mv.out;
+  // The same window offline: the move's 10 ms and the 10 ms of --settle.
+  const Result with = run(kClientBin + " simulate --config " + cfg + " --trajectory " + spec +
+                          " --duration 0.02 --json");
+  const Result alone = run(kClientBin + " simulate --config " + cfg + " --trajectory " + spec +
+                           " --duration 0.02 --feedforward none --json");
+  ASSERT_EQ(with.code, 0) << with.all();
+  ASSERT_EQ(alone.code, 0) << alone.all();
+  const double rms = m["axes"]["x"]["rms_error"].get<double>();
+  const double rms_with = parse(with)["axes"]["x"]["rms_error"].get<double>();
+  const double rms_alone = parse(alone)["axes"]["x"]["rms_error"].get<double>();
+  measured("smooth step rms_error daemon / simulate with / simulate alone [m]",
+           fmt(rms) + " / " + fmt(rms_with) + " / " + fmt(rms_alone));
+  EXPECT_GE(rms_alone / rms, 5.0) << mv.out;
+  // Noise-dominated with the table (1 nm rms), so the daemon's run matches to 25 %.
+  EXPECT_NEAR(rms, rms_with, 0.25 * rms_with) << mv.out << with.out;
+  EXPECT_EQ(axis_of(d.status(), "x")["state"], "RUNNING");
 }
 
 }  // namespace

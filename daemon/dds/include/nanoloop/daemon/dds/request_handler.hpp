@@ -62,6 +62,7 @@
 #include <chrono>
 #include <cstdint>
 #include <functional>
+#include <list>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -97,6 +98,10 @@ struct DeferredCommand {
   std::size_t axis = 0;
   std::string args;
   bool force = false;
+  /// A trajectory on an axis with `feedforward: {kind: inversion}` (its table is designed on the
+  /// worker, inversion_feedforward.cpp): args is the spec, axes the axes as given.
+  bool move = false;
+  std::string axes;
 };
 
 /// The holder of the control lease.
@@ -118,6 +123,11 @@ class RequestHandler {
 
   [[nodiscard]] std::optional<Outcome> on_setpoint(const nanoloop_msg_Setpoint& s);
   [[nodiscard]] std::optional<Outcome> on_trajectory(const nanoloop_msg_Trajectory& t);
+  /// The same, but a move that gets a model-inversion feedforward table (README
+  /// "Model-inversion feedforward") passes the reader-side checks here and is deferred like a
+  /// tune: *deferred set, nullopt returned; run_deferred() designs the table and starts the move.
+  [[nodiscard]] std::optional<Outcome> on_trajectory(const nanoloop_msg_Trajectory& t,
+                                                     std::optional<DeferredCommand>* deferred);
   [[nodiscard]] std::optional<Outcome> on_command(const nanoloop_msg_Command& c);
   /// The same, but a tune or select-controller that passes the reader-side checks is not
   /// designed here: it is copied into *deferred and nullopt returned with *deferred set (the
@@ -175,7 +185,15 @@ class RequestHandler {
   [[nodiscard]] std::vector<std::size_t> axes_of(const std::string& name, const char* what) const;
   void push_all(const std::vector<Command>& cs);
   Outcome setpoint(const nanoloop_msg_Setpoint& s);
-  Outcome trajectory(const nanoloop_msg_Trajectory& t);
+  Outcome trajectory(const nanoloop_msg_Trajectory& t, std::optional<DeferredCommand>* deferred);
+  Outcome move(const std::string& spec_raw, const std::string& axes_raw, const std::string& client,
+               std::uint64_t request_id, std::optional<DeferredCommand>* deferred);
+  // ---- model-inversion feedforward (inversion_feedforward.cpp) ----
+  /// True when the axis's config says kind: inversion and t is a one-axis move it applies to.
+  [[nodiscard]] bool inversion_applies(std::size_t axis, const Trajectory& t) const;
+  /// Designs the table for cmd's trajectory (the axis's current controller and limits), keeps it
+  /// while the loop may use it, attaches it to cmd (one-shot) and pushes cmd; the reply's text.
+  std::string push_move_with_inversion(std::size_t axis, Command cmd, const std::string& what);
   Outcome command(const nanoloop_msg_Command& c, std::optional<DeferredCommand>* deferred);
   Outcome lease_command(const nanoloop_msg_Command& c);
   /// Throws Rejection kLeased unless client may change things now (module comment).
@@ -218,6 +236,21 @@ class RequestHandler {
   };
   std::vector<ExcitationRun> excitations_;
   mutable std::mutex excitation_mu_;
+  // Model-inversion tables per axis, owned until the loop has taken their move (the record's
+  // one_shot_moves_taken reached its ordinal) and shows their id neither active nor pending
+  // (feedforward.hpp's ownership rule). The worker (or the reader thread without one).
+  struct OneShotTable {
+    std::uint64_t id = 0;
+    std::uint64_t ordinal = 0;  ///< this axis's moves with a table pushed, this one included
+    std::vector<double> samples;
+  };
+  struct OneShotTables {
+    std::list<OneShotTable> owned;
+    std::uint64_t pushed = 0;
+  };
+  std::vector<OneShotTables> one_shot_;
+  std::uint64_t next_table_id_ = 1;
+  mutable std::mutex one_shot_mu_;
 };
 
 }  // namespace nanoloop::daemon::dds
