@@ -26,8 +26,8 @@ std::string RequestHandler::push_move_with_inversion(std::size_t i, Command cmd,
   {
     const std::lock_guard lock(specs_mu_);
     a.controller = specs_[i];
+    a.limits = limits_[i];
   }
-  a.limits = limits_[i];
   InversionFeedforward ff;
   try {
     a.design = design_controller(a.controller);

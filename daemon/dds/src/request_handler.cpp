@@ -431,7 +431,11 @@ Outcome RequestHandler::move(const std::string& spec_raw, const std::string& axe
     if (r.axes[axes[k]].state != AxisState::kRunning)
       reject(ReplyCode::kWrongState, not_running("trajectory", names[k], r, axes[k]));
   for (std::size_t k = 0; k < axes.size(); ++k) {
-    const AxisLimits& l = limits_[axes[k]];
+    AxisLimits l;
+    {
+      const std::lock_guard lock(specs_mu_);  // a move may run on the worker (inversion)
+      l = limits_[axes[k]];
+    }
     const auto [lo, hi] = excursion(traj, k, r.axes[axes[k]].sample.reference);
     if (lo < l.ref_min || hi > l.ref_max)
       reject(ReplyCode::kOutOfRange, fmt::format("trajectory {} '{}': the reference would span "
@@ -650,7 +654,10 @@ Outcome RequestHandler::set_limits(std::size_t i, const std::string& args, std::
   cmd.id = id;
   cmd.limits = next;
   push_all({cmd});
-  limits_[i] = next;
+  {
+    const std::lock_guard lock(specs_mu_);  // read by moves on the worker
+    limits_[i] = next;
+  }
   return {ReplyCode::kOk,
           fmt::format("ok: {} reference {} slew {}", a.name, limits_text(next), next.slew_per_s)};
 }

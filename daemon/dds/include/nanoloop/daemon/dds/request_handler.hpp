@@ -217,7 +217,8 @@ class RequestHandler {
   std::chrono::milliseconds push_timeout_;
   std::vector<AxisLimits> limits_;
   // Written by the reader thread under specs_mu_, read there without it; method() reads it
-  // from the publisher thread (Status) under the lock. Never the RT thread's.
+  // from the publisher thread (Status) under the lock, a move with inversion feedforward (and
+  // its limits_) from the worker. Never the RT thread's.
   std::vector<ControllerSpec> specs_;
   mutable std::mutex specs_mu_;
   std::atomic<bool> stopping_{false};
