@@ -2,6 +2,7 @@
 // Runs a shell command line for the tests that drive the executables (nanoloop, nanoloopd,
 // nanoloop security): its exit code, standard output and standard error.
 
+#include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -10,8 +11,6 @@
 #include <fstream>
 #include <iterator>
 #include <string>
-
-#include <gtest/gtest.h>
 
 namespace nanoloop::test {
 

@@ -9,19 +9,14 @@
 #include <stdexcept>
 
 #include "fft.hpp"
+#include "nanoloop/controllers/detail/fail.hpp"
 #include "nanoloop/controllers/state_space.hpp"
 
 namespace nanoloop::controllers::ident {
 
 namespace {
 
-template <typename... Parts>
-[[noreturn]] void fail(const Parts&... parts) {
-  std::ostringstream os;
-  os.precision(10);
-  (os << ... << parts);
-  throw std::invalid_argument(os.str());
-}
+using controllers::detail::fail;
 
 constexpr std::size_t kMaxMoveSamples = std::size_t{1} << 20;
 constexpr std::size_t kMaxTransform = std::size_t{1} << 22;

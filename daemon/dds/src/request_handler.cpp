@@ -667,7 +667,8 @@ Outcome RequestHandler::set_limits(std::size_t i, const std::string& args, std::
   cmd.limits = next;
   push_all({cmd});
   {
-    const std::lock_guard lock(specs_mu_);  // info() reads it from other threads, moves on the worker
+    const std::lock_guard lock(
+        specs_mu_);  // info() reads it from other threads, moves on the worker
     limits_[i] = next;
   }
   return {ReplyCode::kOk,
