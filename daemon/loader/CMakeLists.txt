@@ -9,6 +9,8 @@ add_library(nanoloop_loader STATIC
   src/safety_gate.cpp
   src/script.cpp
   src/backends.cpp
+  src/feedforward_file.cpp
+  src/learning_law.cpp
 )
 target_include_directories(nanoloop_loader PUBLIC include)
 target_link_libraries(nanoloop_loader PUBLIC nanoloop::security nanoloop::core nanoloop::rt nanoloop::controllers nanoloop::hal_sim

@@ -2,6 +2,7 @@
 // convergence check and one learning step (learning.hpp).
 #include "nanoloop/controllers/ident/learning.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 #include <sstream>
@@ -111,6 +112,96 @@ std::vector<double> learn(const LearningLaw& law, std::span<const double> u,
   std::vector<double> next(inv.output().begin(), inv.output().end());
   for (double& v : next) v /= static_cast<double>(n);
   return next;
+}
+
+// ---- the law over trials ---------------------------------------------------------------
+
+LearningRun::LearningRun(LearningLaw law, int iterations, double out_min, double out_max,
+                         std::vector<double> start)
+    : law_(std::move(law)),
+      iterations_(iterations),
+      out_min_(out_min),
+      out_max_(out_max),
+      trial_(std::move(start)) {
+  if (iterations < 0) fail("learning: iterations = ", iterations, ": must be >= 0");
+  if (!trial_.empty() && trial_.size() != static_cast<std::size_t>(law_.spec.period_samples))
+    fail("learning: the start table has ", trial_.size(), " samples, the period ",
+         law_.spec.period_samples);
+}
+
+namespace {
+double peak_of(const std::vector<double>& u) {
+  double p = 0.0;
+  for (double v : u) p = std::max(p, std::abs(v));
+  return p;
+}
+}  // namespace
+
+void LearningRun::propose() {
+  trial_ = learn(law_, kept_, e_kept_);
+  trial_clipped_ = 0;
+  for (double& v : trial_) {
+    const double c = std::clamp(v, out_min_, out_max_);
+    trial_clipped_ += c != v ? 1U : 0U;
+    v = c;
+  }
+}
+
+bool LearningRun::observe(std::span<const double> e) {
+  if (!running()) return false;
+  if (e.size() != static_cast<std::size_t>(law_.spec.period_samples))
+    fail("learning: the measured period has ", e.size(), " samples, the law ",
+         law_.spec.period_samples);
+  TrialStats s;
+  s.iteration = trial_iteration();
+  double sum = 0.0;
+  for (double v : e) {
+    sum += v * v;
+    s.max_error = std::max(s.max_error, std::abs(v));
+  }
+  s.rms_error = std::sqrt(sum / static_cast<double>(e.size()));
+  s.feedforward_peak = peak_of(trial_);
+  s.clipped = trial_clipped_;
+  history_.push_back(s);
+  const int j = s.iteration;
+  if (j == 0) {
+    kept_ = trial_;
+    e_start_.assign(e.begin(), e.end());
+    e_kept_ = e_start_;
+  } else if (s.rms_error > last_rms_) {
+    end_ = LearningEnd::kRose;  // its table undone: kept_ stays the previous one
+    end_iteration_ = j;
+    return false;
+  } else {
+    kept_ = trial_;
+    e_kept_.assign(e.begin(), e.end());
+    best_ = static_cast<std::size_t>(j);
+    if (s.rms_error > 0.99 * last_rms_) {
+      end_ = LearningEnd::kConverged;
+      end_iteration_ = j;
+      return false;
+    }
+  }
+  last_rms_ = s.rms_error;
+  if (j >= iterations_) {
+    end_ = LearningEnd::kIterationsDone;
+    end_iteration_ = j;
+    return false;
+  }
+  propose();
+  return true;
+}
+
+void LearningRun::trip() noexcept {
+  if (!running()) return;
+  end_ = LearningEnd::kTripped;
+  end_iteration_ = trial_iteration();
+}
+
+void LearningRun::stop() noexcept {
+  if (!running()) return;
+  end_ = LearningEnd::kStopped;
+  end_iteration_ = trial_iteration();
 }
 
 }  // namespace nanoloop::controllers::ident

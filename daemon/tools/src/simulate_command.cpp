@@ -368,6 +368,9 @@ void run_learning(const Config& cfg, const Args& a) {
           fmt::format("--save {}: nothing learned to save ({})", a.save, r.stopped));
     write_feedforward_file(to_file(r), a.save);
   }
+  if (!a.plot.empty())
+    write_learning_plot(r, a.plot,
+                        fmt::format("nanoloop simulate --learn: {} ({})", a.trajectory, cfg.file));
   if (!r.trips.empty()) {
     for (const TripReport& t : r.trips) std::cerr << "nanoloop simulate: " << trip_text(t) << "\n";
     throw CLI::RuntimeError(kExitTripped);
@@ -417,7 +420,10 @@ void add_simulate_command(CLI::App& app) {
                   "write time, reference, measurement, error, output and sensor status per axis "
                   "('-': standard output)");
   sub->add_flag("--json", args->json_out, "print the metrics as JSON");
-  sub->add_option("--plot", args->plot, "write an SVG of reference, measurement, error and output");
+  sub->add_option("--plot", args->plot,
+                  "write an SVG of reference, measurement, error and output (with --learn: the "
+                  "RMS error per iteration and the error of the last period against iteration "
+                  "0's)");
   sub->callback([args] {
     try {
       const Config cfg = load_config(args->config);

@@ -233,11 +233,13 @@ std::string points_attr(const std::vector<Pt>& pts) {
 struct View {
   Rect r;
   Axis x, y;
-  double tx_lo, tx_hi;
+  double tx_lo, tx_hi, ty_lo, ty_hi;
 
   View(Rect area, Axis xa, Axis ya) : r(area), x(std::move(xa)), y(std::move(ya)) {
     tx_lo = x.log ? std::log10(x.lo) : x.lo;
     tx_hi = x.log ? std::log10(x.hi) : x.hi;
+    ty_lo = y.log ? std::log10(y.lo) : y.lo;
+    ty_hi = y.log ? std::log10(y.hi) : y.hi;
   }
   [[nodiscard]] bool x_valid(double v) const { return std::isfinite(v) && (!x.log || v > 0.0); }
   // NaN for a value the axis cannot show (non-finite, or <= 0 on a log axis).
@@ -247,8 +249,9 @@ struct View {
     return std::clamp(r.x + (t - tx_lo) / (tx_hi - tx_lo) * r.width, -kPixelLimit, kPixelLimit);
   }
   [[nodiscard]] double map_y(double v) const {
-    if (!std::isfinite(v)) return kNaN;
-    return std::clamp(r.y + r.height - (v - y.lo) / (y.hi - y.lo) * r.height, -kPixelLimit,
+    if (!std::isfinite(v) || (y.log && v <= 0.0)) return kNaN;
+    const double t = y.log ? std::log10(v) : v;
+    return std::clamp(r.y + r.height - (t - ty_lo) / (ty_hi - ty_lo) * r.height, -kPixelLimit,
                       kPixelLimit);
   }
   [[nodiscard]] bool x_in_range(double v) const {
@@ -334,7 +337,7 @@ View make_view(const Panel& p, Rect area, std::optional<double> y_top_at_least =
   Extent ey;
   for (const Series& s : p.series) {
     for (std::size_t i = 0; i < s.x.size(); ++i) {
-      if (probe.x_in_range(s.x[i])) ey.add(s.y[i]);
+      if (probe.x_in_range(s.x[i]) && (!p.log_y || s.y[i] > 0.0)) ey.add(s.y[i]);
     }
   }
   for (const HLine& h : p.hlines) ey.add(h.y);
@@ -343,7 +346,8 @@ View make_view(const Panel& p, Rect area, std::optional<double> y_top_at_least =
   }
   if (y_top_at_least && !p.y_max) ey.add(*y_top_at_least);
   const int y_target = std::clamp(static_cast<int>(area.height / 40.0), 2, 10);
-  Axis ya = linear_axis(ey.lo, ey.hi, y_target, p.y_min, p.y_max, p.y_step.value_or(0.0));
+  Axis ya = p.log_y ? log_axis(ey.lo, ey.hi, p.y_min, p.y_max)
+                    : linear_axis(ey.lo, ey.hi, y_target, p.y_min, p.y_max, p.y_step.value_or(0.0));
   if (p.y_plain)
     for (std::size_t i = 0; i < ya.major.size(); ++i)
       ya.labels[i] = fmt::format("{:.10g}", ya.major[i]);
@@ -651,7 +655,7 @@ void render_panel(std::string& out, const Figure& f, std::size_t index) {
     }
   }
   check_range(p, index, "x", p.x_min, p.x_max, p.log_x);
-  check_range(p, index, "y", p.y_min, p.y_max, false);
+  check_range(p, index, "y", p.y_min, p.y_max, p.log_y);
   if (p.y_step && !(std::isfinite(*p.y_step) && *p.y_step > 0.0)) {
     throw std::invalid_argument(fmt::format("svg_plot: {} has y_step = {}; it must be > 0",
                                             panel_name(p, index), *p.y_step));
@@ -676,7 +680,8 @@ void render_panel(std::string& out, const Figure& f, std::size_t index) {
     for (const Series& s : p.series)
       for (std::size_t i = 0; i < s.x.size(); ++i)
         if (v.x_in_range(s.x[i]) && std::isfinite(s.y[i])) top = std::max(top, s.y[i]);
-    if (std::isfinite(top) && !p.y_max) v = view((top - f_free * v.y.lo) / (1.0 - f_free));
+    if (std::isfinite(top) && !p.y_max && !p.log_y)
+      v = view((top - f_free * v.y.lo) / (1.0 - f_free));
     Panel top_right = p;
     top_right.legend = LegendPlace::kTopRight;
     legend = legend_box(top_right, v);

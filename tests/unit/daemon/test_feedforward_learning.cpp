@@ -12,6 +12,7 @@
 #include <array>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <numbers>
 #include <sstream>
@@ -318,6 +319,33 @@ TEST(LearningFeedforward, TheCommandLinePrintsTheIterationsAsJson) {
             j["iterations"][j["kept_iteration"].get<std::size_t>()]["rms_error"]);
   EXPECT_EQ(read_feedforward_file(out_file).table.size(), 857U);
   std::remove(out_file.c_str());
+}
+
+TEST(LearningFeedforward, TheCommandLinePlotsTheErrorPerIterationAndBothPeriods) {
+  const std::string svg_file =
+      ::testing::TempDir() + "ff_plot_" + std::to_string(getpid()) + ".svg";
+  const std::string cmd = std::string(NANOLOOP_BIN) + " simulate --config " +
+                          config_path("piezo-pi2d.yaml") + " --trajectory " + kTriangle +
+                          " --learn 3 --cutoff-hz 1000 --plot " + svg_file + " >/dev/null 2>&1";
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+  const std::string svg = read_file(svg_file);
+  ASSERT_EQ(svg.rfind("<svg", 0), 0U) << svg.substr(0, 100);
+  EXPECT_EQ(std::system(("python3 -c \"import sys, xml.etree.ElementTree as E; "
+                         "E.parse(sys.argv[1])\" " +
+                         svg_file)
+                            .c_str()),
+            0)
+      << "not well-formed XML";
+  EXPECT_NE(svg.find("RMS error of the measured period, per iteration"), std::string::npos);
+  EXPECT_NE(svg.find("RMS error [m]"), std::string::npos);
+  EXPECT_NE(svg.find("feedback alone (iteration 0)"), std::string::npos);
+  EXPECT_NE(svg.find("learned (iteration 3)"), std::string::npos);
+  // Three series: the RMS per iteration, the period before and after learning.
+  std::size_t lines = 0;
+  for (auto at = svg.find("<polyline"); at != std::string::npos; at = svg.find("<polyline", at + 1))
+    ++lines;
+  EXPECT_EQ(lines, 3U);
+  std::remove(svg_file.c_str());
 }
 
 }  // namespace

@@ -166,6 +166,23 @@ TEST(SvgPlot, PointsMapToHandComputedPixelsOnLogAxis) {
   }
 }
 
+TEST(SvgPlot, PointsMapToHandComputedPixelsOnALogYAxisAndNonPositiveYIsNotDrawn) {
+  // An RMS error per iteration falling three decades (the learning plot's panel).
+  Panel p = line_panel({0, 1, 2, 3, 4}, {1e-6, 1e-7, 1e-8, 1e-9, 0.0});
+  p.log_y = true;  // the positive data spans decades -9..-6 exactly: the axis is [1e-9, 1e-6]
+  p.x_min = 0;
+  p.x_max = 3;
+  const std::vector<std::string> lines = polyline_points(render_svg(one_panel(p)));
+  ASSERT_EQ(lines.size(), 1U);
+  const auto pts = parse_points(lines[0]);
+  ASSERT_EQ(pts.size(), 4U);  // y = 0 has no place on a log axis
+  for (std::size_t i = 0; i < 4; ++i) {
+    const double k = static_cast<double>(i);
+    EXPECT_NEAR(pts[i].x, kLeft + k / 3.0 * kWidth, 0.05);
+    EXPECT_NEAR(pts[i].y, kTop + k / 3.0 * kHeight, 0.05);  // one decade down = 230 / 3 px
+  }
+}
+
 TEST(SvgPlot, PlotAreaMatchesLayoutConstants) {
   Figure f;
   f.panels.resize(3);

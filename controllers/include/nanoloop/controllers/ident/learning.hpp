@@ -73,4 +73,68 @@ struct Convergence {
 [[nodiscard]] std::vector<double> learn(const LearningLaw& law, std::span<const double> u,
                                         std::span<const double> e);
 
+/// The error of one measured period, and the table that played it.
+struct TrialStats {
+  int iteration = 0;       ///< 0: before learning (feedback alone, or a table given to start from)
+  double rms_error = 0.0;  ///< over the measured period
+  double max_error = 0.0;
+  double feedforward_peak = 0.0;  ///< max |table| of the table that played
+  std::size_t clipped = 0;        ///< samples of that table clipped to the output limits
+};
+
+/// How a LearningRun ended (kRunning: it has not).
+enum class LearningEnd { kRunning, kIterationsDone, kConverged, kRose, kTripped, kStopped };
+
+/// The law driven over trials, one for every caller (`nanoloop simulate --learn`, nanoloopd's
+/// learner): which table the next trial plays, which table is kept, when learning stops. A
+/// trial plays trial() from a period boundary and its caller measures one whole period of the
+/// error (after letting the loop settle); observe() takes that error. Then:
+///   trial 0 plays `start` (empty: no table, feedback alone); every later trial j plays
+///   u_j = clip(Q (u_{j-1} + L e_{j-1})) to [out_min, out_max] (the samples clipped counted);
+///   learning stops after `iterations` updates (kIterationsDone), when an iteration lowers the
+///   RMS error by less than 1 % (kConverged, that table kept), when one raises it (kRose: its
+///   table undone, the previous one kept), or at trip() (kTripped: frozen, the last kept table
+///   stays the result) or stop() (kStopped).
+class LearningRun {
+ public:
+  LearningRun(LearningLaw law, int iterations, double out_min, double out_max,
+              std::vector<double> start = {});
+
+  /// The table of the next trial (empty: none, trial 0 without a start table).
+  [[nodiscard]] const std::vector<double>& trial() const noexcept { return trial_; }
+  [[nodiscard]] int trial_iteration() const noexcept { return static_cast<int>(history_.size()); }
+  [[nodiscard]] std::size_t trial_clipped() const noexcept { return trial_clipped_; }
+  /// The error of the trial's measured period (N samples). False once learning has ended.
+  bool observe(std::span<const double> e);
+  void trip() noexcept;
+  void stop() noexcept;
+
+  [[nodiscard]] bool running() const noexcept { return end_ == LearningEnd::kRunning; }
+  [[nodiscard]] LearningEnd end() const noexcept { return end_; }
+  [[nodiscard]] const std::vector<TrialStats>& history() const noexcept { return history_; }
+  [[nodiscard]] std::size_t kept_iteration() const noexcept { return best_; }
+  [[nodiscard]] const std::vector<double>& kept() const noexcept { return kept_; }
+  /// The error of trial 0 and of the kept table's trial (empty before trial 0 is observed).
+  [[nodiscard]] const std::vector<double>& error_start() const noexcept { return e_start_; }
+  [[nodiscard]] const std::vector<double>& error_kept() const noexcept { return e_kept_; }
+  /// The iteration whose trial ended learning (the one that rose, tripped or stopped).
+  [[nodiscard]] int end_iteration() const noexcept { return end_iteration_; }
+  [[nodiscard]] const LearningLaw& law() const noexcept { return law_; }
+  [[nodiscard]] int iterations() const noexcept { return iterations_; }
+
+ private:
+  void propose();
+
+  LearningLaw law_;
+  int iterations_;
+  double out_min_, out_max_;
+  std::vector<double> trial_, kept_, e_start_, e_kept_;
+  std::size_t trial_clipped_ = 0;
+  std::vector<TrialStats> history_;
+  std::size_t best_ = 0;
+  double last_rms_ = 0.0;
+  LearningEnd end_ = LearningEnd::kRunning;
+  int end_iteration_ = 0;
+};
+
 }  // namespace nanoloop::controllers::ident

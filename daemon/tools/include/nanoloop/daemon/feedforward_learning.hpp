@@ -26,31 +26,12 @@
 
 #include "nanoloop/controllers/ident/learning.hpp"
 #include "nanoloop/daemon/config.hpp"
+#include "nanoloop/daemon/feedforward_file.hpp"
 #include "nanoloop/daemon/model_file.hpp"
 #include "nanoloop/daemon/trajectory.hpp"
 #include "nanoloop/daemon/trip_report.hpp"
 
 namespace nanoloop::daemon {
-
-/// A learned table as --save writes it and --load reads it (JSON, versioned):
-///   {"format": "nanoloop-feedforward", "version": 1, "axis": "x", "rate_hz": 30000,
-///    "trajectory": {"kind": "triangle", "amplitude": 1e-5, "freq_hz": 35.0058}, "spec": "...",
-///    "period_samples": 857, "config": "piezo-pi2d", "table": [...]}
-struct FeedforwardFile {
-  std::string axis;
-  double rate_hz = 0.0;
-  TrajectoryKind kind = TrajectoryKind::kTriangle;
-  double amplitude = 0.0;
-  double freq_hz = 0.0;
-  std::string spec;
-  std::string config;
-  std::vector<double> table;
-};
-
-void write_feedforward_file(const FeedforwardFile& f, const std::string& path);
-/// Reads and checks the file; throws std::invalid_argument naming the path, the key and what is
-/// allowed.
-[[nodiscard]] FeedforwardFile read_feedforward_file(const std::string& path);
 
 struct LearnOptions {
   int iterations = 0;               ///< --learn N: at most N updates (0: play a --load table)
@@ -63,13 +44,8 @@ struct LearnOptions {
   std::string start_source;
 };
 
-struct LearnIteration {
-  int iteration = 0;       ///< 0: before learning (feedback alone, or the --load table)
-  double rms_error = 0.0;  ///< over the measured period
-  double max_error = 0.0;
-  double feedforward_peak = 0.0;  ///< max |table| of the table that played
-  std::size_t clipped = 0;        ///< samples of that table clipped to the output limits
-};
+/// One trial: iteration 0 before learning (feedback alone, or the --load table).
+using LearnIteration = controllers::ident::TrialStats;
 
 struct LearnResult {
   std::string axis;
@@ -84,6 +60,9 @@ struct LearnResult {
   std::vector<LearnIteration> iterations;  ///< [0] before learning
   std::size_t best = 0;                    ///< the iteration whose table is kept
   std::vector<double> table;               ///< the kept table
+  std::vector<double> error_start;         ///< the error of iteration 0's measured period
+  std::vector<double> error_kept;          ///< ... and of the kept table's
+  AxisUnits units;                         ///< the axis's quantities, for the plot
   std::string stopped;                     ///< why learning ended
   std::vector<std::string> notes;          ///< frequency moved, samples clipped, ...
   std::vector<TripReport> trips;
@@ -109,5 +88,8 @@ struct LearnResult {
 [[nodiscard]] std::vector<std::string> learn_text(const LearnResult& r);
 /// The kept table as --save writes it.
 [[nodiscard]] FeedforwardFile to_file(const LearnResult& r);
+/// --plot: the RMS error per iteration (log scale) and the last period's error against
+/// feedback alone's (iteration 0), over the period's time.
+void write_learning_plot(const LearnResult& r, const std::string& path, const std::string& title);
 
 }  // namespace nanoloop::daemon

@@ -53,6 +53,7 @@ enum class LegendPlace { kTopRight, kTopLeft, kBottomRight, kBottomLeft, kNone, 
 struct Panel {
   std::string title, x_label, y_label;
   bool log_x = false;
+  bool log_y = false;  ///< decades on y (values <= 0 are not drawn); y_step does not apply
   std::optional<double> x_min, x_max;  ///< otherwise from the data (decades on a log axis)
   std::optional<double> y_min, y_max;  ///< otherwise autoscale with nice round ticks
   std::optional<double> y_step;        ///< fixed linear y tick spacing (e.g. 45 for phase)
