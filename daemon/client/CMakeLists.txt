@@ -7,6 +7,7 @@ add_library(nanoloop_client STATIC
   src/commands.cpp
   src/telemetry_commands.cpp
   src/security_commands.cpp
+  src/learn_commands.cpp
   src/h5_writer.cpp
 )
 # `nanoloop record --h5`: the HDF5 C library (Debian's libhdf5-dev), in h5_writer.cpp only.

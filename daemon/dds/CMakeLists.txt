@@ -15,6 +15,6 @@ target_include_directories(nanoloop_dds_api PUBLIC include $<TARGET_PROPERTY:nan
 target_link_libraries(nanoloop_dds_api PUBLIC CycloneDDS::ddsc fmt::fmt nanoloop::hal PRIVATE nanoloop_warnings)
 add_dependencies(nanoloop_dds_api nanoloop_msgs_objects)
 add_library(nanoloop::dds_api ALIAS nanoloop_dds_api)
-add_library(nanoloop_dds STATIC src/request_handler.cpp src/bridge.cpp)
+add_library(nanoloop_dds STATIC src/request_handler.cpp src/bridge.cpp src/learner.cpp)
 target_link_libraries(nanoloop_dds PUBLIC nanoloop::dds_api nanoloop::rt_loop nanoloop::loader PRIVATE nanoloop_warnings)
 add_library(nanoloop::dds ALIAS nanoloop_dds)

@@ -237,6 +237,30 @@ void Session::poll_status() {
                           x.reference, x.measurement, x.output, dds::from(x.sensor),
                           dds::from(x.sensor_unit), dds::from(x.actuator),
                           dds::from(x.actuator_unit)});
+        AxisStatus::Learning& l = d.axes.back().learning;
+        l.state = dds::from(x.learning);
+        if (l.state.empty()) l.state = "off";
+        l.detail = dds::from(x.learning_detail);
+        l.spec = dds::from(x.learning_trajectory);
+        l.freq_hz = x.learning_freq_hz;
+        l.period_samples = x.learning_period_samples;
+        l.cutoff_hz = x.learning_cutoff_hz;
+        l.gain = x.learning_gain;
+        l.rho = x.learning_rho;
+        l.worst_hz = x.learning_worst_hz;
+        l.iteration = x.learning_iteration;
+        l.rms_error = x.learning_rms_error;
+        l.kept_iteration = x.learning_kept_iteration;
+        l.from_kept = x.learning_from_kept;
+        for (std::uint32_t k = 0; k < x.learning_iterations._length; ++k) {
+          const nanoloop_msg_LearningIteration& t = x.learning_iterations._buffer[k];
+          l.iterations.push_back(
+              {t.iteration, t.rms_error, t.max_error, t.feedforward_peak, t.clipped});
+        }
+        l.error_start.assign(x.learning_error_start._buffer,
+                             x.learning_error_start._buffer + x.learning_error_start._length);
+        l.error_kept.assign(x.learning_error_kept._buffer,
+                            x.learning_error_kept._buffer + x.learning_error_kept._length);
       }
       d.cycles = s.cycles;
       d.overruns = s.overruns;

@@ -46,7 +46,14 @@ json status_json(const Session& s, Clock::time_point now) {
                       {"sensor", a.sensor},
                       {"sensor_unit", a.sensor_unit},
                       {"actuator", a.actuator},
-                      {"actuator_unit", a.actuator_unit}});
+                      {"actuator_unit", a.actuator_unit},
+                      {"learning",
+                       {{"state", a.learning.state},
+                        {"detail", a.learning.detail},
+                        {"trajectory", a.learning.spec},
+                        {"iteration", a.learning.iteration},
+                        {"rms_error", a.learning.rms_error},
+                        {"kept_iteration", a.learning.kept_iteration}}}});
     const bool lost = d.lost(now);
     json j = {{"name", name},
               {"alive", !lost},
@@ -83,6 +90,12 @@ std::string status_text(const Session& s, Clock::time_point now) {
       out += fmt::format("  {:<8} {:<9} {:<16} {:<17} {:>14.6e} {:>14.6e} {:>12.4e}\n", a.name,
                          dds::state_name(a.state), a.fault, a.controller, a.reference,
                          a.measurement, a.output);
+    for (const AxisStatus& a : d.axes)
+      if (a.learning.state != "off")
+        out += fmt::format("  {} learning: {}, iteration {}, last period's rms error {:.4g}{}{}\n",
+                           a.name, a.learning.state, a.learning.iteration, a.learning.rms_error,
+                           a.learning.spec.empty() ? "" : ", " + a.learning.spec,
+                           a.learning.detail.empty() ? "" : " (" + a.learning.detail + ")");
     out += fmt::format(
         "  cycles {}, overruns {}, trips {}, commands rejected {}, telemetry dropped {}\n",
         d.cycles, d.overruns, d.trips, d.commands_rejected, d.telemetry_dropped);

@@ -178,17 +178,33 @@ void print_metrics_text(std::ostream& out, const json& m, const std::string& dae
 void add_move_command(CLI::App& app) {
   struct Args {
     Common c;
-    std::string axes, spec, csv, plot;
+    std::string axes, spec, trajectory, csv, plot;
     double settle_s = 0.1;
     double for_s = 0.0;
     bool keep_running = false;
+    bool learn = false;
+    int iterations = dds::kDefaultLearningIterations;
+    double cutoff_hz = 0.0, learn_gain = 0.0;
   };
   auto a = std::make_shared<Args>();
   CLI::App* sub = app.add_subcommand(
       "move",
       "run a trajectory in the daemon's loop and print its metrics, as `nanoloop simulate` does");
   sub->add_option("axis", a->axes, "the axis, or x,y for a circle")->required();
-  sub->add_option("spec", a->spec, trajectory_grammar())->required();
+  sub->add_option("spec", a->spec, trajectory_grammar());
+  sub->add_option("--trajectory", a->trajectory, "the trajectory (instead of SPEC)");
+  sub->add_flag("--learn", a->learn,
+                "learn a feedforward table for this periodic trajectory on the daemon and follow "
+                "it (README \"Learning feedforward\"); Ctrl-C stops learning and the move");
+  sub->add_option("--iterations", a->iterations,
+                  "with --learn: at most this many iterations (0 plays a table the daemon kept)")
+      ->capture_default_str()
+      ->check(CLI::Range(0, dds::kMaxLearningIterations));
+  sub->add_option("--cutoff-hz", a->cutoff_hz,
+                  "with --learn: Q's cut-off (overrides the axis's feedforward.cutoff-hz)");
+  sub->add_option(
+      "--learn-gain", a->learn_gain,
+      "with --learn: the law's gain alpha, 0 < alpha <= 1 (overrides feedforward.gain)");
   sub->add_option("--settle", a->settle_s,
                   "step-like moves: measure this long after the reference stops moving [s]")
       ->capture_default_str()
@@ -207,6 +223,25 @@ void add_move_command(CLI::App& app) {
   add_common(sub, a->c);
   sub->callback([a] {
     run("move", [&] {
+      if (!a->trajectory.empty() && !a->spec.empty())
+        throw ClientError(kExitUsage, "move: give the trajectory once (SPEC or --trajectory)");
+      if (!a->trajectory.empty()) a->spec = a->trajectory;
+      if (a->spec.empty())
+        throw ClientError(kExitUsage, "move: no trajectory given (SPEC or --trajectory SPEC)");
+      if (a->learn) {
+        if (!a->csv.empty())
+          throw ClientError(kExitUsage, "move --learn: --csv is not for learning (--plot is)");
+        LearnMove m{a->axes,      a->spec, a->iterations,  std::nullopt,
+                    std::nullopt, a->plot, a->keep_running};
+        if (a->cutoff_hz != 0.0) m.cutoff_hz = a->cutoff_hz;
+        if (a->learn_gain != 0.0) m.gain = a->learn_gain;
+        run_learning_move(a->c, m);
+        return;
+      }
+      if (a->iterations != dds::kDefaultLearningIterations || a->cutoff_hz != 0.0 ||
+          a->learn_gain != 0.0)
+        throw ClientError(kExitUsage,
+                          "move: --iterations, --cutoff-hz and --learn-gain go with --learn");
       TelemetrySession ts(a->c);
       Session& s = ts.session();
       std::mutex session_mu;  // this command's one thread: nothing to share

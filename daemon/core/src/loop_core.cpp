@@ -113,6 +113,8 @@ void LoopCore::apply(const Command& c) noexcept {
   record_.last_command_id = c.id;
   if (c.kind == Command::Kind::kStartExcitation && c.axis < axes_.size())
     ++axes_[c.axis].excitation_starts;
+  if (c.kind == Command::Kind::kSetFeedforward && c.axis < axes_.size())
+    ++axes_[c.axis].feedforward_sets;
   if (c.axis >= axes_.size() || stopping_) {
     ++counters_.commands_ignored;
     return;
@@ -391,6 +393,7 @@ void LoopCore::step(std::int64_t due_ns) noexcept {
     r.feedforward_pending_id = a.feedforward.pending_id();
     r.feedforward_period = a.feedforward.last_period();
     r.feedforward_index = a.feedforward.last_index();
+    r.feedforward_sets = a.feedforward_sets;
     if (a.monitor.model().enabled()) a.monitor.advance(u);  // the output actually written
     r.state = a.state;
     r.cause = a.cause;

@@ -119,6 +119,8 @@ Bridge::Bridge(const Config& config, RtLoop& loop, CommandProducer& producer, Br
   waitset_->attach(commands_.get());
   telemetry_ = std::make_unique<Telemetry>(config, static_cast<std::size_t>(batch_));
   if (options_.lease_log) handler_.set_lease_log(options_.lease_log);
+  handler_.learner().set_dir(options_.feedforward_dir);
+  if (options_.warn) handler_.learner().set_log(options_.warn);
 }
 
 Bridge::~Bridge() { stop(); }
@@ -279,8 +281,8 @@ void Bridge::reader_main() {
         if (o) {
           reply(c.client, c.request_id, *o);
           const int k = static_cast<int>(c.kind);
-          const bool known = k >= static_cast<int>(nanoloop_msg_ARM) &&
-                             k <= static_cast<int>(nanoloop_msg_RELEASE_LEASE);
+          const bool known =
+              k >= static_cast<int>(nanoloop_msg_ARM) && k <= static_cast<int>(kLastCommandKind);
           judged({known ? to_string(c.kind) : fmt::format("kind {}", k), from(c.client),
                   c.request_id, from(c.axis), from(c.args), *o});
         }
@@ -348,6 +350,48 @@ void Bridge::publish_status() {
     axes[i].measurement = r.axes[i].sample.measurement;
     axes[i].output = r.axes[i].sample.output;
   }
+  // Learning feedforward (learner.hpp): the buffers the sequences point into live until the
+  // write below.
+  std::vector<LearningStatus> learning(cfg.axes.size());
+  std::vector<std::vector<nanoloop_msg_LearningIteration>> iterations(cfg.axes.size());
+  std::vector<std::vector<double>> err_start(cfg.axes.size()), err_kept(cfg.axes.size());
+  const auto decimated = [](const std::vector<double>& e, std::vector<double>& out) {
+    const std::size_t k = std::max<std::size_t>(1, (e.size() + 1023) / 1024);
+    for (std::size_t j = 0; j < e.size(); j += k) out.push_back(e[j]);
+  };
+  const auto sequence = [](auto& seq, auto& buf) {
+    seq._maximum = seq._length = static_cast<std::uint32_t>(buf.size());
+    seq._buffer = buf.empty() ? nullptr : buf.data();
+    seq._release = false;
+  };
+  for (std::size_t i = 0; i < cfg.axes.size(); ++i) {
+    const LearningStatus& l = learning[i] = handler_.learner().status(i);
+    nanoloop_msg_AxisStatus& x = axes[i];
+    put_cut(x.learning, l.state);
+    put_cut(x.learning_detail, sanitize(l.detail, sizeof(x.learning_detail) - 1));
+    put_cut(x.learning_trajectory, sanitize(l.spec, sizeof(x.learning_trajectory) - 1));
+    x.learning_freq_hz = l.freq_hz;
+    x.learning_period_samples = l.period_samples;
+    x.learning_cutoff_hz = l.cutoff_hz;
+    x.learning_gain = l.gain;
+    x.learning_rho = l.rho;
+    x.learning_worst_hz = l.worst_hz;
+    x.learning_iteration = l.iterations.empty() ? -1 : l.iterations.back().iteration;
+    x.learning_rms_error = l.iterations.empty() ? 0.0 : l.iterations.back().rms_error;
+    x.learning_kept_iteration = static_cast<std::int32_t>(l.kept_iteration);
+    x.learning_from_kept = l.from_kept;
+    const std::size_t first = l.iterations.size() > 201 ? l.iterations.size() - 201 : 0;
+    for (std::size_t j = first; j < l.iterations.size(); ++j) {
+      const auto& t = l.iterations[j];
+      iterations[i].push_back({t.iteration, t.rms_error, t.max_error, t.feedforward_peak,
+                               static_cast<std::uint32_t>(t.clipped)});
+    }
+    decimated(l.error_start, err_start[i]);
+    decimated(l.error_kept, err_kept[i]);
+    sequence(x.learning_iterations, iterations[i]);
+    sequence(x.learning_error_start, err_start[i]);
+    sequence(x.learning_error_kept, err_kept[i]);
+  }
   nanoloop_msg_Status m{};
   put_cut(m.daemon, cfg.name);
   m.rate_hz = cfg.rate_hz;
@@ -394,6 +438,7 @@ void Bridge::publisher_main() {
     while (loop_->pop(r)) {
       any = true;
       if (sink_) sink_(r);
+      handler_.learner().on_record(r);
       if (r.cycle % decimation != 0) continue;
       tm.add(r, r.cycle / decimation);
       if (tm.full()) flush();

@@ -131,6 +131,10 @@ std::string to_string(nanoloop_msg_CommandKind kind) {
       return "renew-lease";
     case nanoloop_msg_RELEASE_LEASE:
       return "release-lease";
+    case nanoloop_msg_START_LEARNING:
+      return "start-learning";
+    case nanoloop_msg_STOP_LEARNING:
+      return "stop-learning";
   }
   return fmt::format("kind {}", static_cast<int>(kind));
 }
@@ -148,6 +152,8 @@ std::optional<nanoloop_msg_CommandKind> parse_command_kind(std::string_view n) n
   if (n == "acquire-lease") return nanoloop_msg_ACQUIRE_LEASE;
   if (n == "renew-lease") return nanoloop_msg_RENEW_LEASE;
   if (n == "release-lease") return nanoloop_msg_RELEASE_LEASE;
+  if (n == "start-learning") return nanoloop_msg_START_LEARNING;
+  if (n == "stop-learning") return nanoloop_msg_STOP_LEARNING;
   return std::nullopt;
 }
 
@@ -277,6 +283,56 @@ std::vector<std::string> split_axes(std::string_view axes) {
     throw Rejection(ReplyCode::kMalformed,
                     fmt::format("axes '{}': at most two axes (x,y for a circle)", sanitize(axes)));
   return out;
+}
+
+LearningArgs parse_learning_args(std::string_view args, std::string_view what) {
+  const std::size_t b = args.find_first_not_of(" \t");
+  if (b == std::string_view::npos || args.substr(b).find('=') < args.substr(b).find(':'))
+    throw Rejection(ReplyCode::kMalformed,
+                    fmt::format("{}: no trajectory given (args: SPEC [iterations=N] "
+                                "[cutoff-hz=F] [gain=A], SPEC triangle:... or sine:...)",
+                                what));
+  const std::size_t e = std::min(args.find_first_of(" \t", b), args.size());
+  LearningArgs out;
+  out.spec = std::string(args.substr(b, e - b));
+  for (const KeyValue& kv : parse_key_values(args.substr(e), what)) {
+    const std::string field = fmt::format("{}: {}", what, kv.key);
+    if (kv.key == "iterations") {
+      const double v = parse_number(kv.value, field);
+      if (!(v >= 0 && v <= kMaxLearningIterations) || v != std::floor(v))
+        throw Rejection(ReplyCode::kOutOfRange,
+                        fmt::format("{} {} is not allowed (a whole number, 0 to {}; 0 plays a "
+                                    "kept table)",
+                                    field, sanitize(kv.value), kMaxLearningIterations));
+      out.iterations = static_cast<int>(v);
+    } else if (kv.key == "cutoff-hz") {
+      const double v = parse_number(kv.value, field);
+      if (!(v > 0))
+        throw Rejection(
+            ReplyCode::kOutOfRange,
+            fmt::format("{} {} is not allowed (> 0, at most half the loop rate)", field, v));
+      out.cutoff_hz = v;
+    } else if (kv.key == "gain") {
+      const double v = parse_number(kv.value, field);
+      if (!(v > 0 && v <= 1))
+        throw Rejection(ReplyCode::kOutOfRange,
+                        fmt::format("{} {} is not allowed (0 < gain <= 1)", field, v));
+      out.gain = v;
+    } else {
+      throw Rejection(ReplyCode::kMalformed,
+                      fmt::format("{}: unknown key '{}' after the spec (allowed: iterations, "
+                                  "cutoff-hz, gain)",
+                                  what, sanitize(kv.key)));
+    }
+  }
+  return out;
+}
+
+std::string format_learning_args(const LearningArgs& a) {
+  std::string s = a.spec + fmt::format(" iterations={}", a.iterations);
+  if (a.cutoff_hz) s += fmt::format(" cutoff-hz={}", *a.cutoff_hz);
+  if (a.gain) s += fmt::format(" gain={}", *a.gain);
+  return s;
 }
 
 }  // namespace nanoloop::daemon::dds

@@ -106,6 +106,7 @@ RequestHandler::RequestHandler(const Config& config, LatestFn latest, CommandPro
     specs_.push_back(a.controller);
   }
   excitations_.resize(config_.axes.size());
+  learner_ = std::make_unique<Learner>(config_, latest_, producer, std::string(), push_timeout);
 }
 
 bool RequestHandler::for_me(const char* daemon) {
@@ -161,6 +162,7 @@ Outcome RequestHandler::run_deferred(const DeferredCommand& d) {
   return judge([&] {
     if (d.kind == nanoloop_msg_START_EXCITATION)
       return start_excitation(d.axis, d.args, d.request_id);
+    if (d.kind == nanoloop_msg_START_LEARNING) return start_learning(d.axis, d.args, d.request_id);
     return d.kind == nanoloop_msg_TUNE ? tune(d.axis, d.args, d.request_id, d.force)
                                        : select_controller(d.axis, d.args, d.request_id, d.force);
   });
@@ -430,12 +432,11 @@ Outcome RequestHandler::trajectory(const nanoloop_msg_Trajectory& t) {
 Outcome RequestHandler::command(const nanoloop_msg_Command& m,
                                 std::optional<DeferredCommand>* deferred) {
   const int kind = static_cast<int>(m.kind);
-  if (kind < static_cast<int>(nanoloop_msg_ARM) ||
-      kind > static_cast<int>(nanoloop_msg_RELEASE_LEASE))
+  if (kind < static_cast<int>(nanoloop_msg_ARM) || kind > static_cast<int>(kLastCommandKind))
     reject(ReplyCode::kMalformed,
            fmt::format("command: kind {} is not one of arm, disarm, reset-fault, tune, set-limits, "
                        "stop-trajectory, select-controller, start-excitation, stop-excitation, "
-                       "acquire-lease, renew-lease, release-lease",
+                       "acquire-lease, renew-lease, release-lease, start-learning, stop-learning",
                        kind));
   if (m.kind == nanoloop_msg_ACQUIRE_LEASE || m.kind == nanoloop_msg_RENEW_LEASE ||
       m.kind == nanoloop_msg_RELEASE_LEASE)
@@ -459,6 +460,8 @@ Outcome RequestHandler::command(const nanoloop_msg_Command& m,
       return select_controller(i, args, m.request_id, m.force);
     if (m.kind == nanoloop_msg_START_EXCITATION) return start_excitation(i, args, m.request_id);
     if (m.kind == nanoloop_msg_STOP_EXCITATION) return stop_excitation(i, args, m.request_id);
+    if (m.kind == nanoloop_msg_START_LEARNING) return start_learning(i, args, m.request_id);
+    if (m.kind == nanoloop_msg_STOP_LEARNING) return stop_learning(i, args);
     return set_limits(i, args, m.request_id);
   }
   const std::vector<std::size_t> axes = axes_of(axis, name.c_str());
@@ -528,8 +531,9 @@ std::string RequestHandler::swap_in(std::size_t i, const ControllerSpec& spec,
   const AxisConfig& a = config_.axes[i];
   Command cmd;
   GateVerdict v;
+  DesignedController d;
   try {
-    const DesignedController d = design_controller(spec);
+    d = design_controller(spec);
     cmd.coefficients = discretize_controller(spec, d, config_.period_s(), a.output,
                                              resolve_filters(a.filters, d, config_.period_s()));
     // A config that never met a backend (tests, tools) is judged on the design plant.
@@ -549,6 +553,9 @@ std::string RequestHandler::swap_in(std::size_t i, const ControllerSpec& spec,
   cmd.axis = static_cast<std::uint8_t>(i);
   cmd.id = id;
   push_all({cmd});
+  // What the loop runs now, for the learning law (start-learning designs L from it).
+  config_.axes[i].coefficients = cmd.coefficients;
+  config_.axes[i].design = d;
   const std::lock_guard lock(specs_mu_);
   specs_[i] = spec;
   return v.text;
@@ -745,6 +752,43 @@ Outcome RequestHandler::stop_excitation(std::size_t i, const std::string& args, 
   return {ReplyCode::kOk, r.axes[i].excitation_engaged
                               ? fmt::format("ok: {} excitation fading out", a.name)
                               : fmt::format("ok: {} had no excitation playing", a.name)};
+}
+
+// ---- learning feedforward ----------------------------------------------------------------
+
+Outcome RequestHandler::start_learning(std::size_t i, const std::string& args, std::uint64_t id) {
+  const AxisConfig& a = config_.axes[i];
+  const std::string what = fmt::format("start-learning {}", a.name);
+  const LearningArgs la = parse_learning_args(args, what);
+  const CycleRecord r = latest_();
+  if (r.axes[i].state != AxisState::kRunning)
+    reject(ReplyCode::kWrongState, not_running("start-learning", a.name, r, i));
+  Trajectory traj;
+  try {
+    traj = parse_trajectory(la.spec);
+  } catch (const std::exception& e) {
+    reject(ReplyCode::kMalformed, fmt::format("{}: {}", what, sanitize(e.what(), kMaxMessage)));
+  }
+  if (!traj.periodic() || traj.axis_count() != 1)
+    reject(ReplyCode::kMalformed,
+           fmt::format("{}: '{}': learning needs a one-axis periodic trajectory (triangle or sine)",
+                       what, sanitize(la.spec)));
+  const AxisLimits& l = limits_[i];
+  const auto [lo, hi] = excursion(traj, 0, r.axes[i].sample.reference);
+  if (lo < l.ref_min || hi > l.ref_max)
+    reject(
+        ReplyCode::kOutOfRange,
+        fmt::format("{} '{}': the reference would span [{}, {}], outside the reference limits {}",
+                    what, sanitize(la.spec), lo, hi, limits_text(l)));
+  return {ReplyCode::kOk, learner_->start(i, a, la, id)};
+}
+
+Outcome RequestHandler::stop_learning(std::size_t i, const std::string& args) {
+  const AxisConfig& a = config_.axes[i];
+  if (!blank(args))
+    reject(ReplyCode::kMalformed,
+           fmt::format("stop-learning {}: takes no args, got '{}'", a.name, sanitize(args)));
+  return {ReplyCode::kOk, learner_->stop(i)};
 }
 
 }  // namespace nanoloop::daemon::dds

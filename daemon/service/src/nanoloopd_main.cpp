@@ -55,6 +55,7 @@ int main(int argc, char** argv) {
   bool check_only = false;
   std::string ip_policy_file;
   std::vector<std::string> ip_allow;
+  std::string feedforward_dir;
   auto* config_opt = app.add_option("--config", config_file, "configuration file (YAML)");
   auto* policy_opt = app.add_option("--ip-policy", ip_policy_file,
                                     "print the systemd drop-in (IPAddressAllow=) that lets the "
@@ -72,6 +73,10 @@ int main(int argc, char** argv) {
   app.add_option("--duration", duration_s,
                  "stop (as on SIGTERM) after this many seconds; 0: run until signalled")
       ->check(CLI::NonNegativeNumber);
+  app.add_option("--feedforward-dir", feedforward_dir,
+                 "keep the tables learned by start-learning (`nanoloop move --learn`) in this "
+                 "directory, one file per axis, rate and trajectory, and start from them next "
+                 "time (default: in memory only, until the daemon stops)");
   app.add_option("--domain", domain, "DDS domain id (overrides dds.domain of the config)")
       ->check(CLI::Range(0, 230));
   app.add_flag(
@@ -241,6 +246,7 @@ int main(int argc, char** argv) {
     o.telemetry_decimation = config.dds.telemetry_decimation;
     o.telemetry_batch = config.dds.telemetry_batch;
     o.thread_priority = config.dds.thread_priority;  // below the loop's (config.cpp)
+    o.feedforward_dir = feedforward_dir;
     o.warn = [log](std::string_view w) { log->warn("{}", w); };
     // Every lease change, never rate-limited: who took the hardware over, and why.
     o.lease_log = [log](std::string_view w) { log->warn("{}", w); };

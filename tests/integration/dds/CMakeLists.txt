@@ -32,3 +32,13 @@ add_test(NAME integration_test_record_h5
     $<TARGET_FILE:nanoloopd> $<TARGET_FILE:nanoloop> ${PROJECT_SOURCE_DIR}/config
     ${CMAKE_CURRENT_BINARY_DIR}/record_h5 ${PROJECT_VERSION})
 set_tests_properties(integration_test_record_h5 PROPERTIES RUN_SERIAL TRUE SKIP_RETURN_CODE 77 TIMEOUT 60)
+
+# Learning feedforward on the daemon: `move --learn` against nanoloopd (domains 185-186); the
+# simulator's numbers from nanoloop::tools in the test itself.
+nanoloop_add_test(integration_test_learn_dds SOURCES test_learn_dds.cpp
+  LIBS nlohmann_json::nlohmann_json nanoloop::tools SERIAL)
+target_compile_definitions(integration_test_learn_dds PRIVATE
+  NANOLOOPD_BIN="$<TARGET_FILE:nanoloopd>"
+  NANOLOOP_BIN="$<TARGET_FILE:nanoloop>"
+  NANOLOOP_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config")
+add_dependencies(integration_test_learn_dds nanoloopd nanoloop)

@@ -21,14 +21,14 @@ std::pair<ReplyCode, std::string> rejection(F&& f) {
 }
 
 TEST(Protocol, CommandKindNamesRoundTrip) {
-  for (int k = nanoloop_msg_ARM; k <= nanoloop_msg_RELEASE_LEASE; ++k) {
+  for (int k = nanoloop_msg_ARM; k <= kLastCommandKind; ++k) {
     const auto kind = static_cast<nanoloop_msg_CommandKind>(k);
     EXPECT_EQ(parse_command_kind(to_string(kind)), kind) << to_string(kind);
   }
   EXPECT_EQ(parse_command_kind("reset"), nanoloop_msg_RESET_FAULT);
   EXPECT_FALSE(parse_command_kind("launch").has_value());
-  // Outside the enum (its last kind is RELEASE_LEASE), as a malformed sample carries it.
-  const std::int32_t past = static_cast<std::int32_t>(nanoloop_msg_RELEASE_LEASE) + 1;
+  // Outside the enum (its last kind is kLastCommandKind), as a malformed sample carries it.
+  const std::int32_t past = static_cast<std::int32_t>(kLastCommandKind) + 1;
   nanoloop_msg_CommandKind bad{};
   std::memcpy(&bad, &past, sizeof bad);
   EXPECT_EQ(to_string(bad), "kind " + std::to_string(past));

@@ -353,7 +353,7 @@ TEST_F(RequestHandlerTest, EveryKindOfBadSampleIsRejectedWithItsMessageAndPushes
        ReplyCode::kMalformed,
        "command: kind 42 is not one of arm, disarm, reset-fault, tune, set-limits, "
        "stop-trajectory, select-controller, start-excitation, stop-excitation, acquire-lease, "
-       "renew-lease, release-lease"},
+       "renew-lease, release-lease, start-learning, stop-learning"},
       {"arm unknown axis",
        kD,
        kD,

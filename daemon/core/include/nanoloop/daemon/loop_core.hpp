@@ -159,6 +159,10 @@ struct AxisRecord {
   std::uint64_t feedforward_pending_id = 0;
   std::uint64_t feedforward_period = 0;
   std::uint32_t feedforward_index = 0;
+  /// kSetFeedforward commands for this axis the loop has taken from its ring so far, applied or
+  /// ignored: a table whose command was the N-th is no longer in the ring once this is N (the
+  /// learner's half of the ownership rule, as excitation_starts is for excitation runs).
+  std::uint64_t feedforward_sets = 0;
 };
 
 /// What one cycle produced: the telemetry record.
@@ -258,6 +262,7 @@ class LoopCore {
     double open_loop_hold = 0.0;          ///< u_hold of an open-loop run
     std::uint64_t excitation_starts = 0;  ///< AxisRecord::excitation_starts
     FeedforwardPlayer feedforward;
+    std::uint64_t feedforward_sets = 0;  ///< AxisRecord::feedforward_sets
   };
   /// Trips `a` with `cause`; the detail's value and limit as TripDetail says for the cause.
   void trip(Axis& a, FaultCause cause, double value = 0.0, double limit = 0.0) noexcept;

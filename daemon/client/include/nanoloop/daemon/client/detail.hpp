@@ -4,6 +4,7 @@
 #include <CLI/CLI.hpp>
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -50,6 +51,16 @@ void report(const Common& c, const Session& s, const std::string& what, const Re
 void install_interrupt_handler();
 [[nodiscard]] bool interrupted() noexcept;
 
+/// `move AXIS --trajectory SPEC --learn`: start-learning on the daemon, its progress from the
+/// Status (learn_commands.cpp).
+struct LearnMove {
+  std::string axis, spec;
+  int iterations = 30;
+  std::optional<double> cutoff_hz, gain;
+  std::string plot;
+  bool keep_running = false;  ///< leave the trajectory (and the kept table) running at the end
+};
+void run_learning_move(const Common& c, const LearnMove& m);
 /// move, record, scope.
 void add_telemetry_commands(CLI::App& app);
 /// security init, security add (the lab CA: daemon/security/lab_ca.hpp).

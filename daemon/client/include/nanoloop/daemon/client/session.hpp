@@ -103,6 +103,25 @@ struct AxisStatus {
   double output = 0.0;
   std::string sensor, sensor_unit;      ///< its channels and their SI units ("fsm.x.angle", "rad")
   std::string actuator, actuator_unit;  ///< ("fsm.x.current", "A")
+  /// Learning feedforward (AxisStatus.learning*: README "Learning feedforward").
+  struct Learning {
+    std::string state = "off";  ///< off, learning, converged, stopped
+    std::string detail, spec;
+    double freq_hz = 0.0;
+    int period_samples = 0;
+    double cutoff_hz = 0.0, gain = 0.0, rho = 0.0, worst_hz = 0.0;
+    int iteration = -1;  ///< the iteration measured last (-1: none yet)
+    double rms_error = 0.0;
+    int kept_iteration = 0;
+    bool from_kept = false;
+    struct Iteration {
+      int iteration = 0;
+      double rms_error = 0.0, max_error = 0.0, feedforward_peak = 0.0;
+      std::size_t clipped = 0;
+    };
+    std::vector<Iteration> iterations;
+    std::vector<double> error_start, error_kept;  ///< decimated to <= 1024 samples
+  } learning{};
 };
 
 /// The newest Status of one daemon, and what the client knows about its liveness.

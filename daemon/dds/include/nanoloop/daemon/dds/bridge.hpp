@@ -15,6 +15,8 @@
 //              cycle / decimation (the cycle number at full rate): consecutive, so a gap is a
 //              lost sample, whether lost in the ring or on the wire. Status every status_period.
 //
+//   learner    learning feedforward (learner.hpp): the publisher hands it every record, it
+//              hands the loop its tables through the command ring; its state is in Status.
 //   worker     tune and select-controller (YAML, design, discretization, the stability gate):
 //              the reader admits them (daemon, axis, lease) and queues them here, at most
 //              worker_queue waiting; a full queue is answered at once (busy, "N tune/select
@@ -75,6 +77,9 @@ struct BridgeOptions {
   std::size_t worker_queue = 4;
   /// Lease changes (acquired, stolen and why, released, expired): the daemon logs them all.
   std::function<void(std::string_view)> lease_log;
+  /// Learning feedforward: where learned tables are kept (README "Learning feedforward");
+  /// empty: in memory only. Lines worth logging (a table kept, one that could not be) go to warn.
+  std::string feedforward_dir;
   /// Tests: called on the worker thread before each tune/select is designed.
   std::function<void()> before_deferred;
 };
@@ -102,6 +107,7 @@ class Bridge {
   void stop();
 
   [[nodiscard]] const RequestHandler& handler() const noexcept { return handler_; }
+  [[nodiscard]] RequestHandler& handler() noexcept { return handler_; }
   [[nodiscard]] int batch_size() const noexcept { return batch_; }
   [[nodiscard]] const Participant& participant() const noexcept { return participant_; }
 

@@ -10,6 +10,7 @@
 //                                               "fc-hz=300 alpha=2.5"); see tune_keys() in
 //                                               nanoloop/daemon/controller_params.hpp
 //     SET_LIMITS   "reference=MIN,MAX slew=V"   either or both; inside the configured limits
+//     START_LEARNING "SPEC [iterations=N] [cutoff-hz=F] [gain=A]"   parse_learning_args()
 //     others       ""                           (anything else is rejected)
 //   Setpoint.axis, Command.axis: an axis name; Command.axis "all" for ARM, DISARM, RESET_FAULT,
 //   STOP_TRAJECTORY. Trajectory.axes: "x", or "x,y" for a circle.
@@ -101,6 +102,8 @@ void put_cut(char (&dst)[N], std::string_view s) noexcept {
 /// The names above (and "reset" for reset-fault); nullopt otherwise.
 [[nodiscard]] std::optional<nanoloop_msg_CommandKind> parse_command_kind(
     std::string_view name) noexcept;
+/// The last kind of the IDL's CommandKind (a sample's kind past it is malformed).
+inline constexpr nanoloop_msg_CommandKind kLastCommandKind = nanoloop_msg_STOP_LEARNING;
 /// Whether a kind accepts Command.axis "all".
 [[nodiscard]] bool accepts_all_axes(nanoloop_msg_CommandKind kind) noexcept;
 
@@ -131,6 +134,22 @@ struct LimitsArgs {
 [[nodiscard]] LimitsArgs parse_limits_args(std::string_view args,
                                            std::string_view what = "set-limits");
 [[nodiscard]] std::string format_limits_args(const LimitsArgs& limits);
+
+/// START_LEARNING args: "SPEC [iterations=N] [cutoff-hz=F] [gain=A]" (SPEC the trajectory
+/// grammar, no spaces; the daemon parses it). Throws Rejection naming the key: kMalformed for no
+/// spec, an unknown key or a bad number; kOutOfRange for iterations outside 0..200 or not whole,
+/// cutoff-hz <= 0, gain outside (0, 1]. `what` prefixes the messages ("start-learning x").
+inline constexpr int kMaxLearningIterations = 200;
+inline constexpr int kDefaultLearningIterations = 30;
+struct LearningArgs {
+  std::string spec;
+  int iterations = kDefaultLearningIterations;
+  std::optional<double> cutoff_hz;
+  std::optional<double> gain;
+};
+[[nodiscard]] LearningArgs parse_learning_args(std::string_view args,
+                                               std::string_view what = "start-learning");
+[[nodiscard]] std::string format_learning_args(const LearningArgs& args);
 
 /// Trajectory.axes: "x" or "x,y" (spaces around names ignored). Throws Rejection kMalformed for an
 /// empty name, more than two axes, or an axis given twice.

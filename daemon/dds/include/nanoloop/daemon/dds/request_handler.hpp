@@ -45,6 +45,15 @@
 //                only then may the next start replace it. The reply names the run (kind,
 //                samples, seconds, lines and band).
 //           stop-excitation AXIS: no args; fades the run out (bumpless); any state.
+//           start-learning AXIS "SPEC [iterations=N] [cutoff-hz=F] [gain=A]" (a heavy kind:
+//                the worker): args parse_learning_args() (malformed / out-of-range, naming the
+//                key); axis RUNNING (wrong-state); SPEC a one-axis periodic trajectory
+//                (malformed) whose excursion stays inside the reference limits (out-of-range);
+//                a cut-off configured or given (malformed); the law converges on the gate's
+//                plant (unstable: "rho ... at F Hz"); not learning already, iterations=0 only
+//                with a kept table (wrong-state). Then the Learner (learner.hpp) starts the
+//                trajectory with its first table and learns.
+//           stop-learning AXIS: no args; any state: the kept table plays on.
 //   ring    full for push_timeout: busy. After stop(): stopping.
 //   lease   (README "One operator at a time") while a client holds the control lease, every
 //           setpoint, trajectory and command of another client is refused (leased: "controlled
@@ -72,6 +81,7 @@
 #include "nanoloop/daemon/config.hpp"
 #include "nanoloop/daemon/controller_spec.hpp"
 #include "nanoloop/daemon/dds/command_producer.hpp"
+#include "nanoloop/daemon/dds/learner.hpp"
 #include "nanoloop/daemon/dds/protocol.hpp"
 #include "nanoloop/daemon/excitation_spec.hpp"
 #include "nanoloop/daemon/loop_core.hpp"
@@ -132,7 +142,7 @@ class RequestHandler {
   /// And start-excitation (a multisine's design is an inverse FFT, its crest-factor search more).
   [[nodiscard]] static bool heavy(nanoloop_msg_CommandKind kind) noexcept {
     return kind == nanoloop_msg_TUNE || kind == nanoloop_msg_SELECT_CONTROLLER ||
-           kind == nanoloop_msg_START_EXCITATION;
+           kind == nanoloop_msg_START_EXCITATION || kind == nanoloop_msg_START_LEARNING;
   }
 
   // ---- the control lease (thread-safe) ----
@@ -167,6 +177,9 @@ class RequestHandler {
   /// The plan of the axis's latest accepted start-excitation, kept while the loop may point into
   /// it (and until the next start replaces it); nullptr before the first. Tests.
   [[nodiscard]] const ExcitationPlan* excitation_plan(std::size_t axis) const;
+  /// Learning feedforward on the daemon (start-learning, stop-learning; Status).
+  [[nodiscard]] Learner& learner() noexcept { return *learner_; }
+  [[nodiscard]] const Learner& learner() const noexcept { return *learner_; }
 
  private:
   [[nodiscard]] bool for_me(const char* daemon);
@@ -192,6 +205,8 @@ class RequestHandler {
   Outcome set_limits(std::size_t axis, const std::string& args, std::uint64_t id);
   Outcome start_excitation(std::size_t axis, const std::string& args, std::uint64_t id);
   Outcome stop_excitation(std::size_t axis, const std::string& args, std::uint64_t id);
+  Outcome start_learning(std::size_t axis, const std::string& args, std::uint64_t id);
+  Outcome stop_learning(std::size_t axis, const std::string& args);
 
   Config config_;
   LatestFn latest_;
@@ -218,6 +233,7 @@ class RequestHandler {
   };
   std::vector<ExcitationRun> excitations_;
   mutable std::mutex excitation_mu_;
+  std::unique_ptr<Learner> learner_;
 };
 
 }  // namespace nanoloop::daemon::dds

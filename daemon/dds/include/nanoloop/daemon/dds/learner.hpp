@@ -1,0 +1,151 @@
+#pragma once
+// nanoloopd's learner (README "Learning feedforward"): START_LEARNING runs the learning law of
+// `nanoloop simulate --learn` (controllers/ident/learning.hpp's LearningRun, the law of
+// learning_law.hpp) on the running loop. Three threads touch it, none of them the RT thread:
+//   worker     start(): the law designed and checked (rho < 1 against the gate's plant, refused
+//              naming the frequency), the trajectory and the first table pushed together
+//              through the command ring (kTrajectory, then kSetFeedforward: the table plays from
+//              the trajectory's first sample);
+//   publisher  on_record(): every cycle record; it gathers, for the table being tried, the
+//              error of one whole period played by it (AxisRecord feedforward_active_id,
+//              feedforward_period, feedforward_index), `settle` periods after the swap, and
+//              notices a trip (FAULT) or the table leaving the loop (the trajectory ended);
+//   learner    its own thread: each measured period goes to the LearningRun, the next table is
+//              pushed with kSetFeedforward; at the end the kept table plays on (pushed again if
+//              the last trial's was undone) and is kept for the next run of the same trajectory.
+// The first trial plays a table too, zeros without a kept one (feedback alone, with the
+// record's period count and index to gather it by), as simulate's first trial is feedback alone.
+//
+// Ownership (feedforward.hpp): every table pushed stays here, unchanged, until a record shows
+// the loop has taken its command (AxisRecord::feedforward_sets at or past its number) and holds
+// it neither active nor pending; the learner thread checks that every 20 ms.
+//
+// Kept tables: per (axis, rate, trajectory as run) in memory, and with `dir` in
+// DIR/AXIS_RATEHz_KIND_aAMPLITUDE_fFREQ.json in the format of `nanoloop simulate --save` (read
+// back at the next start-learning of that trajectory; written when a run ends with a table that
+// lowered the error). A later start-learning of the same trajectory starts from it:
+// iteration 0 then plays it, and its error is already the converged one.
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <cstdint>
+#include <functional>
+#include <list>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <thread>
+#include <vector>
+
+#include "nanoloop/controllers/ident/learning.hpp"
+#include "nanoloop/daemon/config.hpp"
+#include "nanoloop/daemon/dds/command_producer.hpp"
+#include "nanoloop/daemon/dds/protocol.hpp"
+#include "nanoloop/daemon/feedforward_file.hpp"
+#include "nanoloop/daemon/learning_law.hpp"
+#include "nanoloop/daemon/loop_core.hpp"
+
+namespace nanoloop::daemon::dds {
+
+/// One axis's learning, as AxisStatus publishes it.
+struct LearningStatus {
+  std::string state = "off";  ///< "off", "learning", "converged", "stopped"
+  std::string detail;         ///< why it stopped, or what it does
+  std::string spec;           ///< as given
+  double freq_hz = 0.0;       ///< as run
+  int period_samples = 0;
+  double cutoff_hz = 0.0, gain = 0.0, rho = 0.0, worst_hz = 0.0;
+  std::vector<controllers::ident::TrialStats> iterations;
+  std::size_t kept_iteration = 0;
+  bool from_kept = false;
+  std::vector<double> error_start, error_kept;  ///< once ended
+};
+
+class Learner {
+ public:
+  using LatestFn = std::function<CycleRecord()>;
+
+  /// dir: where kept tables are written and read ("": memory only).
+  Learner(const Config& config, LatestFn latest, CommandProducer& producer, std::string dir = {},
+          std::chrono::milliseconds push_timeout = std::chrono::milliseconds(100));
+  ~Learner();
+  Learner(const Learner&) = delete;
+  Learner& operator=(const Learner&) = delete;
+
+  /// Starts learning on `axis` (axis: its config, with the controller running now). The caller
+  /// checked the lease, the state and the excursion. Throws Rejection (nothing pushed) naming
+  /// what is wrong. Returns the reply's text.
+  std::string start(std::size_t axis, const AxisConfig& ac, const LearningArgs& args,
+                    std::uint64_t request_id);
+  /// Stops learning on `axis`: the kept table plays on. Returns the reply's text.
+  std::string stop(std::size_t axis);
+  /// Every cycle record (the publisher thread, in order).
+  void on_record(const CycleRecord& r);
+  [[nodiscard]] LearningStatus status(std::size_t axis) const;
+  /// Tables the loop may still use, over all axes (tests).
+  [[nodiscard]] std::size_t tables_owned() const;
+  /// The directory of kept tables ("": memory only); before the first start().
+  void set_dir(std::string dir);
+  /// Where a line worth logging goes (a kept table written, one that could not be).
+  void set_log(std::function<void(std::string_view)> log) { log_ = std::move(log); }
+  /// Periods after a swap before the measured one (simulate's default).
+  static constexpr int kSettlePeriods = 2;
+
+ private:
+  struct Table {
+    std::uint64_t id = 0;
+    std::vector<double> u;
+    std::uint64_t set_number = 0;  ///< the axis's n-th kSetFeedforward
+  };
+  struct Axis {
+    std::unique_ptr<controllers::ident::LearningRun> run;
+    LearningStatus status;
+    std::string key;  ///< of the kept table
+    FeedforwardFile kept_meta;
+    double out_min = 0.0, out_max = 0.0;
+    // What the publisher gathers for the table being tried.
+    std::uint64_t watch = 0;  ///< its id (0: nothing watched)
+    std::uint64_t watch_set = 0;
+    bool seen = false;
+    bool first_trial = false;
+    std::uint64_t measure_period = 0;
+    std::size_t got = 0;
+    std::vector<double> e;
+    enum class Event { kNone, kPeriod, kTrip, kEnded } event = Event::kNone;
+    FaultCause cause = FaultCause::kNone;
+    std::list<Table> owned;
+    std::uint64_t sets_pushed = 0;
+  };
+
+  void main();
+  /// Pushes u as the axis's next table (under mu_); throws Rejection kBusy when the ring stays
+  /// full.
+  std::uint64_t hand_over(std::size_t axis, const std::vector<double>& u);
+  void watch(Axis& a, std::uint64_t id, bool first);
+  void handle(std::size_t axis);
+  void finish(std::size_t axis, const std::string& state, const std::string& detail);
+  void release(const CycleRecord& r);
+  [[nodiscard]] std::string file_of(const std::string& key) const;
+  void log(const std::string& line) const;
+
+  Config config_;
+  LatestFn latest_;
+  CommandProducer* producer_;
+  std::string dir_;
+  std::chrono::milliseconds push_timeout_;
+  mutable std::mutex mu_;
+  std::condition_variable cv_;
+  std::vector<Axis> axes_;
+  std::map<std::string, std::vector<double>> kept_;  ///< key -> table
+  std::uint64_t next_id_ = 1;
+  std::atomic<bool> active_{false};  ///< any axis watched: on_record does something
+  bool quit_ = false;
+  std::function<void(std::string_view)> log_;
+  std::thread thread_;
+};
+
+}  // namespace nanoloop::daemon::dds

@@ -1,0 +1,402 @@
+// nanoloopd's learner (learner.hpp): the law of `nanoloop simulate --learn` on the running loop.
+#include "nanoloop/daemon/dds/learner.hpp"
+
+#include <fmt/format.h>
+#include <pthread.h>
+
+#include <algorithm>
+#include <cctype>
+#include <cmath>
+#include <filesystem>
+#include <stdexcept>
+#include <utility>
+
+namespace nanoloop::daemon::dds {
+
+namespace id = controllers::ident;
+
+namespace {
+
+std::string key_of(const std::string& axis, double rate_hz, const Trajectory& t) {
+  std::string k = fmt::format("{}_{:.0f}Hz_{}_a{:.6g}_f{:.10g}", axis, rate_hz, to_string(t.kind()),
+                              t.amplitude(), t.freq_hz());
+  for (char& c : k)
+    if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '-' || c == '_' ||
+          c == '+'))
+      c = '_';
+  return k;
+}
+
+}  // namespace
+
+Learner::Learner(const Config& config, LatestFn latest, CommandProducer& producer, std::string dir,
+                 std::chrono::milliseconds push_timeout)
+    : config_(config),
+      latest_(std::move(latest)),
+      producer_(&producer),
+      dir_(std::move(dir)),
+      push_timeout_(push_timeout),
+      axes_(config.axes.size()) {
+  thread_ = std::thread([this] {
+    pthread_setname_np(pthread_self(), "nanoloop-learn");
+    main();
+  });
+}
+
+Learner::~Learner() {
+  {
+    const std::lock_guard lock(mu_);
+    quit_ = true;
+  }
+  cv_.notify_all();
+  if (thread_.joinable()) thread_.join();
+}
+
+void Learner::log(const std::string& line) const {
+  if (log_) log_(line);
+}
+
+void Learner::set_dir(std::string dir) {
+  const std::lock_guard lock(mu_);
+  dir_ = std::move(dir);
+}
+
+std::string Learner::file_of(const std::string& key) const {
+  return (std::filesystem::path(dir_) / (key + ".json")).string();
+}
+
+std::uint64_t Learner::hand_over(std::size_t i, const std::vector<double>& u) {
+  Axis& a = axes_[i];
+  Table t;
+  t.id = next_id_++;
+  t.u = u;
+  t.set_number = a.sets_pushed + 1;
+  a.owned.push_back(std::move(t));
+  const Table& o = a.owned.back();
+  Command c;
+  c.kind = Command::Kind::kSetFeedforward;
+  c.axis = static_cast<std::uint8_t>(i);
+  c.feedforward = {o.u.data(), static_cast<std::uint32_t>(o.u.size()), o.id};
+  if (!producer_->push(c, push_timeout_)) {
+    a.owned.pop_back();  // never pushed: the loop never saw it
+    throw Rejection(ReplyCode::kBusy,
+                    fmt::format("command ring full for {} ms: try again", push_timeout_.count()));
+  }
+  ++a.sets_pushed;
+  return o.id;
+}
+
+void Learner::watch(Axis& a, std::uint64_t table, bool first) {
+  a.watch = table;
+  a.watch_set = a.sets_pushed;
+  a.seen = false;
+  a.first_trial = first;
+  a.got = 0;
+  a.event = Axis::Event::kNone;
+  active_.store(true, std::memory_order_release);
+}
+
+std::string Learner::start(std::size_t i, const AxisConfig& ac, const LearningArgs& args,
+                           std::uint64_t request_id) {
+  const std::string what = fmt::format("start-learning {}", ac.name);
+  PeriodicPlan plan;
+  try {
+    plan = periodic_plan(args.spec, config_.rate_hz, what);
+  } catch (const std::exception& e) {
+    throw Rejection(ReplyCode::kMalformed, sanitize(e.what(), kMaxMessage));
+  }
+  const std::string key = key_of(ac.name, config_.rate_hz, plan.trajectory);
+  const auto n = static_cast<std::size_t>(plan.period_samples);
+
+  std::unique_lock lock(mu_);
+  Axis& a = axes_[i];
+  if (a.run && a.run->running())
+    throw Rejection(ReplyCode::kWrongState,
+                    fmt::format("{}: learning already runs on the axis ({}): stop-learning {} "
+                                "first",
+                                what, sanitize(a.status.spec), ac.name));
+  // A table kept from an earlier run of this trajectory: in memory, else in the directory.
+  std::vector<double> start;
+  std::string start_source;
+  if (const auto it = kept_.find(key); it != kept_.end()) {
+    start = it->second;
+    start_source = "kept in memory";
+  } else if (!dir_.empty() && std::filesystem::exists(file_of(key))) {
+    try {
+      FeedforwardFile f = read_feedforward_file(file_of(key));
+      check_feedforward_file(f, file_of(key), ac.name, config_.rate_hz, plan.trajectory, n);
+      start = std::move(f.table);
+      start_source = file_of(key);
+      kept_[key] = start;
+    } catch (const std::exception& e) {
+      log(fmt::format("{}: the kept table is not used: {}", what, e.what()));
+    }
+  }
+  if (args.iterations == 0 && start.empty())
+    throw Rejection(ReplyCode::kWrongState,
+                    fmt::format("{}: iterations=0 plays a kept table, and none is kept for {} "
+                                "at {} Hz: learn it first (iterations >= 1)",
+                                what, sanitize(args.spec), config_.rate_hz));
+  LearningParams params{0.0, 0.0};
+  AxisLearningLaw law;
+  if (args.iterations > 0) {
+    try {
+      params = learning_params(config_, ac, args.cutoff_hz, args.gain, "cutoff-hz=F");
+    } catch (const std::exception& e) {
+      throw Rejection(ReplyCode::kMalformed, fmt::format("{}: {}", what, e.what()));
+    }
+    try {
+      law = design_axis_learning(ac, config_.period_s(), plan.period_samples, params);
+    } catch (const std::exception& e) {
+      const std::string m = e.what();
+      throw Rejection(
+          m.find("rho") != std::string::npos ? ReplyCode::kUnstable : ReplyCode::kOutOfRange,
+          fmt::format("{}: {}", what, sanitize(m, kMaxMessage)));
+    }
+  } else {
+    law.law = playback_law(config_.period_s(), plan.period_samples);
+  }
+  auto run = std::make_unique<id::LearningRun>(law.law, args.iterations, ac.output.min,
+                                               ac.output.max, start);
+
+  // The trajectory and its first table in one go: the table plays from the first sample.
+  Command traj;
+  traj.kind = Command::Kind::kTrajectory;
+  traj.axis = static_cast<std::uint8_t>(i);
+  traj.id = request_id;
+  traj.trajectory = plan.trajectory;
+  if (!producer_->push(traj, push_timeout_))
+    throw Rejection(ReplyCode::kBusy,
+                    fmt::format("command ring full for {} ms: try again", push_timeout_.count()));
+  std::uint64_t first = 0;
+  try {
+    first = hand_over(i, start.empty() ? std::vector<double>(n, 0.0) : start);
+  } catch (const Rejection&) {
+    Command stop;
+    stop.kind = Command::Kind::kStopTrajectory;
+    stop.axis = static_cast<std::uint8_t>(i);
+    (void)producer_->push(stop, push_timeout_);
+    throw;
+  }
+  a.run = std::move(run);
+  a.key = key;
+  a.kept_meta = FeedforwardFile{ac.name,
+                                config_.rate_hz,
+                                plan.trajectory.kind(),
+                                plan.trajectory.amplitude(),
+                                plan.trajectory.freq_hz(),
+                                args.spec,
+                                config_.name,
+                                {}};
+  a.out_min = ac.output.min;
+  a.out_max = ac.output.max;
+  a.e.assign(n, 0.0);
+  LearningStatus& s = a.status;
+  s = LearningStatus{};
+  s.state = "learning";
+  s.spec = args.spec;
+  s.freq_hz = plan.trajectory.freq_hz();
+  s.period_samples = plan.period_samples;
+  s.cutoff_hz = params.cutoff_hz;
+  s.gain = params.gain;
+  s.rho = law.convergence.rho;
+  s.worst_hz = law.convergence.worst_hz;
+  s.from_kept = !start.empty();
+  s.detail = args.iterations > 0 ? fmt::format("iteration 0 ({})",
+                                               start.empty() ? "feedback alone" : "the kept table")
+                                 : "playing the kept table (iterations=0)";
+  watch(a, first, true);
+  lock.unlock();
+  cv_.notify_all();
+  std::string reply =
+      fmt::format("ok: {} learning {} ({} samples per period at {} Hz, {:.10g} Hz), {} iterations",
+                  ac.name, sanitize(args.spec), plan.period_samples, config_.rate_hz,
+                  plan.trajectory.freq_hz(), args.iterations);
+  if (args.iterations > 0)
+    reply += fmt::format(", Q cut-off {} Hz, gain {}, rho {:.4g} (L from {}, checked on {})",
+                         params.cutoff_hz, params.gain, law.convergence.rho, law.model_source,
+                         law.check_source);
+  if (!start.empty()) reply += fmt::format("; starts from the table {}", start_source);
+  if (!plan.note.empty()) reply += "; " + plan.note;
+  return reply;
+}
+
+std::string Learner::stop(std::size_t i) {
+  std::unique_lock lock(mu_);
+  Axis& a = axes_[i];
+  const std::string& name = config_.axes[i].name;
+  if (!a.run || !a.run->running())
+    return fmt::format("ok: {} was not learning ({})", name, a.status.state);
+  a.run->stop();
+  a.watch = 0;
+  finish(i, "stopped",
+         "stop-learning: " + learning_end_text(*a.run) +
+             " (it plays on until the "
+             "trajectory ends)");
+  return fmt::format("ok: {} learning stopped: {}", name, a.status.detail);
+}
+
+void Learner::on_record(const CycleRecord& r) {
+  if (!active_.load(std::memory_order_acquire)) return;
+  bool notify = false;
+  {
+    const std::lock_guard lock(mu_);
+    bool any = false;
+    for (std::size_t i = 0; i < axes_.size() && i < r.axis_count; ++i) {
+      Axis& a = axes_[i];
+      if (a.watch == 0 || a.event != Axis::Event::kNone) continue;
+      any = true;
+      const AxisRecord& x = r.axes[i];
+      const std::size_t n = a.e.size();
+      if (x.state == AxisState::kFault) {
+        a.event = Axis::Event::kTrip;
+        a.cause = x.cause;
+      } else if (x.feedforward_active_id == a.watch) {
+        if (!a.seen) {
+          a.seen = true;
+          a.measure_period = x.feedforward_period + static_cast<std::uint64_t>(kSettlePeriods) +
+                             (a.first_trial ? 1U : 0U);
+        }
+        if (x.feedforward_period == a.measure_period) {
+          if (x.feedforward_index == a.got) {
+            a.e[a.got++] = x.sample.error;
+            if (a.got == n) a.event = Axis::Event::kPeriod;
+          } else {  // a record lost on the way here: measure the next period whole
+            a.got = 0;
+            ++a.measure_period;
+          }
+        } else if (x.feedforward_period > a.measure_period) {
+          a.got = 0;
+          a.measure_period = x.feedforward_period + 1;
+        }
+      } else if (a.seen ||
+                 (x.feedforward_sets >= a.watch_set && x.feedforward_pending_id != a.watch)) {
+        // It played and has gone, or the loop took its command and did not keep it: the
+        // trajectory ended (stop, set-point, another trajectory, disarm).
+        a.event = Axis::Event::kEnded;
+      }
+      notify = notify || a.event != Axis::Event::kNone;
+    }
+    if (!any) active_.store(false, std::memory_order_release);
+  }
+  if (notify) cv_.notify_all();
+}
+
+void Learner::finish(std::size_t i, const std::string& state, const std::string& detail) {
+  Axis& a = axes_[i];
+  const id::LearningRun& run = *a.run;
+  LearningStatus& s = a.status;
+  s.state = state;
+  s.detail = detail;
+  s.iterations = run.history();
+  s.kept_iteration = run.kept_iteration();
+  s.error_start = run.error_start();
+  s.error_kept = run.error_kept();
+  if (run.kept_iteration() == 0 || run.kept().empty()) return;
+  // A table that lowered the error: kept for the next run of this trajectory.
+  kept_[a.key] = run.kept();
+  if (dir_.empty()) return;
+  FeedforwardFile f = a.kept_meta;
+  f.table = run.kept();
+  try {
+    std::filesystem::create_directories(dir_);
+    write_feedforward_file(f, file_of(a.key));
+    log(fmt::format("learning on axis {}: the table of iteration {} kept in {}",
+                    config_.axes[i].name, run.kept_iteration(), file_of(a.key)));
+  } catch (const std::exception& e) {
+    log(fmt::format("learning on axis {}: the table could not be kept on disk: {}",
+                    config_.axes[i].name, e.what()));
+  }
+}
+
+void Learner::handle(std::size_t i) {
+  Axis& a = axes_[i];
+  const Axis::Event ev = std::exchange(a.event, Axis::Event::kNone);
+  id::LearningRun& run = *a.run;
+  const std::string& name = config_.axes[i].name;
+  a.watch = 0;
+  if (ev == Axis::Event::kTrip) {
+    run.trip();
+    finish(i, "stopped",
+           fmt::format("{} ({} trip): the loop dropped the table", learning_end_text(run),
+                       to_string(a.cause)));
+    return;
+  }
+  if (ev == Axis::Event::kEnded) {
+    run.stop();
+    finish(i, "stopped",
+           fmt::format("the trajectory ended (stop-trajectory, a set-point, another trajectory "
+                       "or a disarm) in iteration {}: the table of iteration {} kept",
+                       run.end_iteration(), run.kept_iteration()));
+    return;
+  }
+  const bool more = run.observe(a.e);
+  a.status.iterations = run.history();
+  a.status.kept_iteration = run.kept_iteration();
+  if (more) {
+    try {
+      watch(a, hand_over(i, run.trial()), false);
+      a.status.detail = fmt::format("iteration {}", run.trial_iteration());
+    } catch (const Rejection& r) {
+      run.stop();
+      finish(i, "stopped", fmt::format("{}: {}", learning_end_text(run), r.what()));
+    }
+    return;
+  }
+  // Ended: the kept table plays on (the last trial's was undone: the kept one again, or none).
+  if (run.end() == id::LearningEnd::kRose && run.kept().empty()) {
+    Command c;
+    c.kind = Command::Kind::kClearFeedforward;
+    c.axis = static_cast<std::uint8_t>(i);
+    if (!producer_->push(c, push_timeout_))
+      log(fmt::format("learning on axis {}: the undone table could not be cleared", name));
+  } else if (run.end() == id::LearningEnd::kRose) {
+    try {
+      (void)hand_over(i, run.kept());
+    } catch (const Rejection& r) {
+      log(fmt::format("learning on axis {}: the kept table could not be handed back: {}", name,
+                      r.what()));
+    }
+  }
+  finish(i, "converged", learning_end_text(run));
+}
+
+void Learner::release(const CycleRecord& r) {
+  for (std::size_t i = 0; i < axes_.size() && i < r.axis_count; ++i) {
+    const AxisRecord& x = r.axes[i];
+    axes_[i].owned.remove_if([&](const Table& t) {
+      return t.set_number <= x.feedforward_sets && t.id != x.feedforward_active_id &&
+             t.id != x.feedforward_pending_id;
+    });
+  }
+}
+
+void Learner::main() {
+  std::unique_lock lock(mu_);
+  while (!quit_) {
+    cv_.wait_for(lock, std::chrono::milliseconds(20));
+    if (quit_) break;
+    for (std::size_t i = 0; i < axes_.size(); ++i)
+      if (axes_[i].run && axes_[i].event != Axis::Event::kNone) handle(i);
+    lock.unlock();
+    const CycleRecord r = latest_();
+    lock.lock();
+    release(r);
+  }
+}
+
+LearningStatus Learner::status(std::size_t i) const {
+  const std::lock_guard lock(mu_);
+  LearningStatus s = axes_.at(i).status;
+  if (axes_[i].run && axes_[i].run->running()) s.iterations = axes_[i].run->history();
+  return s;
+}
+
+std::size_t Learner::tables_owned() const {
+  const std::lock_guard lock(mu_);
+  std::size_t n = 0;
+  for (const Axis& a : axes_) n += a.owned.size();
+  return n;
+}
+
+}  // namespace nanoloop::daemon::dds

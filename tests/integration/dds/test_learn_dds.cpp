@@ -1,0 +1,272 @@
+// Learning feedforward on the daemon (README "Learning feedforward"): `nanoloop move --learn`
+// against nanoloopd on the simulated piezo stage (config/piezo-pi2d.yaml), both as built, over
+// DDS on loopback (config/cyclonedds-loopback.xml). The numbers it must reach are the
+// simulator's: `nanoloop simulate --learn` on the same config, in this process.
+//
+// Domain ids (no other test's):
+// - 185: the 35 Hz +-10 um triangle learned to 1/10 of feedback alone's RMS error; status shows
+//        the iterations; the plot; a second move of the same trajectory starts converged, from
+//        the table kept in --feedforward-dir
+// - 186: with the stack's hysteresis on, the table of the first iteration trips the axis: the
+//        learning freezes, the client says so
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <array>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "nanoloop/daemon/config.hpp"
+#include "nanoloop/daemon/feedforward_learning.hpp"
+
+namespace {
+
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+const std::string kDaemonBin = NANOLOOPD_BIN;
+const std::string kClientBin = NANOLOOP_BIN;
+const std::string kConfigDir = NANOLOOP_CONFIG_DIR;
+const std::string kScan = "triangle:amplitude=10e-6,freq=35";  // paper 002's tracking test
+
+const bool kLoopback = [] {
+  const std::string uri = "file://" + kConfigDir + "/cyclonedds-loopback.xml";
+  setenv("CYCLONEDDS_URI", uri.c_str(), 1);
+  unsetenv("NANOLOOP_DAEMON");
+  unsetenv("NANOLOOP_DOMAIN");
+  return true;
+}();
+
+std::string tmp(const std::string& name) { return ::testing::TempDir() + "nanoloop_learn_" + name; }
+
+std::string slurp(const std::string& path) {
+  std::ifstream f(path);
+  std::stringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+struct Result {
+  int code = -1;
+  std::string out, err;
+  [[nodiscard]] std::string all() const { return "stdout:\n" + out + "\nstderr:\n" + err; }
+};
+
+Result run(const std::string& cmd) {
+  static int n = 0;
+  const std::string err = tmp("stderr_" + std::to_string(getpid()) + "_" + std::to_string(++n));
+  Result r;
+  FILE* p = popen((cmd + " 2>" + err).c_str(), "r");
+  std::array<char, 4096> buf{};
+  std::size_t got = 0;
+  while ((got = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), got);
+  const int st = pclose(p);
+  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  r.err = slurp(err);
+  unlink(err.c_str());
+  return r;
+}
+
+json parse(const Result& r) {
+  try {
+    return json::parse(r.out);
+  } catch (const std::exception& e) {
+    ADD_FAILURE() << "not JSON (" << e.what() << "): " << r.all();
+    return json::object();
+  }
+}
+
+/// config/NAME with its daemon name replaced, and `edits` applied.
+std::string config_copy(const std::string& name, const std::string& daemon,
+                        const std::vector<std::pair<std::string, std::string>>& edits = {}) {
+  std::string text = slurp(kConfigDir + "/" + name);
+  const auto line = text.find("\nname: ");
+  text.replace(line + 1, text.find('\n', line + 1) - line - 1, "name: " + daemon);
+  for (const auto& [from, to] : edits) {
+    const auto at = text.find(from);
+    EXPECT_NE(at, std::string::npos) << name << ": '" << from << "'";
+    if (at != std::string::npos) text.replace(at, from.size(), to);
+  }
+  const std::string path = tmp(daemon + ".yaml");
+  std::ofstream(path) << text;
+  return path;
+}
+
+/// nanoloopd in the background; SIGTERM (SIGKILL if it hangs) when destroyed.
+class Daemon {
+ public:
+  Daemon(const std::string& config, int domain, std::string name,
+         const std::vector<std::string>& extra = {})
+      : name_(std::move(name)), domain_(domain), log_(tmp(name_ + ".log")) {
+    std::vector<std::string> args = {kDaemonBin, "--config", config, "--domain",
+                                     std::to_string(domain)};
+    args.insert(args.end(), extra.begin(), extra.end());
+    pid_ = fork();
+    if (pid_ == 0) {
+      const int fd = open(log_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+      dup2(fd, 1);
+      dup2(fd, 2);
+      std::vector<char*> argv;
+      for (std::string& a : args) argv.push_back(a.data());
+      argv.push_back(nullptr);
+      execv(kDaemonBin.c_str(), argv.data());
+      _exit(127);
+    }
+  }
+  ~Daemon() { stop(); }
+  void stop() {
+    if (pid_ <= 0) return;
+    kill(pid_, SIGTERM);
+    for (int i = 0; i < 100 && waitpid(pid_, nullptr, WNOHANG) == 0; ++i)
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    if (waitpid(pid_, nullptr, WNOHANG) == 0) {
+      kill(pid_, SIGKILL);
+      waitpid(pid_, nullptr, 0);
+    }
+    pid_ = -1;
+  }
+  Daemon(const Daemon&) = delete;
+  Daemon& operator=(const Daemon&) = delete;
+
+  [[nodiscard]] Result client(const std::string& args) const {
+    return run(kClientBin + " " + args + " --timeout 5 --domain " + std::to_string(domain_) +
+               " --daemon " + name_);
+  }
+  /// Until the daemon answers `status`, then every axis armed and RUNNING.
+  [[nodiscard]] bool ready_and_armed() const {
+    const auto until = Clock::now() + std::chrono::seconds(15);
+    while (Clock::now() < until && client("status --json").code != 0)
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    if (client("arm all").code != 0) return false;
+    while (Clock::now() < until) {
+      if (axis("x").value("state", "") == "RUNNING") return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    return false;
+  }
+  [[nodiscard]] json axis(const std::string& name) const {
+    const json j = parse(client("status --json"));
+    for (const json& d : j.value("daemons", json::array()))
+      if (d["name"] == name_)
+        for (const json& a : d["axes"])
+          if (a["name"] == name) return a;
+    return json::object();
+  }
+  [[nodiscard]] std::string log() const { return slurp(log_); }
+
+ private:
+  std::string name_;
+  int domain_;
+  std::string log_;
+  pid_t pid_ = -1;
+};
+
+// What the simulator gives feedback alone on this config and scan (the offline run's trial 0).
+double simulated_feedback_alone_rms() {
+  nanoloop::daemon::LearnOptions o;
+  o.iterations = 1;
+  o.cutoff_hz = 1000.0;
+  const nanoloop::daemon::LearnResult r = nanoloop::daemon::learn_feedforward(
+      nanoloop::daemon::load_config(kConfigDir + "/piezo-pi2d.yaml"), "x", kScan, o);
+  return r.iterations.at(0).rms_error;
+}
+
+TEST(LearnOverDds, TheScanIsLearnedToATenthAndASecondMoveStartsConverged) {
+  const double e0_sim = simulated_feedback_alone_rms();
+  const std::string dir = tmp("kept");
+  std::filesystem::remove_all(dir);
+  const std::string stats = tmp("stats.json");
+  std::filesystem::remove(stats);
+  Daemon d(config_copy("piezo-pi2d.yaml", "learn-185"), 185, "learn-185",
+           {"--feedforward-dir", dir, "--stats-json", stats});
+  ASSERT_TRUE(d.ready_and_armed()) << d.log();
+  const std::string plot = tmp("learn.svg");
+  std::filesystem::remove(plot);
+  const Result r = d.client("move x --trajectory " + kScan +
+                            " --learn --iterations 30 --cutoff-hz 1000 --json --plot " + plot);
+  ASSERT_EQ(r.code, 0) << r.all() << d.log();
+  const json j = parse(r);
+  ASSERT_GE(j["iterations"].size(), 2U) << r.out;
+  const double e0 = j["iterations"][0]["rms_error"].get<double>();
+  const double learned = j["converged_error"].get<double>();
+  // Feedback alone as the simulator has it (its sensor noise is seeded, the daemon's trial 0 is
+  // a later stretch of it), and learning to a tenth of it, as the offline tests require.
+  EXPECT_NEAR(e0, e0_sim, 0.1 * e0_sim);
+  EXPECT_LT(learned, e0_sim / 10.0) << r.out;
+  EXPECT_EQ(j["state"], "converged") << r.out;
+  EXPECT_EQ(j["from_kept"], false);
+  EXPECT_NEAR(j["freq_hz"].get<double>(), 30000.0 / 857.0, 1e-9);
+  for (std::size_t k = 1; k <= j["kept_iteration"].get<std::size_t>(); ++k)
+    EXPECT_LT(j["iterations"][k]["rms_error"].get<double>(),
+              j["iterations"][k - 1]["rms_error"].get<double>())
+        << "iteration " << k;
+  // Status: the learning state, the iteration measured last and its error.
+  const json st = d.axis("x")["learning"];
+  EXPECT_EQ(st["state"], "converged") << st.dump();
+  EXPECT_EQ(st["iteration"].get<std::size_t>(), j["iterations"].size() - 1) << st.dump();
+  EXPECT_EQ(st["kept_iteration"], j["kept_iteration"]);
+  EXPECT_EQ(st["rms_error"], j["iterations"].back()["rms_error"]);
+  // The plot: valid XML, a log y axis of the RMS per iteration, both periods' errors.
+  const std::string svg = slurp(plot);
+  ASSERT_EQ(svg.rfind("<svg", 0), 0U) << svg.substr(0, 200);
+  EXPECT_EQ(
+      run("python3 -c \"import sys, xml.etree.ElementTree as E; E.parse(sys.argv[1])\" " + plot)
+          .code,
+      0);
+  EXPECT_NE(svg.find("RMS error of the measured period, per iteration"), std::string::npos);
+  EXPECT_NE(svg.find("feedback alone (iteration 0)"), std::string::npos);
+  EXPECT_NE(svg.find("learned (iteration " + std::to_string(j["kept_iteration"].get<int>()) + ")"),
+            std::string::npos);
+  // The table is kept (memory and the directory); the same scan again starts from it: its first
+  // period's error is already the converged one (as simulate --load: within 15 %).
+  std::size_t files = 0;
+  for (const auto& f : std::filesystem::directory_iterator(dir)) files += f.is_regular_file();
+  EXPECT_EQ(files, 1U);
+  const Result again =
+      d.client("move x --trajectory " + kScan + " --learn --iterations 3 --cutoff-hz 1000 --json");
+  ASSERT_EQ(again.code, 0) << again.all() << d.log();
+  const json k = parse(again);
+  EXPECT_EQ(k["from_kept"], true) << again.out;
+  const double first = k["iterations"][0]["rms_error"].get<double>();
+  EXPECT_LT(first, 1.15 * learned) << again.out;
+  EXPECT_LT(first, e0_sim / 5.0) << again.out;
+  // The RT thread allocated nothing while the tables came and went (nanoloopd's own count).
+  d.stop();
+  const json sj = json::parse(slurp(stats), nullptr, false);
+  ASSERT_TRUE(sj.is_object()) << slurp(stats);
+  EXPECT_EQ(sj["rt_thread"]["allocations"].get<std::uint64_t>(), 0U) << sj.dump();
+}
+
+TEST(LearnOverDds, ATripFreezesTheLearning) {
+  // Bouc-Wen hysteresis on the stack: at +-10 um the loop needs more than the +-5 V DAQ range at
+  // the turning points (README "Learning feedforward"): the first learned table takes the output
+  // to its clamp and the axis trips; the loop drops the table and the learning stops there.
+  Daemon d(config_copy("piezo-pi2d.yaml", "learn-186",
+                       {{"        name: stage\n",
+                         "        name: stage\n        hysteresis: {enabled: true}\n"}}),
+           186, "learn-186");
+  ASSERT_TRUE(d.ready_and_armed()) << d.log();
+  const Result r =
+      d.client("move x --trajectory " + kScan + " --learn --iterations 30 --cutoff-hz 1000");
+  EXPECT_EQ(r.code, 4) << r.all();  // kExitTripped
+  EXPECT_NE(r.err.find("tripped"), std::string::npos) << r.all();
+  const json a = d.axis("x");
+  EXPECT_EQ(a["state"], "FAULT") << a.dump();
+  const json l = a["learning"];
+  EXPECT_EQ(l["state"], "stopped") << l.dump();
+  EXPECT_NE(l["detail"].get<std::string>().find("trip"), std::string::npos) << l.dump();
+  EXPECT_LT(l["iteration"].get<int>(), 30) << l.dump();
+}
+
+}  // namespace
