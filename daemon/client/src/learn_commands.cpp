@@ -3,7 +3,9 @@
 // iteration, then the converged error, or with --json what `simulate --learn --json` prints.
 #include <fmt/format.h>
 
+#include <cmath>
 #include <iostream>
+#include <numbers>
 #include <thread>
 
 #include "nanoloop/daemon/client/detail.hpp"
@@ -15,6 +17,8 @@
 namespace nanoloop::daemon::client::detail {
 
 namespace {
+
+constexpr double kPi = std::numbers::pi;
 
 // What the Status says, as the offline run's result (learn_json, write_learning_plot).
 LearnResult result_of(const AxisStatus& a, const DaemonStatus& d, const std::string& spec) {
@@ -119,8 +123,22 @@ void run_learning_move(const Common& c, const LearnMove& m) {
     if (!m.keep_running && !tripped) {
       // The scan ends where it began (a periodic trajectory's start), so that the next one fits
       // the reference limits as this one did.
+      // First the table fades out over a few periods (stop-learning fade-out): dropped in one
+      // cycle, its share of the output would step the stage (a following-error trip).
+      const Reply f = s.command(nanoloop_msg_STOP_LEARNING, m.axis, "fade-out");
+      for (const auto until = Clock::now() + std::chrono::seconds(3);
+           f.code == 0 && Clock::now() < until;) {
+        s.wait_status(Clock::now() + std::chrono::milliseconds(100));
+        const AxisStatus* x = s.daemons().at(daemon).find_axis(m.axis);
+        if (x == nullptr || x->learning.detail.find("faded out") != std::string::npos ||
+            x->learning.detail.find("no table to fade") != std::string::npos)
+          break;
+      }
       const Reply q = s.command(nanoloop_msg_STOP_TRAJECTORY, m.axis);
-      const Reply back = q.code == 0 ? s.setpoint(m.axis, start_reference) : q;
+      // At the scan's own speed, which the loop tracks (the slew limit can be a step to it).
+      const double speed = (res.trajectory.kind() == TrajectoryKind::kTriangle ? 4.0 : 2.0 * kPi) *
+                           std::abs(res.trajectory.amplitude()) * res.trajectory.freq_hz();
+      const Reply back = q.code == 0 ? s.setpoint(m.axis, start_reference, speed) : q;
       if (back.code != 0)
         std::cerr << fmt::format("nanoloop move: stopping {} and back to {}: {}\n", m.axis,
                                  start_reference, back.message);

@@ -221,19 +221,65 @@ std::string Learner::start(std::size_t i, const AxisConfig& ac, const LearningAr
   return reply;
 }
 
-std::string Learner::stop(std::size_t i) {
+std::string Learner::stop(std::size_t i, bool fade_out) {
   std::unique_lock lock(mu_);
   Axis& a = axes_[i];
   const std::string& name = config_.axes[i].name;
-  if (!a.run || !a.run->running())
-    return fmt::format("ok: {} was not learning ({})", name, a.status.state);
-  a.run->stop();
-  a.watch = 0;
-  finish(i, "stopped",
-         "stop-learning: " + learning_end_text(*a.run) +
-             " (it plays on until the "
-             "trajectory ends)");
-  return fmt::format("ok: {} learning stopped: {}", name, a.status.detail);
+  std::string text;
+  if (a.run && a.run->running()) {
+    a.run->stop();
+    a.watch = 0;
+    finish(i, "stopped",
+           "stop-learning: " + learning_end_text(*a.run) +
+               (fade_out ? " (faded out)" : " (it plays on until the trajectory ends)"));
+    text = fmt::format("ok: {} learning stopped: {}", name, a.status.detail);
+  } else {
+    text = fmt::format("ok: {} was not learning ({})", name, a.status.state);
+  }
+  if (fade_out && a.run && !a.run->kept().empty() && !a.status.faded) {
+    a.fade_step = 0;
+    a.fade_id = 0;
+    fade(i, latest_());
+    text += fmt::format("; its table fades out over {} periods", kFadePeriods);
+  } else if (fade_out && !a.status.faded) {
+    a.status.faded = true;
+    a.status.detail += "; no table to fade out";
+  }
+  return text;
+}
+
+void Learner::fade(std::size_t i, const CycleRecord& r) {
+  Axis& a = axes_[i];
+  const AxisRecord& x = r.axes[i];
+  const auto done = [&] {
+    a.fade_step = 0;
+    a.fade_id = 0;
+    a.status.faded = true;
+    a.status.detail += "; the table faded out";
+  };
+  // One scaled copy per period: the next once the last one has swapped in (or none was pushed).
+  if (a.fade_id != 0 && x.feedforward_sets >= a.sets_pushed &&
+      x.feedforward_active_id != a.fade_id && x.feedforward_pending_id != a.fade_id) {
+    done();  // the trajectory ended meanwhile: nothing plays
+    return;
+  }
+  if (a.fade_id != 0 && x.feedforward_active_id != a.fade_id) return;
+  if (a.fade_step >= kFadePeriods) {
+    Command c;
+    c.kind = Command::Kind::kClearFeedforward;  // the zero table: no bump
+    c.axis = static_cast<std::uint8_t>(i);
+    if (producer_->push(c, push_timeout_)) done();
+    return;
+  }
+  ++a.fade_step;
+  const double k = 1.0 - static_cast<double>(a.fade_step) / kFadePeriods;
+  std::vector<double> u = a.run->kept();
+  for (double& v : u) v *= k;
+  try {
+    a.fade_id = hand_over(i, u);
+  } catch (const Rejection&) {
+    --a.fade_step;  // the ring was full: again at the next tick
+  }
 }
 
 void Learner::on_record(const CycleRecord& r) {
@@ -381,6 +427,8 @@ void Learner::main() {
     lock.unlock();
     const CycleRecord r = latest_();
     lock.lock();
+    for (std::size_t i = 0; i < axes_.size(); ++i)
+      if (axes_[i].fade_step > 0 || axes_[i].fade_id != 0) fade(i, r);
     release(r);
   }
 }

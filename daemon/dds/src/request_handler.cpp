@@ -785,10 +785,14 @@ Outcome RequestHandler::start_learning(std::size_t i, const std::string& args, s
 
 Outcome RequestHandler::stop_learning(std::size_t i, const std::string& args) {
   const AxisConfig& a = config_.axes[i];
-  if (!blank(args))
+  const std::size_t b = args.find_first_not_of(" \t");
+  const std::string word =
+      b == std::string::npos ? std::string() : args.substr(b, args.find_last_not_of(" \t") + 1 - b);
+  if (!word.empty() && word != "fade-out")
     reject(ReplyCode::kMalformed,
-           fmt::format("stop-learning {}: takes no args, got '{}'", a.name, sanitize(args)));
-  return {ReplyCode::kOk, learner_->stop(i)};
+           fmt::format("stop-learning {}: '{}' is not allowed (no args, or fade-out)", a.name,
+                       sanitize(args)));
+  return {ReplyCode::kOk, learner_->stop(i, word == "fade-out")};
 }
 
 }  // namespace nanoloop::daemon::dds

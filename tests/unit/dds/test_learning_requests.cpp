@@ -180,7 +180,7 @@ TEST_F(LearningRequests, EachRefusalNamesTheProblemAndPushesNothing) {
   latest_.axes[0].state = AxisState::kRunning;
   const Outcome args = command(nanoloop_msg_STOP_LEARNING, "now");
   EXPECT_EQ(args.code, ReplyCode::kMalformed);
-  EXPECT_EQ(args.message, "stop-learning x: takes no args, got 'now'");
+  EXPECT_EQ(args.message, "stop-learning x: 'now' is not allowed (no args, or fade-out)");
   const Outcome all = command(nanoloop_msg_START_LEARNING, kScan, "all");
   EXPECT_EQ(all.code, ReplyCode::kUnknownAxis);
 }

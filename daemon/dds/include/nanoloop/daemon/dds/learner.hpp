@@ -63,6 +63,7 @@ struct LearningStatus {
   std::size_t kept_iteration = 0;
   bool from_kept = false;
   std::vector<double> error_start, error_kept;  ///< once ended
+  bool faded = false;                           ///< stop-learning fade-out done: no table plays
 };
 
 class Learner {
@@ -81,8 +82,13 @@ class Learner {
   /// what is wrong. Returns the reply's text.
   std::string start(std::size_t axis, const AxisConfig& ac, const LearningArgs& args,
                     std::uint64_t request_id);
-  /// Stops learning on `axis`: the kept table plays on. Returns the reply's text.
-  std::string stop(std::size_t axis);
+  /// Stops learning on `axis`: the kept table plays on. With fade_out, the table is then faded
+  /// to nothing over kFadePeriods periods (scaled copies, one per period boundary) and cleared,
+  /// so that the trajectory can be stopped without the table's share of the output vanishing in
+  /// one cycle (on the piezo stage, a following-error trip); LearningStatus::faded says when.
+  /// Returns the reply's text.
+  std::string stop(std::size_t axis, bool fade_out = false);
+  static constexpr int kFadePeriods = 8;
   /// Every cycle record (the publisher thread, in order).
   void on_record(const CycleRecord& r);
   [[nodiscard]] LearningStatus status(std::size_t axis) const;
@@ -119,7 +125,10 @@ class Learner {
     FaultCause cause = FaultCause::kNone;
     std::list<Table> owned;
     std::uint64_t sets_pushed = 0;
+    int fade_step = 0;  ///< stop fade-out: the scaled copy pushed last (0: not fading)
+    std::uint64_t fade_id = 0;
   };
+  void fade(std::size_t axis, const CycleRecord& r);
 
   void main();
   /// Pushes u as the axis's next table (under mu_); throws Rejection kBusy when the ring stays
