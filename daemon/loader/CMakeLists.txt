@@ -11,6 +11,8 @@ add_library(nanoloop_loader STATIC
   src/script.cpp
   src/backends.cpp
   src/inversion_feedforward.cpp
+  src/feedforward_file.cpp
+  src/learning_law.cpp
 )
 target_include_directories(nanoloop_loader PUBLIC include)
 target_link_libraries(nanoloop_loader PUBLIC nanoloop::security nanoloop::core nanoloop::rt nanoloop::controllers nanoloop::hal_sim

@@ -3,6 +3,7 @@
 nanoloop_add_test(dds_test_protocol SOURCES test_protocol.cpp LIBS nanoloop_dds_api)
 # (the loop library needs the allocation counter linked, as nanoloopd has it)
 nanoloop_add_test(dds_test_request_handler SOURCES test_request_handler.cpp LIBS nanoloop::dds nanoloop::alloc_counter)
+nanoloop_add_test(dds_test_learning_requests SOURCES test_learning_requests.cpp LIBS nanoloop::dds nanoloop::alloc_counter)
 nanoloop_add_test(dds_test_dds_config SOURCES test_dds_config.cpp LIBS nanoloop::dds nanoloop::alloc_counter
   nanoloop_test_support)
 nanoloop_add_test(dds_test_qos SOURCES test_qos.cpp LIBS nanoloop_dds_api)
@@ -10,7 +11,8 @@ nanoloop_add_test(dds_test_qos SOURCES test_qos.cpp LIBS nanoloop_dds_api)
 nanoloop_add_test(dds_test_bridge_loopback SOURCES test_bridge_loopback.cpp LIBS nanoloop::dds nanoloop::alloc_counter SERIAL)
 # AxisInfo to the IDL's sample and back (yaml-cpp reads the configs' numbers directly).
 nanoloop_add_test(dds_test_axis_info SOURCES test_axis_info.cpp LIBS nanoloop::dds_info)
-foreach(t dds_test_request_handler dds_test_qos dds_test_bridge_loopback dds_test_axis_info)
+foreach(t dds_test_request_handler dds_test_learning_requests dds_test_qos dds_test_bridge_loopback
+  dds_test_axis_info)
   target_compile_definitions(${t} PRIVATE NANOLOOP_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config")
 endforeach()
 

@@ -169,6 +169,10 @@ struct AxisRecord {
   /// ring, applied or ignored: with N pushed, a record showing N here and the table's id neither
   /// active nor pending frees its samples (feedforward.hpp's ownership rule).
   std::uint64_t one_shot_moves_taken = 0;
+  /// kSetFeedforward commands for this axis the loop has taken from its ring so far, applied or
+  /// ignored: a table whose command was the N-th is no longer in the ring once this is N (the
+  /// learner's half of the ownership rule, as excitation_starts is for excitation runs).
+  std::uint64_t feedforward_sets = 0;
 };
 
 /// What one cycle produced: the telemetry record.
@@ -269,6 +273,7 @@ class LoopCore {
     std::uint64_t excitation_starts = 0;  ///< AxisRecord::excitation_starts
     FeedforwardPlayer feedforward;
     std::uint64_t one_shot_moves_taken = 0;  ///< AxisRecord::one_shot_moves_taken
+    std::uint64_t feedforward_sets = 0;      ///< AxisRecord::feedforward_sets
   };
   /// Trips `a` with `cause`; the detail's value and limit as TripDetail says for the cause.
   void trip(Axis& a, FaultCause cause, double value = 0.0, double limit = 0.0) noexcept;

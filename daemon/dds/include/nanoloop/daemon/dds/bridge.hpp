@@ -23,6 +23,8 @@
 //              an axis after each accepted tune / select-controller (worker) and set-limits
 //              (reader), each time with the axis's revision + 1.
 //
+//   learner    learning feedforward (learner.hpp): the publisher hands it every record, it
+//              hands the loop its tables through the command ring; its state is in Status.
 //   worker     tune and select-controller (YAML, design, discretization, the stability gate):
 //              the reader admits them (daemon, axis, lease) and queues them here, at most
 //              worker_queue waiting; a full queue is answered at once (busy, "N tune/select
@@ -87,6 +89,9 @@ struct BridgeOptions {
   std::size_t worker_queue = 4;
   /// Lease changes (acquired, stolen and why, released, expired): the daemon logs them all.
   std::function<void(std::string_view)> lease_log;
+  /// Learning feedforward: where learned tables are kept (README "Learning feedforward");
+  /// empty: in memory only. Lines worth logging (a table kept, one that could not be) go to warn.
+  std::string feedforward_dir;
   /// Tests: called on the worker thread before each tune/select is designed.
   std::function<void()> before_deferred;
 };
@@ -120,6 +125,7 @@ class Bridge {
   void stop();
 
   [[nodiscard]] const RequestHandler& handler() const noexcept { return handler_; }
+  [[nodiscard]] RequestHandler& handler() noexcept { return handler_; }
   [[nodiscard]] int batch_size() const noexcept { return batch_; }
   /// D of nanoloop/telemetry_decimated, 0 when it is not published.
   [[nodiscard]] int decimated_every() const noexcept { return decimated_every_; }

@@ -45,6 +45,15 @@
 //                only then may the next start replace it. The reply names the run (kind,
 //                samples, seconds, lines and band).
 //           stop-excitation AXIS: no args; fades the run out (bumpless); any state.
+//           start-learning AXIS "SPEC [iterations=N] [cutoff-hz=F] [gain=A]" (a heavy kind:
+//                the worker): args parse_learning_args() (malformed / out-of-range, naming the
+//                key); axis RUNNING (wrong-state); SPEC a one-axis periodic trajectory
+//                (malformed) whose excursion stays inside the reference limits (out-of-range);
+//                a cut-off configured or given (malformed); the law converges on the gate's
+//                plant (unstable: "rho ... at F Hz"); not learning already, iterations=0 only
+//                with a kept table (wrong-state). Then the Learner (learner.hpp) starts the
+//                trajectory with its first table and learns.
+//           stop-learning AXIS: no args; any state: the kept table plays on.
 //   ring    full for push_timeout: busy. After stop(): stopping.
 //   lease   (README "One operator at a time") while a client holds the control lease, every
 //           setpoint, trajectory and command of another client is refused (leased: "controlled
@@ -74,6 +83,7 @@
 #include "nanoloop/daemon/controller_info.hpp"
 #include "nanoloop/daemon/controller_spec.hpp"
 #include "nanoloop/daemon/dds/command_producer.hpp"
+#include "nanoloop/daemon/dds/learner.hpp"
 #include "nanoloop/daemon/dds/protocol.hpp"
 #include "nanoloop/daemon/excitation_spec.hpp"
 #include "nanoloop/daemon/loop_core.hpp"
@@ -143,7 +153,7 @@ class RequestHandler {
   /// And start-excitation (a multisine's design is an inverse FFT, its crest-factor search more).
   [[nodiscard]] static bool heavy(nanoloop_msg_CommandKind kind) noexcept {
     return kind == nanoloop_msg_TUNE || kind == nanoloop_msg_SELECT_CONTROLLER ||
-           kind == nanoloop_msg_START_EXCITATION;
+           kind == nanoloop_msg_START_EXCITATION || kind == nanoloop_msg_START_LEARNING;
   }
 
   // ---- the control lease (thread-safe) ----
@@ -181,6 +191,9 @@ class RequestHandler {
   /// The plan of the axis's latest accepted start-excitation, kept while the loop may point into
   /// it (and until the next start replaces it); nullptr before the first. Tests.
   [[nodiscard]] const ExcitationPlan* excitation_plan(std::size_t axis) const;
+  /// Learning feedforward on the daemon (start-learning, stop-learning; Status).
+  [[nodiscard]] Learner& learner() noexcept { return *learner_; }
+  [[nodiscard]] const Learner& learner() const noexcept { return *learner_; }
 
  private:
   [[nodiscard]] bool for_me(const char* daemon);
@@ -214,6 +227,8 @@ class RequestHandler {
   Outcome set_limits(std::size_t axis, const std::string& args, std::uint64_t id);
   Outcome start_excitation(std::size_t axis, const std::string& args, std::uint64_t id);
   Outcome stop_excitation(std::size_t axis, const std::string& args, std::uint64_t id);
+  Outcome start_learning(std::size_t axis, const std::string& args, std::uint64_t id);
+  Outcome stop_learning(std::size_t axis, const std::string& args);
 
   Config config_;
   LatestFn latest_;
@@ -262,8 +277,11 @@ class RequestHandler {
     std::uint64_t pushed = 0;
   };
   std::vector<OneShotTables> one_shot_;
-  std::uint64_t next_table_id_ = 1;
+  // Inversion table ids count from 2^63, the learner's from 1: an id names one table of one
+  // owner (feedforward.hpp: ids distinct for distinct tables).
+  std::uint64_t next_table_id_ = std::uint64_t{1} << 63;
   mutable std::mutex one_shot_mu_;
+  std::unique_ptr<Learner> learner_;
 };
 
 }  // namespace nanoloop::daemon::dds
