@@ -4,7 +4,7 @@
 // select-controllers back to back and then a DISARM, and times the DISARM's Reply from its write.
 // The reader admits each select in microseconds and queues it for the design worker or refuses
 // it (busy); the DISARM is answered on the reader, not behind the designs. Prints one line per
-// round and the maximum; no pass/fail (README "Benchmarks").
+// round and the maximum; no pass/fail (tests/bench/README.md).
 //
 //   bench_disarm_flood [ROUNDS=20] [FLOOD=100]
 #include <stdlib.h>

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The cost of DDS Security on nanoloopd (README "Securing the lab network", "Benchmarks"): the
+# The cost of DDS Security on nanoloopd (README "Securing the lab network", tests/bench/README.md): the
 # bench_dds measurements (set-point write -> applying cycle, set-point Reply round trip,
 # telemetry samples/s and loss) three times, one after the other on loopback, same config:
 #   plain       no security (today's setup)

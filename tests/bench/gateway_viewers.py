@@ -1,6 +1,5 @@
 #!/usr/bin/python3
-"""The gateway's CPU per viewer and the loop's timing with viewers connected (README
-"Benchmarks"). nanoloopd on config/fsm-pid-alpha.yaml (50 kHz, 2 axes, the simulated FSM) and
+"""The gateway's CPU per viewer and the loop's timing with viewers connected (tests/bench/README.md). nanoloopd on config/fsm-pid-alpha.yaml (50 kHz, 2 axes, the simulated FSM) and
 `nanoloop serve` on 127.0.0.1, DDS on loopback, domain 179; per case a fresh daemon and gateway,
 SECONDS of viewers, then:
   gateway CPU: utime + stime of `nanoloop serve` over the window (/proc), in % of one core

@@ -43,7 +43,7 @@ def axis_config(cfg, name):
 
 def controller_response(co, f_hz):
     """-(C (zI - A)^-1 B[:, 1] + D[1]) at z = exp(j w dt): the feedback part Cy of u = Cr r - Cy y
-    of the published block (README "DDS": AxisInfo)."""
+    of the published block (daemon/dds/README.md "Topics": AxisInfo)."""
     n = co["order"]
     A = np.array(co["A"], dtype=float).reshape(n, n)
     B = np.array(co["B"], dtype=float).reshape(n, 2)

@@ -17,7 +17,7 @@
 //   e[k] = v[k] - sum_{j=1..n} h_j v[k-j],  h_j = c F^{j-1} L,
 // of deviation sigma * noise_gain, noise_gain = sqrt(1 + sum h_j^2) (for a second-order plant
 // sampled fast, about sqrt(6): the second difference of the noise). The loader reports the gain;
-// choose bound as a multiple of sigma * noise_gain (README: "Sensor plausibility").
+// choose bound as a multiple of sigma * noise_gain (config/README.md: "Sensor plausibility").
 //
 // RT path: plain data, fixed-size arrays, noexcept, no allocation. While the sensor is not ok
 // the prediction runs open loop and the monitor is not ready again until n + d + 2 good samples

@@ -28,7 +28,7 @@ namespace nanoloop::daemon {
 
 using RealtimeConfig = rt::RealtimeConfig;
 
-/// The optional `dds:` section: how nanoloopd appears on DDS (README "DDS").
+/// The optional `dds:` section: how nanoloopd appears on DDS (config/README.md, dds keys in daemon/dds/README.md "Topics").
 struct DdsConfig {
   bool enabled = true;           ///< false: no DDS at all (--run scripts only)
   int domain = 0;                ///< DDS domain id, 0..230 (nanoloopd --domain overrides)
@@ -76,7 +76,7 @@ struct AxisConfig {
   std::vector<FilterEntry> filters;  ///< `filters:`, in series with the controller's output
   FeedforwardConfig feedforward;     ///< `feedforward:` (kind none without the key)
   /// limits.plausibility: |measurement - model prediction| above bound [sensor unit] for
-  /// cycles in a row trips (README "Sensor plausibility"); cycles 0: off (the default).
+  /// cycles in a row trips (config/README.md "Sensor plausibility"); cycles 0: off (the default).
   double plausibility_bound = 0.0;
   int plausibility_cycles = 0;
   int plausibility_line = 0;

@@ -3,7 +3,7 @@
 // nanoloopd (the bridge) and the `nanoloop` client. The types are daemon/dds/idl/nanoloop.idl,
 // compiled by idlc into "nanoloop.h" (nanoloop_msg_Setpoint, ..., nanoloop_msg_Setpoint_desc).
 //
-// Topics and QoS (README "DDS"; every topic is keyed by the daemon's name):
+// Topics and QoS (daemon/dds/README.md "Topics"; every topic is keyed by the daemon's name):
 //
 //   topic                type        QosKind     reliability  history          durability
 //   nanoloop/setpoint    Setpoint    kSetpoint   reliable     keep-last 1/key  volatile

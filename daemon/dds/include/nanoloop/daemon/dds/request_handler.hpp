@@ -5,7 +5,7 @@
 // an Outcome: code 0 and the Commands pushed into the loop, or a ReplyCode with a message naming
 // the problem and NOTHING pushed (a command over several axes is validated whole first).
 //
-// Rules (README "DDS"):
+// Rules (daemon/dds/README.md "Topics"):
 //   all     daemon name must be ours, else ignored
 //   setpoint  axis known (unknown-axis); value finite, velocity finite when has_velocity
 //           (not-finite); value inside the axis's current reference limits (out-of-range);
