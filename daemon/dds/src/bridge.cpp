@@ -164,12 +164,8 @@ struct Bridge::Decimated {
     s.due_ns = static_cast<std::uint64_t>(r.due_ns);
     for (std::size_t i = 0; i < axes; ++i) {
       const AxisRecord& a = r.axes[i];
-      s.axes._buffer[i] = {a.sample.reference,
-                           a.sample.measurement,
-                           a.sample.error,
-                           a.sample.output,
-                           static_cast<std::uint8_t>(a.state),
-                           a.sample.excitation,
+      s.axes._buffer[i] = {a.sample.reference, a.sample.measurement, a.sample.error,
+                           a.sample.output,    to_wire(a.state),     a.sample.excitation,
                            a.excitation_active};
       s.envelope._buffer[i] = running[i];
     }

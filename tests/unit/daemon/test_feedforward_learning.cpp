@@ -155,6 +155,30 @@ TEST(LearningFeedforward, PvpfAndPpfLearnTheirScansToo) {
   }
 }
 
+TEST(LearningFeedforward, A100HzScanAndTheMirrorsTriangleLearnTenfoldToo) {
+  // The other scans: paper 002's stage at 100 Hz (300 cycles a period at 30 kHz; the
+  // cut-off raised to 2.5 kHz, 25 harmonics, so that the corners' harmonics are learned), and
+  // paper 000's mirror on a 50 Hz +-1 mrad triangle (1000 cycles at 50 kHz). Each at least ten
+  // times below feedback alone, monotonically.
+  struct Case {
+    const char* config;
+    const char* spec;
+    double cutoff_hz;
+    int period;
+  };
+  for (const Case c :
+       {Case{"piezo-pi2d.yaml", "triangle:amplitude=10e-6,freq=100", 2500.0, 300},
+        Case{"fsm-pid-alpha.yaml", "triangle:amplitude=1e-3,freq=50", 1000.0, 1000}}) {
+    const Config cfg = load_config(config_path(c.config));
+    const LearnResult r = learn_feedforward(cfg, "x", c.spec, learning(30, c.cutoff_hz));
+    EXPECT_EQ(r.period_samples, c.period) << c.config;
+    expect_monotonic(r);
+    EXPECT_LT(r.iterations[r.best].rms_error, r.iterations[0].rms_error / 10.0)
+        << c.config << " " << c.spec << ": " << r.stopped;
+    EXPECT_TRUE(r.trips.empty()) << c.config;
+  }
+}
+
 TEST(LearningFeedforward, ALawThatCannotConvergeIsRefusedNamingTheFrequency) {
   // L from the PI2D's design plant (106.7 us: the hold's T/2 counted again on top of the sampled
   // loop's own), G the simulator's (90 us): the phase error 360 f 16.7e-6 deg exceeds

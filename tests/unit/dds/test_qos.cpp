@@ -1,5 +1,5 @@
 // The QoS of every reader and writer the RAII layer creates, read back from Cyclone with
-// dds_get_qos (daemon/dds/README.md "Topics", its table of topics), and the participant's configuration handling.
+// dds_get_qos (daemon/dds/README.md "Topics"), and the participant's configuration handling.
 // Domain 202, Cyclone on loopback (config/cyclonedds-loopback.xml).
 #include <gtest/gtest.h>
 #include <stdlib.h>

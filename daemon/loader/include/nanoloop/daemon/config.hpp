@@ -28,7 +28,7 @@ namespace nanoloop::daemon {
 
 using RealtimeConfig = rt::RealtimeConfig;
 
-/// The optional `dds:` section: how nanoloopd appears on DDS (config/README.md, dds keys in daemon/dds/README.md "Topics").
+/// The optional `dds:` section: how nanoloopd appears on DDS (daemon/dds/README.md "Topics").
 struct DdsConfig {
   bool enabled = true;           ///< false: no DDS at all (--run scripts only)
   int domain = 0;                ///< DDS domain id, 0..230 (nanoloopd --domain overrides)
