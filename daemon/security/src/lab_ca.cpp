@@ -228,6 +228,8 @@ constexpr const char* kCommand = "nanoloop/command";
 constexpr const char* kReply = "nanoloop/reply";
 constexpr const char* kTelemetry = "nanoloop/telemetry";
 constexpr const char* kStatus = "nanoloop/status";
+constexpr const char* kTelemetryDecimated = "nanoloop/telemetry_decimated";
+constexpr const char* kAxisInfo = "nanoloop/axis_info";
 
 std::string permissions_xml(const AddOptions& o, const std::string& subject, long long from_s,
                             long long until_s) {
@@ -236,17 +238,19 @@ std::string permissions_xml(const AddOptions& o, const std::string& subject, lon
   switch (o.role) {
     case Role::kDaemon:
       rule = fmt::format("<publish>{}{}</publish><subscribe>{}{}</subscribe>",
-                         topics({kStatus, kReply, kTelemetry}), any,
+                         topics({kStatus, kReply, kTelemetry, kTelemetryDecimated, kAxisInfo}), any,
                          topics({kSetpoint, kTrajectory, kCommand}), any);
       break;
     case Role::kOperator:
-      rule = fmt::format("<publish>{}{}</publish><subscribe>{}{}</subscribe>",
-                         topics({kSetpoint, kTrajectory, kCommand}),
-                         partitions({request_partition(o.daemons)}),
-                         topics({kStatus, kReply, kTelemetry}), any);
+      rule = fmt::format(
+          "<publish>{}{}</publish><subscribe>{}{}</subscribe>",
+          topics({kSetpoint, kTrajectory, kCommand}), partitions({request_partition(o.daemons)}),
+          topics({kStatus, kReply, kTelemetry, kTelemetryDecimated, kAxisInfo}), any);
       break;
     case Role::kObserver:
-      rule = fmt::format("<subscribe>{}{}</subscribe>", topics({kStatus, kReply, kTelemetry}), any);
+      rule =
+          fmt::format("<subscribe>{}{}</subscribe>",
+                      topics({kStatus, kReply, kTelemetry, kTelemetryDecimated, kAxisInfo}), any);
       break;
   }
   return fmt::format(

@@ -63,7 +63,7 @@ TEST(DdsConfig, MistakesNameTheLineTheKeyAndWhatIsAllowed) {
   EXPECT_EQ(error_of("dds:\n  domian: 3\n"),
             "test.yaml:28: dds.domian: unknown key 'domian' (allowed here: allow-insecure, domain, "
             "enabled, security, "
-            "telemetry-batch, telemetry-decimation, thread-priority)");
+            "telemetry-batch, telemetry-decimated-every, telemetry-decimation, thread-priority)");
   EXPECT_EQ(error_of("dds:\n  domain: 231\n"),
             "test.yaml:28: dds.domain: '231' is not allowed (0 .. 230)");
   EXPECT_EQ(error_of("dds:\n  telemetry-decimation: 0\n"),
