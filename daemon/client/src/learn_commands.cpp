@@ -130,7 +130,9 @@ void run_learning_move(const Common& c, const LearnMove& m) {
            f.code == 0 && Clock::now() < until;) {
         s.wait_status(Clock::now() + std::chrono::milliseconds(100));
         const AxisStatus* x = s.daemons().at(daemon).find_axis(m.axis);
-        if (x == nullptr || x->learning.detail.find("faded out") != std::string::npos ||
+        // The learner's own "the table faded out" once the last scaled copy played (the
+        // stop's reply says "fading out" at once: stopping the trajectory then drops the table).
+        if (x == nullptr || x->learning.detail.find("the table faded out") != std::string::npos ||
             x->learning.detail.find("no table to fade") != std::string::npos)
           break;
       }

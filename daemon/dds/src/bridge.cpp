@@ -334,6 +334,14 @@ void Bridge::remember_client(const std::string& client) {
   }
 }
 
+bool Bridge::to_worker(DeferredCommand&& d) {
+  const std::lock_guard lock(work_mu_);
+  if (work_.size() >= options_.worker_queue) return false;
+  work_.push_back(std::move(d));
+  work_cv_.notify_one();
+  return true;
+}
+
 void Bridge::judged(const JudgedRequest& r) const {
   if (!options_.on_request) return;
   const std::lock_guard lock(judged_mu_);  // the reader and the worker
@@ -366,14 +374,7 @@ void Bridge::reader_main() {
         std::optional<DeferredCommand> d;
         std::optional<Outcome> o = handler_.on_trajectory(t, &d);
         if (d) {  // a move with model-inversion feedforward: its table is designed on the worker
-          {
-            const std::lock_guard lock(work_mu_);
-            if (work_.size() < options_.worker_queue) {
-              work_.push_back(std::move(*d));
-              work_cv_.notify_one();
-              return;
-            }
-          }
+          if (to_worker(std::move(*d))) return;
           o = handler_.refuse(ReplyCode::kBusy,
                               fmt::format("trajectory {}: busy, {} requests are waiting for the "
                                           "design worker: try again",
@@ -388,14 +389,7 @@ void Bridge::reader_main() {
         std::optional<DeferredCommand> d;
         std::optional<Outcome> o = handler_.on_command(c, &d);
         if (d) {  // tune / select-controller: to the worker, or refused at once
-          {
-            const std::lock_guard lock(work_mu_);
-            if (work_.size() < options_.worker_queue) {
-              work_.push_back(std::move(*d));
-              work_cv_.notify_one();
-              return;
-            }
-          }
+          if (to_worker(std::move(*d))) return;
           o = handler_.refuse(ReplyCode::kBusy,
                               fmt::format("{} {}: busy, {} tune/select requests are waiting for "
                                           "the design worker: try again",

@@ -231,7 +231,7 @@ std::string Learner::stop(std::size_t i, bool fade_out) {
     a.watch = 0;
     finish(i, "stopped",
            "stop-learning: " + learning_end_text(*a.run) +
-               (fade_out ? " (faded out)" : " (it plays on until the trajectory ends)"));
+               (fade_out ? " (fading out)" : " (it plays on until the trajectory ends)"));
     text = fmt::format("ok: {} learning stopped: {}", name, a.status.detail);
   } else {
     text = fmt::format("ok: {} was not learning ({})", name, a.status.state);

@@ -36,7 +36,7 @@ set_tests_properties(integration_test_record_h5 PROPERTIES RUN_SERIAL TRUE SKIP_
 # Learning feedforward on the daemon: `move --learn` against nanoloopd (domains 185-186); the
 # simulator's numbers from nanoloop::tools in the test itself.
 nanoloop_add_test(integration_test_learn_dds SOURCES test_learn_dds.cpp
-  LIBS nlohmann_json::nlohmann_json nanoloop::tools SERIAL)
+  LIBS nlohmann_json::nlohmann_json nanoloop::tools nanoloop_test_support SERIAL)
 target_compile_definitions(integration_test_learn_dds PRIVATE
   NANOLOOPD_BIN="$<TARGET_FILE:nanoloopd>"
   NANOLOOP_BIN="$<TARGET_FILE:nanoloop>"

@@ -29,6 +29,7 @@
 
 #include "nanoloop/daemon/config.hpp"
 #include "nanoloop/daemon/feedforward_learning.hpp"
+#include "support/run_command.hpp"
 
 namespace {
 
@@ -57,26 +58,9 @@ std::string slurp(const std::string& path) {
   return s.str();
 }
 
-struct Result {
-  int code = -1;
-  std::string out, err;
-  [[nodiscard]] std::string all() const { return "stdout:\n" + out + "\nstderr:\n" + err; }
-};
+using Result = nanoloop::test::CommandResult;
 
-Result run(const std::string& cmd) {
-  static int n = 0;
-  const std::string err = tmp("stderr_" + std::to_string(getpid()) + "_" + std::to_string(++n));
-  Result r;
-  FILE* p = popen((cmd + " 2>" + err).c_str(), "r");
-  std::array<char, 4096> buf{};
-  std::size_t got = 0;
-  while ((got = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), got);
-  const int st = pclose(p);
-  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  r.err = slurp(err);
-  unlink(err.c_str());
-  return r;
-}
+Result run(const std::string& cmd) { return nanoloop::test::run_command(cmd); }
 
 json parse(const Result& r) {
   try {

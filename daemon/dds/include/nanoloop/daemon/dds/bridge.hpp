@@ -159,6 +159,8 @@ class Bridge {
   void warn(std::string_view what) const;
   void judged(const JudgedRequest& r) const;
   void worker_main();
+  /// Queues a request for the design worker; false (nothing queued) when worker_queue wait already.
+  bool to_worker(DeferredCommand&& d);
   void remember_client(const std::string& client);
   [[nodiscard]] std::uint64_t clients_remembered() const;
 
