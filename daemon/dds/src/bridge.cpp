@@ -47,6 +47,12 @@ static_assert(
         to_wire(AxisState::kFault) == nanoloop_msg_FAULT,
     "nanoloop.idl's AxisState and the loop's AxisState must list the states in one order");
 
+// One axis of a cycle record as both telemetry topics carry it.
+nanoloop_msg_AxisValues wire_values(const AxisRecord& a) noexcept {
+  return {a.sample.reference, a.sample.measurement, a.sample.error,     a.sample.output,
+          to_wire(a.state),   a.sample.excitation,  a.excitation_active};
+}
+
 nanoloop_msg_Latency latency(const rt::LatencySummary& s) noexcept {
   return {s.min_ns, s.p50_ns, s.p99_ns, s.p999_ns, s.max_ns};
 }
@@ -93,9 +99,7 @@ struct Bridge::Telemetry {
     s.due_ns = static_cast<std::uint64_t>(r.due_ns);
     for (std::size_t i = 0; i < axes; ++i) {
       const AxisRecord& a = r.axes[i];
-      s.axes._buffer[i] = {a.sample.reference, a.sample.measurement, a.sample.error,
-                           a.sample.output,    to_wire(a.state),     a.sample.excitation,
-                           a.excitation_active};
+      s.axes._buffer[i] = wire_values(a);
     }
   }
 };
@@ -164,9 +168,7 @@ struct Bridge::Decimated {
     s.due_ns = static_cast<std::uint64_t>(r.due_ns);
     for (std::size_t i = 0; i < axes; ++i) {
       const AxisRecord& a = r.axes[i];
-      s.axes._buffer[i] = {a.sample.reference, a.sample.measurement, a.sample.error,
-                           a.sample.output,    to_wire(a.state),     a.sample.excitation,
-                           a.excitation_active};
+      s.axes._buffer[i] = wire_values(a);
       s.envelope._buffer[i] = running[i];
     }
     ++count;
