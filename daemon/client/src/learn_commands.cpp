@@ -126,16 +126,27 @@ void run_learning_move(const Common& c, const LearnMove& m) {
       // First the table fades out over a few periods (stop-learning fade-out): dropped in one
       // cycle, its share of the output would step the stage (a following-error trip).
       const Reply f = s.command(nanoloop_msg_STOP_LEARNING, m.axis, "fade-out");
-      for (const auto until = Clock::now() + std::chrono::seconds(3);
+      // The fade takes kFadePeriods periods plus one to swap each copy in; 2 s more for the
+      // learner's 20 ms ticks and the Status on the way.
+      const double fade_s = 2.0 + (dds::kFadePeriods + 1) / res.trajectory.freq_hz();
+      bool faded = false;
+      for (const auto until = Clock::now() + std::chrono::duration<double>(fade_s);
            f.code == 0 && Clock::now() < until;) {
         s.wait_status(Clock::now() + std::chrono::milliseconds(100));
         const AxisStatus* x = s.daemons().at(daemon).find_axis(m.axis);
         // The learner's own "the table faded out" once the last scaled copy played (the
         // stop's reply says "fading out" at once: stopping the trajectory then drops the table).
         if (x == nullptr || x->learning.detail.find("the table faded out") != std::string::npos ||
-            x->learning.detail.find("no table to fade") != std::string::npos)
+            x->learning.detail.find("no table to fade") != std::string::npos) {
+          faded = true;
           break;
+        }
       }
+      if (!faded)
+        std::cerr << fmt::format(
+            "nanoloop move: the table of {} did not fade out within {:.3g} s ({}): stopping the "
+            "trajectory drops it at once\n",
+            m.axis, fade_s, f.code == 0 ? "no 'the table faded out' in its status" : f.message);
       const Reply q = s.command(nanoloop_msg_STOP_TRAJECTORY, m.axis);
       // At the scan's own speed, which the loop tracks (the slew limit can be a step to it).
       const double speed = (res.trajectory.kind() == TrajectoryKind::kTriangle ? 4.0 : 2.0 * kPi) *

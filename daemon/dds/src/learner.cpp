@@ -29,10 +29,9 @@ std::string key_of(const std::string& axis, double rate_hz, const Trajectory& t)
 
 }  // namespace
 
-Learner::Learner(const Config& config, LatestFn latest, CommandProducer& producer, std::string dir,
+Learner::Learner(const Config& config, CommandProducer& producer, std::string dir,
                  std::chrono::milliseconds push_timeout)
     : config_(config),
-      latest_(std::move(latest)),
       producer_(&producer),
       dir_(std::move(dir)),
       push_timeout_(push_timeout),
@@ -83,6 +82,7 @@ std::uint64_t Learner::hand_over(std::size_t i, const std::vector<double>& u) {
                     fmt::format("command ring full for {} ms: try again", push_timeout_.count()));
   }
   ++a.sets_pushed;
+  active_.store(true, std::memory_order_release);  // owned: on_record follows the loop's side
   return o.id;
 }
 
@@ -236,10 +236,14 @@ std::string Learner::stop(std::size_t i, bool fade_out) {
   } else {
     text = fmt::format("ok: {} was not learning ({})", name, a.status.state);
   }
-  if (fade_out && a.run && !a.run->kept().empty() && !a.status.faded) {
+  if (fade_out && a.fading) {
+    text += "; its table is already fading out";  // a second stop does not start it again
+  } else if (fade_out && a.run && !a.run->kept().empty() && !a.status.faded) {
+    a.fading = true;
     a.fade_step = 0;
     a.fade_id = 0;
-    fade(i, latest_());
+    active_.store(true, std::memory_order_release);
+    fade(i);
     text += fmt::format("; its table fades out over {} periods", kFadePeriods);
   } else if (fade_out && !a.status.faded) {
     a.status.faded = true;
@@ -248,22 +252,23 @@ std::string Learner::stop(std::size_t i, bool fade_out) {
   return text;
 }
 
-void Learner::fade(std::size_t i, const CycleRecord& r) {
+void Learner::fade(std::size_t i) {
   Axis& a = axes_[i];
-  const AxisRecord& x = r.axes[i];
+  const Axis::Loop& x = a.loop;
   const auto done = [&] {
+    a.fading = false;
     a.fade_step = 0;
     a.fade_id = 0;
     a.status.faded = true;
     a.status.detail += "; the table faded out";
   };
   // One scaled copy per period: the next once the last one has swapped in (or none was pushed).
-  if (a.fade_id != 0 && x.feedforward_sets >= a.sets_pushed &&
-      x.feedforward_active_id != a.fade_id && x.feedforward_pending_id != a.fade_id) {
+  if (a.fade_id != 0 && x.sets >= a.sets_pushed && x.active != a.fade_id &&
+      x.pending != a.fade_id) {
     done();  // the trajectory ended meanwhile: nothing plays
     return;
   }
-  if (a.fade_id != 0 && x.feedforward_active_id != a.fade_id) return;
+  if (a.fade_id != 0 && x.active != a.fade_id) return;
   if (a.fade_step >= kFadePeriods) {
     Command c;
     c.kind = Command::Kind::kClearFeedforward;  // the zero table: no bump
@@ -278,7 +283,7 @@ void Learner::fade(std::size_t i, const CycleRecord& r) {
   try {
     a.fade_id = hand_over(i, u);
   } catch (const Rejection&) {
-    --a.fade_step;  // the ring was full: again at the next tick
+    --a.fade_step;  // the ring was full: the same copy again at the next tick
   }
 }
 
@@ -290,9 +295,11 @@ void Learner::on_record(const CycleRecord& r) {
     bool any = false;
     for (std::size_t i = 0; i < axes_.size() && i < r.axis_count; ++i) {
       Axis& a = axes_[i];
-      if (a.watch == 0 || a.event != Axis::Event::kNone) continue;
+      if (!a.busy()) continue;
       any = true;
       const AxisRecord& x = r.axes[i];
+      a.loop = {x.feedforward_sets, x.feedforward_active_id, x.feedforward_pending_id};
+      if (a.watch == 0 || a.event != Axis::Event::kNone) continue;
       const std::size_t n = a.e.size();
       if (x.state == AxisState::kFault) {
         a.event = Axis::Event::kTrip;
@@ -407,12 +414,11 @@ void Learner::handle(std::size_t i) {
   finish(i, "converged", learning_end_text(run));
 }
 
-void Learner::release(const CycleRecord& r) {
-  for (std::size_t i = 0; i < axes_.size() && i < r.axis_count; ++i) {
-    const AxisRecord& x = r.axes[i];
-    axes_[i].owned.remove_if([&](const Table& t) {
-      return t.set_number <= x.feedforward_sets && t.id != x.feedforward_active_id &&
-             t.id != x.feedforward_pending_id;
+void Learner::release() {
+  for (Axis& a : axes_) {
+    const Axis::Loop& x = a.loop;
+    a.owned.remove_if([&](const Table& t) {
+      return t.set_number <= x.sets && t.id != x.active && t.id != x.pending;
     });
   }
 }
@@ -424,12 +430,9 @@ void Learner::main() {
     if (quit_) break;
     for (std::size_t i = 0; i < axes_.size(); ++i)
       if (axes_[i].run && axes_[i].event != Axis::Event::kNone) handle(i);
-    lock.unlock();
-    const CycleRecord r = latest_();
-    lock.lock();
     for (std::size_t i = 0; i < axes_.size(); ++i)
-      if (axes_[i].fade_step > 0 || axes_[i].fade_id != 0) fade(i, r);
-    release(r);
+      if (axes_[i].fading) fade(i);
+    release();
   }
 }
 

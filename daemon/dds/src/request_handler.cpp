@@ -108,7 +108,7 @@ RequestHandler::RequestHandler(const Config& config, LatestFn latest, CommandPro
   }
   excitations_.resize(config_.axes.size());
   one_shot_.resize(config_.axes.size());
-  learner_ = std::make_unique<Learner>(config_, latest_, producer, std::string(), push_timeout);
+  learner_ = std::make_unique<Learner>(config_, producer, std::string(), push_timeout);
 }
 
 bool RequestHandler::for_me(const char* daemon) {

@@ -217,16 +217,13 @@ TEST(LearnOverDds, TheScanIsLearnedToATenthAndASecondMoveStartsConverged) {
   std::size_t files = 0;
   for (const auto& f : std::filesystem::directory_iterator(dir)) files += f.is_regular_file();
   EXPECT_EQ(files, 1U);
-  // Known problem (README "Learning feedforward"): in some runs the fade-out at the end of the
-  // scan stalls and the stage trips when the client stops the trajectory. Said, then reset and
-  // armed again, so that the kept table is still checked.
-  if (d.axis("x")["state"] == "FAULT") {
-    std::cout << "[ KNOWN    ] the fade-out at the end of move --learn stalled and the axis "
-                 "tripped ("
-              << d.axis("x")["fault"] << "): reset and arm before the second move\n";
-    ASSERT_EQ(d.client("reset x").code, 0);
-    ASSERT_EQ(d.client("arm x").code, 0);
-  }
+  // The client faded the kept table out before it stopped the trajectory (STOP_LEARNING
+  // fade-out): the stage did not trip on the way back to where the scan began.
+  const json after = d.axis("x");
+  EXPECT_NE(after["state"], "FAULT") << after.dump();
+  EXPECT_NE(after["learning"]["detail"].get<std::string>().find("the table faded out"),
+            std::string::npos)
+      << after.dump();
   const Result again =
       d.client("move x --trajectory " + kScan + " --learn --iterations 3 --cutoff-hz 1000 --json");
   ASSERT_EQ(again.code, 0) << again.all() << d.log();

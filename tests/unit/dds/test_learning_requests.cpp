@@ -6,11 +6,16 @@
 // feedforward: block (so a cut-off must be given).
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cmath>
 #include <memory>
+#include <mutex>
+#include <thread>
+#include <utility>
 
 #include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/dds/request_handler.hpp"
+#include "nanoloop/daemon/feedforward.hpp"
 
 namespace nanoloop::daemon::dds {
 namespace {
@@ -84,6 +89,7 @@ class LearningRequests : public ::testing::Test {
   LearningRequests()
       : config_(gated(load_config(NANOLOOP_CONFIG_DIR "/piezo-pi2d.yaml"))),
         producer_([this](const Command& c) {
+          const std::lock_guard lock(mu_);  // the learner pushes from its own thread
           if (full_) return false;
           pushed_.push_back(c);
           return true;
@@ -111,8 +117,15 @@ class LearningRequests : public ::testing::Test {
     return o.value_or(Outcome{});
   }
 
+  /// What the learner pushed since the last call (its thread pushes too).
+  std::vector<Command> take() {
+    const std::lock_guard lock(mu_);
+    return std::exchange(pushed_, {});
+  }
+
   Config config_;
   CycleRecord latest_{};
+  std::mutex mu_;
   std::vector<Command> pushed_;
   bool full_ = false;
   CommandProducer producer_;
@@ -240,6 +253,132 @@ TEST_F(LearningRequests, AFullRingRefusesBusyAndStartsNothing) {
   const Outcome o = command(nanoloop_msg_START_LEARNING, std::string(kScan) + " cutoff-hz=1000");
   EXPECT_EQ(o.code, ReplyCode::kBusy) << o.message;
   EXPECT_EQ(handler_.learner().status(0).state, "off");
+  EXPECT_EQ(handler_.learner().tables_owned(), 0U);
+}
+
+// The loop's side of the tables as LoopCore plays them (feedforward.hpp: a set is pending until
+// the next period boundary, then active; a clear or the trajectory's end drops both), fed to the
+// learner record by record as the publisher does. The error each table leaves is made up: it
+// halves with every new table, so every trial lowers it and the last one is kept.
+struct FakeLoop {
+  FeedforwardPlayer player;
+  std::uint64_t sets = 0, index = 0, swaps = 0, last_active = 0;
+  bool trajectory = false;
+  double ff = 0.0;
+
+  CycleRecord cycle(const std::vector<Command>& commands) {
+    CycleRecord r;
+    for (const Command& c : commands) {
+      if (c.kind == Command::Kind::kTrajectory) {
+        trajectory = true;
+        index = 0;
+        player.clear();
+      } else if (c.kind == Command::Kind::kSetFeedforward) {
+        ++sets;
+        if (trajectory) (void)player.set(c.feedforward);
+      } else if (c.kind == Command::Kind::kClearFeedforward ||
+                 c.kind == Command::Kind::kStopTrajectory) {
+        player.clear();
+        trajectory = c.kind != Command::Kind::kStopTrajectory;
+      }
+    }
+    ff = trajectory ? player.next(index) : 0.0;
+    if (player.active_id() != last_active) {
+      last_active = player.active_id();
+      ++swaps;
+    }
+    r.axis_count = 1;
+    AxisRecord& x = r.axes[0];
+    x.state = AxisState::kRunning;
+    x.feedforward_sets = sets;
+    x.feedforward_active_id = player.active_id();
+    x.feedforward_pending_id = player.pending_id();
+    x.feedforward_period = player.last_period();
+    x.feedforward_index = player.last_index();
+    x.sample.feedforward = ff;
+    x.sample.error = 1e-6 * std::pow(0.5, static_cast<double>(swaps)) *
+                     std::sin(2.0 * M_PI * static_cast<double>(index % 857) / 857.0);
+    ++index;
+    return r;
+  }
+};
+
+TEST_F(LearningRequests, FadeOutScalesTheKeptTableDownPeriodByPeriodThenClearsIt) {
+  // The learner follows the loop through the records it is fed (RtLoop::latest() carries no
+  // feedforward fields: a fade that read it waited forever for its first copy to play).
+  const Outcome o =
+      command(nanoloop_msg_START_LEARNING, std::string(kScan) + " iterations=2 cutoff-hz=1000");
+  ASSERT_EQ(o.code, ReplyCode::kOk) << o.message;
+  FakeLoop loop;
+  std::vector<Command> sets;                // every kSetFeedforward and kClearFeedforward, in order
+  std::vector<std::vector<double>> tables;  // their samples, copied (the learner frees them)
+  std::vector<std::uint64_t> active_when_pushed;
+  std::vector<double> kept;
+  bool stopped = false;
+  double largest_ff_step = 0.0, previous_ff = 0.0;
+  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+  while (std::chrono::steady_clock::now() < until) {
+    for (int k = 0; k < 50; ++k) {
+      std::vector<Command> in = take();
+      for (const Command& c : in)
+        if (c.kind == Command::Kind::kSetFeedforward ||
+            c.kind == Command::Kind::kClearFeedforward) {
+          sets.push_back(c);
+          tables.emplace_back(c.feedforward.samples, c.feedforward.samples + c.feedforward.size);
+          active_when_pushed.push_back(loop.player.active_id());
+        }
+      handler_.learner().on_record(loop.cycle(in));
+      if (stopped) largest_ff_step = std::max(largest_ff_step, std::abs(loop.ff - previous_ff));
+      previous_ff = loop.ff;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    const LearningStatus s = handler_.learner().status(0);
+    if (!stopped && s.state == "converged") {
+      ASSERT_EQ(s.kept_iteration, 2U) << s.detail;
+      // The kept table: the last one pushed, playing now or at the next boundary.
+      kept = tables.back();
+      sets.clear();
+      tables.clear();
+      active_when_pushed.clear();
+      const Outcome f = command(nanoloop_msg_STOP_LEARNING, "fade-out");
+      ASSERT_EQ(f.code, ReplyCode::kOk) << f.message;
+      EXPECT_TRUE(has(f.message, "fades out over 8 periods")) << f.message;
+      stopped = true;
+    }
+    if (stopped && s.faded && handler_.learner().tables_owned() == 0) break;
+  }
+  const LearningStatus s = handler_.learner().status(0);
+  ASSERT_TRUE(stopped) << s.state << ": " << s.detail;
+  ASSERT_TRUE(s.faded) << s.detail;
+  EXPECT_TRUE(has(s.detail, "the table faded out")) << s.detail;
+  // Eight scaled copies, (1 - j/8) of the kept table, each pushed once the one before it plays,
+  // then the clear.
+  ASSERT_EQ(sets.size(), 9U);
+  double peak = 0.0;
+  for (double v : kept) peak = std::max(peak, std::abs(v));
+  ASSERT_GT(peak, 0.0);
+  for (std::size_t j = 0; j < 8; ++j) {
+    SCOPED_TRACE(j);
+    ASSERT_EQ(sets[j].kind, Command::Kind::kSetFeedforward);
+    ASSERT_EQ(tables[j].size(), kept.size());
+    const double k = 1.0 - static_cast<double>(j + 1) / 8.0;
+    for (std::size_t n = 0; n < kept.size(); ++n) {
+      ASSERT_NEAR(tables[j][n], k * kept[n], 1e-12 * peak) << n;
+    }
+    if (j > 0) {
+      EXPECT_EQ(active_when_pushed[j], sets[j - 1].feedforward.id);
+    }
+  }
+  EXPECT_EQ(sets[8].kind, Command::Kind::kClearFeedforward);
+  EXPECT_EQ(active_when_pushed[8], sets[7].feedforward.id);  // the zero table played first
+  EXPECT_EQ(loop.player.active_id(), 0U);
+  // No step larger than an eighth of the table's peak plus what the table itself moves in a
+  // cycle (a triangle's table changes by far less than its peak from one sample to the next).
+  double slope = 0.0;
+  for (std::size_t n = 0; n < kept.size(); ++n)
+    slope = std::max(slope, std::abs(kept[(n + 1) % kept.size()] - kept[n]));
+  EXPECT_LE(largest_ff_step, peak / 8.0 + slope + 1e-12) << peak;
+  // Every table let go by the loop is freed.
   EXPECT_EQ(handler_.learner().tables_owned(), 0U);
 }
 

@@ -133,7 +133,11 @@ class RtLoop {
   /// The loop's timing histograms (one writer, the RT thread; any reader: histogram.hpp), for
   /// Status's bins, which must come from the same snapshot as its percentiles.
   [[nodiscard]] const rt::LoopTiming& timing() const noexcept { return *timing_; }
-  /// Latest state of each axis (written by the RT thread every cycle, read without locks).
+  /// Latest state of each axis (written by the RT thread every cycle, read without locks): only
+  /// `cycle`, `axis_count` and per axis `state`, `cause`, the sample's reference, measurement and
+  /// output, `excitation_engaged` and `excitation_starts`. Every other field (the feedforward
+  /// ids and counts, the error, the counters) is zero here: read those from the telemetry
+  /// records.
   [[nodiscard]] CycleRecord latest() const noexcept;
   [[nodiscard]] const RtSetup& rt_setup() const noexcept { return setup_; }
   /// The backend (its channel list is fixed once built: readable from any thread).

@@ -68,10 +68,11 @@ struct LearningStatus {
 
 class Learner {
  public:
-  using LatestFn = std::function<CycleRecord()>;
-
-  /// dir: where kept tables are written and read ("": memory only).
-  Learner(const Config& config, LatestFn latest, CommandProducer& producer, std::string dir = {},
+  /// dir: where kept tables are written and read ("": memory only). What the loop does with the
+  /// tables (which one plays, which waits, how many sets it took) the learner reads from the
+  /// records on_record() is fed, never from RtLoop::latest(), whose snapshot has no
+  /// feedforward fields.
+  Learner(const Config& config, CommandProducer& producer, std::string dir = {},
           std::chrono::milliseconds push_timeout = std::chrono::milliseconds(100));
   ~Learner();
   Learner(const Learner&) = delete;
@@ -88,8 +89,9 @@ class Learner {
   /// one cycle (on the piezo stage, a following-error trip); LearningStatus::faded says when.
   /// Returns the reply's text.
   std::string stop(std::size_t axis, bool fade_out = false);
-  static constexpr int kFadePeriods = 8;
-  /// Every cycle record (the publisher thread, in order).
+  static constexpr int kFadePeriods = dds::kFadePeriods;  // protocol.hpp
+  /// Every cycle record (the publisher thread, in order). While an axis is watched, fading or
+  /// owns a table, it also keeps the record's feedforward fields for the learner's thread.
   void on_record(const CycleRecord& r);
   [[nodiscard]] LearningStatus status(std::size_t axis) const;
   /// Tables the loop may still use, over all axes (tests).
@@ -125,10 +127,18 @@ class Learner {
     FaultCause cause = FaultCause::kNone;
     std::list<Table> owned;
     std::uint64_t sets_pushed = 0;
-    int fade_step = 0;  ///< stop fade-out: the scaled copy pushed last (0: not fading)
+    bool fading = false;  ///< stop fade-out under way
+    int fade_step = 0;    ///< the scaled copy pushed last (1..kFadePeriods; 0: none yet)
     std::uint64_t fade_id = 0;
+    /// The loop's side as the last record fed to on_record showed it.
+    struct Loop {
+      std::uint64_t sets = 0;     ///< AxisRecord::feedforward_sets
+      std::uint64_t active = 0;   ///< feedforward_active_id
+      std::uint64_t pending = 0;  ///< feedforward_pending_id
+    } loop;
+    [[nodiscard]] bool busy() const noexcept { return watch != 0 || fading || !owned.empty(); }
   };
-  void fade(std::size_t axis, const CycleRecord& r);
+  void fade(std::size_t axis);
 
   void main();
   /// Pushes u as the axis's next table (under mu_); throws Rejection kBusy when the ring stays
@@ -137,12 +147,11 @@ class Learner {
   void watch(Axis& a, std::uint64_t id, bool first);
   void handle(std::size_t axis);
   void finish(std::size_t axis, const std::string& state, const std::string& detail);
-  void release(const CycleRecord& r);
+  void release();
   [[nodiscard]] std::string file_of(const std::string& key) const;
   void log(const std::string& line) const;
 
   Config config_;
-  LatestFn latest_;
   CommandProducer* producer_;
   std::string dir_;
   std::chrono::milliseconds push_timeout_;
@@ -151,7 +160,7 @@ class Learner {
   std::vector<Axis> axes_;
   std::map<std::string, std::vector<double>> kept_;  ///< key -> table
   std::uint64_t next_id_ = 1;
-  std::atomic<bool> active_{false};  ///< any axis watched: on_record does something
+  std::atomic<bool> active_{false};  ///< any axis busy(): on_record does something
   bool quit_ = false;
   std::function<void(std::string_view)> log_;
   std::thread thread_;

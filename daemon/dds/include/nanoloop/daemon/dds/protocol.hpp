@@ -151,6 +151,9 @@ struct LearningArgs {
 [[nodiscard]] LearningArgs parse_learning_args(std::string_view args,
                                                std::string_view what = "start-learning");
 [[nodiscard]] std::string format_learning_args(const LearningArgs& args);
+/// STOP_LEARNING `fade-out`: the kept table is faded to nothing over this many periods of its
+/// trajectory (one scaled copy per period boundary), then cleared.
+inline constexpr int kFadePeriods = 8;
 
 /// Trajectory.axes: "x" or "x,y" (spaces around names ignored). Throws Rejection kMalformed for an
 /// empty name, more than two axes, or an axis given twice.
