@@ -29,6 +29,7 @@ struct Lines {
   std::vector<Line> fit;
   std::vector<Line> held;
   Weighting used = Weighting::kMeasured;
+  std::size_t pooled_over = 1;  ///< kPooled: lines per pooled variance
 };
 
 Lines select_lines(const Frf& frf, const FitOptions& opt, int parameters, const char* where) {
@@ -63,9 +64,50 @@ Lines select_lines(const Frf& frf, const FitOptions& opt, int parameters, const 
   });
   Lines out;
   const bool all_std = std::all_of(has_std.begin(), has_std.end(), [](bool b) { return b; });
-  out.used = opt.weighting == Weighting::kAuto
-                 ? (all_std ? Weighting::kMeasured : Weighting::kRelative)
-                 : opt.weighting;
+  // A line's std from M averages is a sample std with M - 1 degrees of freedom: weighted by its
+  // inverse, the cost's expectation grows as (M - 1) / (M - 3) (the sample maximum likelihood
+  // estimator: Pintelon and Schoukens, "System Identification: A Frequency Domain Approach",
+  // Wiley-IEEE Press, 2nd ed. 2012), finite only from M = 4 on. With 2 or 3 averages a few lines
+  // get weights many times too large by chance, and which ones changes with the noise: the fit
+  // then follows them (over DDS, a delay 18 us off and a zeta 10 % off in one run of five).
+  // The noise's variance changes slowly from line to line, so kAuto then pools it over
+  // neighbouring lines (kPooled); relative weighting would give the noisy lines far above the
+  // resonance as much say as the clean ones (the delay 6 us off in one run of three).
+  const bool enough = frf.averages >= kMinAveragesForMeasuredWeighting;
+  out.used =
+      opt.weighting == Weighting::kAuto
+          ? (!all_std ? Weighting::kRelative : (enough ? Weighting::kMeasured : Weighting::kPooled))
+          : opt.weighting;
+  if (out.used == Weighting::kPooled && !all_std) {
+    std::ostringstream os;
+    os << where << ": weighting kPooled needs a finite std > 0 on every line (use kRelative)";
+    throw std::invalid_argument(os.str());
+  }
+  if (out.used == Weighting::kPooled) {
+    // Variances (Re, Im) averaged over 2h + 1 lines in frequency order, h so that the pooled
+    // estimate has at least kPooledDegreesOfFreedom degrees of freedom (h lines each side, fewer
+    // at the ends of the range).
+    const int dof = std::max(1, frf.averages - 1);
+    const int lines = (kPooledDegreesOfFreedom + dof - 1) / dof;  // ceil(D / dof)
+    const auto h = static_cast<std::size_t>(std::max(1, lines / 2));
+    std::vector<double> vre(order.size()), vim(order.size());
+    for (std::size_t j = 0; j < order.size(); ++j) {
+      vre[j] = 1.0 / (in_range[order[j]].wre * in_range[order[j]].wre);
+      vim[j] = 1.0 / (in_range[order[j]].wim * in_range[order[j]].wim);
+    }
+    for (std::size_t j = 0; j < order.size(); ++j) {
+      const std::size_t lo = j >= h ? j - h : 0, hi = std::min(order.size() - 1, j + h);
+      double sre = 0.0, sim = 0.0;
+      for (std::size_t q = lo; q <= hi; ++q) {
+        sre += vre[q];
+        sim += vim[q];
+      }
+      const auto n = static_cast<double>(hi - lo + 1);
+      in_range[order[j]].wre = 1.0 / std::sqrt(sre / n);
+      in_range[order[j]].wim = 1.0 / std::sqrt(sim / n);
+    }
+    out.pooled_over = 2 * h + 1;
+  }
   if (out.used == Weighting::kMeasured && !all_std) {
     const auto i = static_cast<std::size_t>(std::find(has_std.begin(), has_std.end(), false) -
                                             has_std.begin());
@@ -600,6 +642,7 @@ FitResult fit(const Frf& frf, const Model& model, const FitOptions& opt, const c
   FitResult r;
   r.kind = model.kind;
   r.weighting = L.used;
+  r.weights_pooled_over = L.pooled_over;
   r.function_evaluations = evaluations;
   r.status = best.status;
   r.fitted_lines = static_cast<int>(lines.size());

@@ -19,6 +19,20 @@ namespace id = controllers::ident;
 using nlohmann::json;
 
 namespace {
+
+/// The fit's weighting as `identify --json` and the text say it.
+std::string weighting_name(const id::FitResult& f) {
+  switch (f.weighting) {
+    case id::Weighting::kMeasured:
+      return "measured";
+    case id::Weighting::kPooled:
+      return fmt::format("measured, pooled over {} lines", f.weights_pooled_over);
+    case id::Weighting::kRelative:
+    case id::Weighting::kAuto:
+      break;
+  }
+  return "relative";
+}
 constexpr double kPi = std::numbers::pi;
 constexpr double kDeg = 180.0 / kPi;
 
@@ -296,7 +310,7 @@ json identify_json(const IdentifyResult& r) {
               {"validation_lines", r.fit.validation_lines},
               {"fitted_lines", r.fit.fitted_lines},
               {"chi2_reduced", json_number(r.fit.chi2_reduced)},
-              {"weighting", r.fit.weighting == id::Weighting::kMeasured ? "measured" : "relative"},
+              {"weighting", weighting_name(r.fit)},
               {"status", r.fit.status}};
   json residual = json::array();
   for (const id::LineResidual& l : r.fit.residuals)

@@ -7,6 +7,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstdio>
 #include <vector>
 
 #include "ident_sim.hpp"
@@ -102,6 +104,75 @@ TEST(FitSecondOrder, ClosedLoopFsmMultisineRecoversThePlant) {
   // The hold's sinc (0.14 dB at fs/10) and the images are the only model error besides noise.
   EXPECT_LT(fit.validation_rms_db, 0.3);
   EXPECT_LT(fit.rms_error_db, 0.3);
+}
+
+TEST(FitSecondOrder, TwoAveragesPoolTheVarianceOverNeighbouringLinesInsteadOfTrustingEachLine) {
+  // `identify`'s usual run: 3 periods of 0.5 s, the first discarded, so 2 averages: each line's
+  // std has 1 degree of freedom and its inverse is no weight to trust (fit.cpp). kAuto pools the
+  // variance over 11 lines (10 degrees of freedom); over six noise realizations every fit then
+  // meets the tolerances the DDS test asks, and the delay scatters much less than with the
+  // per-line weights.
+  constexpr double fs = 20e3;
+  constexpr double T = 1.0 / fs;
+  const SecondOrderPlant truth{15.0, 200.0, 0.04, 50e-6, 1.0};
+  PidAlphaSpec design;
+  design.plant = SecondOrderPlant{15.0, 200.0, 0.04, 50e-6 + T / 2.0, 1.0};
+  design.fc_hz = 200.0;
+  design.alpha = 3.0;
+  MultisineSpec ms;
+  ms.sample_rate_hz = fs;
+  ms.period_samples = 10000;  // 0.5 s
+  ms.f_min_hz = 2.0;
+  ms.f_max_hz = 2000.0;
+  ms.lines = 100;
+  ms.amplitude = 0.02;
+  const Multisine m = design_multisine(ms);
+  double pooled_sq = 0.0, measured_sq = 0.0;
+  for (std::uint64_t seed = 1; seed <= 6; ++seed) {
+    SCOPED_TRACE(seed);
+    hal::FsmSpec spec;
+    spec.axis = truth;
+    hal::Fsm fsm(spec, T);
+    hal::Sensor sensor(with_noise(hal::SensorSpec::ideal(26.2e-3), 1e-6, fs), T, seed);
+    RuntimeController ctrl(discretize(design_pid_alpha(design).two_dof(), T));
+    const test::PlantIo io{[&] { return sensor.measure(fsm.angle(0)).raw; },
+                           [&](double u) {
+                             fsm.step({u, 0.0});
+                           }};
+    const test::Record r = test::run_loop(
+        io, &ctrl, [&](long k) { return m.table[static_cast<std::size_t>(k % 10000)]; }, 30000L,
+        {});
+    PeriodicOptions po;
+    po.sample_rate_hz = fs;
+    po.period_samples = m.period_samples;
+    po.bins = m.bins;
+    po.transient_periods = 1;
+    const Frf frf = estimate_periodic(r.d, r.u, r.y, po);
+    ASSERT_EQ(frf.averages, 2);
+    FitOptions fo;
+    fo.validation_every = 5;
+    const FitResult fit = fit_second_order(frf, fo);
+    EXPECT_EQ(fit.weighting, Weighting::kPooled);
+    EXPECT_EQ(fit.weights_pooled_over, 11U);
+    EXPECT_NEAR(fit.second_order.w0_rad_s, truth.w0_rad_s, 0.01 * truth.w0_rad_s);
+    EXPECT_NEAR(fit.second_order.zeta, truth.zeta, 0.10 * truth.zeta);
+    EXPECT_NEAR(fit.second_order.K, truth.K, 0.02 * truth.K);
+    EXPECT_NEAR(fit.delay_s, truth.delay_s + T / 2.0, 5e-6);
+    pooled_sq += std::pow(fit.delay_s - (truth.delay_s + T / 2.0), 2);
+    fo.weighting = Weighting::kMeasured;
+    const FitResult raw = fit_second_order(frf, fo);
+    measured_sq += std::pow(raw.delay_s - (truth.delay_s + T / 2.0), 2);
+    // With 3 averages, 5 lines; from 4 on, each line's own std.
+    Frf three = frf;
+    three.averages = 3;
+    EXPECT_EQ(fit_second_order(three).weights_pooled_over, 5U);
+    Frf four = frf;
+    four.averages = 4;
+    EXPECT_EQ(fit_second_order(four).weighting, Weighting::kMeasured);
+  }
+  std::printf("  delay rms error over 6 runs: pooled %.3g us, per-line std %.3g us\n",
+              1e6 * std::sqrt(pooled_sq / 6.0), 1e6 * std::sqrt(measured_sq / 6.0));
+  EXPECT_LT(pooled_sq, measured_sq / 4.0);
 }
 
 // --- piezo stage, paper 002 eq (15), 90 us dead time, 30 kHz ---------------------------------

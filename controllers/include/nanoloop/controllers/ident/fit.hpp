@@ -51,10 +51,19 @@ namespace nanoloop::controllers::ident {
 
 enum class ModelKind { kSecondOrder, kModal, kMass };
 
+/// Fewest averages (Frf::averages) whose per-line std kAuto weights by (fit.cpp says why).
+inline constexpr int kMinAveragesForMeasuredWeighting = 4;
+/// kPooled: the degrees of freedom a pooled variance has at least (M - 1 per line).
+inline constexpr int kPooledDegreesOfFreedom = 10;
+
 enum class Weighting {
-  kAuto,      ///< kMeasured when every fitted line has a finite std > 0, else kRelative
+  kAuto,      ///< kMeasured when every fitted line has a finite std > 0 from at least
+              ///< kMinAveragesForMeasuredWeighting averages; kPooled with fewer; else kRelative
   kMeasured,  ///< each line's std (Re and Im separately): the maximum-likelihood fit
   kRelative,  ///< |H_meas| per line: relative complex error (noise-free or std-less data)
+  /// Each line's variance averaged with its neighbours' (at least kPooledDegreesOfFreedom): the
+  /// measured weighting for 2 or 3 averages, whose per-line std alone is too erratic.
+  kPooled,
 };
 
 struct FitOptions {
@@ -117,6 +126,7 @@ struct FitResult {
   double validation_rms_db = std::numeric_limits<double>::quiet_NaN();  ///< held-out lines
   double validation_max_phase_error_deg = std::numeric_limits<double>::quiet_NaN();
   Weighting weighting = Weighting::kMeasured;  ///< the one used (kAuto resolved)
+  std::size_t weights_pooled_over = 1;         ///< kPooled: lines each variance is pooled over
   int function_evaluations = 0;
   std::string status;  ///< Levenberg-Marquardt's stopping reason
 
