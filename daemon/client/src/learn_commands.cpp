@@ -4,6 +4,7 @@
 #include <fmt/format.h>
 
 #include <cmath>
+#include <filesystem>
 #include <iostream>
 #include <numbers>
 #include <thread>
@@ -12,6 +13,7 @@
 #include "nanoloop/daemon/dds/protocol.hpp"
 #include "nanoloop/daemon/feedforward_learning.hpp"
 #include "nanoloop/daemon/learning_law.hpp"
+#include "nanoloop/daemon/model_file.hpp"
 #include "nanoloop/daemon/trip_report.hpp"
 
 namespace nanoloop::daemon::client::detail {
@@ -21,7 +23,8 @@ namespace {
 constexpr double kPi = std::numbers::pi;
 
 // What the Status says, as the offline run's result (learn_json, write_learning_plot).
-LearnResult result_of(const AxisStatus& a, const DaemonStatus& d, const std::string& spec) {
+LearnResult result_of(const AxisStatus& a, const DaemonStatus& d, const std::string& spec,
+                      const std::string& from_model) {
   const AxisStatus::Learning& l = a.learning;
   LearnResult r;
   r.axis = a.name;
@@ -39,7 +42,7 @@ LearnResult result_of(const AxisStatus& a, const DaemonStatus& d, const std::str
   r.cutoff_hz = l.cutoff_hz;
   r.gain = l.gain;
   r.convergence = {l.rho, l.worst_hz};
-  r.model_source = "the daemon's controller";
+  r.model_source = from_model.empty() ? "the daemon's controller" : from_model;
   r.check_source = "the daemon's gate plant";
   for (const AxisStatus::Learning::Iteration& i : l.iterations)
     r.iterations.push_back({i.iteration, i.rms_error, i.max_error, i.feedforward_peak, i.clipped});
@@ -61,7 +64,25 @@ void run_learning_move(const Common& c, const LearnMove& m) {
   if (d0.find_axis(m.axis) == nullptr && m.axis.find(',') != std::string::npos)
     throw ClientError(kExitUsage, fmt::format("move --learn {}: learning drives one axis", m.axis));
   install_interrupt_handler();
-  const std::string args = dds::format_learning_args({m.spec, m.iterations, m.cutoff_hz, m.gain});
+  dds::LearningArgs la{m.spec, m.iterations, m.cutoff_hz, m.gain, std::nullopt};
+  if (!m.from_model.empty()) {
+    // The plant as the offline run takes it (simulate --from-model): the model's delay less the
+    // hold's T/2 at the daemon's rate, which the daemon's sampled loop adds back.
+    ModelFile f;
+    try {
+      f = read_model_file(m.from_model);
+    } catch (const std::exception& e) {
+      throw ClientError(kExitUsage, fmt::format("move --learn --from-model: {}", e.what()));
+    }
+    const double rate_hz = s.daemons().at(daemon).rate_hz;
+    if (!(rate_hz > 0.0))
+      throw ClientError(kExitNoReply,
+                        fmt::format("daemon '{}' has not said its loop rate yet", daemon));
+    const controllers::TransferFunction p = model_plant(f, 1.0 / rate_hz);
+    la.model = dds::LearningModel{p.num().ascending(), p.den().ascending(), p.delay_s(),
+                                  std::filesystem::path(m.from_model).filename().string()};
+  }
+  const std::string args = dds::format_learning_args(la);
   const std::uint64_t before = s.daemons().at(daemon).samples;
   const AxisStatus* a0 = s.daemons().at(daemon).find_axis(m.axis);
   const double start_reference = a0 != nullptr ? a0->reference : 0.0;
@@ -112,7 +133,7 @@ void run_learning_move(const Common& c, const LearnMove& m) {
       }
     if (l.state == "learning") continue;
     // Ended: converged or stopped (a trip, the trajectory ended).
-    LearnResult res = result_of(*a, d, m.spec);
+    LearnResult res = result_of(*a, d, m.spec, m.from_model);
     const bool tripped = dds::state_name(a->state) == "FAULT";
     if (tripped) {
       TripReport t;

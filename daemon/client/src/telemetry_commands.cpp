@@ -186,6 +186,7 @@ void add_move_command(CLI::App& app) {
     bool learn = false;
     int iterations = dds::kDefaultLearningIterations;
     double cutoff_hz = 0.0, learn_gain = 0.0;
+    std::string from_model;
   };
   auto a = std::make_shared<Args>();
   CLI::App* sub = app.add_subcommand(
@@ -206,6 +207,10 @@ void add_move_command(CLI::App& app) {
   sub->add_option(
       "--learn-gain", a->learn_gain,
       "with --learn: the law's gain alpha, 0 < alpha <= 1 (overrides feedforward.gain)");
+  sub->add_option("--from-model", a->from_model,
+                  "with --learn: L from this model (MODEL.json of `nanoloop identify --save`) "
+                  "instead of the axis's controller's design plant")
+      ->check(CLI::ExistingFile);
   sub->add_option("--settle", a->settle_s,
                   "step-like moves: measure this long after the reference stops moving [s]")
       ->capture_default_str()
@@ -232,17 +237,18 @@ void add_move_command(CLI::App& app) {
       if (a->learn) {
         if (!a->csv.empty())
           throw ClientError(kExitUsage, "move --learn: --csv is not for learning (--plot is)");
-        LearnMove m{a->axes,      a->spec, a->iterations,  std::nullopt,
-                    std::nullopt, a->plot, a->keep_running};
+        LearnMove m{a->axes,      a->spec, a->iterations,   std::nullopt,
+                    std::nullopt, a->plot, a->keep_running, a->from_model};
         if (a->cutoff_hz != 0.0) m.cutoff_hz = a->cutoff_hz;
         if (a->learn_gain != 0.0) m.gain = a->learn_gain;
         run_learning_move(a->c, m);
         return;
       }
       if (a->iterations != dds::kDefaultLearningIterations || a->cutoff_hz != 0.0 ||
-          a->learn_gain != 0.0)
+          a->learn_gain != 0.0 || !a->from_model.empty())
         throw ClientError(kExitUsage,
-                          "move: --iterations, --cutoff-hz and --learn-gain go with --learn");
+                          "move: --iterations, --cutoff-hz, --learn-gain and --from-model go with "
+                          "--learn");
       TelemetrySession ts(a->c);
       Session& s = ts.session();
       std::mutex session_mu;  // this command's one thread: nothing to share

@@ -145,8 +145,19 @@ std::string Learner::start(std::size_t i, const AxisConfig& ac, const LearningAr
     } catch (const std::exception& e) {
       throw Rejection(ReplyCode::kMalformed, fmt::format("{}: {}", what, e.what()));
     }
+    std::optional<controllers::TransferFunction> model;
+    std::string model_source;
+    if (args.model) {
+      model = controllers::TransferFunction{controllers::Polynomial(args.model->num),
+                                            controllers::Polynomial(args.model->den),
+                                            args.model->delay_s};
+      model_source = args.model->source.empty()
+                         ? std::string("the model the client sent")
+                         : fmt::format("the model {}", sanitize(args.model->source, 200));
+    }
     try {
-      law = design_axis_learning(ac, config_.period_s(), plan.period_samples, params);
+      law = design_axis_learning(ac, config_.period_s(), plan.period_samples, params, model,
+                                 model_source);
     } catch (const std::exception& e) {
       const std::string m = e.what();
       throw Rejection(

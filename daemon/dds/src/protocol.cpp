@@ -1,6 +1,7 @@
 #include "nanoloop/daemon/dds/protocol.hpp"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
 #include <algorithm>
 #include <cmath>
@@ -287,10 +288,11 @@ std::vector<std::string> split_axes(std::string_view axes) {
 LearningArgs parse_learning_args(std::string_view args, std::string_view what) {
   const std::size_t b = args.find_first_not_of(" \t");
   if (b == std::string_view::npos || args.substr(b).find('=') < args.substr(b).find(':'))
-    throw Rejection(ReplyCode::kMalformed,
-                    fmt::format("{}: no trajectory given (args: SPEC [iterations=N] "
-                                "[cutoff-hz=F] [gain=A], SPEC triangle:... or sine:...)",
-                                what));
+    throw Rejection(
+        ReplyCode::kMalformed,
+        fmt::format("{}: no trajectory given (args: SPEC [iterations=N] "
+                    "[cutoff-hz=F] [gain=A] [model=...], SPEC triangle:... or sine:...)",
+                    what));
   const std::size_t e = std::min(args.find_first_of(" \t", b), args.size());
   LearningArgs out;
   out.spec = std::string(args.substr(b, e - b));
@@ -317,20 +319,103 @@ LearningArgs parse_learning_args(std::string_view args, std::string_view what) {
         throw Rejection(ReplyCode::kOutOfRange,
                         fmt::format("{} {} is not allowed (0 < gain <= 1)", field, v));
       out.gain = v;
+    } else if (kv.key == "model") {
+      LearningModel m = parse_learning_model(kv.value, field);
+      if (out.model) m.source = out.model->source;
+      out.model = std::move(m);
+    } else if (kv.key == "model-source") {
+      if (kv.value.size() > 200)
+        throw Rejection(
+            ReplyCode::kOutOfRange,
+            fmt::format("{} is {} characters long (at most 200)", field, kv.value.size()));
+      if (!out.model) out.model.emplace();
+      out.model->source = sanitize(kv.value, 200);
     } else {
       throw Rejection(ReplyCode::kMalformed,
                       fmt::format("{}: unknown key '{}' after the spec (allowed: iterations, "
-                                  "cutoff-hz, gain)",
+                                  "cutoff-hz, gain, model, model-source)",
                                   what, sanitize(kv.key)));
     }
   }
+  if (out.model && out.model->den.empty())
+    throw Rejection(
+        ReplyCode::kMalformed,
+        fmt::format("{}: model-source given without model=num:...;den:...;delay:...", what));
   return out;
+}
+
+LearningModel parse_learning_model(std::string_view text, std::string_view what) {
+  const auto grammar = "(model=num:B0,B1,...;den:A0,A1,...;delay:T, ascending powers of s)";
+  LearningModel m;
+  bool num = false, den = false, delay = false;
+  std::size_t i = 0;
+  while (i <= text.size()) {
+    const std::size_t j = std::min(text.find(';', i), text.size());
+    const std::string_view part = text.substr(i, j - i);
+    i = j + 1;
+    const std::size_t colon = part.find(':');
+    const std::string_view name = part.substr(0, colon);
+    if (colon == std::string_view::npos || (name != "num" && name != "den" && name != "delay"))
+      throw Rejection(ReplyCode::kMalformed, fmt::format("{}: '{}' is not num:..., den:... or "
+                                                         "delay:... {}",
+                                                         what, sanitize(part, 64), grammar));
+    bool& seen = name == "num" ? num : name == "den" ? den : delay;
+    if (seen)
+      throw Rejection(ReplyCode::kMalformed,
+                      fmt::format("{}: {} is given twice {}", what, name, grammar));
+    seen = true;
+    const std::string_view values = part.substr(colon + 1);
+    const std::string where = fmt::format("{} {}", what, name);
+    if (name == "delay") {
+      m.delay_s = parse_number(values, where);
+      if (!(m.delay_s >= 0.0 && m.delay_s <= kMaxModelDelay))
+        throw Rejection(ReplyCode::kOutOfRange, fmt::format("{} {} s is not allowed (0 to {} s)",
+                                                            where, m.delay_s, kMaxModelDelay));
+      continue;
+    }
+    std::vector<double>& c = name == "num" ? m.num : m.den;
+    std::size_t k = 0;
+    while (k <= values.size()) {
+      const std::size_t e = std::min(values.find(',', k), values.size());
+      if (c.size() == kMaxModelCoefficients)
+        throw Rejection(ReplyCode::kOutOfRange,
+                        fmt::format("{}: more than {} coefficients", where, kMaxModelCoefficients));
+      c.push_back(parse_number(values.substr(k, e - k), fmt::format("{}[{}]", where, c.size())));
+      k = e + 1;
+    }
+  }
+  if (!num || !den)
+    throw Rejection(ReplyCode::kMalformed,
+                    fmt::format("{}: {} missing {}", what, !num ? "num" : "den", grammar));
+  while (m.den.size() > 1 && m.den.back() == 0.0) m.den.pop_back();
+  while (m.num.size() > 1 && m.num.back() == 0.0) m.num.pop_back();
+  if (m.den.back() == 0.0)
+    throw Rejection(ReplyCode::kOutOfRange, fmt::format("{}: den is zero", what));
+  if (m.num.size() > m.den.size())
+    throw Rejection(ReplyCode::kOutOfRange,
+                    fmt::format("{}: num has degree {} above den's {} (a plant is proper)", what,
+                                m.num.size() - 1, m.den.size() - 1));
+  return m;
+}
+
+std::string format_learning_model(const LearningModel& m) {
+  return fmt::format("num:{:.17g};den:{:.17g};delay:{:.17g}", fmt::join(m.num, ","),
+                     fmt::join(m.den, ","), m.delay_s);
 }
 
 std::string format_learning_args(const LearningArgs& a) {
   std::string s = a.spec + fmt::format(" iterations={}", a.iterations);
   if (a.cutoff_hz) s += fmt::format(" cutoff-hz={}", *a.cutoff_hz);
   if (a.gain) s += fmt::format(" gain={}", *a.gain);
+  if (a.model) {
+    s += " model=" + format_learning_model(*a.model);
+    if (!a.model->source.empty()) {
+      std::string src = a.model->source;  // one token: no spaces
+      for (char& ch : src)
+        if (ch == ' ' || ch == '\t') ch = '_';
+      s += " model-source=" + src;
+    }
+  }
   return s;
 }
 

@@ -29,6 +29,7 @@
 
 #include "nanoloop/daemon/config.hpp"
 #include "nanoloop/daemon/feedforward_learning.hpp"
+#include "nanoloop/daemon/model_file.hpp"
 #include "support/run_command.hpp"
 
 namespace {
@@ -232,6 +233,27 @@ TEST(LearnOverDds, TheScanIsLearnedToATenthAndASecondMoveStartsConverged) {
   const double first = k["iterations"][0]["rms_error"].get<double>();
   EXPECT_LT(first, 1.15 * learned) << again.out;
   EXPECT_LT(first, e0_sim / 5.0) << again.out;
+  // --from-model: L from MODEL.json (as `identify --save` writes it) instead of the controller's
+  // design plant. The simulator's own four modes and 90 us dead time (config/piezo-pi2d.yaml's
+  // stage; the fitted delay includes the hold's T/2): L G = alpha on every learned line, so
+  // rho = max Q (1 - alpha) = 0.5, where the design plant gives 0.5469.
+  nanoloop::daemon::ModelFile mf;
+  mf.kind = nanoloop::daemon::PlantModelKind::kModal;
+  mf.modes = {
+      {51.2, 99, 2.025e7}, {0.05, 7.76, 6.026e7}, {0.3125, 13.01, 6.61e7}, {0.6125, 15.86, 9.83e7}};
+  mf.delay = 90e-6 + 0.5 / 30000.0;
+  mf.delay_includes_hold = true;
+  const std::string model = tmp("stage-model.json");
+  nanoloop::daemon::write_model_file(mf, model);
+  const Result fm =
+      d.client("move x --trajectory " + kScan +
+               " --learn --iterations 1 --cutoff-hz 1000 --json --from-model " + model);
+  ASSERT_EQ(fm.code, 0) << fm.all() << d.log();
+  const json fj = parse(fm);
+  EXPECT_NEAR(fj["law"]["rho"].get<double>(), 0.5, 1e-6) << fm.out;
+  EXPECT_EQ(fj["law"]["model"], model) << fm.out;
+  EXPECT_NE(d.log().find("L from the model nanoloop_learn_stage-model.json"), std::string::npos)
+      << d.log();
   // The RT thread allocated nothing while the tables came and went (nanoloopd's own count).
   d.stop();
   const json sj = json::parse(slurp(stats), nullptr, false);

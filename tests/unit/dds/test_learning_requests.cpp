@@ -13,6 +13,7 @@
 #include <thread>
 #include <utility>
 
+#include "nanoloop/controllers/pi2d.hpp"
 #include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/dds/request_handler.hpp"
 #include "nanoloop/daemon/feedforward.hpp"
@@ -80,7 +81,7 @@ TEST(LearningArgs, BadArgsAreRefusedNamingTheKeyTheValueAndWhatIsAllowed) {
   EXPECT_EQ(key.first, ReplyCode::kMalformed);
   EXPECT_EQ(key.second,
             "start-learning x: unknown key 'gian' after the spec (allowed: iterations, cutoff-hz, "
-            "gain)");
+            "gain, model, model-source)");
   EXPECT_EQ(r("triangle:amplitude=1e-5,freq=35 gain=0.5 gain=0.4").first, ReplyCode::kMalformed);
 }
 
@@ -254,6 +255,78 @@ TEST_F(LearningRequests, AFullRingRefusesBusyAndStartsNothing) {
   EXPECT_EQ(o.code, ReplyCode::kBusy) << o.message;
   EXPECT_EQ(handler_.learner().status(0).state, "off");
   EXPECT_EQ(handler_.learner().tables_owned(), 0U);
+}
+
+TEST(LearningArgs, AModelTravelsAsCoefficientsAndBadOnesAreRefusedNamingThePart) {
+  LearningArgs a = parse_learning_args(
+      "triangle:amplitude=1e-5,freq=35 model=num:3000;den:40000,16,1;delay:5e-05 "
+      "model-source=fsm.json",
+      "start-learning x");
+  ASSERT_TRUE(a.model.has_value());
+  EXPECT_EQ(a.model->num, std::vector<double>({3000.0}));
+  EXPECT_EQ(a.model->den, std::vector<double>({40000.0, 16.0, 1.0}));
+  EXPECT_EQ(a.model->delay_s, 5e-5);
+  EXPECT_EQ(a.model->source, "fsm.json");
+  // What the client sends is what the daemon reads, to the last bit.
+  a.model->num = {1.0 / 3.0};
+  a.model->source = "my model.json";
+  const LearningArgs b = parse_learning_args(format_learning_args(a));
+  EXPECT_EQ(b.model->num, a.model->num);
+  EXPECT_EQ(b.model->den, a.model->den);
+  EXPECT_EQ(b.model->source, "my_model.json");
+  const auto r = [](const std::string& model) {
+    return rejection([&] {
+      (void)parse_learning_args("sine:amplitude=1e-6,freq=10 model=" + model, "start-learning x");
+    });
+  };
+  EXPECT_EQ(r("num:1;delay:0"), std::pair(ReplyCode::kMalformed,
+                                          std::string("start-learning x: model: den missing "
+                                                      "(model=num:B0,B1,...;den:A0,A1,...;delay:T, "
+                                                      "ascending powers of s)")));
+  EXPECT_EQ(r("num:1;den:1,nan").first, ReplyCode::kNotFinite);
+  EXPECT_TRUE(has(r("num:1;den:1,x").second, "start-learning x: model den[1]: 'x' is not a number"))
+      << r("num:1;den:1,x").second;
+  EXPECT_EQ(r("num:1,2,3;den:1,1"),
+            std::pair(ReplyCode::kOutOfRange,
+                      std::string("start-learning x: model: num has degree 2 above den's 1 (a "
+                                  "plant is proper)")));
+  EXPECT_EQ(r("num:1;den:0,0").first, ReplyCode::kOutOfRange);
+  EXPECT_TRUE(has(r("num:1;den:1;delay:1").second, "delay 1 s is not allowed (0 to 0.1 s)"));
+  EXPECT_TRUE(has(r("num:1;den:1;gain:2").second, "'gain:2' is not num:..., den:... or delay:..."));
+  EXPECT_TRUE(has(r("num:1;den:1;num:2").second, "num is given twice"));
+  std::string many = "num:1;den:1";
+  for (int k = 0; k < 40; ++k) many += ",1";
+  EXPECT_TRUE(has(r(many).second, "more than 33 coefficients")) << r(many).second;
+  EXPECT_EQ(rejection([] {
+              (void)parse_learning_args("sine:amplitude=1e-6,freq=10 model-source=m.json");
+            }).first,
+            ReplyCode::kMalformed);
+}
+
+TEST_F(LearningRequests, AModelFromTheClientGivesLAndThePerfectOneConvergesAtOneMinusAlpha) {
+  // The simulator's four modes and its 90 us dead time (config/piezo-pi2d.yaml's stage, as the
+  // offline test LearningFeedforward.AnIdentifiedModelGivesL... has them): L G = alpha on every
+  // learned line, rho = max Q (1 - alpha) = 0.5 (the axis's design plant gives 0.5469).
+  const std::vector<controllers::Mode> modes = {
+      {51.2, 99, 2.025e7}, {0.05, 7.76, 6.026e7}, {0.3125, 13.01, 6.61e7}, {0.6125, 15.86, 9.83e7}};
+  const controllers::TransferFunction p = controllers::modal_plant(modes, 90e-6);
+  LearningArgs a;
+  a.spec = kScan;
+  a.cutoff_hz = 1000.0;
+  a.model = LearningModel{p.num().ascending(), p.den().ascending(), p.delay_s(), "stage.json"};
+  const Outcome o = command(nanoloop_msg_START_LEARNING, format_learning_args(a));
+  ASSERT_EQ(o.code, ReplyCode::kOk) << o.message;
+  EXPECT_TRUE(has(o.message, "rho 0.5 (L from the model stage.json")) << o.message;
+  EXPECT_NEAR(handler_.learner().status(0).rho, 0.5, 1e-6);
+  ASSERT_EQ(command(nanoloop_msg_STOP_LEARNING, "").code, ReplyCode::kOk);
+  // The same modes without the dead time, up to 3 kHz: refused (the phase error 360 f 90e-6 deg
+  // passes acos(alpha / 2) above 2.3 kHz), naming the model.
+  a.model->delay_s = 0.0;
+  a.cutoff_hz = 3000.0;
+  (void)take();
+  const Outcome bad = command(nanoloop_msg_START_LEARNING, format_learning_args(a));
+  EXPECT_EQ(bad.code, ReplyCode::kUnstable) << bad.message;
+  EXPECT_TRUE(has(bad.message, "L from the model stage.json")) << bad.message;
 }
 
 // The loop's side of the tables as LoopCore plays them (feedforward.hpp: a set is pending until

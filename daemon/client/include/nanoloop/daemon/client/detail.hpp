@@ -59,6 +59,7 @@ struct LearnMove {
   std::optional<double> cutoff_hz, gain;
   std::string plot;
   bool keep_running = false;  ///< leave the trajectory (and the kept table) running at the end
+  std::string from_model;     ///< MODEL.json of `identify --save`: L from it (model= args)
 };
 void run_learning_move(const Common& c, const LearnMove& m);
 /// move, record, scope.

@@ -142,11 +142,24 @@ struct LimitsArgs {
 /// cutoff-hz <= 0, gain outside (0, 1]. `what` prefixes the messages ("start-learning x").
 inline constexpr int kMaxLearningIterations = 200;
 inline constexpr int kDefaultLearningIterations = 30;
+/// `model=num:B0,B1,...;den:A0,A1,...;delay:T`: the plant L is designed from instead of the
+/// axis's controller's design plant (`move --learn --from-model MODEL.json`: the client turns the
+/// model file into it). B(s) / A(s) e^{-sT}, coefficients in ascending powers of s, SI; at most
+/// kMaxModelCoefficients each, every one finite, A's last one non-zero, deg B <= deg A, delay
+/// 0..kMaxModelDelay s (without the hold's T/2: the daemon's loop adds its own).
+inline constexpr std::size_t kMaxModelCoefficients = 33;  // 16 modes
+inline constexpr double kMaxModelDelay = 0.1;
+struct LearningModel {
+  std::vector<double> num, den;
+  double delay_s = 0.0;
+  std::string source;  ///< `model-source=NAME`: for the reply and the status ("the model NAME")
+};
 struct LearningArgs {
   std::string spec;
   int iterations = kDefaultLearningIterations;
   std::optional<double> cutoff_hz;
   std::optional<double> gain;
+  std::optional<LearningModel> model;
 };
 [[nodiscard]] LearningArgs parse_learning_args(std::string_view args,
                                                std::string_view what = "start-learning");
@@ -154,6 +167,10 @@ struct LearningArgs {
 /// STOP_LEARNING `fade-out`: the kept table is faded to nothing over this many periods of its
 /// trajectory (one scaled copy per period boundary), then cleared.
 inline constexpr int kFadePeriods = 8;
+
+/// The model= value (LearningModel) from and to text; parse throws Rejection naming the part.
+[[nodiscard]] LearningModel parse_learning_model(std::string_view text, std::string_view what);
+[[nodiscard]] std::string format_learning_model(const LearningModel& m);
 
 /// Trajectory.axes: "x" or "x,y" (spaces around names ignored). Throws Rejection kMalformed for an
 /// empty name, more than two axes, or an axis given twice.
