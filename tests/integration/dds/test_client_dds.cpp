@@ -43,6 +43,7 @@
 #include <vector>
 
 #include "nanoloop/daemon/config.hpp"
+#include "support/dds_daemon.hpp"
 #include "support/ident_fsm.hpp"
 #include "support/loop_prediction.hpp"
 #include "support/run_command.hpp"
@@ -52,142 +53,18 @@ namespace {
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
 
-const std::string kDaemonBin = NANOLOOPD_BIN;
-const std::string kClientBin = NANOLOOP_BIN;
-const std::string kConfigDir = NANOLOOP_CONFIG_DIR;
-
-// Every participant of this program and its children on loopback only.
-const bool kLoopback = [] {
-  const std::string uri = "file://" + kConfigDir + "/cyclonedds-loopback.xml";
-  setenv("CYCLONEDDS_URI", uri.c_str(), 1);
-  unsetenv("NANOLOOP_DAEMON");
-  unsetenv("NANOLOOP_DOMAIN");
-  return true;
-}();
-
-std::string tmp(const std::string& name) { return ::testing::TempDir() + "nanoloop_dds_" + name; }
-
-std::string slurp(const std::string& path) {
-  std::ifstream f(path);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
-
+using nanoloop::test::config_copy;
+using nanoloop::test::Daemon;
+using nanoloop::test::kClientBin;
+using nanoloop::test::kConfigDir;
+using nanoloop::test::kDaemonBin;
+using nanoloop::test::parse;
+using nanoloop::test::slurp;
 using Result = nanoloop::test::CommandResult;
 
+std::string tmp(const std::string& name) { return nanoloop::test::dds_tmp(name); }
+
 Result run(const std::string& cmd) { return nanoloop::test::run_command(cmd); }
-
-json parse(const Result& r) {
-  try {
-    return json::parse(r.out);
-  } catch (const std::exception& e) {
-    ADD_FAILURE() << "not JSON (" << e.what() << "): " << r.all();
-    return json::object();
-  }
-}
-
-/// A copy of config/NAME with its daemon name (and any other text) replaced. The shipped
-/// configs' realtime blocks already ride out the stalls of a loaded CI VM (0.5 s of missed
-/// periods; the trip itself is tested in tests/integration/daemon).
-std::string config_copy(const std::string& name, const std::string& daemon,
-                        const std::vector<std::pair<std::string, std::string>>& edits = {}) {
-  std::string text = slurp(kConfigDir + "/" + name);
-  const auto line = text.find("\nname: ");
-  EXPECT_NE(line, std::string::npos) << name << " has no name:";
-  text.replace(line + 1, text.find('\n', line + 1) - line - 1, "name: " + daemon);
-  for (const auto& [from, to] : edits) {
-    const auto at = text.find(from);
-    EXPECT_NE(at, std::string::npos) << name << ": '" << from << "'";
-    if (at != std::string::npos) text.replace(at, from.size(), to);
-  }
-  const std::string path = tmp(daemon + ".yaml");
-  std::ofstream(path) << text;
-  return path;
-}
-
-/// nanoloopd in the background; stopped with SIGTERM (SIGKILL if it hangs) when destroyed.
-class Daemon {
- public:
-  Daemon(const std::string& config, int domain, const std::string& name,
-         const std::vector<std::string>& extra_args = {})
-      : name_(name), domain_(domain) {
-    log_ = tmp(name + ".log");
-    const std::string d = std::to_string(domain);
-    std::vector<std::string> args = {kDaemonBin, "--config", config, "--domain", d};
-    args.insert(args.end(), extra_args.begin(), extra_args.end());
-    pid_ = fork();
-    if (pid_ == 0) {
-      const int fd = open(log_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-      dup2(fd, 1);
-      dup2(fd, 2);
-      std::vector<char*> argv;
-      for (std::string& a : args) argv.push_back(a.data());
-      argv.push_back(nullptr);
-      execv(kDaemonBin.c_str(), argv.data());
-      _exit(127);
-    }
-  }
-  ~Daemon() { stop(); }
-  Daemon(const Daemon&) = delete;
-  Daemon& operator=(const Daemon&) = delete;
-
-  /// Until `nanoloop status` sees it (the loop runs and its Status is published).
-  [[nodiscard]] bool ready() const {
-    const auto until = Clock::now() + std::chrono::seconds(15);
-    while (Clock::now() < until) {
-      if (!alive()) return false;
-      if (run(kClientBin + " status --json --timeout 1 --domain " + std::to_string(domain_) +
-              " --daemon " + name_)
-              .code == 0)
-        return true;
-    }
-    return false;
-  }
-  [[nodiscard]] bool alive() const { return pid_ > 0 && waitpid(pid_, nullptr, WNOHANG) == 0; }
-  void stop() {
-    if (pid_ <= 0) return;
-    kill(pid_, SIGTERM);
-    for (int i = 0; i < 100 && waitpid(pid_, nullptr, WNOHANG) == 0; ++i)
-      std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    if (waitpid(pid_, nullptr, WNOHANG) == 0) {
-      kill(pid_, SIGKILL);
-      waitpid(pid_, nullptr, 0);
-    }
-    pid_ = -1;
-  }
-  void kill_hard() {
-    kill(pid_, SIGKILL);
-    waitpid(pid_, nullptr, 0);
-    pid_ = -1;
-  }
-  [[nodiscard]] std::string log() const { return slurp(log_); }
-  [[nodiscard]] const std::string& name() const { return name_; }
-
-  /// `nanoloop ARGS --domain N --daemon NAME`, with a timeout of 5 s unless ARGS has one: the
-  /// default 2 s is plenty on an idle machine, and CI machines are not always idle.
-  [[nodiscard]] Result client(const std::string& args) const {
-    const std::string timeout = args.find("--timeout") == std::string::npos ? " --timeout 5" : "";
-    return run(kClientBin + " " + args + timeout + " --domain " + std::to_string(domain_) +
-               " --daemon " + name_);
-  }
-  /// This daemon's entry of `nanoloop status --json`.
-  [[nodiscard]] json status() const {
-    const Result r = client("status --json");
-    EXPECT_EQ(r.code, 0) << r.all();
-    const json j = parse(r);
-    for (const json& d : j.value("daemons", json::array()))
-      if (d["name"] == name_) return d;
-    ADD_FAILURE() << "daemon " << name_ << " not in " << r.out;
-    return json::object();
-  }
-
- private:
-  std::string name_;
-  int domain_;
-  std::string log_;
-  pid_t pid_ = -1;
-};
 
 /// A client process in the background (to kill it), stdout to a file.
 pid_t spawn(const std::vector<std::string>& args, const std::string& out) {

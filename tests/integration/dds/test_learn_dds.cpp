@@ -30,132 +30,25 @@
 #include "nanoloop/daemon/config.hpp"
 #include "nanoloop/daemon/feedforward_learning.hpp"
 #include "nanoloop/daemon/model_file.hpp"
+#include "support/dds_daemon.hpp"
 #include "support/run_command.hpp"
 
 namespace {
 
 using nlohmann::json;
-using Clock = std::chrono::steady_clock;
 
-const std::string kDaemonBin = NANOLOOPD_BIN;
-const std::string kClientBin = NANOLOOP_BIN;
-const std::string kConfigDir = NANOLOOP_CONFIG_DIR;
+using nanoloop::test::config_copy;
+using nanoloop::test::Daemon;
+using nanoloop::test::kConfigDir;
+using nanoloop::test::parse;
+using nanoloop::test::slurp;
+using Result = nanoloop::test::CommandResult;
+
 const std::string kScan = "triangle:amplitude=10e-6,freq=35";  // paper 002's tracking test
-
-const bool kLoopback = [] {
-  const std::string uri = "file://" + kConfigDir + "/cyclonedds-loopback.xml";
-  setenv("CYCLONEDDS_URI", uri.c_str(), 1);
-  unsetenv("NANOLOOP_DAEMON");
-  unsetenv("NANOLOOP_DOMAIN");
-  return true;
-}();
 
 std::string tmp(const std::string& name) { return ::testing::TempDir() + "nanoloop_learn_" + name; }
 
-std::string slurp(const std::string& path) {
-  std::ifstream f(path);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
-
-using Result = nanoloop::test::CommandResult;
-
 Result run(const std::string& cmd) { return nanoloop::test::run_command(cmd); }
-
-json parse(const Result& r) {
-  try {
-    return json::parse(r.out);
-  } catch (const std::exception& e) {
-    ADD_FAILURE() << "not JSON (" << e.what() << "): " << r.all();
-    return json::object();
-  }
-}
-
-/// config/NAME with its daemon name replaced, and `edits` applied.
-std::string config_copy(const std::string& name, const std::string& daemon,
-                        const std::vector<std::pair<std::string, std::string>>& edits = {}) {
-  std::string text = slurp(kConfigDir + "/" + name);
-  const auto line = text.find("\nname: ");
-  text.replace(line + 1, text.find('\n', line + 1) - line - 1, "name: " + daemon);
-  for (const auto& [from, to] : edits) {
-    const auto at = text.find(from);
-    EXPECT_NE(at, std::string::npos) << name << ": '" << from << "'";
-    if (at != std::string::npos) text.replace(at, from.size(), to);
-  }
-  const std::string path = tmp(daemon + ".yaml");
-  std::ofstream(path) << text;
-  return path;
-}
-
-/// nanoloopd in the background; SIGTERM (SIGKILL if it hangs) when destroyed.
-class Daemon {
- public:
-  Daemon(const std::string& config, int domain, std::string name,
-         const std::vector<std::string>& extra = {})
-      : name_(std::move(name)), domain_(domain), log_(tmp(name_ + ".log")) {
-    std::vector<std::string> args = {kDaemonBin, "--config", config, "--domain",
-                                     std::to_string(domain)};
-    args.insert(args.end(), extra.begin(), extra.end());
-    pid_ = fork();
-    if (pid_ == 0) {
-      const int fd = open(log_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-      dup2(fd, 1);
-      dup2(fd, 2);
-      std::vector<char*> argv;
-      for (std::string& a : args) argv.push_back(a.data());
-      argv.push_back(nullptr);
-      execv(kDaemonBin.c_str(), argv.data());
-      _exit(127);
-    }
-  }
-  ~Daemon() { stop(); }
-  void stop() {
-    if (pid_ <= 0) return;
-    kill(pid_, SIGTERM);
-    for (int i = 0; i < 100 && waitpid(pid_, nullptr, WNOHANG) == 0; ++i)
-      std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    if (waitpid(pid_, nullptr, WNOHANG) == 0) {
-      kill(pid_, SIGKILL);
-      waitpid(pid_, nullptr, 0);
-    }
-    pid_ = -1;
-  }
-  Daemon(const Daemon&) = delete;
-  Daemon& operator=(const Daemon&) = delete;
-
-  [[nodiscard]] Result client(const std::string& args) const {
-    return run(kClientBin + " " + args + " --timeout 5 --domain " + std::to_string(domain_) +
-               " --daemon " + name_);
-  }
-  /// Until the daemon answers `status`, then every axis armed and RUNNING.
-  [[nodiscard]] bool ready_and_armed() const {
-    const auto until = Clock::now() + std::chrono::seconds(15);
-    while (Clock::now() < until && client("status --json").code != 0)
-      std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    if (client("arm all").code != 0) return false;
-    while (Clock::now() < until) {
-      if (axis("x").value("state", "") == "RUNNING") return true;
-      std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    }
-    return false;
-  }
-  [[nodiscard]] json axis(const std::string& name) const {
-    const json j = parse(client("status --json"));
-    for (const json& d : j.value("daemons", json::array()))
-      if (d["name"] == name_)
-        for (const json& a : d["axes"])
-          if (a["name"] == name) return a;
-    return json::object();
-  }
-  [[nodiscard]] std::string log() const { return slurp(log_); }
-
- private:
-  std::string name_;
-  int domain_;
-  std::string log_;
-  pid_t pid_ = -1;
-};
 
 // What the simulator gives feedback alone on this config and scan (the offline run's trial 0).
 double simulated_feedback_alone_rms() {

@@ -30,6 +30,7 @@
 #include "nanoloop/daemon/dds/protocol.hpp"
 #include "nanoloop/daemon/security/files.hpp"
 #include "nanoloop/daemon/security/lab_ca.hpp"
+#include "support/dds_daemon.hpp"
 #include "support/run_command.hpp"
 
 namespace {
@@ -40,25 +41,10 @@ namespace dds = nanoloop::daemon::dds;
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
 
-const std::string kDaemonBin = NANOLOOPD_BIN;
-const std::string kClientBin = NANOLOOP_BIN;
-const std::string kConfigDir = NANOLOOP_CONFIG_DIR;
+using nanoloop::test::kClientBin;
+using nanoloop::test::kConfigDir;
+using nanoloop::test::slurp;
 const std::string kLoopbackUri = "file://" + kConfigDir + "/cyclonedds-loopback.xml";
-
-const bool kLoopback = [] {
-  setenv("CYCLONEDDS_URI", kLoopbackUri.c_str(), 1);
-  unsetenv("NANOLOOP_DAEMON");
-  unsetenv("NANOLOOP_DOMAIN");
-  unsetenv("NANOLOOP_SECURITY");
-  return true;
-}();
-
-std::string slurp(const std::string& path) {
-  std::ifstream f(path);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
 
 using Result = nanoloop::test::CommandResult;
 
@@ -136,44 +122,20 @@ std::string config_with(const std::string& name, const std::string& dds_yaml) {
 /// nanoloopd with security (its identity: labs().daemon) in the background; SIGTERM at the end.
 class Daemon {
  public:
-  Daemon(const std::string& name, int domain) : name_(name), domain_(domain) {
-    const std::string cfg = config_with(name, "  security:\n    dir: " + labs().daemon + "\n");
-    log_ = tmp(name + ".log");
-    pid_ = fork();
-    if (pid_ == 0) {
-      const int fd = open(log_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-      dup2(fd, 1);
-      dup2(fd, 2);
-      const std::string d = std::to_string(domain);
-      execl(kDaemonBin.c_str(), kDaemonBin.c_str(), "--config", cfg.c_str(), "--domain", d.c_str(),
-            nullptr);
-      _exit(127);
-    }
+  Daemon(const std::string& name, int domain)
+      : process_(config_with(name, "  security:\n    dir: " + labs().daemon + "\n"), domain, name) {
   }
-  ~Daemon() {
-    if (pid_ <= 0) return;
-    kill(pid_, SIGTERM);
-    for (int i = 0; i < 100 && waitpid(pid_, nullptr, WNOHANG) == 0; ++i)
-      std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    if (waitpid(pid_, nullptr, WNOHANG) == 0) {
-      kill(pid_, SIGKILL);
-      waitpid(pid_, nullptr, 0);
-    }
-  }
-  Daemon(const Daemon&) = delete;
-  Daemon& operator=(const Daemon&) = delete;
 
   /// `nanoloop --security ID ARGS` against this daemon.
   [[nodiscard]] Result client(const std::string& identity, const std::string& args,
                               double timeout_s = 5) const {
-    return run(kClientBin + (identity.empty() ? "" : " --security " + identity) + " " + args +
-               " --timeout " + std::to_string(timeout_s) + " --domain " + std::to_string(domain_) +
-               " --daemon " + name_);
+    return process_.client((identity.empty() ? "" : "--security " + identity + " ") + args +
+                           " --timeout " + std::to_string(timeout_s));
   }
   [[nodiscard]] bool ready() const {
     const auto until = Clock::now() + std::chrono::seconds(15);
     while (Clock::now() < until) {
-      if (waitpid(pid_, nullptr, WNOHANG) != 0) return false;
+      if (!process_.alive()) return false;
       if (client(labs().observer, "status --json", 1).code == 0) return true;
     }
     return false;
@@ -193,14 +155,11 @@ class Daemon {
     ADD_FAILURE() << "no axis " << axis << " in " << r.all();
     return "?";
   }
-  [[nodiscard]] std::string log() const { return slurp(log_); }
-  [[nodiscard]] const std::string& name() const { return name_; }
+  [[nodiscard]] std::string log() const { return process_.log(); }
+  [[nodiscard]] const std::string& name() const { return process_.name(); }
 
  private:
-  std::string name_;
-  int domain_;
-  std::string log_;
-  pid_t pid_ = -1;
+  nanoloop::test::Daemon process_;
 };
 
 /// The Cyclone config of a participant: loopback, plus an identity's security files (none: "").
