@@ -38,9 +38,9 @@ double correct_to_output(const RuntimeCoefficients& c, std::array<double, kMaxRu
 
 }  // namespace
 
-double RuntimeController::step(double ref, double meas) noexcept {
+double RuntimeController::step(double ref, double meas, double output_offset) noexcept {
   if (swap_pending_) [[unlikely]]
-    finish_swap(ref, meas);
+    finish_swap(ref, meas, output_offset);
   const std::size_t n = order_of(c_);
   const double feedthrough = c_.D[0] * ref + c_.D[1] * meas;
 
@@ -55,13 +55,16 @@ double RuntimeController::step(double ref, double meas) noexcept {
     x_next[i] = acc;
   }
 
-  const bool high = u_free > c_.limits.max;
-  const bool low = u_free < c_.limits.min;
-  const double u = high ? c_.limits.max : (low ? c_.limits.min : u_free);
+  // The clamp judges what reaches the actuator: this block's output plus the caller's offset.
+  const double u_sum = u_free + output_offset;
+  const bool high = u_sum > c_.limits.max;
+  const bool low = u_sum < c_.limits.min;
+  const double u = high ? c_.limits.max : (low ? c_.limits.min : u_sum);
   saturated_ = high || low;
 
   // Conditional integration (as LinuxCNC's pid): while clamped, advance only if the step does
-  // not push the unclamped output further past the limit it is held at.
+  // not push the unclamped output further past the limit it is held at. The offset is the same
+  // on both sides of the comparison (it is this cycle's), so the block's own outputs compare.
   bool advance = true;
   if (saturated_) {
     double u_pred = feedthrough;
@@ -112,14 +115,14 @@ void RuntimeController::swap_coefficients(const RuntimeCoefficients& c) noexcept
   c_ = c;
 }
 
-void RuntimeController::finish_swap(double ref, double meas) noexcept {
-  // The old block's output for this cycle's inputs, as it would have produced it (clamped to
-  // its own limits, so a saturated block hands over at the limit, unwound).
+void RuntimeController::finish_swap(double ref, double meas, double output_offset) noexcept {
+  // The old block's output for this cycle's inputs, as it would have produced it (the sum with
+  // the offset clamped to its own limits, so a saturated block hands over at the limit, unwound).
   const auto n_old = static_cast<std::size_t>(swap_n_);
   double u_old = swap_D_[0] * ref + swap_D_[1] * meas;
   for (std::size_t i = 0; i < n_old; ++i) u_old += swap_C_[i] * x_[i];
-  if (u_old > swap_limits_.max) u_old = swap_limits_.max;
-  if (u_old < swap_limits_.min) u_old = swap_limits_.min;
+  if (u_old + output_offset > swap_limits_.max) u_old = swap_limits_.max - output_offset;
+  if (u_old + output_offset < swap_limits_.min) u_old = swap_limits_.min - output_offset;
   // Keep the old state where the orders overlap: both come from the same canonical form, so the
   // overlapping states carry comparable meaning and the correction below stays small.
   for (std::size_t i = order_of(c_); i < kMax; ++i) x_[i] = 0.0;

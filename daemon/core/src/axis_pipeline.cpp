@@ -75,7 +75,8 @@ bool AxisPipeline::move_done() const noexcept {
   return reference_ == target();
 }
 
-AxisSample AxisPipeline::step(double measurement, double reference_offset) noexcept {
+AxisSample AxisPipeline::step(double measurement, double reference_offset,
+                              double output_offset) noexcept {
   const double wanted = target();
   if (trajectory_active_) ++trajectory_cycle_;
   // Slew limit: the reference moves toward the target by at most slew * dt per cycle (a
@@ -95,7 +96,7 @@ AxisSample AxisPipeline::step(double measurement, double reference_offset) noexc
   s.reference = seen;
   s.measurement = measurement;
   s.error = seen - measurement;
-  s.output = controller_.step(seen, measurement);
+  s.output = controller_.step(seen, measurement, output_offset);
   s.saturated = controller_.saturated();
   return s;
 }

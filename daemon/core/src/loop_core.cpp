@@ -310,19 +310,15 @@ double LoopCore::run_axis(Axis& a, const hal::Sample& s, AxisRecord& r) noexcept
     out.output = std::clamp(raw, lim.min, lim.max);
     out.saturated = out.output != raw;
   } else {
-    out = a.pipeline.step(a.last_good_measurement,
-                          exciting && point == ExcitationPoint::kReference ? d : 0.0);
-    // The feedforward table's sample for this trajectory sample (feedforward.hpp): u = [C(r - y) +
-    // ff[k]].
+    // The feedforward table's sample for the trajectory sample this step uses (feedforward.hpp),
+    // and an excitation at the plant input: both are added to the controller's output inside
+    // its clamp, u = [C(r - y) + ff[k] + d], so its anti-windup sees when the sum saturates.
     if (a.feedforward.engaged() && !a.pipeline.trajectory_active()) a.feedforward.clear();
     const double ff =
-        a.feedforward.engaged() ? a.feedforward.next(a.pipeline.last_trajectory_index()) : 0.0;
+        a.feedforward.engaged() ? a.feedforward.next(a.pipeline.trajectory_cycle()) : 0.0;
     const double dp = exciting && point == ExcitationPoint::kPlantInput ? d : 0.0;
-    if ((exciting && point == ExcitationPoint::kPlantInput) || a.feedforward.active_id() != 0) {
-      const double raw = out.output + dp + ff;
-      out.output = std::clamp(raw, lim.min, lim.max);
-      out.saturated = out.saturated || out.output != raw;
-    }
+    out = a.pipeline.step(a.last_good_measurement,
+                          exciting && point == ExcitationPoint::kReference ? d : 0.0, ff + dp);
     out.feedforward = ff;
   }
   out.excitation = d;

@@ -339,6 +339,74 @@ TEST(Discrete, LowLimitHoldsAndReleasesSymmetrically) {
   EXPECT_FALSE(block.saturated());
 }
 
+// A feedforward (or a plant-input excitation) ff added to the block's output: the sum saturates
+// while the block's own output is still far inside its limits. PI with L = kp + 2000 ki T and
+// ff = L / 2, a unit error held for N samples, then reversed.
+// Clamping the sum inside the block (the fix): conditional integration stops the integral I
+// where kp + I + ff reaches L, and the reversal's proportional drop of 2 kp brings the sum below
+// L at once. Clamping the block's own output first and the sum after (what the loop did): the
+// block sees no clamp until kp + I = L, so I winds up to L - kp; after j reversed samples the
+// sum is -kp + (L - kp) - (j - 1/2) ki T + ff (trapezoidal rule: the reversal sample integrates
+// (1 - 1) / 2), which falls below L only for j > (ff - 2 kp) / (ki T) + 1/2: hundreds of samples.
+TEST(Discrete, AntiWindupSeesTheOutputOffset) {
+  const PidAlphaGains g = pid_alpha_gains(3.0);
+  const TwoDof pi = TwoDof::one_dof(TransferFunction::gain(g.kp) +
+                                    TransferFunction(Polynomial{g.ki}, Polynomial{0.0, 1.0}));
+  const double kiT = g.ki * kT_s;
+  const double L = g.kp + 2000.0 * kiT;
+  const double ff = 0.5 * L;
+  ASSERT_GT(ff - 2.0 * g.kp, 100.0 * kiT);  // the case is one where the difference shows
+  RuntimeController sum(discretize(pi, kT_s, {-L, L}));
+  RuntimeController own(discretize(pi, kT_s, {-L, L}));
+  auto clamp = [L](double u) { return std::clamp(u, -L, L); };
+
+  constexpr int N = 5000;  // 100 ms: the block's own output reaches L after about 2000 samples
+  for (int k = 0; k < N; ++k) {
+    const double us = sum.step(1.0, 0.0, ff);
+    const double uo = clamp(own.step(1.0, 0.0) + ff);
+    if (k > 2100) {
+      ASSERT_EQ(us, L) << "k = " << k;
+      ASSERT_TRUE(sum.saturated()) << "k = " << k;
+      ASSERT_EQ(uo, L) << "k = " << k;
+    }
+  }
+  // The block's own output stopped where the sum reached the limit: L - ff, not L.
+  EXPECT_NEAR(sum.step(1.0, 0.0, 0.0), L - ff, 2.0 * kiT);
+  EXPECT_NEAR(own.step(1.0, 0.0), L, 2.0 * kiT);
+  (void)sum.step(1.0, 0.0, ff);
+  (void)own.step(1.0, 0.0);
+  int sum_release = -1;
+  int own_release = -1;
+  for (int j = 0; j < 2 * N && (sum_release < 0 || own_release < 0); ++j) {
+    const double us = sum.step(-1.0, 0.0, ff);
+    const double uo = clamp(own.step(-1.0, 0.0) + ff);
+    if (sum_release < 0 && us < L) {
+      sum_release = j;
+      EXPECT_FALSE(sum.saturated());
+      EXPECT_NEAR(us, L - 2.0 * g.kp, 2.0 * kiT);  // the proportional drop, nothing wound up
+    }
+    if (own_release < 0 && uo < L) own_release = j;
+  }
+  EXPECT_LE(sum_release, 2);
+  EXPECT_NEAR(own_release, std::floor((ff - 2.0 * g.kp) / kiT + 0.5) + 1.0, 2.0);
+  EXPECT_GT(own_release, 100 * (sum_release + 1));
+}
+
+TEST(Discrete, AnOffsetThatClampsTheLowLimitHoldsTheStateToo) {
+  // The low side, with the offset pulling: the block's own output never leaves its limits, the
+  // sum does. Held at the low clamp for 100 ms, the sum leaves it as soon as the error reverses.
+  const PidAlphaGains g = pid_alpha_gains(3.0);
+  const TwoDof pi = TwoDof::one_dof(TransferFunction::gain(g.kp) +
+                                    TransferFunction(Polynomial{g.ki}, Polynomial{0.0, 1.0}));
+  const double L = g.kp + 2000.0 * g.ki * kT_s;
+  RuntimeController block(discretize(pi, kT_s, {-L, L}));
+  for (int k = 0; k < 5000; ++k) (void)block.step(0.0, 1.0, -0.5 * L);  // error -1
+  EXPECT_EQ(block.last_output(), -L);
+  EXPECT_TRUE(block.saturated());
+  EXPECT_GT(block.step(0.0, -1.0, -0.5 * L), -L);
+  EXPECT_FALSE(block.saturated());
+}
+
 // --- bumpless swap -------------------------------------------------------------------------
 
 struct Plant {

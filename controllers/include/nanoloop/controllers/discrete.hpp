@@ -53,7 +53,15 @@ class RuntimeController {
   /// One cycle: output for this sample, clamped to the limits, state advanced. Anti-windup by
   /// conditional integration: while the output is clamped, the state is not advanced in a
   /// direction that would drive the unclamped output further past the limit.
-  [[nodiscard]] double step(double ref, double meas) noexcept;
+  ///
+  /// output_offset: a signal the caller adds to this block's output before the actuator (a
+  /// feedforward table's sample, an excitation at the plant input). The clamp and the
+  /// anti-windup judge the sum, u = clamp(C x + D w + output_offset): the return value is that
+  /// sum, saturated() says whether the sum was clamped. Clamping the block's own output first and
+  /// the sum after let the state integrate on while the sum sat at its limit (the block saw no
+  /// clamp of its own), and the output then stayed clamped after the error reversed for about as
+  /// long as it had been held (Discrete.AntiWindupSeesTheOutputOffset).
+  [[nodiscard]] double step(double ref, double meas, double output_offset = 0.0) noexcept;
   /// Zero state, output zero.
   void reset() noexcept;
   /// Sets the state so that the next step(ref, meas) returns u (least-norm state): used to arm
@@ -70,6 +78,7 @@ class RuntimeController {
   void swap_coefficients(const RuntimeCoefficients& c) noexcept;
 
   [[nodiscard]] bool saturated() const noexcept { return saturated_; }
+  /// The last step()'s output (its offset included), or what reset_to_output() set.
   [[nodiscard]] double last_output() const noexcept { return u_last_; }
   [[nodiscard]] const RuntimeCoefficients& coefficients() const noexcept { return c_; }
   [[nodiscard]] const std::array<double, kMaxRuntimeOrder>& state() const noexcept { return x_; }
@@ -88,7 +97,7 @@ class RuntimeController {
   std::array<double, 2> swap_D_{};
   OutputLimits swap_limits_{};
 
-  void finish_swap(double ref, double meas) noexcept;
+  void finish_swap(double ref, double meas, double output_offset) noexcept;
 };
 
 }  // namespace nanoloop::controllers

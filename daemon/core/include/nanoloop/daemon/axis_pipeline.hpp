@@ -70,8 +70,12 @@ class AxisPipeline {
   // ---- the cycle ---------------------------------------------------------------------------
   /// reference_offset: added to the limited reference (then clamped to the reference range) for
   /// this cycle only: what the controller sees, not where the reference moves (an excitation at
-  /// the reference, excitation.hpp).
-  [[nodiscard]] AxisSample step(double measurement, double reference_offset = 0.0) noexcept;
+  /// the reference, excitation.hpp). output_offset: added to the controller's output before its
+  /// clamp (a feedforward sample, an excitation at the plant input): the output is
+  /// clamp(C(r - y) + output_offset), and the controller's anti-windup judges that sum
+  /// (RuntimeController::step).
+  [[nodiscard]] AxisSample step(double measurement, double reference_offset = 0.0,
+                                double output_offset = 0.0) noexcept;
 
   [[nodiscard]] double reference() const noexcept { return reference_; }
   [[nodiscard]] double target() const noexcept;
