@@ -83,6 +83,8 @@ LoopCore::LoopCore(const LoopSetup& setup, hal::Backend& backend, const Options&
             ? static_cast<std::uint64_t>(std::ceil(a.saturation_max_s * setup.rate_hz))
             : 0;
     ax.stale_max_cycles = static_cast<std::uint64_t>(a.stale_max_cycles);
+    ax.feedforward_fade_cycles = static_cast<std::uint32_t>(
+        std::llround(std::clamp(a.feedforward_fade_s, 0.0, kMaxFeedforwardFade_s) * setup.rate_hz));
     ax.state = options.start_running ? AxisState::kRunning : AxisState::kDisabled;
     if (a.plausibility.enabled()) ax.monitor = InnovationMonitor(a.plausibility, a.safe_output);
     axes_.push_back(std::move(ax));
@@ -153,8 +155,8 @@ void LoopCore::apply(const Command& c) noexcept {
     case Command::Kind::kSetpoint:
       ok = running;
       if (ok) {
-        a.pipeline.set_setpoint(c.value, c.velocity);  // 0: at the slew limit
-        a.feedforward.clear();                         // the trajectory has ended
+        a.pipeline.set_setpoint(c.value, c.velocity);   // 0: at the slew limit
+        a.feedforward.drop(a.feedforward_fade_cycles);  // the trajectory has ended: fade out
       }
       break;
     case Command::Kind::kTrajectory: {
@@ -168,18 +170,20 @@ void LoopCore::apply(const Command& c) noexcept {
         std::array<double, Trajectory::kMaxAxes> start{a.pipeline.reference(), 0.0};
         if (two) start[1] = axes_[c.axis2].pipeline.reference();
         a.pipeline.start_trajectory(c.trajectory, 0, start);
-        a.feedforward.clear();  // a table belongs to the trajectory it was made for
+        // A table belongs to the trajectory it was made for: the old one fades out.
+        a.feedforward.drop(a.feedforward_fade_cycles);
         if (table) (void)a.feedforward.set(c.feedforward);  // plays from sample 0
         if (two) {
-          axes_[c.axis2].pipeline.start_trajectory(c.trajectory, 1, start);
-          axes_[c.axis2].feedforward.clear();
+          Axis& b = axes_[c.axis2];
+          b.pipeline.start_trajectory(c.trajectory, 1, start);
+          b.feedforward.drop(b.feedforward_fade_cycles);
         }
       }
       break;
     }
     case Command::Kind::kStopTrajectory:
       a.pipeline.stop_trajectory();
-      a.feedforward.clear();
+      a.feedforward.drop(a.feedforward_fade_cycles);
       break;
     case Command::Kind::kSwapController:
       // Bumpless whatever the state: outside RUNNING the controller is idle anyway. Not during an
@@ -215,7 +219,7 @@ void LoopCore::apply(const Command& c) noexcept {
     }
     case Command::Kind::kClearFeedforward:
       ok = a.feedforward.engaged();
-      a.feedforward.clear();
+      a.feedforward.drop(a.feedforward_fade_cycles);
       break;
   }
   if (ok)
@@ -313,9 +317,10 @@ double LoopCore::run_axis(Axis& a, const hal::Sample& s, AxisRecord& r) noexcept
     // The feedforward table's sample for the trajectory sample this step uses (feedforward.hpp),
     // and an excitation at the plant input: both are added to the controller's output inside
     // its clamp, u = [C(r - y) + ff[k] + d], so its anti-windup sees when the sum saturates.
-    if (a.feedforward.engaged() && !a.pipeline.trajectory_active()) a.feedforward.clear();
-    const double ff =
-        a.feedforward.engaged() ? a.feedforward.next(a.pipeline.trajectory_cycle()) : 0.0;
+    // A dropped table fades out (feedforward.hpp); without table or fade next() gives 0.
+    if (a.feedforward.engaged() && !a.pipeline.trajectory_active())
+      a.feedforward.drop(a.feedforward_fade_cycles);
+    const double ff = a.feedforward.next(a.pipeline.trajectory_cycle());
     const double dp = exciting && point == ExcitationPoint::kPlantInput ? d : 0.0;
     out = a.pipeline.step(a.last_good_measurement,
                           exciting && point == ExcitationPoint::kReference ? d : 0.0, ff + dp);

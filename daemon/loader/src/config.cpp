@@ -173,7 +173,8 @@ std::vector<FilterEntry> read_filters(const YamlNode& n, double rate_hz) {
   return out;
 }
 
-// `feedforward: {kind: learning|inversion|none, cutoff-hz, gain}` (config.hpp, FeedforwardConfig).
+// `feedforward: {kind: learning|inversion|none, cutoff-hz, gain, fade-time}` (config.hpp,
+// FeedforwardConfig).
 FeedforwardConfig read_feedforward(const YamlNode& n, double rate_hz) {
   if (!n.is_map()) n.fail("expected a map: {kind: learning|inversion|none, cutoff-hz: F, gain: A}");
   FeedforwardConfig f;
@@ -202,6 +203,15 @@ FeedforwardConfig read_feedforward(const YamlNode& n, double rate_hz) {
     f.gain = g->number();
     if (!(f.gain > 0.0 && f.gain <= 1.0))
       g->fail(fmt::format("{} is not allowed (0 < gain <= 1)", f.gain));
+  }
+  // Any kind: a table can reach the loop from a client whatever the config's kind says.
+  if (auto t = n.optional("fade-time")) {
+    f.fade_s = t->number();
+    if (!(f.fade_s >= 0.0 && f.fade_s <= kMaxFeedforwardFade_s))
+      t->fail(
+          fmt::format("{} is not allowed (0 <= fade-time <= {:g} s; 0: a dropped table stops "
+                      "at once)",
+                      f.fade_s, kMaxFeedforwardFade_s));
   }
   n.finish();
   return f;
@@ -508,6 +518,7 @@ LoopSetup loop_setup(const Config& cfg) {
   for (const AxisConfig& a : cfg.axes) {
     s.axes.push_back({a.name, a.sensor, a.actuator, a.coefficients, a.limits, a.safe_output,
                       a.following_error_max, a.saturation_max_s, a.stale_max_cycles});
+    s.axes.back().feedforward_fade_s = a.feedforward.fade_s;
     if (a.plausibility_cycles <= 0) continue;
     const bool gated = !a.gate_plant.source.empty();
     try {

@@ -66,6 +66,10 @@ controllers::RuntimeCoefficients pi(double umax = 10.0) {
   return c;
 }
 
+// A dropped table fades out over 3 ms = 30 cycles (feedforward.hpp), within the tests' runs.
+constexpr double kFade_s = 0.003;
+constexpr int kFadeCycles = 30;
+
 LoopSetup setup(double saturation_max_s = 0.0) {
   LoopSetup s;
   s.source = "test";
@@ -79,6 +83,7 @@ LoopSetup setup(double saturation_max_s = 0.0) {
   a.saturation_max_s = saturation_max_s;
   a.stale_max_cycles = 3;
   a.safe_output = 0.25;
+  a.feedforward_fade_s = kFade_s;
   s.axes.push_back(a);
   return s;
 }
@@ -182,7 +187,19 @@ TEST(Feedforward, TablesThatDoNotFitTheRunningTrajectoryAreIgnored) {
   EXPECT_EQ(core.last().axes[0].sample.feedforward, 0.0);
 }
 
-TEST(Feedforward, StoppingTheMoveSettingAPointOrDisarmingDropsTheTables) {
+// The fade of a dropped table's last value ff: ff (F - j) / F in the j-th cycle after the drop
+// (j = 1 .. F), then 0; no table id from the drop on.
+void expect_fade(const std::vector<AxisRecord>& r, double ff, const char* what) {
+  for (std::size_t j = 0; j < r.size(); ++j) {
+    const double want =
+        j + 1 < kFadeCycles ? ff * static_cast<double>(kFadeCycles - 1 - j) / kFadeCycles : 0.0;
+    ASSERT_DOUBLE_EQ(r[j].sample.feedforward, want) << what << ", cycle " << j;
+    ASSERT_EQ(r[j].feedforward_active_id, 0U) << what;
+    ASSERT_EQ(r[j].feedforward_pending_id, 0U) << what;
+  }
+}
+
+TEST(Feedforward, StoppingTheMoveSettingAPointOrClearingFadesTheTableOutDisarmingDropsIt) {
   DelayedGain plant(0.5);
   LoopCore core(setup(), plant, LoopCore::Options{.start_running = true});
   controllers::RuntimeController twin(pi());
@@ -195,22 +212,64 @@ TEST(Feedforward, StoppingTheMoveSettingAPointOrDisarmingDropsTheTables) {
     core.apply(set(u, 6));  // pending: dropped too
     (void)run(core, twin, 10);
     ASSERT_EQ(core.last().axes[0].feedforward_active_id, 5U);
+    const double last = core.last().axes[0].sample.feedforward;
+    ASSERT_EQ(last, t[159 % kN]);
     core.apply(end == Command::Kind::kTrajectory ? triangle() : kind(end));
-    const std::vector<AxisRecord> r = run(core, twin, 2 * static_cast<int>(kN));
-    for (const AxisRecord& a : r) {
-      ASSERT_EQ(a.sample.feedforward, 0.0) << static_cast<int>(end);
-      ASSERT_EQ(a.feedforward_active_id, 0U);
-      ASSERT_EQ(a.feedforward_pending_id, 0U);
-    }
+    expect_fade(run(core, twin, 2 * static_cast<int>(kN)), last,
+                "after a stop, set-point, clear "
+                "or new trajectory");
   }
+  // A fade is no table: a clear during it is ignored, and a new table plays on top of it.
   core.apply(triangle());
   core.apply(set(t, 5));
   (void)run(core, twin, 10);
-  core.apply(kind(Command::Kind::kDisarm));
+  const double last = core.last().axes[0].sample.feedforward;
+  core.apply(kind(Command::Kind::kStopTrajectory));
+  (void)run(core, twin, 5);
+  const std::uint64_t ignored = core.counters().commands_ignored;
+  core.apply(kind(Command::Kind::kClearFeedforward));
+  EXPECT_EQ(core.counters().commands_ignored, ignored + 1);
+  EXPECT_TRUE(core.feedforward(0).fading());
+  core.apply(triangle());
+  core.apply(set(u, 6));
+  const std::vector<AxisRecord> r = run(core, twin, 3);
+  // The new trajectory has no table to drop: the fade goes on as it was (its 6th step), and the
+  // new table adds to it.
+  EXPECT_DOUBLE_EQ(r[0].sample.feedforward,
+                   u[0] + last * static_cast<double>(kFadeCycles - 6) / kFadeCycles);
+  EXPECT_EQ(r[0].feedforward_active_id, 6U);
+  (void)run(core, twin, kFadeCycles);
+  core.apply(triangle());
+  core.apply(set(t, 5));
+  (void)run(core, twin, 10);
+  core.apply(kind(Command::Kind::kStopTrajectory));
+  core.step();
+  ASSERT_TRUE(core.feedforward(0).fading());
+  core.apply(kind(Command::Kind::kDisarm));  // the safe value at once: the fade goes too
   core.step();
   EXPECT_EQ(core.state(0), AxisState::kDisabled);
   EXPECT_EQ(core.last().axes[0].feedforward_active_id, 0U);
+  EXPECT_EQ(core.last().axes[0].sample.feedforward, 0.0);
   EXPECT_FALSE(core.feedforward(0).engaged());
+  EXPECT_FALSE(core.feedforward(0).fading());
+}
+
+TEST(Feedforward, AFadeTimeOfZeroDropsTheTableInOneCycle) {
+  DelayedGain plant(0.5);
+  LoopSetup s = setup();
+  s.axes[0].feedforward_fade_s = 0.0;
+  LoopCore core(s, plant, LoopCore::Options{.start_running = true});
+  controllers::RuntimeController twin(pi());
+  const std::vector<double> t = table(5);
+  core.apply(triangle());
+  core.apply(set(t, 5));
+  (void)run(core, twin, 150);
+  core.apply(kind(Command::Kind::kStopTrajectory));
+  for (const AxisRecord& a : run(core, twin, 10)) {
+    EXPECT_EQ(a.sample.feedforward, 0.0);
+    EXPECT_EQ(a.feedforward_active_id, 0U);
+  }
+  EXPECT_FALSE(core.feedforward(0).fading());
 }
 
 TEST(Feedforward, ATableBeyondTheOutputLimitIsClampedAndTripsOnSaturationLikeAnyOutput) {
@@ -336,7 +395,7 @@ TEST(FeedforwardOneShot, ASetBeforeTheFirstSampleIsTakenLaterOrForAPeriodicMoveI
   EXPECT_EQ(core.last().axes[0].feedforward_pending_id, 0U);
 }
 
-TEST(FeedforwardOneShot, ATripAStopOrANewMoveDropsTheTable) {
+TEST(FeedforwardOneShot, ATripOrADisarmDropsTheTableAStopOrANewMoveFadesItOut) {
   for (const Command::Kind end :
        {Command::Kind::kStopTrajectory, Command::Kind::kTrajectory, Command::Kind::kDisarm}) {
     DelayedGain plant(0.5);
@@ -350,7 +409,11 @@ TEST(FeedforwardOneShot, ATripAStopOrANewMoveDropsTheTable) {
                    ? Command{.kind = end, .trajectory = Trajectory::smooth_step(-0.1, 0.02)}
                    : kind(end));
     core.step();
-    EXPECT_EQ(core.last().axes[0].sample.feedforward, 0.0) << static_cast<int>(end);
+    // The held steady-state input fades out (a disarm: the safe value, at once).
+    const double want = end == Command::Kind::kDisarm
+                            ? 0.0
+                            : t[kN - 1] * static_cast<double>(kFadeCycles - 1) / kFadeCycles;
+    EXPECT_DOUBLE_EQ(core.last().axes[0].sample.feedforward, want) << static_cast<int>(end);
     EXPECT_EQ(core.last().axes[0].feedforward_active_id, 0U) << static_cast<int>(end);
   }
   // A trip: the sensor goes stale while the table holds.

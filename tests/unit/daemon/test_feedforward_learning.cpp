@@ -14,12 +14,15 @@
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
+#include <iostream>
+#include <memory>
 #include <numbers>
 #include <sstream>
 
 #include "nanoloop/controllers/sampled_loop.hpp"
 #include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/feedforward_learning.hpp"
+#include "nanoloop/daemon/loop_core.hpp"
 #include "support/run_command.hpp"
 
 namespace nanoloop::daemon {
@@ -312,6 +315,16 @@ TEST(LearningFeedforward, TheConfigKeyIsValidatedNamingKeyValueAndWhatIsAllowed)
             std::string::npos)
       << err("{kind: inversion, cutoff-hz: 1000, gain: 0.5}");
   EXPECT_NE(err("{kind: learning, cutoff-hz: 1000, gian: 1}").find("gian"), std::string::npos);
+  // fade-time (feedforward.hpp: a dropped table fades out over it), for any kind.
+  EXPECT_EQ(err("{kind: none, fade-time: 0.2}"), "(accepted)");
+  EXPECT_EQ(err("{kind: learning, cutoff-hz: 1000, fade-time: 0}"), "(accepted)");
+  for (const std::string bad : {"-0.01", "11"})
+    EXPECT_NE(err("{kind: none, fade-time: " + bad + "}")
+                  .find("feedforward.fade-time: " + bad +
+                        " is not allowed (0 <= fade-time <= 10 s; 0: a dropped table stops at "
+                        "once)"),
+              std::string::npos)
+        << err("{kind: none, fade-time: " + bad + "}");
   // The key gives simulate --learn its law.
   const Config cfg = load_config_text(
       replace_once(
@@ -330,6 +343,113 @@ TEST(LearningFeedforward, TheConfigKeyIsValidatedNamingKeyValueAndWhatIsAllowed)
     EXPECT_NE(std::string(e.what()).find("axes.y has no feedforward.cutoff-hz"), std::string::npos)
         << e.what();
   }
+}
+
+// --- a learned table dropped in the loop: faded out (feedforward.hpp) -------------------------
+
+std::string with_axis_x_feedforward(const std::string& ff) {
+  return replace_once(
+      read_file(config_path("piezo-pi2d.yaml")),
+      "    safe-output: 0.0                   # 100 V bias: the middle of the stroke\n",
+      "    safe-output: 0.0\n    feedforward: " + ff + "\n");
+}
+
+struct StopRun {
+  double ff_last = 0.0;       ///< the table's sample played in the cycle before the stop
+  double scan_step = 0.0;     ///< the largest |u[k] - u[k-1]| over the period before the stop
+  std::vector<double> u, ff;  ///< from the last cycle before the stop on
+  std::vector<std::uint64_t> active_id;
+  std::vector<AxisState> state;
+  FaultCause cause = FaultCause::kNone;
+  std::uint32_t fade_cycles = 0;
+};
+
+// The learned table plays on the piezo stage for three periods; STOP_TRAJECTORY comes right after
+// the cycle that played the table's largest sample; then 0.3 s more.
+StopRun stop_while_the_table_plays(const Config& config, const LearnResult& learned) {
+  Config gated = config;
+  const std::unique_ptr<hal::Backend> backend = make_backend(gated);
+  backend->open();
+  const LoopSetup setup = loop_setup(gated);
+  LoopCore core(setup, *backend, LoopCore::Options{.start_running = true});
+  const std::size_t ax = core.axis_index("x");
+  const auto n = static_cast<std::size_t>(learned.period_samples);
+  std::size_t k_peak = 0;
+  for (std::size_t k = 0; k < n; ++k)
+    if (std::abs(learned.table[k]) > std::abs(learned.table[k_peak])) k_peak = k;
+  core.apply(Command{.kind = Command::Kind::kTrajectory,
+                     .axis = static_cast<std::uint8_t>(ax),
+                     .trajectory = learned.trajectory});
+  core.apply(Command{.kind = Command::Kind::kSetFeedforward,
+                     .axis = static_cast<std::uint8_t>(ax),
+                     .feedforward = {learned.table.data(), static_cast<std::uint32_t>(n), 1}});
+  StopRun s;
+  s.fade_cycles =
+      static_cast<std::uint32_t>(std::llround(setup.axes[ax].feedforward_fade_s * config.rate_hz));
+  double u_prev = 0.0;
+  for (std::size_t c = 0; c <= 3 * n + k_peak; ++c) {
+    core.step();
+    const AxisSample& a = core.last().axes[ax].sample;
+    if (c + n > 3 * n + k_peak) s.scan_step = std::max(s.scan_step, std::abs(a.output - u_prev));
+    u_prev = a.output;
+  }
+  EXPECT_EQ(core.last().axes[ax].feedforward_index, k_peak);
+  s.ff_last = core.last().axes[ax].sample.feedforward;
+  s.u.push_back(u_prev);
+  s.ff.push_back(s.ff_last);
+  core.apply(
+      Command{.kind = Command::Kind::kStopTrajectory, .axis = static_cast<std::uint8_t>(ax)});
+  for (int c = 0; c < 9000 && core.state(ax) == AxisState::kRunning; ++c) {
+    core.step();
+    const AxisRecord& a = core.last().axes[ax];
+    s.u.push_back(a.sample.output);
+    s.ff.push_back(a.sample.feedforward);
+    s.active_id.push_back(a.feedforward_active_id);
+    s.state.push_back(a.state);
+  }
+  s.cause = core.fault_cause(ax);
+  backend->close();
+  return s;
+}
+
+TEST(LearningFeedforward, StoppingTheScanFadesTheLearnedTableOutInTheLoopWithoutATrip) {
+  // The learned table carries volts of the output (its peak, 2.7 V, would hold the stage 6.8 um
+  // off, eq 15's static gain 51.2 / 2.025e7 m/V, beyond the 5 um following-error limit).
+  const Config cfg = load_config(config_path("piezo-pi2d.yaml"));
+  const LearnResult learned = learn_feedforward(cfg, "x", kTriangle, learning(30));
+  ASSERT_TRUE(learned.trips.empty());
+
+  // The default fade (no fade-time key): the table's last value held and ramped to 0 over F
+  // cycles, |ff| / F per cycle, while the controller's integrator takes it over.
+  const StopRun f = stop_while_the_table_plays(cfg, learned);
+  EXPECT_EQ(f.fade_cycles,
+            static_cast<std::uint32_t>(std::llround(kDefaultFeedforwardFade_s * cfg.rate_hz)));
+  ASSERT_GT(std::abs(f.ff_last), 1.0);
+  ASSERT_EQ(f.state.size(), 9000U) << "tripped: " << to_string(f.cause);
+  const double ramp_step = std::abs(f.ff_last) / f.fade_cycles;
+  double ff_step = 0.0, u_step = 0.0;
+  for (std::size_t j = 1; j < f.u.size(); ++j) {
+    ff_step = std::max(ff_step, std::abs(f.ff[j] - f.ff[j - 1]));
+    u_step = std::max(u_step, std::abs(f.u[j] - f.u[j - 1]));
+    ASSERT_EQ(f.active_id[j - 1], 0U) << j;  // no table plays from the stop's cycle on
+  }
+  EXPECT_NEAR(ff_step, ramp_step, 1e-12 * std::abs(f.ff_last));
+  EXPECT_EQ(f.ff[f.fade_cycles], 0.0);
+  EXPECT_NE(f.ff[f.fade_cycles - 1], 0.0);
+  // The output: the ramp's step on top of the loop's own per-cycle change in the scan.
+  EXPECT_LE(u_step, ramp_step + f.scan_step);
+
+  // fade-time: 0, the drop in one cycle as it was: the output steps by the table's value.
+  const Config at_once = load_config_text(
+      with_axis_x_feedforward("{kind: learning, cutoff-hz: 1000, fade-time: 0}"), "at-once.yaml");
+  const StopRun d = stop_while_the_table_plays(at_once, learned);
+  EXPECT_EQ(d.fade_cycles, 0U);
+  ASSERT_GE(d.u.size(), 2U);
+  EXPECT_EQ(d.ff[1], 0.0);
+  EXPECT_NEAR(d.u[1] - d.u[0], -d.ff_last, d.scan_step);
+  // ... and the stage, pushed by it, trips on its following error within a millisecond.
+  EXPECT_EQ(d.cause, FaultCause::kFollowingError);
+  EXPECT_LT(d.state.size(), 30U);
 }
 
 TEST(LearningFeedforward, TheCommandLinePrintsTheIterationsAsJson) {

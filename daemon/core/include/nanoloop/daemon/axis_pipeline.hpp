@@ -32,8 +32,9 @@ struct AxisSample {
   /// plant input or in open loop `output` includes it (before the clamp), at the reference
   /// `reference` does (before the range clamp).
   double excitation = 0.0;
-  /// The feedforward table's sample added to the controller's output this cycle (feedforward.hpp;
-  /// 0 without a table), before the clamp: `output` includes it.
+  /// The feedforward table's sample added to the controller's output this cycle, plus what is
+  /// left of a dropped table's fade (feedforward.hpp; 0 without either), before the clamp:
+  /// `output` includes it.
   double feedforward = 0.0;
 };
 

@@ -2,7 +2,9 @@
 // Feedforward in the running loop (README "Learning feedforward"): a table of one period of the
 // axis's running periodic trajectory, added to the controller's output,
 //     u = [C(r - y) + ff[k]],   k = (trajectory sample index) mod N,
-// with [.] the clamp to the controller's output limits. The limits and trips stay in force: a
+// with [.] the clamp to the controller's output limits. The sum is clamped inside the controller
+// (RuntimeController::step's output offset), so its anti-windup stops integrating when C + ff
+// saturates, not only when C alone would. The limits and trips stay in force: a
 // table that drives the output to its clamp longer than limits.saturation-time trips the axis
 // like any other output. The tables are designed off the RT thread (the learning law of
 // controllers/ident/learning.hpp, from the error the record shows for a period); this header is
@@ -19,13 +21,28 @@
 //
 // LoopCore accepts kSetFeedforward only on a RUNNING axis with a periodic trajectory active whose
 // period is exactly N cycles (N F T = 1 to 1e-9) and a table of N > 0 samples; otherwise it is
-// ignored (commands_ignored). The tables are dropped (no feedforward from the next cycle on) by
-// kClearFeedforward, by the end of the trajectory (a stop, a set-point, a new trajectory), by a
-// disarm, by the loop's stop request and by a trip: a trip ends the move (the safe value
-// replaces the output in the trip's own cycle, the controller is reset, and a new move starts
-// only after reset-fault and arm), so a table that belongs to a phase of that move has nothing
-// left to play; dropping it is not a bump, the safe value is already there. It also freezes the
-// learning: the learner sees the table leave the record and stops.
+// ignored (commands_ignored).
+//
+// Dropping a table. Two ways, by who drops it:
+//   - faded out (drop()): by kClearFeedforward and by the end of the trajectory (a stop, a
+//     set-point, a new trajectory). A table carries much of the output (a learned scan's, volts
+//     on the piezo stage); taken away in one cycle it steps the plant's input by its value, and
+//     the stage by microns (a following-error trip). Instead the value played last is held and
+//     ramped linearly to 0 over the axis's fade time (AxisSetup::feedforward_fade_s, the config's
+//     `feedforward: {fade-time: S}`, 50 ms by default: long against the loops' settling, a few
+//     ms, so the controller's integrator takes the value over with an error of a fraction of the
+//     step's; short enough that a new command is not held up), |ff| / F per cycle for F cycles.
+//     A new trajectory's table (one set for it, a one-shot one riding with it) plays on top of
+//     the fade; a drop without a table leaves a fade in progress as it is.
+//   - at once (clear()): by a disarm, the loop's stop request and a trip: the safe value takes
+//     the output in that cycle (a trip's own cycle: the controller is reset, and a new move
+//     starts only after reset-fault and arm), so a table of that move has nothing left to play and
+//     dropping it is not a bump. A trip also freezes the learning: the learner sees the table
+//     leave the record and stops.
+// Either way the table is gone from the drop on: feedforward_active_id and _pending_id are 0 in
+// the record of the next cycle (nothing plays from a table any more) while AxisSample::feedforward
+// shows the fading value. The fade holds one double, a copy: it needs no table memory, so the
+// ownership rule below is unchanged (a table's samples are free once its id has left both ids).
 //
 // The record (AxisRecord) says per cycle the feedforward added (AxisSample::feedforward, before
 // the clamp), the ids of the active and the pending table, the period count p and the index k
@@ -39,8 +56,10 @@
 // long as the trajectory stays active; it never wraps. LoopCore takes it with the trajectory's
 // own kTrajectory command (Command::feedforward: the start and the table in the same break, so
 // it plays from the first sample), or as a kSetFeedforward before the trajectory's first cycle;
-// only for a non-periodic trajectory. It is dropped as a periodic table is (a stop, a set-point,
-// a new trajectory, a disarm, the loop's stop, a trip). In the record, feedforward_period is 0
+// only for a non-periodic trajectory. It is dropped as a periodic table is (faded out by a stop,
+// a set-point, a new trajectory; at once by a disarm, the loop's stop, a trip: above): the
+// steady-state input it held fades while the integrator takes it over. In the record,
+// feedforward_period is 0
 // while the table plays and 1 once it holds its last sample (feedforward_index = N - 1).
 //
 // Ownership rule: the samples are owned by the caller, outside the RT thread; a table must stay
@@ -78,42 +97,71 @@ class FeedforwardPlayer {
     pending_ = t;
     return true;
   }
-  /// Drops both tables: no feedforward from the next cycle on.
+  /// Drops both tables and everything playing, a fade included: no feedforward from the next
+  /// cycle on (a trip, a disarm, the loop's stop: the safe value takes the output at once).
   void clear() noexcept {
     active_ = {};
     pending_ = {};
     last_period_ = 0;
     last_index_ = 0;
+    last_value_ = 0.0;
+    fade_from_ = 0.0;
+    fade_cycles_ = 0;
+    fade_left_ = 0;
+  }
+  /// Drops both tables without a bump: the feedforward last played (the table's sample plus what
+  /// was still fading) is held and ramped linearly to 0 over `fade_cycles` cycles, so each cycle
+  /// changes it by |ff| / fade_cycles. 0 cycles: at once, as clear(). Without a table nothing
+  /// changes: a fade in progress goes on as it was.
+  void drop(std::uint32_t fade_cycles) noexcept {
+    if (!engaged()) return;
+    const double from = last_value_;
+    clear();
+    if (fade_cycles > 0 && from != 0.0) {
+      fade_from_ = from;
+      fade_cycles_ = fade_cycles;
+      fade_left_ = fade_cycles;
+    }
   }
   /// The feedforward for trajectory sample `index`: swaps the pending table in when index is a
   /// period boundary (a multiple of the pending table's N; 0 only for a one-shot table), then
   /// plays active[index mod N] (a one-shot table: active[min(index, N - 1)]); 0 without an
-  /// active table.
+  /// active table. A fade in progress (drop()) adds its next step.
   double next(std::uint64_t index) noexcept {
     if (pending_.valid() && (pending_.one_shot ? index == 0 : index % pending_.size == 0)) {
       active_ = pending_;
       pending_ = {};
     }
+    double table = 0.0;
     if (!active_.valid()) {
       last_period_ = 0;
       last_index_ = 0;
-      return 0.0;
-    }
-    if (active_.one_shot) {
+    } else if (active_.one_shot) {
       // Played once, then the last sample held: no wrap.
       const bool held = index >= active_.size;
       last_period_ = held ? 1 : 0;
       last_index_ = held ? active_.size - 1 : static_cast<std::uint32_t>(index);
-      return active_.samples[last_index_];
+      table = active_.samples[last_index_];
+    } else {
+      last_period_ = index / active_.size;
+      last_index_ = static_cast<std::uint32_t>(index % active_.size);
+      table = active_.samples[last_index_];
     }
-    last_period_ = index / active_.size;
-    last_index_ = static_cast<std::uint32_t>(index % active_.size);
-    return active_.samples[last_index_];
+    double fade = 0.0;
+    if (fade_left_ > 0) {
+      --fade_left_;
+      fade = fade_from_ * static_cast<double>(fade_left_) / static_cast<double>(fade_cycles_);
+    }
+    last_value_ = table + fade;
+    return last_value_;
   }
 
   [[nodiscard]] std::uint64_t active_id() const noexcept { return active_.id; }
   [[nodiscard]] std::uint64_t pending_id() const noexcept { return pending_.id; }
+  /// A table is active or pending (a fade after drop() is not a table: see fading()).
   [[nodiscard]] bool engaged() const noexcept { return active_.valid() || pending_.valid(); }
+  /// A dropped table's last value is still being ramped to 0 (drop()).
+  [[nodiscard]] bool fading() const noexcept { return fade_left_ > 0; }
   [[nodiscard]] bool one_shot() const noexcept {
     return active_.valid() ? active_.one_shot : pending_.one_shot;
   }
@@ -126,6 +174,11 @@ class FeedforwardPlayer {
   FeedforwardTable pending_{};
   std::uint64_t last_period_ = 0;
   std::uint32_t last_index_ = 0;
+  double last_value_ = 0.0;  ///< what the last next() returned
+  // The fade of drop(): a copy of one value, no table memory.
+  double fade_from_ = 0.0;
+  std::uint32_t fade_cycles_ = 0;
+  std::uint32_t fade_left_ = 0;
 };
 
 }  // namespace nanoloop::daemon

@@ -30,6 +30,10 @@
 namespace nanoloop::daemon {
 
 inline constexpr std::size_t kMaxAxes = 8;
+/// A dropped feedforward table fades out over this long by default (feedforward.hpp; the axis's
+/// `feedforward: {fade-time: S}`), and at most over kMaxFeedforwardFade_s.
+inline constexpr double kDefaultFeedforwardFade_s = 0.05;
+inline constexpr double kMaxFeedforwardFade_s = 10.0;
 
 /// One axis as the loop runs it: plain data (the loader makes it from the YAML config,
 /// loop_setup() in config.hpp; tests and tools may fill it directly).
@@ -44,6 +48,9 @@ struct AxisSetup {
   double saturation_max_s = 0.0;     ///< output saturated longer than this trips (0: off)
   int stale_max_cycles = 3;          ///< sensor not ok for more cycles than this trips
   PlausibilityModel plausibility{};  ///< innovation check (plausibility.hpp); order 0: off
+  /// A feedforward table dropped by the end of its trajectory or kClearFeedforward fades out
+  /// over this long [s] (feedforward.hpp; 0: at once; clamped to kMaxFeedforwardFade_s).
+  double feedforward_fade_s = kDefaultFeedforwardFade_s;
 };
 
 struct LoopSetup {
@@ -81,7 +88,8 @@ inline constexpr std::size_t kFaultCauses = 7;
 ///                     accepted, when the tables are dropped, who owns the samples).
 ///                     A one-shot table (feedforward.hpp) only on a non-periodic trajectory
 ///                     that has not played its first sample yet.
-///   kClearFeedforward drops the axis's tables; ignored when it has none.
+///   kClearFeedforward drops the axis's tables, fading out what they played (feedforward.hpp);
+///                     ignored when it has none.
 ///   kTrajectory       may carry a one-shot `feedforward` table for its non-periodic, one-axis
 ///                     trajectory: started together, the table plays from sample 0. A table that
 ///                     does not fit (not one-shot, a periodic or two-axis trajectory) makes the
@@ -272,8 +280,9 @@ class LoopCore {
     double open_loop_hold = 0.0;          ///< u_hold of an open-loop run
     std::uint64_t excitation_starts = 0;  ///< AxisRecord::excitation_starts
     FeedforwardPlayer feedforward;
-    std::uint64_t one_shot_moves_taken = 0;  ///< AxisRecord::one_shot_moves_taken
-    std::uint64_t feedforward_sets = 0;      ///< AxisRecord::feedforward_sets
+    std::uint64_t one_shot_moves_taken = 0;     ///< AxisRecord::one_shot_moves_taken
+    std::uint64_t feedforward_sets = 0;         ///< AxisRecord::feedforward_sets
+    std::uint32_t feedforward_fade_cycles = 0;  ///< AxisSetup::feedforward_fade_s in cycles
   };
   /// Trips `a` with `cause`; the detail's value and limit as TripDetail says for the cause.
   void trip(Axis& a, FaultCause cause, double value = 0.0, double limit = 0.0) noexcept;

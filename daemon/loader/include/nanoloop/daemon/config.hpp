@@ -59,6 +59,9 @@ struct FeedforwardConfig {
   Kind kind = Kind::kNone;
   double cutoff_hz = 0.0;
   double gain = 0.5;
+  /// fade-time [s]: a table dropped by the end of its trajectory fades out over this long
+  /// (feedforward.hpp), 0 .. kMaxFeedforwardFade_s.
+  double fade_s = kDefaultFeedforwardFade_s;
   int line = 0;
 };
 
