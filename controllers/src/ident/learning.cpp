@@ -112,12 +112,13 @@ std::vector<double> learn(const LearningLaw& law, std::span<const double> u,
 // ---- the law over trials ---------------------------------------------------------------
 
 LearningRun::LearningRun(LearningLaw law, int iterations, double out_min, double out_max,
-                         std::vector<double> start)
+                         std::vector<double> start, LearningMode mode)
     : law_(std::move(law)),
       iterations_(iterations),
       out_min_(out_min),
       out_max_(out_max),
-      trial_(std::move(start)) {
+      trial_(std::move(start)),
+      mode_(mode) {
   if (iterations < 0) fail("learning: iterations = ", iterations, ": must be >= 0");
   if (!trial_.empty() && trial_.size() != static_cast<std::size_t>(law_.spec.period_samples))
     fail("learning: the start table has ", trial_.size(), " samples, the period ",
@@ -163,6 +164,10 @@ bool LearningRun::observe(std::span<const double> e) {
     kept_ = trial_;
     e_start_.assign(e.begin(), e.end());
     e_kept_ = e_start_;
+  } else if (mode_ == LearningMode::kContinuous) {
+    kept_ = trial_;  // the law goes on from what played, whatever its error did
+    e_kept_.assign(e.begin(), e.end());
+    best_ = static_cast<std::size_t>(j);
   } else if (s.rms_error > last_rms_) {
     end_ = LearningEnd::kRose;  // its table undone: kept_ stays the previous one
     end_iteration_ = j;

@@ -127,8 +127,10 @@ LearnResult learn_feedforward(const Config& config, const std::string& axis_name
     r.model_source = axis_law.model_source;
     r.check_source = axis_law.check_source;
   }
-  id::LearningRun run(axis_law.law, opt.iterations, lim.min, lim.max,
-                      opt.start ? opt.start->table : std::vector<double>{});
+  id::LearningRun run(
+      axis_law.law, opt.iterations, lim.min, lim.max,
+      opt.start ? opt.start->table : std::vector<double>{},
+      opt.keep_learning ? id::LearningMode::kContinuous : id::LearningMode::kUntilConverged);
 
   // The tables the loop may still use: owned here until the record shows neither id (the
   // ownership rule of feedforward.hpp).

@@ -340,6 +340,11 @@ template <class Args>
 void run_learning(const Config& cfg, const Args& a) {
   LearnOptions opt;
   opt.iterations = a.learn;
+  if (a.keep_learning) {
+    // Repetitive control: each period's error makes the table of the next period.
+    opt.keep_learning = true;
+    opt.settle_periods = 0;
+  }
   if (a.cutoff_hz != 0.0) opt.cutoff_hz = a.cutoff_hz;
   if (a.learn_gain != 0.0) {
     if (!(a.learn_gain > 0.0 && a.learn_gain <= 1.0))
@@ -394,6 +399,7 @@ void add_simulate_command(CLI::App& app) {
     int learn = -1;  // --learn N; -1: not learning
     std::string save, load, from_model;
     double cutoff_hz = 0.0, learn_gain = 0.0;
+    bool keep_learning = false;          // --keep-learning: repetitive control, every period
     std::string feedforward = "config";  // --feedforward config|none|inversion
   };
   auto args = std::make_shared<Args>();
@@ -424,6 +430,9 @@ void add_simulate_command(CLI::App& app) {
   sub->add_option(
       "--learn-gain", args->learn_gain,
       "with --learn: the law's gain alpha, 0 < alpha <= 1 (overrides feedforward.gain)");
+  sub->add_flag("--keep-learning", args->keep_learning,
+                "with --learn N: apply the law every period for N periods, never stopping when the "
+                "error stops falling (repetitive control; the last table is kept)");
   sub->add_option("--feedforward", args->feedforward,
                   "config (default): as the axis's feedforward key says; none: feedback alone; "
                   "inversion: model-inversion feedforward for a smooth-step or ramp (README "
@@ -460,9 +469,11 @@ void add_simulate_command(CLI::App& app) {
           (args->feedforward == "config" && first != nullptr &&
            first->feedforward.kind == FeedforwardConfig::Kind::kInversion && !traj.periodic());
       if (!args->save.empty() || !args->load.empty() || args->learn_gain != 0.0 ||
+          args->keep_learning ||
           (!inversion && (!args->from_model.empty() || args->cutoff_hz != 0.0)))
         throw std::invalid_argument(
-            "--save, --load, --from-model, --cutoff-hz and --learn-gain go with --learn N "
+            "--save, --load, --from-model, --cutoff-hz, --learn-gain and --keep-learning go with "
+            "--learn N "
             "(--from-model and --cutoff-hz also with inversion feedforward)");
       std::optional<InversionRun> inv;
       if (inversion) {

@@ -5,6 +5,7 @@
 // with Bouc-Wen hysteresis and creep on, learning still cuts the error by 10x and more; PVPF and
 // PPF learn as well; the tables are saved and loaded for their own trajectory only; the config
 // key is validated; a law that cannot converge is refused before learning starts.
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -23,6 +24,7 @@
 #include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/feedforward_learning.hpp"
 #include "nanoloop/daemon/loop_core.hpp"
+#include "nanoloop/hal/sensor.hpp"
 #include "support/run_command.hpp"
 
 namespace nanoloop::daemon {
@@ -341,6 +343,172 @@ TEST(LearningFeedforward, TheConfigKeyIsValidatedNamingKeyValueAndWhatIsAllowed)
     ADD_FAILURE() << "accepted";
   } catch (const std::invalid_argument& e) {
     EXPECT_NE(std::string(e.what()).find("axes.y has no feedforward.cutoff-hz"), std::string::npos)
+        << e.what();
+  }
+}
+
+// --- learning kept on for 1000 periods: no slow divergence -----------------------------------
+
+// The capacitive sensor's noise as the test sets it: 1.63e-6 V/sqrt(Hz) at 2e5 V/m, 1 nm RMS at
+// 30 kHz, on top of the 16-bit converter's quantization (LSB 20 V / 2^16 = 1.53 nm).
+constexpr double kNoiseDensity = 1.63e-6;
+
+// piezo-pi2d.yaml with the sensor noise on and the simulated plant's four modes moved by
+// `factor` in frequency (w -> factor w at the same damping ratio and static gain: sigma^2 and
+// w^2 times factor^2, 2 zeta w times factor); the controller, and with it L, keep eq (15)'s.
+std::string noisy_stage(double factor) {
+  std::string text =
+      replace_once(read_file(config_path("piezo-pi2d.yaml")), "        name: stage\n",
+                   fmt::format("        name: stage\n        sensor: {{noise-density: "
+                               "{}}}\n",
+                               kNoiseDensity));
+  struct Mode {
+    const char* line;  // as the config writes it
+    double sigma2, a1, w2;
+  };
+  for (const Mode m : {Mode{"[51.2, 99, 2.025e7]", 51.2, 99, 2.025e7},
+                       Mode{"[0.05, 7.76, 6.026e7]", 0.05, 7.76, 6.026e7},
+                       Mode{"[0.3125, 13.01, 6.61e7]", 0.3125, 13.01, 6.61e7},
+                       Mode{"[0.6125, 15.86, 9.83e7]", 0.6125, 15.86, 9.83e7}}) {
+    // The plant's list is indented by 10, the controller's by 8: only the plant's moves.
+    text = replace_once(text, fmt::format("          - {}\n", m.line),
+                        fmt::format("          - [{}, {}, {}]\n", m.sigma2 * factor * factor,
+                                    m.a1 * factor, m.w2 * factor * factor));
+  }
+  // Modes 20 % up leave the fourth mode's upper gain margin at 1.4 dB (1.9 kHz), below the
+  // config's 2 dB floor: the feedback loop is stable, and that is all this test needs of it.
+  if (factor != 1.0)
+    text = replace_once(text, "  upper-gain-margin-db: 2\n", "  upper-gain-margin-db: 1\n");
+  return text;
+}
+
+// How much the noise can raise one period's error, from the model (the simulator's plant in the
+// sampled loop, the law the learner designs). The sensor noise v (white, variance sigma_v^2:
+// the density over fs / 2, plus the quantization's LSB^2 / 12) reaches the error as -S v, so the
+// error of every period carries noise of variance sigma_e^2 = sigma_v^2 mean_k |S(w_k)|^2 over
+// the N DFT bins. The law takes that noise into the table: on a learned bin, with r = |Q (1 - L
+// G)| < 1, du_{j+1} = Q (1 - L G) du_j + Q L n_j, whose stationary variance, through G to the
+// error, is |G Q L|^2 sigma_v^2 |S|^2 / (1 - r^2) (for the exact model, alpha / (2 - alpha) of
+// that bin's noise): its mean over the bins is `law_e2`, what continuing to learn adds to the
+// mean square error on average. The mean square of one period, ms = |e|^2 / N, scatters about
+// its mean by sd(ms)^2 = (4 ms_det max_k sigma_v^2 |S_k|^2 + 2 sigma_e^4) / N (the cross term of
+// the deterministic error with the noise, bounded with the noise's largest line, and the
+// noise's own chi-square spread).
+struct NoiseModel {
+  double sigma_e2 = 0.0, law_e2 = 0.0, max_line = 0.0;
+  controllers::ident::Convergence convergence;
+  [[nodiscard]] double sd_ms(double ms, int n) const {
+    return std::sqrt((4.0 * ms * max_line + 2.0 * sigma_e2 * sigma_e2) / n);
+  }
+};
+NoiseModel noise_model(const Config& config, int n, double cutoff_hz, double alpha) {
+  Config gated = config;
+  (void)make_backend(gated);
+  const AxisConfig& a = *gated.find_axis("x");
+  const controllers::SampledLoop loop(a.gate_plant.model, a.coefficients,
+                                      a.gate_plant.computation_delay_s);
+  // The law as the learner designs it (README: L = alpha / G_model, G = P S of the sampled loop
+  // on the controller's design plant), and rho against the simulator's plant.
+  const controllers::SampledLoop model(a.design.plant, a.coefficients,
+                                       a.gate_plant.computation_delay_s);
+  struct {
+    controllers::ident::LearningLaw law;
+  } law{controllers::ident::design_learning({n, config.period_s(), cutoff_hz, alpha},
+                                            [&](double w) { return model.P(w) * model.S(w); })};
+  const hal::SensorSpec sensor = hal::SensorSpec::capacitive();
+  const double lsb_m = sensor.lsb_raw() / sensor.raw_per_si;
+  const double sigma_v2 =
+      std::pow(kNoiseDensity / sensor.raw_per_si, 2) * config.rate_hz / 2.0 + lsb_m * lsb_m / 12.0;
+  NoiseModel m;
+  m.convergence = controllers::ident::check_convergence(
+      law.law, [&](double w) { return loop.P(w) * loop.S(w); });
+  // Every bin but DC (S(0) = 0: the loop's integral action leaves no noise there); k and n - k
+  // are mirrors.
+  for (int k = 1; k < n; ++k) {
+    const std::size_t b = static_cast<std::size_t>(std::min(k, n - k));
+    const double w = 2 * kPi * law.law.bin_hz(b);
+    const double line = sigma_v2 * std::norm(loop.S(w));
+    m.sigma_e2 += line / n;
+    m.max_line = std::max(m.max_line, line);
+    const double q = law.law.q[b];
+    if (q == 0.0) continue;
+    const C g = loop.P(w) * loop.S(w);
+    const double r = q * std::abs(1.0 - law.law.l[b] * g);
+    m.law_e2 += std::norm(g * q * law.law.l[b]) * line / (1.0 - r * r) / n;
+  }
+  return m;
+}
+
+// Learn to convergence, then keep applying the law every period (repetitive control) for 1000
+// periods; no period's error may exceed the converged one by more than the noise explains:
+// ms_j <= ms_conv + law_e2 + 6 sd, sd = sqrt(2) sd(ms) (two independent periods' scatter; 6 sd:
+// below 1e-8 per period for a Gaussian, 1e-6 over 1000 periods).
+void expect_no_slow_divergence(const Config& cfg, double cutoff_hz) {
+  const NoiseModel noise = noise_model(cfg, 857, cutoff_hz, 0.5);
+  ASSERT_LT(noise.convergence.rho, 1.0);
+  const LearnResult r = learn_feedforward(cfg, "x", kTriangle, learning(30, cutoff_hz));
+  EXPECT_NEAR(r.convergence.rho, noise.convergence.rho, 1e-9);
+  ASSERT_TRUE(r.trips.empty());
+  const double rms_conv = r.iterations[r.best].rms_error;
+  LearnOptions keep = learning(1000, cutoff_hz);
+  keep.keep_learning = true;
+  keep.settle_periods = 0;
+  keep.start = to_file(r);
+  keep.start_source = "converged";
+  const LearnResult k = learn_feedforward(cfg, "x", kTriangle, keep);
+  ASSERT_TRUE(k.trips.empty());
+  ASSERT_EQ(k.iterations.size(), 1001U) << k.stopped;  // 1000 periods, each learned
+  const double ms_conv = rms_conv * rms_conv;
+  const double bound =
+      std::sqrt(ms_conv + noise.law_e2 + 6.0 * std::sqrt(2.0) * noise.sd_ms(ms_conv, 857));
+  double worst = 0.0;
+  std::size_t at = 0;
+  for (std::size_t j = 1; j < k.iterations.size(); ++j)
+    if (k.iterations[j].rms_error > worst) {
+      worst = k.iterations[j].rms_error;
+      at = j;
+    }
+  EXPECT_LE(worst, bound) << "period " << at << "; converged " << rms_conv << ", sigma_e "
+                          << std::sqrt(noise.sigma_e2) << ", law " << std::sqrt(noise.law_e2)
+                          << ", rho " << r.convergence.rho;
+  // The band is narrow against the error: a drift of a tenth would leave it.
+  EXPECT_LT(bound, 1.1 * rms_conv);
+}
+
+TEST(LearningFeedforward, KeptOnForAThousandPeriodsTheErrorStaysWithinTheNoiseOfTheConverged) {
+  // The stage L is designed for, with sensor noise: rho = 0.547.
+  expect_no_slow_divergence(load_config_text(noisy_stage(1.0), "noisy-piezo.yaml"), 1000.0);
+}
+
+TEST(LearningFeedforward, WithTheModesTwentyPercentOffTheLawIsRefusedWhereItWouldDiverge) {
+  // Modes 20 % up: near the first mode, moved from 716 to 859 Hz, G's phase is off the model's
+  // by more than acos(alpha / 2) = 75.5 deg, so rho = |Q (1 - L G)| > 1 at 805 Hz (the 23rd
+  // harmonic of the scan, which the triangle excites): kept on, the law would raise that line
+  // by rho every period. The convergence check refuses it, naming the frequency.
+  const Config up = load_config_text(noisy_stage(1.2), "piezo-modes-up.yaml");
+  const NoiseModel at_1000 = noise_model(up, 857, 1000.0, 0.5);
+  EXPECT_GT(at_1000.convergence.rho, 1.0);
+  try {
+    (void)learn_feedforward(up, "x", kTriangle, learning(30, 1000.0));
+    ADD_FAILURE() << "accepted";
+  } catch (const std::invalid_argument& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("learning refused on axis x"), std::string::npos) << m;
+    EXPECT_NE(m.find(fmt::format("at {:.1f} Hz", at_1000.convergence.worst_hz)), std::string::npos)
+        << m;
+  }
+  // Below it (the refusal says: lower cutoff-hz), at 800 Hz, rho < 1 on that plant, and the law
+  // kept on for 1000 periods stays within the noise of where it converged.
+  expect_no_slow_divergence(up, 800.0);
+  // Modes 20 % down: the PI2D loop itself is unstable (its design mode moved below what it was
+  // designed on); the gate refuses it on the simulator's plant before any learning can start.
+  try {
+    Config down = load_config_text(noisy_stage(0.8), "piezo-modes-down.yaml");
+    (void)make_backend(down);
+    ADD_FAILURE() << "accepted";
+  } catch (const std::exception& e) {
+    EXPECT_NE(std::string(e.what()).find("refused by the stability gate: unstable"),
+              std::string::npos)
         << e.what();
   }
 }

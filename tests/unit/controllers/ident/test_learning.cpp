@@ -60,6 +60,39 @@ TEST(Learning, OneStepOnAStaticGainInvertsTheLearnedLinesAndDropsTheRest) {
     EXPECT_NEAR(u2[static_cast<std::size_t>(i)], 2.0 * u[static_cast<std::size_t>(i)], 1e-12);
 }
 
+TEST(Learning, AContinuousRunKeepsLearningWhereOneUntilConvergedStops) {
+  // G = 4, alpha = 1, a 50 Hz line of the error: each update adds e / 4 to the table. The same
+  // error twice (a plateau: not 1 % lower) stops a run until converged (kConverged), then one
+  // that rises would stop it too (kRose); a continuous run takes every trial and goes on, its
+  // table growing by e / 4 per update, for all its iterations.
+  const int n = 1000;
+  const double dt = 1e-4;
+  const LearningLaw law = design_learning({n, dt, 400.0, 1.0}, [](double) { return C(4.0, 0.0); });
+  std::vector<double> e(n);
+  for (int i = 0; i < n; ++i) e[static_cast<std::size_t>(i)] = std::sin(2 * kPi * 50.0 * i * dt);
+  LearningRun until(law, 10, -10.0, 10.0);
+  EXPECT_TRUE(until.observe(e));
+  EXPECT_FALSE(until.observe(e));
+  EXPECT_EQ(until.end(), LearningEnd::kConverged);
+  LearningRun keep(law, 10, -10.0, 10.0, {}, LearningMode::kContinuous);
+  for (int j = 0; j < 10; ++j) {
+    std::vector<double> ej = e;
+    for (double& v : ej) v *= 1.0 + 0.1 * j;  // rising: no undo, no stop
+    EXPECT_TRUE(keep.observe(ej)) << j;
+  }
+  EXPECT_FALSE(keep.observe(e));  // the 10th update's trial: iterations done
+  EXPECT_EQ(keep.end(), LearningEnd::kIterationsDone);
+  ASSERT_EQ(keep.history().size(), 11U);
+  EXPECT_EQ(keep.kept_iteration(), 10U);
+  // The table the last trial played: the sum of the first ten errors' e / 4.
+  double sum = 0.0;
+  for (int j = 0; j < 10; ++j) sum += 1.0 + 0.1 * j;
+  for (int i = 0; i < n; i += 37)
+    EXPECT_NEAR(keep.kept()[static_cast<std::size_t>(i)],
+                sum * e[static_cast<std::size_t>(i)] / 4.0, 1e-12)
+        << i;
+}
+
 TEST(Learning, BadSpecsAndModelsAreRefusedNamingTheField) {
   auto msg = [](const LearningSpec& s) {
     try {

@@ -85,6 +85,11 @@ struct TrialStats {
 /// How a LearningRun ended (kRunning: it has not).
 enum class LearningEnd { kRunning, kIterationsDone, kConverged, kRose, kTripped, kStopped };
 
+/// kUntilConverged: learn, and stop when the error stops falling (below). kContinuous: keep
+/// applying the law for all `iterations` (repetitive control: the table follows a plant that
+/// drifts); every trial's table is taken whatever its error, none is undone.
+enum class LearningMode { kUntilConverged, kContinuous };
+
 /// The law driven over trials, one for every caller (`nanoloop simulate --learn`, nanoloopd's
 /// learner): which table the next trial plays, which table is kept, when learning stops. A
 /// trial plays trial() from a period boundary and its caller measures one whole period of the
@@ -95,10 +100,15 @@ enum class LearningEnd { kRunning, kIterationsDone, kConverged, kRose, kTripped,
 ///   RMS error by less than 1 % (kConverged, that table kept), when one raises it (kRose: its
 ///   table undone, the previous one kept), or at trip() (kTripped: frozen, the last kept table
 ///   stays the result) or stop() (kStopped).
+/// LearningMode::kContinuous never stops on the error: it runs all `iterations` updates (or to
+/// trip() or stop()), each one from the last trial's table and error, and kept() is the last
+/// table observed (the one the loop plays on). Whether the error then stays where it converged
+/// is the law's monotonicity (rho < 1): daemon_test_feedforward_learning checks it over 1000
+/// periods on the simulated piezo stage.
 class LearningRun {
  public:
   LearningRun(LearningLaw law, int iterations, double out_min, double out_max,
-              std::vector<double> start = {});
+              std::vector<double> start = {}, LearningMode mode = LearningMode::kUntilConverged);
 
   /// The table of the next trial (empty: none, trial 0 without a start table).
   [[nodiscard]] const std::vector<double>& trial() const noexcept { return trial_; }
@@ -121,6 +131,7 @@ class LearningRun {
   [[nodiscard]] int end_iteration() const noexcept { return end_iteration_; }
   [[nodiscard]] const LearningLaw& law() const noexcept { return law_; }
   [[nodiscard]] int iterations() const noexcept { return iterations_; }
+  [[nodiscard]] LearningMode mode() const noexcept { return mode_; }
 
  private:
   void propose();
@@ -135,6 +146,7 @@ class LearningRun {
   double last_rms_ = 0.0;
   LearningEnd end_ = LearningEnd::kRunning;
   int end_iteration_ = 0;
+  LearningMode mode_ = LearningMode::kUntilConverged;
 };
 
 }  // namespace nanoloop::controllers::ident

@@ -13,7 +13,8 @@
 // checked against the plant the stability gate judges with (the simulator's own plant): rho >= 1
 // refuses, naming the frequency. Learning stops after N iterations, or when the error stops
 // falling (an iteration that lowers the RMS error by less than 1 %; one that raises it is undone:
-// the previous table is kept), or at a trip (the table is dropped by the core, learning freezes).
+// the previous table is kept), or at a trip (the table is dropped by the core, learning freezes);
+// with keep_learning it never stops on the error (repetitive control, LearningMode::kContinuous).
 // A table sample beyond the output limits is clipped to them and the result says how many were.
 //
 // The trajectory's period must be a whole number of loop cycles for a table to follow it: a
@@ -34,8 +35,11 @@
 namespace nanoloop::daemon {
 
 struct LearnOptions {
-  int iterations = 0;               ///< --learn N: at most N updates (0: play a --load table)
-  int settle_periods = 2;           ///< periods after a swap before the period that is measured
+  int iterations = 0;      ///< --learn N: at most N updates (0: play a --load table)
+  int settle_periods = 2;  ///< periods after a swap before the period that is measured
+  /// --keep-learning: LearningMode::kContinuous, all `iterations` updates whatever the error does
+  /// (with settle_periods 0: repetitive control, each period learned from the one before).
+  bool keep_learning = false;
   std::optional<double> cutoff_hz;  ///< overrides the axis's feedforward.cutoff-hz
   std::optional<double> gain;       ///< overrides feedforward.gain
   std::optional<controllers::TransferFunction> model;  ///< --from-model: L from this plant
