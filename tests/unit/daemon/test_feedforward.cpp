@@ -325,6 +325,35 @@ TEST(Feedforward, ATripWithATableActiveActsAsWithoutOne) {
   EXPECT_EQ(runs[1][232].feedforward_active_id, 4U);  // it was playing up to the trip
 }
 
+TEST(Feedforward, TheControllersAntiWindupSeesTheTable) {
+  // y = 0, so the error is the reference: a 1 Hz triangle of 0.1 (10000 cycles a period), up for
+  // 0.5 s, then below 0. A table of 8 (the limit is 10): the sum saturates once the PI's own
+  // output reaches 2, after about 0.18 s (C = 0.4 r + 300 * 0.2 t^2 with r = 0.4 t). The PI's
+  // integrator, judged on the sum, holds there; the output leaves the clamp within a few cycles
+  // of the error's sign change at 0.5 s. Judged on its own output (never clamped: it reaches
+  // 300 * 0.025 = 7.5 by 0.5 s) it winds up to 7.5 and the sum stays clamped until 300 * 0.2
+  // tau^2 = 7.5 - 2, tau = 0.3 s = 3000 cycles after the sign change.
+  DelayedGain plant(0.0);
+  LoopCore core(setup(), plant, LoopCore::Options{.start_running = true});
+  const std::uint32_t n = 10000;
+  const std::vector<double> t(n, 8.0);
+  core.apply(triangle(kRate / n));
+  core.apply(set(t, 3));
+  ASSERT_EQ(core.counters().commands_ignored, 0U);
+  int release = -1;
+  for (int k = 0; k < 9000; ++k) {
+    core.step();
+    const AxisSample& a = core.last().axes[0].sample;
+    if (k == 4000) {
+      EXPECT_EQ(a.output, 10.0);
+      EXPECT_TRUE(a.saturated);
+    }
+    if (k > 5000 && release < 0 && a.output < 10.0) release = k - 5000;
+  }
+  EXPECT_GE(release, 0);
+  EXPECT_LE(release, 5);
+}
+
 // --- one-shot tables (a non-periodic move, model inversion) ---------------------------------
 
 Command smooth_step(const std::vector<double>& t, std::uint64_t id) {
