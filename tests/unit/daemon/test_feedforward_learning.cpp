@@ -5,6 +5,7 @@
 // with Bouc-Wen hysteresis and creep on, learning still cuts the error by 10x and more; PVPF and
 // PPF learn as well; the tables are saved and loaded for their own trajectory only; the config
 // key is validated; a law that cannot converge is refused before learning starts.
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -14,12 +15,16 @@
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
+#include <iostream>
+#include <memory>
 #include <numbers>
 #include <sstream>
 
 #include "nanoloop/controllers/sampled_loop.hpp"
 #include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/feedforward_learning.hpp"
+#include "nanoloop/daemon/loop_core.hpp"
+#include "nanoloop/hal/sensor.hpp"
 #include "support/run_command.hpp"
 
 namespace nanoloop::daemon {
@@ -312,6 +317,16 @@ TEST(LearningFeedforward, TheConfigKeyIsValidatedNamingKeyValueAndWhatIsAllowed)
             std::string::npos)
       << err("{kind: inversion, cutoff-hz: 1000, gain: 0.5}");
   EXPECT_NE(err("{kind: learning, cutoff-hz: 1000, gian: 1}").find("gian"), std::string::npos);
+  // fade-time (feedforward.hpp: a dropped table fades out over it), for any kind.
+  EXPECT_EQ(err("{kind: none, fade-time: 0.2}"), "(accepted)");
+  EXPECT_EQ(err("{kind: learning, cutoff-hz: 1000, fade-time: 0}"), "(accepted)");
+  for (const std::string bad : {"-0.01", "11"})
+    EXPECT_NE(err("{kind: none, fade-time: " + bad + "}")
+                  .find("feedforward.fade-time: " + bad +
+                        " is not allowed (0 <= fade-time <= 10 s; 0: a dropped table stops at "
+                        "once)"),
+              std::string::npos)
+        << err("{kind: none, fade-time: " + bad + "}");
   // The key gives simulate --learn its law.
   const Config cfg = load_config_text(
       replace_once(
@@ -330,6 +345,279 @@ TEST(LearningFeedforward, TheConfigKeyIsValidatedNamingKeyValueAndWhatIsAllowed)
     EXPECT_NE(std::string(e.what()).find("axes.y has no feedforward.cutoff-hz"), std::string::npos)
         << e.what();
   }
+}
+
+// --- learning kept on for 1000 periods: no slow divergence -----------------------------------
+
+// The capacitive sensor's noise as the test sets it: 1.63e-6 V/sqrt(Hz) at 2e5 V/m, 1 nm RMS at
+// 30 kHz, on top of the 16-bit converter's quantization (LSB 20 V / 2^16 = 1.53 nm).
+constexpr double kNoiseDensity = 1.63e-6;
+
+// piezo-pi2d.yaml with the sensor noise on and the simulated plant's four modes moved by
+// `factor` in frequency (w -> factor w at the same damping ratio and static gain: sigma^2 and
+// w^2 times factor^2, 2 zeta w times factor); the controller, and with it L, keep eq (15)'s.
+std::string noisy_stage(double factor) {
+  std::string text =
+      replace_once(read_file(config_path("piezo-pi2d.yaml")), "        name: stage\n",
+                   fmt::format("        name: stage\n        sensor: {{noise-density: "
+                               "{}}}\n",
+                               kNoiseDensity));
+  struct Mode {
+    const char* line;  // as the config writes it
+    double sigma2, a1, w2;
+  };
+  for (const Mode m : {Mode{"[51.2, 99, 2.025e7]", 51.2, 99, 2.025e7},
+                       Mode{"[0.05, 7.76, 6.026e7]", 0.05, 7.76, 6.026e7},
+                       Mode{"[0.3125, 13.01, 6.61e7]", 0.3125, 13.01, 6.61e7},
+                       Mode{"[0.6125, 15.86, 9.83e7]", 0.6125, 15.86, 9.83e7}}) {
+    // The plant's list is indented by 10, the controller's by 8: only the plant's moves.
+    text = replace_once(text, fmt::format("          - {}\n", m.line),
+                        fmt::format("          - [{}, {}, {}]\n", m.sigma2 * factor * factor,
+                                    m.a1 * factor, m.w2 * factor * factor));
+  }
+  // Modes 20 % up leave the fourth mode's upper gain margin at 1.4 dB (1.9 kHz), below the
+  // config's 2 dB floor: the feedback loop is stable, and that is all this test needs of it.
+  if (factor != 1.0)
+    text = replace_once(text, "  upper-gain-margin-db: 2\n", "  upper-gain-margin-db: 1\n");
+  return text;
+}
+
+// How much the noise can raise one period's error, from the model (the simulator's plant in the
+// sampled loop, the law the learner designs). The sensor noise v (white, variance sigma_v^2:
+// the density over fs / 2, plus the quantization's LSB^2 / 12) reaches the error as -S v, so the
+// error of every period carries noise of variance sigma_e^2 = sigma_v^2 mean_k |S(w_k)|^2 over
+// the N DFT bins. The law takes that noise into the table: on a learned bin, with r = |Q (1 - L
+// G)| < 1, du_{j+1} = Q (1 - L G) du_j + Q L n_j, whose stationary variance, through G to the
+// error, is |G Q L|^2 sigma_v^2 |S|^2 / (1 - r^2) (for the exact model, alpha / (2 - alpha) of
+// that bin's noise): its mean over the bins is `law_e2`, what continuing to learn adds to the
+// mean square error on average. The mean square of one period, ms = |e|^2 / N, scatters about
+// its mean by sd(ms)^2 = (4 ms_det max_k sigma_v^2 |S_k|^2 + 2 sigma_e^4) / N (the cross term of
+// the deterministic error with the noise, bounded with the noise's largest line, and the
+// noise's own chi-square spread).
+struct NoiseModel {
+  double sigma_e2 = 0.0, law_e2 = 0.0, max_line = 0.0;
+  controllers::ident::Convergence convergence;
+  [[nodiscard]] double sd_ms(double ms, int n) const {
+    return std::sqrt((4.0 * ms * max_line + 2.0 * sigma_e2 * sigma_e2) / n);
+  }
+};
+NoiseModel noise_model(const Config& config, int n, double cutoff_hz, double alpha) {
+  Config gated = config;
+  (void)make_backend(gated);
+  const AxisConfig& a = *gated.find_axis("x");
+  const controllers::SampledLoop loop(a.gate_plant.model, a.coefficients,
+                                      a.gate_plant.computation_delay_s);
+  // The law as the learner designs it (README: L = alpha / G_model, G = P S of the sampled loop
+  // on the controller's design plant), and rho against the simulator's plant.
+  const controllers::SampledLoop model(a.design.plant, a.coefficients,
+                                       a.gate_plant.computation_delay_s);
+  struct {
+    controllers::ident::LearningLaw law;
+  } law{controllers::ident::design_learning({n, config.period_s(), cutoff_hz, alpha},
+                                            [&](double w) { return model.P(w) * model.S(w); })};
+  const hal::SensorSpec sensor = hal::SensorSpec::capacitive();
+  const double lsb_m = sensor.lsb_raw() / sensor.raw_per_si;
+  const double sigma_v2 =
+      std::pow(kNoiseDensity / sensor.raw_per_si, 2) * config.rate_hz / 2.0 + lsb_m * lsb_m / 12.0;
+  NoiseModel m;
+  m.convergence = controllers::ident::check_convergence(
+      law.law, [&](double w) { return loop.P(w) * loop.S(w); });
+  // Every bin but DC (S(0) = 0: the loop's integral action leaves no noise there); k and n - k
+  // are mirrors.
+  for (int k = 1; k < n; ++k) {
+    const std::size_t b = static_cast<std::size_t>(std::min(k, n - k));
+    const double w = 2 * kPi * law.law.bin_hz(b);
+    const double line = sigma_v2 * std::norm(loop.S(w));
+    m.sigma_e2 += line / n;
+    m.max_line = std::max(m.max_line, line);
+    const double q = law.law.q[b];
+    if (q == 0.0) continue;
+    const C g = loop.P(w) * loop.S(w);
+    const double r = q * std::abs(1.0 - law.law.l[b] * g);
+    m.law_e2 += std::norm(g * q * law.law.l[b]) * line / (1.0 - r * r) / n;
+  }
+  return m;
+}
+
+// Learn to convergence, then keep applying the law every period (repetitive control) for 1000
+// periods; no period's error may exceed the converged one by more than the noise explains:
+// ms_j <= ms_conv + law_e2 + 6 sd, sd = sqrt(2) sd(ms) (two independent periods' scatter; 6 sd:
+// below 1e-8 per period for a Gaussian, 1e-6 over 1000 periods).
+void expect_no_slow_divergence(const Config& cfg, double cutoff_hz) {
+  const NoiseModel noise = noise_model(cfg, 857, cutoff_hz, 0.5);
+  ASSERT_LT(noise.convergence.rho, 1.0);
+  const LearnResult r = learn_feedforward(cfg, "x", kTriangle, learning(30, cutoff_hz));
+  EXPECT_NEAR(r.convergence.rho, noise.convergence.rho, 1e-9);
+  ASSERT_TRUE(r.trips.empty());
+  const double rms_conv = r.iterations[r.best].rms_error;
+  LearnOptions keep = learning(1000, cutoff_hz);
+  keep.keep_learning = true;
+  keep.settle_periods = 0;
+  keep.start = to_file(r);
+  keep.start_source = "converged";
+  const LearnResult k = learn_feedforward(cfg, "x", kTriangle, keep);
+  ASSERT_TRUE(k.trips.empty());
+  ASSERT_EQ(k.iterations.size(), 1001U) << k.stopped;  // 1000 periods, each learned
+  const double ms_conv = rms_conv * rms_conv;
+  const double bound =
+      std::sqrt(ms_conv + noise.law_e2 + 6.0 * std::sqrt(2.0) * noise.sd_ms(ms_conv, 857));
+  double worst = 0.0;
+  std::size_t at = 0;
+  for (std::size_t j = 1; j < k.iterations.size(); ++j)
+    if (k.iterations[j].rms_error > worst) {
+      worst = k.iterations[j].rms_error;
+      at = j;
+    }
+  EXPECT_LE(worst, bound) << "period " << at << "; converged " << rms_conv << ", sigma_e "
+                          << std::sqrt(noise.sigma_e2) << ", law " << std::sqrt(noise.law_e2)
+                          << ", rho " << r.convergence.rho;
+  // The band is narrow against the error: a drift of a tenth would leave it.
+  EXPECT_LT(bound, 1.1 * rms_conv);
+}
+
+TEST(LearningFeedforward, KeptOnForAThousandPeriodsTheErrorStaysWithinTheNoiseOfTheConverged) {
+  // The stage L is designed for, with sensor noise: rho = 0.547.
+  expect_no_slow_divergence(load_config_text(noisy_stage(1.0), "noisy-piezo.yaml"), 1000.0);
+}
+
+TEST(LearningFeedforward, WithTheModesTwentyPercentOffTheLawIsRefusedWhereItWouldDiverge) {
+  // Modes 20 % up: near the first mode, moved from 716 to 859 Hz, G's phase is off the model's
+  // by more than acos(alpha / 2) = 75.5 deg, so rho = |Q (1 - L G)| > 1 at 805 Hz (the 23rd
+  // harmonic of the scan, which the triangle excites): kept on, the law would raise that line
+  // by rho every period. The convergence check refuses it, naming the frequency.
+  const Config up = load_config_text(noisy_stage(1.2), "piezo-modes-up.yaml");
+  const NoiseModel at_1000 = noise_model(up, 857, 1000.0, 0.5);
+  EXPECT_GT(at_1000.convergence.rho, 1.0);
+  try {
+    (void)learn_feedforward(up, "x", kTriangle, learning(30, 1000.0));
+    ADD_FAILURE() << "accepted";
+  } catch (const std::invalid_argument& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("learning refused on axis x"), std::string::npos) << m;
+    EXPECT_NE(m.find(fmt::format("at {:.1f} Hz", at_1000.convergence.worst_hz)), std::string::npos)
+        << m;
+  }
+  // Below it (the refusal says: lower cutoff-hz), at 800 Hz, rho < 1 on that plant, and the law
+  // kept on for 1000 periods stays within the noise of where it converged.
+  expect_no_slow_divergence(up, 800.0);
+  // Modes 20 % down: the PI2D loop itself is unstable (its design mode moved below what it was
+  // designed on); the gate refuses it on the simulator's plant before any learning can start.
+  try {
+    Config down = load_config_text(noisy_stage(0.8), "piezo-modes-down.yaml");
+    (void)make_backend(down);
+    ADD_FAILURE() << "accepted";
+  } catch (const std::exception& e) {
+    EXPECT_NE(std::string(e.what()).find("refused by the stability gate: unstable"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
+// --- a learned table dropped in the loop: faded out (feedforward.hpp) -------------------------
+
+std::string with_axis_x_feedforward(const std::string& ff) {
+  return replace_once(
+      read_file(config_path("piezo-pi2d.yaml")),
+      "    safe-output: 0.0                   # 100 V bias: the middle of the stroke\n",
+      "    safe-output: 0.0\n    feedforward: " + ff + "\n");
+}
+
+struct StopRun {
+  double ff_last = 0.0;       ///< the table's sample played in the cycle before the stop
+  double scan_step = 0.0;     ///< the largest |u[k] - u[k-1]| over the period before the stop
+  std::vector<double> u, ff;  ///< from the last cycle before the stop on
+  std::vector<std::uint64_t> active_id;
+  std::vector<AxisState> state;
+  FaultCause cause = FaultCause::kNone;
+  std::uint32_t fade_cycles = 0;
+};
+
+// The learned table plays on the piezo stage for three periods; STOP_TRAJECTORY comes right after
+// the cycle that played the table's largest sample; then 0.3 s more.
+StopRun stop_while_the_table_plays(const Config& config, const LearnResult& learned) {
+  Config gated = config;
+  const std::unique_ptr<hal::Backend> backend = make_backend(gated);
+  backend->open();
+  const LoopSetup setup = loop_setup(gated);
+  LoopCore core(setup, *backend, LoopCore::Options{.start_running = true});
+  const std::size_t ax = core.axis_index("x");
+  const auto n = static_cast<std::size_t>(learned.period_samples);
+  std::size_t k_peak = 0;
+  for (std::size_t k = 0; k < n; ++k)
+    if (std::abs(learned.table[k]) > std::abs(learned.table[k_peak])) k_peak = k;
+  core.apply(Command{.kind = Command::Kind::kTrajectory,
+                     .axis = static_cast<std::uint8_t>(ax),
+                     .trajectory = learned.trajectory});
+  core.apply(Command{.kind = Command::Kind::kSetFeedforward,
+                     .axis = static_cast<std::uint8_t>(ax),
+                     .feedforward = {learned.table.data(), static_cast<std::uint32_t>(n), 1}});
+  StopRun s;
+  s.fade_cycles =
+      static_cast<std::uint32_t>(std::llround(setup.axes[ax].feedforward_fade_s * config.rate_hz));
+  double u_prev = 0.0;
+  for (std::size_t c = 0; c <= 3 * n + k_peak; ++c) {
+    core.step();
+    const AxisSample& a = core.last().axes[ax].sample;
+    if (c + n > 3 * n + k_peak) s.scan_step = std::max(s.scan_step, std::abs(a.output - u_prev));
+    u_prev = a.output;
+  }
+  EXPECT_EQ(core.last().axes[ax].feedforward_index, k_peak);
+  s.ff_last = core.last().axes[ax].sample.feedforward;
+  s.u.push_back(u_prev);
+  s.ff.push_back(s.ff_last);
+  core.apply(
+      Command{.kind = Command::Kind::kStopTrajectory, .axis = static_cast<std::uint8_t>(ax)});
+  for (int c = 0; c < 9000 && core.state(ax) == AxisState::kRunning; ++c) {
+    core.step();
+    const AxisRecord& a = core.last().axes[ax];
+    s.u.push_back(a.sample.output);
+    s.ff.push_back(a.sample.feedforward);
+    s.active_id.push_back(a.feedforward_active_id);
+    s.state.push_back(a.state);
+  }
+  s.cause = core.fault_cause(ax);
+  backend->close();
+  return s;
+}
+
+TEST(LearningFeedforward, StoppingTheScanFadesTheLearnedTableOutInTheLoopWithoutATrip) {
+  // The learned table carries volts of the output (its peak, 2.7 V, would hold the stage 6.8 um
+  // off, eq 15's static gain 51.2 / 2.025e7 m/V, beyond the 5 um following-error limit).
+  const Config cfg = load_config(config_path("piezo-pi2d.yaml"));
+  const LearnResult learned = learn_feedforward(cfg, "x", kTriangle, learning(30));
+  ASSERT_TRUE(learned.trips.empty());
+
+  // The default fade (no fade-time key): the table's last value held and ramped to 0 over F
+  // cycles, |ff| / F per cycle, while the controller's integrator takes it over.
+  const StopRun f = stop_while_the_table_plays(cfg, learned);
+  EXPECT_EQ(f.fade_cycles,
+            static_cast<std::uint32_t>(std::llround(kDefaultFeedforwardFade_s * cfg.rate_hz)));
+  ASSERT_GT(std::abs(f.ff_last), 1.0);
+  ASSERT_EQ(f.state.size(), 9000U) << "tripped: " << to_string(f.cause);
+  const double ramp_step = std::abs(f.ff_last) / f.fade_cycles;
+  double ff_step = 0.0, u_step = 0.0;
+  for (std::size_t j = 1; j < f.u.size(); ++j) {
+    ff_step = std::max(ff_step, std::abs(f.ff[j] - f.ff[j - 1]));
+    u_step = std::max(u_step, std::abs(f.u[j] - f.u[j - 1]));
+    ASSERT_EQ(f.active_id[j - 1], 0U) << j;  // no table plays from the stop's cycle on
+  }
+  EXPECT_NEAR(ff_step, ramp_step, 1e-12 * std::abs(f.ff_last));
+  EXPECT_EQ(f.ff[f.fade_cycles], 0.0);
+  EXPECT_NE(f.ff[f.fade_cycles - 1], 0.0);
+  // The output: the ramp's step on top of the loop's own per-cycle change in the scan.
+  EXPECT_LE(u_step, ramp_step + f.scan_step);
+
+  // fade-time: 0, the drop in one cycle as it was: the output steps by the table's value.
+  const Config at_once = load_config_text(
+      with_axis_x_feedforward("{kind: learning, cutoff-hz: 1000, fade-time: 0}"), "at-once.yaml");
+  const StopRun d = stop_while_the_table_plays(at_once, learned);
+  EXPECT_EQ(d.fade_cycles, 0U);
+  ASSERT_GE(d.u.size(), 2U);
+  EXPECT_EQ(d.ff[1], 0.0);
+  EXPECT_NEAR(d.u[1] - d.u[0], -d.ff_last, d.scan_step);
+  // ... and the stage, pushed by it, trips on its following error within a millisecond.
+  EXPECT_EQ(d.cause, FaultCause::kFollowingError);
+  EXPECT_LT(d.state.size(), 30U);
 }
 
 TEST(LearningFeedforward, TheCommandLinePrintsTheIterationsAsJson) {
