@@ -13,6 +13,7 @@
 #include <charconv>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <deque>
 #include <filesystem>
 #include <fstream>
@@ -50,9 +51,8 @@ using Request = http::request<http::string_body>;
 using Response = http::response<http::string_body>;
 
 constexpr int kMaxConnections = 64;
-constexpr std::size_t kQueueFrames = 64;                      // per WebSocket connection
-constexpr double kMaxBrowserSamplesPerS = 2000.0;             // the default decimation's goal
-constexpr auto kFlushPeriod = std::chrono::milliseconds(20);  // telemetry frames: 50 per second
+constexpr std::size_t kQueueFrames = 64;           // per WebSocket connection
+constexpr double kMaxBrowserSamplesPerS = 2000.0;  // the default decimation's goal
 constexpr std::size_t kMaxSamplesPerFrame = 4096;
 constexpr std::uint32_t kMaxDecimate = 1000000;
 
@@ -77,6 +77,9 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
   WsSession(tcp::socket&& socket, std::shared_ptr<std::atomic<int>> connections)
       : ws_(std::move(socket)), connections_(std::move(connections)) {
     ++*connections_;
+    // A frame goes out when written, not when the previous one is acknowledged (Nagle).
+    beast::error_code ec;
+    beast::get_lowest_layer(ws_).socket().set_option(tcp::no_delay(true), ec);
   }
   ~WsSession() { --*connections_; }
   WsSession(const WsSession&) = delete;
@@ -199,40 +202,51 @@ class TelemetryHub {
     bool envelope = false;        ///< frame version 2
     std::string body;
     std::uint32_t n = 0;
-    Clock::time_point last_flush{};
     std::vector<FrameEnvelope> env;  ///< per axis, since the last record
     bool env_empty = true;
   };
 
+  /// At most one frame per viewer this often (50 a second, what a browser draws), with every
+  /// sample that came in between: the hub wakes once per frame for all its viewers, not once
+  /// per DDS message, and a sample waits at most this long in the gateway (not at all when
+  /// none came for a period).
+  static constexpr auto kFramePeriod = std::chrono::milliseconds(20);
+
   TelemetryHub(const dds::Participant& p, std::string daemon, std::uint32_t decimated_every)
       : participant_(&p), daemon_(std::move(daemon)), d_(decimated_every) {
     if (d_ > 0) {
+      // Made here, so that a DDS error reaches the first viewer; dropped with the last one.
       decimated_ = decimated_reader(p, client::TelemetryRecorder::kClientTelemetryDepth);
     }
     rebuild_waitset();
-    thread_ = std::thread([this] { run(); });
   }
   ~TelemetryHub() {
     {
       std::lock_guard lock(mu_);
       quit_ = true;
-      waitset_->wake();
+      if (waitset_) waitset_->wake();
     }
-    thread_.join();
+    wake_.notify_all();
+    if (thread_.joinable()) thread_.join();
   }
   TelemetryHub(const TelemetryHub&) = delete;
   TelemetryHub& operator=(const TelemetryHub&) = delete;
 
   void add(const std::shared_ptr<WsSession>& ws, std::uint32_t decimate, bool envelope) {
-    std::lock_guard lock(mu_);
-    Viewer v;
-    v.ws = ws;
-    v.decimate = decimate;
-    v.from_decimated = d_ > 0 && decimate % d_ == 0;
-    v.envelope = envelope;
-    v.last_flush = Clock::now();
-    viewers_.push_back(std::move(v));
-    waitset_->wake();  // a full-rate reader, if this one needs it, at once
+    {
+      std::lock_guard lock(mu_);
+      Viewer v;
+      v.ws = ws;
+      v.decimate = decimate;
+      v.from_decimated = d_ > 0 && decimate % d_ == 0;
+      v.envelope = envelope;
+      viewers_.push_back(std::move(v));
+      changed_ = true;
+      if (waitset_) waitset_->wake();  // the reader this one needs, at once
+      // From the first viewer on (before it, the readers would go for want of viewers).
+      if (!thread_.joinable()) thread_ = std::thread([this] { run(); });
+    }
+    wake_.notify_all();
   }
   [[nodiscard]] std::size_t viewers() const {
     std::lock_guard lock(mu_);
@@ -240,9 +254,7 @@ class TelemetryHub {
   }
 
  private:
-  // A frame at least this often when samples come; decimated viewers sooner: their samples are
-  // few and a viewer waits for them (the cycle-to-screen latency).
-  static constexpr auto kDecimatedFlush = std::chrono::milliseconds(4);
+  static constexpr auto kIdleWait = std::chrono::milliseconds(250);  // closed viewers, readers
 
   static dds::Reader<nanoloop_msg_TelemetryDecimated> decimated_reader(const dds::Participant& p,
                                                                        std::int32_t depth) {
@@ -265,22 +277,29 @@ class TelemetryHub {
     if (decimated_.get() != 0) waitset_->attach(decimated_.get());
     if (full_.get() != 0) waitset_->attach(full_.get());
   }
-  // Under mu_: the full-rate reader exists exactly while a viewer needs it.
+  // Under mu_: each reader exists exactly while a viewer needs it (nobody watching: nothing
+  // taken from DDS). A new reader starts its sequence tracking afresh.
   void update_readers() {
-    const bool need = std::any_of(viewers_.begin(), viewers_.end(),
-                                  [](const Viewer& w) { return !w.from_decimated; });
+    const bool need_full = std::any_of(viewers_.begin(), viewers_.end(),
+                                       [](const Viewer& w) { return !w.from_decimated; });
+    const bool need_decimated = std::any_of(viewers_.begin(), viewers_.end(),
+                                            [](const Viewer& w) { return w.from_decimated; });
     if (!waitset_) rebuild_waitset();
-    if (need == (full_.get() != 0)) return;
-    if (need) {
+    if (need_full == (full_.get() != 0) && need_decimated == (decimated_.get() != 0)) return;
+    waitset_.reset();  // its read conditions before their readers
+    if (!need_full) full_ = {};
+    if (!need_decimated) decimated_ = {};
+    if (need_full && full_.get() == 0) {
       full_ = client::deep_telemetry_reader(*participant_,
                                             client::TelemetryRecorder::kClientTelemetryDepth);
       full_seq_ = {};
-      rebuild_waitset();
-    } else {
-      waitset_.reset();  // its read condition before its reader
-      full_ = {};
-      rebuild_waitset();
     }
+    if (need_decimated && decimated_.get() == 0) {
+      decimated_ =
+          decimated_reader(*participant_, client::TelemetryRecorder::kClientTelemetryDepth);
+      decimated_seq_ = {};
+    }
+    rebuild_waitset();
   }
 
   // One sample of either source for the viewers of that source; env: its envelope (decimated
@@ -330,12 +349,23 @@ class TelemetryHub {
     for (;;) {
       dds::Waitset* ws = nullptr;
       {
-        std::lock_guard lock(mu_);
+        std::unique_lock lock(mu_);
         if (quit_) return;
+        std::erase_if(viewers_, [](const Viewer& w) {
+          const auto v = w.ws.lock();
+          return !v || v->closed();
+        });
+        changed_ = false;
         try {
           update_readers();
         } catch (const dds::DdsError&) {
           // the domain is going away, or no reader now: the viewers wait, tried again below
+        }
+        // A frame went out less than a period ago: the samples wait in the readers' caches
+        // (KEEP_LAST 1024 messages: seconds) until the next one may go.
+        if (!viewers_.empty() && Clock::now() < next_frame_) {
+          wake_.wait_until(lock, next_frame_, [&] { return quit_ || changed_; });
+          continue;
         }
         ws = waitset_.get();
       }
@@ -345,7 +375,7 @@ class TelemetryHub {
       }
       dds_entity_t ready[2];
       try {
-        (void)ws->wait(kDecimatedFlush, ready, 2);
+        (void)ws->wait(kIdleWait, ready, 2);
         std::lock_guard lock(mu_);
         if (quit_) return;
         if (decimated_.get() != 0)
@@ -377,14 +407,15 @@ class TelemetryHub {
                 }
               },
               std::size_t{1} << 20);
-        const Clock::time_point now = Clock::now();
-        std::erase_if(viewers_, [](const Viewer& w) {
-          const auto v = w.ws.lock();
-          return !v || v->closed();
-        });
+        // Every viewer's samples in one frame each, then none for a period: one wake-up per
+        // frame for all the viewers.
+        bool sent = false;
         for (Viewer& w : viewers_)
-          if (w.n > 0 && now - w.last_flush >= (w.from_decimated ? kDecimatedFlush : kFlushPeriod))
+          if (w.n > 0) {
             flush(w);
+            sent = true;
+          }
+        if (sent) next_frame_ = Clock::now() + kFramePeriod;
       } catch (const dds::DdsError&) {
         std::this_thread::sleep_for(std::chrono::milliseconds(10));  // the domain is going away
       }
@@ -404,7 +435,6 @@ class TelemetryHub {
     }
     w.body.clear();
     w.n = 0;
-    w.last_flush = Clock::now();
   }
 
   const dds::Participant* participant_;
@@ -414,7 +444,10 @@ class TelemetryHub {
   dds::Reader<nanoloop_msg_Telemetry> full_;
   std::unique_ptr<dds::Waitset> waitset_;
   bool quit_ = false;
+  bool changed_ = false;            ///< a viewer came: its reader now
+  Clock::time_point next_frame_{};  ///< no frame before this (kFramePeriod after the last)
   mutable std::mutex mu_;
+  std::condition_variable wake_;
   std::vector<Viewer> viewers_;
   client::SequenceTracker decimated_seq_, full_seq_;
   std::uint32_t n_axes_ = 0;

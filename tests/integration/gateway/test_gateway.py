@@ -2,7 +2,7 @@
 """`nanoloop serve` against nanoloopd on the simulated FSM (config/fsm-pid-alpha.yaml, 50 kHz,
 axes x and y), over loopback. ctest runs one test per process:
     test_gateway.py TestName
-Domain ids: 170-177 and 193 (one per test, so a daemon left over by one cannot answer another).
+Domain ids: 170-177, 193 and 222 (one per test, so a daemon left over by one cannot answer another).
 Tests that need python3-websocket exit 77 (skipped) with the reason when it is missing."""
 
 import json
@@ -489,6 +489,54 @@ class PythonModule(Setup):
         self.assertAlmostEqual(float(r["t"][1] - r["t"][0]), 10 / RATE_HZ, delta=1e-9)
         self.assertTrue((r["axes"]["x"]["state"] == 2).all())  # RUNNING
         self.assertAlmostEqual(float(r["axes"]["x"]["reference"][-1]), 1e-4, delta=1e-12)
+
+
+class FrameRate(Setup):
+    """At most one frame per viewer per 20 ms, every sample in them (domain 222)."""
+    DOMAIN = 222
+    PERIOD_S = 0.020  # the gateway's frame period (gateway.cpp TelemetryHub::kFramePeriod)
+
+    def test(self):
+        need_websocket()
+        base = f"ws://{self.gw.host}:{self.gw.port}/ws/telemetry?daemon={self.d.name}"
+        # A default viewer (the decimated topic: a DDS message every ~4 ms) and a full-rate one
+        # (the full-rate topic: every ~10 ms); both read for 2 s after 0.5 s of start.
+        got = {}
+
+        def read(name, query):
+            ws = websocket.create_connection(base + query, timeout=5)
+            json.loads(ws.recv())
+            frames(ws, 0.5)
+            out = []
+            until = time.monotonic() + 2.0
+            while time.monotonic() < until:
+                data = ws.recv()
+                if isinstance(data, bytes):
+                    out.append((time.monotonic(), HEADER.unpack_from(data, 0), data[HEADER.size:]))
+            ws.close()
+            got[name] = out
+
+        readers = [threading.Thread(target=read, args=("decimated", "")),
+                   threading.Thread(target=read, args=("full", "&decimate=1"))]
+        for r in readers:
+            r.start()
+        for r in readers:
+            r.join()
+        for name, step, rec in (("decimated", 25, RECORD_BYTES_2_AXES), ("full", 1, RECORD_BYTES_2_AXES)):
+            fs = got[name]
+            self.assertGreater(len(fs), 10, name)
+            span = fs[-1][0] - fs[0][0]
+            # One frame per period at most: span / 20 ms + 1; 10 more for frames the socket held
+            # and Python read in a burst (a DDS message per frame would be ~250 a second).
+            self.assertLessEqual(len(fs), span / self.PERIOD_S + 1 + 10, (name, len(fs), span))
+            seqs = []
+            for _, hd, body in fs:
+                self.assertEqual(len(body), hd[3] * rec)
+                seqs += [struct.unpack_from("<Q", body, k * rec)[0] for k in range(hd[3])]
+            # Every sample of the daemon is in them, none skipped: 2000/s and 50 000/s for 2 s,
+            # at least a third of them within the window on a loaded machine.
+            self.assertEqual({b - a for a, b in zip(seqs, seqs[1:])}, {step}, name)
+            self.assertGreater(len(seqs), 2.0 * RATE_HZ / step / 3, name)
 
 
 if __name__ == "__main__":
