@@ -55,13 +55,14 @@ def pct_us(bins, p):
     return 0.0
 
 
-def viewer(url, stop, counts, i):
+def viewer(url, stop, counts, frames, i):
     ws = websocket.create_connection(url, timeout=5)
     ws.recv()  # hello
     while not stop.is_set():
         data = ws.recv()
         if isinstance(data, bytes):
             counts[i] += int.from_bytes(data[8:12], "little")
+            frames[i] += 1
     ws.close()
 
 
@@ -73,15 +74,15 @@ def case(name, viewers, decimate):
         gw.wait_setups(["gw-bench"])
         url = f"ws://{gw.host}:{gw.port}/ws/telemetry?daemon=gw-bench" + (f"&decimate={decimate}" if decimate else "")
         stop = threading.Event()
-        counts = [0] * viewers
-        threads = [threading.Thread(target=viewer, args=(url, stop, counts, i)) for i in range(viewers)]
+        counts, frames = [0] * viewers, [0] * viewers
+        threads = [threading.Thread(target=viewer, args=(url, stop, counts, frames, i)) for i in range(viewers)]
         for t in threads:
             t.start()
         time.sleep(1.0)  # connected and streaming
         s0 = d.status()
-        c0, t0, n0 = cpu_s(gw.p.pid), time.monotonic(), sum(counts)
+        c0, t0, n0, f0 = cpu_s(gw.p.pid), time.monotonic(), sum(counts), sum(frames)
         time.sleep(SECONDS)
-        c1, t1, n1 = cpu_s(gw.p.pid), time.monotonic(), sum(counts)
+        c1, t1, n1, f1 = cpu_s(gw.p.pid), time.monotonic(), sum(counts), sum(frames)
         s1 = d.status()
         wake = window(s0["wake_latency_histogram"], s1["wake_latency_histogram"])
         exe = window(s0["exec_time_histogram"], s1["exec_time_histogram"])
@@ -92,6 +93,7 @@ def case(name, viewers, decimate):
             "case": name,
             "gateway_cpu_pct": round(100 * (c1 - c0) / (t1 - t0), 1),
             "samples_per_s_per_viewer": round((n1 - n0) / max(viewers, 1) / (t1 - t0)),
+            "frames_per_s_per_viewer": round((f1 - f0) / max(viewers, 1) / (t1 - t0)),
             "overruns": s1["overruns"] - s0["overruns"],
             "telemetry_dropped": s1["telemetry_dropped"] - s0["telemetry_dropped"],
             "wake_p50_us": pct_us(wake, 50),
@@ -111,10 +113,10 @@ if __name__ == "__main__":
     rows = [case(*c) for c in CASES]
     for r in rows:
         print(json.dumps(r))
-    print("| case | gateway CPU (% of a core) | samples/s per viewer | overruns | telemetry dropped | wake p50 / p99 / max [us] | exec p50 / p99 [us] |")
-    print("|---|---|---|---|---|---|---|")
+    print("| case | gateway CPU (% of a core) | samples/s per viewer | frames/s per viewer | overruns | telemetry dropped | wake p50 / p99 / max [us] | exec p50 / p99 [us] |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['case']} | {r['gateway_cpu_pct']} | {r['samples_per_s_per_viewer']} | {r['overruns']} | "
+        print(f"| {r['case']} | {r['gateway_cpu_pct']} | {r['samples_per_s_per_viewer']} | {r['frames_per_s_per_viewer']} | {r['overruns']} | "
               f"{r['telemetry_dropped']} | {r['wake_p50_us']:.1f} / {r['wake_p99_us']:.1f} / {r['wake_max_us']:.0f} | "
               f"{r['exec_p50_us']:.2f} / {r['exec_p99_us']:.2f} |")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
