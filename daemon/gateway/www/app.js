@@ -36,7 +36,12 @@
   window.nanoloopStats = stats;
 
   const $ = (id) => document.getElementById(id);
-  const text = (el, s) => { el.textContent = s === undefined || s === null ? "" : String(s); };
+  // Only a changed text touches the document (the counters are set on every animation frame:
+  // an unchanged write would still cost a style and layout pass).
+  const text = (el, s) => {
+    const v = s === undefined || s === null ? "" : String(s);
+    if (el.textContent !== v) el.textContent = v;
+  };
 
   function apiHeaders(extra) {
     const h = Object.assign({}, extra || {});
@@ -220,13 +225,15 @@
     rows(r, w) {
       const out = [];
       const a = this.index;
-      let first = -1, last = -1;
-      for (let i = 0; i < r.count; ++i) {
-        const t = r.t[r.at(i)];
-        if (t >= w.t0 && first < 0) first = i;
-        if (t <= w.t1) last = i;
-      }
-      if (first < 0 || last < first) return { data: out, newest: -1 };
+      // The ring is in loop-time order: the window's ends by bisection, not a scan of the ring.
+      const bisect = (before) => {  // the first i for which before(r.t) is false
+        let lo = 0, hi = r.count;
+        while (lo < hi) { const m = (lo + hi) >> 1; if (before(r.t[r.at(m)])) lo = m + 1; else hi = m; }
+        return lo;
+      };
+      const first = bisect((t) => t < w.t0);
+      const last = bisect((t) => t <= w.t1) - 1;
+      if (first >= r.count || last < first) return { data: out, newest: -1 };
       const stride = Math.max(1, Math.ceil((last - first + 1) / MAX_POINTS));
       const ch = r.ch[a], lo = r.lo[a], hi = r.hi[a];
       // bars: [t, [low, value, high] x 4], the envelope of every sample a drawn point stands for
@@ -311,24 +318,37 @@
       }
       text(this.q("cursor-text"), parts.join("; "));
     }
-    // The band of each trace: min..max of the samples each drawn point stands for, one thin
-    // column per point (canvas rectangles: much cheaper than dygraphs' customBars).
+    // The band of each trace: min..max of the samples each drawn point stands for (a canvas
+    // path: much cheaper than dygraphs' customBars).
     drawEnvelope(ctx, area, g) {
       const bars = this.bars;
       if (!bars || bars.length === 0) return;
       const colors = ["#1565c0", "#2e7d32", "#c62828", "#6a1b9a"];
       ctx.save();
       ctx.globalAlpha = 0.3;
+      // One fill per trace: its maxima left to right, its minima back; at least a pixel high
+      // where a point's envelope is wider than the point.
+      const xs = bars.map((row) => g.toDomXCoord(row[0]));
       for (let c = 0; c < 4; ++c) {
         ctx.fillStyle = colors[c];
         const axis = c === 3 ? 1 : 0;
-        for (const row of bars) {
-          const [lo, , hi] = row[c + 1];
-          if (!(hi > lo)) continue;
-          const x = g.toDomXCoord(row[0]);
-          const y0 = g.toDomYCoord(hi, axis), y1 = g.toDomYCoord(lo, axis);
-          ctx.fillRect(x - 1, y0, 2, Math.max(1, y1 - y0));
+        const y0 = new Float64Array(bars.length), y1 = new Float64Array(bars.length);
+        let wide = false;
+        for (let i = 0; i < bars.length; ++i) {
+          const [lo, , hi] = bars[i][c + 1];
+          y0[i] = g.toDomYCoord(hi, axis); y1[i] = g.toDomYCoord(lo, axis);
+          if (hi > lo) { wide = true; if (y1[i] - y0[i] < 1) y1[i] = y0[i] + 1; }
         }
+        if (!wide) continue;
+        ctx.beginPath();
+        ctx.moveTo(xs[0] - 1, y0[0]);
+        for (let i = 0; i < bars.length; ++i) ctx.lineTo(xs[i], y0[i]);
+        ctx.lineTo(xs[bars.length - 1] + 1, y0[bars.length - 1]);
+        ctx.lineTo(xs[bars.length - 1] + 1, y1[bars.length - 1]);
+        for (let i = bars.length - 1; i >= 0; --i) ctx.lineTo(xs[i], y1[i]);
+        ctx.lineTo(xs[0] - 1, y1[0]);
+        ctx.closePath();
+        ctx.fill();
       }
       ctx.restore();
     }
