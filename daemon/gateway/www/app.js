@@ -236,11 +236,16 @@
       if (first >= r.count || last < first) return { data: out, newest: -1 };
       const stride = Math.max(1, Math.ceil((last - first + 1) / MAX_POINTS));
       const ch = r.ch[a], lo = r.lo[a], hi = r.hi[a];
-      // bars: [t, [low, value, high] x 4], the envelope of every sample a drawn point stands for
-      // (its stride of the ring, and the daemon's decimation before that): spikes stay visible.
-      const bars = [];
-      const pushBar = (k, from, to) => {
-        const row = [r.t[k]];
+      // The envelope of every sample a drawn point stands for (its stride of the ring, and the
+      // daemon's decimation before that): spikes stay visible. Per channel min and max, in
+      // arrays made once per view (no arrays per point and redraw for the collector).
+      if (!this.env) {
+        const mk = () => new Float64Array(MAX_POINTS + 2);
+        this.env = { n: 0, lo: [mk(), mk(), mk(), mk()], hi: [mk(), mk(), mk(), mk()] };
+      }
+      const env = this.env;
+      env.n = 0;
+      const pushEnv = (from, to) => {
         for (let c = 0; c < 4; ++c) {
           let l = lo[c][r.at(from)], h = hi[c][r.at(from)];
           for (let j = from + 1; j <= to; ++j) {
@@ -248,21 +253,21 @@
             if (lo[c][kj] < l) l = lo[c][kj];
             if (hi[c][kj] > h) h = hi[c][kj];
           }
-          row.push([l, ch[c][k], h]);
+          env.lo[c][env.n] = l; env.hi[c][env.n] = h;
         }
-        bars.push(row);
+        env.n++;
       };
       for (let i = first; i <= last; i += stride) {
         const k = r.at(i);
         out.push([r.t[k], ch[0][k], ch[1][k], ch[2][k], ch[3][k]]);
-        pushBar(k, i, Math.min(last, i + stride - 1));
+        pushEnv(i, Math.min(last, i + stride - 1));
       }
       const kl = r.at(last);
       if ((last - first) % stride !== 0) {
         out.push([r.t[kl], ch[0][kl], ch[1][kl], ch[2][kl], ch[3][kl]]);
-        pushBar(kl, last, last);
+        pushEnv(last, last);
       }
-      return { data: out, bars, newest: kl, first, last };
+      return { data: out, newest: kl, first, last };
     }
 
     draw(r) {
@@ -274,19 +279,21 @@
       text(ts, w.trig === null ? "" : "triggered at t = " + w.trig.toFixed(4) + " s");
       if (this.window && w.trig !== null && this.window.trig === w.trig && this.window.t0 === w.t0) return null;
       this.window = w;
-      const { data, bars, newest } = this.rows(r, w);
+      const { data, newest } = this.rows(r, w);
       if (data.length === 0) return null;
       this.visible = data;
-      this.bars = bars;
+      const env = this.env;
       // The value ranges hold the envelopes too (dygraphs sizes its axes to the lines only).
       const range = (c0, c1) => {
         let lo = Infinity, hi = -Infinity;
-        for (const row of bars) for (let c = c0; c <= c1; ++c) { lo = Math.min(lo, row[c][0]); hi = Math.max(hi, row[c][2]); }
+        for (let c = c0; c <= c1; ++c) {
+          for (let i = 0; i < env.n; ++i) { lo = Math.min(lo, env.lo[c][i]); hi = Math.max(hi, env.hi[c][i]); }
+        }
         const pad = hi > lo ? 0.05 * (hi - lo) : Math.max(Math.abs(hi) * 0.05, 1e-12);
         return [lo - pad, hi + pad];
       };
       this.graph.updateOptions({ file: data, dateWindow: [w.t0, w.t1],
-                                 axes: { y: { valueRange: range(1, 3) }, y2: { valueRange: range(4, 4) } } });
+                                 axes: { y: { valueRange: range(0, 2) }, y2: { valueRange: range(3, 3) } } });
       return newest;
     }
 
@@ -321,31 +328,32 @@
     // The band of each trace: min..max of the samples each drawn point stands for (a canvas
     // path: much cheaper than dygraphs' customBars).
     drawEnvelope(ctx, area, g) {
-      const bars = this.bars;
-      if (!bars || bars.length === 0) return;
+      const env = this.env, d = this.visible;
+      if (!env || !d || env.n === 0 || env.n !== d.length) return;
+      const n = env.n;
       const colors = ["#1565c0", "#2e7d32", "#c62828", "#6a1b9a"];
       ctx.save();
       ctx.globalAlpha = 0.3;
       // One fill per trace: its maxima left to right, its minima back; at least a pixel high
       // where a point's envelope is wider than the point.
-      const xs = bars.map((row) => g.toDomXCoord(row[0]));
+      const xs = d.map((row) => g.toDomXCoord(row[0]));
+      const y0 = new Float64Array(n), y1 = new Float64Array(n);
       for (let c = 0; c < 4; ++c) {
         ctx.fillStyle = colors[c];
         const axis = c === 3 ? 1 : 0;
-        const y0 = new Float64Array(bars.length), y1 = new Float64Array(bars.length);
         let wide = false;
-        for (let i = 0; i < bars.length; ++i) {
-          const [lo, , hi] = bars[i][c + 1];
+        for (let i = 0; i < n; ++i) {
+          const lo = env.lo[c][i], hi = env.hi[c][i];
           y0[i] = g.toDomYCoord(hi, axis); y1[i] = g.toDomYCoord(lo, axis);
           if (hi > lo) { wide = true; if (y1[i] - y0[i] < 1) y1[i] = y0[i] + 1; }
         }
         if (!wide) continue;
         ctx.beginPath();
         ctx.moveTo(xs[0] - 1, y0[0]);
-        for (let i = 0; i < bars.length; ++i) ctx.lineTo(xs[i], y0[i]);
-        ctx.lineTo(xs[bars.length - 1] + 1, y0[bars.length - 1]);
-        ctx.lineTo(xs[bars.length - 1] + 1, y1[bars.length - 1]);
-        for (let i = bars.length - 1; i >= 0; --i) ctx.lineTo(xs[i], y1[i]);
+        for (let i = 0; i < n; ++i) ctx.lineTo(xs[i], y0[i]);
+        ctx.lineTo(xs[n - 1] + 1, y0[n - 1]);
+        ctx.lineTo(xs[n - 1] + 1, y1[n - 1]);
+        for (let i = n - 1; i >= 0; --i) ctx.lineTo(xs[i], y1[i]);
         ctx.lineTo(xs[0] - 1, y1[0]);
         ctx.closePath();
         ctx.fill();
