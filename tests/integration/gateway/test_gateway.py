@@ -525,14 +525,17 @@ class FrameRate(Setup):
         for name, step, rec in (("decimated", 25, RECORD_BYTES_2_AXES), ("full", 1, RECORD_BYTES_2_AXES)):
             fs = got[name]
             self.assertGreater(len(fs), 10, name)
-            span = fs[-1][0] - fs[0][0]
-            # One frame per period at most: span / 20 ms + 1; 10 more for frames the socket held
-            # and Python read in a burst (a DDS message per frame would be ~250 a second).
-            self.assertLessEqual(len(fs), span / self.PERIOD_S + 1 + 10, (name, len(fs), span))
-            seqs = []
+            seqs, ts = [], []
             for _, hd, body in fs:
                 self.assertEqual(len(body), hd[3] * rec)
                 seqs += [struct.unpack_from("<Q", body, k * rec)[0] for k in range(hd[3])]
+                ts += [struct.unpack_from("<d", body, k * rec + 8)[0] for k in range(hd[3])]
+            # One frame per period at most: span / 20 ms + 1, the span being the longer of the
+            # time they took to arrive and the loop time their samples cover (a stall of this
+            # process or of the gateway shortens only one of them); 10 more for a stall at an
+            # end. A frame per DDS message would be ~250 a second (the decimated topic).
+            span = max(fs[-1][0] - fs[0][0], ts[-1] - ts[0])
+            self.assertLessEqual(len(fs), span / self.PERIOD_S + 1 + 10, (name, len(fs), span))
             # Every sample of the daemon is in them, none skipped: 2000/s and 50 000/s for 2 s,
             # at least a third of them within the window on a loaded machine.
             self.assertEqual({b - a for a, b in zip(seqs, seqs[1:])}, {step}, name)
