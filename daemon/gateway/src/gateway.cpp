@@ -3,6 +3,7 @@
 
 #include <fmt/format.h>
 #include <fmt/ranges.h>
+#include <sched.h>
 
 #include <algorithm>
 #include <atomic>
@@ -10,6 +11,7 @@
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
+#include <cerrno>
 #include <charconv>
 #include <chrono>
 #include <cmath>
@@ -22,6 +24,7 @@
 #include <memory>
 #include <mutex>
 #include <sstream>
+#include <system_error>
 #include <thread>
 #include <vector>
 
@@ -1260,10 +1263,38 @@ std::string default_www() {
   return NANOLOOP_WWW_INSTALL_DIR;
 }
 
+// Before any thread is made: every later one (Cyclone's, Asio's, the hubs') inherits it.
+void keep_off_cpu(int cpu) {
+  cpu_set_t allowed;
+  CPU_ZERO(&allowed);
+  if (sched_getaffinity(0, sizeof(allowed), &allowed) != 0)
+    throw ClientError(kExitRefusedStart, fmt::format("--keep-off-cpu {}: sched_getaffinity: {}",
+                                                     cpu, std::generic_category().message(errno)));
+  std::vector<int> cpus;
+  for (int c = 0; c < CPU_SETSIZE; ++c)
+    if (CPU_ISSET(static_cast<std::size_t>(c), &allowed)) cpus.push_back(c);
+  if (cpu < 0 || cpu >= CPU_SETSIZE || !CPU_ISSET(static_cast<std::size_t>(cpu), &allowed) ||
+      cpus.size() < 2)
+    throw ClientError(
+        client::kExitUsage,
+        fmt::format("--keep-off-cpu {}: not allowed (a CPU this process may use, not the only "
+                    "one; allowed: {})",
+                    cpu, fmt::join(cpus, ", ")));
+  CPU_CLR(static_cast<std::size_t>(cpu), &allowed);
+  if (sched_setaffinity(0, sizeof(allowed), &allowed) != 0)
+    throw ClientError(kExitRefusedStart, fmt::format("--keep-off-cpu {}: sched_setaffinity: {}",
+                                                     cpu, std::generic_category().message(errno)));
+}
+
 }  // namespace
 
 void serve(const ServeOptions& options) {
   ServeOptions o = options;
+  if (o.keep_off_cpu < -1)
+    throw ClientError(
+        client::kExitUsage,
+        fmt::format("--keep-off-cpu {}: not allowed (a CPU number >= 0)", o.keep_off_cpu));
+  if (o.keep_off_cpu >= 0) keep_off_cpu(o.keep_off_cpu);
   if (o.www_dir.empty()) o.www_dir = default_www();
   ListenAddress listen;
   asio::ip::address address;

@@ -23,6 +23,10 @@ void add_serve_command(CLI::App& app) {
                   "file holding the token (owner-readable only) every /api and /ws request must "
                   "carry: Authorization: Bearer TOKEN, or ?token=TOKEN");
   sub->add_option("--www", a->o.www_dir, "the page's directory (default: the installed page)");
+  sub->add_option("--keep-off-cpu", a->o.keep_off_cpu,
+                  "keep every thread of the gateway off this CPU: the loop.realtime.cpu of a "
+                  "daemon on this host whose CPU is not isolated (README \"Dashboard and HTTP "
+                  "API\")");
   client::detail::add_common(sub, a->c);
   sub->callback([a] {
     client::detail::run("serve", [&] {

@@ -8,7 +8,7 @@ if(NOT NANOLOOP_SYSTEM_PYTHON3)
   set(NANOLOOP_SYSTEM_PYTHON3 ${Python3_EXECUTABLE})
 endif()
 foreach(t SetupsAndStatus StepThroughRest Refusals Token TelemetryFrames StalledViewer PythonModule
-         DecimatedViewers FrameRate)
+         DecimatedViewers FrameRate KeepOffCpu)
   add_test(NAME integration_test_gateway.${t}
            COMMAND ${NANOLOOP_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/test_gateway.py ${t})
   set_tests_properties(integration_test_gateway.${t} PROPERTIES

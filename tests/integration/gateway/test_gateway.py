@@ -2,7 +2,7 @@
 """`nanoloop serve` against nanoloopd on the simulated FSM (config/fsm-pid-alpha.yaml, 50 kHz,
 axes x and y), over loopback. ctest runs one test per process:
     test_gateway.py TestName
-Domain ids: 170-177, 193 and 222 (one per test, so a daemon left over by one cannot answer another).
+Domain ids: 170-177, 193, 222 and 223 (one per test, so a daemon left over by one cannot answer another).
 Tests that need python3-websocket exit 77 (skipped) with the reason when it is missing."""
 
 import json
@@ -540,6 +540,36 @@ class FrameRate(Setup):
             # at least a third of them within the window on a loaded machine.
             self.assertEqual({b - a for a, b in zip(seqs, seqs[1:])}, {step}, name)
             self.assertGreater(len(seqs), 2.0 * RATE_HZ / step / 3, name)
+
+
+class KeepOffCpu(Setup):
+    """serve --keep-off-cpu: no thread of the gateway on that CPU (domain 223)."""
+    DOMAIN = 223
+    CPU = max(os.sched_getaffinity(0))
+    SERVE_ARGS = ("--keep-off-cpu", str(CPU))
+
+    def test(self):
+        need_websocket()
+        allowed = os.sched_getaffinity(0)
+        if len(allowed) < 2:
+            print("SKIP: one CPU only: nothing to keep off")
+            sys.exit(77)
+        # A viewer, so that the hub's thread and its DDS reader exist too.
+        ws = websocket.create_connection(
+            f"ws://{self.gw.host}:{self.gw.port}/ws/telemetry?daemon={self.d.name}", timeout=5)
+        json.loads(ws.recv())
+        self.assertTrue(frames(ws, 0.3))
+        tids = os.listdir(f"/proc/{self.gw.p.pid}/task")
+        self.assertGreater(len(tids), 3)  # main, Asio's second, the status follower, Cyclone's, the hub
+        for t in tids:
+            self.assertEqual(os.sched_getaffinity(int(t)), allowed - {self.CPU}, t)
+        ws.close()
+        # A CPU this process may not use is refused, naming the option, the value and the allowed.
+        bad = max(allowed) + 1
+        r = h.run([h.CLIENT_BIN, "serve", "--keep-off-cpu", str(bad), "--domain", str(self.DOMAIN)], timeout=10)
+        self.assertEqual(r.returncode, 2, r.stdout + r.stderr)
+        self.assertIn(f"--keep-off-cpu {bad}: not allowed", r.stderr)
+        self.assertIn("allowed: " + ", ".join(str(c) for c in sorted(allowed)), r.stderr)
 
 
 if __name__ == "__main__":

@@ -25,6 +25,9 @@ struct ServeOptions {
   std::string listen = "127.0.0.1:8080";
   std::string token_file;  ///< required for a non-loopback listen address
   std::string www_dir;     ///< empty: the source tree's daemon/gateway/www, else the installed one
+  /// >= 0: every thread of the gateway (Cyclone's included) off this CPU, a daemon's
+  /// loop.realtime.cpu on the same host; -1: wherever the scheduler puts them.
+  int keep_off_cpu = -1;
 };
 
 /// Serves until SIGINT or SIGTERM. Throws client::ClientError (kExitRefusedStart: the reason
