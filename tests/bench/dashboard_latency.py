@@ -14,7 +14,8 @@ its processes), `nanoloop serve` and nanoloopd over the window, and how busy the
 thread was (DevTools Performance.getMetrics: TaskDuration, ScriptDuration, LayoutDuration).
 The triangle is started with `nanoloop move ... --for 0.5 --keep-running`: the move client (a
 full-rate telemetry reader) is gone before the window, so it takes no CPU from the path measured.
---cpus 0 runs chromium on CPU 0 only (off the loop's CPU, loop.realtime.cpu 1 in the config).
+--cpus 0 runs chromium on CPU 0 only and --keep-off-cpu 1 the gateway off CPU 1 (the loop's CPU,
+loop.realtime.cpu 1 in the config).
 
   tests/bench/dashboard_latency.py build/daemon/nanoloopd build/daemon/nanoloop [--seconds 5]
   tests/bench/dashboard_latency.py --url http://127.0.0.1:8080/   # a gateway already running
@@ -81,6 +82,7 @@ def main():
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--decimate", type=int, default=0, help="ask the gateway for this decimation")
     ap.add_argument("--cpus", help="run chromium on these CPUs only (e.g. 0)")
+    ap.add_argument("--keep-off-cpu", help="start the gateway with serve --keep-off-cpu N")
     a = ap.parse_args()
     print(f"load average before: {os.getloadavg()[0]:.2f}")
     chromium = cdp.find_chromium()
@@ -99,7 +101,8 @@ def main():
                                      os.path.join(out, "nanoloopd.log"))
             port = nt.free_port()
             gateway = nt.spawn([a.nanoloop, "serve", "--listen", f"127.0.0.1:{port}", "--www",
-                      os.path.join(ROOT, "daemon/gateway/www"), "--domain", "172"], env,
+                      os.path.join(ROOT, "daemon/gateway/www"), "--domain", "172"]
+                               + (["--keep-off-cpu", a.keep_off_cpu] if a.keep_off_cpu else []), env,
                      stdout=open(os.path.join(out, "serve.log"), "w"), stderr=subprocess.STDOUT)
             url = f"http://127.0.0.1:{port}/"
             until = time.monotonic() + 10

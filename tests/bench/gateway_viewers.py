@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """The gateway's CPU per viewer and the loop's timing with viewers connected (tests/bench/README.md). nanoloopd on config/fsm-pid-alpha.yaml (50 kHz, 2 axes, the simulated FSM) and
 `nanoloop serve` on 127.0.0.1, DDS on loopback, domain 179; per case a fresh daemon and gateway,
-SECONDS of viewers, then:
+SECONDS of viewers (each case as started by default, and with `serve --keep-off-cpu 1`), then:
   gateway CPU: utime + stime of `nanoloop serve` over the window (/proc), in % of one core
   loop: the daemon's Status: overruns and telemetry drops during the window, and wake latency
         and execution time over the window alone, from the difference of its histograms' bins
@@ -20,8 +20,15 @@ import websocket  # noqa: E402  python3-websocket
 
 SECONDS = float(sys.argv[1]) if len(sys.argv) > 1 else 8.0
 DOMAIN = int(os.environ.get("NANOLOOP_BENCH_DOMAIN", "179"))
-CASES = [("no viewer", 0, None), ("1 viewer, default decimation", 1, None),
-         ("1 viewer, full rate", 1, 1), ("5 viewers, default decimation", 5, None)]
+# The gateway as started by default, and kept off the loop's CPU (loop.realtime.cpu 1 in the
+# config) with `serve --keep-off-cpu 1`.
+OFF = ("--keep-off-cpu", "1")
+CASES = [("no viewer", 0, None, ()), ("1 viewer, default decimation", 1, None, ()),
+         ("1 viewer, full rate", 1, 1, ()), ("5 viewers, default decimation", 5, None, ()),
+         ("no viewer, --keep-off-cpu 1", 0, None, OFF),
+         ("1 viewer, default decimation, --keep-off-cpu 1", 1, None, OFF),
+         ("1 viewer, full rate, --keep-off-cpu 1", 1, 1, OFF),
+         ("5 viewers, default decimation, --keep-off-cpu 1", 5, None, OFF)]
 
 
 def cpu_s(pid):
@@ -66,10 +73,10 @@ def viewer(url, stop, counts, frames, i):
     ws.close()
 
 
-def case(name, viewers, decimate):
+def case(name, viewers, decimate, serve_args):
     d = h.Daemon(h.config_copy("fsm-pid-alpha.yaml", "gw-bench"), DOMAIN, "gw-bench")
     assert d.ready(), d.text_log()
-    gw = h.Serve(DOMAIN)
+    gw = h.Serve(DOMAIN, *serve_args)
     try:
         gw.wait_setups(["gw-bench"])
         url = f"ws://{gw.host}:{gw.port}/ws/telemetry?daemon=gw-bench" + (f"&decimate={decimate}" if decimate else "")
