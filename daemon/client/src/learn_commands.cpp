@@ -64,7 +64,7 @@ void run_learning_move(const Common& c, const LearnMove& m) {
   if (d0.find_axis(m.axis) == nullptr && m.axis.find(',') != std::string::npos)
     throw ClientError(kExitUsage, fmt::format("move --learn {}: learning drives one axis", m.axis));
   install_interrupt_handler();
-  dds::LearningArgs la{m.spec, m.iterations, m.cutoff_hz, m.gain, std::nullopt};
+  dds::LearningArgs la{m.spec, m.iterations, m.cutoff_hz, m.gain, std::nullopt, m.keep_learning};
   if (!m.from_model.empty()) {
     // The plant as the offline run takes it (simulate --from-model): the model's delay less the
     // hold's T/2 at the daemon's rate, which the daemon's sampled loop adds back.

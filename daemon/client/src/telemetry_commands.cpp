@@ -187,6 +187,7 @@ void add_move_command(CLI::App& app) {
     int iterations = dds::kDefaultLearningIterations;
     double cutoff_hz = 0.0, learn_gain = 0.0;
     std::string from_model;
+    bool keep_learning = false;
   };
   auto a = std::make_shared<Args>();
   CLI::App* sub = app.add_subcommand(
@@ -207,6 +208,9 @@ void add_move_command(CLI::App& app) {
   sub->add_option(
       "--learn-gain", a->learn_gain,
       "with --learn: the law's gain alpha, 0 < alpha <= 1 (overrides feedforward.gain)");
+  sub->add_flag("--keep-learning", a->keep_learning,
+                "with --learn: repetitive control, the law applied for all the iterations "
+                "whatever the error does (not stopping when it stops falling)");
   sub->add_option("--from-model", a->from_model,
                   "with --learn: L from this model (MODEL.json of `nanoloop identify --save`) "
                   "instead of the axis's controller's design plant")
@@ -237,18 +241,18 @@ void add_move_command(CLI::App& app) {
       if (a->learn) {
         if (!a->csv.empty())
           throw ClientError(kExitUsage, "move --learn: --csv is not for learning (--plot is)");
-        LearnMove m{a->axes,      a->spec, a->iterations,   std::nullopt,
-                    std::nullopt, a->plot, a->keep_running, a->from_model};
+        LearnMove m{a->axes, a->spec,         a->iterations, std::nullopt,    std::nullopt,
+                    a->plot, a->keep_running, a->from_model, a->keep_learning};
         if (a->cutoff_hz != 0.0) m.cutoff_hz = a->cutoff_hz;
         if (a->learn_gain != 0.0) m.gain = a->learn_gain;
         run_learning_move(a->c, m);
         return;
       }
       if (a->iterations != dds::kDefaultLearningIterations || a->cutoff_hz != 0.0 ||
-          a->learn_gain != 0.0 || !a->from_model.empty())
+          a->learn_gain != 0.0 || !a->from_model.empty() || a->keep_learning)
         throw ClientError(kExitUsage,
-                          "move: --iterations, --cutoff-hz, --learn-gain and --from-model go with "
-                          "--learn");
+                          "move: --iterations, --cutoff-hz, --learn-gain, --from-model and "
+                          "--keep-learning go with --learn");
       TelemetrySession ts(a->c);
       Session& s = ts.session();
       std::mutex session_mu;  // this command's one thread: nothing to share

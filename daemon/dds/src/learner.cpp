@@ -167,8 +167,14 @@ std::string Learner::start(std::size_t i, const AxisConfig& ac, const LearningAr
   } else {
     law.law = playback_law(config_.period_s(), plan.period_samples);
   }
-  auto run = std::make_unique<id::LearningRun>(law.law, args.iterations, ac.output.min,
-                                               ac.output.max, start);
+  if (args.keep && args.iterations == 0)
+    throw Rejection(ReplyCode::kMalformed,
+                    fmt::format("{}: keep=1 learns on for the iterations given, and iterations=0 "
+                                "learns nothing: give iterations >= 1",
+                                what));
+  auto run = std::make_unique<id::LearningRun>(
+      law.law, args.iterations, ac.output.min, ac.output.max, start,
+      args.keep ? id::LearningMode::kContinuous : id::LearningMode::kUntilConverged);
 
   // The trajectory and its first table in one go: the table plays from the first sample.
   Command traj;
@@ -219,10 +225,10 @@ std::string Learner::start(std::size_t i, const AxisConfig& ac, const LearningAr
   watch(a, first, true);
   lock.unlock();
   cv_.notify_all();
-  std::string reply =
-      fmt::format("ok: {} learning {} ({} samples per period at {} Hz, {:.10g} Hz), {} iterations",
-                  ac.name, sanitize(args.spec), plan.period_samples, config_.rate_hz,
-                  plan.trajectory.freq_hz(), args.iterations);
+  std::string reply = fmt::format(
+      "ok: {} learning {} ({} samples per period at {} Hz, {:.10g} Hz), {} iterations{}", ac.name,
+      sanitize(args.spec), plan.period_samples, config_.rate_hz, plan.trajectory.freq_hz(),
+      args.iterations, args.keep ? " (kept on: all of them, whatever the error does)" : "");
   if (args.iterations > 0)
     reply += fmt::format(", Q cut-off {} Hz, gain {}, rho {:.4g} (L from {}, checked on {})",
                          params.cutoff_hz, params.gain, law.convergence.rho, law.model_source,

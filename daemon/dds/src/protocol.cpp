@@ -288,11 +288,11 @@ std::vector<std::string> split_axes(std::string_view axes) {
 LearningArgs parse_learning_args(std::string_view args, std::string_view what) {
   const std::size_t b = args.find_first_not_of(" \t");
   if (b == std::string_view::npos || args.substr(b).find('=') < args.substr(b).find(':'))
-    throw Rejection(
-        ReplyCode::kMalformed,
-        fmt::format("{}: no trajectory given (args: SPEC [iterations=N] "
-                    "[cutoff-hz=F] [gain=A] [model=...], SPEC triangle:... or sine:...)",
-                    what));
+    throw Rejection(ReplyCode::kMalformed,
+                    fmt::format("{}: no trajectory given (args: SPEC [iterations=N] "
+                                "[cutoff-hz=F] [gain=A] [keep=1] [model=...], SPEC triangle:... or "
+                                "sine:...)",
+                                what));
   const std::size_t e = std::min(args.find_first_of(" \t", b), args.size());
   LearningArgs out;
   out.spec = std::string(args.substr(b, e - b));
@@ -319,6 +319,13 @@ LearningArgs parse_learning_args(std::string_view args, std::string_view what) {
         throw Rejection(ReplyCode::kOutOfRange,
                         fmt::format("{} {} is not allowed (0 < gain <= 1)", field, v));
       out.gain = v;
+    } else if (kv.key == "keep") {
+      if (kv.value != "0" && kv.value != "1")
+        throw Rejection(ReplyCode::kMalformed,
+                        fmt::format("{} '{}' is not allowed (1: keep learning for all the "
+                                    "iterations, 0: stop when the error stops falling)",
+                                    field, sanitize(kv.value)));
+      out.keep = kv.value == "1";
     } else if (kv.key == "model") {
       LearningModel m = parse_learning_model(kv.value, field);
       if (out.model) m.source = out.model->source;
@@ -333,7 +340,7 @@ LearningArgs parse_learning_args(std::string_view args, std::string_view what) {
     } else {
       throw Rejection(ReplyCode::kMalformed,
                       fmt::format("{}: unknown key '{}' after the spec (allowed: iterations, "
-                                  "cutoff-hz, gain, model, model-source)",
+                                  "cutoff-hz, gain, keep, model, model-source)",
                                   what, sanitize(kv.key)));
     }
   }
@@ -407,6 +414,7 @@ std::string format_learning_args(const LearningArgs& a) {
   std::string s = a.spec + fmt::format(" iterations={}", a.iterations);
   if (a.cutoff_hz) s += fmt::format(" cutoff-hz={}", *a.cutoff_hz);
   if (a.gain) s += fmt::format(" gain={}", *a.gain);
+  if (a.keep) s += " keep=1";
   if (a.model) {
     s += " model=" + format_learning_model(*a.model);
     if (!a.model->source.empty()) {

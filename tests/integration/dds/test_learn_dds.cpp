@@ -138,14 +138,19 @@ TEST(LearnOverDds, TheScanIsLearnedToATenthAndASecondMoveStartsConverged) {
   mf.delay_includes_hold = true;
   const std::string model = tmp("stage-model.json");
   nanoloop::daemon::write_model_file(mf, model);
-  const Result fm =
-      d.client("move x --trajectory " + kScan +
-               " --learn --iterations 1 --cutoff-hz 1000 --json --from-model " + model);
+  const Result fm = d.client("move x --trajectory " + kScan +
+                             " --learn --iterations 1 --cutoff-hz 1000 --json --keep-learning "
+                             "--from-model " +
+                             model);
   ASSERT_EQ(fm.code, 0) << fm.all() << d.log();
   const json fj = parse(fm);
   EXPECT_NEAR(fj["law"]["rho"].get<double>(), 0.5, 1e-6) << fm.out;
   EXPECT_EQ(fj["law"]["model"], model) << fm.out;
   EXPECT_NE(d.log().find("L from the model nanoloop_learn_stage-model.json"), std::string::npos)
+      << d.log();
+  // --keep-learning reached the daemon (keep=1: LearningMode::kContinuous).
+  EXPECT_NE(d.log().find("1 iterations (kept on: all of them, whatever the error does)"),
+            std::string::npos)
       << d.log();
   // The RT thread allocated nothing while the tables came and went (nanoloopd's own count).
   d.stop();

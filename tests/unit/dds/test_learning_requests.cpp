@@ -81,7 +81,7 @@ TEST(LearningArgs, BadArgsAreRefusedNamingTheKeyTheValueAndWhatIsAllowed) {
   EXPECT_EQ(key.first, ReplyCode::kMalformed);
   EXPECT_EQ(key.second,
             "start-learning x: unknown key 'gian' after the spec (allowed: iterations, cutoff-hz, "
-            "gain, model, model-source)");
+            "gain, keep, model, model-source)");
   EXPECT_EQ(r("triangle:amplitude=1e-5,freq=35 gain=0.5 gain=0.4").first, ReplyCode::kMalformed);
 }
 
@@ -336,6 +336,7 @@ TEST_F(LearningRequests, AModelFromTheClientGivesLAndThePerfectOneConvergesAtOne
 struct FakeLoop {
   FeedforwardPlayer player;
   std::uint64_t sets = 0, index = 0, swaps = 0, last_active = 0;
+  std::uint64_t halvings = 1000;  ///< the error stops falling after this many tables
   bool trajectory = false;
   double ff = 0.0;
 
@@ -369,7 +370,7 @@ struct FakeLoop {
     x.feedforward_period = player.last_period();
     x.feedforward_index = player.last_index();
     x.sample.feedforward = ff;
-    x.sample.error = 1e-6 * std::pow(0.5, static_cast<double>(swaps)) *
+    x.sample.error = 1e-6 * std::pow(0.5, static_cast<double>(std::min(swaps, halvings))) *
                      std::sin(2.0 * M_PI * static_cast<double>(index % 857) / 857.0);
     ++index;
     return r;
@@ -453,6 +454,52 @@ TEST_F(LearningRequests, FadeOutScalesTheKeptTableDownPeriodByPeriodThenClearsIt
   EXPECT_LE(largest_ff_step, peak / 8.0 + slope + 1e-12) << peak;
   // Every table let go by the loop is freed.
   EXPECT_EQ(handler_.learner().tables_owned(), 0U);
+}
+
+TEST(LearningArgs, KeepIsOneOrZero) {
+  EXPECT_FALSE(parse_learning_args("sine:amplitude=1e-6,freq=10").keep);
+  const LearningArgs a = parse_learning_args("sine:amplitude=1e-6,freq=10 keep=1");
+  EXPECT_TRUE(a.keep);
+  EXPECT_TRUE(parse_learning_args(format_learning_args(a)).keep);
+  const auto bad = rejection([] {
+    (void)parse_learning_args("sine:amplitude=1e-6,freq=10 keep=yes", "start-learning x");
+  });
+  EXPECT_EQ(bad, std::pair(ReplyCode::kMalformed,
+                           std::string("start-learning x: keep 'yes' is not allowed (1: keep "
+                                       "learning for all the iterations, 0: stop when the error "
+                                       "stops falling)")));
+}
+
+TEST_F(LearningRequests,
+       KeptOnTheLawRunsAllItsIterationsWhereTheDefaultStopsWhenTheErrorStopsFalling) {
+  // The made-up error halves with the first two tables, then stays: the default run stops at the
+  // third trial (it lowered the error by less than 1 %), keep=1 runs all four updates.
+  for (const bool keep : {false, true}) {
+    SCOPED_TRACE(keep ? "keep=1" : "default");
+    (void)take();
+    const Outcome o =
+        command(nanoloop_msg_START_LEARNING,
+                std::string(kScan) + " iterations=4 cutoff-hz=1000" + (keep ? " keep=1" : ""));
+    ASSERT_EQ(o.code, ReplyCode::kOk) << o.message;
+    EXPECT_EQ(has(o.message, "(kept on: all of them"), keep) << o.message;
+    FakeLoop loop;
+    loop.halvings = 2;
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+    while (std::chrono::steady_clock::now() < until &&
+           handler_.learner().status(0).state == "learning") {
+      for (int k = 0; k < 50; ++k) handler_.learner().on_record(loop.cycle(take()));
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    const LearningStatus s = handler_.learner().status(0);
+    EXPECT_EQ(s.state, "converged") << s.detail;
+    EXPECT_EQ(s.iterations.size(), keep ? 5U : 3U) << s.detail;
+  }
+  const Outcome zero =
+      command(nanoloop_msg_START_LEARNING, std::string(kScan) + " iterations=0 keep=1");
+  // A table is kept now (the runs above), so iterations=0 would play it: keep=1 has nothing to
+  // keep learning.
+  EXPECT_EQ(zero.code, ReplyCode::kMalformed) << zero.message;
+  EXPECT_TRUE(has(zero.message, "keep=1 learns on for the iterations given")) << zero.message;
 }
 
 }  // namespace

@@ -58,8 +58,9 @@ struct LearnMove {
   int iterations = 30;
   std::optional<double> cutoff_hz, gain;
   std::string plot;
-  bool keep_running = false;  ///< leave the trajectory (and the kept table) running at the end
-  std::string from_model;     ///< MODEL.json of `identify --save`: L from it (model= args)
+  bool keep_running = false;   ///< leave the trajectory (and the kept table) running at the end
+  std::string from_model;      ///< MODEL.json of `identify --save`: L from it (model= args)
+  bool keep_learning = false;  ///< all the iterations, whatever the error does (keep=1)
 };
 void run_learning_move(const Common& c, const LearnMove& m);
 /// move, record, scope.

@@ -160,6 +160,10 @@ struct LearningArgs {
   std::optional<double> cutoff_hz;
   std::optional<double> gain;
   std::optional<LearningModel> model;
+  /// `keep=1` (`move --learn --keep-learning`): repetitive control, the law applied for all
+  /// `iterations` whatever the error does (LearningMode::kContinuous); `keep=0`: stop when the
+  /// error stops falling (the default).
+  bool keep = false;
 };
 [[nodiscard]] LearningArgs parse_learning_args(std::string_view args,
                                                std::string_view what = "start-learning");
