@@ -81,14 +81,12 @@ class AxisPipeline {
   [[nodiscard]] double reference() const noexcept { return reference_; }
   [[nodiscard]] double target() const noexcept;
   [[nodiscard]] bool trajectory_active() const noexcept { return trajectory_active_; }
-  /// The trajectory running (or last run) and the index of the sample the last step() used
-  /// (t = index x dt; meaningful while trajectory_active()).
+  /// The trajectory running (or last run).
   [[nodiscard]] const Trajectory& trajectory() const noexcept { return trajectory_; }
-  /// Trajectory samples used so far (0: the trajectory has not played its first sample).
+  /// Trajectory samples used so far (0: the trajectory has not played its first sample): before
+  /// step(), the index of the sample it will use (t = index x dt; meaningful while
+  /// trajectory_active()).
   [[nodiscard]] std::uint64_t trajectory_cycle() const noexcept { return trajectory_cycle_; }
-  [[nodiscard]] std::uint64_t last_trajectory_index() const noexcept {
-    return trajectory_cycle_ > 0 ? trajectory_cycle_ - 1 : 0;
-  }
   /// True once a finite trajectory has ended and the limited reference has reached its end.
   [[nodiscard]] bool move_done() const noexcept;
   [[nodiscard]] const controllers::RuntimeController& controller() const noexcept {

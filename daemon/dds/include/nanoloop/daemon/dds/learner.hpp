@@ -84,12 +84,11 @@ class Learner {
   std::string start(std::size_t axis, const AxisConfig& ac, const LearningArgs& args,
                     std::uint64_t request_id);
   /// Stops learning on `axis`: the kept table plays on. With fade_out, the table is then faded
-  /// to nothing over kFadePeriods periods (scaled copies, one per period boundary) and cleared,
-  /// so that the trajectory can be stopped without the table's share of the output vanishing in
-  /// one cycle (on the piezo stage, a following-error trip); LearningStatus::faded says when.
-  /// Returns the reply's text.
+  /// to nothing over kFadePeriods (protocol.hpp) periods (scaled copies, one per period boundary)
+  /// and cleared, so that the trajectory can be stopped without the table's share of the output
+  /// vanishing in one cycle (on the piezo stage, a following-error trip); LearningStatus::faded
+  /// says when. Returns the reply's text.
   std::string stop(std::size_t axis, bool fade_out = false);
-  static constexpr int kFadePeriods = dds::kFadePeriods;  // protocol.hpp
   /// Every cycle record (the publisher thread, in order). While an axis is watched, fading or
   /// owns a table, it also keeps the record's feedforward fields for the learner's thread.
   void on_record(const CycleRecord& r);
