@@ -26,7 +26,8 @@ bool same(double a, double b, double rel) {
 }
 
 std::optional<TrajectoryKind> kind_from(const std::string& s) {
-  for (const TrajectoryKind k : {TrajectoryKind::kTriangle, TrajectoryKind::kSine})
+  for (const TrajectoryKind k :
+       {TrajectoryKind::kTriangle, TrajectoryKind::kSine, TrajectoryKind::kCircle})
     if (to_string(k) == s) return k;
   return std::nullopt;
 }
@@ -34,18 +35,19 @@ std::optional<TrajectoryKind> kind_from(const std::string& s) {
 }  // namespace
 
 void write_feedforward_file(const FeedforwardFile& f, const std::string& path) {
-  const json j = {{"format", kFormat},
-                  {"version", kVersion},
-                  {"axis", f.axis},
-                  {"rate_hz", f.rate_hz},
-                  {"trajectory",
-                   {{"kind", std::string(to_string(f.kind))},
-                    {"amplitude", f.amplitude},
-                    {"freq_hz", f.freq_hz}}},
-                  {"spec", f.spec},
-                  {"config", f.config},
-                  {"period_samples", f.table.size()},
-                  {"table", f.table}};
+  json j = {{"format", kFormat},
+            {"version", kVersion},
+            {"axis", f.axis},
+            {"rate_hz", f.rate_hz},
+            {"trajectory",
+             {{"kind", std::string(to_string(f.kind))},
+              {"amplitude", f.amplitude},
+              {"freq_hz", f.freq_hz}}},
+            {"spec", f.spec},
+            {"config", f.config},
+            {"period_samples", f.table.size()},
+            {"table", f.table}};
+  if (f.component != 0) j["component"] = f.component;  // a circle's second axis (y)
   std::ofstream out(path);
   out << j.dump(1) << "\n";
   if (!out)
@@ -82,13 +84,20 @@ FeedforwardFile read_feedforward_file(const std::string& path) {
   const json t = j.value("trajectory", json());
   if (!t.is_object() || !t.contains("kind") || !t["kind"].is_string() ||
       !kind_from(t["kind"].get<std::string>()))
-    throw bad("trajectory", "{kind: triangle|sine, amplitude, freq_hz}");
+    throw bad("trajectory", "{kind: triangle|sine|circle, amplitude, freq_hz}");
   f.kind = *kind_from(t["kind"].get<std::string>());
   if (!t.contains("amplitude") || !t["amplitude"].is_number() || !t.contains("freq_hz") ||
       !t["freq_hz"].is_number())
-    throw bad("trajectory", "{kind: triangle|sine, amplitude, freq_hz}: numbers");
+    throw bad("trajectory", "{kind: triangle|sine|circle, amplitude, freq_hz}: numbers");
   f.amplitude = t["amplitude"].get<double>();
   f.freq_hz = t["freq_hz"].get<double>();
+  if (j.contains("component")) {
+    const std::size_t axes = f.kind == TrajectoryKind::kCircle ? 2 : 1;
+    if (!j["component"].is_number_integer() || j["component"].get<long long>() < 0 ||
+        j["component"].get<long long>() >= static_cast<long long>(axes))
+      throw bad("component", axes == 2 ? "0 (x) or 1 (y) of the circle" : "0 (one axis)");
+    f.component = j["component"].get<std::size_t>();
+  }
   f.spec = j.value("spec", std::string());
   f.config = j.value("config", std::string());
   if (!j.contains("table") || !j["table"].is_array() || j["table"].empty())
@@ -105,7 +114,7 @@ FeedforwardFile read_feedforward_file(const std::string& path) {
 
 void check_feedforward_file(const FeedforwardFile& f, const std::string& src,
                             const std::string& axis, double rate_hz, const Trajectory& t,
-                            std::size_t n) {
+                            std::size_t n, std::size_t component) {
   if (f.axis != axis)
     throw std::invalid_argument(fmt::format(
         "{}: the table is for axis '{}'; this run drives axis '{}'", src, f.axis, axis));
@@ -120,6 +129,11 @@ void check_feedforward_file(const FeedforwardFile& f, const std::string& src,
                     src, to_string(f.kind), f.amplitude, f.freq_hz,
                     f.spec.empty() ? std::string("no spec") : f.spec, to_string(t.kind()),
                     t.amplitude(), t.freq_hz()));
+  if (f.component != component)
+    throw std::invalid_argument(fmt::format(
+        "{}: the table is for the circle's {} on axis '{}'; this run gives the axis its {}", src,
+        f.component == 0 ? "x (component 0)" : "y (component 1)", axis,
+        component == 0 ? "x (component 0)" : "y (component 1)"));
   if (f.table.size() != n)
     throw std::invalid_argument(
         fmt::format("{}: the table has {} samples; the period has {}", src, f.table.size(), n));

@@ -23,19 +23,21 @@ Trajectory periodic_with(TrajectoryKind kind, double amplitude, double freq_hz) 
       return Trajectory::triangle(amplitude, freq_hz);
     case TrajectoryKind::kSine:
       return Trajectory::sine(amplitude, freq_hz);
+    case TrajectoryKind::kCircle:
+      return Trajectory::circle(amplitude, freq_hz);
     default:
       break;
   }
-  throw std::invalid_argument("not a one-axis periodic trajectory");
+  throw std::invalid_argument("not a periodic trajectory");
 }
 
 }  // namespace
 
 PeriodicPlan periodic_plan(const std::string& spec, double rate_hz, const std::string& what) {
   const Trajectory given = parse_trajectory(spec);
-  if (!given.periodic() || given.axis_count() != 1)
+  if (!given.periodic())
     throw std::invalid_argument(fmt::format(
-        "{} '{}': learning needs a one-axis periodic trajectory (triangle or sine)", what, spec));
+        "{} '{}': learning needs a periodic trajectory (triangle, sine or circle)", what, spec));
   PeriodicPlan p;
   p.freq_hz_requested = given.freq_hz();
   const double samples = rate_hz / given.freq_hz();

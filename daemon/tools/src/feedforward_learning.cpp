@@ -79,6 +79,9 @@ LearnResult learn_feedforward(const Config& config, const std::string& axis_name
     throw std::invalid_argument(
         fmt::format("settle periods {} is not allowed (0 to 100)", opt.settle_periods));
   const PeriodicPlan plan = periodic_plan(spec, config.rate_hz);
+  if (plan.trajectory.axis_count() != 1)
+    throw std::invalid_argument(fmt::format(
+        "--trajectory '{}': simulate --learn drives one axis (a triangle or a sine)", spec));
 
   LearnResult r;
   r.axis = axis_name;

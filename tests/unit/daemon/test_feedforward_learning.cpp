@@ -275,6 +275,59 @@ TEST(LearningFeedforward, ASavedTableStartsConvergedAndIsRefusedForAnotherTrajec
   std::remove(path.c_str());
 }
 
+TEST(FeedforwardFile, ACircleTableSaysWhichOfItsAxesItIsForAndIsRefusedForTheOther) {
+  const std::string path = ::testing::TempDir() + "ff_circle_" + std::to_string(getpid()) + ".json";
+  const Trajectory circle = Trajectory::circle(5e-6, 100.0);  // 300 cycles at 30 kHz
+  FeedforwardFile f{"y",
+                    30000.0,
+                    TrajectoryKind::kCircle,
+                    5e-6,
+                    100.0,
+                    "circle:radius=5e-6,freq=100",
+                    "test",
+                    std::vector<double>(300, 0.25)};
+  f.component = 1;  // y runs the circle's R (1 - cos w t)
+  write_feedforward_file(f, path);
+  const FeedforwardFile back = read_feedforward_file(path);
+  EXPECT_EQ(back.kind, TrajectoryKind::kCircle);
+  EXPECT_EQ(back.component, 1U);
+  EXPECT_NO_THROW(check_feedforward_file(back, path, "y", 30000.0, circle, 300, 1));
+  const auto refused = [&](const FeedforwardFile& g, std::size_t component) {
+    try {
+      check_feedforward_file(g, path, "y", 30000.0, circle, 300, component);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("(accepted)");
+  };
+  EXPECT_NE(refused(back, 0).find("the table is for the circle's y (component 1) on axis 'y'; this "
+                                  "run gives the axis its x (component 0)"),
+            std::string::npos)
+      << refused(back, 0);
+  // Out of range for the kind: named, with what is allowed.
+  const auto read_error = [&](const std::string& from, const std::string& to) {
+    std::string text = replace_once(read_file(path), from, to);
+    std::ofstream(path) << text;
+    try {
+      (void)read_feedforward_file(path);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("(accepted)");
+  };
+  EXPECT_NE(read_error("\"component\": 1", "\"component\": 2")
+                .find("component: 2 is not allowed (0 (x) or 1 (y) of the circle)"),
+            std::string::npos);
+  EXPECT_NE(read_error("\"circle\"", "\"sine\"").find("component: 2 is not allowed (0 (one axis))"),
+            std::string::npos);
+  // A file without the key is component 0: what every one-axis table (and an older file) is.
+  f.component = 0;
+  write_feedforward_file(f, path);
+  EXPECT_EQ(read_file(path).find("component"), std::string::npos);
+  EXPECT_EQ(read_feedforward_file(path).component, 0U);
+  std::remove(path.c_str());
+}
+
 TEST(LearningFeedforward, TheConfigKeyIsValidatedNamingKeyValueAndWhatIsAllowed) {
   const std::string base = read_file(config_path("piezo-pi2d.yaml"));
   const auto err = [&](const std::string& ff) {

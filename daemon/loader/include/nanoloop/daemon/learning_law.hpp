@@ -15,15 +15,15 @@
 
 namespace nanoloop::daemon {
 
-/// A periodic one-axis trajectory on a whole number of loop cycles.
+/// A periodic trajectory on a whole number of loop cycles (a circle: both axes' period).
 struct PeriodicPlan {
   Trajectory trajectory;  ///< as run (its frequency moved to rate / N)
   int period_samples = 0;
   double freq_hz_requested = 0.0;
   std::string note;  ///< "frequency F moved to F' ..." when it was moved; empty otherwise
 };
-/// Throws std::invalid_argument naming `what` and the spec: not a one-axis periodic trajectory
-/// (triangle or sine), or a period of fewer than 4 or more than 2^22 cycles.
+/// Throws std::invalid_argument naming `what` and the spec: not a periodic trajectory (triangle,
+/// sine, circle), or a period of fewer than 4 or more than 2^22 cycles.
 [[nodiscard]] PeriodicPlan periodic_plan(const std::string& spec, double rate_hz,
                                          const std::string& what = "--trajectory");
 
