@@ -96,6 +96,172 @@ void Learner::watch(Axis& a, std::uint64_t table, bool first) {
   active_.store(true, std::memory_order_release);
 }
 
+Learner::Prepared Learner::prepare(std::size_t i, const AxisConfig& ac, const LearningArgs& args,
+                                   const std::optional<LearningModel>& given,
+                                   const PeriodicPlan& plan, std::size_t component,
+                                   const std::string& what) {
+  const auto n = static_cast<std::size_t>(plan.period_samples);
+  Prepared p;
+  p.axis = i;
+  p.component = component;
+  // A circle's y table is not its x table: the component is part of the key and the file.
+  p.key = key_of(ac.name, config_.rate_hz, plan.trajectory) +
+          (component == 0 ? std::string() : fmt::format("_c{}", component));
+  const Axis& a = axes_[i];
+  if (a.run && a.run->running())
+    throw Rejection(ReplyCode::kWrongState,
+                    fmt::format("{}: learning already runs on the axis {} ({}): stop-learning {} "
+                                "first",
+                                what, ac.name, sanitize(a.status.spec), ac.name));
+  // A table kept from an earlier run of this trajectory: in memory, else in the directory.
+  if (const auto it = kept_.find(p.key); it != kept_.end()) {
+    p.start = it->second;
+    p.start_source = "kept in memory";
+  } else if (!dir_.empty() && std::filesystem::exists(file_of(p.key))) {
+    try {
+      FeedforwardFile f = read_feedforward_file(file_of(p.key));
+      check_feedforward_file(f, file_of(p.key), ac.name, config_.rate_hz, plan.trajectory, n,
+                             component);
+      p.start = std::move(f.table);
+      p.start_source = file_of(p.key);
+      kept_[p.key] = p.start;
+    } catch (const std::exception& e) {
+      log(fmt::format("{}: the kept table of axis {} is not used: {}", what, ac.name, e.what()));
+    }
+  }
+  if (args.iterations == 0 && p.start.empty())
+    throw Rejection(ReplyCode::kWrongState,
+                    fmt::format("{}: iterations=0 plays a kept table, and none is kept for {} "
+                                "on axis {} at {} Hz: learn it first (iterations >= 1)",
+                                what, sanitize(args.spec), ac.name, config_.rate_hz));
+  if (args.iterations > 0) {
+    try {
+      p.params = learning_params(config_, ac, args.cutoff_hz, args.gain, "cutoff-hz=F");
+    } catch (const std::exception& e) {
+      throw Rejection(ReplyCode::kMalformed, fmt::format("{}: {}", what, e.what()));
+    }
+    std::optional<controllers::TransferFunction> model;
+    std::string model_source;
+    if (given) {
+      model = controllers::TransferFunction{controllers::Polynomial(given->num),
+                                            controllers::Polynomial(given->den), given->delay_s};
+      model_source = given->source.empty()
+                         ? std::string("the model the client sent")
+                         : fmt::format("the model {}", sanitize(given->source, 200));
+    }
+    try {
+      p.law = design_axis_learning(ac, config_.period_s(), plan.period_samples, p.params, model,
+                                   model_source);
+    } catch (const std::exception& e) {
+      const std::string m = e.what();
+      throw Rejection(
+          m.find("rho") != std::string::npos ? ReplyCode::kUnstable : ReplyCode::kOutOfRange,
+          fmt::format("{}: {}", what, sanitize(m, kMaxMessage)));
+    }
+  } else {
+    p.law.law = playback_law(config_.period_s(), plan.period_samples);
+  }
+  if (args.keep && args.iterations == 0)
+    throw Rejection(ReplyCode::kMalformed,
+                    fmt::format("{}: keep=1 learns on for the iterations given, and iterations=0 "
+                                "learns nothing: give iterations >= 1",
+                                what));
+  p.run = std::make_unique<id::LearningRun>(
+      p.law.law, args.iterations, ac.output.min, ac.output.max, p.start,
+      args.keep ? id::LearningMode::kContinuous : id::LearningMode::kUntilConverged);
+  p.meta = FeedforwardFile{ac.name,
+                           config_.rate_hz,
+                           plan.trajectory.kind(),
+                           plan.trajectory.amplitude(),
+                           plan.trajectory.freq_hz(),
+                           args.spec,
+                           config_.name,
+                           {},
+                           component};
+  return p;
+}
+
+std::string Learner::launch(std::vector<Prepared>& ps, const LearningArgs& args,
+                            const PeriodicPlan& plan, std::uint64_t request_id,
+                            std::unique_lock<std::mutex>& lock) {
+  const auto n = static_cast<std::size_t>(plan.period_samples);
+  // The trajectory and the first tables in one go: each plays from the first sample (a table
+  // the loop takes a break later starts at the next period boundary).
+  Command traj;
+  traj.kind = Command::Kind::kTrajectory;
+  traj.axis = static_cast<std::uint8_t>(ps[0].axis);
+  if (ps.size() > 1) traj.axis2 = static_cast<std::uint8_t>(ps[1].axis);
+  traj.id = request_id;
+  traj.trajectory = plan.trajectory;
+  if (!producer_->push(traj, push_timeout_))
+    throw Rejection(ReplyCode::kBusy,
+                    fmt::format("command ring full for {} ms: try again", push_timeout_.count()));
+  std::vector<std::uint64_t> first;
+  try {
+    for (const Prepared& p : ps)
+      first.push_back(hand_over(p.axis, p.start.empty() ? std::vector<double>(n, 0.0) : p.start));
+  } catch (const Rejection&) {
+    for (const Prepared& p : ps) {
+      Command stop;
+      stop.kind = Command::Kind::kStopTrajectory;
+      stop.axis = static_cast<std::uint8_t>(p.axis);
+      (void)producer_->push(stop, push_timeout_);
+    }
+    throw;
+  }
+  for (std::size_t k = 0; k < ps.size(); ++k) {
+    Prepared& p = ps[k];
+    Axis& a = axes_[p.axis];
+    a.run = std::move(p.run);
+    a.key = p.key;
+    a.kept_meta = p.meta;
+    a.partner = ps.size() > 1 ? ps[1 - k].axis : kNoPartner;
+    a.out_min = config_.axes[p.axis].output.min;
+    a.out_max = config_.axes[p.axis].output.max;
+    a.e.assign(n, 0.0);
+    LearningStatus& s = a.status;
+    s = LearningStatus{};
+    s.state = "learning";
+    s.spec = args.spec;
+    s.freq_hz = plan.trajectory.freq_hz();
+    s.period_samples = plan.period_samples;
+    s.cutoff_hz = p.params.cutoff_hz;
+    s.gain = p.params.gain;
+    s.rho = p.law.convergence.rho;
+    s.worst_hz = p.law.convergence.worst_hz;
+    s.from_kept = !p.start.empty();
+    s.detail =
+        args.iterations > 0
+            ? fmt::format("iteration 0 ({})", p.start.empty() ? "feedback alone" : "the kept table")
+            : "playing the kept table (iterations=0)";
+    if (ps.size() > 1)
+      s.detail += fmt::format("; the circle's {} with axis {}", p.component == 0 ? "x" : "y",
+                              config_.axes[ps[1 - k].axis].name);
+    watch(a, first[k], true);
+  }
+  lock.unlock();
+  cv_.notify_all();
+  std::string names = config_.axes[ps[0].axis].name;
+  if (ps.size() > 1) names += "," + config_.axes[ps[1].axis].name;
+  std::string reply = fmt::format(
+      "ok: {} learning {} ({} samples per period at {} Hz, {:.10g} Hz), {} iterations{}", names,
+      sanitize(args.spec), plan.period_samples, config_.rate_hz, plan.trajectory.freq_hz(),
+      args.iterations, args.keep ? " (kept on: all of them, whatever the error does)" : "");
+  for (const Prepared& p : ps) {
+    const std::string on =
+        ps.size() > 1 ? fmt::format("; axis {}:", config_.axes[p.axis].name) : std::string(",");
+    if (args.iterations > 0)
+      reply += fmt::format("{} Q cut-off {} Hz, gain {}, rho {:.4g} (L from {}, checked on {})", on,
+                           p.params.cutoff_hz, p.params.gain, p.law.convergence.rho,
+                           p.law.model_source, p.law.check_source);
+    if (!p.start.empty())
+      reply += fmt::format("{} starts from the table {}", ps.size() > 1 ? on : std::string(";"),
+                           p.start_source);
+  }
+  if (!plan.note.empty()) reply += "; " + plan.note;
+  return reply;
+}
+
 std::string Learner::start(std::size_t i, const AxisConfig& ac, const LearningArgs& args,
                            std::uint64_t request_id) {
   const std::string what = fmt::format("start-learning {}", ac.name);
@@ -105,141 +271,46 @@ std::string Learner::start(std::size_t i, const AxisConfig& ac, const LearningAr
   } catch (const std::exception& e) {
     throw Rejection(ReplyCode::kMalformed, sanitize(e.what(), kMaxMessage));
   }
-  const std::string key = key_of(ac.name, config_.rate_hz, plan.trajectory);
-  const auto n = static_cast<std::size_t>(plan.period_samples);
-
-  std::unique_lock lock(mu_);
-  Axis& a = axes_[i];
-  if (a.run && a.run->running())
-    throw Rejection(ReplyCode::kWrongState,
-                    fmt::format("{}: learning already runs on the axis ({}): stop-learning {} "
-                                "first",
-                                what, sanitize(a.status.spec), ac.name));
-  // A table kept from an earlier run of this trajectory: in memory, else in the directory.
-  std::vector<double> start;
-  std::string start_source;
-  if (const auto it = kept_.find(key); it != kept_.end()) {
-    start = it->second;
-    start_source = "kept in memory";
-  } else if (!dir_.empty() && std::filesystem::exists(file_of(key))) {
-    try {
-      FeedforwardFile f = read_feedforward_file(file_of(key));
-      check_feedforward_file(f, file_of(key), ac.name, config_.rate_hz, plan.trajectory, n);
-      start = std::move(f.table);
-      start_source = file_of(key);
-      kept_[key] = start;
-    } catch (const std::exception& e) {
-      log(fmt::format("{}: the kept table is not used: {}", what, e.what()));
-    }
-  }
-  if (args.iterations == 0 && start.empty())
-    throw Rejection(ReplyCode::kWrongState,
-                    fmt::format("{}: iterations=0 plays a kept table, and none is kept for {} "
-                                "at {} Hz: learn it first (iterations >= 1)",
-                                what, sanitize(args.spec), config_.rate_hz));
-  LearningParams params{0.0, 0.0};
-  AxisLearningLaw law;
-  if (args.iterations > 0) {
-    try {
-      params = learning_params(config_, ac, args.cutoff_hz, args.gain, "cutoff-hz=F");
-    } catch (const std::exception& e) {
-      throw Rejection(ReplyCode::kMalformed, fmt::format("{}: {}", what, e.what()));
-    }
-    std::optional<controllers::TransferFunction> model;
-    std::string model_source;
-    if (args.model) {
-      model = controllers::TransferFunction{controllers::Polynomial(args.model->num),
-                                            controllers::Polynomial(args.model->den),
-                                            args.model->delay_s};
-      model_source = args.model->source.empty()
-                         ? std::string("the model the client sent")
-                         : fmt::format("the model {}", sanitize(args.model->source, 200));
-    }
-    try {
-      law = design_axis_learning(ac, config_.period_s(), plan.period_samples, params, model,
-                                 model_source);
-    } catch (const std::exception& e) {
-      const std::string m = e.what();
-      throw Rejection(
-          m.find("rho") != std::string::npos ? ReplyCode::kUnstable : ReplyCode::kOutOfRange,
-          fmt::format("{}: {}", what, sanitize(m, kMaxMessage)));
-    }
-  } else {
-    law.law = playback_law(config_.period_s(), plan.period_samples);
-  }
-  if (args.keep && args.iterations == 0)
+  if (plan.trajectory.axis_count() != 1)
     throw Rejection(ReplyCode::kMalformed,
-                    fmt::format("{}: keep=1 learns on for the iterations given, and iterations=0 "
-                                "learns nothing: give iterations >= 1",
-                                what));
-  auto run = std::make_unique<id::LearningRun>(
-      law.law, args.iterations, ac.output.min, ac.output.max, start,
-      args.keep ? id::LearningMode::kContinuous : id::LearningMode::kUntilConverged);
+                    fmt::format("{}: '{}' drives two axes: give the second with=AXIS", what,
+                                sanitize(args.spec)));
+  std::unique_lock lock(mu_);
+  std::vector<Prepared> ps;
+  ps.push_back(prepare(i, ac, args, args.model, plan, 0, what));
+  return launch(ps, args, plan, request_id, lock);
+}
 
-  // The trajectory and its first table in one go: the table plays from the first sample.
-  Command traj;
-  traj.kind = Command::Kind::kTrajectory;
-  traj.axis = static_cast<std::uint8_t>(i);
-  traj.id = request_id;
-  traj.trajectory = plan.trajectory;
-  if (!producer_->push(traj, push_timeout_))
-    throw Rejection(ReplyCode::kBusy,
-                    fmt::format("command ring full for {} ms: try again", push_timeout_.count()));
-  std::uint64_t first = 0;
+std::string Learner::start_circle(std::size_t i, const AxisConfig& ac, std::size_t j,
+                                  const AxisConfig& ac2, const LearningArgs& args,
+                                  std::uint64_t request_id) {
+  const std::string what = fmt::format("start-learning {},{}", ac.name, ac2.name);
+  PeriodicPlan plan;
   try {
-    first = hand_over(i, start.empty() ? std::vector<double>(n, 0.0) : start);
-  } catch (const Rejection&) {
-    Command stop;
-    stop.kind = Command::Kind::kStopTrajectory;
-    stop.axis = static_cast<std::uint8_t>(i);
-    (void)producer_->push(stop, push_timeout_);
-    throw;
+    plan = periodic_plan(args.spec, config_.rate_hz, what);
+  } catch (const std::exception& e) {
+    throw Rejection(ReplyCode::kMalformed, sanitize(e.what(), kMaxMessage));
   }
-  a.run = std::move(run);
-  a.key = key;
-  a.kept_meta = FeedforwardFile{ac.name,
-                                config_.rate_hz,
-                                plan.trajectory.kind(),
-                                plan.trajectory.amplitude(),
-                                plan.trajectory.freq_hz(),
-                                args.spec,
-                                config_.name,
-                                {}};
-  a.out_min = ac.output.min;
-  a.out_max = ac.output.max;
-  a.e.assign(n, 0.0);
-  LearningStatus& s = a.status;
-  s = LearningStatus{};
-  s.state = "learning";
-  s.spec = args.spec;
-  s.freq_hz = plan.trajectory.freq_hz();
-  s.period_samples = plan.period_samples;
-  s.cutoff_hz = params.cutoff_hz;
-  s.gain = params.gain;
-  s.rho = law.convergence.rho;
-  s.worst_hz = law.convergence.worst_hz;
-  s.from_kept = !start.empty();
-  s.detail = args.iterations > 0 ? fmt::format("iteration 0 ({})",
-                                               start.empty() ? "feedback alone" : "the kept table")
-                                 : "playing the kept table (iterations=0)";
-  watch(a, first, true);
-  lock.unlock();
-  cv_.notify_all();
-  std::string reply = fmt::format(
-      "ok: {} learning {} ({} samples per period at {} Hz, {:.10g} Hz), {} iterations{}", ac.name,
-      sanitize(args.spec), plan.period_samples, config_.rate_hz, plan.trajectory.freq_hz(),
-      args.iterations, args.keep ? " (kept on: all of them, whatever the error does)" : "");
-  if (args.iterations > 0)
-    reply += fmt::format(", Q cut-off {} Hz, gain {}, rho {:.4g} (L from {}, checked on {})",
-                         params.cutoff_hz, params.gain, law.convergence.rho, law.model_source,
-                         law.check_source);
-  if (!start.empty()) reply += fmt::format("; starts from the table {}", start_source);
-  if (!plan.note.empty()) reply += "; " + plan.note;
-  return reply;
+  if (plan.trajectory.axis_count() != 2 || i == j)
+    throw Rejection(ReplyCode::kMalformed,
+                    fmt::format("{}: '{}' is not a circle on two axes", what, sanitize(args.spec)));
+  std::unique_lock lock(mu_);
+  std::vector<Prepared> ps;
+  ps.push_back(prepare(i, ac, args, args.model, plan, 0, what));
+  ps.push_back(prepare(j, ac2, args, args.model2, plan, 1, what));
+  return launch(ps, args, plan, request_id, lock);
 }
 
 std::string Learner::stop(std::size_t i, bool fade_out) {
   std::unique_lock lock(mu_);
+  std::string text = stop_one(i, fade_out);
+  // The circle's other axis: the two learn one trajectory, they stop together.
+  const std::size_t j = axes_[i].partner;
+  if (j != kNoPartner && axes_[j].partner == i) text += "; " + stop_one(j, fade_out);
+  return text;
+}
+
+std::string Learner::stop_one(std::size_t i, bool fade_out) {
   Axis& a = axes_[i];
   const std::string& name = config_.axes[i].name;
   std::string text;
@@ -390,6 +461,18 @@ void Learner::handle(std::size_t i) {
     finish(i, "stopped",
            fmt::format("{} ({} trip): the loop dropped the table", learning_end_text(run),
                        to_string(a.cause)));
+    // A circle with one axis tripped is no circle: the other axis's learning freezes too (its
+    // kept table plays on until its trajectory ends).
+    const std::size_t j = a.partner;
+    if (j != kNoPartner && axes_[j].partner == i && axes_[j].run && axes_[j].run->running()) {
+      Axis& b = axes_[j];
+      b.run->stop();
+      b.watch = 0;
+      b.event = Axis::Event::kNone;
+      finish(j, "stopped",
+             fmt::format("axis {} of the circle tripped ({}): {}", config_.axes[i].name,
+                         to_string(a.cause), learning_end_text(*b.run)));
+    }
     return;
   }
   if (ev == Axis::Event::kEnded) {

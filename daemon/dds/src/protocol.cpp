@@ -326,21 +326,30 @@ LearningArgs parse_learning_args(std::string_view args, std::string_view what) {
                                     "iterations, 0: stop when the error stops falling)",
                                     field, sanitize(kv.value)));
       out.keep = kv.value == "1";
-    } else if (kv.key == "model") {
+    } else if (kv.key == "model" || kv.key == "model2") {
+      std::optional<LearningModel>& slot = kv.key == "model" ? out.model : out.model2;
       LearningModel m = parse_learning_model(kv.value, field);
-      if (out.model) m.source = out.model->source;
-      out.model = std::move(m);
-    } else if (kv.key == "model-source") {
+      if (slot) m.source = slot->source;
+      slot = std::move(m);
+    } else if (kv.key == "model-source" || kv.key == "model2-source") {
+      std::optional<LearningModel>& slot = kv.key == "model-source" ? out.model : out.model2;
       if (kv.value.size() > 200)
         throw Rejection(
             ReplyCode::kOutOfRange,
             fmt::format("{} is {} characters long (at most 200)", field, kv.value.size()));
-      if (!out.model) out.model.emplace();
-      out.model->source = sanitize(kv.value, 200);
+      if (!slot) slot.emplace();
+      slot->source = sanitize(kv.value, 200);
+    } else if (kv.key == "with") {
+      if (kv.value.empty() || kv.value.size() > 64)
+        throw Rejection(ReplyCode::kMalformed,
+                        fmt::format("{} '{}' is not allowed (an axis name, 1 to 64 characters)",
+                                    field, sanitize(kv.value, 64)));
+      out.with = sanitize(kv.value, 64);
     } else {
       throw Rejection(ReplyCode::kMalformed,
                       fmt::format("{}: unknown key '{}' after the spec (allowed: iterations, "
-                                  "cutoff-hz, gain, keep, model, model-source)",
+                                  "cutoff-hz, gain, keep, model, model-source, with, model2, "
+                                  "model2-source)",
                                   what, sanitize(kv.key)));
     }
   }
@@ -348,6 +357,15 @@ LearningArgs parse_learning_args(std::string_view args, std::string_view what) {
     throw Rejection(
         ReplyCode::kMalformed,
         fmt::format("{}: model-source given without model=num:...;den:...;delay:...", what));
+  if (out.model2 && out.model2->den.empty())
+    throw Rejection(
+        ReplyCode::kMalformed,
+        fmt::format("{}: model2-source given without model2=num:...;den:...;delay:...", what));
+  if (out.model2 && out.with.empty())
+    throw Rejection(ReplyCode::kMalformed,
+                    fmt::format("{}: model2 is the second axis's model: it needs with=AXIS (a "
+                                "circle's second axis)",
+                                what));
   return out;
 }
 
@@ -415,15 +433,19 @@ std::string format_learning_args(const LearningArgs& a) {
   if (a.cutoff_hz) s += fmt::format(" cutoff-hz={}", *a.cutoff_hz);
   if (a.gain) s += fmt::format(" gain={}", *a.gain);
   if (a.keep) s += " keep=1";
-  if (a.model) {
-    s += " model=" + format_learning_model(*a.model);
-    if (!a.model->source.empty()) {
-      std::string src = a.model->source;  // one token: no spaces
+  const auto model = [&](const std::optional<LearningModel>& m, const char* key) {
+    if (!m) return;
+    s += fmt::format(" {}={}", key, format_learning_model(*m));
+    if (!m->source.empty()) {
+      std::string src = m->source;  // one token: no spaces
       for (char& ch : src)
         if (ch == ' ' || ch == '\t') ch = '_';
-      s += " model-source=" + src;
+      s += fmt::format(" {}-source={}", key, src);
     }
-  }
+  };
+  model(a.model, "model");
+  if (!a.with.empty()) s += " with=" + a.with;
+  model(a.model2, "model2");
   return s;
 }
 

@@ -819,18 +819,44 @@ Outcome RequestHandler::start_learning(std::size_t i, const std::string& args, s
   } catch (const std::exception& e) {
     reject(ReplyCode::kMalformed, fmt::format("{}: {}", what, sanitize(e.what(), kMaxMessage)));
   }
-  if (!traj.periodic() || traj.axis_count() != 1)
+  if (!traj.periodic())
     reject(ReplyCode::kMalformed,
-           fmt::format("{}: '{}': learning needs a one-axis periodic trajectory (triangle or sine)",
+           fmt::format("{}: '{}': learning needs a periodic trajectory (triangle, sine, or circle "
+                       "with=AXIS)",
                        what, sanitize(la.spec)));
-  const AxisLimits& l = limits_[i];
-  const auto [lo, hi] = excursion(traj, 0, r.axes[i].sample.reference);
-  if (lo < l.ref_min || hi > l.ref_max)
-    reject(
-        ReplyCode::kOutOfRange,
-        fmt::format("{} '{}': the reference would span [{}, {}], outside the reference limits {}",
-                    what, sanitize(la.spec), lo, hi, limits_text(l)));
-  return {ReplyCode::kOk, learner_->start(i, a, la, id)};
+  // A circle: this axis runs its x, with= names the one that runs its y.
+  std::vector<std::size_t> axes{i};
+  if (traj.axis_count() == 2) {
+    if (la.with.empty())
+      reject(ReplyCode::kMalformed,
+             fmt::format("{}: '{}' drives two axes: say with=AXIS, the axis that runs its y (one "
+                         "of {})",
+                         what, sanitize(la.spec), axis_names(config_)));
+    const std::size_t j = axis_index(la.with, "start-learning with");
+    if (j == i)
+      reject(ReplyCode::kMalformed,
+             fmt::format("{}: with={}: the circle's y needs another axis than its x", what,
+                         config_.axes[j].name));
+    if (r.axes[j].state != AxisState::kRunning)
+      reject(ReplyCode::kWrongState, not_running("start-learning", config_.axes[j].name, r, j));
+    axes.push_back(j);
+  } else if (!la.with.empty()) {
+    reject(ReplyCode::kMalformed,
+           fmt::format("{}: with={} is for a circle's second axis; '{}' drives one axis", what,
+                       la.with, sanitize(la.spec)));
+  }
+  for (std::size_t k = 0; k < axes.size(); ++k) {
+    const AxisLimits& l = limits_[axes[k]];
+    const auto [lo, hi] = excursion(traj, k, r.axes[axes[k]].sample.reference);
+    if (lo < l.ref_min || hi > l.ref_max)
+      reject(
+          ReplyCode::kOutOfRange,
+          fmt::format("{} '{}': the reference of axis {} would span [{}, {}], outside the "
+                      "reference limits {}",
+                      what, sanitize(la.spec), config_.axes[axes[k]].name, lo, hi, limits_text(l)));
+  }
+  if (axes.size() == 1) return {ReplyCode::kOk, learner_->start(i, a, la, id)};
+  return {ReplyCode::kOk, learner_->start_circle(i, a, axes[1], config_.axes[axes[1]], la, id)};
 }
 
 Outcome RequestHandler::stop_learning(std::size_t i, const std::string& args) {

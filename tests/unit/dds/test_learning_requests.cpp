@@ -6,6 +6,7 @@
 // feedforward: block (so a cut-off must be given).
 #include <gtest/gtest.h>
 
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <memory>
@@ -81,7 +82,7 @@ TEST(LearningArgs, BadArgsAreRefusedNamingTheKeyTheValueAndWhatIsAllowed) {
   EXPECT_EQ(key.first, ReplyCode::kMalformed);
   EXPECT_EQ(key.second,
             "start-learning x: unknown key 'gian' after the spec (allowed: iterations, cutoff-hz, "
-            "gain, keep, model, model-source)");
+            "gain, keep, model, model-source, with, model2, model2-source)");
   EXPECT_EQ(r("triangle:amplitude=1e-5,freq=35 gain=0.5 gain=0.4").first, ReplyCode::kMalformed);
 }
 
@@ -152,7 +153,7 @@ TEST_F(LearningRequests, EachRefusalNamesTheProblemAndPushesNothing) {
       {"a step is not periodic",
        "step:amplitude=1e-6 cutoff-hz=1000",
        ReplyCode::kMalformed,
-       {"learning needs a one-axis periodic trajectory (triangle or sine)"}},
+       {"learning needs a periodic trajectory (triangle, sine, or circle with=AXIS)"}},
       {"spec that does not parse",
        "triangle:amplitude=1e-5,frq=35 cutoff-hz=1000",
        ReplyCode::kMalformed,
@@ -339,6 +340,8 @@ struct FakeLoop {
   std::uint64_t halvings = 1000;  ///< the error stops falling after this many tables
   bool trajectory = false;
   double ff = 0.0;
+  double phase = 0.0;          ///< of the made-up error (a second axis's differs)
+  std::uint64_t period = 857;  ///< of the made-up error: the trajectory's
 
   CycleRecord cycle(const std::vector<Command>& commands) {
     CycleRecord r;
@@ -370,8 +373,10 @@ struct FakeLoop {
     x.feedforward_period = player.last_period();
     x.feedforward_index = player.last_index();
     x.sample.feedforward = ff;
-    x.sample.error = 1e-6 * std::pow(0.5, static_cast<double>(std::min(swaps, halvings))) *
-                     std::sin(2.0 * M_PI * static_cast<double>(index % 857) / 857.0);
+    x.sample.error =
+        1e-6 * std::pow(0.5, static_cast<double>(std::min(swaps, halvings))) *
+        std::sin(2.0 * M_PI * static_cast<double>(index % period) / static_cast<double>(period) +
+                 phase);
     ++index;
     return r;
   }
@@ -500,6 +505,198 @@ TEST_F(LearningRequests,
   // keep learning.
   EXPECT_EQ(zero.code, ReplyCode::kMalformed) << zero.message;
   EXPECT_TRUE(has(zero.message, "keep=1 learns on for the iterations given")) << zero.message;
+}
+
+// A circle's two axes as LoopCore plays them: each its own FakeLoop, fed the commands for its
+// axis (a kTrajectory with axis2 starts both), the records joined.
+struct FakeCircle {
+  std::array<FakeLoop, 2> axis;
+  bool x_tripped = false;
+  FakeCircle() {
+    for (FakeLoop& a : axis) a.period = 300;
+    axis[1].phase = 1.0;
+  }
+  CycleRecord cycle(const std::vector<Command>& commands) {
+    std::array<std::vector<Command>, 2> in;
+    for (const Command& c : commands) {
+      if (c.axis < 2) in[c.axis].push_back(c);
+      if (c.kind == Command::Kind::kTrajectory && c.trajectory.axis_count() == 2 && c.axis2 < 2)
+        in[c.axis2].push_back(c);
+    }
+    CycleRecord r;
+    r.axis_count = 2;
+    for (std::size_t k = 0; k < 2; ++k) r.axes[k] = axis[k].cycle(in[k]).axes[0];
+    if (x_tripped) {
+      axis[0].player.clear();  // a trip drops the table (LoopCore::trip)
+      r.axes[0].state = AxisState::kFault;
+      r.axes[0].cause = FaultCause::kFollowingError;
+    }
+    return r;
+  }
+};
+
+constexpr const char* kCircle = "circle:radius=5e-6,freq=100";  // 300 cycles at 30 kHz
+
+TEST_F(LearningRequests, ACircleNeedsItsSecondAxisRunningAndInsideItsLimitsOrNothingIsPushed) {
+  latest_.axes[1].state = AxisState::kRunning;
+  struct Case {
+    const char* name;
+    std::string args;
+    ReplyCode code;
+    std::string says;
+  };
+  const std::vector<Case> cases = {
+      {"no second axis", std::string(kCircle) + " cutoff-hz=1000", ReplyCode::kMalformed,
+       "drives two axes: say with=AXIS, the axis that runs its y (one of x, y)"},
+      {"the same axis twice", std::string(kCircle) + " cutoff-hz=1000 with=x",
+       ReplyCode::kMalformed, "with=x: the circle's y needs another axis than its x"},
+      {"an axis the config does not have", std::string(kCircle) + " cutoff-hz=1000 with=z",
+       ReplyCode::kUnknownAxis, "axis 'z' is not one of"},
+      // y = y0 + R (1 - cos): a 6 um circle spans [0, 12] um on y, past its +-10 um; x's
+      // [-6, 6] um fits.
+      {"the y excursion outside y's limits", "circle:radius=6e-6,freq=100 cutoff-hz=1000 with=y",
+       ReplyCode::kOutOfRange, "the reference of axis y would span [0, 1.2e-05]"},
+      {"with= on a one-axis scan", std::string(kScan) + " cutoff-hz=1000 with=y",
+       ReplyCode::kMalformed, "with=y is for a circle's second axis"},
+      {"model2 without with=", std::string(kScan) + " model2=num:1;den:1;delay:0",
+       ReplyCode::kMalformed, "model2 is the second axis's model: it needs with=AXIS"},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.name);
+    (void)take();
+    const Outcome o = command(nanoloop_msg_START_LEARNING, c.args);
+    EXPECT_EQ(o.code, c.code) << o.message;
+    EXPECT_TRUE(has(o.message, c.says)) << o.message;
+    EXPECT_TRUE(take().empty());
+    EXPECT_EQ(handler_.learner().status(0).state, "off");
+    EXPECT_EQ(handler_.learner().status(1).state, "off");
+  }
+  latest_.axes[1].state = AxisState::kArmed;
+  const Outcome idle =
+      command(nanoloop_msg_START_LEARNING, std::string(kCircle) + " cutoff-hz=1000 with=y");
+  EXPECT_EQ(idle.code, ReplyCode::kWrongState) << idle.message;
+  EXPECT_TRUE(has(idle.message, "start-learning y: the axis is ARMED, RUNNING is needed"))
+      << idle.message;
+  EXPECT_TRUE(take().empty());
+  // A law refused on the second axis (its model without the stage's 90 us dead time, learned up
+  // to 3 kHz: as AModelFromTheClient... shows for x) refuses the whole start, naming the model.
+  latest_.axes[1].state = AxisState::kRunning;
+  const std::vector<controllers::Mode> modes = {
+      {51.2, 99, 2.025e7}, {0.05, 7.76, 6.026e7}, {0.3125, 13.01, 6.61e7}, {0.6125, 15.86, 9.83e7}};
+  const controllers::TransferFunction p = controllers::modal_plant(modes, 0.0);
+  LearningArgs a;
+  a.spec = kCircle;
+  a.cutoff_hz = 3000.0;
+  a.with = "y";
+  a.model2 = LearningModel{p.num().ascending(), p.den().ascending(), 0.0, "y-no-delay.json"};
+  const Outcome bad = command(nanoloop_msg_START_LEARNING, format_learning_args(a));
+  EXPECT_EQ(bad.code, ReplyCode::kUnstable) << bad.message;
+  EXPECT_TRUE(has(bad.message, "learning refused on axis y")) << bad.message;
+  EXPECT_TRUE(has(bad.message, "L from the model y-no-delay.json")) << bad.message;
+  EXPECT_TRUE(take().empty());
+  EXPECT_EQ(handler_.learner().status(0).state, "off");
+  EXPECT_EQ(handler_.learner().tables_owned(), 0U);
+}
+
+TEST_F(LearningRequests, ACircleLearnsOnBothAxesEachFromItsOwnErrorAndKeepsATablePerAxis) {
+  latest_.axes[1].state = AxisState::kRunning;
+  const std::string args = std::string(kCircle) + " iterations=3 cutoff-hz=1000 with=y";
+  const Outcome o = command(nanoloop_msg_START_LEARNING, args);
+  ASSERT_EQ(o.code, ReplyCode::kOk) << o.message;
+  EXPECT_TRUE(has(o.message, "ok: x,y learning circle")) << o.message;
+  EXPECT_TRUE(has(o.message, "axis x: Q cut-off 1000 Hz")) << o.message;
+  EXPECT_TRUE(has(o.message, "axis y: Q cut-off 1000 Hz")) << o.message;
+  // One trajectory for both axes, then each axis's first table (zeros: feedback alone).
+  std::vector<Command> in = take();
+  ASSERT_EQ(in.size(), 3U);
+  EXPECT_EQ(in[0].kind, Command::Kind::kTrajectory);
+  EXPECT_EQ(in[0].trajectory.kind(), TrajectoryKind::kCircle);
+  EXPECT_EQ(in[0].axis, 0U);
+  EXPECT_EQ(in[0].axis2, 1U);
+  EXPECT_NEAR(in[0].trajectory.freq_hz(), 100.0, 1e-12);
+  for (std::size_t k = 1; k < 3; ++k) {
+    EXPECT_EQ(in[k].kind, Command::Kind::kSetFeedforward);
+    EXPECT_EQ(in[k].axis, k - 1);
+    EXPECT_EQ(in[k].feedforward.size, 300U);
+  }
+  EXPECT_NE(in[1].feedforward.id, in[2].feedforward.id);
+  for (std::size_t k = 0; k < 2; ++k) {
+    const LearningStatus s = handler_.learner().status(k);
+    EXPECT_EQ(s.state, "learning");
+    EXPECT_EQ(s.period_samples, 300);
+    EXPECT_LT(s.rho, 1.0);
+  }
+  FakeCircle loop;
+  std::array<std::vector<double>, 2> last_table;
+  const auto run_until = [&](const auto& done) {
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+    while (std::chrono::steady_clock::now() < until && !done()) {
+      for (int k = 0; k < 50; ++k) {
+        for (const Command& c : in)
+          if (c.kind == Command::Kind::kSetFeedforward && c.axis < 2)
+            last_table[c.axis].assign(c.feedforward.samples,
+                                      c.feedforward.samples + c.feedforward.size);
+        handler_.learner().on_record(loop.cycle(in));
+        in = take();
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+  };
+  const auto state = [&](std::size_t k) { return handler_.learner().status(k).state; };
+  run_until([&] { return state(0) != "learning" && state(1) != "learning"; });
+  std::array<std::vector<double>, 2> kept;
+  for (std::size_t k = 0; k < 2; ++k) {
+    SCOPED_TRACE(k);
+    const LearningStatus s = handler_.learner().status(k);
+    EXPECT_EQ(s.state, "converged") << s.detail;
+    ASSERT_EQ(s.iterations.size(), 4U) << s.detail;  // iteration 0 and three updates
+    // Each axis's own error: its trials' RMS halves with each of its tables (the fake's).
+    for (std::size_t j = 1; j < 4; ++j)
+      EXPECT_NEAR(s.iterations[j].rms_error, 0.5 * s.iterations[j - 1].rms_error,
+                  0.02 * s.iterations[j - 1].rms_error);
+    kept[k] = last_table[k];
+    ASSERT_EQ(kept[k].size(), 300U);
+  }
+  EXPECT_NE(kept[0], kept[1]);  // learned from different errors: x's table is not y's
+  // The same circle again: each axis starts from its own kept table.
+  for (auto& a : loop.axis) a.swaps = 0;
+  const Outcome again = command(nanoloop_msg_START_LEARNING,
+                                std::string(kCircle) + " iterations=50 cutoff-hz=1000 with=y");
+  ASSERT_EQ(again.code, ReplyCode::kOk) << again.message;
+  in = take();
+  ASSERT_EQ(in.size(), 3U);
+  for (std::size_t k = 0; k < 2; ++k) {
+    SCOPED_TRACE(k);
+    EXPECT_TRUE(handler_.learner().status(k).from_kept);
+    ASSERT_EQ(in[k + 1].feedforward.size, 300U);
+    EXPECT_EQ(
+        std::vector<double>(in[k + 1].feedforward.samples, in[k + 1].feedforward.samples + 300),
+        kept[k]);
+  }
+  // stop-learning on y stops both: they learn one trajectory.
+  run_until([&] { return handler_.learner().status(0).iterations.size() >= 2; });
+  const Outcome stop = command(nanoloop_msg_STOP_LEARNING, "", "y");
+  ASSERT_EQ(stop.code, ReplyCode::kOk) << stop.message;
+  EXPECT_TRUE(has(stop.message, "ok: y learning stopped")) << stop.message;
+  EXPECT_TRUE(has(stop.message, "ok: x learning stopped")) << stop.message;
+  EXPECT_EQ(state(0), "stopped");
+  EXPECT_EQ(state(1), "stopped");
+  // Started once more: a trip of x freezes y's learning too.
+  (void)take();
+  ASSERT_EQ(command(nanoloop_msg_START_LEARNING,
+                    std::string(kCircle) + " iterations=50 cutoff-hz=1000 with=y")
+                .code,
+            ReplyCode::kOk);
+  in = take();
+  run_until([&] { return handler_.learner().status(1).iterations.size() >= 2; });
+  loop.x_tripped = true;
+  run_until([&] { return state(0) != "learning" && state(1) != "learning"; });
+  EXPECT_EQ(state(0), "stopped");
+  EXPECT_TRUE(has(handler_.learner().status(0).detail, "following"))
+      << handler_.learner().status(0).detail;
+  EXPECT_EQ(state(1), "stopped");
+  EXPECT_TRUE(has(handler_.learner().status(1).detail, "axis x of the circle tripped"))
+      << handler_.learner().status(1).detail;
 }
 
 }  // namespace

@@ -83,11 +83,22 @@ class Learner {
   /// what is wrong. Returns the reply's text.
   std::string start(std::size_t axis, const AxisConfig& ac, const LearningArgs& args,
                     std::uint64_t request_id);
-  /// Stops learning on `axis`: the kept table plays on. With fade_out, the table is then faded
-  /// to nothing over kFadePeriods (protocol.hpp) periods (scaled copies, one per period boundary)
-  /// and cleared, so that the trajectory can be stopped without the table's share of the output
-  /// vanishing in one cycle (on the piezo stage, a following-error trip); LearningStatus::faded
-  /// says when. Returns the reply's text.
+  /// The same for a circle (args.spec): `axis` runs its x (component 0), `axis2` its y
+  /// (component 1), one kTrajectory starts both, each with its first table in the same go. Each
+  /// axis learns with its own law (its controller, cut-off, gain; args.model for axis,
+  /// args.model2 for axis2; rho checked per axis, a refusal names the axis) and its own
+  /// LearningRun on its own error: an axis that has converged plays its kept table on while the
+  /// other learns. Its kept table is the axis's own (component in the key and the file). The two
+  /// stay paired: stop() of either stops both, and a trip of either freezes both (the circle
+  /// is broken). Nothing is pushed when either axis is refused.
+  std::string start_circle(std::size_t axis, const AxisConfig& ac, std::size_t axis2,
+                           const AxisConfig& ac2, const LearningArgs& args,
+                           std::uint64_t request_id);
+  /// Stops learning on `axis` (and on the other axis of its circle): the kept table plays on. With
+  /// fade_out, the table is then faded to nothing over kFadePeriods (protocol.hpp) periods (scaled
+  /// copies, one per period boundary) and cleared, so that the trajectory can be stopped without
+  /// the table's share of the output vanishing in one cycle (on the piezo stage, a following-error
+  /// trip); LearningStatus::faded says when. Returns the reply's text.
   std::string stop(std::size_t axis, bool fade_out = false);
   /// Every cycle record (the publisher thread, in order). While an axis is watched, fading or
   /// owns a table, it also keeps the record's feedforward fields for the learner's thread.
@@ -136,7 +147,30 @@ class Learner {
       std::uint64_t pending = 0;  ///< feedforward_pending_id
     } loop;
     [[nodiscard]] bool busy() const noexcept { return watch != 0 || fading || !owned.empty(); }
+    std::size_t partner = kNoPartner;  ///< the other axis of the circle it learns
   };
+  static constexpr std::size_t kNoPartner = static_cast<std::size_t>(-1);
+  /// One axis's part of a start, checked and designed, nothing pushed yet.
+  struct Prepared {
+    std::size_t axis = 0;
+    std::size_t component = 0;  ///< of the trajectory: 0, or 1 for a circle's y
+    std::unique_ptr<controllers::ident::LearningRun> run;
+    std::string key;
+    FeedforwardFile meta;
+    std::vector<double> start;  ///< the kept table it starts from (empty: feedback alone)
+    std::string start_source;
+    LearningParams params{0.0, 0.0};
+    AxisLearningLaw law;
+  };
+  /// Under mu_: throws Rejection naming what is wrong.
+  Prepared prepare(std::size_t axis, const AxisConfig& ac, const LearningArgs& args,
+                   const std::optional<LearningModel>& model, const PeriodicPlan& plan,
+                   std::size_t component, const std::string& what);
+  /// Under mu_ (the lock released before it returns): pushes the trajectory and each axis's
+  /// first table, installs the runs; returns the reply.
+  std::string launch(std::vector<Prepared>& ps, const LearningArgs& args, const PeriodicPlan& plan,
+                     std::uint64_t request_id, std::unique_lock<std::mutex>& lock);
+  std::string stop_one(std::size_t axis, bool fade_out);
   void fade(std::size_t axis);
 
   void main();

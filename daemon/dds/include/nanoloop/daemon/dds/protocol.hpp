@@ -164,6 +164,11 @@ struct LearningArgs {
   /// `iterations` whatever the error does (LearningMode::kContinuous); `keep=0`: stop when the
   /// error stops falling (the default).
   bool keep = false;
+  /// `with=AXIS`: a circle drives two axes; the command's axis runs its x (component 0), AXIS
+  /// its y (component 1). Only for a circle, and required for one.
+  std::string with;
+  /// `model2=...` (`model2-source=NAME`): the second axis's plant, as model= is the first's.
+  std::optional<LearningModel> model2;
 };
 [[nodiscard]] LearningArgs parse_learning_args(std::string_view args,
                                                std::string_view what = "start-learning");

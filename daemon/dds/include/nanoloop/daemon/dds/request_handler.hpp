@@ -45,14 +45,17 @@
 //                only then may the next start replace it. The reply names the run (kind,
 //                samples, seconds, lines and band).
 //           stop-excitation AXIS: no args; fades the run out (bumpless); any state.
-//           start-learning AXIS "SPEC [iterations=N] [cutoff-hz=F] [gain=A]" (a heavy kind:
-//                the worker): args parse_learning_args() (malformed / out-of-range, naming the
-//                key); axis RUNNING (wrong-state); SPEC a one-axis periodic trajectory
-//                (malformed) whose excursion stays inside the reference limits (out-of-range);
+//           start-learning AXIS "SPEC [iterations=N] [cutoff-hz=F] [gain=A] [keep=1]
+//                [model=...] [with=AXIS2 [model2=...]]" (a heavy kind: the worker): args
+//                parse_learning_args() (malformed / out-of-range, naming the key); axis RUNNING
+//                (wrong-state); SPEC a periodic trajectory (malformed; a circle needs with=AXIS2,
+//                another axis, RUNNING too, that runs its y; with= is refused for one-axis
+//                scans) whose excursion on each axis stays inside that axis's reference limits
+//                (out-of-range);
 //                a cut-off configured or given (malformed); the law converges on the gate's
 //                plant (unstable: "rho ... at F Hz"); not learning already, iterations=0 only
-//                with a kept table (wrong-state). Then the Learner (learner.hpp) starts the
-//                trajectory with its first table and learns.
+//                with a kept table (wrong-state), each of it per axis for a circle. Then the
+//                Learner (learner.hpp) starts the trajectory with its first table(s) and learns.
 //           stop-learning AXIS: no args; any state: the kept table plays on.
 //   ring    full for push_timeout: busy. After stop(): stopping.
 //   lease   (README "One operator at a time") while a client holds the control lease, every
