@@ -213,8 +213,8 @@ void add_move_command(CLI::App& app) {
                 "whatever the error does (not stopping when it stops falling)");
   sub->add_option("--from-model", a->from_model,
                   "with --learn: L from this model (MODEL.json of `nanoloop identify --save`) "
-                  "instead of the axis's controller's design plant")
-      ->check(CLI::ExistingFile);
+                  "instead of the axis's controller's design plant; a circle: X.json,Y.json, one "
+                  "per axis in the order of AXIS");
   sub->add_option("--settle", a->settle_s,
                   "step-like moves: measure this long after the reference stops moving [s]")
       ->capture_default_str()

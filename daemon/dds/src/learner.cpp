@@ -2,6 +2,7 @@
 #include "nanoloop/daemon/dds/learner.hpp"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <pthread.h>
 
 #include <algorithm>
@@ -25,6 +26,11 @@ std::string key_of(const std::string& axis, double rate_hz, const Trajectory& t)
           c == '+'))
       c = '_';
   return k;
+}
+
+std::vector<double> with_offset(std::vector<double> u, double offset) {
+  for (double& v : u) v += offset;
+  return u;
 }
 
 }  // namespace
@@ -166,8 +172,17 @@ Learner::Prepared Learner::prepare(std::size_t i, const AxisConfig& ac, const Le
                     fmt::format("{}: keep=1 learns on for the iterations given, and iterations=0 "
                                 "learns nothing: give iterations >= 1",
                                 what));
+  // A kept table played from the first sample carries the scan's mean (learning_law.hpp).
+  if (!p.start.empty())
+    p.offset = table_offset(
+        ac, plan.trajectory, component, plan.period_samples, config_.period_s(),
+        given ? std::optional<controllers::TransferFunction>(controllers::TransferFunction{
+                    controllers::Polynomial(given->num), controllers::Polynomial(given->den),
+                    given->delay_s})
+              : std::nullopt);
+  // The law's tables stay within the output limits with the offset added.
   p.run = std::make_unique<id::LearningRun>(
-      p.law.law, args.iterations, ac.output.min, ac.output.max, p.start,
+      p.law.law, args.iterations, ac.output.min - p.offset, ac.output.max - p.offset, p.start,
       args.keep ? id::LearningMode::kContinuous : id::LearningMode::kUntilConverged);
   p.meta = FeedforwardFile{ac.name,
                            config_.rate_hz,
@@ -199,7 +214,8 @@ std::string Learner::launch(std::vector<Prepared>& ps, const LearningArgs& args,
   std::vector<std::uint64_t> first;
   try {
     for (const Prepared& p : ps)
-      first.push_back(hand_over(p.axis, p.start.empty() ? std::vector<double>(n, 0.0) : p.start));
+      first.push_back(hand_over(
+          p.axis, with_offset(p.start.empty() ? std::vector<double>(n, 0.0) : p.start, p.offset)));
   } catch (const Rejection&) {
     for (const Prepared& p : ps) {
       Command stop;
@@ -216,6 +232,7 @@ std::string Learner::launch(std::vector<Prepared>& ps, const LearningArgs& args,
     a.key = p.key;
     a.kept_meta = p.meta;
     a.partner = ps.size() > 1 ? ps[1 - k].axis : kNoPartner;
+    a.offset = p.offset;
     a.out_min = config_.axes[p.axis].output.min;
     a.out_max = config_.axes[p.axis].output.max;
     a.e.assign(n, 0.0);
@@ -248,15 +265,21 @@ std::string Learner::launch(std::vector<Prepared>& ps, const LearningArgs& args,
       sanitize(args.spec), plan.period_samples, config_.rate_hz, plan.trajectory.freq_hz(),
       args.iterations, args.keep ? " (kept on: all of them, whatever the error does)" : "");
   for (const Prepared& p : ps) {
-    const std::string on =
-        ps.size() > 1 ? fmt::format("; axis {}:", config_.axes[p.axis].name) : std::string(",");
+    // One axis: ", law; starts from ...; offset"; a circle: "; axis X: law, starts ..., offset".
+    std::vector<std::string> parts;
     if (args.iterations > 0)
-      reply += fmt::format("{} Q cut-off {} Hz, gain {}, rho {:.4g} (L from {}, checked on {})", on,
-                           p.params.cutoff_hz, p.params.gain, p.law.convergence.rho,
-                           p.law.model_source, p.law.check_source);
-    if (!p.start.empty())
-      reply += fmt::format("{} starts from the table {}", ps.size() > 1 ? on : std::string(";"),
-                           p.start_source);
+      parts.push_back(fmt::format("Q cut-off {} Hz, gain {}, rho {:.4g} (L from {}, checked on {})",
+                                  p.params.cutoff_hz, p.params.gain, p.law.convergence.rho,
+                                  p.law.model_source, p.law.check_source));
+    if (!p.start.empty()) parts.push_back(fmt::format("starts from the table {}", p.start_source));
+    if (p.offset != 0.0)
+      parts.push_back(
+          fmt::format("the tables carry the scan's mean, {:.6g} at the output", p.offset));
+    if (parts.empty()) continue;
+    if (ps.size() > 1)
+      reply += fmt::format("; axis {}: {}", config_.axes[p.axis].name, fmt::join(parts, ", "));
+    else
+      reply += fmt::format("{}{}", args.iterations > 0 ? ", " : "; ", fmt::join(parts, "; "));
   }
   if (!plan.note.empty()) reply += "; " + plan.note;
   return reply;
@@ -326,7 +349,7 @@ std::string Learner::stop_one(std::size_t i, bool fade_out) {
   }
   if (fade_out && a.fading) {
     text += "; its table is already fading out";  // a second stop does not start it again
-  } else if (fade_out && a.run && !a.run->kept().empty() && !a.status.faded) {
+  } else if (fade_out && a.run && (!a.run->kept().empty() || a.offset != 0.0) && !a.status.faded) {
     a.fading = true;
     a.fade_step = 0;
     a.fade_id = 0;
@@ -365,8 +388,10 @@ void Learner::fade(std::size_t i) {
     return;
   }
   ++a.fade_step;
+  // The table as it plays (with the offset) scaled: the integrator takes the mean over too.
   const double k = 1.0 - static_cast<double>(a.fade_step) / kFadePeriods;
-  std::vector<double> u = a.run->kept();
+  std::vector<double> u = with_offset(
+      a.run->kept().empty() ? std::vector<double>(a.e.size(), 0.0) : a.run->kept(), a.offset);
   for (double& v : u) v *= k;
   try {
     a.fade_id = hand_over(i, u);
@@ -488,7 +513,7 @@ void Learner::handle(std::size_t i) {
   a.status.kept_iteration = run.kept_iteration();
   if (more) {
     try {
-      watch(a, hand_over(i, run.trial()), false);
+      watch(a, hand_over(i, with_offset(run.trial(), a.offset)), false);
       a.status.detail = fmt::format("iteration {}", run.trial_iteration());
     } catch (const Rejection& r) {
       run.stop();
@@ -497,7 +522,7 @@ void Learner::handle(std::size_t i) {
     return;
   }
   // Ended: the kept table plays on (the last trial's was undone: the kept one again, or none).
-  if (run.end() == id::LearningEnd::kRose && run.kept().empty()) {
+  if (run.end() == id::LearningEnd::kRose && run.kept().empty() && a.offset == 0.0) {
     Command c;
     c.kind = Command::Kind::kClearFeedforward;
     c.axis = static_cast<std::uint8_t>(i);
@@ -505,7 +530,10 @@ void Learner::handle(std::size_t i) {
       log(fmt::format("learning on axis {}: the undone table could not be cleared", name));
   } else if (run.end() == id::LearningEnd::kRose) {
     try {
-      (void)hand_over(i, run.kept());
+      // The kept table, or none but the offset (trial 0's).
+      (void)hand_over(
+          i, with_offset(run.kept().empty() ? std::vector<double>(a.e.size(), 0.0) : run.kept(),
+                         a.offset));
     } catch (const Rejection& r) {
       log(fmt::format("learning on axis {}: the kept table could not be handed back: {}", name,
                       r.what()));

@@ -9,6 +9,8 @@
 //        the table kept in --feedforward-dir
 // - 186: with the stack's hysteresis on, the table of the first iteration trips the axis: the
 //        learning freezes, the client says so
+// - 197: a 100 Hz circle on x and y: both axes learned to 1/10 of feedback alone's error (from
+//        the sampled loop's T at the circle's frequency), a table kept per axis and component
 #include <fcntl.h>
 #include <gtest/gtest.h>
 #include <signal.h>
@@ -27,6 +29,8 @@
 #include <thread>
 #include <vector>
 
+#include "nanoloop/controllers/sampled_loop.hpp"
+#include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/config.hpp"
 #include "nanoloop/daemon/feedforward_learning.hpp"
 #include "nanoloop/daemon/model_file.hpp"
@@ -178,6 +182,84 @@ TEST(LearnOverDds, ATripFreezesTheLearning) {
   EXPECT_EQ(l["state"], "stopped") << l.dump();
   EXPECT_NE(l["detail"].get<std::string>().find("trip"), std::string::npos) << l.dump();
   EXPECT_LT(l["iteration"].get<int>(), 30) << l.dump();
+}
+
+// Feedback alone's RMS error on `axis` for a circle of radius R at f Hz: each axis runs one
+// sine of amplitude R (y's offset R is DC, which the integral action leaves no error of), so
+// e0 = |1 - T(w)| R / sqrt 2 with T the sampled loop's on the simulator's plant (the gate's).
+double circle_feedback_alone_rms(const std::string& axis, double radius, double freq_hz) {
+  nanoloop::daemon::Config c = nanoloop::daemon::load_config(kConfigDir + "/piezo-pi2d.yaml");
+  (void)nanoloop::daemon::make_backend(c);
+  const nanoloop::daemon::AxisConfig& a = *c.find_axis(axis);
+  const nanoloop::controllers::SampledLoop loop(a.gate_plant.model, a.coefficients,
+                                                a.gate_plant.computation_delay_s);
+  return std::abs(1.0 - loop.T(2.0 * M_PI * freq_hz)) * radius / std::sqrt(2.0);
+}
+
+TEST(LearnOverDds, ACircleIsLearnedOnBothAxesToATenthWithATableKeptPerAxis) {
+  const std::string circle = "circle:radius=4e-6,freq=100";  // 300 cycles at 30 kHz
+  const std::string dir = tmp("kept-circle");
+  std::filesystem::remove_all(dir);
+  Daemon d(config_copy("piezo-pi2d.yaml", "learn-197"), 197, "learn-197",
+           {"--feedforward-dir", dir});
+  ASSERT_TRUE(d.ready_and_armed()) << d.log();
+  const Result r = d.client("move x,y --trajectory " + circle +
+                            " --learn --iterations 30 --cutoff-hz 1000 --json");
+  ASSERT_EQ(r.code, 0) << r.all() << d.log();
+  const json j = parse(r);
+  ASSERT_EQ(j["axes"].size(), 2U) << r.out;
+  for (std::size_t k = 0; k < 2; ++k) {
+    const json& a = j["axes"][k];
+    const std::string name = k == 0 ? "x" : "y";
+    SCOPED_TRACE(name);
+    EXPECT_EQ(a["axis"], name) << r.out;
+    EXPECT_EQ(a["state"], "converged") << r.out;
+    EXPECT_EQ(a["period_samples"], 300) << r.out;
+    ASSERT_GE(a["iterations"].size(), 2U) << r.out;
+    const double e0_model = circle_feedback_alone_rms(name, 4e-6, 100.0);
+    EXPECT_NEAR(a["iterations"][0]["rms_error"].get<double>(), e0_model, 0.1 * e0_model) << r.out;
+    EXPECT_LT(a["converged_error"].get<double>(), e0_model / 10.0) << r.out;
+    // Faded out and back to the start: no trip on either axis.
+    const json st = d.axis(name);
+    EXPECT_NE(st["state"], "FAULT") << st.dump();
+    EXPECT_NE(st["learning"]["detail"].get<std::string>().find("the table faded out"),
+              std::string::npos)
+        << st.dump();
+  }
+  // One kept table per axis, y's saying it runs the circle's y.
+  std::vector<json> files;
+  for (const auto& f : std::filesystem::directory_iterator(dir))
+    files.push_back(json::parse(slurp(f.path().string())));
+  ASSERT_EQ(files.size(), 2U);
+  for (const json& f : files) {
+    EXPECT_EQ(f["trajectory"]["kind"], "circle");
+    EXPECT_EQ(f.value("component", 0), f["axis"] == "y" ? 1 : 0) << f["axis"];
+  }
+  // The same circle again starts from each axis's own table, played from the first sample: y's
+  // with the scan's mean added (its table alone would drive the stage 5 um below the reference,
+  // a trip). Its first measured period is within the learning bar already (not within 15 % of
+  // the converged error as for the triangle: that is at the sensor's noise here, 1 nm, and the
+  // start's transient still rings in the 1.58 kHz mode, zeta 8e-4, 3 periods later).
+  const Result again = d.client("move x,y --trajectory " + circle +
+                                " --learn --iterations 2 --cutoff-hz 1000 --json");
+  ASSERT_EQ(again.code, 0) << again.all() << d.log();
+  const json k = parse(again);
+  for (std::size_t i = 0; i < 2; ++i) {
+    const std::string name = i == 0 ? "x" : "y";
+    EXPECT_EQ(k["axes"][i]["from_kept"], true) << again.out;
+    EXPECT_LT(k["axes"][i]["iterations"][0]["rms_error"].get<double>(),
+              circle_feedback_alone_rms(name, 4e-6, 100.0) / 10.0)
+        << again.out;
+    EXPECT_NE(d.axis(name)["state"], "FAULT");
+  }
+  EXPECT_NE(d.log().find("starts from the table kept in memory, the tables carry the scan's mean"),
+            std::string::npos)
+      << d.log();
+  // A circle needs two axes, a scan one: said before anything reaches the daemon.
+  const Result one = d.client("move x --trajectory " + circle + " --learn --cutoff-hz 1000");
+  EXPECT_EQ(one.code, 2) << one.all();  // kExitUsage
+  EXPECT_NE(one.err.find("a circle drives two axes: give them as X,Y"), std::string::npos)
+      << one.all();
 }
 
 }  // namespace

@@ -148,6 +148,9 @@ class Learner {
     } loop;
     [[nodiscard]] bool busy() const noexcept { return watch != 0 || fading || !owned.empty(); }
     std::size_t partner = kNoPartner;  ///< the other axis of the circle it learns
+    /// Added to every table pushed for this run (table_offset of learning_law.hpp: the mean's
+    /// steady-state input, a circle's y); the law's tables, the kept ones included, have none.
+    double offset = 0.0;
   };
   static constexpr std::size_t kNoPartner = static_cast<std::size_t>(-1);
   /// One axis's part of a start, checked and designed, nothing pushed yet.
@@ -161,6 +164,7 @@ class Learner {
     std::string start_source;
     LearningParams params{0.0, 0.0};
     AxisLearningLaw law;
+    double offset = 0.0;  ///< Axis::offset
   };
   /// Under mu_: throws Rejection naming what is wrong.
   Prepared prepare(std::size_t axis, const AxisConfig& ac, const LearningArgs& args,
