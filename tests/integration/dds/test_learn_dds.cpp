@@ -219,6 +219,11 @@ TEST(LearnOverDds, ACircleIsLearnedOnBothAxesToATenthWithATableKeptPerAxis) {
     const double e0_model = circle_feedback_alone_rms(name, 4e-6, 100.0);
     EXPECT_NEAR(a["iterations"][0]["rms_error"].get<double>(), e0_model, 0.1 * e0_model) << r.out;
     EXPECT_LT(a["converged_error"].get<double>(), e0_model / 10.0) << r.out;
+    std::printf(
+        "[ measured ] circle axis %s: feedback alone %.4g m (model %.4g), learned %.4g m "
+        "in iteration %d\n",
+        name.c_str(), a["iterations"][0]["rms_error"].get<double>(), e0_model,
+        a["converged_error"].get<double>(), a["kept_iteration"].get<int>());
     // Faded out and back to the start: no trip on either axis.
     const json st = d.axis(name);
     EXPECT_NE(st["state"], "FAULT") << st.dump();
