@@ -115,6 +115,13 @@ FeedforwardFile read_feedforward_file(const std::string& path) {
 void check_feedforward_file(const FeedforwardFile& f, const std::string& src,
                             const std::string& axis, double rate_hz, const Trajectory& t,
                             std::size_t n, std::size_t component) {
+  const auto part = [](std::size_t c) { return c == 0 ? "x (component 0)" : "y (component 1)"; };
+  // A circle's table swapped between its axes: named by both, the axis and its part of the circle.
+  if (f.axis != axis && f.kind == TrajectoryKind::kCircle && t.kind() == TrajectoryKind::kCircle)
+    throw std::invalid_argument(fmt::format(
+        "{}: the table is for axis '{}', the circle's {}; this run drives axis '{}' with the "
+        "circle's {}",
+        src, f.axis, part(f.component), axis, part(component)));
   if (f.axis != axis)
     throw std::invalid_argument(fmt::format(
         "{}: the table is for axis '{}'; this run drives axis '{}'", src, f.axis, axis));
@@ -132,8 +139,7 @@ void check_feedforward_file(const FeedforwardFile& f, const std::string& src,
   if (f.component != component)
     throw std::invalid_argument(fmt::format(
         "{}: the table is for the circle's {} on axis '{}'; this run gives the axis its {}", src,
-        f.component == 0 ? "x (component 0)" : "y (component 1)", axis,
-        component == 0 ? "x (component 0)" : "y (component 1)"));
+        part(f.component), axis, part(component)));
   if (f.table.size() != n)
     throw std::invalid_argument(
         fmt::format("{}: the table has {} samples; the period has {}", src, f.table.size(), n));

@@ -1,7 +1,9 @@
 #include "nanoloop/daemon/simulate_command.hpp"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
@@ -9,6 +11,7 @@
 #include <iostream>
 #include <memory>
 #include <optional>
+#include <ranges>
 
 #include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/feedforward_learning.hpp"
@@ -336,8 +339,9 @@ Figure simulation_figure(const SimulationResult& r, const std::string& title) {
 
 namespace {
 // simulate --learn: the learning run (feedforward_learning.hpp), its report, --save.
+// The options both axes of a circle share (--learn, --keep-learning, --cutoff-hz, --learn-gain).
 template <class Args>
-void run_learning(const Config& cfg, const Args& a) {
+LearnOptions shared_learn_options(const Config& cfg, const Args& a) {
   LearnOptions opt;
   opt.iterations = a.learn;
   if (a.keep_learning) {
@@ -356,6 +360,87 @@ void run_learning(const Config& cfg, const Args& a) {
     throw std::invalid_argument(
         fmt::format("--cutoff-hz {} is not allowed (0 < cutoff-hz <= {:g}, half the loop rate)",
                     a.cutoff_hz, 0.5 * cfg.rate_hz));
+  return opt;
+}
+
+// A circle learns a table per axis: --save, --load and --from-model take one file per axis,
+// comma-separated in --axis order (empty: none given).
+std::vector<std::string> per_axis_files(const std::string& option, const std::string& value,
+                                        const std::vector<std::string>& axes) {
+  if (value.empty()) return std::vector<std::string>(axes.size());
+  std::vector<std::string> files;
+  std::size_t from = 0;
+  for (std::size_t at = value.find(','); at != std::string::npos; at = value.find(',', from)) {
+    files.push_back(value.substr(from, at - from));
+    from = at + 1;
+  }
+  files.push_back(value.substr(from));
+  const bool empty_part =
+      std::any_of(files.begin(), files.end(), [](const std::string& f) { return f.empty(); });
+  if (files.size() != axes.size() || empty_part)
+    throw std::invalid_argument(
+        fmt::format("{} '{}': a circle has a table and a law per axis: give one file per axis, "
+                    "comma-separated in --axis order ({} {})",
+                    option, value, option,
+                    fmt::join(axes | std::views::transform([](const std::string& n) {
+                                return fmt::format("{}.json", n);
+                              }),
+                              ",")));
+  return files;
+}
+
+template <class Args>
+void run_circle_learning(const Config& cfg, const Args& a, const std::vector<std::string>& axes) {
+  const LearnOptions shared = shared_learn_options(cfg, a);
+  const std::vector<std::string> models = per_axis_files("--from-model", a.from_model, axes);
+  const std::vector<std::string> loads = per_axis_files("--load", a.load, axes);
+  const std::vector<std::string> saves = per_axis_files("--save", a.save, axes);
+  std::vector<LearnOptions> opts(axes.size(), shared);
+  for (std::size_t i = 0; i < axes.size(); ++i) {
+    if (!models[i].empty()) {
+      opts[i].model = model_plant(read_model_file(models[i]), cfg.period_s());
+      opts[i].model_source = models[i];
+    }
+    if (!loads[i].empty()) {
+      opts[i].start = read_feedforward_file(loads[i]);
+      opts[i].start_source = loads[i];
+    }
+  }
+  const LockstepLearnResult r = learn_feedforward_lockstep(cfg, axes, a.trajectory, opts);
+  if (a.json_out) {
+    std::cout << learn_json(r).dump(2) << "\n";
+  } else {
+    std::cout << cfg.file << ": ";
+    for (const std::string& line : learn_text(r)) std::cout << line << "\n";
+  }
+  if (!a.save.empty()) {
+    for (const LearnResult& x : r.axes)  // both or neither
+      if (x.table.empty())
+        throw std::invalid_argument(fmt::format(
+            "--save {}: nothing learned to save on axis {} ({})", a.save, x.axis, x.stopped));
+    for (std::size_t i = 0; i < axes.size(); ++i)
+      write_feedforward_file(to_file(r.axes[i]), saves[i]);
+  }
+  if (!a.plot.empty())
+    write_learning_plot(r, a.plot,
+                        fmt::format("nanoloop simulate --learn: {} ({})", a.trajectory, cfg.file));
+  if (!r.trips.empty()) {
+    for (const TripReport& t : r.trips) std::cerr << "nanoloop simulate: " << trip_text(t) << "\n";
+    throw CLI::RuntimeError(kExitTripped);
+  }
+}
+
+template <class Args>
+void run_learning(const Config& cfg, const Args& a) {
+  // A circle (two axes, given or the config's first two) learns both in lockstep.
+  if (a.axes.size() == 2 || (a.axes.empty() && parse_trajectory(a.trajectory).axis_count() == 2)) {
+    std::vector<std::string> axes = a.axes;
+    for (std::size_t i = 0; i < cfg.axes.size() && axes.size() < 2; ++i)
+      axes.push_back(cfg.axes[i].name);
+    run_circle_learning(cfg, a, axes);
+    return;
+  }
+  LearnOptions opt = shared_learn_options(cfg, a);
   if (!a.from_model.empty()) {
     opt.model = model_plant(read_model_file(a.from_model), cfg.period_s());
     opt.model_source = a.from_model;
@@ -364,7 +449,8 @@ void run_learning(const Config& cfg, const Args& a) {
     opt.start = read_feedforward_file(a.load);
     opt.start_source = a.load;
   }
-  if (a.axes.size() > 1) throw std::invalid_argument("--learn drives one axis: give one --axis");
+  if (a.axes.size() > 1)
+    throw std::invalid_argument("--learn drives one axis, or two on a circle: give one --axis");
   const std::string axis =
       a.axes.empty() ? (cfg.axes.empty() ? std::string() : cfg.axes[0].name) : a.axes[0];
   const LearnResult r = learn_feedforward(cfg, axis, a.trajectory, opt);
@@ -418,13 +504,15 @@ void add_simulate_command(CLI::App& app) {
                   "\"Learning feedforward\"); 0 plays a --load table");
   sub->add_option(
       "--save", args->save,
-      "with --learn: write the learned table (JSON) with its trajectory, rate and axis");
+      "with --learn: write the learned table (JSON) with its trajectory, rate and axis (a circle: "
+      "one file per axis, X.json,Y.json in --axis order)");
   sub->add_option(
       "--load", args->load,
-      "with --learn: start from this table (refused for another trajectory, rate or axis)");
+      "with --learn: start from this table (refused for another trajectory, rate or axis; a "
+      "circle: X.json,Y.json)");
   sub->add_option("--from-model", args->from_model,
                   "with --learn: L from this MODEL.json of `nanoloop identify --save` (default: "
-                  "the controller's design plant)");
+                  "the controller's design plant; a circle: one per axis, X.json,Y.json)");
   sub->add_option("--cutoff-hz", args->cutoff_hz,
                   "with --learn: Q's cut-off (overrides the axis's feedforward.cutoff-hz)");
   sub->add_option(

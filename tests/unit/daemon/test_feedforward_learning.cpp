@@ -24,6 +24,7 @@
 #include "nanoloop/daemon/backends.hpp"
 #include "nanoloop/daemon/feedforward_learning.hpp"
 #include "nanoloop/daemon/loop_core.hpp"
+#include "nanoloop/hal/piezo_stage.hpp"
 #include "nanoloop/hal/sensor.hpp"
 #include "support/run_command.hpp"
 
@@ -718,6 +719,357 @@ TEST(LearningFeedforward, TheCommandLinePlotsTheErrorPerIterationAndBothPeriods)
     ++lines;
   EXPECT_EQ(lines, 3U);
   std::remove(svg_file.c_str());
+}
+
+// --- a circle: both axes learned in lockstep --------------------------------------------------
+
+// 100 Hz at 30 kHz: 300 cycles a period, whole. The circle starts at its bottom: y runs from the
+// start to 2R above it, x +-R. From the middle of the 20 um stroke, R = 4 um keeps y (8 um, plus
+// feedback alone's 0.6 um lag) inside the stage's +-10 um; at R = 5 um the stage clips y at the
+// top of its stroke (its error is then twice x's, and no table can give the missing stroke).
+const std::string kCircle = "circle:radius=4e-6,freq=100";
+constexpr double kRadius = 4e-6;
+
+// Feedback alone on the circle, from the model (the simulator's plant in the sampled loop of the
+// axis's controller): each axis runs one sine at w, x = R sin w t (phasor X = -j R) and y = R (1
+// - cos w t) (Y = -R; its DC leaves no error, T(0) = 1). The stage's cross-coupling c (each axis
+// measures c times the other's position: an output disturbance of its loop, S from there to the
+// error) adds, to first order in c, -c S T of the other's reference:
+//   E_x = (1 - T) X - c S T Y,   E_y = (1 - T) Y - c S T X.
+// A sine's RMS is |E| / sqrt 2; the sensor noise adds sigma_e^2 (noise_model: sigma_v^2 through
+// S). The contour error's mean square is the sum of the axes' (|(e_x, e_y)|^2 = e_x^2 + e_y^2).
+struct CirclePrediction {
+  std::array<double, 2> axis{};
+  double contour = 0.0;
+};
+CirclePrediction predict_circle(const Config& config, double coupling, bool noise) {
+  Config gated = config;
+  (void)make_backend(gated);
+  const AxisConfig& a = *gated.find_axis("x");  // y's controller and plant are x's
+  const controllers::SampledLoop loop(a.gate_plant.model, a.coefficients,
+                                      a.gate_plant.computation_delay_s);
+  const double w = 2 * kPi * 100.0;
+  const C x = C(0.0, -kRadius), y = -kRadius;
+  const C one_minus_t = 1.0 - loop.T(w), st = loop.S(w) * loop.T(w);
+  const C ex = one_minus_t * x - coupling * st * y, ey = one_minus_t * y - coupling * st * x;
+  const double sigma_e2 = noise ? noise_model(config, 300, 1000.0, 0.5).sigma_e2 : 0.0;
+  CirclePrediction p;
+  p.axis = {std::sqrt(std::norm(ex) / 2 + sigma_e2), std::sqrt(std::norm(ey) / 2 + sigma_e2)};
+  p.contour = std::hypot(p.axis[0], p.axis[1]);
+  return p;
+}
+
+std::string with_coupling(const std::string& text, double c) {
+  return replace_once(text, "        name: stage\n",
+                      fmt::format("        name: stage\n        coupling: {}\n", c));
+}
+
+// Both axes: feedback alone as predicted, monotonic, at least ten times below it; the contour
+// likewise, and each trial's contour RMS the root sum of the axes' squares (its definition).
+void expect_circle_learned(const Config& cfg, double coupling) {
+  const LockstepLearnResult r =
+      learn_feedforward_lockstep(cfg, {"x", "y"}, kCircle, {learning(30), learning(30)});
+  EXPECT_EQ(r.period_samples, 300);
+  EXPECT_TRUE(r.trips.empty()) << r.stopped;
+  ASSERT_EQ(r.axes.size(), 2U);
+  const CirclePrediction p = predict_circle(cfg, coupling, true);
+  for (std::size_t i = 0; i < 2; ++i) {
+    const LearnResult& a = r.axes[i];
+    EXPECT_EQ(a.component, i);
+    EXPECT_LT(a.convergence.rho, 1.0);
+    // The model is the simulator's linear plant: what it leaves out is the noise's scatter about
+    // sigma_e (1e-3 of the error) and c^2 (0.25 % at c = 0.05).
+    EXPECT_NEAR(a.iterations[0].rms_error, p.axis[i], 0.02 * p.axis[i]) << a.axis;
+    expect_monotonic(a);
+    EXPECT_LE(a.iterations[a.best].rms_error, a.iterations[0].rms_error / 10.0)
+        << a.axis << ": " << a.stopped;
+    EXPECT_EQ(a.table.size(), 300U);
+  }
+  // The coupling makes the axes differ (x's disturbance is y's cosine, y's is x's sine): by
+  // what the model says, within a fifth (and the noise's scatter, 0.5 nm).
+  const double apart = p.axis[0] - p.axis[1];
+  EXPECT_NEAR(r.axes[0].iterations[0].rms_error - r.axes[1].iterations[0].rms_error, apart,
+              0.2 * std::abs(apart) + 0.5e-9);
+  ASSERT_FALSE(r.contour.empty());
+  EXPECT_NEAR(r.contour[0].rms_error, p.contour, 0.02 * p.contour);
+  const std::size_t both = std::min(r.axes[0].iterations.size(), r.axes[1].iterations.size());
+  for (std::size_t j = 0; j < both; ++j)
+    EXPECT_NEAR(r.contour[j].rms_error,
+                std::hypot(r.axes[0].iterations[j].rms_error, r.axes[1].iterations[j].rms_error),
+                1e-9 * r.contour[j].rms_error)
+        << j;
+  // An axis whose run ended plays its kept table on while the other learns: its error in those
+  // trials, from the contour less the other's, sqrt(c_j^2 - e_j^2), stays at its converged one
+  // (within the noise's scatter, 1.5x: 4 % per period over 300 samples, and the other axis's
+  // table moving the coupled part).
+  for (std::size_t i = 0; i < 2; ++i) {
+    const LearnResult& done = r.axes[i];
+    const LearnResult& other = r.axes[1 - i];
+    for (std::size_t j = done.iterations.size(); j < other.iterations.size(); ++j) {
+      const double c2 = r.contour[j].rms_error * r.contour[j].rms_error;
+      const double o2 = other.iterations[j].rms_error * other.iterations[j].rms_error;
+      EXPECT_LT(std::sqrt(std::max(0.0, c2 - o2)), 1.5 * done.iterations[done.best].rms_error)
+          << done.axis << " ended at " << done.iterations.size() - 1 << ", trial " << j;
+    }
+  }
+  ASSERT_TRUE(r.contour_kept.has_value()) << r.stopped;
+  EXPECT_LE(r.contour[*r.contour_kept].rms_error, r.contour[0].rms_error / 10.0) << r.stopped;
+  // The max of the distance is at least its RMS, and at least either axis's max error.
+  EXPECT_GE(r.contour[0].max_error, r.contour[0].rms_error);
+  EXPECT_GE(r.contour[0].max_error, r.axes[0].iterations[0].max_error);
+}
+
+TEST(LearningFeedforwardCircle, BothAxesLearnInLockstepTenfoldBelowFeedbackAloneAsPredicted) {
+  // The stage with sensor noise (1 nm RMS) and its own -40 dB coupling.
+  expect_circle_learned(load_config_text(noisy_stage(1.0), "noisy-piezo.yaml"),
+                        hal::PiezoStageSpec{}.coupling);
+}
+
+TEST(LearningFeedforwardCircle, WithFivePercentCrossCouplingLockstepLearningStillConverges) {
+  // Each axis measures 5 % of the other's position: a periodic disturbance of its loop, which
+  // its table learns along with its own reference.
+  const double c = 0.05;
+  expect_circle_learned(load_config_text(with_coupling(noisy_stage(1.0), c), "coupled.yaml"), c);
+}
+
+TEST(LearningFeedforwardCircle, SavedTablesStartConvergedAndAreRefusedForTheOtherComponent) {
+  const Config cfg = load_config(config_path("piezo-pi2d.yaml"));
+  const LockstepLearnResult r =
+      learn_feedforward_lockstep(cfg, {"x", "y"}, kCircle, {learning(12), learning(12)});
+  ASSERT_TRUE(r.trips.empty());
+  const std::string base = ::testing::TempDir() + "ff_circle_" + std::to_string(getpid());
+  const std::array<std::string, 2> path = {base + "_x.json", base + "_y.json"};
+  std::array<LearnOptions, 2> play;
+  for (std::size_t i = 0; i < 2; ++i) {
+    write_feedforward_file(to_file(r.axes[i]), path[i]);
+    const FeedforwardFile f = read_feedforward_file(path[i]);
+    EXPECT_EQ(f.axis, r.axes[i].axis);
+    EXPECT_EQ(f.component, i);
+    EXPECT_EQ(f.kind, TrajectoryKind::kCircle);
+    EXPECT_EQ(f.table, r.axes[i].table);
+    play[i].start = f;
+    play[i].start_source = path[i];
+  }
+  const LockstepLearnResult again =
+      learn_feedforward_lockstep(cfg, {"x", "y"}, kCircle, {play[0], play[1]});
+  for (std::size_t i = 0; i < 2; ++i) {
+    const LearnResult& a = again.axes[i];
+    ASSERT_EQ(a.iterations.size(), 1U);
+    // The first periods with the saved table: the learned error, not feedback alone's.
+    EXPECT_LT(a.iterations[0].rms_error, 1.15 * r.axes[i].iterations[r.axes[i].best].rms_error)
+        << a.axis;
+    EXPECT_LT(a.iterations[0].rms_error, r.axes[i].iterations[0].rms_error / 5.0) << a.axis;
+  }
+  ASSERT_TRUE(again.contour_kept.has_value());
+  EXPECT_LT(again.contour[0].rms_error, 1.15 * r.contour[*r.contour_kept].rms_error);
+  const auto refused = [&](const std::vector<std::string>& axes,
+                           const std::vector<LearnOptions>& o) {
+    try {
+      (void)learn_feedforward_lockstep(cfg, axes, kCircle, o);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("(accepted)");
+  };
+  // The files swapped between the axes: named by axis and component.
+  const std::string swapped = refused({"x", "y"}, {play[1], play[0]});
+  EXPECT_NE(swapped.find("the table is for axis 'y', the circle's y (component 1); this run "
+                         "drives axis 'x' with the circle's x (component 0)"),
+            std::string::npos)
+      << swapped;
+  // The axes swapped on the circle (--axis y,x: y runs its x): each file is its axis's, but for
+  // the other component.
+  const std::string turned = refused({"y", "x"}, {play[1], play[0]});
+  EXPECT_NE(turned.find("the table is for the circle's y (component 1) on axis 'y'; this run "
+                        "gives the axis its x (component 0)"),
+            std::string::npos)
+      << turned;
+  // x's table on both axes: y's is refused.
+  EXPECT_NE(refused({"x", "y"}, {play[0], play[0]}).find("the table is for axis 'x'"),
+            std::string::npos);
+  for (const std::string& f : path) std::remove(f.c_str());
+}
+
+TEST(LearningFeedforwardCircle, ATripOnOneAxisFreezesBoth) {
+  // y's following-error limit at 0.5 um, below feedback alone's peak on the circle (|1 - T| R,
+  // 0.76 um): y trips in its first period; x, which would not, stops with it.
+  const std::string text = replace_once(
+      read_file(config_path("piezo-pi2d.yaml")),
+      "      following-error: 5.0e-6\n      saturation-time: 0.01\n      stale-cycles: 5\n    "
+      "safe-output: 0.0\n# The stability gate",
+      "      following-error: 0.5e-6\n      saturation-time: 0.01\n      stale-cycles: 5\n    "
+      "safe-output: 0.0\n# The stability gate");
+  const Config cfg = load_config_text(text, "tight-y.yaml");
+  const CirclePrediction p = predict_circle(cfg, hal::PiezoStageSpec{}.coupling, false);
+  ASSERT_GT(std::sqrt(2.0) * p.axis[1], 0.5e-6);
+  const LockstepLearnResult r =
+      learn_feedforward_lockstep(cfg, {"x", "y"}, kCircle, {learning(30), learning(30)});
+  ASSERT_EQ(r.trips.size(), 1U);
+  EXPECT_EQ(r.trips[0].axis, "y");
+  EXPECT_EQ(r.trips[0].cause, FaultCause::kFollowingError);
+  EXPECT_TRUE(r.axes[0].trips.empty());
+  for (const LearnResult& a : r.axes) {
+    EXPECT_TRUE(a.iterations.empty()) << a.axis;
+    EXPECT_TRUE(a.table.empty()) << a.axis;
+  }
+  EXPECT_NE(r.axes[0].stopped.find("(axis y tripped: the circle is broken)"), std::string::npos)
+      << r.axes[0].stopped;
+  EXPECT_NE(r.stopped.find("a trip on axis y in iteration 0"), std::string::npos) << r.stopped;
+  EXPECT_FALSE(r.contour_kept.has_value());
+  EXPECT_LT(r.cycles, 300U);  // within its first period
+}
+
+// piezo-pi2d.yaml with a feedforward key under each axis.
+std::string with_axis_feedforward(const std::string& x, const std::string& y) {
+  std::string text = replace_once(
+      read_file(config_path("piezo-pi2d.yaml")),
+      "    safe-output: 0.0                   # 100 V bias: the middle of the stroke\n",
+      "    safe-output: 0.0\n    feedforward: " + x + "\n");
+  return replace_once(text, "    safe-output: 0.0\n# The stability gate",
+                      "    safe-output: 0.0\n    feedforward: " + y + "\n# The stability gate");
+}
+
+TEST(LearningFeedforwardCircle, ALawRefusedOnOneAxisIsRefusedNamingThatAxis) {
+  const auto refusal = [](const Config& cfg, const std::vector<LearnOptions>& o) {
+    try {
+      (void)learn_feedforward_lockstep(cfg, {"x", "y"}, kCircle, o);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("(accepted)");
+  };
+  LearnOptions from_config;
+  from_config.iterations = 5;
+  // Each axis's own cut-off and gain from its key: x's converges, y's (15 kHz, gain 1: the design
+  // plant's extra T/2 of delay is more than acos(1/2) = 60 deg off above 10 kHz) does not.
+  const Config cfg =
+      load_config_text(with_axis_feedforward("{kind: learning, cutoff-hz: 1000}",
+                                             "{kind: learning, cutoff-hz: 15000, gain: 1}"),
+                       "ff-xy.yaml");
+  std::string m = refusal(cfg, {from_config, from_config});
+  EXPECT_NE(m.find("learning refused on axis y"), std::string::npos) << m;
+  EXPECT_EQ(m.find("axis x"), std::string::npos) << m;
+  // The same law on both, from the keys swapped: now x is refused.
+  const Config other =
+      load_config_text(with_axis_feedforward("{kind: learning, cutoff-hz: 15000, gain: 1}",
+                                             "{kind: learning, cutoff-hz: 1000}"),
+                       "ff-yx.yaml");
+  m = refusal(other, {from_config, from_config});
+  EXPECT_NE(m.find("learning refused on axis x"), std::string::npos) << m;
+  // --from-model per axis: the right modes and delay for x (rho 1 - alpha), a model without the
+  // 90 us dead time for y (off by 360 f 90e-6 deg, beyond acos(alpha / 2) above 2.3 kHz).
+  ModelFile good;
+  good.kind = PlantModelKind::kModal;
+  good.modes = {
+      {51.2, 99, 2.025e7}, {0.05, 7.76, 6.026e7}, {0.3125, 13.01, 6.61e7}, {0.6125, 15.86, 9.83e7}};
+  good.delay = 90e-6 + 0.5 / 30000.0;
+  good.delay_includes_hold = true;
+  ModelFile no_delay = good;
+  no_delay.delay = 0.0;
+  no_delay.delay_includes_hold = false;
+  const Config plain = load_config(config_path("piezo-pi2d.yaml"));
+  std::vector<LearnOptions> o = {learning(2, 3000.0), learning(2, 3000.0)};
+  o[0].model = model_plant(good, plain.period_s());
+  o[0].model_source = "x-model.json";
+  o[1].model = model_plant(no_delay, plain.period_s());
+  o[1].model_source = "y-model.json";
+  m = refusal(plain, o);
+  EXPECT_NE(m.find("learning refused on axis y"), std::string::npos) << m;
+  EXPECT_NE(m.find("(L from y-model.json"), std::string::npos) << m;
+  // With the right model on both, the same run is accepted: rho = 1 - alpha on each.
+  o[1].model = o[0].model;
+  o[1].iterations = 1;
+  o[0].iterations = 1;
+  const LockstepLearnResult ok = learn_feedforward_lockstep(plain, {"x", "y"}, kCircle, o);
+  for (const LearnResult& a : ok.axes) EXPECT_NEAR(a.convergence.rho, 0.5, 1e-6) << a.axis;
+  // The trajectory and the axes must agree.
+  EXPECT_NE(refusal(plain, {learning(2)}).find("lockstep"), std::string::npos);
+  try {
+    (void)learn_feedforward(plain, "x", kCircle, learning(2));
+    ADD_FAILURE() << "accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("a circle drives two axes: give both (--axis x,y)"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
+TEST(LearningFeedforwardCircle, TheCommandLinePrintsBothAxesAndTheContourAsJson) {
+  const std::string base = ::testing::TempDir() + "ff_cli_circle_" + std::to_string(getpid());
+  const std::string x_file = base + "_x.json", y_file = base + "_y.json", svg = base + ".svg";
+  const std::string cmd = std::string(NANOLOOP_BIN) + " simulate --config " +
+                          config_path("piezo-pi2d.yaml") + " --trajectory " + kCircle +
+                          " --axis x,y --learn 3 --cutoff-hz 1000 --json --save " + x_file + "," +
+                          y_file + " --plot " + svg;
+  const nanoloop::test::CommandResult r = nanoloop::test::run_command(cmd);
+  ASSERT_NE(r.code, -1);
+  ASSERT_EQ(r.code, 0) << r.all();
+  const nlohmann::json j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["period_samples"], 300);
+  for (const auto& [name, component] : {std::pair{"x", 0}, std::pair{"y", 1}}) {
+    const nlohmann::json& a = j["axes"][name];
+    EXPECT_EQ(a["component"], component) << name;
+    ASSERT_EQ(a["iterations"].size(), 4U) << name;
+    EXPECT_LT(a["iterations"][3]["rms_error"].get<double>(),
+              a["iterations"][0]["rms_error"].get<double>())
+        << name;
+    EXPECT_EQ(a["converged_error"],
+              a["iterations"][a["kept_iteration"].get<std::size_t>()]["rms_error"]);
+    EXPECT_EQ(a["law"]["cutoff_hz"], 1000.0);
+    const FeedforwardFile f = read_feedforward_file(component == 0 ? x_file : y_file);
+    EXPECT_EQ(f.component, static_cast<std::size_t>(component));
+    EXPECT_EQ(f.axis, name);
+    EXPECT_EQ(f.table.size(), 300U);
+  }
+  const nlohmann::json& c = j["contour"];
+  ASSERT_GE(c["iterations"].size(), 4U);
+  const double x0 = j["axes"]["x"]["iterations"][0]["rms_error"].get<double>();
+  const double y0 = j["axes"]["y"]["iterations"][0]["rms_error"].get<double>();
+  EXPECT_NEAR(c["iterations"][0]["rms_error"].get<double>(), std::hypot(x0, y0),
+              1e-9 * std::hypot(x0, y0));
+  EXPECT_EQ(c["converged_error"],
+            c["iterations"][c["kept_iteration"].get<std::size_t>()]["rms_error"]);
+  // The plot: the axes' and the contour's RMS per iteration, then each axis's period before and
+  // after (2 x 2 series).
+  const std::string text = read_file(svg);
+  ASSERT_EQ(text.rfind("<svg", 0), 0U) << text.substr(0, 100);
+  EXPECT_NE(text.find("contour |(e_x, e_y)|"), std::string::npos);
+  EXPECT_NE(text.find("axis y: error over one period, before and after learning"),
+            std::string::npos);
+  std::size_t lines = 0;
+  for (auto at = text.find("<polyline"); at != std::string::npos;
+       at = text.find("<polyline", at + 1))
+    ++lines;
+  EXPECT_EQ(lines, 7U);
+  for (const std::string& f : {x_file, y_file, svg}) std::remove(f.c_str());
+
+  // One model for a circle: refused, saying why; nothing runs, nothing is saved.
+  const std::string model = base + "_model.json";
+  std::ofstream(model) << "{}";
+  const nanoloop::test::CommandResult one = nanoloop::test::run_command(
+      std::string(NANOLOOP_BIN) + " simulate --config " + config_path("piezo-pi2d.yaml") +
+      " --trajectory " + kCircle + " --axis x,y --learn 3 --cutoff-hz 1000 --from-model " + model +
+      " --save " + x_file + "," + y_file);
+  EXPECT_EQ(one.code, 2) << one.all();
+  EXPECT_NE(one.err.find("--from-model '" + model +
+                         "': a circle has a table and a law per axis: give one file per axis, "
+                         "comma-separated in --axis order (--from-model x.json,y.json)"),
+            std::string::npos)
+      << one.err;
+  EXPECT_FALSE(std::ifstream(x_file).good());
+  // A law refused on y: nothing runs on x either, nothing is saved.
+  const std::string cfg_file = base + "_cfg.yaml";
+  std::ofstream(cfg_file) << with_axis_feedforward("{kind: learning, cutoff-hz: 1000}",
+                                                   "{kind: learning, cutoff-hz: 15000, gain: 1}");
+  const nanoloop::test::CommandResult bad = nanoloop::test::run_command(
+      std::string(NANOLOOP_BIN) + " simulate --config " + cfg_file + " --trajectory " + kCircle +
+      " --axis x,y --learn 3 --save " + x_file + "," + y_file);
+  EXPECT_EQ(bad.code, 2) << bad.all();
+  EXPECT_NE(bad.err.find("learning refused on axis y"), std::string::npos) << bad.err;
+  EXPECT_TRUE(bad.out.empty()) << bad.out;
+  EXPECT_FALSE(std::ifstream(x_file).good());
+  EXPECT_FALSE(std::ifstream(y_file).good());
+  for (const std::string& f : {model, cfg_file}) std::remove(f.c_str());
 }
 
 }  // namespace

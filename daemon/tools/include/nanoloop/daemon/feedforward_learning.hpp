@@ -19,7 +19,18 @@
 //
 // The trajectory's period must be a whole number of loop cycles for a table to follow it: a
 // frequency F with rate/F not whole is moved to rate/round(rate/F), and the result says so.
+//
+// A circle (two axes) learns both axes in lockstep in one run (learn_feedforward_lockstep):
+// every trial hands each axis its next table before the same period boundary, settles, and
+// measures the same period on both. Each axis has its own law (its controller, its cut-off and
+// gain, its model; rho checked per axis, a refusal names the axis) and its own LearningRun on its
+// own error. An axis whose run has ended plays its kept table on (handed back in when its last
+// table was undone) while the other goes on; the run ends when every axis's has. A trip on
+// either axis freezes both: the circle is broken. The contour error of each trial is the
+// distance of the measured point from the reference point, |(e_x, e_y)| per sample.
 
+#include <cstddef>
+#include <cstdint>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
@@ -53,8 +64,9 @@ using LearnIteration = controllers::ident::TrialStats;
 
 struct LearnResult {
   std::string axis;
-  std::string spec;       ///< as given
-  Trajectory trajectory;  ///< as run (its frequency moved to a whole period)
+  std::size_t component = 0;  ///< which of the trajectory's axes (a circle's 0 x, 1 y)
+  std::string spec;           ///< as given
+  Trajectory trajectory;      ///< as run (its frequency moved to a whole period)
   double freq_hz_requested = 0.0;
   double rate_hz = 0.0;
   int period_samples = 0;
@@ -80,6 +92,42 @@ struct LearnResult {
 [[nodiscard]] LearnResult learn_feedforward(const Config& config, const std::string& axis,
                                             const std::string& spec, const LearnOptions& options);
 
+/// The contour error of one trial of a circle: e_c[k] = |(e_x[k], e_y[k])|, the distance of the
+/// measured point from the reference point, over the measured period.
+struct ContourStats {
+  int iteration = 0;  ///< the trial, counted as the runs count theirs (0: before learning)
+  double rms_error = 0.0;
+  double max_error = 0.0;
+};
+
+/// A trajectory of several axes (a circle) learned in lockstep (header comment).
+struct LockstepLearnResult {
+  std::string spec;
+  Trajectory trajectory;
+  double freq_hz_requested = 0.0;
+  double rate_hz = 0.0;
+  int period_samples = 0;
+  std::vector<LearnResult> axes;      ///< axes[i] runs the trajectory's component i
+  std::vector<ContourStats> contour;  ///< per trial
+  /// The trial in which every axis played its kept table (when an axis's last table was undone,
+  /// one more trial plays the kept ones); none after a trip.
+  std::optional<std::size_t> contour_kept;
+  std::vector<double> contour_start, contour_kept_error;  ///< e_c of trial 0 and of that trial
+  std::string stopped;
+  std::vector<std::string> notes;  ///< frequency moved, backend warnings (the axes' own: theirs)
+  std::vector<TripReport> trips;
+  std::string config_name;
+  std::uint64_t cycles = 0;
+};
+
+/// Learns a trajectory of axes.size() axes (a circle: two, axes[0] runs its x) in lockstep,
+/// options[i] axis i's (its --from-model, --load, cut-off and gain; settle_periods the same for
+/// all). Throws as learn_feedforward does, naming the axis; nothing runs when any axis is
+/// refused.
+[[nodiscard]] LockstepLearnResult learn_feedforward_lockstep(
+    const Config& config, const std::vector<std::string>& axes, const std::string& spec,
+    const std::vector<LearnOptions>& options);
+
 /// The plant of a MODEL.json (`nanoloop identify --save`) for --from-model: modal (paper 002 eq
 /// 15), second-order (paper 000) or mass (paper 001), with its delay less the hold's T/2 when the
 /// fit included it (the sampled loop models the hold itself); dt_s the loop period.
@@ -95,5 +143,15 @@ struct LearnResult {
 /// --plot: the RMS error per iteration (log scale) and the last period's error against
 /// feedback alone's (iteration 0), over the period's time.
 void write_learning_plot(const LearnResult& r, const std::string& path, const std::string& title);
+
+/// A circle's --json: "axes" (by name, each what learn_json gives for one axis, plus
+/// "component"), "contour" (per iteration rms_error and max_error, kept_iteration,
+/// converged_error, converged_max_error, start), trajectory, rate, period, stopped, notes, trips.
+[[nodiscard]] nlohmann::json learn_json(const LockstepLearnResult& r);
+[[nodiscard]] std::vector<std::string> learn_text(const LockstepLearnResult& r);
+/// --plot: every axis's RMS error per iteration and the contour's on one log panel, then per
+/// axis its last period's error against iteration 0's.
+void write_learning_plot(const LockstepLearnResult& r, const std::string& path,
+                         const std::string& title);
 
 }  // namespace nanoloop::daemon
