@@ -77,13 +77,6 @@ std::vector<std::string> split_list(const std::string& text) {
   }
 }
 
-// The plot of axis `axis` of several: PATH with "-AXIS" before its extension.
-std::string plot_path(const std::string& path, const std::string& axis, std::size_t axes) {
-  if (axes == 1) return path;
-  const std::filesystem::path p(path);
-  return (p.parent_path() / (p.stem().string() + "-" + axis + p.extension().string())).string();
-}
-
 }  // namespace
 
 void run_learning_move(const Common& c, const LearnMove& m) {
@@ -263,27 +256,46 @@ void run_learning_move(const Common& c, const LearnMove& m) {
                                    start_reference[k], back.message);
       }
     }
-    if (c.json) {
-      std::vector<nlohmann::json> per;
+    // A circle as the offline run reports it (feedforward_learning.hpp's LockstepLearnResult),
+    // without the contour: each axis measures its own periods on the daemon, not the same one.
+    LockstepLearnResult both;
+    if (axes.size() > 1) {
+      both.spec = m.spec;
+      both.trajectory = traj;
+      both.freq_hz_requested = res[0].freq_hz_requested;
+      both.rate_hz = d.rate_hz;
+      both.period_samples = res[0].period_samples;
+      both.config_name = d.name;
       for (std::size_t k = 0; k < axes.size(); ++k) {
-        const AxisStatus::Learning& l = st[k]->learning;
-        nlohmann::json j = learn_json(res[k]);
-        j["daemon"] = daemon;
-        j["state"] = l.state;
-        j["from_kept"] = l.from_kept;
-        j["feedforward_peak"] =
-            res[k].best < res[k].iterations.size()
-                ? nlohmann::json(res[k].iterations[res[k].best].feedforward_peak)
-                : nlohmann::json(nullptr);
-        j.erase("cycles");
-        per.push_back(std::move(j));
+        res[k].component = k;
+        both.axes.push_back(res[k]);
       }
-      if (per.size() == 1) {
-        std::cout << per[0].dump(2) << "\n";
+      both.stopped =
+          fmt::format("{}: {}; {}: {}", axes[0], res[0].stopped, axes[1], res[1].stopped);
+    }
+    const auto daemon_side = [&](nlohmann::json& j, std::size_t k) {
+      const AxisStatus::Learning& l = st[k]->learning;
+      j["daemon"] = daemon;
+      j["state"] = l.state;
+      j["from_kept"] = l.from_kept;
+      j["feedforward_peak"] = res[k].best < res[k].iterations.size()
+                                  ? nlohmann::json(res[k].iterations[res[k].best].feedforward_peak)
+                                  : nlohmann::json(nullptr);
+      j.erase("cycles");
+    };
+    if (c.json) {
+      nlohmann::json j;
+      if (axes.size() == 1) {
+        j = learn_json(res[0]);
+        daemon_side(j, 0);
       } else {
-        const nlohmann::json j = {{"daemon", daemon}, {"trajectory", m.spec}, {"axes", per}};
-        std::cout << j.dump(2) << "\n";
+        j = learn_json(both);
+        for (std::size_t k = 0; k < axes.size(); ++k) daemon_side(j["axes"][axes[k]], k);
+        j["daemon"] = daemon;
+        j["contour"] = nullptr;
+        j.erase("cycles");
       }
+      std::cout << j.dump(2) << "\n";
     } else {
       for (std::size_t k = 0; k < axes.size(); ++k) {
         const AxisStatus::Learning& l = st[k]->learning;
@@ -297,11 +309,14 @@ void run_learning_move(const Common& c, const LearnMove& m) {
         std::cout << fmt::format("  {}{}: {}\n", who, l.state, l.detail);
       }
     }
-    if (!m.plot.empty())
-      for (std::size_t k = 0; k < axes.size(); ++k)
-        write_learning_plot(res[k], plot_path(m.plot, axes[k], axes.size()),
-                            fmt::format("nanoloop move --learn: {} on daemon {}, axis {}", m.spec,
-                                        daemon, axes[k]));
+    if (!m.plot.empty()) {
+      const std::string title =
+          fmt::format("nanoloop move --learn: {} on daemon {}", m.spec, daemon);
+      if (axes.size() == 1)
+        write_learning_plot(res[0], m.plot, title);
+      else
+        write_learning_plot(both, m.plot, title);
+    }
     for (std::size_t k = 0; k < axes.size(); ++k)
       if (dds::state_name(st[k]->state) == "FAULT")
         throw ClientError(kExitTripped, fmt::format("axis {} tripped ({}) while learning: {}",

@@ -28,8 +28,8 @@ std::string key_of(const std::string& axis, double rate_hz, const Trajectory& t)
   return k;
 }
 
-std::vector<double> with_offset(std::vector<double> u, double offset) {
-  for (double& v : u) v += offset;
+std::vector<double> scaled(std::vector<double> u, double k) {
+  for (double& v : u) v *= k;
   return u;
 }
 
@@ -172,17 +172,8 @@ Learner::Prepared Learner::prepare(std::size_t i, const AxisConfig& ac, const Le
                     fmt::format("{}: keep=1 learns on for the iterations given, and iterations=0 "
                                 "learns nothing: give iterations >= 1",
                                 what));
-  // A kept table played from the first sample carries the scan's mean (learning_law.hpp).
-  if (!p.start.empty())
-    p.offset = table_offset(
-        ac, plan.trajectory, component, plan.period_samples, config_.period_s(),
-        given ? std::optional<controllers::TransferFunction>(controllers::TransferFunction{
-                    controllers::Polynomial(given->num), controllers::Polynomial(given->den),
-                    given->delay_s})
-              : std::nullopt);
-  // The law's tables stay within the output limits with the offset added.
   p.run = std::make_unique<id::LearningRun>(
-      p.law.law, args.iterations, ac.output.min - p.offset, ac.output.max - p.offset, p.start,
+      p.law.law, args.iterations, ac.output.min, ac.output.max, p.start,
       args.keep ? id::LearningMode::kContinuous : id::LearningMode::kUntilConverged);
   p.meta = FeedforwardFile{ac.name,
                            config_.rate_hz,
@@ -211,11 +202,14 @@ std::string Learner::launch(std::vector<Prepared>& ps, const LearningArgs& args,
   if (!producer_->push(traj, push_timeout_))
     throw Rejection(ReplyCode::kBusy,
                     fmt::format("command ring full for {} ms: try again", push_timeout_.count()));
+  // A circle's kept table fades in (start_circle): its first copy, 1/kFadePeriods of it.
+  const auto fades_in = [&](const Prepared& p) { return ps.size() > 1 && !p.start.empty(); };
   std::vector<std::uint64_t> first;
   try {
     for (const Prepared& p : ps)
       first.push_back(hand_over(
-          p.axis, with_offset(p.start.empty() ? std::vector<double>(n, 0.0) : p.start, p.offset)));
+          p.axis, p.start.empty() ? std::vector<double>(n, 0.0)
+                                  : scaled(p.start, fades_in(p) ? 1.0 / kFadePeriods : 1.0)));
   } catch (const Rejection&) {
     for (const Prepared& p : ps) {
       Command stop;
@@ -232,7 +226,8 @@ std::string Learner::launch(std::vector<Prepared>& ps, const LearningArgs& args,
     a.key = p.key;
     a.kept_meta = p.meta;
     a.partner = ps.size() > 1 ? ps[1 - k].axis : kNoPartner;
-    a.offset = p.offset;
+    a.fade_in_step = fades_in(p) ? 1 : 0;
+    a.fade_in_id = fades_in(p) ? first[k] : 0;
     a.out_min = config_.axes[p.axis].output.min;
     a.out_max = config_.axes[p.axis].output.max;
     a.e.assign(n, 0.0);
@@ -254,7 +249,10 @@ std::string Learner::launch(std::vector<Prepared>& ps, const LearningArgs& args,
     if (ps.size() > 1)
       s.detail += fmt::format("; the circle's {} with axis {}", p.component == 0 ? "x" : "y",
                               config_.axes[ps[1 - k].axis].name);
-    watch(a, first[k], true);
+    if (fades_in(p))
+      s.detail += fmt::format("; the kept table fades in over {} periods", kFadePeriods);
+    else
+      watch(a, first[k], true);
   }
   lock.unlock();
   cv_.notify_all();
@@ -265,16 +263,14 @@ std::string Learner::launch(std::vector<Prepared>& ps, const LearningArgs& args,
       sanitize(args.spec), plan.period_samples, config_.rate_hz, plan.trajectory.freq_hz(),
       args.iterations, args.keep ? " (kept on: all of them, whatever the error does)" : "");
   for (const Prepared& p : ps) {
-    // One axis: ", law; starts from ...; offset"; a circle: "; axis X: law, starts ..., offset".
+    // One axis: ", law; starts from ..."; a circle: "; axis X: law, starts from ..., fading in".
     std::vector<std::string> parts;
     if (args.iterations > 0)
       parts.push_back(fmt::format("Q cut-off {} Hz, gain {}, rho {:.4g} (L from {}, checked on {})",
                                   p.params.cutoff_hz, p.params.gain, p.law.convergence.rho,
                                   p.law.model_source, p.law.check_source));
     if (!p.start.empty()) parts.push_back(fmt::format("starts from the table {}", p.start_source));
-    if (p.offset != 0.0)
-      parts.push_back(
-          fmt::format("the tables carry the scan's mean, {:.6g} at the output", p.offset));
+    if (fades_in(p)) parts.push_back(fmt::format("fading in over {} periods first", kFadePeriods));
     if (parts.empty()) continue;
     if (ps.size() > 1)
       reply += fmt::format("; axis {}: {}", config_.axes[p.axis].name, fmt::join(parts, ", "));
@@ -335,6 +331,7 @@ std::string Learner::stop(std::size_t i, bool fade_out) {
 
 std::string Learner::stop_one(std::size_t i, bool fade_out) {
   Axis& a = axes_[i];
+  const int faded_in = std::exchange(a.fade_in_step, 0);  // a fade-in stops where it is
   const std::string& name = config_.axes[i].name;
   std::string text;
   if (a.run && a.run->running()) {
@@ -349,9 +346,9 @@ std::string Learner::stop_one(std::size_t i, bool fade_out) {
   }
   if (fade_out && a.fading) {
     text += "; its table is already fading out";  // a second stop does not start it again
-  } else if (fade_out && a.run && (!a.run->kept().empty() || a.offset != 0.0) && !a.status.faded) {
+  } else if (fade_out && a.run && !a.run->kept().empty() && !a.status.faded) {
     a.fading = true;
-    a.fade_step = 0;
+    a.fade_step = faded_in > 0 ? kFadePeriods - faded_in : 0;  // down from the copy playing
     a.fade_id = 0;
     active_.store(true, std::memory_order_release);
     fade(i);
@@ -388,16 +385,49 @@ void Learner::fade(std::size_t i) {
     return;
   }
   ++a.fade_step;
-  // The table as it plays (with the offset) scaled: the integrator takes the mean over too.
   const double k = 1.0 - static_cast<double>(a.fade_step) / kFadePeriods;
-  std::vector<double> u = with_offset(
-      a.run->kept().empty() ? std::vector<double>(a.e.size(), 0.0) : a.run->kept(), a.offset);
-  for (double& v : u) v *= k;
+  const std::vector<double> u = scaled(a.run->kept(), k);
   try {
     a.fade_id = hand_over(i, u);
   } catch (const Rejection&) {
     --a.fade_step;  // the ring was full: the same copy again at the next tick
   }
+}
+
+void Learner::fade_in(std::size_t i) {
+  Axis& a = axes_[i];
+  const Axis::Loop& x = a.loop;
+  if (x.fault) {  // handle() freezes the learning (and the circle's other axis)
+    a.fade_in_step = 0;
+    a.event = Axis::Event::kTrip;
+    a.cause = x.cause;
+    return;
+  }
+  if (x.sets >= a.sets_pushed && x.active != a.fade_in_id && x.pending != a.fade_in_id) {
+    a.fade_in_step = 0;  // the trajectory ended while the table faded in
+    a.event = Axis::Event::kEnded;
+    return;
+  }
+  if (x.active != a.fade_in_id) return;  // the copy waits for its period boundary
+  const int step = a.fade_in_step + 1;
+  std::uint64_t id = 0;
+  try {
+    id = hand_over(i, scaled(a.run->trial(), static_cast<double>(step) / kFadePeriods));
+  } catch (const Rejection&) {
+    return;  // the ring was full: the same copy again at the next tick
+  }
+  if (step < kFadePeriods) {
+    a.fade_in_step = step;
+    a.fade_in_id = id;
+    return;
+  }
+  // Whole: trial 0 measures it kSettlePeriods after it swaps in.
+  a.fade_in_step = 0;
+  a.fade_in_id = 0;
+  watch(a, id, true);
+  const std::size_t cut = a.status.detail.find("; the kept table fades in");
+  if (cut != std::string::npos) a.status.detail.resize(cut);
+  a.status.detail += "; the kept table faded in";
 }
 
 void Learner::on_record(const CycleRecord& r) {
@@ -411,7 +441,8 @@ void Learner::on_record(const CycleRecord& r) {
       if (!a.busy()) continue;
       any = true;
       const AxisRecord& x = r.axes[i];
-      a.loop = {x.feedforward_sets, x.feedforward_active_id, x.feedforward_pending_id};
+      a.loop = {x.feedforward_sets, x.feedforward_active_id, x.feedforward_pending_id,
+                x.state == AxisState::kFault, x.cause};
       if (a.watch == 0 || a.event != Axis::Event::kNone) continue;
       const std::size_t n = a.e.size();
       if (x.state == AxisState::kFault) {
@@ -513,7 +544,7 @@ void Learner::handle(std::size_t i) {
   a.status.kept_iteration = run.kept_iteration();
   if (more) {
     try {
-      watch(a, hand_over(i, with_offset(run.trial(), a.offset)), false);
+      watch(a, hand_over(i, run.trial()), false);
       a.status.detail = fmt::format("iteration {}", run.trial_iteration());
     } catch (const Rejection& r) {
       run.stop();
@@ -522,7 +553,7 @@ void Learner::handle(std::size_t i) {
     return;
   }
   // Ended: the kept table plays on (the last trial's was undone: the kept one again, or none).
-  if (run.end() == id::LearningEnd::kRose && run.kept().empty() && a.offset == 0.0) {
+  if (run.end() == id::LearningEnd::kRose && run.kept().empty()) {
     Command c;
     c.kind = Command::Kind::kClearFeedforward;
     c.axis = static_cast<std::uint8_t>(i);
@@ -530,10 +561,7 @@ void Learner::handle(std::size_t i) {
       log(fmt::format("learning on axis {}: the undone table could not be cleared", name));
   } else if (run.end() == id::LearningEnd::kRose) {
     try {
-      // The kept table, or none but the offset (trial 0's).
-      (void)hand_over(
-          i, with_offset(run.kept().empty() ? std::vector<double>(a.e.size(), 0.0) : run.kept(),
-                         a.offset));
+      (void)hand_over(i, run.kept());
     } catch (const Rejection& r) {
       log(fmt::format("learning on axis {}: the kept table could not be handed back: {}", name,
                       r.what()));
@@ -560,6 +588,8 @@ void Learner::main() {
       if (axes_[i].run && axes_[i].event != Axis::Event::kNone) handle(i);
     for (std::size_t i = 0; i < axes_.size(); ++i)
       if (axes_[i].fading) fade(i);
+    for (std::size_t i = 0; i < axes_.size(); ++i)
+      if (axes_[i].fade_in_step > 0 && axes_[i].run && axes_[i].run->running()) fade_in(i);
     release();
   }
 }

@@ -8,7 +8,6 @@
 #include <complex>
 #include <stdexcept>
 
-#include "nanoloop/controllers/ident/inversion.hpp"
 #include "nanoloop/controllers/sampled_loop.hpp"
 #include "nanoloop/daemon/backends.hpp"
 
@@ -103,26 +102,6 @@ AxisLearningLaw design_axis_learning(const AxisConfig& ac, double period_s, int 
         ac.name, r.convergence.rho, r.convergence.worst_hz, r.model_source, r.check_source,
         r.convergence.worst_hz));
   return r;
-}
-
-double table_offset(const AxisConfig& ac, const Trajectory& t, std::size_t component,
-                    int period_samples, double dt_s,
-                    const std::optional<controllers::TransferFunction>& model) {
-  double mean = 0.0;
-  for (int k = 0; k < period_samples; ++k)
-    mean += t.sample(static_cast<double>(k) * dt_s).axis[component].position;
-  mean /= static_cast<double>(period_samples);
-  if (std::abs(mean) <= 1e-12 * std::abs(t.amplitude())) return 0.0;  // rounding of a zero mean
-  const GatePlant gate = ac.gate_plant.source.empty()
-                             ? design_gate_plant(ac, "no backend model was recorded")
-                             : ac.gate_plant;
-  const controllers::TransferFunction plant = model ? *model : ac.design.plant;
-  const controllers::SampledLoop loop(plant, ac.coefficients, gate.computation_delay_s);
-  try {
-    return id::loop_inverse(loop, ac.coefficients, plant.dc_gain()).f0 * mean;
-  } catch (const std::invalid_argument&) {
-    return 0.0;  // P(0) = 0: the model cannot hold a position, nor the table a mean
-  }
 }
 
 id::LearningLaw playback_law(double period_s, int period_samples) {

@@ -208,11 +208,14 @@ TEST(LearnOverDds, ACircleIsLearnedOnBothAxesToATenthWithATableKeptPerAxis) {
   ASSERT_EQ(r.code, 0) << r.all() << d.log();
   const json j = parse(r);
   ASSERT_EQ(j["axes"].size(), 2U) << r.out;
+  EXPECT_EQ(j["contour"], nullptr) << r.out;  // each axis measures its own periods
   for (std::size_t k = 0; k < 2; ++k) {
-    const json& a = j["axes"][k];
     const std::string name = k == 0 ? "x" : "y";
     SCOPED_TRACE(name);
+    ASSERT_TRUE(j["axes"].contains(name)) << r.out;
+    const json& a = j["axes"][name];
     EXPECT_EQ(a["axis"], name) << r.out;
+    EXPECT_EQ(a["component"], k) << r.out;
     EXPECT_EQ(a["state"], "converged") << r.out;
     EXPECT_EQ(a["period_samples"], 300) << r.out;
     ASSERT_GE(a["iterations"].size(), 2U) << r.out;
@@ -240,24 +243,26 @@ TEST(LearnOverDds, ACircleIsLearnedOnBothAxesToATenthWithATableKeptPerAxis) {
     EXPECT_EQ(f["trajectory"]["kind"], "circle");
     EXPECT_EQ(f.value("component", 0), f["axis"] == "y" ? 1 : 0) << f["axis"];
   }
-  // The same circle again starts from each axis's own table, played from the first sample: y's
-  // with the scan's mean added (its table alone would drive the stage 5 um below the reference,
-  // a trip). Its first measured period is within the learning bar already (not within 15 % of
-  // the converged error as for the triangle: that is at the sensor's noise here, 1 nm, and the
-  // start's transient still rings in the 1.58 kHz mode, zeta 8e-4, 3 periods later).
+  // The same circle again starts from each axis's own table, faded in over 8 periods (played
+  // whole from the first sample, y's table would step the stage 5 um below its reference: a
+  // following-error trip). Its first measured period is near the converged error already: within
+  // 1.5x (not the triangle's 15 %: here that error is at the sensor's noise, 1 nm, and a rerun
+  // of the same table scatters by some 20 %), and far below a tenth of feedback alone.
   const Result again = d.client("move x,y --trajectory " + circle +
                                 " --learn --iterations 2 --cutoff-hz 1000 --json");
   ASSERT_EQ(again.code, 0) << again.all() << d.log();
   const json k = parse(again);
   for (std::size_t i = 0; i < 2; ++i) {
     const std::string name = i == 0 ? "x" : "y";
-    EXPECT_EQ(k["axes"][i]["from_kept"], true) << again.out;
-    EXPECT_LT(k["axes"][i]["iterations"][0]["rms_error"].get<double>(),
-              circle_feedback_alone_rms(name, 4e-6, 100.0) / 10.0)
-        << again.out;
+    EXPECT_EQ(k["axes"][name]["from_kept"], true) << again.out;
+    const double first = k["axes"][name]["iterations"][0]["rms_error"].get<double>();
+    EXPECT_LT(first, 1.5 * j["axes"][name]["converged_error"].get<double>()) << again.out;
+    EXPECT_LT(first, circle_feedback_alone_rms(name, 4e-6, 100.0) / 10.0) << again.out;
     EXPECT_NE(d.axis(name)["state"], "FAULT");
+    std::printf("[ measured ] circle axis %s restarted from its kept table: %.4g m\n", name.c_str(),
+                first);
   }
-  EXPECT_NE(d.log().find("starts from the table kept in memory, the tables carry the scan's mean"),
+  EXPECT_NE(d.log().find("starts from the table kept in memory, fading in over 8 periods first"),
             std::string::npos)
       << d.log();
   // A circle needs two axes, a scan one: said before anything reaches the daemon.

@@ -658,36 +658,58 @@ TEST_F(LearningRequests, ACircleLearnsOnBothAxesEachFromItsOwnErrorAndKeepsATabl
     ASSERT_EQ(kept[k].size(), 300U);
   }
   EXPECT_NE(kept[0], kept[1]);  // learned from different errors: x's table is not y's
-  // The same circle again: each axis starts from its own kept table, played from the first
-  // sample; y's with the scan's mean R at the output added (learning_law.hpp table_offset):
-  // F(0) R = R (1/P(0) + c2(0)), P(0) = sum sigma^2 / w^2 of the modes (paper 002 eq 15) and
-  // PI2D's own reference path Cy - Cr = c2, c2(0) = N20 / D20 (eq 5), as the inversion's final
-  // value (daemon_test_inversion_feedforward).
-  const double p0 = 51.2 / 2.025e7 + 0.05 / 6.026e7 + 0.3125 / 6.61e7 + 0.6125 / 9.83e7;
-  controllers::Pi2dSpec spec;
-  spec.modes = {
-      {51.2, 99, 2.025e7}, {0.05, 7.76, 6.026e7}, {0.3125, 13.01, 6.61e7}, {0.6125, 15.86, 9.83e7}};
-  spec.delay_s = 106.667e-6;
-  spec.radius_ratio = 0.85;
-  const controllers::Pi2dCoefficients& c = controllers::design_pi2d(spec).coefficients;
-  const std::array<double, 2> offset{0.0, 5e-6 * (1.0 / p0 + c.N20 / c.D20)};
+  // The same circle again: each axis starts from its own kept table, faded in: trial 0 first
+  // plays the copies j/8 of it, each pushed only once the one before plays, then the whole.
   for (auto& a : loop.axis) a.swaps = 0;
   const Outcome again = command(nanoloop_msg_START_LEARNING,
                                 std::string(kCircle) + " iterations=50 cutoff-hz=1000 with=y");
   ASSERT_EQ(again.code, ReplyCode::kOk) << again.message;
   EXPECT_TRUE(has(again.message,
-                  "starts from the table kept in memory, the tables carry the "
-                  "scan's mean"))
+                  "starts from the table kept in memory, fading in over 8 periods "
+                  "first"))
       << again.message;
   in = take();
   ASSERT_EQ(in.size(), 3U);
+  std::array<std::vector<std::vector<double>>, 2> copies;
+  std::array<std::vector<std::uint64_t>, 2> active_when_pushed, ids;
+  const auto collect = [&](const std::vector<Command>& cs) {
+    for (const Command& c : cs)
+      if (c.kind == Command::Kind::kSetFeedforward && c.axis < 2) {
+        copies[c.axis].emplace_back(c.feedforward.samples,
+                                    c.feedforward.samples + c.feedforward.size);
+        active_when_pushed[c.axis].push_back(loop.axis[c.axis].player.active_id());
+        ids[c.axis].push_back(c.feedforward.id);
+      }
+  };
+  collect(in);
+  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+  while (std::chrono::steady_clock::now() < until &&
+         (copies[0].size() < 8 || copies[1].size() < 8)) {
+    for (int k = 0; k < 50; ++k) {
+      handler_.learner().on_record(loop.cycle(in));
+      in = take();
+      collect(in);
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
   for (std::size_t k = 0; k < 2; ++k) {
     SCOPED_TRACE(k);
     EXPECT_TRUE(handler_.learner().status(k).from_kept);
-    ASSERT_EQ(in[k + 1].feedforward.size, 300U);
-    for (std::size_t n = 0; n < 300; ++n)
-      ASSERT_NEAR(in[k + 1].feedforward.samples[n], kept[k][n] + offset[k], 1e-6 * offset[1]) << n;
+    ASSERT_GE(copies[k].size(), 8U);
+    double peak = 0.0;
+    for (double v : kept[k]) peak = std::max(peak, std::abs(v));
+    for (std::size_t j = 0; j < 8; ++j) {
+      ASSERT_EQ(copies[k][j].size(), 300U);
+      for (std::size_t n = 0; n < 300; ++n)
+        ASSERT_NEAR(copies[k][j][n], kept[k][n] * static_cast<double>(j + 1) / 8.0, 1e-12 * peak)
+            << "copy " << j << " sample " << n;
+      if (j > 0) {
+        EXPECT_EQ(active_when_pushed[k][j], ids[k][j - 1]) << "copy " << j;
+      }
+    }
   }
+  EXPECT_TRUE(has(handler_.learner().status(1).detail, "the kept table faded in"))
+      << handler_.learner().status(1).detail;
   // stop-learning on y stops both: they learn one trajectory.
   run_until([&] { return handler_.learner().status(0).iterations.size() >= 2; });
   const Outcome stop = command(nanoloop_msg_STOP_LEARNING, "", "y");

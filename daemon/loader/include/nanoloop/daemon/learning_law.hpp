@@ -53,25 +53,6 @@ struct AxisLearningLaw {
     const std::optional<controllers::TransferFunction>& model = std::nullopt,
     const std::string& model_source = {});
 
-/// The constant a learned table carries when it plays from the trajectory's first sample (a
-/// kept table at a restart): F(0) m, with m the mean of the trajectory's component over one
-/// period relative to its start (0 for a triangle, a sine and a circle's x; R for a circle's
-/// y = y0 + R (1 - cos w t)) and F(0) = 1/P(0) + (Cy - Cr)(1) of `model` (default: the design
-/// plant) in the axis's loop (controllers/ident/inversion.hpp eq (1)): the steady-state input
-/// per unit of offset. Why: with integral action the law learns no mean (G(0) = 0, Q(0) = 0):
-/// in the steady state it learned in, the integrator held the mean's input. Played from the
-/// first sample, before the integrator has wound up, the table alone would lack it (on the
-/// piezo stage a 4 um circle's y table drives the stage 5 um below its reference: a
-/// following-error trip); with the offset, the table is the whole steady-state input, whose
-/// value at a circle's phase 0 is the start's (y starts at rest), and the integrator stays
-/// where the start held it. Every later table of that run carries the same offset (the law's
-/// tables have no mean), so the swaps and the fade-out do not move it. A run from feedback
-/// alone (trial 0 without a table) needs none: the integrator takes the mean in the first
-/// periods, as without learning. 0 when the model cannot hold a position (P(0) = 0).
-[[nodiscard]] double table_offset(const AxisConfig& axis, const Trajectory& trajectory,
-                                  std::size_t component, int period_samples, double dt_s,
-                                  const std::optional<controllers::TransferFunction>& model = {});
-
 /// A law that only plays a table (0 iterations: it is never asked for a new one).
 [[nodiscard]] controllers::ident::LearningLaw playback_law(double period_s, int period_samples);
 

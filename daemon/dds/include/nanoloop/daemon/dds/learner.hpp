@@ -88,9 +88,16 @@ class Learner {
   /// axis learns with its own law (its controller, cut-off, gain; args.model for axis,
   /// args.model2 for axis2; rho checked per axis, a refusal names the axis) and its own
   /// LearningRun on its own error: an axis that has converged plays its kept table on while the
-  /// other learns. Its kept table is the axis's own (component in the key and the file). The two
-  /// stay paired: stop() of either stops both, and a trip of either freezes both (the circle
-  /// is broken). Nothing is pushed when either axis is refused.
+  /// other learns. Its kept table is the axis's own (component in the key and the file), and
+  /// it fades in: played whole from the circle's first sample it would step the output by its
+  /// first value (the circle's y starts where its table is largest: on the piezo stage -1.07 V
+  /// for a 4 um circle, a following-error trip), so trial 0 first plays scaled copies j/8 of it,
+  /// each pushed once the one before plays (at least a period each; the pushes are
+  /// asynchronous, so a one-period ramp whose successor came late would wrap with that step),
+  /// and measures the whole table kSettlePeriods after it swaps in (the offline run, which hands
+  /// tables over synchronously, ramps it in over the first period). The two stay paired: stop()
+  /// of either stops both, and a trip of either freezes both (the circle is broken). Nothing is
+  /// pushed when either axis is refused.
   std::string start_circle(std::size_t axis, const AxisConfig& ac, std::size_t axis2,
                            const AxisConfig& ac2, const LearningArgs& args,
                            std::uint64_t request_id);
@@ -145,12 +152,15 @@ class Learner {
       std::uint64_t sets = 0;     ///< AxisRecord::feedforward_sets
       std::uint64_t active = 0;   ///< feedforward_active_id
       std::uint64_t pending = 0;  ///< feedforward_pending_id
+      bool fault = false;         ///< the axis is FAULT
+      FaultCause cause = FaultCause::kNone;
     } loop;
     [[nodiscard]] bool busy() const noexcept { return watch != 0 || fading || !owned.empty(); }
     std::size_t partner = kNoPartner;  ///< the other axis of the circle it learns
-    /// Added to every table pushed for this run (table_offset of learning_law.hpp: the mean's
-    /// steady-state input, a circle's y); the law's tables, the kept ones included, have none.
-    double offset = 0.0;
+    /// A circle's kept table fades in before trial 0: the copy j/kFadePeriods pushed last
+    /// (0: no fade-in), the next one once it plays; trial 0 watches the whole table (below).
+    int fade_in_step = 0;
+    std::uint64_t fade_in_id = 0;
   };
   static constexpr std::size_t kNoPartner = static_cast<std::size_t>(-1);
   /// One axis's part of a start, checked and designed, nothing pushed yet.
@@ -164,7 +174,6 @@ class Learner {
     std::string start_source;
     LearningParams params{0.0, 0.0};
     AxisLearningLaw law;
-    double offset = 0.0;  ///< Axis::offset
   };
   /// Under mu_: throws Rejection naming what is wrong.
   Prepared prepare(std::size_t axis, const AxisConfig& ac, const LearningArgs& args,
@@ -176,6 +185,7 @@ class Learner {
                      std::uint64_t request_id, std::unique_lock<std::mutex>& lock);
   std::string stop_one(std::size_t axis, bool fade_out);
   void fade(std::size_t axis);
+  void fade_in(std::size_t axis);
 
   void main();
   /// Pushes u as the axis's next table (under mu_); throws Rejection kBusy when the ring stays
