@@ -1,5 +1,5 @@
 // Design time: the Q-bounded model inverse of a non-periodic move on the DFT bins of the move laid
-// out with its mirror image (inversion.hpp).
+// out with its mirror image, and of one period of a periodic reference (inversion.hpp).
 #include "nanoloop/controllers/ident/inversion.hpp"
 
 #include <algorithm>
@@ -144,7 +144,65 @@ LoopInverse loop_inverse(const SampledLoop& loop, const RuntimeCoefficients& c,
   li.cy_minus_cr_dc = -diff.frequency_response(1e-6 / c.dt_s).real();
   li.f0 = (std::isfinite(plant_dc_gain) ? 1.0 / plant_dc_gain : 0.0) + li.cy_minus_cr_dc;
   li.f = [&loop, diff](double w) { return 1.0 / loop.P(w) - diff.frequency_response(w); };
+  // Integral action: |Cy| ~ 1/w toward DC (header comment). 1e-7 fs and a decade above it: far
+  // below any corner a design puts in (a tamed integrator at 1 Hz is 3e-5 fs at 30 kHz).
+  const double w1 = 2.0 * std::numbers::pi * 1e-7 / c.dt_s;
+  const double cy1 = std::abs(loop.Cy(w1)), cy10 = std::abs(loop.Cy(10.0 * w1));
+  li.integral_action = !(cy1 <= 5.0 * cy10);  // an exact pole at z = 1 gives inf: true as well
   return li;
+}
+
+PeriodicInversionTable invert_period(const InversionSpec& spec, std::span<const double> r,
+                                     const Response& f, std::optional<double> f0) {
+  spec.validate();
+  constexpr std::size_t kMaxPeriod = std::size_t{1} << 22;
+  if (r.size() < 4 || r.size() > kMaxPeriod)
+    fail("inversion: the period has ", r.size(), " samples: must be 4 to ", kMaxPeriod);
+  for (std::size_t i = 0; i < r.size(); ++i)
+    if (!std::isfinite(r[i])) fail("inversion: reference sample ", i, " is ", r[i]);
+  if (f0 && !std::isfinite(*f0)) fail("inversion: F(0) = ", *f0, ": must be finite");
+  const std::size_t n = r.size();
+  detail::RealFft fwd(n);
+  detail::InverseRealFft inv(n);
+  std::copy(r.begin(), r.end(), fwd.input().begin());
+  fwd.execute();
+  const std::span<const std::complex<double>> rk = fwd.output();
+  std::span<std::complex<double>> out = inv.input();
+  PeriodicInversionTable t;
+  t.bin_hz = 1.0 / (static_cast<double>(n) * spec.dt_s);
+  t.q.assign(rk.size(), 0.0);
+  t.dc_from_integrator = !f0.has_value();
+  out[0] = f0 ? *f0 * rk[0].real() : 0.0;  // (4), or the integrator's (3)
+  t.q[0] = f0 ? 1.0 : 0.0;
+  for (std::size_t k = 1; k < rk.size(); ++k) {
+    const double fk = static_cast<double>(k) * t.bin_hz;
+    const double q = q_of(fk, spec.cutoff_hz);
+    t.q[k] = q;
+    if (q == 0.0) {
+      out[k] = 0.0;
+      continue;
+    }
+    const std::complex<double> fw = f(2.0 * std::numbers::pi * fk);
+    if (!std::isfinite(fw.real()) || !std::isfinite(fw.imag()))
+      fail("inversion: the model's inverse at ", fk,
+           " Hz is not finite (a zero of the plant there): it must be finite on every inverted "
+           "line (lower cutoff-hz below ",
+           fk, " Hz)");
+    out[k] = q * fw * rk[k];  // (3)
+  }
+  if (n % 2 == 0) out[rk.size() - 1] = out[rk.size() - 1].real();
+  inv.execute();
+  const std::span<const double> ff = inv.output();
+  const double scale = 1.0 / static_cast<double>(n);
+  t.table.resize(n);
+  double sum = 0.0;
+  for (std::size_t k = 0; k < n; ++k) {
+    t.table[k] = ff[k] * scale;
+    t.peak = std::max(t.peak, std::abs(t.table[k]));
+    sum += t.table[k];
+  }
+  t.mean = sum / static_cast<double>(n);
+  return t;
 }
 
 }  // namespace nanoloop::controllers::ident

@@ -8,6 +8,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <numbers>
+#include <optional>
 #include <vector>
 
 #include "nanoloop/controllers/discrete.hpp"
@@ -218,6 +220,173 @@ TEST(Inversion, BadInputIsRefusedNamingTheField) {
   EXPECT_THROW((void)invert_move({1e-4, 1000.0}, r, inf, 1.0), std::invalid_argument);
   const SampledLoop loop(fsm(), open_loop(kDt));
   EXPECT_THROW((void)loop_inverse(loop, open_loop(kDt), 0.0), std::invalid_argument);
+}
+
+// ---- periodic trajectories: invert_period (inversion.hpp (3), (4)) ----
+
+// One period of A sin(2 pi m k / N) + B cos(2 pi h k / N) + c: harmonics m and h of the period.
+std::vector<double> periodic_reference(std::size_t n, double a, std::size_t m, double b,
+                                       std::size_t h, double c) {
+  std::vector<double> r(n);
+  for (std::size_t k = 0; k < n; ++k) {
+    const double ph = 2.0 * std::numbers::pi * static_cast<double>(k) / static_cast<double>(n);
+    r[k] =
+        a * std::sin(static_cast<double>(m) * ph) + b * std::cos(static_cast<double>(h) * ph) + c;
+  }
+  return r;
+}
+
+TEST(InversionPeriodic, ASineGivesTheTableAmplitudeTimesFWithItsPhase) {
+  // r = A sin(w t), w on bin 3 of N = 300 at 10 kHz (100 Hz): the table is the steady-state
+  // response of F to it, A |F(w)| sin(w t + arg F(w)), exact on a bin (the DFT of one period).
+  const SampledLoop loop(fsm(), open_loop(kDt));
+  const LoopInverse li = loop_inverse(loop, open_loop(kDt), kK);
+  EXPECT_FALSE(li.integral_action);
+  const std::size_t n = 300;
+  const double a = 1e-3, w = 2.0 * std::numbers::pi * 100.0;
+  const PeriodicInversionTable t =
+      invert_period({kDt, 2000.0}, periodic_reference(n, a, 3, 0.0, 1, 0.0), li.f, periodic_dc(li));
+  ASSERT_EQ(t.table.size(), n);
+  EXPECT_DOUBLE_EQ(t.bin_hz, 1.0 / (static_cast<double>(n) * kDt));
+  const std::complex<double> fw = li.f(w);
+  const double peak = a * std::abs(fw);
+  for (std::size_t k = 0; k < n; ++k)
+    ASSERT_NEAR(t.table[k], peak * std::sin(w * static_cast<double>(k) * kDt + std::arg(fw)),
+                1e-9 * peak)
+        << k;
+  EXPECT_NEAR(t.peak, peak, 1e-3 * peak);  // the sampled sine's largest sample
+  EXPECT_NEAR(t.mean, 0.0, 1e-12 * peak);
+}
+
+TEST(InversionPeriodic, QPassesBelowPointEightFcHalvesAtPointNineAndStopsAtFc) {
+  const SampledLoop loop(fsm(), open_loop(kDt));
+  const LoopInverse li = loop_inverse(loop, open_loop(kDt), kK);
+  const std::size_t n = 1000;  // bins of 10 Hz; f_c = 500 Hz: 450 Hz is bin 45, Q = 1/2
+  const double a = 1e-3;
+  const auto amplitude_of = [&](std::size_t m) {  // of line m in the table: 2/N |sum ff e^-j..|
+    const PeriodicInversionTable t =
+        invert_period({kDt, 500.0}, periodic_reference(n, a, m, 0.0, 1, 0.0), li.f, li.f0);
+    std::complex<double> sum = 0.0;
+    for (std::size_t k = 0; k < n; ++k)
+      sum += t.table[k] * std::polar(1.0, -2.0 * std::numbers::pi * static_cast<double>(m * k) /
+                                              static_cast<double>(n));
+    return 2.0 * std::abs(sum) / static_cast<double>(n);
+  };
+  const double f400 = a * std::abs(li.f(2.0 * std::numbers::pi * 400.0));
+  const double f450 = a * std::abs(li.f(2.0 * std::numbers::pi * 450.0));
+  // raised cosine: 0.5 (1 + cos(pi (450 - 400) / (500 - 400))) = 0.5
+  EXPECT_NEAR(amplitude_of(40), f400, 1e-9 * f400);
+  EXPECT_NEAR(amplitude_of(45), 0.5 * f450, 1e-9 * f450);
+  EXPECT_LT(amplitude_of(50), 1e-12 * f450);
+  EXPECT_LT(amplitude_of(70), 1e-12 * f450);
+}
+
+TEST(InversionPeriodic, TheModelsPeriodicResponseToTheTableIsTheReferenceBelowFc) {
+  // r: 40 and 120 Hz and a mean of 0.5 mrad, all below 0.8 f_c; the FSM alone (no feedback, no
+  // integral action: DC by (4), F(1) = 1/K) driven by the table repeated for 4 s (zeta w0 = 7.8
+  // /s: 31 time constants) follows r in its last period.
+  const SampledLoop loop(fsm(), open_loop(kDt));
+  const LoopInverse li = loop_inverse(loop, open_loop(kDt), kK);
+  const std::size_t n = 500;  // 20 Hz
+  const std::vector<double> r = periodic_reference(n, 1e-3, 2, 0.4e-3, 6, 0.5e-3);
+  const PeriodicInversionTable t = invert_period({kDt, 2000.0}, r, li.f, periodic_dc(li));
+  EXPECT_NEAR(t.mean, 0.5e-3 / kK, 1e-12);
+  const std::size_t periods = 80;
+  std::vector<double> u(n * periods);
+  for (std::size_t k = 0; k < u.size(); ++k) u[k] = t.table[k % n];
+  const std::vector<double> y = simulate_plant(loop.plant_discrete(), u, u.size());
+  double worst = 0.0;
+  for (std::size_t k = 0; k < n; ++k)
+    worst = std::max(worst, std::abs(y[(periods - 1) * n + k] - r[k]));
+  EXPECT_LT(worst, 1e-9 * 1e-3);
+}
+
+TEST(InversionPeriodic, ThePi2dLoopWithIntegralActionFollowsACircleComponentWithAZeroMeanTable) {
+  // The y axis of a 100 Hz circle of 5 um: R (1 - cos w t), mean R. PI2D has integral action,
+  // so the table is zero-mean ((3): the integrator holds the mean) and the closed loop on its
+  // own model follows r in steady state to what Q leaves (nothing: one line at 100 Hz).
+  const PiezoLoop p = PiezoLoop::make();
+  const double dt = 1.0 / 30000.0, radius = 5e-6;
+  const SampledLoop loop(p.plant, p.coeffs);
+  const LoopInverse li = loop_inverse(loop, p.coeffs, p.plant.dc_gain());
+  EXPECT_TRUE(li.integral_action);
+  const std::size_t n = 300;
+  const std::vector<double> period = periodic_reference(n, 0.0, 1, -radius, 1, radius);
+  const PeriodicInversionTable t = invert_period({dt, 1000.0}, period, li.f, periodic_dc(li));
+  EXPECT_TRUE(t.dc_from_integrator);
+  EXPECT_NEAR(t.mean, 0.0, 1e-12 * t.peak);
+  // 4 s: the start excites the fourth mode (1.58 kHz, zeta 8e-4: 7.9 /s), which the loop barely
+  // damps; 4 s are 30 of its time constants.
+  const std::size_t periods = 400;
+  std::vector<double> r(n * periods), ff(n * periods);
+  for (std::size_t k = 0; k < r.size(); ++k) {
+    r[k] = period[k % n];
+    ff[k] = t.table[k % n];
+  }
+  const std::vector<double> e0 = closed_loop_error(p, r, {});
+  const std::vector<double> e = closed_loop_error(p, r, ff);
+  const std::vector<double> last0(e0.end() - static_cast<long>(n), e0.end());
+  const std::vector<double> last(e.end() - static_cast<long>(n), e.end());
+  EXPECT_GT(rms(last0), 10e-9);
+  double mean = 0.0;
+  for (double v : last) mean += v / static_cast<double>(n);
+  EXPECT_LT(rms(last), 1e-3 * rms(last0)) << rms(last) << " vs " << rms(last0) << " mean " << mean;
+}
+
+TEST(InversionPeriodic, WithoutIntegralActionTheMeanIsInTheTableAndTheMeanErrorIsZero) {
+  // The proportional FSM loop (0.05 A/rad, no integral action): (4) FF(0) = F(1) R(0), F(1) =
+  // 1/K (one-DOF), and the closed loop's steady state has zero mean error; a zero-mean table
+  // would leave S(1) R(0) = R(0) / (1 + 0.05 K).
+  RuntimeCoefficients c = discretize(TwoDof::one_dof(TransferFunction::gain(0.05)), kDt);
+  const SampledLoop loop(fsm(), c);
+  const LoopInverse li = loop_inverse(loop, c, kK);
+  EXPECT_FALSE(li.integral_action);
+  ASSERT_TRUE(periodic_dc(li).has_value());
+  EXPECT_NEAR(*periodic_dc(li), 1.0 / kK, 1e-9);
+  const std::size_t n = 400;  // 25 Hz
+  const std::vector<double> period = periodic_reference(n, 1e-3, 1, 0.0, 1, 1e-3);
+  const PeriodicInversionTable t = invert_period({kDt, 2000.0}, period, li.f, periodic_dc(li));
+  EXPECT_NEAR(t.mean, 1e-3 / kK, 1e-12);
+  const StateSpace& plant = loop.plant_discrete();
+  RuntimeController ctl(c);
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(plant.order());
+  const std::size_t periods = 150;  // 6 s: the loop's slowest pole settles
+  double mean_e = 0.0, worst = 0.0;
+  for (std::size_t k = 0; k < n * periods; ++k) {
+    const double y = (plant.C * x)(0);
+    const double rk = period[k % n];
+    if (k >= n * (periods - 1)) {
+      mean_e += (rk - y) / static_cast<double>(n);
+      worst = std::max(worst, std::abs(rk - y));
+    }
+    x = plant.A * x + plant.B.col(0) * (ctl.step(rk, y) + t.table[k % n]);
+  }
+  EXPECT_LT(std::abs(mean_e), 1e-9 * 1e-3);
+  EXPECT_LT(worst, 1e-9 * 1e-3);
+}
+
+TEST(InversionPeriodic, BadInputIsRefusedNamingTheValue) {
+  const Response one = [](double) { return std::complex<double>(1.0, 0.0); };
+  const auto message = [&](const std::vector<double>& r, std::optional<double> f0,
+                           double fc = 1000.0) {
+    try {
+      (void)invert_period({1e-4, fc}, r, one, f0);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  EXPECT_NE(message({0.0, 1.0, 0.0}, 1.0).find("3 samples: must be 4 to"), std::string::npos);
+  EXPECT_NE(message({0.0, 1.0, NAN, 0.0}, 1.0).find("reference sample 2 is nan"),
+            std::string::npos);
+  EXPECT_NE(message({0.0, 1.0, 0.0, 1.0}, NAN).find("F(0) = nan"), std::string::npos);
+  EXPECT_NE(message({0.0, 1.0, 0.0, 1.0}, 1.0, 6000.0).find("cutoff-hz = 6000"), std::string::npos);
+  const Response inf = [](double) { return std::complex<double>(INFINITY, 0.0); };
+  // A line at 2500 Hz (bin 2 of 8 at 10 kHz), inverted below a 5000 Hz cut-off.
+  EXPECT_THROW(
+      (void)invert_period({1e-4, 5000.0},
+                          std::vector<double>{0.0, 1.0, 0.0, -1.0, 0.0, 1.0, 0.0, -1.0}, inf, 1.0),
+      std::invalid_argument);
 }
 
 }  // namespace

@@ -2,8 +2,10 @@
 // Model-inversion feedforward for a non-periodic move (a smooth step, a ramp): the plant input
 // that makes the model's output follow the reference exactly, computed once before the move
 // from its whole, known future, and played by the loop from the move's first sample (then held
-// at its last value). Design time only (allocates, throws std::invalid_argument naming the
-// field); the loop plays the table (daemon/core feedforward.hpp, one-shot mode).
+// at its last value); and for a periodic one (a triangle, a sine, one axis of a circle): the
+// table of one period the loop plays over and over (invert_period(), below). Design time only
+// (allocates, throws std::invalid_argument naming the field); the loop plays the table (daemon/core
+// feedforward.hpp, one-shot mode).
 //
 // What is inverted. The loop runs u[k] = Cr r[k] - Cy y[k] + ff[k] and y = P u, with P the
 // sampled plant as the loop sees it (controllers/sampled_loop.hpp: the zero-order hold, the
@@ -48,9 +50,31 @@
 // The table's last value is F(0) r_M, the steady-state input; the padding is doubled until the
 // table's end is within 1e-6 of it (relative to the table's peak), so holding the last value
 // after the table is the steady state to that precision.
+//
+// Periodic trajectories (invert_period()). In the periodic steady state r, ff, y and e are all
+// N-periodic (N the period in loop cycles, a whole number), and an N-periodic signal through a
+// stable LTI system is exactly the circular convolution of one period: its N-point DFT is the
+// system's response at the bins w_k = 2 pi k / (N T) times the input's DFT, with nothing
+// truncated. So (2) on the N-point DFT of one period R(k) is exact there, the preview is free (the
+// period wraps: what the inverse asks for "before" sample 0 is the end of the previous period,
+// which the loop plays), and there is no padding, mirror or settling to wait for:
+//     FF(k) = Q(k) F(e^{j w_k T}) R(k),   k = 1 .. N/2 (the Nyquist bin's real part).         (3)
+// DC. At DC e(0) = S(1) (R(0) + P(1) (Cy - Cr)(1) R(0) - P(1) FF(0)) (z = 1). When the
+// controller's Cy has integral action (Cy(1) infinite), S(1) = 0 and P(1) S(1) = 1 / (1/P(1) +
+// Cy(1)) = 0, so the mean error is zero whatever the table's mean: the integrator supplies the
+// mean input itself. Then FF(0) = 0 (a zero-mean table): the integrator's steady state does not
+// depend on the table, so the table can be swapped in (or dropped) at ANY period boundary
+// without bumping it. (A plant with integral behaviour and no integral action in Cy, P(1)
+// infinite, still has P(1) S(1) = 1 / Cy(1) != 0: the mean of ff matters there.) Without integral
+// action the mean error is zero only with
+//     FF(0) = F(1) R(0),   F(1) = 1/P(1) + (Cy - Cr)(1)  (loop_inverse()'s f0).               (4)
+// loop_inverse() says which (LoopInverse::integral_action: |Cy| grows as 1/w toward DC, judged
+// from |Cy| a decade apart far below any design's corner) and periodic_dc() turns that into
+// invert_period()'s f0: nullopt for (3) without DC, F(1) for (4).
 
 #include <complex>
 #include <cstddef>
+#include <optional>
 #include <span>
 #include <vector>
 
@@ -96,8 +120,35 @@ struct LoopInverse {
   Response f;
   double f0 = 0.0;
   double cy_minus_cr_dc = 0.0;  ///< (Cy - Cr)(1): 0 for a one-DOF controller
+  /// Cy has integral action (Cy(1) infinite): |Cy| at 1e-7 fs is more than 5x its value a decade
+  /// higher (an integrator gives 10x, a finite DC gain 1x; a leaky integrator's corner, 1 Hz on
+  /// the FSM, lies far above both). The mean of a periodic table is then the integrator's.
+  bool integral_action = false;
 };
 [[nodiscard]] LoopInverse loop_inverse(const SampledLoop& loop, const RuntimeCoefficients& c,
                                        double plant_dc_gain);
+
+/// The DC rule of a periodic table (header comment, (3) and (4)): nullopt (zero-mean table, the
+/// integrator holds the mean) with integral action, else F(1).
+[[nodiscard]] inline std::optional<double> periodic_dc(const LoopInverse& li) {
+  return li.integral_action ? std::nullopt : std::optional<double>(li.f0);
+}
+
+struct PeriodicInversionTable {
+  std::vector<double> table;  ///< one period, N samples: ff[k] for trajectory sample p N + k
+  double peak = 0.0;          ///< max |table|
+  double mean = 0.0;          ///< FF(0) / N: 0 when DC is left to the integrator
+  bool dc_from_integrator = false;
+  std::vector<double> q;  ///< Q(k), k = 0 .. N/2
+  double bin_hz = 0.0;    ///< 1 / (N T): the period's frequency
+};
+
+/// The table of (3) for one period r[0 .. N-1] of a periodic reference (r[k] at trajectory sample
+/// k, relative to the start). f: F of (1); f0: F(1) for (4), or nullopt to leave DC to the
+/// integrator. Throws std::invalid_argument naming the value: fewer than 4 or more than 2^22
+/// samples, a sample or f0 not finite, F not finite on an inverted bin.
+[[nodiscard]] PeriodicInversionTable invert_period(const InversionSpec& spec,
+                                                   std::span<const double> r, const Response& f,
+                                                   std::optional<double> f0);
 
 }  // namespace nanoloop::controllers::ident
