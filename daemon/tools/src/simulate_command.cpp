@@ -62,7 +62,8 @@ json axis_metrics(const SimulationResult& r, const AxisTrace& t, std::size_t n) 
 
 SimulationResult simulate(const Config& config, const std::vector<std::string>& axis_names,
                           const Trajectory& trajectory, double duration_s,
-                          const std::vector<double>* one_shot) {
+                          const std::vector<double>* one_shot,
+                          const std::vector<std::vector<double>>* periodic) {
   if (!(duration_s > 0.0) || !std::isfinite(duration_s))
     throw std::invalid_argument(
         fmt::format("--duration {} is not allowed (finite, > 0 s)", duration_s));
@@ -113,6 +114,21 @@ SimulationResult simulate(const Config& config, const std::vector<std::string>& 
       throw std::invalid_argument(
           fmt::format("the loop refused the one-shot feedforward table for the {} trajectory",
                       to_string(trajectory.kind())));
+  }
+  for (std::size_t k = 0; periodic != nullptr && k < periodic->size() && k < idx.size(); ++k) {
+    const std::vector<double>& table = (*periodic)[k];
+    if (table.empty()) continue;
+    Command c;  // before the first cycle: sample 0 is a period boundary (feedforward.hpp)
+    c.kind = Command::Kind::kSetFeedforward;
+    c.axis = static_cast<std::uint8_t>(idx[k]);
+    c.feedforward = {table.data(), static_cast<std::uint32_t>(table.size()), k + 1};
+    const std::uint64_t ignored = core.counters().commands_ignored;
+    core.apply(c);
+    if (core.counters().commands_ignored != ignored)
+      throw std::invalid_argument(fmt::format(
+          "the loop refused the periodic feedforward table of {} samples for axis {} (the {} "
+          "trajectory's period must be that many cycles)",
+          table.size(), axis_names[k], to_string(trajectory.kind())));
   }
   std::vector<bool> tripped(core.axis_count(), false);
   for (std::size_t c = 0; c < n; ++c) {
@@ -435,7 +451,8 @@ void add_simulate_command(CLI::App& app) {
                 "error stops falling (repetitive control; the last table is kept)");
   sub->add_option("--feedforward", args->feedforward,
                   "config (default): as the axis's feedforward key says; none: feedback alone; "
-                  "inversion: model-inversion feedforward for a smooth-step or ramp (README "
+                  "inversion: model-inversion feedforward for a smooth-step or ramp, or a table of "
+                  "one period per axis for a triangle, sine or circle (README "
                   "\"Model-inversion feedforward\"), reported against feedback alone")
       ->check(CLI::IsMember({"config", "none", "inversion"}));
   sub->add_option("--csv", args->csv,
@@ -461,13 +478,12 @@ void add_simulate_command(CLI::App& app) {
         for (std::size_t i = 0; i < cfg.axes.size() && axes.size() < traj.axis_count(); ++i)
           axes.push_back(cfg.axes[i].name);
       }
-      // Model-inversion feedforward (inversion_simulation.hpp): asked for, or the axis's key,
-      // for a one-axis move (a periodic scan learns its table instead: --learn).
+      // Model-inversion feedforward (inversion_simulation.hpp): asked for, or the axis's key;
+      // a periodic trajectory gets a table of one period per axis.
       const AxisConfig* first = axes.empty() ? nullptr : cfg.find_axis(axes[0]);
-      const bool inversion =
-          args->feedforward == "inversion" ||
-          (args->feedforward == "config" && first != nullptr &&
-           first->feedforward.kind == FeedforwardConfig::Kind::kInversion && !traj.periodic());
+      const bool inversion = args->feedforward == "inversion" ||
+                             (args->feedforward == "config" && first != nullptr &&
+                              first->feedforward.kind == FeedforwardConfig::Kind::kInversion);
       if (!args->save.empty() || !args->load.empty() || args->learn_gain != 0.0 ||
           args->keep_learning ||
           (!inversion && (!args->from_model.empty() || args->cutoff_hz != 0.0)))
@@ -476,7 +492,16 @@ void add_simulate_command(CLI::App& app) {
             "--learn N "
             "(--from-model and --cutoff-hz also with inversion feedforward)");
       std::optional<InversionRun> inv;
-      if (inversion) {
+      std::optional<PeriodicInversionRun> pinv;
+      if (inversion && traj.periodic()) {
+        InversionOptions o;
+        if (args->cutoff_hz != 0.0) o.cutoff_hz = args->cutoff_hz;
+        if (!args->from_model.empty()) {
+          o.model = model_plant(read_model_file(args->from_model), cfg.period_s());
+          o.model_source = args->from_model;
+        }
+        pinv = simulate_periodic_inversion(cfg, axes, traj, args->duration, o);
+      } else if (inversion) {
         if (axes.size() != 1)
           throw std::invalid_argument("inversion feedforward drives one axis: give one --axis");
         InversionOptions o;
@@ -487,12 +512,14 @@ void add_simulate_command(CLI::App& app) {
         }
         inv = simulate_inversion(cfg, axes[0], traj, args->duration, o);
       }
-      const SimulationResult r =
-          inv ? inv->with_feedforward : simulate(cfg, axes, traj, args->duration);
+      const SimulationResult r = inv    ? inv->with_feedforward
+                                 : pinv ? pinv->with_feedforward
+                                        : simulate(cfg, axes, traj, args->duration);
       for (const std::string& w : r.warnings)
         std::cerr << "nanoloop simulate: warning: " << w << "\n";
       json m = metrics_json(r);
       if (inv) m["feedforward"] = inversion_json(*inv);
+      if (pinv) m["feedforward"] = periodic_inversion_json(*pinv);
       // --csv -: the CSV is standard output, the report goes to standard error.
       std::ostream& report = args->csv == "-" ? std::cerr : std::cout;
       if (args->json_out) {
@@ -504,6 +531,9 @@ void add_simulate_command(CLI::App& app) {
         for (const auto& [name, a] : m["axes"].items())
           report << "  " << axis_metrics_text(name, a) << "\n";
         if (inv) report << "  " << inversion_text(*inv) << "\n";
+        if (pinv)
+          for (const std::string& line : periodic_inversion_text(*pinv))
+            report << "  " << line << "\n";
       }
       if (!args->csv.empty()) write_csv(r, args->csv);
       if (!args->plot.empty())

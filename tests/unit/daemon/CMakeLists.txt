@@ -49,5 +49,5 @@ target_compile_definitions(daemon_test_feedforward_learning PRIVATE NANOLOOP_CON
 add_dependencies(daemon_test_feedforward_learning nanoloop)
 # Model-inversion feedforward on the simulated piezo stage and FSM: the smooth step's error, the
 # table's end from the config, a model 20 % off, the refusals.
-nanoloop_add_test(daemon_test_inversion_feedforward SOURCES test_inversion_feedforward.cpp LIBS nanoloop::tools)
+nanoloop_add_test(daemon_test_inversion_feedforward SOURCES test_inversion_feedforward.cpp LIBS nanoloop::tools nanoloop::alloc_counter)
 target_compile_definitions(daemon_test_inversion_feedforward PRIVATE NANOLOOP_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config")

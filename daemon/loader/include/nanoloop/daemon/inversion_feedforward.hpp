@@ -9,8 +9,8 @@
 // The model: the axis's sampled loop (its runtime controller, filters included, and the
 // computation delay the stability gate uses) on the controller's design plant, or on a given
 // plant (`--from-model MODEL.json`, a deliberately wrong model in the tests); F = 1/P + Cy - Cr
-// of inversion.hpp eq (1). Refused: a periodic or two-axis trajectory (periodic scans learn
-// their table: "Learning feedforward"), a hard step (its inverse is an impulse: use a
+// of inversion.hpp eq (1). Refused: a periodic or two-axis trajectory (those get
+// design_periodic_inversion() below), a hard step (its inverse is an impulse: use a
 // smooth-step), a move faster than the axis's slew limit (the reference the loop runs would not
 // be the one inverted), and a table outside the output limits (the move asks more than the
 // actuator has: make it slower or shorter).
@@ -21,6 +21,7 @@
 
 #include "nanoloop/controllers/transfer_function.hpp"
 #include "nanoloop/daemon/config.hpp"
+#include "nanoloop/daemon/learning_law.hpp"  // PeriodicPlan
 #include "nanoloop/daemon/trajectory.hpp"
 
 namespace nanoloop::daemon {
@@ -48,5 +49,44 @@ struct InversionFeedforward {
 [[nodiscard]] InversionFeedforward design_inversion_feedforward(const AxisConfig& a, double rate_hz,
                                                                 const Trajectory& t,
                                                                 const InversionOptions& options);
+
+// ---- periodic trajectories: triangle, sine, circle (inversion.hpp (3), (4)) ----
+//
+// The table of one period of this axis's component of the trajectory (a circle: x component 0,
+// y component 1), played over and over (feedforward.hpp's periodic mode, swapped in at a period
+// boundary). A table plays whole loop cycles, so the trajectory runs on a whole period: the rule
+// of learning's periodic_plan(), N = round(rate / F) cycles, the frequency moved to rate / N
+// (and the result says so). The table is made to start with its trajectory, at sample 0, so it
+// carries the mean input F(1) R(0) (inversion.hpp (4)) even when the controller has integral
+// action: the integrator holds none of it when the move starts, and a zero-mean table (3) would
+// step the plant's input by -F(1) R(0) there (the y axis of a 5 um circle on the piezo stage:
+// 1.9 V, a following-error trip). With integral action the integrator then corrects only what
+// the model's F(1) misses. Refused, naming value and what is allowed: a non-periodic
+// trajectory, a period of fewer than 4 or more than 2^22 cycles, a component the trajectory does
+// not have, a trajectory faster than the axis's slew limit (triangle 4 A F, sine 2 pi F A,
+// circle 2 pi F R on each axis), and a table outside the output limits.
+
+/// The trajectory `given` on a whole number of loop cycles (periodic_plan()'s rule, for any
+/// periodic kind, the circle included). Throws std::invalid_argument naming `what`.
+[[nodiscard]] PeriodicPlan whole_period(const Trajectory& given, double rate_hz,
+                                        const std::string& what);
+
+struct PeriodicInversionFeedforward {
+  PeriodicPlan plan;          ///< the trajectory as run, its period in cycles, the note
+  std::size_t component = 0;  ///< the trajectory's axis component this table is for
+  std::vector<double> table;  ///< one period: ff[k] at trajectory sample p N + k
+  double cutoff_hz = 0.0;
+  double peak = 0.0;             ///< max |table|
+  double mean = 0.0;             ///< the table's mean: F(1) R(0) (inversion.hpp (4))
+  bool integral_action = false;  ///< the controller has it (LoopInverse::integral_action)
+  double plant_dc_gain = 0.0;
+  std::string model_source;
+};
+
+/// The table of one period of component `component` of the periodic trajectory `t` on axis `a`
+/// (the same options as above). Throws std::invalid_argument (comment above).
+[[nodiscard]] PeriodicInversionFeedforward design_periodic_inversion(
+    const AxisConfig& a, double rate_hz, const Trajectory& t, std::size_t component,
+    const InversionOptions& options);
 
 }  // namespace nanoloop::daemon

@@ -48,10 +48,13 @@ struct SimulationResult {
 /// Runs `trajectory` on the named axes (one, or two for a circle) for duration_s. Throws
 /// ConfigError / std::invalid_argument with a message naming the problem. one_shot: a one-shot
 /// feedforward table for the first axis (feedforward.hpp; model inversion), played from the
-/// trajectory's first sample.
+/// trajectory's first sample. periodic: per driven axis (component order) a periodic table of
+/// one period (empty: none), each set before the first cycle so it plays from sample 0 (model
+/// inversion of a periodic trajectory; the trajectory must run on a whole period).
 [[nodiscard]] SimulationResult simulate(const Config& config, const std::vector<std::string>& axes,
                                         const Trajectory& trajectory, double duration_s,
-                                        const std::vector<double>* one_shot = nullptr);
+                                        const std::vector<double>* one_shot = nullptr,
+                                        const std::vector<std::vector<double>>* periodic = nullptr);
 
 /// Per axis: overshoot_pct, settling_time_ms, rms_error, max_error, final_error (null where a
 /// value does not apply, e.g. overshoot of a sine, or cannot be measured), cut_short (the axis
