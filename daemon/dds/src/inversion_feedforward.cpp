@@ -7,21 +7,101 @@
 // samples stay here until the loop has taken the command and no longer points into them
 // (feedforward.hpp's ownership rule, judged from the record's one_shot_moves_taken and the
 // active and pending ids); each new move frees what the loop has let go.
+//
+// A periodic trajectory (a triangle or sine, or a circle on two axes) gets one periodic table per
+// axis whose config says kind: inversion, each from that axis's controller, model and cut-off
+// (design_periodic_inversion), on the trajectory moved to a whole period (the reply says so).
+// The trajectory is pushed first, then each axis's kSetFeedforward, back to back (under the
+// learner's lock, so none of its own tables comes between). The loop usually takes them in one
+// break, and the tables play from the trajectory's first sample, as they were designed to (with
+// the mean input: inversion_feedforward.hpp). If it drains the ring between them, a table simply
+// starts at the next period boundary (feedforward.hpp) and the axis runs that period on feedback
+// alone: phase-correct, since a table is indexed by the trajectory's sample. A zero-mean table
+// (x of a circle, a triangle, a sine) is then bumpless, as (3) of inversion.hpp says for any
+// boundary; one with a mean (y of a circle) steps the input by the part of the mean the
+// integrator took over meanwhile, which the integrator gives back within the loop's settling.
+// The periodic tables are owned by the learner (Learner::push_trajectory_with_tables): it
+// already follows the axis's kSetFeedforward count and the active and pending ids from every
+// record and frees a table once the loop has let it go (a new move or a stop ends the
+// trajectory, and with it the table), and one count of the sets per axis, whoever pushes them,
+// is what makes that rule hold.
 #include "nanoloop/daemon/inversion_feedforward.hpp"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
+#include "nanoloop/daemon/dds/learner.hpp"
 #include "nanoloop/daemon/dds/request_handler.hpp"
 
 namespace nanoloop::daemon::dds {
 
 bool RequestHandler::inversion_applies(std::size_t axis, const Trajectory& t) const {
-  return config_.axes.at(axis).feedforward.kind == FeedforwardConfig::Kind::kInversion &&
-         !t.periodic() && t.axis_count() == 1;
+  if (config_.axes.at(axis).feedforward.kind != FeedforwardConfig::Kind::kInversion) return false;
+  return t.periodic() || t.axis_count() == 1;
+}
+
+namespace {
+// The axis as it runs now: its config with the current controller and limits, designed.
+AxisConfig running_axis(const Config& config, std::size_t i, const ControllerSpec& spec,
+                        const AxisLimits& limits) {
+  AxisConfig a = config.axes[i];
+  a.controller = spec;
+  a.limits = limits;
+  a.design = design_controller(a.controller);
+  a.coefficients = discretize_controller(a.controller, a.design, config.period_s(), a.output,
+                                         resolve_filters(a.filters, a.design, config.period_s()));
+  return a;
+}
+}  // namespace
+
+std::string RequestHandler::push_periodic_with_inversion(Command cmd, const std::string& what) {
+  std::vector<std::size_t> axes{cmd.axis};
+  if (cmd.trajectory.axis_count() == 2) axes.push_back(cmd.axis2);
+  std::vector<PeriodicInversionFeedforward> ff(axes.size());
+  std::vector<bool> on(axes.size(), false);
+  try {
+    for (std::size_t k = 0; k < axes.size(); ++k) {
+      const std::size_t i = axes[k];
+      if (config_.axes[i].feedforward.kind != FeedforwardConfig::Kind::kInversion) continue;
+      ControllerSpec spec;
+      AxisLimits limits;
+      {
+        const std::lock_guard lock(specs_mu_);
+        spec = specs_[i];
+        limits = limits_[i];
+      }
+      const AxisConfig a = running_axis(config_, i, spec, limits);
+      ff[k] = design_periodic_inversion(a, config_.rate_hz, cmd.trajectory, k, {});
+      on[k] = true;
+    }
+  } catch (const std::invalid_argument& e) {
+    throw Rejection(ReplyCode::kOutOfRange,
+                    fmt::format("{}: {}", what, sanitize(e.what(), kMaxMessage)));
+  }
+  const std::size_t first = on[0] ? 0 : 1;
+  cmd.trajectory = ff[first].plan.trajectory;  // on its whole period (the same for every axis)
+  std::vector<const std::vector<double>*> tables;
+  for (std::size_t k = 0; k < axes.size(); ++k) tables.push_back(on[k] ? &ff[k].table : nullptr);
+  learner_->push_trajectory_with_tables(cmd, axes, tables);
+  std::vector<std::string> parts;
+  for (std::size_t k = 0; k < axes.size(); ++k) {
+    const std::string& name = config_.axes[axes[k]].name;
+    if (!on[k])
+      parts.push_back(
+          fmt::format("{}: feedback alone (its feedforward is not kind: inversion)", name));
+    else
+      parts.push_back(fmt::format(
+          "{}: inversion feedforward on (peak {:.6g}, mean {:.6g}, {} samples per period, below "
+          "{} Hz)",
+          name, ff[k].peak, ff[k].mean, ff[k].table.size(), ff[k].cutoff_hz));
+  }
+  const std::string note = ff[first].plan.note.empty() ? "" : "; " + ff[first].plan.note;
+  return fmt::format("{}{}", fmt::join(parts, "; "), note);
 }
 
 std::string RequestHandler::push_move_with_inversion(std::size_t i, Command cmd,
                                                      const std::string& what) {
+  if (cmd.trajectory.periodic()) return push_periodic_with_inversion(cmd, what);
   AxisConfig a = config_.axes[i];
   {
     const std::lock_guard lock(specs_mu_);
@@ -30,10 +110,7 @@ std::string RequestHandler::push_move_with_inversion(std::size_t i, Command cmd,
   }
   InversionFeedforward ff;
   try {
-    a.design = design_controller(a.controller);
-    a.coefficients =
-        discretize_controller(a.controller, a.design, config_.period_s(), a.output,
-                              resolve_filters(a.filters, a.design, config_.period_s()));
+    a = running_axis(config_, i, a.controller, a.limits);
     ff = design_inversion_feedforward(a, config_.rate_hz, cmd.trajectory, {});
   } catch (const std::invalid_argument& e) {
     throw Rejection(ReplyCode::kOutOfRange,

@@ -86,6 +86,25 @@ std::uint64_t Learner::hand_over(std::size_t i, const std::vector<double>& u) {
   return o.id;
 }
 
+void Learner::push_trajectory_with_tables(const Command& trajectory,
+                                          const std::vector<std::size_t>& axes,
+                                          const std::vector<const std::vector<double>*>& tables) {
+  const std::lock_guard lock(mu_);
+  if (!producer_->push(trajectory, push_timeout_))
+    throw Rejection(ReplyCode::kBusy,
+                    fmt::format("command ring full for {} ms: try again", push_timeout_.count()));
+  for (std::size_t k = 0; k < axes.size() && k < tables.size(); ++k) {
+    if (tables[k] == nullptr || tables[k]->empty()) continue;
+    try {
+      (void)hand_over(axes[k], *tables[k]);
+    } catch (const Rejection& r) {
+      throw Rejection(r.code(), fmt::format("the trajectory started, but the feedforward table "
+                                            "of axis {} was not pushed: {}",
+                                            config_.axes[axes[k]].name, r.what()));
+    }
+  }
+}
+
 void Learner::watch(Axis& a, std::uint64_t table, bool first) {
   a.watch = table;
   a.watch_set = a.sets_pushed;

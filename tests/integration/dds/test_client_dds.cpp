@@ -19,6 +19,8 @@
 // - 226: `identify` over DDS recovers the simulated FSM's plant, as offline does
 // - 228: `identify` refusals, and Ctrl-C stops the run bumplessly
 // - 180: a move on an axis with model-inversion feedforward: the error simulate predicts
+// - 195: a circle on two axes with model-inversion feedforward: both tables on, 5x below feedback
+// - 196: a one-axis triangle with model-inversion feedforward: on a whole period, 5x below feedback
 // - 230: `autotune --apply` swaps the measured design in; refused below the floors, nothing sent
 // (229: tests/integration/dds/test_client_telemetry.cpp, a domain with no daemon.)
 #include <fcntl.h>
@@ -28,6 +30,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <array>
 #include <chrono>
 #include <cmath>
@@ -161,7 +164,8 @@ TEST(ClientDds, PiezoPi2dTriangleAt35HzHasTheRmsErrorSimulatePredicts) {
   // 7 periods: the first is the transient both leave out, then 6 whole periods.
   const std::string spec = "triangle:amplitude=5e-6,freq=35";
   const double duration = 0.2;
-  const Result mv = d.client("move x " + spec + " --for 0.2 --json");
+  const std::string csv = tmp("triangle_inversion.csv");
+  const Result mv = d.client("move x " + spec + " --for 0.2 --csv " + csv + " --json");
   ASSERT_EQ(mv.code, 0) << mv.all() << d.log();
   const Result sim = run(kClientBin + " simulate --config " + cfg + " --trajectory " + spec +
                          " --duration 0.2 --json");
@@ -206,7 +210,8 @@ TEST(ClientDds, SelectSwapsInAnotherMethodAndTheLoopTracksAsThatConfigPredicts) 
     EXPECT_EQ(axis_of(st, "x")["state"], "RUNNING");  // bumpless: no trip on the swap
   }
   const std::string spec = "triangle:amplitude=5e-6,freq=35";
-  const Result mv = d.client("move x " + spec + " --for 0.2 --json");
+  const std::string csv = tmp("triangle_inversion.csv");
+  const Result mv = d.client("move x " + spec + " --for 0.2 --csv " + csv + " --json");
   ASSERT_EQ(mv.code, 0) << mv.all() << d.log();
   const auto sim_rms = [&](const std::string& config) {
     const Result r = run(kClientBin + " simulate --config " + config + " --trajectory " + spec +
@@ -1004,6 +1009,110 @@ TEST(ClientDds, AMoveWithInversionFeedforwardCutsTheErrorAsSimulatePredicts) {
   // Noise-dominated with the table (1 nm rms), so the daemon's run matches to 25 %.
   EXPECT_NEAR(rms, rms_with, 0.25 * rms_with) << mv.out << with.out;
   EXPECT_EQ(axis_of(d.status(), "x")["state"], "RUNNING");
+}
+
+// Model-inversion feedforward for periodic trajectories over DDS: the piezo stage with
+// `feedforward: {kind: inversion, cutoff-hz: 1000}` on both axes and 1 nm rms of sensor noise.
+std::string piezo_inversion_xy(const std::string& daemon) {
+  const std::string key = "    feedforward: {kind: inversion, cutoff-hz: 1000}\n";
+  return config_copy(
+      "piezo-pi2d.yaml", daemon,
+      {{"        name: stage\n",
+        "        name: stage\n        sensor:\n          noise-density: 1.63e-6\n"},
+       {"    safe-output: 0.0                   # 100 V bias: the middle of the stroke\n",
+        "    safe-output: 0.0\n" + key},
+       {"    safe-output: 0.0\n# The stability gate",
+        "    safe-output: 0.0\n" + key + "# The stability gate"}});
+}
+
+// The RMS of the column `name` of a `move --csv` file over its last `n` samples.
+double csv_tail_rms(const std::string& path, const std::string& name, std::size_t n) {
+  std::ifstream f(path);
+  std::string line;
+  std::getline(f, line);
+  std::vector<std::string> cols;
+  for (std::stringstream h(line); std::getline(h, line, ',');) cols.push_back(line);
+  const auto col =
+      static_cast<std::size_t>(std::find(cols.begin(), cols.end(), name) - cols.begin());
+  EXPECT_LT(col, cols.size()) << name;
+  std::vector<double> v;
+  while (std::getline(f, line)) {
+    if (line.rfind('#', 0) == 0) continue;
+    std::stringstream l(line);
+    std::string cell;
+    for (std::size_t k = 0; std::getline(l, cell, ','); ++k)
+      if (k == col) v.push_back(std::stod(cell));
+  }
+  EXPECT_GE(v.size(), n) << path;
+  double s2 = 0.0;
+  for (std::size_t k = v.size() - std::min(n, v.size()); k < v.size(); ++k) s2 += v[k] * v[k];
+  return std::sqrt(s2 / static_cast<double>(std::min(n, v.size())));
+}
+
+// A 100 Hz circle of 4 um (y from the middle of the stroke up to 8 um, clear of the end stops):
+// the daemon designs a table of one period per axis on its worker and pushes them right after
+// the trajectory; the reply says so for both, and the steady-state error the client records per
+// axis (the last 10 periods of 0.2 s, as simulate's inversion report measures: should the loop
+// have taken a table a period after the trajectory, that period is not in it) is at least 5x
+// below what simulate gives for feedback alone.
+TEST(ClientDds, ACircleWithInversionFeedforwardOnBothAxesCutsTheErrorFivefold) {
+  const std::string cfg = piezo_inversion_xy("piezo-circle");
+  Daemon d(cfg, 195, "piezo-circle");
+  ASSERT_TRUE(d.ready()) << d.log();
+  for (const char* axis : {"x", "y"}) {
+    const Result r = d.client(std::string("arm ") + axis);
+    ASSERT_EQ(r.code, 0) << r.all() << d.log();
+  }
+  const std::string spec = "circle:radius=4e-6,freq=100";
+  const std::string csv = tmp("circle_inversion.csv");
+  const Result mv = d.client("move x,y " + spec + " --for 0.2 --csv " + csv + " --json");
+  ASSERT_EQ(mv.code, 0) << mv.all() << d.log();
+  const json m = parse(mv);
+  const std::string reply = m["reply"].get<std::string>();
+  EXPECT_NE(reply.find("x: inversion feedforward on (peak "), std::string::npos) << reply;
+  EXPECT_NE(reply.find("y: inversion feedforward on (peak "), std::string::npos) << reply;
+  const Result alone = run(kClientBin + " simulate --config " + cfg + " --trajectory " + spec +
+                           " --axis x,y --duration 0.2 --feedforward none --json");
+  ASSERT_EQ(alone.code, 0) << alone.all();
+  for (const char* axis : {"x", "y"}) {
+    const double rms = csv_tail_rms(csv, std::string(axis) + "_error", 3000);
+    const double rms_alone = parse(alone)["axes"][axis]["rms_error"].get<double>();
+    measured(std::string("circle rms_error daemon with tables / simulate alone [m], axis ") + axis,
+             fmt(rms) + " / " + fmt(rms_alone));
+    EXPECT_GE(rms_alone / rms, 5.0) << axis << ": " << mv.out;
+  }
+  EXPECT_EQ(axis_of(d.status(), "x")["state"], "RUNNING");
+  EXPECT_EQ(axis_of(d.status(), "y")["state"], "RUNNING");
+}
+
+// One axis, a 35 Hz triangle: 857.14 cycles, so the daemon runs it at 30000 / 857 Hz and says
+// so; the table cuts the steady-state error (the last 3 periods of 0.2 s) at least fivefold
+// against simulate's feedback alone.
+TEST(ClientDds, AOneAxisTriangleWithInversionFeedforwardRunsOnAWholePeriod) {
+  const std::string cfg = piezo_inversion_xy("piezo-tri");
+  Daemon d(cfg, 196, "piezo-tri");
+  ASSERT_TRUE(d.ready()) << d.log();
+  {
+    const Result r = d.client("arm x");
+    ASSERT_EQ(r.code, 0) << r.all() << d.log();
+  }
+  const std::string spec = "triangle:amplitude=5e-6,freq=35";
+  const std::string csv = tmp("triangle_inversion.csv");
+  const Result mv = d.client("move x " + spec + " --for 0.2 --csv " + csv + " --json");
+  ASSERT_EQ(mv.code, 0) << mv.all() << d.log();
+  const json m = parse(mv);
+  const std::string reply = m["reply"].get<std::string>();
+  EXPECT_NE(reply.find("x: inversion feedforward on (peak "), std::string::npos) << reply;
+  EXPECT_NE(reply.find("857 samples per period"), std::string::npos) << reply;
+  EXPECT_NE(reply.find("frequency 35 Hz moved to 35.00583431 Hz"), std::string::npos) << reply;
+  const Result alone = run(kClientBin + " simulate --config " + cfg + " --trajectory " + spec +
+                           " --axis x --duration 0.2 --feedforward none --json");
+  ASSERT_EQ(alone.code, 0) << alone.all();
+  const double rms = csv_tail_rms(csv, "x_error", 3 * 857);
+  const double rms_alone = parse(alone)["axes"]["x"]["rms_error"].get<double>();
+  measured("triangle rms_error daemon with the table / simulate alone [m]",
+           fmt(rms) + " / " + fmt(rms_alone));
+  EXPECT_GE(rms_alone / rms, 5.0) << mv.out;
 }
 
 }  // namespace

@@ -95,6 +95,14 @@ class Learner {
   [[nodiscard]] LearningStatus status(std::size_t axis) const;
   /// Tables the loop may still use, over all axes (tests).
   [[nodiscard]] std::size_t tables_owned() const;
+  /// Pushes `trajectory` (a kTrajectory command), then for each axes[k] its periodic table
+  /// tables[k] (made elsewhere: model inversion of a periodic move, inversion_feedforward.cpp;
+  /// nullptr or empty: none) as the axis's next kSetFeedforward, back to back under one hold of
+  /// the learner's lock, and owns the tables under the rule above: one count of the axis's sets,
+  /// whoever pushes them. Throws Rejection kBusy, saying what was pushed, when the ring stays
+  /// full.
+  void push_trajectory_with_tables(const Command& trajectory, const std::vector<std::size_t>& axes,
+                                   const std::vector<const std::vector<double>*>& tables);
   /// The directory of kept tables ("": memory only); before the first start().
   void set_dir(std::string dir);
   /// Where a line worth logging goes (a kept table written, one that could not be).

@@ -206,11 +206,16 @@ class RequestHandler {
   Outcome move(const std::string& spec_raw, const std::string& axes_raw, const std::string& client,
                std::uint64_t request_id, std::optional<DeferredCommand>* deferred);
   // ---- model-inversion feedforward (inversion_feedforward.cpp) ----
-  /// True when the axis's config says kind: inversion and t is a one-axis move it applies to.
+  /// True when the axis's config says kind: inversion and t is a one-axis move or a periodic
+  /// trajectory (a circle: its first axis's config decides; the second gets a table when its
+  /// own config says kind: inversion too).
   [[nodiscard]] bool inversion_applies(std::size_t axis, const Trajectory& t) const;
   /// Designs the table for cmd's trajectory (the axis's current controller and limits), keeps it
   /// while the loop may use it, attaches it to cmd (one-shot) and pushes cmd; the reply's text.
   std::string push_move_with_inversion(std::size_t axis, Command cmd, const std::string& what);
+  /// The same for a periodic trajectory: a table of one period per axis with kind: inversion,
+  /// handed to the learner after the trajectory (inversion_feedforward.cpp).
+  std::string push_periodic_with_inversion(Command cmd, const std::string& what);
   Outcome command(const nanoloop_msg_Command& c, std::optional<DeferredCommand>* deferred);
   Outcome lease_command(const nanoloop_msg_Command& c);
   /// Throws Rejection kLeased unless client may change things now (module comment).
