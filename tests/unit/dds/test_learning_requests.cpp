@@ -3,13 +3,17 @@
 // names the key, the value and what is allowed, and nothing pushed into the command ring; an
 // accepted one pushes the trajectory on a whole period and its first table together. The config
 // is config/piezo-pi2d.yaml: axis x, reference [-10, 10] um, output [-5, 5] V, 30 kHz, no
-// feedforward: block (so a cut-off must be given).
+// feedforward: block (so a cut-off must be given). And a circle on an axis pair with
+// `kind: inversion` (InversionMoves): the trajectory, then a table per axis, each owned by the
+// learner until the records let it go.
 #include <gtest/gtest.h>
 
 #include <chrono>
 #include <cmath>
+#include <fstream>
 #include <memory>
 #include <mutex>
+#include <sstream>
 #include <thread>
 #include <utility>
 
@@ -500,6 +504,82 @@ TEST_F(LearningRequests,
   // keep learning.
   EXPECT_EQ(zero.code, ReplyCode::kMalformed) << zero.message;
   EXPECT_TRUE(has(zero.message, "keep=1 learns on for the iterations given")) << zero.message;
+}
+
+// Model inversion of periodic moves (dds/src/inversion_feedforward.cpp): a circle on x,y of
+// config/piezo-pi2d.yaml with `feedforward: {kind: inversion, cutoff-hz: 1000}` on both axes
+// pushes the trajectory, then one table of a period per axis; the learner owns both until a
+// record shows the loop took their sets and holds neither (feedforward.hpp's rule).
+class InversionMoves : public LearningRequests {
+ protected:
+  InversionMoves() { latest_.axes[1].state = AxisState::kRunning; }
+  static Config inversion_config() {
+    std::string text;
+    {
+      std::ifstream f(NANOLOOP_CONFIG_DIR "/piezo-pi2d.yaml");
+      std::stringstream b;
+      b << f.rdbuf();
+      text = b.str();
+    }
+    const std::string key = "    feedforward: {kind: inversion, cutoff-hz: 1000}\n";
+    for (const std::string& at :
+         {std::string(
+              "    safe-output: 0.0                   # 100 V bias: the middle of the stroke\n"),
+          std::string("    safe-output: 0.0\n# The stability gate")}) {
+      const std::size_t pos = text.find(at);
+      EXPECT_NE(pos, std::string::npos) << at;
+      text.insert(text.find('\n', pos) + 1, key);
+    }
+    return load_config_text(text, "piezo-inversion.yaml");
+  }
+};
+
+TEST_F(InversionMoves, ACirclePushesTheTrajectoryThenATablePerAxisOwnedUntilTheLoopLetsThemGo) {
+  // The fixture's handler has no inversion key in its config: this one is built on one that has
+  // (the fixture's producer records what it pushes).
+  const Config cfg = LearningRequests::gated(inversion_config());
+  CycleRecord latest = latest_;
+  RequestHandler h(
+      cfg, [&] { return latest; }, producer_, std::chrono::milliseconds(1));
+  const auto t = std::make_unique<nanoloop_msg_Trajectory>();
+  put(t->daemon, cfg.name, "daemon");
+  put(t->client, "test", "client");
+  t->request_id = 9;
+  put(t->axes, "x,y", "axes");
+  put(t->spec, "circle:radius=4e-6,freq=100", "spec");
+  const std::optional<Outcome> o = h.on_trajectory(*t);
+  ASSERT_TRUE(o.has_value());
+  ASSERT_EQ(o->code, ReplyCode::kOk) << o->message;
+  EXPECT_TRUE(has(o->message, "x: inversion feedforward on (peak ")) << o->message;
+  EXPECT_TRUE(has(o->message, "y: inversion feedforward on (peak ")) << o->message;
+  const std::vector<Command> p = take();
+  ASSERT_EQ(p.size(), 3U);
+  EXPECT_EQ(p[0].kind, Command::Kind::kTrajectory);
+  EXPECT_EQ(p[0].trajectory.kind(), TrajectoryKind::kCircle);
+  EXPECT_EQ(p[0].axis, 0);
+  EXPECT_EQ(p[0].axis2, 1);
+  for (std::size_t k = 0; k < 2; ++k) {
+    EXPECT_EQ(p[1 + k].kind, Command::Kind::kSetFeedforward);
+    EXPECT_EQ(p[1 + k].axis, k);
+    EXPECT_EQ(p[1 + k].feedforward.size, 300U);  // 30 kHz / 100 Hz
+    EXPECT_FALSE(p[1 + k].feedforward.one_shot);
+  }
+  const std::uint64_t id0 = p[1].feedforward.id, id1 = p[2].feedforward.id;
+  EXPECT_NE(id0, id1);
+  EXPECT_EQ(h.learner().tables_owned(), 2U);
+  const auto fed = [&](std::uint64_t sets, std::uint64_t a0, std::uint64_t a1) {
+    CycleRecord r = latest;
+    for (std::size_t k = 0; k < 2; ++k) r.axes[k].feedforward_sets = sets;
+    r.axes[0].feedforward_active_id = a0;
+    r.axes[1].feedforward_active_id = a1;
+    h.learner().on_record(r);
+    std::this_thread::sleep_for(std::chrono::milliseconds(60));  // the learner checks every 20 ms
+    return h.learner().tables_owned();
+  };
+  EXPECT_EQ(fed(0, 0, 0), 2U);      // not taken yet: still in the ring
+  EXPECT_EQ(fed(1, id0, id1), 2U);  // taken and playing
+  EXPECT_EQ(fed(1, 0, id1), 1U);    // x's trajectory ended: its table is free, y's plays on
+  EXPECT_EQ(fed(1, 0, 0), 0U);
 }
 
 }  // namespace
