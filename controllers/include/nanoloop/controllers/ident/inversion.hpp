@@ -70,7 +70,12 @@
 //     FF(0) = F(1) R(0),   F(1) = 1/P(1) + (Cy - Cr)(1)  (loop_inverse()'s f0).               (4)
 // loop_inverse() says which (LoopInverse::integral_action: |Cy| grows as 1/w toward DC, judged
 // from |Cy| a decade apart far below any design's corner) and periodic_dc() turns that into
-// invert_period()'s f0: nullopt for (3) without DC, F(1) for (4).
+// invert_period()'s f0: nullopt for (3) without DC, F(1) for (4). Which to use depends on when the
+// table starts as well: a table that starts with its trajectory (sample 0) finds the integrator
+// holding none of the mean yet, so a zero-mean table would step the plant's input by -F(1) R(0)
+// there; such tables carry the mean, (4), with integral action too (daemon/loader
+// inversion_feedforward.hpp), and the integrator corrects what the model's F(1) misses. (3) is
+// for a table swapped into a scan already running.
 
 #include <complex>
 #include <cstddef>
