@@ -116,8 +116,14 @@ void LoopCore::apply(const Command& c) noexcept {
   record_.last_command_id = c.id;
   if (c.kind == Command::Kind::kStartExcitation && c.axis < axes_.size())
     ++axes_[c.axis].excitation_starts;
-  if (c.kind == Command::Kind::kTrajectory && c.feedforward.valid() && c.axis < axes_.size())
-    ++axes_[c.axis].one_shot_moves_taken;
+  if (c.kind == Command::Kind::kTrajectory && c.feedforward.valid() && c.axis < axes_.size()) {
+    if (c.feedforward.one_shot)
+      ++axes_[c.axis].one_shot_moves_taken;
+    else
+      ++axes_[c.axis].feedforward_sets;
+  }
+  if (c.kind == Command::Kind::kTrajectory && c.feedforward2.valid() && c.axis2 < axes_.size())
+    ++axes_[c.axis2].feedforward_sets;
   if (c.kind == Command::Kind::kSetFeedforward && c.axis < axes_.size())
     ++axes_[c.axis].feedforward_sets;
   if (c.axis >= axes_.size() || stopping_) {
@@ -163,9 +169,16 @@ void LoopCore::apply(const Command& c) noexcept {
       const bool two = c.trajectory.axis_count() == 2;
       ok = running && (!two || (c.axis2 < axes_.size() && c.axis2 != c.axis &&
                                 axes_[c.axis2].state == AxisState::kRunning));
-      // A one-shot table rides with its own non-periodic one-axis move, or the move is refused.
-      const bool table = c.feedforward.valid();
-      ok = ok && (!table || (c.feedforward.one_shot && !two && !c.trajectory.periodic()));
+      // A one-shot table rides with its own non-periodic one-axis move, a periodic table (one
+      // per axis) with a periodic trajectory of exactly its period, or the move is refused.
+      const bool table = c.feedforward.valid(), table2 = c.feedforward2.valid();
+      const auto one_period = [&](const FeedforwardTable& f) {
+        const double periods = static_cast<double>(f.size) * c.trajectory.freq_hz() * period_s_;
+        return !f.one_shot && c.trajectory.periodic() && std::abs(periods - 1.0) <= 1e-9;
+      };
+      ok = ok && (!table || (c.feedforward.one_shot ? !two && !c.trajectory.periodic()
+                                                    : one_period(c.feedforward)));
+      ok = ok && (!table2 || (two && one_period(c.feedforward2)));
       if (ok) {
         std::array<double, Trajectory::kMaxAxes> start{a.pipeline.reference(), 0.0};
         if (two) start[1] = axes_[c.axis2].pipeline.reference();
@@ -177,6 +190,7 @@ void LoopCore::apply(const Command& c) noexcept {
           Axis& b = axes_[c.axis2];
           b.pipeline.start_trajectory(c.trajectory, 1, start);
           b.feedforward.drop(b.feedforward_fade_cycles);
+          if (table2) (void)b.feedforward.set(c.feedforward2);  // plays from sample 0
         }
       }
       break;

@@ -11,17 +11,15 @@
 // A periodic trajectory (a triangle or sine, or a circle on two axes) gets one periodic table per
 // axis whose config says kind: inversion, each from that axis's controller, model and cut-off
 // (design_periodic_inversion), on the trajectory moved to a whole period (the reply says so).
-// The trajectory is pushed first, then each axis's kSetFeedforward, back to back (under the
-// learner's lock, so none of its own tables comes between). The loop usually takes them in one
-// break, and the tables play from the trajectory's first sample, as they were designed to (with
-// the mean input: inversion_feedforward.hpp). If it drains the ring between them, a table simply
-// starts at the next period boundary (feedforward.hpp) and the axis runs that period on feedback
-// alone: phase-correct, since a table is indexed by the trajectory's sample. A zero-mean table
-// (x of a circle, a triangle, a sine) is then bumpless, as (3) of inversion.hpp says for any
-// boundary; one with a mean (y of a circle) steps the input by the part of the mean the
-// integrator took over meanwhile, which the integrator gives back within the loop's settling.
+// The tables ride in the trajectory's own kTrajectory command (Command::feedforward and, for a
+// circle's second axis, feedforward2), so the loop starts the trajectory and the tables in the
+// same cycle and each plays from the trajectory's first sample, as it was designed to (with the
+// mean input: inversion_feedforward.hpp). Pushed as separate commands, the loop could drain the
+// ring between them: a table then started a period late, and one with a mean (y of a circle)
+// stepped the input by the mean the integrator had taken over meanwhile (on the piezo stage
+// some 1.4 V for a 4 um circle: enough to trip it).
 // The periodic tables are owned by the learner (Learner::push_trajectory_with_tables): it
-// already follows the axis's kSetFeedforward count and the active and pending ids from every
+// already follows the axis's count of sets and the active and pending ids from every
 // record and frees a table once the loop has let it go (a new move or a stop ends the
 // trajectory, and with it the table), and one count of the sets per axis, whoever pushes them,
 // is what makes that rule hold.

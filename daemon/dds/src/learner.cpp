@@ -70,45 +70,58 @@ std::string Learner::file_of(const std::string& key) const {
   return (std::filesystem::path(dir_) / (key + ".json")).string();
 }
 
-std::uint64_t Learner::hand_over(std::size_t i, const std::vector<double>& u) {
+FeedforwardTable Learner::adopt(std::size_t i, const std::vector<double>& u) {
   Axis& a = axes_[i];
   Table t;
   t.id = next_id_++;
   t.u = u;
-  t.set_number = a.sets_pushed + 1;
+  t.set_number = ++a.sets_pushed;  // the loop counts a table riding with a trajectory too
   a.owned.push_back(std::move(t));
+  active_.store(true, std::memory_order_release);  // owned: on_record follows the loop's side
   const Table& o = a.owned.back();
+  return {o.u.data(), static_cast<std::uint32_t>(o.u.size()), o.id};
+}
+
+void Learner::unadopt(std::size_t i) {
+  Axis& a = axes_[i];
+  a.owned.pop_back();  // never pushed: the loop never saw it
+  --a.sets_pushed;
+}
+
+std::uint64_t Learner::hand_over(std::size_t i, const std::vector<double>& u) {
   Command c;
   c.kind = Command::Kind::kSetFeedforward;
   c.axis = static_cast<std::uint8_t>(i);
-  c.feedforward = {o.u.data(), static_cast<std::uint32_t>(o.u.size()), o.id};
+  c.feedforward = adopt(i, u);
   if (!producer_->push(c, push_timeout_)) {
-    a.owned.pop_back();  // never pushed: the loop never saw it
+    unadopt(i);
     throw Rejection(ReplyCode::kBusy,
                     fmt::format("command ring full for {} ms: try again", push_timeout_.count()));
   }
-  ++a.sets_pushed;
-  active_.store(true, std::memory_order_release);  // owned: on_record follows the loop's side
-  return o.id;
+  return c.feedforward.id;
+}
+
+void Learner::push_with_tables(Command& trajectory, const std::vector<std::size_t>& axes,
+                               const std::vector<const std::vector<double>*>& tables) {
+  std::vector<std::size_t> adopted;
+  for (std::size_t k = 0; k < axes.size() && k < tables.size() && k < 2; ++k) {
+    if (tables[k] == nullptr || tables[k]->empty()) continue;
+    (k == 0 ? trajectory.feedforward : trajectory.feedforward2) = adopt(axes[k], *tables[k]);
+    adopted.push_back(axes[k]);
+  }
+  if (!producer_->push(trajectory, push_timeout_)) {
+    for (auto it = adopted.rbegin(); it != adopted.rend(); ++it) unadopt(*it);
+    throw Rejection(ReplyCode::kBusy,
+                    fmt::format("command ring full for {} ms: try again", push_timeout_.count()));
+  }
 }
 
 void Learner::push_trajectory_with_tables(const Command& trajectory,
                                           const std::vector<std::size_t>& axes,
                                           const std::vector<const std::vector<double>*>& tables) {
   const std::lock_guard lock(mu_);
-  if (!producer_->push(trajectory, push_timeout_))
-    throw Rejection(ReplyCode::kBusy,
-                    fmt::format("command ring full for {} ms: try again", push_timeout_.count()));
-  for (std::size_t k = 0; k < axes.size() && k < tables.size(); ++k) {
-    if (tables[k] == nullptr || tables[k]->empty()) continue;
-    try {
-      (void)hand_over(axes[k], *tables[k]);
-    } catch (const Rejection& r) {
-      throw Rejection(r.code(), fmt::format("the trajectory started, but the feedforward table "
-                                            "of axis {} was not pushed: {}",
-                                            config_.axes[axes[k]].name, r.what()));
-    }
-  }
+  Command c = trajectory;
+  push_with_tables(c, axes, tables);
 }
 
 void Learner::watch(Axis& a, std::uint64_t table, bool first) {
@@ -218,26 +231,21 @@ std::string Learner::launch(std::vector<Prepared>& ps, const LearningArgs& args,
   if (ps.size() > 1) traj.axis2 = static_cast<std::uint8_t>(ps[1].axis);
   traj.id = request_id;
   traj.trajectory = plan.trajectory;
-  if (!producer_->push(traj, push_timeout_))
-    throw Rejection(ReplyCode::kBusy,
-                    fmt::format("command ring full for {} ms: try again", push_timeout_.count()));
   // A circle's kept table fades in (start_circle): its first copy, 1/kFadePeriods of it.
   const auto fades_in = [&](const Prepared& p) { return ps.size() > 1 && !p.start.empty(); };
-  std::vector<std::uint64_t> first;
-  try {
-    for (const Prepared& p : ps)
-      first.push_back(hand_over(
-          p.axis, p.start.empty() ? std::vector<double>(n, 0.0)
-                                  : scaled(p.start, fades_in(p) ? 1.0 / kFadePeriods : 1.0)));
-  } catch (const Rejection&) {
-    for (const Prepared& p : ps) {
-      Command stop;
-      stop.kind = Command::Kind::kStopTrajectory;
-      stop.axis = static_cast<std::uint8_t>(p.axis);
-      (void)producer_->push(stop, push_timeout_);
-    }
-    throw;
+  std::vector<std::vector<double>> tables;
+  std::vector<std::size_t> axes;
+  for (const Prepared& p : ps) {
+    tables.push_back(p.start.empty() ? std::vector<double>(n, 0.0)
+                                     : scaled(p.start, fades_in(p) ? 1.0 / kFadePeriods : 1.0));
+    axes.push_back(p.axis);
   }
+  std::vector<const std::vector<double>*> refs;
+  for (const auto& t : tables) refs.push_back(&t);
+  // The trajectory and the first tables in one command: each plays from the first sample.
+  push_with_tables(traj, axes, refs);
+  const std::vector<std::uint64_t> first{traj.feedforward.id,
+                                         ps.size() > 1 ? traj.feedforward2.id : std::uint64_t{0}};
   for (std::size_t k = 0; k < ps.size(); ++k) {
     Prepared& p = ps[k];
     Axis& a = axes_[p.axis];

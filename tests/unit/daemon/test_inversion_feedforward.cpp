@@ -436,5 +436,58 @@ TEST(InversionFeedforwardPeriodic, PeriodicTablesOnTwoAxesPlayWithoutAllocating)
   EXPECT_EQ(core.state(1), AxisState::kRunning);
 }
 
+TEST(InversionFeedforwardPeriodic, TablesRidingInTheCirclesOwnCommandPlayFromItsFirstSample) {
+  // nanoloopd sends a circle and its two tables as one kTrajectory (Command::feedforward and
+  // feedforward2): the loop cannot drain the ring between them, so each plays from the
+  // trajectory's sample 0. A table that does not fit the period refuses the whole command.
+  Config gated = piezo_xy();
+  const std::unique_ptr<hal::Backend> backend = make_backend(gated);
+  std::vector<PeriodicInversionFeedforward> ff;
+  for (std::size_t k = 0; k < 2; ++k)
+    ff.push_back(design_periodic_inversion(gated.axes[k], gated.rate_hz, kCircle, k, {}));
+  backend->open();
+  LoopCore core(loop_setup(gated), *backend, LoopCore::Options{.start_running = true});
+  const auto n = static_cast<std::uint32_t>(ff[0].table.size());
+  Command go{.kind = Command::Kind::kTrajectory, .trajectory = ff[0].plan.trajectory};
+  go.axis = 0;
+  go.axis2 = 1;
+  go.feedforward = {ff[0].table.data(), n, 1};
+  go.feedforward2 = {ff[1].table.data(), n, 2};
+  core.apply(go);
+  EXPECT_EQ(core.counters().commands_ignored, 0U);
+  for (std::uint32_t c = 0; c < n + 5; ++c) {
+    core.step();
+    for (std::size_t k = 0; k < 2; ++k) {
+      const AxisRecord& a = core.last().axes[k];
+      ASSERT_EQ(a.feedforward_active_id, k + 1) << "axis " << k << " cycle " << c;
+      ASSERT_EQ(a.feedforward_index, c % n) << "axis " << k;
+      ASSERT_EQ(a.sample.feedforward, ff[k].table[c % n]) << "axis " << k << " cycle " << c;
+      ASSERT_EQ(a.feedforward_sets, 1U);  // the learner's count: a table riding counts as a set
+    }
+  }
+  // y's table one sample short: the command is refused whole, the circle and its tables go on.
+  Command bad = go;
+  bad.feedforward = {ff[0].table.data(), n, 3};
+  bad.feedforward2 = {ff[1].table.data(), n - 1, 4};
+  core.apply(bad);
+  EXPECT_EQ(core.counters().commands_ignored, 1U);
+  core.step();
+  for (std::size_t k = 0; k < 2; ++k) {
+    EXPECT_EQ(core.last().axes[k].feedforward_active_id, k + 1);
+    EXPECT_EQ(core.last().axes[k].feedforward_index, (n + 5) % n);  // not restarted
+    EXPECT_EQ(core.last().axes[k].feedforward_sets, 2U);            // taken, ignored
+  }
+  // A one-shot table does not ride with a periodic trajectory, nor a second table with one axis.
+  Command one_shot = go;
+  one_shot.feedforward.one_shot = true;
+  core.apply(one_shot);
+  Command one_axis{.kind = Command::Kind::kTrajectory,
+                   .trajectory = Trajectory::sine(1e-6, ff[0].plan.trajectory.freq_hz())};
+  one_axis.feedforward2 = {ff[1].table.data(), n, 5};
+  core.apply(one_axis);
+  EXPECT_EQ(core.counters().commands_ignored, 3U);
+  backend->close();
+}
+
 }  // namespace
 }  // namespace nanoloop::daemon

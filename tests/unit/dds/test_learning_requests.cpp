@@ -4,8 +4,8 @@
 // accepted one pushes the trajectory on a whole period and its first table together. The config
 // is config/piezo-pi2d.yaml: axis x, reference [-10, 10] um, output [-5, 5] V, 30 kHz, no
 // feedforward: block (so a cut-off must be given). And a circle on an axis pair with
-// `kind: inversion` (InversionMoves): the trajectory, then a table per axis, each owned by the
-// learner until the records let it go.
+// `kind: inversion` (InversionMoves): the trajectory with a table per axis riding in it, each
+// owned by the learner until the records let it go.
 #include <gtest/gtest.h>
 
 #include <array>
@@ -218,15 +218,17 @@ TEST_F(LearningRequests, ARefusedRateIsFoundInTheLawsMessage) {
 TEST_F(LearningRequests, AnAcceptedStartPushesTheTrajectoryOnAWholePeriodAndItsFirstTable) {
   const Outcome o = command(nanoloop_msg_START_LEARNING, std::string(kScan) + " cutoff-hz=1000");
   ASSERT_EQ(o.code, ReplyCode::kOk) << o.message;
-  ASSERT_EQ(pushed_.size(), 2U);
+  // One command: the trajectory with its first table riding in it (plays from the first sample).
+  ASSERT_EQ(pushed_.size(), 1U);
   // 30 kHz / 35 Hz = 857.14 cycles: the period is 857 cycles, 35.0058 Hz.
   EXPECT_EQ(pushed_[0].kind, Command::Kind::kTrajectory);
   EXPECT_NEAR(pushed_[0].trajectory.freq_hz(), 30000.0 / 857.0, 1e-9);
   EXPECT_EQ(pushed_[0].trajectory.amplitude(), 10e-6);
-  EXPECT_EQ(pushed_[1].kind, Command::Kind::kSetFeedforward);
-  ASSERT_EQ(pushed_[1].feedforward.size, 857U);
+  ASSERT_EQ(pushed_[0].feedforward.size, 857U);
+  EXPECT_FALSE(pushed_[0].feedforward.one_shot);
+  EXPECT_FALSE(pushed_[0].feedforward2.valid());
   // Trial 0 is feedback alone: a table of zeros (it plays nothing, the record indexes it).
-  for (std::uint32_t k = 0; k < 857; ++k) ASSERT_EQ(pushed_[1].feedforward.samples[k], 0.0);
+  for (std::uint32_t k = 0; k < 857; ++k) ASSERT_EQ(pushed_[0].feedforward.samples[k], 0.0);
   EXPECT_TRUE(has(o.message, "857 samples per period")) << o.message;
   EXPECT_TRUE(has(o.message, "moved to 35.00583431 Hz")) << o.message;
   // rho on the model itself is 1 - alpha on the flat part of Q; on the simulator's plant a bit
@@ -354,6 +356,10 @@ struct FakeLoop {
         trajectory = true;
         index = 0;
         player.clear();
+        if (c.feedforward.valid()) {  // a table riding with its trajectory
+          ++sets;
+          (void)player.set(c.feedforward);
+        }
       } else if (c.kind == Command::Kind::kSetFeedforward) {
         ++sets;
         if (trajectory) (void)player.set(c.feedforward);
@@ -524,8 +530,11 @@ struct FakeCircle {
     std::array<std::vector<Command>, 2> in;
     for (const Command& c : commands) {
       if (c.axis < 2) in[c.axis].push_back(c);
-      if (c.kind == Command::Kind::kTrajectory && c.trajectory.axis_count() == 2 && c.axis2 < 2)
-        in[c.axis2].push_back(c);
+      if (c.kind == Command::Kind::kTrajectory && c.trajectory.axis_count() == 2 && c.axis2 < 2) {
+        Command second = c;  // the second axis's table rides as feedforward2
+        second.feedforward = c.feedforward2;
+        in[c.axis2].push_back(second);
+      }
     }
     CycleRecord r;
     r.axis_count = 2;
@@ -610,20 +619,17 @@ TEST_F(LearningRequests, ACircleLearnsOnBothAxesEachFromItsOwnErrorAndKeepsATabl
   EXPECT_TRUE(has(o.message, "ok: x,y learning circle")) << o.message;
   EXPECT_TRUE(has(o.message, "axis x: Q cut-off 1000 Hz")) << o.message;
   EXPECT_TRUE(has(o.message, "axis y: Q cut-off 1000 Hz")) << o.message;
-  // One trajectory for both axes, then each axis's first table (zeros: feedback alone).
+  // One trajectory for both axes with each axis's first table in it (zeros: feedback alone).
   std::vector<Command> in = take();
-  ASSERT_EQ(in.size(), 3U);
+  ASSERT_EQ(in.size(), 1U);
   EXPECT_EQ(in[0].kind, Command::Kind::kTrajectory);
   EXPECT_EQ(in[0].trajectory.kind(), TrajectoryKind::kCircle);
   EXPECT_EQ(in[0].axis, 0U);
   EXPECT_EQ(in[0].axis2, 1U);
   EXPECT_NEAR(in[0].trajectory.freq_hz(), 100.0, 1e-12);
-  for (std::size_t k = 1; k < 3; ++k) {
-    EXPECT_EQ(in[k].kind, Command::Kind::kSetFeedforward);
-    EXPECT_EQ(in[k].axis, k - 1);
-    EXPECT_EQ(in[k].feedforward.size, 300U);
-  }
-  EXPECT_NE(in[1].feedforward.id, in[2].feedforward.id);
+  EXPECT_EQ(in[0].feedforward.size, 300U);
+  EXPECT_EQ(in[0].feedforward2.size, 300U);
+  EXPECT_NE(in[0].feedforward.id, in[0].feedforward2.id);
   for (std::size_t k = 0; k < 2; ++k) {
     const LearningStatus s = handler_.learner().status(k);
     EXPECT_EQ(s.state, "learning");
@@ -640,6 +646,11 @@ TEST_F(LearningRequests, ACircleLearnsOnBothAxesEachFromItsOwnErrorAndKeepsATabl
           if (c.kind == Command::Kind::kSetFeedforward && c.axis < 2)
             last_table[c.axis].assign(c.feedforward.samples,
                                       c.feedforward.samples + c.feedforward.size);
+          else if (c.kind == Command::Kind::kTrajectory)
+            for (std::size_t ax = 0; ax < 2; ++ax) {
+              const FeedforwardTable& f = ax == 0 ? c.feedforward : c.feedforward2;
+              if (f.valid()) last_table[ax].assign(f.samples, f.samples + f.size);
+            }
         handler_.learner().on_record(loop.cycle(in));
         in = take();
       }
@@ -673,16 +684,21 @@ TEST_F(LearningRequests, ACircleLearnsOnBothAxesEachFromItsOwnErrorAndKeepsATabl
                   "first"))
       << again.message;
   in = take();
-  ASSERT_EQ(in.size(), 3U);
+  ASSERT_EQ(in.size(), 1U);
   std::array<std::vector<std::vector<double>>, 2> copies;
   std::array<std::vector<std::uint64_t>, 2> active_when_pushed, ids;
   const auto collect = [&](const std::vector<Command>& cs) {
     for (const Command& c : cs)
-      if (c.kind == Command::Kind::kSetFeedforward && c.axis < 2) {
-        copies[c.axis].emplace_back(c.feedforward.samples,
-                                    c.feedforward.samples + c.feedforward.size);
-        active_when_pushed[c.axis].push_back(loop.axis[c.axis].player.active_id());
-        ids[c.axis].push_back(c.feedforward.id);
+      for (std::size_t k = 0; k < 2; ++k) {
+        // The first copies ride with the trajectory, the rest come as kSetFeedforward.
+        const FeedforwardTable& f =
+            c.kind == Command::Kind::kTrajectory ? (k == 0 ? c.feedforward : c.feedforward2)
+            : c.kind == Command::Kind::kSetFeedforward && c.axis == k ? c.feedforward
+                                                                      : FeedforwardTable{};
+        if (!f.valid()) continue;
+        copies[k].emplace_back(f.samples, f.samples + f.size);
+        active_when_pushed[k].push_back(loop.axis[k].player.active_id());
+        ids[k].push_back(f.id);
       }
   };
   collect(in);
@@ -742,7 +758,7 @@ TEST_F(LearningRequests, ACircleLearnsOnBothAxesEachFromItsOwnErrorAndKeepsATabl
 
 // Model inversion of periodic moves (dds/src/inversion_feedforward.cpp): a circle on x,y of
 // config/piezo-pi2d.yaml with `feedforward: {kind: inversion, cutoff-hz: 1000}` on both axes
-// pushes the trajectory, then one table of a period per axis; the learner owns both until a
+// pushes the trajectory with one table of a period per axis in it; the learner owns both until a
 // record shows the loop took their sets and holds neither (feedforward.hpp's rule).
 class InversionMoves : public LearningRequests {
  protected:
@@ -768,7 +784,7 @@ class InversionMoves : public LearningRequests {
   }
 };
 
-TEST_F(InversionMoves, ACirclePushesTheTrajectoryThenATablePerAxisOwnedUntilTheLoopLetsThemGo) {
+TEST_F(InversionMoves, ACirclePushesTheTrajectoryWithATablePerAxisOwnedUntilTheLoopLetsThemGo) {
   // The fixture's handler has no inversion key in its config: this one is built on one that has
   // (the fixture's producer records what it pushes).
   const Config cfg = LearningRequests::gated(inversion_config());
@@ -786,19 +802,18 @@ TEST_F(InversionMoves, ACirclePushesTheTrajectoryThenATablePerAxisOwnedUntilTheL
   ASSERT_EQ(o->code, ReplyCode::kOk) << o->message;
   EXPECT_TRUE(has(o->message, "x: inversion feedforward on (peak ")) << o->message;
   EXPECT_TRUE(has(o->message, "y: inversion feedforward on (peak ")) << o->message;
+  // One command: the circle with both axes' tables riding in it.
   const std::vector<Command> p = take();
-  ASSERT_EQ(p.size(), 3U);
+  ASSERT_EQ(p.size(), 1U);
   EXPECT_EQ(p[0].kind, Command::Kind::kTrajectory);
   EXPECT_EQ(p[0].trajectory.kind(), TrajectoryKind::kCircle);
   EXPECT_EQ(p[0].axis, 0);
   EXPECT_EQ(p[0].axis2, 1);
-  for (std::size_t k = 0; k < 2; ++k) {
-    EXPECT_EQ(p[1 + k].kind, Command::Kind::kSetFeedforward);
-    EXPECT_EQ(p[1 + k].axis, k);
-    EXPECT_EQ(p[1 + k].feedforward.size, 300U);  // 30 kHz / 100 Hz
-    EXPECT_FALSE(p[1 + k].feedforward.one_shot);
+  for (const FeedforwardTable* f : {&p[0].feedforward, &p[0].feedforward2}) {
+    EXPECT_EQ(f->size, 300U);  // 30 kHz / 100 Hz
+    EXPECT_FALSE(f->one_shot);
   }
-  const std::uint64_t id0 = p[1].feedforward.id, id1 = p[2].feedforward.id;
+  const std::uint64_t id0 = p[0].feedforward.id, id1 = p[0].feedforward2.id;
   EXPECT_NE(id0, id1);
   EXPECT_EQ(h.learner().tables_owned(), 2U);
   const auto fed = [&](std::uint64_t sets, std::uint64_t a0, std::uint64_t a1) {

@@ -21,7 +21,12 @@
 //
 // LoopCore accepts kSetFeedforward only on a RUNNING axis with a periodic trajectory active whose
 // period is exactly N cycles (N F T = 1 to 1e-9) and a table of N > 0 samples; otherwise it is
-// ignored (commands_ignored).
+// ignored (commands_ignored). A periodic table may also ride with its trajectory's own
+// kTrajectory command (Command::feedforward, and feedforward2 for a circle's second axis), under
+// the same rule: the start and the tables then come in one command, so each table plays from
+// the trajectory's first sample even when the loop drains the ring between two pushes (a table
+// with a mean, a model inversion's for a circle's y, swapped in a period late would step the
+// input by the mean the integrator took over meanwhile).
 //
 // Dropping a table. Two ways, by who drops it:
 //   - faded out (drop()): by kClearFeedforward and by the end of the trajectory (a stop, a

@@ -118,8 +118,13 @@ struct Command {
   Trajectory trajectory{};
   controllers::RuntimeCoefficients coefficients{};
   AxisLimits limits{};
-  Excitation excitation{};         ///< kStartExcitation
-  FeedforwardTable feedforward{};  ///< kSetFeedforward; kTrajectory (one-shot, optional)
+  Excitation excitation{};  ///< kStartExcitation
+  /// kSetFeedforward; kTrajectory (optional): a one-shot table of a non-periodic one-axis move,
+  /// or a periodic table of one period of a periodic trajectory, for `axis`.
+  FeedforwardTable feedforward{};
+  /// kTrajectory of two axes (optional): axis2's periodic table. A table riding with its
+  /// trajectory plays from the trajectory's first sample, however the ring is drained.
+  FeedforwardTable feedforward2{};
 };
 
 /// What a trip saw, kept by LoopCore for the axis's latest trip: plain data, filled in the cycle
@@ -177,9 +182,10 @@ struct AxisRecord {
   /// ring, applied or ignored: with N pushed, a record showing N here and the table's id neither
   /// active nor pending frees its samples (feedforward.hpp's ownership rule).
   std::uint64_t one_shot_moves_taken = 0;
-  /// kSetFeedforward commands for this axis the loop has taken from its ring so far, applied or
-  /// ignored: a table whose command was the N-th is no longer in the ring once this is N (the
-  /// learner's half of the ownership rule, as excitation_starts is for excitation runs).
+  /// kSetFeedforward commands for this axis the loop has taken from its ring so far, and
+  /// kTrajectory commands carrying a periodic table for it, applied or ignored: a table whose
+  /// command was the N-th is no longer in the ring once this is N (the learner's half of the
+  /// ownership rule, as excitation_starts is for excitation runs).
   std::uint64_t feedforward_sets = 0;
 };
 

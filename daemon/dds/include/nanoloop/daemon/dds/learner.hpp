@@ -4,8 +4,8 @@
 // learning_law.hpp) on the running loop. Three threads touch it, none of them the RT thread:
 //   worker     start(): the law designed and checked (rho < 1 against the gate's plant, refused
 //              naming the frequency), the trajectory and the first table pushed together
-//              through the command ring (kTrajectory, then kSetFeedforward: the table plays from
-//              the trajectory's first sample);
+//              through the command ring (the table riding in the kTrajectory command: it plays
+//              from the trajectory's first sample);
 //   publisher  on_record(): every cycle record; it gathers, for the table being tried, the
 //              error of one whole period played by it (AxisRecord feedforward_active_id,
 //              feedforward_period, feedforward_index), `settle` periods after the swap, and
@@ -113,12 +113,12 @@ class Learner {
   [[nodiscard]] LearningStatus status(std::size_t axis) const;
   /// Tables the loop may still use, over all axes (tests).
   [[nodiscard]] std::size_t tables_owned() const;
-  /// Pushes `trajectory` (a kTrajectory command), then for each axes[k] its periodic table
-  /// tables[k] (made elsewhere: model inversion of a periodic move, inversion_feedforward.cpp;
-  /// nullptr or empty: none) as the axis's next kSetFeedforward, back to back under one hold of
-  /// the learner's lock, and owns the tables under the rule above: one count of the axis's sets,
-  /// whoever pushes them. Throws Rejection kBusy, saying what was pushed, when the ring stays
-  /// full.
+  /// Pushes `trajectory` (a kTrajectory command) with, for each axes[k] (axes[0] its axis,
+  /// axes[1] its axis2), its periodic table tables[k] riding in it (made elsewhere: model
+  /// inversion of a periodic move, inversion_feedforward.cpp; nullptr or empty: none), so the
+  /// loop starts the trajectory and its tables in the same cycle, and owns the tables under the
+  /// rule above: one count of the axis's sets, whoever pushes them. Throws Rejection kBusy when
+  /// the ring stays full (nothing pushed).
   void push_trajectory_with_tables(const Command& trajectory, const std::vector<std::size_t>& axes,
                                    const std::vector<const std::vector<double>*>& tables);
   /// The directory of kept tables ("": memory only); before the first start().
@@ -199,6 +199,15 @@ class Learner {
   /// Pushes u as the axis's next table (under mu_); throws Rejection kBusy when the ring stays
   /// full.
   std::uint64_t hand_over(std::size_t axis, const std::vector<double>& u);
+  /// Owns u as the axis's next table (its set number the next) for a command the caller pushes;
+  /// unadopt() takes the last one back when that push failed.
+  FeedforwardTable adopt(std::size_t axis, const std::vector<double>& u);
+  void unadopt(std::size_t axis);
+  /// Under mu_: tables[k] (null or empty: none) rides in `trajectory` for axes[k] (k < 2:
+  /// Command::feedforward, feedforward2) and the one command is pushed; kBusy when the ring stays
+  /// full (nothing owned then).
+  void push_with_tables(Command& trajectory, const std::vector<std::size_t>& axes,
+                        const std::vector<const std::vector<double>*>& tables);
   void watch(Axis& a, std::uint64_t id, bool first);
   void handle(std::size_t axis);
   void finish(std::size_t axis, const std::string& state, const std::string& detail);
