@@ -117,10 +117,8 @@ void LoopCore::apply(const Command& c) noexcept {
   if (c.kind == Command::Kind::kStartExcitation && c.axis < axes_.size())
     ++axes_[c.axis].excitation_starts;
   if (c.kind == Command::Kind::kTrajectory && c.feedforward.valid() && c.axis < axes_.size()) {
-    if (c.feedforward.one_shot)
-      ++axes_[c.axis].one_shot_moves_taken;
-    else
-      ++axes_[c.axis].feedforward_sets;
+    if (c.feedforward.one_shot) ++axes_[c.axis].one_shot_moves_taken;
+    ++axes_[c.axis].feedforward_sets;
   }
   if (c.kind == Command::Kind::kTrajectory && c.feedforward2.valid() && c.axis2 < axes_.size())
     ++axes_[c.axis2].feedforward_sets;

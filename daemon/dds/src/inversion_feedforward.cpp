@@ -4,9 +4,10 @@
 // reader thread, and with it stop, disarm and the lease, never waits for it), from the axis's
 // current controller (a tune or select is in it) and limits. The table rides in the move's own
 // kTrajectory command, so the loop starts both in the same break and plays it from sample 0. The
-// samples stay here until the loop has taken the command and no longer points into them
-// (feedforward.hpp's ownership rule, judged from the record's one_shot_moves_taken and the
-// active and pending ids); each new move frees what the loop has let go.
+// samples are owned by the learner, as the periodic tables below, until the loop has taken the
+// command and no longer points into them (feedforward.hpp's ownership rule, judged from the
+// records the learner is fed: RtLoop::latest() has no feedforward fields, and a check made from
+// it never freed a table).
 //
 // A periodic trajectory (a triangle or sine, or a circle on two axes) gets one periodic table per
 // axis whose config says kind: inversion, each from that axis's controller, model and cut-off
@@ -114,29 +115,11 @@ std::string RequestHandler::push_move_with_inversion(std::size_t i, Command cmd,
     throw Rejection(ReplyCode::kOutOfRange,
                     fmt::format("{}: {}", what, sanitize(e.what(), kMaxMessage)));
   }
-  const std::lock_guard lock(one_shot_mu_);
-  OneShotTables& tables = one_shot_[i];
-  // What the loop has let go of: taken, and neither active nor pending.
-  const AxisRecord r = latest_().axes[i];
-  tables.owned.remove_if([&](const OneShotTable& t) {
-    return r.one_shot_moves_taken >= t.ordinal && t.id != r.feedforward_active_id &&
-           t.id != r.feedforward_pending_id;
-  });
-  OneShotTable& t = tables.owned.emplace_back();
-  t.id = next_table_id_++;
-  t.ordinal = tables.pushed + 1;
-  t.samples = std::move(ff.table);
-  cmd.feedforward = {t.samples.data(), static_cast<std::uint32_t>(t.samples.size()), t.id, true};
-  try {
-    push_all({cmd});
-  } catch (const Rejection&) {
-    tables.owned.pop_back();  // not pushed: the loop never saw it
-    throw;
-  }
-  ++tables.pushed;
+  // The table rides in the move's command; the learner owns it until the loop lets it go.
+  learner_->push_trajectory_with_tables(cmd, {i}, {&ff.table}, true);
   return fmt::format(
       "inversion feedforward on (peak {:.6g}, final {:.6g}, {} samples, below {} Hz)", ff.peak,
-      ff.final_value, t.samples.size(), ff.cutoff_hz);
+      ff.final_value, ff.table.size(), ff.cutoff_hz);
 }
 
 }  // namespace nanoloop::daemon::dds

@@ -70,7 +70,7 @@ std::string Learner::file_of(const std::string& key) const {
   return (std::filesystem::path(dir_) / (key + ".json")).string();
 }
 
-FeedforwardTable Learner::adopt(std::size_t i, const std::vector<double>& u) {
+FeedforwardTable Learner::adopt(std::size_t i, const std::vector<double>& u, bool one_shot) {
   Axis& a = axes_[i];
   Table t;
   t.id = next_id_++;
@@ -79,7 +79,7 @@ FeedforwardTable Learner::adopt(std::size_t i, const std::vector<double>& u) {
   a.owned.push_back(std::move(t));
   active_.store(true, std::memory_order_release);  // owned: on_record follows the loop's side
   const Table& o = a.owned.back();
-  return {o.u.data(), static_cast<std::uint32_t>(o.u.size()), o.id};
+  return {o.u.data(), static_cast<std::uint32_t>(o.u.size()), o.id, one_shot};
 }
 
 void Learner::unadopt(std::size_t i) {
@@ -102,11 +102,13 @@ std::uint64_t Learner::hand_over(std::size_t i, const std::vector<double>& u) {
 }
 
 void Learner::push_with_tables(Command& trajectory, const std::vector<std::size_t>& axes,
-                               const std::vector<const std::vector<double>*>& tables) {
+                               const std::vector<const std::vector<double>*>& tables,
+                               bool one_shot) {
   std::vector<std::size_t> adopted;
   for (std::size_t k = 0; k < axes.size() && k < tables.size() && k < 2; ++k) {
     if (tables[k] == nullptr || tables[k]->empty()) continue;
-    (k == 0 ? trajectory.feedforward : trajectory.feedforward2) = adopt(axes[k], *tables[k]);
+    (k == 0 ? trajectory.feedforward : trajectory.feedforward2) =
+        adopt(axes[k], *tables[k], one_shot);
     adopted.push_back(axes[k]);
   }
   if (!producer_->push(trajectory, push_timeout_)) {
@@ -118,10 +120,11 @@ void Learner::push_with_tables(Command& trajectory, const std::vector<std::size_
 
 void Learner::push_trajectory_with_tables(const Command& trajectory,
                                           const std::vector<std::size_t>& axes,
-                                          const std::vector<const std::vector<double>*>& tables) {
+                                          const std::vector<const std::vector<double>*>& tables,
+                                          bool one_shot) {
   const std::lock_guard lock(mu_);
   Command c = trajectory;
-  push_with_tables(c, axes, tables);
+  push_with_tables(c, axes, tables, one_shot);
 }
 
 void Learner::watch(Axis& a, std::uint64_t table, bool first) {

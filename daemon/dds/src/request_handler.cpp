@@ -107,7 +107,6 @@ RequestHandler::RequestHandler(const Config& config, LatestFn latest, CommandPro
     running_.push_back({a.design, a.coefficients, a.filter_sections});
   }
   excitations_.resize(config_.axes.size());
-  one_shot_.resize(config_.axes.size());
   learner_ = std::make_unique<Learner>(config_, producer, std::string(), push_timeout);
 }
 

@@ -831,5 +831,44 @@ TEST_F(InversionMoves, ACirclePushesTheTrajectoryWithATablePerAxisOwnedUntilTheL
   EXPECT_EQ(fed(1, 0, 0), 0U);
 }
 
+TEST_F(InversionMoves, AOneShotTableOfAMoveIsFreedOnceTheLoopLetsItGo) {
+  // A smooth step's one-shot table rides in its move and is owned by the learner, which follows
+  // the loop through the records it is fed. (Judged from RtLoop::latest(), whose snapshot has no
+  // feedforward fields, no table of a move was ever freed.)
+  const Config cfg = LearningRequests::gated(inversion_config());
+  CycleRecord latest = latest_;
+  RequestHandler h(
+      cfg, [&] { return latest; }, producer_, std::chrono::milliseconds(1));
+  const auto t = std::make_unique<nanoloop_msg_Trajectory>();
+  put(t->daemon, cfg.name, "daemon");
+  put(t->client, "test", "client");
+  t->request_id = 9;
+  put(t->axes, "x", "axes");
+  put(t->spec, "smooth-step:amplitude=2e-6,time=0.01", "spec");
+  const std::optional<Outcome> o = h.on_trajectory(*t);
+  ASSERT_TRUE(o.has_value());
+  ASSERT_EQ(o->code, ReplyCode::kOk) << o->message;
+  EXPECT_TRUE(has(o->message, "inversion feedforward on (peak ")) << o->message;
+  const std::vector<Command> p = take();
+  ASSERT_EQ(p.size(), 1U);
+  EXPECT_EQ(p[0].kind, Command::Kind::kTrajectory);
+  ASSERT_TRUE(p[0].feedforward.valid());
+  EXPECT_TRUE(p[0].feedforward.one_shot);
+  const std::uint64_t id = p[0].feedforward.id;
+  EXPECT_EQ(h.learner().tables_owned(), 1U);
+  const auto fed = [&](std::uint64_t sets, std::uint64_t active) {
+    CycleRecord r = latest;
+    r.axes[0].feedforward_sets = sets;
+    r.axes[0].one_shot_moves_taken = sets;
+    r.axes[0].feedforward_active_id = active;
+    h.learner().on_record(r);
+    std::this_thread::sleep_for(std::chrono::milliseconds(60));  // the learner checks every 20 ms
+    return h.learner().tables_owned();
+  };
+  EXPECT_EQ(fed(0, 0), 1U);   // still in the ring
+  EXPECT_EQ(fed(1, id), 1U);  // playing, or held at its last value
+  EXPECT_EQ(fed(1, 0), 0U);   // the move ended: freed
+}
+
 }  // namespace
 }  // namespace nanoloop::daemon::dds

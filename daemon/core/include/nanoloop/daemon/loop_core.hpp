@@ -183,7 +183,8 @@ struct AxisRecord {
   /// active nor pending frees its samples (feedforward.hpp's ownership rule).
   std::uint64_t one_shot_moves_taken = 0;
   /// kSetFeedforward commands for this axis the loop has taken from its ring so far, and
-  /// kTrajectory commands carrying a periodic table for it, applied or ignored: a table whose
+  /// kTrajectory commands carrying a table for it (periodic or one-shot), applied or ignored: a
+  /// table whose
   /// command was the N-th is no longer in the ring once this is N (the learner's half of the
   /// ownership rule, as excitation_starts is for excitation runs).
   std::uint64_t feedforward_sets = 0;

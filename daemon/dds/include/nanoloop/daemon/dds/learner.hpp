@@ -119,8 +119,10 @@ class Learner {
   /// loop starts the trajectory and its tables in the same cycle, and owns the tables under the
   /// rule above: one count of the axis's sets, whoever pushes them. Throws Rejection kBusy when
   /// the ring stays full (nothing pushed).
+  /// With one_shot, the one table is a one-shot one (a non-periodic move's model inversion).
   void push_trajectory_with_tables(const Command& trajectory, const std::vector<std::size_t>& axes,
-                                   const std::vector<const std::vector<double>*>& tables);
+                                   const std::vector<const std::vector<double>*>& tables,
+                                   bool one_shot = false);
   /// The directory of kept tables ("": memory only); before the first start().
   void set_dir(std::string dir);
   /// Where a line worth logging goes (a kept table written, one that could not be).
@@ -201,13 +203,14 @@ class Learner {
   std::uint64_t hand_over(std::size_t axis, const std::vector<double>& u);
   /// Owns u as the axis's next table (its set number the next) for a command the caller pushes;
   /// unadopt() takes the last one back when that push failed.
-  FeedforwardTable adopt(std::size_t axis, const std::vector<double>& u);
+  FeedforwardTable adopt(std::size_t axis, const std::vector<double>& u, bool one_shot = false);
   void unadopt(std::size_t axis);
   /// Under mu_: tables[k] (null or empty: none) rides in `trajectory` for axes[k] (k < 2:
   /// Command::feedforward, feedforward2) and the one command is pushed; kBusy when the ring stays
   /// full (nothing owned then).
   void push_with_tables(Command& trajectory, const std::vector<std::size_t>& axes,
-                        const std::vector<const std::vector<double>*>& tables);
+                        const std::vector<const std::vector<double>*>& tables,
+                        bool one_shot = false);
   void watch(Axis& a, std::uint64_t id, bool first);
   void handle(std::size_t axis);
   void finish(std::size_t axis, const std::string& state, const std::string& detail);

@@ -272,23 +272,6 @@ class RequestHandler {
   };
   std::vector<ExcitationRun> excitations_;
   mutable std::mutex excitation_mu_;
-  // Model-inversion tables per axis, owned until the loop has taken their move (the record's
-  // one_shot_moves_taken reached its ordinal) and shows their id neither active nor pending
-  // (feedforward.hpp's ownership rule). The worker (or the reader thread without one).
-  struct OneShotTable {
-    std::uint64_t id = 0;
-    std::uint64_t ordinal = 0;  ///< this axis's moves with a table pushed, this one included
-    std::vector<double> samples;
-  };
-  struct OneShotTables {
-    std::list<OneShotTable> owned;
-    std::uint64_t pushed = 0;
-  };
-  std::vector<OneShotTables> one_shot_;
-  // Inversion table ids count from 2^63, the learner's from 1: an id names one table of one
-  // owner (feedforward.hpp: ids distinct for distinct tables).
-  std::uint64_t next_table_id_ = std::uint64_t{1} << 63;
-  mutable std::mutex one_shot_mu_;
   std::unique_ptr<Learner> learner_;
 };
 
