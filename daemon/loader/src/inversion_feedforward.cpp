@@ -18,17 +18,6 @@ namespace id = controllers::ident;
 namespace {
 
 // The periodic kind with another frequency.
-Trajectory with_freq(const Trajectory& t, double freq_hz) {
-  switch (t.kind()) {
-    case TrajectoryKind::kTriangle:
-      return Trajectory::triangle(t.amplitude(), freq_hz);
-    case TrajectoryKind::kSine:
-      return Trajectory::sine(t.amplitude(), freq_hz);
-    default:
-      return Trajectory::circle(t.amplitude(), freq_hz);
-  }
-}
-
 // The largest speed of the move's reference (trajectory.hpp shapes).
 double peak_speed(const Trajectory& t) {
   switch (t.kind()) {
@@ -113,31 +102,6 @@ InversionFeedforward design_inversion_feedforward(const AxisConfig& a, double ra
         "make the move slower or shorter",
         what, to_string(t.kind()), *lo, *hi, a.output.min, a.output.max));
   return out;
-}
-
-PeriodicPlan whole_period(const Trajectory& given, double rate_hz, const std::string& what) {
-  if (!given.periodic())
-    throw std::invalid_argument(
-        fmt::format("{}: a {} trajectory is not periodic (triangle, sine or circle)", what,
-                    to_string(given.kind())));
-  // periodic_plan()'s rule (learning_law.cpp): the nearest whole number of cycles.
-  PeriodicPlan p;
-  p.freq_hz_requested = given.freq_hz();
-  const double samples = rate_hz / given.freq_hz();
-  const long n = std::lround(samples);
-  if (n < 4 || n > (1L << 22))
-    throw std::invalid_argument(
-        fmt::format("{}: {:.6g} samples per period at {} Hz is not allowed (4 to {})", what,
-                    samples, rate_hz, 1L << 22));
-  p.period_samples = static_cast<int>(n);
-  p.trajectory = with_freq(given, rate_hz / static_cast<double>(n));
-  const double f = p.trajectory.freq_hz();
-  if (std::abs(f - given.freq_hz()) > 1e-12 * std::max(std::abs(f), std::abs(given.freq_hz())))
-    p.note = fmt::format(
-        "frequency {:.10g} Hz moved to {:.10g} Hz: {} loop cycles per period (a table "
-        "follows whole cycles)",
-        given.freq_hz(), f, n);
-  return p;
 }
 
 PeriodicInversionFeedforward design_periodic_inversion(const AxisConfig& a, double rate_hz,

@@ -33,19 +33,19 @@ Trajectory periodic_with(TrajectoryKind kind, double amplitude, double freq_hz) 
 
 }  // namespace
 
-PeriodicPlan periodic_plan(const std::string& spec, double rate_hz, const std::string& what) {
-  const Trajectory given = parse_trajectory(spec);
+PeriodicPlan whole_period(const Trajectory& given, double rate_hz, const std::string& what) {
   if (!given.periodic())
-    throw std::invalid_argument(fmt::format(
-        "{} '{}': learning needs a periodic trajectory (triangle, sine or circle)", what, spec));
+    throw std::invalid_argument(
+        fmt::format("{}: a {} trajectory is not periodic (triangle, sine or circle)", what,
+                    to_string(given.kind())));
   PeriodicPlan p;
   p.freq_hz_requested = given.freq_hz();
   const double samples = rate_hz / given.freq_hz();
   const long n = std::lround(samples);
   if (n < 4 || n > (1L << 22))
     throw std::invalid_argument(
-        fmt::format("{} '{}': {:.6g} samples per period at {} Hz is not allowed (4 to {})", what,
-                    spec, samples, rate_hz, 1L << 22));
+        fmt::format("{}: {:.6g} samples per period at {} Hz is not allowed (4 to {})", what,
+                    samples, rate_hz, 1L << 22));
   p.period_samples = static_cast<int>(n);
   p.trajectory = periodic_with(given.kind(), given.amplitude(), rate_hz / static_cast<double>(n));
   const double f = p.trajectory.freq_hz();
@@ -55,6 +55,14 @@ PeriodicPlan periodic_plan(const std::string& spec, double rate_hz, const std::s
         "follows whole cycles)",
         given.freq_hz(), f, n);
   return p;
+}
+
+PeriodicPlan periodic_plan(const std::string& spec, double rate_hz, const std::string& what) {
+  const Trajectory given = parse_trajectory(spec);
+  if (!given.periodic())
+    throw std::invalid_argument(fmt::format(
+        "{} '{}': learning needs a periodic trajectory (triangle, sine or circle)", what, spec));
+  return whole_period(given, rate_hz, fmt::format("{} '{}'", what, spec));
 }
 
 LearningParams learning_params(const Config& config, const AxisConfig& axis,

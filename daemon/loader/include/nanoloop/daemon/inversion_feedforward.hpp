@@ -21,7 +21,7 @@
 
 #include "nanoloop/controllers/transfer_function.hpp"
 #include "nanoloop/daemon/config.hpp"
-#include "nanoloop/daemon/learning_law.hpp"  // PeriodicPlan
+#include "nanoloop/daemon/learning_law.hpp"  // PeriodicPlan, whole_period
 #include "nanoloop/daemon/trajectory.hpp"
 
 namespace nanoloop::daemon {
@@ -65,11 +65,6 @@ struct InversionFeedforward {
 // trajectory, a period of fewer than 4 or more than 2^22 cycles, a component the trajectory does
 // not have, a trajectory faster than the axis's slew limit (triangle 4 A F, sine 2 pi F A,
 // circle 2 pi F R on each axis), and a table outside the output limits.
-
-/// The trajectory `given` on a whole number of loop cycles (periodic_plan()'s rule, for any
-/// periodic kind, the circle included). Throws std::invalid_argument naming `what`.
-[[nodiscard]] PeriodicPlan whole_period(const Trajectory& given, double rate_hz,
-                                        const std::string& what);
 
 struct PeriodicInversionFeedforward {
   PeriodicPlan plan;          ///< the trajectory as run, its period in cycles, the note

@@ -26,6 +26,10 @@ struct PeriodicPlan {
 /// sine, circle), or a period of fewer than 4 or more than 2^22 cycles.
 [[nodiscard]] PeriodicPlan periodic_plan(const std::string& spec, double rate_hz,
                                          const std::string& what = "--trajectory");
+/// The same for a parsed trajectory (model inversion of a periodic move): the frequency moved to
+/// rate / round(rate / F), the period's rule above. Throws std::invalid_argument naming `what`.
+[[nodiscard]] PeriodicPlan whole_period(const Trajectory& given, double rate_hz,
+                                        const std::string& what);
 
 /// The law's parameters from the axis's `feedforward:` and the overrides (--cutoff-hz,
 /// --learn-gain, or a command's cutoff-hz=, gain=). Throws std::invalid_argument when no
