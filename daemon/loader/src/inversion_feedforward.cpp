@@ -17,7 +17,6 @@ namespace id = controllers::ident;
 
 namespace {
 
-// The periodic kind with another frequency.
 // The largest speed of the move's reference (trajectory.hpp shapes).
 double peak_speed(const Trajectory& t) {
   switch (t.kind()) {
@@ -33,6 +32,18 @@ double peak_speed(const Trajectory& t) {
     default:
       return 0.0;
   }
+}
+
+// The loop runs the trajectory at most at the axis's slew limit: faster, it would run another
+// reference than the one inverted.
+void check_slew(const AxisConfig& a, const Trajectory& t, const std::string& what,
+                const char* advice) {
+  const double speed = peak_speed(t);
+  if (speed > a.limits.slew_per_s)
+    throw std::invalid_argument(fmt::format(
+        "{}: the {} moves at up to {:.6g}/s, above the axis's slew limit {:.6g}/s (the loop "
+        "would run another reference than the one inverted): {}",
+        what, to_string(t.kind()), speed, a.limits.slew_per_s, advice));
 }
 
 double cutoff_of(const AxisConfig& a, double rate_hz, const InversionOptions& o,
@@ -63,12 +74,7 @@ InversionFeedforward design_inversion_feedforward(const AxisConfig& a, double ra
                     "smooth-step:amplitude=A,time=T, or a ramp)",
                     what));
   const double fc = cutoff_of(a, rate_hz, o, what);
-  const double speed = peak_speed(t);
-  if (speed > a.limits.slew_per_s)
-    throw std::invalid_argument(fmt::format(
-        "{}: the {} moves at up to {:.6g}/s, above the axis's slew limit {:.6g}/s (the loop "
-        "would run another reference than the one inverted): make it slower",
-        what, to_string(t.kind()), speed, a.limits.slew_per_s));
+  check_slew(a, t, what, "make it slower");
 
   const double dt = 1.0 / rate_hz;
   const controllers::TransferFunction model = o.model ? *o.model : a.design.plant;
@@ -116,12 +122,7 @@ PeriodicInversionFeedforward design_periodic_inversion(const AxisConfig& a, doub
   out.component = component;
   out.cutoff_hz = cutoff_of(a, rate_hz, o, what);
   const Trajectory& run = out.plan.trajectory;
-  const double speed = peak_speed(run);
-  if (speed > a.limits.slew_per_s)
-    throw std::invalid_argument(fmt::format(
-        "{}: the {} moves at up to {:.6g}/s, above the axis's slew limit {:.6g}/s (the loop "
-        "would run another reference than the one inverted): make it slower or smaller",
-        what, to_string(t.kind()), speed, a.limits.slew_per_s));
+  check_slew(a, run, what, "make it slower or smaller");
 
   const double dt = 1.0 / rate_hz;
   const controllers::TransferFunction model = o.model ? *o.model : a.design.plant;

@@ -762,7 +762,10 @@ TEST_F(LearningRequests, ACircleLearnsOnBothAxesEachFromItsOwnErrorAndKeepsATabl
 // record shows the loop took their sets and holds neither (feedforward.hpp's rule).
 class InversionMoves : public LearningRequests {
  protected:
-  InversionMoves() { latest_.axes[1].state = AxisState::kRunning; }
+  InversionMoves() {
+    latest_.axes[1].state = AxisState::kRunning;
+    latest_inv_ = latest_;
+  }
   static Config inversion_config() {
     std::string text;
     {
@@ -782,26 +785,32 @@ class InversionMoves : public LearningRequests {
     }
     return load_config_text(text, "piezo-inversion.yaml");
   }
+  /// A move of `spec` on `axes` through the handler on the inversion config (the fixture's
+  /// handler has no inversion key in its config; the fixture's producer records the pushes).
+  Outcome move(const std::string& axes, const std::string& spec) {
+    const auto t = std::make_unique<nanoloop_msg_Trajectory>();
+    put(t->daemon, cfg_.name, "daemon");
+    put(t->client, "test", "client");
+    t->request_id = 9;
+    put(t->axes, axes, "axes");
+    put(t->spec, spec, "spec");
+    const std::optional<Outcome> o = h_.on_trajectory(*t);
+    EXPECT_TRUE(o.has_value());
+    return o.value_or(Outcome{});
+  }
+
+  Config cfg_ = LearningRequests::gated(inversion_config());
+  CycleRecord latest_inv_ = latest_;
+  RequestHandler h_{cfg_, [this] { return latest_inv_; }, producer_, std::chrono::milliseconds(1)};
 };
 
 TEST_F(InversionMoves, ACirclePushesTheTrajectoryWithATablePerAxisOwnedUntilTheLoopLetsThemGo) {
-  // The fixture's handler has no inversion key in its config: this one is built on one that has
-  // (the fixture's producer records what it pushes).
-  const Config cfg = LearningRequests::gated(inversion_config());
-  CycleRecord latest = latest_;
-  RequestHandler h(
-      cfg, [&] { return latest; }, producer_, std::chrono::milliseconds(1));
-  const auto t = std::make_unique<nanoloop_msg_Trajectory>();
-  put(t->daemon, cfg.name, "daemon");
-  put(t->client, "test", "client");
-  t->request_id = 9;
-  put(t->axes, "x,y", "axes");
-  put(t->spec, "circle:radius=4e-6,freq=100", "spec");
-  const std::optional<Outcome> o = h.on_trajectory(*t);
-  ASSERT_TRUE(o.has_value());
-  ASSERT_EQ(o->code, ReplyCode::kOk) << o->message;
-  EXPECT_TRUE(has(o->message, "x: inversion feedforward on (peak ")) << o->message;
-  EXPECT_TRUE(has(o->message, "y: inversion feedforward on (peak ")) << o->message;
+  const Outcome o = move("x,y", "circle:radius=4e-6,freq=100");
+  ASSERT_EQ(o.code, ReplyCode::kOk) << o.message;
+  EXPECT_TRUE(has(o.message, "x: inversion feedforward on (peak ")) << o.message;
+  EXPECT_TRUE(has(o.message, "y: inversion feedforward on (peak ")) << o.message;
+  RequestHandler& h = h_;
+  CycleRecord& latest = latest_inv_;
   // One command: the circle with both axes' tables riding in it.
   const std::vector<Command> p = take();
   ASSERT_EQ(p.size(), 1U);
@@ -835,20 +844,11 @@ TEST_F(InversionMoves, AOneShotTableOfAMoveIsFreedOnceTheLoopLetsItGo) {
   // A smooth step's one-shot table rides in its move and is owned by the learner, which follows
   // the loop through the records it is fed. (Judged from RtLoop::latest(), whose snapshot has no
   // feedforward fields, no table of a move was ever freed.)
-  const Config cfg = LearningRequests::gated(inversion_config());
-  CycleRecord latest = latest_;
-  RequestHandler h(
-      cfg, [&] { return latest; }, producer_, std::chrono::milliseconds(1));
-  const auto t = std::make_unique<nanoloop_msg_Trajectory>();
-  put(t->daemon, cfg.name, "daemon");
-  put(t->client, "test", "client");
-  t->request_id = 9;
-  put(t->axes, "x", "axes");
-  put(t->spec, "smooth-step:amplitude=2e-6,time=0.01", "spec");
-  const std::optional<Outcome> o = h.on_trajectory(*t);
-  ASSERT_TRUE(o.has_value());
-  ASSERT_EQ(o->code, ReplyCode::kOk) << o->message;
-  EXPECT_TRUE(has(o->message, "inversion feedforward on (peak ")) << o->message;
+  const Outcome o = move("x", "smooth-step:amplitude=2e-6,time=0.01");
+  ASSERT_EQ(o.code, ReplyCode::kOk) << o.message;
+  EXPECT_TRUE(has(o.message, "inversion feedforward on (peak ")) << o.message;
+  RequestHandler& h = h_;
+  CycleRecord& latest = latest_inv_;
   const std::vector<Command> p = take();
   ASSERT_EQ(p.size(), 1U);
   EXPECT_EQ(p[0].kind, Command::Kind::kTrajectory);
