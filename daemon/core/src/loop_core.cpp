@@ -117,7 +117,6 @@ void LoopCore::apply(const Command& c) noexcept {
   if (c.kind == Command::Kind::kStartExcitation && c.axis < axes_.size())
     ++axes_[c.axis].excitation_starts;
   if (c.kind == Command::Kind::kTrajectory && c.feedforward.valid() && c.axis < axes_.size()) {
-    if (c.feedforward.one_shot) ++axes_[c.axis].one_shot_moves_taken;
     ++axes_[c.axis].feedforward_sets;
   }
   if (c.kind == Command::Kind::kTrajectory && c.feedforward2.valid() && c.axis2 < axes_.size())
@@ -412,7 +411,6 @@ void LoopCore::step(std::int64_t due_ns) noexcept {
     outputs_[a.actuator] = u;
     r.excitation_engaged = a.excitation.engaged();
     r.excitation_starts = a.excitation_starts;
-    r.one_shot_moves_taken = a.one_shot_moves_taken;
     r.feedforward_active_id = a.feedforward.active_id();
     r.feedforward_pending_id = a.feedforward.pending_id();
     r.feedforward_period = a.feedforward.last_period();

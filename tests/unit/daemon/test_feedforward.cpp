@@ -382,7 +382,7 @@ TEST(FeedforwardOneShot, PlaysOnceFromTheMovesFirstSampleThenHoldsItsLastValue) 
     EXPECT_EQ(r[j].feedforward_index, k) << j;
     EXPECT_EQ(r[j].feedforward_period, j < kN ? 0U : 1U) << j;
     EXPECT_EQ(r[j].feedforward_active_id, 3U) << j;
-    EXPECT_EQ(r[j].one_shot_moves_taken, 1U) << j;
+    EXPECT_EQ(r[j].feedforward_sets, 1U) << j;  // the table riding with its move counts as a set
   }
   // The move is at its sample j: 20 ms = 200 samples to the end of the smooth step.
   EXPECT_NEAR(r[200].sample.reference - r[0].sample.reference, 0.1, 1e-12);

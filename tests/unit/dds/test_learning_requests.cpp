@@ -859,7 +859,6 @@ TEST_F(InversionMoves, AOneShotTableOfAMoveIsFreedOnceTheLoopLetsItGo) {
   const auto fed = [&](std::uint64_t sets, std::uint64_t active) {
     CycleRecord r = latest;
     r.axes[0].feedforward_sets = sets;
-    r.axes[0].one_shot_moves_taken = sets;
     r.axes[0].feedforward_active_id = active;
     h.learner().on_record(r);
     std::this_thread::sleep_for(std::chrono::milliseconds(60));  // the learner checks every 20 ms

@@ -178,10 +178,6 @@ struct AxisRecord {
   std::uint64_t feedforward_pending_id = 0;
   std::uint64_t feedforward_period = 0;
   std::uint32_t feedforward_index = 0;
-  /// kTrajectory commands carrying a one-shot table for this axis the loop has taken from its
-  /// ring, applied or ignored: with N pushed, a record showing N here and the table's id neither
-  /// active nor pending frees its samples (feedforward.hpp's ownership rule).
-  std::uint64_t one_shot_moves_taken = 0;
   /// kSetFeedforward commands for this axis the loop has taken from its ring so far, and
   /// kTrajectory commands carrying a table for it (periodic or one-shot), applied or ignored: a
   /// table whose
@@ -287,7 +283,6 @@ class LoopCore {
     double open_loop_hold = 0.0;          ///< u_hold of an open-loop run
     std::uint64_t excitation_starts = 0;  ///< AxisRecord::excitation_starts
     FeedforwardPlayer feedforward;
-    std::uint64_t one_shot_moves_taken = 0;     ///< AxisRecord::one_shot_moves_taken
     std::uint64_t feedforward_sets = 0;         ///< AxisRecord::feedforward_sets
     std::uint32_t feedforward_fade_cycles = 0;  ///< AxisSetup::feedforward_fade_s in cycles
   };
