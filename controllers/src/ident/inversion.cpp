@@ -171,7 +171,6 @@ PeriodicInversionTable invert_period(const InversionSpec& spec, std::span<const 
   PeriodicInversionTable t;
   t.bin_hz = 1.0 / (static_cast<double>(n) * spec.dt_s);
   t.q.assign(rk.size(), 0.0);
-  t.dc_from_integrator = !f0.has_value();
   out[0] = f0 ? *f0 * rk[0].real() : 0.0;  // (4), or the integrator's (3)
   t.q[0] = f0 ? 1.0 : 0.0;
   for (std::size_t k = 1; k < rk.size(); ++k) {

@@ -258,15 +258,14 @@ LockstepLearnResult learn_feedforward_lockstep(const Config& config,
     return e;
   };
   // e_c[k] = |(e_x[k], e_y[k])|: the distance of the measured point from the reference point.
-  const auto contour = [&](const Errors& e, int iteration, std::vector<double>& d) {
-    d.assign(n, 0.0);
+  const auto contour = [&](const Errors& e, int iteration) {
     ContourStats s;
     s.iteration = iteration;
     double sum = 0.0;
     for (std::size_t k = 0; k < n; ++k) {
-      d[k] = std::hypot(e[0][k], e[1][k]);
-      sum += d[k] * d[k];
-      s.max_error = std::max(s.max_error, d[k]);
+      const double d = std::hypot(e[0][k], e[1][k]);
+      sum += d * d;
+      s.max_error = std::max(s.max_error, d);
     }
     s.rms_error = std::sqrt(sum / static_cast<double>(n));
     out.contour.push_back(s);
@@ -314,9 +313,7 @@ LockstepLearnResult learn_feedforward_lockstep(const Config& config,
       for (id::LearningRun& run : runs) run.trip();
       break;
     }
-    std::vector<double> d;
-    if (m == 2) contour(*e, iteration, d);
-    if (iteration == 0) out.contour_start = d;
+    if (m == 2) contour(*e, iteration);
     bool any = false;
     for (std::size_t i = 0; i < m; ++i) {
       if (!runs[i].running()) continue;
@@ -332,17 +329,13 @@ LockstepLearnResult learn_feedforward_lockstep(const Config& config,
     }
     const bool all_kept =
         std::none_of(hand_back.begin(), hand_back.end(), [](bool b) { return b; });
-    if (m == 2 && all_kept) {
-      out.contour_kept = out.contour.size() - 1;
-      out.contour_kept_error = d;
-    }
+    if (m == 2 && all_kept) out.contour_kept = out.contour.size() - 1;
     ++iteration;
     if (any) continue;
     if (m == 2 && !all_kept) continue;  // one more trial: every axis's kept table, measured
     break;
   }
   if (tripped) out.contour_kept.reset();
-  if (m == 2 && !out.contour_kept) out.contour_kept_error.clear();
 
   std::string tripped_axes;
   for (std::size_t i = 0; i < m; ++i)

@@ -405,6 +405,26 @@ std::vector<std::string> per_axis_files(const std::string& option, const std::st
   return files;
 }
 
+// What a learning run prints, saves (with --save), plots and exits with: one axis or a circle
+// (learn_json, learn_text and write_learning_plot take both results).
+template <class Args, class Result, class Save>
+void report_learning(const Config& cfg, const Args& a, const Result& r, const Save& save) {
+  if (a.json_out) {
+    std::cout << learn_json(r).dump(2) << "\n";
+  } else {
+    std::cout << cfg.file << ": ";
+    for (const std::string& line : learn_text(r)) std::cout << line << "\n";
+  }
+  if (!a.save.empty()) save();
+  if (!a.plot.empty())
+    write_learning_plot(r, a.plot,
+                        fmt::format("nanoloop simulate --learn: {} ({})", a.trajectory, cfg.file));
+  if (!r.trips.empty()) {
+    for (const TripReport& t : r.trips) std::cerr << "nanoloop simulate: " << trip_text(t) << "\n";
+    throw CLI::RuntimeError(kExitTripped);
+  }
+}
+
 template <class Args>
 void run_circle_learning(const Config& cfg, const Args& a, const std::vector<std::string>& axes) {
   const LearnOptions shared = shared_learn_options(cfg, a);
@@ -423,27 +443,14 @@ void run_circle_learning(const Config& cfg, const Args& a, const std::vector<std
     }
   }
   const LockstepLearnResult r = learn_feedforward_lockstep(cfg, axes, a.trajectory, opts);
-  if (a.json_out) {
-    std::cout << learn_json(r).dump(2) << "\n";
-  } else {
-    std::cout << cfg.file << ": ";
-    for (const std::string& line : learn_text(r)) std::cout << line << "\n";
-  }
-  if (!a.save.empty()) {
+  report_learning(cfg, a, r, [&] {
     for (const LearnResult& x : r.axes)  // both or neither
       if (x.table.empty())
         throw std::invalid_argument(fmt::format(
             "--save {}: nothing learned to save on axis {} ({})", a.save, x.axis, x.stopped));
     for (std::size_t i = 0; i < axes.size(); ++i)
       write_feedforward_file(to_file(r.axes[i]), saves[i]);
-  }
-  if (!a.plot.empty())
-    write_learning_plot(r, a.plot,
-                        fmt::format("nanoloop simulate --learn: {} ({})", a.trajectory, cfg.file));
-  if (!r.trips.empty()) {
-    for (const TripReport& t : r.trips) std::cerr << "nanoloop simulate: " << trip_text(t) << "\n";
-    throw CLI::RuntimeError(kExitTripped);
-  }
+  });
 }
 
 template <class Args>
@@ -470,25 +477,12 @@ void run_learning(const Config& cfg, const Args& a) {
   const std::string axis =
       a.axes.empty() ? (cfg.axes.empty() ? std::string() : cfg.axes[0].name) : a.axes[0];
   const LearnResult r = learn_feedforward(cfg, axis, a.trajectory, opt);
-  if (a.json_out) {
-    std::cout << learn_json(r).dump(2) << "\n";
-  } else {
-    std::cout << cfg.file << ": ";
-    for (const std::string& line : learn_text(r)) std::cout << line << "\n";
-  }
-  if (!a.save.empty()) {
+  report_learning(cfg, a, r, [&] {
     if (r.table.empty())
       throw std::invalid_argument(
           fmt::format("--save {}: nothing learned to save ({})", a.save, r.stopped));
     write_feedforward_file(to_file(r), a.save);
-  }
-  if (!a.plot.empty())
-    write_learning_plot(r, a.plot,
-                        fmt::format("nanoloop simulate --learn: {} ({})", a.trajectory, cfg.file));
-  if (!r.trips.empty()) {
-    for (const TripReport& t : r.trips) std::cerr << "nanoloop simulate: " << trip_text(t) << "\n";
-    throw CLI::RuntimeError(kExitTripped);
-  }
+  });
 }
 }  // namespace
 

@@ -313,7 +313,6 @@ TEST(InversionPeriodic, ThePi2dLoopWithIntegralActionFollowsACircleComponentWith
   const std::size_t n = 300;
   const std::vector<double> period = periodic_reference(n, 0.0, 1, -radius, 1, radius);
   const PeriodicInversionTable t = invert_period({dt, 1000.0}, period, li.f, periodic_dc(li));
-  EXPECT_TRUE(t.dc_from_integrator);
   EXPECT_NEAR(t.mean, 0.0, 1e-12 * t.peak);
   // 4 s: the start excites the fourth mode (1.58 kHz, zeta 8e-4: 7.9 /s), which the loop barely
   // damps; 4 s are 30 of its time constants.

@@ -143,9 +143,8 @@ struct PeriodicInversionTable {
   std::vector<double> table;  ///< one period, N samples: ff[k] for trajectory sample p N + k
   double peak = 0.0;          ///< max |table|
   double mean = 0.0;          ///< FF(0) / N: 0 when DC is left to the integrator
-  bool dc_from_integrator = false;
-  std::vector<double> q;  ///< Q(k), k = 0 .. N/2
-  double bin_hz = 0.0;    ///< 1 / (N T): the period's frequency
+  std::vector<double> q;      ///< Q(k), k = 0 .. N/2
+  double bin_hz = 0.0;        ///< 1 / (N T): the period's frequency
 };
 
 /// The table of (3) for one period r[0 .. N-1] of a periodic reference (r[k] at trajectory sample

@@ -112,7 +112,6 @@ struct LockstepLearnResult {
   /// The trial in which every axis played its kept table (when an axis's last table was undone,
   /// one more trial plays the kept ones); none after a trip.
   std::optional<std::size_t> contour_kept;
-  std::vector<double> contour_start, contour_kept_error;  ///< e_c of trial 0 and of that trial
   std::string stopped;
   std::vector<std::string> notes;  ///< frequency moved, backend warnings (the axes' own: theirs)
   std::vector<TripReport> trips;
